@@ -1,0 +1,1 @@
+"""Everything that starts processes or touches files: CLI, launcher, records, figures."""

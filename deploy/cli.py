@@ -1,0 +1,233 @@
+"""`tasknet`: check, bounds, simulate, report (and, as the cluster lands, up and node)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+EXIT_USAGE = 2
+
+
+class CliError(Exception):
+    """A user error: printed as one line, exit 2."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # one line, no usage dump
+        raise CliError(f"{self.prog}: {message}")
+
+
+def _load(path: str):
+    from model.system import load_scenario
+
+    return load_scenario(path)
+
+
+def _fmt(value: object) -> str:
+    if isinstance(value, float):
+        return f"{value:.6g}"
+    return str(value)
+
+
+def cmd_check(args: argparse.Namespace) -> int:
+    from deploy.records import graph_summary
+    from model.bounds import assumption_report, theorem_bounds
+
+    sc = _load(args.scenario)
+    report = assumption_report(sc, theorem_bounds(sc))
+    g = graph_summary(sc)
+    print(f"{sc.source}: scenario '{sc.name}' is valid")
+    dims = sorted(set(int(m) for m in sc.output_dims))
+    print(f"  system      n = {sc.n}, p = {sc.p}, N = {sc.n_sensors} sensors, outputs per sensor {dims}")
+    print(f"  graph       {g['edges']} edges, lambda_2 = {g['lambda2']:.4f}, lambda_max = {g['lambda_max']:.4f}, "
+          f"alpha = {sc.alpha:.4g} (< {report['alpha_max']:.4g})")
+    print(f"  tasks       {sc.n_stages} stages of {list(map(int, sc.stage_lengths))} ticks, "
+          f"schedule s = {[int(s) + 1 for s in sc.schedule]}, horizon {sc.horizon}")
+    marks = {True: "holds", False: "FAILS"}
+    print(f"  (ii)  A+BK Schur       {marks[report['A_plus_BK_schur']]} "
+          f"(spectral radius {report['A_plus_BK_spectral_radius']:.4g})")
+    print(f"  (iii) A-GC Schur       {marks[report['A_minus_GC_schur']]} "
+          f"(spectral radius {report['A_minus_GC_spectral_radius']:.4g})")
+    print(f"  (iv)  graph connected  {marks[report['graph_connected']]}")
+    print(f"  (8)   rho, tau, gamma  {marks[report['condition_8'] and report['gamma_ge_gamma0']]}")
+    print(f"  (7)   L >= ceil(L_0)   {marks[report['L_ge_L0']]} (L = {sc.L}, ceil(L_0) = {report['L0_ceil']})")
+    radii = report["error_map_radius"]
+    stable = all(r < 1 for r in radii.values())
+    shown = ", ".join(f"s={s}: {r:.4f}" for s, r in radii.items())
+    print(f"  error map at L = {sc.L}   {'stable' if stable else 'UNSTABLE'} for the scheduled sensors ({shown})")
+    return 0
+
+
+def cmd_bounds(args: argparse.Namespace) -> int:
+    from model.bounds import assumption_report, stage_reach, theorem_bounds
+
+    sc = _load(args.scenario)
+    tb = theorem_bounds(sc)
+    data = {"scenario": sc.name, "theorem": tb.as_dict(), "assumptions": assumption_report(sc, tb),
+            "task_radii": sc.ball_radii[1:].tolist(),
+            "stages": stage_reach(sc, tb),
+            "tight": None}
+    if args.json:
+        from deploy.records import _clean
+
+        print(json.dumps(_clean(data), indent=2))
+        return 0
+    print(f"{sc.source}: bounds of eq. (6) (kind = theorem)")
+    for key, value in tb.as_dict().items():
+        print(f"  {key:18s} {_fmt(value)}")
+    print("  assumptions")
+    for key, value in data["assumptions"].items():
+        print(f"    {key:26s} {_fmt(value)}")
+    radii = ", ".join(f"{r:g}" for r in sc.ball_radii[1:])
+    print(f"  task radii         {radii}")
+    print(f"  chi_inf = {tb.chi_inf:.4g} (10), phi_inf = {tb.phi_inf:.4g} (12), against radii {radii}")
+    for st in data["stages"]:
+        verdict = "may fire" if st["event_possible"] else "cannot fire"
+        print(f"  stage {st['stage']} -> ball {st['target_ball']} (R = {st['target_radius']:g}): event {verdict}; "
+              f"chi at its timeout tick {st['timeout_tick']} = {st['chi_at_timeout']:.4g}, "
+              f"phi floor {st['phi_floor']:.4g}")
+    print("  tight              not implemented yet (issue 5)")
+    return 0
+
+
+class _Progress:
+    """A one-line progress bar on a TTY; silent otherwise."""
+
+    def __init__(self, label: str) -> None:
+        self.enabled = sys.stderr.isatty()
+        self.label = label
+        self.started = time.perf_counter()
+
+    def __call__(self, done: int, total: int) -> None:
+        if not self.enabled:
+            return
+        width = 30
+        filled = int(width * done / max(total, 1))
+        rate = done / max(time.perf_counter() - self.started, 1e-9)
+        sys.stderr.write(f"\r{self.label} [{'#' * filled}{'.' * (width - filled)}] {done}/{total} ticks "
+                         f"{rate:,.0f} ticks/s")
+        sys.stderr.flush()
+
+    def close(self) -> None:
+        if self.enabled:
+            sys.stderr.write("\n")
+
+
+def _default_out(name: str) -> Path:
+    return Path("runs") / f"{time.strftime('%Y%m%d-%H%M%S')}-{name}"
+
+
+def _check_bound_kind(kind: str) -> None:
+    if kind == "tight":
+        raise CliError("--bound tight: the tight bound is not implemented yet (issue 5); use --bound theorem")
+
+
+def cmd_simulate(args: argparse.Namespace) -> int:
+    from deploy.figures import draw_all
+    from deploy.records import read_run, write_run
+    from model.simulate import simulate
+
+    sc = _load(args.scenario)
+    _check_bound_kind(args.bound or sc.bound_kind)
+    runs = sc.runs if args.runs is None else args.runs
+    if runs < 1:
+        raise CliError(f"--runs: must be >= 1, got {runs}")
+    if args.run < 0:
+        raise CliError(f"--run: must be >= 0, got {args.run}")
+    out = Path(args.out) if args.out else _default_out(sc.name)
+    bar = _Progress(f"simulate {sc.name} x{runs}")
+    res = simulate(sc, runs=runs, first_run=args.run, seed=args.seed, progress=bar)
+    bar.close()
+    summary = write_run(res, out, "inprocess")
+    if not args.no_figures:
+        _, trace = read_run(out)
+        draw_all(sc, trace, summary, out / "figures")
+    causes = ", ".join(f"t={s['t']} -> eta {s['to_eta']} by {s['cause']}" for s in summary["switches"])
+    print(f"{sc.name}: {runs} run(s) x {res.ticks} ticks in {res.wall_s:.2f} s -> {out}")
+    print(f"  switches (run {args.run}): {causes}")
+    for st in summary["switch_ticks"]:
+        print(f"  switch to eta {st['to_eta']}: ticks min {st['min']} / median {st['median']:g} / max {st['max']}, "
+              f"{st['event']} by event, {st['timeout']} by timeout")
+    err = summary["errors"]
+    print(f"  final errors (run-averaged): estimation {err['estimation_final']:.4g}, "
+          f"tracking {err['tracking_final']:.4g}")
+    ev = summary["event_possible"]
+    print(f"  chi_inf = {ev['chi_inf']:.4g}, phi_inf = {ev['phi_inf']:.4g} against task radii {ev['task_radii']}")
+    return 0
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    from deploy.figures import draw_all
+    from deploy.records import read_run
+
+    run_dir = Path(args.dir)
+    for name in ("summary.json", "trace.parquet", "scenario.toml"):
+        if not (run_dir / name).is_file():
+            raise CliError(f"{run_dir}: not a run directory (no {name})")
+    summary, trace = read_run(run_dir)
+    sc = _load(str(run_dir / "scenario.toml"))
+    made = draw_all(sc, trace, summary, run_dir / "figures")
+    print(f"{run_dir}: drew {len(made)} figures in {run_dir / 'figures'}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="tasknet", description="Distributed estimation and event-triggered task switching "
+                     "(He, Hashemi, Johansson) as a sensor-network emulator.")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    p = sub.add_parser("check", help="validate a scenario and print its assumptions")
+    p.add_argument("scenario", help="scenario TOML file")
+    p.set_defaults(func=cmd_check)
+
+    p = sub.add_parser("bounds", help="every constant of eq. (6) and whether each assumption holds")
+    p.add_argument("scenario", help="scenario TOML file")
+    p.add_argument("--json", action="store_true", help="print JSON")
+    p.set_defaults(func=cmd_bounds)
+
+    p = sub.add_parser("simulate", help="run the in-process engine (Monte Carlo) and write records and figures")
+    p.add_argument("scenario", help="scenario TOML file")
+    p.add_argument("--runs", type=int, help="Monte Carlo runs (default: the scenario's run.runs)")
+    p.add_argument("--seed", type=int, help="base seed (default: the scenario's run.seed)")
+    p.add_argument("--run", type=int, default=0, help="index of the first Monte Carlo run (default 0)")
+    p.add_argument("--bound", choices=("theorem", "tight"), help="bound used by f(t) (default: the scenario's)")
+    p.add_argument("--out", help="output directory (default runs/<timestamp>-<scenario>)")
+    p.add_argument("--no-figures", action="store_true", help="skip drawing figures")
+    p.set_defaults(func=cmd_simulate)
+
+    p = sub.add_parser("report", help="redraw the figures of a run directory from its records")
+    p.add_argument("dir", help="run directory written by simulate or up")
+    p.set_defaults(func=cmd_report)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    from model.system import ScenarioError
+
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+        return args.func(args)
+    except (CliError, ScenarioError) as exc:
+        print(f"tasknet: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        print("tasknet: interrupted", file=sys.stderr)
+        return 130
+    except BrokenPipeError:
+        return 1
+
+
+if __name__ == "__main__":
+    np.seterr(all="ignore")
+    sys.exit(main())
+
+
+def entry() -> None:
+    """Console-script entry point."""
+    sys.exit(main())

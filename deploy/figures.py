@@ -1,0 +1,118 @@
+"""The paper's figures, drawn from a run's records (so `tasknet report DIR` can redraw them)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pyarrow as pa  # noqa: E402
+
+from model.system import Scenario  # noqa: E402
+
+STAGE_COLORS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown")
+
+
+def _col(trace: pa.Table, name: str) -> np.ndarray:
+    return np.asarray(trace.column(name).to_numpy(zero_copy_only=False))
+
+
+def _vec(trace: pa.Table, name: str) -> np.ndarray:
+    return np.array(trace.column(name).to_pylist(), dtype=float)
+
+
+def _switch_ticks(summary: dict) -> list[tuple[int, str]]:
+    return [(s["t"], s["cause"]) for s in summary.get("switches", [])]
+
+
+def _mark_switches(ax: plt.Axes, summary: dict) -> None:
+    for k, (t, cause) in enumerate(_switch_ticks(summary)):
+        ax.axvline(t, color="grey", ls="--" if cause == "timeout" else "-", lw=0.8,
+                   label="switch (timeout)" if cause == "timeout" and k == 0 else None)
+
+
+def state_plane(sc: Scenario, trace: pa.Table, ax: plt.Axes) -> None:
+    """Fig. 1: balls, reference trajectories, the true state and xhat_s of the first run."""
+    for k, (c, rad) in enumerate(zip(sc.ball_centers, sc.ball_radii)):
+        ax.add_patch(plt.Circle(c[:2], rad, fill=False, color="k" if k == 0 else STAGE_COLORS[k % 6], lw=1.2))
+        ax.annotate(f"ball {k}", c[:2], ha="center", va="center", fontsize=9)
+    for k, ref in enumerate(sc.references):
+        ax.plot(ref.r[:, 0], ref.r[:, 1], ls=":", color=STAGE_COLORS[(k + 1) % 6], lw=1.2,
+                label="references" if k == 0 else None)
+    x, xh = _vec(trace, "x"), _vec(trace, "xhat_s")
+    ax.plot(x[:, 0], x[:, 1], color="k", lw=1.0, label="state x(t)")
+    ax.plot(xh[:, 0], xh[:, 1], color="tab:red", lw=0.7, alpha=0.7, label="estimate xhat_s(t)")
+    ax.plot(*x[0, :2], "ko", ms=4)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x1")
+    ax.set_ylabel("x2")
+    ax.legend(fontsize=8, loc="best")
+    ax.set_title("State plane (Fig. 1)")
+
+
+def sensor_graph(sc: Scenario, ax: plt.Axes) -> None:
+    """Fig. 3: the sensor network; scheduled sensors s(t) are filled."""
+    pos = sc.positions
+    for i, j in sc.edges:
+        ax.plot(pos[[i, j], 0], pos[[i, j], 1], color="0.6", lw=0.8, zorder=1)
+    scheduled = set(int(s) for s in sc.schedule)
+    colors = ["tab:red" if i in scheduled else "white" for i in range(sc.n_sensors)]
+    ax.scatter(pos[:, 0], pos[:, 1], s=260, c=colors, edgecolors="k", zorder=2)
+    for i, (px, py) in enumerate(pos):
+        ax.annotate(str(i + 1), (px, py), ha="center", va="center", fontsize=7, zorder=3)
+    ax.set_aspect("equal")
+    ax.axis("off")
+    ax.set_title(f"Sensor network, N = {sc.n_sensors} (Fig. 3); red: s(t)")
+
+
+def error_band(trace: pa.Table, summary: dict, ax: plt.Axes, prefix: str, title: str, ylabel: str) -> None:
+    """Fig. 4: run-averaged error with its 5-95 percentile band over the Monte Carlo runs."""
+    t = _col(trace, "t")
+    ax.fill_between(t, _col(trace, f"{prefix}_p5"), _col(trace, f"{prefix}_p95"), alpha=0.3, label="5-95 %")
+    ax.plot(t, _col(trace, f"{prefix}_mean"), lw=1.0, label=f"mean over {summary['runs']} runs")
+    _mark_switches(ax, summary)
+    ax.set_yscale("log")
+    ax.set_xlabel("t")
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.legend(fontsize=8)
+
+
+def switching_bound(trace: pa.Table, summary: dict, ax: plt.Axes) -> None:
+    """Fig. 5b: f(t), g(t) = phi(t) + ||r(t) - c_{eta+1}||, the target radius and the switch ticks."""
+    t = _col(trace, "t")
+    ax.plot(t, _col(trace, "f"), lw=1.0, label="f(t)")
+    ax.plot(t, _col(trace, "g"), lw=1.0, ls="--", label="g(t)")
+    ax.step(t, _col(trace, "target_radius"), where="post", color="k", lw=1.0, label="target radius R_eta+1")
+    _mark_switches(ax, summary)
+    ax.set_yscale("log")
+    ax.set_xlabel("t")
+    ax.set_title(f"Event-triggered bound, {summary['bounds']['kind']} bound (Fig. 5b)")
+    ax.legend(fontsize=8)
+
+
+def draw_all(sc: Scenario, trace: pa.Table, summary: dict, out: Path) -> list[Path]:
+    """Write every figure of the run into out/ and return their paths."""
+    out.mkdir(parents=True, exist_ok=True)
+    made = []
+    jobs = {
+        "fig1_state_plane.png": lambda ax: state_plane(sc, trace, ax),
+        "fig3_sensor_graph.png": lambda ax: sensor_graph(sc, ax),
+        "fig4a_tracking_error.png": lambda ax: error_band(trace, summary, ax, "track_err",
+                                                          "Tracking error tau(t) (Fig. 4a)", "||x - r||"),
+        "fig4b_estimation_error.png": lambda ax: error_band(trace, summary, ax, "est_err",
+                                                            "Estimation error eta(t) of s(t) (Fig. 4b)",
+                                                            "||xhat_s - x||"),
+        "fig5b_switching.png": lambda ax: switching_bound(trace, summary, ax),
+    }
+    for name, draw in jobs.items():
+        fig, ax = plt.subplots(figsize=(7, 5) if "fig1" in name or "fig3" in name else (8, 4))
+        draw(ax)
+        fig.tight_layout()
+        fig.savefig(out / name, dpi=110)
+        plt.close(fig)
+        made.append(out / name)
+    return made

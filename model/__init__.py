@@ -1,0 +1,1 @@
+"""The paper's mathematics: pure numpy, no Zenoh, no Rerun, no processes."""

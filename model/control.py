@@ -1,0 +1,104 @@
+"""The control center's tick (Algorithm 1's loop body) and the plant's step, system (1).
+
+`CenterLaw` keeps Algorithm 1's state for a batch of runs (the in-process
+engine: many; the center process: one) and is the only place that evaluates
+control law (5), f(t) and phi(t); both engines call it, so they cannot drift.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from model.bounds import TheoremBounds, theorem_bounds
+from model.reference import ReferenceTable
+from model.switching import NO_SWITCH, SwitchState, event_bound, is_complete, switch_step
+from model.system import Scenario
+
+
+def control_law(xhat_s: np.ndarray, r: np.ndarray, u_r: np.ndarray, K: np.ndarray, control_on: bool) -> np.ndarray:
+    """u(t) = K (xhat_s(t) - r(t)) + u_r(t) for t >= T_u, else 0, eq. (5)."""
+    return (xhat_s - r) @ K.T + u_r if control_on else np.zeros_like(u_r)
+
+
+def plant_step(x: np.ndarray, u: np.ndarray, w: np.ndarray, A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """x(t+1) = A x(t) + B u(t) + w(t), system (1)."""
+    return x @ A.T + u @ B.T + w
+
+
+def measure(x: np.ndarray, v: np.ndarray, C: np.ndarray) -> np.ndarray:
+    """y_i(t) = C_i x(t) + v_i(t) for every sensor, system (1); C zero-padded (N, M_max, n)."""
+    return np.einsum("imn,...n->...im", C, x) + v
+
+
+@dataclass
+class TickDecision:
+    """What the center decides at tick t, per run."""
+
+    t: int
+    eta: np.ndarray      # eta valid at t
+    s: np.ndarray        # s(t), 0-based
+    r: np.ndarray
+    u_r: np.ndarray
+    u: np.ndarray
+    chi: float
+    phi: np.ndarray
+    f: np.ndarray
+    cause: np.ndarray    # NO_SWITCH, EVENT or TIMEOUT (switching.py)
+
+
+class CenterLaw:
+    """Algorithm 1 for `runs` independent runs, with phi(t) kept incrementally (restarting at each switch)."""
+
+    def __init__(self, sc: Scenario, runs: int = 1, bounds: TheoremBounds | None = None) -> None:
+        self.sc = sc
+        self.bounds = bounds or theorem_bounds(sc)
+        self.table = ReferenceTable.build(sc.references, sc.A, sc.B)
+        self.state = SwitchState.initial(runs, sc.T_u)
+        # phi(t) = sqrt(lmax/lmin * start^2 * decay + beta/lmin * noise_sum), eq. (6)
+        self.phi_start = np.full(runs, self.bounds.R_Tu)
+        self.phi_decay = np.ones(runs)
+        self.phi_noise_sum = np.zeros(runs)
+        k_star = sc.n_stages
+        self._schedule = np.append(sc.schedule, sc.schedule[-1])
+        self._targets = np.vstack([sc.ball_centers[1:], sc.ball_centers[-1:]])
+        self._target_radius = np.append(sc.ball_radii[1:], np.inf)
+        self._dwell = np.append(sc.dwell, 1)
+        self._stage_length = np.append(sc.stage_lengths, 1)
+        self._k_star = k_star
+
+    def sensor(self) -> np.ndarray:
+        """s(t) per run, 0-based: the stage's scheduled sensor (Section 5)."""
+        return self._schedule[np.minimum(self.state.eta, self._k_star)]
+
+    def reference(self, t: int) -> tuple[np.ndarray, np.ndarray]:
+        """(r(t), u_r(t)) per run, eq. (5)."""
+        return self.table.lookup(self.state.eta, t, self.state.t_eta)
+
+    @property
+    def complete(self) -> np.ndarray:
+        return is_complete(self.state, self._k_star)
+
+    def tick(self, t: int, xhat_s: np.ndarray) -> TickDecision:
+        """Algorithm 1 at tick t: control law, f(t), switching; advances the state to t+1."""
+        sc, tb = self.sc, self.bounds
+        eta = self.state.eta
+        idx = np.minimum(eta, self._k_star)
+        r, u_r = self.reference(t)
+        control_on = t >= sc.T_u
+        u = control_law(xhat_s, r, u_r, sc.K, control_on)
+        chi_t = float(tb.chi(t))
+        phi_t = tb.phi(self.phi_start, self.phi_decay, self.phi_noise_sum)
+        f = event_bound(chi_t, phi_t, xhat_s, r, self._targets[idx])
+        cause = np.full(len(eta), NO_SWITCH)
+        if control_on:
+            self.state, cause = switch_step(self.state, t, f, self._target_radius[idx], self._dwell[idx],
+                                            self._stage_length[idx], self._k_star)
+            switched = cause != NO_SWITCH
+            self.phi_decay = np.where(switched, 1.0, self.phi_decay * tb.lam)
+            self.phi_noise_sum = np.where(switched, 0.0, tb.lam * self.phi_noise_sum + tb.phi_increment(chi_t))
+            self.phi_start = np.where(switched, sc.ball_radii[np.minimum(self.state.eta, self._k_star)],
+                                      self.phi_start)
+        return TickDecision(t=t, eta=eta, s=self._schedule[idx], r=r, u_r=u_r, u=u, chi=chi_t, phi=phi_t,
+                            f=f, cause=cause)

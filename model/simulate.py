@@ -1,0 +1,191 @@
+"""In-process engine: Algorithms 1 and 2 and system (1), vectorised over runs x sensors.
+
+The reference every other engine is compared with.  Runs are independent
+(run r draws its own noise, model/noise.py); a run stops at its completion
+tick (I3), and its rows after that are NaN / -1.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from model import estimator
+from model.bounds import TheoremBounds, theorem_bounds
+from model.control import CenterLaw, measure, plant_step
+from model.graph import consensus_matrix
+from model.noise import draw_run
+from model.switching import CAUSES, NO_SWITCH
+from model.system import Scenario
+
+
+@dataclass
+class Switch:
+    t: int          # the tick at which Algorithm 1's condition held; t_eta = t + 1
+    to_eta: int
+    cause: str      # "event" or "timeout"
+    f: float
+
+    def as_dict(self) -> dict:
+        return {"t": self.t, "to_eta": self.to_eta, "cause": self.cause, "f": self.f}
+
+
+@dataclass
+class SimResult:
+    """Per-tick arrays, shape (ticks, runs, ...); NaN (or -1) where a run had completed."""
+
+    scenario: Scenario
+    bounds: TheoremBounds
+    first_run: int
+    seed: int
+    ticks: int
+    eta: np.ndarray        # (T, R)
+    s: np.ndarray          # (T, R), 0-based
+    x: np.ndarray          # (T, R, n)
+    xhat_s: np.ndarray     # (T, R, n)
+    r: np.ndarray          # (T, R, n)
+    u: np.ndarray          # (T, R, p)
+    f: np.ndarray          # (T, R)
+    phi: np.ndarray        # (T, R)
+    chi: np.ndarray        # (T,)
+    xhat_first: np.ndarray  # (T, N, n): every sensor's estimate in the first run
+    switches: list[list[Switch]] = field(default_factory=list)
+    wall_s: float = 0.0
+
+    @property
+    def runs(self) -> int:
+        return self.eta.shape[1]
+
+    @property
+    def estimation_error(self) -> np.ndarray:
+        """||xhat_s(t) - x(t)|| per tick and run (Section 5's eta(t) before averaging)."""
+        return np.linalg.norm(self.xhat_s - self.x, axis=-1)
+
+    @property
+    def tracking_error(self) -> np.ndarray:
+        """||x(t) - r(t)|| per tick and run (Section 5's tau(t) before averaging)."""
+        return np.linalg.norm(self.x - self.r, axis=-1)
+
+
+def simulate(sc: Scenario, runs: int | None = None, first_run: int = 0, seed: int | None = None,
+             progress: Callable[[int, int], None] | None = None) -> SimResult:
+    """Run Monte Carlo runs first_run .. first_run+runs-1 of a scenario, all at once."""
+    started = time.perf_counter()
+    runs = sc.runs if runs is None else runs
+    seed = sc.seed if seed is None else seed
+    horizon, n_sensors = sc.horizon, sc.n_sensors
+    noise = [draw_run(sc, first_run + j, seed) for j in range(runs)]
+    w = np.stack([nz.w for nz in noise], axis=1)          # (T, R, n)
+    v = np.stack([nz.v for nz in noise], axis=1)          # (T, R, N, M)
+    bounds = theorem_bounds(sc)
+    center = CenterLaw(sc, runs, bounds)
+    gains, outputs = estimator.stacked_padded_gains(sc.G, sc.C)
+    mixing = consensus_matrix(sc.laplacian, sc.alpha)
+
+    rec = _Recorder(horizon, runs, sc)
+    x = np.stack([nz.x0 for nz in noise])
+    xhat = np.broadcast_to(sc.initial_estimate, (runs, n_sensors, sc.n)).copy()
+    rows = np.arange(runs)
+    active = np.ones(runs, dtype=bool)
+    switches: list[list[Switch]] = [[] for _ in range(runs)]
+    last = 0
+    for t in range(horizon):
+        s = center.sensor()
+        xhat_s = xhat[rows, s]
+        eta = center.state.eta
+        d = center.tick(t, xhat_s)
+        rec.record(t, active, eta, d.s, x, xhat_s, d.r, d.u, d.f, d.phi, d.chi, xhat[0])
+        for j in np.flatnonzero(d.cause != NO_SWITCH):
+            switches[j].append(Switch(t=t, to_eta=int(eta[j] + 1), cause=CAUSES[int(d.cause[j])], f=float(d.f[j])))
+        y = measure(x, v[t], outputs)
+        xhat = estimator.filter_step(xhat, y, d.r, d.u_r, t >= sc.T_u, sc.A, sc.B, sc.K, gains, outputs,
+                                     mixing, sc.L)
+        x = plant_step(x, d.u, w[t], sc.A, sc.B)
+        last = t
+        active &= ~center.complete
+        if progress is not None and (t % 50 == 0 or not active.any()):
+            progress(t + 1, horizon)
+        if not active.any():
+            break
+    return rec.result(sc, bounds, first_run, seed, last + 1, switches, time.perf_counter() - started)
+
+
+class _Recorder:
+    def __init__(self, horizon: int, runs: int, sc: Scenario) -> None:
+        nan = np.nan
+        self.eta = np.full((horizon, runs), -1)
+        self.s = np.full((horizon, runs), -1)
+        self.x = np.full((horizon, runs, sc.n), nan)
+        self.xhat_s = np.full((horizon, runs, sc.n), nan)
+        self.r = np.full((horizon, runs, sc.n), nan)
+        self.u = np.full((horizon, runs, sc.p), nan)
+        self.f = np.full((horizon, runs), nan)
+        self.phi = np.full((horizon, runs), nan)
+        self.chi = np.full(horizon, nan)
+        self.xhat_first = np.full((horizon, sc.n_sensors, sc.n), nan)
+        self.first_active_until = horizon
+
+    def record(self, t: int, active: np.ndarray, eta: np.ndarray, s: np.ndarray, x: np.ndarray,
+               xhat_s: np.ndarray, r: np.ndarray, u: np.ndarray, f: np.ndarray, phi: np.ndarray,
+               chi: float, xhat_first: np.ndarray) -> None:
+        for name, value in (("eta", eta), ("s", s), ("x", x), ("xhat_s", xhat_s), ("r", r), ("u", u),
+                            ("f", f), ("phi", phi)):
+            getattr(self, name)[t, active] = value[active]
+        self.chi[t] = chi
+        if active[0]:
+            self.xhat_first[t] = xhat_first
+
+    def result(self, sc: Scenario, bounds: TheoremBounds, first_run: int, seed: int, ticks: int,
+               switches: list[list[Switch]], wall_s: float) -> SimResult:
+        cut = slice(0, ticks)
+        return SimResult(scenario=sc, bounds=bounds, first_run=first_run, seed=seed, ticks=ticks,
+                         eta=self.eta[cut], s=self.s[cut], x=self.x[cut], xhat_s=self.xhat_s[cut],
+                         r=self.r[cut], u=self.u[cut], f=self.f[cut], phi=self.phi[cut], chi=self.chi[cut],
+                         xhat_first=self.xhat_first[cut], switches=switches, wall_s=wall_s)
+
+
+def simulate_per_sensor(sc: Scenario, run: int = 0, seed: int | None = None) -> SimResult:
+    """One run as a plain per-sensor Python loop (what a MATLAB-style script does).
+
+    Each sensor calls estimator.local_update and consensus_step with its
+    neighbours' iterates, exactly as a sensor process does; the benchmark's
+    baseline and the check that both forms of Algorithm 2 agree.
+    """
+    started = time.perf_counter()
+    seed = sc.seed if seed is None else seed
+    nz = draw_run(sc, run, seed)
+    bounds = theorem_bounds(sc)
+    center = CenterLaw(sc, 1, bounds)
+    adj = sc.adjacency
+    nbrs = [np.flatnonzero(row) for row in adj]
+    dims = sc.output_dims
+    rec = _Recorder(sc.horizon, 1, sc)
+    x = nz.x0.copy()
+    xhat = [np.array(sc.initial_estimate, dtype=float) for _ in range(sc.n_sensors)]
+    one = np.ones(1, dtype=bool)
+    switches: list[list[Switch]] = [[]]
+    last = 0
+    for t in range(sc.horizon):
+        s = int(center.sensor()[0])
+        eta = center.state.eta.copy()
+        d = center.tick(t, xhat[s][None, :])
+        rec.record(t, one, eta, d.s, x[None], xhat[s][None], d.r, d.u, d.f, d.phi, d.chi, np.array(xhat))
+        if d.cause[0] != NO_SWITCH:
+            switches[0].append(Switch(t=t, to_eta=int(eta[0] + 1), cause=CAUSES[int(d.cause[0])], f=float(d.f[0])))
+        iterates = []
+        for i in range(sc.n_sensors):
+            y_i = sc.C[i] @ x + nz.v[t, i, : dims[i]]
+            iterates.append(estimator.local_update(xhat[i], y_i, d.r[0], d.u_r[0], t >= sc.T_u,
+                                                   sc.A, sc.B, sc.K, sc.G[i], sc.C[i]))
+        for _ in range(sc.L):
+            iterates = [estimator.consensus_step(iterates[i], np.array([iterates[j] for j in nbrs[i]]), sc.alpha)
+                        for i in range(sc.n_sensors)]
+        xhat = iterates
+        x = sc.A @ x + sc.B @ d.u[0] + nz.w[t]
+        last = t
+        if center.complete[0]:
+            break
+    return rec.result(sc, bounds, run, seed, last + 1, switches, time.perf_counter() - started)
