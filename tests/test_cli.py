@@ -1,0 +1,79 @@
+"""`tasknet simulate` and `tasknet report`: the records and figures a user gets."""
+
+import json
+
+import numpy as np
+import pyarrow.parquet as pq
+
+from conftest import PAPER, SMALL
+from deploy.cli import main
+
+SUMMARY_KEYS = {"scenario", "engine", "runs", "seed", "ticks", "wall_s", "graph", "assumptions", "bounds",
+                "switches", "switch_ticks", "errors"}
+TRACE_COLUMNS = {"t", "eta", "s", "est_err_mean", "est_err_p5", "est_err_p95", "track_err_mean", "track_err_p5",
+                 "track_err_p95", "f", "chi", "phi", "x", "xhat_s", "r", "u"}
+FIGURES = {"fig1_state_plane.png", "fig3_sensor_graph.png", "fig4a_tracking_error.png",
+           "fig4b_estimation_error.png", "fig5b_switching.png"}
+
+
+def test_simulate_writes_summary_trace_and_figures(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert main(["simulate", str(PAPER), "--runs", "3", "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "0 by event, 3 by timeout" in printed
+    summary = json.loads((out / "summary.json").read_text())
+    assert SUMMARY_KEYS <= set(summary)
+    assert summary["engine"] == "inprocess" and summary["runs"] == 3 and summary["ticks"] == 2100
+    assert set(summary["graph"]) >= {"nodes", "edges", "lambda2", "lambda_max", "alpha", "connected"}
+    assert set(summary["assumptions"]) >= {"A_plus_BK_schur", "A_minus_GC_schur", "graph_connected",
+                                           "alpha_in_range", "L_ge_L0"}
+    assert summary["assumptions"]["L_ge_L0"] is False
+    assert set(summary["bounds"]) >= {"kind", "lambda_max_P", "lambda_min_P", "lambda_max_Pstar",
+                                      "lambda_min_Pstar", "lambda_c", "kappa", "rho", "tau", "gamma0", "gamma",
+                                      "d0", "varpi", "L0", "chi_inf"}
+    assert [s["t"] for s in summary["switches"]] == [899, 1099, 2099]
+    assert {s["cause"] for s in summary["switches"]} == {"timeout"}
+    assert summary["switch_ticks"][0] == {"to_eta": 1, "min": 899, "median": 899.0, "max": 899, "runs": 3,
+                                          "event": 0, "timeout": 3}
+    trace = pq.read_table(out / "trace.parquet")
+    assert TRACE_COLUMNS <= set(trace.column_names)
+    assert trace.num_rows == 2100
+    assert np.array(trace.column("x").to_pylist()).shape == (2100, 2)
+    assert trace.column("s").to_pylist()[0] == 1 and trace.column("s").to_pylist()[-1] == 30
+    assert {p.name for p in (out / "figures").iterdir()} == FIGURES
+
+
+def test_run_option_starts_at_that_monte_carlo_run(tmp_path):
+    a, b = tmp_path / "a", tmp_path / "b"
+    assert main(["simulate", str(SMALL), "--runs", "3", "--out", str(a), "--no-figures"]) == 0
+    assert main(["simulate", str(SMALL), "--runs", "1", "--run", "2", "--out", str(b), "--no-figures"]) == 0
+    sb = json.loads((b / "summary.json").read_text())
+    assert sb["first_run"] == 2 and sb["runs"] == 1
+    assert not (b / "figures").exists()
+
+
+def test_report_redraws_figures_from_records(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert main(["simulate", str(SMALL), "--out", str(out), "--no-figures"]) == 0
+    assert main(["report", str(out)]) == 0
+    assert {p.name for p in (out / "figures").iterdir()} == FIGURES
+    assert main(["report", str(tmp_path)]) == 2
+    assert "not a run directory" in capsys.readouterr().err
+
+
+def test_tight_bound_says_it_is_not_there_yet(capsys):
+    assert main(["simulate", str(SMALL), "--bound", "tight"]) == 2
+    assert "issue 5" in capsys.readouterr().err
+
+
+def test_bounds_json(capsys):
+    assert main(["bounds", str(PAPER), "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert data["theorem"]["L0_ceil"] > 100
+    assert [st["event_possible"] for st in data["stages"]] == [False, False, False]
+
+
+def test_check_prints_assumptions(capsys):
+    assert main(["check", str(SMALL)]) == 0
+    out = capsys.readouterr().out
+    assert "(ii)  A+BK Schur       holds" in out and "error map at L = 2   stable" in out
