@@ -57,7 +57,7 @@ def minimum_energy_reference(a: np.ndarray, b: np.ndarray, start: np.ndarray, go
     """The input sequence of least energy sum ||u(k)||^2 meeting (4) with r(1)=start, r(T)=goal.
 
     Solved as the least-norm solution of Gamma u = goal - A^(T-1) start (SVD,
-    better conditioned than the Gramian).  Rounding in the forward recursion
+    better conditioned than the Gramian), refined twice.  Rounding in the forward recursion
     grows like ||A^k||, so the end-point miss is then removed by correcting only
     the last min(T-1, n) inputs, where the recursion is short; r(T) is finally
     set to the goal, leaving a step residual of (4) at rounding level.
@@ -74,7 +74,10 @@ def minimum_energy_reference(a: np.ndarray, b: np.ndarray, start: np.ndarray, go
     else:
         gamma = reachability_matrix(a, b, steps)
         free_end = np.linalg.matrix_power(a, steps) @ start
-        inputs = (np.linalg.pinv(gamma, rcond=1e-13) @ (goal - free_end)).reshape(steps, p)
+        pinv = np.linalg.pinv(gamma, rcond=1e-13)
+        inputs = (pinv @ (goal - free_end)).reshape(steps, p)
+        for _ in range(2):  # iterative refinement keeps the least-energy solution
+            inputs += (pinv @ (goal - simulate_reference(a, b, start, inputs)[-1])).reshape(steps, p)
         tail = min(steps, n)
         tail_pinv = np.linalg.pinv(reachability_matrix(a, b, tail), rcond=1e-13)
         for _ in range(3):
