@@ -21,8 +21,10 @@ import numpy as np
 def predicted_control(xhat: np.ndarray, r: np.ndarray, u_r: np.ndarray, K: np.ndarray,
                       control_on: bool | np.ndarray) -> np.ndarray:
     """uhat_i(t) = K (xhat_i(t) - r(t)) + u_r(t), or 0 before T_u (Algorithm 2, Predicted Controller)."""
+    if np.ndim(control_on) == 0 and not control_on:
+        return np.zeros(xhat.shape[:-1] + (K.shape[0],))
     uhat = (xhat - r[..., None, :]) @ K.T + u_r[..., None, :]
-    return np.where(np.asarray(control_on)[..., None, None], uhat, 0.0)
+    return uhat if np.ndim(control_on) == 0 else np.where(np.asarray(control_on)[..., None, None], uhat, 0.0)
 
 
 def estimation_update(xhat: np.ndarray, uhat: np.ndarray, y: np.ndarray, A: np.ndarray, B: np.ndarray,

@@ -1,0 +1,75 @@
+"""`make bench`: measure tasknet on this machine and write bench.json.
+
+Sections (each can be run alone with --only NAME):
+  inprocess  the 100-run Monte Carlo of the paper scenario in the vectorised
+             engine (median of 5, figures excluded) against a plain per-sensor
+             Python loop over one run (what a MATLAB-style script does).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import statistics
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from model.simulate import simulate, simulate_per_sensor  # noqa: E402
+from model.system import load_scenario  # noqa: E402
+
+PAPER = ROOT / "scenarios" / "paper.toml"
+
+
+def bench_inprocess(repeats: int = 5) -> dict:
+    sc = load_scenario(PAPER)
+    simulate(sc, runs=2)  # warm caches and imports
+    walls = []
+    for _ in range(repeats):
+        started = time.perf_counter()
+        res = simulate(sc, runs=100)
+        walls.append(time.perf_counter() - started)
+    loop_walls = []
+    for _ in range(3):
+        started = time.perf_counter()
+        simulate_per_sensor(sc, run=0)
+        loop_walls.append(time.perf_counter() - started)
+    mc = statistics.median(walls)
+    loop = statistics.median(loop_walls)
+    return {
+        "scenario": "paper", "sensors": sc.n_sensors, "ticks": res.ticks, "runs": 100, "L": sc.L,
+        "monte_carlo_wall_s_median": mc, "monte_carlo_wall_s_all": walls, "goal_s": 2.0,
+        "per_run_vectorised_s": mc / 100,
+        "per_sensor_loop_one_run_s_median": loop,
+        "speedup_per_run": loop / (mc / 100),
+        "vectorised_sensor_ticks_per_s": 100 * res.ticks * sc.n_sensors / mc,
+    }
+
+
+SECTIONS = {"inprocess": bench_inprocess}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", default="bench.json")
+    parser.add_argument("--only", choices=sorted(SECTIONS), action="append")
+    args = parser.parse_args()
+    out = Path(args.out)
+    data = json.loads(out.read_text()) if out.exists() else {}
+    data["machine"] = {"cpus": os.cpu_count(), "python": platform.python_version(), "platform": platform.platform(),
+                       "date": time.strftime("%Y-%m-%d %H:%M:%S")}
+    for name in args.only or sorted(SECTIONS):
+        print(f"bench: {name} ...", flush=True)
+        data[name] = SECTIONS[name]()
+        print(json.dumps(data[name], indent=2), flush=True)
+    out.write_text(json.dumps(data, indent=2) + "\n")
+    print(f"bench: wrote {out}")
+
+
+if __name__ == "__main__":
+    main()
