@@ -1,1 +1,1 @@
-"""agents package."""
+"""The sensor process: Algorithm 2 over the bus."""

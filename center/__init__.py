@@ -1,1 +1,1 @@
-"""center package."""
+"""The control-center process: Algorithm 1 over the bus."""

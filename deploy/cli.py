@@ -176,6 +176,68 @@ def cmd_report(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_node(args: argparse.Namespace) -> int:
+    from deploy.node import run_node
+
+    return run_node(args, CliError)
+
+
+def cmd_up(args: argparse.Namespace) -> int:
+    from bus.session import StopFlag
+    from deploy.figures import draw_all
+    from deploy.merge import counters, merge_cluster, steady_ticks_per_s
+    from deploy.records import read_run, write_run
+    from deploy.up import UpOptions, new_run_id, run_cluster
+
+    sc = _load(args.scenario)
+    _check_bound_kind(args.bound or sc.bound_kind)
+    if args.run < 0:
+        raise CliError(f"--run: must be >= 0, got {args.run}")
+    rerun = "none" if args.no_rerun else "viewer" if args.viewer else "web" if args.web else \
+        "url" if args.rerun_url else "save"
+    run_id = args.run_id or new_run_id(sc)
+    if any(c in run_id for c in "/*$?# "):
+        raise CliError(f"--run-id: must be one key chunk (no / * $ ? # or spaces), got {run_id!r}")
+    out = Path(args.out) if args.out else Path("runs") / run_id
+    out.mkdir(parents=True, exist_ok=True)
+    opts = UpOptions(run=args.run, seed=args.seed, out=out, topology=args.topology, rerun=rerun,
+                     rerun_url=args.rerun_url, deadline_s=args.deadline)
+    stop = StopFlag()
+    print(f"tasknet up: {sc.name}, {sc.n_sensors} sensors + plant + center, topology {args.topology}, "
+          f"run {args.run} -> {out}", flush=True)
+    started = time.perf_counter()
+    cluster, outcome = run_cluster(sc, opts, out, run_id, stop)
+    wall = time.perf_counter() - started
+    seed = sc.seed if args.seed is None else args.seed
+    try:
+        res, merged = merge_cluster(sc, cluster.records, args.run, seed)
+    except (FileNotFoundError, ValueError) as exc:
+        print(f"tasknet: error: {outcome.message}; no records to merge ({exc})", file=sys.stderr)
+        return outcome.code or 1
+    res.wall_s = wall
+    extra = {"run_id": run_id, "topology": args.topology, "outcome": outcome.message,
+             "complete": outcome.code == 0, "startup_s": outcome.startup_s,
+             "ticks_per_s": steady_ticks_per_s(merged["walls"]), "processes": 2 + sc.n_sensors,
+             "messages": counters(cluster.records), "exit_codes": cluster.exit_codes(),
+             "recording": str(out / "recording.rrd") if (out / "recording.rrd").exists() else None}
+    summary = write_run(res, out, "cluster", extra, merged["columns"])
+    _, trace = read_run(out)
+    draw_all(sc, trace, summary, out / "figures")
+    causes = ", ".join(f"t={s['t']} -> eta {s['to_eta']} by {s['cause']}" for s in summary["switches"])
+    tps = summary.get("ticks_per_s")
+    print(f"{sc.name}: {res.ticks} ticks in {wall:.1f} s ({tps or float('nan'):.0f} ticks/s steady, "
+          f"tick 0 after {outcome.startup_s or float('nan'):.2f} s) -> {out}")
+    print(f"  switches: {causes or 'none'}")
+    err = summary["errors"]
+    print(f"  final errors: estimation {err['estimation_final']:.4g}, tracking {err['tracking_final']:.4g}")
+    dropped = sum((c or {}).get("dropped_invalid", 0) for c in summary["messages"].values())
+    late = sum((c or {}).get("late", 0) for c in summary["messages"].values())
+    print(f"  messages: {dropped} dropped as invalid, {late} late")
+    if outcome.code != 0:
+        print(f"tasknet: error: {outcome.message}", file=sys.stderr)
+    return outcome.code
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="tasknet", description="Distributed estimation and event-triggered task switching "
                      "(He, Hashemi, Johansson) as a sensor-network emulator.")
@@ -199,6 +261,28 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", help="output directory (default runs/<timestamp>-<scenario>)")
     p.add_argument("--no-figures", action="store_true", help="skip drawing figures")
     p.set_defaults(func=cmd_simulate)
+
+    p = sub.add_parser("up", help="run a local cluster: router, plant, center and N sensors as processes")
+    p.add_argument("scenario", help="scenario TOML file")
+    p.add_argument("--run", type=int, default=0, help="Monte Carlo run whose noise the plant draws (default 0)")
+    p.add_argument("--seed", type=int, help="base seed (default: the scenario's run.seed)")
+    p.add_argument("--out", help="run directory (default runs/<run-id>)")
+    p.add_argument("--topology", choices=("router", "peer"), default="router", help="Zenoh topology")
+    p.add_argument("--bound", choices=("theorem", "tight"), help="bound used by f(t) (default: the scenario's)")
+    p.add_argument("--deadline", type=float, default=10.0, help="lock-step watchdog per wait, seconds")
+    p.add_argument("--run-id", help="run id: Zenoh namespace and Rerun recording id (default: made up)")
+    view = p.add_mutually_exclusive_group()
+    view.add_argument("--viewer", action="store_true", help="open the native Rerun viewer on a live hub")
+    view.add_argument("--web", action="store_true", help="serve the Rerun web viewer and print its URL")
+    view.add_argument("--rerun-url", help="stream to an existing Rerun server at this gRPC URL")
+    view.add_argument("--no-rerun", action="store_true", help="no telemetry")
+    p.set_defaults(func=cmd_up)
+
+    p = sub.add_parser("node", help="run one role as this process (what `up` starts; for other hosts)")
+    from deploy.node import add_arguments
+
+    add_arguments(p)
+    p.set_defaults(func=cmd_node)
 
     p = sub.add_parser("report", help="redraw the figures of a run directory from its records")
     p.add_argument("dir", help="run directory written by simulate or up")

@@ -103,7 +103,7 @@ def _vectors(arr: np.ndarray) -> pa.Array:
     return pa.array(arr.tolist(), type=pa.list_(pa.float64()))
 
 
-def trace_table(res: SimResult) -> pa.Table:
+def trace_table(res: SimResult, extra_columns: dict[str, np.ndarray] | None = None) -> pa.Table:
     """One row per tick: run-averaged errors and the first run's signals (issue 2's column list)."""
     sc = res.scenario
     est, track = res.estimation_error, res.tracking_error
@@ -126,16 +126,19 @@ def trace_table(res: SimResult) -> pa.Table:
         "u": _vectors(res.u[:, 0]),
         "xhat": pa.array(res.xhat_first.tolist(), type=pa.list_(pa.list_(pa.float64()))),
     }
+    for name, values in (extra_columns or {}).items():
+        columns[name] = pa.array(values)
     return pa.table(columns)
 
 
-def write_run(res: SimResult, out: Path, engine: str, extra: dict | None = None) -> dict:
+def write_run(res: SimResult, out: Path, engine: str, extra: dict | None = None,
+              extra_columns: dict[str, np.ndarray] | None = None) -> dict:
     """Write summary.json, trace.parquet and the scenario file into `out`; returns the summary."""
     out.mkdir(parents=True, exist_ok=True)
     src = Path(res.scenario.source)
     if src.is_file() and src.resolve() != (out / "scenario.toml").resolve():
         shutil.copyfile(src, out / "scenario.toml")
-    pq.write_table(trace_table(res), out / "trace.parquet")
+    pq.write_table(trace_table(res, extra_columns), out / "trace.parquet")
     data = summary(res, engine, extra)
     (out / "summary.json").write_text(json.dumps(data, indent=2) + "\n")
     return data

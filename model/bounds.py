@@ -11,7 +11,6 @@ from dataclasses import asdict, dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
-from scipy.linalg import block_diag, solve_discrete_lyapunov
 
 if TYPE_CHECKING:
     from model.system import Scenario
@@ -31,8 +30,21 @@ def norm2(m: np.ndarray) -> float:
     return float(np.linalg.norm(np.atleast_2d(m), 2))
 
 
+def block_diag(*blocks: np.ndarray) -> np.ndarray:
+    """diag(B_1, ..., B_N) for rectangular blocks."""
+    rows, cols = sum(b.shape[0] for b in blocks), sum(b.shape[1] for b in blocks)
+    out = np.zeros((rows, cols))
+    r = c = 0
+    for b in blocks:
+        out[r:r + b.shape[0], c:c + b.shape[1]] = b
+        r, c = r + b.shape[0], c + b.shape[1]
+    return out
+
+
 def lyapunov(f: np.ndarray) -> np.ndarray:
     """P solving F^T P F + I = P, i.e. P = sum_i (F^i)^T F^i (Lemma 4.1, Theorem 4.2)."""
+    from scipy.linalg import solve_discrete_lyapunov  # imported here: node processes never need scipy
+
     p = solve_discrete_lyapunov(f.T, np.eye(len(f)))
     return (p + p.T) / 2.0
 

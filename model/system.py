@@ -181,8 +181,12 @@ def _shape(shape: tuple[int | None, ...]) -> str:
     return "(" + ", ".join("any" if s is None else str(s) for s in shape) + ")"
 
 
-def load_scenario(path: str | Path) -> Scenario:
-    """Read and validate a scenario file; raises ScenarioError with a one-line message."""
+def load_scenario(path: str | Path, check_bounds: bool = True) -> Scenario:
+    """Read and validate a scenario file; raises ScenarioError with a one-line message.
+
+    check_bounds=False skips condition (8) (it needs the Lyapunov solutions): for
+    node processes given a scenario the launcher has already validated.
+    """
     source = str(path)
     try:
         text = Path(path).read_text()
@@ -192,10 +196,10 @@ def load_scenario(path: str | Path) -> Scenario:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"{source}: not valid TOML: {exc}") from None
-    return scenario_from_dict(data, source)
+    return scenario_from_dict(data, source, check_bounds)
 
 
-def scenario_from_dict(data: dict, source: str = "<scenario>") -> Scenario:
+def scenario_from_dict(data: dict, source: str = "<scenario>", check_bounds: bool = True) -> Scenario:
     """Build and validate a Scenario from a parsed TOML tree."""
     rd = _Reader(source)
     rd.no_unknown(data, "", {"name", "description", "plant", "noise", "sensors", "graph", "estimator",
@@ -305,7 +309,8 @@ def scenario_from_dict(data: dict, source: str = "<scenario>") -> Scenario:
         q_x=q_x, q_r=q_r, bound_kind=kind, rho=rho, tau=tau, gamma=gamma, seed=seed, runs=runs,
         references=tuple(references),
     )
-    _check_bound_parameters(rd, sc)
+    if check_bounds:
+        _check_bound_parameters(rd, sc)
     return sc
 
 

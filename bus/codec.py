@@ -1,0 +1,199 @@
+"""msgpack codec: a small versioned schema per message kind, with strict validation.
+
+Every payload is a msgpack map {"v": 1, "k": kind, ...}; vectors travel as raw
+little-endian float64 bytes (exact, and cheap to pack).  `Codec.decode` checks
+type, shape, finite values, that the sender id of the payload matches its key,
+and the tick range; anything else raises BadMessage, which the roles count,
+log and drop (never crash).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import msgpack
+import numpy as np
+
+from bus.keys import Keys, ParsedKey
+
+VERSION = 1
+MAX_PAYLOAD = 64 * 1024
+
+
+class BadMessage(ValueError):
+    """A message that fails validation; `.reason` says why in a few words."""
+
+
+@dataclass
+class Message:
+    kind: str
+    t: int | None
+    i: int | None
+    l: int | None
+    hello: bool
+    body: dict[str, Any]
+
+
+def vec(a: np.ndarray) -> bytes:
+    return np.ascontiguousarray(a, dtype="<f8").tobytes()
+
+
+def pack(kind: str, **fields: Any) -> bytes:
+    return msgpack.packb({"v": VERSION, "k": kind, **fields}, use_bin_type=True)
+
+
+# one encoder per kind: the only places that build payloads
+
+def hello(role: str) -> bytes:
+    return pack("hello", role=role)
+
+
+def start() -> bytes:
+    return pack("start")
+
+
+def y_msg(i: int, t: int, y: np.ndarray) -> bytes:
+    return pack("y", i=i, t=t, y=vec(y))
+
+
+def x_msg(t: int, x: np.ndarray) -> bytes:
+    return pack("x", t=t, x=vec(x))
+
+
+def est_msg(i: int, t: int, l: int, x: np.ndarray) -> bytes:
+    return pack("est", i=i, t=t, l=l, x=vec(x))
+
+
+def u_msg(t: int, u: np.ndarray, done: bool) -> bytes:
+    return pack("u", t=t, u=vec(u), done=done)
+
+
+def tick_msg(t: int, eta: int, t_eta: int, s: int, s_next: int, done: bool) -> bytes:
+    return pack("tick", t=t, eta=eta, t_eta=t_eta, s=s, s_next=s_next, done=done)
+
+
+def status_msg(t: int, eta: int, s: int, xhat_s: np.ndarray, r: np.ndarray, u: np.ndarray, f: float, chi: float,
+               phi: float, cause: int) -> bytes:
+    return pack("status", t=t, eta=eta, s=s, xhat_s=vec(xhat_s), r=vec(r), u=vec(u), f=f, chi=chi, phi=phi,
+                cause=cause)
+
+
+class Codec:
+    """Decoder for one run: knows n, p, the sensors' output sizes, the tick range and L."""
+
+    def __init__(self, keys: Keys, n: int, p: int, output_dims: list[int], horizon: int, rounds: int,
+                 n_stages: int) -> None:
+        self.keys = keys
+        self.n, self.p = n, p
+        self.output_dims = output_dims
+        self.n_sensors = len(output_dims)
+        self.horizon = horizon
+        self.rounds = rounds
+        self.n_stages = n_stages
+
+    def decode(self, key: str, payload: bytes) -> Message:
+        try:
+            parsed = self.keys.parse(key)
+        except ValueError as exc:
+            raise BadMessage(f"key: {exc}") from None
+        if len(payload) > MAX_PAYLOAD:
+            raise BadMessage("payload too large")
+        try:
+            body = msgpack.unpackb(payload, raw=False, strict_map_key=True)
+        except Exception:  # msgpack raises several types for garbage
+            raise BadMessage("not msgpack") from None
+        if not isinstance(body, dict) or body.get("v") != VERSION:
+            raise BadMessage("not a v1 message")
+        kind = body.get("k")
+        if parsed.hello:
+            if kind != "hello" or not isinstance(body.get("role"), str):
+                raise BadMessage("bad hello")
+            return Message(parsed.kind, None, parsed.i, parsed.l, True, body)
+        if kind != parsed.kind:
+            raise BadMessage(f"kind {str(kind)[:12]!r} on a {parsed.kind} key")
+        check = getattr(self, f"_check_{parsed.kind}")
+        check(parsed, body)
+        return Message(parsed.kind, parsed.t, parsed.i, parsed.l, False, body)
+
+    # ------------------------------------------------------------ validators
+
+    def _tick(self, parsed: ParsedKey, body: dict, limit: int | None = None) -> None:
+        t = body.get("t")
+        if type(t) is not int or t != parsed.t:
+            raise BadMessage("tick in payload does not match key")
+        if not 0 <= t <= (self.horizon + 1 if limit is None else limit):
+            raise BadMessage(f"tick {t} out of range")
+
+    def _sensor(self, parsed: ParsedKey, body: dict) -> int:
+        i = body.get("i")
+        if type(i) is not int or i != parsed.i:
+            raise BadMessage("sender id in payload does not match key")
+        if not 1 <= i <= self.n_sensors:
+            raise BadMessage(f"unknown sensor {i}")
+        return i
+
+    def _vector(self, body: dict, field: str, size: int) -> None:
+        raw = body.get(field)
+        if not isinstance(raw, bytes) or len(raw) != 8 * size:
+            raise BadMessage(f"{field} must be {size} float64")
+        arr = np.frombuffer(raw, dtype="<f8")
+        if not np.all(np.isfinite(arr)):
+            raise BadMessage(f"{field} not finite")
+        body[field] = arr
+
+    def _flag(self, body: dict, field: str) -> None:
+        if type(body.get(field)) is not bool:
+            raise BadMessage(f"{field} must be a bool")
+
+    def _ints(self, body: dict, *fields: str) -> None:
+        for f in fields:
+            if type(body.get(f)) is not int:
+                raise BadMessage(f"{f} must be an int")
+
+    def _check_y(self, parsed: ParsedKey, body: dict) -> None:
+        self._tick(parsed, body)
+        i = self._sensor(parsed, body)
+        self._vector(body, "y", self.output_dims[i - 1])
+
+    def _check_x(self, parsed: ParsedKey, body: dict) -> None:
+        self._tick(parsed, body)
+        self._vector(body, "x", self.n)
+
+    def _check_est(self, parsed: ParsedKey, body: dict) -> None:
+        self._tick(parsed, body)
+        self._sensor(parsed, body)
+        l = body.get("l")
+        if type(l) is not int or l != parsed.l or not 0 <= l <= self.rounds:
+            raise BadMessage("bad consensus round")
+        self._vector(body, "x", self.n)
+
+    def _check_u(self, parsed: ParsedKey, body: dict) -> None:
+        self._tick(parsed, body)
+        self._vector(body, "u", self.p)
+        self._flag(body, "done")
+
+    def _check_tick(self, parsed: ParsedKey, body: dict) -> None:
+        self._tick(parsed, body)
+        self._ints(body, "eta", "t_eta", "s", "s_next")
+        self._flag(body, "done")
+        if not 0 <= body["eta"] <= self.n_stages:
+            raise BadMessage("eta out of range")
+        if not 0 <= body["t_eta"] <= self.horizon:
+            raise BadMessage("t_eta out of range")
+        for f in ("s", "s_next"):
+            if not 1 <= body[f] <= self.n_sensors:
+                raise BadMessage(f"{f} names no sensor")
+
+    def _check_status(self, parsed: ParsedKey, body: dict) -> None:
+        self._tick(parsed, body)
+        self._ints(body, "eta", "s", "cause")
+        for f in ("xhat_s", "r"):
+            self._vector(body, f, self.n)
+        self._vector(body, "u", self.p)
+        for f in ("f", "chi", "phi"):
+            if not isinstance(body.get(f), float):
+                raise BadMessage(f"{f} must be a float")
+
+    def _check_start(self, parsed: ParsedKey, body: dict) -> None:
+        return None

@@ -1,0 +1,135 @@
+"""Every Zenoh key expression of tasknet; no key string is written anywhere else.
+
+All keys live under a per-run namespace `tasknet/<run_id>`, so runs never mix.
+Sensor ids on the wire are 1-based as in the paper.
+
+    plant/<i>/y/<t>        plant -> sensor i          y_i(t)
+    plant/x/<t>            plant -> recorder          true x(t) (never read by center or sensors)
+    net/<i>/est/<t>/<l>    sensor i -> neighbours     xbar_{i,l}(t), l < L; l = L: final xhat_i(t) (center)
+    center/u/<t>           center -> plant            u(t); center/u/start releases tick 0
+    center/tick/<t>        center -> sensors          {eta, t_eta, s, s_next} valid at t
+    center/status/<t>      center -> recorder         what the center computed at t
+    alive/<role>           liveliness token per process (role = plant, center, sensor/<i>, recorder)
+    ready/<role>           liveliness token: this process has heard every sender it reads
+A key whose <t> chunk is `hello` carries a start-up hello (bus/session.py, handshake).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+HELLO = "hello"
+START = "start"
+
+
+def role_name(role: str, node_id: int | None = None) -> str:
+    """'plant', 'center', 'recorder' or 'sensor/<i>'."""
+    return f"sensor/{node_id}" if role == "sensor" else role
+
+
+@dataclass(frozen=True)
+class ParsedKey:
+    kind: str                 # "y", "x", "est", "u", "tick", "status", "start"
+    t: int | None             # None for hello / start
+    i: int | None = None      # sensor id of y / est keys
+    l: int | None = None      # consensus round of est keys
+    hello: bool = False
+
+
+class Keys:
+    """Key expressions of one run."""
+
+    def __init__(self, run_id: str) -> None:
+        if not run_id or any(c in run_id for c in "/*$?#"):
+            raise ValueError(f"run id {run_id!r} must be one key chunk")
+        self.run_id = run_id
+        self.ns = f"tasknet/{run_id}"
+
+    # data keys
+    def y(self, i: int, t: int | str) -> str:
+        return f"{self.ns}/plant/{i}/y/{t}"
+
+    def x(self, t: int | str) -> str:
+        return f"{self.ns}/plant/x/{t}"
+
+    def est(self, i: int, t: int | str, l: int) -> str:
+        return f"{self.ns}/net/{i}/est/{t}/{l}"
+
+    def u(self, t: int | str) -> str:
+        return f"{self.ns}/center/u/{t}"
+
+    def tick(self, t: int | str) -> str:
+        return f"{self.ns}/center/tick/{t}"
+
+    def status(self, t: int | str) -> str:
+        return f"{self.ns}/center/status/{t}"
+
+    # subscription patterns
+    def y_of(self, i: int) -> str:
+        return f"{self.ns}/plant/{i}/y/*"
+
+    def x_all(self) -> str:
+        return f"{self.ns}/plant/x/*"
+
+    def est_of(self, j: int) -> str:
+        return f"{self.ns}/net/{j}/est/**"
+
+    def finals(self, rounds: int) -> str:
+        return f"{self.ns}/net/*/est/*/{rounds}"
+
+    def u_all(self) -> str:
+        return f"{self.ns}/center/u/*"
+
+    def tick_all(self) -> str:
+        return f"{self.ns}/center/tick/*"
+
+    def status_all(self) -> str:
+        return f"{self.ns}/center/status/*"
+
+    # membership
+    def alive(self, role: str) -> str:
+        return f"{self.ns}/alive/{role}"
+
+    def alive_all(self) -> str:
+        return f"{self.ns}/alive/**"
+
+    def ready(self, role: str) -> str:
+        return f"{self.ns}/ready/{role}"
+
+    def ready_all(self) -> str:
+        return f"{self.ns}/ready/**"
+
+    def role_of_token(self, key: str) -> str:
+        """'tasknet/<run>/alive/sensor/3' -> 'sensor/3'."""
+        rest = key[len(self.ns) + 1:]
+        return rest.split("/", 1)[1]
+
+    def parse(self, key: str) -> ParsedKey:
+        """Split a data key into its parts; raises ValueError for anything that is not one of ours."""
+        if not key.startswith(self.ns + "/"):
+            raise ValueError("outside this run's namespace")
+        parts = key[len(self.ns) + 1:].split("/")
+        match parts:
+            case ["plant", "x", t]:
+                return _with_tick("x", t)
+            case ["plant", i, "y", t]:
+                return _with_tick("y", t, i=_int(i))
+            case ["net", i, "est", t, l]:
+                return _with_tick("est", t, i=_int(i), l=_int(l))
+            case ["center", "u", t] if t == START:
+                return ParsedKey("start", None)
+            case ["center", ("u" | "tick" | "status") as kind, t]:
+                return _with_tick(kind, t)
+        raise ValueError("unknown key")
+
+
+def _int(chunk: str) -> int:
+    if not chunk.isdigit() or len(chunk) > 9:
+        raise ValueError(f"bad number {chunk[:12]!r}")
+    return int(chunk)
+
+
+def _with_tick(kind: str, t: str, i: int | None = None, l: int | None = None) -> ParsedKey:
+    if t == HELLO:
+        return ParsedKey(kind, None, i, l, hello=True)
+    return ParsedKey(kind, _int(t), i, l)

@@ -1,0 +1,133 @@
+"""What every role process shares: its session, codec, counters, records and telemetry.
+
+A role's main loop stays a transcription of its algorithm box; this module
+holds the plumbing: decoding with drop counting, the start-up handshake,
+and an orderly shutdown that keeps every record.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import time
+from collections.abc import Iterable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+from bus import codec
+from bus.codec import BadMessage, Codec, Message
+from bus.keys import Keys
+from bus.records import RecordWriter
+from bus.session import Handshake, Node, StopFlag
+from bus.telemetry import Telemetry
+from model.system import Scenario
+
+DROP_LOG_EVERY = 100
+
+
+@dataclass
+class Counters:
+    sent: int = 0
+    received: int = 0
+    dropped_invalid: int = 0
+    late: int = 0
+    duplicate: int = 0
+    ignored: int = 0
+    est_from: dict[str, int] = field(default_factory=dict)   # consensus iterates received, per sender id
+
+
+@dataclass
+class RoleOptions:
+    run_id: str
+    connect: list[str]
+    mode: str = "client"
+    listen: list[str] | None = None
+    rerun_url: str | None = None
+    records: Path | None = None
+    deadline_s: float = 10.0     # lock-step watchdog per wait
+    run: int = 0
+    seed: int | None = None
+
+
+def scenario_codec(keys: Keys, sc: Scenario) -> Codec:
+    return Codec(keys, sc.n, sc.p, [int(m) for m in sc.output_dims], sc.horizon, sc.L, sc.n_stages)
+
+
+class RoleRuntime:
+    def __init__(self, sc: Scenario, opts: RoleOptions, role: str, send_properties: bool = False) -> None:
+        self.sc = sc
+        self.opts = opts
+        self.role = role
+        self.log = logging.getLogger(f"tasknet.{role}")
+        self.stop = StopFlag()
+        self.keys = Keys(opts.run_id)
+        self.node = Node(self.keys, role, mode=opts.mode, connect=opts.connect, listen=opts.listen or ())
+        self.codec = scenario_codec(self.keys, sc)
+        self.counters = Counters()
+        self.records = RecordWriter(opts.records / role.replace("/", "-")) if opts.records else None
+        self.telemetry = Telemetry(opts.rerun_url, opts.run_id, send_properties=send_properties)
+        self.handshake: Handshake | None = None
+        self.node.token(self.keys.alive(role))
+
+    # ------------------------------------------------------------ messages
+
+    def send(self, key: str, payload: bytes) -> None:
+        self.node.put(key, payload)
+        self.counters.sent += 1
+
+    def receive(self, timeout: float) -> Message | None:
+        """The next valid message, or None on timeout; invalid ones are counted, logged and dropped."""
+        item = self.node.get(timeout)
+        if item is None:
+            return None
+        key, payload = item
+        self.counters.received += 1
+        try:
+            msg = self.codec.decode(key, payload)
+        except BadMessage as exc:
+            self.counters.dropped_invalid += 1
+            if self.counters.dropped_invalid % DROP_LOG_EVERY == 1:
+                self.log.warning("dropped invalid message on %s: %s (%d dropped so far)", key[-60:], exc,
+                                 self.counters.dropped_invalid)
+            return None
+        if msg.hello:
+            if self.handshake is not None:
+                self.handshake.heard(msg.body["role"])
+            return None
+        return msg
+
+    def start_handshake(self, hello_keys: Iterable[str], expect: Iterable[str]) -> None:
+        self.handshake = Handshake(self.node, list(hello_keys), set(expect), codec.hello(self.role))
+
+    # ------------------------------------------------------------ records
+
+    def record(self, row: dict) -> None:
+        if self.records is not None:
+            self.records.append(row)
+
+    def close(self) -> None:
+        """Keep everything: records, counters, telemetry; then leave Zenoh in the safe order."""
+        try:
+            if self.records is not None:
+                self.records.close()
+                (self.records.directory / "counters.json").write_text(json.dumps(asdict(self.counters)))
+            self.telemetry.close()
+        finally:
+            self.node.close()
+
+
+def wait_until(rt: RoleRuntime, done: callable, on_message: callable, timeout: float) -> bool:
+    """Pump messages into on_message until done() or the deadline; False on timeout or stop."""
+    deadline = time.monotonic() + timeout
+    while not done():
+        if rt.stop.is_set():
+            return False
+        left = deadline - time.monotonic()
+        if left <= 0:
+            return False
+        msg = rt.receive(min(left, 0.05))
+        if rt.handshake is not None and not rt.handshake.released:
+            rt.handshake.tick()
+        if msg is not None:
+            on_message(msg)
+    return True

@@ -1,0 +1,165 @@
+"""Zenoh sessions: config, lifecycle, one inbox per process, liveliness, and the start-up handshake.
+
+Lifecycle rules (measured, see docs/architecture.md "Zenoh pitfalls"):
+signal handlers only set an Event; subscriber callbacks only append to one
+queue; on the way out subscribers are undeclared first (so nothing blocks),
+then tokens, then the session is closed.  Processes are fresh interpreters,
+never forked after a session is open.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import queue
+import signal
+import threading
+import time
+from collections.abc import Callable, Iterable
+
+import zenoh
+
+from bus.keys import Keys
+
+log = logging.getLogger("tasknet.bus")
+
+LEASE_MS = 1000       # a frozen node's token vanishes in ~1 s (default lease: 10 s)
+KEEP_ALIVE = 4
+HELLO_PERIOD_S = 0.05      # first hello period; it doubles up to HELLO_PERIOD_MAX_S
+HELLO_PERIOD_MAX_S = 0.4
+
+
+def zenoh_config(mode: str, listen: Iterable[str] = (), connect: Iterable[str] = ()) -> zenoh.Config:
+    """Loopback endpoints only, multicast scouting off, short lease so a frozen node is noticed."""
+    conf: dict = {
+        "mode": mode,
+        "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": mode != "client"}, "delay": 0},
+        "transport": {"link": {"tx": {"lease": LEASE_MS, "keep_alive": KEEP_ALIVE}}},
+    }
+    if listen:
+        conf["listen"] = {"endpoints": list(listen)}
+    if connect:
+        conf["connect"] = {"endpoints": list(connect)}
+    return zenoh.Config.from_json5(json.dumps(conf))
+
+
+class StopFlag:
+    """Set by SIGTERM / SIGINT; the main loop watches it (handlers do nothing else)."""
+
+    def __init__(self, install: bool = True) -> None:
+        self.event = threading.Event()
+        self.signal: int | None = None
+        if install:
+            for sig in (signal.SIGTERM, signal.SIGINT):
+                signal.signal(sig, self._handle)
+
+    def _handle(self, signum: int, _frame: object) -> None:
+        self.signal = signum
+        self.event.set()
+
+    def is_set(self) -> bool:
+        return self.event.is_set()
+
+
+class Node:
+    """One process's Zenoh session: subscriptions feed one inbox queue of (key, payload)."""
+
+    def __init__(self, keys: Keys, role: str, mode: str = "client", connect: Iterable[str] = (),
+                 listen: Iterable[str] = ()) -> None:
+        self.keys = keys
+        self.role = role
+        self.session = zenoh.open(zenoh_config(mode, listen=listen, connect=connect))
+        self.inbox: queue.SimpleQueue[tuple[str, bytes]] = queue.SimpleQueue()
+        self._subscribers: list = []
+        self._tokens: list = []
+        self._closed = False
+        self.block = zenoh.CongestionControl.BLOCK
+
+    # ----------------------------------------------------------- wiring
+
+    def subscribe(self, pattern: str) -> None:
+        """Deliver every sample matching `pattern` to the inbox."""
+        inbox = self.inbox
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            inbox.put((str(sample.key_expr), sample.payload.to_bytes()))
+
+        self._subscribers.append(self.session.declare_subscriber(pattern, on_sample))
+
+    def watch(self, pattern: str, on_change: Callable[[str, bool], None]) -> None:
+        """Liveliness: on_change(key, alive) for each token matching pattern, current ones included."""
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            on_change(str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT)
+
+        self._subscribers.append(self.session.liveliness().declare_subscriber(pattern, on_sample, history=True))
+
+    def token(self, key: str) -> None:
+        self._tokens.append(self.session.liveliness().declare_token(key))
+
+    def put(self, key: str, payload: bytes) -> None:
+        # BLOCK: lock-step must not lose messages under load (put's default is DROP)
+        self.session.put(key, payload, congestion_control=self.block)
+
+    def get(self, timeout: float) -> tuple[str, bytes] | None:
+        try:
+            return self.inbox.get(timeout=timeout)
+        except queue.Empty:
+            return None
+
+    # ----------------------------------------------------------- shutdown
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        for sub in self._subscribers:
+            _quietly(sub.undeclare)
+        for tok in self._tokens:
+            _quietly(tok.undeclare)
+        _quietly(self.session.close)
+
+    def __enter__(self) -> Node:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def _quietly(fn: Callable[[], object]) -> None:
+    try:
+        fn()
+    except Exception as exc:  # closing must go on whatever one entity says
+        log.debug("close: %s", exc)
+
+
+class Handshake:
+    """Start-up: publish hellos on every output key until released; declare `ready/<role>` once
+    a hello has arrived from every sender this process reads (so no data put is lost at tick 0).
+    """
+
+    def __init__(self, node: Node, hello_keys: list[str], expect: set[str], payload: bytes) -> None:
+        self.node = node
+        self.hello_keys = hello_keys
+        self.missing = set(expect)
+        self.payload = payload
+        self.ready = False
+        self.released = False   # set by the role once tick 0 (or start) has arrived
+        self._last = 0.0
+        self._period = HELLO_PERIOD_S
+
+    def heard(self, role: str) -> None:
+        self.missing.discard(role)
+        if not self.missing and not self.ready:
+            self.ready = True
+            self.node.token(self.node.keys.ready(self.node.role))
+
+    def tick(self) -> None:
+        now = time.monotonic()
+        if now - self._last >= self._period:
+            self._last = now
+            self._period = min(2 * self._period, HELLO_PERIOD_MAX_S)
+            for key in self.hello_keys:
+                self.node.put(key, self.payload)
+        if not self.missing and not self.ready:
+            self.heard("")

@@ -1,0 +1,149 @@
+"""Rerun telemetry: every process joins one recording (recording id = run id).
+
+Rows are buffered per entity and sent with `send_columns` every `batch`
+ticks (one `rr.log` per tick per process is far too slow for 30 processes on
+2 cores).  `import rerun` costs ~0.35 s of CPU, so it happens on a background
+thread: the control loop never waits for telemetry, and rows logged before
+the connection is up are sent with the next batch.  `close()` sends
+everything, flushes and disconnects, so a normal end or SIGTERM loses nothing.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+from collections import defaultdict
+from typing import Any
+
+import numpy as np
+
+log = logging.getLogger("tasknet.telemetry")
+
+APP_ID = "tasknet"
+TIMELINE = "tick"
+
+
+def entity_sensor(i: int) -> str:
+    return f"world/sensors/{i}"
+
+
+class Telemetry:
+    """Batched columns per entity; kinds: 'points' (2-D), 'scalar', 'ellipse' (centre + radius), 'text'."""
+
+    def __init__(self, url: str | None, run_id: str, batch: int = 50, send_properties: bool = False) -> None:
+        self.url = url
+        self.run_id = run_id
+        self.batch = batch
+        self._rows: dict[tuple[str, str], list[tuple[int, Any]]] = defaultdict(list)
+        self._pending = 0
+        self._rr: Any = None
+        self._rec: Any = None
+        self._failed = False
+        self.rows_sent = 0
+        self._ready = threading.Event()
+        if url:
+            self._thread = threading.Thread(target=self._connect, args=(send_properties,), name="rerun-connect",
+                                            daemon=False)
+            self._thread.start()
+        else:
+            self._thread = None
+
+    def _connect(self, send_properties: bool) -> None:
+        try:
+            import rerun as rr
+
+            rec = rr.RecordingStream(APP_ID, recording_id=self.run_id, send_properties=send_properties)
+            rec.connect_grpc(self.url)
+            self._rr, self._rec = rr, rec
+        except Exception as exc:  # telemetry must never take a role down
+            self._failed = True
+            log.warning("rerun: cannot connect to %s: %s", self.url, exc)
+        finally:
+            self._ready.set()
+
+    @property
+    def enabled(self) -> bool:
+        return self.url is not None and not self._failed
+
+    # ------------------------------------------------------------- buffering
+
+    def add(self, kind: str, entity: str, t: int, value: Any) -> None:
+        if not self.enabled:
+            return
+        self._rows[(kind, entity)].append((t, value))
+
+    def points(self, entity: str, t: int, xy: np.ndarray) -> None:
+        self.add("points", entity, t, np.asarray(xy, dtype=float)[:2])
+
+    def scalar(self, entity: str, t: int, value: float) -> None:
+        self.add("scalar", entity, t, float(value))
+
+    def ellipse(self, entity: str, t: int, center: np.ndarray, radius: float) -> None:
+        self.add("ellipse", entity, t, (np.asarray(center, dtype=float)[:2], float(radius)))
+
+    def text(self, entity: str, t: int, message: str, level: str = "INFO") -> None:
+        self.add("text", entity, t, (message, level))
+
+    def end_tick(self) -> None:
+        """Call once per tick: sends the buffers every `batch` ticks once rerun is connected."""
+        self._pending += 1
+        if self._pending >= self.batch and self._ready.is_set():
+            self.send()
+
+    def static(self, entity: str, archetype_factory: Any) -> None:
+        """Log a static archetype (built by archetype_factory(rr)) once connected; blocks until then."""
+        if not self.url or not self._wait(30.0):
+            return
+        self._rr.log(entity, archetype_factory(self._rr), static=True, recording=self._rec)
+
+    def blueprint(self, factory: Any) -> None:
+        if self.url and self._wait(30.0):
+            self._rec.send_blueprint(factory(self._rr))
+
+    def _wait(self, timeout: float) -> bool:
+        self._ready.wait(timeout)
+        return self._rec is not None
+
+    # ------------------------------------------------------------- sending
+
+    def send(self) -> None:
+        if self._rec is None:
+            return
+        rr = self._rr
+        for (kind, entity), rows in self._rows.items():
+            if not rows:
+                continue
+            ticks = np.array([t for t, _ in rows])
+            values = [v for _, v in rows]
+            index = [rr.TimeColumn(TIMELINE, sequence=ticks)]
+            if kind == "points":
+                cols = rr.Points2D.columns(positions=np.array(values))
+            elif kind == "scalar":
+                cols = rr.Scalars.columns(scalars=np.array(values))
+            elif kind == "ellipse":
+                centers = np.array([c for c, _ in values])
+                radii = np.array([[r, r] for _, r in values])
+                cols = rr.Ellipses2D.columns(centers=centers, half_sizes=radii)
+            else:
+                cols = rr.TextLog.columns(text=[m for m, _ in values], level=[lv for _, lv in values])
+            try:
+                rr.send_columns(entity, indexes=index, columns=cols, recording=self._rec)
+                self.rows_sent += len(rows)
+            except Exception as exc:
+                log.warning("rerun: send_columns(%s) failed: %s", entity, exc)
+            rows.clear()
+        self._pending = 0
+
+    def close(self, timeout: float = 20.0) -> None:
+        """Send what is buffered, flush, disconnect (the import thread is joined first)."""
+        if self._thread is None:
+            return
+        self._thread.join(timeout)
+        if self._rec is not None:
+            self.send()
+            try:
+                self._rec.flush(timeout_sec=5.0)
+                self._rec.disconnect()
+            except Exception as exc:
+                log.warning("rerun: flush failed: %s", exc)
+        self._thread = None

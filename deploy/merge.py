@@ -1,0 +1,93 @@
+"""Merge the per-process records of a cluster run into the in-process engine's result type.
+
+The merged run goes through the same `deploy.records` writers as `tasknet
+simulate`, so summary.json and trace.parquet have one schema for both engines.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+
+from bus.records import read_records
+from model.bounds import theorem_bounds
+from model.simulate import SimResult, Switch
+from model.switching import CAUSES, NO_SWITCH
+from model.system import Scenario
+
+
+def _matrix(table: pa.Table, column: str) -> np.ndarray:
+    return np.array(table.column(column).to_pylist(), dtype=float)
+
+
+def process_dirs(records: Path) -> dict[str, Path]:
+    return {p.name: p for p in sorted(Path(records).iterdir()) if p.is_dir()}
+
+
+def counters(records: Path) -> dict[str, dict]:
+    out = {}
+    for name, path in process_dirs(records).items():
+        f = path / "counters.json"
+        out[name] = json.loads(f.read_text()) if f.exists() else None
+    return out
+
+
+def merge_cluster(sc: Scenario, records: Path, first_run: int, seed: int) -> tuple[SimResult, dict]:
+    """Rebuild a one-run SimResult from center, plant and sensor records; extra per-tick columns aside."""
+    center = read_records(records / "center")
+    plant = read_records(records / "plant")
+    if center is None or plant is None:
+        raise FileNotFoundError("the center or the plant wrote no records")
+    t_center = np.array(center.column("t").to_pylist())
+    ticks = int(t_center.max()) + 1 if len(t_center) else 0
+    n, N = sc.n, sc.n_sensors
+
+    def by_tick(table: pa.Table, column: str, width: int) -> np.ndarray:
+        out = np.full((ticks, width), np.nan)
+        t = np.array(table.column("t").to_pylist())
+        keep = t < ticks
+        out[t[keep]] = _matrix(table, column)[keep].reshape(-1, width)
+        return out
+
+    x = by_tick(plant, "x", n)
+    u = by_tick(center, "u", sc.p)
+    xhat_s = by_tick(center, "xhat_s", n)
+    r = by_tick(center, "r", n)
+    scalar = {name: by_tick(center, name, 1)[:, 0] for name in ("f", "chi", "phi", "eta", "s", "cause")}
+    xhat_all = np.full((ticks, N, n), np.nan)
+    received = np.zeros(ticks, dtype=int)
+    missing = np.zeros(ticks, dtype=int)
+    for i in range(N):
+        table = read_records(records / f"sensor-{i + 1}")
+        if table is None:
+            continue
+        t = np.array(table.column("t").to_pylist())
+        keep = t < ticks
+        xhat_all[t[keep], i] = _matrix(table, "xhat")[keep]
+        got = [sum(v) for v in table.column("received").to_pylist()]
+        np.add.at(received, t[keep], np.array(got, dtype=int)[keep])
+        np.add.at(missing, t[keep], np.array(table.column("missing").to_pylist(), dtype=int)[keep])
+    switches = [Switch(t=int(t), to_eta=int(scalar["eta"][t]) + 1, cause=CAUSES[int(scalar["cause"][t])],
+                       f=float(scalar["f"][t]))
+                for t in range(ticks) if int(scalar["cause"][t]) != NO_SWITCH]
+    res = SimResult(
+        scenario=sc, bounds=theorem_bounds(sc), first_run=first_run, seed=seed, ticks=ticks,
+        eta=scalar["eta"].astype(int)[:, None], s=(scalar["s"].astype(int) - 1)[:, None],
+        x=x[:, None], xhat_s=xhat_s[:, None], r=r[:, None], u=u[:, None], f=scalar["f"][:, None],
+        phi=scalar["phi"][:, None], chi=scalar["chi"], xhat_first=xhat_all, switches=[switches],
+    )
+    walls = np.array(center.column("wall").to_pylist()) if "wall" in center.column_names else None
+    extra_columns = {"consensus_received": received, "consensus_missing": missing}
+    return res, {"columns": extra_columns, "walls": walls}
+
+
+def steady_ticks_per_s(walls: np.ndarray | None) -> float | None:
+    """Ticks per second over the middle 80 % of the run (start-up and wind-down left out)."""
+    if walls is None or len(walls) < 20:
+        return None
+    lo, hi = int(len(walls) * 0.1), int(len(walls) * 0.9)
+    span = walls[hi] - walls[lo]
+    return float((hi - lo) / span) if span > 0 else None

@@ -1,0 +1,70 @@
+"""`tasknet node plant|center|sensor`: one role as its own process (started by `up`, or by hand on any host)."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import sys
+from pathlib import Path
+
+from bus.runtime import RoleOptions
+from model.system import load_scenario
+
+DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("role", choices=("plant", "center", "sensor"))
+    p.add_argument("scenario", help="scenario TOML file")
+    p.add_argument("--id", type=int, help="sensor id (1-based), for role sensor")
+    p.add_argument("--connect", action="append", help=f"Zenoh endpoint to connect to (default {DEFAULT_ENDPOINT})")
+    p.add_argument("--listen", action="append", help="endpoint to listen on (peer mode)")
+    p.add_argument("--mode", choices=("client", "peer"), default="client", help="Zenoh mode (default client)")
+    p.add_argument("--run-id", default="default", help="run id: the Zenoh namespace and the Rerun recording id")
+    p.add_argument("--run", type=int, default=0, help="Monte Carlo run index whose noise the plant draws")
+    p.add_argument("--seed", type=int, help="base seed (default: the scenario's)")
+    p.add_argument("--rerun-url", help="Rerun gRPC URL to stream to (default: no telemetry)")
+    p.add_argument("--records", help="directory for this process's records")
+    p.add_argument("--deadline", type=float, default=10.0, help="lock-step watchdog per wait, seconds")
+    p.add_argument("--expect-recorder", action="store_true", help="center: wait for the launcher's recorder too")
+    p.add_argument("--validated", action="store_true", help="skip condition (8): the launcher checked it")
+
+
+def run_node(args: argparse.Namespace, fail: type[Exception]) -> int:
+    sc = load_scenario(args.scenario, check_bounds=not args.validated)
+    if args.role == "sensor" and (args.id is None or not 1 <= args.id <= sc.n_sensors):
+        raise fail(f"node sensor: --id must be 1..{sc.n_sensors}, got {args.id}")
+    if args.run < 0:
+        raise fail(f"node: --run must be >= 0, got {args.run}")
+    name = f"sensor-{args.id}" if args.role == "sensor" else args.role
+    logging.basicConfig(level=logging.INFO, format=f"%(asctime)s {name} %(levelname)s %(message)s")
+    opts = RoleOptions(run_id=args.run_id, connect=args.connect or [DEFAULT_ENDPOINT], mode=args.mode,
+                       listen=args.listen, rerun_url=args.rerun_url,
+                       records=Path(args.records) if args.records else None, deadline_s=args.deadline,
+                       run=args.run, seed=args.seed)
+    code = _run_role(args, sc, opts)
+    # Everything is closed and flushed by now.  Leave without interpreter finalization: it restores
+    # default signal handlers (a SIGTERM then kills with -15) and can abort inside pyo3.
+    logging.shutdown()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
+
+
+def _run_role(args: argparse.Namespace, sc, opts: RoleOptions) -> int:
+    if args.role == "plant":
+        from plant.process import run_plant
+
+        return run_plant(sc, opts)
+    if args.role == "center":
+        from bus.keys import role_name
+        from center.process import run_center
+
+        expect = {"plant"} | {role_name("sensor", i + 1) for i in range(sc.n_sensors)}
+        if args.expect_recorder:
+            expect.add("recorder")
+        return run_center(sc, opts, expect)
+    from agents.process import run_sensor
+
+    return run_sensor(sc, opts, args.id)

@@ -1,0 +1,60 @@
+"""The Rerun side of `tasknet up`: a saving server, or a live hub (+ viewer) with a saver beside it."""
+
+from __future__ import annotations
+
+import socket
+import subprocess
+import time
+import urllib.parse
+from pathlib import Path
+
+
+def rerun_binary() -> Path:
+    """The viewer/server binary shipped in the wheel (the `rerun` script on PATH is a wrapper)."""
+    import rerun_cli
+
+    return Path(rerun_cli.__file__).with_name("rerun")
+
+
+def free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def wait_for_port(port: int, timeout: float, proc: subprocess.Popen | None = None) -> bool:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if proc is not None and proc.poll() is not None:
+            return False
+        with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+            s.settimeout(0.2)
+            if s.connect_ex(("127.0.0.1", port)) == 0:
+                return True
+        time.sleep(0.02)
+    return False
+
+
+def grpc_url(port: int) -> str:
+    return f"rerun+http://127.0.0.1:{port}/proxy"
+
+
+def web_viewer_url(web_port: int, grpc_port: int) -> str:
+    return f"http://127.0.0.1:{web_port}/?url={urllib.parse.quote(grpc_url(grpc_port), safe='')}"
+
+
+def server_commands(mode: str, rrd: Path, port: int, web_port: int | None = None) -> list[list[str]]:
+    """The processes to start for a telemetry mode: 'save', 'viewer' or 'web' (all keep recording.rrd)."""
+    binary = str(rerun_binary())
+    if mode == "save":
+        return [[binary, "--save", str(rrd), "--bind", "127.0.0.1", "--port", str(port)]]
+    if mode == "viewer":
+        hub = [binary, "--serve-grpc", "--bind", "127.0.0.1", "--port", str(port)]
+        return [hub, [binary, grpc_url(port)]]
+    hub = [binary, "--serve-web", "--bind", "127.0.0.1", "--port", str(port), "--web-viewer-port", str(web_port)]
+    return [hub]
+
+
+def saver_command(rrd: Path, hub_port: int) -> list[str]:
+    """A second client of a live hub that writes what the hub receives to recording.rrd."""
+    return [str(rerun_binary()), grpc_url(hub_port), "--save", str(rrd)]

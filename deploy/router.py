@@ -1,0 +1,32 @@
+"""A Zenoh router as its own process: `python -m deploy.router --listen tcp/127.0.0.1:PORT`."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+
+import zenoh
+
+from bus.session import StopFlag, zenoh_config
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description="tasknet's Zenoh router")
+    parser.add_argument("--listen", action="append", required=True, help="endpoint, e.g. tcp/127.0.0.1:7447")
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s router %(levelname)s %(message)s")
+    stop = StopFlag()
+    session = zenoh.open(zenoh_config("router", listen=args.listen))
+    logging.info("router listening on %s", ", ".join(args.listen))
+    try:
+        while not stop.event.wait(0.5):
+            pass
+    finally:
+        session.close()
+    logging.info("router stopped")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

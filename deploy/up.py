@@ -1,0 +1,380 @@
+"""`tasknet up`: a local cluster of the scenario, supervised, with a live progress line and merged records.
+
+Start order: Rerun server (telemetry must exist before anyone connects),
+Zenoh router, then plant, center and N sensors as fresh interpreters, then
+the launcher's own session (the recorder).  Tick 0 is released by the center
+once every role holds its `ready` token (each has heard from every sender it
+reads).  The run ends when the center completes; Ctrl-C or SIGTERM stops every
+child, and the records are merged and kept either way.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import secrets
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from bus import codec
+from bus.keys import Keys
+from bus.runtime import scenario_codec
+from bus.session import Handshake, Node, StopFlag
+from bus.telemetry import Telemetry
+from deploy import rerun_server as rrs
+from model.system import Scenario
+
+log = logging.getLogger("tasknet.up")
+
+EXIT_INTERRUPTED = 130
+EXIT_FAILED = 1
+RECORDER = "recorder"
+
+
+@dataclass
+class UpOptions:
+    run: int = 0
+    seed: int | None = None
+    out: Path | None = None
+    topology: str = "router"           # or "peer"
+    rerun: str = "save"                # save | viewer | web | url | none
+    rerun_url: str | None = None
+    deadline_s: float = 10.0
+    ready_timeout_s: float = 120.0
+    progress: bool = True
+
+
+@dataclass
+class Child:
+    name: str
+    proc: subprocess.Popen
+    log_path: Path
+
+    def alive(self) -> bool:
+        return self.proc.poll() is None
+
+
+@dataclass
+class Outcome:
+    code: int
+    message: str
+    startup_s: float | None = None
+    timings: dict = field(default_factory=dict)
+
+
+def new_run_id(sc: Scenario) -> str:
+    return f"{time.strftime('%Y%m%d-%H%M%S')}-{sc.name}-{secrets.token_hex(2)}"
+
+
+class Cluster:
+    def __init__(self, sc: Scenario, opts: UpOptions, run_dir: Path, run_id: str) -> None:
+        self.sc, self.opts, self.run_dir, self.run_id = sc, opts, run_dir, run_id
+        self.logs = run_dir / "logs"
+        self.records = run_dir / "records"
+        self.logs.mkdir(parents=True, exist_ok=True)
+        self.records.mkdir(parents=True, exist_ok=True)
+        self.children: list[Child] = []
+        self.servers: list[Child] = []
+        self.router: Child | None = None
+        self.endpoint = ""
+        self.rerun_url: str | None = None
+        self.viewer_url: str | None = None
+        self.keys = Keys(run_id)
+
+    # ------------------------------------------------------------- start
+
+    def _spawn(self, name: str, argv: list[str], into: list[Child]) -> Child:
+        log_path = self.logs / f"{name.replace('/', '-')}.log"
+        handle = open(log_path, "ab")
+        env = dict(os.environ, PYTHONUNBUFFERED="1")
+        # own process group: Ctrl-C reaches the launcher only, which stops children in order
+        proc = subprocess.Popen(argv, stdout=handle, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                                process_group=0, env=env, cwd=os.getcwd())
+        handle.close()
+        child = Child(name, proc, log_path)
+        into.append(child)
+        return child
+
+    def start_rerun(self) -> None:
+        mode = self.opts.rerun
+        if mode == "none":
+            return
+        if mode == "url":
+            self.rerun_url = self.opts.rerun_url
+            return
+        rrd = self.run_dir / "recording.rrd"
+        port = rrs.free_port()
+        web_port = rrs.free_port() if mode == "web" else None
+        for k, argv in enumerate(rrs.server_commands(mode, rrd, port, web_port)):
+            child = self._spawn("rerun" if k == 0 else "rerun-viewer", argv, self.servers)
+            if k == 0 and not rrs.wait_for_port(port, 15.0, child.proc):
+                raise RuntimeError(f"the Rerun server did not start (see {child.log_path})")
+        if mode != "save":
+            self._spawn("rerun-saver", rrs.saver_command(rrd, port), self.servers)
+        self.rerun_url = rrs.grpc_url(port)
+        if mode == "web":
+            self.viewer_url = rrs.web_viewer_url(web_port, port)
+
+    def start_router(self) -> None:
+        port = rrs.free_port()
+        self.endpoint = f"tcp/127.0.0.1:{port}"
+        if self.opts.topology == "router":
+            argv = [sys.executable, "-m", "deploy.router", "--listen", self.endpoint]
+            self.router = self._spawn("router", argv, self.servers)
+            if not rrs.wait_for_port(port, 15.0, self.router.proc):
+                raise RuntimeError(f"the Zenoh router did not start (see {self.router.log_path})")
+
+    def node_argv(self, role: str, sensor_id: int | None = None) -> list[str]:
+        argv = [sys.executable, "-m", "deploy", "node", role, str(self.run_dir / "scenario.toml"),
+                "--run-id", self.run_id, "--run", str(self.opts.run), "--records", str(self.records),
+                "--deadline", str(self.opts.deadline_s), "--validated", "--connect", self.endpoint]
+        if self.opts.seed is not None:
+            argv += ["--seed", str(self.opts.seed)]
+        if self.rerun_url:
+            argv += ["--rerun-url", self.rerun_url]
+        if sensor_id is not None:
+            argv += ["--id", str(sensor_id)]
+        if role == "center":
+            argv.append("--expect-recorder")
+        if self.opts.topology == "peer":
+            argv += ["--mode", "peer", "--listen", f"tcp/127.0.0.1:{rrs.free_port()}"]
+        return argv
+
+    def start_roles(self) -> None:
+        self._spawn("plant", self.node_argv("plant"), self.children)
+        self._spawn("center", self.node_argv("center"), self.children)
+        for i in range(1, self.sc.n_sensors + 1):
+            self._spawn(f"sensor/{i}", self.node_argv("sensor", i), self.children)
+        self.write_run_file()
+
+    def write_run_file(self) -> None:
+        """run.json: how other terminals (and tests) find this run: endpoint, run id, processes."""
+        info = {"run_id": self.run_id, "endpoint": self.endpoint, "topology": self.opts.topology,
+                "launcher_pid": os.getpid(), "rerun_url": self.rerun_url, "viewer_url": self.viewer_url,
+                "pids": {c.name: c.proc.pid for c in self.children + self.servers}}
+        tmp = self.run_dir / "run.json.tmp"
+        tmp.write_text(json.dumps(info, indent=2))
+        os.replace(tmp, self.run_dir / "run.json")
+
+    def exit_codes(self) -> dict[str, int | None]:
+        return {c.name: c.proc.returncode for c in self.children}
+
+    # ------------------------------------------------------------- stop
+
+    def stop_children(self, grace_s: float = 10.0) -> list[str]:
+        """SIGTERM every child still running, wait, SIGKILL stragglers; returns the names killed."""
+        for child in self.children:
+            if child.alive():
+                _signal(child.proc, signal.SIGTERM)
+        return _reap(self.children, grace_s)
+
+    def stop_servers(self) -> None:
+        # router first (roles are gone), then Rerun: SIGINT makes the saver finish its file
+        if self.router is not None and self.router.alive():
+            _signal(self.router.proc, signal.SIGTERM)
+        _reap([self.router] if self.router else [], 5.0)
+        for child in self.servers:
+            if child is not self.router and child.alive():
+                _signal(child.proc, signal.SIGINT)
+        _reap([c for c in self.servers if c is not self.router], 10.0)
+
+
+def _signal(proc: subprocess.Popen, sig: int) -> None:
+    try:
+        proc.send_signal(sig)
+    except ProcessLookupError:
+        pass
+
+
+def _reap(children: list[Child], grace_s: float, kill: bool = True) -> list[str]:
+    deadline = time.monotonic() + grace_s
+    for child in children:
+        try:
+            child.proc.wait(timeout=max(0.0, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            pass
+    if not kill:
+        return []
+    killed = []
+    for child in children:
+        if child.alive():
+            child.proc.kill()
+            child.proc.wait()
+            killed.append(child.name)
+    return killed
+
+
+class Recorder:
+    """The launcher's own session: truth x(t) and the center's status give the live errors and progress."""
+
+    def __init__(self, cluster: Cluster) -> None:
+        sc = cluster.sc
+        self.sc = sc
+        self.keys = cluster.keys
+        mode = "peer" if cluster.opts.topology == "peer" else "client"
+        listen = [cluster.endpoint] if mode == "peer" else []
+        connect = [] if mode == "peer" else [cluster.endpoint]
+        self.node = Node(self.keys, RECORDER, mode=mode, connect=connect, listen=listen)
+        self.codec = scenario_codec(self.keys, sc)
+        self.telemetry = Telemetry(cluster.rerun_url, cluster.run_id, send_properties=True)
+        self.node.subscribe(self.keys.status_all())
+        self.node.subscribe(self.keys.x_all())
+        self.node.token(self.keys.alive(RECORDER))
+        self.handshake = Handshake(self.node, [], {"plant", "center"}, codec.hello(RECORDER))
+        self.x: dict[int, np.ndarray] = {}
+        self.status: dict[int, dict] = {}
+        self.last_tick = -1
+        self.first_status_at: float | None = None
+        self.est_error = float("nan")
+        self.dropped = 0
+        self.current_s: int | None = None
+
+    def pump(self, timeout: float) -> None:
+        item = self.node.get(timeout)
+        while item is not None:
+            key, payload = item
+            try:
+                msg = self.codec.decode(key, payload)
+            except codec.BadMessage:
+                self.dropped += 1
+            else:
+                self._on(msg)
+            item = self.node.get(0)
+
+    def _on(self, msg: codec.Message) -> None:
+        if msg.hello:
+            self.handshake.heard(msg.body["role"])
+        elif msg.kind == "x":
+            self.x[msg.t] = msg.body["x"]
+        elif msg.kind == "status":
+            if self.first_status_at is None:
+                self.first_status_at = time.monotonic()
+            self.status[msg.t] = msg.body
+        for t in sorted(set(self.x) & set(self.status)):
+            self._tick(t, self.x.pop(t), self.status.pop(t))
+
+    def _tick(self, t: int, x: np.ndarray, st: dict) -> None:
+        tel = self.telemetry
+        self.est_error = float(np.linalg.norm(st["xhat_s"] - x))
+        tel.scalar("plots/error/estimation", t, self.est_error)
+        tel.scalar("plots/error/tracking", t, float(np.linalg.norm(x - st["r"])))
+        if st["s"] != self.current_s:
+            self.current_s = st["s"]
+            tel.text("events", t, f"s(t) = sensor {st['s']}")
+        tel.end_tick()
+        self.last_tick = max(self.last_tick, t)
+        self.last_status = st
+
+    def close(self) -> None:
+        try:
+            self.telemetry.close()
+        finally:
+            self.node.close()
+
+
+def log_static_scene(rec: Recorder) -> None:
+    """Task balls, references, the sensor graph and the layout: logged once by the recorder."""
+    from bus.telemetry_scene import blueprint, scene
+
+    for entity, factory in scene(rec.sc):
+        rec.telemetry.static(entity, factory)
+    rec.telemetry.blueprint(lambda rr: blueprint(rr, rec.sc))
+
+
+def run_cluster(sc: Scenario, opts: UpOptions, run_dir: Path, run_id: str, stop: StopFlag) -> tuple[Cluster, Outcome]:
+    started = time.monotonic()
+    cluster = Cluster(sc, opts, run_dir, run_id)
+    shutil.copyfile(sc.source, run_dir / "scenario.toml")
+    recorder = None
+    outcome = Outcome(EXIT_FAILED, "did not start")
+    try:
+        cluster.start_rerun()
+        cluster.start_router()
+        cluster.start_roles()
+        recorder = Recorder(cluster)
+        if cluster.viewer_url:
+            print(f"tasknet: live view at {cluster.viewer_url}", flush=True)
+        elif cluster.rerun_url and opts.rerun != "save":
+            print(f"tasknet: Rerun gRPC at {cluster.rerun_url}", flush=True)
+        outcome = supervise(cluster, recorder, stop, started)
+    finally:
+        if recorder is not None:
+            if recorder.telemetry.url and recorder.first_status_at is not None:
+                log_static_scene(recorder)
+            recorder.close()
+        if outcome.code == 0:
+            _reap(cluster.children, 15.0, kill=False)   # they end by themselves after the last tick
+        killed = cluster.stop_children()
+        cluster.stop_servers()
+        if killed and outcome.code == 0:
+            outcome = Outcome(EXIT_FAILED, f"had to kill {', '.join(killed)} after the run", outcome.startup_s,
+                              outcome.timings)
+    return cluster, outcome
+
+
+def supervise(cluster: Cluster, rec: Recorder, stop: StopFlag, started: float) -> Outcome:
+    sc = cluster.sc
+    progress = _Progress(cluster.opts.progress and sys.stderr.isatty(), sc.horizon)
+    center = next(c for c in cluster.children if c.name == "center")
+    startup = None
+    while True:
+        if stop.is_set():
+            progress.close()
+            name = signal.Signals(stop.signal).name if stop.signal else "a signal"
+            return Outcome(EXIT_INTERRUPTED, f"interrupted by {name}: stopped every process, records kept",
+                           startup)
+        rec.pump(0.05)
+        if not rec.handshake.ready:
+            rec.handshake.tick()
+        if startup is None and rec.first_status_at is not None:
+            startup = rec.first_status_at - started
+        progress.show(rec)
+        for child in cluster.children:
+            code = child.proc.poll()
+            if code is None:
+                continue
+            if child is center and code == 0:
+                progress.close()
+                return Outcome(0, "complete", startup)
+            if code != 0:
+                progress.close()
+                return Outcome(EXIT_FAILED, f"{child.name} exited with code {code} (see {child.log_path})",
+                               startup)
+        if startup is None and time.monotonic() - started > cluster.opts.ready_timeout_s:
+            progress.close()
+            return Outcome(EXIT_FAILED, f"the cluster did not reach tick 0 in {cluster.opts.ready_timeout_s:g} s "
+                           f"(see {cluster.logs})")
+
+
+class _Progress:
+    def __init__(self, enabled: bool, horizon: int) -> None:
+        self.enabled, self.horizon = enabled, horizon
+        self.last = 0.0
+        self.mark: tuple[float, int] | None = None
+        self.rate = 0.0
+
+    def show(self, rec: Recorder) -> None:
+        now = time.monotonic()
+        if not self.enabled or now - self.last < 0.25 or rec.last_tick < 0:
+            return
+        if self.mark is not None and now > self.mark[0]:
+            self.rate = (rec.last_tick - self.mark[1]) / (now - self.mark[0])
+        self.mark = (now, rec.last_tick)
+        self.last = now
+        st = getattr(rec, "last_status", None) or {}
+        sys.stderr.write(f"\rtick {rec.last_tick}/{self.horizon}  eta {st.get('eta', 0)}  s {st.get('s', '-')}  "
+                         f"est.err {rec.est_error:.3g}  {self.rate:,.0f} ticks/s   ")
+        sys.stderr.flush()
+
+    def close(self) -> None:
+        if self.enabled:
+            sys.stderr.write("\n")
+            self.enabled = False

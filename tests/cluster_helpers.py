@@ -1,0 +1,97 @@
+"""Start real clusters (`tasknet up` as a subprocess) and read what they leave behind."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def up_command(scenario: Path | str, out: Path, *extra: str) -> list[str]:
+    return [sys.executable, "-m", "deploy", "up", str(scenario), "--out", str(out), *extra]
+
+
+def run_up(scenario: Path | str, out: Path, *extra: str, timeout: float = 300) -> subprocess.CompletedProcess:
+    return subprocess.run(up_command(scenario, out, *extra), capture_output=True, text=True, cwd=ROOT,
+                          timeout=timeout)
+
+
+def start_up(scenario: Path | str, out: Path, *extra: str) -> subprocess.Popen:
+    return subprocess.Popen(up_command(scenario, out, *extra), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, cwd=ROOT)
+
+
+def wait_for_run_file(out: Path, timeout: float = 60) -> dict:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        f = out / "run.json"
+        if f.exists():
+            return json.loads(f.read_text())
+        time.sleep(0.05)
+    raise TimeoutError("no run.json")
+
+
+def center_ticks(out: Path) -> int:
+    """How many ticks the center has recorded so far (complete part files only)."""
+    parts = sorted((out / "records" / "center").glob("part-*.parquet"))
+    return sum(pq.read_metadata(p).num_rows for p in parts)
+
+
+def wait_for_tick(out: Path, tick: int, timeout: float = 120) -> None:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if (out / "records" / "center").exists() and center_ticks(out) >= tick:
+            return
+        time.sleep(0.1)
+    raise TimeoutError(f"the run did not reach tick {tick}")
+
+
+def summary(out: Path) -> dict:
+    return json.loads((out / "summary.json").read_text())
+
+
+def trace_arrays(out: Path) -> dict[str, np.ndarray]:
+    tr = pq.read_table(out / "trace.parquet")
+    return {name: np.array(tr.column(name).to_pylist(), dtype=float) for name in ("x", "u", "xhat", "xhat_s")}
+
+
+def pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    try:  # a zombie is not alive
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().split(")")[-1].split()[0] != "Z"
+    except FileNotFoundError:
+        return False
+
+
+def stop(proc: subprocess.Popen, sig: int = signal.SIGTERM, timeout: float = 60) -> tuple[int, str, str]:
+    proc.send_signal(sig)
+    out, err = proc.communicate(timeout=timeout)
+    return proc.returncode, out, err
+
+
+def assert_matches_engine(out: Path, sc, run: int, atol: float = 1e-9) -> None:
+    """The cluster run equals the in-process run of the same Monte Carlo index, tick by tick."""
+    from model.simulate import simulate
+
+    ref = simulate(sc, runs=1, first_run=run)
+    s = summary(out)
+    assert s["ticks"] == ref.ticks
+    assert [(w["t"], w["cause"]) for w in s["switches"]] == [(w.t, w.cause) for w in ref.switches[0]]
+    got = trace_arrays(out)
+    np.testing.assert_allclose(got["x"], ref.x[:, 0], rtol=0, atol=atol)
+    np.testing.assert_allclose(got["u"], ref.u[:, 0], rtol=0, atol=atol)
+    np.testing.assert_allclose(got["xhat"], ref.xhat_first, rtol=0, atol=atol)
+    np.testing.assert_allclose(got["xhat_s"], ref.xhat_s[:, 0], rtol=0, atol=atol)

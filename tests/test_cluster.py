@@ -1,0 +1,128 @@
+"""The cluster with real processes, real Zenoh sessions and a real Rerun recording."""
+
+from __future__ import annotations
+
+import signal
+
+import numpy as np
+import pytest
+from cluster_helpers import (
+    assert_matches_engine,
+    pid_alive,
+    run_up,
+    start_up,
+    stop,
+    summary,
+    wait_for_run_file,
+    wait_for_tick,
+)
+
+from conftest import PAPER, SMALL
+
+pytestmark = pytest.mark.cluster
+
+
+@pytest.fixture(scope="module")
+def small_run(tmp_path_factory, small):
+    out = tmp_path_factory.mktemp("small") / "run"
+    proc = run_up(SMALL, out, "--run", "2")
+    assert proc.returncode == 0, proc.stderr + proc.stdout
+    return out, proc
+
+
+def test_cluster_reproduces_the_in_process_run(small_run, small):
+    out, _ = small_run
+    assert_matches_engine(out, small, run=2)
+    s = summary(out)
+    assert s["engine"] == "cluster" and s["complete"] is True and s["first_run"] == 2
+
+
+def test_every_process_exits_zero_and_nothing_is_dropped(small_run, small):
+    out, proc = small_run
+    s = summary(out)
+    assert set(s["exit_codes"]) == {"plant", "center"} | {f"sensor/{i}" for i in range(1, 7)}
+    assert set(s["exit_codes"].values()) == {0}
+    for name, c in s["messages"].items():
+        assert c["dropped_invalid"] == 0 and c["late"] == 0, name
+    for log in (out / "logs").glob("*.log"):
+        text = log.read_text()
+        assert "Traceback" not in text and "panicked" not in text, log.name
+
+
+def test_routing_follows_the_graph(small_run, small):
+    out, _ = small_run
+    s = summary(out)
+    ticks = s["ticks"]
+    adj = small.adjacency
+    for i in range(small.n_sensors):
+        got = {int(j): n for j, n in s["messages"][f"sensor-{i + 1}"]["est_from"].items()}
+        neighbours = {int(j) + 1 for j in np.flatnonzero(adj[i])}
+        assert set(got) == neighbours, f"sensor {i + 1} heard from {sorted(got)}"
+        for j, n in got.items():
+            # L iterates a tick from every neighbour (and the final estimate when j may be s(t))
+            assert small.L * (ticks - 1) <= n <= (small.L + 1) * ticks, (i + 1, j, n)
+
+
+def test_trace_has_the_simulate_columns_plus_cluster_ones(small_run):
+    import pyarrow.parquet as pq
+
+    out, _ = small_run
+    names = set(pq.read_table(out / "trace.parquet").column_names)
+    assert {"t", "eta", "s", "est_err_mean", "track_err_mean", "f", "chi", "phi", "x", "xhat_s", "r", "u",
+            "xhat", "consensus_received", "consensus_missing"} <= names
+    s = summary(out)
+    assert s["ticks_per_s"] > 0 and s["startup_s"] > 0
+    assert (out / "figures" / "fig5b_switching.png").exists()
+
+
+def test_recording_holds_the_entities_and_every_row(small_run, small):
+    from rerun.chunk import RrdReader
+
+    from bus.records import read_records
+
+    out, _ = small_run
+    rrd = out / "recording.rrd"
+    assert rrd.exists()
+    reader = RrdReader(rrd)
+    stores = reader.recordings()
+    assert len(stores) == 1 and stores[0].recording_id == summary(out)["run_id"]
+    rows: dict[str, int] = {}
+    for chunk in reader.stream():
+        rows[str(chunk.entity_path)] = rows.get(str(chunk.entity_path), 0) + chunk.num_rows
+    for entity in ["/world/x", "/world/xhat_s", "/world/controlled_ball", "/world/r", "/plots/bound/f",
+                   "/plots/bound/chi", "/plots/bound/phi", "/plots/error/estimation", "/plots/error/tracking",
+                   "/events", "/world/balls", "/world/references", "/network"] + \
+            [f"/world/sensors/{i}" for i in range(1, 7)]:
+        assert entity in rows, f"{entity} missing from {sorted(rows)}"
+    ticks = summary(out)["ticks"]
+    assert rows["/world/x"] == ticks and rows["/world/xhat_s"] == ticks and rows["/plots/bound/f"] == ticks
+    for i in range(1, 7):
+        recorded = read_records(out / "records" / f"sensor-{i}").num_rows - 1   # row 0 is xhat(0)
+        assert rows[f"/world/sensors/{i}"] == recorded
+
+
+def test_paper_scenario_cluster_equals_engine(tmp_path, paper):
+    out = tmp_path / "paper"
+    proc = run_up(PAPER, out, "--no-rerun", timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    assert_matches_engine(out, paper, run=0)
+
+
+def test_sigterm_stops_every_process_and_keeps_the_records(tmp_path, small):
+    long = tmp_path / "long.toml"
+    long.write_text(SMALL.read_text().replace("stage_lengths = [60, 80]", "stage_lengths = [3000, 3000]")
+                    .replace("radius = 0.5 }", "radius = 0.001 }"))
+    out = tmp_path / "run"
+    proc = start_up(long, out)
+    info = wait_for_run_file(out)
+    wait_for_tick(out, 150)
+    code, stdout, stderr = stop(proc, signal.SIGTERM)
+    assert code != 0
+    assert "interrupted by SIGTERM" in stderr and "Traceback" not in stderr
+    assert not [name for name, pid in info["pids"].items() if pid_alive(pid)]
+    s = summary(out)
+    assert s["complete"] is False and s["ticks"] >= 150
+    assert set(s["exit_codes"].values()) == {0}, s["exit_codes"]   # every child ended cleanly on SIGTERM
+    for log in (out / "logs").glob("*.log"):
+        text = log.read_text()
+        assert "Traceback" not in text and "panicked" not in text, log.name
