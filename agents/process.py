@@ -82,7 +82,7 @@ def run_sensor(sc: Scenario, opts: RoleOptions, sensor_id: int) -> int:
         rt.record({"t": 0, "xhat": xhat.tolist(), "received": [], "missing": 0})
         t = 0
         while not finished():
-            if not wait_until(rt, lambda: (t in y and t in ticks) or finished(), on_message, opts.deadline_s * 6):
+            if not wait_until(rt, lambda t=t: (t in y and t in ticks) or finished(), on_message, opts.deadline_s * 6):
                 return _stopped(rt, f"no y({t}) or tick {t}")
             if finished():
                 break

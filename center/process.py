@@ -71,7 +71,7 @@ def run_center(sc: Scenario, opts: RoleOptions, expect: set[str]) -> int:
             if t == 0:
                 xhat_s = np.array(sc.initial_estimate, dtype=float)
             else:
-                if not wait_until(rt, lambda: (t, s) in finals, on_message, timeout=opts.deadline_s):
+                if not wait_until(rt, lambda t=t, s=s: (t, s) in finals, on_message, timeout=opts.deadline_s):
                     return _stopped(rt, f"no estimate from sensor {s + 1} for tick {t}")
                 xhat_s = finals.pop((t, s))
             for key in [k for k in finals if k[0] < t]:

@@ -56,7 +56,7 @@ def run_plant(sc: Scenario, opts: RoleOptions) -> int:
         t = 0
         publish(0)
         while True:
-            if not wait_until(rt, lambda: t in inputs, on_message, timeout=opts.deadline_s * 6):
+            if not wait_until(rt, lambda t=t: t in inputs, on_message, timeout=opts.deadline_s * 6):
                 return _stopped(rt, f"no u({t})")
             u, done = inputs.pop(t)
             rt.record({"t": t, "x": x.tolist(), "u": u.tolist()})
