@@ -37,8 +37,9 @@ def run_sensor(sc: Scenario, opts: RoleOptions, sensor_id: int) -> int:
         rt.node.subscribe(keys.y_of(sensor_id))
         rt.node.subscribe(keys.tick_all())
         for j in nbrs:
-            rt.node.subscribe(keys.est_of(j))
-        rt.start_handshake([keys.est(sensor_id, HELLO, sc.L)],
+            rt.node.subscribe(keys.est_of(j, sc.L))
+        # round 0 reaches the neighbours, round L the center (the same key when L = 0)
+        rt.start_handshake(sorted({keys.est(sensor_id, HELLO, 0), keys.est(sensor_id, HELLO, sc.L)}),
                            {"plant", "center"} | {role_name("sensor", j) for j in nbrs})
 
         state = {"t": 0, "done_at": None}
@@ -76,7 +77,7 @@ def run_sensor(sc: Scenario, opts: RoleOptions, sensor_id: int) -> int:
 
         if not wait_until(rt, lambda: 0 in ticks or finished(), on_message, timeout=120.0):
             return _stopped(rt, "no tick 0")
-        rt.handshake.released = True
+        rt.release()
 
         xhat = np.array(sc.initial_estimate, dtype=float)
         rt.record({"t": 0, "xhat": xhat.tolist(), "received": [], "missing": 0})

@@ -71,8 +71,10 @@ class Keys:
     def x_all(self) -> str:
         return f"{self.ns}/plant/x/*"
 
-    def est_of(self, j: int) -> str:
-        return f"{self.ns}/net/{j}/est/**"
+    def est_of(self, j: int, rounds: int) -> str:
+        """Neighbour j's consensus iterates.  With L = 1 only round 0 is needed, and the pattern
+        leaves out j's final estimate (meant for the center), so Zenoh never sends it here."""
+        return f"{self.ns}/net/{j}/est/*/0" if rounds == 1 else f"{self.ns}/net/{j}/est/**"
 
     def finals(self, rounds: int) -> str:
         return f"{self.ns}/net/*/est/*/{rounds}"

@@ -12,9 +12,6 @@ import time
 from pathlib import Path
 from typing import Any
 
-import pyarrow as pa
-import pyarrow.parquet as pq
-
 
 class RecordWriter:
     def __init__(self, directory: Path, batch_rows: int = 100, max_age_s: float = 1.0) -> None:
@@ -36,6 +33,9 @@ class RecordWriter:
         self._since = time.monotonic()
         if not self._rows:
             return
+        import pyarrow as pa  # here, not at start-up: 32 processes import it after tick 0
+        import pyarrow.parquet as pq
+
         table = pa.Table.from_pylist(self._rows)
         final = self.directory / f"part-{self._part:05d}.parquet"
         tmp = final.with_suffix(".tmp")
@@ -49,8 +49,11 @@ class RecordWriter:
         self.flush()
 
 
-def read_records(directory: Path) -> pa.Table | None:
-    """All complete part files of one process, in order (None if it wrote nothing)."""
+def read_records(directory: Path):
+    """All complete part files of one process, in order, as a pyarrow Table (None if it wrote nothing)."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
     parts = sorted(Path(directory).glob("part-*.parquet"))
     if not parts:
         return None

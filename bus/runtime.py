@@ -96,6 +96,12 @@ class RoleRuntime:
             return None
         return msg
 
+    def release(self) -> None:
+        """Tick 0 has come: stop the hellos and let telemetry connect (it waited to spare start-up CPU)."""
+        if self.handshake is not None:
+            self.handshake.released = True
+        self.telemetry.go.set()
+
     def start_handshake(self, hello_keys: Iterable[str], expect: Iterable[str]) -> None:
         self.handshake = Handshake(self.node, list(hello_keys), set(expect), codec.hello(self.role))
 

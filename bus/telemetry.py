@@ -41,6 +41,7 @@ class Telemetry:
         self._failed = False
         self.rows_sent = 0
         self._ready = threading.Event()
+        self.go = threading.Event()   # set once the run has started: start-up CPU goes to reaching tick 0
         if url:
             self._thread = threading.Thread(target=self._connect, args=(send_properties,), name="rerun-connect",
                                             daemon=False)
@@ -49,6 +50,7 @@ class Telemetry:
             self._thread = None
 
     def _connect(self, send_properties: bool) -> None:
+        self.go.wait()
         try:
             import rerun as rr
 
@@ -138,6 +140,7 @@ class Telemetry:
         """Send what is buffered, flush, disconnect (the import thread is joined first)."""
         if self._thread is None:
             return
+        self.go.set()
         self._thread.join(timeout)
         if self._rec is not None:
             self.send()

@@ -22,6 +22,7 @@ from model.switching import CAUSES, NO_SWITCH
 from model.system import Scenario
 
 ROLE = "center"
+WINDOW = 8
 
 
 def next_sensor(sc: Scenario, eta: int) -> int:
@@ -43,11 +44,14 @@ def run_center(sc: Scenario, opts: RoleOptions, expect: set[str]) -> int:
         rt.start_handshake(hello_keys, {role_name("sensor", i + 1) for i in range(sc.n_sensors)})
 
         finals: dict[tuple[int, int], np.ndarray] = {}
+        clock = [0]
 
         def on_message(msg: codec.Message) -> None:
             if msg.kind == "est" and msg.l == sc.L:
                 key = (msg.t, msg.i - 1)
-                if key in finals:
+                if not clock[0] <= msg.t <= clock[0] + WINDOW:
+                    rt.counters.late += 1
+                elif key in finals:
                     rt.counters.duplicate += 1
                 else:
                     finals[key] = msg.body["x"]
@@ -55,7 +59,7 @@ def run_center(sc: Scenario, opts: RoleOptions, expect: set[str]) -> int:
         everyone = expect | {ROLE}
         if not wait_until(rt, lambda: everyone <= ready, on_message, timeout=120.0):
             return _stopped(rt, f"roles not ready: {sorted(everyone - ready)}")
-        rt.handshake.released = True
+        rt.release()
 
         def broadcast_tick(t: int, done: bool) -> None:
             eta = int(law.state.eta[0])
@@ -95,6 +99,7 @@ def run_center(sc: Scenario, opts: RoleOptions, expect: set[str]) -> int:
                 rt.log.info("center: complete at tick %d", t)
                 return 0
             t += 1
+            clock[0] = t
     finally:
         rt.close()
 

@@ -206,7 +206,7 @@ def cmd_up(args: argparse.Namespace) -> int:
     print(f"tasknet up: {sc.name}, {sc.n_sensors} sensors + plant + center, topology {args.topology}, "
           f"run {args.run} -> {out}", flush=True)
     started = time.perf_counter()
-    cluster, outcome = run_cluster(sc, opts, out, run_id, stop)
+    cluster, outcome, recorder_dropped = run_cluster(sc, opts, out, run_id, stop)
     wall = time.perf_counter() - started
     seed = sc.seed if args.seed is None else args.seed
     try:
@@ -218,7 +218,8 @@ def cmd_up(args: argparse.Namespace) -> int:
     extra = {"run_id": run_id, "topology": args.topology, "outcome": outcome.message,
              "complete": outcome.code == 0, "startup_s": outcome.startup_s,
              "ticks_per_s": steady_ticks_per_s(merged["walls"]), "processes": 2 + sc.n_sensors,
-             "messages": counters(cluster.records), "exit_codes": cluster.exit_codes(),
+             "messages": {**counters(cluster.records), "recorder": {"dropped_invalid": recorder_dropped}},
+             "exit_codes": cluster.exit_codes(),
              "recording": str(out / "recording.rrd") if (out / "recording.rrd").exists() else None}
     summary = write_run(res, out, "cluster", extra, merged["columns"])
     _, trace = read_run(out)

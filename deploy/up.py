@@ -237,16 +237,23 @@ class Recorder:
         self.dropped = 0
         self.current_s: int | None = None
 
-    def pump(self, timeout: float) -> None:
+    def pump(self, timeout: float, budget_s: float = 0.02) -> None:
+        """Handle what has arrived, for at most budget_s: a flood must not starve supervision."""
         item = self.node.get(timeout)
+        until = time.monotonic() + budget_s
         while item is not None:
             key, payload = item
             try:
                 msg = self.codec.decode(key, payload)
-            except codec.BadMessage:
+            except codec.BadMessage as exc:
                 self.dropped += 1
+                if self.dropped % 100 == 1:
+                    log.warning("recorder: dropped invalid message on %s: %s (%d so far)", key[-60:], exc,
+                                self.dropped)
             else:
                 self._on(msg)
+            if time.monotonic() > until:
+                break
             item = self.node.get(0)
 
     def _on(self, msg: codec.Message) -> None:
@@ -257,6 +264,7 @@ class Recorder:
         elif msg.kind == "status":
             if self.first_status_at is None:
                 self.first_status_at = time.monotonic()
+                self.telemetry.go.set()
             self.status[msg.t] = msg.body
         for t in sorted(set(self.x) & set(self.status)):
             self._tick(t, self.x.pop(t), self.status.pop(t))
@@ -289,7 +297,9 @@ def log_static_scene(rec: Recorder) -> None:
     rec.telemetry.blueprint(lambda rr: blueprint(rr, rec.sc))
 
 
-def run_cluster(sc: Scenario, opts: UpOptions, run_dir: Path, run_id: str, stop: StopFlag) -> tuple[Cluster, Outcome]:
+def run_cluster(sc: Scenario, opts: UpOptions, run_dir: Path, run_id: str,
+                stop: StopFlag) -> tuple[Cluster, Outcome, int]:
+    """Run the cluster to its end; returns it, the outcome and how many invalid messages the recorder dropped."""
     started = time.monotonic()
     cluster = Cluster(sc, opts, run_dir, run_id)
     shutil.copyfile(sc.source, run_dir / "scenario.toml")
@@ -317,7 +327,7 @@ def run_cluster(sc: Scenario, opts: UpOptions, run_dir: Path, run_id: str, stop:
         if killed and outcome.code == 0:
             outcome = Outcome(EXIT_FAILED, f"had to kill {', '.join(killed)} after the run", outcome.startup_s,
                               outcome.timings)
-    return cluster, outcome
+    return cluster, outcome, recorder.dropped if recorder is not None else 0
 
 
 def supervise(cluster: Cluster, rec: Recorder, stop: StopFlag, started: float) -> Outcome:

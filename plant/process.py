@@ -18,6 +18,7 @@ from model.noise import draw_run
 from model.system import Scenario
 
 ROLE = "plant"
+WINDOW = 8  # ticks ahead that a message may legitimately be
 
 
 def run_plant(sc: Scenario, opts: RoleOptions) -> int:
@@ -32,20 +33,23 @@ def run_plant(sc: Scenario, opts: RoleOptions) -> int:
         rt.start_handshake(hello_keys, {"center"})
 
         started = [False]
+        clock = [0]   # the tick the plant is at
         inputs: dict[int, tuple[np.ndarray, bool]] = {}
 
         def on_message(msg: codec.Message) -> None:
             if msg.kind == "start":
                 started[0] = True
             elif msg.kind == "u":
-                if msg.t in inputs:
+                if not clock[0] <= msg.t <= clock[0] + WINDOW:
+                    rt.counters.late += 1
+                elif msg.t in inputs:
                     rt.counters.duplicate += 1
                 else:
                     inputs[msg.t] = (msg.body["u"], msg.body["done"])
 
         if not wait_until(rt, lambda: started[0], on_message, timeout=120.0):
             return _stopped(rt, "no start")
-        rt.handshake.released = True
+        rt.release()
 
         def publish(t: int) -> None:
             rt.send(keys.x(t), codec.x_msg(t, x))
@@ -66,6 +70,7 @@ def run_plant(sc: Scenario, opts: RoleOptions) -> int:
                 break
             x = plant_step(x, u, noise.w[t], sc.A, sc.B)
             t += 1
+            clock[0] = t
             publish(t)
         rt.log.info("plant: complete at tick %d", t)
         return 0
