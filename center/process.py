@@ -49,7 +49,9 @@ def run_center(sc: Scenario, opts: RoleOptions, expect: set[str]) -> int:
         def on_message(msg: codec.Message) -> None:
             if msg.kind == "est" and msg.l == sc.L:
                 key = (msg.t, msg.i - 1)
-                if not clock[0] <= msg.t <= clock[0] + WINDOW:
+                if msg.t < clock[0]:
+                    rt.counters.ignored += 1   # s_next's spare estimate for a tick already done
+                elif msg.t > clock[0] + WINDOW:
                     rt.counters.late += 1
                 elif key in finals:
                     rt.counters.duplicate += 1
