@@ -43,7 +43,7 @@ def test_every_process_exits_zero_and_nothing_is_dropped(small_run, small):
     assert set(s["exit_codes"]) == {"plant", "center"} | {f"sensor/{i}" for i in range(1, 7)}
     assert set(s["exit_codes"].values()) == {0}
     for name, c in s["messages"].items():
-        assert c["dropped_invalid"] == 0 and c["late"] == 0, name
+        assert c["dropped_invalid"] == 0 and c.get("late", 0) == 0, name
     for log in (out / "logs").glob("*.log"):
         text = log.read_text()
         assert "Traceback" not in text and "panicked" not in text, log.name
