@@ -14,7 +14,8 @@ $(STAMP): pyproject.toml
 	@touch $(STAMP)
 
 demo: $(STAMP)
-	$(VENV)/bin/tasknet simulate scenarios/paper.toml --out runs/demo
+	$(VENV)/bin/tasknet simulate scenarios/paper.toml --out runs/demo-inprocess
+	$(VENV)/bin/tasknet up scenarios/paper.toml --out runs/demo
 
 test: $(STAMP)
 	$(VENV)/bin/ruff check .

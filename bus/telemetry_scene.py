@@ -43,12 +43,24 @@ def scene(sc: Scenario) -> list[tuple[str, Callable[[Any], Any]]]:
     ]
 
 
+def plane_bounds(sc: Scenario, margin: float = 0.1) -> tuple[list[float], list[float]]:
+    """The box holding every ball and reference (the controlled ball starts enormous: chi(0) ~ 1e6)."""
+    pts = [np.asarray(sc.ball_centers)[:, :2] - sc.ball_radii[:, None], np.asarray(sc.ball_centers)[:, :2]
+           + sc.ball_radii[:, None]] + [np.asarray(ref.r)[:, :2] for ref in sc.references]
+    allp = np.vstack(pts)
+    lo, hi = allp.min(axis=0), allp.max(axis=0)
+    pad = (hi - lo) * margin
+    return [float(lo[0] - pad[0]), float(hi[0] + pad[0])], [float(lo[1] - pad[1]), float(hi[1] + pad[1])]
+
+
 def blueprint(rr: Any, sc: Scenario) -> Any:
     import rerun.blueprint as rrb
 
+    x_range, y_range = plane_bounds(sc)
     return rrb.Blueprint(
         rrb.Horizontal(
-            rrb.Spatial2DView(name="state plane", origin="world"),
+            rrb.Spatial2DView(name="state plane", origin="world",
+                              visual_bounds=rrb.VisualBounds2D(x_range=x_range, y_range=y_range)),
             rrb.Vertical(
                 rrb.TimeSeriesView(name="errors", origin="plots/error"),
                 rrb.TimeSeriesView(name="event-triggered bound", origin="plots/bound"),
@@ -59,5 +71,6 @@ def blueprint(rr: Any, sc: Scenario) -> Any:
             ),
             column_shares=[2, 2, 1],
         ),
+        rrb.TimePanel(timeline="tick", play_state="following"),
         collapse_panels=True,
     )

@@ -176,6 +176,19 @@ class Cluster:
                 _signal(child.proc, signal.SIGTERM)
         return _reap(self.children, grace_s)
 
+    def finish_recording(self) -> None:
+        """Compact recording.rrd and give it a footer (the saving server writes none; viewers want one)."""
+        rrd = self.run_dir / "recording.rrd"
+        if not rrd.exists() or rrd.stat().st_size == 0:
+            return
+        tmp = rrd.with_suffix(".optimized.rrd")
+        done = subprocess.run([str(rrs.rerun_binary()), "rrd", "optimize", str(rrd), "-o", str(tmp)],
+                              capture_output=True, timeout=120)
+        if done.returncode == 0 and tmp.exists():
+            os.replace(tmp, rrd)
+        else:
+            log.warning("rerun rrd optimize failed; keeping the raw recording: %s", done.stderr[-300:])
+
     def stop_servers(self) -> None:
         # router first (roles are gone), then Rerun: SIGINT makes the saver finish its file
         if self.router is not None and self.router.alive():
@@ -324,6 +337,7 @@ def run_cluster(sc: Scenario, opts: UpOptions, run_dir: Path, run_id: str,
             _reap(cluster.children, 15.0, kill=False)   # they end by themselves after the last tick
         killed = cluster.stop_children()
         cluster.stop_servers()
+        cluster.finish_recording()
         if killed and outcome.code == 0:
             outcome = Outcome(EXIT_FAILED, f"had to kill {', '.join(killed)} after the run", outcome.startup_s,
                               outcome.timings)
