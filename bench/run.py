@@ -4,6 +4,9 @@ Sections (each can be run alone with --only NAME):
   inprocess  the 100-run Monte Carlo of the paper scenario in the vectorised
              engine (median of 5, figures excluded) against a plain per-sensor
              Python loop over one run (what a MATLAB-style script does).
+  cluster    `tasknet up` of the paper scenario (L = 1 and 5, router and peer,
+             N = 10, 30, 60): steady ticks/s, time to tick 0, CPU per tick, RSS
+             per sensor; a Zenoh round trip and the (L + 3)-hop latency floor.
 """
 
 from __future__ import annotations
@@ -51,7 +54,13 @@ def bench_inprocess(repeats: int = 5) -> dict:
     }
 
 
-SECTIONS = {"inprocess": bench_inprocess}
+def bench_cluster() -> dict:
+    from bench.cluster import bench_cluster as run
+
+    return run()
+
+
+SECTIONS = {"inprocess": bench_inprocess, "cluster": bench_cluster}
 
 
 def main() -> None:

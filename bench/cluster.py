@@ -1,0 +1,177 @@
+"""Cluster benchmarks: `tasknet up` runs measured from outside, plus a Zenoh round trip on loopback."""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+PAPER = ROOT / "scenarios" / "paper.toml"
+CLK = os.sysconf("SC_CLK_TCK")
+
+
+def _proc_stats(pids: list[int]) -> tuple[float, list[int]]:
+    """(total CPU seconds of these processes, RSS in KiB of each)."""
+    cpu, rss = 0.0, []
+    for pid in pids:
+        try:
+            stat = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+            cpu += (int(stat[11]) + int(stat[12])) / CLK
+            m = re.search(r"VmRSS:\s+(\d+)", Path(f"/proc/{pid}/status").read_text())
+            rss.append(int(m.group(1)) if m else 0)
+        except (FileNotFoundError, ProcessLookupError):
+            continue
+    return cpu, rss
+
+
+def _center_rows(out: Path) -> int:
+    import pyarrow.parquet as pq
+
+    return sum(pq.read_metadata(p).num_rows for p in (out / "records" / "center").glob("part-*.parquet"))
+
+
+def run_cluster(scenario: Path, *extra: str) -> dict:
+    """One `tasknet up`, sampled from outside: CPU per tick and RSS in the middle of the run."""
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "run"
+        argv = [sys.executable, "-m", "deploy", "up", str(scenario), "--out", str(out), *extra]
+        started = time.perf_counter()
+        proc = subprocess.Popen(argv, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        samples: list[tuple[float, float, int, list[int]]] = []
+
+        def sample() -> None:
+            while proc.poll() is None:
+                try:
+                    info = json.loads((out / "run.json").read_text())
+                    pids = [p for name, p in info["pids"].items() if name != "rerun-viewer"]
+                    sensors = [p for name, p in info["pids"].items() if name.startswith("sensor/")]
+                    cpu, _ = _proc_stats(pids + [proc.pid])
+                    _, rss = _proc_stats(sensors)
+                    samples.append((time.perf_counter(), cpu, _center_rows(out), rss))
+                except (FileNotFoundError, json.JSONDecodeError, KeyError):
+                    pass
+                time.sleep(1.0)
+
+        thread = threading.Thread(target=sample)
+        thread.start()
+        stdout, stderr = proc.communicate(timeout=3600)
+        thread.join()
+        wall = time.perf_counter() - started
+        if proc.returncode != 0:
+            return {"error": stderr.strip()[-500:], "argv": argv[3:]}
+        summary = json.loads((out / "summary.json").read_text())
+    mid = [s for s in samples if s[2] > 0]
+    cpu_per_tick = None
+    rss_mb = None
+    if len(mid) >= 3:
+        a, b = mid[len(mid) // 4], mid[-1]
+        if b[2] > a[2]:
+            cpu_per_tick = (b[1] - a[1]) / (b[2] - a[2])
+        rss = [r for s in mid for r in s[3]]
+        rss_mb = float(np.median(rss)) / 1024 if rss else None
+    return {"args": list(extra), "ticks": summary["ticks"], "ticks_per_s": summary["ticks_per_s"],
+            "startup_s": summary["startup_s"], "wall_s": wall, "processes": summary["processes"],
+            "cpu_s_per_tick": cpu_per_tick, "rss_mb_per_sensor_median": rss_mb,
+            "switches": [(s["t"], s["cause"]) for s in summary["switches"]]}
+
+
+def variant(text: str, rounds: int | None = None, stages: list[int] | None = None) -> str:
+    if rounds is not None:
+        text = re.sub(r"^L = \d+", f"L = {rounds}", text, flags=re.M)
+    if stages is not None:
+        text = re.sub(r"^stage_lengths = \[.*?\]", f"stage_lengths = {stages}", text, flags=re.M)
+    return text
+
+
+def sized_scenario(n_sensors: int, stages: list[int]) -> str:
+    """The paper's system with N sensors on a random geometric graph (connected), for the N sweep."""
+    rng = np.random.default_rng(n_sensors)
+    while True:
+        pos = rng.uniform(0, 1, (n_sensors, 2)) * [np.sqrt(n_sensors / 5), 1]
+        d = np.linalg.norm(pos[:, None] - pos[None], axis=-1)
+        radius = 0.45
+        edges = [(i + 1, j + 1) for i in range(n_sensors) for j in range(i + 1, n_sensors) if d[i, j] < radius]
+        adj = np.zeros((n_sensors, n_sensors))
+        for i, j in edges:
+            adj[i - 1, j - 1] = adj[j - 1, i - 1] = 1
+        lap = np.diag(adj.sum(1)) - adj
+        ev = np.linalg.eigvalsh(lap)
+        if ev[1] > 1e-6:
+            break
+    third = n_sensors // 3
+    groups = [(1, third, "[[1.0, 1.0]]"), (third + 1, 2 * third, "[[1.0, 0.0]]"), (2 * third + 1, n_sensors, "[[0.0, 1.0]]")]
+    text = PAPER.read_text()
+    text = re.sub(r"\[\[sensors\]\].*?(?=\[graph\])", "".join(
+        f"[[sensors]]\nids = [{a}, {b}]\nC = {c}\nG = [[0.34], [0.54]]\n\n" for a, b, c in groups), text, flags=re.S)
+    text = re.sub(r"^edges = .*$", "edges = " + json.dumps([list(e) for e in edges]), text, flags=re.M)
+    text = re.sub(r"^positions = .*$", "positions = " + json.dumps(pos.round(3).tolist()), text, flags=re.M)
+    text = re.sub(r"^alpha = .*$", "", text, flags=re.M)
+    text = re.sub(r"^schedule = \[.*?\]", f"schedule = [1, {third + 1}, {n_sensors}]", text, flags=re.M)
+    return variant(text, stages=stages)
+
+
+def zenoh_round_trip(samples: int = 500) -> dict:
+    """Ping-pong between two client sessions through a router on loopback (all in one process)."""
+    import zenoh
+
+    from bus.session import zenoh_config
+    from deploy.rerun_server import free_port
+
+    port = free_port()
+    router = zenoh.open(zenoh_config("router", listen=[f"tcp/127.0.0.1:{port}"]))
+    a = zenoh.open(zenoh_config("client", connect=[f"tcp/127.0.0.1:{port}"]))
+    b = zenoh.open(zenoh_config("client", connect=[f"tcp/127.0.0.1:{port}"]))
+    pong = threading.Event()
+    subs = [b.declare_subscriber("bench/ping", lambda s: b.put("bench/pong", b"y")),
+            a.declare_subscriber("bench/pong", lambda s: pong.set())]
+    time.sleep(0.5)
+    rtts = []
+    for _ in range(samples):
+        pong.clear()
+        t0 = time.perf_counter()
+        a.put("bench/ping", b"x")
+        if pong.wait(1.0):
+            rtts.append(time.perf_counter() - t0)
+    for s in subs:
+        s.undeclare()
+    for s in (a, b, router):
+        s.close()
+    rtts = np.array(rtts) * 1e6
+    return {"rtt_us_p50": float(np.median(rtts)), "rtt_us_p90": float(np.percentile(rtts, 90)),
+            "samples": len(rtts)}
+
+
+def bench_cluster() -> dict:
+    short = [100, 100, 100]
+    out: dict = {"note": "paper: the full 2100-tick run; the other rows run 300 ticks (stages 100/100/100)"}
+    out["zenoh"] = zenoh_round_trip()
+    one_way_us = out["zenoh"]["rtt_us_p50"] / 2
+    with tempfile.TemporaryDirectory() as tmp:
+        tmpd = Path(tmp)
+
+        def scenario(name: str, text: str) -> Path:
+            p = tmpd / f"{name}.toml"
+            p.write_text(text)
+            return p
+
+        base = PAPER.read_text()
+        out["paper_L1_router_recording"] = run_cluster(PAPER)
+        out["paper_L5_router_recording"] = run_cluster(scenario("l5", variant(base, rounds=5, stages=short)))
+        out["paper_L1_router_short"] = run_cluster(scenario("l1", variant(base, stages=short)), "--no-rerun")
+        out["paper_L1_peer_short"] = run_cluster(scenario("l1p", variant(base, stages=short)), "--no-rerun",
+                                                 "--topology", "peer")
+        for n in (10, 30, 60):
+            out[f"N{n}_L1_router_short"] = run_cluster(scenario(f"n{n}", sized_scenario(n, short)), "--no-rerun")
+    for name, rounds in (("paper_L1_router_recording", 1), ("paper_L5_router_recording", 5)):
+        row = out[name]
+        row["latency_floor_ticks_per_s"] = 1e6 / ((rounds + 3) * one_way_us)
+    return out
