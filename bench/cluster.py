@@ -46,7 +46,7 @@ def run_cluster(scenario: Path, *extra: str) -> dict:
         argv = [sys.executable, "-m", "deploy", "up", str(scenario), "--out", str(out), *extra]
         started = time.perf_counter()
         proc = subprocess.Popen(argv, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        samples: list[tuple[float, float, int, list[int]]] = []
+        samples: list[tuple[float, float, int, list[int], int]] = []
 
         def sample() -> None:
             while proc.poll() is None:
@@ -54,9 +54,9 @@ def run_cluster(scenario: Path, *extra: str) -> dict:
                     info = json.loads((out / "run.json").read_text())
                     pids = [p for name, p in info["pids"].items() if name != "rerun-viewer"]
                     sensors = [p for name, p in info["pids"].items() if name.startswith("sensor/")]
-                    cpu, _ = _proc_stats(pids + [proc.pid])
+                    cpu, alive = _proc_stats(pids + [proc.pid])
                     _, rss = _proc_stats(sensors)
-                    samples.append((time.perf_counter(), cpu, _center_rows(out), rss))
+                    samples.append((time.perf_counter(), cpu, _center_rows(out), rss, len(alive)))
                 except (FileNotFoundError, json.JSONDecodeError, KeyError):
                     pass
                 time.sleep(1.0)
@@ -69,7 +69,8 @@ def run_cluster(scenario: Path, *extra: str) -> dict:
         if proc.returncode != 0:
             return {"error": stderr.strip()[-500:], "argv": argv[3:]}
         summary = json.loads((out / "summary.json").read_text())
-    mid = [s for s in samples if s[2] > 0]
+    everyone = max((s[4] for s in samples), default=0)
+    mid = [s for s in samples if s[2] > 0 and s[4] == everyone]   # every process still alive
     cpu_per_tick = None
     rss_mb = None
     if len(mid) >= 3:

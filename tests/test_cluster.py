@@ -126,3 +126,26 @@ def test_sigterm_stops_every_process_and_keeps_the_records(tmp_path, small):
     for log in (out / "logs").glob("*.log"):
         text = log.read_text()
         assert "Traceback" not in text and "panicked" not in text, log.name
+
+
+def test_peer_topology_reproduces_the_engine_too(tmp_path, small):
+    out = tmp_path / "peer"
+    proc = run_up(SMALL, out, "--topology", "peer", "--no-rerun", "--run", "3")
+    assert proc.returncode == 0, proc.stderr
+    assert summary(out)["topology"] == "peer"
+    assert_matches_engine(out, small, run=3)
+
+
+def test_node_rejects_bad_arguments_in_one_line(tmp_path):
+    import subprocess
+    import sys
+
+    from cluster_helpers import ROOT
+
+    proc = subprocess.run([sys.executable, "-m", "deploy", "node", "sensor", str(SMALL), "--id", "9"],
+                          capture_output=True, text=True, cwd=ROOT, timeout=60)
+    assert proc.returncode == 2
+    assert proc.stderr.strip() == "tasknet: error: node sensor: --id must be 1..6, got 9"
+    proc = subprocess.run([sys.executable, "-m", "deploy", "up", str(SMALL), "--run-id", "a/b"],
+                          capture_output=True, text=True, cwd=ROOT, timeout=60)
+    assert proc.returncode == 2 and "--run-id: must be one key chunk" in proc.stderr
