@@ -76,7 +76,7 @@ def run_sensor(sc: Scenario, opts: RoleOptions, sensor_id: int) -> int:
             return state["done_at"] is not None
 
         if not wait_until(rt, lambda: 0 in ticks or finished(), on_message, timeout=120.0):
-            return _stopped(rt, "no tick 0")
+            return rt.stopped("no tick 0")
         rt.release()
 
         xhat = np.array(sc.initial_estimate, dtype=float)
@@ -84,7 +84,7 @@ def run_sensor(sc: Scenario, opts: RoleOptions, sensor_id: int) -> int:
         t = 0
         while not finished():
             if not wait_until(rt, lambda t=t: (t in y and t in ticks) or finished(), on_message, opts.deadline_s * 6):
-                return _stopped(rt, f"no y({t}) or tick {t}")
+                return rt.stopped(f"no y({t}) or tick {t}")
             if finished():
                 break
             tick = ticks.pop(t)
@@ -129,11 +129,3 @@ def _store(rt: RoleRuntime, box: dict, key: int, value: object) -> None:
         rt.counters.duplicate += 1
     else:
         box[key] = value
-
-
-def _stopped(rt: RoleRuntime, why: str) -> int:
-    if rt.stop.is_set():
-        rt.log.info("%s: stopped by signal (%s)", rt.role, why)
-        return 0
-    rt.log.error("%s: %s within the deadline", rt.role, why)
-    return 3

@@ -109,7 +109,8 @@ def sized_scenario(n_sensors: int, stages: list[int]) -> str:
         if ev[1] > 1e-6:
             break
     third = n_sensors // 3
-    groups = [(1, third, "[[1.0, 1.0]]"), (third + 1, 2 * third, "[[1.0, 0.0]]"), (2 * third + 1, n_sensors, "[[0.0, 1.0]]")]
+    groups = [(1, third, "[[1.0, 1.0]]"), (third + 1, 2 * third, "[[1.0, 0.0]]"),
+              (2 * third + 1, n_sensors, "[[0.0, 1.0]]")]
     text = PAPER.read_text()
     text = re.sub(r"\[\[sensors\]\].*?(?=\[graph\])", "".join(
         f"[[sensors]]\nids = [{a}, {b}]\nC = {c}\nG = [[0.34], [0.54]]\n\n" for a, b, c in groups), text, flags=re.S)

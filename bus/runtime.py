@@ -23,6 +23,7 @@ from bus.telemetry import Telemetry
 from model.system import Scenario
 
 DROP_LOG_EVERY = 100
+EXIT_DEADLINE = 3
 
 
 @dataclass
@@ -95,6 +96,14 @@ class RoleRuntime:
                 self.handshake.heard(msg.body["role"])
             return None
         return msg
+
+    def stopped(self, why: str) -> int:
+        """Exit code when a wait ended early: 0 if a signal asked us to stop, 3 if a deadline passed."""
+        if self.stop.is_set():
+            self.log.info("%s: stopped by signal (%s)", self.role, why)
+            return 0
+        self.log.error("%s: %s within the deadline", self.role, why)
+        return EXIT_DEADLINE
 
     def release(self) -> None:
         """Tick 0 has come: stop the hellos and let telemetry connect (it waited to spare start-up CPU)."""

@@ -60,7 +60,7 @@ def run_center(sc: Scenario, opts: RoleOptions, expect: set[str]) -> int:
 
         everyone = expect | {ROLE}
         if not wait_until(rt, lambda: everyone <= ready, on_message, timeout=120.0):
-            return _stopped(rt, f"roles not ready: {sorted(everyone - ready)}")
+            return rt.stopped(f"roles not ready: {sorted(everyone - ready)}")
         rt.release()
 
         def broadcast_tick(t: int, done: bool) -> None:
@@ -78,7 +78,7 @@ def run_center(sc: Scenario, opts: RoleOptions, expect: set[str]) -> int:
                 xhat_s = np.array(sc.initial_estimate, dtype=float)
             else:
                 if not wait_until(rt, lambda t=t, s=s: (t, s) in finals, on_message, timeout=opts.deadline_s):
-                    return _stopped(rt, f"no estimate from sensor {s + 1} for tick {t}")
+                    return rt.stopped(f"no estimate from sensor {s + 1} for tick {t}")
                 xhat_s = finals.pop((t, s))
             for key in [k for k in finals if k[0] < t]:
                 del finals[key]
@@ -121,11 +121,3 @@ def _telemetry(rt: RoleRuntime, sc: Scenario, t: int, eta: int, xhat_s: np.ndarr
     if cause != NO_SWITCH:
         tel.text("events", t, f"switch to stage {eta + 1} by {CAUSES[cause]} (f = {d.f[0]:.4g})")
     tel.end_tick()
-
-
-def _stopped(rt: RoleRuntime, why: str) -> int:
-    if rt.stop.is_set():
-        rt.log.info("center: stopped by signal (%s)", why)
-        return 0
-    rt.log.error("center: %s", why)
-    return 3

@@ -96,26 +96,24 @@ def cmd_bounds(args: argparse.Namespace) -> int:
 
 
 class _Progress:
-    """A one-line progress bar on a TTY; silent otherwise."""
+    """Progress of the in-process engine: a bar with ticks/s."""
 
     def __init__(self, label: str) -> None:
-        self.enabled = sys.stderr.isatty()
+        from deploy.progress import ProgressLine
+
+        self.line = ProgressLine()
         self.label = label
         self.started = time.perf_counter()
 
     def __call__(self, done: int, total: int) -> None:
-        if not self.enabled:
-            return
         width = 30
         filled = int(width * done / max(total, 1))
         rate = done / max(time.perf_counter() - self.started, 1e-9)
-        sys.stderr.write(f"\r{self.label} [{'#' * filled}{'.' * (width - filled)}] {done}/{total} ticks "
-                         f"{rate:,.0f} ticks/s")
-        sys.stderr.flush()
+        self.line.show(f"{self.label} [{'#' * filled}{'.' * (width - filled)}] {done}/{total} ticks "
+                       f"{rate:,.0f} ticks/s", force=done >= total)
 
     def close(self) -> None:
-        if self.enabled:
-            sys.stderr.write("\n")
+        self.line.close()
 
 
 def _default_out(name: str) -> Path:

@@ -30,6 +30,7 @@ from bus.runtime import scenario_codec
 from bus.session import Handshake, Node, StopFlag
 from bus.telemetry import Telemetry
 from deploy import rerun_server as rrs
+from deploy.progress import ProgressLine
 from model.system import Scenario
 
 log = logging.getLogger("tasknet.up")
@@ -379,26 +380,25 @@ def supervise(cluster: Cluster, rec: Recorder, stop: StopFlag, started: float) -
 
 
 class _Progress:
+    """The live line of `tasknet up`: tick, eta, s(t), estimation error, ticks/s."""
+
     def __init__(self, enabled: bool, horizon: int) -> None:
-        self.enabled, self.horizon = enabled, horizon
-        self.last = 0.0
+        self.line = ProgressLine(enabled, min_interval_s=0.25)
+        self.horizon = horizon
         self.mark: tuple[float, int] | None = None
         self.rate = 0.0
 
     def show(self, rec: Recorder) -> None:
-        now = time.monotonic()
-        if not self.enabled or now - self.last < 0.25 or rec.last_tick < 0:
+        if not self.line.enabled or rec.last_tick < 0:
             return
-        if self.mark is not None and now > self.mark[0]:
+        now = time.monotonic()
+        if self.mark is not None and now - self.mark[0] >= 0.25:
             self.rate = (rec.last_tick - self.mark[1]) / (now - self.mark[0])
-        self.mark = (now, rec.last_tick)
-        self.last = now
+        if self.mark is None or now - self.mark[0] >= 0.25:
+            self.mark = (now, rec.last_tick)
         st = getattr(rec, "last_status", None) or {}
-        sys.stderr.write(f"\rtick {rec.last_tick}/{self.horizon}  eta {st.get('eta', 0)}  s {st.get('s', '-')}  "
-                         f"est.err {rec.est_error:.3g}  {self.rate:,.0f} ticks/s   ")
-        sys.stderr.flush()
+        self.line.show(f"tick {rec.last_tick}/{self.horizon}  eta {st.get('eta', 0)}  s {st.get('s', '-')}  "
+                       f"est.err {rec.est_error:.3g}  {self.rate:,.0f} ticks/s")
 
     def close(self) -> None:
-        if self.enabled:
-            sys.stderr.write("\n")
-            self.enabled = False
+        self.line.close()

@@ -82,6 +82,8 @@ def minimum_energy_reference(a: np.ndarray, b: np.ndarray, start: np.ndarray, go
         tail_pinv = np.linalg.pinv(reachability_matrix(a, b, tail), rcond=1e-13)
         for _ in range(3):
             miss = goal - simulate_reference(a, b, start, inputs)[-1]
+            if np.linalg.norm(miss) <= 1e-13 * scale:   # already at rounding level: keep least energy
+                break
             inputs[-tail:] += (tail_pinv @ miss).reshape(tail, p)
     r = simulate_reference(a, b, start, inputs)
     miss = float(np.linalg.norm(goal - r[-1]))

@@ -48,7 +48,7 @@ def run_plant(sc: Scenario, opts: RoleOptions) -> int:
                     inputs[msg.t] = (msg.body["u"], msg.body["done"])
 
         if not wait_until(rt, lambda: started[0], on_message, timeout=120.0):
-            return _stopped(rt, "no start")
+            return rt.stopped("no start")
         rt.release()
 
         def publish(t: int) -> None:
@@ -61,7 +61,7 @@ def run_plant(sc: Scenario, opts: RoleOptions) -> int:
         publish(0)
         while True:
             if not wait_until(rt, lambda t=t: t in inputs, on_message, timeout=opts.deadline_s * 6):
-                return _stopped(rt, f"no u({t})")
+                return rt.stopped(f"no u({t})")
             u, done = inputs.pop(t)
             rt.record({"t": t, "x": x.tolist(), "u": u.tolist()})
             rt.telemetry.points("world/x", t, x)
@@ -76,11 +76,3 @@ def run_plant(sc: Scenario, opts: RoleOptions) -> int:
         return 0
     finally:
         rt.close()
-
-
-def _stopped(rt: RoleRuntime, why: str) -> int:
-    if rt.stop.is_set():
-        rt.log.info("plant: stopped by signal (%s)", why)
-        return 0
-    rt.log.error("plant: %s within the deadline", why)
-    return 3
