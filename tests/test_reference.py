@@ -24,6 +24,7 @@ def _check_eq4(ref, a, b, start, goal, tol):
 def test_eq4_holds_for_random_reachable_pairs(seed, n, p, length):
     rng = np.random.default_rng(seed)
     a = rng.normal(scale=0.6, size=(n, n))
+    a /= max(1.0, np.abs(np.linalg.eigvals(a)).max() / 1.1)  # unstable allowed, not 1e12-sized states
     b = rng.normal(size=(n, p))
     gamma = reachability_matrix(a, b, length - 1)
     start = rng.normal(scale=10, size=n)
