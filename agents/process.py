@@ -73,7 +73,8 @@ def run_sensor(sc: Scenario, opts: RoleOptions, sensor_id: int) -> int:
                 rt.counters.ignored += 1
 
         def finished() -> bool:
-            return state["done_at"] is not None
+            # tick(t_c + 1) says done: steps up to t_c - 1 (which give xhat(t_c)) still belong to the run
+            return state["done_at"] is not None and state["t"] >= state["done_at"] - 1
 
         if not wait_until(rt, lambda: 0 in ticks or finished(), on_message, timeout=120.0):
             return rt.stopped("no tick 0")
