@@ -35,6 +35,7 @@ class Telemetry:
         self.run_id = run_id
         self.batch = batch
         self._rows: dict[tuple[str, str], list[tuple[int, Any]]] = defaultdict(list)
+        self._events: list[tuple[str, int, Any]] = []   # rare archetypes logged at one tick
         self._pending = 0
         self._rr: Any = None
         self._rec: Any = None
@@ -92,6 +93,11 @@ class Telemetry:
         if self._pending >= self.batch and self._ready.is_set():
             self.send()
 
+    def at(self, entity: str, t: int, archetype_factory: Any) -> None:
+        """Log an archetype built by archetype_factory(rr) at tick t (for rare changes, e.g. s(t))."""
+        if self.enabled:
+            self._events.append((entity, t, archetype_factory))
+
     def static(self, entity: str, archetype_factory: Any) -> None:
         """Log a static archetype (built by archetype_factory(rr)) once connected; blocks until then."""
         if not self.url or not self._wait(30.0):
@@ -112,6 +118,10 @@ class Telemetry:
         if self._rec is None:
             return
         rr = self._rr
+        for entity, t, factory in self._events:
+            self._rec.set_time(TIMELINE, sequence=t)
+            self._rec.log(entity, factory(rr))
+        self._events.clear()
         for (kind, entity), rows in self._rows.items():
             if not rows:
                 continue

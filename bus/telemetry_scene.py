@@ -29,6 +29,8 @@ def graph_nodes(rr: Any, sc: Scenario, current: int | None = None, dead: set[int
 
 
 def scene(sc: Scenario) -> list[tuple[str, Callable[[Any], Any]]]:
+    """Static entities.  The graph's nodes are temporal (graph_nodes at each change of s(t)):
+    static data would hide every later change."""
     centers = np.asarray(sc.ball_centers)[:, :2]
     radii = np.asarray(sc.ball_radii)
     refs = [np.asarray(ref.r)[:, :2] for ref in sc.references]
@@ -38,7 +40,6 @@ def scene(sc: Scenario) -> list[tuple[str, Callable[[Any], Any]]]:
                                                  labels=[f"ball {k}" for k in range(len(radii))],
                                                  colors=[BALL_COLOR] * len(radii))),
         ("world/references", lambda rr: rr.LineStrips2D(refs, colors=[(120, 120, 120)] * len(refs))),
-        ("network", lambda rr: graph_nodes(rr, sc, int(sc.schedule[0]) + 1)),
         ("network", lambda rr: rr.GraphEdges(edges, graph_type="undirected")),
     ]
 

@@ -29,6 +29,7 @@ from bus.keys import Keys
 from bus.runtime import scenario_codec
 from bus.session import Handshake, Node, StopFlag
 from bus.telemetry import Telemetry
+from bus.telemetry_scene import graph_nodes
 from deploy import rerun_server as rrs
 from deploy.progress import ProgressLine
 from model.system import Scenario
@@ -289,8 +290,9 @@ class Recorder:
         tel.scalar("plots/error/estimation", t, self.est_error)
         tel.scalar("plots/error/tracking", t, float(np.linalg.norm(x - st["r"])))
         if st["s"] != self.current_s:
-            self.current_s = st["s"]
-            tel.text("events", t, f"s(t) = sensor {st['s']}")
+            self.current_s = s = st["s"]
+            tel.text("events", t, f"s(t) = sensor {s}")
+            tel.at("network", t, lambda rr: graph_nodes(rr, self.sc, s))
         tel.end_tick()
         self.last_tick = max(self.last_tick, t)
         self.last_status = st

@@ -94,6 +94,7 @@ def test_recording_holds_the_entities_and_every_row(small_run, small):
                    "/events", "/world/balls", "/world/references", "/network"] + \
             [f"/world/sensors/{i}" for i in range(1, 7)]:
         assert entity in rows, f"{entity} missing from {sorted(rows)}"
+    assert rows["/network"] >= 1 + small.n_stages   # edges (static) + nodes at every change of s(t)
     ticks = summary(out)["ticks"]
     assert rows["/world/x"] == ticks and rows["/world/xhat_s"] == ticks and rows["/plots/bound/f"] == ticks
     for i in range(1, 7):
@@ -123,6 +124,17 @@ def test_sigterm_stops_every_process_and_keeps_the_records(tmp_path, small):
     s = summary(out)
     assert s["complete"] is False and s["ticks"] >= 150
     assert set(s["exit_codes"].values()) == {0}, s["exit_codes"]   # every child ended cleanly on SIGTERM
+    # nothing recorded is lost: every sensor row in the records is in the recording too
+    from rerun.chunk import RrdReader
+
+    from bus.records import read_records
+
+    rows: dict[str, int] = {}
+    for chunk in RrdReader(out / "recording.rrd").stream():
+        rows[str(chunk.entity_path)] = rows.get(str(chunk.entity_path), 0) + chunk.num_rows
+    for i in range(1, small.n_sensors + 1):
+        assert rows.get(f"/world/sensors/{i}") == read_records(out / "records" / f"sensor-{i}").num_rows - 1
+    assert rows.get("/world/x") == read_records(out / "records" / "plant").num_rows
     for log in (out / "logs").glob("*.log"):
         text = log.read_text()
         assert "Traceback" not in text and "panicked" not in text, log.name
