@@ -19,10 +19,11 @@ import signal
 import subprocess
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import zenoh
 
 from bus import codec
 from bus.keys import Keys
@@ -69,7 +70,6 @@ class Outcome:
     code: int
     message: str
     startup_s: float | None = None
-    timings: dict = field(default_factory=dict)
 
 
 def new_run_id(sc: Scenario) -> str:
@@ -251,6 +251,7 @@ class Recorder:
         self.est_error = float("nan")
         self.dropped = 0
         self.current_s: int | None = None
+        self.last_status: dict = {}
 
     def pump(self, timeout: float, budget_s: float = 0.02) -> None:
         """Handle what has arrived, for at most budget_s: a flood must not starve supervision."""
@@ -331,6 +332,8 @@ def run_cluster(sc: Scenario, opts: UpOptions, run_dir: Path, run_id: str,
         elif cluster.rerun_url and opts.rerun != "save":
             print(f"tasknet: Rerun gRPC at {cluster.rerun_url}", flush=True)
         outcome = supervise(cluster, recorder, stop, started)
+    except (RuntimeError, OSError, ValueError, zenoh.ZError) as exc:   # a server that would not start, a port
+        outcome = Outcome(EXIT_FAILED, f"cannot run the cluster: {exc}")
     finally:
         if recorder is not None:
             if recorder.telemetry.url and recorder.first_status_at is not None:
@@ -342,8 +345,7 @@ def run_cluster(sc: Scenario, opts: UpOptions, run_dir: Path, run_id: str,
         cluster.stop_servers()
         cluster.finish_recording()
         if killed and outcome.code == 0:
-            outcome = Outcome(EXIT_FAILED, f"had to kill {', '.join(killed)} after the run", outcome.startup_s,
-                              outcome.timings)
+            outcome = Outcome(EXIT_FAILED, f"had to kill {', '.join(killed)} after the run", outcome.startup_s)
     return cluster, outcome, recorder.dropped if recorder is not None else 0
 
 
@@ -398,7 +400,7 @@ class _Progress:
             self.rate = (rec.last_tick - self.mark[1]) / (now - self.mark[0])
         if self.mark is None or now - self.mark[0] >= 0.25:
             self.mark = (now, rec.last_tick)
-        st = getattr(rec, "last_status", None) or {}
+        st = rec.last_status
         self.line.show(f"tick {rec.last_tick}/{self.horizon}  eta {st.get('eta', 0)}  s {st.get('s', '-')}  "
                        f"est.err {rec.est_error:.3g}  {self.rate:,.0f} ticks/s")
 
