@@ -8,7 +8,9 @@
             receive xbar_{j,l-1}(t+1) from every neighbour j
             xbar_{i,l} = xbar_{i,l-1} - alpha sum_j (xbar_{i,l-1} - xbar_{j,l-1})   consensus_step
         xhat_i(t+1) = xbar_{i,L}(t+1); if i may be s(t+1), send it to the center   net/<i>/est/<t+1>/<L>
-A neighbour whose iterate has not come by the deadline is left out of that sum (counted as late).
+A neighbour whose iterate has not come by the deadline is left out of that sum (counted as late), and
+one whose liveliness token is gone is not waited for at all: alpha is kept on the surviving edges, which
+stays stable since removing edges cannot raise lambda_max(L) above 2/alpha.
 """
 
 from __future__ import annotations
@@ -42,6 +44,7 @@ def run_sensor(sc: Scenario, opts: RoleOptions, sensor_id: int) -> int:
         rt.start_handshake(sorted({keys.est(sensor_id, HELLO, 0), keys.est(sensor_id, HELLO, sc.L)}),
                            {"plant", "center"} | {role_name("sensor", j) for j in nbrs})
 
+        alive = rt.watch_alive({role_name("sensor", j) for j in nbrs})
         state = {"t": 0, "done_at": None}
         y: dict[int, np.ndarray] = {}
         ticks: dict[int, dict] = {}
@@ -76,7 +79,9 @@ def run_sensor(sc: Scenario, opts: RoleOptions, sensor_id: int) -> int:
             # tick(t_c + 1) says done: steps up to t_c - 1 (which give xhat(t_c)) still belong to the run
             return state["done_at"] is not None and state["t"] >= state["done_at"] - 1
 
-        if not wait_until(rt, lambda: 0 in ticks or finished(), on_message, timeout=120.0):
+        # tick 0, and every neighbour's token seen (else it would count as dead in round 0)
+        if not wait_until(rt, lambda: (0 in ticks and len(alive) == len(nbrs)) or finished(), on_message,
+                          timeout=120.0):
             return rt.stopped("no tick 0")
         rt.release()
 
@@ -100,11 +105,18 @@ def run_sensor(sc: Scenario, opts: RoleOptions, sensor_id: int) -> int:
                 if l == sc.L:
                     break
                 box = iterates.setdefault((t + 1, l), {})
-                wait_until(rt, lambda box=box: len(box) == len(nbrs) or finished(), on_message, opts.deadline_s)
+
+                def round_complete(box: dict = box) -> bool:
+                    # every live neighbour's iterate is here; a neighbour whose token is gone is left out
+                    return all(j in box or role_name("sensor", j) not in alive for j in nbrs) or finished()
+
+                wait_until(rt, round_complete, on_message, opts.deadline_s)
                 if finished():   # the run ended while this round was under way: nothing is late
                     break
                 present = [j for j in nbrs if j in box]       # sorted by id: the sum order is fixed
-                missing += len(nbrs) - len(present)
+                dead = [j for j in nbrs if j not in box and role_name("sensor", j) not in alive]
+                rt.counters.left_out_dead += len(dead)
+                missing += len(nbrs) - len(present) - len(dead)
                 received.append(len(present))
                 xbar = consensus_step(xbar, np.array([box[j] for j in present]).reshape(-1, sc.n), sc.alpha)
                 del iterates[(t + 1, l)]

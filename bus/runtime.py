@@ -18,7 +18,7 @@ from bus import codec
 from bus.codec import BadMessage, Codec, Message
 from bus.keys import Keys
 from bus.records import RecordWriter
-from bus.session import Handshake, Node, StopFlag
+from bus.session import WAKE, Handshake, Node, StopFlag
 from bus.telemetry import Telemetry
 from model.system import Scenario
 
@@ -32,6 +32,7 @@ class Counters:
     received: int = 0
     dropped_invalid: int = 0
     late: int = 0
+    left_out_dead: int = 0     # iterates not waited for: the neighbour's liveliness token was gone
     duplicate: int = 0
     ignored: int = 0
     est_from: dict[str, int] = field(default_factory=dict)   # consensus iterates received, per sender id
@@ -82,6 +83,8 @@ class RoleRuntime:
         if item is None:
             return None
         key, payload = item
+        if key == WAKE:
+            return None
         self.counters.received += 1
         try:
             msg = self.codec.decode(key, payload)
@@ -115,6 +118,23 @@ class RoleRuntime:
         self.handshake = Handshake(self.node, list(hello_keys), set(expect), codec.hello(self.role))
 
     # ------------------------------------------------------------ records
+
+    def watch_alive(self, roles: set[str]) -> set[str]:
+        """The live subset of `roles`, kept current from their `alive/<role>` liveliness tokens."""
+        alive: set[str] = set()
+        keys = self.keys
+
+        def on_change(key: str, is_alive: bool) -> None:
+            role = keys.role_of_token(key)
+            if role in roles:
+                if is_alive:
+                    alive.add(role)
+                else:
+                    alive.discard(role)
+                    self.log.warning("%s: %s is gone (liveliness)", self.role, role)
+
+        self.node.watch(keys.alive_all(), on_change)
+        return alive
 
     def record(self, row: dict) -> None:
         if self.records is not None:

@@ -27,6 +27,7 @@ LEASE_MS = 1000       # a frozen node's token vanishes in ~1 s (default lease: 1
 KEEP_ALIVE = 4
 HELLO_PERIOD_S = 0.05      # first hello period; it doubles up to HELLO_PERIOD_MAX_S
 HELLO_PERIOD_MAX_S = 0.4
+WAKE = ""   # inbox key of a membership change: wakes the main loop so it re-checks what it waits for
 
 
 def zenoh_config(mode: str, listen: Iterable[str] = (), connect: Iterable[str] = ()) -> zenoh.Config:
@@ -89,8 +90,11 @@ class Node:
     def watch(self, pattern: str, on_change: Callable[[str, bool], None]) -> None:
         """Liveliness: on_change(key, alive) for each token matching pattern, current ones included."""
 
+        inbox = self.inbox
+
         def on_sample(sample: zenoh.Sample) -> None:
             on_change(str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT)
+            inbox.put((WAKE, b""))
 
         self._subscribers.append(self.session.liveliness().declare_subscriber(pattern, on_sample, history=True))
 

@@ -214,7 +214,7 @@ def cmd_up(args: argparse.Namespace) -> int:
         return outcome.code or 1
     res.wall_s = wall
     extra = {"run_id": run_id, "topology": args.topology, "outcome": outcome.message,
-             "complete": outcome.code == 0, "startup_s": outcome.startup_s,
+             "complete": outcome.code == 0, "startup_s": outcome.startup_s, "lost": list(outcome.lost),
              "ticks_per_s": steady_ticks_per_s(merged["walls"]), "processes": 2 + sc.n_sensors,
              "messages": {**counters(cluster.records), "recorder": {"dropped_invalid": recorder_dropped}},
              "exit_codes": cluster.exit_codes(),
@@ -232,6 +232,8 @@ def cmd_up(args: argparse.Namespace) -> int:
     dropped = sum((c or {}).get("dropped_invalid", 0) for c in summary["messages"].values())
     late = sum((c or {}).get("late", 0) for c in summary["messages"].values())
     print(f"  messages: {dropped} dropped as invalid, {late} late")
+    if outcome.lost:
+        print(f"  lost during the run: {', '.join(outcome.lost)} (left out by their neighbours)")
     if outcome.code != 0:
         print(f"tasknet: error: {outcome.message}", file=sys.stderr)
     return outcome.code

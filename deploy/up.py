@@ -70,6 +70,7 @@ class Outcome:
     code: int
     message: str
     startup_s: float | None = None
+    lost: tuple[str, ...] = ()     # sensors that died during the run (the run went on)
 
 
 def new_run_id(sc: Scenario) -> str:
@@ -354,6 +355,7 @@ def supervise(cluster: Cluster, rec: Recorder, stop: StopFlag, started: float) -
     progress = _Progress(cluster.opts.progress and sys.stderr.isatty(), sc.horizon)
     center = next(c for c in cluster.children if c.name == "center")
     startup = None
+    lost: set[str] = set()
     while True:
         if stop.is_set():
             progress.close()
@@ -368,11 +370,19 @@ def supervise(cluster: Cluster, rec: Recorder, stop: StopFlag, started: float) -
         progress.show(rec)
         for child in cluster.children:
             code = child.proc.poll()
-            if code is None:
+            if code is None or child.name in lost:
                 continue
             if child is center and code == 0:
                 progress.close()
-                return Outcome(0, "complete", startup)
+                return Outcome(0, "complete", startup, tuple(sorted(lost)))
+            if code != 0 and child.name.startswith("sensor/"):
+                # a sensor may die (killed by hand, or a fault): its neighbours leave it out, the run goes on
+                lost.add(child.name)
+                log.warning("%s exited with code %s at about tick %s; the run goes on without it", child.name,
+                            code, rec.last_tick)
+                rec.telemetry.text("events", max(rec.last_tick, 0), f"{child.name} died (exit code {code})",
+                                   "WARN")
+                continue
             if code != 0:
                 progress.close()
                 return Outcome(EXIT_FAILED, f"{child.name} exited with code {code} (see {child.log_path})",

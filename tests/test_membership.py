@@ -1,0 +1,43 @@
+"""A sensor that dies is left out by its neighbours (liveliness), and the run goes on."""
+
+from __future__ import annotations
+
+import os
+import signal
+
+import numpy as np
+import pytest
+from cluster_helpers import pid_alive, start_up, summary, trace_arrays, wait_for_run_file, wait_for_tick
+
+from conftest import PAPER
+from model.simulate import simulate
+
+pytestmark = pytest.mark.cluster
+
+
+def test_killing_a_sensor_that_is_not_s_leaves_the_run_going(tmp_path, paper):
+    victim = 7
+    assert victim - 1 not in set(paper.schedule)
+    out = tmp_path / "run"
+    proc = start_up(PAPER, out, "--no-rerun")
+    info = wait_for_run_file(out)
+    wait_for_tick(out, 300)
+    os.kill(info["pids"][f"sensor/{victim}"], signal.SIGKILL)
+    stdout, stderr = proc.communicate(timeout=600)
+    assert proc.returncode == 0, stderr
+    assert "lost during the run: sensor/7" in stdout
+    s = summary(out)
+    assert s["complete"] and s["lost"] == ["sensor/7"] and s["exit_codes"]["sensor/7"] == -signal.SIGKILL
+    assert [(w["t"], w["cause"]) for w in s["switches"]] == [(899, "timeout"), (1099, "timeout"), (2099, "timeout")]
+    # the neighbours left it out instead of waiting for the deadline
+    neighbours = [int(j) + 1 for j in np.flatnonzero(paper.adjacency[victim - 1])]
+    assert all(s["messages"][f"sensor-{j}"]["left_out_dead"] > 1000 for j in neighbours)
+    assert all(s["messages"][f"sensor-{j}"]["late"] == 0 for j in neighbours)
+    got = trace_arrays(out)
+    est = np.linalg.norm(got["xhat_s"] - got["x"], axis=-1)
+    clean = simulate(paper, runs=1).estimation_error[:, 0]
+    assert est[-1] <= max(10 * clean[-1], 0.05)
+    assert np.all(np.isnan(got["xhat"][-1, victim - 1]))        # its estimate stops where it died
+    assert not [n for n, pid in info["pids"].items() if n != "sensor/7" and pid_alive(pid)]
+
+
