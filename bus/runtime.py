@@ -33,6 +33,8 @@ class Counters:
     dropped_invalid: int = 0
     late: int = 0
     left_out_dead: int = 0     # iterates not waited for: the neighbour's liveliness token was gone
+    failovers: int = 0         # center: s(t) was gone and another sensor was read
+    open_loop: int = 0         # center: ticks predicted without any estimate
     duplicate: int = 0
     ignored: int = 0
     est_from: dict[str, int] = field(default_factory=dict)   # consensus iterates received, per sender id

@@ -18,6 +18,7 @@ from bus import codec
 from bus.keys import HELLO, role_name
 from bus.runtime import RoleOptions, RoleRuntime, wait_until
 from model.control import CenterLaw
+from model.failover import backup_sensor
 from model.switching import CAUSES, NO_SWITCH
 from model.system import Scenario
 
@@ -45,6 +46,7 @@ def run_center(sc: Scenario, opts: RoleOptions, expect: set[str]) -> int:
 
         finals: dict[tuple[int, int], np.ndarray] = {}
         clock = [0]
+        alive = rt.watch_alive({role_name("sensor", i + 1) for i in range(sc.n_sensors)})
 
         def on_message(msg: codec.Message) -> None:
             if msg.kind == "est" and msg.l == sc.L:
@@ -63,29 +65,45 @@ def run_center(sc: Scenario, opts: RoleOptions, expect: set[str]) -> int:
             return rt.stopped(f"roles not ready: {sorted(everyone - ready)}")
         rt.release()
 
+        def live_ids() -> set[int]:
+            return {i for i in range(sc.n_sensors) if role_name("sensor", i + 1) in alive}
+
+        backup = [next_sensor(sc, 0)]   # s_next of the last broadcast: its final estimate is always sent
+
         def broadcast_tick(t: int, done: bool) -> None:
-            eta = int(law.state.eta[0])
-            rt.send(keys.tick(t), codec.tick_msg(t, eta, int(law.state.t_eta[0]), int(law.sensor()[0]) + 1,
-                                                 next_sensor(sc, eta) + 1, done))
+            eta, s_then = int(law.state.eta[0]), int(law.sensor()[0])
+            nxt = next_sensor(sc, eta)
+            live = live_ids()
+            if nxt not in live or nxt == s_then:
+                nxt = backup_sensor(sc, eta, s_then, live)
+                nxt = s_then if nxt is None else nxt
+            backup[0] = nxt
+            rt.send(keys.tick(t), codec.tick_msg(t, eta, int(law.state.t_eta[0]), s_then + 1, nxt + 1, done))
 
         rt.send(keys.u("start"), codec.start())
         broadcast_tick(0, False)
         rt.log.info("center: tick 0 released")
         t = 0
+        xhat_s = np.array(sc.initial_estimate, dtype=float)
+        u_prev = np.zeros(sc.p)
+        mode = "normal"
         while True:
             s = int(law.sensor()[0])
-            if t == 0:
-                xhat_s = np.array(sc.initial_estimate, dtype=float)
-            else:
-                if not wait_until(rt, lambda t=t, s=s: (t, s) in finals, on_message, timeout=opts.deadline_s):
-                    return rt.stopped(f"no estimate from sensor {s + 1} for tick {t}")
-                xhat_s = finals.pop((t, s))
+            if t > 0:
+                got, s, mode = _estimate_for(rt, law, sc, t, s, finals, alive, backup[0], on_message, opts)
+                if got is None and rt.stop.is_set():
+                    return rt.stopped(f"no estimate for tick {t}")
+                # no live sensor could answer: predict open loop, xhat(t) = A xhat(t-1) + B u(t-1)
+                xhat_s = got if got is not None else sc.A @ xhat_s + sc.B @ u_prev
+                if mode != "normal":
+                    rt.telemetry.text("events", t, f"center: {mode}", "WARN")
             for key in [k for k in finals if k[0] < t]:
                 del finals[key]
             eta = int(law.state.eta[0])
             d = law.tick(t, xhat_s[None, :])
             done = bool(law.complete[0])
             cause = int(d.cause[0])
+            u_prev = d.u[0]
             rt.send(keys.u(t), codec.u_msg(t, d.u[0], done))
             broadcast_tick(t + 1, done)
             rt.send(keys.status(t), codec.status_msg(t, eta, s + 1, xhat_s, d.r[0], d.u[0], float(d.f[0]), d.chi,
@@ -93,7 +111,7 @@ def run_center(sc: Scenario, opts: RoleOptions, expect: set[str]) -> int:
             rt.record({"t": t, "wall": time.time(), "eta": eta, "s": s + 1, "t_eta": int(law.state.t_eta[0]),
                        "xhat_s": xhat_s.tolist(),
                        "r": d.r[0].tolist(), "u_r": d.u_r[0].tolist(), "u": d.u[0].tolist(), "f": float(d.f[0]),
-                       "chi": d.chi, "phi": float(d.phi[0]), "cause": cause})
+                       "chi": d.chi, "phi": float(d.phi[0]), "cause": cause, "mode": mode})
             _telemetry(rt, sc, t, eta, xhat_s, d)
             if cause != NO_SWITCH:
                 rt.log.info("center: t=%d switch to eta %d by %s (f = %.4g)", t, eta + 1, CAUSES[cause], d.f[0])
@@ -104,6 +122,32 @@ def run_center(sc: Scenario, opts: RoleOptions, expect: set[str]) -> int:
             clock[0] = t
     finally:
         rt.close()
+
+
+def _estimate_for(rt: RoleRuntime, law: CenterLaw, sc: Scenario, t: int, s: int, finals: dict, alive: set[str],
+                  backup: int, on_message, opts: RoleOptions) -> tuple[np.ndarray | None, int, str]:
+    """xhat_{s(t)}(t), failing over when s(t) is gone: (estimate or None, the sensor used, what happened)."""
+    role = role_name("sensor", s + 1)
+    wait_until(rt, lambda: (t, s) in finals or role not in alive, on_message, timeout=opts.deadline_s)
+    if (t, s) in finals:
+        return finals.pop((t, s)), s, "normal"
+    live = {i for i in range(sc.n_sensors) if role_name("sensor", i + 1) in alive}
+    if backup in live and backup != s:
+        # the backup (s_next of the last tick) sent its final estimate for this very tick
+        wait_until(rt, lambda: (t, backup) in finals or role_name("sensor", backup + 1) not in alive,
+                   on_message, timeout=opts.deadline_s)
+        if (t, backup) in finals:
+            law.reassign(backup)
+            rt.counters.failovers += 1
+            rt.log.warning("center: t=%d sensor %d is gone; reading sensor %d", t, s + 1, backup + 1)
+            return finals.pop((t, backup)), backup, f"failover from sensor {s + 1} to {backup + 1}"
+    nxt = backup_sensor(sc, int(law.state.eta[0]), s, live)
+    if nxt is not None:
+        law.reassign(nxt)   # its estimate comes from the next tick on
+    rt.counters.open_loop += 1
+    rt.log.warning("center: t=%d no estimate from sensor %d; predicting open loop%s", t, s + 1,
+                   f", reading sensor {nxt + 1} next" if nxt is not None else " (no live sensor)")
+    return None, s, "open loop" + (f", then sensor {nxt + 1}" if nxt is not None else ", no live sensor")
 
 
 def _telemetry(rt: RoleRuntime, sc: Scenario, t: int, eta: int, xhat_s: np.ndarray, d) -> None:

@@ -67,10 +67,19 @@ class CenterLaw:
         self._dwell = np.append(sc.dwell, 1)
         self._stage_length = np.append(sc.stage_lengths, 1)
         self._k_star = k_star
+        self._reassigned: tuple[int, int] | None = None
 
     def sensor(self) -> np.ndarray:
-        """s(t) per run, 0-based: the stage's scheduled sensor (Section 5)."""
-        return self._schedule[np.minimum(self.state.eta, self._k_star)]
+        """s(t) per run, 0-based: the stage's scheduled sensor (Section 5), unless reassigned."""
+        s = self._schedule[np.minimum(self.state.eta, self._k_star)]
+        if self._reassigned is not None:
+            eta, sensor = self._reassigned
+            s = np.where(self.state.eta == eta, sensor, s)
+        return s
+
+    def reassign(self, sensor: int) -> None:
+        """Fail over: read `sensor` (0-based) instead of s(t) for the rest of the current stage (one run)."""
+        self._reassigned = (int(self.state.eta[0]), int(sensor))
 
     def reference(self, t: int) -> tuple[np.ndarray, np.ndarray]:
         """(r(t), u_r(t)) per run, eq. (5)."""
@@ -85,6 +94,7 @@ class CenterLaw:
         sc, tb = self.sc, self.bounds
         eta = self.state.eta
         idx = np.minimum(eta, self._k_star)
+        s_now = self.sensor()
         r, u_r = self.reference(t)
         control_on = t >= sc.T_u
         u = control_law(xhat_s, r, u_r, sc.K, control_on)
@@ -100,5 +110,5 @@ class CenterLaw:
             self.phi_noise_sum = np.where(switched, 0.0, tb.lam * self.phi_noise_sum + tb.phi_increment(chi_t))
             self.phi_start = np.where(switched, sc.ball_radii[np.minimum(self.state.eta, self._k_star)],
                                       self.phi_start)
-        return TickDecision(t=t, eta=eta, s=self._schedule[idx], r=r, u_r=u_r, u=u, chi=chi_t, phi=phi_t,
+        return TickDecision(t=t, eta=eta, s=s_now, r=r, u_r=u_r, u=u, chi=chi_t, phi=phi_t,
                             f=f, cause=cause)

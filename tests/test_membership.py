@@ -41,3 +41,31 @@ def test_killing_a_sensor_that_is_not_s_leaves_the_run_going(tmp_path, paper):
     assert not [n for n, pid in info["pids"].items() if n != "sensor/7" and pid_alive(pid)]
 
 
+
+
+def test_killing_s_fails_over_within_a_tick(tmp_path, paper):
+    import pyarrow.parquet as pq
+
+    out = tmp_path / "run"
+    proc = start_up(PAPER, out, "--no-rerun")
+    info = wait_for_run_file(out)
+    wait_for_tick(out, 300)
+    os.kill(info["pids"]["sensor/1"], signal.SIGKILL)       # s(t) of stage 0
+    stdout, stderr = proc.communicate(timeout=600)
+    assert proc.returncode == 0, stderr
+    s = summary(out)
+    assert s["complete"] and s["lost"] == ["sensor/1"]
+    assert s["messages"]["center"]["failovers"] == 1
+    assert s["messages"]["center"]["open_loop"] == 0          # the backup's estimate was already there
+    trace = pq.read_table(out / "trace.parquet")
+    sensor = np.array(trace.column("s").to_pylist())
+    stage = np.array(trace.column("eta").to_pylist())
+    switched = int(np.argmax((sensor != 1) & (stage == 0)))
+    assert 300 <= switched and np.all(sensor[switched:900] == 15)  # the next sensor on the schedule
+    assert np.all(sensor[900:1100] == 15) and np.all(sensor[1100:] == 30)
+    assert [(w["t"], w["cause"]) for w in s["switches"]] == [(899, "timeout"), (1099, "timeout"), (2099, "timeout")]
+    got = trace_arrays(out)
+    est = np.linalg.norm(got["xhat_s"] - got["x"], axis=-1)
+    assert est[switched - 1: switched + 2].max() < 0.05           # no jump: sensor 15 had converged too
+    assert est[-1] < 0.05
+    assert "sensor 1 is gone; reading sensor 15" in (out / "logs" / "center.log").read_text()
