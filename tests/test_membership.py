@@ -69,3 +69,27 @@ def test_killing_s_fails_over_within_a_tick(tmp_path, paper):
     assert est[switched - 1: switched + 2].max() < 0.05           # no jump: sensor 15 had converged too
     assert est[-1] < 0.05
     assert "sensor 1 is gone; reading sensor 15" in (out / "logs" / "center.log").read_text()
+
+
+@pytest.mark.parametrize("victim", ["plant", "center"])
+def test_losing_the_plant_or_the_center_ends_the_run_cleanly(tmp_path, victim):
+    import time
+
+    from conftest import SMALL
+
+    long = tmp_path / "long.toml"
+    long.write_text(SMALL.read_text().replace("stage_lengths = [60, 80]", "stage_lengths = [3000, 3000]")
+                    .replace("radius = 0.5 }", "radius = 0.001 }"))
+    out = tmp_path / "run"
+    proc = start_up(long, out, "--no-rerun")
+    info = wait_for_run_file(out)
+    wait_for_tick(out, 150)
+    killed_at = time.monotonic()
+    os.kill(info["pids"][victim], signal.SIGKILL)
+    stdout, stderr = proc.communicate(timeout=60)
+    assert time.monotonic() - killed_at < 5.0
+    assert proc.returncode == 1
+    assert f"tasknet: error: {victim} exited with code -9" in stderr and "Traceback" not in stderr
+    s = summary(out)
+    assert s["complete"] is False and s["ticks"] >= 150           # records up to the kill are kept
+    assert not [n for n, pid in info["pids"].items() if pid_alive(pid)]
