@@ -3,9 +3,10 @@
     start:  when every role is ready, release tick 0 (center/u/start, center/tick/0)
     For t = T_u, T_u + 1, ...   (before T_u: u = 0, no switching)
         receive xhat_{s(t)}(t) from sensor s(t)          net/<s>/est/<t>/<L>
+            (s(t) gone: read the backup s_next instead, or predict open loop; model/failover.py)
         u(t) by (5); f(t) with chi(t), phi(t) of (6); switch?   model.control.CenterLaw
         send u(t) to the plant                           center/u/<t>
-        broadcast {eta, t_eta, s} valid at t+1           center/tick/<t+1>
+        broadcast {eta, t_eta, s, s_next} valid at t+1   center/tick/<t+1>
 """
 
 from __future__ import annotations
