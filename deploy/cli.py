@@ -174,6 +174,16 @@ def cmd_report(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_kill(args: argparse.Namespace) -> int:
+    from deploy.control import ControlError, kill
+
+    try:
+        print(kill(args.run, args.node))
+    except ControlError as exc:
+        raise CliError(str(exc)) from None
+    return 0
+
+
 def cmd_node(args: argparse.Namespace) -> int:
     from deploy.node import run_node
 
@@ -278,6 +288,11 @@ def build_parser() -> argparse.ArgumentParser:
     view.add_argument("--rerun-url", help="stream to an existing Rerun server at this gRPC URL")
     view.add_argument("--no-rerun", action="store_true", help="no telemetry")
     p.set_defaults(func=cmd_up)
+
+    p = sub.add_parser("kill", help="kill one node of a running cluster (plant, center or sensor/<i>)")
+    p.add_argument("node", help="plant, center or sensor/<i>")
+    p.add_argument("--run", help="run directory or run id (default: the newest running cluster under runs/)")
+    p.set_defaults(func=cmd_kill)
 
     p = sub.add_parser("node", help="run one role as this process (what `up` starts; for other hosts)")
     from deploy.node import add_arguments

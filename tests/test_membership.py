@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import json
 import os
 import signal
+import subprocess
+import sys
 
 import numpy as np
 import pytest
-from cluster_helpers import pid_alive, start_up, summary, trace_arrays, wait_for_run_file, wait_for_tick
+from cluster_helpers import ROOT, pid_alive, start_up, summary, trace_arrays, wait_for_run_file, wait_for_tick
 
 from conftest import PAPER
 from model.simulate import simulate
@@ -48,9 +51,11 @@ def test_killing_s_fails_over_within_a_tick(tmp_path, paper):
 
     out = tmp_path / "run"
     proc = start_up(PAPER, out, "--no-rerun")
-    info = wait_for_run_file(out)
+    wait_for_run_file(out)
     wait_for_tick(out, 300)
-    os.kill(info["pids"]["sensor/1"], signal.SIGKILL)       # s(t) of stage 0
+    killed = subprocess.run([sys.executable, "-m", "deploy", "kill", "sensor/1", "--run", str(out)],
+                            capture_output=True, text=True, cwd=ROOT, timeout=60)   # s(t) of stage 0
+    assert killed.returncode == 0 and killed.stdout.startswith("killed sensor/1 (pid "), killed.stderr
     stdout, stderr = proc.communicate(timeout=600)
     assert proc.returncode == 0, stderr
     s = summary(out)
@@ -93,3 +98,22 @@ def test_losing_the_plant_or_the_center_ends_the_run_cleanly(tmp_path, victim):
     s = summary(out)
     assert s["complete"] is False and s["ticks"] >= 150           # records up to the kill are kept
     assert not [n for n, pid in info["pids"].items() if pid_alive(pid)]
+
+
+def test_kill_names_unknown_nodes_and_runs_in_one_line(tmp_path):
+    def kill(*args):
+        return subprocess.run([sys.executable, "-m", "deploy", "kill", *args], capture_output=True, text=True,
+                              cwd=tmp_path, timeout=60)
+
+    done = kill("sensor/3")
+    assert done.returncode == 2
+    assert done.stderr == "tasknet: error: no running cluster under runs/ (start one with `tasknet up`)\n"
+    done = kill("sensor/3", "--run", "nope")
+    assert done.returncode == 2 and "no run 'nope'" in done.stderr
+    run = tmp_path / "r"
+    run.mkdir()
+    (run / "run.json").write_text(json.dumps({"run_id": "x", "launcher_pid": os.getpid(),
+                                              "pids": {"plant": 1, "sensor/1": 2}}))
+    done = kill("sensor/9", "--run", str(run))
+    assert done.returncode == 2
+    assert done.stderr.strip() == "tasknet: error: unknown node 'sensor/9': use plant, center or sensor/1..sensor/1"
