@@ -184,6 +184,17 @@ def cmd_kill(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_status(args: argparse.Namespace) -> int:
+    from deploy.control import ControlError, format_status, status
+
+    try:
+        st = status(args.run)
+    except ControlError as exc:
+        raise CliError(str(exc)) from None
+    print(json.dumps(st, indent=2) if args.json else format_status(st))
+    return 0
+
+
 def cmd_node(args: argparse.Namespace) -> int:
     from deploy.node import run_node
 
@@ -288,6 +299,11 @@ def build_parser() -> argparse.ArgumentParser:
     view.add_argument("--rerun-url", help="stream to an existing Rerun server at this gRPC URL")
     view.add_argument("--no-rerun", action="store_true", help="no telemetry")
     p.set_defaults(func=cmd_up)
+
+    p = sub.add_parser("status", help="a cluster's tick, eta, s(t) and which nodes are alive, paused or dead")
+    p.add_argument("run", nargs="?", help="run directory or run id (default: the newest running cluster)")
+    p.add_argument("--json", action="store_true", help="print JSON")
+    p.set_defaults(func=cmd_status)
 
     p = sub.add_parser("kill", help="kill one node of a running cluster (plant, center or sensor/<i>)")
     p.add_argument("node", help="plant, center or sensor/<i>")

@@ -70,3 +70,39 @@ def kill(run: str | None, node: str) -> str:
     except ProcessLookupError:
         raise ControlError(f"{node} of run {info['run_id']} is already gone") from None
     return f"killed {node} (pid {pid}) of run {info['run_id']} ({path})"
+
+
+def _process_state(pid: int) -> str:
+    """alive, paused (stopped by SIGSTOP) or dead, from /proc."""
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except (FileNotFoundError, ProcessLookupError, IndexError):
+        return "dead"
+    return {"Z": "dead", "X": "dead", "T": "paused", "t": "paused"}.get(state, "alive")
+
+
+def status(run: str | None) -> dict:
+    """What a running (or finished) cluster is doing: the center's last tick and every node's state."""
+    from bus.records import read_records
+
+    path, info = find_run(run)
+    nodes = {name: _process_state(pid) for name, pid in info["pids"].items()
+             if name in ("plant", "center") or name.startswith("sensor/")}
+    center = read_records(path / "records" / "center") if (path / "records" / "center").exists() else None
+    last = center.slice(center.num_rows - 1).to_pylist()[0] if center is not None and center.num_rows else {}
+    return {"run_id": info["run_id"], "dir": str(path), "running": _launcher_alive(info),
+            "tick": last.get("t"), "eta": last.get("eta"), "s": last.get("s"), "mode": last.get("mode"),
+            "nodes": nodes}
+
+
+def format_status(st: dict) -> str:
+    counts: dict[str, list[str]] = {}
+    for name, state in st["nodes"].items():
+        counts.setdefault(state, []).append(name)
+    lines = [f"run {st['run_id']} ({st['dir']}): {'running' if st['running'] else 'not running'}, "
+             f"tick {st['tick']} (records flush every 100 ticks or 1 s), eta {st['eta']}, s(t) = sensor {st['s']}"]
+    for state in ("alive", "paused", "dead"):
+        names = counts.get(state, [])
+        if names:
+            lines.append(f"  {state:6s} {len(names):3d}: {', '.join(names)}")
+    return "\n".join(lines)

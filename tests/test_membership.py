@@ -7,6 +7,7 @@ import os
 import signal
 import subprocess
 import sys
+import time
 
 import numpy as np
 import pytest
@@ -26,6 +27,13 @@ def test_killing_a_sensor_that_is_not_s_leaves_the_run_going(tmp_path, paper):
     info = wait_for_run_file(out)
     wait_for_tick(out, 300)
     os.kill(info["pids"][f"sensor/{victim}"], signal.SIGKILL)
+    time.sleep(0.5)
+    st = subprocess.run([sys.executable, "-m", "deploy", "status", str(out), "--json"], capture_output=True,
+                        text=True, cwd=ROOT, timeout=60)
+    assert st.returncode == 0, st.stderr
+    status = json.loads(st.stdout)
+    assert status["running"] and status["tick"] >= 300 and status["nodes"]["sensor/7"] == "dead"
+    assert sum(state == "alive" for state in status["nodes"].values()) == 31
     stdout, stderr = proc.communicate(timeout=600)
     assert proc.returncode == 0, stderr
     assert "lost during the run: sensor/7" in stdout
