@@ -86,11 +86,13 @@ def status(run: str | None) -> dict:
     from bus.records import read_records
 
     path, info = find_run(run)
-    nodes = {name: _process_state(pid) for name, pid in info["pids"].items()
+    running = _launcher_alive(info)
+    # once the launcher is gone its PIDs may belong to other processes: do not look at them
+    nodes = {name: _process_state(pid) if running else "ended" for name, pid in info["pids"].items()
              if name in ("plant", "center") or name.startswith("sensor/")}
     center = read_records(path / "records" / "center") if (path / "records" / "center").exists() else None
     last = center.slice(center.num_rows - 1).to_pylist()[0] if center is not None and center.num_rows else {}
-    return {"run_id": info["run_id"], "dir": str(path), "running": _launcher_alive(info),
+    return {"run_id": info["run_id"], "dir": str(path), "running": running,
             "tick": last.get("t"), "eta": last.get("eta"), "s": last.get("s"), "mode": last.get("mode"),
             "nodes": nodes}
 
@@ -101,7 +103,7 @@ def format_status(st: dict) -> str:
         counts.setdefault(state, []).append(name)
     lines = [f"run {st['run_id']} ({st['dir']}): {'running' if st['running'] else 'not running'}, "
              f"tick {st['tick']} (records flush every 100 ticks or 1 s), eta {st['eta']}, s(t) = sensor {st['s']}"]
-    for state in ("alive", "paused", "dead"):
+    for state in ("alive", "paused", "dead", "ended"):
         names = counts.get(state, [])
         if names:
             lines.append(f"  {state:6s} {len(names):3d}: {', '.join(names)}")
