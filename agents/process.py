@@ -22,6 +22,7 @@ from bus.keys import HELLO, role_name
 from bus.runtime import RoleOptions, RoleRuntime, wait_until
 from bus.telemetry import entity_sensor
 from model.estimator import consensus_step, local_update
+from model.graph import neighbours
 from model.reference import ReferenceTable
 from model.system import Scenario
 
@@ -34,7 +35,7 @@ def run_sensor(sc: Scenario, opts: RoleOptions, sensor_id: int) -> int:
     rt = RoleRuntime(sc, opts, role)
     keys = rt.keys
     try:
-        nbrs = [int(j) + 1 for j in np.flatnonzero(sc.adjacency[i])]
+        nbrs = [int(j) + 1 for j in neighbours(sc.adjacency)[i]]
         table = ReferenceTable.build(sc.references, sc.A, sc.B)
         rt.node.subscribe(keys.y_of(sensor_id))
         rt.node.subscribe(keys.tick_all())

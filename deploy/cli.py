@@ -73,9 +73,9 @@ def cmd_bounds(args: argparse.Namespace) -> int:
             "stages": stage_reach(sc, tb),
             "tight": None}
     if args.json:
-        from deploy.records import _clean
+        from deploy.records import json_safe
 
-        print(json.dumps(_clean(data), indent=2))
+        print(json.dumps(json_safe(data), indent=2))
         return 0
     print(f"{sc.source}: bounds of eq. (6) (kind = theorem)")
     for key, value in tb.as_dict().items():

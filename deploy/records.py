@@ -21,12 +21,12 @@ BOUND_KEYS = ("kind", "lambda_max_P", "lambda_min_P", "lambda_max_Pstar", "lambd
               "beta", "phi_inf", "phi_inf_printed")
 
 
-def _clean(value: Any) -> Any:
+def json_safe(value: Any) -> Any:
     """JSON-safe: numpy scalars to Python, non-finite floats to None."""
     if isinstance(value, dict):
-        return {k: _clean(v) for k, v in value.items()}
+        return {k: json_safe(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
-        return [_clean(v) for v in value]
+        return [json_safe(v) for v in value]
     if isinstance(value, np.generic):
         value = value.item()
     if isinstance(value, float) and not np.isfinite(value):
@@ -89,7 +89,7 @@ def summary(res: SimResult, engine: str, extra: dict | None = None) -> dict:
     }
     if extra:
         out.update(extra)
-    return _clean(out)
+    return json_safe(out)
 
 
 def _percentile(values: np.ndarray, q: float) -> np.ndarray:

@@ -16,7 +16,7 @@ import numpy as np
 from model import estimator
 from model.bounds import TheoremBounds, theorem_bounds
 from model.control import CenterLaw, measure, plant_step
-from model.graph import consensus_matrix
+from model.graph import consensus_matrix, neighbours
 from model.noise import draw_run
 from model.switching import CAUSES, NO_SWITCH
 from model.system import Scenario
@@ -159,8 +159,7 @@ def simulate_per_sensor(sc: Scenario, run: int = 0, seed: int | None = None) -> 
     nz = draw_run(sc, run, seed)
     bounds = theorem_bounds(sc)
     center = CenterLaw(sc, 1, bounds)
-    adj = sc.adjacency
-    nbrs = [np.flatnonzero(row) for row in adj]
+    nbrs = neighbours(sc.adjacency)
     dims = sc.output_dims
     rec = _Recorder(sc.horizon, 1, sc)
     x = nz.x0.copy()
