@@ -10,7 +10,7 @@ from __future__ import annotations
 import json
 import logging
 import time
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -153,7 +153,8 @@ class RoleRuntime:
             self.node.close()
 
 
-def wait_until(rt: RoleRuntime, done: callable, on_message: callable, timeout: float) -> bool:
+def wait_until(rt: RoleRuntime, done: Callable[[], bool], on_message: Callable[[Message], None],
+               timeout: float) -> bool:
     """Pump messages into on_message until done() or the deadline; False on timeout or stop."""
     deadline = time.monotonic() + timeout
     while not done():

@@ -1,6 +1,6 @@
 """Zenoh sessions: config, lifecycle, one inbox per process, liveliness, and the start-up handshake.
 
-Lifecycle rules (measured, see docs/architecture.md "Zenoh pitfalls"):
+Lifecycle rules (measured; docs/architecture.md, "Start-up and shutdown"):
 signal handlers only set an Event; subscriber callbacks only append to one
 queue; on the way out subscribers are undeclared first (so nothing blocks),
 then tokens, then the session is closed.  Processes are fresh interpreters,
@@ -154,6 +154,9 @@ class Handshake:
 
     def heard(self, role: str) -> None:
         self.missing.discard(role)
+        self._declare_if_complete()
+
+    def _declare_if_complete(self) -> None:
         if not self.missing and not self.ready:
             self.ready = True
             self.node.token(self.node.keys.ready(self.node.role))
@@ -165,5 +168,4 @@ class Handshake:
             self._period = min(2 * self._period, HELLO_PERIOD_MAX_S)
             for key in self.hello_keys:
                 self.node.put(key, self.payload)
-        if not self.missing and not self.ready:
-            self.heard("")
+        self._declare_if_complete()   # a process that reads no one is ready at once

@@ -32,6 +32,11 @@ def measure(x: np.ndarray, v: np.ndarray, C: np.ndarray) -> np.ndarray:
     return np.einsum("imn,...n->...im", C, x) + v
 
 
+def measure_sensor(C_i: np.ndarray, x: np.ndarray, v_i: np.ndarray) -> np.ndarray:
+    """y_i(t) = C_i x(t) + v_i(t) for one sensor, system (1); v_i without padding."""
+    return C_i @ x + v_i
+
+
 @dataclass
 class TickDecision:
     """What the center decides at tick t, per run."""

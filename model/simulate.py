@@ -15,7 +15,7 @@ import numpy as np
 
 from model import estimator
 from model.bounds import TheoremBounds, theorem_bounds
-from model.control import CenterLaw, measure, plant_step
+from model.control import CenterLaw, measure, measure_sensor, plant_step
 from model.graph import consensus_matrix, neighbours
 from model.noise import draw_run
 from model.switching import CAUSES, NO_SWITCH
@@ -176,7 +176,7 @@ def simulate_per_sensor(sc: Scenario, run: int = 0, seed: int | None = None) -> 
             switches[0].append(Switch(t=t, to_eta=int(eta[0] + 1), cause=CAUSES[int(d.cause[0])], f=float(d.f[0])))
         iterates = []
         for i in range(sc.n_sensors):
-            y_i = sc.C[i] @ x + nz.v[t, i, : dims[i]]
+            y_i = measure_sensor(sc.C[i], x, nz.v[t, i, : dims[i]])
             iterates.append(estimator.local_update(xhat[i], y_i, d.r[0], d.u_r[0], t >= sc.T_u,
                                                    sc.A, sc.B, sc.K, sc.G[i], sc.C[i]))
         for _ in range(sc.L):

@@ -13,7 +13,7 @@ import numpy as np
 from bus import codec
 from bus.keys import HELLO
 from bus.runtime import RoleOptions, RoleRuntime, wait_until
-from model.control import plant_step
+from model.control import measure_sensor, plant_step
 from model.noise import draw_run
 from model.system import Scenario
 
@@ -54,7 +54,7 @@ def run_plant(sc: Scenario, opts: RoleOptions) -> int:
         def publish(t: int) -> None:
             rt.send(keys.x(t), codec.x_msg(t, x))
             for i in range(sc.n_sensors):
-                y_i = sc.C[i] @ x + noise.v[t, i, : dims[i]]
+                y_i = measure_sensor(sc.C[i], x, noise.v[t, i, : dims[i]])
                 rt.send(keys.y(i + 1, t), codec.y_msg(i + 1, t, y_i))
 
         t = 0
