@@ -8,16 +8,22 @@
             receive xbar_{j,l-1}(t+1) from every neighbour j
             xbar_{i,l} = xbar_{i,l-1} - alpha sum_j (xbar_{i,l-1} - xbar_{j,l-1})   consensus_step
         xhat_i(t+1) = xbar_{i,L}(t+1); if i may be s(t+1), send it to the center   net/<i>/est/<t+1>/<L>
-A neighbour whose iterate has not come by the deadline is left out of that sum (counted as late), and
-one whose liveliness token is gone is not waited for at all: alpha is kept on the surviving edges, which
-stays stable since removing edges cannot raise lambda_max(L) above 2/alpha.
+
+Faults (docs/architecture.md, "Faults"): the sum runs over the neighbours whose iterate arrived, alpha
+kept on the surviving edges (removing edges cannot raise lambda_max(L) above 2/alpha, so the round stays
+stable); a neighbour whose token is gone is not waited for (agents/inbox.py).  A missing y_i(t) at the
+deadline means predict without correction; a missing tick(t) keeps the last one.  A restarted sensor, or
+one that was paused while the run went on, rejoins: it takes tick and eta from the center's tick message
+and seeds its estimate with the mean of its neighbours' latest iterates (_rejoin).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from agents.inbox import Inbox
 from bus import codec
+from bus.clock import SENSOR_SPAN
 from bus.keys import HELLO, role_name
 from bus.runtime import RoleOptions, RoleRuntime, wait_until
 from bus.telemetry import entity_sensor
@@ -26,7 +32,8 @@ from model.graph import neighbours
 from model.reference import ReferenceTable
 from model.system import Scenario
 
-WINDOW = 8  # ticks ahead of this sensor that a message may legitimately be
+REJOIN_TIMEOUT_S = 60.0
+SEED_GRACE_S = 0.2    # after the first usable tick, how long to wait for more neighbours' iterates
 
 
 def run_sensor(sc: Scenario, opts: RoleOptions, sensor_id: int) -> int:
@@ -41,105 +48,127 @@ def run_sensor(sc: Scenario, opts: RoleOptions, sensor_id: int) -> int:
         rt.node.subscribe(keys.tick_all())
         for j in nbrs:
             rt.node.subscribe(keys.est_of(j, sc.L))
-        # round 0 reaches the neighbours, round L the center (the same key when L = 0)
-        rt.start_handshake(sorted({keys.est(sensor_id, HELLO, 0), keys.est(sensor_id, HELLO, sc.L)}),
-                           {"plant", "center"} | {role_name("sensor", j) for j in nbrs})
-
+        if not opts.rejoin:
+            # round 0 reaches the neighbours, round L the center (the same key when L = 0)
+            rt.start_handshake(sorted({keys.est(sensor_id, HELLO, 0), keys.est(sensor_id, HELLO, sc.L)}),
+                               {"plant", "center"} | {role_name("sensor", j) for j in nbrs})
         alive = rt.watch_alive({role_name("sensor", j) for j in nbrs})
-        state = {"t": 0, "done_at": None}
-        y: dict[int, np.ndarray] = {}
-        ticks: dict[int, dict] = {}
-        iterates: dict[tuple[int, int], dict[int, np.ndarray]] = {}
-        neighbour_set = set(nbrs)
+        box = Inbox(rt, nbrs, alive, syncing=opts.rejoin)
+        on_message = box.on_message
+        clock = rt.clock
 
-        def on_message(msg: codec.Message) -> None:
-            t_now = state["t"]
-            if msg.t < t_now or msg.t > t_now + WINDOW + 1:
-                rt.counters.late += 1
-                return
-            if msg.kind == "tick" and msg.body["done"]:
-                state["done_at"] = msg.t
-                return
-            if msg.kind == "y":
-                _store(rt, y, msg.t, msg.body["y"])
-            elif msg.kind == "tick":
-                _store(rt, ticks, msg.t, msg.body)
-            elif msg.kind == "est":
-                sender = str(msg.i)
-                rt.counters.est_from[sender] = rt.counters.est_from.get(sender, 0) + 1
-                if msg.i not in neighbour_set:
-                    rt.counters.dropped_invalid += 1
-                elif msg.l >= sc.L:
-                    rt.counters.ignored += 1   # a neighbour's final estimate, meant for the center
-                else:
-                    _store(rt, iterates.setdefault((msg.t, msg.l), {}), msg.i, msg.body["x"])
-            else:
-                rt.counters.ignored += 1
-
-        def finished() -> bool:
-            # tick(t_c + 1) says done: steps up to t_c - 1 (which give xhat(t_c)) still belong to the run
-            return state["done_at"] is not None and state["t"] >= state["done_at"] - 1
-
-        # tick 0, and every neighbour's token seen (else it would count as dead in round 0)
-        if not wait_until(rt, lambda: (0 in ticks and len(alive) == len(nbrs)) or finished(), on_message,
-                          timeout=120.0):
-            return rt.stopped("no tick 0")
+        if opts.rejoin:
+            start = _rejoin(rt, sc, box, nbrs, "restarted")
+            if start is None:
+                return rt.stopped("could not rejoin")
+            t, xhat = start
+        else:
+            # tick 0, and every neighbour's token seen (else it would count as dead in round 0)
+            if not wait_until(rt, lambda: (0 in box.ticks and len(alive) == len(nbrs)) or box.finished(),
+                              on_message, timeout=120.0):
+                return rt.stopped("no tick 0")
+            t, xhat = 0, np.array(sc.initial_estimate, dtype=float)
+            _record(rt, t, xhat)
         rt.release()
-
-        xhat = np.array(sc.initial_estimate, dtype=float)
-        rt.record({"t": 0, "xhat": xhat.tolist(), "received": [], "missing": 0})
-        t = 0
-        while not finished():
-            if not wait_until(rt, lambda t=t: (t in y and t in ticks) or finished(), on_message, opts.deadline_s * 6):
+        last_tick: dict | None = None
+        while not box.finished():
+            rt.tick = t
+            if box.behind():
+                start = _rejoin(rt, sc, box, nbrs, "fell behind")
+                if start is None:
+                    return rt.stopped("could not rejoin")
+                t, xhat = start
+                continue
+            have = wait_until(rt, lambda t=t: (t in box.y and t in box.ticks) or box.finished() or box.behind(),
+                              on_message, clock.timeout(t + 1, scale=6))
+            if box.finished() or box.behind():
+                continue
+            if not have and not clock.realtime:
                 return rt.stopped(f"no y({t}) or tick {t}")
-            if finished():
-                break
-            tick = ticks.pop(t)
-            y_t = y.pop(t)
+            tick = box.ticks.pop(t, None)
+            y_t = box.y.pop(t, None)
+            if tick is None or y_t is None:     # realtime: late inputs (tick(t) came at t = 0 or tau)
+                rt.counters.missing_inputs += 1
+            tick = tick or last_tick
+            if y_t is None:
+                y_t = sc.C[i] @ xhat   # no measurement in time: predict without correction
+            last_tick = tick
             r, u_r = table.lookup(np.array([tick["eta"]]), t, np.array([tick["t_eta"]]))
             xbar = local_update(xhat, y_t, r[0], u_r[0], t >= sc.T_u, sc.A, sc.B, sc.K, sc.G[i], sc.C[i])
             may_be_s = sensor_id in (tick["s"], tick["s_next"])
-            received, missing = [], 0
+            received, missed = [], 0
             for l in range(sc.L + 1):
                 if l < sc.L or may_be_s:
                     rt.send(keys.est(sensor_id, t + 1, l), codec.est_msg(sensor_id, t + 1, l, xbar))
                 if l == sc.L:
                     break
-                box = iterates.setdefault((t + 1, l), {})
+                got = box.iterates.setdefault((t + 1, l), {})
 
-                def round_complete(box: dict = box) -> bool:
-                    # every live neighbour's iterate is here; a neighbour whose token is gone is left out
-                    return all(j in box or role_name("sensor", j) not in alive for j in nbrs) or finished()
+                def round_complete(got: dict = got, t: int = t) -> bool:
+                    # every waited-for neighbour's iterate is here (agents/inbox.py says who is waited for)
+                    return all(j in got or not box.expected(j, t + 1) for j in nbrs) or box.finished() \
+                        or box.behind()
 
-                wait_until(rt, round_complete, on_message, opts.deadline_s)
-                if finished():   # the run ended while this round was under way: nothing is late
+                wait_until(rt, round_complete, on_message, clock.timeout(t + 1 + SENSOR_SPAN * (l + 1) / sc.L))
+                if box.finished() or box.behind():   # the run ended (or moved on) during this round
                     break
-                present = [j for j in nbrs if j in box]       # sorted by id: the sum order is fixed
-                dead = [j for j in nbrs if j not in box and role_name("sensor", j) not in alive]
-                rt.counters.left_out_dead += len(dead)
-                missing += len(nbrs) - len(present) - len(dead)
+                present = [j for j in nbrs if j in got]       # sorted by id: the sum order is fixed
+                left_out = [j for j in nbrs if j not in got and not box.expected(j, t + 1)]
+                rt.counters.left_out_dead += len(left_out)
+                missed += len(nbrs) - len(present) - len(left_out)
                 received.append(len(present))
-                xbar = consensus_step(xbar, np.array([box[j] for j in present]).reshape(-1, sc.n), sc.alpha)
-                del iterates[(t + 1, l)]
-            if finished():
-                break
-            rt.counters.late += missing
+                xbar = consensus_step(xbar, np.array([got[j] for j in present]).reshape(-1, sc.n), sc.alpha)
+                del box.iterates[(t + 1, l)]
+            if box.finished() or box.behind():
+                continue
+            rt.counters.missed += missed
             xhat = xbar
             t += 1
-            state["t"] = t
-            for key in [k for k in iterates if k[0] <= t]:   # stragglers of rounds already summed
-                del iterates[key]
-            rt.record({"t": t, "xhat": xhat.tolist(), "received": received, "missing": missing})
+            box.advance(t)
+            degree, rounds = (received[-1] if received else 0), sum(1 for k in received if k > 0)
+            rt.health.update(degree=degree, rounds=rounds, phase="running")
+            _record(rt, t, xhat, received, missed, degree, rounds)
             rt.telemetry.points(entity_sensor(sensor_id), t, xhat)
             rt.telemetry.end_tick()
-        rt.log.info("%s: done at tick %s", role, state["done_at"])
+        rt.log.info("%s: done at tick %s", role, box.done_at)
         return 0
     finally:
         rt.close()
 
 
-def _store(rt: RoleRuntime, box: dict, key: int, value: object) -> None:
-    if key in box:
-        rt.counters.duplicate += 1
+def _rejoin(rt: RoleRuntime, sc: Scenario, box: Inbox, nbrs: list[int], why: str) -> tuple[int, np.ndarray] | None:
+    """Resynchronise with the running cluster: (tau, xhat(tau)) to resume from, or None.
+
+    tau is the newest tick whose y(tau) and tick(tau) (eta, t_eta, s from the center) are here along
+    with some neighbour's xbar_{j,0}(tau); xhat(tau) is the mean of those neighbours' iterates.
+    """
+    rt.health["phase"] = "rejoining"
+    box.start_sync()
+    if not wait_until(rt, lambda: box.seed_candidate(sc.L) is not None or box.finished(), box.on_message,
+                      REJOIN_TIMEOUT_S) or box.finished():
+        return None
+    tau = box.seed_candidate(sc.L)
+    if sc.L == 0:
+        xhat, seeds = np.array(sc.initial_estimate, dtype=float), []
     else:
-        box[key] = value
+        got = box.iterates[(tau, 0)]
+        wait_until(rt, lambda: all(j in got or role_name("sensor", j) not in box.alive for j in nbrs),
+                   box.on_message, SEED_GRACE_S)
+        seeds = sorted(got)
+        xhat = np.mean([got[j] for j in seeds], axis=0)
+        del box.iterates[(tau, 0)]
+    box.resume_at(tau)
+    rt.counters.rejoins += 1
+    tick = box.ticks[tau]
+    rt.event(tau, f"rejoined ({why}) at tick {tau}: eta {tick['eta']}, s(t) = sensor {tick['s']}, "
+                  f"estimate seeded from sensors {seeds}", "WARN")
+    _record(rt, tau, xhat)
+    rt.health["phase"] = "running"
+    return tau, xhat
+
+
+def _record(rt: RoleRuntime, t: int, xhat: np.ndarray, received: list[int] | None = None, missed: int = 0,
+            degree: int = 0, rounds: int = 0) -> None:
+    """One row per tick: xhat_i(t) and how its consensus went (effective degree and L in the last step)."""
+    rt.record({"t": t, "xhat": xhat.tolist(), "received": received or [], "missing": missed, "degree": degree,
+               "rounds": rounds})

@@ -49,8 +49,9 @@ def hello(role: str) -> bytes:
     return pack("hello", role=role)
 
 
-def start() -> bytes:
-    return pack("start")
+def start(t0: float = 0.0) -> bytes:
+    """Releases tick 0; t0 > 0: realtime mode, tick t begins at wall time t0 + t * period."""
+    return pack("start", t0=float(t0))
 
 
 def y_msg(i: int, t: int, y: np.ndarray) -> bytes:
@@ -69,8 +70,17 @@ def u_msg(t: int, u: np.ndarray, done: bool) -> bytes:
     return pack("u", t=t, u=vec(u), done=done)
 
 
-def tick_msg(t: int, eta: int, t_eta: int, s: int, s_next: int, done: bool) -> bytes:
-    return pack("tick", t=t, eta=eta, t_eta=t_eta, s=s, s_next=s_next, done=done)
+def tick_msg(t: int, eta: int, t_eta: int, s: int, s_next: int, done: bool, t0: float = 0.0) -> bytes:
+    return pack("tick", t=t, eta=eta, t_eta=t_eta, s=s, s_next=s_next, done=done, t0=float(t0))
+
+
+def ctl_msg(action: str, ms: float = 0.0, jitter_ms: float = 0.0, loss: float = 0.0) -> bytes:
+    """Launcher -> node: impair (delay) or heal the node's outgoing messages."""
+    return pack("ctl", action=action, ms=float(ms), jitter_ms=float(jitter_ms), loss=float(loss))
+
+
+def health_msg(role: str, t: int, stats: dict[str, int | float | str]) -> bytes:
+    return pack("health", role=role, t=t, stats=stats)
 
 
 def status_msg(t: int, eta: int, s: int, xhat_s: np.ndarray, r: np.ndarray, u: np.ndarray, f: float, chi: float,
@@ -177,6 +187,7 @@ class Codec:
         self._tick(parsed, body)
         self._ints(body, "eta", "t_eta", "s", "s_next")
         self._flag(body, "done")
+        self._wall(body)
         if not 0 <= body["eta"] <= self.n_stages:
             raise BadMessage("eta out of range")
         if not 0 <= body["t_eta"] <= self.horizon:
@@ -195,5 +206,30 @@ class Codec:
             if not isinstance(body.get(f), float):
                 raise BadMessage(f"{f} must be a float")
 
+    def _wall(self, body: dict) -> None:
+        t0 = body.get("t0")
+        if not isinstance(t0, float) or not np.isfinite(t0) or t0 < 0:
+            raise BadMessage("t0 must be a wall time >= 0")
+
     def _check_start(self, parsed: ParsedKey, body: dict) -> None:
-        return None
+        self._wall(body)
+
+    def _check_ctl(self, parsed: ParsedKey, body: dict) -> None:
+        from model.faults import FaultError, check_delay
+
+        if body.get("action") not in ("delay", "heal"):
+            raise BadMessage("ctl action must be delay or heal")
+        try:
+            check_delay(body.get("ms"), body.get("jitter_ms"), body.get("loss"))
+        except FaultError as exc:
+            raise BadMessage(f"ctl {exc}") from None
+
+    def _check_health(self, parsed: ParsedKey, body: dict) -> None:
+        if body.get("role") != parsed.role:
+            raise BadMessage("role in payload does not match key")
+        if type(body.get("t")) is not int:
+            raise BadMessage("t must be an int")
+        stats = body.get("stats")
+        if not isinstance(stats, dict) or len(stats) > 64 or not all(
+                isinstance(k, str) and (v is None or isinstance(v, (int, float, str))) for k, v in stats.items()):
+            raise BadMessage("stats must be a small map of numbers")

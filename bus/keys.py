@@ -11,6 +11,9 @@ Sensor ids on the wire are 1-based as in the paper.
     center/status/<t>      center -> recorder         what the center computed at t
     alive/<role>           liveliness token per process (role = plant, center, sensor/<i>, recorder)
     ready/<role>           liveliness token: this process has heard every sender it reads
+    ctl/<role>             launcher -> node           delay / heal that node's outgoing messages
+    health/<role>          node -> launcher           tick, degree now, counters (about twice a second)
+    launcher/control       queryable of the launcher: control requests from other terminals
 A key whose <t> chunk is `hello` carries a start-up hello (bus/session.py, handshake).
 """
 
@@ -29,11 +32,12 @@ def role_name(role: str, node_id: int | None = None) -> str:
 
 @dataclass(frozen=True)
 class ParsedKey:
-    kind: str                 # "y", "x", "est", "u", "tick", "status", "start"
+    kind: str                 # "y", "x", "est", "u", "tick", "status", "start", "ctl", "health"
     t: int | None             # None for hello / start
     i: int | None = None      # sensor id of y / est keys
     l: int | None = None      # consensus round of est keys
     hello: bool = False
+    role: str | None = None   # ctl / health keys: the node addressed or reporting
 
 
 class Keys:
@@ -79,6 +83,18 @@ class Keys:
     def finals(self, rounds: int) -> str:
         return f"{self.ns}/net/*/est/*/{rounds}"
 
+    def ctl(self, role: str) -> str:
+        return f"{self.ns}/ctl/{role}"
+
+    def health(self, role: str) -> str:
+        return f"{self.ns}/health/{role}"
+
+    def health_all(self) -> str:
+        return f"{self.ns}/health/**"
+
+    def control(self) -> str:
+        return f"{self.ns}/launcher/control"
+
     def u_all(self) -> str:
         return f"{self.ns}/center/u/*"
 
@@ -122,7 +138,14 @@ class Keys:
                 return ParsedKey("start", None)
             case ["center", ("u" | "tick" | "status") as kind, t]:
                 return _with_tick(kind, t)
+            case [("ctl" | "health") as kind, *role] if _is_role(role):
+                return ParsedKey(kind, None, role="/".join(role))
         raise ValueError("unknown key")
+
+
+def _is_role(parts: list[str]) -> bool:
+    return parts in (["plant"], ["center"]) or (len(parts) == 2 and parts[0] == "sensor" and parts[1].isdigit()
+                                                and len(parts[1]) <= 9)
 
 
 def _int(chunk: str) -> int:

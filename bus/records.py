@@ -20,7 +20,8 @@ class RecordWriter:
         self.batch_rows = batch_rows
         self.max_age_s = max_age_s
         self._rows: list[dict[str, Any]] = []
-        self._part = 0
+        # a restarted process appends to what its earlier incarnation wrote
+        self._part = 1 + max((int(p.stem.split("-")[1]) for p in self.directory.glob("part-*.parquet")), default=-1)
         self._since = time.monotonic()
         self.rows_written = 0
 

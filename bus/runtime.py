@@ -15,7 +15,9 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from bus import codec
+from bus.clock import Clock
 from bus.codec import BadMessage, Codec, Message
+from bus.impair import Impairment
 from bus.keys import Keys
 from bus.records import RecordWriter
 from bus.session import WAKE, Handshake, Node, StopFlag
@@ -24,6 +26,7 @@ from model.system import Scenario
 
 DROP_LOG_EVERY = 100
 EXIT_DEADLINE = 3
+HEALTH_PERIOD_S = 0.5
 
 
 @dataclass
@@ -31,8 +34,13 @@ class Counters:
     sent: int = 0
     received: int = 0
     dropped_invalid: int = 0
-    late: int = 0
+    late: int = 0              # arrived after its deadline (or its tick was done): dropped
+    missed: int = 0            # deadlines passed without a live sender's message (left out of that round)
     left_out_dead: int = 0     # iterates not waited for: the neighbour's liveliness token was gone
+    missing_inputs: int = 0    # sensor: y(t) or tick(t) not there by the deadline (predicted without them)
+    held_inputs: int = 0       # plant: u(t) not there in time, u(t-1) held
+    rejoins: int = 0           # sensor: resynchronised after a restart or after falling behind
+    impaired_lost: int = 0     # outgoing messages dropped by a `delay --loss` fault
     failovers: int = 0         # center: s(t) was gone and another sensor was read
     open_loop: int = 0         # center: ticks predicted without any estimate
     duplicate: int = 0
@@ -51,6 +59,8 @@ class RoleOptions:
     deadline_s: float = 10.0     # lock-step watchdog per wait
     run: int = 0
     seed: int | None = None
+    period_s: float | None = None  # realtime mode: the plant's tick period; None: lock-step
+    rejoin: bool = False           # a restarted sensor: resynchronise with the running cluster
 
 
 def scenario_codec(keys: Keys, sc: Scenario) -> Codec:
@@ -68,16 +78,52 @@ class RoleRuntime:
         self.node = Node(self.keys, role, mode=opts.mode, connect=opts.connect, listen=opts.listen or ())
         self.codec = scenario_codec(self.keys, sc)
         self.counters = Counters()
-        self.records = RecordWriter(opts.records / role.replace("/", "-")) if opts.records else None
+        directory = opts.records / role.replace("/", "-") if opts.records else None
+        self.records = RecordWriter(directory) if directory else None
+        self.events = RecordWriter(directory / "events", batch_rows=1) if directory else None
         self.telemetry = Telemetry(opts.rerun_url, opts.run_id, send_properties=send_properties)
         self.handshake: Handshake | None = None
+        self.clock = Clock(opts.period_s, opts.deadline_s)
+        self.impairment = Impairment(self.node.put, seed=hash((opts.seed, role)) & 0xFFFF)
+        self.health: dict[str, int | float | str] = {}   # what the role reports to `tasknet status`
+        self._health_at = 0.0
+        self.tick = -1
+        self.node.subscribe(self.keys.ctl(role))
         self.node.token(self.keys.alive(role))
 
     # ------------------------------------------------------------ messages
 
     def send(self, key: str, payload: bytes) -> None:
-        self.node.put(key, payload)
+        self.impairment.send(key, payload)
         self.counters.sent += 1
+
+    def event(self, t: int, text: str, level: str = "INFO") -> None:
+        log_event(self.log, self.events, self.telemetry, self.role, t, text, level)
+
+    def heartbeat(self) -> None:
+        """About twice a second: tick, counters and role details on health/<role> for `tasknet status`."""
+        now = time.monotonic()
+        if now - self._health_at < HEALTH_PERIOD_S:
+            return
+        self._health_at = now
+        c = self.counters
+        stats = {"late": c.late, "missed": c.missed, "dropped_invalid": c.dropped_invalid, "sent": c.sent,
+                 "received": c.received, "left_out_dead": c.left_out_dead, "failovers": c.failovers,
+                 "open_loop": c.open_loop, "rejoins": c.rejoins, "missing_inputs": c.missing_inputs,
+                 "held_inputs": c.held_inputs, "impaired_lost": c.impaired_lost + self.impairment.dropped,
+                 "delay_ms": self.impairment.ms, "jitter_ms": self.impairment.jitter_ms,
+                 "loss": self.impairment.loss, **self.health}
+        self.node.put(self.keys.health(self.role), codec.health_msg(self.role, self.tick, stats))
+
+    def _control(self, msg: Message) -> None:
+        b = msg.body
+        if b["action"] == "delay":
+            self.impairment.set(b["ms"], b["jitter_ms"], b["loss"])
+            self.event(self.tick, f"outgoing messages delayed {b['ms']:g} ms (jitter {b['jitter_ms']:g} ms, "
+                                  f"loss {b['loss']:g})", "WARN")
+        else:
+            self.impairment.heal()
+            self.event(self.tick, "outgoing messages healed")
 
     def receive(self, timeout: float) -> Message | None:
         """The next valid message, or None on timeout; invalid ones are counted, logged and dropped."""
@@ -99,6 +145,9 @@ class RoleRuntime:
         if msg.hello:
             if self.handshake is not None:
                 self.handshake.heard(msg.body["role"])
+            return None
+        if msg.kind == "ctl":
+            self._control(msg)
             return None
         return msg
 
@@ -145,18 +194,36 @@ class RoleRuntime:
     def close(self) -> None:
         """Keep everything: records, counters, telemetry; then leave Zenoh in the safe order."""
         try:
+            in_flight = self.impairment.close()
+            self.counters.impaired_lost += self.impairment.dropped
+            if in_flight:
+                self.log.info("%s: %d delayed messages still in flight at exit", self.role, in_flight)
             if self.records is not None:
                 self.records.close()
+                self.events.close()
                 (self.records.directory / "counters.json").write_text(json.dumps(asdict(self.counters)))
             self.telemetry.close()
         finally:
             self.node.close()
 
 
+def log_event(log: logging.Logger, events: RecordWriter | None, telemetry: Telemetry, node: str, t: int, text: str,
+              level: str = "INFO", action: str | None = None, target: str | None = None) -> None:
+    """A fault or a reaction to one: logged, in the node's event records and on the Rerun text log `events`.
+
+    action / target: set for a fault the launcher applied (kill, pause, ... of node `target`)."""
+    (log.warning if level == "WARN" else log.info)("%s: t=%d %s", node, t, text)
+    if events is not None:
+        events.append({"t": int(t), "wall": time.time(), "node": node, "level": level, "text": text,
+                       "action": action or "", "target": target or ""})
+    telemetry.text("events", max(int(t), 0), f"{node}: {text}", level)
+
+
 def wait_until(rt: RoleRuntime, done: Callable[[], bool], on_message: Callable[[Message], None],
                timeout: float) -> bool:
     """Pump messages into on_message until done() or the deadline; False on timeout or stop."""
     deadline = time.monotonic() + timeout
+    rt.heartbeat()
     while not done():
         if rt.stop.is_set():
             return False
@@ -166,6 +233,7 @@ def wait_until(rt: RoleRuntime, done: Callable[[], bool], on_message: Callable[[
         msg = rt.receive(min(left, 0.05))
         if rt.handshake is not None and not rt.handshake.released:
             rt.handshake.tick()
+        rt.heartbeat()
         if msg is not None:
             on_message(msg)
     return True

@@ -3,7 +3,7 @@
     start:  when every role is ready, release tick 0 (center/u/start, center/tick/0)
     For t = T_u, T_u + 1, ...   (before T_u: u = 0, no switching)
         receive xhat_{s(t)}(t) from sensor s(t)          net/<s>/est/<t>/<L>
-            (s(t) gone: read the backup s_next instead, or predict open loop; model/failover.py)
+            (s(t) gone or late: read the backup s_next instead, or predict open loop; model/failover.py)
         u(t) by (5); f(t) with chi(t), phi(t) of (6); switch?   model.control.CenterLaw
         send u(t) to the plant                           center/u/<t>
         broadcast {eta, t_eta, s, s_next} valid at t+1   center/tick/<t+1>
@@ -16,6 +16,7 @@ import time
 import numpy as np
 
 from bus import codec
+from bus.clock import CENTER_MARGIN
 from bus.keys import HELLO, role_name
 from bus.runtime import RoleOptions, RoleRuntime, wait_until
 from model.control import CenterLaw
@@ -70,6 +71,8 @@ def run_center(sc: Scenario, opts: RoleOptions, expect: set[str]) -> int:
             return {i for i in range(sc.n_sensors) if role_name("sensor", i + 1) in alive}
 
         backup = [next_sensor(sc, 0)]   # s_next of the last broadcast: its final estimate is always sent
+        t0 = time.time() + 0.1 if opts.period_s else 0.0   # realtime: tick t begins at t0 + t P
+        rt.clock.start(t0)
 
         def broadcast_tick(t: int, done: bool) -> None:
             eta, s_then = int(law.state.eta[0]), int(law.sensor()[0])
@@ -79,9 +82,9 @@ def run_center(sc: Scenario, opts: RoleOptions, expect: set[str]) -> int:
                 nxt = backup_sensor(sc, eta, s_then, live)
                 nxt = s_then if nxt is None else nxt
             backup[0] = nxt
-            rt.send(keys.tick(t), codec.tick_msg(t, eta, int(law.state.t_eta[0]), s_then + 1, nxt + 1, done))
+            rt.send(keys.tick(t), codec.tick_msg(t, eta, int(law.state.t_eta[0]), s_then + 1, nxt + 1, done, t0))
 
-        rt.send(keys.u("start"), codec.start())
+        rt.send(keys.u("start"), codec.start(t0))
         broadcast_tick(0, False)
         rt.log.info("center: tick 0 released")
         t = 0
@@ -89,15 +92,14 @@ def run_center(sc: Scenario, opts: RoleOptions, expect: set[str]) -> int:
         u_prev = np.zeros(sc.p)
         mode = "normal"
         while True:
+            rt.tick = t
             s = int(law.sensor()[0])
             if t > 0:
-                got, s, mode = _estimate_for(rt, law, sc, t, s, finals, alive, backup[0], on_message, opts)
+                got, s, mode = _estimate_for(rt, law, sc, t, s, finals, alive, backup[0], on_message)
                 if got is None and rt.stop.is_set():
                     return rt.stopped(f"no estimate for tick {t}")
                 # no live sensor could answer: predict open loop, xhat(t) = A xhat(t-1) + B u(t-1)
                 xhat_s = got if got is not None else sc.A @ xhat_s + sc.B @ u_prev
-                if mode != "normal":
-                    rt.telemetry.text("events", t, f"center: {mode}", "WARN")
             for key in [k for k in finals if k[0] < t]:
                 del finals[key]
             eta = int(law.state.eta[0])
@@ -114,6 +116,7 @@ def run_center(sc: Scenario, opts: RoleOptions, expect: set[str]) -> int:
                        "r": d.r[0].tolist(), "u_r": d.u_r[0].tolist(), "u": d.u[0].tolist(), "f": float(d.f[0]),
                        "chi": d.chi, "phi": float(d.phi[0]), "cause": cause, "mode": mode})
             _telemetry(rt, sc, t, eta, xhat_s, d)
+            rt.health.update(eta=eta, s=s + 1, mode=mode)
             if cause != NO_SWITCH:
                 rt.log.info("center: t=%d switch to eta %d by %s (f = %.4g)", t, eta + 1, CAUSES[cause], d.f[0])
             if done:
@@ -126,28 +129,33 @@ def run_center(sc: Scenario, opts: RoleOptions, expect: set[str]) -> int:
 
 
 def _estimate_for(rt: RoleRuntime, law: CenterLaw, sc: Scenario, t: int, s: int, finals: dict, alive: set[str],
-                  backup: int, on_message, opts: RoleOptions) -> tuple[np.ndarray | None, int, str]:
+                  backup: int, on_message) -> tuple[np.ndarray | None, int, str]:
     """xhat_{s(t)}(t), failing over when s(t) is gone: (estimate or None, the sensor used, what happened)."""
     role = role_name("sensor", s + 1)
-    wait_until(rt, lambda: (t, s) in finals or role not in alive, on_message, timeout=opts.deadline_s)
+
+    def timeout() -> float:   # lock-step: the watchdog; realtime: u(t) must reach the plant by t0 + (t+1) P
+        return rt.clock.timeout(t + 1 - CENTER_MARGIN)
+
+    wait_until(rt, lambda: (t, s) in finals or role not in alive, on_message, timeout())
     if (t, s) in finals:
         return finals.pop((t, s)), s, "normal"
+    why = "gone" if role not in alive else "late"
     live = {i for i in range(sc.n_sensors) if role_name("sensor", i + 1) in alive}
     if backup in live and backup != s:
         # the backup (s_next of the last tick) sent its final estimate for this very tick
         wait_until(rt, lambda: (t, backup) in finals or role_name("sensor", backup + 1) not in alive,
-                   on_message, timeout=opts.deadline_s)
+                   on_message, timeout())
         if (t, backup) in finals:
             law.reassign(backup)
             rt.counters.failovers += 1
-            rt.log.warning("center: t=%d sensor %d is gone; reading sensor %d", t, s + 1, backup + 1)
+            rt.event(t, f"failover: sensor {s + 1} is {why}; reading sensor {backup + 1}", "WARN")
             return finals.pop((t, backup)), backup, f"failover from sensor {s + 1} to {backup + 1}"
     nxt = backup_sensor(sc, int(law.state.eta[0]), s, live)
     if nxt is not None:
         law.reassign(nxt)   # its estimate comes from the next tick on
     rt.counters.open_loop += 1
-    rt.log.warning("center: t=%d no estimate from sensor %d; predicting open loop%s", t, s + 1,
-                   f", reading sensor {nxt + 1} next" if nxt is not None else " (no live sensor)")
+    rt.event(t, f"open loop: no estimate from sensor {s + 1} ({why}); predicting open loop"
+             + (f", reading sensor {nxt + 1} next" if nxt is not None else ", no live sensor"), "WARN")
     return None, s, "open loop" + (f", then sensor {nxt + 1}" if nxt is not None else ", no live sensor")
 
 

@@ -174,14 +174,37 @@ def cmd_report(args: argparse.Namespace) -> int:
     return 0
 
 
-def cmd_kill(args: argparse.Namespace) -> int:
-    from deploy.control import ControlError, kill
+def cmd_act(args: argparse.Namespace) -> int:
+    """kill | pause | resume | restart | delay | heal NODE of a running cluster."""
+    from deploy.control import ControlError, act
 
+    params = {"ms": args.ms, "jitter_ms": args.jitter, "loss": args.loss} if args.command == "delay" else {}
     try:
-        print(kill(args.run, args.node))
+        print(act(args.run, args.command, args.node, **params))
     except ControlError as exc:
         raise CliError(str(exc)) from None
     return 0
+
+
+def _faults_file(path: str, sc) -> tuple:
+    """The [[faults]] tables of a --faults FILE, checked like a scenario's."""
+    import tomllib
+
+    from model.faults import FaultError, parse_faults
+
+    try:
+        data = tomllib.loads(Path(path).read_text())
+    except OSError as exc:
+        raise CliError(f"--faults {path}: cannot read: {exc.strerror or exc}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise CliError(f"--faults {path}: not valid TOML: {exc}") from None
+    extra = set(data) - {"faults"}
+    if extra:
+        raise CliError(f"{path}: {sorted(extra)[0]}: unknown field (a faults file holds [[faults]] tables only)")
+    try:
+        return parse_faults(data.get("faults", []), sc.n_sensors, sc.horizon)
+    except FaultError as exc:
+        raise CliError(f"{path}: {exc}") from None
 
 
 def cmd_status(args: argparse.Namespace) -> int:
@@ -204,7 +227,7 @@ def cmd_node(args: argparse.Namespace) -> int:
 def cmd_up(args: argparse.Namespace) -> int:
     from bus.session import StopFlag
     from deploy.figures import draw_all
-    from deploy.merge import counters, merge_cluster, steady_ticks_per_s
+    from deploy.merge import counters, merge_cluster, read_events, steady_ticks_per_s
     from deploy.records import read_run, write_run
     from deploy.up import UpOptions, new_run_id, run_cluster
 
@@ -219,8 +242,15 @@ def cmd_up(args: argparse.Namespace) -> int:
         raise CliError(f"--run-id: must be one key chunk (no / * $ ? # or spaces), got {run_id!r}")
     out = Path(args.out) if args.out else Path("runs") / run_id
     out.mkdir(parents=True, exist_ok=True)
+    if args.period is not None and not args.realtime:
+        raise CliError("--period: only with --realtime")
+    period = (args.period if args.period is not None else 100.0) if args.realtime else None
+    if period is not None and not 0 < period <= 60_000:
+        raise CliError(f"--period: must be in (0, 60000] ms, got {period:g}")
+    faults = tuple(sorted(sc.faults + (_faults_file(args.faults, sc) if args.faults else ()), key=lambda f: f.tick))
     opts = UpOptions(run=args.run, seed=args.seed, out=out, topology=args.topology, rerun=rerun,
-                     rerun_url=args.rerun_url, deadline_s=args.deadline)
+                     rerun_url=args.rerun_url, deadline_s=args.deadline,
+                     period_s=period / 1000 if period is not None else None, faults=faults)
     stop = StopFlag()
     print(f"tasknet up: {sc.name}, {sc.n_sensors} sensors + plant + center, topology {args.topology}, "
           f"run {args.run} -> {out}", flush=True)
@@ -236,9 +266,11 @@ def cmd_up(args: argparse.Namespace) -> int:
     res.wall_s = wall
     extra = {"run_id": run_id, "topology": args.topology, "outcome": outcome.message,
              "complete": outcome.code == 0, "startup_s": outcome.startup_s, "lost": list(outcome.lost),
+             "restarted": list(outcome.restarted), "time_mode": "realtime" if opts.period_s else "lockstep",
+             "period_ms": period, "faults": [f.describe() + f" at tick {f.tick}" for f in faults],
              "ticks_per_s": steady_ticks_per_s(merged["walls"]), "processes": 2 + sc.n_sensors,
              "messages": {**counters(cluster.records), "recorder": {"dropped_invalid": recorder_dropped}},
-             "exit_codes": cluster.exit_codes(),
+             "exit_codes": cluster.exit_codes(), "events": read_events(cluster.records),
              "recording": str(out / "recording.rrd") if (out / "recording.rrd").exists() else None}
     summary = write_run(res, out, "cluster", extra, merged["columns"])
     _, trace = read_run(out)
@@ -255,6 +287,11 @@ def cmd_up(args: argparse.Namespace) -> int:
     print(f"  messages: {dropped} dropped as invalid, {late} late")
     if outcome.lost:
         print(f"  lost during the run: {', '.join(outcome.lost)} (left out by their neighbours)")
+    if outcome.restarted:
+        print(f"  restarted: {', '.join(outcome.restarted)}")
+    if summary.get("events"):
+        print(f"  events: {len(summary['events'])} in summary.json, "
+              f"{sum(1 for e in summary['events'] if e.get('action'))} of them faults applied")
     if outcome.code != 0:
         print(f"tasknet: error: {outcome.message}", file=sys.stderr)
     return outcome.code
@@ -293,6 +330,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--bound", choices=("theorem", "tight"), help="bound used by f(t) (default: the scenario's)")
     p.add_argument("--deadline", type=float, default=10.0, help="lock-step watchdog per wait, seconds")
     p.add_argument("--run-id", help="run id: Zenoh namespace and Rerun recording id (default: made up)")
+    p.add_argument("--realtime", action="store_true", help="the plant ticks on the wall clock (default: lock-step)")
+    p.add_argument("--period", type=float, help="realtime tick period in ms (default 100)")
+    p.add_argument("--faults", help="TOML file of [[faults]] tables to apply (added to the scenario's)")
     view = p.add_mutually_exclusive_group()
     view.add_argument("--viewer", action="store_true", help="open the native Rerun viewer on a live hub")
     view.add_argument("--web", action="store_true", help="serve the Rerun web viewer and print its URL")
@@ -305,10 +345,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=cmd_status)
 
-    p = sub.add_parser("kill", help="kill one node of a running cluster (plant, center or sensor/<i>)")
-    p.add_argument("node", help="plant, center or sensor/<i>")
-    p.add_argument("--run", help="run directory or run id (default: the newest running cluster under runs/)")
-    p.set_defaults(func=cmd_kill)
+    actions = {"kill": "kill one node (SIGKILL)", "pause": "freeze one node (SIGSTOP)",
+               "resume": "resume a paused node (SIGCONT)", "restart": "restart a sensor; it rejoins the run",
+               "delay": "delay (and lose) one node's outgoing messages", "heal": "undo delay"}
+    for name, what in actions.items():
+        p = sub.add_parser(name, help=f"{what} of a running cluster")
+        p.add_argument("node", help="plant, center or sensor/<i>")
+        if name == "delay":
+            p.add_argument("ms", type=float, help="added latency, ms")
+            p.add_argument("--jitter", type=float, default=0.0, help="uniform jitter +- ms (default 0)")
+            p.add_argument("--loss", type=float, default=0.0, help="probability a message is lost (default 0)")
+        p.add_argument("--run", help="run directory or run id (default: the newest running cluster under runs/)")
+        p.set_defaults(func=cmd_act)
 
     p = sub.add_parser("node", help="run one role as this process (what `up` starts; for other hosts)")
     from deploy.node import add_arguments

@@ -1,18 +1,20 @@
-"""Acting on a running cluster from another terminal: find the run, name a node, signal it.
+"""Acting on a running cluster from another terminal: find the run, name a node, ask its launcher.
 
 A run is found by its directory, its run id (under runs/), or, by default, the
 newest run under runs/ whose launcher is still alive.  NODE is `plant`,
-`center` or `sensor/<i>`.
+`center` or `sensor/<i>`.  Requests go to the launcher's Zenoh queryable
+(deploy/controller.py), which applies them and keeps the run's books; a run
+whose launcher is gone answers `status` from its records.
 """
 
 from __future__ import annotations
 
 import json
 import os
-import signal
 from pathlib import Path
 
 RUNS = Path("runs")
+REQUEST_TIMEOUT_S = 15.0
 
 
 class ControlError(Exception):
@@ -50,26 +52,52 @@ def find_run(run: str | None, root: Path = RUNS) -> tuple[Path, dict]:
     return path, info
 
 
-def node_pid(info: dict, node: str) -> int:
-    roles = {name: pid for name, pid in info["pids"].items() if name in ("plant", "center") or
-             name.startswith("sensor/")}
-    if node not in roles:
-        sensors = sum(1 for n in roles if n.startswith("sensor/"))
-        raise ControlError(f"unknown node {node!r}: use plant, center or sensor/1..sensor/{sensors}")
-    return roles[node]
+def check_node_name(info: dict, node: str) -> str:
+    from model.faults import FaultError, check_node
+
+    sensors = sum(1 for n in info["pids"] if n.startswith("sensor/"))
+    try:
+        return check_node(node, sensors)
+    except FaultError as exc:
+        raise ControlError(str(exc)) from None
 
 
-def kill(run: str | None, node: str) -> str:
-    """SIGKILL one node of a running cluster (its neighbours and the center react through liveliness)."""
+def ask_launcher(info: dict, request: dict) -> dict:
+    """Send one request to the run's launcher over Zenoh; its JSON answer (ControlError if it says no)."""
+    import zenoh
+
+    from bus.keys import Keys
+    from bus.session import zenoh_config
+
+    keys = Keys(info["run_id"])
+    session = zenoh.open(zenoh_config("client", connect=[info["endpoint"]]))
+    try:
+        replies = list(session.get(keys.control(), payload=json.dumps(request), timeout=REQUEST_TIMEOUT_S))
+    finally:
+        session.close()
+    answers = [json.loads(r.ok.payload.to_bytes()) for r in replies if r.ok is not None]
+    if not answers:
+        raise ControlError(f"run {info['run_id']}: the launcher did not answer within {REQUEST_TIMEOUT_S:g} s")
+    if not answers[0].get("ok"):
+        raise ControlError(answers[0].get("message", "refused"))
+    return answers[0]
+
+
+def act(run: str | None, action: str, node: str, **params: float) -> str:
+    """kill | pause | resume | restart | delay | heal one node of a running cluster, via its launcher."""
     path, info = find_run(run)
+    node = check_node_name(info, node)
     if not _launcher_alive(info):
         raise ControlError(f"run {info['run_id']} is not running")
-    pid = node_pid(info, node)
-    try:
-        os.kill(pid, signal.SIGKILL)
-    except ProcessLookupError:
-        raise ControlError(f"{node} of run {info['run_id']} is already gone") from None
-    return f"killed {node} (pid {pid}) of run {info['run_id']} ({path})"
+    if action == "delay":
+        from model.faults import FaultError, check_delay
+
+        try:
+            check_delay(params.get("ms", 0.0), params.get("jitter_ms", 0.0), params.get("loss", 0.0))
+        except FaultError as exc:
+            raise ControlError(str(exc)) from None
+    answer = ask_launcher(info, {"action": action, "node": node, **params})
+    return f"{answer['message']} (run {info['run_id']}, {path})"
 
 
 def _process_state(pid: int) -> str:
@@ -82,29 +110,53 @@ def _process_state(pid: int) -> str:
 
 
 def status(run: str | None) -> dict:
-    """What a running (or finished) cluster is doing: the center's last tick and every node's state."""
+    """What a cluster is doing: live from its launcher, else from its records and process table."""
+    path, info = find_run(run)
+    if _launcher_alive(info):
+        try:
+            return ask_launcher(info, {"action": "status"})
+        except ControlError:
+            pass   # the launcher is busy or shutting down: fall back on the records
+    return status_from_records(path, info)
+
+
+def status_from_records(path: Path, info: dict) -> dict:
     from bus.records import read_records
 
-    path, info = find_run(run)
     running = _launcher_alive(info)
     # once the launcher is gone its PIDs may belong to other processes: do not look at them
     nodes = {name: _process_state(pid) if running else "ended" for name, pid in info["pids"].items()
              if name in ("plant", "center") or name.startswith("sensor/")}
     center = read_records(path / "records" / "center") if (path / "records" / "center").exists() else None
     last = center.slice(center.num_rows - 1).to_pylist()[0] if center is not None and center.num_rows else {}
-    return {"run_id": info["run_id"], "dir": str(path), "running": running,
+    return {"run_id": info["run_id"], "dir": str(path), "running": running, "from": "records",
             "tick": last.get("t"), "eta": last.get("eta"), "s": last.get("s"), "mode": last.get("mode"),
-            "nodes": nodes}
+            "nodes": {name: {"state": state} for name, state in nodes.items()}}
 
 
 def format_status(st: dict) -> str:
-    counts: dict[str, list[str]] = {}
-    for name, state in st["nodes"].items():
-        counts.setdefault(state, []).append(name)
-    lines = [f"run {st['run_id']} ({st['dir']}): {'running' if st['running'] else 'not running'}, "
-             f"tick {st['tick']} (records flush every 100 ticks or 1 s), eta {st['eta']}, s(t) = sensor {st['s']}"]
-    for state in ("alive", "paused", "dead", "ended"):
-        names = counts.get(state, [])
-        if names:
-            lines.append(f"  {state:6s} {len(names):3d}: {', '.join(names)}")
+    live = st.get("from") != "records"
+    head = f"run {st['run_id']} ({st['dir']}): {'running' if st['running'] else 'not running'}, tick {st['tick']}" \
+           f"{'' if live else ' (from records: they flush every 100 ticks or 1 s)'}, eta {st['eta']}, " \
+           f"s(t) = sensor {st['s']}"
+    lines = [head + (f", {st['time_mode']}" if "time_mode" in st else "")]
+    if "membership" in st:
+        m = st["membership"]
+        lines.append(f"  network: {len(m['live'])} sensors live, {'connected' if m['connected'] else 'NOT connected'}"
+                     f", {'collectively detectable' if m['detectable'] else 'NOT collectively detectable'} "
+                     f"(rho(A - G'C') = {m['detectability_radius']:.4g})")
+    lines.append(f"  {'node':10s} {'state':8s} {'tick':>6s} {'degree':>6s} {'late':>7s} {'missed':>7s} "
+                 f"{'invalid':>7s}  delay")
+    for name, n in st["nodes"].items():
+        delay = f"{n['delay_ms']:g} ms ±{n.get('jitter_ms', 0):g}, loss {n.get('loss', 0):g}" if n.get("delay_ms") \
+            or n.get("loss") else ""
+        lines.append(f"  {name:10s} {n['state']:8s} {_cell(n.get('tick'))} {_cell(n.get('degree'))} "
+                     f"{_cell(n.get('late'), 7)} {_cell(n.get('missed'), 7)} {_cell(n.get('dropped_invalid'), 7)}"
+                     f"  {delay}")
+    for fault in st.get("faults_pending", []):
+        lines.append(f"  pending: {fault}")
     return "\n".join(lines)
+
+
+def _cell(value: object, width: int = 6) -> str:
+    return f"{'-' if value is None else value!s:>{width}s}"

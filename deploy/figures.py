@@ -94,6 +94,41 @@ def switching_bound(trace: pa.Table, summary: dict, ax: plt.Axes) -> None:
     ax.legend(fontsize=8)
 
 
+FAULT_COLORS = {"kill": "tab:red", "pause": "tab:purple", "resume": "tab:green", "restart": "tab:blue",
+                "delay": "tab:orange", "heal": "tab:olive"}
+
+
+def fault_events(summary: dict) -> list[dict]:
+    """The faults the launcher applied (scripted or requested), from the run's events."""
+    return [e for e in summary.get("events", []) if e.get("action")]
+
+
+def fault_timeline(trace: pa.Table, summary: dict, ax: plt.Axes) -> None:
+    """Estimation error of s(t) and of every faulted sensor over time, the fault events marked."""
+    t = _col(trace, "t")
+    x = _vec(trace, "x")
+    ax.plot(t, np.linalg.norm(_vec(trace, "xhat_s") - x, axis=1), color="k", lw=1.0, label="||xhat_s - x||")
+    xhat = np.array(trace.column("xhat").to_pylist(), dtype=float)    # (T, N, n)
+    applied = fault_events(summary)
+    faulted = sorted({int(e["target"].split("/")[1]) for e in applied if e["target"].startswith("sensor/")})
+    for k, i in enumerate(faulted[:6]):
+        ax.plot(t, np.linalg.norm(xhat[:, i - 1] - x, axis=1), lw=0.8, alpha=0.8, color=f"C{k}",
+                label=f"||xhat_{i} - x|| (sensor {i})")
+    seen = set()
+    for e in applied:
+        action = e["action"]
+        ax.axvline(e["t"], color=FAULT_COLORS[action], lw=1.0, ls="-.", label=action if action not in seen else None)
+        ax.annotate(e["text"].split(" (")[0].replace("'s outgoing messages", ""), (e["t"], 1.0),
+                    xycoords=("data", "axes fraction"), rotation=90, fontsize=6, va="top", ha="right")
+        seen.add(action)
+    _mark_switches(ax, summary)
+    ax.set_yscale("log")
+    ax.set_xlabel("t")
+    ax.set_ylabel("estimation error")
+    ax.set_title(f"Estimation error under faults ({summary.get('time_mode', 'lockstep')})")
+    ax.legend(fontsize=7, loc="lower left")
+
+
 def draw_all(sc: Scenario, trace: pa.Table, summary: dict, out: Path) -> list[Path]:
     """Write every figure of the run into out/ and return their paths."""
     out.mkdir(parents=True, exist_ok=True)
@@ -108,8 +143,11 @@ def draw_all(sc: Scenario, trace: pa.Table, summary: dict, out: Path) -> list[Pa
                                                             "||xhat_s - x||"),
         "fig5b_switching.png": lambda ax: switching_bound(trace, summary, ax),
     }
+    if summary.get("faults") or summary.get("lost"):
+        jobs["faults.png"] = lambda ax: fault_timeline(trace, summary, ax)
     for name, draw in jobs.items():
-        fig, ax = plt.subplots(figsize=(7, 5) if "fig1" in name or "fig3" in name else (8, 4))
+        fig, ax = plt.subplots(figsize=(7, 5) if "fig1" in name or "fig3" in name else
+                               (10, 5) if name == "faults.png" else (8, 4))
         draw(ax)
         fig.tight_layout()
         fig.savefig(out / name, dpi=110)

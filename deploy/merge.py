@@ -30,6 +30,8 @@ def process_dirs(records: Path) -> dict[str, Path]:
 def counters(records: Path) -> dict[str, dict]:
     out = {}
     for name, path in process_dirs(records).items():
+        if name == "launcher":
+            continue
         f = path / "counters.json"
         out[name] = json.loads(f.read_text()) if f.exists() else None
     return out
@@ -82,6 +84,16 @@ def merge_cluster(sc: Scenario, records: Path, first_run: int, seed: int) -> tup
     walls = np.array(center.column("wall").to_pylist()) if "wall" in center.column_names else None
     extra_columns = {"consensus_received": received, "consensus_missing": missing}
     return res, {"columns": extra_columns, "walls": walls}
+
+
+def read_events(records: Path) -> list[dict]:
+    """Every process's fault and reaction events (records/<process>/events), in tick then wall-clock order."""
+    rows: list[dict] = []
+    for path in process_dirs(records).values():
+        table = read_records(path / "events") if (path / "events").is_dir() else None
+        if table is not None:
+            rows += table.to_pylist()
+    return sorted(rows, key=lambda e: (e["t"], e["wall"]))
 
 
 def steady_ticks_per_s(walls: np.ndarray | None) -> float | None:

@@ -29,6 +29,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--deadline", type=float, default=10.0, help="lock-step watchdog per wait, seconds")
     p.add_argument("--expect-recorder", action="store_true", help="center: wait for the launcher's recorder too")
     p.add_argument("--validated", action="store_true", help="skip condition (8): the launcher checked it")
+    p.add_argument("--period", type=float, help="realtime mode: the tick period in ms (default: lock-step)")
+    p.add_argument("--rejoin", action="store_true", help="sensor: join a run already under way (a restart)")
 
 
 def run_node(args: argparse.Namespace, fail: type[Exception]) -> int:
@@ -37,12 +39,17 @@ def run_node(args: argparse.Namespace, fail: type[Exception]) -> int:
         raise fail(f"node sensor: --id must be 1..{sc.n_sensors}, got {args.id}")
     if args.run < 0:
         raise fail(f"node: --run must be >= 0, got {args.run}")
+    if args.period is not None and not 0 < args.period <= 60_000:
+        raise fail(f"node: --period must be in (0, 60000] ms, got {args.period:g}")
+    if args.rejoin and args.role != "sensor":
+        raise fail("node: --rejoin is for sensors only (the plant and the center hold the run's state)")
     name = f"sensor-{args.id}" if args.role == "sensor" else args.role
     logging.basicConfig(level=logging.INFO, format=f"%(asctime)s {name} %(levelname)s %(message)s")
     opts = RoleOptions(run_id=args.run_id, connect=args.connect or [DEFAULT_ENDPOINT], mode=args.mode,
                        listen=args.listen, rerun_url=args.rerun_url,
                        records=Path(args.records) if args.records else None, deadline_s=args.deadline,
-                       run=args.run, seed=args.seed)
+                       run=args.run, seed=args.seed, period_s=args.period / 1000 if args.period else None,
+                       rejoin=args.rejoin)
     code = _run_role(args, sc, opts)
     # Everything is closed and flushed by now.  Leave without interpreter finalization: it restores
     # default signal handlers (a SIGTERM then kills with -15) and can abort inside pyo3.

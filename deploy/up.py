@@ -27,12 +27,16 @@ import zenoh
 
 from bus import codec
 from bus.keys import Keys
-from bus.runtime import scenario_codec
-from bus.session import Handshake, Node, StopFlag
+from bus.records import RecordWriter
+from bus.runtime import log_event, scenario_codec
+from bus.session import WAKE, Handshake, Node, StopFlag
 from bus.telemetry import Telemetry
 from bus.telemetry_scene import graph_nodes
 from deploy import rerun_server as rrs
+from deploy.controller import Controller
 from deploy.progress import ProgressLine
+from model.faults import Fault
+from model.membership import membership_report
 from model.system import Scenario
 
 log = logging.getLogger("tasknet.up")
@@ -53,6 +57,8 @@ class UpOptions:
     deadline_s: float = 10.0
     ready_timeout_s: float = 120.0
     progress: bool = True
+    period_s: float | None = None      # realtime mode (--realtime --period MS); None: lock-step
+    faults: tuple[Fault, ...] = ()     # scripted: the scenario's [[faults]] and --faults FILE
 
 
 @dataclass
@@ -60,6 +66,7 @@ class Child:
     name: str
     proc: subprocess.Popen
     log_path: Path
+    reported: bool = False    # its exit has been handled by the supervisor
 
     def alive(self) -> bool:
         return self.proc.poll() is None
@@ -71,6 +78,7 @@ class Outcome:
     message: str
     startup_s: float | None = None
     lost: tuple[str, ...] = ()     # sensors that died during the run (the run went on)
+    restarted: tuple[str, ...] = ()
 
 
 def new_run_id(sc: Scenario) -> str:
@@ -85,6 +93,7 @@ class Cluster:
         self.logs.mkdir(parents=True, exist_ok=True)
         self.records.mkdir(parents=True, exist_ok=True)
         self.children: list[Child] = []
+        self.retired: list[Child] = []     # earlier incarnations of restarted sensors
         self.servers: list[Child] = []
         self.router: Child | None = None
         self.endpoint = ""
@@ -135,12 +144,33 @@ class Cluster:
             if not rrs.wait_for_port(port, 15.0, self.router.proc):
                 raise RuntimeError(f"the Zenoh router did not start (see {self.router.log_path})")
 
+    def child(self, name: str) -> Child | None:
+        return next((c for c in self.children if c.name == name), None)
+
+    def restart(self, name: str) -> int:
+        """Kill sensor `name` if it still runs and start a fresh process that rejoins the run; its pid."""
+        old = self.child(name)
+        if old is not None:
+            if old.alive():
+                _signal(old.proc, signal.SIGKILL)
+                _signal(old.proc, signal.SIGCONT)
+                old.proc.wait(timeout=10)
+            old.reported = True
+            self.children.remove(old)
+            self.retired.append(old)
+        sensor_id = int(name.split("/")[1])
+        child = self._spawn(name, self.node_argv("sensor", sensor_id) + ["--rejoin"], self.children)
+        self.write_run_file()
+        return child.proc.pid
+
     def node_argv(self, role: str, sensor_id: int | None = None) -> list[str]:
         argv = [sys.executable, "-m", "deploy", "node", role, str(self.run_dir / "scenario.toml"),
                 "--run-id", self.run_id, "--run", str(self.opts.run), "--records", str(self.records),
                 "--deadline", str(self.opts.deadline_s), "--validated", "--connect", self.endpoint]
         if self.opts.seed is not None:
             argv += ["--seed", str(self.opts.seed)]
+        if self.opts.period_s is not None:
+            argv += ["--period", f"{self.opts.period_s * 1000:g}"]
         if self.rerun_url:
             argv += ["--rerun-url", self.rerun_url]
         if sensor_id is not None:
@@ -177,6 +207,7 @@ class Cluster:
         for child in self.children:
             if child.alive():
                 _signal(child.proc, signal.SIGTERM)
+                _signal(child.proc, signal.SIGCONT)   # a paused process acts on SIGTERM only once resumed
         return _reap(self.children, grace_s)
 
     def finish_recording(self) -> None:
@@ -243,7 +274,14 @@ class Recorder:
         self.telemetry = Telemetry(cluster.rerun_url, cluster.run_id, send_properties=True)
         self.node.subscribe(self.keys.status_all())
         self.node.subscribe(self.keys.x_all())
+        self.node.subscribe(self.keys.health_all())
         self.node.token(self.keys.alive(RECORDER))
+        self.events = RecordWriter(cluster.records / "launcher" / "events", batch_rows=1)
+        self.health: dict[str, dict] = {}
+        self.live_sensors: set[int] = set()     # from liveliness tokens (0-based)
+        self._membership_changed = False
+        self.membership: list[dict] = []        # the report after each change (tick, live, connected, ...)
+        self.node.watch(self.keys.alive_all(), self._on_token)
         self.handshake = Handshake(self.node, [], {"plant", "center"}, codec.hello(RECORDER))
         self.x: dict[int, np.ndarray] = {}
         self.status: dict[int, dict] = {}
@@ -254,12 +292,53 @@ class Recorder:
         self.current_s: int | None = None
         self.last_status: dict = {}
 
+    def _on_token(self, key: str, alive: bool) -> None:   # Zenoh thread: only note the change
+        role = self.keys.role_of_token(key)
+        if role.startswith("sensor/") and role[7:].isdigit():
+            (self.live_sensors.add if alive else self.live_sensors.discard)(int(role[7:]) - 1)
+            self._membership_changed = True
+
+    def event(self, t: int, text: str, level: str = "INFO", action: str | None = None,
+              target: str | None = None) -> None:
+        log_event(log, self.events, self.telemetry, "launcher", t, text, level, action, target)
+
+    def check_membership(self, finished: set[int]) -> None:
+        """After tick 0, every change of the live sensor set: connectivity and collective detectability.
+
+        finished: sensors (0-based) whose process ended normally (the run is over for them, not a fault)."""
+        if not self._membership_changed or self.first_status_at is None:
+            return
+        self._membership_changed = False
+        live = set(self.live_sensors) | finished
+        previous = set(self.membership[-1]["live"]) if self.membership else None
+        report = membership_report(self.sc, live)
+        t = max(self.last_tick, 0)
+        ids = {i + 1 for i in live}
+        if previous is not None and ids == previous:
+            return
+        change = "" if previous is None else \
+            "".join(f" sensor/{i} gone;" for i in sorted(previous - ids)) + \
+            "".join(f" sensor/{i} back;" for i in sorted(ids - previous))
+        self.membership.append({"t": t, **report.as_dict()})
+        self.event(t, f"membership:{change} {len(live)}/{self.sc.n_sensors} sensors live, graph "
+                      f"{'connected' if report.connected else f'split in {report.components} parts'}, "
+                      f"{'collectively detectable' if report.detectable else 'NOT collectively detectable'} "
+                      f"(rho(A - G'C') = {report.detectability_radius:.4g})",
+                   "INFO" if report.connected and report.detectable else "WARN")
+        dead = set(range(1, self.sc.n_sensors + 1)) - ids
+        s = self.current_s
+        self.telemetry.at("network", t, lambda rr: graph_nodes(rr, self.sc, s, dead))
+        self.telemetry.scalar("plots/network/live_sensors", t, float(len(live)))
+
     def pump(self, timeout: float, budget_s: float = 0.02) -> None:
         """Handle what has arrived, for at most budget_s: a flood must not starve supervision."""
         item = self.node.get(timeout)
         until = time.monotonic() + budget_s
         while item is not None:
             key, payload = item
+            if key == WAKE:
+                item = self.node.get(0)
+                continue
             try:
                 msg = self.codec.decode(key, payload)
             except codec.BadMessage as exc:
@@ -276,6 +355,8 @@ class Recorder:
     def _on(self, msg: codec.Message) -> None:
         if msg.hello:
             self.handshake.heard(msg.body["role"])
+        elif msg.kind == "health":
+            self.health[msg.body["role"]] = msg.body
         elif msg.kind == "x":
             self.x[msg.t] = msg.body["x"]
         elif msg.kind == "status":
@@ -294,13 +375,15 @@ class Recorder:
         if st["s"] != self.current_s:
             self.current_s = s = st["s"]
             tel.text("events", t, f"s(t) = sensor {s}")
-            tel.at("network", t, lambda rr: graph_nodes(rr, self.sc, s))
+            dead = {i for i in range(1, self.sc.n_sensors + 1) if i - 1 not in self.live_sensors}
+            tel.at("network", t, lambda rr: graph_nodes(rr, self.sc, s, dead))
         tel.end_tick()
         self.last_tick = max(self.last_tick, t)
         self.last_status = st
 
     def close(self) -> None:
         try:
+            self.events.close()
             self.telemetry.close()
         finally:
             self.node.close()
@@ -321,21 +404,25 @@ def run_cluster(sc: Scenario, opts: UpOptions, run_dir: Path, run_id: str,
     started = time.monotonic()
     cluster = Cluster(sc, opts, run_dir, run_id)
     shutil.copyfile(sc.source, run_dir / "scenario.toml")
-    recorder = None
+    recorder = controller = None
     outcome = Outcome(EXIT_FAILED, "did not start")
     try:
         cluster.start_rerun()
         cluster.start_router()
         cluster.start_roles()
         recorder = Recorder(cluster)
+        controller = Controller(cluster, recorder, opts.faults, cluster.restart)
         if cluster.viewer_url:
             print(f"tasknet: live view at {cluster.viewer_url}", flush=True)
         elif cluster.rerun_url and opts.rerun != "save":
             print(f"tasknet: Rerun gRPC at {cluster.rerun_url}", flush=True)
-        outcome = supervise(cluster, recorder, stop, started)
+        outcome = supervise(cluster, recorder, controller, stop, started)
     except (RuntimeError, OSError, ValueError, zenoh.ZError) as exc:   # a server that would not start, a port
         outcome = Outcome(EXIT_FAILED, f"cannot run the cluster: {exc}")
     finally:
+        if controller is not None:
+            controller.close()
+            controller.resume_all()
         if recorder is not None:
             if recorder.telemetry.url and recorder.first_status_at is not None:
                 log_static_scene(recorder)
@@ -350,46 +437,47 @@ def run_cluster(sc: Scenario, opts: UpOptions, run_dir: Path, run_id: str,
     return cluster, outcome, recorder.dropped if recorder is not None else 0
 
 
-def supervise(cluster: Cluster, rec: Recorder, stop: StopFlag, started: float) -> Outcome:
+def supervise(cluster: Cluster, rec: Recorder, control: Controller, stop: StopFlag, started: float) -> Outcome:
     sc = cluster.sc
     progress = _Progress(cluster.opts.progress and sys.stderr.isatty(), sc.horizon)
-    center = next(c for c in cluster.children if c.name == "center")
     startup = None
-    lost: set[str] = set()
+    lost: list[str] = []
+
+    def outcome(code: int, message: str) -> Outcome:
+        progress.close()
+        restarted = tuple(sorted({c.name for c in cluster.retired}))
+        return Outcome(code, message, startup, tuple(dict.fromkeys(lost)), restarted)
+
     while True:
         if stop.is_set():
-            progress.close()
             name = signal.Signals(stop.signal).name if stop.signal else "a signal"
-            return Outcome(EXIT_INTERRUPTED, f"interrupted by {name}: stopped every process, records kept",
-                           startup)
+            return outcome(EXIT_INTERRUPTED, f"interrupted by {name}: stopped every process, records kept")
         rec.pump(0.05)
+        control.pump()
+        rec.check_membership({int(c.name[7:]) - 1 for c in cluster.children
+                              if c.name.startswith("sensor/") and c.proc.poll() == 0})
         if not rec.handshake.ready:
             rec.handshake.tick()
         if startup is None and rec.first_status_at is not None:
             startup = rec.first_status_at - started
         progress.show(rec)
-        for child in cluster.children:
+        for child in list(cluster.children):
             code = child.proc.poll()
-            if code is None or child.name in lost:
+            if code is None or child.reported:
                 continue
-            if child is center and code == 0:
-                progress.close()
-                return Outcome(0, "complete", startup, tuple(sorted(lost)))
+            child.reported = True
+            if child.name == "center" and code == 0:
+                return outcome(0, "complete")
             if code != 0 and child.name.startswith("sensor/"):
                 # a sensor may die (killed by hand, or a fault): its neighbours leave it out, the run goes on
-                lost.add(child.name)
-                log.warning("%s exited with code %s at about tick %s; the run goes on without it", child.name,
-                            code, rec.last_tick)
-                rec.telemetry.text("events", max(rec.last_tick, 0), f"{child.name} died (exit code {code})",
-                                   "WARN")
+                lost.append(child.name)
+                rec.event(max(rec.last_tick, 0), f"{child.name} died (exit code {code}); the run goes on "
+                                                 "without it", "WARN")
                 continue
             if code != 0:
-                progress.close()
-                return Outcome(EXIT_FAILED, f"{child.name} exited with code {code} (see {child.log_path})",
-                               startup)
+                return outcome(EXIT_FAILED, f"{child.name} exited with code {code} (see {child.log_path})")
         if startup is None and time.monotonic() - started > cluster.opts.ready_timeout_s:
-            progress.close()
-            return Outcome(EXIT_FAILED, f"the cluster did not reach tick 0 in {cluster.opts.ready_timeout_s:g} s "
+            return outcome(EXIT_FAILED, f"the cluster did not reach tick 0 in {cluster.opts.ready_timeout_s:g} s "
                            f"(see {cluster.logs})")
 
 

@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from model import bounds as bnd
+from model.faults import Fault, FaultError, parse_faults
 from model.graph import adjacency, default_alpha, is_connected, laplacian, spectrum
 from model.reference import Reference, UnreachableError, minimum_energy_reference
 
@@ -63,6 +64,7 @@ class Scenario:
     seed: int
     runs: int
     references: tuple[Reference, ...]
+    faults: tuple[Fault, ...] = ()    # scripted faults ([[faults]]), applied by the launcher
 
     @property
     def n(self) -> int:
@@ -171,6 +173,13 @@ class _Reader:
                     raise self.fail(path, f"must have shape {_shape(shape)}, got {arr.shape}")
         arr.setflags(write=False)
         return arr
+
+
+def _read_faults(rd: _Reader, data: dict, n_sensors: int, horizon: int) -> tuple[Fault, ...]:
+    try:
+        return parse_faults(data.get("faults", []), n_sensors, horizon)
+    except FaultError as exc:
+        raise ScenarioError(f"{rd.source}: {exc}") from None
 
 
 def _show(value: Any) -> str:
@@ -308,6 +317,7 @@ def scenario_from_dict(data: dict, source: str = "<scenario>", check_bounds: boo
         schedule=schedule - 1, q_w=q_w, q_v=q_v, noise=distribution, initial_state=initial_state,
         q_x=q_x, q_r=q_r, bound_kind=kind, rho=rho, tau=tau, gamma=gamma, seed=seed, runs=runs,
         references=tuple(references),
+        faults=_read_faults(rd, data, n_sensors, int(t_u + stage_lengths.sum())),
     )
     if check_bounds:
         _check_bound_parameters(rd, sc)

@@ -4,6 +4,8 @@
     on u(t):       x(t+1) = A x(t) + B u(t) + w(t); publish x(t+1), y_i(t+1)
     on u(t).done:  the run is complete
 The noise is drawn by model/noise.py exactly as the in-process engine draws it.
+Realtime mode (bus/clock.py): x(t), y(t) go out at t0 + t P, u(t) is applied at t0 + (t + 1) P; a u(t)
+that has not come by then is replaced by the last one applied (held), counted, and dropped if it comes.
 """
 
 from __future__ import annotations
@@ -32,15 +34,17 @@ def run_plant(sc: Scenario, opts: RoleOptions) -> int:
         hello_keys = [keys.y(i + 1, HELLO) for i in range(sc.n_sensors)] + [keys.x(HELLO)]
         rt.start_handshake(hello_keys, {"center"})
 
+        clock = rt.clock
         started = [False]
-        clock = [0]   # the tick the plant is at
+        current = [0]   # the tick the plant is at
         inputs: dict[int, tuple[np.ndarray, bool]] = {}
 
         def on_message(msg: codec.Message) -> None:
             if msg.kind == "start":
                 started[0] = True
+                clock.start(msg.body["t0"])
             elif msg.kind == "u":
-                if not clock[0] <= msg.t <= clock[0] + WINDOW:
+                if not current[0] <= msg.t <= current[0] + WINDOW:
                     rt.counters.late += 1
                 elif msg.t in inputs:
                     rt.counters.duplicate += 1
@@ -57,20 +61,34 @@ def run_plant(sc: Scenario, opts: RoleOptions) -> int:
                 y_i = measure_sensor(sc.C[i], x, noise.v[t, i, : dims[i]])
                 rt.send(keys.y(i + 1, t), codec.y_msg(i + 1, t, y_i))
 
+        def wait_wall(ticks: float) -> None:   # realtime: let the wall clock reach t0 + ticks P
+            if clock.realtime:
+                wait_until(rt, lambda: rt.stop.is_set(), on_message, clock.timeout(ticks))
+
         t = 0
+        u_held = np.zeros(sc.p)
+        wait_wall(0)
         publish(0)
         while True:
-            if not wait_until(rt, lambda t=t: t in inputs, on_message, timeout=opts.deadline_s * 6):
+            rt.tick = t
+            if wait_until(rt, lambda t=t: t in inputs, on_message, timeout=clock.timeout(t + 1, scale=6)):
+                u, done = inputs.pop(t)
+                held = False
+            elif clock.realtime and not rt.stop.is_set():
+                u, done, held = u_held, False, True
+                rt.counters.held_inputs += 1
+            else:
                 return rt.stopped(f"no u({t})")
-            u, done = inputs.pop(t)
-            rt.record({"t": t, "x": x.tolist(), "u": u.tolist()})
+            u_held = u
+            rt.record({"t": t, "x": x.tolist(), "u": u.tolist(), "held": held})
             rt.telemetry.points("world/x", t, x)
             rt.telemetry.end_tick()
             if done or t + 1 >= sc.horizon:
                 break
+            wait_wall(t + 1)
             x = plant_step(x, u, noise.w[t], sc.A, sc.B)
             t += 1
-            clock[0] = t
+            current[0] = t
             publish(t)
         rt.log.info("plant: complete at tick %d", t)
         return 0

@@ -27,13 +27,23 @@ def test_killing_a_sensor_that_is_not_s_leaves_the_run_going(tmp_path, paper):
     info = wait_for_run_file(out)
     wait_for_tick(out, 300)
     os.kill(info["pids"][f"sensor/{victim}"], signal.SIGKILL)
-    time.sleep(0.5)
+    time.sleep(1.5)   # health reports come about twice a second
     st = subprocess.run([sys.executable, "-m", "deploy", "status", str(out), "--json"], capture_output=True,
                         text=True, cwd=ROOT, timeout=60)
     assert st.returncode == 0, st.stderr
     status = json.loads(st.stdout)
-    assert status["running"] and status["tick"] >= 300 and status["nodes"]["sensor/7"] == "dead"
-    assert sum(state == "alive" for state in status["nodes"].values()) == 31
+    nodes = status["nodes"]
+    assert status["running"] and status["tick"] >= 300 and nodes["sensor/7"]["state"] == "dead"
+    assert sum(n["state"] == "alive" for n in nodes.values()) == 31
+    # live from the nodes: each neighbour of 7 now sums one iterate fewer; the network report follows
+    full = paper.adjacency.sum(axis=1)
+    for j in np.flatnonzero(paper.adjacency[victim - 1]):
+        assert nodes[f"sensor/{j + 1}"]["degree"] == full[j] - 1 and nodes[f"sensor/{j + 1}"]["tick"] >= 300
+    m = status["membership"]
+    assert len(m["live"]) == 29 and victim not in m["live"] and m["connected"] and m["detectable"]
+    text = subprocess.run([sys.executable, "-m", "deploy", "status", str(out)], capture_output=True, text=True,
+                          cwd=ROOT, timeout=60).stdout
+    assert "29 sensors live, connected, collectively detectable" in text and "sensor/7   dead" in text
     stdout, stderr = proc.communicate(timeout=600)
     assert proc.returncode == 0, stderr
     assert "lost during the run: sensor/7" in stdout
@@ -44,6 +54,9 @@ def test_killing_a_sensor_that_is_not_s_leaves_the_run_going(tmp_path, paper):
     neighbours = [int(j) + 1 for j in np.flatnonzero(paper.adjacency[victim - 1])]
     assert all(s["messages"][f"sensor-{j}"]["left_out_dead"] > 1000 for j in neighbours)
     assert all(s["messages"][f"sensor-{j}"]["late"] == 0 for j in neighbours)
+    assert all(s["messages"][f"sensor-{j}"]["missed"] == 0 for j in neighbours)
+    gone = [e for e in s["events"] if e["node"] == "launcher" and "membership: sensor/7 gone" in e["text"]]
+    assert len(gone) == 1 and 300 <= gone[0]["t"] < 400 and "29/30 sensors live, graph connected" in gone[0]["text"]
     got = trace_arrays(out)
     est = np.linalg.norm(got["xhat_s"] - got["x"], axis=-1)
     clean = simulate(paper, runs=1).estimation_error[:, 0]

@@ -1,0 +1,141 @@
+"""What sensor i has received and not yet used, and who it still waits for.
+
+Kept apart from the main loop (agents/process.py) so the loop reads like
+Algorithm 2.  Membership rule (docs/architecture.md, "Faults"): a neighbour is
+waited for in the rounds of tick t iff its liveliness token is alive and it is
+admitted for t.  A neighbour whose token went away is no longer admitted; it
+is admitted again from the first iterate it sends for a round still to come
+(a restarted or resumed sensor announces itself that way), so nobody waits
+for a sensor that is still resynchronising.
+"""
+
+from __future__ import annotations
+
+import signal
+
+import numpy as np
+
+from bus import codec
+from bus.keys import role_name
+from bus.runtime import RoleRuntime
+
+WINDOW = 8             # ticks ahead of this sensor that a message may legitimately be
+AHEAD = 2 * WINDOW     # the center this far ahead: this sensor fell behind and resynchronises
+
+
+class Inbox:
+    def __init__(self, rt: RoleRuntime, nbrs: list[int], alive: set[str], syncing: bool) -> None:
+        self.rt = rt
+        self.nbrs = nbrs
+        self.alive = alive
+        self.y: dict[int, np.ndarray] = {}
+        self.ticks: dict[int, dict] = {}
+        self.iterates: dict[tuple[int, int], dict[int, np.ndarray]] = {}
+        self.t: int | None = None if syncing else 0    # the step under way; None while resynchronising
+        self.newest = -1                                # the newest tick the center has announced
+        self.done_at: int | None = None
+        self.admitted: dict[int, int | None] = {j: 0 for j in nbrs}
+        self.frozen = False    # SIGCONT came: this process was paused, what it buffered may be stale
+        signal.signal(signal.SIGCONT, self._on_continue)
+
+    def _on_continue(self, _signum: int, _frame: object) -> None:
+        self.frozen = True
+
+    # ------------------------------------------------------------------ input
+
+    def on_message(self, msg: codec.Message) -> None:
+        rt = self.rt
+        if msg.kind == "tick":
+            rt.clock.start(msg.body["t0"])
+            self.newest = max(self.newest, msg.t)
+            if msg.body["done"]:
+                self.done_at = msg.t
+                return
+        lo, hi = self._window()
+        if msg.kind == "est":
+            j = msg.i
+            rt.counters.est_from[str(j)] = rt.counters.est_from.get(str(j), 0) + 1
+            if j not in self.admitted:
+                rt.counters.dropped_invalid += 1
+                return
+            if msg.l >= rt.sc.L:
+                rt.counters.ignored += 1   # a neighbour's final estimate, meant for the center
+                return
+            if self.admitted[j] is None and self.t is not None and msg.t > self.t and self._live(j):
+                self.admitted[j] = msg.t
+                rt.event(self.t, f"neighbour sensor {j} is back (from tick {msg.t})")
+            if not lo < msg.t <= hi + 1:     # an iterate of xhat(t') belongs to step t' - 1
+                rt.counters.late += 1
+                return
+            _store(rt, self.iterates.setdefault((msg.t, msg.l), {}), j, msg.body["x"])
+            return
+        if not lo <= msg.t <= hi:
+            rt.counters.late += 1
+            return
+        _store(rt, self.y if msg.kind == "y" else self.ticks, msg.t, msg.body["y"] if msg.kind == "y" else msg.body)
+
+    def _window(self) -> tuple[int, int]:
+        if self.t is None and self.newest < 0:
+            return -1, 1 << 30          # a restarted sensor before its first tick message: keep all
+        if self.t is None:
+            return self.newest - WINDOW, self.newest + WINDOW
+        return self.t, self.t + AHEAD
+
+    # ------------------------------------------------------------------ state
+
+    def _live(self, j: int) -> bool:
+        return role_name("sensor", j) in self.alive
+
+    def expected(self, j: int, tick: int) -> bool:
+        """Whether neighbour j's iterates for xhat(tick) are waited for."""
+        if not self._live(j):
+            if self.admitted[j] is not None:
+                self.admitted[j] = None
+                self.rt.event(tick - 1, f"neighbour sensor {j} is gone: left out of the consensus", "WARN")
+            return False
+        since = self.admitted[j]
+        return since is not None and tick >= since
+
+    def finished(self) -> bool:
+        # tick(t_c + 1) says done: steps up to t_c - 1 (which give xhat(t_c)) still belong to the run
+        return self.done_at is not None and (self.t is None or self.t >= self.done_at - 1)
+
+    def behind(self) -> bool:
+        """Resynchronise: the center is far ahead, or this process was paused and the run moved on."""
+        if self.t is None:
+            return False
+        return self.newest > self.t + AHEAD or (self.frozen and self.newest > self.t + 1)
+
+    def start_sync(self) -> None:
+        self.t = None
+        self.frozen = False
+        self._trim(self.newest - WINDOW)
+
+    def resume_at(self, tau: int) -> None:
+        self.t = tau
+        self._trim(tau)
+
+    def advance(self, t: int) -> None:
+        self.t = t
+        for key in [k for k in self.iterates if k[0] <= t]:   # stragglers of rounds already summed
+            del self.iterates[key]
+
+    def _trim(self, floor: int) -> None:
+        for box in (self.y, self.ticks):
+            for k in [k for k in box if k < floor]:
+                del box[k]
+        for k in [k for k in self.iterates if k[0] < floor]:
+            del self.iterates[k]
+
+    def seed_candidate(self, rounds: int) -> int | None:
+        """The newest tick tau with y(tau), tick(tau) and (if L >= 1) some neighbour's xbar_{j,0}(tau)."""
+        self._trim(self.newest - WINDOW)
+        ready = [tau for tau in self.ticks if tau in self.y and (rounds == 0 or self.iterates.get((tau, 0)))]
+        return max(ready) if ready else None
+
+
+def _store(rt: RoleRuntime, box: dict, key: int, value: object) -> None:
+    if key in box:
+        rt.counters.duplicate += 1
+    else:
+        box[key] = value

@@ -1,0 +1,51 @@
+"""Deadlines of the two time modes (docs/architecture.md, "Time modes").
+
+Lock-step: every wait is a watchdog of `deadline_s` seconds.  Realtime: tick t
+spans [t0 + t P, t0 + (t + 1) P) of the wall clock (one host, or hosts with
+synchronised clocks), t0 chosen by the center when it releases tick 0 and sent
+in the start and tick messages.  Budgets inside one period:
+
+    plant      publishes x(t), y(t) at t0 + t P; applies u(t) at t0 + (t + 1) P (held if late)
+    center     waits for xhat_s(t) until t0 + (t + 1 - CENTER_MARGIN) P
+    sensor     step t (y(t) -> xhat(t+1)): inputs until t0 + (t + 1) P,
+               round l until t0 + (t + 1 + SENSOR_SPAN (l + 1) / L) P
+"""
+
+from __future__ import annotations
+
+import time
+
+CENTER_MARGIN = 0.1
+SENSOR_SPAN = 0.75
+
+
+class Clock:
+    def __init__(self, period_s: float | None, watchdog_s: float) -> None:
+        self.period_s = period_s
+        self.watchdog_s = watchdog_s
+        self.t0: float | None = None
+
+    @property
+    def realtime(self) -> bool:
+        return self.period_s is not None
+
+    @property
+    def started(self) -> bool:
+        return self.t0 is not None
+
+    def start(self, t0: float) -> None:
+        if self.realtime and t0 > 0 and self.t0 is None:
+            self.t0 = t0
+
+    def at(self, ticks: float) -> float:
+        """Wall time at which `ticks` (fractional) periods have passed since t0."""
+        return self.t0 + ticks * self.period_s
+
+    def timeout(self, ticks: float, scale: float = 1.0) -> float:
+        """Seconds to wait: until tick `ticks` in realtime, else the watchdog (times scale)."""
+        if self.realtime and self.t0 is not None:
+            return max(0.0, self.at(ticks) - time.time())
+        return self.watchdog_s * scale
+
+    def current_tick(self) -> int:
+        return int((time.time() - self.t0) // self.period_s) if self.realtime and self.t0 is not None else -1

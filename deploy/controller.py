@@ -1,0 +1,180 @@
+"""The launcher's control plane: fault actions on the cluster's nodes, requests from other terminals,
+scripted faults, and the membership report after every change.
+
+Requests arrive on the Zenoh queryable `launcher/control` (bus/keys.py) as JSON
+{"action": ..., "node": ..., "ms": ..., "jitter_ms": ..., "loss": ...} and are
+answered with JSON {"ok": bool, "message": str} (or the status for "status").
+The queryable callback only queues the query; the supervisor loop applies it, so
+every action runs on the launcher's main thread.
+
+    kill      SIGKILL (the node's neighbours and the center react through liveliness)
+    pause     SIGSTOP: frozen; its token lapses after the lease (~1 s)
+    resume    SIGCONT: a sensor that missed ticks resynchronises (agents/process.py, _rejoin)
+    restart   sensors only: kill if running, start a fresh process that rejoins the run
+    delay     tell the node to delay (jitter, lose) its outgoing messages (bus/impair.py)
+    heal      undo delay
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import queue
+import signal
+from collections.abc import Callable
+
+import zenoh
+
+from bus import codec
+from bus.keys import role_name
+from model.faults import ACTIONS, Fault, FaultError, check_delay, check_node
+from model.membership import membership_report
+
+log = logging.getLogger("tasknet.control")
+
+STATUS = "status"
+
+
+class Controller:
+    def __init__(self, cluster, recorder, faults: tuple[Fault, ...], restart: Callable[[str], int]) -> None:
+        self.cluster, self.rec = cluster, recorder
+        self.pending = sorted(faults, key=lambda f: f.tick)
+        self.restart_child = restart
+        self.requests: queue.SimpleQueue = queue.SimpleQueue()
+        self.queryable = recorder.node.session.declare_queryable(cluster.keys.control(), self.requests.put)
+        self.paused: set[str] = set()
+        self.delays: dict[str, tuple[float, float, float]] = {}
+        self.applied: list[dict] = []
+
+    # ----------------------------------------------------------------- loop
+
+    def pump(self) -> None:
+        """Scripted faults whose tick the center has reached, then the queued requests."""
+        while self.pending and self.rec.last_tick >= self.pending[0].tick:
+            fault = self.pending.pop(0)
+            try:
+                self.apply(fault, f"scripted for tick {fault.tick}")
+            except FaultError as exc:
+                self.rec.event(self.rec.last_tick, f"scripted {fault.describe()} not applied: {exc}", "WARN")
+        while True:
+            try:
+                query = self.requests.get_nowait()
+            except queue.Empty:
+                return
+            self._answer(query)
+
+    def _answer(self, query: zenoh.Query) -> None:
+        try:
+            req = json.loads(query.payload.to_bytes()) if query.payload is not None else {}
+            if not isinstance(req, dict):
+                raise FaultError("a request is a JSON object")
+            if req.get("action") == STATUS:
+                reply = {"ok": True, **self.status()}
+            else:
+                reply = {"ok": True, "message": self.apply(self.fault_from(req), "requested")}
+        except (FaultError, ValueError) as exc:
+            reply = {"ok": False, "message": str(exc)}
+        try:
+            query.reply(query.key_expr, json.dumps(reply, default=float))
+        finally:
+            query.drop()
+
+    def fault_from(self, req: dict) -> Fault:
+        action = req.get("action")
+        if action not in ACTIONS:
+            raise FaultError(f"unknown action {action!r}: use one of {', '.join(ACTIONS)} or status")
+        node = check_node(req.get("node"), self.cluster.sc.n_sensors)
+        if action == "delay":
+            ms, jitter, loss = check_delay(req.get("ms", 0.0), req.get("jitter_ms", 0.0), req.get("loss", 0.0))
+            return Fault(max(self.rec.last_tick, 0), action, node, ms, jitter, loss)
+        return Fault(max(self.rec.last_tick, 0), action, node)
+
+    # ----------------------------------------------------------------- actions
+
+    def apply(self, fault: Fault, why: str) -> str:
+        """Do it; the event goes to the records and the Rerun text log at the tick reached."""
+        child = self.cluster.child(fault.node)
+        running = child is not None and child.alive()
+        action, node = fault.action, fault.node
+        if action == "restart":
+            if not node.startswith("sensor/"):
+                raise FaultError(f"restart {node}: only sensors can be restarted (the plant and the center "
+                                 "hold the run's state)")
+            pid = self.restart_child(node)
+            self.paused.discard(node)
+            self.delays.pop(node, None)
+            done = f"restarted {node} (new pid {pid}); it rejoins the run"
+        elif not running:
+            raise FaultError(f"{action} {node}: the node is not running")
+        elif action == "kill":
+            _signal(child.proc.pid, signal.SIGKILL)
+            self.paused.discard(node)
+            done = f"killed {node} (pid {child.proc.pid})"
+        elif action == "pause":
+            _signal(child.proc.pid, signal.SIGSTOP)
+            self.paused.add(node)
+            done = f"paused {node} (pid {child.proc.pid})"
+        elif action == "resume":
+            _signal(child.proc.pid, signal.SIGCONT)
+            self.paused.discard(node)
+            done = f"resumed {node} (pid {child.proc.pid})"
+        elif action == "delay":
+            self.rec.node.put(self.cluster.keys.ctl(node), codec.ctl_msg("delay", fault.ms, fault.jitter_ms,
+                                                                         fault.loss))
+            self.delays[node] = (fault.ms, fault.jitter_ms, fault.loss)
+            done = f"delaying {node}'s outgoing messages by {fault.ms:g} ms (jitter {fault.jitter_ms:g} ms, " \
+                   f"loss {fault.loss:g})"
+        else:
+            self.rec.node.put(self.cluster.keys.ctl(node), codec.ctl_msg("heal"))
+            self.delays.pop(node, None)
+            done = f"healed {node}'s outgoing messages"
+        t = max(self.rec.last_tick, 0)
+        self.rec.event(t, f"{done} ({why})", "WARN", action, node)
+        self.applied.append({"t": t, "action": action, "node": node, "why": why})
+        return f"{done} at tick {t}"
+
+    # ----------------------------------------------------------------- status
+
+    def node_state(self, name: str) -> str:
+        child = self.cluster.child(name)
+        if child is None or not child.alive():
+            return "dead"
+        return "paused" if name in self.paused else "alive"
+
+    def status(self) -> dict:
+        rec, sc = self.rec, self.cluster.sc
+        nodes = {}
+        for child in self.cluster.children:
+            health = rec.health.get(child.name, {})
+            stats = health.get("stats", {})
+            nodes[child.name] = {"state": self.node_state(child.name), "pid": child.proc.pid,
+                                 "tick": health.get("t"), **stats}
+        st = rec.last_status
+        live = {i for i in range(sc.n_sensors) if self.node_state(role_name("sensor", i + 1)) == "alive"}
+        return {"run_id": self.cluster.run_id, "dir": str(self.cluster.run_dir), "running": True,
+                "time_mode": "realtime" if self.cluster.opts.period_s else "lockstep",
+                "tick": rec.last_tick, "eta": st.get("eta"), "s": st.get("s"), "nodes": nodes,
+                "membership": membership_report(sc, live).as_dict(), "faults_applied": self.applied[-20:],
+                "faults_pending": [f.describe() + f" at tick {f.tick}" for f in self.pending]}
+
+    def resume_all(self) -> None:
+        """Before stopping: a paused process cannot act on SIGTERM."""
+        for name in list(self.paused):
+            child = self.cluster.child(name)
+            if child is not None and child.alive():
+                _signal(child.proc.pid, signal.SIGCONT)
+        self.paused.clear()
+
+    def close(self) -> None:
+        try:
+            self.queryable.undeclare()
+        except zenoh.ZError as exc:
+            log.debug("queryable: %s", exc)
+
+
+def _signal(pid: int, sig: int) -> None:
+    try:
+        os.kill(pid, sig)
+    except ProcessLookupError:
+        pass

@@ -1,0 +1,95 @@
+"""Scripted faults: `[[faults]]` entries of a scenario (or of a `--faults FILE`), validated.
+
+Each entry names a tick, an action and a node; delay also takes ms, jitter_ms
+and loss.  The launcher applies an entry once the center has reached its tick
+(deploy/faults.py); this module only reads and checks them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+ACTIONS = ("kill", "pause", "resume", "restart", "delay", "heal")
+ROLES = ("plant", "center")
+
+
+class FaultError(ValueError):
+    """A fault entry or a node name is malformed (the message names the field)."""
+
+
+@dataclass(frozen=True)
+class Fault:
+    tick: int
+    action: str
+    node: str           # "plant", "center" or "sensor/<i>"
+    ms: float = 0.0     # delay: added latency of the node's outgoing messages
+    jitter_ms: float = 0.0
+    loss: float = 0.0   # delay: probability that an outgoing message is dropped
+
+    def describe(self) -> str:
+        extra = f" {self.ms:g} ms (jitter {self.jitter_ms:g} ms, loss {self.loss:g})" if self.action == "delay" else ""
+        return f"{self.action} {self.node}{extra}"
+
+
+def check_node(node: Any, n_sensors: int) -> str:
+    """NODE as `plant`, `center` or `sensor/<i>` with 1 <= i <= n_sensors; raises FaultError."""
+    if isinstance(node, str):
+        if node in ROLES:
+            return node
+        kind, _, num = node.partition("/")
+        if kind == "sensor" and num.isdigit() and 1 <= int(num) <= n_sensors:
+            return f"sensor/{int(num)}"
+    raise FaultError(f"unknown node {node!r}: use plant, center or sensor/1..sensor/{n_sensors}")
+
+
+def check_delay(ms: Any, jitter_ms: Any, loss: Any) -> tuple[float, float, float]:
+    """Delay parameters; raises FaultError naming the bad one."""
+    values = {"ms": ms, "jitter_ms": jitter_ms, "loss": loss}
+    for name, v in values.items():
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or v != v or v < 0:
+            raise FaultError(f"{name}: must be a number >= 0, got {v!r}")
+    if loss > 1:
+        raise FaultError(f"loss: must be a probability in [0, 1], got {loss!r}")
+    if ms > 60_000 or jitter_ms > 60_000:
+        raise FaultError("ms, jitter_ms: at most 60000")
+    return float(ms), float(jitter_ms), float(loss)
+
+
+def parse_faults(entries: Any, n_sensors: int, horizon: int, path: str = "faults") -> tuple[Fault, ...]:
+    """The `[[faults]]` array of tables, sorted by tick; FaultError('faults[2].action: ...') if bad."""
+    if not isinstance(entries, list):
+        raise FaultError(f"{path}: must be an array of tables ([[faults]])")
+    out = []
+    for k, entry in enumerate(entries):
+        here = f"{path}[{k}]"
+        if not isinstance(entry, dict):
+            raise FaultError(f"{here}: must be a table")
+        unknown = set(entry) - {"tick", "action", "node", "ms", "jitter_ms", "loss"}
+        if unknown:
+            raise FaultError(f"{here}.{sorted(unknown)[0]}: unknown field (expected tick, action, node, ms, "
+                             "jitter_ms, loss)")
+        tick = entry.get("tick")
+        if isinstance(tick, bool) or not isinstance(tick, int) or not 0 <= tick < horizon:
+            raise FaultError(f"{here}.tick: must be an integer in 0..{horizon - 1}, got {tick!r}")
+        action = entry.get("action")
+        if action not in ACTIONS:
+            raise FaultError(f"{here}.action: must be one of {', '.join(ACTIONS)}, got {action!r}")
+        try:
+            node = check_node(entry.get("node"), n_sensors)
+        except FaultError as exc:
+            raise FaultError(f"{here}.node: {exc}") from None
+        if action == "delay":
+            if "ms" not in entry:
+                raise FaultError(f"{here}.ms: missing field (delay needs ms)")
+            try:
+                ms, jitter, loss = check_delay(entry["ms"], entry.get("jitter_ms", 0.0), entry.get("loss", 0.0))
+            except FaultError as exc:
+                raise FaultError(f"{here}.{exc}") from None
+            out.append(Fault(tick, action, node, ms, jitter, loss))
+        else:
+            extra = set(entry) & {"ms", "jitter_ms", "loss"}
+            if extra:
+                raise FaultError(f"{here}.{sorted(extra)[0]}: only for action = \"delay\"")
+            out.append(Fault(tick, action, node))
+    return tuple(sorted(out, key=lambda f: f.tick))
