@@ -1,7 +1,7 @@
 """What sensor i has received and not yet used, and who it still waits for.
 
 Kept apart from the main loop (agents/process.py) so the loop reads like
-Algorithm 2.  Membership rule (docs/architecture.md, "Faults"): a neighbour is
+Algorithm 2.  Membership rule (docs/architecture.md, "Membership and failover"): a neighbour is
 waited for in the rounds of tick t iff its liveliness token is alive and it is
 admitted for t.  A neighbour whose token went away is no longer admitted; it
 is admitted again from the first iterate it sends for a round still to come
@@ -12,6 +12,7 @@ for a sensor that is still resynchronising.
 from __future__ import annotations
 
 import signal
+import time
 
 import numpy as np
 
@@ -21,6 +22,7 @@ from bus.runtime import RoleRuntime
 
 WINDOW = 8             # ticks ahead of this sensor that a message may legitimately be
 AHEAD = 2 * WINDOW     # the center this far ahead: this sensor fell behind and resynchronises
+RESUMED_S = 2.0        # after SIGCONT, this long: the center more than a tick ahead means the run moved on
 
 
 class Inbox:
@@ -35,11 +37,15 @@ class Inbox:
         self.newest = -1                                # the newest tick the center has announced
         self.done_at: int | None = None
         self.admitted: dict[int, int | None] = {j: 0 for j in nbrs}
-        self.frozen = False    # SIGCONT came: this process was paused, what it buffered may be stale
+        self._continued_at = -1e9   # when SIGCONT came: this process was paused, what it buffered may be stale
         signal.signal(signal.SIGCONT, self._on_continue)
 
     def _on_continue(self, _signum: int, _frame: object) -> None:
-        self.frozen = True
+        self._continued_at = time.monotonic()
+
+    @property
+    def frozen(self) -> bool:
+        return time.monotonic() - self._continued_at < RESUMED_S
 
     # ------------------------------------------------------------------ input
 
@@ -91,7 +97,8 @@ class Inbox:
         if not self._live(j):
             if self.admitted[j] is not None:
                 self.admitted[j] = None
-                self.rt.event(tick - 1, f"neighbour sensor {j} is gone: left out of the consensus", "WARN")
+                if not self.frozen:   # after a pause every token flaps once; that is not news
+                    self.rt.event(tick - 1, f"neighbour sensor {j} is gone: left out of the consensus", "WARN")
             return False
         since = self.admitted[j]
         return since is not None and tick >= since
@@ -104,12 +111,18 @@ class Inbox:
         """Resynchronise: the center is far ahead, or this process was paused and the run moved on."""
         if self.t is None:
             return False
-        return self.newest > self.t + AHEAD or (self.frozen and self.newest > self.t + 1)
+        clock = self.rt.clock
+        return self.newest > self.t + AHEAD or (self.frozen and self.newest > self.t + 1) or \
+            (clock.realtime and clock.started and clock.current_tick() > self.t + AHEAD)
 
     def start_sync(self) -> None:
+        """Forget what is buffered (stale: this sensor is behind) and take the next fresh tick."""
         self.t = None
-        self.frozen = False
-        self._trim(self.newest - WINDOW)
+        self._continued_at = -1e9
+        self.admitted = {j: 0 for j in self.nbrs}   # a rejoining sensor waits for every live neighbour
+        self.y.clear()
+        self.ticks.clear()
+        self.iterates.clear()
 
     def resume_at(self, tau: int) -> None:
         self.t = tau
@@ -128,9 +141,15 @@ class Inbox:
             del self.iterates[k]
 
     def seed_candidate(self, rounds: int) -> int | None:
-        """The newest tick tau with y(tau), tick(tau) and (if L >= 1) some neighbour's xbar_{j,0}(tau)."""
+        """The newest fresh tick tau with y(tau), tick(tau) and (if L >= 1) some neighbour's xbar_{j,0}(tau).
+
+        Fresh: the center has announced at most tau + 1 (it cannot be further on while the neighbours
+        still compute xhat(tau)), and in realtime the wall clock is at most two ticks past tau."""
         self._trim(self.newest - WINDOW)
-        ready = [tau for tau in self.ticks if tau in self.y and (rounds == 0 or self.iterates.get((tau, 0)))]
+        clock = self.rt.clock
+        floor = max(self.newest - 1, clock.current_tick() - 2 if clock.realtime and clock.started else -1)
+        ready = [tau for tau in self.ticks if tau >= floor and tau in self.y
+                 and (rounds == 0 or self.iterates.get((tau, 0)))]
         return max(ready) if ready else None
 
 

@@ -9,12 +9,13 @@
             xbar_{i,l} = xbar_{i,l-1} - alpha sum_j (xbar_{i,l-1} - xbar_{j,l-1})   consensus_step
         xhat_i(t+1) = xbar_{i,L}(t+1); if i may be s(t+1), send it to the center   net/<i>/est/<t+1>/<L>
 
-Faults (docs/architecture.md, "Faults"): the sum runs over the neighbours whose iterate arrived, alpha
-kept on the surviving edges (removing edges cannot raise lambda_max(L) above 2/alpha, so the round stays
-stable); a neighbour whose token is gone is not waited for (agents/inbox.py).  A missing y_i(t) at the
-deadline means predict without correction; a missing tick(t) keeps the last one.  A restarted sensor, or
-one that was paused while the run went on, rejoins: it takes tick and eta from the center's tick message
-and seeds its estimate with the mean of its neighbours' latest iterates (_rejoin).
+Faults (docs/architecture.md, "Membership and failover"; interpretation I19): the sum runs over the
+neighbours whose iterate arrived, alpha kept on the surviving edges (removing edges cannot raise
+lambda_max(L) above 2/alpha, so the round stays stable); a neighbour whose token is gone is not waited for
+(agents/inbox.py).  A missing y_i(t) at the deadline means predict without correction; a missing tick(t)
+keeps the last one.  A restarted sensor, or one that was paused while the run went on, rejoins: it takes
+tick and eta from the center's tick message and seeds its estimate with the mean of its neighbours'
+latest iterates (_rejoin).
 """
 
 from __future__ import annotations
@@ -34,6 +35,7 @@ from model.system import Scenario
 
 REJOIN_TIMEOUT_S = 60.0
 SEED_GRACE_S = 0.2    # after the first usable tick, how long to wait for more neighbours' iterates
+SETTLE_S = 0.3        # a rejoining sensor first lets stale queued messages pass
 
 
 def run_sensor(sc: Scenario, opts: RoleOptions, sensor_id: int) -> int:
@@ -143,6 +145,9 @@ def _rejoin(rt: RoleRuntime, sc: Scenario, box: Inbox, nbrs: list[int], why: str
     with some neighbour's xbar_{j,0}(tau); xhat(tau) is the mean of those neighbours' iterates.
     """
     rt.health["phase"] = "rejoining"
+    box.start_sync()
+    # let what was queued before a pause flow in and go (stale), keeping only how far the center is
+    wait_until(rt, lambda: rt.stop.is_set(), box.on_message, SETTLE_S)
     box.start_sync()
     if not wait_until(rt, lambda: box.seed_candidate(sc.L) is not None or box.finished(), box.on_message,
                       REJOIN_TIMEOUT_S) or box.finished():

@@ -16,7 +16,7 @@ from __future__ import annotations
 import time
 
 CENTER_MARGIN = 0.1
-SENSOR_SPAN = 0.75
+SENSOR_SPAN = 0.6
 
 
 class Clock:

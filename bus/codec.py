@@ -84,9 +84,9 @@ def health_msg(role: str, t: int, stats: dict[str, int | float | str]) -> bytes:
 
 
 def status_msg(t: int, eta: int, s: int, xhat_s: np.ndarray, r: np.ndarray, u: np.ndarray, f: float, chi: float,
-               phi: float, cause: int) -> bytes:
+               phi: float, cause: int, done: bool = False) -> bytes:
     return pack("status", t=t, eta=eta, s=s, xhat_s=vec(xhat_s), r=vec(r), u=vec(u), f=f, chi=chi, phi=phi,
-                cause=cause)
+                cause=cause, done=done)
 
 
 class Codec:
@@ -199,6 +199,7 @@ class Codec:
     def _check_status(self, parsed: ParsedKey, body: dict) -> None:
         self._tick(parsed, body)
         self._ints(body, "eta", "s", "cause")
+        self._flag(body, "done")
         for f in ("xhat_s", "r"):
             self._vector(body, f, self.n)
         self._vector(body, "u", self.p)

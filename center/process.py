@@ -90,7 +90,7 @@ def run_center(sc: Scenario, opts: RoleOptions, expect: set[str]) -> int:
         t = 0
         xhat_s = np.array(sc.initial_estimate, dtype=float)
         u_prev = np.zeros(sc.p)
-        mode = "normal"
+        mode = previous_mode = "normal"
         while True:
             rt.tick = t
             s = int(law.sensor()[0])
@@ -100,6 +100,11 @@ def run_center(sc: Scenario, opts: RoleOptions, expect: set[str]) -> int:
                     return rt.stopped(f"no estimate for tick {t}")
                 # no live sensor could answer: predict open loop, xhat(t) = A xhat(t-1) + B u(t-1)
                 xhat_s = got if got is not None else sc.A @ xhat_s + sc.B @ u_prev
+                if "late" in mode and "late" not in previous_mode:
+                    rt.event(t, f"{mode} (counted each tick until it is on time again)", "WARN")
+                elif "late" in previous_mode and "late" not in mode:
+                    rt.event(t, f"sensor {s + 1} on time again")
+                previous_mode = mode
             for key in [k for k in finals if k[0] < t]:
                 del finals[key]
             eta = int(law.state.eta[0])
@@ -108,9 +113,9 @@ def run_center(sc: Scenario, opts: RoleOptions, expect: set[str]) -> int:
             cause = int(d.cause[0])
             u_prev = d.u[0]
             rt.send(keys.u(t), codec.u_msg(t, d.u[0], done))
-            broadcast_tick(t + 1, done)
             rt.send(keys.status(t), codec.status_msg(t, eta, s + 1, xhat_s, d.r[0], d.u[0], float(d.f[0]), d.chi,
-                                                     float(d.phi[0]), cause))
+                                                     float(d.phi[0]), cause, done))
+            broadcast_tick(t + 1, done)   # after the status: the recorder learns of the end before sensors leave
             rt.record({"t": t, "wall": time.time(), "eta": eta, "s": s + 1, "t_eta": int(law.state.t_eta[0]),
                        "xhat_s": xhat_s.tolist(),
                        "r": d.r[0].tolist(), "u_r": d.u_r[0].tolist(), "u": d.u[0].tolist(), "f": float(d.f[0]),
@@ -139,7 +144,19 @@ def _estimate_for(rt: RoleRuntime, law: CenterLaw, sc: Scenario, t: int, s: int,
     wait_until(rt, lambda: (t, s) in finals or role not in alive, on_message, timeout())
     if (t, s) in finals:
         return finals.pop((t, s)), s, "normal"
-    why = "gone" if role not in alive else "late"
+    if role not in alive:
+        return _fail_over(rt, law, sc, t, s, finals, alive, backup, on_message, timeout)
+    # s(t) is alive but late: read the backup for this tick only (a late tick is no reason to change s(t))
+    if backup != s and (t, backup) in finals:
+        rt.counters.failovers += 1
+        return finals.pop((t, backup)), backup, f"sensor {s + 1} late, read sensor {backup + 1}"
+    rt.counters.open_loop += 1
+    return None, s, f"sensor {s + 1} late, open loop"
+
+
+def _fail_over(rt: RoleRuntime, law: CenterLaw, sc: Scenario, t: int, s: int, finals: dict, alive: set[str],
+               backup: int, on_message, timeout) -> tuple[np.ndarray | None, int, str]:
+    """s(t) is gone: the backup takes over for the rest of the stage (model/failover.py)."""
     live = {i for i in range(sc.n_sensors) if role_name("sensor", i + 1) in alive}
     if backup in live and backup != s:
         # the backup (s_next of the last tick) sent its final estimate for this very tick
@@ -148,13 +165,13 @@ def _estimate_for(rt: RoleRuntime, law: CenterLaw, sc: Scenario, t: int, s: int,
         if (t, backup) in finals:
             law.reassign(backup)
             rt.counters.failovers += 1
-            rt.event(t, f"failover: sensor {s + 1} is {why}; reading sensor {backup + 1}", "WARN")
+            rt.event(t, f"failover: sensor {s + 1} is gone; reading sensor {backup + 1}", "WARN")
             return finals.pop((t, backup)), backup, f"failover from sensor {s + 1} to {backup + 1}"
     nxt = backup_sensor(sc, int(law.state.eta[0]), s, live)
     if nxt is not None:
         law.reassign(nxt)   # its estimate comes from the next tick on
     rt.counters.open_loop += 1
-    rt.event(t, f"open loop: no estimate from sensor {s + 1} ({why}); predicting open loop"
+    rt.event(t, f"open loop: no estimate from sensor {s + 1} (gone); predicting open loop"
              + (f", reading sensor {nxt + 1} next" if nxt is not None else ", no live sensor"), "WARN")
     return None, s, "open loop" + (f", then sensor {nxt + 1}" if nxt is not None else ", no live sensor")
 

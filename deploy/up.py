@@ -44,6 +44,7 @@ log = logging.getLogger("tasknet.up")
 EXIT_INTERRUPTED = 130
 EXIT_FAILED = 1
 RECORDER = "recorder"
+MEMBERSHIP_SETTLE_S = 0.3   # report a change of the live set once it has held this long (tokens flap on resume)
 
 
 @dataclass
@@ -280,6 +281,7 @@ class Recorder:
         self.health: dict[str, dict] = {}
         self.live_sensors: set[int] = set()     # from liveliness tokens (0-based)
         self._membership_changed = False
+        self._changed_at = 0.0
         self.membership: list[dict] = []        # the report after each change (tick, live, connected, ...)
         self.node.watch(self.keys.alive_all(), self._on_token)
         self.handshake = Handshake(self.node, [], {"plant", "center"}, codec.hello(RECORDER))
@@ -291,12 +293,14 @@ class Recorder:
         self.dropped = 0
         self.current_s: int | None = None
         self.last_status: dict = {}
+        self.complete = False    # the center said done: tokens that go now are the run ending
 
     def _on_token(self, key: str, alive: bool) -> None:   # Zenoh thread: only note the change
         role = self.keys.role_of_token(key)
         if role.startswith("sensor/") and role[7:].isdigit():
             (self.live_sensors.add if alive else self.live_sensors.discard)(int(role[7:]) - 1)
             self._membership_changed = True
+            self._changed_at = time.monotonic()
 
     def event(self, t: int, text: str, level: str = "INFO", action: str | None = None,
               target: str | None = None) -> None:
@@ -306,7 +310,9 @@ class Recorder:
         """After tick 0, every change of the live sensor set: connectivity and collective detectability.
 
         finished: sensors (0-based) whose process ended normally (the run is over for them, not a fault)."""
-        if not self._membership_changed or self.first_status_at is None:
+        if not self._membership_changed or self.first_status_at is None or self.complete:
+            return
+        if time.monotonic() - self._changed_at < MEMBERSHIP_SETTLE_S:
             return
         self._membership_changed = False
         live = set(self.live_sensors) | finished
@@ -364,6 +370,7 @@ class Recorder:
                 self.first_status_at = time.monotonic()
                 self.telemetry.go.set()
             self.status[msg.t] = msg.body
+            self.complete = self.complete or msg.body["done"]
         for t in sorted(set(self.x) & set(self.status)):
             self._tick(t, self.x.pop(t), self.status.pop(t))
 

@@ -14,57 +14,11 @@ import pytest
 from cluster_helpers import ROOT, pid_alive, start_up, summary, trace_arrays, wait_for_run_file, wait_for_tick
 
 from conftest import PAPER
-from model.simulate import simulate
 
 pytestmark = pytest.mark.cluster
 
 
-def test_killing_a_sensor_that_is_not_s_leaves_the_run_going(tmp_path, paper):
-    victim = 7
-    assert victim - 1 not in set(paper.schedule)
-    out = tmp_path / "run"
-    proc = start_up(PAPER, out, "--no-rerun")
-    info = wait_for_run_file(out)
-    wait_for_tick(out, 300)
-    os.kill(info["pids"][f"sensor/{victim}"], signal.SIGKILL)
-    time.sleep(1.5)   # health reports come about twice a second
-    st = subprocess.run([sys.executable, "-m", "deploy", "status", str(out), "--json"], capture_output=True,
-                        text=True, cwd=ROOT, timeout=60)
-    assert st.returncode == 0, st.stderr
-    status = json.loads(st.stdout)
-    nodes = status["nodes"]
-    assert status["running"] and status["tick"] >= 300 and nodes["sensor/7"]["state"] == "dead"
-    assert sum(n["state"] == "alive" for n in nodes.values()) == 31
-    # live from the nodes: each neighbour of 7 now sums one iterate fewer; the network report follows
-    full = paper.adjacency.sum(axis=1)
-    for j in np.flatnonzero(paper.adjacency[victim - 1]):
-        assert nodes[f"sensor/{j + 1}"]["degree"] == full[j] - 1 and nodes[f"sensor/{j + 1}"]["tick"] >= 300
-    m = status["membership"]
-    assert len(m["live"]) == 29 and victim not in m["live"] and m["connected"] and m["detectable"]
-    text = subprocess.run([sys.executable, "-m", "deploy", "status", str(out)], capture_output=True, text=True,
-                          cwd=ROOT, timeout=60).stdout
-    assert "29 sensors live, connected, collectively detectable" in text and "sensor/7   dead" in text
-    stdout, stderr = proc.communicate(timeout=600)
-    assert proc.returncode == 0, stderr
-    assert "lost during the run: sensor/7" in stdout
-    s = summary(out)
-    assert s["complete"] and s["lost"] == ["sensor/7"] and s["exit_codes"]["sensor/7"] == -signal.SIGKILL
-    assert [(w["t"], w["cause"]) for w in s["switches"]] == [(899, "timeout"), (1099, "timeout"), (2099, "timeout")]
-    # the neighbours left it out instead of waiting for the deadline
-    neighbours = [int(j) + 1 for j in np.flatnonzero(paper.adjacency[victim - 1])]
-    assert all(s["messages"][f"sensor-{j}"]["left_out_dead"] > 1000 for j in neighbours)
-    assert all(s["messages"][f"sensor-{j}"]["late"] == 0 for j in neighbours)
-    assert all(s["messages"][f"sensor-{j}"]["missed"] == 0 for j in neighbours)
-    gone = [e for e in s["events"] if e["node"] == "launcher" and "membership: sensor/7 gone" in e["text"]]
-    assert len(gone) == 1 and 300 <= gone[0]["t"] < 400 and "29/30 sensors live, graph connected" in gone[0]["text"]
-    got = trace_arrays(out)
-    est = np.linalg.norm(got["xhat_s"] - got["x"], axis=-1)
-    clean = simulate(paper, runs=1).estimation_error[:, 0]
-    assert est[-1] <= max(10 * clean[-1], 0.05)
-    assert np.all(np.isnan(got["xhat"][-1, victim - 1]))        # its estimate stops where it died
-    assert not [n for n, pid in info["pids"].items() if n != "sensor/7" and pid_alive(pid)]
-
-
+# Killing a sensor that is not s(t) at tick 300: tests/test_faults.py (the scripted paper run).
 
 
 def test_killing_s_fails_over_within_a_tick(tmp_path, paper):
@@ -99,7 +53,6 @@ def test_killing_s_fails_over_within_a_tick(tmp_path, paper):
 
 @pytest.mark.parametrize("victim", ["plant", "center"])
 def test_losing_the_plant_or_the_center_ends_the_run_cleanly(tmp_path, victim):
-    import time
 
     from conftest import SMALL
 

@@ -1,0 +1,266 @@
+"""Faults on real clusters: scripted and requested pause, resume, kill, restart, delay and heal, in
+lock-step and realtime, and what the cluster does about them (issue 4)."""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+from cluster_helpers import (
+    ROOT,
+    pid_alive,
+    run_up,
+    start_up,
+    stop,
+    summary,
+    trace_arrays,
+    wait_for_run_file,
+    wait_for_tick,
+)
+
+from bus.records import read_records
+from conftest import PAPER, SMALL
+from model.simulate import simulate
+
+pytestmark = pytest.mark.cluster
+PAPER_FAULTS = ROOT / "scenarios" / "faults" / "paper-faults.toml"
+
+
+def tasknet(*args: str, cwd=ROOT) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "deploy", *args], capture_output=True, text=True, cwd=cwd,
+                          timeout=60)
+
+
+def xhat_by_tick(out, sensor: int) -> dict[int, np.ndarray]:
+    rows = read_records(out / "records" / f"sensor-{sensor}").to_pylist()
+    return {r["t"]: np.array(r["xhat"]) for r in rows}
+
+
+def applied(s: dict) -> dict[tuple[str, str], int]:
+    return {(e["action"], e["target"]): e["t"] for e in s["events"] if e.get("action")}
+
+
+def long_small(tmp_path, ticks: int = 1500):
+    """The small scenario with stages long enough to act on it by hand (ball 1 too small to switch early)."""
+    path = tmp_path / "long.toml"
+    path.write_text(SMALL.read_text().replace("stage_lengths = [60, 80]", f"stage_lengths = [{ticks}, 80]")
+                    .replace("radius = 0.5 }", "radius = 0.001 }"))
+    return path
+
+
+# ---------------------------------------------------------------- the paper scenario, scripted faults
+
+@pytest.fixture(scope="module")
+def paper_faults(tmp_path_factory):
+    """One run of the paper scenario with scripted faults (pause/resume sensor 9, kill sensor 12 at tick 300
+    and restart it at 600, delay and heal sensor 20), and `tasknet status` while sensor 12 is dead."""
+    out = tmp_path_factory.mktemp("paper-faults") / "run"
+    proc = start_up(PAPER, out, "--no-rerun", "--faults", str(PAPER_FAULTS))
+    try:
+        wait_for_run_file(out)
+        wait_for_tick(out, 400, timeout=300)
+        status = tasknet("status", str(out), "--json")
+        text = tasknet("status", str(out))
+        stdout, stderr = proc.communicate(timeout=600)
+    finally:
+        if proc.poll() is None:
+            stop(proc)
+    return out, (proc.returncode, stdout, stderr), status, text
+
+
+def test_scripted_faults_on_the_paper_scenario_leave_the_run_complete(paper_faults, paper):
+    out, (code, stdout, stderr), _, _ = paper_faults
+    assert code == 0, stderr
+    assert "lost during the run: sensor/12" in stdout and "restarted: sensor/12" in stdout
+    s = summary(out)
+    assert s["complete"] and s["lost"] == ["sensor/12"] and s["restarted"] == ["sensor/12"]
+    assert s["exit_codes"]["sensor/12"] == 0                  # the restarted incarnation ended normally
+    assert [(w["t"], w["cause"]) for w in s["switches"]] == [(899, "timeout"), (1099, "timeout"), (2099, "timeout")]
+    got = trace_arrays(out)
+    est = np.linalg.norm(got["xhat_s"] - got["x"], axis=-1)
+    clean = simulate(paper, runs=1).estimation_error[:, 0]
+    assert np.all(est[100:] <= np.maximum(10 * clean[100:], 0.05))
+    # each scripted fault was applied once the center reached its tick (the launcher watches the ticks)
+    when = applied(s)
+    script = {("pause", "sensor/9"): 150, ("resume", "sensor/9"): 210, ("kill", "sensor/12"): 300,
+              ("restart", "sensor/12"): 600, ("delay", "sensor/20"): 1000, ("heal", "sensor/20"): 1200}
+    assert set(when) == set(script)
+    assert all(script[k] <= when[k] <= script[k] + 10 for k in script), when
+    assert (out / "figures" / "faults.png").stat().st_size > 10_000
+    # the dead sensor's neighbours left it out at once instead of waiting for the deadline
+    for j in (6, 11, 24):
+        m = s["messages"][f"sensor-{j}"]
+        assert m["left_out_dead"] > 250 and m["missed"] == 0   # (late: the rejoiner's catching-up iterates)
+
+
+def test_status_reads_live_degrees_and_the_network_from_the_nodes(paper_faults, paper):
+    out, _, status, text = paper_faults
+    assert status.returncode == 0, status.stderr
+    st = json.loads(status.stdout)
+    nodes = st["nodes"]
+    assert st["running"] and 400 <= st["tick"] < 600 and st["time_mode"] == "lockstep" and st["s"] == 1
+    assert nodes["sensor/12"]["state"] == "dead" and sum(n["state"] == "alive" for n in nodes.values()) == 31
+    full = paper.adjacency.sum(axis=1)
+    for j in (6, 11, 24):   # sensor 12's neighbours sum one iterate fewer now
+        assert nodes[f"sensor/{j}"]["degree"] == full[j - 1] - 1 and nodes[f"sensor/{j}"]["tick"] >= 390
+    assert nodes["sensor/1"]["degree"] == full[0]
+    m = st["membership"]
+    assert len(m["live"]) == 29 and 12 not in m["live"] and not m["connected"] and m["detectable"]
+    assert st["faults_pending"][0] == "restart sensor/12 at tick 600"
+    assert text.returncode == 0
+    assert "29 sensors live, NOT connected, collectively detectable" in text.stdout
+    assert "sensor/12  dead" in text.stdout
+
+def test_membership_changes_are_reported_with_connectivity_and_detectability(paper_faults):
+    out = paper_faults[0]
+    events = summary(out)["events"]
+    membership = [e for e in events if e["node"] == "launcher" and e["text"].startswith("membership:")]
+    texts = [e["text"] for e in membership]
+    assert texts[0].startswith("membership: 30/30 sensors live, graph connected, collectively detectable")
+    gone9 = next(e for e in membership if "sensor/9 gone" in e["text"])
+    assert 150 <= gone9["t"] <= 165 and "29/30 sensors live, graph connected" in gone9["text"]
+    # sensor 12 is a cut vertex of the paper's graph: the survivors are split, and the report says so
+    gone12 = next(e for e in membership if "sensor/12 gone" in e["text"])
+    assert 300 <= gone12["t"] <= 310 and "graph split in 2 parts" in gone12["text"] and gone12["level"] == "WARN"
+    assert any("sensor/12 back" in t and "30/30" in t for t in texts)
+    # the reactions are events too, on the tick timeline, from the nodes that reacted
+    assert any(e["node"] == "sensor/15" and "neighbour sensor 9 is gone" in e["text"] for e in events)
+    assert any(e["node"] == "sensor/9" and e["text"].startswith("rejoined (fell behind)") for e in events)
+    assert any(e["node"] == "sensor/20" and "outgoing messages delayed 20 ms" in e["text"] for e in events)
+
+
+def test_a_restarted_sensor_rejoins_within_50_ticks(paper_faults, paper):
+    out = paper_faults[0]
+    rejoin = next(e for e in summary(out)["events"] if e["node"] == "sensor/12" and "rejoined (restarted)" in e["text"])
+    tau = rejoin["t"]
+    assert 600 <= tau <= 700 and "estimate seeded from sensors [6, 11, 24]" in rejoin["text"]
+    mine = xhat_by_tick(out, 12)
+    # a killed process loses at most its last unflushed batch (100 rows or 1 s)
+    assert 200 <= max(t for t in mine if t < tau) < 310 and min(t for t in mine if t >= 310) == tau
+    neighbours = {j: xhat_by_tick(out, j) for j in (6, 11, 24)}
+    worst = [max(np.linalg.norm(mine[t] - nb[t]) for nb in neighbours.values()) for t in range(tau, tau + 50)]
+    assert max(worst) < 1e-2
+    assert all(t in mine for t in range(tau, 2100))    # and it stays in the run to the end
+
+
+def test_neighbours_record_their_effective_degree(paper_faults, paper):
+    out = paper_faults[0]
+    rows = read_records(out / "records" / "sensor-24").to_pylist()
+    degree = {r["t"]: r["degree"] for r in rows}
+    full = int(paper.adjacency[23].sum())
+    assert degree[200] == full and degree[500] == full - 1 and degree[1500] == full
+    assert {r["rounds"] for r in rows if r["t"] > 0} == {1}
+
+
+# ---------------------------------------------------------------- by hand, lock-step
+
+def test_pause_for_two_seconds_then_resume_in_lockstep(tmp_path):
+    out = tmp_path / "run"
+    proc = start_up(long_small(tmp_path), out, "--no-rerun")
+    try:
+        wait_for_run_file(out)
+        wait_for_tick(out, 100)
+        paused = tasknet("pause", "sensor/3", "--run", str(out))
+        assert paused.returncode == 0 and paused.stdout.startswith("paused sensor/3 (pid "), paused.stderr
+        time.sleep(0.3)
+        st = json.loads(tasknet("status", str(out), "--json").stdout)
+        assert st["nodes"]["sensor/3"]["state"] == "paused" and st["nodes"]["sensor/2"]["state"] == "alive"
+        time.sleep(1.7)
+        tick_paused = json.loads(tasknet("status", str(out), "--json").stdout)["tick"]
+        resumed = tasknet("resume", "sensor/3", "--run", str(out))
+        assert resumed.returncode == 0 and resumed.stdout.startswith("resumed sensor/3"), resumed.stderr
+        refused = tasknet("restart", "center", "--run", str(out))
+        assert refused.returncode == 2 and refused.stderr == (
+            "tasknet: error: restart center: only sensors can be restarted (the plant and the center hold the "
+            "run's state)\n")
+        delayed = tasknet("delay", "sensor/5", "5", "--jitter", "2", "--run", str(out))
+        assert delayed.returncode == 0 and "delaying sensor/5's outgoing messages by 5 ms" in delayed.stdout
+        time.sleep(1.0)
+        st = json.loads(tasknet("status", str(out), "--json").stdout)
+        assert st["nodes"]["sensor/5"]["delay_ms"] == 5.0 and st["nodes"]["sensor/3"]["state"] == "alive"
+        assert tasknet("heal", "sensor/5", "--run", str(out)).returncode == 0
+        stdout, stderr = proc.communicate(timeout=300)
+    finally:
+        if proc.poll() is None:
+            stop(proc)
+    assert proc.returncode == 0, stderr
+    s = summary(out)
+    assert s["complete"] and s["lost"] == [] and s["ticks"] == 1585
+    # lock-step: the cluster waited for sensor 3 until its lease ran out, then went on without it
+    assert tick_paused > 100
+    assert s["messages"]["sensor-3"]["rejoins"] == 1
+    rejoined = next(e for e in s["events"] if e["node"] == "sensor/3" and e["text"].startswith("rejoined"))
+    mine, nb = xhat_by_tick(out, 3), xhat_by_tick(out, 2)
+    assert max(np.linalg.norm(mine[t] - nb[t]) for t in range(rejoined["t"] + 50, 1585)) < 1e-2
+    assert {("pause", "sensor/3"), ("resume", "sensor/3"), ("delay", "sensor/5"), ("heal", "sensor/5")} == \
+        set(applied(s))
+
+
+# ---------------------------------------------------------------- realtime
+
+def test_realtime_pause_and_delay_are_carried_through(tmp_path):
+    faults = tmp_path / "faults.toml"
+    faults.write_text("""
+[[faults]]
+tick = 20
+action = "pause"
+node = "sensor/3"
+[[faults]]
+tick = 60
+action = "resume"
+node = "sensor/3"
+[[faults]]
+tick = 70
+action = "delay"
+node = "sensor/6"
+ms = 150
+[[faults]]
+tick = 110
+action = "heal"
+node = "sensor/6"
+""")
+    out = tmp_path / "run"
+    done = run_up(SMALL, out, "--no-rerun", "--realtime", "--period", "50", "--faults", str(faults))
+    assert done.returncode == 0, done.stderr
+    s = summary(out)
+    assert s["complete"] and s["time_mode"] == "realtime" and s["period_ms"] == 50
+    assert s["ticks"] == 139 and 16 <= s["ticks_per_s"] <= 21       # the wall clock sets the pace: 20 ticks/s
+    # the paused sensor's neighbours carried on: a row for every tick of the pause (2 s at 50 ms)
+    for j in (2, 4):
+        rows = xhat_by_tick(out, j)
+        assert all(t in rows for t in range(20, 61))
+        assert s["messages"][f"sensor-{j}"]["left_out_dead"] > 0
+    assert s["messages"]["sensor-3"]["rejoins"] == 1
+    # delayed by 3 periods, sensor 6's iterates came after every deadline: late, counted, dropped
+    for j in (1, 5):
+        m = s["messages"][f"sensor-{j}"]
+        assert m["late"] >= 2 * 35 and m["missed"] >= 2 * 35     # L = 2 rounds for each of ~40 ticks
+    assert s["messages"]["sensor-6"]["late"] == 0
+    assert s["messages"]["center"]["open_loop"] == 0
+    est = np.linalg.norm(trace_arrays(out)["xhat_s"] - trace_arrays(out)["x"], axis=-1)
+    assert est[-1] < 1e-3
+
+
+# ---------------------------------------------------------------- Ctrl-C with faults active
+
+def test_ctrl_c_with_faults_active_leaves_no_process(tmp_path):
+    faults = tmp_path / "faults.toml"
+    faults.write_text('[[faults]]\ntick = 30\naction = "pause"\nnode = "sensor/2"\n'
+                      '[[faults]]\ntick = 30\naction = "delay"\nnode = "sensor/4"\nms = 20\n')
+    out = tmp_path / "run"
+    proc = start_up(long_small(tmp_path), out, "--no-rerun", "--faults", str(faults))
+    info = wait_for_run_file(out)
+    wait_for_tick(out, 100)
+    st = json.loads(tasknet("status", str(out), "--json").stdout)
+    assert st["nodes"]["sensor/2"]["state"] == "paused" and st["nodes"]["sensor/4"]["delay_ms"] == 20.0
+    code, stdout, stderr = stop(proc, signal.SIGINT)
+    assert code == 130 and "interrupted by SIGINT" in stderr and "Traceback" not in stderr
+    assert not [name for name, pid in info["pids"].items() if pid_alive(pid)]
+    s = summary(out)
+    assert s["complete"] is False and s["ticks"] >= 100
+    assert {("pause", "sensor/2"), ("delay", "sensor/4")} == set(applied(s))

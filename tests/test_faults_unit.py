@@ -1,0 +1,148 @@
+"""Fault specs, the membership report and impaired links: the parts of issue 4 that need no cluster."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from bus.codec import BadMessage, ctl_msg, health_msg
+from bus.impair import Impairment
+from bus.keys import Keys
+from bus.runtime import scenario_codec
+from conftest import PAPER, ROOT, SMALL, raw
+from model.faults import Fault, parse_faults
+from model.membership import components, membership_report
+from model.system import ScenarioError, scenario_from_dict
+
+
+def test_fault_entries_are_read_sorted_and_checked():
+    got = parse_faults([{"tick": 50, "action": "kill", "node": "sensor/3"},
+                        {"tick": 10, "action": "delay", "node": "center", "ms": 30, "jitter_ms": 5, "loss": 0.1}],
+                       n_sensors=6, horizon=100)
+    assert got == (Fault(10, "delay", "center", 30.0, 5.0, 0.1), Fault(50, "kill", "sensor/3"))
+    assert got[0].describe() == "delay center 30 ms (jitter 5 ms, loss 0.1)"
+
+
+@pytest.mark.parametrize("entry, message", [
+    ({"tick": 5, "action": "explode", "node": "plant"},
+     "faults[0].action: must be one of kill, pause, resume, restart, delay, heal, got 'explode'"),
+    ({"tick": 5, "action": "kill", "node": "sensor/7"},
+     "faults[0].node: unknown node 'sensor/7': use plant, center or sensor/1..sensor/6"),
+    ({"tick": 500, "action": "kill", "node": "plant"}, "faults[0].tick: must be an integer in 0..144, got 500"),
+    ({"tick": 5, "action": "delay", "node": "plant"}, "faults[0].ms: missing field (delay needs ms)"),
+    ({"tick": 5, "action": "delay", "node": "plant", "ms": 10, "loss": 2},
+     "faults[0].loss: must be a probability in [0, 1], got 2"),
+    ({"tick": 5, "action": "kill", "node": "plant", "ms": 10}, 'faults[0].ms: only for action = "delay"'),
+    ({"tick": 5, "action": "kill", "node": "plant", "when": 1}, "faults[0].when: unknown field"),
+])
+def test_a_bad_fault_entry_is_one_line_naming_it(entry, message):
+    data = raw(SMALL)
+    data["faults"] = [entry]
+    with pytest.raises(ScenarioError) as err:
+        scenario_from_dict(data, "s.toml")
+    assert str(err.value).startswith(f"s.toml: {message}")
+    assert "\n" not in str(err.value)
+
+
+def test_up_rejects_a_bad_faults_file_in_one_line(tmp_path):
+    bad = tmp_path / "f.toml"
+    bad.write_text('[[faults]]\ntick = 3\naction = "pause"\nnode = "sensor/99"\n')
+    done = subprocess.run([sys.executable, "-m", "deploy", "up", str(PAPER), "--faults", str(bad), "--out",
+                           str(tmp_path / "r")], capture_output=True, text=True, cwd=ROOT, timeout=60)
+    assert done.returncode == 2
+    assert done.stderr == (f"tasknet: error: {bad}: faults[0].node: unknown node 'sensor/99': use plant, center "
+                           "or sensor/1..sensor/30\n")
+    done = subprocess.run([sys.executable, "-m", "deploy", "up", str(PAPER), "--period", "50"],
+                          capture_output=True, text=True, cwd=ROOT, timeout=60)
+    assert done.returncode == 2 and done.stderr == "tasknet: error: --period: only with --realtime\n"
+
+
+@pytest.mark.parametrize("command", [["pause", "sensor/2"], ["resume", "plant"], ["restart", "sensor/1"],
+                                     ["delay", "center", "30"], ["heal", "sensor/4"]])
+def test_control_commands_without_a_running_cluster_say_so(tmp_path, command):
+    done = subprocess.run([sys.executable, "-m", "deploy", *command], capture_output=True, text=True, cwd=tmp_path,
+                          timeout=60)
+    assert done.returncode == 2
+    assert done.stderr == "tasknet: error: no running cluster under runs/ (start one with `tasknet up`)\n"
+
+
+def test_membership_report_on_the_paper_graph(paper):
+    everyone = set(range(paper.n_sensors))
+    full = membership_report(paper, everyone)
+    assert full.connected and full.components == 1 and full.detectable and len(full.live) == 30
+    # sensor 9's only neighbour is 15: without 15 the survivors split in two
+    assert list(np.flatnonzero(paper.adjacency[8])) == [14]
+    split = membership_report(paper, everyone - {14})
+    assert not split.connected and split.components == 2 and split.detectable
+    assert not membership_report(paper, set()).detectable
+
+
+def test_collective_detectability_is_that_of_the_live_sensors(small):
+    # small: sensors 1, 2 and 6 see x1; without them x1 is not observed and A - G'C' keeps A's eigenvalue 1
+    survivors = {2, 3, 4}
+    report = membership_report(small, survivors)
+    assert not report.detectable and report.detectability_radius == pytest.approx(1.0, abs=1e-9)
+    assert membership_report(small, {0, 2, 4}).detectable
+
+
+def test_components_counts_islands():
+    adj = np.zeros((5, 5))
+    adj[0, 1] = adj[1, 0] = adj[3, 4] = adj[4, 3] = 1
+    assert components(adj) == 3
+
+
+def test_impairment_delays_in_order_and_loses_the_given_share():
+    got: list[tuple[float, str]] = []
+    lock = threading.Lock()
+
+    def put(key: str, payload: bytes) -> None:
+        with lock:
+            got.append((time.monotonic(), key))
+
+    link = Impairment(put, seed=1)
+    link.send("a", b"")                     # healthy: at once
+    assert [k for _, k in got] == ["a"]
+    link.set(60.0, 0.0, 0.0)
+    sent_at = time.monotonic()
+    for k in range(5):
+        link.send(f"d{k}", b"")
+    assert len(got) == 1                    # nothing yet: they are in flight
+    time.sleep(0.3)
+    assert [k for _, k in got[1:]] == [f"d{k}" for k in range(5)]
+    assert all(0.055 <= at - sent_at <= 0.25 for at, _ in got[1:])
+    link.set(0.0, 0.0, 0.5)
+    for _ in range(2000):
+        link.send("lossy", b"")
+    assert 850 <= link.dropped <= 1150
+    link.heal()
+    link.send("b", b"")
+    assert got[-1][1] == "b" and not link.active
+    assert link.close() == 0
+
+
+def test_impairment_close_joins_its_worker_with_messages_in_flight():
+    link = Impairment(lambda k, p: None)
+    link.set(5000.0, 0.0, 0.0)
+    link.send("late", b"")
+    started = time.monotonic()
+    assert link.close() == 1 and time.monotonic() - started < 1.0
+
+
+def test_control_and_health_messages_are_validated(small):
+    keys = Keys("r")
+    codec = scenario_codec(keys, small)
+    assert codec.decode(keys.ctl("sensor/3"), ctl_msg("delay", 30, 5, 0.1)).body["ms"] == 30.0
+    with pytest.raises(BadMessage, match="ctl loss"):
+        codec.decode(keys.ctl("sensor/3"), ctl_msg("delay", 30, 5, 3.0))
+    with pytest.raises(BadMessage, match="action"):
+        codec.decode(keys.ctl("plant"), ctl_msg("explode"))
+    assert codec.decode(keys.health("center"), health_msg("center", 7, {"late": 1})).body["t"] == 7
+    with pytest.raises(BadMessage, match="role"):
+        codec.decode(keys.health("center"), health_msg("plant", 7, {}))
+    with pytest.raises(BadMessage, match="unknown key"):
+        codec.decode(keys.ns + "/ctl/sensor/x", ctl_msg("heal"))
