@@ -146,9 +146,10 @@ def _rejoin(rt: RoleRuntime, sc: Scenario, box: Inbox, nbrs: list[int], why: str
     """
     rt.health["phase"] = "rejoining"
     box.start_sync()
-    # let what was queued before a pause flow in and go (stale), keeping only how far the center is
-    wait_until(rt, lambda: rt.stop.is_set(), box.on_message, SETTLE_S)
-    box.start_sync()
+    if why != "restarted":
+        # let what was queued before a pause flow in and go (stale), keeping only how far the center is
+        wait_until(rt, lambda: rt.stop.is_set(), box.on_message, SETTLE_S)
+        box.start_sync()
     if not wait_until(rt, lambda: box.seed_candidate(sc.L) is not None or box.finished(), box.on_message,
                       REJOIN_TIMEOUT_S) or box.finished():
         return None

@@ -61,6 +61,7 @@ class RoleOptions:
     seed: int | None = None
     period_s: float | None = None  # realtime mode: the plant's tick period; None: lock-step
     rejoin: bool = False           # a restarted sensor: resynchronise with the running cluster
+    bound: str = "theorem"         # center: the bound behind f(t), "theorem" (eq. 6) or "tight"
 
 
 def scenario_codec(keys: Keys, sc: Scenario) -> Codec:

@@ -38,7 +38,7 @@ def run_center(sc: Scenario, opts: RoleOptions, expect: set[str]) -> int:
     rt = RoleRuntime(sc, opts, ROLE)
     keys = rt.keys
     try:
-        law = CenterLaw(sc, 1)
+        law = CenterLaw(sc, 1, bound=opts.bound)
         rt.node.subscribe(keys.finals(sc.L))
         ready: set[str] = set()
         rt.node.watch(keys.ready_all(), lambda key, alive: (ready.add if alive else ready.discard)(
@@ -113,13 +113,13 @@ def run_center(sc: Scenario, opts: RoleOptions, expect: set[str]) -> int:
             cause = int(d.cause[0])
             u_prev = d.u[0]
             rt.send(keys.u(t), codec.u_msg(t, d.u[0], done))
-            rt.send(keys.status(t), codec.status_msg(t, eta, s + 1, xhat_s, d.r[0], d.u[0], float(d.f[0]), d.chi,
-                                                     float(d.phi[0]), cause, done))
+            rt.send(keys.status(t), codec.status_msg(t, eta, s + 1, xhat_s, d.r[0], d.u[0], float(d.f[0]),
+                                                     float(d.chi[0]), float(d.phi[0]), cause, done))
             broadcast_tick(t + 1, done)   # after the status: the recorder learns of the end before sensors leave
             rt.record({"t": t, "wall": time.time(), "eta": eta, "s": s + 1, "t_eta": int(law.state.t_eta[0]),
                        "xhat_s": xhat_s.tolist(),
                        "r": d.r[0].tolist(), "u_r": d.u_r[0].tolist(), "u": d.u[0].tolist(), "f": float(d.f[0]),
-                       "chi": d.chi, "phi": float(d.phi[0]), "cause": cause, "mode": mode})
+                       "chi": float(d.chi[0]), "phi": float(d.phi[0]), "cause": cause, "mode": mode})
             _telemetry(rt, sc, t, eta, xhat_s, d)
             rt.health.update(eta=eta, s=s + 1, mode=mode)
             if cause != NO_SWITCH:
@@ -163,13 +163,13 @@ def _fail_over(rt: RoleRuntime, law: CenterLaw, sc: Scenario, t: int, s: int, fi
         wait_until(rt, lambda: (t, backup) in finals or role_name("sensor", backup + 1) not in alive,
                    on_message, timeout())
         if (t, backup) in finals:
-            law.reassign(backup)
+            law.reassign(backup, t)
             rt.counters.failovers += 1
             rt.event(t, f"failover: sensor {s + 1} is gone; reading sensor {backup + 1}", "WARN")
             return finals.pop((t, backup)), backup, f"failover from sensor {s + 1} to {backup + 1}"
     nxt = backup_sensor(sc, int(law.state.eta[0]), s, live)
     if nxt is not None:
-        law.reassign(nxt)   # its estimate comes from the next tick on
+        law.reassign(nxt, t + 1)   # its estimate comes from the next tick on
     rt.counters.open_loop += 1
     rt.event(t, f"open loop: no estimate from sensor {s + 1} (gone); predicting open loop"
              + (f", reading sensor {nxt + 1} next" if nxt is not None else ", no live sensor"), "WARN")
@@ -181,10 +181,10 @@ def _telemetry(rt: RoleRuntime, sc: Scenario, t: int, eta: int, xhat_s: np.ndarr
     target = min(eta + 1, sc.n_stages)
     tel.points("world/xhat_s", t, xhat_s)
     tel.points("world/r", t, d.r[0])
-    tel.ellipse("world/controlled_ball", t, xhat_s, d.chi)
+    tel.ellipse("world/controlled_ball", t, xhat_s, float(d.chi[0]))
     tel.scalar("plots/bound/f", t, d.f[0])
     tel.scalar("plots/bound/g", t, d.phi[0] + np.linalg.norm(d.r[0] - sc.ball_centers[target]))
-    tel.scalar("plots/bound/chi", t, d.chi)
+    tel.scalar("plots/bound/chi", t, float(d.chi[0]))
     tel.scalar("plots/bound/phi", t, d.phi[0])
     tel.scalar("plots/bound/target_radius", t, sc.ball_radii[target])
     cause = int(d.cause[0])

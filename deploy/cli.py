@@ -63,6 +63,24 @@ def cmd_check(args: argparse.Namespace) -> int:
     return 0
 
 
+def side_by_side(sc) -> list[dict]:
+    """chi and phi of both bounds at a few ticks of a run in which every stage times out."""
+    from model.control import CenterLaw
+    from model.tight import TightBound, bounds_along, timeout_history
+
+    ends = [int(sc.T_u + c - 1) for c in np.cumsum(sc.stage_lengths)]
+    ticks = [t for t in sorted({0, sc.T_u, 10, 100, *ends}) if t < sc.horizon]
+    law = CenterLaw(sc, 1)     # the theorem's phi restarts at each switch: drive it through timeouts
+    far = np.full((1, sc.n), 1e12)
+    theorem = {}
+    for t in range(max(ticks) + 1):
+        d = law.tick(t, far)
+        theorem[t] = (float(d.chi[0]), float(d.phi[0]))
+    tight = bounds_along(TightBound(sc), timeout_history(sc), np.array(ticks))
+    return [{"t": t, "chi_theorem": theorem[t][0], "chi_tight": float(ct), "phi_theorem": theorem[t][1],
+             "phi_tight": float(pt)} for t, (ct, pt) in zip(ticks, tight)]
+
+
 def cmd_bounds(args: argparse.Namespace) -> int:
     from model.bounds import assumption_report, stage_reach, theorem_bounds
 
@@ -71,7 +89,7 @@ def cmd_bounds(args: argparse.Namespace) -> int:
     data = {"scenario": sc.name, "theorem": tb.as_dict(), "assumptions": assumption_report(sc, tb),
             "task_radii": sc.ball_radii[1:].tolist(),
             "stages": stage_reach(sc, tb),
-            "tight": None}
+            "side_by_side": side_by_side(sc)}
     if args.json:
         from deploy.records import json_safe
 
@@ -91,7 +109,12 @@ def cmd_bounds(args: argparse.Namespace) -> int:
         print(f"  stage {st['stage']} -> ball {st['target_ball']} (R = {st['target_radius']:g}): event {verdict}; "
               f"chi at its timeout tick {st['timeout_tick']} = {st['chi_at_timeout']:.4g}, "
               f"phi floor {st['phi_floor']:.4g}")
-    print("  tight              not implemented yet (issue 5)")
+    print("  both bounds along a run whose stages all time out (tight: model/tight.py, bounds.kind = \"tight\")")
+    print(f"    {'t':>6s} {'chi theorem':>12s} {'chi tight':>11s} {'ratio':>9s} {'phi theorem':>12s} "
+          f"{'phi tight':>11s}")
+    for row in data["side_by_side"]:
+        print(f"    {row['t']:6d} {row['chi_theorem']:12.4g} {row['chi_tight']:11.4g} "
+              f"{row['chi_theorem'] / row['chi_tight']:9.3g} {row['phi_theorem']:12.4g} {row['phi_tight']:11.4g}")
     return 0
 
 
@@ -120,18 +143,12 @@ def _default_out(name: str) -> Path:
     return Path("runs") / f"{time.strftime('%Y%m%d-%H%M%S')}-{name}"
 
 
-def _check_bound_kind(kind: str) -> None:
-    if kind == "tight":
-        raise CliError("--bound tight: the tight bound is not implemented yet (issue 5); use --bound theorem")
-
-
 def cmd_simulate(args: argparse.Namespace) -> int:
     from deploy.figures import draw_all
     from deploy.records import read_run, write_run
     from model.simulate import simulate
 
     sc = _load(args.scenario)
-    _check_bound_kind(args.bound or sc.bound_kind)
     runs = sc.runs if args.runs is None else args.runs
     if runs < 1:
         raise CliError(f"--runs: must be >= 1, got {runs}")
@@ -139,9 +156,9 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         raise CliError(f"--run: must be >= 0, got {args.run}")
     out = Path(args.out) if args.out else _default_out(sc.name)
     bar = _Progress(f"simulate {sc.name} x{runs}")
-    res = simulate(sc, runs=runs, first_run=args.run, seed=args.seed, progress=bar)
+    res = simulate(sc, runs=runs, first_run=args.run, seed=args.seed, progress=bar, bound=args.bound)
     bar.close()
-    summary = write_run(res, out, "inprocess")
+    summary = write_run(res, out, "inprocess", {"bound": res.bound})
     if not args.no_figures:
         _, trace = read_run(out)
         draw_all(sc, trace, summary, out / "figures")
@@ -232,7 +249,6 @@ def cmd_up(args: argparse.Namespace) -> int:
     from deploy.up import UpOptions, new_run_id, run_cluster
 
     sc = _load(args.scenario)
-    _check_bound_kind(args.bound or sc.bound_kind)
     if args.run < 0:
         raise CliError(f"--run: must be >= 0, got {args.run}")
     rerun = "none" if args.no_rerun else "viewer" if args.viewer else "web" if args.web else \
@@ -250,7 +266,7 @@ def cmd_up(args: argparse.Namespace) -> int:
     faults = tuple(sorted(sc.faults + (_faults_file(args.faults, sc) if args.faults else ()), key=lambda f: f.tick))
     opts = UpOptions(run=args.run, seed=args.seed, out=out, topology=args.topology, rerun=rerun,
                      rerun_url=args.rerun_url, deadline_s=args.deadline,
-                     period_s=period / 1000 if period is not None else None, faults=faults)
+                     period_s=period / 1000 if period is not None else None, faults=faults, bound=args.bound)
     stop = StopFlag()
     print(f"tasknet up: {sc.name}, {sc.n_sensors} sensors + plant + center, topology {args.topology}, "
           f"run {args.run} -> {out}", flush=True)
@@ -266,7 +282,8 @@ def cmd_up(args: argparse.Namespace) -> int:
     res.wall_s = wall
     extra = {"run_id": run_id, "topology": args.topology, "outcome": outcome.message,
              "complete": outcome.code == 0, "startup_s": outcome.startup_s, "lost": list(outcome.lost),
-             "restarted": list(outcome.restarted), "time_mode": "realtime" if opts.period_s else "lockstep",
+             "restarted": list(outcome.restarted), "bound": args.bound or sc.bound_kind,
+             "time_mode": "realtime" if opts.period_s else "lockstep",
              "period_ms": period, "faults": [f.describe() + f" at tick {f.tick}" for f in faults],
              "ticks_per_s": steady_ticks_per_s(merged["walls"]), "processes": 2 + sc.n_sensors,
              "messages": {**counters(cluster.records), "recorder": {"dropped_invalid": recorder_dropped}},

@@ -79,7 +79,7 @@ def merge_cluster(sc: Scenario, records: Path, first_run: int, seed: int) -> tup
         scenario=sc, bounds=theorem_bounds(sc), first_run=first_run, seed=seed, ticks=ticks,
         eta=scalar["eta"].astype(int)[:, None], s=(scalar["s"].astype(int) - 1)[:, None],
         x=x[:, None], xhat_s=xhat_s[:, None], r=r[:, None], u=u[:, None], f=scalar["f"][:, None],
-        phi=scalar["phi"][:, None], chi=scalar["chi"], xhat_first=xhat_all, switches=[switches],
+        phi=scalar["phi"][:, None], chi=scalar["chi"][:, None], xhat_first=xhat_all, switches=[switches],
     )
     walls = np.array(center.column("wall").to_pylist()) if "wall" in center.column_names else None
     extra_columns = {"consensus_received": received, "consensus_missing": missing}

@@ -31,6 +31,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--validated", action="store_true", help="skip condition (8): the launcher checked it")
     p.add_argument("--period", type=float, help="realtime mode: the tick period in ms (default: lock-step)")
     p.add_argument("--rejoin", action="store_true", help="sensor: join a run already under way (a restart)")
+    p.add_argument("--bound", choices=("theorem", "tight"), help="center: bound behind f(t) (default: the scenario's)")
 
 
 def run_node(args: argparse.Namespace, fail: type[Exception]) -> int:
@@ -49,7 +50,7 @@ def run_node(args: argparse.Namespace, fail: type[Exception]) -> int:
                        listen=args.listen, rerun_url=args.rerun_url,
                        records=Path(args.records) if args.records else None, deadline_s=args.deadline,
                        run=args.run, seed=args.seed, period_s=args.period / 1000 if args.period else None,
-                       rejoin=args.rejoin)
+                       rejoin=args.rejoin, bound=args.bound or sc.bound_kind)
     code = _run_role(args, sc, opts)
     # Everything is closed and flushed by now.  Leave without interpreter finalization: it restores
     # default signal handlers (a SIGTERM then kills with -15) and can abort inside pyo3.

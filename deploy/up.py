@@ -60,6 +60,7 @@ class UpOptions:
     progress: bool = True
     period_s: float | None = None      # realtime mode (--realtime --period MS); None: lock-step
     faults: tuple[Fault, ...] = ()     # scripted: the scenario's [[faults]] and --faults FILE
+    bound: str | None = None           # --bound: overrides the scenario's bounds.kind
 
 
 @dataclass
@@ -178,6 +179,8 @@ class Cluster:
             argv += ["--id", str(sensor_id)]
         if role == "center":
             argv.append("--expect-recorder")
+            if self.opts.bound:
+                argv += ["--bound", self.opts.bound]
         if self.opts.topology == "peer":
             argv += ["--mode", "peer", "--listen", f"tcp/127.0.0.1:{rrs.free_port()}"]
         return argv

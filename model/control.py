@@ -15,6 +15,7 @@ from model.bounds import TheoremBounds, theorem_bounds
 from model.reference import ReferenceTable
 from model.switching import NO_SWITCH, SwitchState, event_bound, is_complete, switch_step
 from model.system import Scenario
+from model.tight import TightBound
 
 
 def control_law(xhat_s: np.ndarray, r: np.ndarray, u_r: np.ndarray, K: np.ndarray, control_on: bool) -> np.ndarray:
@@ -47,20 +48,29 @@ class TickDecision:
     r: np.ndarray
     u_r: np.ndarray
     u: np.ndarray
-    chi: float
+    chi: np.ndarray      # per run (the theorem's chi(t) is the same for every run)
     phi: np.ndarray
     f: np.ndarray
     cause: np.ndarray    # NO_SWITCH, EVENT or TIMEOUT (switching.py)
 
 
 class CenterLaw:
-    """Algorithm 1 for `runs` independent runs, with phi(t) kept incrementally (restarting at each switch)."""
+    """Algorithm 1 for `runs` independent runs.
 
-    def __init__(self, sc: Scenario, runs: int = 1, bounds: TheoremBounds | None = None) -> None:
+    bound "theorem": chi(t), phi(t) of eq. (6), phi kept incrementally (restarting at each switch);
+    bound "tight": chi_tight, phi_tight of model/tight.py along each run's history of segments
+    (a new segment at T_u, at every switch and at every failover).
+    """
+
+    def __init__(self, sc: Scenario, runs: int = 1, bounds: TheoremBounds | None = None,
+                 bound: str = "theorem", tight: TightBound | None = None) -> None:
         self.sc = sc
         self.bounds = bounds or theorem_bounds(sc)
         self.table = ReferenceTable.build(sc.references, sc.A, sc.B)
         self.state = SwitchState.initial(runs, sc.T_u)
+        self.tight = (tight or TightBound(sc, self.table)) if bound == "tight" else None
+        s0 = int(sc.schedule[0])
+        self.history = [((0, s0, 0, sc.T_u),) for _ in range(runs)]
         # phi(t) = sqrt(lmax/lmin * start^2 * decay + beta/lmin * noise_sum), eq. (6)
         self.phi_start = np.full(runs, self.bounds.R_Tu)
         self.phi_decay = np.ones(runs)
@@ -82,9 +92,28 @@ class CenterLaw:
             s = np.where(self.state.eta == eta, sensor, s)
         return s
 
-    def reassign(self, sensor: int) -> None:
-        """Fail over: read `sensor` (0-based) instead of s(t) for the rest of the current stage (one run)."""
+    def reassign(self, sensor: int, t: int | None = None) -> None:
+        """Fail over: read `sensor` (0-based) instead of s(t) from tick t for the rest of the stage (one run)."""
         self._reassigned = (int(self.state.eta[0]), int(sensor))
+        if self.tight is not None and t is not None:
+            self._new_segment(0, t)
+
+    def _new_segment(self, run: int, start: int) -> None:
+        s = int(self.sensor()[run])
+        entry = (start, s, int(self.state.eta[run]), int(self.state.t_eta[run]))
+        hist = self.history[run]
+        self.history[run] = hist[:-1] + (entry,) if hist[-1][0] == start else hist + (entry,)
+
+    def _bounds_now(self, t: int) -> tuple[np.ndarray, np.ndarray | None]:
+        """chi(t) per run, and phi_tight(t) per run (None with the theorem's bound, whose phi is incremental)."""
+        if self.tight is None:
+            return np.full(len(self.state.eta), float(self.bounds.chi(t))), None
+        if t == self.sc.T_u and t > 0:   # control switches on: a new error map
+            for run in range(len(self.history)):
+                if self.history[run][-1][0] < t:
+                    self._new_segment(run, t)
+        values = np.array([self.tight.segment(h).bound(t) for h in self.history])
+        return values[:, 0], values[:, 1]
 
     def reference(self, t: int) -> tuple[np.ndarray, np.ndarray]:
         """(r(t), u_r(t)) per run, eq. (5)."""
@@ -103,8 +132,8 @@ class CenterLaw:
         r, u_r = self.reference(t)
         control_on = t >= sc.T_u
         u = control_law(xhat_s, r, u_r, sc.K, control_on)
-        chi_t = float(tb.chi(t))
-        phi_t = tb.phi(self.phi_start, self.phi_decay, self.phi_noise_sum)
+        chi_t, phi_tight = self._bounds_now(t)
+        phi_t = tb.phi(self.phi_start, self.phi_decay, self.phi_noise_sum) if phi_tight is None else phi_tight
         f = event_bound(chi_t, phi_t, xhat_s, r, self._targets[idx])
         cause = np.full(len(eta), NO_SWITCH)
         if control_on:
@@ -115,5 +144,8 @@ class CenterLaw:
             self.phi_noise_sum = np.where(switched, 0.0, tb.lam * self.phi_noise_sum + tb.phi_increment(chi_t))
             self.phi_start = np.where(switched, sc.ball_radii[np.minimum(self.state.eta, self._k_star)],
                                       self.phi_start)
+            if self.tight is not None:
+                for run in np.flatnonzero(switched):
+                    self._new_segment(int(run), t + 1)
         return TickDecision(t=t, eta=eta, s=s_now, r=r, u_r=u_r, u=u, chi=chi_t, phi=phi_t,
                             f=f, cause=cause)

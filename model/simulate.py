@@ -17,7 +17,7 @@ from model import estimator
 from model.bounds import TheoremBounds, theorem_bounds
 from model.control import CenterLaw, measure, measure_sensor, plant_step
 from model.graph import consensus_matrix, neighbours
-from model.noise import draw_run
+from model.noise import RunNoise, draw_run
 from model.switching import CAUSES, NO_SWITCH
 from model.system import Scenario
 
@@ -50,10 +50,11 @@ class SimResult:
     u: np.ndarray          # (T, R, p)
     f: np.ndarray          # (T, R)
     phi: np.ndarray        # (T, R)
-    chi: np.ndarray        # (T,)
+    chi: np.ndarray        # (T, R); with the theorem's bound every run has the same chi(t)
     xhat_first: np.ndarray  # (T, N, n): every sensor's estimate in the first run
     switches: list[list[Switch]] = field(default_factory=list)
     wall_s: float = 0.0
+    bound: str = "theorem"  # which bound drove f(t): "theorem" (eq. 6) or "tight" (model/tight.py)
 
     @property
     def runs(self) -> int:
@@ -71,17 +72,23 @@ class SimResult:
 
 
 def simulate(sc: Scenario, runs: int | None = None, first_run: int = 0, seed: int | None = None,
-             progress: Callable[[int, int], None] | None = None) -> SimResult:
-    """Run Monte Carlo runs first_run .. first_run+runs-1 of a scenario, all at once."""
+             progress: Callable[[int, int], None] | None = None, bound: str | None = None,
+             noise: list[RunNoise] | None = None) -> SimResult:
+    """Run Monte Carlo runs first_run .. first_run+runs-1 of a scenario, all at once.
+
+    bound: "theorem" or "tight" (default: the scenario's bounds.kind); noise: given instead of drawn
+    (e.g. model.tight.worst_case_noise), one RunNoise per run.
+    """
     started = time.perf_counter()
-    runs = sc.runs if runs is None else runs
+    bound = bound or sc.bound_kind
+    runs = (sc.runs if runs is None else runs) if noise is None else len(noise)
     seed = sc.seed if seed is None else seed
     horizon, n_sensors = sc.horizon, sc.n_sensors
-    noise = [draw_run(sc, first_run + j, seed) for j in range(runs)]
+    noise = noise or [draw_run(sc, first_run + j, seed) for j in range(runs)]
     w = np.stack([nz.w for nz in noise], axis=1)          # (T, R, n)
     v = np.stack([nz.v for nz in noise], axis=1)          # (T, R, N, M)
     bounds = theorem_bounds(sc)
-    center = CenterLaw(sc, runs, bounds)
+    center = CenterLaw(sc, runs, bounds, bound=bound)
     gains, outputs = estimator.stacked_padded_gains(sc.G, sc.C)
     mixing = consensus_matrix(sc.laplacian, sc.alpha)
 
@@ -110,7 +117,9 @@ def simulate(sc: Scenario, runs: int | None = None, first_run: int = 0, seed: in
             progress(t + 1, horizon)
         if not active.any():
             break
-    return rec.result(sc, bounds, first_run, seed, last + 1, switches, time.perf_counter() - started)
+    res = rec.result(sc, bounds, first_run, seed, last + 1, switches, time.perf_counter() - started)
+    res.bound = bound
+    return res
 
 
 class _Recorder:
@@ -124,17 +133,16 @@ class _Recorder:
         self.u = np.full((horizon, runs, sc.p), nan)
         self.f = np.full((horizon, runs), nan)
         self.phi = np.full((horizon, runs), nan)
-        self.chi = np.full(horizon, nan)
+        self.chi = np.full((horizon, runs), nan)
         self.xhat_first = np.full((horizon, sc.n_sensors, sc.n), nan)
         self.first_active_until = horizon
 
     def record(self, t: int, active: np.ndarray, eta: np.ndarray, s: np.ndarray, x: np.ndarray,
                xhat_s: np.ndarray, r: np.ndarray, u: np.ndarray, f: np.ndarray, phi: np.ndarray,
-               chi: float, xhat_first: np.ndarray) -> None:
+               chi: np.ndarray, xhat_first: np.ndarray) -> None:
         for name, value in (("eta", eta), ("s", s), ("x", x), ("xhat_s", xhat_s), ("r", r), ("u", u),
-                            ("f", f), ("phi", phi)):
+                            ("f", f), ("phi", phi), ("chi", chi)):
             getattr(self, name)[t, active] = value[active]
-        self.chi[t] = chi
         if active[0]:
             self.xhat_first[t] = xhat_first
 

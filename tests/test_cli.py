@@ -4,6 +4,7 @@ import json
 
 import numpy as np
 import pyarrow.parquet as pq
+import pytest
 
 from conftest import PAPER, SMALL
 from deploy.cli import main
@@ -61,9 +62,20 @@ def test_report_redraws_figures_from_records(tmp_path, capsys):
     assert "not a run directory" in capsys.readouterr().err
 
 
-def test_tight_bound_says_it_is_not_there_yet(capsys):
-    assert main(["simulate", str(SMALL), "--bound", "tight"]) == 2
-    assert "issue 5" in capsys.readouterr().err
+def test_simulate_with_the_tight_bound(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert main(["simulate", str(SMALL), "--bound", "tight", "--runs", "2", "--out", str(out), "--no-figures"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["bounds"]["kind"] == "tight" and summary["bound"] == "tight"
+    assert [(s["t"], s["cause"]) for s in summary["switches"]] == [(57, "event"), (137, "timeout")]
+
+
+def test_bounds_prints_both_bounds_side_by_side(capsys):
+    assert main(["bounds", str(PAPER)]) == 0
+    out = capsys.readouterr().out
+    assert "chi theorem   chi tight" in out
+    row = next(line.split() for line in out.splitlines() if line.strip().startswith("2099 "))
+    assert float(row[1]) == pytest.approx(143.7, rel=1e-3) and float(row[2]) < 0.2
 
 
 def test_bounds_json(capsys):
