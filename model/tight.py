@@ -266,8 +266,11 @@ class TightBound:
 
 
 def worst_case_noise(sc: Scenario, history: tuple[tuple[int, int, int, int], ...], t_star: int,
-                     direction: np.ndarray, tb: TightBound | None = None) -> tuple[RunNoise, float]:
-    """The noise that maximises <direction, e_{s(t*)}(t*)> along `history`, within Assumption 2.1 (i).
+                     direction: np.ndarray, tb: TightBound | None = None, sensor: int | None = None
+                     ) -> tuple[RunNoise, float]:
+    """The noise that maximises <direction, e_i(t*)> along `history`, within Assumption 2.1 (i).
+
+    i = sensor (0-based), by default s(t*).
 
     For a linear map each group's worst input is q_g T_g^T d / ||T_g^T d||, T_g = E Phi(t*, k_g+1) N_g, and
     the maximum is sum_g q_g ||T_g^T d||.  Returns the noise (x(0) = xhat(0) - eps for e(0) = 1 (x) eps;
@@ -277,7 +280,7 @@ def worst_case_noise(sc: Scenario, history: tuple[tuple[int, int, int, int], ...
     system, n, N = tb.system, sc.n, sc.n_sensors
     seg = tb.segment(tuple(h for h in history if h[0] <= t_star))
     fams = seg.pre if t_star == seg.start else seg.state_at(t_star, seg.reference(t_star))[0]
-    rows = system.selectors(seg.s)[0]                              # (n, D)
+    rows = system.selectors(seg.s if sensor is None else sensor)[0]   # (n, D)
     m_max = int(max(c.shape[0] for c in sc.C))
     x0 = np.array(sc.initial_estimate, dtype=float)
     w, v = np.zeros((sc.horizon, n)), np.zeros((sc.horizon, N, m_max))

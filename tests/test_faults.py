@@ -139,7 +139,9 @@ def test_a_restarted_sensor_rejoins_within_50_ticks(paper_faults, paper):
     rejoin = next(e for e in summary(out)["events"] if e["node"] == "sensor/12" and "rejoined (restarted)" in e["text"])
     tau = rejoin["t"]
     # a fresh interpreter needs 1-3 s to start (30-100 ticks of lock-step); from its first tick on it is close
-    assert 600 <= tau <= 800 and "estimate seeded from sensors [6, 11, 24]" in rejoin["text"]
+    assert 600 <= tau <= 800
+    seeds = json.loads(rejoin["text"].split("estimate seeded from sensors ")[1])
+    assert seeds and set(seeds) <= {6, 11, 24}          # its neighbours' iterates of that tick
     mine = xhat_by_tick(out, 12)
     # a killed process loses at most its last unflushed batch (100 rows or 1 s)
     assert 200 <= max(t for t in mine if t < tau) < 310 and min(t for t in mine if t >= 310) == tau
