@@ -109,6 +109,16 @@ def cmd_bounds(args: argparse.Namespace) -> int:
         print(f"  stage {st['stage']} -> ball {st['target_ball']} (R = {st['target_radius']:g}): event {verdict}; "
               f"chi at its timeout tick {st['timeout_tick']} = {st['chi_at_timeout']:.4g}, "
               f"phi floor {st['phi_floor']:.4g}")
+    if args.figure:
+        from deploy.figures import bound_comparison
+        from model.simulate import simulate
+
+        runs = {kind: simulate(sc, runs=1, bound=kind) for kind in ("theorem", "tight")}
+        bound_comparison(sc, runs, Path(args.figure))
+        for kind, res in runs.items():
+            print(f"  run 0 with the {kind} bound: switches "
+                  + ", ".join(f"t={w.t} by {w.cause}" for w in res.switches[0]))
+        print(f"  figure: {args.figure}")
     print("  both bounds along a run whose stages all time out (tight: model/tight.py, bounds.kind = \"tight\")")
     print(f"    {'t':>6s} {'chi theorem':>12s} {'chi tight':>11s} {'ratio':>9s} {'phi theorem':>12s} "
           f"{'phi tight':>11s}")
@@ -280,6 +290,7 @@ def cmd_up(args: argparse.Namespace) -> int:
         print(f"tasknet: error: {outcome.message}; no records to merge ({exc})", file=sys.stderr)
         return outcome.code or 1
     res.wall_s = wall
+    res.bound = args.bound or sc.bound_kind
     extra = {"run_id": run_id, "topology": args.topology, "outcome": outcome.message,
              "complete": outcome.code == 0, "startup_s": outcome.startup_s, "lost": list(outcome.lost),
              "restarted": list(outcome.restarted), "bound": args.bound or sc.bound_kind,
@@ -323,9 +334,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("scenario", help="scenario TOML file")
     p.set_defaults(func=cmd_check)
 
-    p = sub.add_parser("bounds", help="every constant of eq. (6) and whether each assumption holds")
+    p = sub.add_parser("bounds", help="every constant of eq. (6), which assumptions hold, both bounds side by side")
     p.add_argument("scenario", help="scenario TOML file")
     p.add_argument("--json", action="store_true", help="print JSON")
+    p.add_argument("--figure", help="also simulate run 0 with each bound and draw Fig. 5b for both to this PNG")
     p.set_defaults(func=cmd_bounds)
 
     p = sub.add_parser("simulate", help="run the in-process engine (Monte Carlo) and write records and figures")

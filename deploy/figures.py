@@ -154,3 +154,39 @@ def draw_all(sc: Scenario, trace: pa.Table, summary: dict, out: Path) -> list[Pa
         plt.close(fig)
         made.append(out / name)
     return made
+
+
+def bound_comparison(sc: Scenario, runs: dict, path: Path) -> Path:
+    """Fig. 5b for both bounds (f(t), g(t), target radius, switch ticks), and chi_theorem / chi_tight.
+
+    runs: {"theorem": SimResult, "tight": SimResult}, one run each (the same noise)."""
+    fig, (ax, ax_ratio) = plt.subplots(2, 1, figsize=(10, 7), sharex=True, gridspec_kw={"height_ratios": [2, 1]})
+    colors = {"theorem": "tab:blue", "tight": "tab:red"}
+    for kind, res in runs.items():
+        t = np.arange(res.ticks)
+        eta = res.eta[:, 0]
+        target = np.clip(eta + 1, 1, sc.n_stages)
+        g = res.phi[:, 0] + np.linalg.norm(res.r[:, 0] - sc.ball_centers[target], axis=-1)
+        ax.plot(t, res.f[:, 0], color=colors[kind], lw=1.0, label=f"f(t), {kind}")
+        ax.plot(t, g, color=colors[kind], lw=0.8, ls="--", label=f"g(t), {kind}")
+        ax.step(t, sc.ball_radii[target], where="post", color="k" if kind == "theorem" else "0.5", lw=0.8,
+                label="target radius" if kind == "theorem" else None)
+        for k, sw in enumerate(res.switches[0]):
+            for a in (ax, ax_ratio):
+                a.axvline(sw.t, color=colors[kind], lw=0.8, ls=":" if sw.cause == "timeout" else "-",
+                          label=(f"switches, {kind} ({', '.join(f'{w.t} {w.cause}' for w in res.switches[0])})"
+                                 if k == 0 and a is ax else None))
+    ax.set_yscale("log")
+    ax.set_title(f"Event-triggered switching with both bounds ({sc.name}, run {runs['tight'].first_run})")
+    ax.legend(fontsize=7, loc="upper right", ncol=2)
+    th, ti = runs["theorem"], runs["tight"]
+    ticks = min(th.ticks, ti.ticks)
+    ax_ratio.plot(np.arange(ticks), th.chi[:ticks, 0] / ti.chi[:ticks, 0], color="k", lw=1.0)
+    ax_ratio.set_yscale("log")
+    ax_ratio.set_ylabel("chi_theorem / chi_tight")
+    ax_ratio.set_xlabel("t")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

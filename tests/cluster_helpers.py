@@ -82,11 +82,11 @@ def stop(proc: subprocess.Popen, sig: int = signal.SIGTERM, timeout: float = 60)
     return proc.returncode, out, err
 
 
-def assert_matches_engine(out: Path, sc, run: int, atol: float = 1e-9) -> None:
+def assert_matches_engine(out: Path, sc, run: int, atol: float = 1e-9, bound: str = "theorem"):
     """The cluster run equals the in-process run of the same Monte Carlo index, tick by tick."""
     from model.simulate import simulate
 
-    ref = simulate(sc, runs=1, first_run=run)
+    ref = simulate(sc, runs=1, first_run=run, bound=bound)
     s = summary(out)
     assert s["ticks"] == ref.ticks
     assert [(w["t"], w["cause"]) for w in s["switches"]] == [(w.t, w.cause) for w in ref.switches[0]]
@@ -95,3 +95,4 @@ def assert_matches_engine(out: Path, sc, run: int, atol: float = 1e-9) -> None:
     np.testing.assert_allclose(got["u"], ref.u[:, 0], rtol=0, atol=atol)
     np.testing.assert_allclose(got["xhat"], ref.xhat_first, rtol=0, atol=atol)
     np.testing.assert_allclose(got["xhat_s"], ref.xhat_s[:, 0], rtol=0, atol=atol)
+    return ref

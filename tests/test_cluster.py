@@ -140,6 +140,30 @@ def test_sigterm_stops_every_process_and_keeps_the_records(tmp_path, small):
         assert "Traceback" not in text and "panicked" not in text, log.name
 
 
+def test_cluster_with_the_tight_bound_switches_like_the_engine(tmp_path, small):
+    import pyarrow.parquet as pq
+    from rerun.chunk import RrdReader
+
+    out = tmp_path / "tight"
+    proc = run_up(SMALL, out, "--bound", "tight", "--run", "1")
+    assert proc.returncode == 0, proc.stderr
+    ref = assert_matches_engine(out, small, run=1, bound="tight")
+    s = summary(out)
+    assert s["bound"] == "tight" and s["bounds"]["kind"] == "tight"
+    assert [w["cause"] for w in s["switches"]] == ["event", "timeout"]    # (the same ticks: checked above)
+    chi = np.array(pq.read_table(out / "trace.parquet").column("chi").to_pylist())
+    np.testing.assert_allclose(chi, ref.chi[:, 0], rtol=1e-12)
+    # the controlled ball O(xhat_s, chi) in Rerun has the tight radius
+    radius = {}
+    for chunk in RrdReader(out / "recording.rrd").stream().filter(content="/world/controlled_ball",
+                                                                  has_timeline="tick"):
+        batch = chunk.to_record_batch()
+        for t, half in zip(batch.column("tick").to_pylist(), batch.column("Ellipses2D:half_sizes").to_pylist()):
+            radius[t] = half[0][0]
+    assert len(radius) == s["ticks"]
+    np.testing.assert_allclose([radius[t] for t in range(s["ticks"])], chi, rtol=1e-6)
+
+
 def test_peer_topology_reproduces_the_engine_too(tmp_path, small):
     out = tmp_path / "peer"
     proc = run_up(SMALL, out, "--topology", "peer", "--no-rerun", "--run", "3")
