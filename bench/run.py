@@ -4,6 +4,9 @@ Sections (each can be run alone with --only NAME):
   inprocess  the 100-run Monte Carlo of the paper scenario in the vectorised
              engine (median of 5, figures excluded) against a plain per-sensor
              Python loop over one run (what a MATLAB-style script does).
+  tight      the tight bound (model/tight.py): the paper's 100-run Monte Carlo with
+             bound = tight, and one history's cost (what the center pays once per run)
+  faults     the control plane and the reactions on a live cluster (bench/faults.py)
   cluster    `tasknet up` of the paper scenario (L = 1 and 5, router and peer,
              N = 10, 30, 60): steady ticks/s, time to tick 0, CPU per tick, RSS
              per sensor; a Zenoh round trip and the (L + 3)-hop latency floor.
@@ -22,6 +25,8 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+
+import numpy as np  # noqa: E402
 
 from model.simulate import simulate, simulate_per_sensor  # noqa: E402
 from model.system import load_scenario  # noqa: E402
@@ -60,7 +65,30 @@ def bench_cluster() -> dict:
     return run()
 
 
-SECTIONS = {"inprocess": bench_inprocess, "cluster": bench_cluster}
+def bench_tight() -> dict:
+    from model.tight import TightBound, bounds_along, timeout_history
+
+    sc = load_scenario(PAPER)
+    started = time.perf_counter()
+    tb = TightBound(sc)
+    bounds_along(tb, timeout_history(sc), np.arange(sc.horizon))
+    one_history = time.perf_counter() - started
+    started = time.perf_counter()
+    res = simulate(sc, runs=100, bound="tight")
+    mc = time.perf_counter() - started
+    histories = {tuple((w.t, w.cause) for w in sw) for sw in res.switches}
+    return {"scenario": "paper", "runs": 100, "monte_carlo_tight_wall_s": mc,
+            "distinct_switch_histories": len(histories), "switches": sorted(histories)[0],
+            "one_history_wall_s": one_history, "per_tick_ms": 1000 * one_history / sc.horizon}
+
+
+def bench_faults() -> dict:
+    from bench.faults import bench_faults as run
+
+    return run()
+
+
+SECTIONS = {"inprocess": bench_inprocess, "cluster": bench_cluster, "tight": bench_tight, "faults": bench_faults}
 
 
 def main() -> None:
