@@ -16,6 +16,7 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	$(VENV)/bin/tasknet simulate scenarios/paper.toml --out runs/demo-inprocess
 	$(VENV)/bin/tasknet up scenarios/paper.toml --out runs/demo
+	$(VENV)/bin/tasknet bounds scenarios/paper.toml --figure runs/demo/figures/bounds_theorem_vs_tight.png
 
 test: $(STAMP)
 	$(VENV)/bin/ruff check .

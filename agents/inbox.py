@@ -37,6 +37,7 @@ class Inbox:
         self.newest = -1                                # the newest tick the center has announced
         self.done_at: int | None = None
         self.admitted: dict[int, int | None] = {j: 0 for j in nbrs}
+        self._roles = {j: role_name("sensor", j) for j in nbrs}   # (polled many times a round)
         self._continued_at = -1e9   # when SIGCONT came: this process was paused, what it buffered may be stale
         signal.signal(signal.SIGCONT, self._on_continue)
 
@@ -90,7 +91,7 @@ class Inbox:
     # ------------------------------------------------------------------ state
 
     def _live(self, j: int) -> bool:
-        return role_name("sensor", j) in self.alive
+        return self._roles[j] in self.alive
 
     def expected(self, j: int, tick: int) -> bool:
         """Whether neighbour j's iterates for xhat(tick) are waited for."""
