@@ -147,9 +147,11 @@ class Controller:
         nodes = {}
         for child in self.cluster.children:
             health = rec.health.get(child.name, {})
-            stats = health.get("stats", {})
-            nodes[child.name] = {"state": self.node_state(child.name), "pid": child.proc.pid,
-                                 "tick": health.get("t"), **stats}
+            state = self.node_state(child.name)
+            report = {"tick": health.get("t"), **health.get("stats", {})}
+            # a dead node's last report is history, not its state now
+            nodes[child.name] = {"state": state, "pid": child.proc.pid,
+                                 **(report if state != "dead" else {"last_report": report})}
         st = rec.last_status
         live = {i for i in range(sc.n_sensors) if self.node_state(role_name("sensor", i + 1)) == "alive"}
         return {"run_id": self.cluster.run_id, "dir": str(self.cluster.run_dir), "running": True,
