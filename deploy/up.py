@@ -92,6 +92,9 @@ class Cluster:
         self.sc, self.opts, self.run_dir, self.run_id = sc, opts, run_dir, run_id
         self.logs = run_dir / "logs"
         self.records = run_dir / "records"
+        for old in (self.logs, self.records):   # a run directory used before: start its records afresh
+            if old.exists():
+                shutil.rmtree(old)
         self.logs.mkdir(parents=True, exist_ok=True)
         self.records.mkdir(parents=True, exist_ok=True)
         self.children: list[Child] = []

@@ -185,3 +185,15 @@ def test_node_rejects_bad_arguments_in_one_line(tmp_path):
     proc = subprocess.run([sys.executable, "-m", "deploy", "up", str(SMALL), "--run-id", "a/b"],
                           capture_output=True, text=True, cwd=ROOT, timeout=60)
     assert proc.returncode == 2 and "--run-id: must be one key chunk" in proc.stderr
+
+
+def test_a_second_run_into_the_same_directory_starts_its_records_afresh(tmp_path, small):
+    from bus.records import read_records
+
+    out = tmp_path / "again"
+    for _ in range(2):
+        proc = run_up(SMALL, out, "--no-rerun")
+        assert proc.returncode == 0, proc.stderr
+    s = summary(out)
+    assert read_records(out / "records" / "center").num_rows == s["ticks"]
+    assert s["ticks_per_s"] > 5
