@@ -28,6 +28,9 @@ def graph_nodes(rr: Any, sc: Scenario, current: int | None = None, dead: set[int
     return rr.GraphNodes(ids, labels=ids, colors=colors, positions=sc.positions * 100.0)
 
 
+FAULT_MARKS = "plots/error/faults"
+
+
 def scene(sc: Scenario) -> list[tuple[str, Callable[[Any], Any]]]:
     """Static entities.  The graph's nodes are temporal (graph_nodes at each change of s(t)):
     static data would hide every later change."""
@@ -41,6 +44,9 @@ def scene(sc: Scenario) -> list[tuple[str, Callable[[Any], Any]]]:
                                                  colors=[BALL_COLOR] * len(radii))),
         ("world/references", lambda rr: rr.LineStrips2D(refs, colors=[(120, 120, 120)] * len(refs))),
         ("network", lambda rr: rr.GraphEdges(edges, graph_type="undirected")),
+        # faults the launcher applied, marked on the error plot at the estimation error of that tick
+        (FAULT_MARKS, lambda rr: rr.SeriesPoints(colors=[(230, 60, 60)], markers=[rr.components.MarkerShape.Cross],
+                                                 names=["fault applied"], marker_sizes=[6.0])),
     ]
 
 

@@ -31,7 +31,7 @@ from bus.records import RecordWriter
 from bus.runtime import log_event, scenario_codec
 from bus.session import WAKE, Handshake, Node, StopFlag
 from bus.telemetry import Telemetry
-from bus.telemetry_scene import graph_nodes
+from bus.telemetry_scene import FAULT_MARKS, graph_nodes
 from deploy import rerun_server as rrs
 from deploy.controller import Controller
 from deploy.progress import ProgressLine
@@ -311,6 +311,8 @@ class Recorder:
     def event(self, t: int, text: str, level: str = "INFO", action: str | None = None,
               target: str | None = None) -> None:
         log_event(log, self.events, self.telemetry, "launcher", t, text, level, action, target)
+        if action and np.isfinite(self.est_error):
+            self.telemetry.scalar(FAULT_MARKS, t, self.est_error)
 
     def check_membership(self, finished: set[int]) -> None:
         """After tick 0, every change of the live sensor set: connectivity and collective detectability.

@@ -91,7 +91,7 @@ def test_recording_holds_the_entities_and_every_row(small_run, small):
         rows[str(chunk.entity_path)] = rows.get(str(chunk.entity_path), 0) + chunk.num_rows
     for entity in ["/world/x", "/world/xhat_s", "/world/controlled_ball", "/world/r", "/plots/bound/f",
                    "/plots/bound/chi", "/plots/bound/phi", "/plots/error/estimation", "/plots/error/tracking",
-                   "/events", "/world/balls", "/world/references", "/network"] + \
+                   "/events", "/world/balls", "/world/references", "/network", "/plots/error/faults"] + \
             [f"/world/sensors/{i}" for i in range(1, 7)]:
         assert entity in rows, f"{entity} missing from {sorted(rows)}"
     assert rows["/network"] >= 1 + small.n_stages   # edges (static) + nodes at every change of s(t)
