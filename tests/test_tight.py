@@ -150,9 +150,9 @@ def test_theorem_4_1_holds_where_L_meets_7():
             # every sensor's error, not only s(t)'s: xhat_first holds all of them for the first run
             if run == 0:
                 e = np.linalg.norm(res.xhat_first - res.x[:, :1], axis=-1)           # (T, N)
-                e[0] = np.maximum(e[0], 1e-300)          # worst-case x(0) may equal xhat(0)
                 assert np.all(e <= tb.chi(np.arange(res.ticks))[:, None])
-                ratios.append(float(np.min(tb.chi(np.arange(res.ticks))[1:, None] / e[1:])))
+                with np.errstate(divide="ignore"):     # an error can be exactly 0 (x(0) = xhat(0))
+                    ratios.append(float(np.min(tb.chi(np.arange(res.ticks))[1:, None] / e[1:])))
             est, _ = errors(res, run)
             assert np.all(est <= res.chi[:, run])
     assert min(ratios) > 1.0
