@@ -94,16 +94,13 @@ class Family:
 
 
 def _concat(families: list[dict[int, Family]]) -> dict[int, Family]:
-    out: dict[int, Family] = {}
+    """Join the groups of several family sets, width by width, in order (one copy per width)."""
+    parts: dict[int, list[Family]] = {}
     for fams in families:
         for width, f in fams.items():
-            if width in out:
-                g = out[width]
-                out[width] = Family(np.concatenate([g.X, f.X], axis=2), np.concatenate([g.q, f.q]),
-                                    np.concatenate([g.labels, f.labels]))
-            else:
-                out[width] = f
-    return out
+            parts.setdefault(width, []).append(f)
+    return {w: Family(np.concatenate([f.X for f in fs], axis=2), np.concatenate([f.q for f in fs]),
+                      np.concatenate([f.labels for f in fs])) for w, fs in parts.items()}
 
 
 def _with_tick(fams: dict[int, Family], tick: int) -> dict[int, Family]:
@@ -247,8 +244,6 @@ class Segment:
 
 class TightBound:
     """chi_tight and phi_tight along each run's own history of segments (cached across runs)."""
-
-    kind = "tight"
 
     def __init__(self, sc: Scenario, table: ReferenceTable | None = None) -> None:
         self.sc = sc
