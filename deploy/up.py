@@ -19,6 +19,7 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -314,16 +315,16 @@ class Recorder:
         if action and np.isfinite(self.est_error):
             self.telemetry.scalar(FAULT_MARKS, t, self.est_error)
 
-    def check_membership(self, finished: set[int]) -> None:
+    def check_membership(self, finished: Callable[[], set[int]]) -> None:
         """After tick 0, every change of the live sensor set: connectivity and collective detectability.
 
-        finished: sensors (0-based) whose process ended normally (the run is over for them, not a fault)."""
+        finished(): sensors (0-based) whose process ended normally (the run is over for them, not a fault)."""
         if not self._membership_changed or self.first_status_at is None or self.complete:
             return
         if time.monotonic() - self._changed_at < MEMBERSHIP_SETTLE_S:
             return
         self._membership_changed = False
-        live = set(self.live_sensors) | finished
+        live = set(self.live_sensors) | finished()
         previous = set(self.membership[-1]["live"]) if self.membership else None
         report = membership_report(self.sc, live)
         t = max(self.last_tick, 0)
@@ -469,8 +470,8 @@ def supervise(cluster: Cluster, rec: Recorder, control: Controller, stop: StopFl
             return outcome(EXIT_INTERRUPTED, f"interrupted by {name}: stopped every process, records kept")
         rec.pump(0.05)
         control.pump()
-        rec.check_membership({int(c.name[7:]) - 1 for c in cluster.children
-                              if c.name.startswith("sensor/") and c.proc.poll() == 0})
+        rec.check_membership(lambda: {int(c.name[7:]) - 1 for c in cluster.children
+                                      if c.name.startswith("sensor/") and c.proc.poll() == 0})
         if not rec.handshake.ready:
             rec.handshake.tick()
         if startup is None and rec.first_status_at is not None:
