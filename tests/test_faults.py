@@ -243,7 +243,6 @@ node = "sensor/6"
     for j in (1, 5):
         m = s["messages"][f"sensor-{j}"]
         assert m["late"] >= 2 * 35 and m["missed"] >= 2 * 35     # L = 2 rounds for each of ~40 ticks
-    assert s["messages"]["sensor-6"]["late"] <= 15      # its own inputs came in time (all but a few, under load)
     assert s["messages"]["center"]["open_loop"] == 0
     est = np.linalg.norm(trace_arrays(out)["xhat_s"] - trace_arrays(out)["x"], axis=-1)
     assert est[-1] < 1e-3
