@@ -196,8 +196,10 @@ def test_pause_for_two_seconds_then_resume_in_lockstep(tmp_path):
     assert s["complete"] and s["lost"] == [] and s["ticks"] == 1585
     # lock-step: the cluster waited for sensor 3 until its lease ran out, then went on without it
     assert tick_paused > 100
-    assert s["messages"]["sensor-3"]["rejoins"] == 1
-    rejoined = next(e for e in s["events"] if e["node"] == "sensor/3" and e["text"].startswith("rejoined"))
+    # it rejoins, and again while the rest (not waiting for it until it is admitted) outruns it, until admitted
+    assert 1 <= s["messages"]["sensor-3"]["rejoins"] <= 5
+    assert any(e["node"] in ("sensor/2", "sensor/4") and "neighbour sensor 3 is back" in e["text"] for e in s["events"])
+    rejoined = [e for e in s["events"] if e["node"] == "sensor/3" and e["text"].startswith("rejoined")][-1]
     mine, nb = xhat_by_tick(out, 3), xhat_by_tick(out, 2)
     assert max(np.linalg.norm(mine[t] - nb[t]) for t in range(rejoined["t"] + 50, 1585)) < 1e-2
     assert {("pause", "sensor/3"), ("resume", "sensor/3"), ("delay", "sensor/5"), ("heal", "sensor/5")} == \
