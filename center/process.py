@@ -33,6 +33,11 @@ def next_sensor(sc: Scenario, eta: int) -> int:
     return int(sc.schedule[min(eta + 1, sc.n_stages - 1)])
 
 
+def live_sensors(sc: Scenario, alive: set[str]) -> set[int]:
+    """The sensors (0-based) whose liveliness tokens are alive."""
+    return {i for i in range(sc.n_sensors) if role_name("sensor", i + 1) in alive}
+
+
 def run_center(sc: Scenario, opts: RoleOptions, expect: set[str]) -> int:
     """expect: the roles whose `ready/<role>` tokens release tick 0 (plant, every sensor, recorder)."""
     rt = RoleRuntime(sc, opts, ROLE)
@@ -67,9 +72,6 @@ def run_center(sc: Scenario, opts: RoleOptions, expect: set[str]) -> int:
             return rt.stopped(f"roles not ready: {sorted(everyone - ready)}")
         rt.release()
 
-        def live_ids() -> set[int]:
-            return {i for i in range(sc.n_sensors) if role_name("sensor", i + 1) in alive}
-
         backup = [next_sensor(sc, 0)]   # s_next of the last broadcast: its final estimate is always sent
         t0 = time.time() + 0.1 if opts.period_s else 0.0   # realtime: tick t begins at t0 + t P
         rt.clock.start(t0)
@@ -77,7 +79,7 @@ def run_center(sc: Scenario, opts: RoleOptions, expect: set[str]) -> int:
         def broadcast_tick(t: int, done: bool) -> None:
             eta, s_then = int(law.state.eta[0]), int(law.sensor()[0])
             nxt = next_sensor(sc, eta)
-            live = live_ids()
+            live = live_sensors(sc, alive)
             if nxt not in live or nxt == s_then:
                 nxt = backup_sensor(sc, eta, s_then, live)
                 nxt = s_then if nxt is None else nxt
@@ -157,7 +159,7 @@ def _estimate_for(rt: RoleRuntime, law: CenterLaw, sc: Scenario, t: int, s: int,
 def _fail_over(rt: RoleRuntime, law: CenterLaw, sc: Scenario, t: int, s: int, finals: dict, alive: set[str],
                backup: int, on_message, timeout) -> tuple[np.ndarray | None, int, str]:
     """s(t) is gone: the backup takes over for the rest of the stage (model/failover.py)."""
-    live = {i for i in range(sc.n_sensors) if role_name("sensor", i + 1) in alive}
+    live = live_sensors(sc, alive)
     if backup in live and backup != s:
         # the backup (s_next of the last tick) sent its final estimate for this very tick
         wait_until(rt, lambda: (t, backup) in finals or role_name("sensor", backup + 1) not in alive,

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from model.bounds import collective_gain, spectral_radius
-from model.graph import is_connected
+from model.failover import hops_from
 from model.system import Scenario
 
 
@@ -32,18 +32,11 @@ class MembershipReport:
 
 def components(adj: np.ndarray) -> int:
     """Number of connected components of an undirected graph."""
-    seen = np.zeros(len(adj), dtype=bool)
+    unseen = np.ones(len(adj), dtype=bool)
     count = 0
-    for start in range(len(adj)):
-        if seen[start]:
-            continue
+    while unseen.any():
         count += 1
-        frontier = [start]
-        seen[start] = True
-        while frontier:
-            nxt = [j for i in frontier for j in np.flatnonzero(adj[i]) if not seen[j]]
-            seen[nxt] = True
-            frontier = list(dict.fromkeys(nxt))
+        unseen &= ~np.isfinite(hops_from(adj, int(np.argmax(unseen))))
     return count
 
 
@@ -54,4 +47,5 @@ def membership_report(sc: Scenario, live: set[int]) -> MembershipReport:
         return MembershipReport((), False, 0, False, float("nan"))
     sub = sc.adjacency[np.ix_(ids, ids)]
     radius = spectral_radius(sc.A - collective_gain([sc.G[i] for i in ids], [sc.C[i] for i in ids]))
-    return MembershipReport(tuple(i + 1 for i in ids), is_connected(sub), components(sub), radius < 1.0, radius)
+    parts = components(sub)
+    return MembershipReport(tuple(i + 1 for i in ids), parts == 1, parts, radius < 1.0, radius)
