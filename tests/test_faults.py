@@ -25,6 +25,7 @@ from cluster_helpers import (
 
 from bus.records import read_records
 from conftest import PAPER, SMALL
+from deploy.control import format_status
 from model.simulate import simulate
 
 pytestmark = pytest.mark.cluster
@@ -63,7 +64,7 @@ def paper_faults(tmp_path_factory):
     proc = start_up(PAPER, out, "--no-rerun", "--faults", str(PAPER_FAULTS))
     try:
         wait_for_run_file(out)
-        wait_for_tick(out, 400, timeout=300)
+        wait_for_tick(out, 350, timeout=300)   # sensor 12 died at 300 and restarts at 600
         status = tasknet("status", str(out), "--json")
         text = tasknet("status", str(out))
         stdout, stderr = proc.communicate(timeout=600)
@@ -103,18 +104,19 @@ def test_status_reads_live_degrees_and_the_network_from_the_nodes(paper_faults, 
     assert status.returncode == 0, status.stderr
     st = json.loads(status.stdout)
     nodes = st["nodes"]
-    assert st["running"] and 400 <= st["tick"] < 600 and st["time_mode"] == "lockstep" and st["s"] == 1
+    assert st["running"] and 350 <= st["tick"] < 600 and st["time_mode"] == "lockstep" and st["s"] == 1
     assert nodes["sensor/12"]["state"] == "dead" and sum(n["state"] == "alive" for n in nodes.values()) == 31
     full = paper.adjacency.sum(axis=1)
     for j in (6, 11, 24):   # sensor 12's neighbours sum one iterate fewer now
-        assert nodes[f"sensor/{j}"]["degree"] == full[j - 1] - 1 and nodes[f"sensor/{j}"]["tick"] >= 390
+        assert nodes[f"sensor/{j}"]["degree"] == full[j - 1] - 1 and nodes[f"sensor/{j}"]["tick"] >= 340
     assert nodes["sensor/1"]["degree"] == full[0]
     m = st["membership"]
     assert len(m["live"]) == 29 and 12 not in m["live"] and not m["connected"] and m["detectable"]
     assert st["faults_pending"][0] == "restart sensor/12 at tick 600"
-    assert text.returncode == 0
-    assert "29 sensors live, NOT connected, collectively detectable" in text.stdout
-    assert "sensor/12  dead" in text.stdout
+    # the text form of that same answer (the CLI's own call comes a second later: the run may be past 600)
+    shown = format_status(st)
+    assert "29 sensors live, NOT connected, collectively detectable" in shown and "sensor/12  dead" in shown
+    assert text.returncode == 0 and text.stdout.startswith(f"run {st['run_id']} ") and ": running, tick " in text.stdout
 
 def test_membership_changes_are_reported_with_connectivity_and_detectability(paper_faults):
     out = paper_faults[0]
