@@ -30,9 +30,10 @@ class Inbox:
         self.rt = rt
         self.nbrs = nbrs
         self.alive = alive
-        self.y: dict[int, np.ndarray] = {}
-        self.ticks: dict[int, dict] = {}
-        self.iterates: dict[tuple[int, int], dict[int, np.ndarray]] = {}
+        # None where a null message came instead (lost in lock-step): there, and nothing to use
+        self.y: dict[int, np.ndarray | None] = {}
+        self.ticks: dict[int, dict | None] = {}
+        self.iterates: dict[tuple[int, int], dict[int, np.ndarray | None]] = {}
         self.t: int | None = None if syncing else 0    # the step under way; None while resynchronising
         self.newest = -1                                # the newest tick the center has announced
         self.done_at: int | None = None
@@ -53,11 +54,12 @@ class Inbox:
     def on_message(self, msg: codec.Message) -> None:
         rt = self.rt
         if msg.kind == "tick":
-            rt.clock.start(msg.body["t0"])
             self.newest = max(self.newest, msg.t)
-            if msg.body["done"]:
-                self.done_at = msg.t
-                return
+            if not msg.lost:
+                rt.clock.start(msg.body["t0"])
+                if msg.body["done"]:
+                    self.done_at = msg.t
+                    return
         lo, hi = self._window()
         if msg.kind == "est":
             j = msg.i
@@ -74,12 +76,15 @@ class Inbox:
             if not lo < msg.t <= hi + 1:     # an iterate of xhat(t') belongs to step t' - 1
                 rt.counters.late += 1
                 return
-            _store(rt, self.iterates.setdefault((msg.t, msg.l), {}), j, msg.body["x"])
+            _store(rt, self.iterates.setdefault((msg.t, msg.l), {}), j, _data(msg, "x"))
             return
         if not lo <= msg.t <= hi:
             rt.counters.late += 1
             return
-        _store(rt, self.y if msg.kind == "y" else self.ticks, msg.t, msg.body["y"] if msg.kind == "y" else msg.body)
+        if msg.kind == "y":
+            _store(rt, self.y, msg.t, _data(msg, "y"))
+        else:
+            _store(rt, self.ticks, msg.t, None if msg.lost else msg.body)
 
     def _window(self) -> tuple[int, int]:
         if self.t is None and self.newest < 0:
@@ -149,9 +154,15 @@ class Inbox:
         self._trim(self.newest - WINDOW)
         clock = self.rt.clock
         floor = max(self.newest - 1, clock.current_tick() - 2 if clock.realtime and clock.started else -1)
-        ready = [tau for tau in self.ticks if tau >= floor and tau in self.y
-                 and (rounds == 0 or self.iterates.get((tau, 0)))]
+        ready = [tau for tau in self.ticks if tau >= floor and self.ticks[tau] is not None
+                 and self.y.get(tau) is not None
+                 and (rounds == 0 or any(x is not None for x in self.iterates.get((tau, 0), {}).values()))]
         return max(ready) if ready else None
+
+
+def _data(msg: codec.Message, field: str) -> np.ndarray | None:
+    """The message's vector, or None for a null message (lost by its sender's loss fault, lock-step)."""
+    return None if msg.lost else msg.body[field]
 
 
 def _store(rt: RoleRuntime, box: dict, key: int, value: object) -> None:

@@ -13,7 +13,8 @@ Faults (docs/architecture.md, "Membership and failover"; interpretation I19): th
 neighbours whose iterate arrived, alpha kept on the surviving edges (removing edges cannot raise
 lambda_max(L) above 2/alpha, so the round stays stable); a neighbour whose token is gone is not waited for
 (agents/inbox.py).  A missing y_i(t) at the deadline means predict without correction; a missing tick(t)
-keeps the last one.  A restarted sensor, or one that was paused while the run went on, rejoins: it takes
+keeps the last one.  In lock-step a message lost by a loss fault comes as its null message (bus/impair.py)
+and counts as missing at once.  A restarted sensor, or one that was paused while the run went on, rejoins: it takes
 tick and eta from the center's tick message and seeds its estimate with the mean of its neighbours'
 latest iterates (_rejoin).
 """
@@ -89,19 +90,21 @@ def run_sensor(sc: Scenario, opts: RoleOptions, sensor_id: int) -> int:
                 return rt.stopped(f"no y({t}) or tick {t}")
             tick = box.ticks.pop(t, None)
             y_t = box.y.pop(t, None)
-            if tick is None or y_t is None:     # realtime: late inputs (tick(t) came at t = 0 or tau)
+            if tick is None or y_t is None:     # late (realtime) or lost (a null message came)
                 rt.counters.missing_inputs += 1
+            guessing = tick is None          # on the last tick's eta and s: send the final in case it is s(t)
             tick = tick or last_tick
             if y_t is None:
                 y_t = sc.C[i] @ xhat   # no measurement in time: predict without correction
             last_tick = tick
             r, u_r = table.lookup(np.array([tick["eta"]]), t, np.array([tick["t_eta"]]))
             xbar = local_update(xhat, y_t, r[0], u_r[0], t >= sc.T_u, sc.A, sc.B, sc.K, sc.G[i], sc.C[i])
-            may_be_s = sensor_id in (tick["s"], tick["s_next"])
+            may_be_s = guessing or sensor_id in (tick["s"], tick["s_next"])
             received, missed = [], 0
             for l in range(sc.L + 1):
                 if l < sc.L or may_be_s:
-                    rt.send(keys.est(sensor_id, t + 1, l), codec.est_msg(sensor_id, t + 1, l, xbar))
+                    rt.send(keys.est(sensor_id, t + 1, l), codec.est_msg(sensor_id, t + 1, l, xbar),
+                            codec.lost_msg("est", t + 1, sensor_id, l))
                 if l == sc.L:
                     break
                 got = box.iterates.setdefault((t + 1, l), {})
@@ -114,10 +117,11 @@ def run_sensor(sc: Scenario, opts: RoleOptions, sensor_id: int) -> int:
                 wait_until(rt, round_complete, on_message, clock.timeout(t + 1 + SENSOR_SPAN * (l + 1) / sc.L))
                 if box.finished() or box.behind():   # the run ended (or moved on) during this round
                     break
-                present = [j for j in nbrs if j in got]       # sorted by id: the sum order is fixed
+                present = [j for j in nbrs if got.get(j) is not None]   # sorted by id: the sum order is fixed
                 left_out = [j for j in nbrs if j not in got and not box.expected(j, t + 1)]
                 rt.counters.left_out_dead += len(left_out)
-                missed += len(nbrs) - len(present) - len(left_out)
+                lost = sum(1 for j in nbrs if j in got and got[j] is None)    # null messages: no deadline passed
+                missed += len(nbrs) - len(present) - len(left_out) - lost
                 received.append(len(present))
                 xbar = consensus_step(xbar, np.array([got[j] for j in present]).reshape(-1, sc.n), sc.alpha)
                 del box.iterates[(t + 1, l)]
@@ -160,7 +164,7 @@ def _rejoin(rt: RoleRuntime, sc: Scenario, box: Inbox, nbrs: list[int], why: str
         got = box.iterates[(tau, 0)]
         wait_until(rt, lambda: all(j in got or role_name("sensor", j) not in box.alive for j in nbrs),
                    box.on_message, SEED_GRACE_S)
-        seeds = sorted(got)
+        seeds = sorted(j for j in got if got[j] is not None)
         xhat = np.mean([got[j] for j in seeds], axis=0)
         del box.iterates[(tau, 0)]
     box.resume_at(tau)

@@ -5,6 +5,8 @@ The small scenario with long stages (lock-step, no recording): round trip of a
 event (the liveliness lease); from `resume` to the sensor's rejoin; from
 `restart` to the restarted sensor's rejoin; from `kill` to the neighbours'
 "gone" events.  Times come from the request walls and the events' wall times.
+Then lock-step throughput with a loss fault on one sensor (null messages,
+bus/impair.py): the small scenario at 0, 5 and 20 % loss on sensor 3.
 """
 
 from __future__ import annotations
@@ -71,6 +73,7 @@ def bench_faults() -> dict:
         hits = [e["wall"] for e in events if pred(e) and e["wall"] >= after]
         return min(hits) - after if hits else None
 
+    loss = {f"{p:g}": _lossy_run(p) for p in (0.0, 0.05, 0.2)}
     pause = walls[("pause", "sensor/3")]
     resume = walls[("resume", "sensor/3")]
     kill = walls[("kill", "sensor/4")]
@@ -83,4 +86,21 @@ def bench_faults() -> dict:
         "resume_to_rejoin_s": first(lambda e: e["node"] == "sensor/3" and "rejoined" in e["text"], resume),
         "kill_to_neighbour_leaves_it_out_s": first(lambda e: "neighbour sensor 4 is gone" in e["text"], kill),
         "restart_to_rejoin_s": first(lambda e: e["node"] == "sensor/4" and "rejoined" in e["text"], restart),
+        "lockstep_loss_on_sensor_3": loss,
     }
+
+
+def _lossy_run(loss: float) -> dict:
+    """The small scenario (139 ticks, lock-step, no recording) with `loss` on sensor 3 from tick 10."""
+    with tempfile.TemporaryDirectory() as tmp:
+        faults = Path(tmp) / "faults.toml"
+        faults.write_text(f'[[faults]]\ntick = 10\naction = "delay"\nnode = "sensor/3"\nms = 0\nloss = {loss}\n')
+        out = Path(tmp) / "run"
+        started = time.perf_counter()
+        subprocess.run([sys.executable, "-m", "deploy", "up", str(SMALL), "--out", str(out), "--no-rerun",
+                        "--faults", str(faults)], cwd=ROOT, check=True, capture_output=True)
+        wall = time.perf_counter() - started
+        s = json.loads((out / "summary.json").read_text())
+    m = s["messages"]
+    return {"wall_s": wall, "ticks_per_s": s["ticks_per_s"], "lost_by_sensor_3": m["sensor-3"]["impaired_lost"],
+            "missed_by_neighbours": m["sensor-2"]["missed"] + m["sensor-4"]["missed"]}

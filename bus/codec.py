@@ -4,7 +4,9 @@ Every payload is a msgpack map {"v": 1, "k": kind, ...}; vectors travel as raw
 little-endian float64 bytes (exact, and cheap to pack).  `Codec.decode` checks
 type, shape, finite values, that the sender id of the payload matches its key,
 and the tick range; anything else raises BadMessage, which the roles count,
-log and drop (never crash).
+log and drop (never crash).  A null message {"v": 1, "k": kind, "lost": true,
+ids} carries only the ids of a y, est, u or tick message that a loss fault
+lost in lock-step (bus/impair.py).
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ from bus.keys import Keys, ParsedKey
 
 VERSION = 1
 MAX_PAYLOAD = 64 * 1024
+LOSSY = ("y", "est", "u", "tick")   # the emulated network's data; observation and run control are never lost
 
 
 class BadMessage(ValueError):
@@ -33,6 +36,7 @@ class Message:
     l: int | None
     hello: bool
     body: dict[str, Any]
+    lost: bool = False   # a null message: the sender's loss fault lost this one (lock-step, bus/impair.py)
 
 
 def vec(a: np.ndarray) -> bytes:
@@ -72,6 +76,12 @@ def u_msg(t: int, u: np.ndarray, done: bool) -> bytes:
 
 def tick_msg(t: int, eta: int, t_eta: int, s: int, s_next: int, done: bool, t0: float = 0.0) -> bytes:
     return pack("tick", t=t, eta=eta, t_eta=t_eta, s=s, s_next=s_next, done=done, t0=float(t0))
+
+
+def lost_msg(kind: str, t: int, i: int | None = None, l: int | None = None) -> bytes:
+    """The null message that stands for a lost message of `kind` in lock-step: its ids, no data."""
+    ids = {"t": t, **({} if i is None else {"i": i}), **({} if l is None else {"l": l})}
+    return pack(kind, lost=True, **ids)
 
 
 def ctl_msg(action: str, ms: float = 0.0, jitter_ms: float = 0.0, loss: float = 0.0) -> bytes:
@@ -122,6 +132,9 @@ class Codec:
             return Message(parsed.kind, None, parsed.i, parsed.l, True, body)
         if kind != parsed.kind:
             raise BadMessage(f"kind {str(kind)[:12]!r} on a {parsed.kind} key")
+        if "lost" in body:
+            self._check_lost(parsed, body)
+            return Message(parsed.kind, parsed.t, parsed.i, parsed.l, False, {}, lost=True)
         check = getattr(self, f"_check_{parsed.kind}")
         check(parsed, body)
         return Message(parsed.kind, parsed.t, parsed.i, parsed.l, False, body)
@@ -161,6 +174,20 @@ class Codec:
             if type(body.get(f)) is not int:
                 raise BadMessage(f"{f} must be an int")
 
+    def _check_lost(self, parsed: ParsedKey, body: dict) -> None:
+        if body["lost"] is not True or parsed.kind not in LOSSY:
+            raise BadMessage(f"a {parsed.kind} message cannot be a null message")
+        self._tick(parsed, body)
+        if parsed.kind in ("y", "est"):
+            self._sensor(parsed, body)
+        if parsed.kind == "est":
+            self._round(parsed, body)
+
+    def _round(self, parsed: ParsedKey, body: dict) -> None:
+        l = body.get("l")
+        if type(l) is not int or l != parsed.l or not 0 <= l <= self.rounds:
+            raise BadMessage("bad consensus round")
+
     def _check_y(self, parsed: ParsedKey, body: dict) -> None:
         self._tick(parsed, body)
         i = self._sensor(parsed, body)
@@ -173,9 +200,7 @@ class Codec:
     def _check_est(self, parsed: ParsedKey, body: dict) -> None:
         self._tick(parsed, body)
         self._sensor(parsed, body)
-        l = body.get("l")
-        if type(l) is not int or l != parsed.l or not 0 <= l <= self.rounds:
-            raise BadMessage("bad consensus round")
+        self._round(parsed, body)
         self._vector(body, "x", self.n)
 
     def _check_u(self, parsed: ParsedKey, body: dict) -> None:

@@ -4,6 +4,16 @@ Delayed messages wait in a heap served by one worker thread, so the role's
 loop never blocks on them; with jitter they may overtake each other, as on a
 real network.  The worker is a non-daemon thread joined before the session
 closes (a daemon thread inside put() at exit aborts the process).
+
+Loss in the two time modes: in realtime a lost message is simply not sent,
+and the receiver's deadline passes without it.  In lock-step there is no
+deadline but the watchdog, so a silently lost message would stall its
+receivers for the whole watchdog (10 s): instead the sender publishes the
+message's null message (bus/codec.lost_msg: its ids, no data) in its place, as
+null messages let a conservative discrete-event simulation advance, and the
+receiver goes on at once as if the message had missed its deadline.  Only
+the emulated network's data can be lost (codec.LOSSY): a send without a
+null message (observations, run control) is delayed but never lost.
 """
 
 from __future__ import annotations
@@ -12,15 +22,18 @@ import heapq
 import random
 import threading
 import time
+import zlib
 from collections.abc import Callable
 
 
 class Impairment:
-    def __init__(self, put: Callable[[str, bytes], None], seed: int = 0) -> None:
+    def __init__(self, put: Callable[[str, bytes], None], seed: int = 0, null_messages: bool = False) -> None:
         self._put = put
-        self._rng = random.Random(seed)
+        self.null_messages = null_messages   # lock-step: a lost message is replaced by its null message
+        self._rng = random.Random(seed)   # jitter
+        self._salt = zlib.crc32(seed.to_bytes(8, "little"))
         self.ms = self.jitter_ms = self.loss = 0.0
-        self.dropped = 0          # lost on purpose (loss)
+        self.dropped = 0          # lost on purpose (loss), null message or not
         self.delayed = 0
         self._heap: list[tuple[float, int, str, bytes]] = []
         self._seq = 0
@@ -39,13 +52,16 @@ class Impairment:
         """Back to a perfect link; messages already in flight still arrive when due."""
         self.set(0.0, 0.0, 0.0)
 
-    def send(self, key: str, payload: bytes) -> None:
+    def send(self, key: str, payload: bytes, null: bytes | None = None) -> None:
+        """Publish payload on key, impaired; null: what stands for it if lost (None: it cannot be lost)."""
         if not self.active:
             self._put(key, payload)
             return
-        if self.loss and self._rng.random() < self.loss:
+        if null is not None and self.loss and self._lost(null):
             self.dropped += 1
-            return
+            if not self.null_messages:
+                return
+            payload = null
         delay_s = max(0.0, self.ms + self._rng.uniform(-self.jitter_ms, self.jitter_ms)) / 1000.0
         if delay_s == 0:
             self._put(key, payload)
@@ -58,6 +74,11 @@ class Impairment:
                 self._thread = threading.Thread(target=self._serve, name="impairment", daemon=False)
                 self._thread.start()
             self._cv.notify()
+
+    def _lost(self, null: bytes) -> bool:
+        """Whether this message is lost: decided by its identity (kind, tick, sender, round, in its null
+        message) and the seed, not by when it is sent, so a scripted loss loses the same messages each run."""
+        return zlib.crc32(null, self._salt) < self.loss * 2**32
 
     def _serve(self) -> None:
         while True:

@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import logging
 import time
+import zlib
 from collections.abc import Callable, Iterable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -41,6 +42,7 @@ class Counters:
     held_inputs: int = 0       # plant: u(t) not there in time, u(t-1) held
     rejoins: int = 0           # sensor: resynchronised after a restart or after falling behind
     impaired_lost: int = 0     # outgoing messages dropped by a `delay --loss` fault
+    lost: int = 0              # incoming null messages: a sender's loss fault lost them (lock-step)
     failovers: int = 0         # center: s(t) was gone and another sensor was read
     open_loop: int = 0         # center: ticks predicted without any estimate
     duplicate: int = 0
@@ -85,7 +87,9 @@ class RoleRuntime:
         self.telemetry = Telemetry(opts.rerun_url, opts.run_id, send_properties=send_properties)
         self.handshake: Handshake | None = None
         self.clock = Clock(opts.period_s, opts.deadline_s)
-        self.impairment = Impairment(self.node.put, seed=hash((opts.seed, role)) & 0xFFFF)
+        # a stable seed (str hashes change per process): a scripted loss loses the same messages each run
+        self.impairment = Impairment(self.node.put, seed=zlib.crc32(f"{opts.seed}/{role}".encode()),
+                                     null_messages=opts.period_s is None)
         self.health: dict[str, int | float | str] = {}   # what the role reports to `tasknet status`
         self._health_at = 0.0
         self.tick = -1
@@ -96,8 +100,9 @@ class RoleRuntime:
 
     # ------------------------------------------------------------ messages
 
-    def send(self, key: str, payload: bytes) -> None:
-        self.impairment.send(key, payload)
+    def send(self, key: str, payload: bytes, null: bytes | None = None) -> None:
+        """Publish through this node's impairment; null: the null message if a loss fault loses it."""
+        self.impairment.send(key, payload, null)
         self.counters.sent += 1
 
     def event(self, t: int, text: str, level: str = "INFO") -> None:
@@ -112,7 +117,7 @@ class RoleRuntime:
         c = self.counters
         stats = {"late": c.late, "missed": c.missed, "dropped_invalid": c.dropped_invalid, "sent": c.sent,
                  "received": c.received, "left_out_dead": c.left_out_dead, "failovers": c.failovers,
-                 "open_loop": c.open_loop, "rejoins": c.rejoins, "missing_inputs": c.missing_inputs,
+                 "open_loop": c.open_loop, "rejoins": c.rejoins, "missing_inputs": c.missing_inputs, "lost": c.lost,
                  "held_inputs": c.held_inputs, "impaired_lost": c.impaired_lost + self.impairment.dropped,
                  "delay_ms": self.impairment.ms, "jitter_ms": self.impairment.jitter_ms,
                  "loss": self.impairment.loss, **self.health}
@@ -152,6 +157,8 @@ class RoleRuntime:
         if msg.kind == "ctl":
             self._control(msg)
             return None
+        if msg.lost:
+            self.counters.lost += 1
         return msg
 
     def stopped(self, why: str) -> int:

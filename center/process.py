@@ -3,7 +3,8 @@
     start:  when every role is ready, release tick 0 (center/u/start, center/tick/0)
     For t = T_u, T_u + 1, ...   (before T_u: u = 0, no switching)
         receive xhat_{s(t)}(t) from sensor s(t)          net/<s>/est/<t>/<L>
-            (s(t) gone or late: read the backup s_next instead, or predict open loop; model/failover.py)
+            (s(t) gone, late or its estimate lost: read the backup s_next instead, or predict open loop;
+             model/failover.py)
         u(t) by (5); f(t) with chi(t), phi(t) of (6); switch?   model.control.CenterLaw
         send u(t) to the plant                           center/u/<t>
         broadcast {eta, t_eta, s, s_next} valid at t+1   center/tick/<t+1>
@@ -65,7 +66,7 @@ def run_center(sc: Scenario, opts: RoleOptions, expect: set[str]) -> int:
                 elif key in finals:
                     rt.counters.duplicate += 1
                 else:
-                    finals[key] = msg.body["x"]
+                    finals[key] = None if msg.lost else msg.body["x"]   # None: lost (a null message)
 
         everyone = expect | {ROLE}
         if not wait_until(rt, lambda: everyone <= ready, on_message, timeout=120.0):
@@ -84,7 +85,9 @@ def run_center(sc: Scenario, opts: RoleOptions, expect: set[str]) -> int:
                 nxt = backup_sensor(sc, eta, s_then, live)
                 nxt = s_then if nxt is None else nxt
             backup[0] = nxt
-            rt.send(keys.tick(t), codec.tick_msg(t, eta, int(law.state.t_eta[0]), s_then + 1, nxt + 1, done, t0))
+            # tick 0 and the last tick are run control (release, end), never lost
+            rt.send(keys.tick(t), codec.tick_msg(t, eta, int(law.state.t_eta[0]), s_then + 1, nxt + 1, done, t0),
+                    None if done or t == 0 else codec.lost_msg("tick", t))
 
         rt.send(keys.u("start"), codec.start(t0))
         broadcast_tick(0, False)
@@ -102,10 +105,10 @@ def run_center(sc: Scenario, opts: RoleOptions, expect: set[str]) -> int:
                     return rt.stopped(f"no estimate for tick {t}")
                 # no live sensor could answer: predict open loop, xhat(t) = A xhat(t-1) + B u(t-1)
                 xhat_s = got if got is not None else sc.A @ xhat_s + sc.B @ u_prev
-                if "late" in mode and "late" not in previous_mode:
+                if _missed(mode) and not _missed(previous_mode):
                     rt.event(t, f"{mode} (counted each tick until it is on time again)", "WARN")
-                elif "late" in previous_mode and "late" not in mode:
-                    rt.event(t, f"sensor {s + 1} on time again")
+                elif _missed(previous_mode) and not _missed(mode):
+                    rt.event(t, f"estimates from sensor {s + 1} come in time again")
                 previous_mode = mode
             for key in [k for k in finals if k[0] < t]:
                 del finals[key]
@@ -114,7 +117,7 @@ def run_center(sc: Scenario, opts: RoleOptions, expect: set[str]) -> int:
             done = bool(law.complete[0])
             cause = int(d.cause[0])
             u_prev = d.u[0]
-            rt.send(keys.u(t), codec.u_msg(t, d.u[0], done))
+            rt.send(keys.u(t), codec.u_msg(t, d.u[0], done), None if done else codec.lost_msg("u", t))
             rt.send(keys.status(t), codec.status_msg(t, eta, s + 1, xhat_s, d.r[0], d.u[0], float(d.f[0]),
                                                      float(d.chi[0]), float(d.phi[0]), cause, done))
             broadcast_tick(t + 1, done)   # after the status: the recorder learns of the end before sensors leave
@@ -144,16 +147,27 @@ def _estimate_for(rt: RoleRuntime, law: CenterLaw, sc: Scenario, t: int, s: int,
         return rt.clock.timeout(t + 1 - CENTER_MARGIN)
 
     wait_until(rt, lambda: (t, s) in finals or role not in alive, on_message, timeout())
-    if (t, s) in finals:
+    if finals.get((t, s)) is not None:
         return finals.pop((t, s)), s, "normal"
-    if role not in alive:
+    if role not in alive and (t, s) not in finals:
         return _fail_over(rt, law, sc, t, s, finals, alive, backup, on_message, timeout)
-    # s(t) is alive but late: read the backup for this tick only (a late tick is no reason to change s(t))
-    if backup != s and (t, backup) in finals:
-        rt.counters.failovers += 1
-        return finals.pop((t, backup)), backup, f"sensor {s + 1} late, read sensor {backup + 1}"
+    # s(t) is alive but late, or its estimate was lost (lock-step: its null message came): read the backup
+    # for this tick only (a late or lost estimate is no reason to change s(t))
+    why = "lost" if finals.pop((t, s), 0) is None else "late"
+    if backup != s:
+        if why == "lost":   # the backup's estimate is on its way: wait for it as for s(t)'s
+            wait_until(rt, lambda: (t, backup) in finals or role_name("sensor", backup + 1) not in alive,
+                       on_message, timeout())
+        if finals.get((t, backup)) is not None:
+            rt.counters.failovers += 1
+            return finals.pop((t, backup)), backup, f"sensor {s + 1} {why}, read sensor {backup + 1}"
     rt.counters.open_loop += 1
-    return None, s, f"sensor {s + 1} late, open loop"
+    return None, s, f"sensor {s + 1} {why}, open loop"
+
+
+def _missed(mode: str) -> bool:
+    """s(t) alive but its estimate did not come (late, or lost): the modes reported on change only."""
+    return mode.startswith("sensor ") and (" late" in mode or " lost" in mode)
 
 
 def _fail_over(rt: RoleRuntime, law: CenterLaw, sc: Scenario, t: int, s: int, finals: dict, alive: set[str],
@@ -164,7 +178,7 @@ def _fail_over(rt: RoleRuntime, law: CenterLaw, sc: Scenario, t: int, s: int, fi
         # the backup (s_next of the last tick) sent its final estimate for this very tick
         wait_until(rt, lambda: (t, backup) in finals or role_name("sensor", backup + 1) not in alive,
                    on_message, timeout())
-        if (t, backup) in finals:
+        if finals.get((t, backup)) is not None:
             law.reassign(backup, t)
             rt.counters.failovers += 1
             rt.event(t, f"failover: sensor {s + 1} is gone; reading sensor {backup + 1}", "WARN")

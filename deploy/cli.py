@@ -310,9 +310,12 @@ def cmd_up(args: argparse.Namespace) -> int:
     print(f"  switches: {causes or 'none'}")
     err = summary["errors"]
     print(f"  final errors: estimation {err['estimation_final']:.4g}, tracking {err['tracking_final']:.4g}")
-    dropped = sum((c or {}).get("dropped_invalid", 0) for c in summary["messages"].values())
-    late = sum((c or {}).get("late", 0) for c in summary["messages"].values())
-    print(f"  messages: {dropped} dropped as invalid, {late} late")
+    def total(counter: str) -> int:
+        return sum((c or {}).get(counter, 0) for c in summary["messages"].values())
+
+    lost = total("impaired_lost")
+    print(f"  messages: {total('dropped_invalid')} dropped as invalid, {total('late')} late"
+          + (f", {lost} lost by loss faults" if lost else ""))
     if outcome.lost:
         print(f"  lost during the run: {', '.join(outcome.lost)} (left out by their neighbours)")
     if outcome.restarted:

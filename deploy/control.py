@@ -146,12 +146,13 @@ def format_status(st: dict) -> str:
                      f", {'collectively detectable' if m['detectable'] else 'NOT collectively detectable'} "
                      f"(rho(A - G'C') = {m['detectability_radius']:.4g})")
     lines.append(f"  {'node':10s} {'state':8s} {'tick':>6s} {'degree':>6s} {'late':>7s} {'missed':>7s} "
-                 f"{'invalid':>7s}  delay")
+                 f"{'lost':>7s} {'invalid':>7s}  delay")
     for name, n in st["nodes"].items():
         delay = f"{n['delay_ms']:g} ms ±{n.get('jitter_ms', 0):g}, loss {n.get('loss', 0):g}" if n.get("delay_ms") \
             or n.get("loss") else ""
         lines.append(f"  {name:10s} {n['state']:8s} {_cell(n.get('tick'))} {_cell(n.get('degree'))} "
-                     f"{_cell(n.get('late'), 7)} {_cell(n.get('missed'), 7)} {_cell(n.get('dropped_invalid'), 7)}"
+                     f"{_cell(n.get('late'), 7)} {_cell(n.get('missed'), 7)} {_cell(n.get('lost'), 7)} "
+                     f"{_cell(n.get('dropped_invalid'), 7)}"
                      f"  {delay}")
     for fault in st.get("faults_pending", []):
         lines.append(f"  pending: {fault}")

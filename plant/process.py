@@ -5,7 +5,8 @@
     on u(t).done:  the run is complete
 The noise is drawn by model/noise.py exactly as the in-process engine draws it.
 Realtime mode (bus/clock.py): x(t), y(t) go out at t0 + t P, u(t) is applied at t0 + (t + 1) P; a u(t)
-that has not come by then is replaced by the last one applied (held), counted, and dropped if it comes.
+that has not come by then is replaced by the last one applied (held), counted, and dropped if it comes;
+in lock-step a u(t) lost by a loss fault (its null message came) is held the same way.
 """
 
 from __future__ import annotations
@@ -48,8 +49,8 @@ def run_plant(sc: Scenario, opts: RoleOptions) -> int:
                     rt.counters.late += 1
                 elif msg.t in inputs:
                     rt.counters.duplicate += 1
-                else:
-                    inputs[msg.t] = (msg.body["u"], msg.body["done"])
+                else:   # None: lost (lock-step: its null message came), held like a late one
+                    inputs[msg.t] = None if msg.lost else (msg.body["u"], msg.body["done"])
 
         if not wait_until(rt, lambda: started[0], on_message, timeout=120.0):
             return rt.stopped("no start")
@@ -59,7 +60,7 @@ def run_plant(sc: Scenario, opts: RoleOptions) -> int:
             rt.send(keys.x(t), codec.x_msg(t, x))
             for i in range(sc.n_sensors):
                 y_i = measure_sensor(sc.C[i], x, noise.v[t, i, : dims[i]])
-                rt.send(keys.y(i + 1, t), codec.y_msg(i + 1, t, y_i))
+                rt.send(keys.y(i + 1, t), codec.y_msg(i + 1, t, y_i), codec.lost_msg("y", t, i + 1))
 
         def wait_wall(ticks: float) -> None:   # realtime: let the wall clock reach t0 + ticks P
             if clock.realtime:
@@ -71,10 +72,12 @@ def run_plant(sc: Scenario, opts: RoleOptions) -> int:
         publish(0)
         while True:
             rt.tick = t
-            if wait_until(rt, lambda t=t: t in inputs, on_message, timeout=clock.timeout(t + 1, scale=6)):
+            came = wait_until(rt, lambda t=t: t in inputs, on_message, timeout=clock.timeout(t + 1, scale=6))
+            if came and inputs[t] is not None:
                 u, done = inputs.pop(t)
                 held = False
-            elif clock.realtime and not rt.stop.is_set():
+            elif (came or clock.realtime) and not rt.stop.is_set():
+                inputs.pop(t, None)
                 u, done, held = u_held, False, True
                 rt.counters.held_inputs += 1
             else:

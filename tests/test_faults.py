@@ -208,6 +208,63 @@ def test_pause_for_two_seconds_then_resume_in_lockstep(tmp_path):
         set(applied(s))
 
 
+# ---------------------------------------------------------------- loss in lock-step
+
+LOSSY = """
+[[faults]]
+tick = 10
+action = "delay"
+node = "sensor/2"     # s(t) of stage 0
+ms = 0
+loss = 0.2
+[[faults]]
+tick = 10
+action = "delay"
+node = "sensor/3"
+ms = 0
+loss = 0.2
+[[faults]]
+tick = 10
+action = "delay"
+node = "plant"
+ms = 0
+loss = 0.1
+[[faults]]
+tick = 10
+action = "delay"
+node = "center"
+ms = 0
+loss = 0.1
+"""
+
+
+def test_lockstep_loss_goes_on_at_once_and_loses_the_same_messages_each_run(tmp_path):
+    faults = tmp_path / "lossy.toml"
+    faults.write_text(LOSSY)
+    outs = [tmp_path / f"run{k}" for k in (0, 1)]
+    for out in outs:
+        done = run_up(SMALL, out, "--no-rerun", "--faults", str(faults))
+        assert done.returncode == 0, done.stderr
+    s = summary(outs[0])
+    assert s["complete"] and s["ticks"] == 139
+    m = s["messages"]
+    # every loss came as a null message: no wait ran into the watchdog, nothing was late
+    assert all(m[f"sensor-{i}"]["missed"] == 0 and m[f"sensor-{i}"]["late"] == 0 for i in range(1, 7))
+    assert m["sensor-2"]["impaired_lost"] > 0 and m["sensor-3"]["impaired_lost"] > 0
+    assert all(m[f"sensor-{i}"]["lost"] > 0 for i in (1, 4))       # iterates of 2 and 3, their ys and ticks
+    assert all(m[f"sensor-{i}"]["missing_inputs"] > 0 for i in range(1, 7))   # lost y(t) or tick(t)
+    assert m["plant"]["held_inputs"] == m["plant"]["lost"] > 0       # a lost u(t) is held
+    assert m["center"]["failovers"] > 0 and m["center"]["open_loop"] == 0    # s(t)'s lost estimates: backup's
+    assert any(e["node"] == "center" and e["text"].startswith("sensor 2 lost, read sensor 5") for e in s["events"])
+    est = np.linalg.norm(trace_arrays(outs[0])["xhat_s"] - trace_arrays(outs[0])["x"], axis=-1)
+    assert est[-1] < 1e-3
+    # the lost messages are chosen by identity and seed, not by timing: sensor 4 summed the same iterates
+    # in both runs once the loss was on (when the delay reached each node differs by a tick or two)
+    got = [{r["t"]: r["received"] for r in read_records(out / "records" / "sensor-4").to_pylist()} for out in outs]
+    assert [got[0][t] for t in range(40, 139)] == [got[1][t] for t in range(40, 139)]
+    assert any(len(got[0][t]) == 2 and got[0][t][0] < 3 for t in range(40, 139))   # a lost round (3 nbrs)
+
+
 # ---------------------------------------------------------------- realtime
 
 def test_realtime_pause_and_delay_are_carried_through(tmp_path):

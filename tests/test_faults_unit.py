@@ -10,7 +10,7 @@ import time
 import numpy as np
 import pytest
 
-from bus.codec import BadMessage, ctl_msg, health_msg
+from bus.codec import BadMessage, ctl_msg, est_msg, health_msg, lost_msg, pack
 from bus.impair import Impairment
 from bus.keys import Keys
 from bus.runtime import scenario_codec
@@ -116,9 +116,13 @@ def test_impairment_delays_in_order_and_loses_the_given_share():
     assert [k for _, k in got[1:]] == [f"d{k}" for k in range(5)]
     assert all(0.055 <= at - sent_at <= 0.25 for at, _ in got[1:])
     link.set(0.0, 0.0, 0.5)
-    for _ in range(2000):
-        link.send("lossy", b"")
+    for t in range(2000):
+        link.send("lossy", b"", lost_msg("est", t, 1, 0))
     assert 850 <= link.dropped <= 1150
+    assert len(got) == 6 + 2000 - link.dropped      # realtime: a lost message is just not sent
+    for _ in range(100):
+        link.send("never lost", b"")                # no null message: observations and run control
+    assert got[-1][1] == "never lost" and len(got) == 106 + 2000 - link.dropped
     link.heal()
     link.send("b", b"")
     assert got[-1][1] == "b" and not link.active
@@ -146,3 +150,38 @@ def test_control_and_health_messages_are_validated(small):
         codec.decode(keys.health("center"), health_msg("plant", 7, {}))
     with pytest.raises(BadMessage, match="unknown key"):
         codec.decode(keys.ns + "/ctl/sensor/x", ctl_msg("heal"))
+
+
+def test_lockstep_loss_sends_the_null_message_and_loses_the_same_messages_every_time():
+    def lost_ticks(seed: int, null_messages: bool) -> tuple[list[int], list[bytes]]:
+        got: list[bytes] = []
+        link = Impairment(lambda key, payload: got.append(payload), seed=seed, null_messages=null_messages)
+        link.set(0.0, 0.0, 0.2)
+        for t in range(500):
+            link.send(f"k{t}", b"data", lost_msg("est", t, 3, 1))
+        return [t for t in range(500) if lost_msg("est", t, 3, 1) in got], got
+
+    lost, got = lost_ticks(7, True)
+    assert len(got) == 500 and 70 <= len(lost) <= 130 and got.count(b"data") == 500 - len(lost)
+    assert lost_ticks(7, True)[0] == lost                     # by message identity, not by timing
+    assert lost_ticks(8, True)[0] != lost                     # another seed, another pattern
+
+
+def test_null_messages_carry_ids_only_and_are_checked(small):
+    keys = Keys("r")
+    codec = scenario_codec(keys, small)
+    msg = codec.decode(keys.est(3, 40, 1), lost_msg("est", 40, 3, 1))
+    assert msg.lost and (msg.kind, msg.t, msg.i, msg.l, msg.body) == ("est", 40, 3, 1, {})
+    assert codec.decode(keys.y(2, 7), lost_msg("y", 7, 2)).lost
+    assert codec.decode(keys.u(7), lost_msg("u", 7)).lost and codec.decode(keys.tick(8), lost_msg("tick", 8)).lost
+    assert not codec.decode(keys.est(3, 40, 1), est_msg(3, 40, 1, np.zeros(3))).lost
+    for key, payload, why in [
+            (keys.x(7), lost_msg("x", 7), "cannot be a null message"),              # observations are never lost
+            (keys.status(7), lost_msg("status", 7), "cannot be a null message"),
+            (keys.est(3, 40, 1), pack("est", lost=1, t=40, i=3, l=1), "cannot be a null message"),
+            (keys.est(3, 40, 1), lost_msg("est", 40, 4, 1), "sender id"),
+            (keys.est(3, 40, 1), lost_msg("est", 41, 3, 1), "tick in payload"),
+            (keys.est(3, 40, 1), lost_msg("est", 40, 3, 0), "round"),
+            (keys.y(2, 7), lost_msg("y", 7), "sender id")]:
+        with pytest.raises(BadMessage, match=why):
+            codec.decode(key, payload)
