@@ -51,7 +51,15 @@ def run_node(args: argparse.Namespace, fail: type[Exception]) -> int:
                        records=Path(args.records) if args.records else None, deadline_s=args.deadline,
                        run=args.run, seed=args.seed, period_s=args.period / 1000 if args.period else None,
                        rejoin=args.rejoin, bound=args.bound or sc.bound_kind)
-    code = _run_role(args, sc, opts)
+    profile_dir = os.environ.get("TASKNET_PROFILE")   # a directory: cProfile each role into <name>.prof
+    if profile_dir:
+        import cProfile
+
+        with cProfile.Profile() as prof:
+            code = _run_role(args, sc, opts)
+        prof.dump_stats(str(Path(profile_dir) / f"{name}.prof"))
+    else:
+        code = _run_role(args, sc, opts)
     # Everything is closed and flushed by now.  Leave without interpreter finalization: it restores
     # default signal handlers (a SIGTERM then kills with -15) and can abort inside pyo3.
     logging.shutdown()
