@@ -104,7 +104,7 @@ def run_sensor(sc: Scenario, opts: RoleOptions, sensor_id: int) -> int:
             for l in range(sc.L + 1):
                 if l < sc.L or may_be_s:
                     rt.send(keys.est(sensor_id, t + 1, l), codec.est_msg(sensor_id, t + 1, l, xbar),
-                            codec.lost_msg("est", t + 1, sensor_id, l))
+                            ("est", t + 1, sensor_id, l))
                 if l == sc.L:
                     break
                 got = box.iterates.setdefault((t + 1, l), {})

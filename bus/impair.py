@@ -25,6 +25,8 @@ import time
 import zlib
 from collections.abc import Callable
 
+from bus.codec import lost_msg
+
 
 class Impairment:
     def __init__(self, put: Callable[[str, bytes], None], seed: int = 0, null_messages: bool = False) -> None:
@@ -52,16 +54,19 @@ class Impairment:
         """Back to a perfect link; messages already in flight still arrive when due."""
         self.set(0.0, 0.0, 0.0)
 
-    def send(self, key: str, payload: bytes, null: bytes | None = None) -> None:
-        """Publish payload on key, impaired; null: what stands for it if lost (None: it cannot be lost)."""
+    def send(self, key: str, payload: bytes, lossy: tuple | None = None) -> None:
+        """Publish payload on key, impaired.  lossy: the message's identity, codec.lost_msg's arguments
+        (kind, t, i, l), if it may be lost; None: it cannot be (observations, run control)."""
         if not self.active:
             self._put(key, payload)
             return
-        if null is not None and self.loss and self._lost(null):
-            self.dropped += 1
-            if not self.null_messages:
-                return
-            payload = null
+        if lossy is not None and self.loss:
+            null = lost_msg(*lossy)
+            if self._lost(null):
+                self.dropped += 1
+                if not self.null_messages:
+                    return
+                payload = null
         delay_s = max(0.0, self.ms + self._rng.uniform(-self.jitter_ms, self.jitter_ms)) / 1000.0
         if delay_s == 0:
             self._put(key, payload)

@@ -100,9 +100,9 @@ class RoleRuntime:
 
     # ------------------------------------------------------------ messages
 
-    def send(self, key: str, payload: bytes, null: bytes | None = None) -> None:
-        """Publish through this node's impairment; null: the null message if a loss fault loses it."""
-        self.impairment.send(key, payload, null)
+    def send(self, key: str, payload: bytes, lossy: tuple | None = None) -> None:
+        """Publish through this node's impairment; lossy: (kind, t, i, l) if a loss fault may lose it."""
+        self.impairment.send(key, payload, lossy)
         self.counters.sent += 1
 
     def event(self, t: int, text: str, level: str = "INFO") -> None:

@@ -21,7 +21,7 @@ from bus.clock import CENTER_MARGIN
 from bus.keys import HELLO, role_name
 from bus.runtime import RoleOptions, RoleRuntime, wait_until
 from model.control import CenterLaw
-from model.failover import backup_sensor
+from model.failover import backup_sensor, hop_matrix
 from model.switching import CAUSES, NO_SWITCH
 from model.system import Scenario
 
@@ -74,6 +74,7 @@ def run_center(sc: Scenario, opts: RoleOptions, expect: set[str]) -> int:
         rt.release()
 
         backup = [next_sensor(sc, 0)]   # s_next of the last broadcast: its final estimate is always sent
+        hops = hop_matrix(sc.adjacency)   # asked every tick of the last stage (s_next = s there)
         t0 = time.time() + 0.1 if opts.period_s else 0.0   # realtime: tick t begins at t0 + t P
         rt.clock.start(t0)
 
@@ -82,12 +83,12 @@ def run_center(sc: Scenario, opts: RoleOptions, expect: set[str]) -> int:
             nxt = next_sensor(sc, eta)
             live = live_sensors(sc, alive)
             if nxt not in live or nxt == s_then:
-                nxt = backup_sensor(sc, eta, s_then, live)
+                nxt = backup_sensor(sc, eta, s_then, live, hops)
                 nxt = s_then if nxt is None else nxt
             backup[0] = nxt
             # tick 0 and the last tick are run control (release, end), never lost
             rt.send(keys.tick(t), codec.tick_msg(t, eta, int(law.state.t_eta[0]), s_then + 1, nxt + 1, done, t0),
-                    None if done or t == 0 else codec.lost_msg("tick", t))
+                    None if done or t == 0 else ("tick", t))
 
         rt.send(keys.u("start"), codec.start(t0))
         broadcast_tick(0, False)
@@ -117,7 +118,7 @@ def run_center(sc: Scenario, opts: RoleOptions, expect: set[str]) -> int:
             done = bool(law.complete[0])
             cause = int(d.cause[0])
             u_prev = d.u[0]
-            rt.send(keys.u(t), codec.u_msg(t, d.u[0], done), None if done else codec.lost_msg("u", t))
+            rt.send(keys.u(t), codec.u_msg(t, d.u[0], done), None if done else ("u", t))
             rt.send(keys.status(t), codec.status_msg(t, eta, s + 1, xhat_s, d.r[0], d.u[0], float(d.f[0]),
                                                      float(d.chi[0]), float(d.phi[0]), cause, done))
             broadcast_tick(t + 1, done)   # after the status: the recorder learns of the end before sensors leave

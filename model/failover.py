@@ -29,12 +29,19 @@ def hops_from(adj: np.ndarray, source: int) -> np.ndarray:
     return dist
 
 
-def backup_sensor(sc: Scenario, eta: int, s: int, alive: set[int]) -> int | None:
-    """The sensor (0-based) that takes over from s in stage eta, given the live set (0-based)."""
+def hop_matrix(adj: np.ndarray) -> np.ndarray:
+    """All-pairs hop counts over the full graph: row i is hops_from(adj, i)."""
+    return np.array([hops_from(adj, i) for i in range(len(adj))])
+
+
+def backup_sensor(sc: Scenario, eta: int, s: int, alive: set[int], hops: np.ndarray | None = None) -> int | None:
+    """The sensor (0-based) that takes over from s in stage eta, given the live set (0-based).
+
+    hops: hop_matrix(sc.adjacency), if the caller keeps it (the center asks every tick)."""
     for k in range(eta + 1, sc.n_stages):
         cand = int(sc.schedule[k])
         if cand != s and cand in alive:
             return cand
-    dist = hops_from(sc.adjacency, s)
+    dist = hops[s] if hops is not None else hops_from(sc.adjacency, s)
     live = sorted((dist[j], j) for j in alive if j != s and np.isfinite(dist[j]))
     return int(live[0][1]) if live else None

@@ -60,7 +60,7 @@ def run_plant(sc: Scenario, opts: RoleOptions) -> int:
             rt.send(keys.x(t), codec.x_msg(t, x))
             for i in range(sc.n_sensors):
                 y_i = measure_sensor(sc.C[i], x, noise.v[t, i, : dims[i]])
-                rt.send(keys.y(i + 1, t), codec.y_msg(i + 1, t, y_i), codec.lost_msg("y", t, i + 1))
+                rt.send(keys.y(i + 1, t), codec.y_msg(i + 1, t, y_i), ("y", t, i + 1))
 
         def wait_wall(ticks: float) -> None:   # realtime: let the wall clock reach t0 + ticks P
             if clock.realtime:

@@ -15,6 +15,7 @@ from bus.impair import Impairment
 from bus.keys import Keys
 from bus.runtime import scenario_codec
 from conftest import PAPER, ROOT, SMALL, raw
+from model.failover import backup_sensor, hop_matrix, hops_from
 from model.faults import Fault, parse_faults
 from model.membership import components, membership_report
 from model.system import ScenarioError, scenario_from_dict
@@ -117,7 +118,7 @@ def test_impairment_delays_in_order_and_loses_the_given_share():
     assert all(0.055 <= at - sent_at <= 0.25 for at, _ in got[1:])
     link.set(0.0, 0.0, 0.5)
     for t in range(2000):
-        link.send("lossy", b"", lost_msg("est", t, 1, 0))
+        link.send("lossy", b"", ("est", t, 1, 0))
     assert 850 <= link.dropped <= 1150
     assert len(got) == 6 + 2000 - link.dropped      # realtime: a lost message is just not sent
     for _ in range(100):
@@ -158,7 +159,7 @@ def test_lockstep_loss_sends_the_null_message_and_loses_the_same_messages_every_
         link = Impairment(lambda key, payload: got.append(payload), seed=seed, null_messages=null_messages)
         link.set(0.0, 0.0, 0.2)
         for t in range(500):
-            link.send(f"k{t}", b"data", lost_msg("est", t, 3, 1))
+            link.send(f"k{t}", b"data", ("est", t, 3, 1))
         return [t for t in range(500) if lost_msg("est", t, 3, 1) in got], got
 
     lost, got = lost_ticks(7, True)
@@ -185,3 +186,20 @@ def test_null_messages_carry_ids_only_and_are_checked(small):
             (keys.y(2, 7), lost_msg("y", 7), "sender id")]:
         with pytest.raises(BadMessage, match=why):
             codec.decode(key, payload)
+
+
+def test_failover_policy_next_on_the_schedule_else_nearest_by_hops(paper):
+    hops = hop_matrix(paper.adjacency)
+    assert all(np.array_equal(hops[i], hops_from(paper.adjacency, i)) for i in range(paper.n_sensors))
+    everyone = set(range(paper.n_sensors))
+    # schedule 1, 15, 30 (0-based 0, 14, 29): in stage 0 sensor 1's backup is 15, then 30
+    assert backup_sensor(paper, 0, 0, everyone) == 14 and backup_sensor(paper, 0, 0, everyone - {14}) == 29
+    rng = np.random.default_rng(3)
+    for _ in range(200):   # the kept hop matrix changes nothing
+        live = {int(j) for j in np.flatnonzero(rng.random(paper.n_sensors) < 0.5)}
+        eta, s = int(rng.integers(paper.n_stages)), int(rng.integers(paper.n_sensors))
+        got = backup_sensor(paper, eta, s, live, hops)
+        assert got == backup_sensor(paper, eta, s, live)
+        if got is not None and got not in paper.schedule[eta + 1:]:   # the nearest live one by hops
+            assert all(hops[s][got] <= hops[s][j] for j in live if j != s)
+    assert backup_sensor(paper, 2, 29, set(), hops) is None
