@@ -88,13 +88,16 @@ class Node:
         self._subscribers.append(self.session.declare_subscriber(pattern, on_sample))
 
     def watch(self, pattern: str, on_change: Callable[[str, bool], None]) -> None:
-        """Liveliness: on_change(key, alive) for each token matching pattern, current ones included."""
+        """Liveliness: on_change(key, alive) for each token matching pattern, current ones included.
+
+        on_change runs in the main loop, from get(), in arrival order with the data: a node's last
+        messages before its token went are handled before its going (else a neighbour that sent its
+        final iterate and exited could be left out of the round that iterate belongs to)."""
 
         inbox = self.inbox
 
         def on_sample(sample: zenoh.Sample) -> None:
-            on_change(str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT)
-            inbox.put((WAKE, b""))
+            inbox.put((WAKE, (on_change, str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT)))
 
         self._subscribers.append(self.session.liveliness().declare_subscriber(pattern, on_sample, history=True))
 
@@ -106,10 +109,16 @@ class Node:
         self.session.put(key, payload, congestion_control=self.block)
 
     def get(self, timeout: float) -> tuple[str, bytes] | None:
+        """The next (key, payload); a liveliness change is applied here and comes out as (WAKE, b"")."""
         try:
-            return self.inbox.get(timeout=timeout)
+            key, payload = self.inbox.get(timeout=timeout)
         except queue.Empty:
             return None
+        if key == WAKE:
+            on_change, token, alive = payload
+            on_change(token, alive)
+            return WAKE, b""
+        return key, payload
 
     # ----------------------------------------------------------- shutdown
 

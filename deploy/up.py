@@ -302,7 +302,7 @@ class Recorder:
         self.last_status: dict = {}
         self.complete = False    # the center said done: tokens that go now are the run ending
 
-    def _on_token(self, key: str, alive: bool) -> None:   # Zenoh thread: only note the change
+    def _on_token(self, key: str, alive: bool) -> None:   # from pump(): note the change, reported later
         role = self.keys.role_of_token(key)
         if role.startswith("sensor/") and role[7:].isdigit():
             (self.live_sensors.add if alive else self.live_sensors.discard)(int(role[7:]) - 1)

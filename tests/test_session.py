@@ -1,0 +1,45 @@
+"""bus/session.Node on real Zenoh sessions: liveliness changes keep their place among the data."""
+
+from __future__ import annotations
+
+import socket
+import time
+
+import zenoh
+
+from bus.keys import Keys
+from bus.session import WAKE, Node, zenoh_config
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_a_node_s_last_messages_come_before_its_going():
+    keys = Keys("order")
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    node = Node(keys, "sensor/4", mode="peer", listen=[endpoint])
+    alive: set[str] = set()
+    node.watch(keys.alive_all(), lambda key, up: (alive.add if up else alive.discard)(keys.role_of_token(key)))
+    node.subscribe(keys.est_of(1, 1))
+    try:
+        other = zenoh.open(zenoh_config("peer", connect=[endpoint]))
+        token = other.liveliness().declare_token(keys.alive("sensor/1"))
+        deadline = time.monotonic() + 10
+        while "sensor/1" not in alive and time.monotonic() < deadline:
+            node.get(0.05)
+        assert "sensor/1" in alive
+        for t in range(5):   # its last iterates, then it leaves while this node is busy elsewhere
+            other.put(keys.est(1, t + 1, 0), b"x", congestion_control=zenoh.CongestionControl.BLOCK)
+        token.undeclare()
+        other.close()
+        time.sleep(0.5)      # everything has arrived and waits in the inbox
+        seen = []
+        while (item := node.get(0.2)) is not None:
+            seen.append((item[0] == WAKE, "sensor/1" in alive))
+        # every iterate is handled while sensor 1 still counts as alive; its going comes after them
+        assert seen == [(False, True)] * 5 + [(True, False)]
+    finally:
+        node.close()
