@@ -14,9 +14,9 @@ neighbours whose iterate arrived, alpha kept on the surviving edges (removing ed
 lambda_max(L) above 2/alpha, so the round stays stable); a neighbour whose token is gone is not waited for
 (agents/inbox.py).  A missing y_i(t) at the deadline means predict without correction; a missing tick(t)
 keeps the last one.  In lock-step a message lost by a loss fault comes as its null message (bus/impair.py)
-and counts as missing at once.  A restarted sensor, or one that was paused while the run went on, rejoins: it takes
-tick and eta from the center's tick message and seeds its estimate with the mean of its neighbours'
-latest iterates (_rejoin).
+and counts as missing at once.  A restarted sensor, or one that was paused while the run went on,
+rejoins: it takes tick and eta from the center's tick message and seeds its estimate with the mean of its
+neighbours' latest iterates (_rejoin).
 """
 
 from __future__ import annotations

@@ -70,7 +70,8 @@ class Node:
         self.keys = keys
         self.role = role
         self.session = zenoh.open(zenoh_config(mode, listen=listen, connect=connect))
-        self.inbox: queue.SimpleQueue[tuple[str, bytes]] = queue.SimpleQueue()
+        # (key, payload), or (WAKE, (on_change, token key, alive)) for a liveliness change
+        self.inbox: queue.SimpleQueue[tuple[str, object]] = queue.SimpleQueue()
         self._subscribers: list = []
         self._tokens: list = []
         self._closed = False

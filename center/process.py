@@ -107,7 +107,7 @@ def run_center(sc: Scenario, opts: RoleOptions, expect: set[str]) -> int:
                 # no live sensor could answer: predict open loop, xhat(t) = A xhat(t-1) + B u(t-1)
                 xhat_s = got if got is not None else sc.A @ xhat_s + sc.B @ u_prev
                 if _missed(mode) and not _missed(previous_mode):
-                    rt.event(t, f"{mode} (counted each tick until it is on time again)", "WARN")
+                    rt.event(t, f"{mode} (counted each tick until its estimates come in time again)", "WARN")
                 elif _missed(previous_mode) and not _missed(mode):
                     rt.event(t, f"estimates from sensor {s + 1} come in time again")
                 previous_mode = mode
