@@ -2,19 +2,13 @@
 
 from __future__ import annotations
 
-import socket
 import time
 
 import zenoh
 
 from bus.keys import Keys
 from bus.session import WAKE, Node, zenoh_config
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+from deploy.rerun_server import free_port
 
 
 def test_a_node_s_last_messages_come_before_its_going():
