@@ -3,8 +3,9 @@
 Lifecycle rules (measured; docs/architecture.md, "Start-up and shutdown"):
 signal handlers only set an Event; subscriber callbacks only append to one
 queue; on the way out subscribers are undeclared first (so nothing blocks),
-then tokens, then the session is closed.  Processes are fresh interpreters,
-never forked after a session is open.
+the last puts get DRAIN_S to leave, then tokens go, then the session is
+closed.  Processes are fresh interpreters, never forked after a session is
+open.
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ LEASE_MS = 1000       # a frozen node's token vanishes in ~1 s (default lease: 1
 KEEP_ALIVE = 4
 HELLO_PERIOD_S = 0.05      # first hello period; it doubles up to HELLO_PERIOD_MAX_S
 HELLO_PERIOD_MAX_S = 0.4
+DRAIN_S = 0.1   # on the way out, the last puts get this long to leave before the tokens go
 WAKE = ""   # inbox key of a membership change: wakes the main loop so it re-checks what it waits for
 
 
@@ -75,6 +77,7 @@ class Node:
         self._subscribers: list = []
         self._tokens: list = []
         self._closed = False
+        self._last_put = -1e9
         self.block = zenoh.CongestionControl.BLOCK
 
     # ----------------------------------------------------------- wiring
@@ -108,6 +111,7 @@ class Node:
     def put(self, key: str, payload: bytes) -> None:
         # BLOCK: lock-step must not lose messages under load (put's default is DROP)
         self.session.put(key, payload, congestion_control=self.block)
+        self._last_put = time.monotonic()
 
     def get(self, timeout: float) -> tuple[str, bytes] | None:
         """The next (key, payload); a liveliness change is applied here and comes out as (WAKE, b"")."""
@@ -129,6 +133,11 @@ class Node:
         self._closed = True
         for sub in self._subscribers:
             _quietly(sub.undeclare)
+        # Zenoh sends declarations at control priority, ahead of queued data (FIFO holds per priority
+        # only): without this wait a receiver can see this node's going before its last messages
+        left = DRAIN_S - (time.monotonic() - self._last_put)
+        if self._tokens and left > 0:
+            time.sleep(left)
         for tok in self._tokens:
             _quietly(tok.undeclare)
         _quietly(self.session.close)

@@ -4,10 +4,8 @@ from __future__ import annotations
 
 import time
 
-import zenoh
-
 from bus.keys import Keys
-from bus.session import WAKE, Node, zenoh_config
+from bus.session import WAKE, Node
 from deploy.rerun_server import free_port
 
 
@@ -19,16 +17,15 @@ def test_a_node_s_last_messages_come_before_its_going():
     node.watch(keys.alive_all(), lambda key, up: (alive.add if up else alive.discard)(keys.role_of_token(key)))
     node.subscribe(keys.est_of(1, 1))
     try:
-        other = zenoh.open(zenoh_config("peer", connect=[endpoint]))
-        token = other.liveliness().declare_token(keys.alive("sensor/1"))
+        other = Node(keys, "sensor/1", mode="peer", connect=[endpoint])
+        other.token(keys.alive("sensor/1"))
         deadline = time.monotonic() + 10
         while "sensor/1" not in alive and time.monotonic() < deadline:
             node.get(0.05)
         assert "sensor/1" in alive
         for t in range(5):   # its last iterates, then it leaves while this node is busy elsewhere
-            other.put(keys.est(1, t + 1, 0), b"x", congestion_control=zenoh.CongestionControl.BLOCK)
-        token.undeclare()
-        other.close()
+            other.put(keys.est(1, t + 1, 0), b"x")
+        other.close()        # its token goes after the puts (Node.close lets them leave first)
         time.sleep(0.5)      # everything has arrived and waits in the inbox
         seen = []
         while (item := node.get(0.2)) is not None:
