@@ -6,7 +6,9 @@ waited for in the rounds of tick t iff its liveliness token is alive and it is
 admitted for t.  A neighbour whose token went away is no longer admitted; it
 is admitted again from the first iterate it sends for a round still to come
 (a restarted or resumed sensor announces itself that way), so nobody waits
-for a sensor that is still resynchronising.
+for a sensor that is still resynchronising.  Nor is an iterate waited for
+once a later one from the same neighbour is here (a link keeps its order, so
+it was dropped on the way): `overtaken`, and `inputs` for y(t) and tick(t).
 """
 
 from __future__ import annotations
@@ -38,6 +40,10 @@ class Inbox:
         self.newest = -1                                # the newest tick the center has announced
         self.done_at: int | None = None
         self.admitted: dict[int, int | None] = {j: 0 for j in nbrs}
+        # the newest iterate (tick, round) heard from each neighbour, and the newest y: one link keeps
+        # its order, so anything older that has not come by then never will (dropped on the way)
+        self.heard: dict[int, tuple[int, int]] = {j: (-1, -1) for j in nbrs}
+        self.newest_y = -1
         self._roles = {j: role_name("sensor", j) for j in nbrs}   # (polled many times a round)
         self._continued_at = -1e9   # when SIGCONT came: this process was paused, what it buffered may be stale
         signal.signal(signal.SIGCONT, self._on_continue)
@@ -67,6 +73,7 @@ class Inbox:
             if j not in self.admitted:
                 rt.counters.dropped_invalid += 1
                 return
+            self.heard[j] = max(self.heard[j], (msg.t, msg.l))
             if msg.l >= rt.sc.L:
                 rt.counters.ignored += 1   # a neighbour's final estimate, meant for the center
                 return
@@ -82,6 +89,7 @@ class Inbox:
             rt.counters.late += 1
             return
         if msg.kind == "y":
+            self.newest_y = max(self.newest_y, msg.t)
             _store(rt, self.y, msg.t, _data(msg, "y"))
         else:
             _store(rt, self.ticks, msg.t, None if msg.lost else msg.body)
@@ -108,6 +116,14 @@ class Inbox:
             return False
         since = self.admitted[j]
         return since is not None and tick >= since
+
+    def overtaken(self, j: int, tick: int, l: int) -> bool:
+        """Neighbour j's iterate xbar_{j,l}(tick) will not come: a later one of its iterates is here."""
+        return self.heard[j] > (tick, l)
+
+    def inputs(self, t: int) -> bool:
+        """y(t) and tick(t) are here, or will not come (a later one from the same sender is here)."""
+        return (t in self.y or self.newest_y > t) and (t in self.ticks or self.newest > t)
 
     def finished(self) -> bool:
         # tick(t_c + 1) says done: steps up to t_c - 1 (which give xhat(t_c)) still belong to the run

@@ -82,7 +82,7 @@ def run_sensor(sc: Scenario, opts: RoleOptions, sensor_id: int) -> int:
                     return rt.stopped("could not rejoin")
                 t, xhat = start
                 continue
-            have = wait_until(rt, lambda t=t: (t in box.y and t in box.ticks) or box.finished() or box.behind(),
+            have = wait_until(rt, lambda t=t: box.inputs(t) or box.finished() or box.behind(),
                               on_message, clock.timeout(t + 1, scale=6))
             if box.finished() or box.behind():
                 continue
@@ -109,10 +109,10 @@ def run_sensor(sc: Scenario, opts: RoleOptions, sensor_id: int) -> int:
                     break
                 got = box.iterates.setdefault((t + 1, l), {})
 
-                def round_complete(got: dict = got, t: int = t) -> bool:
-                    # every waited-for neighbour's iterate is here (agents/inbox.py says who is waited for)
-                    return all(j in got or not box.expected(j, t + 1) for j in nbrs) or box.finished() \
-                        or box.behind()
+                def round_complete(got: dict = got, t: int = t, l: int = l) -> bool:
+                    # every waited-for neighbour's iterate is here or will not come (agents/inbox.py)
+                    return all(j in got or not box.expected(j, t + 1) or box.overtaken(j, t + 1, l) for j in nbrs) \
+                        or box.finished() or box.behind()
 
                 wait_until(rt, round_complete, on_message, clock.timeout(t + 1 + SENSOR_SPAN * (l + 1) / sc.L))
                 if box.finished() or box.behind():   # the run ended (or moved on) during this round
@@ -162,7 +162,8 @@ def _rejoin(rt: RoleRuntime, sc: Scenario, box: Inbox, nbrs: list[int], why: str
         xhat, seeds = np.array(sc.initial_estimate, dtype=float), []
     else:
         got = box.iterates[(tau, 0)]
-        wait_until(rt, lambda: all(j in got or role_name("sensor", j) not in box.alive for j in nbrs),
+        wait_until(rt, lambda: all(j in got or role_name("sensor", j) not in box.alive or box.overtaken(j, tau, 0)
+                                   for j in nbrs),
                    box.on_message, SEED_GRACE_S)
         seeds = sorted(j for j in got if got[j] is not None)
         xhat = np.mean([got[j] for j in seeds], axis=0)

@@ -1,8 +1,11 @@
 """Impaired outgoing messages: added delay, jitter and loss (`tasknet delay NODE MS --jitter MS --loss P`).
 
-Delayed messages wait in a heap served by one worker thread, so the role's
-loop never blocks on them; with jitter they may overtake each other, as on a
-real network.  The worker is a non-daemon thread joined before the session
+Delayed messages wait in a queue served by one worker thread, so the role's
+loop never blocks on them.  Jitter varies each message's delay but never lets
+it overtake an earlier one: a Zenoh link is a TCP stream, which keeps its
+order whatever its delay, and receivers rely on that (a later message from a
+sender means an earlier one that has not come never will, agents/inbox.py).
+The worker is a non-daemon thread joined before the session
 closes (a daemon thread inside put() at exit aborts the process).
 
 Loss in the two time modes: in realtime a lost message is simply not sent,
@@ -18,11 +21,11 @@ null message (observations, run control) is delayed but never lost.
 
 from __future__ import annotations
 
-import heapq
 import random
 import threading
 import time
 import zlib
+from collections import deque
 from collections.abc import Callable
 
 from bus.codec import lost_msg
@@ -37,8 +40,7 @@ class Impairment:
         self.ms = self.jitter_ms = self.loss = 0.0
         self.dropped = 0          # lost on purpose (loss), null message or not
         self.delayed = 0
-        self._heap: list[tuple[float, int, str, bytes]] = []
-        self._seq = 0
+        self._queue: deque[tuple[float, str, bytes]] = deque()   # (due, key, payload), due never decreasing
         self._cv = threading.Condition()
         self._thread: threading.Thread | None = None
         self._closed = False
@@ -57,7 +59,7 @@ class Impairment:
     def send(self, key: str, payload: bytes, lossy: tuple | None = None) -> None:
         """Publish payload on key, impaired.  lossy: the message's identity, codec.lost_msg's arguments
         (kind, t, i, l), if it may be lost; None: it cannot be (observations, run control)."""
-        if not self.active:
+        if not self.active and not self._queue:
             self._put(key, payload)
             return
         if lossy is not None and self.loss:
@@ -67,13 +69,15 @@ class Impairment:
                 if not self.null_messages:
                     return
                 payload = null
-        delay_s = max(0.0, self.ms + self._rng.uniform(-self.jitter_ms, self.jitter_ms)) / 1000.0
-        if delay_s == 0:
-            self._put(key, payload)
-            return
+        delay_s = max(0.0, self.ms + self._rng.uniform(-self.jitter_ms, self.jitter_ms)) / 1000.0 \
+            if self.active else 0.0
         with self._cv:
-            self._seq += 1
-            heapq.heappush(self._heap, (time.monotonic() + delay_s, self._seq, key, payload))
+            if delay_s == 0 and not self._queue:
+                self._put(key, payload)
+                return
+            # FIFO: due no earlier than the message before it (healed: behind those still in flight)
+            due = max(time.monotonic() + delay_s, self._queue[-1][0] if self._queue else 0.0)
+            self._queue.append((due, key, payload))
             self.delayed += 1
             if self._thread is None:
                 self._thread = threading.Thread(target=self._serve, name="impairment", daemon=False)
@@ -88,19 +92,20 @@ class Impairment:
     def _serve(self) -> None:
         while True:
             with self._cv:
-                while not self._closed and (not self._heap or self._heap[0][0] > time.monotonic()):
-                    self._cv.wait(None if not self._heap else max(0.0, self._heap[0][0] - time.monotonic()))
+                while not self._closed and (not self._queue or self._queue[0][0] > time.monotonic()):
+                    self._cv.wait(None if not self._queue else max(0.0, self._queue[0][0] - time.monotonic()))
                 if self._closed:
                     return
-                _, _, key, payload = heapq.heappop(self._heap)
-            self._put(key, payload)
+                _, key, payload = self._queue[0]
+                self._put(key, payload)   # under the lock: a direct send cannot slip in ahead of it
+                self._queue.popleft()
 
     def close(self) -> int:
         """Stop the worker (joined); returns how many delayed messages were still in flight."""
         with self._cv:
             self._closed = True
-            pending = len(self._heap)
-            self._heap.clear()
+            pending = len(self._queue)
+            self._queue.clear()
             self._cv.notify()
         if self._thread is not None:
             self._thread.join()

@@ -198,8 +198,9 @@ def test_pause_for_two_seconds_then_resume_in_lockstep(tmp_path):
     assert s["complete"] and s["lost"] == [] and s["ticks"] == 1585
     # lock-step: the cluster waited for sensor 3 until its lease ran out, then went on without it
     assert tick_paused > 100
-    # it rejoins, and again while the rest (not waiting for it until it is admitted) outruns it, until admitted
-    assert 1 <= s["messages"]["sensor-3"]["rejoins"] <= 5
+    # it rejoins once (twice at most): an iterate its neighbours sent before Zenoh routed to it again does not
+    # hold it up, as a later one from the same neighbour says it is not coming, so it catches up and is admitted
+    assert 1 <= s["messages"]["sensor-3"]["rejoins"] <= 2
     assert any(e["node"] in ("sensor/2", "sensor/4") and "neighbour sensor 3 is back" in e["text"] for e in s["events"])
     rejoined = [e for e in s["events"] if e["node"] == "sensor/3" and e["text"].startswith("rejoined")][-1]
     mine, nb = xhat_by_tick(out, 3), xhat_by_tick(out, 2)

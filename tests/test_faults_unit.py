@@ -130,6 +130,24 @@ def test_impairment_delays_in_order_and_loses_the_given_share():
     assert link.close() == 0
 
 
+def test_jitter_varies_the_delay_but_never_reorders_the_link():
+    got: list[tuple[float, str]] = []
+    link = Impairment(lambda key, payload: got.append((time.monotonic(), key)), seed=3)
+    link.set(20.0, 15.0, 0.0)              # delays drawn from 5..35 ms: drawn alone, later ones would overtake
+    sent_at = time.monotonic()
+    for k in range(50):
+        link.send(f"m{k:02d}", b"")
+        time.sleep(0.001)
+    link.heal()                            # healed with messages in flight: the next ones queue behind them
+    link.send("after heal", b"")
+    assert len(got) < 51
+    time.sleep(0.3)
+    assert [k for _, k in got] == [f"m{k:02d}" for k in range(50)] + ["after heal"]
+    assert got[0][0] - sent_at >= 0.004 and len({round(at - sent_at, 3) for at, _ in got}) > 10
+    link.send("healthy", b"")              # nothing in flight any more: at once
+    assert got[-1][1] == "healthy" and link.close() == 0
+
+
 def test_impairment_close_joins_its_worker_with_messages_in_flight():
     link = Impairment(lambda k, p: None)
     link.set(5000.0, 0.0, 0.0)
