@@ -79,7 +79,8 @@ class Inbox:
                 return
             if self.admitted[j] is None and self.t is not None and msg.t > self.t and self._live(j):
                 self.admitted[j] = msg.t
-                rt.event(self.t, f"neighbour sensor {j} is back (from tick {msg.t})")
+                if not self.frozen:   # just resumed: its tokens flapped, not the neighbour's
+                    rt.event(self.t, f"neighbour sensor {j} is back (from tick {msg.t})")
             if not lo < msg.t <= hi + 1:     # an iterate of xhat(t') belongs to step t' - 1
                 rt.counters.late += 1
                 return
