@@ -1,0 +1,52 @@
+"""agents/inbox.Inbox's waiting rules, fed decoded messages directly (no session: the rules are pure logic)."""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import numpy as np
+
+from agents.inbox import Inbox
+from bus.clock import Clock
+from bus.codec import Message
+from bus.runtime import Counters
+
+
+def make_inbox(small) -> Inbox:
+    rt = SimpleNamespace(sc=small, counters=Counters(), clock=Clock(None, 10.0), event=lambda *a, **k: None)
+    return Inbox(rt, [2, 4], {"sensor/2", "sensor/4"}, syncing=False)
+
+
+def est(j: int, t: int, l: int) -> Message:
+    return Message("est", t, j, l, False, {"x": np.zeros(3)})
+
+
+def test_a_later_iterate_from_a_neighbour_means_an_earlier_missing_one_is_not_coming(small):
+    box = make_inbox(small)
+    box.advance(4)
+    for msg in (est(2, 5, 0), est(4, 5, 0)):
+        box.on_message(msg)
+    assert not box.overtaken(2, 5, 0) and not box.overtaken(2, 5, 1)
+    box.on_message(est(2, 6, 0))            # sensor 2's (5, 1) never came: its (6, 0) is here
+    assert box.overtaken(2, 5, 1) and not box.overtaken(2, 6, 0)
+    assert not box.overtaken(4, 5, 1)       # sensor 4 is still waited for
+    box.on_message(est(4, 5, small.L))      # its final (to the center) comes after all its rounds of tick 5
+    assert box.overtaken(4, 5, small.L - 1)
+    assert box.expected(2, 5) and box.expected(4, 5)   # membership is another matter: both are in the run
+
+
+def tick(t: int) -> Message:
+    return Message("tick", t, None, None, False, {"t0": 0.0, "done": False, "eta": 0, "t_eta": 0})
+
+
+def test_inputs_are_there_or_known_not_to_come(small):
+    box = make_inbox(small)
+    box.advance(4)
+    box.on_message(Message("y", 5, None, None, False, {"y": np.zeros(1)}))
+    assert not box.inputs(4)                # no tick(4) yet
+    box.on_message(tick(4))
+    assert box.inputs(4)                    # y(4) is not coming: the plant's y(5) is here
+    assert not box.inputs(5)                # y(5) here, tick(5) not yet announced
+    box.on_message(tick(6))
+    assert box.inputs(5)                    # tick(5) is not coming now that tick(6) is here
+    assert 4 not in box.y and 5 in box.y and 5 not in box.ticks
