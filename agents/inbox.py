@@ -73,7 +73,8 @@ class Inbox:
             if j not in self.admitted:
                 rt.counters.dropped_invalid += 1
                 return
-            self.heard[j] = max(self.heard[j], (msg.t, msg.l))
+            if msg.t <= hi + 1:   # (one from further ahead than a neighbour can be proves nothing)
+                self.heard[j] = max(self.heard[j], (msg.t, msg.l))
             if msg.l >= rt.sc.L:
                 rt.counters.ignored += 1   # a neighbour's final estimate, meant for the center
                 return

@@ -5,8 +5,8 @@ loop never blocks on them.  Jitter varies each message's delay but never lets
 it overtake an earlier one: a Zenoh link is a TCP stream, which keeps its
 order whatever its delay, and receivers rely on that (a later message from a
 sender means an earlier one that has not come never will, agents/inbox.py).
-The worker is a non-daemon thread joined before the session
-closes (a daemon thread inside put() at exit aborts the process).
+The worker is a non-daemon thread joined before the session closes (a
+daemon thread inside put() at exit aborts the process).
 
 Loss in the two time modes: in realtime a lost message is simply not sent,
 and the receiver's deadline passes without it.  In lock-step there is no

@@ -27,6 +27,8 @@ def test_a_later_iterate_from_a_neighbour_means_an_earlier_missing_one_is_not_co
     for msg in (est(2, 5, 0), est(4, 5, 0)):
         box.on_message(msg)
     assert not box.overtaken(2, 5, 0) and not box.overtaken(2, 5, 1)
+    box.on_message(est(2, 1000, 0))         # far beyond where a neighbour can be: dropped, proves nothing
+    assert not box.overtaken(2, 5, 1) and box.rt.counters.late == 1
     box.on_message(est(2, 6, 0))            # sensor 2's (5, 1) never came: its (6, 0) is here
     assert box.overtaken(2, 5, 1) and not box.overtaken(2, 6, 0)
     assert not box.overtaken(4, 5, 1)       # sensor 4 is still waited for
