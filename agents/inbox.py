@@ -78,7 +78,7 @@ class Inbox:
             if msg.l >= rt.sc.L:
                 rt.counters.ignored += 1   # a neighbour's final estimate, meant for the center
                 return
-            if self.admitted[j] is None and self.t is not None and msg.t > self.t and self._live(j):
+            if self.admitted[j] is None and self.t is not None and msg.t > self.t and self.live(j):
                 self.admitted[j] = msg.t
                 if not self.frozen:   # just resumed: its tokens flapped, not the neighbour's
                     rt.event(self.t, f"neighbour sensor {j} is back (from tick {msg.t})")
@@ -105,12 +105,12 @@ class Inbox:
 
     # ------------------------------------------------------------------ state
 
-    def _live(self, j: int) -> bool:
+    def live(self, j: int) -> bool:
         return self._roles[j] in self.alive
 
     def expected(self, j: int, tick: int) -> bool:
         """Whether neighbour j's iterates for xhat(tick) are waited for."""
-        if not self._live(j):
+        if not self.live(j):
             if self.admitted[j] is not None:
                 self.admitted[j] = None
                 if not self.frozen:   # after a pause every token flaps once; that is not news

@@ -162,8 +162,7 @@ def _rejoin(rt: RoleRuntime, sc: Scenario, box: Inbox, nbrs: list[int], why: str
         xhat, seeds = np.array(sc.initial_estimate, dtype=float), []
     else:
         got = box.iterates[(tau, 0)]
-        wait_until(rt, lambda: all(j in got or role_name("sensor", j) not in box.alive or box.overtaken(j, tau, 0)
-                                   for j in nbrs),
+        wait_until(rt, lambda: all(j in got or not box.live(j) or box.overtaken(j, tau, 0) for j in nbrs),
                    box.on_message, SEED_GRACE_S)
         seeds = sorted(j for j in got if got[j] is not None)
         xhat = np.mean([got[j] for j in seeds], axis=0)

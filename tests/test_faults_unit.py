@@ -97,7 +97,21 @@ def test_components_counts_islands():
     assert components(adj) == 3
 
 
-def test_impairment_delays_in_order_and_loses_the_given_share():
+@pytest.fixture
+def links():
+    """Impairment(...) for a test, closed afterwards even if the test fails (its worker is not a daemon)."""
+    made: list[Impairment] = []
+
+    def make(*args, **kwargs) -> Impairment:
+        made.append(Impairment(*args, **kwargs))
+        return made[-1]
+
+    yield make
+    for link in made:
+        link.close()
+
+
+def test_impairment_delays_in_order_and_loses_the_given_share(links):
     got: list[tuple[float, str]] = []
     lock = threading.Lock()
 
@@ -105,7 +119,7 @@ def test_impairment_delays_in_order_and_loses_the_given_share():
         with lock:
             got.append((time.monotonic(), key))
 
-    link = Impairment(put, seed=1)
+    link = links(put, seed=1)
     link.send("a", b"")                     # healthy: at once
     assert [k for _, k in got] == ["a"]
     link.set(60.0, 0.0, 0.0)
@@ -130,9 +144,9 @@ def test_impairment_delays_in_order_and_loses_the_given_share():
     assert link.close() == 0
 
 
-def test_jitter_varies_the_delay_but_never_reorders_the_link():
+def test_jitter_varies_the_delay_but_never_reorders_the_link(links):
     got: list[tuple[float, str]] = []
-    link = Impairment(lambda key, payload: got.append((time.monotonic(), key)), seed=3)
+    link = links(lambda key, payload: got.append((time.monotonic(), key)), seed=3)
     link.set(20.0, 15.0, 0.0)              # delays drawn from 5..35 ms: drawn alone, later ones would overtake
     sent_at = time.monotonic()
     for k in range(50):
