@@ -135,9 +135,8 @@ class Inbox:
         """Resynchronise: the center is far ahead, or this process was paused and the run moved on."""
         if self.t is None:
             return False
-        clock = self.rt.clock
-        return self.newest > self.t + AHEAD or (self.frozen and self.newest > self.t + 1) or \
-            (clock.realtime and clock.started and clock.current_tick() > self.t + AHEAD)
+        # (behind the wall clock in realtime is not a reason: the sensor skips ahead, agents/process.py)
+        return self.newest > self.t + AHEAD or (self.frozen and self.newest > self.t + 1)
 
     def start_sync(self) -> None:
         """Forget what is buffered (stale: this sensor is behind) and take the next fresh tick."""

@@ -21,6 +21,8 @@ neighbours' latest iterates (_rejoin).
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 
 from agents.inbox import Inbox
@@ -29,12 +31,14 @@ from bus.clock import SENSOR_SPAN
 from bus.keys import HELLO, role_name
 from bus.runtime import RoleOptions, RoleRuntime, wait_until
 from bus.telemetry import entity_sensor
-from model.estimator import consensus_step, local_update
+from model.estimator import consensus_step, local_update, prediction
 from model.graph import neighbours
 from model.reference import ReferenceTable
 from model.system import Scenario
 
-REJOIN_TIMEOUT_S = 60.0
+REJOIN_TIMEOUT_S = 60.0   # lock-step only: in realtime a sensor never gives up while the run goes on
+SKIP_LAG = 2              # realtime: this many ticks behind the wall clock, skip to the present
+SKIP_EVENT_S = 1.0        # at most one skip event a second (overload skips many times)
 SEED_GRACE_S = 0.2    # after the first usable tick, how long to wait for more neighbours' iterates
 SETTLE_S = 0.3        # a rejoining sensor first lets stale queued messages pass
 
@@ -74,8 +78,14 @@ def run_sensor(sc: Scenario, opts: RoleOptions, sensor_id: int) -> int:
             _record(rt, t, xhat)
         rt.release()
         last_tick: dict | None = None
+        skips = _Skips(rt)
         while not box.finished():
             rt.tick = t
+            if clock.realtime and clock.started and last_tick is not None and \
+                    clock.current_tick() >= t + SKIP_LAG and not box.behind():
+                # overloaded: step t is past its deadline already; predict up to the present and go on there
+                t, xhat = skips.skip(sc, table, box, t, xhat, last_tick, clock.current_tick())
+                continue
             if box.behind():
                 start = _rejoin(rt, sc, box, nbrs, "fell behind")
                 if start is None:
@@ -97,8 +107,8 @@ def run_sensor(sc: Scenario, opts: RoleOptions, sensor_id: int) -> int:
             if y_t is None:
                 y_t = sc.C[i] @ xhat   # no measurement in time: predict without correction
             last_tick = tick
-            r, u_r = table.lookup(np.array([tick["eta"]]), t, np.array([tick["t_eta"]]))
-            xbar = local_update(xhat, y_t, r[0], u_r[0], t >= sc.T_u, sc.A, sc.B, sc.K, sc.G[i], sc.C[i])
+            r, u_r = table.lookup_one(tick["eta"], t, tick["t_eta"])
+            xbar = local_update(xhat, y_t, r, u_r, t >= sc.T_u, sc.A, sc.B, sc.K, sc.G[i], sc.C[i])
             may_be_s = guessing or sensor_id in (tick["s"], tick["s_next"])
             received, missed = [], 0
             for l in range(sc.L + 1):
@@ -155,7 +165,7 @@ def _rejoin(rt: RoleRuntime, sc: Scenario, box: Inbox, nbrs: list[int], why: str
         wait_until(rt, lambda: rt.stop.is_set(), box.on_message, SETTLE_S)
         box.start_sync()
     if not wait_until(rt, lambda: box.seed_candidate(sc.L) is not None or box.finished(), box.on_message,
-                      REJOIN_TIMEOUT_S) or box.finished():
+                      float("inf") if rt.clock.realtime else REJOIN_TIMEOUT_S) or box.finished():
         return None
     tau = box.seed_candidate(sc.L)
     if sc.L == 0:
@@ -175,6 +185,33 @@ def _rejoin(rt: RoleRuntime, sc: Scenario, box: Inbox, nbrs: list[int], why: str
     _record(rt, tau, xhat)
     rt.health["phase"] = "running"
     return tau, xhat
+
+
+class _Skips:
+    """Realtime catch-up: ticks predicted open loop (no y, no neighbours) to reach the wall clock's tick."""
+
+    def __init__(self, rt: RoleRuntime) -> None:
+        self.rt = rt
+        self._event_at = -1e9
+        self._unreported = 0
+
+    def skip(self, sc: Scenario, table: ReferenceTable, box: Inbox, t: int, xhat: np.ndarray, tick: dict,
+             to: int) -> tuple[int, np.ndarray]:
+        for k in range(t, to):   # eta, t_eta of the last tick message: the center's newer ones are stale now
+            r, u_r = table.lookup_one(tick["eta"], k, tick["t_eta"])
+            xhat = prediction(xhat, r, u_r, k >= sc.T_u, sc.A, sc.B, sc.K)
+        rt = self.rt
+        rt.counters.skipped += to - t
+        self._unreported += to - t
+        box.resume_at(to)
+        _record(rt, to, xhat)
+        now = time.monotonic()
+        if now - self._event_at >= SKIP_EVENT_S:
+            self._event_at = now
+            rt.event(to, f"behind the wall clock: skipped {self._unreported} tick(s) up to tick {to}, predicted "
+                         f"without inputs ({rt.counters.skipped} skipped so far)", "WARN")
+            self._unreported = 0
+        return to, xhat
 
 
 def _record(rt: RoleRuntime, t: int, xhat: np.ndarray, received: list[int] | None = None, missed: int = 0,

@@ -111,6 +111,8 @@ class Codec:
         self.horizon = horizon
         self.rounds = rounds
         self.n_stages = n_stages
+        kinds = ("y", "x", "est", "u", "tick", "status", "start", "ctl", "health")
+        self._checks = {kind: getattr(self, f"_check_{kind}") for kind in kinds}
 
     def decode(self, key: str, payload: bytes) -> Message:
         try:
@@ -135,8 +137,7 @@ class Codec:
         if "lost" in body:
             self._check_lost(parsed, body)
             return Message(parsed.kind, parsed.t, parsed.i, parsed.l, False, {}, lost=True)
-        check = getattr(self, f"_check_{parsed.kind}")
-        check(parsed, body)
+        self._checks[parsed.kind](parsed, body)
         return Message(parsed.kind, parsed.t, parsed.i, parsed.l, False, body)
 
     # ------------------------------------------------------------ validators
@@ -161,7 +162,7 @@ class Codec:
         if not isinstance(raw, bytes) or len(raw) != 8 * size:
             raise BadMessage(f"{field} must be {size} float64")
         arr = np.frombuffer(raw, dtype="<f8")
-        if not np.all(np.isfinite(arr)):
+        if not np.isfinite(arr).all():
             raise BadMessage(f"{field} not finite")
         body[field] = arr
 

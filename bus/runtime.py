@@ -41,6 +41,7 @@ class Counters:
     missing_inputs: int = 0    # sensor: y(t) or tick(t) not there by the deadline (predicted without them)
     held_inputs: int = 0       # plant: u(t) not there in time, u(t-1) held
     rejoins: int = 0           # sensor: resynchronised after a restart or after falling behind
+    skipped: int = 0           # sensor, realtime: ticks predicted without inputs to catch up with the wall clock
     impaired_lost: int = 0     # outgoing messages dropped by a `delay --loss` fault
     lost: int = 0              # incoming null messages: a sender's loss fault lost them (lock-step)
     failovers: int = 0         # center: s(t) was gone and another sensor was read
@@ -117,7 +118,8 @@ class RoleRuntime:
         c = self.counters
         stats = {"late": c.late, "missed": c.missed, "dropped_invalid": c.dropped_invalid, "sent": c.sent,
                  "received": c.received, "left_out_dead": c.left_out_dead, "failovers": c.failovers,
-                 "open_loop": c.open_loop, "rejoins": c.rejoins, "missing_inputs": c.missing_inputs, "lost": c.lost,
+                 "open_loop": c.open_loop, "rejoins": c.rejoins, "skipped": c.skipped,
+                 "missing_inputs": c.missing_inputs, "lost": c.lost,
                  "held_inputs": c.held_inputs, "impaired_lost": c.impaired_lost + self.impairment.dropped,
                  "delay_ms": self.impairment.ms, "jitter_ms": self.impairment.jitter_ms,
                  "loss": self.impairment.loss, **self.health}

@@ -72,8 +72,12 @@ class Node:
         self.keys = keys
         self.role = role
         self.session = zenoh.open(zenoh_config(mode, listen=listen, connect=connect))
-        # (key, payload), or (WAKE, (on_change, token key, alive)) for a liveliness change
-        self.inbox: queue.SimpleQueue[tuple[str, object]] = queue.SimpleQueue()
+        # every subscriber's samples, data and liveliness, in arrival order.  The callback is the
+        # queue's own put, run on Zenoh's receiving thread (indirect=False): no Python thread per
+        # subscriber and no Python frame on the network thread; the main loop reads key and payload
+        self.inbox: queue.SimpleQueue[zenoh.Sample] = queue.SimpleQueue()
+        self._direct = zenoh.handlers.Callback(self.inbox.put, indirect=False)
+        self._watchers: list[tuple[str, Callable[[str, bool], None]]] = []   # (token key prefix, on_change)
         self._subscribers: list = []
         self._tokens: list = []
         self._closed = False
@@ -84,12 +88,7 @@ class Node:
 
     def subscribe(self, pattern: str) -> None:
         """Deliver every sample matching `pattern` to the inbox."""
-        inbox = self.inbox
-
-        def on_sample(sample: zenoh.Sample) -> None:
-            inbox.put((str(sample.key_expr), sample.payload.to_bytes()))
-
-        self._subscribers.append(self.session.declare_subscriber(pattern, on_sample))
+        self._subscribers.append(self.session.declare_subscriber(pattern, self._direct))
 
     def watch(self, pattern: str, on_change: Callable[[str, bool], None]) -> None:
         """Liveliness: on_change(key, alive) for each token matching pattern, current ones included.
@@ -97,13 +96,11 @@ class Node:
         on_change runs in the main loop, from get(), in arrival order with the data: a node's last
         messages before its token went are handled before its going (else a neighbour that sent its
         final iterate and exited could be left out of the round that iterate belongs to)."""
-
-        inbox = self.inbox
-
-        def on_sample(sample: zenoh.Sample) -> None:
-            inbox.put((WAKE, (on_change, str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT)))
-
-        self._subscribers.append(self.session.liveliness().declare_subscriber(pattern, on_sample, history=True))
+        prefix = pattern.removesuffix("**")
+        if prefix == pattern or "*" in prefix:
+            raise ValueError(f"watch pattern {pattern!r} must be a prefix followed by **")
+        self._watchers.append((prefix, on_change))
+        self._subscribers.append(self.session.liveliness().declare_subscriber(pattern, self._direct, history=True))
 
     def token(self, key: str) -> None:
         self._tokens.append(self.session.liveliness().declare_token(key))
@@ -116,14 +113,15 @@ class Node:
     def get(self, timeout: float) -> tuple[str, bytes] | None:
         """The next (key, payload); a liveliness change is applied here and comes out as (WAKE, b"")."""
         try:
-            key, payload = self.inbox.get(timeout=timeout)
+            sample = self.inbox.get(timeout=timeout)
         except queue.Empty:
             return None
-        if key == WAKE:
-            on_change, token, alive = payload
-            on_change(token, alive)
-            return WAKE, b""
-        return key, payload
+        key = str(sample.key_expr)
+        for prefix, on_change in self._watchers:
+            if key.startswith(prefix):
+                on_change(key, sample.kind == zenoh.SampleKind.PUT)
+                return WAKE, b""
+        return key, sample.payload.to_bytes()
 
     # ----------------------------------------------------------- shutdown
 

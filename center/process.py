@@ -46,6 +46,9 @@ def run_center(sc: Scenario, opts: RoleOptions, expect: set[str]) -> int:
     try:
         law = CenterLaw(sc, 1, bound=opts.bound)
         rt.node.subscribe(keys.finals(sc.L))
+        # x(t) only as the plant's clock, never its value: lock-step open loop must not run ahead of the plant
+        rt.node.subscribe(keys.x_all())
+        plant_at = [-1]
         ready: set[str] = set()
         rt.node.watch(keys.ready_all(), lambda key, alive: (ready.add if alive else ready.discard)(
             keys.role_of_token(key)))
@@ -57,7 +60,9 @@ def run_center(sc: Scenario, opts: RoleOptions, expect: set[str]) -> int:
         alive = rt.watch_alive({role_name("sensor", i + 1) for i in range(sc.n_sensors)})
 
         def on_message(msg: codec.Message) -> None:
-            if msg.kind == "est" and msg.l == sc.L:
+            if msg.kind == "x":
+                plant_at[0] = max(plant_at[0], msg.t)
+            elif msg.kind == "est" and msg.l == sc.L:
                 key = (msg.t, msg.i - 1)
                 if msg.t < clock[0]:
                     rt.counters.ignored += 1   # s_next's spare estimate for a tick already done
@@ -104,6 +109,10 @@ def run_center(sc: Scenario, opts: RoleOptions, expect: set[str]) -> int:
                 got, s, mode = _estimate_for(rt, law, sc, t, s, finals, alive, backup[0], on_message)
                 if got is None and rt.stop.is_set():
                     return rt.stopped(f"no estimate for tick {t}")
+                if got is None and not rt.clock.realtime and not wait_until(
+                        rt, lambda t=t: plant_at[0] >= t, on_message, rt.clock.timeout(t)):
+                    # open loop paces on nothing but the plant: never compute u(t) before the plant is at t
+                    return rt.stopped(f"the plant at tick {t} (it is at {plant_at[0]})")
                 # no live sensor could answer: predict open loop, xhat(t) = A xhat(t-1) + B u(t-1)
                 xhat_s = got if got is not None else sc.A @ xhat_s + sc.B @ u_prev
                 if _missed(mode) and not _missed(previous_mode):

@@ -71,6 +71,13 @@ def local_update(xhat_i: np.ndarray, y_i: np.ndarray, r: np.ndarray, u_r: np.nda
     return A @ xhat_i + B @ uhat_i + G_i @ (y_i - C_i @ xhat_i)
 
 
+def prediction(xhat_i: np.ndarray, r: np.ndarray, u_r: np.ndarray, control_on: bool,
+               A: np.ndarray, B: np.ndarray, K: np.ndarray) -> np.ndarray:
+    """xhat_i(t+1) = A xhat_i(t) + B uhat_i(t): Algorithm 2 with no y_i(t) and no neighbour's iterate."""
+    uhat_i = K @ (xhat_i - r) + u_r if control_on else np.zeros(B.shape[1])
+    return A @ xhat_i + B @ uhat_i
+
+
 def consensus_step(own: np.ndarray, received: np.ndarray, alpha: float) -> np.ndarray:
     """xbar_{i,l} = xbar_{i,l-1} - alpha sum_j (xbar_{i,l-1} - xbar_{j,l-1}) over the iterates received.
 

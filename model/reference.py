@@ -129,3 +129,9 @@ class ReferenceTable:
         eta = np.minimum(eta, len(self.lengths) - 1)
         k = np.clip(t - t_eta, 0, self.lengths[eta] - 1)
         return self.r[eta, k], self.u[eta, k]
+
+    def lookup_one(self, eta: int, t: int, t_eta: int) -> tuple[np.ndarray, np.ndarray]:
+        """lookup() for one run, in plain ints: r(t), u_r(t) of eq. (5) (a sensor asks it every tick)."""
+        eta = min(eta, len(self.lengths) - 1)
+        k = min(max(t - t_eta, 0), int(self.lengths[eta]) - 1)
+        return self.r[eta, k], self.u[eta, k]

@@ -72,3 +72,12 @@ def test_reference_table_lookup_clamps_and_holds_after_completion(paper):
     np.testing.assert_array_equal(r[2], paper.ball_centers[-1])        # complete: hold c_k*
     r0, _ = table.lookup(np.array([0]), -3, np.array([0]))             # before T_u: r_01(1) = c_0
     np.testing.assert_array_equal(r0[0], paper.ball_centers[0])
+
+
+def test_reference_table_lookup_one_equals_lookup(paper):
+    table = ReferenceTable.build(paper.references, paper.A, paper.B)
+    for eta, t, t_eta in [(0, 905, 0), (1, 905, 900), (3, 905, 0), (0, -3, 0), (2, 1500, 1100), (9, 4, 2)]:
+        r, u = table.lookup(np.array([eta]), t, np.array([t_eta]))
+        r1, u1 = table.lookup_one(eta, t, t_eta)
+        np.testing.assert_array_equal(r1, r[0])
+        np.testing.assert_array_equal(u1, u[0])

@@ -1,0 +1,239 @@
+"""The processes of a local cluster: spawn the Rerun server, the Zenoh router and the roles; stop them in order.
+
+Every role is a fresh interpreter (`python -m deploy node ROLE`) in its own
+process group, stdout/stderr to `logs/`; `run.json` names the run id, the
+endpoint and every PID (how `tasknet status|kill|...` and the tests find it).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import secrets
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from bus.keys import Keys
+from deploy import rerun_server as rrs
+from model.faults import Fault
+from model.system import Scenario
+
+log = logging.getLogger("tasknet.up")
+
+
+@dataclass
+class UpOptions:
+    run: int = 0
+    seed: int | None = None
+    out: Path | None = None
+    topology: str = "router"           # or "peer"
+    rerun: str = "save"                # save | viewer | web | url | none
+    rerun_url: str | None = None
+    deadline_s: float = 10.0
+    ready_timeout_s: float = 120.0
+    progress: bool = True
+    period_s: float | None = None      # realtime mode (--realtime --period MS); None: lock-step
+    faults: tuple[Fault, ...] = ()     # scripted: the scenario's [[faults]] and --faults FILE
+    bound: str | None = None           # --bound: overrides the scenario's bounds.kind
+
+
+@dataclass
+class Child:
+    name: str
+    proc: subprocess.Popen
+    log_path: Path
+    reported: bool = False    # its exit has been handled by the supervisor
+
+    def alive(self) -> bool:
+        return self.proc.poll() is None
+
+
+def new_run_id(sc: Scenario) -> str:
+    return f"{time.strftime('%Y%m%d-%H%M%S')}-{sc.name}-{secrets.token_hex(2)}"
+
+
+class Cluster:
+    def __init__(self, sc: Scenario, opts: UpOptions, run_dir: Path, run_id: str) -> None:
+        self.sc, self.opts, self.run_dir, self.run_id = sc, opts, run_dir, run_id
+        self.logs = run_dir / "logs"
+        self.records = run_dir / "records"
+        for old in (self.logs, self.records):   # a run directory used before: start its records afresh
+            if old.exists():
+                shutil.rmtree(old)
+        self.logs.mkdir(parents=True, exist_ok=True)
+        self.records.mkdir(parents=True, exist_ok=True)
+        self.children: list[Child] = []
+        self.retired: list[Child] = []     # earlier incarnations of restarted sensors
+        self.servers: list[Child] = []
+        self.router: Child | None = None
+        self.endpoint = ""
+        self.rerun_url: str | None = None
+        self.viewer_url: str | None = None
+        self.keys = Keys(run_id)
+
+    # ------------------------------------------------------------- start
+
+    def _spawn(self, name: str, argv: list[str], into: list[Child]) -> Child:
+        log_path = self.logs / f"{name.replace('/', '-')}.log"
+        handle = open(log_path, "ab")
+        env = dict(os.environ, PYTHONUNBUFFERED="1")
+        # own process group: Ctrl-C reaches the launcher only, which stops children in order
+        proc = subprocess.Popen(argv, stdout=handle, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                                process_group=0, env=env, cwd=os.getcwd())
+        handle.close()
+        child = Child(name, proc, log_path)
+        into.append(child)
+        return child
+
+    def start_rerun(self) -> None:
+        mode = self.opts.rerun
+        if mode == "none":
+            return
+        if mode == "url":
+            self.rerun_url = self.opts.rerun_url
+            return
+        rrd = self.run_dir / "recording.rrd"
+        port = rrs.free_port()
+        web_port = rrs.free_port() if mode == "web" else None
+        for k, argv in enumerate(rrs.server_commands(mode, rrd, port, web_port)):
+            child = self._spawn("rerun" if k == 0 else "rerun-viewer", argv, self.servers)
+            if k == 0 and not rrs.wait_for_port(port, 15.0, child.proc):
+                raise RuntimeError(f"the Rerun server did not start (see {child.log_path})")
+        if mode != "save":
+            self._spawn("rerun-saver", rrs.saver_command(rrd, port), self.servers)
+        self.rerun_url = rrs.grpc_url(port)
+        if mode == "web":
+            self.viewer_url = rrs.web_viewer_url(web_port, port)
+
+    def start_router(self) -> None:
+        port = rrs.free_port()
+        self.endpoint = f"tcp/127.0.0.1:{port}"
+        if self.opts.topology == "router":
+            argv = [sys.executable, "-m", "deploy.router", "--listen", self.endpoint]
+            self.router = self._spawn("router", argv, self.servers)
+            if not rrs.wait_for_port(port, 15.0, self.router.proc):
+                raise RuntimeError(f"the Zenoh router did not start (see {self.router.log_path})")
+
+    def child(self, name: str) -> Child | None:
+        return next((c for c in self.children if c.name == name), None)
+
+    def restart(self, name: str) -> int:
+        """Kill sensor `name` if it still runs and start a fresh process that rejoins the run; its pid."""
+        old = self.child(name)
+        if old is not None:
+            if old.alive():
+                send_signal(old.proc, signal.SIGKILL)
+                send_signal(old.proc, signal.SIGCONT)
+                old.proc.wait(timeout=10)
+            old.reported = True
+            self.children.remove(old)
+            self.retired.append(old)
+        sensor_id = int(name.split("/")[1])
+        child = self._spawn(name, self.node_argv("sensor", sensor_id) + ["--rejoin"], self.children)
+        self.write_run_file()
+        return child.proc.pid
+
+    def node_argv(self, role: str, sensor_id: int | None = None) -> list[str]:
+        argv = [sys.executable, "-m", "deploy", "node", role, str(self.run_dir / "scenario.toml"),
+                "--run-id", self.run_id, "--run", str(self.opts.run), "--records", str(self.records),
+                "--deadline", str(self.opts.deadline_s), "--validated", "--connect", self.endpoint]
+        if self.opts.seed is not None:
+            argv += ["--seed", str(self.opts.seed)]
+        if self.opts.period_s is not None:
+            argv += ["--period", f"{self.opts.period_s * 1000:g}"]
+        if self.rerun_url:
+            argv += ["--rerun-url", self.rerun_url]
+        if sensor_id is not None:
+            argv += ["--id", str(sensor_id)]
+        if role == "center":
+            argv.append("--expect-recorder")
+            if self.opts.bound:
+                argv += ["--bound", self.opts.bound]
+        if self.opts.topology == "peer":
+            argv += ["--mode", "peer", "--listen", f"tcp/127.0.0.1:{rrs.free_port()}"]
+        return argv
+
+    def start_roles(self) -> None:
+        self._spawn("plant", self.node_argv("plant"), self.children)
+        self._spawn("center", self.node_argv("center"), self.children)
+        for i in range(1, self.sc.n_sensors + 1):
+            self._spawn(f"sensor/{i}", self.node_argv("sensor", i), self.children)
+        self.write_run_file()
+
+    def write_run_file(self) -> None:
+        """run.json: how other terminals (and tests) find this run: endpoint, run id, processes."""
+        info = {"run_id": self.run_id, "endpoint": self.endpoint, "topology": self.opts.topology,
+                "launcher_pid": os.getpid(), "rerun_url": self.rerun_url, "viewer_url": self.viewer_url,
+                "pids": {c.name: c.proc.pid for c in self.children + self.servers}}
+        tmp = self.run_dir / "run.json.tmp"
+        tmp.write_text(json.dumps(info, indent=2))
+        os.replace(tmp, self.run_dir / "run.json")
+
+    def exit_codes(self) -> dict[str, int | None]:
+        return {c.name: c.proc.returncode for c in self.children}
+
+    # ------------------------------------------------------------- stop
+
+    def stop_children(self, grace_s: float = 10.0) -> list[str]:
+        """SIGTERM every child still running, wait, SIGKILL stragglers; returns the names killed."""
+        for child in self.children:
+            if child.alive():
+                send_signal(child.proc, signal.SIGTERM)
+                send_signal(child.proc, signal.SIGCONT)   # a paused process acts on SIGTERM only once resumed
+        return reap(self.children, grace_s)
+
+    def finish_recording(self) -> None:
+        """Compact recording.rrd and give it a footer (the saving server writes none; viewers want one)."""
+        rrd = self.run_dir / "recording.rrd"
+        if not rrd.exists() or rrd.stat().st_size == 0:
+            return
+        tmp = rrd.with_suffix(".optimized.rrd")
+        done = subprocess.run([str(rrs.rerun_binary()), "rrd", "optimize", str(rrd), "-o", str(tmp)],
+                              capture_output=True, timeout=120)
+        if done.returncode == 0 and tmp.exists():
+            os.replace(tmp, rrd)
+        else:
+            log.warning("rerun rrd optimize failed; keeping the raw recording: %s", done.stderr[-300:])
+
+    def stop_servers(self) -> None:
+        # router first (roles are gone), then Rerun: SIGINT makes the saver finish its file
+        if self.router is not None and self.router.alive():
+            send_signal(self.router.proc, signal.SIGTERM)
+        reap([self.router] if self.router else [], 5.0)
+        for child in self.servers:
+            if child is not self.router and child.alive():
+                send_signal(child.proc, signal.SIGINT)
+        reap([c for c in self.servers if c is not self.router], 10.0)
+
+
+def send_signal(proc: subprocess.Popen, sig: int) -> None:
+    try:
+        proc.send_signal(sig)
+    except ProcessLookupError:
+        pass
+
+
+def reap(children: list[Child], grace_s: float, kill: bool = True) -> list[str]:
+    deadline = time.monotonic() + grace_s
+    for child in children:
+        try:
+            child.proc.wait(timeout=max(0.0, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            pass
+    if not kill:
+        return []
+    killed = []
+    for child in children:
+        if child.alive():
+            child.proc.kill()
+            child.proc.wait()
+            killed.append(child.name)
+    return killed
+
+

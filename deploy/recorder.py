@@ -1,0 +1,189 @@
+"""The launcher's own Zenoh session: truth x(t) and the center's status give the live errors and progress.
+
+It also tracks every node's liveliness token and health report (for `tasknet
+status` and for supervision) and reports each change of the live sensor set
+(connectivity, collective detectability).
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Callable
+
+import numpy as np
+
+from bus import codec
+from bus.records import RecordWriter
+from bus.runtime import log_event, scenario_codec
+from bus.session import WAKE, Handshake, Node
+from bus.telemetry import Telemetry
+from bus.telemetry_scene import FAULT_MARKS, graph_nodes
+from deploy.cluster import Cluster
+from model.membership import membership_report
+
+log = logging.getLogger("tasknet.up")
+
+RECORDER = "recorder"
+MEMBERSHIP_SETTLE_S = 0.3   # report a change of the live set once it has held this long (tokens flap on resume)
+
+
+class Recorder:
+    """The launcher's own session: truth x(t) and the center's status give the live errors and progress."""
+
+    def __init__(self, cluster: Cluster) -> None:
+        sc = cluster.sc
+        self.sc = sc
+        self.keys = cluster.keys
+        mode = "peer" if cluster.opts.topology == "peer" else "client"
+        listen = [cluster.endpoint] if mode == "peer" else []
+        connect = [] if mode == "peer" else [cluster.endpoint]
+        self.node = Node(self.keys, RECORDER, mode=mode, connect=connect, listen=listen)
+        self.codec = scenario_codec(self.keys, sc)
+        self.telemetry = Telemetry(cluster.rerun_url, cluster.run_id, send_properties=True)
+        self.node.subscribe(self.keys.status_all())
+        self.node.subscribe(self.keys.x_all())
+        self.node.subscribe(self.keys.health_all())
+        self.node.token(self.keys.alive(RECORDER))
+        self.events = RecordWriter(cluster.records / "launcher" / "events", batch_rows=1)
+        self.health: dict[str, dict] = {}
+        self.live_sensors: set[int] = set()     # from liveliness tokens (0-based)
+        self.sensors_seen = False               # some sensor's token has been seen (tick 0 needs them all)
+        self.gone_since: dict[str, float] = {}  # plant / center: when their token went (they hold the run)
+        self.plant_tick = -1                    # the newest x(t) the plant has published
+        self.plant_moved_at = time.monotonic()  # when plant_tick last grew
+        self._membership_changed = False
+        self._changed_at = 0.0
+        self.membership: list[dict] = []        # the report after each change (tick, live, connected, ...)
+        self.node.watch(self.keys.alive_all(), self._on_token)
+        self.handshake = Handshake(self.node, [], {"plant", "center"}, codec.hello(RECORDER))
+        self.x: dict[int, np.ndarray] = {}
+        self.status: dict[int, dict] = {}
+        self.last_tick = -1
+        self.first_status_at: float | None = None
+        self.est_error = float("nan")
+        self.dropped = 0
+        self.current_s: int | None = None
+        self.last_status: dict = {}
+        self.complete = False    # the center said done: tokens that go now are the run ending
+
+    def _on_token(self, key: str, alive: bool) -> None:   # from pump(): note the change, reported later
+        role = self.keys.role_of_token(key)
+        if role in ("plant", "center"):
+            if alive:
+                self.gone_since.pop(role, None)
+            else:
+                self.gone_since.setdefault(role, time.monotonic())
+        if role.startswith("sensor/") and role[7:].isdigit():
+            self.sensors_seen = True
+            (self.live_sensors.add if alive else self.live_sensors.discard)(int(role[7:]) - 1)
+            self._membership_changed = True
+            self._changed_at = time.monotonic()
+
+    def event(self, t: int, text: str, level: str = "INFO", action: str | None = None,
+              target: str | None = None) -> None:
+        log_event(log, self.events, self.telemetry, "launcher", t, text, level, action, target)
+        if action and np.isfinite(self.est_error):
+            self.telemetry.scalar(FAULT_MARKS, t, self.est_error)
+
+    def check_membership(self, finished: Callable[[], set[int]]) -> None:
+        """After tick 0, every change of the live sensor set: connectivity and collective detectability.
+
+        finished(): sensors (0-based) whose process ended normally (the run is over for them, not a fault)."""
+        if not self._membership_changed or self.first_status_at is None or self.complete:
+            return
+        if time.monotonic() - self._changed_at < MEMBERSHIP_SETTLE_S:
+            return
+        self._membership_changed = False
+        live = set(self.live_sensors) | finished()
+        previous = set(self.membership[-1]["live"]) if self.membership else None
+        report = membership_report(self.sc, live)
+        t = max(self.last_tick, 0)
+        ids = {i + 1 for i in live}
+        if previous is not None and ids == previous:
+            return
+        change = "" if previous is None else \
+            "".join(f" sensor/{i} gone;" for i in sorted(previous - ids)) + \
+            "".join(f" sensor/{i} back;" for i in sorted(ids - previous))
+        self.membership.append({"t": t, **report.as_dict()})
+        self.event(t, f"membership:{change} {len(live)}/{self.sc.n_sensors} sensors live, graph "
+                      f"{'connected' if report.connected else f'split in {report.components} parts'}, "
+                      f"{'collectively detectable' if report.detectable else 'NOT collectively detectable'} "
+                      f"(rho(A - G'C') = {report.detectability_radius:.4g})",
+                   "INFO" if report.connected and report.detectable else "WARN")
+        dead = set(range(1, self.sc.n_sensors + 1)) - ids
+        s = self.current_s
+        self.telemetry.at("network", t, lambda rr: graph_nodes(rr, self.sc, s, dead))
+        self.telemetry.scalar("plots/network/live_sensors", t, float(len(live)))
+
+    def pump(self, timeout: float, budget_s: float = 0.02) -> None:
+        """Handle what has arrived, for at most budget_s: a flood must not starve supervision."""
+        item = self.node.get(timeout)
+        until = time.monotonic() + budget_s
+        while item is not None:
+            key, payload = item
+            if key == WAKE:
+                item = self.node.get(0)
+                continue
+            try:
+                msg = self.codec.decode(key, payload)
+            except codec.BadMessage as exc:
+                self.dropped += 1
+                if self.dropped % 100 == 1:
+                    log.warning("recorder: dropped invalid message on %s: %s (%d so far)", key[-60:], exc,
+                                self.dropped)
+            else:
+                self._on(msg)
+            if time.monotonic() > until:
+                break
+            item = self.node.get(0)
+
+    def _on(self, msg: codec.Message) -> None:
+        if msg.hello:
+            self.handshake.heard(msg.body["role"])
+        elif msg.kind == "health":
+            self.health[msg.body["role"]] = msg.body
+        elif msg.kind == "x":
+            self.x[msg.t] = msg.body["x"]
+            if msg.t > self.plant_tick:
+                self.plant_tick, self.plant_moved_at = msg.t, time.monotonic()
+        elif msg.kind == "status":
+            if self.first_status_at is None:
+                self.first_status_at = time.monotonic()
+                self.telemetry.go.set()
+            self.status[msg.t] = msg.body
+            self.complete = self.complete or msg.body["done"]
+        for t in sorted(set(self.x) & set(self.status)):
+            self._tick(t, self.x.pop(t), self.status.pop(t))
+
+    def _tick(self, t: int, x: np.ndarray, st: dict) -> None:
+        tel = self.telemetry
+        self.est_error = float(np.linalg.norm(st["xhat_s"] - x))
+        tel.scalar("plots/error/estimation", t, self.est_error)
+        tel.scalar("plots/error/tracking", t, float(np.linalg.norm(x - st["r"])))
+        if st["s"] != self.current_s:
+            self.current_s = s = st["s"]
+            tel.text("events", t, f"s(t) = sensor {s}")
+            dead = {i for i in range(1, self.sc.n_sensors + 1) if i - 1 not in self.live_sensors}
+            tel.at("network", t, lambda rr: graph_nodes(rr, self.sc, s, dead))
+        tel.end_tick()
+        self.last_tick = max(self.last_tick, t)
+        self.last_status = st
+
+    def close(self) -> None:
+        try:
+            self.events.close()
+            self.telemetry.close()
+        finally:
+            self.node.close()
+
+
+def log_static_scene(rec: Recorder) -> None:
+    """Task balls, references, the sensor graph and the layout: logged once by the recorder."""
+    from bus.telemetry_scene import blueprint, scene
+
+    for entity, factory in scene(rec.sc):
+        rec.telemetry.static(entity, factory)
+    rec.telemetry.blueprint(lambda rr: blueprint(rr, rec.sc))
+
+

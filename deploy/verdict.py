@@ -1,0 +1,81 @@
+"""When a run has failed although no process has exited: the launcher's rules, checked every loop.
+
+A run is `complete` only when the plant and the center ran every tick (the
+center exits 0 after the last one).  It is `failed`, with a one-line reason,
+as soon as one of these holds (docs/architecture.md, "Outcomes"):
+
+    router     the Zenoh router process died: every link of the run went with it
+    cut off    the plant's or the center's liveliness token has been gone CUT_OFF_S while its
+               process still runs and no fault paused it: it cannot reach the run (or the run it)
+    stalled    the plant has published no new x(t) for the stall limit (lock-step: the watchdog plus
+               STALL_MARGIN_S; realtime: STALL_PERIODS periods, at least STALL_MARGIN_S)
+    no sensor  no sensor's token has been alive for CUT_OFF_S (after tick 0, before the end)
+
+Process exits (plant or center non-zero, tick 0 never reached) are handled by the supervisor itself.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+CUT_OFF_S = 3.0
+STALL_MARGIN_S = 5.0
+STALL_PERIODS = 50
+
+
+@dataclass
+class Watch:
+    """What the rules look at, filled in by the supervisor from the cluster, the recorder and the controller."""
+
+    router_exit: int | None          # the router's exit code once it has died (None: alive, or no router)
+    gone_for: dict[str, float]       # plant / center: seconds since their token went
+    running: set[str]                # names of the child processes still running
+    paused: set[str]                 # nodes a fault has paused
+    started: bool                    # tick 0 has been released
+    complete: bool                   # the center has said the run is done
+    plant_tick: int
+    plant_still_s: float             # seconds since plant_tick last grew
+    live_sensors: int
+    sensors_gone_s: float            # seconds without any live sensor (0 while some is alive)
+    deadline_s: float
+    period_s: float | None
+
+
+def stall_limit(deadline_s: float, period_s: float | None) -> float:
+    """How long the plant may publish no new x(t) before the run counts as stalled."""
+    if period_s is None:
+        return deadline_s + STALL_MARGIN_S
+    return max(STALL_MARGIN_S, STALL_PERIODS * period_s)
+
+
+def failure(w: Watch) -> str | None:
+    """The reason the run has failed, or None while it may go on."""
+    if w.router_exit is not None:
+        return f"the Zenoh router died (exit code {w.router_exit}): every node lost its links"
+    if not w.started or w.complete:
+        return None
+    for role in ("plant", "center"):
+        gone = w.gone_for.get(role)
+        if gone is not None and gone >= CUT_OFF_S and role in w.running and role not in w.paused:
+            return f"{role} cut off: its liveliness token has been gone {gone:.1f} s while its process runs"
+    if "plant" not in w.paused and w.plant_still_s >= stall_limit(w.deadline_s, w.period_s):
+        return f"the plant stopped advancing: no new x(t) for {w.plant_still_s:.1f} s (at tick {w.plant_tick})"
+    if w.live_sensors == 0 and w.sensors_gone_s >= CUT_OFF_S:
+        return f"every sensor is lost: none has been alive for {w.sensors_gone_s:.1f} s"
+    return None
+
+
+class SensorsGone:
+    """Seconds without any live sensor (the clock starts when the last one goes)."""
+
+    def __init__(self) -> None:
+        self._since: float | None = None
+
+    def seconds(self, live: int) -> float:
+        if live:
+            self._since = None
+            return 0.0
+        now = time.monotonic()
+        self._since = self._since or now
+        return now - self._since
