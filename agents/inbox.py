@@ -135,8 +135,11 @@ class Inbox:
         """Resynchronise: the center is far ahead, or this process was paused and the run moved on."""
         if self.t is None:
             return False
-        # (behind the wall clock in realtime is not a reason: the sensor skips ahead, agents/process.py)
-        return self.newest > self.t + AHEAD or (self.frozen and self.newest > self.t + 1)
+        # an overloaded sensor behind the wall clock skips ahead instead (agents/process.py); a resumed one
+        # rejoins, as its own estimate is as old as its pause
+        clock = self.rt.clock
+        moved_on = self.newest > self.t + 1 or (clock.realtime and clock.started and clock.current_tick() > self.t + 1)
+        return self.newest > self.t + AHEAD or (self.frozen and moved_on)
 
     def start_sync(self) -> None:
         """Forget what is buffered (stale: this sensor is behind) and take the next fresh tick."""

@@ -81,10 +81,11 @@ def run_sensor(sc: Scenario, opts: RoleOptions, sensor_id: int) -> int:
         skips = _Skips(rt)
         while not box.finished():
             rt.tick = t
-            if clock.realtime and clock.started and last_tick is not None and \
-                    clock.current_tick() >= t + SKIP_LAG and not box.behind():
+            present = min(clock.current_tick(), sc.horizon - 1)   # (the wall clock runs on past the run)
+            if clock.realtime and clock.started and last_tick is not None and present >= t + SKIP_LAG \
+                    and not box.frozen and not box.behind():
                 # overloaded: step t is past its deadline already; predict up to the present and go on there
-                t, xhat = skips.skip(sc, table, box, t, xhat, last_tick, clock.current_tick())
+                t, xhat = skips.skip(sc, table, box, t, xhat, last_tick, present)
                 continue
             if box.behind():
                 start = _rejoin(rt, sc, box, nbrs, "fell behind")

@@ -254,9 +254,10 @@ def cmd_node(args: argparse.Namespace) -> int:
 def cmd_up(args: argparse.Namespace) -> int:
     from bus.session import StopFlag
     from deploy.figures import draw_all
+    from deploy.keepup import keep_up
     from deploy.merge import counters, merge_cluster, read_events, steady_ticks_per_s
     from deploy.records import read_run, write_run
-    from deploy.up import UpOptions, new_run_id, run_cluster
+    from deploy.up import EXIT_OVERLOADED, UpOptions, new_run_id, outcome_kind, run_cluster
 
     sc = _load(args.scenario)
     if args.run < 0:
@@ -291,14 +292,22 @@ def cmd_up(args: argparse.Namespace) -> int:
         return outcome.code or 1
     res.wall_s = wall
     res.bound = args.bound or sc.bound_kind
-    extra = {"run_id": run_id, "topology": args.topology, "outcome": outcome.message,
-             "complete": outcome.code == 0, "startup_s": outcome.startup_s, "lost": list(outcome.lost),
+    messages = counters(cluster.records)
+    code, kind, reason = outcome.code, outcome_kind(outcome.code), outcome.message
+    keep = keep_up(messages, period, len(outcome.lost)) if period is not None else None
+    events = read_events(cluster.records)
+    faulted = any(e.get("action") for e in events)   # lateness a fault caused is the experiment, not overload
+    if keep is not None and code == 0 and not keep.kept_up and not faulted:
+        code, kind, reason = EXIT_OVERLOADED, "overloaded", keep.line()
+    extra = {"run_id": run_id, "topology": args.topology, "outcome": kind, "reason": reason,
+             "complete": code == 0, "keep_up": keep.as_dict() if keep else None,
+             "startup_s": outcome.startup_s, "lost": list(outcome.lost),
              "restarted": list(outcome.restarted), "bound": args.bound or sc.bound_kind,
              "time_mode": "realtime" if opts.period_s else "lockstep",
              "period_ms": period, "faults": [f.describe() + f" at tick {f.tick}" for f in faults],
              "ticks_per_s": steady_ticks_per_s(merged["walls"]), "processes": 2 + sc.n_sensors,
-             "messages": {**counters(cluster.records), "recorder": {"dropped_invalid": recorder_dropped}},
-             "exit_codes": cluster.exit_codes(), "events": read_events(cluster.records),
+             "messages": {**messages, "recorder": {"dropped_invalid": recorder_dropped}},
+             "exit_codes": cluster.exit_codes(), "events": events,
              "recording": str(out / "recording.rrd") if (out / "recording.rrd").exists() else None}
     summary = write_run(res, out, "cluster", extra, merged["columns"])
     _, trace = read_run(out)
@@ -307,6 +316,12 @@ def cmd_up(args: argparse.Namespace) -> int:
     tps = summary.get("ticks_per_s")
     print(f"{sc.name}: {res.ticks} ticks in {wall:.1f} s ({tps or float('nan'):.0f} ticks/s steady, "
           f"tick 0 after {outcome.startup_s or float('nan'):.2f} s) -> {out}")
+    print(f"  outcome: {kind}" + ("" if code == 0 else f": {reason}"))
+    if keep is not None:
+        print(f"  realtime: {keep.line()}")
+    open_loop = (messages.get("center") or {}).get("open_loop", 0)
+    if open_loop:
+        print(f"  open loop: {open_loop} of {res.ticks} ticks predicted without any estimate")
     print(f"  switches: {causes or 'none'}")
     err = summary["errors"]
     print(f"  final errors: estimation {err['estimation_final']:.4g}, tracking {err['tracking_final']:.4g}")
@@ -323,9 +338,9 @@ def cmd_up(args: argparse.Namespace) -> int:
     if summary.get("events"):
         print(f"  events: {len(summary['events'])} in summary.json, "
               f"{sum(1 for e in summary['events'] if e.get('action'))} of them faults applied")
-    if outcome.code != 0:
-        print(f"tasknet: error: {outcome.message}", file=sys.stderr)
-    return outcome.code
+    if code != 0:
+        print(f"tasknet: error: {reason}", file=sys.stderr)
+    return code
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -23,17 +23,24 @@ import zenoh
 from bus.session import StopFlag
 from deploy.cluster import Cluster, UpOptions, new_run_id, reap
 from deploy.controller import Controller
+from deploy.keepup import keep_up
 from deploy.progress import ProgressLine
 from deploy.recorder import Recorder, log_static_scene
 from deploy.verdict import SensorsGone, Watch, failure
 from model.system import Scenario
 
-__all__ = ["UpOptions", "new_run_id", "run_cluster"]
+__all__ = ["EXIT_OVERLOADED", "UpOptions", "new_run_id", "outcome_kind", "run_cluster"]
 
 log = logging.getLogger("tasknet.up")
 
 EXIT_INTERRUPTED = 130
 EXIT_FAILED = 1
+EXIT_OVERLOADED = 4     # realtime: the run went to its end but did not keep up with its period (deploy/keepup.py)
+
+
+def outcome_kind(code: int) -> str:
+    """complete (0), failed (1), overloaded (4), interrupted (130): the one word for a run's end."""
+    return {0: "complete", EXIT_OVERLOADED: "overloaded", EXIT_INTERRUPTED: "interrupted"}.get(code, "failed")
 
 
 @dataclass
@@ -86,7 +93,7 @@ def run_cluster(sc: Scenario, opts: UpOptions, run_dir: Path, run_id: str,
 
 def supervise(cluster: Cluster, rec: Recorder, control: Controller, stop: StopFlag, started: float) -> Outcome:
     sc = cluster.sc
-    progress = _Progress(cluster.opts.progress and sys.stderr.isatty(), sc.horizon)
+    progress = _Progress(cluster.opts.progress and sys.stderr.isatty(), sc.horizon, cluster.opts.period_s)
     startup = None
     lost: list[str] = []
     sensors_gone = SensorsGone()
@@ -152,9 +159,10 @@ def _watch(cluster: Cluster, rec: Recorder, control: Controller, sensors_gone: S
 class _Progress:
     """The live line of `tasknet up`: tick, eta, s(t), estimation error, ticks/s."""
 
-    def __init__(self, enabled: bool, horizon: int) -> None:
+    def __init__(self, enabled: bool, horizon: int, period_s: float | None) -> None:
         self.line = ProgressLine(enabled, min_interval_s=0.25)
         self.horizon = horizon
+        self.period_ms = None if period_s is None else 1000 * period_s
         self.mark: tuple[float, int] | None = None
         self.rate = 0.0
 
@@ -167,8 +175,14 @@ class _Progress:
         if self.mark is None or now - self.mark[0] >= 0.25:
             self.mark = (now, rec.last_tick)
         st = rec.last_status
+        realtime = ""
+        if self.period_ms is not None:
+            live = keep_up({role: h.get("stats", {}) for role, h in rec.health.items()}, self.period_ms)
+            behind = max((rec.last_tick - h.get("t", rec.last_tick) for r, h in rec.health.items()
+                          if r.startswith("sensor/")), default=0)
+            realtime = f"  late {100 * live.late_fraction:.1f} %  skipped {live.skipped}  behind {behind}"
         self.line.show(f"tick {rec.last_tick}/{self.horizon}  eta {st.get('eta', 0)}  s {st.get('s', '-')}  "
-                       f"est.err {rec.est_error:.3g}  {self.rate:,.0f} ticks/s")
+                       f"est.err {rec.est_error:.3g}  {self.rate:,.0f} ticks/s{realtime}")
 
     def close(self) -> None:
         self.line.close()

@@ -14,6 +14,7 @@ import numpy as np
 import pyarrow.parquet as pq
 
 ROOT = Path(__file__).resolve().parents[1]
+SMALL = ROOT / "scenarios" / "small.toml"
 
 
 def up_command(scenario: Path | str, out: Path, *extra: str) -> list[str]:
@@ -96,3 +97,11 @@ def assert_matches_engine(out: Path, sc, run: int, atol: float = 1e-9, bound: st
     np.testing.assert_allclose(got["xhat"], ref.xhat_first, rtol=0, atol=atol)
     np.testing.assert_allclose(got["xhat_s"], ref.xhat_s[:, 0], rtol=0, atol=atol)
     return ref
+
+
+def long_small(tmp_path, ticks: int = 1500):
+    """The small scenario with stages long enough to act on it by hand (ball 1 too small to switch early)."""
+    path = tmp_path / "long.toml"
+    path.write_text(SMALL.read_text().replace("stage_lengths = [60, 80]", f"stage_lengths = [{ticks}, 80]")
+                    .replace("radius = 0.5 }", "radius = 0.001 }"))
+    return path

@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 from cluster_helpers import (
     ROOT,
+    long_small,
     pid_alive,
     run_up,
     start_up,
@@ -44,14 +45,6 @@ def xhat_by_tick(out, sensor: int) -> dict[int, np.ndarray]:
 
 def applied(s: dict) -> dict[tuple[str, str], int]:
     return {(e["action"], e["target"]): e["t"] for e in s["events"] if e.get("action")}
-
-
-def long_small(tmp_path, ticks: int = 1500):
-    """The small scenario with stages long enough to act on it by hand (ball 1 too small to switch early)."""
-    path = tmp_path / "long.toml"
-    path.write_text(SMALL.read_text().replace("stage_lengths = [60, 80]", f"stage_lengths = [{ticks}, 80]")
-                    .replace("radius = 0.5 }", "radius = 0.001 }"))
-    return path
 
 
 # ---------------------------------------------------------------- the paper scenario, scripted faults

@@ -1,0 +1,88 @@
+"""Honest outcomes on real clusters: a run whose router, plant or pace is lost ends `failed` or
+`overloaded` with the reason, within seconds, records kept and no process left (issue 9)."""
+
+from __future__ import annotations
+
+import os
+import signal
+import time
+
+import pytest
+from cluster_helpers import (
+    long_small,
+    pid_alive,
+    run_up,
+    start_up,
+    summary,
+    wait_for_run_file,
+    wait_for_tick,
+)
+
+from conftest import SMALL
+
+pytestmark = pytest.mark.cluster
+
+
+def _end_after(proc, act, timeout: float = 30) -> tuple[int, str, float]:
+    """Run act(), then the seconds until `tasknet up` exits; (exit code, stderr, seconds)."""
+    act()
+    acted = time.monotonic()
+    _, stderr = proc.communicate(timeout=timeout)
+    return proc.returncode, stderr, time.monotonic() - acted
+
+
+def _no_process_left(info: dict) -> None:
+    time.sleep(0.5)
+    assert not [name for name, pid in info["pids"].items() if pid_alive(pid)]
+
+
+def test_killing_the_router_fails_the_run_within_seconds(tmp_path):
+    out = tmp_path / "run"
+    proc = start_up(long_small(tmp_path), out, "--no-rerun")
+    info = wait_for_run_file(out)
+    wait_for_tick(out, 100)
+    code, stderr, took = _end_after(proc, lambda: os.kill(info["pids"]["router"], signal.SIGKILL))
+    assert code == 1 and took < 5, stderr
+    assert "router died" in stderr and "Traceback" not in stderr
+    s = summary(out)
+    assert s["outcome"] == "failed" and not s["complete"] and "router died" in s["reason"]
+    assert 100 <= s["ticks"] < 1500    # the records up to the loss are kept
+    _no_process_left(info)
+
+
+def test_a_plant_cut_off_fails_the_run_and_names_it(tmp_path):
+    out = tmp_path / "run"
+    proc = start_up(long_small(tmp_path), out, "--no-rerun")
+    info = wait_for_run_file(out)
+    wait_for_tick(out, 100)
+    # frozen behind the launcher's back (not a `tasknet pause`): its link lapses after the 1 s lease
+    code, stderr, took = _end_after(proc, lambda: os.kill(info["pids"]["plant"], signal.SIGSTOP))
+    assert code == 1 and took < 8, stderr
+    assert "plant cut off" in stderr
+    s = summary(out)
+    assert s["outcome"] == "failed" and "plant cut off" in s["reason"]
+    center_ticks = s["ticks"]
+    assert center_ticks < 1500
+    _no_process_left(info)
+
+
+def test_realtime_overload_keeps_every_node_and_says_it_did_not_keep_up(tmp_path):
+    out = tmp_path / "run"
+    done = run_up(long_small(tmp_path, ticks=400), out, "--no-rerun", "--realtime", "--period", "2")
+    assert done.returncode == 4, done.stderr
+    assert "did NOT keep up" in done.stdout and "Traceback" not in done.stderr
+    s = summary(out)
+    assert s["outcome"] == "overloaded" and s["time_mode"] == "realtime"
+    assert set(s["exit_codes"].values()) == {0}        # nobody gave up or was lost on the way
+    assert s["lost"] == [] and s["ticks"] > 400
+    k = s["keep_up"]
+    assert not k["kept_up"] and k["late"] > 0 and k["period_ms"] == 2
+    assert sum(m.get("rejoins", 0) for m in s["messages"].values() if m) == 0   # behind: skipped, not rejoined
+
+
+def test_realtime_that_keeps_up_exits_zero(tmp_path):
+    out = tmp_path / "run"
+    done = run_up(SMALL, out, "--no-rerun", "--realtime", "--period", "40")
+    assert done.returncode == 0, done.stderr + done.stdout
+    s = summary(out)
+    assert s["outcome"] == "complete" and s["keep_up"]["kept_up"], s["keep_up"]

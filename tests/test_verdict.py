@@ -1,0 +1,59 @@
+"""The launcher's failure rules and the realtime keep-up verdict, as pure functions (deploy/verdict.py,
+deploy/keepup.py); the same rules on real clusters are in tests/test_outcomes.py."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+from deploy.keepup import keep_up
+from deploy.verdict import CUT_OFF_S, Watch, failure, stall_limit
+
+RUNNING = Watch(router_exit=None, gone_for={}, running={"plant", "center", "sensor/1"}, paused=set(), started=True,
+                complete=False, plant_tick=50, plant_still_s=0.1, live_sensors=6, sensors_gone_s=0.0,
+                deadline_s=10.0, period_s=None)
+
+
+def test_a_healthy_run_goes_on():
+    assert failure(RUNNING) is None
+
+
+def test_the_router_dying_fails_the_run_even_before_tick_0():
+    reason = failure(replace(RUNNING, router_exit=-9, started=False))
+    assert reason is not None and "router died" in reason and "-9" in reason
+
+
+def test_plant_or_center_cut_off_after_the_grace():
+    assert failure(replace(RUNNING, gone_for={"plant": CUT_OFF_S - 0.5})) is None
+    assert "plant cut off" in failure(replace(RUNNING, gone_for={"plant": CUT_OFF_S + 0.1}))
+    assert "center cut off" in failure(replace(RUNNING, gone_for={"center": CUT_OFF_S + 0.1}))
+    # paused on purpose, or already exited (its own exit code decides): not a cut
+    assert failure(replace(RUNNING, gone_for={"plant": 9.0}, paused={"plant"})) is None
+    assert failure(replace(RUNNING, gone_for={"plant": 9.0}, running={"center"})) is None
+
+
+def test_a_stalled_plant_fails_the_run_after_the_watchdog_and_a_margin():
+    limit = stall_limit(10.0, None)
+    assert limit == 15.0 and stall_limit(10.0, 0.01) == 5.0 and stall_limit(10.0, 0.5) == 25.0
+    assert failure(replace(RUNNING, plant_still_s=limit - 1)) is None
+    reason = failure(replace(RUNNING, plant_still_s=limit + 1))
+    assert "plant stopped advancing" in reason and "tick 50" in reason
+    assert failure(replace(RUNNING, plant_still_s=limit + 1, paused={"plant"})) is None
+
+
+def test_no_live_sensor_fails_the_run_but_not_at_its_end():
+    assert "every sensor is lost" in failure(replace(RUNNING, live_sensors=0, sensors_gone_s=CUT_OFF_S + 1))
+    assert failure(replace(RUNNING, live_sensors=0, sensors_gone_s=1.0)) is None
+    assert failure(replace(RUNNING, live_sensors=0, sensors_gone_s=30.0, complete=True)) is None
+
+
+def test_keep_up_counts_every_node_and_needs_no_open_loop_no_hold_no_skip():
+    ok = {"plant": {"received": 100, "late": 0}, "center": {"received": 100, "open_loop": 0},
+          "sensor/1": {"received": 800, "late": 5, "missed": 3}}
+    k = keep_up(ok, 10.0)
+    assert k.kept_up and abs(k.late_fraction - 0.005) < 1e-12 and "kept up" in k.line()
+    assert not keep_up({**ok, "sensor/2": {"received": 100, "late": 20}}, 10.0).kept_up      # 2.5 % late
+    assert not keep_up({**ok, "center": {"received": 100, "open_loop": 1}}, 10.0).kept_up
+    assert not keep_up({**ok, "sensor/2": {"skipped": 3}}, 10.0).kept_up
+    assert not keep_up(ok, 10.0, lost_nodes=1).kept_up
+    assert "did NOT keep up" in keep_up({**ok, "plant": {"held_inputs": 2}}, 2.0).line()
+    assert keep_up({"sensor/1": None}, 5.0).late_fraction == 0.0   # a node that wrote no counters
