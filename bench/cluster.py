@@ -33,13 +33,27 @@ def _proc_stats(pids: list[int]) -> tuple[float, list[int]]:
     return cpu, rss
 
 
+def _pss_and_threads(pids: list[int]) -> tuple[list[int], list[int]]:
+    """PSS in KiB (shared pages split among their users: what a sensor really costs) and threads, per process."""
+    pss, threads = [], []
+    for pid in pids:
+        try:
+            m = re.search(r"^Pss:\s+(\d+)", Path(f"/proc/{pid}/smaps_rollup").read_text(), flags=re.M)
+            t = re.search(r"Threads:\s+(\d+)", Path(f"/proc/{pid}/status").read_text())
+        except (FileNotFoundError, ProcessLookupError, PermissionError):
+            continue
+        pss.append(int(m.group(1)) if m else 0)
+        threads.append(int(t.group(1)) if t else 0)
+    return pss, threads
+
+
 def _center_rows(out: Path) -> int:
     import pyarrow.parquet as pq
 
     return sum(pq.read_metadata(p).num_rows for p in (out / "records" / "center").glob("part-*.parquet"))
 
 
-def run_cluster(scenario: Path, *extra: str) -> dict:
+def run_cluster(scenario: Path, *extra: str, ok_codes: tuple[int, ...] = (0,)) -> dict:
     """One `tasknet up`, sampled from outside: CPU per tick and RSS in the middle of the run."""
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "run"
@@ -47,6 +61,7 @@ def run_cluster(scenario: Path, *extra: str) -> dict:
         started = time.perf_counter()
         proc = subprocess.Popen(argv, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         samples: list[tuple[float, float, int, list[int], int]] = []
+        memory: list[tuple[list[int], list[int]]] = []
 
         def sample() -> None:
             while proc.poll() is None:
@@ -57,6 +72,8 @@ def run_cluster(scenario: Path, *extra: str) -> dict:
                     cpu, alive = _proc_stats(pids + [proc.pid])
                     _, rss = _proc_stats(sensors)
                     samples.append((time.perf_counter(), cpu, _center_rows(out), rss, len(alive)))
+                    if samples[-1][2] > 0 and len(memory) < 3:
+                        memory.append(_pss_and_threads(sensors))
                 except (FileNotFoundError, json.JSONDecodeError, KeyError):
                     pass
                 time.sleep(1.0)
@@ -66,7 +83,7 @@ def run_cluster(scenario: Path, *extra: str) -> dict:
         stdout, stderr = proc.communicate(timeout=3600)
         thread.join()
         wall = time.perf_counter() - started
-        if proc.returncode != 0:
+        if proc.returncode not in ok_codes:
             return {"error": stderr.strip()[-500:], "argv": argv[3:]}
         summary = json.loads((out / "summary.json").read_text())
     everyone = max((s[4] for s in samples), default=0)
@@ -79,7 +96,12 @@ def run_cluster(scenario: Path, *extra: str) -> dict:
             cpu_per_tick = (b[1] - a[1]) / (b[2] - a[2])
         rss = [r for s in mid for r in s[3]]
         rss_mb = float(np.median(rss)) / 1024 if rss else None
+    pss = [p for m in memory for p in m[0]]
+    threads = [t for m in memory for t in m[1]]
     return {"args": list(extra), "ticks": summary["ticks"], "ticks_per_s": summary["ticks_per_s"],
+            "outcome": summary.get("outcome"), "keep_up": summary.get("keep_up"),
+            "pss_mb_per_sensor_median": float(np.median(pss)) / 1024 if pss else None,
+            "threads_per_sensor_median": float(np.median(threads)) if threads else None,
             "startup_s": summary["startup_s"], "wall_s": wall, "processes": summary["processes"],
             "cpu_s_per_tick": cpu_per_tick, "rss_mb_per_sensor_median": rss_mb,
             "switches": [(s["t"], s["cause"]) for s in summary["switches"]]}
@@ -94,31 +116,11 @@ def variant(text: str, rounds: int | None = None, stages: list[int] | None = Non
 
 
 def sized_scenario(n_sensors: int, stages: list[int]) -> str:
-    """The paper's system with N sensors on a random geometric graph (connected), for the N sweep."""
-    rng = np.random.default_rng(n_sensors)
-    while True:
-        pos = rng.uniform(0, 1, (n_sensors, 2)) * [np.sqrt(n_sensors / 5), 1]
-        d = np.linalg.norm(pos[:, None] - pos[None], axis=-1)
-        radius = 0.45
-        edges = [(i + 1, j + 1) for i in range(n_sensors) for j in range(i + 1, n_sensors) if d[i, j] < radius]
-        adj = np.zeros((n_sensors, n_sensors))
-        for i, j in edges:
-            adj[i - 1, j - 1] = adj[j - 1, i - 1] = 1
-        lap = np.diag(adj.sum(1)) - adj
-        ev = np.linalg.eigvalsh(lap)
-        if ev[1] > 1e-6:
-            break
-    third = n_sensors // 3
-    groups = [(1, third, "[[1.0, 1.0]]"), (third + 1, 2 * third, "[[1.0, 0.0]]"),
-              (2 * third + 1, n_sensors, "[[0.0, 1.0]]")]
-    text = PAPER.read_text()
-    text = re.sub(r"\[\[sensors\]\].*?(?=\[graph\])", "".join(
-        f"[[sensors]]\nids = [{a}, {b}]\nC = {c}\nG = [[0.34], [0.54]]\n\n" for a, b, c in groups), text, flags=re.S)
-    text = re.sub(r"^edges = .*$", "edges = " + json.dumps([list(e) for e in edges]), text, flags=re.M)
-    text = re.sub(r"^positions = .*$", "positions = " + json.dumps(pos.round(3).tolist()), text, flags=re.M)
-    text = re.sub(r"^alpha = .*$", "", text, flags=re.M)
-    text = re.sub(r"^schedule = \[.*?\]", f"schedule = [1, {third + 1}, {n_sensors}]", text, flags=re.M)
-    return variant(text, stages=stages)
+    """The paper's system with N sensors (scenarios/tools/make_sized.py), with the given stage lengths."""
+    sys.path.insert(0, str(ROOT / "scenarios" / "tools"))
+    from make_sized import sized_scenario as make
+
+    return variant(make(n_sensors), stages=stages)
 
 
 def zenoh_round_trip(samples: int = 500) -> dict:

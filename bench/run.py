@@ -7,6 +7,10 @@ Sections (each can be run alone with --only NAME):
   tight      the tight bound (model/tight.py): the paper's 100-run Monte Carlo with
              bound = tight, and one history's cost (what the center pays once per run)
   faults     the control plane and the reactions on a live cluster (bench/faults.py)
+  floor      the bare tick (../shared/tools/tick_skeleton.py) beside `tasknet up` on the same scenarios
+             (paper L = 1 with and without the recording, L = 5, N = 100): ratios to the best skeleton
+  scale      N = 100 and N = 300 (scenarios/paper-n*.toml, short stages): tick 0, ticks/s, PSS, threads
+  realtime   --period 20, 15, 10 and 2 ms on the paper scenario: late fraction, open loop, keep-up verdict
   cluster    `tasknet up` of the paper scenario (L = 1 and 5, router and peer,
              N = 10, 30, 60): steady ticks/s, time to tick 0, CPU per tick, RSS
              per sensor; a Zenoh round trip and the (L + 3)-hop latency floor.
@@ -82,13 +86,32 @@ def bench_tight() -> dict:
             "one_history_wall_s": one_history, "per_tick_ms": 1000 * one_history / sc.horizon}
 
 
+def bench_floor() -> dict:
+    from bench.floor import bench_floor as run
+
+    return run()
+
+
+def bench_scale() -> dict:
+    from bench.scale import bench_scale as run
+
+    return run()
+
+
+def bench_realtime() -> dict:
+    from bench.scale import bench_realtime as run
+
+    return run()
+
+
 def bench_faults() -> dict:
     from bench.faults import bench_faults as run
 
     return run()
 
 
-SECTIONS = {"inprocess": bench_inprocess, "cluster": bench_cluster, "tight": bench_tight, "faults": bench_faults}
+SECTIONS = {"inprocess": bench_inprocess, "cluster": bench_cluster, "tight": bench_tight, "faults": bench_faults,
+            "floor": bench_floor, "scale": bench_scale, "realtime": bench_realtime}
 
 
 def main() -> None:

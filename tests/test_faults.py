@@ -121,7 +121,8 @@ def test_membership_changes_are_reported_with_connectivity_and_detectability(pap
     assert 150 <= gone9["t"] <= 185 and "29/30 sensors live, graph connected" in gone9["text"]
     # sensor 12 is a cut vertex of the paper's graph: the survivors are split, and the report says so
     gone12 = next(e for e in membership if "sensor/12 gone" in e["text"])
-    assert 300 <= gone12["t"] <= 330 and "graph split in 2 parts" in gone12["text"] and gone12["level"] == "WARN"
+    # (reported after the 0.3 s settle: up to ~40 ticks at this cluster's speed)
+    assert 300 <= gone12["t"] <= 345 and "graph split in 2 parts" in gone12["text"] and gone12["level"] == "WARN"
     assert any("sensor/12 back" in t and "30/30" in t for t in texts)
     # the reactions are events too, on the tick timeline, from the nodes that reacted
     assert any(e["node"] == "sensor/15" and "neighbour sensor 9 is gone" in e["text"] for e in events)

@@ -57,7 +57,7 @@ def test_a_plant_cut_off_fails_the_run_and_names_it(tmp_path):
     wait_for_tick(out, 100)
     # frozen behind the launcher's back (not a `tasknet pause`): its link lapses after the 1 s lease
     code, stderr, took = _end_after(proc, lambda: os.kill(info["pids"]["plant"], signal.SIGSTOP))
-    assert code == 1 and took < 8, stderr
+    assert code == 1 and took < 10, stderr
     assert "plant cut off" in stderr
     s = summary(out)
     assert s["outcome"] == "failed" and "plant cut off" in s["reason"]

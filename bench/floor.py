@@ -1,0 +1,70 @@
+"""The floor: the cluster's lock-step tick with nothing but its messages, beside `tasknet up` in the same run.
+
+`../shared/tools/tick_skeleton.py` (every role its own process and Zenoh session, 40-byte
+payloads, no decoding, no maths, no records) is run on the same scenario as the cluster, in the
+same sitting, and every cluster figure is also given as a ratio to the best skeleton variant: the
+VM's speed drifts by 25-50 % within an hour, the ratio much less.  Variants alternate with the
+cluster runs (skeleton, cluster, skeleton, ...) so a drift shows as a spread, not as a bias.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+from bench.cluster import PAPER, ROOT, run_cluster, sized_scenario, variant
+
+SKELETON = ROOT.parent / "shared" / "tools" / "tick_skeleton.py"
+VARIANTS = (("router", "fifo"), ("router", "callback"))
+
+
+def skeleton(scenario: Path, topology: str, handler: str, ticks: int) -> dict:
+    if not SKELETON.exists():
+        return {"error": f"{SKELETON} not found (the shared tools sit beside the repository)"}
+    argv = [sys.executable, str(SKELETON), "--scenario", str(scenario), "--topology", topology,
+            "--handler", handler, "--ticks", str(ticks)]
+    done = subprocess.run(argv, capture_output=True, text=True, timeout=900)
+    if done.returncode != 0:
+        return {"error": done.stderr.strip()[-400:]}
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+def compare(name: str, scenario: Path, skeleton_ticks: int, clusters: dict[str, tuple[str, ...]],
+            repeats: int = 2) -> dict:
+    """Skeleton variants and cluster runs of one scenario, alternated `repeats` times; ratios to the best."""
+    floor: dict[str, list[float]] = {}
+    runs: dict[str, list[dict]] = {}
+    for _ in range(repeats):
+        for topology, handler in VARIANTS:
+            res = skeleton(scenario, topology, handler, skeleton_ticks)
+            floor.setdefault(f"{topology}_{handler}", []).append(res.get("ticks_per_s") or float("nan"))
+        for label, extra in clusters.items():
+            runs.setdefault(label, []).append(run_cluster(scenario, *extra))
+    best = max(max(v) for v in floor.values())
+    out: dict = {"scenario": name, "skeleton_ticks_per_s": floor, "best_skeleton_ticks_per_s": best, "cluster": {}}
+    for label, rows in runs.items():
+        rates = [r.get("ticks_per_s") or float("nan") for r in rows]
+        out["cluster"][label] = {"ticks_per_s": rates, "ratio_to_best_skeleton": [x / best for x in rates],
+                                 "runs": rows}
+    return out
+
+
+def bench_floor() -> dict:
+    with tempfile.TemporaryDirectory() as tmp:
+        tmpd = Path(tmp)
+        paper = tmpd / "paper-300.toml"
+        paper.write_text(variant(PAPER.read_text(), stages=[100, 100, 100]))
+        paper_l5 = tmpd / "paper-l5.toml"
+        paper_l5.write_text(variant(PAPER.read_text(), rounds=5, stages=[100, 100, 100]))
+        n100 = tmpd / "paper-n100.toml"
+        n100.write_text(sized_scenario(100, [40, 40, 40]))
+        return {
+            "note": "lock-step; cluster rows run 300 ticks of the paper scenario (stages 100/100/100) or 120 of N = "
+                    "100; each ratio is to the best skeleton variant measured in the same section",
+            "paper": compare("paper", paper, 600, {"no_recording": ("--no-rerun",), "recording": ()}),
+            "paper_L5": compare("paper, L = 5", paper_l5, 400, {"no_recording": ("--no-rerun",)}, repeats=1),
+            "N100": compare("N = 100", n100, 200, {"no_recording": ("--no-rerun",)}, repeats=1),
+        }
