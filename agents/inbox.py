@@ -127,6 +127,10 @@ class Inbox:
         """y(t) and tick(t) are here, or will not come (a later one from the same sender is here)."""
         return (t in self.y or self.newest_y > t) and (t in self.ticks or self.newest > t)
 
+    def inputs_missing(self, t: int) -> int:
+        """How many of y(t) and tick(t) are still to come (what inputs(t) waits for)."""
+        return (t not in self.y and self.newest_y <= t) + (t not in self.ticks and self.newest <= t)
+
     def finished(self) -> bool:
         # tick(t_c + 1) says done: steps up to t_c - 1 (which give xhat(t_c)) still belong to the run
         return self.done_at is not None and (self.t is None or self.t >= self.done_at - 1)

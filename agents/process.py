@@ -94,7 +94,7 @@ def run_sensor(sc: Scenario, opts: RoleOptions, sensor_id: int) -> int:
                 t, xhat = start
                 continue
             have = wait_until(rt, lambda t=t: box.inputs(t) or box.finished() or box.behind(),
-                              on_message, clock.timeout(t + 1, scale=6))
+                              on_message, clock.timeout(t + 1, scale=6), need=lambda t=t: box.inputs_missing(t))
             if box.finished() or box.behind():
                 continue
             if not have and not clock.realtime:
@@ -125,7 +125,12 @@ def run_sensor(sc: Scenario, opts: RoleOptions, sensor_id: int) -> int:
                     return all(j in got or not box.expected(j, t + 1) or box.overtaken(j, t + 1, l) for j in nbrs) \
                         or box.finished() or box.behind()
 
-                wait_until(rt, round_complete, on_message, clock.timeout(t + 1 + SENSOR_SPAN * (l + 1) / sc.L))
+                def missing(got: dict = got, t: int = t, l: int = l) -> int:
+                    return sum(1 for j in nbrs
+                               if j not in got and box.expected(j, t + 1) and not box.overtaken(j, t + 1, l))
+
+                wait_until(rt, round_complete, on_message, clock.timeout(t + 1 + SENSOR_SPAN * (l + 1) / sc.L),
+                           need=missing)
                 if box.finished() or box.behind():   # the run ended (or moved on) during this round
                     break
                 present = [j for j in nbrs if got.get(j) is not None]   # sorted by id: the sum order is fixed

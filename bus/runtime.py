@@ -135,9 +135,11 @@ class RoleRuntime:
             self.impairment.heal()
             self.event(self.tick, "outgoing messages healed")
 
-    def receive(self, timeout: float) -> Message | None:
-        """The next valid message, or None on timeout; invalid ones are counted, logged and dropped."""
-        item = self.node.get(timeout)
+    def receive(self, timeout: float, need: int = 1) -> Message | None:
+        """The next valid message, or None on timeout; invalid ones are counted, logged and dropped.
+
+        need: how many messages the caller still waits for, at least (it sleeps until they came)."""
+        item = self.node.get(timeout, need)
         if item is None:
             return None
         key, payload = item
@@ -232,8 +234,11 @@ def log_event(log: logging.Logger, events: RecordWriter | None, telemetry: Telem
 
 
 def wait_until(rt: RoleRuntime, done: Callable[[], bool], on_message: Callable[[Message], None],
-               timeout: float) -> bool:
-    """Pump messages into on_message until done() or the deadline; False on timeout or stop."""
+               timeout: float, need: Callable[[], int] | None = None) -> bool:
+    """Pump messages into on_message until done() or the deadline; False on timeout or stop.
+
+    need(): how many more messages must come at least before done() can hold, so the loop sleeps
+    until then (bus/session.Mailbox); it must never count more than will come (default 1)."""
     deadline = time.monotonic() + timeout
     rt.heartbeat()
     while not done():
@@ -242,7 +247,7 @@ def wait_until(rt: RoleRuntime, done: Callable[[], bool], on_message: Callable[[
         left = deadline - time.monotonic()
         if left <= 0:
             return False
-        msg = rt.receive(min(left, 0.05))
+        msg = rt.receive(min(left, 0.05), need() if need is not None else 1)
         if rt.handshake is not None and not rt.handshake.released:
             rt.handshake.tick()
         rt.heartbeat()

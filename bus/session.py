@@ -12,15 +12,23 @@ from __future__ import annotations
 
 import json
 import logging
+import os
 import queue
 import signal
 import threading
 import time
+from collections import deque
 from collections.abc import Callable, Iterable
 
-import zenoh
+# Zenoh's network, accept and tx work handed over to its app runtime: 5 threads a process instead of 9,
+# fewer thread wake-ups per message (lock-step messages arrive one at a time); measured on the paper
+# cluster in one sitting: 94-99 ticks/s against 80.  Read by Zenoh when the first session opens.
+ZENOH_RUNTIME = "(rx:(handover:app),acc:(handover:app),net:(handover:app),tx:(handover:app))"
+os.environ.setdefault("ZENOH_RUNTIME", ZENOH_RUNTIME)
 
-from bus.keys import Keys
+import zenoh  # noqa: E402
+
+from bus.keys import Keys  # noqa: E402
 
 log = logging.getLogger("tasknet.bus")
 
@@ -64,19 +72,59 @@ class StopFlag:
         return self.event.is_set()
 
 
+class Mailbox:
+    """A process's received samples, in arrival order, and a wake-up armed for a number of them.
+
+    Zenoh calls `deliver` (data) or `alert` (liveliness) on its receiving thread.  The main loop
+    sleeps in `take(timeout, need)` until `need` more samples have come (or a liveliness change, or
+    the timeout): a sensor that waits for its three neighbours' iterates wakes once, not three
+    times (in lock-step every message arrives alone, and each wake-up is a thread switch).  `need`
+    must not exceed the samples that will come before the caller's wait can end; if it does, the
+    caller wakes at its timeout instead (wait_until polls at least every 50 ms).  A wake-up may be
+    spurious (take returns None with nothing new): callers loop anyway.
+    """
+
+    def __init__(self) -> None:
+        self.samples: deque[zenoh.Sample] = deque()
+        self._wake: queue.SimpleQueue[None] = queue.SimpleQueue()
+        self._need = 1
+
+    def deliver(self, sample: zenoh.Sample) -> None:
+        self.samples.append(sample)
+        self._need -= 1
+        if self._need == 0:
+            self._wake.put(None)
+
+    def alert(self, sample: zenoh.Sample) -> None:
+        self.samples.append(sample)
+        if self._need > 0:
+            self._need = 0
+            self._wake.put(None)
+
+    def take(self, timeout: float, need: int = 1) -> zenoh.Sample | None:
+        if not self.samples:
+            self._need = max(1, need)
+            if not self.samples:   # one came before the wake-up was armed: no sleep
+                try:
+                    self._wake.get(timeout=timeout)
+                except queue.Empty:
+                    pass
+        return self.samples.popleft() if self.samples else None
+
+
 class Node:
-    """One process's Zenoh session: subscriptions feed one inbox queue of (key, payload)."""
+    """One process's Zenoh session: subscriptions feed one mailbox of samples, read by the main loop."""
 
     def __init__(self, keys: Keys, role: str, mode: str = "client", connect: Iterable[str] = (),
                  listen: Iterable[str] = ()) -> None:
         self.keys = keys
         self.role = role
         self.session = zenoh.open(zenoh_config(mode, listen=listen, connect=connect))
-        # every subscriber's samples, data and liveliness, in arrival order.  The callback is the
-        # queue's own put, run on Zenoh's receiving thread (indirect=False): no Python thread per
-        # subscriber and no Python frame on the network thread; the main loop reads key and payload
-        self.inbox: queue.SimpleQueue[zenoh.Sample] = queue.SimpleQueue()
-        self._direct = zenoh.handlers.Callback(self.inbox.put, indirect=False)
+        # every subscriber's samples, data and liveliness, in arrival order, run on Zenoh's receiving
+        # thread (indirect=False): no Python thread per subscriber; the main loop reads key and payload
+        self.mailbox = Mailbox()
+        self._direct = zenoh.handlers.Callback(self.mailbox.deliver, indirect=False)
+        self._alert = zenoh.handlers.Callback(self.mailbox.alert, indirect=False)
         self._watchers: list[tuple[str, Callable[[str, bool], None]]] = []   # (token key prefix, on_change)
         self._subscribers: list = []
         self._tokens: list = []
@@ -100,7 +148,7 @@ class Node:
         if prefix == pattern or "*" in prefix:
             raise ValueError(f"watch pattern {pattern!r} must be a prefix followed by **")
         self._watchers.append((prefix, on_change))
-        self._subscribers.append(self.session.liveliness().declare_subscriber(pattern, self._direct, history=True))
+        self._subscribers.append(self.session.liveliness().declare_subscriber(pattern, self._alert, history=True))
 
     def token(self, key: str) -> None:
         self._tokens.append(self.session.liveliness().declare_token(key))
@@ -110,11 +158,12 @@ class Node:
         self.session.put(key, payload, congestion_control=self.block)
         self._last_put = time.monotonic()
 
-    def get(self, timeout: float) -> tuple[str, bytes] | None:
-        """The next (key, payload); a liveliness change is applied here and comes out as (WAKE, b"")."""
-        try:
-            sample = self.inbox.get(timeout=timeout)
-        except queue.Empty:
+    def get(self, timeout: float, need: int = 1) -> tuple[str, bytes] | None:
+        """The next (key, payload); a liveliness change is applied here and comes out as (WAKE, b"").
+
+        need: with nothing received yet, sleep until that many samples have come (Mailbox.take)."""
+        sample = self.mailbox.take(timeout, need)
+        if sample is None:
             return None
         key = str(sample.key_expr)
         for prefix, on_change in self._watchers:
