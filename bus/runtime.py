@@ -57,6 +57,7 @@ class RoleOptions:
     connect: list[str]
     mode: str = "client"
     listen: list[str] | None = None
+    links_only: bool = False       # graph topology: links only to `connect` (deploy/topology.py)
     rerun_url: str | None = None
     records: Path | None = None
     deadline_s: float = 10.0     # lock-step watchdog per wait
@@ -79,7 +80,8 @@ class RoleRuntime:
         self.log = logging.getLogger(f"tasknet.{role}")
         self.stop = StopFlag()
         self.keys = Keys(opts.run_id)
-        self.node = Node(self.keys, role, mode=opts.mode, connect=opts.connect, listen=opts.listen or ())
+        self.node = Node(self.keys, role, mode=opts.mode, connect=opts.connect, listen=opts.listen or (),
+                         links_only=opts.links_only)
         self.codec = scenario_codec(self.keys, sc)
         self.counters = Counters()
         directory = opts.records / role.replace("/", "-") if opts.records else None
@@ -116,7 +118,9 @@ class RoleRuntime:
             return
         self._health_at = now
         c = self.counters
-        stats = {"late": c.late, "missed": c.missed, "dropped_invalid": c.dropped_invalid, "sent": c.sent,
+        zid, peers = self.node.links()
+        stats = {"zid": zid, "peers": ",".join(peers),
+                 "late": c.late, "missed": c.missed, "dropped_invalid": c.dropped_invalid, "sent": c.sent,
                  "received": c.received, "left_out_dead": c.left_out_dead, "failovers": c.failovers,
                  "open_loop": c.open_loop, "rejoins": c.rejoins, "skipped": c.skipped,
                  "missing_inputs": c.missing_inputs, "lost": c.lost,

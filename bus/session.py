@@ -40,17 +40,24 @@ DRAIN_S = 0.1   # on the way out, the last puts get this long to leave before th
 WAKE = ""   # inbox key of a membership change: wakes the main loop so it re-checks what it waits for
 
 
-def zenoh_config(mode: str, listen: Iterable[str] = (), connect: Iterable[str] = ()) -> zenoh.Config:
-    """Loopback endpoints only, multicast scouting off, short lease so a frozen node is noticed."""
+def zenoh_config(mode: str, listen: Iterable[str] = (), connect: Iterable[str] = (),
+                 links_only: bool = False) -> zenoh.Config:
+    """Loopback endpoints only, multicast scouting off, short lease so a frozen node is noticed.
+
+    links_only: no gossip either, so a peer links only to `connect` and to whoever connects to it
+    (the graph topology, deploy/topology.py); a connect that fails is retried every 0.1-1 s."""
     conf: dict = {
         "mode": mode,
-        "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": mode != "client"}, "delay": 0},
+        "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": mode != "client" and not links_only},
+                     "delay": 0},
         "transport": {"link": {"tx": {"lease": LEASE_MS, "keep_alive": KEEP_ALIVE}}},
     }
     if listen:
         conf["listen"] = {"endpoints": list(listen)}
     if connect:
         conf["connect"] = {"endpoints": list(connect)}
+        if links_only:   # peers start in any order: a neighbour not listening yet is tried again soon
+            conf["connect"]["retry"] = {"period_init_ms": 100, "period_max_ms": 1000, "period_increase_factor": 2}
     return zenoh.Config.from_json5(json.dumps(conf))
 
 
@@ -116,10 +123,10 @@ class Node:
     """One process's Zenoh session: subscriptions feed one mailbox of samples, read by the main loop."""
 
     def __init__(self, keys: Keys, role: str, mode: str = "client", connect: Iterable[str] = (),
-                 listen: Iterable[str] = ()) -> None:
+                 listen: Iterable[str] = (), links_only: bool = False) -> None:
         self.keys = keys
         self.role = role
-        self.session = zenoh.open(zenoh_config(mode, listen=listen, connect=connect))
+        self.session = zenoh.open(zenoh_config(mode, listen=listen, connect=connect, links_only=links_only))
         # every subscriber's samples, data and liveliness, in arrival order, run on Zenoh's receiving
         # thread (indirect=False): no Python thread per subscriber; the main loop reads key and payload
         self.mailbox = Mailbox()
@@ -149,6 +156,11 @@ class Node:
             raise ValueError(f"watch pattern {pattern!r} must be a prefix followed by **")
         self._watchers.append((prefix, on_change))
         self._subscribers.append(self.session.liveliness().declare_subscriber(pattern, self._alert, history=True))
+
+    def links(self) -> tuple[str, list[str]]:
+        """(this session's Zenoh id, the ids of the peers it has a link to) -- as Zenoh itself says."""
+        info = self.session.info
+        return str(info.zid()), sorted(str(z) for z in info.peers_zid())
 
     def token(self, key: str) -> None:
         self._tokens.append(self.session.liveliness().declare_token(key))

@@ -373,7 +373,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--run", type=int, default=0, help="Monte Carlo run whose noise the plant draws (default 0)")
     p.add_argument("--seed", type=int, help="base seed (default: the scenario's run.seed)")
     p.add_argument("--out", help="run directory (default runs/<run-id>)")
-    p.add_argument("--topology", choices=("router", "peer"), default="router", help="Zenoh topology")
+    p.add_argument("--topology", choices=("router", "peer", "graph"), default="router",
+                   help="Zenoh topology: router (default), peer (full mesh), graph (links = the sensor graph)")
     p.add_argument("--bound", choices=("theorem", "tight"), help="bound used by f(t) (default: the scenario's)")
     p.add_argument("--deadline", type=float, default=10.0, help="lock-step watchdog per wait, seconds")
     p.add_argument("--run-id", help="run id: Zenoh namespace and Rerun recording id (default: made up)")

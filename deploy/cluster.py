@@ -21,6 +21,7 @@ from pathlib import Path
 
 from bus.keys import Keys
 from deploy import rerun_server as rrs
+from deploy.topology import Placement, node_names, placements
 from model.faults import Fault
 from model.system import Scenario
 
@@ -32,7 +33,7 @@ class UpOptions:
     run: int = 0
     seed: int | None = None
     out: Path | None = None
-    topology: str = "router"           # or "peer"
+    topology: str = "router"           # or "peer", "graph" (deploy/topology.py)
     rerun: str = "save"                # save | viewer | web | url | none
     rerun_url: str | None = None
     deadline_s: float = 10.0
@@ -73,6 +74,7 @@ class Cluster:
         self.servers: list[Child] = []
         self.router: Child | None = None
         self.endpoint = ""
+        self.ports: dict[str, int] = {}     # peer / graph: each node's own listening port
         self.rerun_url: str | None = None
         self.viewer_url: str | None = None
         self.keys = Keys(run_id)
@@ -111,9 +113,15 @@ class Cluster:
         if mode == "web":
             self.viewer_url = rrs.web_viewer_url(web_port, port)
 
+    def placement(self, name: str, rejoining: bool = False) -> Placement:
+        """Where `name` (a node, or "recorder") listens and what it connects to in this run's topology."""
+        return placements(self.opts.topology, self.sc, self.endpoint, self.ports,
+                          frozenset({name}) if rejoining else frozenset())[name]
+
     def start_router(self) -> None:
         port = rrs.free_port()
         self.endpoint = f"tcp/127.0.0.1:{port}"
+        self.ports = {name: rrs.free_port() for name in node_names(self.sc)} if self.opts.topology != "router" else {}
         if self.opts.topology == "router":
             argv = [sys.executable, "-m", "deploy.router", "--listen", self.endpoint]
             self.router = self._spawn("router", argv, self.servers)
@@ -135,14 +143,17 @@ class Cluster:
             self.children.remove(old)
             self.retired.append(old)
         sensor_id = int(name.split("/")[1])
-        child = self._spawn(name, self.node_argv("sensor", sensor_id) + ["--rejoin"], self.children)
+        child = self._spawn(name, self.node_argv("sensor", sensor_id, rejoining=True) + ["--rejoin"], self.children)
         self.write_run_file()
         return child.proc.pid
 
-    def node_argv(self, role: str, sensor_id: int | None = None) -> list[str]:
+    def node_argv(self, role: str, sensor_id: int | None = None, rejoining: bool = False) -> list[str]:
         argv = [sys.executable, "-m", "deploy", "node", role, str(self.run_dir / "scenario.toml"),
                 "--run-id", self.run_id, "--run", str(self.opts.run), "--records", str(self.records),
-                "--deadline", str(self.opts.deadline_s), "--validated", "--connect", self.endpoint]
+                "--deadline", str(self.opts.deadline_s), "--validated"]
+        place = self.placement(f"sensor/{sensor_id}" if role == "sensor" else role, rejoining)
+        argv += ["--mode", place.mode] + [a for ep in place.connect for a in ("--connect", ep)] + \
+            [a for ep in place.listen for a in ("--listen", ep)] + (["--links-only"] if place.links_only else [])
         if self.opts.seed is not None:
             argv += ["--seed", str(self.opts.seed)]
         if self.opts.period_s is not None:
@@ -155,8 +166,6 @@ class Cluster:
             argv.append("--expect-recorder")
             if self.opts.bound:
                 argv += ["--bound", self.opts.bound]
-        if self.opts.topology == "peer":
-            argv += ["--mode", "peer", "--listen", f"tcp/127.0.0.1:{rrs.free_port()}"]
         return argv
 
     def start_roles(self) -> None:

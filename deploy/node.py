@@ -21,6 +21,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--connect", action="append", help=f"Zenoh endpoint to connect to (default {DEFAULT_ENDPOINT})")
     p.add_argument("--listen", action="append", help="endpoint to listen on (peer mode)")
     p.add_argument("--mode", choices=("client", "peer"), default="client", help="Zenoh mode (default client)")
+    p.add_argument("--links-only", action="store_true",
+                   help="peer: no gossip, links only to --connect and to whoever connects (graph topology)")
     p.add_argument("--run-id", default="default", help="run id: the Zenoh namespace and the Rerun recording id")
     p.add_argument("--run", type=int, default=0, help="Monte Carlo run index whose noise the plant draws")
     p.add_argument("--seed", type=int, help="base seed (default: the scenario's)")
@@ -46,8 +48,9 @@ def run_node(args: argparse.Namespace, fail: type[Exception]) -> int:
         raise fail("node: --rejoin is for sensors only (the plant and the center hold the run's state)")
     name = f"sensor-{args.id}" if args.role == "sensor" else args.role
     logging.basicConfig(level=logging.INFO, format=f"%(asctime)s {name} %(levelname)s %(message)s")
-    opts = RoleOptions(run_id=args.run_id, connect=args.connect or [DEFAULT_ENDPOINT], mode=args.mode,
-                       listen=args.listen, rerun_url=args.rerun_url,
+    opts = RoleOptions(run_id=args.run_id, connect=args.connect or ([] if args.links_only else [DEFAULT_ENDPOINT]),
+                       mode=args.mode,
+                       listen=args.listen, links_only=args.links_only, rerun_url=args.rerun_url,
                        records=Path(args.records) if args.records else None, deadline_s=args.deadline,
                        run=args.run, seed=args.seed, period_s=args.period / 1000 if args.period else None,
                        rejoin=args.rejoin, bound=args.bound or sc.bound_kind)

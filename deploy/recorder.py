@@ -35,10 +35,9 @@ class Recorder:
         sc = cluster.sc
         self.sc = sc
         self.keys = cluster.keys
-        mode = "peer" if cluster.opts.topology == "peer" else "client"
-        listen = [cluster.endpoint] if mode == "peer" else []
-        connect = [] if mode == "peer" else [cluster.endpoint]
-        self.node = Node(self.keys, RECORDER, mode=mode, connect=connect, listen=listen)
+        place = cluster.placement(RECORDER)
+        self.node = Node(self.keys, RECORDER, mode=place.mode, connect=place.connect, listen=place.listen,
+                         links_only=place.links_only)
         self.codec = scenario_codec(self.keys, sc)
         self.telemetry = Telemetry(cluster.rerun_url, cluster.run_id, send_properties=True)
         self.node.subscribe(self.keys.status_all())
