@@ -10,23 +10,30 @@ cluster runs (skeleton, cluster, skeleton, ...) so a drift shows as a spread, no
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 import tempfile
 from pathlib import Path
 
 from bench.cluster import PAPER, ROOT, run_cluster, sized_scenario, variant
+from bus.session import ZENOH_RUNTIME
 
 SKELETON = ROOT.parent / "shared" / "tools" / "tick_skeleton.py"
-VARIANTS = (("router", "fifo"), ("router", "callback"))
+# (topology, handler, Zenoh runtime): the skeleton as shipped, and with the runtime the cluster uses
+# (bus/session.ZENOH_RUNTIME), which speeds the skeleton up too -- the floor is the best of them
+VARIANTS = (("router", "fifo", ""), ("router", "callback", ""), ("router", "fifo", ZENOH_RUNTIME))
 
 
-def skeleton(scenario: Path, topology: str, handler: str, ticks: int) -> dict:
+def skeleton(scenario: Path, topology: str, handler: str, ticks: int, runtime: str = "") -> dict:
     if not SKELETON.exists():
         return {"error": f"{SKELETON} not found (the shared tools sit beside the repository)"}
     argv = [sys.executable, str(SKELETON), "--scenario", str(scenario), "--topology", topology,
             "--handler", handler, "--ticks", str(ticks)]
-    done = subprocess.run(argv, capture_output=True, text=True, timeout=900)
+    env = {k: v for k, v in os.environ.items() if k != "ZENOH_RUNTIME"}
+    if runtime:
+        env["ZENOH_RUNTIME"] = runtime
+    done = subprocess.run(argv, capture_output=True, text=True, timeout=900, env=env)
     if done.returncode != 0:
         return {"error": done.stderr.strip()[-400:]}
     return json.loads(done.stdout.strip().splitlines()[-1])
@@ -38,17 +45,20 @@ def compare(name: str, scenario: Path, skeleton_ticks: int, clusters: dict[str, 
     floor: dict[str, list[float]] = {}
     runs: dict[str, list[dict]] = {}
     for _ in range(repeats):
-        for topology, handler in VARIANTS:
-            res = skeleton(scenario, topology, handler, skeleton_ticks)
-            floor.setdefault(f"{topology}_{handler}", []).append(res.get("ticks_per_s") or float("nan"))
+        for topology, handler, runtime in VARIANTS:
+            res = skeleton(scenario, topology, handler, skeleton_ticks, runtime)
+            label = f"{topology}_{handler}" + ("_handover" if runtime else "")
+            floor.setdefault(label, []).append(res.get("ticks_per_s") or float("nan"))
         for label, extra in clusters.items():
             runs.setdefault(label, []).append(run_cluster(scenario, *extra))
     best = max(max(v) for v in floor.values())
-    out: dict = {"scenario": name, "skeleton_ticks_per_s": floor, "best_skeleton_ticks_per_s": best, "cluster": {}}
+    shipped = max(max(v) for k, v in floor.items() if not k.endswith("_handover"))
+    out: dict = {"scenario": name, "skeleton_ticks_per_s": floor, "best_skeleton_ticks_per_s": best,
+                 "best_shipped_skeleton_ticks_per_s": shipped, "cluster": {}}
     for label, rows in runs.items():
         rates = [r.get("ticks_per_s") or float("nan") for r in rows]
         out["cluster"][label] = {"ticks_per_s": rates, "ratio_to_best_skeleton": [x / best for x in rates],
-                                 "runs": rows}
+                                 "ratio_to_best_shipped_skeleton": [x / shipped for x in rates], "runs": rows}
     return out
 
 

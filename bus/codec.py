@@ -11,6 +11,7 @@ lost in lock-step (bus/impair.py).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -162,7 +163,7 @@ class Codec:
         if not isinstance(raw, bytes) or len(raw) != 8 * size:
             raise BadMessage(f"{field} must be {size} float64")
         arr = np.frombuffer(raw, dtype="<f8")
-        if not np.isfinite(arr).all():
+        if not all(map(math.isfinite, arr.tolist())):   # (a numpy reduction costs more for a few numbers)
             raise BadMessage(f"{field} not finite")
         body[field] = arr
 

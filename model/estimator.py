@@ -83,7 +83,7 @@ def consensus_step(own: np.ndarray, received: np.ndarray, alpha: float) -> np.nd
 
     received: (k, n), one row per neighbour j whose xbar_{j,l-1} arrived.
     """
-    return own - alpha * (len(received) * own - received.sum(axis=0))
+    return own - alpha * (len(received) * own - np.add.reduce(received, axis=0))
 
 
 def stacked_padded_gains(gains: tuple[np.ndarray, ...], outputs: tuple[np.ndarray, ...]
