@@ -69,7 +69,7 @@ class Inbox:
         lo, hi = self._window()
         if msg.kind == "est":
             j = msg.i
-            rt.counters.est_from[str(j)] = rt.counters.est_from.get(str(j), 0) + 1
+            rt.counters.est_from[j] = rt.counters.est_from.get(j, 0) + 1
             if j not in self.admitted:
                 rt.counters.dropped_invalid += 1
                 return

@@ -48,7 +48,7 @@ class Counters:
     open_loop: int = 0         # center: ticks predicted without any estimate
     duplicate: int = 0
     ignored: int = 0
-    est_from: dict[str, int] = field(default_factory=dict)   # consensus iterates received, per sender id
+    est_from: dict[int, int] = field(default_factory=dict)   # consensus iterates received, per sender id
 
 
 @dataclass
@@ -252,9 +252,9 @@ def wait_until(rt: RoleRuntime, done: Callable[[], bool], on_message: Callable[[
         if left <= 0:
             return False
         msg = rt.receive(min(left, 0.05), need() if need is not None else 1)
+        if msg is not None:
+            on_message(msg)
         if rt.handshake is not None and not rt.handshake.released:
             rt.handshake.tick()
         rt.heartbeat()
-        if msg is not None:
-            on_message(msg)
     return True
