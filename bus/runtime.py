@@ -21,13 +21,14 @@ from bus.codec import BadMessage, Codec, Message
 from bus.impair import Impairment
 from bus.keys import Keys
 from bus.records import RecordWriter
-from bus.session import WAKE, Handshake, Node, StopFlag
+from bus.session import WAKE, Handshake, Node, StopFlag, lease_ms
 from bus.telemetry import Telemetry
 from model.system import Scenario
 
 DROP_LOG_EVERY = 100
 EXIT_DEADLINE = 3
 HEALTH_PERIOD_S = 0.5
+WATCH_EACH_MAX = 16   # watch_alive subscribes to each token when it watches at most this many roles
 
 
 @dataclass
@@ -81,7 +82,7 @@ class RoleRuntime:
         self.stop = StopFlag()
         self.keys = Keys(opts.run_id)
         self.node = Node(self.keys, role, mode=opts.mode, connect=opts.connect, listen=opts.listen or (),
-                         links_only=opts.links_only)
+                         links_only=opts.links_only, lease=lease_ms(sc.n_sensors))
         self.codec = scenario_codec(self.keys, sc)
         self.counters = Counters()
         directory = opts.records / role.replace("/", "-") if opts.records else None
@@ -202,7 +203,11 @@ class RoleRuntime:
                     alive.discard(role)
                     self.log.warning("%s: %s is gone (liveliness)", self.role, role)
 
-        self.node.watch(keys.alive_all(), on_change)
+        if len(roles) <= WATCH_EACH_MAX:   # a sensor: its neighbours' tokens only, not all N (N^2 at start-up)
+            for role in sorted(roles):
+                self.node.watch(keys.alive(role), on_change)
+        else:
+            self.node.watch(keys.alive_all(), on_change)
         return alive
 
     def record(self, row: dict) -> None:

@@ -33,31 +33,48 @@ from bus.keys import Keys  # noqa: E402
 log = logging.getLogger("tasknet.bus")
 
 LEASE_MS = 1000       # a frozen node's token vanishes in ~1 s (default lease: 10 s)
+ROUTER_LEASE_MS = 10_000   # the router's own: its death is seen by the launcher at once, not by its silence
+LEASE_MS_PER_SENSOR = 10   # large clusters: 300 interpreters starting on 2 cores miss 1 s keep-alives
+
+
+def lease_ms(n_sensors: int) -> int:
+    """A node's lease: 1 s up to 100 sensors, then 10 ms per sensor (3 s at N = 300)."""
+    return max(LEASE_MS, LEASE_MS_PER_SENSOR * n_sensors)
 KEEP_ALIVE = 4
 HELLO_PERIOD_S = 0.05      # first hello period; it doubles up to HELLO_PERIOD_MAX_S
 HELLO_PERIOD_MAX_S = 0.4
+CONNECT_TIMEOUT_MS = 60_000
+ACCEPT_PENDING = 1000
+ACCEPT_TIMEOUT_MS = 30_000
 DRAIN_S = 0.1   # on the way out, the last puts get this long to leave before the tokens go
 WAKE = ""   # inbox key of a membership change: wakes the main loop so it re-checks what it waits for
 
 
 def zenoh_config(mode: str, listen: Iterable[str] = (), connect: Iterable[str] = (),
-                 links_only: bool = False) -> zenoh.Config:
+                 links_only: bool = False, patient: bool = False, lease: int | None = None) -> zenoh.Config:
     """Loopback endpoints only, multicast scouting off, short lease so a frozen node is noticed.
 
     links_only: no gossip either, so a peer links only to `connect` and to whoever connects to it
-    (the graph topology, deploy/topology.py); a connect that fails is retried every 0.1-1 s."""
+    (the graph topology, deploy/topology.py).  patient: a client keeps trying to connect for
+    CONNECT_TIMEOUT_MS (a role joining a run), else it gives up at once (`tasknet status`)."""
     conf: dict = {
         "mode": mode,
         "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": mode != "client" and not links_only},
                      "delay": 0},
-        "transport": {"link": {"tx": {"lease": LEASE_MS, "keep_alive": KEEP_ALIVE}}},
+        "transport": {"link": {"tx": {"lease": lease or (ROUTER_LEASE_MS if mode == "router" else LEASE_MS),
+                                      "keep_alive": KEEP_ALIVE}}},
     }
     if listen:
         conf["listen"] = {"endpoints": list(listen)}
+        # a launcher's 300 nodes connect at once on 2 busy cores: let them queue (defaults: 100 pending, 10 s)
+        conf["transport"]["unicast"] = {"accept_pending": ACCEPT_PENDING, "accept_timeout": ACCEPT_TIMEOUT_MS}
     if connect:
-        conf["connect"] = {"endpoints": list(connect)}
-        if links_only:   # peers start in any order: a neighbour not listening yet is tried again soon
-            conf["connect"]["retry"] = {"period_init_ms": 100, "period_max_ms": 1000, "period_increase_factor": 2}
+        # retried every 0.1-1 s: peers start in any order, and 300 clients starting at once keep a router
+        # busy for seconds (a client otherwise gives up at the first refusal)
+        conf["connect"] = {"endpoints": list(connect),
+                           "retry": {"period_init_ms": 100, "period_max_ms": 1000, "period_increase_factor": 2}}
+        if mode == "client" and patient:
+            conf["connect"]["timeout_ms"] = CONNECT_TIMEOUT_MS
     return zenoh.Config.from_json5(json.dumps(conf))
 
 
@@ -123,16 +140,18 @@ class Node:
     """One process's Zenoh session: subscriptions feed one mailbox of samples, read by the main loop."""
 
     def __init__(self, keys: Keys, role: str, mode: str = "client", connect: Iterable[str] = (),
-                 listen: Iterable[str] = (), links_only: bool = False) -> None:
+                 listen: Iterable[str] = (), links_only: bool = False, lease: int = LEASE_MS) -> None:
         self.keys = keys
         self.role = role
-        self.session = zenoh.open(zenoh_config(mode, listen=listen, connect=connect, links_only=links_only))
+        self.session = zenoh.open(zenoh_config(mode, listen=listen, connect=connect, links_only=links_only,
+                                               patient=True, lease=lease))
         # every subscriber's samples, data and liveliness, in arrival order, run on Zenoh's receiving
         # thread (indirect=False): no Python thread per subscriber; the main loop reads key and payload
         self.mailbox = Mailbox()
         self._direct = zenoh.handlers.Callback(self.mailbox.deliver, indirect=False)
         self._alert = zenoh.handlers.Callback(self.mailbox.alert, indirect=False)
-        self._watchers: list[tuple[str, Callable[[str, bool], None]]] = []   # (token key prefix, on_change)
+        # (token key or prefix, whether it is a prefix, on_change)
+        self._watchers: list[tuple[str, bool, Callable[[str, bool], None]]] = []
         self._subscribers: list = []
         self._tokens: list = []
         self._closed = False
@@ -152,9 +171,9 @@ class Node:
         messages before its token went are handled before its going (else a neighbour that sent its
         final iterate and exited could be left out of the round that iterate belongs to)."""
         prefix = pattern.removesuffix("**")
-        if prefix == pattern or "*" in prefix:
-            raise ValueError(f"watch pattern {pattern!r} must be a prefix followed by **")
-        self._watchers.append((prefix, on_change))
+        if "*" in prefix:
+            raise ValueError(f"watch pattern {pattern!r} must be one key, or a prefix followed by **")
+        self._watchers.append((prefix, prefix != pattern, on_change))
         self._subscribers.append(self.session.liveliness().declare_subscriber(pattern, self._alert, history=True))
 
     def links(self) -> tuple[str, list[str]]:
@@ -178,8 +197,8 @@ class Node:
         if sample is None:
             return None
         key = str(sample.key_expr)
-        for prefix, on_change in self._watchers:
-            if key.startswith(prefix):
+        for prefix, is_prefix, on_change in self._watchers:
+            if key.startswith(prefix) if is_prefix else key == prefix:
                 on_change(key, sample.kind == zenoh.SampleKind.PUT)
                 return WAKE, b""
         return key, sample.payload.to_bytes()

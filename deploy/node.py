@@ -8,10 +8,13 @@ import os
 import sys
 from pathlib import Path
 
+import zenoh
+
 from bus.runtime import RoleOptions
 from model.system import load_scenario
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+EXIT_NO_LINK = 1
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -55,14 +58,18 @@ def run_node(args: argparse.Namespace, fail: type[Exception]) -> int:
                        run=args.run, seed=args.seed, period_s=args.period / 1000 if args.period else None,
                        rejoin=args.rejoin, bound=args.bound or sc.bound_kind)
     profile_dir = os.environ.get("TASKNET_PROFILE")   # a directory: cProfile each role into <name>.prof
-    if profile_dir:
-        import cProfile
+    try:
+        if profile_dir:
+            import cProfile
 
-        with cProfile.Profile() as prof:
+            with cProfile.Profile() as prof:
+                code = _run_role(args, sc, opts)
+            prof.dump_stats(str(Path(profile_dir) / f"{name}.prof"))
+        else:
             code = _run_role(args, sc, opts)
-        prof.dump_stats(str(Path(profile_dir) / f"{name}.prof"))
-    else:
-        code = _run_role(args, sc, opts)
+    except zenoh.ZError as exc:   # no link to the run (router gone, wrong endpoint): one line, exit 1
+        print(f"tasknet node {name}: error: cannot join the run: {str(exc).split(' at ')[0]}", file=sys.stderr)
+        code = EXIT_NO_LINK
     # Everything is closed and flushed by now.  Leave without interpreter finalization: it restores
     # default signal handlers (a SIGTERM then kills with -15) and can abort inside pyo3.
     logging.shutdown()

@@ -16,7 +16,7 @@ import numpy as np
 from bus import codec
 from bus.records import RecordWriter
 from bus.runtime import log_event, scenario_codec
-from bus.session import WAKE, Handshake, Node
+from bus.session import WAKE, Handshake, Node, lease_ms
 from bus.telemetry import Telemetry
 from bus.telemetry_scene import FAULT_MARKS, graph_nodes
 from deploy.cluster import Cluster
@@ -37,7 +37,7 @@ class Recorder:
         self.keys = cluster.keys
         place = cluster.placement(RECORDER)
         self.node = Node(self.keys, RECORDER, mode=place.mode, connect=place.connect, listen=place.listen,
-                         links_only=place.links_only)
+                         links_only=place.links_only, lease=lease_ms(sc.n_sensors))
         self.codec = scenario_codec(self.keys, sc)
         self.telemetry = Telemetry(cluster.rerun_url, cluster.run_id, send_properties=True)
         self.node.subscribe(self.keys.status_all())

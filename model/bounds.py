@@ -106,14 +106,24 @@ def gamma0(rho: float, tau: float, p: np.ndarray, bk: np.ndarray, gbar: np.ndarr
            n_sensors: int, n: int, indicator_values: tuple[bool, ...]) -> float:
     """gamma_0 = sqrt(3(1+rho)(1+1/tau) sup_{s,t} lambda_max(Mbar^T (I_N (x) P) Mbar)), eq. (6).
 
-    Mbar = 1_N (x) X gives Mbar^T (I_N (x) P) Mbar = N X^T P X; the sup runs over
-    every sensor s in V and the values the indicator I_{t>=T_u} takes.
+    Mbar = 1_N (x) X gives Mbar^T (I_N (x) P) Mbar = N X^T P X (Nn x Nn, rank <= n); with P = R R^T its
+    nonzero eigenvalues are those of N R^T X X^T R (n x n), and X X^T needs only X's common part
+    (the Gbar Cbar term) and its s-th block: O(n^2) per sensor instead of an Nn x Nn eigenproblem.
+    The sup runs over every sensor s in V and the values the indicator I_{t>=T_u} takes.
     """
+    chol = np.linalg.cholesky(p)
+    common = m_bar_block(0, False, bk, gbar, cbar, n_sensors, n)        # (n, Nn): the part without BK
+    gram = common @ common.T
     worst = 0.0
     for control_on in indicator_values:
         for s in range(n_sensors):
-            x = m_bar_block(s, control_on, bk, gbar, cbar, n_sensors, n)
-            worst = max(worst, float(np.linalg.eigvalsh(n_sensors * x.T @ p @ x)[-1]))
+            xxt = gram
+            if control_on:   # X = common + BK at block s
+                block = common[:, s * n:(s + 1) * n]
+                xxt = gram + block @ bk.T + bk @ block.T + bk @ bk.T
+            worst = max(worst, float(np.linalg.eigvalsh(n_sensors * chol.T @ xxt @ chol)[-1]))
+            if not control_on:
+                break   # without BK, X is the same for every s
     return float(np.sqrt(3 * (1 + rho) * (1 + 1 / tau) * worst))
 
 
