@@ -48,9 +48,9 @@ def _pss_and_threads(pids: list[int]) -> tuple[list[int], list[int]]:
 
 
 def _center_rows(out: Path) -> int:
-    import pyarrow.parquet as pq
+    from bus.records import count_rows
 
-    return sum(pq.read_metadata(p).num_rows for p in (out / "records" / "center").glob("part-*.parquet"))
+    return count_rows(out / "records" / "center")
 
 
 def run_cluster(scenario: Path, *extra: str, ok_codes: tuple[int, ...] = (0,)) -> dict:

@@ -24,13 +24,11 @@ SMALL = ROOT / "scenarios" / "small.toml"
 
 
 def _wait_ticks(out: Path, tick: int, timeout: float = 120) -> None:
-    import pyarrow.parquet as pq
+    from bus.records import count_rows
 
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
-        parts = list((out / "records" / "center").glob("part-*.parquet")) if (out / "records" / "center").exists() \
-            else []
-        if sum(pq.read_metadata(p).num_rows for p in parts) >= tick:
+        if count_rows(out / "records" / "center") >= tick:
             return
         time.sleep(0.1)
     raise TimeoutError(tick)

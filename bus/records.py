@@ -1,8 +1,11 @@
-"""Per-process records: rows buffered and written as small Parquet part files.
+"""Per-process records: rows buffered and written as small msgpack part files.
 
-Each flush writes one complete file (`part-00000.parquet`, via a temporary
-name and an atomic rename), so a killed process loses at most its last
-unflushed batch and never leaves a half-written file behind.
+Each flush writes one complete file (`part-00000.msgpack`: a list of row maps, via a temporary
+name and an atomic rename), so a killed process loses at most its last unflushed batch and never
+leaves a half-written file behind.  msgpack, not Parquet, in the nodes: a node then never imports
+pyarrow (~0.2 s of CPU and ~35 MB each, paid by 300 processes at once right after tick 0 in a large
+cluster) and a flush costs well under a millisecond; the launcher reads the parts into pyarrow
+tables (`read_records`) and writes the run's Parquet trace.
 """
 
 from __future__ import annotations
@@ -11,6 +14,10 @@ import os
 import time
 from pathlib import Path
 from typing import Any
+
+import msgpack
+
+PATTERN = "part-*.msgpack"
 
 
 class RecordWriter:
@@ -21,7 +28,7 @@ class RecordWriter:
         self.max_age_s = max_age_s
         self._rows: list[dict[str, Any]] = []
         # a restarted process appends to what its earlier incarnation wrote
-        self._part = 1 + max((int(p.stem.split("-")[1]) for p in self.directory.glob("part-*.parquet")), default=-1)
+        self._part = 1 + max((int(p.stem.split("-")[1]) for p in self.directory.glob(PATTERN)), default=-1)
         self._since = time.monotonic()
         self.rows_written = 0
 
@@ -34,13 +41,9 @@ class RecordWriter:
         self._since = time.monotonic()
         if not self._rows:
             return
-        import pyarrow as pa  # here, not at start-up: 32 processes import it after tick 0
-        import pyarrow.parquet as pq
-
-        table = pa.Table.from_pylist(self._rows)
-        final = self.directory / f"part-{self._part:05d}.parquet"
+        final = self.directory / f"part-{self._part:05d}.msgpack"
         tmp = final.with_suffix(".tmp")
-        pq.write_table(table, tmp)
+        tmp.write_bytes(msgpack.packb(self._rows, use_bin_type=True))
         os.replace(tmp, final)
         self._part += 1
         self.rows_written += len(self._rows)
@@ -50,12 +53,26 @@ class RecordWriter:
         self.flush()
 
 
+def _parts(directory: Path) -> list[Path]:
+    return sorted(Path(directory).glob(PATTERN))
+
+
+def read_rows(directory: Path) -> list[dict[str, Any]]:
+    """Every row of one process's complete part files, in order."""
+    rows: list[dict[str, Any]] = []
+    for part in _parts(directory):
+        rows.extend(msgpack.unpackb(part.read_bytes(), raw=False))
+    return rows
+
+
+def count_rows(directory: Path) -> int:
+    """How many rows a process has written so far (complete part files only)."""
+    return len(read_rows(directory)) if Path(directory).exists() else 0
+
+
 def read_records(directory: Path):
     """All complete part files of one process, in order, as a pyarrow Table (None if it wrote nothing)."""
     import pyarrow as pa
-    import pyarrow.parquet as pq
 
-    parts = sorted(Path(directory).glob("part-*.parquet"))
-    if not parts:
-        return None
-    return pa.concat_tables([pq.read_table(p) for p in parts], promote_options="default")
+    rows = read_rows(directory)
+    return pa.Table.from_pylist(rows) if rows else None

@@ -97,8 +97,6 @@ class RoleRuntime:
         self.health: dict[str, int | float | str] = {}   # what the role reports to `tasknet status`
         self._health_at = 0.0
         self.tick = -1
-        if opts.period_s is not None:
-            import pyarrow.parquet  # noqa: F401  -- now, not at the first flush: a realtime tick has no time for it
         self.node.subscribe(self.keys.ctl(role))
         self.node.token(self.keys.alive(role))
 

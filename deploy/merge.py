@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pyarrow as pa
 
-from bus.records import read_records
+from bus.records import read_records, read_rows
 from model.bounds import theorem_bounds
 from model.simulate import SimResult, Switch
 from model.switching import CAUSES, NO_SWITCH
@@ -90,9 +90,8 @@ def read_events(records: Path) -> list[dict]:
     """Every process's fault and reaction events (records/<process>/events), in tick then wall-clock order."""
     rows: list[dict] = []
     for path in process_dirs(records).values():
-        table = read_records(path / "events") if (path / "events").is_dir() else None
-        if table is not None:
-            rows += table.to_pylist()
+        if (path / "events").is_dir():
+            rows += read_rows(path / "events")
     return sorted(rows, key=lambda e: (e["t"], e["wall"]))
 
 

@@ -13,6 +13,8 @@ from pathlib import Path
 import numpy as np
 import pyarrow.parquet as pq
 
+from bus.records import count_rows
+
 ROOT = Path(__file__).resolve().parents[1]
 SMALL = ROOT / "scenarios" / "small.toml"
 
@@ -43,8 +45,7 @@ def wait_for_run_file(out: Path, timeout: float = 60) -> dict:
 
 def center_ticks(out: Path) -> int:
     """How many ticks the center has recorded so far (complete part files only)."""
-    parts = sorted((out / "records" / "center").glob("part-*.parquet"))
-    return sum(pq.read_metadata(p).num_rows for p in parts)
+    return count_rows(out / "records" / "center")
 
 
 def wait_for_tick(out: Path, tick: int, timeout: float = 120) -> None:
