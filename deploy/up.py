@@ -35,6 +35,7 @@ log = logging.getLogger("tasknet.up")
 
 EXIT_INTERRUPTED = 130
 EXIT_FAILED = 1
+READY_S_PER_SENSOR = 0.5   # large clusters: 300 interpreters start on 2 cores in ~2 minutes
 EXIT_OVERLOADED = 4     # realtime: the run went to its end but did not keep up with its period (deploy/keepup.py)
 
 
@@ -135,8 +136,9 @@ def supervise(cluster: Cluster, rec: Recorder, control: Controller, stop: StopFl
         if reason is not None:
             rec.event(max(rec.last_tick, 0), f"run failed: {reason}", "WARN")
             return outcome(EXIT_FAILED, reason)
-        if startup is None and time.monotonic() - started > cluster.opts.ready_timeout_s:
-            return outcome(EXIT_FAILED, f"the cluster did not reach tick 0 in {cluster.opts.ready_timeout_s:g} s "
+        ready_s = max(cluster.opts.ready_timeout_s, READY_S_PER_SENSOR * sc.n_sensors)
+        if startup is None and time.monotonic() - started > ready_s:
+            return outcome(EXIT_FAILED, f"the cluster did not reach tick 0 in {ready_s:g} s "
                            f"(see {cluster.logs})")
 
 
