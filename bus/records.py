@@ -21,7 +21,7 @@ PATTERN = "part-*.msgpack"
 
 
 class RecordWriter:
-    def __init__(self, directory: Path, batch_rows: int = 1000, max_age_s: float = 1.0) -> None:
+    def __init__(self, directory: Path, batch_rows: int = 100, max_age_s: float = 1.0) -> None:
         self.directory = Path(directory)
         self.directory.mkdir(parents=True, exist_ok=True)
         self.batch_rows = batch_rows

@@ -36,33 +36,21 @@ def _no_process_left(info: dict) -> None:
     assert not [name for name, pid in info["pids"].items() if pid_alive(pid)]
 
 
-def test_killing_the_router_fails_the_run_within_seconds(tmp_path):
+# the router SIGKILLed; the plant frozen behind the launcher's back (not a `tasknet pause`): its link
+# lapses after the 1 s lease, then the 3 s grace
+@pytest.mark.parametrize("node, sig, reason, within_s", [("router", signal.SIGKILL, "router died", 5),
+                                                         ("plant", signal.SIGSTOP, "plant cut off", 10)])
+def test_losing_the_router_or_the_plant_fails_the_run_within_seconds(tmp_path, node, sig, reason, within_s):
     out = tmp_path / "run"
     proc = start_up(long_small(tmp_path), out, "--no-rerun")
     info = wait_for_run_file(out)
     wait_for_tick(out, 100)
-    code, stderr, took = _end_after(proc, lambda: os.kill(info["pids"]["router"], signal.SIGKILL))
-    assert code == 1 and took < 5, stderr
-    assert "router died" in stderr and "Traceback" not in stderr
+    code, stderr, took = _end_after(proc, lambda: os.kill(info["pids"][node], sig))
+    assert code == 1 and took < within_s, stderr
+    assert reason in stderr and "Traceback" not in stderr
     s = summary(out)
-    assert s["outcome"] == "failed" and not s["complete"] and "router died" in s["reason"]
+    assert s["outcome"] == "failed" and not s["complete"] and reason in s["reason"]
     assert 100 <= s["ticks"] < 1500    # the records up to the loss are kept
-    _no_process_left(info)
-
-
-def test_a_plant_cut_off_fails_the_run_and_names_it(tmp_path):
-    out = tmp_path / "run"
-    proc = start_up(long_small(tmp_path), out, "--no-rerun")
-    info = wait_for_run_file(out)
-    wait_for_tick(out, 100)
-    # frozen behind the launcher's back (not a `tasknet pause`): its link lapses after the 1 s lease
-    code, stderr, took = _end_after(proc, lambda: os.kill(info["pids"]["plant"], signal.SIGSTOP))
-    assert code == 1 and took < 10, stderr
-    assert "plant cut off" in stderr
-    s = summary(out)
-    assert s["outcome"] == "failed" and "plant cut off" in s["reason"]
-    center_ticks = s["ticks"]
-    assert center_ticks < 1500
     _no_process_left(info)
 
 
