@@ -132,7 +132,11 @@ class Inbox:
         return (t not in self.y and self.newest_y <= t) + (t not in self.ticks and self.newest <= t)
 
     def finished(self) -> bool:
-        # tick(t_c + 1) says done: steps up to t_c - 1 (which give xhat(t_c)) still belong to the run
+        # tick(t_c + 1) says done: steps up to t_c - 1 (which give xhat(t_c)) still belong to the run.
+        # No run goes past its horizon either: a sensor whose link lapsed when the done tick went out
+        # (realtime overload) stops there instead of stepping on alone
+        if self.t is not None and self.t >= self.rt.sc.horizon - 1:
+            return True
         return self.done_at is not None and (self.t is None or self.t >= self.done_at - 1)
 
     def behind(self) -> bool:

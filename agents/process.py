@@ -29,7 +29,7 @@ from agents.inbox import Inbox
 from bus import codec
 from bus.clock import SENSOR_SPAN
 from bus.keys import HELLO, role_name
-from bus.runtime import RoleOptions, RoleRuntime, wait_until
+from bus.runtime import RoleOptions, RoleRuntime, start_timeout, wait_until
 from bus.telemetry import entity_sensor
 from model.estimator import consensus_step, local_update, prediction
 from model.graph import neighbours
@@ -72,7 +72,7 @@ def run_sensor(sc: Scenario, opts: RoleOptions, sensor_id: int) -> int:
         else:
             # tick 0, and every neighbour's token seen (else it would count as dead in round 0)
             if not wait_until(rt, lambda: (0 in box.ticks and len(alive) == len(nbrs)) or box.finished(),
-                              on_message, timeout=120.0):
+                              on_message, timeout=start_timeout(sc.n_sensors)):
                 return rt.stopped("no tick 0")
             t, xhat = 0, np.array(sc.initial_estimate, dtype=float)
             _record(rt, t, xhat)

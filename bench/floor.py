@@ -67,14 +67,21 @@ def bench_floor() -> dict:
         tmpd = Path(tmp)
         paper = tmpd / "paper-300.toml"
         paper.write_text(variant(PAPER.read_text(), stages=[100, 100, 100]))
+        # with the recording, 1200 ticks: every process imports rerun (~0.35 s CPU) right after tick 0,
+        # which would fill most of a 300-tick run
+        paper_long = tmpd / "paper-1200.toml"
+        paper_long.write_text(variant(PAPER.read_text(), stages=[400, 400, 400]))
         paper_l5 = tmpd / "paper-l5.toml"
         paper_l5.write_text(variant(PAPER.read_text(), rounds=5, stages=[100, 100, 100]))
         n100 = tmpd / "paper-n100.toml"
         n100.write_text(sized_scenario(100, [40, 40, 40]))
         return {
-            "note": "lock-step; cluster rows run 300 ticks of the paper scenario (stages 100/100/100) or 120 of N = "
-                    "100; each ratio is to the best skeleton variant measured in the same section",
-            "paper": compare("paper", paper, 600, {"no_recording": ("--no-rerun",), "recording": ()}),
+            "note": "lock-step; cluster rows run 300 ticks of the paper scenario (stages 100/100/100), 1200 with the "
+                    "recording on, or 120 of N = 100; each ratio is to the best skeleton variant measured in the same "
+                    "section; the skeleton always runs one consensus round (its L = 5 row is the L = 1 floor)",
+            "paper": compare("paper", paper, 600, {"no_recording": ("--no-rerun",)}),
+            "paper_recording": compare("paper, 1200 ticks, recording on", paper_long, 600, {"recording": ()},
+                                       repeats=1),
             "paper_L5": compare("paper, L = 5", paper_l5, 400, {"no_recording": ("--no-rerun",)}, repeats=1),
             "N100": compare("N = 100", n100, 200, {"no_recording": ("--no-rerun",)}, repeats=1),
         }

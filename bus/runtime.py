@@ -69,6 +69,15 @@ class RoleOptions:
     bound: str = "theorem"         # center: the bound behind f(t), "theorem" (eq. 6) or "tight"
 
 
+START_TIMEOUT_S = 120.0
+START_S_PER_SENSOR = 0.5   # large clusters: 300 interpreters start on 2 cores in about two minutes
+
+
+def start_timeout(n_sensors: int) -> float:
+    """How long any process waits for tick 0 (and the launcher for the run to reach it)."""
+    return max(START_TIMEOUT_S, START_S_PER_SENSOR * n_sensors)
+
+
 def scenario_codec(keys: Keys, sc: Scenario) -> Codec:
     return Codec(keys, sc.n, sc.p, [int(m) for m in sc.output_dims], sc.horizon, sc.L, sc.n_stages)
 

@@ -19,7 +19,7 @@ import numpy as np
 from bus import codec
 from bus.clock import CENTER_MARGIN
 from bus.keys import HELLO, role_name
-from bus.runtime import RoleOptions, RoleRuntime, wait_until
+from bus.runtime import RoleOptions, RoleRuntime, start_timeout, wait_until
 from model.control import CenterLaw
 from model.failover import backup_sensor, hop_matrix
 from model.switching import CAUSES, NO_SWITCH
@@ -74,7 +74,7 @@ def run_center(sc: Scenario, opts: RoleOptions, expect: set[str]) -> int:
                     finals[key] = None if msg.lost else msg.body["x"]   # None: lost (a null message)
 
         everyone = expect | {ROLE}
-        if not wait_until(rt, lambda: everyone <= ready, on_message, timeout=120.0):
+        if not wait_until(rt, lambda: everyone <= ready, on_message, timeout=start_timeout(sc.n_sensors)):
             return rt.stopped(f"roles not ready: {sorted(everyone - ready)}")
         rt.release()
 

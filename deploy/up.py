@@ -20,6 +20,7 @@ from pathlib import Path
 
 import zenoh
 
+from bus.runtime import start_timeout
 from bus.session import StopFlag
 from deploy.cluster import Cluster, UpOptions, new_run_id, reap
 from deploy.controller import Controller
@@ -35,7 +36,7 @@ log = logging.getLogger("tasknet.up")
 
 EXIT_INTERRUPTED = 130
 EXIT_FAILED = 1
-READY_S_PER_SENSOR = 0.5   # large clusters: 300 interpreters start on 2 cores in ~2 minutes
+OBSERVER_BACKLOG = 200      # messages queued at the launcher: past this its view of the plant's tick is stale
 EXIT_OVERLOADED = 4     # realtime: the run went to its end but did not keep up with its period (deploy/keepup.py)
 
 
@@ -136,7 +137,7 @@ def supervise(cluster: Cluster, rec: Recorder, control: Controller, stop: StopFl
         if reason is not None:
             rec.event(max(rec.last_tick, 0), f"run failed: {reason}", "WARN")
             return outcome(EXIT_FAILED, reason)
-        ready_s = max(cluster.opts.ready_timeout_s, READY_S_PER_SENSOR * sc.n_sensors)
+        ready_s = max(cluster.opts.ready_timeout_s, start_timeout(sc.n_sensors) + 5)   # (after the nodes' own)
         if startup is None and time.monotonic() - started > ready_s:
             return outcome(EXIT_FAILED, f"the cluster did not reach tick 0 in {ready_s:g} s "
                            f"(see {cluster.logs})")
@@ -153,7 +154,9 @@ def _watch(cluster: Cluster, rec: Recorder, control: Controller, sensors_gone: S
                  gone_for={role: now - t for role, t in rec.gone_since.items()},
                  running={c.name for c in cluster.children if c.alive()}, paused=set(control.paused),
                  started=rec.first_status_at is not None, complete=rec.complete, plant_tick=rec.plant_tick,
-                 plant_still_s=now - rec.plant_moved_at, live_sensors=len(rec.live_sensors),
+                 # the launcher's own queue long (overload): its view of the plant is stale, not the plant
+                 plant_still_s=0.0 if len(rec.node.mailbox.samples) > OBSERVER_BACKLOG else now - rec.plant_moved_at,
+                 live_sensors=len(rec.live_sensors),
                  sensors_gone_s=sensors_gone.seconds(len(rec.live_sensors)) if rec.sensors_seen else 0.0,
                  deadline_s=cluster.opts.deadline_s, period_s=cluster.opts.period_s)
 

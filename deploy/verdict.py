@@ -7,8 +7,10 @@ as soon as one of these holds (docs/architecture.md, "Outcomes"):
     router     the Zenoh router process died: every link of the run went with it
     cut off    the plant's or the center's liveliness token has been gone CUT_OFF_S while its
                process still runs and no fault paused it: it cannot reach the run (or the run it)
-    stalled    the plant has published no new x(t) for the stall limit (lock-step: the watchdog plus
-               STALL_MARGIN_S; realtime: STALL_PERIODS periods, at least STALL_MARGIN_S)
+    stalled    lock-step: the plant has published no new x(t) for the watchdog plus STALL_MARGIN_S
+               (not judged while the launcher's own queue is long: its view would be stale).  In
+               realtime the wall clock drives the plant: a plant that stops is dead or frozen, which
+               its exit code or `cut off` tell (an overloaded launcher sees x(t) late, not the plant stop)
     no sensor  no sensor's token has been alive for CUT_OFF_S (after tick 0, before the end)
 
 Process exits (plant or center non-zero, tick 0 never reached) are handled by the supervisor itself.
@@ -21,7 +23,6 @@ from dataclasses import dataclass
 
 CUT_OFF_S = 3.0
 STALL_MARGIN_S = 5.0
-STALL_PERIODS = 50
 
 
 @dataclass
@@ -43,10 +44,8 @@ class Watch:
 
 
 def stall_limit(deadline_s: float, period_s: float | None) -> float:
-    """How long the plant may publish no new x(t) before the run counts as stalled."""
-    if period_s is None:
-        return deadline_s + STALL_MARGIN_S
-    return max(STALL_MARGIN_S, STALL_PERIODS * period_s)
+    """How long the plant may publish no new x(t) before the run counts as stalled (inf: realtime)."""
+    return deadline_s + STALL_MARGIN_S if period_s is None else float("inf")
 
 
 def failure(w: Watch) -> str | None:

@@ -15,7 +15,7 @@ import numpy as np
 
 from bus import codec
 from bus.keys import HELLO
-from bus.runtime import RoleOptions, RoleRuntime, wait_until
+from bus.runtime import RoleOptions, RoleRuntime, start_timeout, wait_until
 from model.control import measure_sensor, plant_step
 from model.noise import draw_run
 from model.system import Scenario
@@ -52,7 +52,7 @@ def run_plant(sc: Scenario, opts: RoleOptions) -> int:
                 else:   # None: lost (lock-step: its null message came), held like a late one
                     inputs[msg.t] = None if msg.lost else (msg.body["u"], msg.body["done"])
 
-        if not wait_until(rt, lambda: started[0], on_message, timeout=120.0):
+        if not wait_until(rt, lambda: started[0], on_message, timeout=start_timeout(sc.n_sensors)):
             return rt.stopped("no start")
         rt.release()
 

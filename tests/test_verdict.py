@@ -33,7 +33,7 @@ def test_plant_or_center_cut_off_after_the_grace():
 
 def test_a_stalled_plant_fails_the_run_after_the_watchdog_and_a_margin():
     limit = stall_limit(10.0, None)
-    assert limit == 15.0 and stall_limit(10.0, 0.01) == 5.0 and stall_limit(10.0, 0.5) == 25.0
+    assert limit == 15.0 and stall_limit(10.0, 0.01) == float("inf")   # realtime: the clock drives the plant
     assert failure(replace(RUNNING, plant_still_s=limit - 1)) is None
     reason = failure(replace(RUNNING, plant_still_s=limit + 1))
     assert "plant stopped advancing" in reason and "tick 50" in reason
