@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import random
 import socket
 import subprocess
 import time
@@ -16,10 +17,33 @@ def rerun_binary() -> Path:
     return Path(rerun_cli.__file__).with_name("rerun")
 
 
+LISTEN_PORTS_FROM = 10_000
+
+
 def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+    """A free loopback port below the kernel's ephemeral range: a port handed out by bind(0) lies inside
+    it, and another process's outgoing connection could take it before our server listens (seen in
+    the graph topology, where ~40 peers open links while their neighbours start)."""
+    low = _ephemeral_low()
+    for _ in range(200):
+        port = random.randrange(LISTEN_PORTS_FROM, low)
+        with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+            try:
+                s.bind(("127.0.0.1", port))
+            except OSError:
+                continue
+            return port
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:   # a crowded machine: any free port
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
+
+
+def _ephemeral_low() -> int:
+    try:
+        low = int(open("/proc/sys/net/ipv4/ip_local_port_range").read().split()[0])
+    except (OSError, ValueError, IndexError):
+        low = 32768
+    return max(low, LISTEN_PORTS_FROM + 1000)
 
 
 def wait_for_port(port: int, timeout: float, proc: subprocess.Popen | None = None) -> bool:

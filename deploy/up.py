@@ -125,6 +125,9 @@ def supervise(cluster: Cluster, rec: Recorder, control: Controller, stop: StopFl
             child.reported = True
             if child.name == "center" and code == 0:
                 return outcome(0, "complete")
+            if code != 0 and startup is None:   # tick 0 waits for every role: fail now, not at the timeout
+                return outcome(EXIT_FAILED, f"{child.name} exited before tick 0 (code {code}): "
+                                            f"{_last_line(child.log_path)}")
             if code != 0 and child.name.startswith("sensor/"):
                 # a sensor may die (killed by hand, or a fault): its neighbours leave it out, the run goes on
                 lost.append(child.name)
@@ -141,6 +144,14 @@ def supervise(cluster: Cluster, rec: Recorder, control: Controller, stop: StopFl
         if startup is None and time.monotonic() - started > ready_s:
             return outcome(EXIT_FAILED, f"the cluster did not reach tick 0 in {ready_s:g} s "
                            f"(see {cluster.logs})")
+
+
+def _last_line(path: Path) -> str:
+    try:
+        lines = [ln for ln in path.read_text(errors="replace").splitlines() if ln.strip()]
+    except OSError:
+        return f"see {path}"
+    return (lines[-1][-200:] if lines else "no output") + f" (see {path})"
 
 
 def _watch(cluster: Cluster, rec: Recorder, control: Controller, sensors_gone: SensorsGone) -> Watch:

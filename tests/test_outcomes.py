@@ -74,3 +74,13 @@ def test_realtime_that_keeps_up_exits_zero(tmp_path):
     assert done.returncode == 0, done.stderr + done.stdout
     s = summary(out)
     assert s["outcome"] == "complete" and s["keep_up"]["kept_up"], s["keep_up"]
+
+
+def test_a_node_lost_before_tick_0_fails_the_run_at_once(tmp_path):
+    out = tmp_path / "run"
+    proc = start_up(long_small(tmp_path), out, "--no-rerun")
+    info = wait_for_run_file(out)    # written as soon as the roles are spawned, long before tick 0
+    code, stderr, took = _end_after(proc, lambda: os.kill(info["pids"]["sensor/1"], signal.SIGKILL))
+    assert code == 1 and took < 10, stderr
+    assert "sensor/1 exited before tick 0 (code -9)" in stderr and "Traceback" not in stderr
+    _no_process_left(info)
