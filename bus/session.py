@@ -20,10 +20,14 @@ import time
 from collections import deque
 from collections.abc import Callable, Iterable
 
-# Zenoh's network, accept and tx work handed over to its app runtime: 5 threads a process instead of 9,
-# fewer thread wake-ups per message (lock-step messages arrive one at a time); measured on the paper
-# cluster in one sitting: 94-99 ticks/s against 80.  Read by Zenoh when the first session opens.
-ZENOH_RUNTIME = "(rx:(handover:app),acc:(handover:app),net:(handover:app),tx:(handover:app))"
+# Zenoh's receive, accept and network work handed over to its app runtime: fewer threads and thread
+# wake-ups per message (lock-step messages arrive one at a time); measured on the paper cluster in one
+# sitting: 94-101 ticks/s against 80 with tx handed over too.  tx keeps its own runtime: the direct
+# callbacks wait for the GIL on the receiving thread, and keep-alives must not wait with them (with tx
+# handed over, one `make demo` saw a sensor's 1 s lease lapse while 32 processes imported rerun).
+# Alternated afterwards: 70 (this) against 66 (tx handed over) and 60 (defaults) ticks/s.
+# Read by Zenoh when the first session opens.
+ZENOH_RUNTIME = "(rx:(handover:app),acc:(handover:app),net:(handover:app))"
 os.environ.setdefault("ZENOH_RUNTIME", ZENOH_RUNTIME)
 
 import zenoh  # noqa: E402
