@@ -125,10 +125,11 @@ class Inbox:
 
     def inputs(self, t: int) -> bool:
         """y(t) and tick(t) are here, or will not come (a later one from the same sender is here)."""
-        return (t in self.y or self.newest_y > t) and (t in self.ticks or self.newest > t)
+        return self.inputs_missing(t) == 0
 
     def inputs_missing(self, t: int) -> int:
-        """How many of y(t) and tick(t) are still to come (what inputs(t) waits for)."""
+        """How many of y(t) and tick(t) are still to come: neither here nor overtaken by a later one from
+        the same sender (0: the step can start)."""
         return (t not in self.y and self.newest_y <= t) + (t not in self.ticks and self.newest <= t)
 
     def finished(self) -> bool:

@@ -81,12 +81,12 @@ def run_sensor(sc: Scenario, opts: RoleOptions, sensor_id: int) -> int:
         skips = _Skips(rt)
         while not box.finished():
             rt.tick = t
-            present = min(clock.current_tick(), sc.horizon - 1)   # (the wall clock runs on past the run)
-            if clock.realtime and clock.started and last_tick is not None and present >= t + SKIP_LAG \
-                    and not box.frozen and not box.behind():
-                # overloaded: step t is past its deadline already; predict up to the present and go on there
-                t, xhat = skips.skip(sc, table, box, t, xhat, last_tick, present)
-                continue
+            if clock.realtime and clock.started and last_tick is not None:
+                present = min(clock.current_tick(), sc.horizon - 1)   # (the wall clock runs on past the run)
+                if present >= t + SKIP_LAG and not box.frozen and not box.behind():
+                    # overloaded: step t is past its deadline already; predict up to the present, go on there
+                    t, xhat = skips.skip(sc, table, box, t, xhat, last_tick, present)
+                    continue
             if box.behind():
                 start = _rejoin(rt, sc, box, nbrs, "fell behind")
                 if start is None:
@@ -120,17 +120,13 @@ def run_sensor(sc: Scenario, opts: RoleOptions, sensor_id: int) -> int:
                     break
                 got = box.iterates.setdefault((t + 1, l), {})
 
-                def round_complete(got: dict = got, t: int = t, l: int = l) -> bool:
-                    # every waited-for neighbour's iterate is here or will not come (agents/inbox.py)
-                    return all(j in got or not box.expected(j, t + 1) or box.overtaken(j, t + 1, l) for j in nbrs) \
-                        or box.finished() or box.behind()
-
                 def missing(got: dict = got, t: int = t, l: int = l) -> int:
+                    # waited-for neighbours whose iterate is neither here nor known not to come (agents/inbox.py)
                     return sum(1 for j in nbrs
                                if j not in got and box.expected(j, t + 1) and not box.overtaken(j, t + 1, l))
 
-                wait_until(rt, round_complete, on_message, clock.timeout(t + 1 + SENSOR_SPAN * (l + 1) / sc.L),
-                           need=missing)
+                wait_until(rt, lambda missing=missing: missing() == 0 or box.finished() or box.behind(), on_message,
+                           clock.timeout(t + 1 + SENSOR_SPAN * (l + 1) / sc.L), need=missing)
                 if box.finished() or box.behind():   # the run ended (or moved on) during this round
                     break
                 present = [j for j in nbrs if got.get(j) is not None]   # sorted by id: the sum order is fixed

@@ -156,10 +156,11 @@ def _last_line(path: Path) -> str:
 
 def _watch(cluster: Cluster, rec: Recorder, control: Controller, sensors_gone: SensorsGone) -> Watch:
     now = time.monotonic()
-    for role in control.paused & {"plant", "center"}:   # frozen on purpose: its silence is not a failure
-        rec.plant_moved_at = now if role == "plant" else rec.plant_moved_at
-        if role in rec.gone_since:
-            rec.gone_since[role] = now
+    # frozen on purpose: its silence is not a failure, and its clocks restart when it is resumed
+    if "plant" in control.paused:
+        rec.plant_moved_at = now
+    for role in control.paused & rec.gone_since.keys():
+        rec.gone_since[role] = now
     router = cluster.router
     return Watch(router_exit=router.proc.poll() if router is not None else None,
                  gone_for={role: now - t for role, t in rec.gone_since.items()},
