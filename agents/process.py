@@ -148,6 +148,10 @@ def run_sensor(sc: Scenario, opts: RoleOptions, sensor_id: int) -> int:
             _record(rt, t, xhat, received, missed, degree, rounds)
             rt.telemetry.points(entity_sensor(sensor_id), t, xhat)
             rt.telemetry.end_tick()
+        if not clock.realtime and box.done_at is None:
+            # lock-step: leave once the center has read the last final (it says done after that);
+            # else on a loaded machine this token's going can overtake that final to the center
+            wait_until(rt, lambda: box.done_at is not None, on_message, clock.timeout(sc.horizon))
         rt.log.info("%s: done at tick %s", role, box.done_at)
         return 0
     finally:

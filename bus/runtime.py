@@ -21,13 +21,14 @@ from bus.codec import BadMessage, Codec, Message
 from bus.impair import Impairment
 from bus.keys import Keys
 from bus.records import RecordWriter
-from bus.session import WAKE, Handshake, Node, StopFlag, lease_ms
+from bus.session import WAKE, Handshake, Node, StopFlag, hello_period_max, lease_ms
 from bus.telemetry import Telemetry
 from model.system import Scenario
 
 DROP_LOG_EVERY = 100
 EXIT_DEADLINE = 3
-HEALTH_PERIOD_S = 0.5
+HEALTH_PERIOD_S = 1.0
+IDLE_POLL_S = 0.5   # the longest sleep in wait_until: a safety net, every wake-up has its own cause
 WATCH_EACH_MAX = 16   # watch_alive subscribes to each token when it watches at most this many roles
 
 
@@ -92,6 +93,7 @@ class RoleRuntime:
         self.keys = Keys(opts.run_id)
         self.node = Node(self.keys, role, mode=opts.mode, connect=opts.connect, listen=opts.listen or (),
                          links_only=opts.links_only, lease=lease_ms(sc.n_sensors))
+        self.stop.wakers.append(self.node.mailbox.wake)
         self.codec = scenario_codec(self.keys, sc)
         self.counters = Counters()
         directory = opts.records / role.replace("/", "-") if opts.records else None
@@ -189,10 +191,17 @@ class RoleRuntime:
         """Tick 0 has come: stop the hellos and let telemetry connect (it waited to spare start-up CPU)."""
         if self.handshake is not None:
             self.handshake.released = True
+        self._health_at = -HEALTH_PERIOD_S   # report at once: the launcher's session may be newer than the last report
         self.telemetry.go.set()
 
     def start_handshake(self, hello_keys: Iterable[str], expect: Iterable[str]) -> None:
-        self.handshake = Handshake(self.node, list(hello_keys), set(expect), codec.hello(self.role))
+        self.handshake = Handshake(self.node, list(hello_keys), set(expect), codec.hello(self.role),
+                                   hello_period_max(self.sc.n_sensors))
+
+    def due_in(self) -> float:
+        """Seconds until this process must act with no message: a hello, or its health report."""
+        health = self._health_at + HEALTH_PERIOD_S - time.monotonic()
+        return min(health, self.handshake.due_in()) if self.handshake is not None else health
 
     # ------------------------------------------------------------ records
 
@@ -254,7 +263,9 @@ def wait_until(rt: RoleRuntime, done: Callable[[], bool], on_message: Callable[[
     """Pump messages into on_message until done() or the deadline; False on timeout or stop.
 
     need(): how many more messages must come at least before done() can hold, so the loop sleeps
-    until then (bus/session.Mailbox); it must never count more than will come (default 1)."""
+    until then (bus/session.Mailbox); it must never count more than will come (default 1).  With
+    nothing to receive it sleeps until its next hello or health report is due (N idle processes on
+    2 cores: each wake-up counts), and a signal wakes it at once."""
     deadline = time.monotonic() + timeout
     rt.heartbeat()
     while not done():
@@ -263,7 +274,7 @@ def wait_until(rt: RoleRuntime, done: Callable[[], bool], on_message: Callable[[
         left = deadline - time.monotonic()
         if left <= 0:
             return False
-        msg = rt.receive(min(left, 0.05), need() if need is not None else 1)
+        msg = rt.receive(max(0.0, min(left, rt.due_in(), IDLE_POLL_S)), need() if need is not None else 1)
         if msg is not None:
             on_message(msg)
         if rt.handshake is not None and not rt.handshake.released:

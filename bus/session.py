@@ -45,8 +45,14 @@ def lease_ms(n_sensors: int) -> int:
     """A node's lease: 1 s up to 100 sensors, then 10 ms per sensor (3 s at N = 300)."""
     return max(LEASE_MS, LEASE_MS_PER_SENSOR * n_sensors)
 KEEP_ALIVE = 4
-HELLO_PERIOD_S = 0.05      # first hello period; it doubles up to HELLO_PERIOD_MAX_S
+HELLO_PERIOD_S = 0.05      # first hello period; it doubles up to hello_period_max(N)
 HELLO_PERIOD_MAX_S = 0.4
+HELLO_S_PER_SENSOR = 0.005   # large clusters: N processes each saying hello on 2 cores cost more than start-up
+
+
+def hello_period_max(n_sensors: int) -> float:
+    """The longest wait between two hellos: 0.4 s up to 80 sensors, then 5 ms per sensor (1.5 s at N = 300)."""
+    return max(HELLO_PERIOD_MAX_S, HELLO_S_PER_SENSOR * n_sensors)
 CONNECT_TIMEOUT_MS = 60_000
 ACCEPT_PENDING = 1000
 ACCEPT_TIMEOUT_MS = 30_000
@@ -88,6 +94,7 @@ class StopFlag:
     def __init__(self, install: bool = True) -> None:
         self.event = threading.Event()
         self.signal: int | None = None
+        self.wakers: list[Callable[[], None]] = []   # called in the handler: a sleeping main loop wakes at once
         if install:
             for sig in (signal.SIGTERM, signal.SIGINT):
                 signal.signal(sig, self._handle)
@@ -95,6 +102,8 @@ class StopFlag:
     def _handle(self, signum: int, _frame: object) -> None:
         self.signal = signum
         self.event.set()
+        for wake in self.wakers:
+            wake()
 
     def is_set(self) -> bool:
         return self.event.is_set()
@@ -108,7 +117,7 @@ class Mailbox:
     the timeout): a sensor that waits for its three neighbours' iterates wakes once, not three
     times (in lock-step every message arrives alone, and each wake-up is a thread switch).  `need`
     must not exceed the samples that will come before the caller's wait can end; if it does, the
-    caller wakes at its timeout instead (wait_until polls at least every 50 ms).  A wake-up may be
+    caller wakes at its timeout instead (wait_until wakes at least every 0.5 s).  A wake-up may be
     spurious (take returns None with nothing new): callers loop anyway.
     """
 
@@ -128,6 +137,10 @@ class Mailbox:
         if self._need > 0:
             self._need = 0
             self._wake.put(None)
+
+    def wake(self) -> None:
+        """Wake the main loop now (a signal); SimpleQueue.put may be called from a signal handler."""
+        self._wake.put(None)
 
     def take(self, timeout: float, need: int = 1) -> zenoh.Sample | None:
         if not self.samples:
@@ -243,7 +256,8 @@ class Handshake:
     a hello has arrived from every sender this process reads (so no data put is lost at tick 0).
     """
 
-    def __init__(self, node: Node, hello_keys: list[str], expect: set[str], payload: bytes) -> None:
+    def __init__(self, node: Node, hello_keys: list[str], expect: set[str], payload: bytes,
+                 period_max_s: float = HELLO_PERIOD_MAX_S) -> None:
         self.node = node
         self.hello_keys = hello_keys
         self.missing = set(expect)
@@ -252,6 +266,7 @@ class Handshake:
         self.released = False   # set by the role once tick 0 (or start) has arrived
         self._last = 0.0
         self._period = HELLO_PERIOD_S
+        self._period_max = period_max_s
 
     def heard(self, role: str) -> None:
         self.missing.discard(role)
@@ -266,7 +281,11 @@ class Handshake:
         now = time.monotonic()
         if now - self._last >= self._period:
             self._last = now
-            self._period = min(2 * self._period, HELLO_PERIOD_MAX_S)
+            self._period = min(2 * self._period, self._period_max)
             for key in self.hello_keys:
                 self.node.put(key, self.payload)
         self._declare_if_complete()   # a process that reads no one is ready at once
+
+    def due_in(self) -> float:
+        """Seconds until the next hello is due (inf once released)."""
+        return float("inf") if self.released else self._last + self._period - time.monotonic()

@@ -1,12 +1,15 @@
 """The processes of a local cluster: spawn the Rerun server, the Zenoh router and the roles; stop them in order.
 
-Every role is a fresh interpreter (`python -m deploy node ROLE`) in its own
-process group, stdout/stderr to `logs/`; `run.json` names the run id, the
+Every role runs `tasknet node ROLE` in its own process group, stdout/stderr
+to `logs/`: forked from the launcher at start-up (deploy/forked.py: the
+imports are done once), a fresh interpreter (`python -m deploy node`) for a
+restart; `run.json` names the run id, the
 endpoint and every PID (how `tasknet status|kill|...` and the tests find it).
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import os
@@ -21,6 +24,7 @@ from pathlib import Path
 
 from bus.keys import Keys
 from deploy import rerun_server as rrs
+from deploy.forked import ForkedProcess, can_fork, fork_node, forking, preload
 from deploy.topology import Placement, node_names, placements
 from model.faults import Fault
 from model.system import Scenario
@@ -42,12 +46,13 @@ class UpOptions:
     period_s: float | None = None      # realtime mode (--realtime --period MS); None: lock-step
     faults: tuple[Fault, ...] = ()     # scripted: the scenario's [[faults]] and --faults FILE
     bound: str | None = None           # --bound: overrides the scenario's bounds.kind
+    fork: bool = True                  # roles forked from the launcher (deploy/forked.py); False: fresh interpreters
 
 
 @dataclass
 class Child:
     name: str
-    proc: subprocess.Popen
+    proc: subprocess.Popen | ForkedProcess
     log_path: Path
     reported: bool = False    # its exit has been handled by the supervisor
 
@@ -81,14 +86,17 @@ class Cluster:
 
     # ------------------------------------------------------------- start
 
-    def _spawn(self, name: str, argv: list[str], into: list[Child]) -> Child:
+    def _spawn(self, name: str, argv: list[str], into: list[Child], fork: bool = False) -> Child:
+        """Start argv as `name`; fork: argv is a `python -m deploy ...` command, run in a forked child."""
         log_path = self.logs / f"{name.replace('/', '-')}.log"
-        handle = open(log_path, "ab")
         env = dict(os.environ, PYTHONUNBUFFERED="1")
-        # own process group: Ctrl-C reaches the launcher only, which stops children in order
-        proc = subprocess.Popen(argv, stdout=handle, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                                process_group=0, env=env, cwd=os.getcwd())
-        handle.close()
+        if fork:
+            proc: subprocess.Popen | ForkedProcess = fork_node(argv[3:], log_path, env)
+        else:
+            with open(log_path, "ab") as handle:
+                # own process group: Ctrl-C reaches the launcher only, which stops children in order
+                proc = subprocess.Popen(argv, stdout=handle, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                                        process_group=0, env=env, cwd=os.getcwd())
         child = Child(name, proc, log_path)
         into.append(child)
         return child
@@ -169,11 +177,19 @@ class Cluster:
         return argv
 
     def start_roles(self) -> None:
-        self._spawn("plant", self.node_argv("plant"), self.children)
-        self._spawn("center", self.node_argv("center"), self.children)
-        for i in range(1, self.sc.n_sensors + 1):
-            self._spawn(f"sensor/{i}", self.node_argv("sensor", i), self.children)
+        """Plant, center, sensors: forked when this process may still fork (no thread, no session yet)."""
+        fork = self.opts.fork and can_fork()
+        if fork:
+            preload()
+        with forking() if fork else contextlib.nullcontext():
+            self._start_roles(fork)
         self.write_run_file()
+
+    def _start_roles(self, fork: bool) -> None:
+        self._spawn("plant", self.node_argv("plant"), self.children, fork)
+        self._spawn("center", self.node_argv("center"), self.children, fork)
+        for i in range(1, self.sc.n_sensors + 1):
+            self._spawn(f"sensor/{i}", self.node_argv("sensor", i), self.children, fork)
 
     def write_run_file(self) -> None:
         """run.json: how other terminals (and tests) find this run: endpoint, run id, processes."""

@@ -1,0 +1,153 @@
+"""Roles started by fork() from the launcher, before it opens any Zenoh session.
+
+A fresh interpreter costs ~0.3 s of CPU before its first line (interpreter,
+numpy, zenoh, the role's modules); 300 of them on 2 cores kept the machine
+busy for over a minute before tick 0.  The launcher has imported all of it
+already, so a forked child starts with it loaded: it only resets what it
+inherited (process group, stdio, signal handlers, logging) and runs
+`tasknet node ...` with the same argv a fresh interpreter would get.
+
+Forking is safe only while the launcher runs no thread of its own and no
+Zenoh runtime exists (tokio's threads would not survive the fork):
+`can_fork()` says so, and the cluster falls back to fresh interpreters
+otherwise (restarts during a run always do).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import gc
+import logging
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+import traceback
+from pathlib import Path
+
+PRELOAD = ("agents.process", "center.process", "plant.process", "deploy.node", "deploy.cli")
+
+
+def preload() -> None:
+    """Import what every role imports, once, in the launcher (no module here starts a thread)."""
+    for name in PRELOAD:
+        __import__(name)
+
+
+def can_fork() -> bool:
+    """True while this process has no Python thread but the main one and no Zenoh session open."""
+    return hasattr(os, "fork") and threading.active_count() == 1 and not _zenoh_started()
+
+
+def _zenoh_started() -> bool:
+    # a session's runtime threads are tokio threads, invisible to `threading`: count the OS threads
+    # against the ones numpy's BLAS starts at import (Linux only; elsewhere assume the worst)
+    try:
+        names = [Path(f"/proc/self/task/{tid}/comm").read_text().strip() for tid in os.listdir("/proc/self/task")]
+    except OSError:
+        return True
+    return any(n.startswith(("rx-", "tx-", "net-", "acc-", "app-", "tokio")) for n in names)
+
+
+class ForkedProcess:
+    """The parts of subprocess.Popen the cluster uses, for a child made by os.fork()."""
+
+    def __init__(self, pid: int) -> None:
+        self.pid = pid
+        self.returncode: int | None = None
+
+    def poll(self) -> int | None:
+        if self.returncode is None:
+            try:
+                pid, status = os.waitpid(self.pid, os.WNOHANG)
+            except ChildProcessError:     # reaped elsewhere: its code is lost
+                self.returncode = -1
+                return self.returncode
+            if pid == self.pid:
+                self.returncode = os.waitstatus_to_exitcode(status)
+        return self.returncode
+
+    def wait(self, timeout: float | None = None) -> int:
+        deadline = None if timeout is None else time.monotonic() + timeout
+        delay = 0.005
+        while self.poll() is None:
+            if deadline is not None and time.monotonic() >= deadline:
+                raise subprocess.TimeoutExpired(f"pid {self.pid}", timeout or 0)
+            time.sleep(delay)
+            delay = min(2 * delay, 0.05)
+        return self.returncode
+
+    def send_signal(self, sig: int) -> None:
+        if self.poll() is None:
+            os.kill(self.pid, sig)
+
+    def kill(self) -> None:
+        self.send_signal(signal.SIGKILL)
+
+
+@contextlib.contextmanager
+def forking():
+    """Around a series of fork_node calls: the collector off, the heap frozen.
+
+    After a fork every page is shared; a collection in the parent writes to every object's header
+    and so copies the whole heap, once per child (measured: 45 ms of the launcher's CPU per fork,
+    100 forks in 7.8 s).  Frozen, the children's collections skip the launcher's objects too."""
+    gc.collect()
+    gc.freeze()
+    gc.disable()
+    try:
+        yield
+    finally:
+        gc.enable()
+        gc.unfreeze()
+
+
+def fork_node(argv: list[str], log_path: Path, env: dict[str, str]) -> ForkedProcess:
+    """Fork and run `tasknet node` with argv (what follows `python -m deploy`) in the child (within forking())."""
+    sys.stdout.flush()   # else the child's copy of the buffers lands in its log
+    sys.stderr.flush()
+    pid = os.fork()
+    if pid:
+        return ForkedProcess(pid)
+    code = 1
+    try:
+        _become_node(log_path, env)
+        from deploy.cli import main
+
+        code = main(argv)
+    except SystemExit as exc:
+        code = exc.code if isinstance(exc.code, int) else 1
+    except BaseException:   # the child must never return into the launcher's code
+        traceback.print_exc()
+    finally:
+        try:
+            sys.stdout.flush()
+            sys.stderr.flush()
+        finally:
+            os._exit(code)
+
+
+def _become_node(log_path: Path, env: dict[str, str]) -> None:
+    """What a fresh interpreter would have: its own process group, stdio to its log, default handlers."""
+    os.setpgid(0, 0)
+    gc.enable()      # (the launcher's objects stay frozen: this process's collections skip them)
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGCHLD):
+        signal.signal(sig, signal.SIG_DFL)
+    out = os.open(log_path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+    devnull = os.open(os.devnull, os.O_RDONLY)
+    os.dup2(devnull, 0)
+    os.dup2(out, 1)
+    os.dup2(out, 2)
+    os.close(out)
+    os.close(devnull)
+    sys.stdin = open(0, closefd=False)
+    sys.stdout = open(1, "w", buffering=1, closefd=False)
+    sys.stderr = open(2, "w", buffering=1, closefd=False)
+    os.environ.clear()
+    os.environ.update(env)
+    root = logging.getLogger()
+    for handler in list(root.handlers):
+        root.removeHandler(handler)
+    logging.disable(logging.NOTSET)
