@@ -277,7 +277,8 @@ def cmd_up(args: argparse.Namespace) -> int:
     faults = tuple(sorted(sc.faults + (_faults_file(args.faults, sc) if args.faults else ()), key=lambda f: f.tick))
     opts = UpOptions(run=args.run, seed=args.seed, out=out, topology=args.topology, rerun=rerun,
                      rerun_url=args.rerun_url, deadline_s=args.deadline,
-                     period_s=period / 1000 if period is not None else None, faults=faults, bound=args.bound)
+                     period_s=period / 1000 if period is not None else None, faults=faults, bound=args.bound,
+                     fork=not args.fresh_interpreters)
     stop = StopFlag()
     print(f"tasknet up: {sc.name}, {sc.n_sensors} sensors + plant + center, topology {args.topology}, "
           f"run {args.run} -> {out}", flush=True)
@@ -378,6 +379,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--bound", choices=("theorem", "tight"), help="bound used by f(t) (default: the scenario's)")
     p.add_argument("--deadline", type=float, default=10.0, help="lock-step watchdog per wait, seconds")
     p.add_argument("--run-id", help="run id: Zenoh namespace and Rerun recording id (default: made up)")
+    p.add_argument("--fresh-interpreters", action="store_true",
+                   help="start every role as a fresh interpreter instead of forking it from the launcher")
     p.add_argument("--realtime", action="store_true", help="the plant ticks on the wall clock (default: lock-step)")
     p.add_argument("--period", type=float, help="realtime tick period in ms (default 100)")
     p.add_argument("--faults", help="TOML file of [[faults]] tables to apply (added to the scenario's)")
