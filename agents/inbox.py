@@ -13,7 +13,6 @@ it was dropped on the way): `overtaken`, and `inputs` for y(t) and tick(t).
 
 from __future__ import annotations
 
-import signal
 import time
 
 import numpy as np
@@ -30,6 +29,7 @@ RESUMED_S = 2.0        # after SIGCONT, this long: the center more than a tick a
 class Inbox:
     def __init__(self, rt: RoleRuntime, nbrs: list[int], alive: set[str], syncing: bool) -> None:
         self.rt = rt
+        self.sensor_id = int(rt.role.split("/")[1])
         self.nbrs = nbrs
         self.alive = alive
         # None where a null message came instead (lost in lock-step): there, and nothing to use
@@ -46,9 +46,9 @@ class Inbox:
         self.newest_y = -1
         self._roles = {j: role_name("sensor", j) for j in nbrs}   # (polled many times a round)
         self._continued_at = -1e9   # when SIGCONT came: this process was paused, what it buffered may be stale
-        signal.signal(signal.SIGCONT, self._on_continue)
+        rt.stop.on_continue.append(self._on_continue)
 
-    def _on_continue(self, _signum: int, _frame: object) -> None:
+    def _on_continue(self) -> None:
         self._continued_at = time.monotonic()
 
     @property
@@ -131,6 +131,12 @@ class Inbox:
         """How many of y(t) and tick(t) are still to come: neither here nor overtaken by a later one from
         the same sender (0: the step can start)."""
         return (t not in self.y and self.newest_y <= t) + (t not in self.ticks and self.newest <= t)
+
+    def inputs_keys(self, t: int) -> list[str]:
+        """The keys of y(t) and tick(t) that are still to come (asked again after a long wait)."""
+        keys = self.rt.keys
+        return ([keys.y(self.sensor_id, t)] if t not in self.y and self.newest_y <= t else []) + \
+            ([keys.tick(t)] if t not in self.ticks and self.newest <= t else [])
 
     def finished(self) -> bool:
         # tick(t_c + 1) says done: steps up to t_c - 1 (which give xhat(t_c)) still belong to the run.

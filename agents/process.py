@@ -94,7 +94,8 @@ def run_sensor(sc: Scenario, opts: RoleOptions, sensor_id: int) -> int:
                 t, xhat = start
                 continue
             have = wait_until(rt, lambda t=t: box.inputs(t) or box.finished() or box.behind(),
-                              on_message, clock.timeout(t + 1, scale=6), need=lambda t=t: box.inputs_missing(t))
+                              on_message, clock.timeout(t + 1, scale=6), need=lambda t=t: box.inputs_missing(t),
+                              recover=lambda t=t: box.inputs_keys(t))
             if box.finished() or box.behind():
                 continue
             if not have and not clock.realtime:
@@ -120,13 +121,14 @@ def run_sensor(sc: Scenario, opts: RoleOptions, sensor_id: int) -> int:
                     break
                 got = box.iterates.setdefault((t + 1, l), {})
 
-                def missing(got: dict = got, t: int = t, l: int = l) -> int:
+                def missing(got: dict = got, t: int = t, l: int = l) -> list[int]:
                     # waited-for neighbours whose iterate is neither here nor known not to come (agents/inbox.py)
-                    return sum(1 for j in nbrs
-                               if j not in got and box.expected(j, t + 1) and not box.overtaken(j, t + 1, l))
+                    return [j for j in nbrs
+                            if j not in got and box.expected(j, t + 1) and not box.overtaken(j, t + 1, l)]
 
-                wait_until(rt, lambda missing=missing: missing() == 0 or box.finished() or box.behind(), on_message,
-                           clock.timeout(t + 1 + SENSOR_SPAN * (l + 1) / sc.L), need=missing)
+                wait_until(rt, lambda missing=missing: not missing() or box.finished() or box.behind(), on_message,
+                           clock.timeout(t + 1 + SENSOR_SPAN * (l + 1) / sc.L), need=lambda m=missing: len(m()),
+                           recover=lambda m=missing, t=t, l=l: [keys.est(j, t + 1, l) for j in m()])
                 if box.finished() or box.behind():   # the run ended (or moved on) during this round
                     break
                 present = [j for j in nbrs if got.get(j) is not None]   # sorted by id: the sum order is fixed
@@ -151,7 +153,8 @@ def run_sensor(sc: Scenario, opts: RoleOptions, sensor_id: int) -> int:
         if not clock.realtime and box.done_at is None:
             # lock-step: leave once the center has read the last final (it says done after that);
             # else on a loaded machine this token's going can overtake that final to the center
-            wait_until(rt, lambda: box.done_at is not None, on_message, clock.timeout(sc.horizon))
+            wait_until(rt, lambda: box.done_at is not None, on_message, clock.timeout(sc.horizon),
+                       recover=lambda: [keys.tick(sc.horizon)])
         rt.log.info("%s: done at tick %s", role, box.done_at)
         return 0
     finally:

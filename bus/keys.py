@@ -83,6 +83,12 @@ class Keys:
     def finals(self, rounds: int) -> str:
         return f"{self.ns}/net/*/est/*/{rounds}"
 
+    def outputs(self, role: str) -> str:
+        """Every data key `role` publishes (its queryable of recent puts answers on it, bus/recovery.py)."""
+        if role.startswith("sensor/"):
+            return f"{self.ns}/net/{role.split('/', 1)[1]}/**"
+        return f"{self.ns}/{role}/**"
+
     def ctl(self, role: str) -> str:
         return f"{self.ns}/ctl/{role}"
 

@@ -21,6 +21,7 @@ from bus.codec import BadMessage, Codec, Message
 from bus.impair import Impairment
 from bus.keys import Keys
 from bus.records import RecordWriter
+from bus.recovery import RECOVER_AFTER_S, RECOVER_EVERY_S
 from bus.session import WAKE, Handshake, Node, StopFlag, hello_period_max, lease_ms
 from bus.telemetry import Telemetry
 from model.system import Scenario
@@ -48,6 +49,7 @@ class Counters:
     lost: int = 0              # incoming null messages: a sender's loss fault lost them (lock-step)
     failovers: int = 0         # center: s(t) was gone and another sensor was read
     open_loop: int = 0         # center: ticks predicted without any estimate
+    recovered: int = 0         # samples asked again from their sender after a long lock-step wait (bus/recovery.py)
     duplicate: int = 0
     ignored: int = 0
     est_from: dict[int, int] = field(default_factory=dict)   # consensus iterates received, per sender id
@@ -94,6 +96,8 @@ class RoleRuntime:
         self.node = Node(self.keys, role, mode=opts.mode, connect=opts.connect, listen=opts.listen or (),
                          links_only=opts.links_only, lease=lease_ms(sc.n_sensors))
         self.stop.wakers.append(self.node.mailbox.wake)
+        self.node.continued_at = lambda: self.stop.continued_at
+        self.node.serve(self.keys.outputs(role))
         self.codec = scenario_codec(self.keys, sc)
         self.counters = Counters()
         directory = opts.records / role.replace("/", "-") if opts.records else None
@@ -133,7 +137,7 @@ class RoleRuntime:
                  "late": c.late, "missed": c.missed, "dropped_invalid": c.dropped_invalid, "sent": c.sent,
                  "received": c.received, "left_out_dead": c.left_out_dead, "failovers": c.failovers,
                  "open_loop": c.open_loop, "rejoins": c.rejoins, "skipped": c.skipped,
-                 "missing_inputs": c.missing_inputs, "lost": c.lost,
+                 "missing_inputs": c.missing_inputs, "lost": c.lost, "recovered": self.node.recovered,
                  "held_inputs": c.held_inputs, "impaired_lost": c.impaired_lost + self.impairment.dropped,
                  "delay_ms": self.impairment.ms, "jitter_ms": self.impairment.jitter_ms,
                  "loss": self.impairment.loss, **self.health}
@@ -237,6 +241,7 @@ class RoleRuntime:
             self.counters.impaired_lost += self.impairment.dropped
             if in_flight:
                 self.log.info("%s: %d delayed messages still in flight at exit", self.role, in_flight)
+            self.counters.recovered = self.node.recovered
             if self.records is not None:
                 self.records.close()
                 self.events.close()
@@ -259,22 +264,38 @@ def log_event(log: logging.Logger, events: RecordWriter | None, telemetry: Telem
 
 
 def wait_until(rt: RoleRuntime, done: Callable[[], bool], on_message: Callable[[Message], None],
-               timeout: float, need: Callable[[], int] | None = None) -> bool:
+               timeout: float, need: Callable[[], int] | None = None,
+               recover: Callable[[], Iterable[str]] | None = None) -> bool:
     """Pump messages into on_message until done() or the deadline; False on timeout or stop.
 
     need(): how many more messages must come at least before done() can hold, so the loop sleeps
     until then (bus/session.Mailbox); it must never count more than will come (default 1).  With
     nothing to receive it sleeps until its next hello or health report is due (N idle processes on
-    2 cores: each wake-up counts), and a signal wakes it at once."""
-    deadline = time.monotonic() + timeout
+    2 cores: each wake-up counts), and a signal wakes it at once.
+
+    recover(): in lock-step, the keys still missing; asked again from their senders after
+    RECOVER_AFTER_S and every RECOVER_EVERY_S (bus/recovery.py).  Time this process spent frozen
+    does not count against a lock-step deadline."""
+    now = time.monotonic()
+    deadline = now + timeout
+    lockstep = not rt.clock.realtime
+    ask_at = now + RECOVER_AFTER_S if recover is not None and lockstep else float("inf")
     rt.heartbeat()
     while not done():
         if rt.stop.is_set():
             return False
-        left = deadline - time.monotonic()
+        now = time.monotonic()
+        if lockstep:
+            deadline += rt.node.pop_frozen()
+        if now >= ask_at:
+            for selector in recover():
+                rt.node.ask(selector)
+            ask_at = now + RECOVER_EVERY_S
+        left = deadline - now
         if left <= 0:
             return False
-        msg = rt.receive(max(0.0, min(left, rt.due_in(), IDLE_POLL_S)), need() if need is not None else 1)
+        msg = rt.receive(max(0.0, min(left, rt.due_in(), IDLE_POLL_S, ask_at - now)),
+                         need() if need is not None else 1)
         if msg is not None:
             on_message(msg)
         if rt.handshake is not None and not rt.handshake.released:

@@ -33,6 +33,7 @@ os.environ.setdefault("ZENOH_RUNTIME", ZENOH_RUNTIME)
 import zenoh  # noqa: E402
 
 from bus.keys import Keys  # noqa: E402
+from bus.recovery import RECOVER_QUERY_TIMEOUT_S, Recent  # noqa: E402
 
 log = logging.getLogger("tasknet.bus")
 
@@ -58,6 +59,7 @@ ACCEPT_PENDING = 1000
 ACCEPT_TIMEOUT_MS = 30_000
 DRAIN_S = 0.1   # on the way out, the last puts get this long to leave before the tokens go
 WAKE = ""   # inbox key of a membership change: wakes the main loop so it re-checks what it waits for
+FROZEN_S = 1.0   # a wait that overran its timeout by this much, or SIGCONT: this process was frozen
 
 
 def zenoh_config(mode: str, listen: Iterable[str] = (), connect: Iterable[str] = (),
@@ -95,15 +97,23 @@ class StopFlag:
         self.event = threading.Event()
         self.signal: int | None = None
         self.wakers: list[Callable[[], None]] = []   # called in the handler: a sleeping main loop wakes at once
+        self.continued_at = -1e9   # when SIGCONT last came: this process was paused (`tasknet pause`)
+        self.on_continue: list[Callable[[], None]] = []
         if install:
             for sig in (signal.SIGTERM, signal.SIGINT):
                 signal.signal(sig, self._handle)
+            signal.signal(signal.SIGCONT, self._continued)
 
     def _handle(self, signum: int, _frame: object) -> None:
         self.signal = signum
         self.event.set()
         for wake in self.wakers:
             wake()
+
+    def _continued(self, _signum: int, _frame: object) -> None:
+        self.continued_at = time.monotonic()
+        for hook in self.on_continue + self.wakers:
+            hook()
 
     def is_set(self) -> bool:
         return self.event.is_set()
@@ -160,6 +170,9 @@ class Node:
                  listen: Iterable[str] = (), links_only: bool = False, lease: int = LEASE_MS) -> None:
         self.keys = keys
         self.role = role
+        # after a freeze this process's session lapsed and comes back: every remote token it knew goes
+        # and returns meanwhile; a going is applied only if it still holds after this grace
+        self.grace_s = 2 * lease / 1000 + 2.0
         self.session = zenoh.open(zenoh_config(mode, listen=listen, connect=connect, links_only=links_only,
                                                patient=True, lease=lease))
         # every subscriber's samples, data and liveliness, in arrival order, run on Zenoh's receiving
@@ -174,6 +187,15 @@ class Node:
         self._closed = False
         self._last_put = -1e9
         self.block = zenoh.CongestionControl.BLOCK
+        self.recent = Recent()          # this node's recent puts, for whoever missed them (bus/recovery.py)
+        self._reply = zenoh.handlers.Callback(self._on_reply, indirect=False)
+        self.recovered = 0              # samples that came as replies to `ask`
+        self.frozen_s = 0.0             # time spent frozen, not yet claimed by a waiter (pop_frozen)
+        self.continued_at: Callable[[], float] = lambda: -1e9   # SIGCONT time (RoleRuntime sets it)
+        self._returned = time.monotonic()
+        self._continue_seen = -1e9
+        self._grace_until = -1e9
+        self._parked: dict[str, Callable[[str, bool], None]] = {}   # tokens gone during the grace
 
     # ----------------------------------------------------------- wiring
 
@@ -201,24 +223,80 @@ class Node:
     def token(self, key: str) -> None:
         self._tokens.append(self.session.liveliness().declare_token(key))
 
+    def serve(self, pattern: str) -> None:
+        """Answer queries on `pattern` (this node's output keys) from its recent puts."""
+        self._subscribers.append(self.session.declare_queryable(
+            pattern, zenoh.handlers.Callback(self.recent.answer, indirect=False)))
+
+    def ask(self, selector: str) -> None:
+        """Ask the sender of `selector` for it again; replies enter the mailbox like samples."""
+        try:
+            self.session.get(selector, self._reply, timeout=RECOVER_QUERY_TIMEOUT_S)
+        except zenoh.ZError as exc:   # no link right now: the next ask may find one
+            log.debug("ask %s: %s", selector, exc)
+
+    def _on_reply(self, reply: zenoh.Reply) -> None:
+        sample = reply.ok
+        if sample is not None:
+            self.recovered += 1
+            self.mailbox.deliver(sample)
+
     def put(self, key: str, payload: bytes) -> None:
         # BLOCK: lock-step must not lose messages under load (put's default is DROP)
         self.session.put(key, payload, congestion_control=self.block)
+        self.recent.add(key, payload)
         self._last_put = time.monotonic()
+
+    def pop_frozen(self) -> float:
+        """Seconds this process was frozen since the last call (a lock-step wait does not count them)."""
+        frozen, self.frozen_s = self.frozen_s, 0.0
+        return frozen
 
     def get(self, timeout: float, need: int = 1) -> tuple[str, bytes] | None:
         """The next (key, payload); a liveliness change is applied here and comes out as (WAKE, b"").
 
         need: with nothing received yet, sleep until that many samples have come (Mailbox.take)."""
+        entered = time.monotonic()
+        if self._parked:
+            timeout = max(0.0, min(timeout, self._grace_until - entered))
         sample = self.mailbox.take(timeout, need)
+        now = time.monotonic()
+        self._note_freeze(entered, now, timeout)
+        self._returned = now
+        if self._parked and now >= self._grace_until:
+            for key, on_change in self._parked.items():   # gone for good: the grace is over
+                on_change(key, False)
+            self._parked.clear()
+            if sample is not None:
+                self.mailbox.samples.appendleft(sample)
+            return WAKE, b""
         if sample is None:
             return None
         key = str(sample.key_expr)
         for prefix, is_prefix, on_change in self._watchers:
             if key.startswith(prefix) if is_prefix else key == prefix:
-                on_change(key, sample.kind == zenoh.SampleKind.PUT)
+                alive = sample.kind == zenoh.SampleKind.PUT
+                if not alive and now < self._grace_until:
+                    self._parked[key] = on_change
+                    return WAKE, b""
+                self._parked.pop(key, None)
+                on_change(key, alive)
                 return WAKE, b""
         return key, sample.payload.to_bytes()
+
+    def _note_freeze(self, entered: float, now: float, timeout: float) -> None:
+        """A wait that overran, a long gap between two calls, or SIGCONT: this process was frozen."""
+        overrun = now - entered - timeout
+        continued = self.continued_at()
+        resumed = continued > self._continue_seen
+        if resumed:   # paused on purpose: maybe outside a wait, so the gap since the last call counts too
+            self._continue_seen = continued
+            overrun = max(overrun, entered - self._returned)
+        if overrun > FROZEN_S or resumed:
+            self.frozen_s += max(overrun, 0.0)
+            self._grace_until = now + self.grace_s
+            log.info("%s: frozen for %.1f s: tokens that went meanwhile get %.1f s to come back",
+                     self.role, max(overrun, 0.0), self.grace_s)
 
     # ----------------------------------------------------------- shutdown
 

@@ -106,6 +106,10 @@ def run_center(sc: Scenario, opts: RoleOptions, expect: set[str]) -> int:
             rt.tick = t
             s = int(law.sensor()[0])
             if t > 0:
+                if not rt.clock.realtime:
+                    # s(t)'s estimate needs y(t): a plant that is slow (or paused) is not a late sensor
+                    wait_until(rt, lambda t=t: plant_at[0] >= t, on_message, rt.clock.timeout(t, scale=6),
+                               recover=lambda t=t: [keys.x(t)])
                 got, s, mode = _estimate_for(rt, law, sc, t, s, finals, alive, backup[0], on_message)
                 if got is None and rt.stop.is_set():
                     return rt.stopped(f"no estimate for tick {t}")
@@ -156,7 +160,7 @@ def _estimate_for(rt: RoleRuntime, law: CenterLaw, sc: Scenario, t: int, s: int,
     def timeout() -> float:   # lock-step: the watchdog; realtime: u(t) must reach the plant by t0 + (t+1) P
         return rt.clock.timeout(t + 1 - CENTER_MARGIN)
 
-    wait_until(rt, lambda: (t, s) in finals or role not in alive, on_message, timeout())
+    _wait_final(rt, sc, t, s, finals, alive, on_message, timeout())
     if finals.get((t, s)) is not None:
         return finals.pop((t, s)), s, "normal"
     if role not in alive and (t, s) not in finals:
@@ -166,13 +170,20 @@ def _estimate_for(rt: RoleRuntime, law: CenterLaw, sc: Scenario, t: int, s: int,
     why = "lost" if finals.pop((t, s), 0) is None else "late"
     if backup != s:
         if why == "lost":   # the backup's estimate is on its way: wait for it as for s(t)'s
-            wait_until(rt, lambda: (t, backup) in finals or role_name("sensor", backup + 1) not in alive,
-                       on_message, timeout())
+            _wait_final(rt, sc, t, backup, finals, alive, on_message, timeout())
         if finals.get((t, backup)) is not None:
             rt.counters.failovers += 1
             return finals.pop((t, backup)), backup, f"sensor {s + 1} {why}, read sensor {backup + 1}"
     rt.counters.open_loop += 1
     return None, s, f"sensor {s + 1} {why}, open loop"
+
+
+def _wait_final(rt: RoleRuntime, sc: Scenario, t: int, sensor: int, finals: dict, alive: set[str], on_message,
+                timeout: float) -> None:
+    """Until sensor's (0-based) final estimate for tick t is here or the sensor is gone."""
+    role = role_name("sensor", sensor + 1)
+    wait_until(rt, lambda: (t, sensor) in finals or role not in alive, on_message, timeout,
+               recover=lambda: [rt.keys.est(sensor + 1, t, sc.L)])
 
 
 def _missed(mode: str) -> bool:
@@ -186,8 +197,7 @@ def _fail_over(rt: RoleRuntime, law: CenterLaw, sc: Scenario, t: int, s: int, fi
     live = live_sensors(sc, alive)
     if backup in live and backup != s:
         # the backup (s_next of the last tick) sent its final estimate for this very tick
-        wait_until(rt, lambda: (t, backup) in finals or role_name("sensor", backup + 1) not in alive,
-                   on_message, timeout())
+        _wait_final(rt, sc, t, backup, finals, alive, on_message, timeout())
         if finals.get((t, backup)) is not None:
             law.reassign(backup, t)
             rt.counters.failovers += 1

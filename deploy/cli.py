@@ -191,6 +191,9 @@ def cmd_report(args: argparse.Namespace) -> int:
     from deploy.records import read_run
 
     run_dir = Path(args.dir)
+    if not (run_dir / "summary.json").exists() and (run_dir / "run.json").is_file() \
+            and (run_dir / "records").is_dir():
+        return _report_orphan(run_dir)
     for name in ("summary.json", "trace.parquet", "scenario.toml"):
         if not (run_dir / name).is_file():
             raise CliError(f"{run_dir}: not a run directory (no {name})")
@@ -198,6 +201,37 @@ def cmd_report(args: argparse.Namespace) -> int:
     sc = _load(str(run_dir / "scenario.toml"))
     made = draw_all(sc, trace, summary, run_dir / "figures")
     print(f"{run_dir}: drew {len(made)} figures in {run_dir / 'figures'}")
+    return 0
+
+
+def _report_orphan(run_dir: Path) -> int:
+    """A cluster run whose launcher died before it wrote the summary: merge what the nodes recorded."""
+    import json
+
+    from bus.records import read_rows
+    from deploy.finish import EXIT_FAILED, RunEnd, RunInfo, finish_run, orphaned
+    from deploy.merge import counters
+
+    try:
+        busy = orphaned(run_dir)
+    except (OSError, ValueError) as exc:
+        raise CliError(f"{run_dir}/run.json: unreadable: {exc}") from None
+    if busy:
+        raise CliError(f"{run_dir}: the run is not over ({busy}); report it when it has ended")
+    sc = _load(str(run_dir / "scenario.toml"))
+    try:
+        info = RunInfo.from_run_file(run_dir / "run.json", sc)
+        started = float(json.loads((run_dir / "run.json").read_text()).get("started_at") or 0.0)
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise CliError(f"{run_dir}/run.json: unreadable: {exc}") from None
+    center = run_dir / "records" / "center"
+    last_wall = max((r["wall"] for r in read_rows(center)), default=started) if center.is_dir() else started
+    lost = tuple(sorted(name.replace("-", "/") for name, c in counters(run_dir / "records").items()
+                        if c is None and name.startswith("sensor-")))
+    print(f"tasknet report: {run_dir} has no summary (its launcher died): merging the nodes' records")
+    end = RunEnd(EXIT_FAILED, "the launcher died before the run ended (merged afterwards by tasknet report)",
+                 max(0.0, last_wall - started) if started else 0.0, lost=lost)
+    finish_run(sc, run_dir, info, end)
     return 0
 
 
@@ -253,11 +287,8 @@ def cmd_node(args: argparse.Namespace) -> int:
 
 def cmd_up(args: argparse.Namespace) -> int:
     from bus.session import StopFlag
-    from deploy.figures import draw_all
-    from deploy.keepup import keep_up
-    from deploy.merge import counters, merge_cluster, read_events, steady_ticks_per_s
-    from deploy.records import read_run, write_run
-    from deploy.up import EXIT_OVERLOADED, UpOptions, new_run_id, outcome_kind, run_cluster
+    from deploy.finish import RunEnd, RunInfo, finish_run
+    from deploy.up import UpOptions, new_run_id, run_cluster
 
     sc = _load(args.scenario)
     if args.run < 0:
@@ -284,64 +315,12 @@ def cmd_up(args: argparse.Namespace) -> int:
           f"run {args.run} -> {out}", flush=True)
     started = time.perf_counter()
     cluster, outcome, recorder_dropped = run_cluster(sc, opts, out, run_id, stop)
-    wall = time.perf_counter() - started
-    seed = sc.seed if args.seed is None else args.seed
-    try:
-        res, merged = merge_cluster(sc, cluster.records, args.run, seed)
-    except (FileNotFoundError, ValueError) as exc:
-        print(f"tasknet: error: {outcome.message}; no records to merge ({exc})", file=sys.stderr)
-        return outcome.code or 1
-    res.wall_s = wall
-    res.bound = args.bound or sc.bound_kind
-    messages = counters(cluster.records)
-    code, kind, reason = outcome.code, outcome_kind(outcome.code), outcome.message
-    keep = keep_up(messages, period, len(outcome.lost)) if period is not None else None
-    events = read_events(cluster.records)
-    faulted = any(e.get("action") for e in events)   # lateness a fault caused is the experiment, not overload
-    if keep is not None and code == 0 and not keep.kept_up and not faulted:
-        code, kind, reason = EXIT_OVERLOADED, "overloaded", keep.line()
-    extra = {"run_id": run_id, "topology": args.topology, "outcome": kind, "reason": reason,
-             "complete": code == 0, "keep_up": keep.as_dict() if keep else None,
-             "startup_s": outcome.startup_s, "lost": list(outcome.lost),
-             "restarted": list(outcome.restarted), "bound": args.bound or sc.bound_kind,
-             "time_mode": "realtime" if opts.period_s else "lockstep",
-             "period_ms": period, "faults": [f.describe() + f" at tick {f.tick}" for f in faults],
-             "ticks_per_s": steady_ticks_per_s(merged["walls"]), "processes": 2 + sc.n_sensors,
-             "messages": {**messages, "recorder": {"dropped_invalid": recorder_dropped}},
-             "exit_codes": cluster.exit_codes(), "events": events,
-             "recording": str(out / "recording.rrd") if (out / "recording.rrd").exists() else None}
-    summary = write_run(res, out, "cluster", extra, merged["columns"])
-    _, trace = read_run(out)
-    draw_all(sc, trace, summary, out / "figures")
-    causes = ", ".join(f"t={s['t']} -> eta {s['to_eta']} by {s['cause']}" for s in summary["switches"])
-    tps = summary.get("ticks_per_s")
-    print(f"{sc.name}: {res.ticks} ticks in {wall:.1f} s ({tps or float('nan'):.0f} ticks/s steady, "
-          f"tick 0 after {outcome.startup_s or float('nan'):.2f} s) -> {out}")
-    print(f"  outcome: {kind}" + ("" if code == 0 else f": {reason}"))
-    if keep is not None:
-        print(f"  realtime: {keep.line()}")
-    open_loop = (messages.get("center") or {}).get("open_loop", 0)
-    if open_loop:
-        print(f"  open loop: {open_loop} of {res.ticks} ticks predicted without any estimate")
-    print(f"  switches: {causes or 'none'}")
-    err = summary["errors"]
-    print(f"  final errors: estimation {err['estimation_final']:.4g}, tracking {err['tracking_final']:.4g}")
-    def total(counter: str) -> int:
-        return sum((c or {}).get(counter, 0) for c in summary["messages"].values())
-
-    lost = total("impaired_lost")
-    print(f"  messages: {total('dropped_invalid')} dropped as invalid, {total('late')} late"
-          + (f", {lost} lost by loss faults" if lost else ""))
-    if outcome.lost:
-        print(f"  lost during the run: {', '.join(outcome.lost)} (left out by their neighbours)")
-    if outcome.restarted:
-        print(f"  restarted: {', '.join(outcome.restarted)}")
-    if summary.get("events"):
-        print(f"  events: {len(summary['events'])} in summary.json, "
-              f"{sum(1 for e in summary['events'] if e.get('action'))} of them faults applied")
-    if code != 0:
-        print(f"tasknet: error: {reason}", file=sys.stderr)
-    return code
+    info = RunInfo(run_id=run_id, topology=args.topology, run=args.run,
+                   seed=sc.seed if args.seed is None else args.seed, bound=args.bound or sc.bound_kind,
+                   period_ms=period, faults=tuple(f.describe() + f" at tick {f.tick}" for f in faults))
+    end = RunEnd(outcome.code, outcome.message, time.perf_counter() - started, outcome.startup_s, outcome.lost,
+                 outcome.restarted, cluster.exit_codes(), recorder_dropped)
+    return finish_run(sc, out, info, end)
 
 
 def build_parser() -> argparse.ArgumentParser:

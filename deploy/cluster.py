@@ -23,8 +23,10 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from bus.keys import Keys
+from deploy import lifeline
 from deploy import rerun_server as rrs
 from deploy.forked import ForkedProcess, can_fork, fork_node, forking, preload
+from deploy.lifeline import launcher_env
 from deploy.topology import Placement, node_names, placements
 from model.faults import Fault
 from model.system import Scenario
@@ -83,20 +85,28 @@ class Cluster:
         self.rerun_url: str | None = None
         self.viewer_url: str | None = None
         self.keys = Keys(run_id)
+        self.started_at = time.time()
 
     # ------------------------------------------------------------- start
 
-    def _spawn(self, name: str, argv: list[str], into: list[Child], fork: bool = False) -> Child:
-        """Start argv as `name`; fork: argv is a `python -m deploy ...` command, run in a forked child."""
+    def _spawn(self, name: str, argv: list[str], into: list[Child], fork: bool = False,
+               foreign: bool = False) -> Child:
+        """Start argv as `name`; fork: argv is a `python -m deploy ...` command, run in a forked child.
+
+        Every child dies with the launcher (deploy/lifeline.py): ours arm that themselves, a foreign
+        program (foreign=True: Rerun, stopped by SIGINT so it finishes its file) is armed here."""
+        launcher = os.getpid()
         log_path = self.logs / f"{name.replace('/', '-')}.log"
-        env = dict(os.environ, PYTHONUNBUFFERED="1")
+        env = launcher_env(dict(os.environ, PYTHONUNBUFFERED="1"))
         if fork:
             proc: subprocess.Popen | ForkedProcess = fork_node(argv[3:], log_path, env)
         else:
             with open(log_path, "ab") as handle:
                 # own process group: Ctrl-C reaches the launcher only, which stops children in order
+                # a program that is not ours (Rerun) gets its lifeline here: nothing runs a thread yet
+                arm_here = (lambda: lifeline.arm(signal.SIGINT, launcher)) if foreign else None
                 proc = subprocess.Popen(argv, stdout=handle, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                                        process_group=0, env=env, cwd=os.getcwd())
+                                        process_group=0, env=env, cwd=os.getcwd(), preexec_fn=arm_here)
         child = Child(name, proc, log_path)
         into.append(child)
         return child
@@ -112,11 +122,11 @@ class Cluster:
         port = rrs.free_port()
         web_port = rrs.free_port() if mode == "web" else None
         for k, argv in enumerate(rrs.server_commands(mode, rrd, port, web_port)):
-            child = self._spawn("rerun" if k == 0 else "rerun-viewer", argv, self.servers)
+            child = self._spawn("rerun" if k == 0 else "rerun-viewer", argv, self.servers, foreign=True)
             if k == 0 and not rrs.wait_for_port(port, 15.0, child.proc):
                 raise RuntimeError(f"the Rerun server did not start (see {child.log_path})")
         if mode != "save":
-            self._spawn("rerun-saver", rrs.saver_command(rrd, port), self.servers)
+            self._spawn("rerun-saver", rrs.saver_command(rrd, port), self.servers, foreign=True)
         self.rerun_url = rrs.grpc_url(port)
         if mode == "web":
             self.viewer_url = rrs.web_viewer_url(web_port, port)
@@ -195,7 +205,12 @@ class Cluster:
         """run.json: how other terminals (and tests) find this run: endpoint, run id, processes."""
         info = {"run_id": self.run_id, "endpoint": self.endpoint, "topology": self.opts.topology,
                 "launcher_pid": os.getpid(), "rerun_url": self.rerun_url, "viewer_url": self.viewer_url,
-                "pids": {c.name: c.proc.pid for c in self.children + self.servers}}
+                "pids": {c.name: c.proc.pid for c in self.children + self.servers},
+                # how it was started, for `tasknet report` of a run whose launcher died (deploy/finish.py)
+                "started_at": self.started_at, "run": self.opts.run, "seed": self.opts.seed,
+                "bound": self.opts.bound or self.sc.bound_kind,
+                "period_ms": None if self.opts.period_s is None else 1000 * self.opts.period_s,
+                "faults": [f.describe() + f" at tick {f.tick}" for f in self.opts.faults]}
         tmp = self.run_dir / "run.json.tmp"
         tmp.write_text(json.dumps(info, indent=2))
         os.replace(tmp, self.run_dir / "run.json")

@@ -27,6 +27,8 @@ import time
 import traceback
 from pathlib import Path
 
+from deploy import lifeline
+
 PRELOAD = ("agents.process", "center.process", "plant.process", "deploy.node", "deploy.cli")
 
 
@@ -132,6 +134,7 @@ def fork_node(argv: list[str], log_path: Path, env: dict[str, str]) -> ForkedPro
 def _become_node(log_path: Path, env: dict[str, str]) -> None:
     """What a fresh interpreter would have: its own process group, stdio to its log, default handlers."""
     os.setpgid(0, 0)
+    lifeline.arm(signal.SIGTERM, int(env[lifeline.ENV]))
     gc.enable()      # (the launcher's objects stay frozen: this process's collections skip them)
     for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGCHLD):
         signal.signal(sig, signal.SIG_DFL)

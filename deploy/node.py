@@ -11,6 +11,7 @@ from pathlib import Path
 import zenoh
 
 from bus.runtime import RoleOptions
+from deploy import lifeline
 from model.system import load_scenario
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
@@ -50,6 +51,7 @@ def run_node(args: argparse.Namespace, fail: type[Exception]) -> int:
     if args.rejoin and args.role != "sensor":
         raise fail("node: --rejoin is for sensors only (the plant and the center hold the run's state)")
     name = f"sensor-{args.id}" if args.role == "sensor" else args.role
+    lifeline.arm()   # started by a launcher: end (SIGTERM, records kept) when it dies
     logging.basicConfig(level=logging.INFO, format=f"%(asctime)s {name} %(levelname)s %(message)s")
     opts = RoleOptions(run_id=args.run_id, connect=args.connect or ([] if args.links_only else [DEFAULT_ENDPOINT]),
                        mode=args.mode,

@@ -9,6 +9,7 @@ import sys
 import zenoh
 
 from bus.session import StopFlag, zenoh_config
+from deploy import lifeline
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -17,6 +18,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s router %(levelname)s %(message)s")
     stop = StopFlag()
+    lifeline.arm()   # started by a launcher: end with it
     session = zenoh.open(zenoh_config("router", listen=args.listen))
     logging.info("router listening on %s", ", ".join(args.listen))
     try:

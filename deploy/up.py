@@ -24,6 +24,7 @@ from bus.runtime import start_timeout
 from bus.session import StopFlag
 from deploy.cluster import Cluster, UpOptions, new_run_id, reap
 from deploy.controller import Controller
+from deploy.finish import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OVERLOADED, outcome_kind
 from deploy.keepup import keep_up
 from deploy.progress import ProgressLine
 from deploy.recorder import Recorder, log_static_scene
@@ -34,15 +35,7 @@ __all__ = ["EXIT_OVERLOADED", "UpOptions", "new_run_id", "outcome_kind", "run_cl
 
 log = logging.getLogger("tasknet.up")
 
-EXIT_INTERRUPTED = 130
-EXIT_FAILED = 1
 OBSERVER_BACKLOG = 200      # messages queued at the launcher: past this its view of the plant's tick is stale
-EXIT_OVERLOADED = 4     # realtime: the run went to its end but did not keep up with its period (deploy/keepup.py)
-
-
-def outcome_kind(code: int) -> str:
-    """complete (0), failed (1), overloaded (4), interrupted (130): the one word for a run's end."""
-    return {0: "complete", EXIT_OVERLOADED: "overloaded", EXIT_INTERRUPTED: "interrupted"}.get(code, "failed")
 
 
 @dataclass
@@ -124,6 +117,9 @@ def supervise(cluster: Cluster, rec: Recorder, control: Controller, stop: StopFl
                 continue
             child.reported = True
             if child.name == "center" and code == 0:
+                if not any(c.alive() or c.proc.poll() == 0 for c in cluster.children if c.name.startswith("sensor/")):
+                    # (it ran open loop since the last one went, faster than the 3 s rule could see)
+                    return outcome(EXIT_FAILED, "every sensor is lost: the center ran open loop to the end")
                 return outcome(0, "complete")
             if code != 0 and startup is None:   # tick 0 waits for every role: fail now, not at the timeout
                 return outcome(EXIT_FAILED, f"{child.name} exited before tick 0 (code {code}): "

@@ -72,7 +72,8 @@ def run_plant(sc: Scenario, opts: RoleOptions) -> int:
         publish(0)
         while True:
             rt.tick = t
-            came = wait_until(rt, lambda t=t: t in inputs, on_message, timeout=clock.timeout(t + 1, scale=6))
+            came = wait_until(rt, lambda t=t: t in inputs, on_message, timeout=clock.timeout(t + 1, scale=6),
+                              recover=lambda t=t: [keys.u(t)])
             if came and inputs[t] is not None:
                 u, done = inputs.pop(t)
                 held = False

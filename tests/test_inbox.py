@@ -9,11 +9,14 @@ import numpy as np
 from agents.inbox import Inbox
 from bus.clock import Clock
 from bus.codec import Message
+from bus.keys import Keys
 from bus.runtime import Counters
+from bus.session import StopFlag
 
 
 def make_inbox(small) -> Inbox:
-    rt = SimpleNamespace(sc=small, counters=Counters(), clock=Clock(None, 10.0), event=lambda *a, **k: None)
+    rt = SimpleNamespace(sc=small, counters=Counters(), clock=Clock(None, 10.0), event=lambda *a, **k: None,
+                         role="sensor/3", stop=StopFlag(install=False), keys=Keys("t"))
     return Inbox(rt, [2, 4], {"sensor/2", "sensor/4"}, syncing=False)
 
 
@@ -52,3 +55,10 @@ def test_inputs_are_there_or_known_not_to_come(small):
     box.on_message(tick(6))
     assert box.inputs(5)                    # tick(5) is not coming now that tick(6) is here
     assert 4 not in box.y and 5 in box.y and 5 not in box.ticks
+
+
+def test_the_inputs_still_missing_are_named_by_key_for_recovery(small):
+    box = make_inbox(small)
+    assert box.inputs_keys(0) == ["tasknet/t/plant/3/y/0", "tasknet/t/center/tick/0"]
+    box.on_message(Message("y", 0, 3, None, False, {"y": np.zeros(1)}))
+    assert box.inputs_keys(0) == ["tasknet/t/center/tick/0"]

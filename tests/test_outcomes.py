@@ -84,3 +84,18 @@ def test_a_node_lost_before_tick_0_fails_the_run_at_once(tmp_path):
     assert code == 1 and took < 10, stderr
     assert "sensor/1 exited before tick 0 (code -9)" in stderr and "Traceback" not in stderr
     _no_process_left(info)
+
+
+def test_losing_every_sensor_fails_the_run(tmp_path):
+    out = tmp_path / "run"
+    proc = start_up(long_small(tmp_path), out, "--no-rerun")
+    info = wait_for_run_file(out)
+    wait_for_tick(out, 100)
+    sensors = [pid for name, pid in info["pids"].items() if name.startswith("sensor/")]
+    code, stderr, took = _end_after(proc, lambda: [os.kill(pid, signal.SIGKILL) for pid in sensors])
+    assert code == 1 and took < 10, stderr
+    assert "every sensor is lost" in stderr and "Traceback" not in stderr
+    s = summary(out)
+    assert s["outcome"] == "failed" and not s["complete"] and "every sensor is lost" in s["reason"]
+    assert sorted(s["lost"]) == sorted(f"sensor/{i}" for i in range(1, 7))
+    _no_process_left(info)

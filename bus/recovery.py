@@ -1,0 +1,63 @@
+"""What a node missed across a pause or a reconnect, asked again from its sender.
+
+A put that finds no subscriber is gone (a node frozen past its lease has no
+subscriptions at the router until its session comes back; a node that just
+reconnected may publish before it has learnt of its subscribers again).
+Zenoh's AdvancedPublisher cache needs one fixed key per publisher, and the
+wire keys carry the tick (`center/u/<t>`), so each node keeps its recent puts
+itself (`Recent`) behind a queryable on its own output keys, and a lock-step
+wait that has waited RECOVER_AFTER_S asks the senders for exactly the keys it
+still misses (`wait_until(..., recover=...)`, bus/runtime.py).  The replies
+enter the mailbox like any sample; one that is not needed any more is a
+duplicate and counted as such.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+from collections import deque
+
+import zenoh
+
+log = logging.getLogger("tasknet.bus")
+
+RECOVER_AFTER_S = 0.5   # a lock-step wait this long asks again (a normal one lasts milliseconds)
+RECOVER_EVERY_S = 0.5
+RECOVER_QUERY_TIMEOUT_S = 2.0
+KEEP_PUTS = 4096        # per node: the plant's 31 keys a tick for ~130 ticks at N = 30
+
+
+class Recent:
+    """A node's last KEEP_PUTS puts by key, answered to queries (Zenoh calls `answer` on its thread)."""
+
+    def __init__(self, keep: int = KEEP_PUTS) -> None:
+        self.keep = keep
+        self._payloads: dict[str, bytes] = {}
+        self._order: deque[str] = deque()
+        self._lock = threading.Lock()
+        self.answered = 0
+
+    def add(self, key: str, payload: bytes) -> None:
+        with self._lock:
+            if key not in self._payloads:
+                self._order.append(key)
+                if len(self._order) > self.keep:
+                    self._payloads.pop(self._order.popleft(), None)
+            self._payloads[key] = payload
+
+    def answer(self, query: zenoh.Query) -> None:
+        key = str(query.key_expr)
+        with self._lock:
+            if "*" in key or "$" in key:
+                wanted = zenoh.KeyExpr(key)
+                found = [(k, p) for k, p in self._payloads.items() if wanted.intersects(zenoh.KeyExpr(k))]
+            else:
+                payload = self._payloads.get(key)
+                found = [] if payload is None else [(key, payload)]
+        for k, payload in found:
+            try:
+                query.reply(k, payload)
+                self.answered += 1
+            except zenoh.ZError as exc:   # the asker is gone: nothing to do
+                log.debug("reply to %s: %s", key, exc)

@@ -1,0 +1,150 @@
+"""The end of a cluster run: merge the per-process records into summary.json, trace.parquet and figures.
+
+`tasknet up` calls it when its cluster has stopped; `tasknet report RUN` calls
+it for a run whose launcher died (the nodes ended with it, deploy/lifeline.py,
+and kept their records), so nothing recorded is lost either way.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from deploy.figures import draw_all
+from deploy.keepup import keep_up
+from deploy.merge import counters, merge_cluster, read_events, steady_ticks_per_s
+from deploy.records import read_run, write_run
+from model.system import Scenario
+
+EXIT_FAILED = 1
+EXIT_OVERLOADED = 4     # realtime: the run went to its end but did not keep up with its period (deploy/keepup.py)
+EXIT_INTERRUPTED = 130
+
+
+@dataclass
+class RunEnd:
+    """What is known of how a run ended: from the launcher that ran it, or from the run directory."""
+    code: int
+    reason: str
+    wall_s: float
+    startup_s: float | None = None
+    lost: tuple[str, ...] = ()
+    restarted: tuple[str, ...] = ()
+    exit_codes: dict[str, int | None] = field(default_factory=dict)
+    recorder_dropped: int = 0
+
+
+@dataclass
+class RunInfo:
+    """How the run was started (run.json holds it for `tasknet report`)."""
+    run_id: str
+    topology: str
+    run: int
+    seed: int
+    bound: str
+    period_ms: float | None = None
+    faults: tuple[str, ...] = ()
+
+    @classmethod
+    def from_run_file(cls, path: Path, sc: Scenario) -> RunInfo:
+        info = json.loads(path.read_text())
+        return cls(run_id=info["run_id"], topology=info.get("topology", "router"), run=int(info.get("run", 0)),
+                   seed=int(info.get("seed", sc.seed) if info.get("seed") is not None else sc.seed),
+                   bound=info.get("bound") or sc.bound_kind, period_ms=info.get("period_ms"),
+                   faults=tuple(info.get("faults", ())))
+
+
+def outcome_kind(code: int) -> str:
+    """complete (0), failed (1), overloaded (4), interrupted (130): the one word for a run's end."""
+    return {0: "complete", EXIT_OVERLOADED: "overloaded", EXIT_INTERRUPTED: "interrupted"}.get(code, "failed")
+
+
+def finish_run(sc: Scenario, out: Path, info: RunInfo, end: RunEnd) -> int:
+    """Merge, write and print the run's summary; returns the exit status (the outcome's)."""
+    records = out / "records"
+    try:
+        res, merged = merge_cluster(sc, records, info.run, info.seed)
+    except (FileNotFoundError, ValueError) as exc:
+        print(f"tasknet: error: {end.reason}; no records to merge ({exc})", file=sys.stderr)
+        return end.code or EXIT_FAILED
+    res.wall_s = end.wall_s
+    res.bound = info.bound
+    messages = counters(records)
+    code, reason = end.code, end.reason
+    period = info.period_ms
+    keep = keep_up(messages, period, len(end.lost)) if period is not None else None
+    events = read_events(records)
+    faulted = any(e.get("action") for e in events)   # lateness a fault caused is the experiment, not overload
+    if keep is not None and code == 0 and not keep.kept_up and not faulted:
+        code, reason = EXIT_OVERLOADED, keep.line()
+    kind = outcome_kind(code)
+    extra = {"run_id": info.run_id, "topology": info.topology, "outcome": kind, "reason": reason,
+             "complete": code == 0, "keep_up": keep.as_dict() if keep else None,
+             "startup_s": end.startup_s, "lost": list(end.lost),
+             "restarted": list(end.restarted), "bound": info.bound,
+             "time_mode": "realtime" if period is not None else "lockstep",
+             "period_ms": period, "faults": list(info.faults),
+             "ticks_per_s": steady_ticks_per_s(merged["walls"]), "processes": 2 + sc.n_sensors,
+             "messages": {**messages, "recorder": {"dropped_invalid": end.recorder_dropped}},
+             "exit_codes": end.exit_codes, "events": events,
+             "recording": str(out / "recording.rrd") if (out / "recording.rrd").exists() else None}
+    summary = write_run(res, out, "cluster", extra, merged["columns"])
+    _, trace = read_run(out)
+    draw_all(sc, trace, summary, out / "figures")
+    _print_summary(sc, out, summary, res.ticks, end, keep, messages)
+    if code != 0:
+        print(f"tasknet: error: {reason}", file=sys.stderr)
+    return code
+
+
+def _print_summary(sc: Scenario, out: Path, summary: dict, ticks: int, end: RunEnd, keep, messages: dict) -> None:
+    causes = ", ".join(f"t={s['t']} -> eta {s['to_eta']} by {s['cause']}" for s in summary["switches"])
+    tps = summary.get("ticks_per_s")
+    print(f"{sc.name}: {ticks} ticks in {end.wall_s:.1f} s ({tps or float('nan'):.0f} ticks/s steady, "
+          f"tick 0 after {end.startup_s or float('nan'):.2f} s) -> {out}")
+    print(f"  outcome: {summary['outcome']}" + ("" if summary["complete"] else f": {summary['reason']}"))
+    if keep is not None:
+        print(f"  realtime: {keep.line()}")
+    open_loop = (messages.get("center") or {}).get("open_loop", 0)
+    if open_loop:
+        print(f"  open loop: {open_loop} of {ticks} ticks predicted without any estimate")
+    print(f"  switches: {causes or 'none'}")
+    err = summary["errors"]
+    print(f"  final errors: estimation {err['estimation_final']:.4g}, tracking {err['tracking_final']:.4g}")
+
+    def total(counter: str) -> int:
+        return sum((c or {}).get(counter, 0) for c in summary["messages"].values())
+
+    lost = total("impaired_lost")
+    recovered = total("recovered")
+    print(f"  messages: {total('dropped_invalid')} dropped as invalid, {total('late')} late"
+          + (f", {lost} lost by loss faults" if lost else "")
+          + (f", {recovered} asked again after a pause or reconnect" if recovered else ""))
+    if end.lost:
+        print(f"  lost during the run: {', '.join(end.lost)} (left out by their neighbours)")
+    if end.restarted:
+        print(f"  restarted: {', '.join(end.restarted)}")
+    if summary.get("events"):
+        print(f"  events: {len(summary['events'])} in summary.json, "
+              f"{sum(1 for e in summary['events'] if e.get('action'))} of them faults applied")
+
+
+def orphaned(out: Path) -> str | None:
+    """Why the run in `out` cannot be reported yet (its launcher still runs), or None."""
+    info = json.loads((out / "run.json").read_text())
+    pid = info.get("launcher_pid")
+    if isinstance(pid, int) and pid > 0:
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            return None
+        except PermissionError:
+            pass
+        cmdline = Path(f"/proc/{pid}/cmdline")
+        if cmdline.exists() and b"up" not in cmdline.read_bytes():   # the pid was reused
+            return None
+        return f"its launcher (pid {pid}) is still running"
+    return None

@@ -1,0 +1,79 @@
+"""Faults of the whole system (issue 10): the plant or the center paused past its lease, on real clusters."""
+
+from __future__ import annotations
+
+import time
+
+import pytest
+from cluster_helpers import (
+    assert_matches_engine,
+    long_small,
+    pid_alive,
+    start_up,
+    stop,
+    summary,
+    trace_arrays,
+    wait_for_run_file,
+    wait_for_tick,
+)
+from test_faults import applied, tasknet
+
+from model.system import load_scenario
+
+pytestmark = pytest.mark.cluster
+
+
+@pytest.mark.parametrize("role", ["plant", "center"])
+def test_plant_or_center_paused_5_s_in_lockstep_only_costs_time(tmp_path, role):
+    """Frozen 5 s (its 1 s lease lapses, its session comes back): what it missed is asked again from its
+    senders, so the run is the engine's to 1e-9 and nobody was left out."""
+    path = long_small(tmp_path, 600)
+    out = tmp_path / "run"
+    proc = start_up(path, out, "--no-rerun")
+    try:
+        wait_for_run_file(out)
+        wait_for_tick(out, 100)
+        assert tasknet("pause", role, "--run", str(out)).returncode == 0
+        time.sleep(5)
+        assert tasknet("resume", role, "--run", str(out)).returncode == 0
+        _, stderr = proc.communicate(timeout=300)
+    finally:
+        if proc.poll() is None:
+            stop(proc)
+    assert proc.returncode == 0, stderr
+    s = summary(out)
+    assert s["complete"] and s["lost"] == [] and s["outcome"] == "complete"
+    assert {("pause", role), ("resume", role)} <= set(applied(s))
+    assert sum(m.get("recovered", 0) for m in s["messages"].values()) > 0
+    assert sum(m.get("open_loop", 0) + m.get("left_out_dead", 0) + m.get("held_inputs", 0)
+               for m in s["messages"].values()) == 0
+    assert_matches_engine(out, load_scenario(path), 0)
+
+
+def test_a_killed_launcher_leaves_no_process_and_report_merges_its_records(tmp_path):
+    """SIGKILL of `tasknet up`: every node, the router and Rerun end with it (PR_SET_PDEATHSIG), keeping
+    their records; `tasknet report` on the run directory then writes the summary and the trace."""
+    out = tmp_path / "run"
+    proc = start_up(long_small(tmp_path, 3000), out)
+    info = wait_for_run_file(out)
+    wait_for_tick(out, 300)
+    proc.kill()
+    proc.wait(timeout=10)
+    pids = list(info["pids"].values())
+    deadline = time.monotonic() + 5
+    while any(pid_alive(p) for p in pids) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert [name for name, p in info["pids"].items() if pid_alive(p)] == []
+    assert not (out / "summary.json").exists()
+    done = tasknet("report", str(out))
+    assert done.returncode == 0, done.stderr
+    assert "has no summary (its launcher died)" in done.stdout and "outcome: failed" in done.stdout
+    s = summary(out)
+    assert s["outcome"] == "failed" and "launcher died" in s["reason"] and not s["complete"]
+    assert 300 <= s["ticks"] < 3080 and (out / "trace.parquet").exists()
+    # every node stopped on the launcher's death, cleanly: its counters were written
+    assert all(s["messages"][f"sensor-{i}"] is not None for i in range(1, 7))
+    assert s["messages"]["plant"] is not None and s["messages"]["center"] is not None
+    # nothing recorded was lost: each node's rows run up to where the center stopped
+    rows = trace_arrays(out)
+    assert len(rows["x"]) == s["ticks"]
