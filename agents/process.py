@@ -22,6 +22,7 @@ neighbours' latest iterates (_rejoin).
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 
 import numpy as np
 
@@ -40,6 +41,7 @@ REJOIN_TIMEOUT_S = 60.0   # lock-step only: in realtime a sensor never gives up 
 SKIP_LAG = 2              # realtime: this many ticks behind the wall clock, skip to the present
 SKIP_EVENT_S = 1.0        # at most one skip event a second (overload skips many times)
 SEED_GRACE_S = 0.2    # after the first usable tick, how long to wait for more neighbours' iterates
+SEED_ALONE_S = 1.0    # rejoining with no neighbour's iterate this long: seed from the sensor's own estimate
 SETTLE_S = 0.3        # a rejoining sensor first lets stale queued messages pass
 
 
@@ -67,7 +69,7 @@ def run_sensor(sc: Scenario, opts: RoleOptions, sensor_id: int) -> int:
         if opts.rejoin:
             start = _rejoin(rt, sc, box, nbrs, "restarted")
             if start is None:
-                return rt.stopped("could not rejoin")
+                return 0 if box.finished() else rt.stopped("could not rejoin")
             t, xhat = start
         else:
             # tick 0, and every neighbour's token seen (else it would count as dead in round 0)
@@ -88,9 +90,10 @@ def run_sensor(sc: Scenario, opts: RoleOptions, sensor_id: int) -> int:
                     t, xhat = skips.skip(sc, table, box, t, xhat, last_tick, present)
                     continue
             if box.behind():
-                start = _rejoin(rt, sc, box, nbrs, "fell behind")
+                start = _rejoin(rt, sc, box, nbrs, "fell behind",
+                                own=_predictor(sc, table, t, xhat, last_tick) if last_tick is not None else None)
                 if start is None:
-                    return rt.stopped("could not rejoin")
+                    return 0 if box.finished() else rt.stopped("could not rejoin")
                 t, xhat = start
                 continue
             have = wait_until(rt, lambda t=t: box.inputs(t) or box.finished() or box.behind(),
@@ -161,11 +164,15 @@ def run_sensor(sc: Scenario, opts: RoleOptions, sensor_id: int) -> int:
         rt.close()
 
 
-def _rejoin(rt: RoleRuntime, sc: Scenario, box: Inbox, nbrs: list[int], why: str) -> tuple[int, np.ndarray] | None:
+def _rejoin(rt: RoleRuntime, sc: Scenario, box: Inbox, nbrs: list[int], why: str,
+            own: Callable[[int], np.ndarray] | None = None) -> tuple[int, np.ndarray] | None:
     """Resynchronise with the running cluster: (tau, xhat(tau)) to resume from, or None.
 
     tau is the newest tick whose y(tau) and tick(tau) (eta, t_eta, s from the center) are here along
-    with some neighbour's xbar_{j,0}(tau); xhat(tau) is the mean of those neighbours' iterates.
+    with some neighbour's xbar_{j,0}(tau); xhat(tau) is the mean of those neighbours' iterates.  When
+    no neighbour has sent one for SEED_ALONE_S (they resynchronise too: a part of the graph that fell
+    behind together), a sensor that has an estimate of its own seeds itself: own(tau), its estimate
+    predicted to tau.  With L = 0 every rejoin starts from the initial estimate.
     """
     rt.health["phase"] = "rejoining"
     box.start_sync()
@@ -173,12 +180,19 @@ def _rejoin(rt: RoleRuntime, sc: Scenario, box: Inbox, nbrs: list[int], why: str
         # let what was queued before a pause flow in and go (stale), keeping only how far the center is
         wait_until(rt, lambda: rt.stop.is_set(), box.on_message, SETTLE_S)
         box.start_sync()
-    if not wait_until(rt, lambda: box.seed_candidate(sc.L) is not None or box.finished(), box.on_message,
-                      float("inf") if rt.clock.realtime else REJOIN_TIMEOUT_S) or box.finished():
+    limit = float("inf") if rt.clock.realtime else REJOIN_TIMEOUT_S
+    # (a restarted sensor has no estimate of its own: it waits for its neighbours' however long it takes)
+    alone = not wait_until(rt, lambda: box.seed_candidate(sc.L) is not None or box.finished(), box.on_message,
+                           SEED_ALONE_S if own is not None else limit)
+    if alone and own is not None and not rt.stop.is_set() and not box.finished():
+        wait_until(rt, lambda: box.seed_candidate(0) is not None or box.finished(), box.on_message, limit)
+    if rt.stop.is_set() or box.finished():
         return None
-    tau = box.seed_candidate(sc.L)
-    if sc.L == 0:
-        xhat, seeds = np.array(sc.initial_estimate, dtype=float), []
+    tau = box.seed_candidate(0 if alone else sc.L)
+    if tau is None:
+        return None
+    if sc.L == 0 or alone:
+        xhat, seeds = (own(tau) if alone and own is not None else np.array(sc.initial_estimate, dtype=float)), []
     else:
         got = box.iterates[(tau, 0)]
         wait_until(rt, lambda: all(j in got or not box.live(j) or box.overtaken(j, tau, 0) for j in nbrs),
@@ -189,11 +203,24 @@ def _rejoin(rt: RoleRuntime, sc: Scenario, box: Inbox, nbrs: list[int], why: str
     box.resume_at(tau)
     rt.counters.rejoins += 1
     tick = box.ticks[tau]
+    seeded = f"sensors {seeds}" if seeds or sc.L == 0 else "its own prediction (no neighbour was sending)"
     rt.event(tau, f"rejoined ({why}) at tick {tau}: eta {tick['eta']}, s(t) = sensor {tick['s']}, "
-                  f"estimate seeded from sensors {seeds}", "WARN")
+                  f"estimate seeded from {seeded}", "WARN")
     _record(rt, tau, xhat)
     rt.health["phase"] = "running"
     return tau, xhat
+
+
+def _predictor(sc: Scenario, table: ReferenceTable, t: int, xhat: np.ndarray,
+               tick: dict) -> Callable[[int], np.ndarray]:
+    """tau -> xhat(t) predicted open loop to tau on the last tick message's eta, t_eta (model/estimator.py)."""
+    def predict(tau: int) -> np.ndarray:
+        x = xhat
+        for k in range(t, tau):
+            r, u_r = table.lookup_one(tick["eta"], k, tick["t_eta"])
+            x = prediction(x, r, u_r, k >= sc.T_u, sc.A, sc.B, sc.K)
+        return x
+    return predict
 
 
 class _Skips:
@@ -206,9 +233,7 @@ class _Skips:
 
     def skip(self, sc: Scenario, table: ReferenceTable, box: Inbox, t: int, xhat: np.ndarray, tick: dict,
              to: int) -> tuple[int, np.ndarray]:
-        for k in range(t, to):   # eta, t_eta of the last tick message: the center's newer ones are stale now
-            r, u_r = table.lookup_one(tick["eta"], k, tick["t_eta"])
-            xhat = prediction(xhat, r, u_r, k >= sc.T_u, sc.A, sc.B, sc.K)
+        xhat = _predictor(sc, table, t, xhat, tick)(to)   # (the center's newer eta, t_eta are stale now)
         rt = self.rt
         rt.counters.skipped += to - t
         self._unreported += to - t

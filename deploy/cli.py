@@ -235,6 +235,18 @@ def _report_orphan(run_dir: Path) -> int:
     return 0
 
 
+def cmd_chaos(args: argparse.Namespace) -> int:
+    from bus.session import StopFlag
+    from deploy.chaos import run_chaos
+
+    sc = _load(args.scenario)
+    if args.seed < 0:
+        raise CliError(f"--seed: must be >= 0, got {args.seed}")
+    if not 0 <= args.rate <= 50:
+        raise CliError(f"--faults-per-100-ticks: must be in [0, 50], got {args.rate:g}")
+    return run_chaos(sc, args.seed, args.rate, Path(args.out) if args.out else None, StopFlag())
+
+
 def cmd_act(args: argparse.Namespace) -> int:
     """kill | pause | resume | restart | delay | heal NODE of a running cluster."""
     from deploy.control import ControlError, act
@@ -394,9 +406,18 @@ def build_parser() -> argparse.ArgumentParser:
     add_arguments(p)
     p.set_defaults(func=cmd_node)
 
-    p = sub.add_parser("report", help="redraw the figures of a run directory from its records")
+    p = sub.add_parser("report", help="redraw the figures of a run directory (merge its records first if its "
+                                      "launcher died)")
     p.add_argument("dir", help="run directory written by simulate or up")
     p.set_defaults(func=cmd_report)
+
+    p = sub.add_parser("chaos", help="a random, reproducible fault schedule on a local cluster, then its invariants")
+    p.add_argument("scenario", help="scenario TOML file")
+    p.add_argument("--seed", type=int, required=True, help="seed of the schedule (the same seed, the same faults)")
+    p.add_argument("--faults-per-100-ticks", type=float, default=2.0, dest="rate",
+                   help="how many faults per 100 ticks (default 2)")
+    p.add_argument("--out", help="run directory (default runs/<run-id>-chaos<seed>)")
+    p.set_defaults(func=cmd_chaos)
     return parser
 
 

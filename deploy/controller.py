@@ -22,6 +22,7 @@ import logging
 import os
 import queue
 import signal
+import time
 from collections.abc import Callable
 
 import zenoh
@@ -44,13 +45,20 @@ class Controller:
         self.requests: queue.SimpleQueue = queue.SimpleQueue()
         self.queryable = recorder.node.session.declare_queryable(cluster.keys.control(), self.requests.put)
         self.paused: set[str] = set()
+        self.resume_at: dict[str, float] = {}   # pause ... for_s: node -> monotonic time of its resume
         self.delays: dict[str, tuple[float, float, float]] = {}
         self.applied: list[dict] = []
 
     # ----------------------------------------------------------------- loop
 
     def pump(self) -> None:
-        """Scripted faults whose tick the center has reached, then the queued requests."""
+        """Timed resumes that are due, scripted faults whose tick the center has reached, then the requests."""
+        now = time.monotonic()
+        for node, at in list(self.resume_at.items()):
+            if now >= at:
+                del self.resume_at[node]
+                if node in self.paused:
+                    self.apply(Fault(max(self.rec.last_tick, 0), "resume", node), "its pause is over")
         while self.pending and self.rec.last_tick >= self.pending[0].tick:
             fault = self.pending.pop(0)
             try:
@@ -115,6 +123,9 @@ class Controller:
             _signal(child.proc.pid, signal.SIGSTOP)
             self.paused.add(node)
             done = f"paused {node} (pid {child.proc.pid})"
+            if fault.for_s:
+                self.resume_at[node] = time.monotonic() + fault.for_s
+                done += f" for {fault.for_s:g} s"
         elif action == "resume":
             _signal(child.proc.pid, signal.SIGCONT)
             self.paused.discard(node)

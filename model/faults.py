@@ -12,6 +12,7 @@ from typing import Any
 
 ACTIONS = ("kill", "pause", "resume", "restart", "delay", "heal")
 ROLES = ("plant", "center")
+MAX_PAUSE_S = 600.0   # pause ... for_s: a lock-step pause of the plant or the center stops every tick meanwhile
 
 
 class FaultError(ValueError):
@@ -26,9 +27,11 @@ class Fault:
     ms: float = 0.0     # delay: added latency of the node's outgoing messages
     jitter_ms: float = 0.0
     loss: float = 0.0   # delay: probability that an outgoing message is dropped
+    for_s: float = 0.0  # pause: resumed after this many seconds of wall time (0: by a resume entry)
 
     def describe(self) -> str:
         extra = f" {self.ms:g} ms (jitter {self.jitter_ms:g} ms, loss {self.loss:g})" if self.action == "delay" else ""
+        extra += f" for {self.for_s:g} s" if self.for_s else ""
         return f"{self.action} {self.node}{extra}"
 
 
@@ -65,10 +68,10 @@ def parse_faults(entries: Any, n_sensors: int, horizon: int, path: str = "faults
         here = f"{path}[{k}]"
         if not isinstance(entry, dict):
             raise FaultError(f"{here}: must be a table")
-        unknown = set(entry) - {"tick", "action", "node", "ms", "jitter_ms", "loss"}
+        unknown = set(entry) - {"tick", "action", "node", "ms", "jitter_ms", "loss", "for_s"}
         if unknown:
             raise FaultError(f"{here}.{sorted(unknown)[0]}: unknown field (expected tick, action, node, ms, "
-                             "jitter_ms, loss)")
+                             "jitter_ms, loss, for_s)")
         tick = entry.get("tick")
         if isinstance(tick, bool) or not isinstance(tick, int) or not 0 <= tick < horizon:
             raise FaultError(f"{here}.tick: must be an integer in 0..{horizon - 1}, got {tick!r}")
@@ -91,5 +94,10 @@ def parse_faults(entries: Any, n_sensors: int, horizon: int, path: str = "faults
             extra = set(entry) & {"ms", "jitter_ms", "loss"}
             if extra:
                 raise FaultError(f"{here}.{sorted(extra)[0]}: only for action = \"delay\"")
-            out.append(Fault(tick, action, node))
+            for_s = entry.get("for_s", 0.0)
+            if "for_s" in entry and action != "pause":
+                raise FaultError(f"{here}.for_s: only for action = \"pause\"")
+            if isinstance(for_s, bool) or not isinstance(for_s, (int, float)) or not 0 <= for_s <= MAX_PAUSE_S:
+                raise FaultError(f"{here}.for_s: must be a number of seconds in [0, {MAX_PAUSE_S:g}], got {for_s!r}")
+            out.append(Fault(tick, action, node, for_s=float(for_s)))
     return tuple(sorted(out, key=lambda f: f.tick))

@@ -1,0 +1,154 @@
+"""`tasknet chaos SCENARIO --seed S`: a random fault schedule (model/chaos.py) applied to a real cluster,
+then the invariants every run must keep, each printed with what was found.
+
+    outcome    the summary's outcome is the one the table gives for this schedule (complete, or failed
+               when it kills every sensor for good)
+    processes  no process of the run is left
+    records    the plant's and the center's rows cover every tick, and every sensor alive at the end
+               has rows to the end; the recording holds the same rows
+    recovery   after the last fault + 100 ticks, the estimation error of s(t) is within 10x of the
+               fault-free run's (the in-process engine, same noise), on average
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from bus.records import read_records
+from deploy.finish import RunEnd, RunInfo, finish_run
+from deploy.up import UpOptions, new_run_id, run_cluster
+from model.chaos import SETTLE, chaos_schedule, killed_for_good
+from model.faults import Fault
+from model.system import Scenario
+
+RECOVERY_TICKS = 100
+RECOVERY_FACTOR = 10.0
+
+
+@dataclass
+class Check:
+    name: str
+    ok: bool
+    detail: str
+
+
+def run_chaos(sc: Scenario, seed: int, faults_per_100: float, out: Path | None, stop) -> int:
+    faults = chaos_schedule(sc, seed, faults_per_100)
+    print(f"tasknet chaos: {sc.name}, seed {seed}, {len(faults)} faults over {sc.horizon} ticks "
+          f"(the last {SETTLE} fault-free):")
+    for f in faults:
+        print(f"  tick {f.tick:5d}  {f.describe()}")
+    run_id = new_run_id(sc)
+    out = out or Path("runs") / f"{run_id}-chaos{seed}"
+    out.mkdir(parents=True, exist_ok=True)
+    opts = UpOptions(out=out, faults=faults)
+    started = time.perf_counter()
+    cluster, outcome, dropped = run_cluster(sc, opts, out, run_id, stop)
+    info = RunInfo(run_id=run_id, topology=opts.topology, run=0, seed=sc.seed, bound=sc.bound_kind,
+                   faults=tuple(f.describe() + f" at tick {f.tick}" for f in faults))
+    end = RunEnd(outcome.code, outcome.message, time.perf_counter() - started, outcome.startup_s, outcome.lost,
+                 outcome.restarted, cluster.exit_codes(), dropped)
+    finish_run(sc, out, info, end)
+    checks = invariants(sc, faults, out)
+    print(f"tasknet chaos: invariants of seed {seed}:")
+    for c in checks:
+        print(f"  {'ok  ' if c.ok else 'FAIL'}  {c.name}: {c.detail}")
+    held = sum(c.ok for c in checks)
+    print(f"tasknet chaos: {held}/{len(checks)} invariants held, {len(faults)} faults applied -> {out}")
+    return 0 if held == len(checks) else 1
+
+
+def invariants(sc: Scenario, faults: tuple[Fault, ...], out: Path) -> list[Check]:
+    summary = json.loads((out / "summary.json").read_text()) if (out / "summary.json").exists() else None
+    if summary is None:
+        return [Check("outcome", False, "no summary.json: the run left nothing to check")]
+    gone = killed_for_good(faults)
+    every = {f"sensor/{i}" for i in range(1, sc.n_sensors + 1)}
+    expected = "failed" if gone >= every else "complete"
+    checks = [Check("outcome", summary["outcome"] == expected,
+                    f"{summary['outcome']} ({summary['reason']}); expected {expected}")]
+    info = json.loads((out / "run.json").read_text())
+    left = [name for name, pid in info["pids"].items() if _alive(pid)]
+    checks.append(Check("processes", not left, "none left" if not left else f"still running: {', '.join(left)}"))
+    checks.append(_records(sc, out, summary, every - gone))
+    if expected == "complete":
+        checks.append(_recovery(sc, faults, out, summary))
+    return checks
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().split()[2] != "Z"
+    except OSError:
+        return False
+
+
+def _records(sc: Scenario, out: Path, summary: dict, live: set[str]) -> Check:
+    ticks = summary["ticks"]
+    rec = out / "records"
+    rows = {name: read_records(rec / name.replace("/", "-")) for name in ["plant", "center", *sorted(live)]
+            if (rec / name.replace("/", "-")).is_dir()}
+    missing = [n for n in ["plant", "center", *sorted(live)] if n not in rows]
+    short = [n for n in ("plant", "center") if n in rows and rows[n].num_rows < ticks]
+    short += [n for n in sorted(live) if n in rows and max(rows[n].column("t").to_pylist(), default=-1) < ticks - 2]
+    recording = _recording_rows(out / "recording.rrd")
+    unrecorded = []
+    if recording is not None:
+        if "plant" in rows and recording.get("/world/x", 0) != rows["plant"].num_rows:
+            unrecorded.append("plant")
+        if "center" in rows and recording.get("/world/xhat_s", 0) != rows["center"].num_rows:
+            unrecorded.append("center")
+        for n in sorted(live):
+            if n in rows and recording.get(f"/world/sensors/{n.split('/')[1]}", 0) < rows[n].num_rows // 2:
+                unrecorded.append(n)
+    bad = missing + short + unrecorded
+    detail = (f"plant, center and {len(live)} live sensors have their rows to tick {ticks}"
+              + ("" if recording is not None else " (no recording to compare)"))
+    if bad:
+        detail = (f"missing: {missing} " if missing else "") + (f"short: {short} " if short else "") + \
+                 (f"not in the recording: {unrecorded}" if unrecorded else "")
+    return Check("records", not bad, detail.strip())
+
+
+def _recording_rows(rrd: Path) -> dict[str, int] | None:
+    if not rrd.exists():
+        return None
+    from rerun.chunk import RrdReader
+
+    rows: dict[str, int] = {}
+    for chunk in RrdReader(rrd).stream():
+        rows[str(chunk.entity_path)] = rows.get(str(chunk.entity_path), 0) + chunk.num_rows
+    return rows
+
+
+def _recovery(sc: Scenario, faults: tuple[Fault, ...], out: Path, summary: dict) -> Check:
+    import pyarrow.parquet as pq
+
+    from model.simulate import simulate
+
+    trace = pq.read_table(out / "trace.parquet")
+    start = (max(f.tick for f in faults) if faults else 0) + RECOVERY_TICKS
+    ticks = summary["ticks"]
+    if start >= ticks:
+        return Check("recovery", False, f"the run ended at tick {ticks}, before tick {start}")
+    x = np.array(trace.column("x").to_pylist(), dtype=float)
+    xhat_s = np.array(trace.column("xhat_s").to_pylist(), dtype=float)
+    ref = simulate(sc, runs=1, first_run=0)
+    err = np.linalg.norm(xhat_s[start:ticks] - x[start:ticks], axis=1).mean()
+    base = np.linalg.norm(ref.xhat_s[start:ticks, 0] - ref.x[start:ticks, 0], axis=1).mean()
+    ratio = err / base if base > 0 else float("inf")
+    return Check("recovery", ratio <= RECOVERY_FACTOR,
+                 f"mean estimation error of s(t) from tick {start}: {err:.3g} against {base:.3g} fault-free "
+                 f"({ratio:.2f}x, at most {RECOVERY_FACTOR:g}x)")
