@@ -9,6 +9,10 @@ is admitted again from the first iterate it sends for a round still to come
 for a sensor that is still resynchronising.  Nor is an iterate waited for
 once a later one from the same neighbour is here (a link keeps its order, so
 it was dropped on the way): `overtaken`, and `inputs` for y(t) and tick(t).
+In lock-step a message dropped on the way may still come, asked again from
+its sender (bus/recovery.py: a plant that reconnected after a pause published
+before it knew its subscribers again): it is asked for at once and given
+OVERTAKEN_GRACE_S (a reply takes milliseconds).
 """
 
 from __future__ import annotations
@@ -24,6 +28,7 @@ from bus.runtime import RoleRuntime
 WINDOW = 8             # ticks ahead of this sensor that a message may legitimately be
 AHEAD = 2 * WINDOW     # the center this far ahead: this sensor fell behind and resynchronises
 RESUMED_S = 2.0        # after SIGCONT, this long: the center more than a tick ahead means the run moved on
+OVERTAKEN_GRACE_S = 0.3   # lock-step: an overtaken message is asked again at once and waited for this long
 
 
 class Inbox:
@@ -44,6 +49,7 @@ class Inbox:
         # its order, so anything older that has not come by then never will (dropped on the way)
         self.heard: dict[int, tuple[int, int]] = {j: (-1, -1) for j in nbrs}
         self.newest_y = -1
+        self._overtaken_at: dict[tuple, float] = {}   # lock-step: (tick, kind, ...) -> when first seen overtaken
         self._roles = {j: role_name("sensor", j) for j in nbrs}   # (polled many times a round)
         self._continued_at = -1e9   # when SIGCONT came: this process was paused, what it buffered may be stale
         rt.stop.on_continue.append(self._on_continue)
@@ -121,22 +127,46 @@ class Inbox:
 
     def overtaken(self, j: int, tick: int, l: int) -> bool:
         """Neighbour j's iterate xbar_{j,l}(tick) will not come: a later one of its iterates is here."""
-        return self.heard[j] > (tick, l)
+        return self.heard[j] > (tick, l) and self._given_up((tick, "est", j, l))
+
+    def _given_up(self, what: tuple) -> bool:
+        """An overtaken message is not coming: at once in realtime, after OVERTAKEN_GRACE_S in lock-step."""
+        if self.rt.clock.realtime:
+            return True
+        now = time.monotonic()
+        first = self._overtaken_at.get(what)
+        if first is None:
+            self._overtaken_at[what] = first = now
+            self._ask(what)
+        return now - first >= OVERTAKEN_GRACE_S
+
+    def _ask(self, what: tuple) -> None:
+        keys, node = self.rt.keys, getattr(self.rt, "node", None)
+        if node is not None:
+            t, kind = what[0], what[1]
+            node.ask(keys.est(what[2], t, what[3]) if kind == "est" else keys.y(self.sensor_id, t) if kind == "y"
+                     else keys.tick(t))
 
     def inputs(self, t: int) -> bool:
         """y(t) and tick(t) are here, or will not come (a later one from the same sender is here)."""
         return self.inputs_missing(t) == 0
 
+    def _y_to_come(self, t: int) -> bool:
+        return t not in self.y and (self.newest_y <= t or not self._given_up((t, "y")))
+
+    def _tick_to_come(self, t: int) -> bool:
+        return t not in self.ticks and (self.newest <= t or not self._given_up((t, "tick")))
+
     def inputs_missing(self, t: int) -> int:
         """How many of y(t) and tick(t) are still to come: neither here nor overtaken by a later one from
         the same sender (0: the step can start)."""
-        return (t not in self.y and self.newest_y <= t) + (t not in self.ticks and self.newest <= t)
+        return self._y_to_come(t) + self._tick_to_come(t)
 
     def inputs_keys(self, t: int) -> list[str]:
         """The keys of y(t) and tick(t) that are still to come (asked again after a long wait)."""
         keys = self.rt.keys
-        return ([keys.y(self.sensor_id, t)] if t not in self.y and self.newest_y <= t else []) + \
-            ([keys.tick(t)] if t not in self.ticks and self.newest <= t else [])
+        return ([keys.y(self.sensor_id, t)] if self._y_to_come(t) else []) + \
+            ([keys.tick(t)] if self._tick_to_come(t) else [])
 
     def finished(self) -> bool:
         # tick(t_c + 1) says done: steps up to t_c - 1 (which give xhat(t_c)) still belong to the run.
@@ -173,6 +203,8 @@ class Inbox:
         self.t = t
         for key in [k for k in self.iterates if k[0] <= t]:   # stragglers of rounds already summed
             del self.iterates[key]
+        if self._overtaken_at:
+            self._overtaken_at = {k: v for k, v in self._overtaken_at.items() if k[0] >= t}
 
     def _trim(self, floor: int) -> None:
         for box in (self.y, self.ticks):

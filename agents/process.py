@@ -130,7 +130,10 @@ def run_sensor(sc: Scenario, opts: RoleOptions, sensor_id: int) -> int:
                             if j not in got and box.expected(j, t + 1) and not box.overtaken(j, t + 1, l)]
 
                 wait_until(rt, lambda missing=missing: not missing() or box.finished() or box.behind(), on_message,
-                           clock.timeout(t + 1 + SENSOR_SPAN * (l + 1) / sc.L), need=lambda m=missing: len(m()),
+                           # (lock-step: 6 watchdogs, as for y(t): a plant frozen while it published y(t)
+                           # holds some neighbours back that long, and what was lost is asked again)
+                           clock.timeout(t + 1 + SENSOR_SPAN * (l + 1) / sc.L, scale=6),
+                           need=lambda m=missing: len(m()),
                            recover=lambda m=missing, t=t, l=l: [keys.est(j, t + 1, l) for j in m()])
                 if box.finished() or box.behind():   # the run ended (or moved on) during this round
                     break

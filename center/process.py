@@ -157,8 +157,8 @@ def _estimate_for(rt: RoleRuntime, law: CenterLaw, sc: Scenario, t: int, s: int,
     """xhat_{s(t)}(t), failing over when s(t) is gone: (estimate or None, the sensor used, what happened)."""
     role = role_name("sensor", s + 1)
 
-    def timeout() -> float:   # lock-step: the watchdog; realtime: u(t) must reach the plant by t0 + (t+1) P
-        return rt.clock.timeout(t + 1 - CENTER_MARGIN)
+    def timeout() -> float:   # lock-step: 6 watchdogs, as a sensor waits; realtime: u(t) at the plant by t0 + (t+1) P
+        return rt.clock.timeout(t + 1 - CENTER_MARGIN, scale=6)
 
     _wait_final(rt, sc, t, s, finals, alive, on_message, timeout())
     if finals.get((t, s)) is not None:

@@ -36,6 +36,9 @@ def test_fault_entries_are_read_sorted_and_checked():
      "faults[0].node: unknown node 'sensor/7': use plant, center or sensor/1..sensor/6"),
     ({"tick": 500, "action": "kill", "node": "plant"}, "faults[0].tick: must be an integer in 0..144, got 500"),
     ({"tick": 5, "action": "delay", "node": "plant"}, "faults[0].ms: missing field (delay needs ms)"),
+    ({"tick": 5, "action": "kill", "node": "plant", "for_s": 2}, 'faults[0].for_s: only for action = "pause"'),
+    ({"tick": 5, "action": "pause", "node": "plant", "for_s": -1},
+     "faults[0].for_s: must be a number of seconds in [0, 600], got -1"),
     ({"tick": 5, "action": "delay", "node": "plant", "ms": 10, "loss": 2},
      "faults[0].loss: must be a probability in [0, 1], got 2"),
     ({"tick": 5, "action": "kill", "node": "plant", "ms": 10}, 'faults[0].ms: only for action = "delay"'),
@@ -235,3 +238,8 @@ def test_failover_policy_next_on_the_schedule_else_nearest_by_hops(paper):
         if got is not None and got not in paper.schedule[eta + 1:]:   # the nearest live one by hops
             assert all(hops[s][got] <= hops[s][j] for j in live if j != s)
     assert backup_sensor(paper, 2, 29, set(), hops) is None
+
+
+def test_a_pause_may_last_a_wall_clock_time():
+    got = parse_faults([{"tick": 7, "action": "pause", "node": "plant", "for_s": 2.5}], n_sensors=6, horizon=100)
+    assert got == (Fault(7, "pause", "plant", for_s=2.5),) and got[0].describe() == "pause plant for 2.5 s"

@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import time
 from types import SimpleNamespace
 
 import numpy as np
 
+from agents import inbox
 from agents.inbox import Inbox
 from bus.clock import Clock
 from bus.codec import Message
@@ -24,7 +26,8 @@ def est(j: int, t: int, l: int) -> Message:
     return Message("est", t, j, l, False, {"x": np.zeros(3)})
 
 
-def test_a_later_iterate_from_a_neighbour_means_an_earlier_missing_one_is_not_coming(small):
+def test_a_later_iterate_from_a_neighbour_means_an_earlier_missing_one_is_not_coming(small, monkeypatch):
+    monkeypatch.setattr(inbox, "OVERTAKEN_GRACE_S", 0.0)   # (realtime's rule; lock-step's grace below)
     box = make_inbox(small)
     box.advance(4)
     for msg in (est(2, 5, 0), est(4, 5, 0)):
@@ -44,7 +47,8 @@ def tick(t: int) -> Message:
     return Message("tick", t, None, None, False, {"t0": 0.0, "done": False, "eta": 0, "t_eta": 0})
 
 
-def test_inputs_are_there_or_known_not_to_come(small):
+def test_inputs_are_there_or_known_not_to_come(small, monkeypatch):
+    monkeypatch.setattr(inbox, "OVERTAKEN_GRACE_S", 0.0)
     box = make_inbox(small)
     box.advance(4)
     box.on_message(Message("y", 5, None, None, False, {"y": np.zeros(1)}))
@@ -62,3 +66,14 @@ def test_the_inputs_still_missing_are_named_by_key_for_recovery(small):
     assert box.inputs_keys(0) == ["tasknet/t/plant/3/y/0", "tasknet/t/center/tick/0"]
     box.on_message(Message("y", 0, 3, None, False, {"y": np.zeros(1)}))
     assert box.inputs_keys(0) == ["tasknet/t/center/tick/0"]
+
+
+def test_in_lockstep_an_overtaken_message_is_waited_for_a_grace_as_it_is_asked_again(small, monkeypatch):
+    monkeypatch.setattr(inbox, "OVERTAKEN_GRACE_S", 0.2)
+    box = make_inbox(small)
+    box.advance(4)
+    box.on_message(tick(4))
+    box.on_message(Message("y", 5, None, None, False, {"y": np.zeros(1)}))
+    assert not box.inputs(4) and box.inputs_keys(4) == ["tasknet/t/plant/3/y/4"]   # it may still come
+    time.sleep(0.25)
+    assert box.inputs(4) and box.inputs_keys(4) == []                               # it did not: given up
