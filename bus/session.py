@@ -295,8 +295,9 @@ class Node:
         if overrun > FROZEN_S or resumed:
             self.frozen_s += max(overrun, 0.0)
             self._grace_until = now + self.grace_s
-            log.info("%s: frozen for %.1f s: tokens that went meanwhile get %.1f s to come back",
-                     self.role, max(overrun, 0.0), self.grace_s)
+            (log.info if overrun > FROZEN_S else log.debug)(
+                "%s: frozen for %.1f s: tokens that went meanwhile get %.1f s to come back",
+                self.role, max(overrun, 0.0), self.grace_s)
 
     # ----------------------------------------------------------- shutdown
 

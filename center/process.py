@@ -27,6 +27,7 @@ from model.system import Scenario
 
 ROLE = "center"
 WINDOW = 8
+LOCKSTEP_RESTARTS = 5   # a final-estimate watchdog starts over at most this often for a frozen plant
 
 
 def next_sensor(sc: Scenario, eta: int) -> int:
@@ -55,7 +56,9 @@ def run_center(sc: Scenario, opts: RoleOptions, expect: set[str]) -> int:
         hello_keys = [keys.u(HELLO), keys.tick(HELLO), keys.status(HELLO)]
         rt.start_handshake(hello_keys, {role_name("sensor", i + 1) for i in range(sc.n_sensors)})
 
-        finals: dict[tuple[int, int], np.ndarray] = {}
+        finals = Finals()
+        # a frozen plant holds the estimates back: its token's going makes a lock-step wait start over
+        rt.node.watch(keys.alive("plant"), lambda _key, is_alive: finals.plant_went() if not is_alive else None)
         clock = [0]
         alive = rt.watch_alive({role_name("sensor", i + 1) for i in range(sc.n_sensors)})
 
@@ -152,13 +155,13 @@ def run_center(sc: Scenario, opts: RoleOptions, expect: set[str]) -> int:
         rt.close()
 
 
-def _estimate_for(rt: RoleRuntime, law: CenterLaw, sc: Scenario, t: int, s: int, finals: dict, alive: set[str],
+def _estimate_for(rt: RoleRuntime, law: CenterLaw, sc: Scenario, t: int, s: int, finals: Finals, alive: set[str],
                   backup: int, on_message) -> tuple[np.ndarray | None, int, str]:
     """xhat_{s(t)}(t), failing over when s(t) is gone: (estimate or None, the sensor used, what happened)."""
     role = role_name("sensor", s + 1)
 
-    def timeout() -> float:   # lock-step: 6 watchdogs, as a sensor waits; realtime: u(t) at the plant by t0 + (t+1) P
-        return rt.clock.timeout(t + 1 - CENTER_MARGIN, scale=6)
+    def timeout() -> float:   # lock-step: the watchdog; realtime: u(t) must reach the plant by t0 + (t+1) P
+        return rt.clock.timeout(t + 1 - CENTER_MARGIN)
 
     _wait_final(rt, sc, t, s, finals, alive, on_message, timeout())
     if finals.get((t, s)) is not None:
@@ -178,12 +181,29 @@ def _estimate_for(rt: RoleRuntime, law: CenterLaw, sc: Scenario, t: int, s: int,
     return None, s, f"sensor {s + 1} {why}, open loop"
 
 
-def _wait_final(rt: RoleRuntime, sc: Scenario, t: int, sensor: int, finals: dict, alive: set[str], on_message,
+class Finals(dict):
+    """The final estimates received, by (tick, sensor 0-based); and whether the plant's token went lately."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.plant_gone = False
+
+    def plant_went(self) -> None:
+        self.plant_gone = True
+
+
+def _wait_final(rt: RoleRuntime, sc: Scenario, t: int, sensor: int, finals: Finals, alive: set[str], on_message,
                 timeout: float) -> None:
-    """Until sensor's (0-based) final estimate for tick t is here or the sensor is gone."""
+    """Until sensor's (0-based) final estimate for tick t is here or the sensor is gone.
+
+    Lock-step: a watchdog during which the plant's token went (frozen, or reconnecting) starts over,
+    up to LOCKSTEP_RESTARTS times: the estimate waits for y(t), and y(t) for the plant."""
     role = role_name("sensor", sensor + 1)
-    wait_until(rt, lambda: (t, sensor) in finals or role not in alive, on_message, timeout,
-               recover=lambda: [rt.keys.est(sensor + 1, t, sc.L)])
+    for _ in range(1 if rt.clock.realtime else LOCKSTEP_RESTARTS + 1):
+        finals.plant_gone = False
+        if wait_until(rt, lambda: (t, sensor) in finals or role not in alive, on_message, timeout,
+                      recover=lambda: [rt.keys.est(sensor + 1, t, sc.L)]) or not finals.plant_gone:
+            return
 
 
 def _missed(mode: str) -> bool:
@@ -191,7 +211,7 @@ def _missed(mode: str) -> bool:
     return mode.startswith("sensor ") and (" late" in mode or " lost" in mode)
 
 
-def _fail_over(rt: RoleRuntime, law: CenterLaw, sc: Scenario, t: int, s: int, finals: dict, alive: set[str],
+def _fail_over(rt: RoleRuntime, law: CenterLaw, sc: Scenario, t: int, s: int, finals: Finals, alive: set[str],
                backup: int, on_message, timeout) -> tuple[np.ndarray | None, int, str]:
     """s(t) is gone: the backup takes over for the rest of the stage (model/failover.py)."""
     live = live_sensors(sc, alive)
