@@ -62,12 +62,13 @@ def run_sensor(sc: Scenario, opts: RoleOptions, sensor_id: int) -> int:
             rt.start_handshake(sorted({keys.est(sensor_id, HELLO, 0), keys.est(sensor_id, HELLO, sc.L)}),
                                {"plant", "center"} | {role_name("sensor", j) for j in nbrs})
         alive = rt.watch_alive({role_name("sensor", j) for j in nbrs})
+        synced = rt.watch_ready({role_name("sensor", j) for j in nbrs})   # neighbours not resynchronising
         box = Inbox(rt, nbrs, alive, syncing=opts.rejoin)
         on_message = box.on_message
         clock = rt.clock
 
         if opts.rejoin:
-            start = _rejoin(rt, sc, box, nbrs, "restarted")
+            start = _rejoin(rt, sc, box, nbrs, synced, "restarted")
             if start is None:
                 return 0 if box.finished() else rt.stopped("could not rejoin")
             t, xhat = start
@@ -90,7 +91,7 @@ def run_sensor(sc: Scenario, opts: RoleOptions, sensor_id: int) -> int:
                     t, xhat = skips.skip(sc, table, box, t, xhat, last_tick, present)
                     continue
             if box.behind():
-                start = _rejoin(rt, sc, box, nbrs, "fell behind",
+                start = _rejoin(rt, sc, box, nbrs, synced, "fell behind",
                                 own=_predictor(sc, table, t, xhat, last_tick) if last_tick is not None else None)
                 if start is None:
                     return 0 if box.finished() else rt.stopped("could not rejoin")
@@ -167,28 +168,43 @@ def run_sensor(sc: Scenario, opts: RoleOptions, sensor_id: int) -> int:
         rt.close()
 
 
-def _rejoin(rt: RoleRuntime, sc: Scenario, box: Inbox, nbrs: list[int], why: str,
+def _rejoin(rt: RoleRuntime, sc: Scenario, box: Inbox, nbrs: list[int], synced: set[str], why: str,
             own: Callable[[int], np.ndarray] | None = None) -> tuple[int, np.ndarray] | None:
     """Resynchronise with the running cluster: (tau, xhat(tau)) to resume from, or None.
 
     tau is the newest tick whose y(tau) and tick(tau) (eta, t_eta, s from the center) are here along
-    with some neighbour's xbar_{j,0}(tau); xhat(tau) is the mean of those neighbours' iterates.  When
-    no neighbour has sent one for SEED_ALONE_S (they resynchronise too: a part of the graph that fell
-    behind together), a sensor that has an estimate of its own seeds itself: own(tau), its estimate
-    predicted to tau.  With L = 0 every rejoin starts from the initial estimate.
+    with some neighbour's xbar_{j,0}(tau); xhat(tau) is the mean of those neighbours' iterates.  While
+    it resynchronises it withdraws its `ready` token, so the center does not wait for it as s(t) and
+    its neighbours know it sends nothing.  When no live neighbour holds `ready` (they resynchronise
+    too: a part of the graph that fell behind or restarted together) for SEED_ALONE_S, it seeds
+    itself: own(tau), its estimate predicted to tau, or the initial estimate after a restart.  With
+    L = 0 every rejoin starts from the initial estimate.
     """
     rt.health["phase"] = "rejoining"
+    rt.set_ready(False)
     box.start_sync()
     if why != "restarted":
         # let what was queued before a pause flow in and go (stale), keeping only how far the center is
         wait_until(rt, lambda: rt.stop.is_set(), box.on_message, SETTLE_S)
         box.start_sync()
     limit = float("inf") if rt.clock.realtime else REJOIN_TIMEOUT_S
-    # (a restarted sensor has no estimate of its own: it waits for its neighbours' however long it takes)
-    alone = not wait_until(rt, lambda: box.seed_candidate(sc.L) is not None or box.finished(), box.on_message,
-                           SEED_ALONE_S if own is not None else limit)
-    if alone and own is not None and not rt.stop.is_set() and not box.finished():
-        wait_until(rt, lambda: box.seed_candidate(0) is not None or box.finished(), box.on_message, limit)
+
+    def nobody_in_sync() -> bool:
+        return not any(box.live(j) and role_name("sensor", j) in synced for j in nbrs)
+
+    alone = False
+    while not (rt.stop.is_set() or box.finished()):
+        if not wait_until(rt, lambda: box.seed_candidate(sc.L) is not None or box.finished() or nobody_in_sync(),
+                          box.on_message, limit):
+            break
+        if box.seed_candidate(sc.L) is not None or box.finished():
+            break
+        # every live neighbour resynchronises too: give the tokens SEED_ALONE_S to settle, then seed alone
+        if not wait_until(rt, lambda: box.seed_candidate(sc.L) is not None or not nobody_in_sync(),
+                          box.on_message, SEED_ALONE_S) and nobody_in_sync():
+            alone = True
+            wait_until(rt, lambda: box.seed_candidate(0) is not None or box.finished(), box.on_message, limit)
+            break
     if rt.stop.is_set() or box.finished():
         return None
     tau = box.seed_candidate(0 if alone else sc.L)
@@ -206,11 +222,13 @@ def _rejoin(rt: RoleRuntime, sc: Scenario, box: Inbox, nbrs: list[int], why: str
     box.resume_at(tau)
     rt.counters.rejoins += 1
     tick = box.ticks[tau]
-    seeded = f"sensors {seeds}" if seeds or sc.L == 0 else "its own prediction (no neighbour was sending)"
+    seeded = f"sensors {seeds}" if seeds or sc.L == 0 else \
+        f"{'its own prediction' if own is not None else 'the initial estimate'} (no neighbour was in sync)"
     rt.event(tau, f"rejoined ({why}) at tick {tau}: eta {tick['eta']}, s(t) = sensor {tick['s']}, "
                   f"estimate seeded from {seeded}", "WARN")
     _record(rt, tau, xhat)
     rt.health["phase"] = "running"
+    rt.set_ready(True)
     return tau, xhat
 
 

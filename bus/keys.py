@@ -10,7 +10,8 @@ Sensor ids on the wire are 1-based as in the paper.
     center/tick/<t>        center -> sensors          {eta, t_eta, s, s_next} valid at t
     center/status/<t>      center -> recorder         what the center computed at t
     alive/<role>           liveliness token per process (role = plant, center, sensor/<i>, recorder)
-    ready/<role>           liveliness token: this process has heard every sender it reads
+    ready/<role>           liveliness token: this process has heard every sender it reads (a sensor
+                           withdraws it while it resynchronises, agents/process.py _rejoin)
     ctl/<role>             launcher -> node           delay / heal that node's outgoing messages
     health/<role>          node -> launcher           tick, degree now, counters (about twice a second)
     launcher/control       queryable of the launcher: control requests from other terminals

@@ -211,24 +211,37 @@ class RoleRuntime:
 
     def watch_alive(self, roles: set[str]) -> set[str]:
         """The live subset of `roles`, kept current from their `alive/<role>` liveliness tokens."""
-        alive: set[str] = set()
+        return self._watch_tokens(roles, self.keys.alive, self.keys.alive_all(), "is gone (liveliness)")
+
+    def watch_ready(self, roles: set[str]) -> set[str]:
+        """The subset of `roles` holding `ready/<role>`: started, and (a sensor) not resynchronising."""
+        return self._watch_tokens(roles, self.keys.ready, self.keys.ready_all(), None)
+
+    def set_ready(self, ready: bool) -> None:
+        """Declare or withdraw this process's `ready/<role>` token."""
+        (self.node.token if ready else self.node.untoken)(self.keys.ready(self.role))
+
+    def _watch_tokens(self, roles: set[str], key_of: Callable[[str], str], all_key: str,
+                      gone_note: str | None) -> set[str]:
+        holding: set[str] = set()
         keys = self.keys
 
         def on_change(key: str, is_alive: bool) -> None:
             role = keys.role_of_token(key)
             if role in roles:
                 if is_alive:
-                    alive.add(role)
+                    holding.add(role)
                 else:
-                    alive.discard(role)
-                    self.log.warning("%s: %s is gone (liveliness)", self.role, role)
+                    holding.discard(role)
+                    if gone_note:
+                        self.log.warning("%s: %s %s", self.role, role, gone_note)
 
         if len(roles) <= WATCH_EACH_MAX:   # a sensor: its neighbours' tokens only, not all N (N^2 at start-up)
             for role in sorted(roles):
-                self.node.watch(keys.alive(role), on_change)
+                self.node.watch(key_of(role), on_change)
         else:
-            self.node.watch(keys.alive_all(), on_change)
-        return alive
+            self.node.watch(all_key, on_change)
+        return holding
 
     def record(self, row: dict) -> None:
         if self.records is not None:

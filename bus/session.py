@@ -183,7 +183,7 @@ class Node:
         # (token key or prefix, whether it is a prefix, on_change)
         self._watchers: list[tuple[str, bool, Callable[[str, bool], None]]] = []
         self._subscribers: list = []
-        self._tokens: list = []
+        self._tokens: dict[str, object] = {}
         self._closed = False
         self._last_put = -1e9
         self.block = zenoh.CongestionControl.BLOCK
@@ -221,7 +221,14 @@ class Node:
         return str(info.zid()), sorted(str(z) for z in info.peers_zid())
 
     def token(self, key: str) -> None:
-        self._tokens.append(self.session.liveliness().declare_token(key))
+        if key not in self._tokens:
+            self._tokens[key] = self.session.liveliness().declare_token(key)
+
+    def untoken(self, key: str) -> None:
+        """Withdraw the liveliness token `key` (declared by token())."""
+        tok = self._tokens.pop(key, None)
+        if tok is not None:
+            _quietly(tok.undeclare)
 
     def serve(self, pattern: str) -> None:
         """Answer queries on `pattern` (this node's output keys) from its recent puts."""
@@ -312,7 +319,7 @@ class Node:
         left = DRAIN_S - (time.monotonic() - self._last_put)
         if self._tokens and left > 0:
             time.sleep(left)
-        for tok in self._tokens:
+        for tok in self._tokens.values():
             _quietly(tok.undeclare)
         _quietly(self.session.close)
 

@@ -56,7 +56,7 @@ def run_center(sc: Scenario, opts: RoleOptions, expect: set[str]) -> int:
         hello_keys = [keys.u(HELLO), keys.tick(HELLO), keys.status(HELLO)]
         rt.start_handshake(hello_keys, {role_name("sensor", i + 1) for i in range(sc.n_sensors)})
 
-        finals = Finals()
+        finals = Finals(ready)
         # a frozen plant holds the estimates back: its token's going makes a lock-step wait start over
         rt.node.watch(keys.alive("plant"), lambda _key, is_alive: finals.plant_went() if not is_alive else None)
         clock = [0]
@@ -168,11 +168,12 @@ def _estimate_for(rt: RoleRuntime, law: CenterLaw, sc: Scenario, t: int, s: int,
         return finals.pop((t, s)), s, "normal"
     if role not in alive and (t, s) not in finals:
         return _fail_over(rt, law, sc, t, s, finals, alive, backup, on_message, timeout)
-    # s(t) is alive but late, or its estimate was lost (lock-step: its null message came): read the backup
-    # for this tick only (a late or lost estimate is no reason to change s(t))
-    why = "lost" if finals.pop((t, s), 0) is None else "late"
+    # s(t) is alive but late, or its estimate was lost (lock-step: its null message came), or it is
+    # resynchronising (no `ready` token, agents/process.py _rejoin): read the backup for this tick only
+    # (a late or lost estimate is no reason to change s(t))
+    why = "lost" if finals.pop((t, s), 0) is None else "late" if role in finals.ready else "resynchronising"
     if backup != s:
-        if why == "lost":   # the backup's estimate is on its way: wait for it as for s(t)'s
+        if why != "late":   # the backup's estimate is on its way: wait for it as for s(t)'s
             _wait_final(rt, sc, t, backup, finals, alive, on_message, timeout())
         if finals.get((t, backup)) is not None:
             rt.counters.failovers += 1
@@ -182,10 +183,12 @@ def _estimate_for(rt: RoleRuntime, law: CenterLaw, sc: Scenario, t: int, s: int,
 
 
 class Finals(dict):
-    """The final estimates received, by (tick, sensor 0-based); and whether the plant's token went lately."""
+    """The final estimates received, by (tick, sensor 0-based); which roles hold `ready` (a sensor without
+    it resynchronises and sends none); and whether the plant's token went lately."""
 
-    def __init__(self) -> None:
+    def __init__(self, ready: set[str]) -> None:
         super().__init__()
+        self.ready = ready
         self.plant_gone = False
 
     def plant_went(self) -> None:
@@ -194,21 +197,22 @@ class Finals(dict):
 
 def _wait_final(rt: RoleRuntime, sc: Scenario, t: int, sensor: int, finals: Finals, alive: set[str], on_message,
                 timeout: float) -> None:
-    """Until sensor's (0-based) final estimate for tick t is here or the sensor is gone.
+    """Until sensor's (0-based) final estimate for tick t is here, or the sensor is gone or resynchronising.
 
     Lock-step: a watchdog during which the plant's token went (frozen, or reconnecting) starts over,
     up to LOCKSTEP_RESTARTS times: the estimate waits for y(t), and y(t) for the plant."""
     role = role_name("sensor", sensor + 1)
     for _ in range(1 if rt.clock.realtime else LOCKSTEP_RESTARTS + 1):
         finals.plant_gone = False
-        if wait_until(rt, lambda: (t, sensor) in finals or role not in alive, on_message, timeout,
+        if wait_until(rt, lambda: (t, sensor) in finals or role not in alive or role not in finals.ready,
+                      on_message, timeout,
                       recover=lambda: [rt.keys.est(sensor + 1, t, sc.L)]) or not finals.plant_gone:
             return
 
 
 def _missed(mode: str) -> bool:
     """s(t) alive but its estimate did not come (late, or lost): the modes reported on change only."""
-    return mode.startswith("sensor ") and (" late" in mode or " lost" in mode)
+    return mode.startswith("sensor ") and any(f" {why}" in mode for why in ("late", "lost", "resynchronising"))
 
 
 def _fail_over(rt: RoleRuntime, law: CenterLaw, sc: Scenario, t: int, s: int, finals: Finals, alive: set[str],
