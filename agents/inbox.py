@@ -2,9 +2,10 @@
 
 Kept apart from the main loop (agents/process.py) so the loop reads like
 Algorithm 2.  Membership rule (docs/architecture.md, "Membership and failover"): a neighbour is
-waited for in the rounds of tick t iff its liveliness token is alive and it is
-admitted for t.  A neighbour whose token went away is no longer admitted; it
-is admitted again from the first iterate it sends for a round still to come
+waited for in the rounds of tick t iff its liveliness token is alive, it holds
+`ready` (a sensor withdraws it while it resynchronises), and it is admitted
+for t.  A neighbour whose token went away is no longer admitted; it is
+admitted again from the first iterate it sends for a round still to come
 (a restarted or resumed sensor announces itself that way), so nobody waits
 for a sensor that is still resynchronising.  Nor is an iterate waited for
 once a later one from the same neighbour is here (a link keeps its order, so
@@ -32,8 +33,10 @@ OVERTAKEN_GRACE_S = 0.3   # lock-step: an overtaken message is asked again at on
 
 
 class Inbox:
-    def __init__(self, rt: RoleRuntime, nbrs: list[int], alive: set[str], syncing: bool) -> None:
+    def __init__(self, rt: RoleRuntime, nbrs: list[int], alive: set[str], syncing: bool,
+                 synced: set[str] | None = None) -> None:
         self.rt = rt
+        self.synced = synced   # neighbours holding `ready`: not resynchronising (None: everyone counts as such)
         self.sensor_id = int(rt.role.split("/")[1])
         self.nbrs = nbrs
         self.alive = alive
@@ -112,7 +115,9 @@ class Inbox:
     # ------------------------------------------------------------------ state
 
     def live(self, j: int) -> bool:
-        return self._roles[j] in self.alive
+        """Neighbour j runs with the cluster: its token is alive and it is not resynchronising."""
+        role = self._roles[j]
+        return role in self.alive and (self.synced is None or role in self.synced)
 
     def expected(self, j: int, tick: int) -> bool:
         """Whether neighbour j's iterates for xhat(tick) are waited for."""

@@ -41,7 +41,8 @@ REJOIN_TIMEOUT_S = 60.0   # lock-step only: in realtime a sensor never gives up 
 SKIP_LAG = 2              # realtime: this many ticks behind the wall clock, skip to the present
 SKIP_EVENT_S = 1.0        # at most one skip event a second (overload skips many times)
 SEED_GRACE_S = 0.2    # after the first usable tick, how long to wait for more neighbours' iterates
-SEED_ALONE_S = 1.0    # rejoining with no neighbour's iterate this long: seed from the sensor's own estimate
+SEED_ALONE_S = 1.0    # rejoining with no neighbour in sync this long: seed from the sensor's own estimate
+OWN_SEED_MAX_TICKS = 50   # ... if it is at most this many ticks old (open-loop prediction error grows with it)
 SETTLE_S = 0.3        # a rejoining sensor first lets stale queued messages pass
 
 
@@ -63,7 +64,7 @@ def run_sensor(sc: Scenario, opts: RoleOptions, sensor_id: int) -> int:
                                {"plant", "center"} | {role_name("sensor", j) for j in nbrs})
         alive = rt.watch_alive({role_name("sensor", j) for j in nbrs})
         synced = rt.watch_ready({role_name("sensor", j) for j in nbrs})   # neighbours not resynchronising
-        box = Inbox(rt, nbrs, alive, syncing=opts.rejoin)
+        box = Inbox(rt, nbrs, alive, syncing=opts.rejoin, synced=synced)
         on_message = box.on_message
         clock = rt.clock
 
@@ -73,9 +74,10 @@ def run_sensor(sc: Scenario, opts: RoleOptions, sensor_id: int) -> int:
                 return 0 if box.finished() else rt.stopped("could not rejoin")
             t, xhat = start
         else:
-            # tick 0, and every neighbour's token seen (else it would count as dead in round 0)
-            if not wait_until(rt, lambda: (0 in box.ticks and len(alive) == len(nbrs)) or box.finished(),
-                              on_message, timeout=start_timeout(sc.n_sensors)):
+            # tick 0, and every neighbour's tokens seen (else it would count as dead in round 0)
+            started = lambda: 0 in box.ticks and len(alive) == len(synced) == len(nbrs)  # noqa: E731
+            if not wait_until(rt, lambda: started() or box.finished(), on_message,
+                              timeout=start_timeout(sc.n_sensors)):
                 return rt.stopped("no tick 0")
             t, xhat = 0, np.array(sc.initial_estimate, dtype=float)
             _record(rt, t, xhat)
@@ -91,8 +93,10 @@ def run_sensor(sc: Scenario, opts: RoleOptions, sensor_id: int) -> int:
                     t, xhat = skips.skip(sc, table, box, t, xhat, last_tick, present)
                     continue
             if box.behind():
+                # its own estimate predicted forward, if it is recent enough to seed from (a long pause: not)
+                fresh = last_tick is not None and box.newest - t <= OWN_SEED_MAX_TICKS
                 start = _rejoin(rt, sc, box, nbrs, synced, "fell behind",
-                                own=_predictor(sc, table, t, xhat, last_tick) if last_tick is not None else None)
+                                own=_predictor(sc, table, t, xhat, last_tick) if fresh else None)
                 if start is None:
                     return 0 if box.finished() else rt.stopped("could not rejoin")
                 t, xhat = start
@@ -190,7 +194,7 @@ def _rejoin(rt: RoleRuntime, sc: Scenario, box: Inbox, nbrs: list[int], synced: 
     limit = float("inf") if rt.clock.realtime else REJOIN_TIMEOUT_S
 
     def nobody_in_sync() -> bool:
-        return not any(box.live(j) and role_name("sensor", j) in synced for j in nbrs)
+        return not any(box.live(j) for j in nbrs)
 
     alone = False
     while not (rt.stop.is_set() or box.finished()):

@@ -28,6 +28,7 @@ from model.system import Scenario
 ROLE = "center"
 WINDOW = 8
 LOCKSTEP_RESTARTS = 5   # a final-estimate watchdog starts over at most this often for a frozen plant
+RESYNC_WAIT_S = 3.0     # lock-step: how long a resynchronising s(t) (or backup) is waited for
 
 
 def next_sensor(sc: Scenario, eta: int) -> int:
@@ -163,7 +164,7 @@ def _estimate_for(rt: RoleRuntime, law: CenterLaw, sc: Scenario, t: int, s: int,
     def timeout() -> float:   # lock-step: the watchdog; realtime: u(t) must reach the plant by t0 + (t+1) P
         return rt.clock.timeout(t + 1 - CENTER_MARGIN)
 
-    _wait_final(rt, sc, t, s, finals, alive, on_message, timeout())
+    resynchronising = _wait_final(rt, sc, t, s, finals, alive, on_message, timeout())
     if finals.get((t, s)) is not None:
         return finals.pop((t, s)), s, "normal"
     if role not in alive and (t, s) not in finals:
@@ -171,7 +172,7 @@ def _estimate_for(rt: RoleRuntime, law: CenterLaw, sc: Scenario, t: int, s: int,
     # s(t) is alive but late, or its estimate was lost (lock-step: its null message came), or it is
     # resynchronising (no `ready` token, agents/process.py _rejoin): read the backup for this tick only
     # (a late or lost estimate is no reason to change s(t))
-    why = "lost" if finals.pop((t, s), 0) is None else "late" if role in finals.ready else "resynchronising"
+    why = "lost" if finals.pop((t, s), 0) is None else "resynchronising" if resynchronising else "late"
     if backup != s:
         if why != "late":   # the backup's estimate is on its way: wait for it as for s(t)'s
             _wait_final(rt, sc, t, backup, finals, alive, on_message, timeout())
@@ -196,18 +197,34 @@ class Finals(dict):
 
 
 def _wait_final(rt: RoleRuntime, sc: Scenario, t: int, sensor: int, finals: Finals, alive: set[str], on_message,
-                timeout: float) -> None:
-    """Until sensor's (0-based) final estimate for tick t is here, or the sensor is gone or resynchronising.
+                timeout: float) -> bool:
+    """Until sensor's (0-based) final estimate for tick t is here or the sensor is gone; True if the sensor
+    was resynchronising meanwhile (no `ready` token: its final for t will not come).
 
-    Lock-step: a watchdog during which the plant's token went (frozen, or reconnecting) starts over,
-    up to LOCKSTEP_RESTARTS times: the estimate waits for y(t), and y(t) for the plant."""
+    Realtime: a resynchronising sensor is not waited for.  Lock-step: it is, until it holds `ready`
+    again (a restart takes a second or two; not waiting would let the center race on open loop while
+    nothing paces it), for RESYNC_WAIT_S at most; and a watchdog during which the plant's token went
+    (frozen, or reconnecting) starts over, up to LOCKSTEP_RESTARTS times: the estimate waits for
+    y(t), and y(t) for the plant."""
     role = role_name("sensor", sensor + 1)
-    for _ in range(1 if rt.clock.realtime else LOCKSTEP_RESTARTS + 1):
+    realtime = rt.clock.realtime
+    unready: list[float] = []   # when it was first seen resynchronising
+
+    def done() -> bool:
+        if (t, sensor) in finals or role not in alive:
+            return True
+        if role not in finals.ready:
+            if not unready:
+                unready.append(time.monotonic())
+            return realtime or time.monotonic() - unready[0] > RESYNC_WAIT_S
+        return bool(unready)   # resynchronised meanwhile: it starts from a later tick
+
+    for _ in range(1 if realtime else LOCKSTEP_RESTARTS + 1):
         finals.plant_gone = False
-        if wait_until(rt, lambda: (t, sensor) in finals or role not in alive or role not in finals.ready,
-                      on_message, timeout,
-                      recover=lambda: [rt.keys.est(sensor + 1, t, sc.L)]) or not finals.plant_gone:
-            return
+        if wait_until(rt, done, on_message, timeout, recover=lambda: [rt.keys.est(sensor + 1, t, sc.L)]) \
+                or not finals.plant_gone:
+            break
+    return bool(unready) and (t, sensor) not in finals
 
 
 def _missed(mode: str) -> bool:
