@@ -7,6 +7,7 @@ import json
 import signal
 import subprocess
 import sys
+import time
 
 import pytest
 from cluster_helpers import (
@@ -80,8 +81,13 @@ def test_graph_topology_links_are_the_graph_as_zenoh_reports_them(tmp_path, smal
         info = wait_for_run_file(out)
         assert info["topology"] == "graph" and "router" not in info["pids"]
         wait_for_tick(out, 100)
-        nodes = _status(out)["nodes"]
-        zid = {n["zid"]: name for name, n in nodes.items() if n.get("zid")}
+        deadline = time.monotonic() + 10   # every node's health report (once a second) has reached the launcher
+        while True:
+            nodes = _status(out)["nodes"]
+            zid = {n["zid"]: name for name, n in nodes.items() if n.get("zid")}
+            if len(zid) == 2 + small.n_sensors or time.monotonic() > deadline:
+                break
+            time.sleep(0.3)
         assert len(zid) == 2 + small.n_sensors
         expected = expected_links(small)
         for name, node in nodes.items():
