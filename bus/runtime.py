@@ -28,7 +28,13 @@ from model.system import Scenario
 
 DROP_LOG_EVERY = 100
 EXIT_DEADLINE = 3
-HEALTH_PERIOD_S = 1.0
+HEALTH_PERIOD_S = 0.5
+HEALTH_S_PER_SENSOR = 0.005   # past 100 sensors each report costs the machine N x: 1.5 s at N = 300
+
+
+def health_period(n_sensors: int) -> float:
+    """Seconds between two health reports of a node: 0.5 s up to 100 sensors, then 5 ms per sensor."""
+    return max(HEALTH_PERIOD_S, HEALTH_S_PER_SENSOR * n_sensors)
 IDLE_POLL_S = 0.5   # the longest sleep in wait_until: a safety net, every wake-up has its own cause
 WATCH_EACH_MAX = 16   # watch_alive subscribes to each token when it watches at most this many roles
 
@@ -111,6 +117,7 @@ class RoleRuntime:
                                      null_messages=opts.period_s is None)
         self.health: dict[str, int | float | str] = {}   # what the role reports to `tasknet status`
         self._health_at = 0.0
+        self.health_period = health_period(sc.n_sensors)
         self.tick = -1
         self.node.subscribe(self.keys.ctl(role))
         self.node.token(self.keys.alive(role))
@@ -128,7 +135,7 @@ class RoleRuntime:
     def heartbeat(self) -> None:
         """About twice a second: tick, counters and role details on health/<role> for `tasknet status`."""
         now = time.monotonic()
-        if now - self._health_at < HEALTH_PERIOD_S:
+        if now - self._health_at < self.health_period:
             return
         self._health_at = now
         c = self.counters
@@ -195,7 +202,7 @@ class RoleRuntime:
         """Tick 0 has come: stop the hellos and let telemetry connect (it waited to spare start-up CPU)."""
         if self.handshake is not None:
             self.handshake.released = True
-        self._health_at = -HEALTH_PERIOD_S   # report at once: the launcher's session may be newer than the last report
+        self._health_at = -self.health_period   # report at once: the launcher may have missed the last one
         self.telemetry.go.set()
 
     def start_handshake(self, hello_keys: Iterable[str], expect: Iterable[str]) -> None:
@@ -204,7 +211,7 @@ class RoleRuntime:
 
     def due_in(self) -> float:
         """Seconds until this process must act with no message: a hello, or its health report."""
-        health = self._health_at + HEALTH_PERIOD_S - time.monotonic()
+        health = self._health_at + self.health_period - time.monotonic()
         return min(health, self.handshake.due_in()) if self.handshake is not None else health
 
     # ------------------------------------------------------------ records

@@ -118,7 +118,8 @@ def test_membership_changes_are_reported_with_connectivity_and_detectability(pap
     texts = [e["text"] for e in membership]
     assert texts[0].startswith("membership: 30/30 sensors live, graph connected, collectively detectable")
     gone9 = next(e for e in membership if "sensor/9 gone" in e["text"])
-    assert 150 <= gone9["t"] <= 185 and "29/30 sensors live, graph connected" in gone9["text"]
+    # (paused at 150: its lease of 1 s, then the 0.3 s settle; up to ~45 ticks at this cluster's speed)
+    assert 150 <= gone9["t"] <= 195 and "29/30 sensors live, graph connected" in gone9["text"]
     # sensor 12 is a cut vertex of the paper's graph: the survivors are split, and the report says so
     gone12 = next(e for e in membership if "sensor/12 gone" in e["text"])
     # (reported after the 0.3 s settle: up to ~40 ticks at this cluster's speed)
