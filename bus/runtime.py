@@ -56,6 +56,7 @@ class Counters:
     failovers: int = 0         # center: s(t) was gone and another sensor was read
     open_loop: int = 0         # center: ticks predicted without any estimate
     recovered: int = 0         # samples asked again from their sender after a long lock-step wait (bus/recovery.py)
+    recovered_spare: int = 0   # ... whose original came meanwhile (dropped: neither late nor duplicate)
     duplicate: int = 0
     ignored: int = 0
     est_from: dict[int, int] = field(default_factory=dict)   # consensus iterates received, per sender id
@@ -262,6 +263,7 @@ class RoleRuntime:
             if in_flight:
                 self.log.info("%s: %d delayed messages still in flight at exit", self.role, in_flight)
             self.counters.recovered = self.node.recovered
+            self.counters.recovered_spare = self.node.recovered_spare
             if self.records is not None:
                 self.records.close()
                 self.events.close()

@@ -59,6 +59,7 @@ ACCEPT_PENDING = 1000
 ACCEPT_TIMEOUT_MS = 30_000
 DRAIN_S = 0.1   # on the way out, the last puts get this long to leave before the tokens go
 WAKE = ""   # inbox key of a membership change: wakes the main loop so it re-checks what it waits for
+ASKED_MAX = 10_000
 FROZEN_S = 1.0   # a wait that overran its timeout by this much, or SIGCONT: this process was frozen
 
 
@@ -189,7 +190,9 @@ class Node:
         self.block = zenoh.CongestionControl.BLOCK
         self.recent = Recent()          # this node's recent puts, for whoever missed them (bus/recovery.py)
         self._reply = zenoh.handlers.Callback(self._on_reply, indirect=False)
-        self.recovered = 0              # samples that came as replies to `ask`
+        self.recovered = 0              # samples that came as replies to `ask` and were still missing
+        self.recovered_spare = 0        # replies whose original had come meanwhile (dropped, not late)
+        self._asked: set[str] = set()   # keys asked for whose original has not come yet
         self.frozen_s = 0.0             # time spent frozen, not yet claimed by a waiter (pop_frozen)
         self.continued_at: Callable[[], float] = lambda: -1e9   # SIGCONT time (RoleRuntime sets it)
         self._returned = time.monotonic()
@@ -237,6 +240,9 @@ class Node:
 
     def ask(self, selector: str) -> None:
         """Ask the sender of `selector` for it again; replies enter the mailbox like samples."""
+        if len(self._asked) > ASKED_MAX:   # asked of nodes that never answered: forget them
+            self._asked.clear()
+        self._asked.add(selector)
         try:
             self.session.get(selector, self._reply, timeout=RECOVER_QUERY_TIMEOUT_S)
         except zenoh.ZError as exc:   # no link right now: the next ask may find one
@@ -245,8 +251,7 @@ class Node:
     def _on_reply(self, reply: zenoh.Reply) -> None:
         sample = reply.ok
         if sample is not None:
-            self.recovered += 1
-            self.mailbox.deliver(sample)
+            self.mailbox.deliver(_Replied(sample))
 
     def put(self, key: str, payload: bytes) -> None:
         # BLOCK: lock-step must not lose messages under load (put's default is DROP)
@@ -280,6 +285,14 @@ class Node:
         if sample is None:
             return None
         key = str(sample.key_expr)
+        if isinstance(sample, _Replied):
+            if key not in self._asked:   # the original came first: this copy is spare, not late
+                self.recovered_spare += 1
+                return None
+            self.recovered += 1
+            self._asked.discard(key)
+        elif self._asked:
+            self._asked.discard(key)
         for prefix, is_prefix, on_change in self._watchers:
             if key.startswith(prefix) if is_prefix else key == prefix:
                 alive = sample.kind == zenoh.SampleKind.PUT
@@ -328,6 +341,15 @@ class Node:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+class _Replied:
+    """A sample that came as a reply to `Node.ask` (the mailbox tells it from the original)."""
+
+    __slots__ = ("key_expr", "payload", "kind")
+
+    def __init__(self, sample: zenoh.Sample) -> None:
+        self.key_expr, self.payload, self.kind = sample.key_expr, sample.payload, sample.kind
 
 
 def _quietly(fn: Callable[[], object]) -> None:

@@ -34,3 +34,29 @@ def test_a_node_s_last_messages_come_before_its_going():
         assert seen == [(False, True)] * 5 + [(True, False)]
     finally:
         node.close()
+
+
+def test_what_was_missed_is_asked_again_and_a_spare_reply_is_dropped():
+    """bus/recovery.py: a node answers from its recent puts; a reply whose original came first is spare."""
+    keys = Keys("recover")
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    sender = Node(keys, "plant", mode="peer", listen=[endpoint])
+    sender.serve(keys.outputs("plant"))
+    receiver = Node(keys, "sensor/1", mode="peer", connect=[endpoint])
+    try:
+        receiver.subscribe(keys.y_of(1))
+        time.sleep(0.5)
+        sender.put(keys.y(2, 7), b"y7")        # not subscribed to (sensor 2's): never sent, kept by the sender
+        sender.put(keys.y(1, 8), b"y8")        # the original arrives
+        assert receiver.get(5) == (keys.y(1, 8), b"y8")
+        receiver.ask(keys.y(2, 7))              # asked again, answered from the sender's recent puts
+        got = [item for _ in range(5) if (item := receiver.get(0.3)) is not None]
+        assert got == [(keys.y(2, 7), b"y7")] and receiver.recovered == 1
+        sender.put(keys.y(1, 9), b"y9")         # in flight while it is asked for: the original comes first,
+        receiver.ask(keys.y(1, 9))              # and the reply is spare (neither late nor a duplicate)
+        got = [item for _ in range(5) if (item := receiver.get(0.3)) is not None]
+        assert got == [(keys.y(1, 9), b"y9")]
+        assert (receiver.recovered, receiver.recovered_spare) == (1, 1)
+    finally:
+        receiver.close()
+        sender.close()
