@@ -19,7 +19,8 @@ from pathlib import Path
 from bench.cluster import PAPER, ROOT, run_cluster, sized_scenario, variant
 from bus.session import ZENOH_RUNTIME
 
-SKELETON = ROOT.parent / "shared" / "tools" / "tick_skeleton.py"
+# beside the repository; TASKNET_SHARED names that folder when the bench runs from a worktree elsewhere
+SKELETON = Path(os.environ.get("TASKNET_SHARED", ROOT.parent / "shared")) / "tools" / "tick_skeleton.py"
 # (topology, handler, Zenoh runtime): the skeleton as shipped, and with the runtime the cluster uses
 # (bus/session.ZENOH_RUNTIME), which speeds the skeleton up too -- the floor is the best of them
 VARIANTS = (("router", "fifo", ""), ("router", "callback", ""), ("router", "fifo", ZENOH_RUNTIME))
