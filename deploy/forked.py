@@ -89,19 +89,29 @@ class ForkedProcess:
         self.send_signal(signal.SIGKILL)
 
 
+_gate: tuple[int, int] | None = None   # (read, write): the children start when the write end closes
+
+
 @contextlib.contextmanager
 def forking():
-    """Around a series of fork_node calls: the collector off, the heap frozen.
+    """Around a series of fork_node calls: the collector off, the heap frozen, the children held.
 
     After a fork every page is shared; a collection in the parent writes to every object's header
     and so copies the whole heap, once per child (measured: 45 ms of the launcher's CPU per fork,
-    100 forks in 7.8 s).  Frozen, the children's collections skip the launcher's objects too."""
+    100 forks in 7.8 s).  Frozen, the children's collections skip the launcher's objects too.
+    The children wait at a gate until the last fork is done: else 300 of them starting their
+    sessions starve the launcher that forks them (N = 300: 15.8 s to fork them all)."""
+    global _gate
     gc.collect()
     gc.freeze()
     gc.disable()
+    _gate = os.pipe()
     try:
         yield
     finally:
+        for fd in _gate:
+            os.close(fd)
+        _gate = None
         gc.enable()
         gc.unfreeze()
 
@@ -135,6 +145,11 @@ def _become_node(log_path: Path, env: dict[str, str]) -> None:
     """What a fresh interpreter would have: its own process group, stdio to its log, default handlers."""
     os.setpgid(0, 0)
     lifeline.arm(signal.SIGTERM, int(env[lifeline.ENV]))
+    if _gate is not None:   # wait until the launcher has forked every role (its end closes: EOF)
+        read_end, write_end = _gate
+        os.close(write_end)
+        os.read(read_end, 1)
+        os.close(read_end)
     gc.enable()      # (the launcher's objects stay frozen: this process's collections skip them)
     for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGCHLD):
         signal.signal(sig, signal.SIG_DFL)
