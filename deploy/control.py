@@ -21,7 +21,8 @@ class ControlError(Exception):
     """A one-line user error (unknown run or node)."""
 
 
-def _launcher_alive(info: dict) -> bool:
+def launcher_alive(info: dict) -> bool:
+    """Whether the launcher named in run.json still runs."""
     pid = info.get("launcher_pid")
     if not pid:
         return False
@@ -44,7 +45,7 @@ def find_run(run: str | None, root: Path = RUNS) -> tuple[Path, dict]:
     live = []
     for p in root.glob("*/run.json"):
         info = json.loads(p.read_text())
-        if _launcher_alive(info):
+        if launcher_alive(info):
             live.append((p.stat().st_mtime, p.parent, info))
     if not live:
         raise ControlError(f"no running cluster under {root}/ (start one with `tasknet up`)")
@@ -87,7 +88,7 @@ def act(run: str | None, action: str, node: str, **params: float) -> str:
     """kill | pause | resume | restart | delay | heal one node of a running cluster, via its launcher."""
     path, info = find_run(run)
     node = check_node_name(info, node)
-    if not _launcher_alive(info):
+    if not launcher_alive(info):
         raise ControlError(f"run {info['run_id']} is not running")
     if action == "delay":
         from model.faults import FaultError, check_delay
@@ -112,7 +113,7 @@ def _process_state(pid: int) -> str:
 def status(run: str | None) -> dict:
     """What a cluster is doing: live from its launcher, else from its records and process table."""
     path, info = find_run(run)
-    if _launcher_alive(info):
+    if launcher_alive(info):
         try:
             return ask_launcher(info, {"action": "status"})
         except ControlError:
@@ -123,7 +124,7 @@ def status(run: str | None) -> dict:
 def status_from_records(path: Path, info: dict) -> dict:
     from bus.records import read_records
 
-    running = _launcher_alive(info)
+    running = launcher_alive(info)
     # once the launcher is gone its PIDs may belong to other processes: do not look at them
     nodes = {name: _process_state(pid) if running else "ended" for name, pid in info["pids"].items()
              if name in ("plant", "center") or name.startswith("sensor/")}

@@ -8,7 +8,6 @@ and kept their records), so nothing recorded is lost either way.
 from __future__ import annotations
 
 import json
-import os
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -134,17 +133,7 @@ def _print_summary(sc: Scenario, out: Path, summary: dict, ticks: int, end: RunE
 
 def orphaned(out: Path) -> str | None:
     """Why the run in `out` cannot be reported yet (its launcher still runs), or None."""
+    from deploy.control import launcher_alive
+
     info = json.loads((out / "run.json").read_text())
-    pid = info.get("launcher_pid")
-    if isinstance(pid, int) and pid > 0:
-        try:
-            os.kill(pid, 0)
-        except ProcessLookupError:
-            return None
-        except PermissionError:
-            pass
-        cmdline = Path(f"/proc/{pid}/cmdline")
-        if cmdline.exists() and b"up" not in cmdline.read_bytes():   # the pid was reused
-            return None
-        return f"its launcher (pid {pid}) is still running"
-    return None
+    return f"its launcher (pid {info['launcher_pid']}) is still running" if launcher_alive(info) else None
