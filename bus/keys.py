@@ -93,6 +93,9 @@ class Keys:
     def ctl(self, role: str) -> str:
         return f"{self.ns}/ctl/{role}"
 
+    def ctl_all(self) -> str:
+        return f"{self.ns}/ctl/**"
+
     def health(self, role: str) -> str:
         return f"{self.ns}/health/{role}"
 
@@ -101,6 +104,9 @@ class Keys:
 
     def control(self) -> str:
         return f"{self.ns}/launcher/control"
+
+    def everything(self) -> str:
+        return f"{self.ns}/**"
 
     def u_all(self) -> str:
         return f"{self.ns}/center/u/*"

@@ -77,6 +77,7 @@ class RoleOptions:
     period_s: float | None = None  # realtime mode: the plant's tick period; None: lock-step
     rejoin: bool = False           # a restarted sensor: resynchronise with the running cluster
     bound: str = "theorem"         # center: the bound behind f(t), "theorem" (eq. 6) or "tight"
+    credentials: Path | None = None   # the run's credentials folder (bus/security.py); None: insecure
 
 
 START_TIMEOUT_S = 120.0
@@ -101,7 +102,7 @@ class RoleRuntime:
         self.stop = StopFlag()
         self.keys = Keys(opts.run_id)
         self.node = Node(self.keys, role, mode=opts.mode, connect=opts.connect, listen=opts.listen or (),
-                         links_only=opts.links_only, lease=lease_ms(sc.n_sensors))
+                         links_only=opts.links_only, lease=lease_ms(sc.n_sensors), credentials=opts.credentials)
         self.stop.wakers.append(self.node.mailbox.wake)
         self.node.continued_at = lambda: self.stop.continued_at
         self.node.serve(self.keys.outputs(role))

@@ -19,6 +19,7 @@ import threading
 import time
 from collections import deque
 from collections.abc import Callable, Iterable
+from pathlib import Path
 
 # Zenoh's receive, accept and network work handed over to its app runtime: fewer threads and thread
 # wake-ups per message (lock-step messages arrive one at a time); measured on the paper cluster in one
@@ -34,6 +35,7 @@ import zenoh  # noqa: E402
 
 from bus.keys import Keys  # noqa: E402
 from bus.recovery import RECOVER_QUERY_TIMEOUT_S, Recent  # noqa: E402
+from bus.security import Credentials  # noqa: E402
 
 log = logging.getLogger("tasknet.bus")
 
@@ -64,12 +66,14 @@ FROZEN_S = 1.0   # a wait that overran its timeout by this much, or SIGCONT: thi
 
 
 def zenoh_config(mode: str, listen: Iterable[str] = (), connect: Iterable[str] = (),
-                 links_only: bool = False, patient: bool = False, lease: int | None = None) -> zenoh.Config:
+                 links_only: bool = False, patient: bool = False, lease: int | None = None,
+                 credentials: Credentials | None = None) -> zenoh.Config:
     """Loopback endpoints only, multicast scouting off, short lease so a frozen node is noticed.
 
     links_only: no gossip either, so a peer links only to `connect` and to whoever connects to it
     (the graph topology, deploy/topology.py).  patient: a client keeps trying to connect for
-    CONNECT_TIMEOUT_MS (a role joining a run), else it gives up at once (`tasknet status`)."""
+    CONNECT_TIMEOUT_MS (a role joining a run), else it gives up at once (`tasknet status`).
+    credentials: mutual TLS, login and access control (bus/security.py); None: an insecure run."""
     conf: dict = {
         "mode": mode,
         "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": mode != "client" and not links_only},
@@ -88,6 +92,8 @@ def zenoh_config(mode: str, listen: Iterable[str] = (), connect: Iterable[str] =
                            "retry": {"period_init_ms": 100, "period_max_ms": 1000, "period_increase_factor": 2}}
         if mode == "client" and patient:
             conf["connect"]["timeout_ms"] = CONNECT_TIMEOUT_MS
+    if credentials is not None:
+        credentials.apply(conf, mode, accepts_links=mode != "client")
     return zenoh.Config.from_json5(json.dumps(conf))
 
 
@@ -168,14 +174,16 @@ class Node:
     """One process's Zenoh session: subscriptions feed one mailbox of samples, read by the main loop."""
 
     def __init__(self, keys: Keys, role: str, mode: str = "client", connect: Iterable[str] = (),
-                 listen: Iterable[str] = (), links_only: bool = False, lease: int = LEASE_MS) -> None:
+                 listen: Iterable[str] = (), links_only: bool = False, lease: int = LEASE_MS,
+                 credentials: Path | None = None) -> None:
         self.keys = keys
         self.role = role
         # after a freeze this process's session lapsed and comes back: every remote token it knew goes
         # and returns meanwhile; a going is applied only if it still holds after this grace
         self.grace_s = 2 * lease / 1000 + 2.0
+        creds = Credentials(credentials, role) if credentials else None
         self.session = zenoh.open(zenoh_config(mode, listen=listen, connect=connect, links_only=links_only,
-                                               patient=True, lease=lease))
+                                               patient=True, lease=lease, credentials=creds))
         # every subscriber's samples, data and liveliness, in arrival order, run on Zenoh's receiving
         # thread (indirect=False): no Python thread per subscriber; the main loop reads key and payload
         self.mailbox = Mailbox()

@@ -321,15 +321,17 @@ def cmd_up(args: argparse.Namespace) -> int:
     opts = UpOptions(run=args.run, seed=args.seed, out=out, topology=args.topology, rerun=rerun,
                      rerun_url=args.rerun_url, deadline_s=args.deadline,
                      period_s=period / 1000 if period is not None else None, faults=faults, bound=args.bound,
-                     fork=not args.fresh_interpreters)
+                     fork=not args.fresh_interpreters, secure=not args.insecure)
     stop = StopFlag()
     print(f"tasknet up: {sc.name}, {sc.n_sensors} sensors + plant + center, topology {args.topology}, "
-          f"run {args.run} -> {out}", flush=True)
+          f"run {args.run}{', INSECURE (no TLS, logins or access control)' if args.insecure else ''} -> {out}",
+          flush=True)
     started = time.perf_counter()
     cluster, outcome, recorder_dropped = run_cluster(sc, opts, out, run_id, stop)
     info = RunInfo(run_id=run_id, topology=args.topology, run=args.run,
                    seed=sc.seed if args.seed is None else args.seed, bound=args.bound or sc.bound_kind,
-                   period_ms=period, faults=tuple(f.describe() + f" at tick {f.tick}" for f in faults))
+                   period_ms=period, faults=tuple(f.describe() + f" at tick {f.tick}" for f in faults),
+                   secure=not args.insecure)
     end = RunEnd(outcome.code, outcome.message, time.perf_counter() - started, outcome.startup_s, outcome.lost,
                  outcome.restarted, cluster.exit_codes(), recorder_dropped)
     return finish_run(sc, out, info, end)
@@ -372,6 +374,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--run-id", help="run id: Zenoh namespace and Rerun recording id (default: made up)")
     p.add_argument("--fresh-interpreters", action="store_true",
                    help="start every role as a fresh interpreter instead of forking it from the launcher")
+    p.add_argument("--insecure", action="store_true",
+                   help="no TLS, logins or access control: anyone who reaches the endpoint may speak as any role")
     p.add_argument("--realtime", action="store_true", help="the plant ticks on the wall clock (default: lock-step)")
     p.add_argument("--period", type=float, help="realtime tick period in ms (default 100)")
     p.add_argument("--faults", help="TOML file of [[faults]] tables to apply (added to the scenario's)")

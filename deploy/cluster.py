@@ -22,12 +22,14 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from bus.access import CONTROL, RECORDER, ROUTER, access_control
 from bus.keys import Keys
 from deploy import lifeline
 from deploy import rerun_server as rrs
+from deploy.credentials import make_credentials
 from deploy.forked import ForkedProcess, can_fork, fork_node, forking, preload
 from deploy.lifeline import launcher_env
-from deploy.topology import Placement, node_names, placements
+from deploy.topology import Placement, endpoint, node_names, placements, sensor_neighbours
 from model.faults import Fault
 from model.system import Scenario
 
@@ -49,6 +51,7 @@ class UpOptions:
     faults: tuple[Fault, ...] = ()     # scripted: the scenario's [[faults]] and --faults FILE
     bound: str | None = None           # --bound: overrides the scenario's bounds.kind
     fork: bool = True                  # roles forked from the launcher (deploy/forked.py); False: fresh interpreters
+    secure: bool = True                # TLS + logins + access control (bus/security.py); False: --insecure
 
 
 @dataclass
@@ -86,6 +89,7 @@ class Cluster:
         self.viewer_url: str | None = None
         self.keys = Keys(run_id)
         self.started_at = time.time()
+        self.credentials: Path | None = None   # the run's credentials folder (secure runs)
 
     # ------------------------------------------------------------- start
 
@@ -134,14 +138,25 @@ class Cluster:
     def placement(self, name: str, rejoining: bool = False) -> Placement:
         """Where `name` (a node, or "recorder") listens and what it connects to in this run's topology."""
         return placements(self.opts.topology, self.sc, self.endpoint, self.ports,
-                          frozenset({name}) if rejoining else frozenset())[name]
+                          frozenset({name}) if rejoining else frozenset(), self.opts.secure)[name]
+
+    def issue_credentials(self) -> None:
+        """Secure runs: a CA, a certificate and password per role, the access rules (deploy/credentials.py)."""
+        if not self.opts.secure:
+            return
+        folder = self.run_dir / "credentials"
+        if folder.exists():   # a run directory used before: its old identities must not work here
+            shutil.rmtree(folder)
+        roles = node_names(self.sc) + [RECORDER, CONTROL]
+        acl = access_control(self.keys, roles, sensor_neighbours(self.sc), self.sc.L)
+        self.credentials = make_credentials(folder, self.run_id, roles + [ROUTER], acl)
 
     def start_router(self) -> None:
         port = rrs.free_port()
-        self.endpoint = f"tcp/127.0.0.1:{port}"
+        self.endpoint = endpoint(port, self.opts.secure)
         self.ports = {name: rrs.free_port() for name in node_names(self.sc)} if self.opts.topology != "router" else {}
         if self.opts.topology == "router":
-            argv = [sys.executable, "-m", "deploy.router", "--listen", self.endpoint]
+            argv = [sys.executable, "-m", "deploy.router", "--listen", self.endpoint] + self._credentials_argv()
             self.router = self._spawn("router", argv, self.servers)
             if not rrs.wait_for_port(port, 15.0, self.router.proc):
                 raise RuntimeError(f"the Zenoh router did not start (see {self.router.log_path})")
@@ -165,10 +180,13 @@ class Cluster:
         self.write_run_file()
         return child.proc.pid
 
+    def _credentials_argv(self) -> list[str]:
+        return ["--credentials", str(self.credentials)] if self.credentials else []
+
     def node_argv(self, role: str, sensor_id: int | None = None, rejoining: bool = False) -> list[str]:
         argv = [sys.executable, "-m", "deploy", "node", role, str(self.run_dir / "scenario.toml"),
                 "--run-id", self.run_id, "--run", str(self.opts.run), "--records", str(self.records),
-                "--deadline", str(self.opts.deadline_s), "--validated"]
+                "--deadline", str(self.opts.deadline_s), "--validated"] + self._credentials_argv()
         place = self.placement(f"sensor/{sensor_id}" if role == "sensor" else role, rejoining)
         argv += ["--mode", place.mode] + [a for ep in place.connect for a in ("--connect", ep)] + \
             [a for ep in place.listen for a in ("--listen", ep)] + (["--links-only"] if place.links_only else [])
@@ -204,6 +222,7 @@ class Cluster:
     def write_run_file(self) -> None:
         """run.json: how other terminals (and tests) find this run: endpoint, run id, processes."""
         info = {"run_id": self.run_id, "endpoint": self.endpoint, "topology": self.opts.topology,
+                "credentials": str(self.credentials) if self.credentials else None,
                 "launcher_pid": os.getpid(), "rerun_url": self.rerun_url, "viewer_url": self.viewer_url,
                 "pids": {c.name: c.proc.pid for c in self.children + self.servers},
                 # how it was started, for `tasknet report` of a run whose launcher died (deploy/finish.py)

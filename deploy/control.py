@@ -67,11 +67,18 @@ def ask_launcher(info: dict, request: dict) -> dict:
     """Send one request to the run's launcher over Zenoh; its JSON answer (ControlError if it says no)."""
     import zenoh
 
+    from bus.access import CONTROL
     from bus.keys import Keys
+    from bus.security import Credentials
     from bus.session import zenoh_config
 
     keys = Keys(info["run_id"])
-    session = zenoh.open(zenoh_config("client", connect=[info["endpoint"]]))
+    creds = Credentials(Path(info["credentials"]), CONTROL) if info.get("credentials") else None
+    try:
+        session = zenoh.open(zenoh_config("client", connect=[info["endpoint"]], credentials=creds))
+    except zenoh.ZError:
+        raise ControlError(f"run {info['run_id']}: cannot reach its launcher at {info['endpoint']}"
+                           + (f" with the credentials in {info['credentials']}" if creds else "")) from None
     try:
         replies = list(session.get(keys.control(), payload=json.dumps(request), timeout=REQUEST_TIMEOUT_S))
     finally:

@@ -21,6 +21,8 @@ from model.system import Scenario
 EXIT_FAILED = 1
 EXIT_OVERLOADED = 4     # realtime: the run went to its end but did not keep up with its period (deploy/keepup.py)
 EXIT_INTERRUPTED = 130
+SECURITY_ON = "mutual TLS, logins, access control"
+SECURITY_OFF = "OFF (--insecure: plain TCP, anyone who reaches the endpoint may speak as any role)"
 
 
 @dataclass
@@ -46,6 +48,7 @@ class RunInfo:
     bound: str
     period_ms: float | None = None
     faults: tuple[str, ...] = ()
+    secure: bool = True      # TLS, logins and access control (False: tasknet up --insecure)
 
     @classmethod
     def from_run_file(cls, path: Path, sc: Scenario) -> RunInfo:
@@ -53,7 +56,7 @@ class RunInfo:
         return cls(run_id=info["run_id"], topology=info.get("topology", "router"), run=int(info.get("run", 0)),
                    seed=int(info.get("seed", sc.seed) if info.get("seed") is not None else sc.seed),
                    bound=info.get("bound") or sc.bound_kind, period_ms=info.get("period_ms"),
-                   faults=tuple(info.get("faults", ())))
+                   faults=tuple(info.get("faults", ())), secure=bool(info.get("credentials")))
 
 
 def outcome_kind(code: int) -> str:
@@ -81,6 +84,7 @@ def finish_run(sc: Scenario, out: Path, info: RunInfo, end: RunEnd) -> int:
         code, reason = EXIT_OVERLOADED, keep.line()
     kind = outcome_kind(code)
     extra = {"run_id": info.run_id, "topology": info.topology, "outcome": kind, "reason": reason,
+             "security": SECURITY_ON if info.secure else SECURITY_OFF,
              "complete": code == 0, "keep_up": keep.as_dict() if keep else None,
              "startup_s": end.startup_s, "lost": list(end.lost),
              "restarted": list(end.restarted), "bound": info.bound,
@@ -94,6 +98,8 @@ def finish_run(sc: Scenario, out: Path, info: RunInfo, end: RunEnd) -> int:
     _, trace = read_run(out)
     draw_all(sc, trace, summary, out / "figures")
     _print_summary(sc, out, summary, res.ticks, end, keep, messages)
+    if not info.secure:
+        print(f"  security: {SECURITY_OFF}")
     if code != 0:
         print(f"tasknet: error: {reason}", file=sys.stderr)
     return code

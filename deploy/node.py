@@ -10,7 +10,9 @@ from pathlib import Path
 
 import zenoh
 
+from bus.keys import role_name
 from bus.runtime import RoleOptions
+from bus.security import Credentials, CredentialsError
 from deploy import lifeline
 from model.system import load_scenario
 
@@ -38,6 +40,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--period", type=float, help="realtime mode: the tick period in ms (default: lock-step)")
     p.add_argument("--rejoin", action="store_true", help="sensor: join a run already under way (a restart)")
     p.add_argument("--bound", choices=("theorem", "tight"), help="center: bound behind f(t) (default: the scenario's)")
+    p.add_argument("--credentials", help="the run's credentials folder (ca.pem and this role's .pem, .key, "
+                                         ".password); without it the node speaks plain TCP (an --insecure run)")
 
 
 def run_node(args: argparse.Namespace, fail: type[Exception]) -> int:
@@ -58,7 +62,8 @@ def run_node(args: argparse.Namespace, fail: type[Exception]) -> int:
                        listen=args.listen, links_only=args.links_only, rerun_url=args.rerun_url,
                        records=Path(args.records) if args.records else None, deadline_s=args.deadline,
                        run=args.run, seed=args.seed, period_s=args.period / 1000 if args.period else None,
-                       rejoin=args.rejoin, bound=args.bound or sc.bound_kind)
+                       rejoin=args.rejoin, bound=args.bound or sc.bound_kind,
+                       credentials=_credentials(args, name, fail))
     profile_dir = os.environ.get("TASKNET_PROFILE")   # a directory: cProfile each role into <name>.prof
     try:
         if profile_dir:
@@ -78,6 +83,18 @@ def run_node(args: argparse.Namespace, fail: type[Exception]) -> int:
     sys.stdout.flush()
     sys.stderr.flush()
     os._exit(code)
+
+
+def _credentials(args: argparse.Namespace, name: str, fail: type[Exception]) -> Path | None:
+    """The credentials folder, checked before any session opens: a missing file is one line, exit 2."""
+    if not args.credentials:
+        return None
+    folder = Path(args.credentials)
+    try:
+        Credentials(folder, role_name(args.role, args.id)).check()
+    except CredentialsError as exc:
+        raise fail(f"node {name}: {exc}") from None
+    return folder
 
 
 def _run_role(args: argparse.Namespace, sc, opts: RoleOptions) -> int:

@@ -37,7 +37,7 @@ class Recorder:
         self.keys = cluster.keys
         place = cluster.placement(RECORDER)
         self.node = Node(self.keys, RECORDER, mode=place.mode, connect=place.connect, listen=place.listen,
-                         links_only=place.links_only, lease=lease_ms(sc.n_sensors))
+                         links_only=place.links_only, lease=lease_ms(sc.n_sensors), credentials=cluster.credentials)
         self.codec = scenario_codec(self.keys, sc)
         self.telemetry = Telemetry(cluster.rerun_url, cluster.run_id, send_properties=True)
         self.node.subscribe(self.keys.status_all())

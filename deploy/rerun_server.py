@@ -18,20 +18,25 @@ def rerun_binary() -> Path:
 
 
 LISTEN_PORTS_FROM = 10_000
+_handed_out: set[int] = set()   # ports this process gave out: none twice, though nothing listens on it yet
 
 
 def free_port() -> int:
     """A free loopback port below the kernel's ephemeral range: a port handed out by bind(0) lies inside
     it, and another process's outgoing connection could take it before our server listens (seen in
-    the graph topology, where ~40 peers open links while their neighbours start)."""
+    the graph topology, where ~40 peers open links while their neighbours start).  Never the same port
+    twice: the graph topology draws 33 before any is listened on (2 % of runs drew one twice)."""
     low = _ephemeral_low()
     for _ in range(200):
         port = random.randrange(LISTEN_PORTS_FROM, low)
+        if port in _handed_out:
+            continue
         with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
             try:
                 s.bind(("127.0.0.1", port))
             except OSError:
                 continue
+            _handed_out.add(port)
             return port
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:   # a crowded machine: any free port
         s.bind(("127.0.0.1", 0))

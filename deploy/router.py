@@ -5,9 +5,12 @@ from __future__ import annotations
 import argparse
 import logging
 import sys
+from pathlib import Path
 
 import zenoh
 
+from bus.access import ROUTER
+from bus.security import Credentials
 from bus.session import StopFlag, zenoh_config
 from deploy import lifeline
 
@@ -15,11 +18,13 @@ from deploy import lifeline
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description="tasknet's Zenoh router")
     parser.add_argument("--listen", action="append", required=True, help="endpoint, e.g. tcp/127.0.0.1:7447")
+    parser.add_argument("--credentials", help="the run's credentials folder (TLS, logins, access control)")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s router %(levelname)s %(message)s")
     stop = StopFlag()
     lifeline.arm()   # started by a launcher: end with it
-    session = zenoh.open(zenoh_config("router", listen=args.listen))
+    creds = Credentials(Path(args.credentials), ROUTER) if args.credentials else None
+    session = zenoh.open(zenoh_config("router", listen=args.listen, credentials=creds))
     logging.info("router listening on %s", ", ".join(args.listen))
     try:
         while not stop.event.wait(0.5):

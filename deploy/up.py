@@ -57,6 +57,7 @@ def run_cluster(sc: Scenario, opts: UpOptions, run_dir: Path, run_id: str,
     outcome = Outcome(EXIT_FAILED, "did not start")
     try:
         cluster.start_rerun()
+        cluster.issue_credentials()
         cluster.start_router()
         cluster.start_roles()
         recorder = Recorder(cluster)
@@ -88,7 +89,8 @@ def run_cluster(sc: Scenario, opts: UpOptions, run_dir: Path, run_id: str,
 
 def supervise(cluster: Cluster, rec: Recorder, control: Controller, stop: StopFlag, started: float) -> Outcome:
     sc = cluster.sc
-    progress = _Progress(cluster.opts.progress and sys.stderr.isatty(), sc.horizon, cluster.opts.period_s)
+    progress = _Progress(cluster.opts.progress and sys.stderr.isatty(), sc.horizon, cluster.opts.period_s,
+                         cluster.opts.secure)
     startup = None
     lost: list[str] = []
     sensors_gone = SensorsGone()
@@ -172,8 +174,9 @@ def _watch(cluster: Cluster, rec: Recorder, control: Controller, sensors_gone: S
 class _Progress:
     """The live line of `tasknet up`: tick, eta, s(t), estimation error, ticks/s."""
 
-    def __init__(self, enabled: bool, horizon: int, period_s: float | None) -> None:
+    def __init__(self, enabled: bool, horizon: int, period_s: float | None, secure: bool = True) -> None:
         self.line = ProgressLine(enabled, min_interval_s=0.25)
+        self.insecure = "" if secure else "  INSECURE"
         self.horizon = horizon
         self.period_ms = None if period_s is None else 1000 * period_s
         self.mark: tuple[float, int] | None = None
@@ -195,7 +198,7 @@ class _Progress:
                           if r.startswith("sensor/")), default=0)
             realtime = f"  late {100 * live.late_fraction:.1f} %  skipped {live.skipped}  behind {behind}"
         self.line.show(f"tick {rec.last_tick}/{self.horizon}  eta {st.get('eta', 0)}  s {st.get('s', '-')}  "
-                       f"est.err {rec.est_error:.3g}  {self.rate:,.0f} ticks/s{realtime}")
+                       f"est.err {rec.est_error:.3g}  {self.rate:,.0f} ticks/s{realtime}{self.insecure}")
 
     def close(self) -> None:
         self.line.close()

@@ -1,0 +1,87 @@
+"""Who may say what on the bus: each role's keys, turned into Zenoh's access_control (default deny).
+
+Every role *produces* some keys (its puts, hellos, replies, queryable and liveliness tokens) and
+*consumes* others (what it subscribes to, asks for again, and the tokens it watches).  Every
+process that accepts links (the router; every peer in the peer and graph topologies) enforces, on
+each link, for the role named by the link's certificate:
+
+    ingress (role -> here)   put, delete, reply, liveliness_token, declare_queryable   on what it produces
+                             declare_subscriber, query, liveliness subscriber/query     on what it consumes
+    egress (here -> role)    put, reply, liveliness_token                               on what it consumes
+                             query                                                      on what it produces
+                             declare_subscriber, declare_queryable, liveliness sub.     anywhere in the run
+
+So a sensor can neither publish as another role nor receive anything but its inputs; a process
+with no certificate of the run has no link at all (bus/security.py).  Egress declarations
+carry no data: they tell a publisher that someone listens (the center's one subscription to every
+final estimate, `net/*/est/*/L`, is no key of any one sensor) and a peer where to send a query.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+
+from bus.keys import Keys, role_name
+
+CONTROL = "control"     # `tasknet status|kill|...`: may only ask the launcher's control queryable
+RECORDER = "recorder"   # the launcher's own session
+ROUTER = "router"
+
+PRODUCE_IN = ["put", "delete", "reply", "liveliness_token", "declare_queryable"]
+CONSUME_IN = ["declare_subscriber", "query", "declare_liveliness_subscriber", "liveliness_query"]
+DELIVER_OUT = ["put", "reply", "liveliness_token"]
+ASK_OUT = ["query"]
+DECLARE_OUT = ["declare_subscriber", "declare_queryable", "declare_liveliness_subscriber"]
+
+
+def tokens(keys: Keys, role: str) -> list[str]:
+    return [keys.alive(role), keys.ready(role)]
+
+
+def role_keys(keys: Keys, role: str, neighbours: dict[int, list[int]], rounds: int) -> tuple[list[str], list[str]]:
+    """(what `role` produces, what it consumes) as key expressions; neighbours: sensor id -> ids."""
+    if role.startswith("sensor/"):
+        i = int(role.split("/", 1)[1])
+        nbrs = [role_name("sensor", j) for j in neighbours[i]]
+        return ([keys.outputs(role), keys.health(role), *tokens(keys, role)],
+                [keys.y_of(i), keys.tick_all(), keys.ctl(role), *(keys.outputs(n) for n in nbrs),
+                 *(t for n in nbrs for t in tokens(keys, n))])
+    if role == "plant":
+        return ([keys.outputs(role), keys.health(role), *tokens(keys, role)],
+                [keys.u_all(), keys.ctl(role)])
+    if role == "center":
+        return ([keys.outputs(role), keys.health(role), *tokens(keys, role)],
+                [keys.finals(rounds), keys.x_all(), keys.ctl(role), keys.alive_all(), keys.ready_all()])
+    if role == RECORDER:   # reads; its only puts are the control plane's ctl/<role> and its answers
+        return ([keys.ctl_all(), keys.control(), *tokens(keys, role)],
+                [keys.status_all(), keys.x_all(), keys.health_all(), keys.alive_all(), keys.ready_all()])
+    if role == CONTROL:
+        return [], [keys.control()]
+    raise ValueError(f"no access rules for role {role!r}")
+
+
+def _rule(rule_id: str, flow: str, messages: list[str], key_exprs: Iterable[str]) -> dict | None:
+    exprs = sorted(set(key_exprs))
+    if not exprs:
+        return None
+    return {"id": rule_id, "flows": [flow], "messages": messages, "permission": "allow", "key_exprs": exprs}
+
+
+def access_control(keys: Keys, roles: list[str], neighbours: dict[int, list[int]], rounds: int) -> dict:
+    """Zenoh's `access_control` section for a run: default deny, one subject per role's certificate."""
+    rules, subjects, policies = [], [], []
+    for role in roles:
+        produces, consumes = role_keys(keys, role, neighbours, rounds)
+        tag = role.replace("/", "-")
+        own = [r for r in (
+            _rule(f"{tag}-produce", "ingress", PRODUCE_IN, produces),
+            _rule(f"{tag}-consume", "ingress", CONSUME_IN, consumes),
+            _rule(f"{tag}-deliver", "egress", DELIVER_OUT, consumes),
+            _rule(f"{tag}-ask", "egress", ASK_OUT, produces),
+            _rule(f"{tag}-declare", "egress", DECLARE_OUT, [keys.everything()]),
+        ) if r is not None]
+        rules += own
+        subjects.append({"id": tag, "cert_common_names": [role]})
+        policies.append({"id": f"{tag}-policy", "rules": [r["id"] for r in own], "subjects": [tag]})
+    return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects,
+            "policies": policies}

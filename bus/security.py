@@ -1,0 +1,109 @@
+"""A node's credentials for a run, as Zenoh config: mutual TLS, user/password, access control.
+
+Made by deploy/credentials.py in `<run>/credentials/` (or copied to another host: `ca.pem` and
+the role's own `<role>.pem`, `.key`, `.password`; a process that accepts links also needs
+`acl.json`, and a router `users.txt`).  Every link is TLS with certificates of the run's CA on
+both ends, so each side knows the other's role from its certificate's common name, and the
+access control (bus/access.py) of whoever accepts the link applies to it.  A client also logs
+in to the router with its role's password (router topology); peers do not, since every peer
+would then hold every role's password.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import stat
+from dataclasses import dataclass
+from pathlib import Path
+
+CA_FILE = "ca.pem"
+USERS_FILE = "users.txt"
+ACL_FILE = "acl.json"
+SCHEME = "tls"        # the endpoint scheme of a secure run (an insecure one: tcp)
+
+
+class CredentialsError(ValueError):
+    """A credentials folder that cannot serve: one line, naming the file."""
+
+
+def file_stem(role: str) -> str:
+    """'sensor/3' -> 'sensor-3' (file names and Zenoh user names)."""
+    return role.replace("/", "-")
+
+
+def scheme(secure: bool) -> str:
+    return SCHEME if secure else "tcp"
+
+
+@dataclass(frozen=True)
+class Credentials:
+    folder: Path
+    role: str          # whose certificate this process presents: a role, "recorder", "router", "control"
+
+    def path(self, name: str) -> Path:
+        return self.folder / name
+
+    def _need(self, name: str, secret: bool) -> str:
+        path = self.path(name)
+        try:
+            mode = path.stat().st_mode
+        except OSError:
+            raise CredentialsError(f"credentials: {path} is missing (a role needs {CA_FILE} and its own "
+                                   f"{file_stem(self.role)}.pem, .key, .password)") from None
+        if secret and mode & (stat.S_IRWXG | stat.S_IRWXO):
+            raise CredentialsError(f"credentials: {path} is readable by others (mode {stat.S_IMODE(mode):o}); "
+                                   f"chmod 600 it")
+        return str(path)
+
+    def check(self) -> None:
+        """Every file this role needs is there, its secrets private: raises CredentialsError."""
+        stem = file_stem(self.role)
+        self._need(CA_FILE, False)
+        self._need(f"{stem}.pem", False)
+        self._need(f"{stem}.key", True)
+
+    def tls(self) -> dict:
+        """transport/link/tls: present this role's certificate on both ends, trust only the run's CA.
+
+        Names are not checked against hosts: a certificate of this run's CA is the identity, and the
+        same certificate serves on any host (tasknet node on another machine)."""
+        stem = file_stem(self.role)
+        cert, key = self._need(f"{stem}.pem", False), self._need(f"{stem}.key", True)
+        return {"root_ca_certificate": self._need(CA_FILE, False), "enable_mtls": True,
+                "listen_certificate": cert, "listen_private_key": key,
+                "connect_certificate": cert, "connect_private_key": key,
+                "verify_name_on_connect": False}
+
+    def login(self) -> dict:
+        """transport/auth/usrpwd of a client: its role's user name and password."""
+        password = Path(self._need(f"{file_stem(self.role)}.password", True)).read_text().strip()
+        return {"user": file_stem(self.role), "password": password}
+
+    def users(self) -> dict:
+        """transport/auth/usrpwd of the router: the dictionary of every role's password."""
+        return {"dictionary_file": self._need(USERS_FILE, True)}
+
+    def access_control(self) -> dict:
+        try:
+            return json.loads(Path(self._need(ACL_FILE, False)).read_text())
+        except (OSError, ValueError) as exc:
+            raise CredentialsError(f"credentials: {self.path(ACL_FILE)} is not readable JSON: {exc}") from None
+
+    def apply(self, conf: dict, mode: str, accepts_links: bool) -> None:
+        """Add TLS, user/password and access control to a Zenoh config dict for `mode`."""
+        link = conf.setdefault("transport", {}).setdefault("link", {})
+        link["tls"] = self.tls()
+        auth = conf["transport"].setdefault("auth", {})
+        if mode == "client":
+            auth["usrpwd"] = self.login()
+        elif mode == "router":
+            auth["usrpwd"] = self.users()
+        if accepts_links:   # the router, and every peer: enforce the rules on each of its links
+            conf["access_control"] = self.access_control()
+
+
+def from_env() -> Path | None:
+    """TASKNET_CREDENTIALS: the credentials folder of `tasknet status|kill|...` when no run.json says it."""
+    value = os.environ.get("TASKNET_CREDENTIALS")
+    return Path(value) if value else None
