@@ -40,6 +40,7 @@ def scheme(secure: bool) -> str:
 class Credentials:
     folder: Path
     role: str          # whose certificate this process presents: a role, "recorder", "router", "control"
+    login: bool = True   # a client logs in with its password: to a router (a peer has no dictionary)
 
     def path(self, name: str) -> Path:
         return self.folder / name
@@ -75,7 +76,7 @@ class Credentials:
                 "connect_certificate": cert, "connect_private_key": key,
                 "verify_name_on_connect": False}
 
-    def login(self) -> dict:
+    def password_login(self) -> dict:
         """transport/auth/usrpwd of a client: its role's user name and password."""
         password = Path(self._need(f"{file_stem(self.role)}.password", True)).read_text().strip()
         return {"user": file_stem(self.role), "password": password}
@@ -95,8 +96,8 @@ class Credentials:
         link = conf.setdefault("transport", {}).setdefault("link", {})
         link["tls"] = self.tls()
         auth = conf["transport"].setdefault("auth", {})
-        if mode == "client":
-            auth["usrpwd"] = self.login()
+        if mode == "client" and self.login:
+            auth["usrpwd"] = self.password_login()
         elif mode == "router":
             auth["usrpwd"] = self.users()
         if accepts_links:   # the router, and every peer: enforce the rules on each of its links

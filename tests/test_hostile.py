@@ -68,11 +68,13 @@ def _spray(session: zenoh.Session, keys: Keys, sc, stop: threading.Event, sent: 
 
 
 def test_garbage_on_every_key_changes_nothing(tmp_path):
+    """The codec's own defence, so --insecure: with access control on, an outsider cannot even connect
+    (tests/test_security.py), and a role's garbage reaches only the keys it may use."""
     long = tmp_path / "long.toml"
     long.write_text(SMALL.read_text().replace("stage_lengths = [60, 80]", "stage_lengths = [400, 300]"))
     sc = load_scenario(long)
     out = tmp_path / "run"
-    proc = start_up(long, out, "--no-rerun", "--run", "1")
+    proc = start_up(long, out, "--no-rerun", "--run", "1", "--insecure")
     info = wait_for_run_file(out)
     keys = Keys(info["run_id"])
     session = zenoh.open(zenoh_config("client", connect=[info["endpoint"]]))
