@@ -45,12 +45,13 @@ def compare(name: str, scenario: Path, skeleton_ticks: int, clusters: dict[str, 
     """Skeleton variants and cluster runs of one scenario, alternated `repeats` times; ratios to the best."""
     floor: dict[str, list[float]] = {}
     runs: dict[str, list[dict]] = {}
-    for _ in range(repeats):
+    for k in range(repeats):
         for topology, handler, runtime in VARIANTS:
             res = skeleton(scenario, topology, handler, skeleton_ticks, runtime)
             label = f"{topology}_{handler}" + ("_handover" if runtime else "")
             floor.setdefault(label, []).append(res.get("ticks_per_s") or float("nan"))
-        for label, extra in clusters.items():
+        # every other round the other way round: a drift within the round biases no cluster row
+        for label, extra in (reversed(clusters.items()) if k % 2 else clusters.items()):
             runs.setdefault(label, []).append(run_cluster(scenario, *extra))
     best = max(max(v) for v in floor.values())
     shipped = max(max(v) for k, v in floor.items() if not k.endswith("_handover"))
@@ -86,3 +87,23 @@ def bench_floor() -> dict:
             "paper_L5": compare("paper, L = 5", paper_l5, 400, {"no_recording": ("--no-rerun",)}, repeats=1),
             "N100": compare("N = 100", n100, 200, {"no_recording": ("--no-rerun",)}, repeats=1),
         }
+
+
+def bench_security(repeats: int = 3) -> dict:
+    """TLS + logins + access control against --insecure, router and graph, beside the floor (issue 11)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        paper = Path(tmp) / "paper-1200.toml"
+        paper.write_text(variant(PAPER.read_text(), stages=[400, 400, 400]))
+        res = compare("paper, 1200 ticks, no recording", paper, 600, {
+            "router_secure": ("--no-rerun",), "router_insecure": ("--no-rerun", "--insecure"),
+            "graph_secure": ("--no-rerun", "--topology", "graph"),
+            "graph_insecure": ("--no-rerun", "--topology", "graph", "--insecure")}, repeats=repeats)
+    rows = res["cluster"]
+    for topology in ("router", "graph"):
+        secure, insecure = rows[f"{topology}_secure"]["ticks_per_s"], rows[f"{topology}_insecure"]["ticks_per_s"]
+        res[f"{topology}_secure_over_insecure"] = {
+            "median_ratio": sorted(secure)[len(secure) // 2] / sorted(insecure)[len(insecure) // 2],
+            "mean_ratio": (sum(secure) / len(secure)) / (sum(insecure) / len(insecure)), "target": 0.9}
+    res["note"] = "lock-step, paper scenario, 1200 ticks; the four clusters alternate (order reversed every other " \
+                  "round) with the skeleton between rounds; target: secure >= 0.9 x insecure"
+    return res

@@ -11,6 +11,7 @@ Sections (each can be run alone with --only NAME):
              (paper L = 1 with and without the recording, L = 5, N = 100): ratios to the best skeleton
   scale      N = 100 and N = 300 (scenarios/paper-n*.toml, short stages): tick 0, ticks/s, PSS, threads
   realtime   --period 20, 15, 10 and 2 ms on the paper scenario: late fraction, open loop, keep-up verdict
+  security   TLS + logins + access control against --insecure (router, graph), beside the floor
   chaos      `tasknet chaos` on 10 seeds of the small scenario: runs whose invariants all held, faults survived
   cluster    `tasknet up` of the paper scenario (L = 1 and 5, router and peer,
              N = 10, 30, 60): steady ticks/s, time to tick 0, CPU per tick, RSS
@@ -105,6 +106,12 @@ def bench_realtime() -> dict:
     return run()
 
 
+def bench_security() -> dict:
+    from bench.floor import bench_security as run
+
+    return run()
+
+
 def bench_chaos() -> dict:
     from bench.chaos import bench_chaos as run
 
@@ -118,7 +125,8 @@ def bench_faults() -> dict:
 
 
 SECTIONS = {"inprocess": bench_inprocess, "cluster": bench_cluster, "tight": bench_tight, "faults": bench_faults,
-            "floor": bench_floor, "scale": bench_scale, "realtime": bench_realtime, "chaos": bench_chaos}
+            "floor": bench_floor, "scale": bench_scale, "realtime": bench_realtime, "chaos": bench_chaos,
+            "security": bench_security}
 
 
 def main() -> None:

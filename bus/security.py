@@ -21,6 +21,12 @@ CA_FILE = "ca.pem"
 USERS_FILE = "users.txt"
 ACL_FILE = "acl.json"
 SCHEME = "tls"        # the endpoint scheme of a secure run (an insecure one: tcp)
+# `tasknet up --audit`: Zenoh 1.10 counts no access-control drops (its stats feature is not in the
+# Python wheel) and logs each decision, allowed ones too, only at trace level: an audit run has every
+# process that enforces the rules log them (deploy/audit.py counts the denials per role afterwards)
+AUDIT_ENV = "TASKNET_AUDIT"
+AUDIT_LOG_FILTER = "warn,zenoh::net::routing::interceptor::access_control=trace"
+_audit_started = False
 
 
 class CredentialsError(ValueError):
@@ -102,6 +108,18 @@ class Credentials:
             auth["usrpwd"] = self.users()
         if accepts_links:   # the router, and every peer: enforce the rules on each of its links
             conf["access_control"] = self.access_control()
+            if os.environ.get(AUDIT_ENV):
+                start_audit_log()
+
+
+def start_audit_log() -> None:
+    """Log every access-control decision of this process to its stderr (once per process)."""
+    global _audit_started
+    if not _audit_started:
+        import zenoh
+
+        zenoh.init_log_from_env_or(AUDIT_LOG_FILTER)
+        _audit_started = True
 
 
 def from_env() -> Path | None:

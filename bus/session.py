@@ -35,7 +35,7 @@ import zenoh  # noqa: E402
 
 from bus.keys import Keys  # noqa: E402
 from bus.recovery import RECOVER_QUERY_TIMEOUT_S, Recent  # noqa: E402
-from bus.security import Credentials  # noqa: E402
+from bus.security import SCHEME, Credentials  # noqa: E402
 
 log = logging.getLogger("tasknet.bus")
 
@@ -73,7 +73,13 @@ def zenoh_config(mode: str, listen: Iterable[str] = (), connect: Iterable[str] =
     links_only: no gossip either, so a peer links only to `connect` and to whoever connects to it
     (the graph topology, deploy/topology.py).  patient: a client keeps trying to connect for
     CONNECT_TIMEOUT_MS (a role joining a run), else it gives up at once (`tasknet status`).
-    credentials: mutual TLS, login and access control (bus/security.py); None: an insecure run."""
+    credentials: mutual TLS, login and access control (bus/security.py); None: an insecure run.  A
+    secure node speaks TLS only: a plain endpoint is refused here (ValueError)."""
+    listen, connect = list(listen), list(connect)
+    if credentials is not None:
+        plain = [ep for ep in (*listen, *connect) if not ep.startswith(f"{SCHEME}/")]
+        if plain:
+            raise ValueError(f"endpoint {plain[0]}: a run with credentials speaks {SCHEME}/ only")
     conf: dict = {
         "mode": mode,
         "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": mode != "client" and not links_only},
@@ -81,6 +87,8 @@ def zenoh_config(mode: str, listen: Iterable[str] = (), connect: Iterable[str] =
         "transport": {"link": {"tx": {"lease": lease or (ROUTER_LEASE_MS if mode == "router" else LEASE_MS),
                                       "keep_alive": KEEP_ALIVE}}},
     }
+    if credentials is not None and mode == "peer" and not listen:
+        listen = [f"{SCHEME}/127.0.0.1:0"]   # a peer listens anyway (default: TCP on every interface)
     if listen:
         conf["listen"] = {"endpoints": list(listen)}
         # a launcher's 300 nodes connect at once on 2 busy cores: let them queue (defaults: 100 pending, 10 s)

@@ -24,6 +24,7 @@ from pathlib import Path
 
 from bus.access import CONTROL, RECORDER, ROUTER, access_control
 from bus.keys import Keys
+from bus.security import AUDIT_ENV
 from deploy import lifeline
 from deploy import rerun_server as rrs
 from deploy.credentials import make_credentials
@@ -52,6 +53,7 @@ class UpOptions:
     bound: str | None = None           # --bound: overrides the scenario's bounds.kind
     fork: bool = True                  # roles forked from the launcher (deploy/forked.py); False: fresh interpreters
     secure: bool = True                # TLS + logins + access control (bus/security.py); False: --insecure
+    audit: bool = False                # log every access-control decision; the summary counts denials
 
 
 @dataclass
@@ -101,7 +103,7 @@ class Cluster:
         program (foreign=True: Rerun, stopped by SIGINT so it finishes its file) is armed here."""
         launcher = os.getpid()
         log_path = self.logs / f"{name.replace('/', '-')}.log"
-        env = launcher_env(dict(os.environ, PYTHONUNBUFFERED="1"))
+        env = launcher_env(dict(os.environ, PYTHONUNBUFFERED="1", **({AUDIT_ENV: "1"} if self.opts.audit else {})))
         if fork:
             proc: subprocess.Popen | ForkedProcess = fork_node(argv[3:], log_path, env)
         else:
@@ -222,7 +224,8 @@ class Cluster:
     def write_run_file(self) -> None:
         """run.json: how other terminals (and tests) find this run: endpoint, run id, processes."""
         info = {"run_id": self.run_id, "endpoint": self.endpoint, "topology": self.opts.topology,
-                "credentials": str(self.credentials) if self.credentials else None,
+                "credentials": str(self.credentials) if self.credentials else None, "audit": self.opts.audit,
+                "listen": {name: endpoint(port, self.opts.secure) for name, port in self.ports.items()},
                 "launcher_pid": os.getpid(), "rerun_url": self.rerun_url, "viewer_url": self.viewer_url,
                 "pids": {c.name: c.proc.pid for c in self.children + self.servers},
                 # how it was started, for `tasknet report` of a run whose launcher died (deploy/finish.py)

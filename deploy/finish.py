@@ -12,6 +12,7 @@ import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from deploy.audit import denials, describe
 from deploy.figures import draw_all
 from deploy.keepup import keep_up
 from deploy.merge import counters, merge_cluster, read_events, steady_ticks_per_s
@@ -49,6 +50,7 @@ class RunInfo:
     period_ms: float | None = None
     faults: tuple[str, ...] = ()
     secure: bool = True      # TLS, logins and access control (False: tasknet up --insecure)
+    audit: bool = False      # every access-control decision logged: the summary counts the denials
 
     @classmethod
     def from_run_file(cls, path: Path, sc: Scenario) -> RunInfo:
@@ -56,7 +58,8 @@ class RunInfo:
         return cls(run_id=info["run_id"], topology=info.get("topology", "router"), run=int(info.get("run", 0)),
                    seed=int(info.get("seed", sc.seed) if info.get("seed") is not None else sc.seed),
                    bound=info.get("bound") or sc.bound_kind, period_ms=info.get("period_ms"),
-                   faults=tuple(info.get("faults", ())), secure=bool(info.get("credentials")))
+                   faults=tuple(info.get("faults", ())), secure=bool(info.get("credentials")),
+                   audit=bool(info.get("audit")))
 
 
 def outcome_kind(code: int) -> str:
@@ -85,6 +88,7 @@ def finish_run(sc: Scenario, out: Path, info: RunInfo, end: RunEnd) -> int:
     kind = outcome_kind(code)
     extra = {"run_id": info.run_id, "topology": info.topology, "outcome": kind, "reason": reason,
              "security": SECURITY_ON if info.secure else SECURITY_OFF,
+             "denied": denials(out / "logs") if info.audit else None,
              "complete": code == 0, "keep_up": keep.as_dict() if keep else None,
              "startup_s": end.startup_s, "lost": list(end.lost),
              "restarted": list(end.restarted), "bound": info.bound,
@@ -100,6 +104,8 @@ def finish_run(sc: Scenario, out: Path, info: RunInfo, end: RunEnd) -> int:
     _print_summary(sc, out, summary, res.ticks, end, keep, messages)
     if not info.secure:
         print(f"  security: {SECURITY_OFF}")
+    elif info.audit:
+        print(f"  access control: {describe(summary['denied'])}")
     if code != 0:
         print(f"tasknet: error: {reason}", file=sys.stderr)
     return code

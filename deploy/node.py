@@ -12,7 +12,7 @@ import zenoh
 
 from bus.keys import role_name
 from bus.runtime import RoleOptions
-from bus.security import Credentials, CredentialsError
+from bus.security import SCHEME, Credentials, CredentialsError
 from deploy import lifeline
 from model.system import load_scenario
 
@@ -57,7 +57,7 @@ def run_node(args: argparse.Namespace, fail: type[Exception]) -> int:
     name = f"sensor-{args.id}" if args.role == "sensor" else args.role
     lifeline.arm()   # started by a launcher: end (SIGTERM, records kept) when it dies
     logging.basicConfig(level=logging.INFO, format=f"%(asctime)s {name} %(levelname)s %(message)s")
-    opts = RoleOptions(run_id=args.run_id, connect=args.connect or ([] if args.links_only else [DEFAULT_ENDPOINT]),
+    opts = RoleOptions(run_id=args.run_id, connect=_connect(args),
                        mode=args.mode,
                        listen=args.listen, links_only=args.links_only, rerun_url=args.rerun_url,
                        records=Path(args.records) if args.records else None, deadline_s=args.deadline,
@@ -94,7 +94,14 @@ def _credentials(args: argparse.Namespace, name: str, fail: type[Exception]) -> 
         Credentials(folder, role_name(args.role, args.id)).check()
     except CredentialsError as exc:
         raise fail(f"node {name}: {exc}") from None
+    plain = [ep for ep in _connect(args) + (args.listen or []) if not ep.startswith(f"{SCHEME}/")]
+    if plain:
+        raise fail(f"node {name}: with --credentials every endpoint is {SCHEME}/HOST:PORT, got {plain[0]}")
     return folder
+
+
+def _connect(args: argparse.Namespace) -> list[str]:
+    return args.connect or ([] if args.links_only else [DEFAULT_ENDPOINT])
 
 
 def _run_role(args: argparse.Namespace, sc, opts: RoleOptions) -> int:
