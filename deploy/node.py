@@ -75,7 +75,9 @@ def run_node(args: argparse.Namespace, fail: type[Exception]) -> int:
         else:
             code = _run_role(args, sc, opts)
     except zenoh.ZError as exc:   # no link to the run (router gone, wrong endpoint): one line, exit 1
-        print(f"tasknet node {name}: error: cannot join the run: {str(exc).split(' at ')[0]}", file=sys.stderr)
+        hint = " (is the run up, and are these its credentials? a link with others is refused)" \
+            if args.credentials else ""
+        print(f"tasknet node {name}: error: cannot join the run: {str(exc).split(' at ')[0]}{hint}", file=sys.stderr)
         code = EXIT_NO_LINK
     # Everything is closed and flushed by now.  Leave without interpreter finalization: it restores
     # default signal handlers (a SIGTERM then kills with -15) and can abort inside pyo3.

@@ -19,7 +19,14 @@ ROOT = Path(__file__).resolve().parents[1]
 SMALL = ROOT / "scenarios" / "small.toml"
 
 
+# TASKNET_TEST_INSECURE=1 runs every cluster test with `--insecure` (the suite must pass both ways);
+# (the security tests pass --audit, which keeps them secure)
+INSECURE = os.environ.get("TASKNET_TEST_INSECURE") == "1"
+
+
 def up_command(scenario: Path | str, out: Path, *extra: str) -> list[str]:
+    extra = tuple(extra) + (("--insecure",) if INSECURE and "--insecure" not in extra and "--audit" not in extra
+                            else ())
     return [sys.executable, "-m", "deploy", "up", str(scenario), "--out", str(out), *extra]
 
 
