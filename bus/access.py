@@ -3,7 +3,7 @@
 Every role *produces* some keys (its puts, hellos, replies, queryable and liveliness tokens) and
 *consumes* others (what it subscribes to, asks for again, and the tokens it watches).  Every
 process that accepts links (the router; every peer in the peer and graph topologies) enforces, on
-each link, for the role named by the link's certificate:
+each link, for the role the link authenticated (its login, or its certificate):
 
     ingress (role -> here)   put, delete, reply, liveliness_token, declare_queryable   on what it produces
                              declare_subscriber, query, liveliness subscriber/query     on what it consumes
@@ -12,7 +12,7 @@ each link, for the role named by the link's certificate:
                              declare_subscriber, declare_queryable, liveliness sub.     anywhere in the run
 
 So a sensor can neither publish as another role nor receive anything but its inputs; a process
-with no certificate of the run has no link at all (bus/security.py).  Egress declarations
+without the run's credentials has no link at all (bus/security.py).  Egress declarations
 carry no data: they tell a publisher that someone listens (the center's one subscription to every
 final estimate, `net/*/est/*/L`, is no key of any one sensor) and a peer where to send a query.
 """
@@ -67,8 +67,12 @@ def _rule(rule_id: str, flow: str, messages: list[str], key_exprs: Iterable[str]
     return {"id": rule_id, "flows": [flow], "messages": messages, "permission": "allow", "key_exprs": exprs}
 
 
-def access_control(keys: Keys, roles: list[str], neighbours: dict[int, list[int]], rounds: int) -> dict:
-    """Zenoh's `access_control` section for a run: default deny, one subject per role's certificate."""
+def access_control(keys: Keys, roles: list[str], neighbours: dict[int, list[int]], rounds: int,
+                   by: str = "usernames") -> dict:
+    """Zenoh's `access_control` section for a run: default deny, one subject per role.
+
+    by: how a link names its role -- "usernames" (a router's logins: sensor-3) or
+    "cert_common_names" (mutual TLS between peers: sensor/3)."""
     rules, subjects, policies = [], [], []
     for role in roles:
         produces, consumes = role_keys(keys, role, neighbours, rounds)
@@ -81,7 +85,7 @@ def access_control(keys: Keys, roles: list[str], neighbours: dict[int, list[int]
             _rule(f"{tag}-declare", "egress", DECLARE_OUT, [keys.everything()]),
         ) if r is not None]
         rules += own
-        subjects.append({"id": tag, "cert_common_names": [role]})
+        subjects.append({"id": tag, by: [tag if by == "usernames" else role]})
         policies.append({"id": f"{tag}-policy", "rules": [r["id"] for r in own], "subjects": [tag]})
     return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects,
             "policies": policies}

@@ -1,12 +1,18 @@
-"""A node's credentials for a run, as Zenoh config: mutual TLS, user/password, access control.
+"""A node's credentials for a run, as Zenoh config: user/password, mutual TLS, access control.
 
 Made by deploy/credentials.py in `<run>/credentials/` (or copied to another host: `ca.pem` and
 the role's own `<role>.pem`, `.key`, `.password`; a process that accepts links also needs
-`acl.json`, and a router `users.txt`).  Every link is TLS with certificates of the run's CA on
-both ends, so each side knows the other's role from its certificate's common name, and the
-access control (bus/access.py) of whoever accepts the link applies to it.  A client also logs
-in to the router with its role's password (router topology); peers do not, since every peer
-would then hold every role's password.
+`acl.json`, and a router `users.txt`).  Whoever accepts a link applies the access control
+(bus/access.py) to it, for the role that link authenticated:
+
+    router topology   every client logs in with its role's password (Zenoh usrpwd), checked by
+                      the router, which alone holds the dictionary; plain TCP on loopback, or
+                      mutual TLS on top with `tasknet up --tls` (runs across hosts)
+    peer, graph       mutual TLS: both ends present a certificate of the run's CA and learn the
+                      other's role from its common name (a login would tell only the accepting
+                      end who the other is, and every peer would hold every role's password)
+
+The scheme of a node's endpoints says which: `tls/...` endpoints use its certificate.
 """
 
 from __future__ import annotations
@@ -38,15 +44,39 @@ def file_stem(role: str) -> str:
     return role.replace("/", "-")
 
 
-def scheme(secure: bool) -> str:
-    return SCHEME if secure else "tcp"
+def role_of_user(user: str) -> str:
+    """'sensor-3' -> 'sensor/3' (file_stem's inverse)."""
+    return user.replace("-", "/", 1) if user.startswith("sensor-") else user
+
+
+def scheme(tls: bool) -> str:
+    return SCHEME if tls else "tcp"
+
+
+def uses_tls(endpoints: list[str]) -> bool:
+    """Whether these endpoints are TLS ones; a mix of schemes is refused (CredentialsError)."""
+    schemes = {ep.split("/", 1)[0] for ep in endpoints}
+    if len(schemes) > 1:
+        raise CredentialsError(f"endpoints {', '.join(endpoints)}: one scheme for all, tcp/ or {SCHEME}/")
+    return schemes == {SCHEME}
 
 
 @dataclass(frozen=True)
 class Credentials:
     folder: Path
-    role: str          # whose certificate this process presents: a role, "recorder", "router", "control"
+    role: str            # who this process is: a role, "recorder", "router" or "control"
+    tls: bool = True     # present its certificate (its endpoints are tls/)
     login: bool = True   # a client logs in with its password: to a router (a peer has no dictionary)
+
+    @classmethod
+    def for_node(cls, folder: Path, role: str, mode: str, endpoints: list[str],
+                 login: bool | None = None) -> Credentials:
+        """A node's credentials for its endpoints: TLS if they are tls/; a client logs in (unless told)."""
+        tls = uses_tls(endpoints)
+        if mode == "peer" and not tls:
+            raise CredentialsError(f"a peer's identity is its certificate: use {SCHEME}/ endpoints, "
+                                   f"got {', '.join(endpoints) or 'none'}")
+        return cls(folder, role, tls=tls, login=mode == "client" if login is None else login)
 
     def path(self, name: str) -> Path:
         return self.folder / name
@@ -56,9 +86,10 @@ class Credentials:
         try:
             mode = path.stat().st_mode
         except OSError:
-            raise CredentialsError(f"credentials: {path} is missing (a role needs {CA_FILE} and its own "
-                                   f"{file_stem(self.role)}.pem, .key, .password)") from None
-        if secret and mode & (stat.S_IRWXG | stat.S_IRWXO):
+            raise CredentialsError(f"credentials: {path} is missing (a role needs its own "
+                                   f"{file_stem(self.role)}.password, and with tls/ {CA_FILE} and its "
+                                   f"{file_stem(self.role)}.pem and .key)") from None
+        if secret and mode & (stat.S_IRWXG | stat.S_IRWXO):   # (a user may copy them carelessly)
             raise CredentialsError(f"credentials: {path} is readable by others (mode {stat.S_IMODE(mode):o}); "
                                    f"chmod 600 it")
         return str(path)
@@ -66,11 +97,14 @@ class Credentials:
     def check(self) -> None:
         """Every file this role needs is there, its secrets private: raises CredentialsError."""
         stem = file_stem(self.role)
-        self._need(CA_FILE, False)
-        self._need(f"{stem}.pem", False)
-        self._need(f"{stem}.key", True)
+        if self.tls:
+            self._need(CA_FILE, False)
+            self._need(f"{stem}.pem", False)
+            self._need(f"{stem}.key", True)
+        if self.login:
+            self._need(f"{stem}.password", True)
 
-    def tls(self) -> dict:
+    def tls_config(self) -> dict:
         """transport/link/tls: present this role's certificate on both ends, trust only the run's CA.
 
         Names are not checked against hosts: a certificate of this run's CA is the identity, and the
@@ -99,9 +133,9 @@ class Credentials:
 
     def apply(self, conf: dict, mode: str, accepts_links: bool) -> None:
         """Add TLS, user/password and access control to a Zenoh config dict for `mode`."""
-        link = conf.setdefault("transport", {}).setdefault("link", {})
-        link["tls"] = self.tls()
-        auth = conf["transport"].setdefault("auth", {})
+        if self.tls:
+            conf.setdefault("transport", {}).setdefault("link", {})["tls"] = self.tls_config()
+        auth = conf.setdefault("transport", {}).setdefault("auth", {})
         if mode == "client" and self.login:
             auth["usrpwd"] = self.password_login()
         elif mode == "router":
@@ -120,9 +154,3 @@ def start_audit_log() -> None:
 
         zenoh.init_log_from_env_or(AUDIT_LOG_FILTER)
         _audit_started = True
-
-
-def from_env() -> Path | None:
-    """TASKNET_CREDENTIALS: the credentials folder of `tasknet status|kill|...` when no run.json says it."""
-    value = os.environ.get("TASKNET_CREDENTIALS")
-    return Path(value) if value else None

@@ -73,13 +73,8 @@ def zenoh_config(mode: str, listen: Iterable[str] = (), connect: Iterable[str] =
     links_only: no gossip either, so a peer links only to `connect` and to whoever connects to it
     (the graph topology, deploy/topology.py).  patient: a client keeps trying to connect for
     CONNECT_TIMEOUT_MS (a role joining a run), else it gives up at once (`tasknet status`).
-    credentials: mutual TLS, login and access control (bus/security.py); None: an insecure run.  A
-    secure node speaks TLS only: a plain endpoint is refused here (ValueError)."""
+    credentials: login, mutual TLS and access control (bus/security.py); None: an insecure run."""
     listen, connect = list(listen), list(connect)
-    if credentials is not None:
-        plain = [ep for ep in (*listen, *connect) if not ep.startswith(f"{SCHEME}/")]
-        if plain:
-            raise ValueError(f"endpoint {plain[0]}: a run with credentials speaks {SCHEME}/ only")
     conf: dict = {
         "mode": mode,
         "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": mode != "client" and not links_only},
@@ -87,7 +82,7 @@ def zenoh_config(mode: str, listen: Iterable[str] = (), connect: Iterable[str] =
         "transport": {"link": {"tx": {"lease": lease or (ROUTER_LEASE_MS if mode == "router" else LEASE_MS),
                                       "keep_alive": KEEP_ALIVE}}},
     }
-    if credentials is not None and mode == "peer" and not listen:
+    if credentials is not None and credentials.tls and mode == "peer" and not listen:
         listen = [f"{SCHEME}/127.0.0.1:0"]   # a peer listens anyway (default: TCP on every interface)
     if listen:
         conf["listen"] = {"endpoints": list(listen)}
@@ -189,7 +184,8 @@ class Node:
         # after a freeze this process's session lapsed and comes back: every remote token it knew goes
         # and returns meanwhile; a going is applied only if it still holds after this grace
         self.grace_s = 2 * lease / 1000 + 2.0
-        creds = Credentials(credentials, role) if credentials else None
+        listen, connect = list(listen), list(connect)
+        creds = Credentials.for_node(credentials, role, mode, [*listen, *connect]) if credentials else None
         self.session = zenoh.open(zenoh_config(mode, listen=listen, connect=connect, links_only=links_only,
                                                patient=True, lease=lease, credentials=creds))
         # every subscriber's samples, data and liveliness, in arrival order, run on Zenoh's receiving

@@ -1,7 +1,8 @@
 """`tasknet up --audit`: what the access control denied, per role, from the enforcing processes' logs.
 
 Each process that enforces the rules (bus/security.py) logs every decision at trace level.  A
-message decided on its own reads `<zid> on ...CertCommonName(<role>)... is unauthorized to
+message decided on its own reads `<zid> on ...CertCommonName(<role>)...` (or `Username(<user>)`)
+`... is unauthorized to
 <Message> (<flow>) on <key>`; one decided from the cache of a declared key expression reads
 `Using cached result: <zid> is unauthorized to ...` (the role then comes from the zid's other
 lines).  When Zenoh caches a key expression it decides every kind of message for it ahead of
@@ -15,10 +16,12 @@ import re
 from collections import Counter
 from pathlib import Path
 
+from bus.security import role_of_user
+
 CACHED_KINDS = 9   # Zenoh 1.10's ACL cache entry: query, reply, put, delete, 3 declarations, 2 liveliness
 _ANSI = re.compile(r"\x1b\[[0-9;]*m")
 _THREAD = re.compile(r"ThreadId\((\d+)\)")
-_SUBJECT = re.compile(r"(?P<zid>[0-9a-f]+) on \S*CertCommonName\((?P<cn>[^)]*)\)")
+_SUBJECT = re.compile(r"(?P<zid>[0-9a-f]+) on \S*?(?:CertCommonName\((?P<cn>[^)]*)\)|Username\((?P<user>[^)]*)\))")
 _DENIED = re.compile(r"(?:(?P<zid>[0-9a-f]+) on \S+|Using cached result: (?P<czid>[0-9a-f]+)) "
                      r"is unauthorized to (?P<msg>[A-Za-z/ ]+?) \((?P<flow>ingress|egress)\) on (?P<key>\S+)")
 
@@ -46,7 +49,7 @@ def denials(logs: Path) -> dict[str, dict[str, int]]:
                     continue
                 subject = _SUBJECT.search(line)
                 if subject:
-                    roles[subject["zid"]] = subject["cn"]
+                    roles[subject["zid"]] = subject["cn"] or role_of_user(subject["user"])
                 if precomputing.get(thread):
                     precomputing[thread] -= 1
                     continue

@@ -314,8 +314,8 @@ def cmd_up(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
     if args.period is not None and not args.realtime:
         raise CliError("--period: only with --realtime")
-    if args.audit and args.insecure:
-        raise CliError("--audit: there is no access control to audit with --insecure")
+    if args.insecure and (args.audit or args.tls):
+        raise CliError(f"{'--audit' if args.audit else '--tls'}: not with --insecure (no credentials at all)")
     period = (args.period if args.period is not None else 100.0) if args.realtime else None
     if period is not None and not 0 < period <= 60_000:
         raise CliError(f"--period: must be in (0, 60000] ms, got {period:g}")
@@ -323,7 +323,7 @@ def cmd_up(args: argparse.Namespace) -> int:
     opts = UpOptions(run=args.run, seed=args.seed, out=out, topology=args.topology, rerun=rerun,
                      rerun_url=args.rerun_url, deadline_s=args.deadline,
                      period_s=period / 1000 if period is not None else None, faults=faults, bound=args.bound,
-                     fork=not args.fresh_interpreters, secure=not args.insecure, audit=args.audit)
+                     fork=not args.fresh_interpreters, secure=not args.insecure, audit=args.audit, tls=args.tls)
     stop = StopFlag()
     print(f"tasknet up: {sc.name}, {sc.n_sensors} sensors + plant + center, topology {args.topology}, "
           f"run {args.run}{', INSECURE (no TLS, logins or access control)' if args.insecure else ''} -> {out}",
@@ -333,7 +333,7 @@ def cmd_up(args: argparse.Namespace) -> int:
     info = RunInfo(run_id=run_id, topology=args.topology, run=args.run,
                    seed=sc.seed if args.seed is None else args.seed, bound=args.bound or sc.bound_kind,
                    period_ms=period, faults=tuple(f.describe() + f" at tick {f.tick}" for f in faults),
-                   secure=not args.insecure, audit=args.audit)
+                   secure=not args.insecure, audit=args.audit, tls=opts.uses_tls)
     end = RunEnd(outcome.code, outcome.message, time.perf_counter() - started, outcome.startup_s, outcome.lost,
                  outcome.restarted, cluster.exit_codes(), recorder_dropped)
     return finish_run(sc, out, info, end)
@@ -378,6 +378,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="start every role as a fresh interpreter instead of forking it from the launcher")
     p.add_argument("--insecure", action="store_true",
                    help="no TLS, logins or access control: anyone who reaches the endpoint may speak as any role")
+    p.add_argument("--tls", action="store_true",
+                   help="router topology: mutual TLS on every link as well as logins (peer and graph always use it)")
     p.add_argument("--audit", action="store_true",
                    help="log every access-control decision and count the denials per role in the summary (slow)")
     p.add_argument("--realtime", action="store_true", help="the plant ticks on the wall clock (default: lock-step)")

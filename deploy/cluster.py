@@ -54,6 +54,11 @@ class UpOptions:
     fork: bool = True                  # roles forked from the launcher (deploy/forked.py); False: fresh interpreters
     secure: bool = True                # TLS + logins + access control (bus/security.py); False: --insecure
     audit: bool = False                # log every access-control decision; the summary counts denials
+    tls: bool = False                  # router topology: mutual TLS as well as logins (peers always use TLS)
+
+    @property
+    def uses_tls(self) -> bool:
+        return self.secure and (self.tls or self.topology != "router")
 
 
 @dataclass
@@ -140,7 +145,7 @@ class Cluster:
     def placement(self, name: str, rejoining: bool = False) -> Placement:
         """Where `name` (a node, or "recorder") listens and what it connects to in this run's topology."""
         return placements(self.opts.topology, self.sc, self.endpoint, self.ports,
-                          frozenset({name}) if rejoining else frozenset(), self.opts.secure)[name]
+                          frozenset({name}) if rejoining else frozenset(), self.opts.uses_tls)[name]
 
     def issue_credentials(self) -> None:
         """Secure runs: a CA, a certificate and password per role, the access rules (deploy/credentials.py)."""
@@ -150,12 +155,14 @@ class Cluster:
         if folder.exists():   # a run directory used before: its old identities must not work here
             shutil.rmtree(folder)
         roles = node_names(self.sc) + [RECORDER, CONTROL]
-        acl = access_control(self.keys, roles, sensor_neighbours(self.sc), self.sc.L)
+        # a router knows each client by its login; peers know each other by their certificates
+        acl = access_control(self.keys, roles, sensor_neighbours(self.sc), self.sc.L,
+                             by="usernames" if self.opts.topology == "router" else "cert_common_names")
         self.credentials = make_credentials(folder, self.run_id, roles + [ROUTER], acl)
 
     def start_router(self) -> None:
         port = rrs.free_port()
-        self.endpoint = endpoint(port, self.opts.secure)
+        self.endpoint = endpoint(port, self.opts.uses_tls)
         self.ports = {name: rrs.free_port() for name in node_names(self.sc)} if self.opts.topology != "router" else {}
         if self.opts.topology == "router":
             argv = [sys.executable, "-m", "deploy.router", "--listen", self.endpoint] + self._credentials_argv()
@@ -225,7 +232,7 @@ class Cluster:
         """run.json: how other terminals (and tests) find this run: endpoint, run id, processes."""
         info = {"run_id": self.run_id, "endpoint": self.endpoint, "topology": self.opts.topology,
                 "credentials": str(self.credentials) if self.credentials else None, "audit": self.opts.audit,
-                "listen": {name: endpoint(port, self.opts.secure) for name, port in self.ports.items()},
+                "listen": {name: endpoint(port, self.opts.uses_tls) for name, port in self.ports.items()},
                 "launcher_pid": os.getpid(), "rerun_url": self.rerun_url, "viewer_url": self.viewer_url,
                 "pids": {c.name: c.proc.pid for c in self.children + self.servers},
                 # how it was started, for `tasknet report` of a run whose launcher died (deploy/finish.py)

@@ -73,8 +73,8 @@ def ask_launcher(info: dict, request: dict) -> dict:
     from bus.session import zenoh_config
 
     keys = Keys(info["run_id"])
-    creds = Credentials(Path(info["credentials"]), CONTROL, login=info.get("topology", "router") == "router") \
-        if info.get("credentials") else None
+    creds = Credentials.for_node(Path(info["credentials"]), CONTROL, "client", [info["endpoint"]],
+                                 login=info.get("topology", "router") == "router") if info.get("credentials") else None
     try:
         session = zenoh.open(zenoh_config("client", connect=[info["endpoint"]], credentials=creds))
     except zenoh.ZError:

@@ -22,7 +22,6 @@ from model.system import Scenario
 EXIT_FAILED = 1
 EXIT_OVERLOADED = 4     # realtime: the run went to its end but did not keep up with its period (deploy/keepup.py)
 EXIT_INTERRUPTED = 130
-SECURITY_ON = "mutual TLS, logins, access control"
 SECURITY_OFF = "OFF (--insecure: plain TCP, anyone who reaches the endpoint may speak as any role)"
 
 
@@ -51,6 +50,14 @@ class RunInfo:
     faults: tuple[str, ...] = ()
     secure: bool = True      # TLS, logins and access control (False: tasknet up --insecure)
     audit: bool = False      # every access-control decision logged: the summary counts the denials
+    tls: bool = False        # the links are mutual TLS (peer and graph always; router with --tls)
+
+    @property
+    def security(self) -> str:
+        if not self.secure:
+            return SECURITY_OFF
+        who = "certificates" if self.topology != "router" else "logins and certificates" if self.tls else "logins"
+        return f"{who}, access control{', mutual TLS' if self.tls else ', plain TCP on loopback'}"
 
     @classmethod
     def from_run_file(cls, path: Path, sc: Scenario) -> RunInfo:
@@ -59,7 +66,7 @@ class RunInfo:
                    seed=int(info.get("seed", sc.seed) if info.get("seed") is not None else sc.seed),
                    bound=info.get("bound") or sc.bound_kind, period_ms=info.get("period_ms"),
                    faults=tuple(info.get("faults", ())), secure=bool(info.get("credentials")),
-                   audit=bool(info.get("audit")))
+                   audit=bool(info.get("audit")), tls=str(info.get("endpoint", "")).startswith("tls/"))
 
 
 def outcome_kind(code: int) -> str:
@@ -87,7 +94,7 @@ def finish_run(sc: Scenario, out: Path, info: RunInfo, end: RunEnd) -> int:
         code, reason = EXIT_OVERLOADED, keep.line()
     kind = outcome_kind(code)
     extra = {"run_id": info.run_id, "topology": info.topology, "outcome": kind, "reason": reason,
-             "security": SECURITY_ON if info.secure else SECURITY_OFF,
+             "security": info.security,
              "denied": denials(out / "logs") if info.audit else None,
              "complete": code == 0, "keep_up": keep.as_dict() if keep else None,
              "startup_s": end.startup_s, "lost": list(end.lost),
@@ -102,10 +109,7 @@ def finish_run(sc: Scenario, out: Path, info: RunInfo, end: RunEnd) -> int:
     _, trace = read_run(out)
     draw_all(sc, trace, summary, out / "figures")
     _print_summary(sc, out, summary, res.ticks, end, keep, messages)
-    if not info.secure:
-        print(f"  security: {SECURITY_OFF}")
-    elif info.audit:
-        print(f"  access control: {describe(summary['denied'])}")
+    print(f"  security: {info.security}" + (f"; {describe(summary['denied'])}" if info.audit else ""))
     if code != 0:
         print(f"tasknet: error: {reason}", file=sys.stderr)
     return code

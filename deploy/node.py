@@ -12,7 +12,7 @@ import zenoh
 
 from bus.keys import role_name
 from bus.runtime import RoleOptions
-from bus.security import SCHEME, Credentials, CredentialsError
+from bus.security import Credentials, CredentialsError
 from deploy import lifeline
 from model.system import load_scenario
 
@@ -40,8 +40,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--period", type=float, help="realtime mode: the tick period in ms (default: lock-step)")
     p.add_argument("--rejoin", action="store_true", help="sensor: join a run already under way (a restart)")
     p.add_argument("--bound", choices=("theorem", "tight"), help="center: bound behind f(t) (default: the scenario's)")
-    p.add_argument("--credentials", help="the run's credentials folder (ca.pem and this role's .pem, .key, "
-                                         ".password); without it the node speaks plain TCP (an --insecure run)")
+    p.add_argument("--credentials", help="the run's credentials folder (this role's .password; with tls/ "
+                                         "endpoints also ca.pem and its .pem and .key); none: an --insecure run")
 
 
 def run_node(args: argparse.Namespace, fail: type[Exception]) -> int:
@@ -93,12 +93,10 @@ def _credentials(args: argparse.Namespace, name: str, fail: type[Exception]) -> 
         return None
     folder = Path(args.credentials)
     try:
-        Credentials(folder, role_name(args.role, args.id)).check()
+        Credentials.for_node(folder, role_name(args.role, args.id), args.mode,
+                             _connect(args) + (args.listen or [])).check()
     except CredentialsError as exc:
         raise fail(f"node {name}: {exc}") from None
-    plain = [ep for ep in _connect(args) + (args.listen or []) if not ep.startswith(f"{SCHEME}/")]
-    if plain:
-        raise fail(f"node {name}: with --credentials every endpoint is {SCHEME}/HOST:PORT, got {plain[0]}")
     return folder
 
 

@@ -10,7 +10,7 @@ from pathlib import Path
 import zenoh
 
 from bus.access import ROUTER
-from bus.security import Credentials
+from bus.security import Credentials, uses_tls
 from bus.session import StopFlag, zenoh_config
 from deploy import lifeline
 
@@ -23,7 +23,8 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=logging.INFO, format="%(asctime)s router %(levelname)s %(message)s")
     stop = StopFlag()
     lifeline.arm()   # started by a launcher: end with it
-    creds = Credentials(Path(args.credentials), ROUTER) if args.credentials else None
+    creds = Credentials(Path(args.credentials), ROUTER, tls=uses_tls(args.listen), login=False) \
+        if args.credentials else None
     session = zenoh.open(zenoh_config("router", listen=args.listen, credentials=creds))
     logging.info("router listening on %s", ", ".join(args.listen))
     try:

@@ -30,9 +30,9 @@ class Placement:
     links_only: bool = False         # gossip off: links only to `connect` and to whoever connects here
 
 
-def endpoint(port: int, secure: bool = False) -> str:
-    """A loopback endpoint: TLS in a secure run (bus/security.py), plain TCP in an insecure one."""
-    return f"{scheme(secure)}/127.0.0.1:{port}"
+def endpoint(port: int, tls: bool = False) -> str:
+    """A loopback endpoint: TLS where the run's links are (bus/security.py), else plain TCP."""
+    return f"{scheme(tls)}/127.0.0.1:{port}"
 
 
 def node_names(sc: Scenario) -> list[str]:
@@ -40,7 +40,7 @@ def node_names(sc: Scenario) -> list[str]:
 
 
 def placements(topology: str, sc: Scenario, launcher: str, ports: dict[str, int],
-               rejoining: frozenset[str] = frozenset(), secure: bool = False) -> dict[str, Placement]:
+               rejoining: frozenset[str] = frozenset(), tls: bool = False) -> dict[str, Placement]:
     """Every node's placement and the launcher's ("recorder"); launcher: the run's endpoint.
 
     ports: each node's own listening port (peer and graph).  rejoining: sensors restarted during the
@@ -49,11 +49,11 @@ def placements(topology: str, sc: Scenario, launcher: str, ports: dict[str, int]
     if topology == "router":
         return {name: Placement("client", connect=(launcher,)) for name in names + ["recorder"]}
     if topology == "peer":
-        out = {name: Placement("peer", listen=(endpoint(ports[name], secure),), connect=(launcher,)) for name in names}
+        out = {name: Placement("peer", listen=(endpoint(ports[name], tls),), connect=(launcher,)) for name in names}
         return {**out, "recorder": Placement("peer", listen=(launcher,))}
     if topology != "graph":
         raise ValueError(f"unknown topology {topology!r}: use one of {', '.join(TOPOLOGIES)}")
-    ep = {name: endpoint(ports[name], secure) for name in names}
+    ep = {name: endpoint(ports[name], tls) for name in names}
     out = {"plant": Placement("peer", listen=(ep["plant"],), links_only=True),
            "center": Placement("peer", listen=(ep["center"],), connect=(ep["plant"],), links_only=True)}
     for i, nbrs in enumerate(neighbours(sc.adjacency)):

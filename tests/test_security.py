@@ -85,15 +85,18 @@ def test_credentials_are_private_and_name_their_role(tmp_path, small):
         Credentials(folder, "sensor/9").check()
 
 
-@pytest.mark.parametrize("problem", ["missing", "plain endpoint"])
+@pytest.mark.parametrize("problem", ["missing", "plain peer", "mixed"])
 def test_node_with_unusable_credentials_is_one_line_exit_2(tmp_path, small, problem):
     folder = tmp_path / "nowhere" if problem == "missing" else _issue(tmp_path / "cred", small)
-    done = subprocess.run([sys.executable, "-m", "deploy", "node", "sensor", str(SMALL), "--id", "3",
-                           "--connect", "tcp/127.0.0.1:7447", "--credentials", str(folder)],
-                          capture_output=True, text=True, cwd=ROOT, timeout=60)
+    argv = {"missing": ["--connect", "tls/127.0.0.1:7447"],
+            "plain peer": ["--mode", "peer", "--connect", "tcp/127.0.0.1:7447"],
+            "mixed": ["--connect", "tcp/127.0.0.1:7447", "--connect", "tls/127.0.0.1:7448"]}[problem]
+    done = subprocess.run([sys.executable, "-m", "deploy", "node", "sensor", str(SMALL), "--id", "3", *argv,
+                           "--credentials", str(folder)], capture_output=True, text=True, cwd=ROOT, timeout=60)
     assert done.returncode == 2, done.stderr
     assert done.stderr.count("\n") == 1 and "Traceback" not in done.stderr
-    assert ("ca.pem is missing" if problem == "missing" else "every endpoint is tls/") in done.stderr
+    assert {"missing": "ca.pem is missing", "plain peer": "identity is its certificate",
+            "mixed": "one scheme for all"}[problem] in done.stderr
 
 
 def test_audit_counts_denials_per_role_and_not_cache_precomputations(tmp_path):
@@ -109,11 +112,14 @@ def test_audit_counts_denials_per_role_and_not_cache_precomputations(tmp_path):
         "TRACE ThreadId(02) access_control: ACL (ingress): caching permissions for `k` ...", *cache,
         "TRACE ThreadId(03) access_control: Using cached result: ab12 is unauthorized to Declare/Undeclare "
         "Subscriber (ingress) on tasknet/r/**",
-        "TRACE ThreadId(03) access_control: Using cached result: cd34 is unauthorized to Put (egress) on k", ""]))
+        "TRACE ThreadId(03) access_control: Using cached result: cd34 is unauthorized to Put (egress) on k",
+        "TRACE ThreadId(04) access_control: ef56 on Interface(lo)+Username(sensor-5)+Transport(Tcp)+ef56 is "
+        "unauthorized to Put (ingress) on k", ""]))
     found = denials(tmp_path)
     assert found == {"sensor/3": {"put (ingress)": 1, "declare subscriber (ingress)": 1},
-                     "zid cd34": {"put (egress)": 1}}
-    assert describe(found) == "2 messages refused from sensor/3 (2); 1 withheld from roles that do not consume them"
+                     "sensor/5": {"put (ingress)": 1}, "zid cd34": {"put (egress)": 1}}
+    assert describe(found) == ("3 messages refused from sensor/3 (2), sensor/5 (1); "
+                               "1 withheld from roles that do not consume them")
     assert describe({}).startswith("nothing refused; 0 withheld")
 
 
@@ -121,13 +127,11 @@ def test_audit_counts_denials_per_role_and_not_cache_precomputations(tmp_path):
 
 def _config(info: dict, folder: Path | None, role: str = ROGUE) -> zenoh.Config:
     """How an intruder holding `role`'s credentials in `folder` reaches the run in its topology."""
-    creds = Credentials(folder, role, login=info["topology"] == "router") if folder else None
-    if info["topology"] == "router":
-        return zenoh_config("client", connect=[info["endpoint"]], credentials=creds)
-    if info["topology"] == "peer":
-        return zenoh_config("peer", connect=[info["endpoint"]], credentials=creds)
-    return zenoh_config("peer", connect=[info["endpoint"], *info["listen"].values()], links_only=True,
-                        credentials=creds)
+    topology = info["topology"]
+    mode = "client" if topology == "router" else "peer"
+    connect = [info["endpoint"]] + (list(info["listen"].values()) if topology == "graph" else [])
+    creds = Credentials.for_node(folder, role, mode, connect) if folder else None
+    return zenoh_config(mode, connect=connect, links_only=topology == "graph", credentials=creds)
 
 
 def _refused(info: dict, folder: Path | None) -> bool:
@@ -166,16 +170,17 @@ def _impersonate(session: zenoh.Session, keys: Keys, sc, out: Path, stop: thread
 
 
 @pytest.mark.cluster
-@pytest.mark.parametrize("topology", ["router", "graph", "peer"])
+@pytest.mark.parametrize("topology", ["router", "router --tls", "graph", "peer"])
 def test_outsiders_cannot_connect_and_a_role_cannot_speak_for_another(tmp_path, topology):
     scenario = _long_small(tmp_path)
     sc = load_scenario(scenario)
     wrong = _issue(tmp_path / "other-run", sc)          # a valid set of credentials, of another run's CA
     out = tmp_path / "run"
-    proc = start_up(scenario, out, "--no-rerun", "--run", "1", "--topology", topology, "--audit")
+    proc = start_up(scenario, out, "--no-rerun", "--run", "1", "--topology", *topology.split(), "--audit")
     info = wait_for_run_file(out)
     keys = Keys(info["run_id"])
-    assert info["credentials"] and Path(info["endpoint"].split("/")[0]).name == "tls"
+    tls = topology != "router"   # the router checks logins; peers, and --tls, use certificates
+    assert info["credentials"] and info["endpoint"].startswith("tls/" if tls else "tcp/")
     stop, sent, heard = threading.Event(), [0], {"y3": 0, "other": 0}
     session = listener = None
     try:
@@ -207,6 +212,7 @@ def test_outsiders_cannot_connect_and_a_role_cannot_speak_for_another(tmp_path, 
     s = summary(out)
     assert set(s["exit_codes"].values()) == {0}
     assert_matches_engine(out, sc, run=1)
+    assert "access control" in s["security"] and ("mutual TLS" in s["security"]) == tls
     denied = s["denied"]
     assert denied.get(ROGUE, {}).get("put (ingress)", 0) > 0, denied
     assert set(senders(denied)) == {ROGUE}, denied     # the run's own roles never sent anything the rules deny
