@@ -90,20 +90,24 @@ def bench_floor() -> dict:
 
 
 def bench_security(repeats: int = 3) -> dict:
-    """TLS + logins + access control against --insecure, router and graph, beside the floor (issue 11)."""
+    """Logins + access control (router; --tls adds TLS) and mutual TLS + access control (graph) against
+    --insecure, beside the floor (issue 11)."""
     with tempfile.TemporaryDirectory() as tmp:
         paper = Path(tmp) / "paper-1200.toml"
         paper.write_text(variant(PAPER.read_text(), stages=[400, 400, 400]))
         res = compare("paper, 1200 ticks, no recording", paper, 600, {
             "router_secure": ("--no-rerun",), "router_insecure": ("--no-rerun", "--insecure"),
+            "router_tls": ("--no-rerun", "--tls"),
             "graph_secure": ("--no-rerun", "--topology", "graph"),
             "graph_insecure": ("--no-rerun", "--topology", "graph", "--insecure")}, repeats=repeats)
     rows = res["cluster"]
-    for topology in ("router", "graph"):
-        secure, insecure = rows[f"{topology}_secure"]["ticks_per_s"], rows[f"{topology}_insecure"]["ticks_per_s"]
+    for topology, label in (("router", "router_secure"), ("router_tls", "router_tls"), ("graph", "graph_secure")):
+        secure = rows[label]["ticks_per_s"]
+        insecure = rows[f"{topology.split('_')[0]}_insecure"]["ticks_per_s"]
         res[f"{topology}_secure_over_insecure"] = {
             "median_ratio": sorted(secure)[len(secure) // 2] / sorted(insecure)[len(insecure) // 2],
             "mean_ratio": (sum(secure) / len(secure)) / (sum(insecure) / len(insecure)), "target": 0.9}
-    res["note"] = "lock-step, paper scenario, 1200 ticks; the four clusters alternate (order reversed every other " \
-                  "round) with the skeleton between rounds; target: secure >= 0.9 x insecure"
+    res["note"] = "lock-step, paper scenario, 1200 ticks; the clusters alternate (order reversed every other " \
+                  "round) with the skeleton between rounds; router: logins + rules over TCP (router_tls: + mutual " \
+                  "TLS); graph: mutual TLS + rules; target: secure >= 0.9 x insecure"
     return res

@@ -11,7 +11,7 @@ Sections (each can be run alone with --only NAME):
              (paper L = 1 with and without the recording, L = 5, N = 100): ratios to the best skeleton
   scale      N = 100 and N = 300 (scenarios/paper-n*.toml, short stages): tick 0, ticks/s, PSS, threads
   realtime   --period 20, 15, 10 and 2 ms on the paper scenario: late fraction, open loop, keep-up verdict
-  security   TLS + logins + access control against --insecure (router, graph), beside the floor
+  security   logins + access control (router, router --tls) and mutual TLS (graph) against --insecure
   chaos      `tasknet chaos` on 10 seeds of the small scenario: runs whose invariants all held, faults survived
   cluster    `tasknet up` of the paper scenario (L = 1 and 5, router and peer,
              N = 10, 30, 60): steady ticks/s, time to tick 0, CPU per tick, RSS
