@@ -7,6 +7,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -89,6 +90,27 @@ def stop(proc: subprocess.Popen, sig: int = signal.SIGTERM, timeout: float = 60)
     proc.send_signal(sig)
     out, err = proc.communicate(timeout=timeout)
     return proc.returncode, out, err
+
+
+def run_beside(proc: subprocess.Popen, work, sessions: tuple = ()) -> tuple[int, str, int]:
+    """work(stop, sent) in a thread while the cluster `proc` runs to its end; then close `sessions`.
+
+    Returns the cluster's exit code, its stderr and how many messages `work` counted in sent[0]."""
+    stop, sent = threading.Event(), [0]
+    thread = threading.Thread(target=work, args=(stop, sent))
+    try:
+        thread.start()
+        code = proc.wait(timeout=300)
+    finally:
+        stop.set()
+        if thread.ident is not None:
+            thread.join()
+        for session in sessions:
+            if session is not None:
+                session.close()
+        if proc.poll() is None:
+            proc.kill()
+    return code, proc.stderr.read(), sent[0]
 
 
 def assert_matches_engine(out: Path, sc, run: int, atol: float = 1e-9, bound: str = "theorem"):

@@ -11,7 +11,7 @@ import msgpack
 import numpy as np
 import pytest
 import zenoh
-from cluster_helpers import assert_matches_engine, start_up, summary, wait_for_run_file, wait_for_tick
+from cluster_helpers import assert_matches_engine, run_beside, start_up, summary, wait_for_run_file, wait_for_tick
 
 from bus import codec
 from bus.keys import Keys
@@ -78,22 +78,10 @@ def test_garbage_on_every_key_changes_nothing(tmp_path):
     info = wait_for_run_file(out)
     keys = Keys(info["run_id"])
     session = zenoh.open(zenoh_config("client", connect=[info["endpoint"]]))
-    stop, sent = threading.Event(), [0]
-    try:
-        wait_for_tick(out, 20)
-        sprayer = threading.Thread(target=_spray, args=(session, keys, sc, stop, sent))
-        sprayer.start()
-        code = proc.wait(timeout=300)
-        stop.set()
-        sprayer.join()
-    finally:
-        stop.set()
-        session.close()
-        if proc.poll() is None:
-            proc.kill()
-    stderr = proc.stderr.read()
+    wait_for_tick(out, 20)
+    code, stderr, sent = run_beside(proc, lambda stop, sent: _spray(session, keys, sc, stop, sent), (session,))
     assert code == 0, stderr
-    assert sent[0] > 1000
+    assert sent > 1000
     s = summary(out)
     assert set(s["exit_codes"].values()) == {0}
     assert_matches_engine(out, sc, run=1)

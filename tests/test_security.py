@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import zenoh
-from cluster_helpers import assert_matches_engine, start_up, summary, wait_for_run_file, wait_for_tick
+from cluster_helpers import assert_matches_engine, run_beside, start_up, summary, wait_for_run_file, wait_for_tick
 from cryptography import x509
 
 from bus import codec
@@ -181,8 +181,7 @@ def test_outsiders_cannot_connect_and_a_role_cannot_speak_for_another(tmp_path, 
     keys = Keys(info["run_id"])
     tls = topology != "router"   # the router checks logins; peers, and --tls, use certificates
     assert info["credentials"] and info["endpoint"].startswith("tls/" if tls else "tcp/")
-    stop, sent, heard = threading.Event(), [0], {"y3": 0, "other": 0}
-    session = listener = None
+    heard = {"y3": 0, "other": 0}
     try:
         wait_for_tick(out, 20)
         assert _refused(info, None), "no credentials"
@@ -190,24 +189,16 @@ def test_outsiders_cannot_connect_and_a_role_cannot_speak_for_another(tmp_path, 
         session = zenoh.open(_config(info, Path(info["credentials"])))
         # a second session listens (a session also delivers its own puts to its own subscribers)
         listener = zenoh.open(_config(info, Path(info["credentials"])))
-        listener.declare_subscriber(keys.y_of(3), lambda s: heard.__setitem__("y3", heard["y3"] + 1))
-        for pattern in (keys.x_all(), keys.u_all(), keys.y_of(4), keys.health_all()):   # not its inputs
-            listener.declare_subscriber(pattern, lambda s: heard.__setitem__("other", heard["other"] + 1))
-        sprayer = threading.Thread(target=_impersonate, args=(session, keys, sc, out, stop, sent))
-        sprayer.start()
-        code = proc.wait(timeout=300)
-        stop.set()
-        sprayer.join()
-    finally:
-        stop.set()
-        for open_session in (session, listener):
-            if open_session is not None:
-                open_session.close()
-        if proc.poll() is None:
-            proc.kill()
-    stderr = proc.stderr.read()
+    except BaseException:
+        proc.kill()
+        raise
+    listener.declare_subscriber(keys.y_of(3), lambda s: heard.__setitem__("y3", heard["y3"] + 1))
+    for pattern in (keys.x_all(), keys.u_all(), keys.y_of(4), keys.health_all()):   # not its inputs
+        listener.declare_subscriber(pattern, lambda s: heard.__setitem__("other", heard["other"] + 1))
+    code, stderr, sent = run_beside(proc, lambda stop, sent: _impersonate(session, keys, sc, out, stop, sent),
+                                    (session, listener))
     assert code == 0, stderr
-    assert sent[0] > 1000
+    assert sent > 1000
     assert heard["y3"] > 0 and heard["other"] == 0, heard   # it received its own inputs, nothing else
     s = summary(out)
     assert set(s["exit_codes"].values()) == {0}
