@@ -157,12 +157,12 @@ class Keys:
 
 
 def _is_role(parts: list[str]) -> bool:
-    return parts in (["plant"], ["center"]) or (len(parts) == 2 and parts[0] == "sensor" and parts[1].isdigit()
-                                                and len(parts[1]) <= 9)
+    return parts in (["plant"], ["center"]) or (len(parts) == 2 and parts[0] == "sensor" and parts[1].isascii()
+                                                and parts[1].isdigit() and len(parts[1]) <= 9)
 
 
 def _int(chunk: str) -> int:
-    if not chunk.isdigit() or len(chunk) > 9:
+    if not (chunk.isascii() and chunk.isdigit()) or len(chunk) > 9:
         raise ValueError(f"bad number {chunk[:12]!r}")
     return int(chunk)
 

@@ -85,6 +85,7 @@ def cmd_bounds(args: argparse.Namespace) -> int:
     from model.bounds import assumption_report, stage_reach, theorem_bounds
 
     sc = _load(args.scenario)
+    figure = _figure_path(args.figure) if args.figure else None
     tb = theorem_bounds(sc)
     data = {"scenario": sc.name, "theorem": tb.as_dict(), "assumptions": assumption_report(sc, tb),
             "task_radii": sc.ball_radii[1:].tolist(),
@@ -114,7 +115,7 @@ def cmd_bounds(args: argparse.Namespace) -> int:
         from model.simulate import simulate
 
         runs = {kind: simulate(sc, runs=1, bound=kind) for kind in ("theorem", "tight")}
-        bound_comparison(sc, runs, Path(args.figure))
+        bound_comparison(sc, runs, figure)
         for kind, res in runs.items():
             print(f"  run 0 with the {kind} bound: switches "
                   + ", ".join(f"t={w.t} by {w.cause}" for w in res.switches[0]))
@@ -149,22 +150,62 @@ class _Progress:
         self.line.close()
 
 
+def _out_dir(value: str | None, name: str, flag: str = "--out") -> Path:
+    """The run directory to write: made now, so a file in the way or an unwritable place is one line."""
+    out = Path(value) if value else _default_out(name)
+    if out.exists() and not out.is_dir():
+        raise CliError(f"{flag}: {out} exists and is not a directory")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise CliError(f"{flag}: cannot create {out}: {exc.strerror or exc}") from None
+    return out
+
+
+def _figure_path(value: str) -> Path:
+    """A figure file to write: a format matplotlib can draw, in a folder that exists."""
+    from matplotlib.figure import Figure
+
+    path = Path(value)
+    formats = Figure().canvas.get_supported_filetypes()
+    if path.suffix.lstrip(".").lower() not in formats:
+        raise CliError(f"--figure: {path.name} must end in one of .{', .'.join(sorted(formats))}")
+    if not path.parent.is_dir():
+        raise CliError(f"--figure: the folder {path.parent} does not exist")
+    return path
+
+
+def _check_seed(seed: int | None) -> None:
+    from model.system import MAX_SEED
+
+    if seed is not None and not 0 <= seed <= MAX_SEED:
+        raise CliError(f"--seed: must be in 0..{MAX_SEED}, got {seed}")
+
+
 def _default_out(name: str) -> Path:
-    return Path("runs") / f"{time.strftime('%Y%m%d-%H%M%S')}-{name}"
+    from model.system import run_label
+
+    return Path("runs") / f"{time.strftime('%Y%m%d-%H%M%S')}-{run_label(name)}"
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
     from deploy.figures import draw_all
     from deploy.records import read_run, write_run
     from model.simulate import simulate
+    from model.system import MAX_MEMORY, MAX_RUNS, memory_estimate
 
     sc = _load(args.scenario)
     runs = sc.runs if args.runs is None else args.runs
-    if runs < 1:
-        raise CliError(f"--runs: must be >= 1, got {runs}")
+    if not 1 <= runs <= MAX_RUNS:
+        raise CliError(f"--runs: must be in 1..{MAX_RUNS}, got {runs}")
+    need = memory_estimate(runs, sc.horizon, sc.n_sensors, sc.n)
+    if need > MAX_MEMORY:
+        raise CliError(f"--runs: {runs} runs x {sc.horizon} ticks x {sc.n_sensors} sensors would need "
+                       f"~{need / 2**30:.1f} GiB; at most {MAX_MEMORY / 2**30:.0f} GiB")
     if args.run < 0:
         raise CliError(f"--run: must be >= 0, got {args.run}")
-    out = Path(args.out) if args.out else _default_out(sc.name)
+    _check_seed(args.seed)
+    out = _out_dir(args.out, sc.name)
     bar = _Progress(f"simulate {sc.name} x{runs}")
     res = simulate(sc, runs=runs, first_run=args.run, seed=args.seed, progress=bar, bound=args.bound)
     bar.close()
@@ -310,8 +351,8 @@ def cmd_up(args: argparse.Namespace) -> int:
     run_id = args.run_id or new_run_id(sc)
     if any(c in run_id for c in "/*$?# "):
         raise CliError(f"--run-id: must be one key chunk (no / * $ ? # or spaces), got {run_id!r}")
-    out = Path(args.out) if args.out else Path("runs") / run_id
-    out.mkdir(parents=True, exist_ok=True)
+    _check_seed(args.seed)
+    out = _out_dir(args.out or str(Path("runs") / run_id), sc.name)
     if args.period is not None and not args.realtime:
         raise CliError("--period: only with --realtime")
     if args.insecure and (args.audit or args.tls):

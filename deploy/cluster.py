@@ -32,7 +32,7 @@ from deploy.forked import ForkedProcess, can_fork, fork_node, forking, preload
 from deploy.lifeline import launcher_env
 from deploy.topology import Placement, endpoint, node_names, placements, sensor_neighbours
 from model.faults import Fault
-from model.system import Scenario
+from model.system import Scenario, run_label
 
 log = logging.getLogger("tasknet.up")
 
@@ -73,7 +73,7 @@ class Child:
 
 
 def new_run_id(sc: Scenario) -> str:
-    return f"{time.strftime('%Y%m%d-%H%M%S')}-{sc.name}-{secrets.token_hex(2)}"
+    return f"{time.strftime('%Y%m%d-%H%M%S')}-{run_label(sc.name)}-{secrets.token_hex(2)}"
 
 
 class Cluster:

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import os
+import sys
 from pathlib import Path
 
 RUNS = Path("runs")
@@ -22,29 +23,50 @@ class ControlError(Exception):
 
 
 def launcher_alive(info: dict) -> bool:
-    """Whether the launcher named in run.json still runs."""
+    """Whether the launcher named in run.json still runs (a reused pid running something else does not)."""
     pid = info.get("launcher_pid")
-    if not pid:
+    if not isinstance(pid, int) or isinstance(pid, bool) or pid <= 0:
         return False
     try:
         os.kill(pid, 0)
-    except (ProcessLookupError, PermissionError):
+    except (ProcessLookupError, PermissionError, OverflowError):
         return False
-    return True
+    try:
+        cmdline = Path(f"/proc/{pid}/cmdline").read_bytes()
+    except OSError:
+        return True   # no /proc to ask: trust the pid
+    return b"tasknet" in cmdline or b"deploy" in cmdline or b"pytest" in cmdline
+
+
+def read_run_file(path: Path) -> dict | None:
+    """run.json, or None (with a warning) when it is unreadable, corrupt or not one of ours."""
+    try:
+        info = json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        print(f"tasknet: warning: skipping {path}: {exc.__class__.__name__}: {str(exc)[:80]}", file=sys.stderr)
+        return None
+    if not isinstance(info, dict) or not isinstance(info.get("run_id"), str) or not isinstance(info.get("pids"), dict):
+        print(f"tasknet: warning: skipping {path}: not a tasknet run.json", file=sys.stderr)
+        return None
+    return info
 
 
 def find_run(run: str | None, root: Path = RUNS) -> tuple[Path, dict]:
-    """(run directory, run.json) of RUN, or of the newest live run."""
+    """(run directory, run.json) of RUN, or of the newest live run; a corrupt run.json is skipped."""
+    runs = [(p, info) for p in sorted(root.glob("*/run.json")) if (info := read_run_file(p)) is not None]
     if run:
         path = Path(run)
-        candidates = [path] if (path / "run.json").is_file() else \
-            [p.parent for p in root.glob("*/run.json") if json.loads(p.read_text()).get("run_id") == run]
+        if (path / "run.json").is_file():
+            info = read_run_file(path / "run.json")
+            if info is None:
+                raise ControlError(f"{path / 'run.json'} is not a readable tasknet run.json")
+            return path, info
+        candidates = [(p.parent, info) for p, info in runs if info["run_id"] == run]
         if not candidates:
             raise ControlError(f"no run {run!r} (give a run directory or a run id under {root}/)")
-        return candidates[0], json.loads((candidates[0] / "run.json").read_text())
+        return candidates[0]
     live = []
-    for p in root.glob("*/run.json"):
-        info = json.loads(p.read_text())
+    for p, info in runs:
         if launcher_alive(info):
             live.append((p.stat().st_mtime, p.parent, info))
     if not live:

@@ -73,7 +73,7 @@ class Recorder:
                 self.gone_since.pop(role, None)
             else:
                 self.gone_since.setdefault(role, time.monotonic())
-        if role.startswith("sensor/") and role[7:].isdigit():
+        if role.startswith("sensor/") and role[7:].isascii() and role[7:].isdigit():
             self.sensors_seen = True
             (self.live_sensors.add if alive else self.live_sensors.discard)(int(role[7:]) - 1)
             self._membership_changed = True

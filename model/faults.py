@@ -41,7 +41,7 @@ def check_node(node: Any, n_sensors: int) -> str:
         if node in ROLES:
             return node
         kind, _, num = node.partition("/")
-        if kind == "sensor" and num.isdigit() and 1 <= int(num) <= n_sensors:
+        if kind == "sensor" and num.isascii() and num.isdigit() and len(num) <= 9 and 1 <= int(num) <= n_sensors:
             return f"sensor/{int(num)}"
     raise FaultError(f"unknown node {node!r}: use plant, center or sensor/1..sensor/{n_sensors}")
 
@@ -82,6 +82,9 @@ def parse_faults(entries: Any, n_sensors: int, horizon: int, path: str = "faults
             node = check_node(entry.get("node"), n_sensors)
         except FaultError as exc:
             raise FaultError(f"{here}.node: {exc}") from None
+        if action == "restart" and not node.startswith("sensor/"):
+            raise FaultError(f"{here}.action: restart is for sensors only (the plant and the center hold the "
+                             f"run's state), got node {node!r}")
         if action == "delay":
             if "ms" not in entry:
                 raise FaultError(f"{here}.ms: missing field (delay needs ms)")

@@ -24,6 +24,28 @@ from model.reference import Reference, UnreachableError, minimum_energy_referenc
 BOUND_KINDS = ("theorem", "tight")
 NOISE_DISTRIBUTIONS = ("ball", "none")
 
+# Limits, each with its reason (issue 14): past them a run would overflow, or not fit, or not end.
+MAX_MAGNITUDE = 1e12       # any number: squares of sums over the horizon must stay finite in float64
+MAX_SEED = 2**63 - 1       # numpy's SeedSequence takes any int, the records store int64
+MAX_HORIZON = 100_000      # T_u + the stage lengths: references are built tick by tick at load (~2 s here)
+MAX_ROUNDS = 1_000         # L: one message per edge and round per tick
+MAX_RUNS = 100_000         # Monte Carlo runs of one simulate
+MAX_SENSORS = 10_000
+MAX_MEMORY = 4 * 2**30     # what the engine's arrays and records of one simulate may take (of 24 GiB here)
+MAX_NAME = 64
+LABEL_CHARS = frozenset("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789._-")
+
+
+def run_label(name: str) -> str:
+    """A scenario name as a run-directory label: a name is a label, never a path ('../x' -> 'x')."""
+    label = "".join(c if c in LABEL_CHARS else "-" for c in name).strip(".-")
+    return label[:MAX_NAME] or "scenario"
+
+
+def memory_estimate(runs: int, horizon: int, n_sensors: int, n: int) -> int:
+    """Bytes one simulate needs: every run's error series, and the first run's x, estimates, r and u."""
+    return 8 * horizon * (runs * 6 + (n_sensors + 4) * n)
+
 
 class ScenarioError(ValueError):
     """A scenario field is missing, malformed, or breaks an assumption of the paper."""
@@ -134,9 +156,13 @@ class _Reader:
                 raise self.fail(f"{path}.{k}" if path else k, f"unknown field (expected one of {expected})")
 
     def number(self, value: Any, path: str, *, integer: bool = False, positive: bool = False,
-               nonnegative: bool = False) -> float | int:
+               nonnegative: bool = False, maximum: float = MAX_MAGNITUDE, why: str = "") -> float | int:
+        limit = f"must be at most {maximum:.6g}{' in magnitude' if maximum == MAX_MAGNITUDE else ''}" \
+            f"{f' ({why})' if why else ''}"
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise self.fail(path, f"must be a number, got {_show(value)}")
+        if isinstance(value, int) and abs(value) > maximum:   # before float(): 10**400 does not convert
+            raise self.fail(path, f"{limit}, got {_digits(value)}")
         if integer and not (isinstance(value, int) or float(value).is_integer()):
             raise self.fail(path, f"must be an integer, got {value}")
         if not np.isfinite(value):
@@ -145,9 +171,11 @@ class _Reader:
             raise self.fail(path, f"must be > 0, got {value}")
         if nonnegative and value < 0:
             raise self.fail(path, f"must be >= 0, got {value}")
+        if abs(value) > maximum:
+            raise self.fail(path, f"{limit}, got {value:.6g}")
         return int(value) if integer else float(value)
 
-    def field(self, data: dict, key: str, path: str, default: Any = ..., **checks: bool) -> Any:
+    def field(self, data: dict, key: str, path: str, default: Any = ..., **checks: Any) -> Any:
         here = f"{path}.{key}" if path else key
         if key not in data:
             if default is ...:
@@ -156,17 +184,27 @@ class _Reader:
         return self.number(data[key], here, **checks)
 
     def array(self, value: Any, path: str, ndim: int, shape: tuple[int | None, ...] | None = None) -> np.ndarray:
+        kind = "matrix" if ndim == 2 else "vector"
+        rows = value if ndim == 2 and isinstance(value, list) else [value]
+        if not all(isinstance(row, list) for row in rows):
+            raise self.fail(path, f"must be a {kind} of numbers")
+        for v in (v for row in rows for v in row):   # a string that looks like a number is not one
+            if isinstance(v, bool) or not isinstance(v, (int, float, list)):
+                raise self.fail(path, f"must hold numbers only, got {_show(v)}")
+            if isinstance(v, int) and abs(v) > MAX_MAGNITUDE:
+                raise self.fail(path, f"must hold numbers of magnitude at most {MAX_MAGNITUDE:.6g}, got {_digits(v)}")
         try:
             arr = np.array(value, dtype=float)
-        except (TypeError, ValueError):
-            raise self.fail(path, f"must be a {'matrix' if ndim == 2 else 'vector'} of numbers") from None
-        if arr.dtype == object or any(isinstance(v, bool) for v in np.ravel(np.array(value, dtype=object))):
-            raise self.fail(path, "must hold numbers only")
+        except (TypeError, ValueError, OverflowError):
+            raise self.fail(path, f"must be a {kind} of numbers") from None
         if arr.ndim != ndim or arr.size == 0:
             kind = "a non-empty matrix (list of rows)" if ndim == 2 else "a non-empty vector"
             raise self.fail(path, f"must be {kind}, got shape {arr.shape}")
         if not np.all(np.isfinite(arr)):
             raise self.fail(path, "must hold finite numbers")
+        if np.abs(arr).max() > MAX_MAGNITUDE:
+            raise self.fail(path, f"must hold numbers of magnitude at most {MAX_MAGNITUDE:.6g} (larger ones "
+                            f"overflow the bounds' sums), got {np.abs(arr).max():.6g}")
         if shape is not None:
             for want, got in zip(shape, arr.shape):
                 if want is not None and want != got:
@@ -180,6 +218,11 @@ def _read_faults(rd: _Reader, data: dict, n_sensors: int, horizon: int) -> tuple
         return parse_faults(data.get("faults", []), n_sensors, horizon)
     except FaultError as exc:
         raise ScenarioError(f"{rd.source}: {exc}") from None
+
+
+def _digits(value: int) -> str:
+    """A huge integer, shown by its size (str() of one past 4300 digits raises)."""
+    return f"an integer of ~{int(value.bit_length() * 0.30103) + 1} digits" if abs(value) > 10**30 else str(value)
 
 
 def _show(value: Any) -> str:
@@ -198,13 +241,17 @@ def load_scenario(path: str | Path, check_bounds: bool = True) -> Scenario:
     """
     source = str(path)
     try:
-        text = Path(path).read_text()
+        text = Path(path).read_text(encoding="utf-8")
     except OSError as exc:
         raise ScenarioError(f"{source}: cannot read: {exc.strerror or exc}") from None
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(f"{source}: not UTF-8 text (byte {exc.start}); TOML files are UTF-8") from None
     try:
         data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{source}: not valid TOML: {exc}") from None
+    except (tomllib.TOMLDecodeError, ValueError) as exc:   # ValueError: an integer of > 4300 digits
+        raise ScenarioError(f"{source}: not valid TOML: {str(exc).split(';')[0]}") from None
+    except RecursionError:
+        raise ScenarioError(f"{source}: not valid TOML: arrays or tables nested too deep") from None
     return scenario_from_dict(data, source, check_bounds)
 
 
@@ -214,8 +261,8 @@ def scenario_from_dict(data: dict, source: str = "<scenario>", check_bounds: boo
     rd.no_unknown(data, "", {"name", "description", "plant", "noise", "sensors", "graph", "estimator",
                              "control", "tasks", "initial", "bounds", "run", "faults"})
     name = data.get("name", Path(source).stem)
-    if not isinstance(name, str) or not name:
-        raise rd.fail("name", "must be a non-empty string")
+    if not isinstance(name, str) or not name or len(name) > MAX_NAME or not name.isprintable():
+        raise rd.fail("name", f"must be a non-empty line of at most {MAX_NAME} printable characters")
 
     plant = rd.table(data, "plant", "", {"A", "B"})
     a = rd.array(plant.get("A"), "plant.A", 2) if "A" in plant else _missing(rd, "plant.A")
@@ -249,15 +296,18 @@ def scenario_from_dict(data: dict, source: str = "<scenario>", check_bounds: boo
     lap = laplacian(adj)
     _, lambda_max = spectrum(lap)
     alpha = rd.field(graph, "alpha", "graph", default=default_alpha(lap))
-    if not 0 < alpha < 2 / lambda_max:
+    # strictly inside, with room for rounding: at 2/lambda_max, I - alpha L has an eigenvalue of -1
+    if not 0 < alpha < 2 / lambda_max * (1 - 1e-9):
         raise rd.fail("graph.alpha", f"must be in (0, 2/lambda_max(L)) = (0, {2 / lambda_max:.6g}), got {alpha}")
 
     est = rd.table(data, "estimator", "", {"L", "initial_estimate"})
-    n_rounds = rd.field(est, "L", "estimator", integer=True, nonnegative=True)
+    n_rounds = rd.field(est, "L", "estimator", integer=True, nonnegative=True, maximum=MAX_ROUNDS,
+                        why="each round is a message per edge per tick")
 
     control = rd.table(data, "control", "", {"K", "T_u"})
     k_gain = rd.array(control.get("K"), "control.K", 2, (p, n)) if "K" in control else _missing(rd, "control.K")
-    t_u = rd.field(control, "T_u", "control", default=0, integer=True, nonnegative=True)
+    t_u = rd.field(control, "T_u", "control", default=0, integer=True, nonnegative=True, maximum=MAX_HORIZON,
+                   why="ticks of the whole run")
     rho_abk = bnd.spectral_radius(a + b @ k_gain)
     if rho_abk >= 1:
         raise rd.fail("control.K",
@@ -273,6 +323,13 @@ def scenario_from_dict(data: dict, source: str = "<scenario>", check_bounds: boo
     stage_lengths = _int_list(rd, tasks, "stage_lengths", "tasks", n_stages, minimum=1)
     dwell = _int_list(rd, tasks, "dwell", "tasks", n_stages, minimum=1, default=[1] * n_stages)
     schedule = _int_list(rd, tasks, "schedule", "tasks", n_stages, minimum=1)
+    horizon = t_u + int(stage_lengths.sum())
+    if horizon > MAX_HORIZON:
+        raise rd.fail("tasks.stage_lengths", f"T_u + the stage lengths = {horizon} ticks; at most {MAX_HORIZON} "
+                      f"(the references are built tick by tick when a scenario loads: ~2 s at the limit)")
+    for k, (d, length) in enumerate(zip(dwell, stage_lengths)):
+        if d > length:
+            raise rd.fail(f"tasks.dwell[{k}]", f"must be at most the stage's length {length}, got {d}")
     for k, s in enumerate(schedule):
         if s > n_sensors:
             raise rd.fail(f"tasks.schedule[{k}]", f"names sensor {s}, but the sensors are 1..{n_sensors}")
@@ -299,8 +356,13 @@ def scenario_from_dict(data: dict, source: str = "<scenario>", check_bounds: boo
     gamma = rd.field(bounds, "gamma", "bounds", default=None, positive=True)
 
     run = rd.table(data, "run", "", {"seed", "runs"}, required=False)
-    seed = rd.field(run, "seed", "run", default=0, integer=True, nonnegative=True)
-    runs = rd.field(run, "runs", "run", default=1, integer=True, positive=True)
+    seed = rd.field(run, "seed", "run", default=0, integer=True, nonnegative=True, maximum=MAX_SEED)
+    runs = rd.field(run, "runs", "run", default=1, integer=True, positive=True, maximum=MAX_RUNS,
+                    why="runs of one simulate")
+    need = memory_estimate(runs, horizon, n_sensors, n)
+    if need > MAX_MEMORY:
+        raise rd.fail("run.runs", f"{runs} runs x {horizon} ticks x {n_sensors} sensors would need "
+                      f"~{need / 2**30:.1f} GiB; at most {MAX_MEMORY / 2**30:.0f} GiB")
 
     references = []
     for k in range(n_stages):
@@ -368,14 +430,14 @@ def _read_sensors(rd: _Reader, data: dict, n: int) -> tuple[list[np.ndarray], li
 
 def _group_ids(rd: _Reader, group: dict, path: str) -> list[int]:
     if "id" in group:
-        return [rd.number(group["id"], f"{path}.id", integer=True, positive=True)]
+        return [rd.number(group["id"], f"{path}.id", integer=True, positive=True, maximum=MAX_SENSORS, why="sensors")]
     if "ids" not in group:
         raise rd.fail(f"{path}.ids", "missing field (give ids = [first, last] or id = i)")
     ids = group["ids"]
     if not isinstance(ids, list) or len(ids) != 2:
         raise rd.fail(f"{path}.ids", "must be [first, last], an inclusive range of 1-based ids")
-    first = rd.number(ids[0], f"{path}.ids[0]", integer=True, positive=True)
-    last = rd.number(ids[1], f"{path}.ids[1]", integer=True, positive=True)
+    first = rd.number(ids[0], f"{path}.ids[0]", integer=True, positive=True, maximum=MAX_SENSORS, why="sensors")
+    last = rd.number(ids[1], f"{path}.ids[1]", integer=True, positive=True, maximum=MAX_SENSORS, why="sensors")
     if last < first:
         raise rd.fail(f"{path}.ids", f"last ({last}) must be >= first ({first})")
     return list(range(first, last + 1))
@@ -441,7 +503,8 @@ def _int_list(rd: _Reader, table: dict, key: str, path: str, length: int, minimu
         raise rd.fail(here, f"must be a list of {length} integers")
     if len(values) != length:
         raise rd.fail(here, f"must have one entry per stage (balls - 1 = {length}), got {len(values)}")
-    out = np.array([rd.number(v, f"{here}[{k}]", integer=True) for k, v in enumerate(values)], dtype=int)
+    out = np.array([rd.number(v, f"{here}[{k}]", integer=True, maximum=MAX_HORIZON) for k, v in enumerate(values)],
+                   dtype=int)
     for k, v in enumerate(out):
         if v < minimum:
             raise rd.fail(f"{here}[{k}]", f"must be >= {minimum}, got {v}")

@@ -1,0 +1,105 @@
+"""Bad input never crashes, hangs or escapes (issue 14): one line naming the field, exit 2, fast."""
+
+from __future__ import annotations
+
+import json
+import time
+
+import pytest
+
+from conftest import SMALL
+from deploy.cli import main
+from deploy.control import find_run, launcher_alive
+
+BIG = "9" * 400
+
+
+def _mutate(tmp_path, old: str, new: str) -> str:
+    text = SMALL.read_text()
+    assert old in text, old
+    path = tmp_path / "bad.toml"
+    path.write_text(text.replace(old, new, 1))
+    return str(path)
+
+
+CASES = {   # name: (old, new, what the one line must say)
+    "integer past a float, in a matrix": ("A = [[1.0, 0.1, 0.0]", f"A = [[{BIG}, 0.1, 0.0]", "plant.A: must hold"),
+    "integer past a float, in q_w": ("q_w = 1e-5", f"q_w = {BIG}", "noise.q_w: must be at most"),
+    "5000 digits": ("q_w = 1e-5", "q_w = " + "9" * 5000, "not valid TOML: Exceeds the limit"),
+    "overflow in the bounds": ("q_w = 1e-5", "q_w = 1e300", "noise.q_w: must be at most 1e+12"),
+    "huge radius": ("radius = 0.05 },\n  { center = [1.0", "radius = 1e200 },\n  { center = [1.0",
+                    "tasks.balls[0].radius"),
+    "huge sensor id": ("id = 5\n", f"id = {BIG[:30]}\n", "sensors[2].id: must be at most 10000"),
+    "L in the millions": ("\nL = 2", "\nL = 1000000", "estimator.L: must be at most 1000 (each round"),
+    "T_u in the billions": ("\nT_u = 5", "\nT_u = 1000000000", "control.T_u: must be at most 100000"),
+    "runs in the billions": ("runs = 20", "runs = 1000000000", "run.runs: must be at most 100000"),
+    "number as a string": ("A = [[1.0, 0.1, 0.0]", 'A = [["1.0", 0.1, 0.0]', "must hold numbers only, got '1.0'"),
+    "nested thousands deep": ("q_w = 1e-5", "q_w = " + "[" * 3000 + "]" * 3000, "nested too deep"),
+    "dwell past its stage": ("dwell = [3, 2]", "dwell = [100, 3]", "tasks.dwell[0]: must be at most the stage"),
+    "restart of the plant": ("[run]", '[[faults]]\ntick = 10\naction = "restart"\nnode = "plant"\n\n[run]',
+                             "restart is for sensors only"),
+    "non-ASCII digits": ("[run]", '[[faults]]\ntick = 10\naction = "kill"\nnode = "sensor/\uff13"\n\n[run]',
+                         "faults[0].node: unknown node"),
+    "name with a newline": ('name = "small"', 'name = "a\\nb"', "name: must be a non-empty line"),
+}
+
+
+def _one_line_error(capsys, argv: list[str], expect: str, code: int = 2) -> None:
+    started = time.monotonic()
+    assert main(argv) == code
+    err = capsys.readouterr().err
+    assert time.monotonic() - started < 10
+    assert err.count("\n") == 1 and err.startswith("tasknet: error: "), err
+    assert expect in err, err
+
+
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_bad_scenario_is_one_line_naming_the_field(tmp_path, capsys, case):
+    old, new, expect = CASES[case]
+    _one_line_error(capsys, ["check", _mutate(tmp_path, old, new)], expect)
+
+
+def test_cost_before_work(tmp_path, capsys):
+    long = _mutate(tmp_path, "stage_lengths = [60, 80]", "stage_lengths = [50000, 40000]")
+    _one_line_error(capsys, ["simulate", long, "--runs", "2000"], "would need ~8.1 GiB; at most 4 GiB")
+    path = tmp_path / "many.toml"
+    path.write_text(open(long).read().replace("runs = 20", "runs = 2000"))
+    _one_line_error(capsys, ["check", str(path)], "run.runs: 2000 runs x 90005 ticks x 6 sensors would need")
+    _one_line_error(capsys, ["check", _mutate(tmp_path, "stage_lengths = [60, 80]", "stage_lengths = [60000, 50000]")],
+                    "tasks.stage_lengths: T_u + the stage lengths = 110005 ticks; at most 100000")
+
+
+def test_not_utf8_is_one_line(tmp_path, capsys):
+    path = tmp_path / "latin1.toml"
+    path.write_bytes(SMALL.read_text().replace('name = "small"', 'name = "sm\xe9"').encode("latin-1"))
+    _one_line_error(capsys, ["check", str(path)], "not UTF-8 text")
+
+
+def test_bad_arguments_are_one_line(tmp_path, capsys):
+    _one_line_error(capsys, ["simulate", str(SMALL), "--seed", "-5", "--out", str(tmp_path / "o")], "--seed:")
+    (tmp_path / "file").write_text("x")
+    _one_line_error(capsys, ["simulate", str(SMALL), "--out", str(tmp_path / "file")], "is not a directory")
+    _one_line_error(capsys, ["simulate", str(SMALL), "--out", "/proc/nope/x"], "--out: cannot create")
+    _one_line_error(capsys, ["bounds", str(SMALL), "--figure", str(tmp_path / "x.xyz")], "--figure: x.xyz")
+    _one_line_error(capsys, ["simulate", str(SMALL), "--runs", "1000000000"], "--runs: must be in 1..")
+
+
+def test_a_name_is_a_label_never_a_path(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    path = _mutate(tmp_path, 'name = "small"', 'name = "../../escaped"')
+    assert main(["simulate", path, "--runs", "1", "--no-figures"]) == 0
+    made = [p.name for p in (tmp_path / "runs").iterdir()]
+    assert len(made) == 1 and made[0].endswith("-escaped"), made
+    assert not (tmp_path.parent / "escaped").exists()
+
+
+def test_corrupt_or_foreign_run_files_are_skipped(tmp_path, capsys):
+    for name, text in {"corrupt": "{not json", "foreign": "[1, 2]",
+                       "stale": json.dumps({"run_id": "r", "pids": {}, "launcher_pid": 1})}.items():
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "run.json").write_text(text)
+    with pytest.raises(Exception, match="no running cluster"):
+        find_run(None, tmp_path)
+    err = capsys.readouterr().err
+    assert "skipping" in err and "corrupt" in err and "foreign" in err
+    assert not launcher_alive({"launcher_pid": 1})   # pid 1 runs, but it is no launcher of ours
