@@ -33,7 +33,7 @@ CASES = [
     ("tasks.schedule", [1, 15, 31], r"tasks\.schedule\[2\]: names sensor 31, but the sensors are 1\.\.30"),
     ("tasks.schedule", [1, 0, 3], r"tasks\.schedule\[1\]: must be >= 1, got 0"),
     ("plant.A", [[1.0, 0.0]], r"plant\.A: must be square, got shape \(1, 2\)"),
-    ("plant.A", [[1.0, "x"], [0.0, 1.0]], r"plant\.A: must be a matrix of numbers"),
+    ("plant.A", [[1.0, "x"], [0.0, 1.0]], r"plant\.A: must hold numbers only, got 'x'"),
     ("plant.B", [[1.0], [0.0], [0.0]], r"plant\.B: must have shape \(2, any\), got \(3, 1\)"),
     ("plant.B", DELETE, r"plant\.B: missing field"),
     ("control.K", [[0.5, 0.0], [0.0, 0.5]], r"control\.K: A \+ BK must be Schur stable \(Assumption 2\.1 \(ii\)\)"),
@@ -85,6 +85,7 @@ def test_a_minus_gc_must_be_schur():
 def test_unreachable_stage_is_reported_on_its_length():
     d = raw(SMALL)
     d["tasks"]["stage_lengths"] = [2, 80]  # one step of a single input cannot move all three states
+    d["tasks"]["dwell"] = [1, 2]
     with pytest.raises(ScenarioError, match=r"tasks\.stage_lengths\[0\]: ball 1's centre is not reachable from "
                                             r"ball 0's in 1 steps"):
         scenario_from_dict(d, "x")
