@@ -124,8 +124,9 @@ def cmd_bounds(args: argparse.Namespace) -> int:
     print(f"    {'t':>6s} {'chi theorem':>12s} {'chi tight':>11s} {'ratio':>9s} {'phi theorem':>12s} "
           f"{'phi tight':>11s}")
     for row in data["side_by_side"]:
+        ratio = row["chi_theorem"] / row["chi_tight"] if row["chi_tight"] else float("inf")   # q_x = 0: 0 at t = 0
         print(f"    {row['t']:6d} {row['chi_theorem']:12.4g} {row['chi_tight']:11.4g} "
-              f"{row['chi_theorem'] / row['chi_tight']:9.3g} {row['phi_theorem']:12.4g} {row['phi_tight']:11.4g}")
+              f"{ratio:9.3g} {row['phi_theorem']:12.4g} {row['phi_tight']:11.4g}")
     return 0
 
 

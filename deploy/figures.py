@@ -36,6 +36,8 @@ def _mark_switches(ax: plt.Axes, summary: dict) -> None:
 
 def state_plane(sc: Scenario, trace: pa.Table, ax: plt.Axes) -> None:
     """Fig. 1: balls, reference trajectories, the true state and xhat_s of the first run."""
+    if sc.n == 1:
+        return _state_line(sc, trace, ax)
     for k, (c, rad) in enumerate(zip(sc.ball_centers, sc.ball_radii)):
         ax.add_patch(plt.Circle(c[:2], rad, fill=False, color="k" if k == 0 else STAGE_COLORS[k % 6], lw=1.2))
         ax.annotate(f"ball {k}", c[:2], ha="center", va="center", fontsize=9)
@@ -51,6 +53,20 @@ def state_plane(sc: Scenario, trace: pa.Table, ax: plt.Axes) -> None:
     ax.set_ylabel("x2")
     ax.legend(fontsize=8, loc="best")
     ax.set_title("State plane (Fig. 1)")
+
+
+def _state_line(sc: Scenario, trace: pa.Table, ax: plt.Axes) -> None:
+    """Fig. 1 for a 1-D plant: there is no plane, so x(t) and xhat_s(t) over t, each ball an interval."""
+    t = trace.column("t").to_numpy()
+    for k, (c, rad) in enumerate(zip(sc.ball_centers, sc.ball_radii)):
+        ax.axhspan(c[0] - rad, c[0] + rad, color="0.85" if k == 0 else STAGE_COLORS[k % 6], alpha=0.3,
+                   label=f"ball {k}")
+    ax.plot(t, _vec(trace, "x")[:, 0], color="k", lw=1.0, label="state x(t)")
+    ax.plot(t, _vec(trace, "xhat_s")[:, 0], color="tab:red", lw=0.7, alpha=0.7, label="estimate xhat_s(t)")
+    ax.set_xlabel("t")
+    ax.set_ylabel("x")
+    ax.legend(fontsize=8, loc="best")
+    ax.set_title("State over time (Fig. 1; n = 1)")
 
 
 def sensor_graph(sc: Scenario, ax: plt.Axes) -> None:

@@ -155,7 +155,11 @@ def chi_limit(d_0: float, lambda_max_p: float, lambda_min_p: float, n_sensors: i
 
 
 def l0(gamma: float, kap: float, rho: float, tau: float, lam_c: float, norm_abk: float, norm_a: float) -> float:
-    """L_0 of eq. (6); Theorem 4.1 needs L >= ceil(L_0), eq. (7)."""
+    """L_0 of eq. (6); Theorem 4.1 needs L >= ceil(L_0), eq. (7).
+
+    lambda_c = 0 (one sensor, or two with alpha = 1/2): one round reaches consensus exactly, L_0 = 0."""
+    if lam_c <= 0:
+        return 0.0
     denominator = np.log(1.0 / lam_c)
     first = np.log(gamma * kap * np.sqrt(3 * (1 + rho) * (1 + tau))) if gamma * kap > 0 else -np.inf
     second = np.log((max(norm_abk, norm_a) + kap) * np.sqrt(3 * (1 + rho) * (1 + 1 / tau)))
@@ -286,7 +290,7 @@ def theorem_bounds(sc: Scenario) -> TheoremBounds:
 
 def assumption_report(sc: Scenario, tb: TheoremBounds) -> dict:
     """Which assumptions hold (Assumption 2.1 (ii)-(iv), alpha range, (7)), with the numbers behind them."""
-    from model.graph import is_connected, spectrum
+    from model.graph import alpha_max, is_connected, spectrum
 
     lambda2, lambda_max = spectrum(sc.laplacian)
     rho_abk = spectral_radius(sc.A + sc.B @ sc.K)
@@ -295,7 +299,7 @@ def assumption_report(sc: Scenario, tb: TheoremBounds) -> dict:
         "A_plus_BK_schur": rho_abk < 1, "A_plus_BK_spectral_radius": rho_abk,
         "A_minus_GC_schur": rho_agc < 1, "A_minus_GC_spectral_radius": rho_agc,
         "graph_connected": is_connected(sc.adjacency),
-        "alpha_in_range": bool(0 < sc.alpha < 2 / lambda_max), "alpha_max": 2 / lambda_max,
+        "alpha_in_range": bool(0 < sc.alpha < alpha_max(sc.laplacian)), "alpha_max": alpha_max(sc.laplacian),
         "condition_8": condition_8_holds(tb.rho, tb.tau, tb.lambda_max_P), "gamma_ge_gamma0": tb.gamma >= tb.gamma0,
         "L_ge_L0": sc.L >= tb.L0_ceil, "L": sc.L, "L0_ceil": tb.L0_ceil,
         "error_map_radius": error_map_radii(sc),

@@ -40,10 +40,16 @@ def is_connected(adj: np.ndarray) -> bool:
     return bool(seen.all())
 
 
+def alpha_max(lap: np.ndarray) -> float:
+    """2 / lambda_max(L): consensus converges for 0 < alpha < this (inf for a lone sensor, L = 0)."""
+    lambda_max = spectrum(lap)[1]
+    return 2.0 / lambda_max if lambda_max > 0 else float("inf")
+
+
 def default_alpha(lap: np.ndarray) -> float:
-    """alpha = 2 / (lambda_2 + lambda_max), the choice of Section 5."""
+    """alpha = 2 / (lambda_2 + lambda_max), the choice of Section 5 (1 for a lone sensor: L = 0)."""
     lambda2, lambda_max = spectrum(lap)
-    return 2.0 / (lambda2 + lambda_max)
+    return 2.0 / (lambda2 + lambda_max) if lambda_max > 0 else 1.0
 
 
 def consensus_matrix(lap: np.ndarray, alpha: float) -> np.ndarray:

@@ -18,7 +18,7 @@ import numpy as np
 
 from model import bounds as bnd
 from model.faults import Fault, FaultError, parse_faults
-from model.graph import adjacency, default_alpha, is_connected, laplacian, spectrum
+from model.graph import adjacency, alpha_max, default_alpha, is_connected, laplacian, spectrum
 from model.reference import Reference, UnreachableError, minimum_energy_reference
 
 BOUND_KINDS = ("theorem", "tight")
@@ -297,8 +297,9 @@ def scenario_from_dict(data: dict, source: str = "<scenario>", check_bounds: boo
     _, lambda_max = spectrum(lap)
     alpha = rd.field(graph, "alpha", "graph", default=default_alpha(lap))
     # strictly inside, with room for rounding: at 2/lambda_max, I - alpha L has an eigenvalue of -1
-    if not 0 < alpha < 2 / lambda_max * (1 - 1e-9):
-        raise rd.fail("graph.alpha", f"must be in (0, 2/lambda_max(L)) = (0, {2 / lambda_max:.6g}), got {alpha}")
+    # (a lone sensor has L = 0: any alpha > 0 leaves its estimate alone)
+    if not 0 < alpha < alpha_max(lap) * (1 - 1e-9):
+        raise rd.fail("graph.alpha", f"must be in (0, 2/lambda_max(L)) = (0, {alpha_max(lap):.6g}), got {alpha}")
 
     est = rd.table(data, "estimator", "", {"L", "initial_estimate"})
     n_rounds = rd.field(est, "L", "estimator", integer=True, nonnegative=True, maximum=MAX_ROUNDS,

@@ -103,3 +103,55 @@ def test_corrupt_or_foreign_run_files_are_skipped(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "skipping" in err and "corrupt" in err and "foreign" in err
     assert not launcher_alive({"launcher_pid": 1})   # pid 1 runs, but it is no launcher of ours
+
+
+# ---------------------------------------------------------------- the small edge cases work end to end
+
+ONE_D = """name = "one-d"
+[plant]
+A = [[1.01]]
+B = [[1.0]]
+[noise]
+q_w = 1e-4
+q_v = 1e-4
+[[sensors]]
+ids = [1, 3]
+C = [[1.0]]
+G = [[0.5]]
+[graph]
+edges = [[1, 2], [2, 3]]
+[estimator]
+L = 2
+[control]
+K = [[-0.5]]
+[tasks]
+balls = [{ center = [0.0], radius = 0.1 }, { center = [2.0], radius = 0.5 }]
+stage_lengths = [50]
+schedule = [2]
+"""
+
+
+def _few_sensors(count: int) -> str:
+    """The small scenario with `count` sensors that each measure the whole state (N = 1: no edges)."""
+    import re
+
+    text = re.sub(r"\[\[sensors\]\].*?\[graph\]", f"[[sensors]]\nids = [1, {count}]\n"
+                  + "C = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]\n"
+                  + "G = [[0.5, 0.0, 0.0], [0.0, 0.5, 0.0], [0.0, 0.0, 0.5]]\n\n[graph]", SMALL.read_text(), flags=re.S)
+    text = re.sub(r"edges = .*?\n", "edges = []\n" if count == 1 else "edges = [[1, 2]]\n", text)
+    text = re.sub(r"positions = .*?\n", "", text)
+    return text.replace("schedule = [2, 5]", f"schedule = [1, {count}]")
+
+
+@pytest.mark.parametrize("case", ["N = 1", "N = 2", "n = 1", "q_x = 0"])
+def test_edge_cases_check_bound_and_simulate(tmp_path, capsys, case):
+    text = {"N = 1": _few_sensors(1), "N = 2": _few_sensors(2), "n = 1": ONE_D,
+            "q_x = 0": SMALL.read_text().replace('state = "polar"', 'state = "polar"\nq_x = 0.0')}[case]
+    path = tmp_path / "edge.toml"
+    path.write_text(text)
+    assert main(["check", str(path)]) == 0
+    assert main(["bounds", str(path)]) == 0
+    out = tmp_path / "run"
+    assert main(["simulate", str(path), "--runs", "2", "--out", str(out)]) == 0
+    assert (out / "figures" / "fig1_state_plane.png").stat().st_size > 10_000
+    assert "Traceback" not in capsys.readouterr().err
