@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
 import sys
+import threading
 from pathlib import Path
 
 import zenoh
@@ -13,6 +15,8 @@ from bus.access import ROUTER
 from bus.security import Credentials, uses_tls
 from bus.session import StopFlag, zenoh_config
 from deploy import lifeline
+
+CLOSE_TIMEOUT_S = 2.0
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -31,9 +35,15 @@ def main(argv: list[str] | None = None) -> int:
         while not stop.event.wait(0.5):
             pass
     finally:
-        session.close()
-    logging.info("router stopped")
-    return 0
+        # a router with access control whose clients all died at once (its launcher was killed) was
+        # seen to hang in close() for good: it holds no records, so close with a bound and leave
+        closer = threading.Thread(target=session.close, daemon=True)
+        closer.start()
+        closer.join(CLOSE_TIMEOUT_S)
+        logging.info("router stopped" if not closer.is_alive() else
+                     f"router stopped (its session did not close within {CLOSE_TIMEOUT_S:g} s)")
+        logging.shutdown()
+        os._exit(0)   # no interpreter finalization: pyo3 can hang or abort there
 
 
 if __name__ == "__main__":
