@@ -66,15 +66,42 @@ def averaging_projector(n_sensors: int, n: int) -> np.ndarray:
 
 
 def lambda_c(lap: np.ndarray, alpha: float, n: int) -> float:
-    """lambda_c = ||I_Nn - alpha (L (x) I_n) - P_Nn||, eq. (6)."""
-    n_sensors = len(lap)
-    m = np.eye(n_sensors * n) - alpha * np.kron(lap, np.eye(n)) - averaging_projector(n_sensors, n)
-    return norm2(m)
+    """lambda_c = ||I_Nn - alpha (L (x) I_n) - P_Nn||, eq. (6).
+
+    L is symmetric with the 1 vector in its null space (a simple eigenvalue: the graph is connected),
+    and P_Nn removes exactly that direction, so the norm is max over the other eigenvalues of
+    |1 - alpha lambda_k(L)| (the Kronecker factor I_n repeats them): an N x N eigenproblem, not Nn x Nn."""
+    ev = np.linalg.eigvalsh(lap)
+    return float(np.max(np.abs(1.0 - alpha * ev[1:]))) if len(ev) > 1 else 0.0
 
 
-def kappa(gbar: np.ndarray, cbar: np.ndarray, n_sensors: int, n: int) -> float:
+def disagreement_norm(blocks: list[np.ndarray]) -> float:
+    """||(I_Nn - P_Nn) diag(B_1, ..., B_N)|| for n-row blocks B_i: kappa and ||(I - P_Nn) Gbar|| in (6).
+
+    Its square is lambda_max(D - V V^T / N), D = diag(B_i^T B_i), V = [B_1^T; ...; B_N^T]: dense for a
+    few hundred columns, else Lanczos on that operator (no Nn x Nn matrix; N = 1000 in well under a second)."""
+    from scipy.sparse import block_diag as sparse_block_diag
+
+    n_sensors = len(blocks)
+    v = np.vstack([b.T for b in blocks])
+    size = v.shape[0]
+    if size <= DENSE_MAX:
+        d = block_diag(*[b.T @ b for b in blocks])
+        return float(np.sqrt(max(np.linalg.eigvalsh(d - v @ v.T / n_sensors)[-1], 0.0)))
+    from scipy.sparse.linalg import LinearOperator, eigsh
+
+    d = sparse_block_diag([b.T @ b for b in blocks], format="csr")
+    op = LinearOperator((size, size), matvec=lambda x: d @ x - v @ (v.T @ x) / n_sensors, dtype=float)
+    top = eigsh(op, k=1, which="LA", tol=0, return_eigenvectors=False)[0]
+    return float(np.sqrt(max(top, 0.0)))
+
+
+DENSE_MAX = 400   # disagreement_norm: columns up to which the dense eigenproblem is the faster one
+
+
+def kappa(gains: list[np.ndarray], outputs: list[np.ndarray]) -> float:
     """kappa = ||(I_Nn - P_Nn) Gbar Cbar||, eq. (6)."""
-    return norm2((np.eye(n_sensors * n) - averaging_projector(n_sensors, n)) @ gbar @ cbar)
+    return disagreement_norm([g @ c for g, c in zip(gains, outputs)])
 
 
 def default_rho_tau(lambda_max_p: float) -> float:
@@ -258,14 +285,14 @@ def theorem_bounds(sc: Scenario) -> TheoremBounds:
     ev_p, ev_ps = np.linalg.eigvalsh(p), np.linalg.eigvalsh(p_star)
     gbar, cbar = stacked_gains(sc.G, sc.C)
     lam_c = lambda_c(sc.laplacian, sc.alpha, n)
-    kap = kappa(gbar, cbar, n_sensors, n)
+    kap = kappa(list(sc.G), list(sc.C))
     rho = sc.rho if sc.rho is not None else default_rho_tau(ev_p[-1])
     tau = sc.tau if sc.tau is not None else default_rho_tau(ev_p[-1])
     bk = sc.B @ sc.K
     indicator_values = (True,) if sc.T_u == 0 else (False, True)
     g0 = gamma0(rho, tau, p, bk, gbar, cbar, n_sensors, n, indicator_values)
     gamma = sc.gamma if sc.gamma is not None else g0
-    spread = norm2((np.eye(n_sensors * n) - averaging_projector(n_sensors, n)) @ gbar)
+    spread = disagreement_norm(list(sc.G))
     gain_sum = sum(norm2(g) for g in sc.G)
     d_0 = d0(rho, ev_p[-1], n_sensors, sc.q_w, sc.q_v, gain_sum, gamma, lam_c, spread)
     l_0 = l0(gamma, kap, rho, tau, lam_c, norm2(a_bk), norm2(sc.A))
@@ -342,7 +369,41 @@ def error_map(sc: Scenario, s: int, rounds: int | None = None) -> np.ndarray:
     return mixing @ local
 
 
+ARNOLDI_FROM = 600   # error_map_radius: past this many states (N n) Arnoldi on the operator beats dense eig
+
+
+def error_map_radius(sc: Scenario, s: int) -> float:
+    """Spectral radius of error_map(sc, s); for large N by Arnoldi on the map as an operator.
+
+    Applying the map costs N small products and L sparse consensus rounds, against an (Nn)^3 dense
+    eigenproblem (N = 1000: ~1.5 s each); if ARPACK does not converge, the dense form decides."""
+    n, n_sensors = sc.n, sc.n_sensors
+    if n * n_sensors <= ARNOLDI_FROM:
+        return spectral_radius(error_map(sc, s))
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.linalg import ArpackNoConvergence, LinearOperator, eigs
+
+    bk = sc.B @ sc.K
+    local = np.stack([sc.A + bk - g @ c for g, c in zip(sc.G, sc.C)])   # (N, n, n)
+    step = csr_matrix(np.eye(n_sensors) - sc.alpha * sc.laplacian)
+
+    def apply(x: np.ndarray) -> np.ndarray:
+        e = np.asarray(x).reshape(n_sensors, n)
+        y = np.einsum("ijk,ik->ij", local, e) - e[s] @ bk.T
+        for _ in range(sc.L):
+            y = step @ y
+        return y.ravel()
+
+    size = n * n_sensors
+    try:
+        top = eigs(LinearOperator((size, size), matvec=apply, dtype=float), k=1, which="LM", tol=1e-12,
+                   maxiter=20 * size, return_eigenvectors=False)
+        return float(np.abs(top).max())
+    except ArpackNoConvergence:
+        return spectral_radius(error_map(sc, s))
+
+
 def error_map_radii(sc: Scenario, sensors: np.ndarray | None = None) -> dict[int, float]:
     """Spectral radius of error_map per sensor (1-based keys), by default for the scheduled ones."""
     chosen = np.unique(sc.schedule) if sensors is None else sensors
-    return {int(s) + 1: spectral_radius(error_map(sc, int(s))) for s in chosen}
+    return {int(s) + 1: error_map_radius(sc, int(s)) for s in chosen}

@@ -144,3 +144,35 @@ def test_error_map_matches_simulated_noise_free_errors(small):
         s = res.s[t, 0]
         pred = bnd.error_map(sc, s) @ e[t].ravel()
         np.testing.assert_allclose(pred, e[t + 1].ravel(), atol=1e-12)
+
+
+def test_the_fast_forms_of_lambda_c_and_kappa_equal_their_definitions(paper, small, monkeypatch):
+    """eq. (6) as printed (dense Nn x Nn norms) against the N x N and Lanczos forms used at large N."""
+    from conftest import ROOT
+    from model import bounds as b
+    from model.system import load_scenario
+
+    n100 = load_scenario(ROOT / "scenarios" / "paper-n100.toml", check_bounds=False)
+    for sc in (paper, small, n100):
+        nn = sc.n_sensors * sc.n
+        proj = np.eye(nn) - b.averaging_projector(sc.n_sensors, sc.n)
+        gbar, cbar = b.stacked_gains(list(sc.G), list(sc.C))
+        dense_lam_c = b.norm2(np.eye(nn) - sc.alpha * np.kron(sc.laplacian, np.eye(sc.n))
+                              - b.averaging_projector(sc.n_sensors, sc.n))
+        assert abs(b.lambda_c(sc.laplacian, sc.alpha, sc.n) - dense_lam_c) < 1e-9
+        for dense_max in (b.DENSE_MAX, 0):   # the dense eigenproblem, then Lanczos
+            monkeypatch.setattr(b, "DENSE_MAX", dense_max)
+            assert abs(b.kappa(list(sc.G), list(sc.C)) - b.norm2(proj @ gbar @ cbar)) < 1e-9 * max(1, b.norm2(gbar))
+            assert abs(b.disagreement_norm(list(sc.G)) - b.norm2(proj @ gbar)) < 1e-9 * max(1, b.norm2(gbar))
+
+
+def test_the_error_map_radius_by_arnoldi_equals_the_dense_one(monkeypatch):
+    from conftest import ROOT
+    from model import bounds as b
+    from model.system import load_scenario
+
+    n100 = load_scenario(ROOT / "scenarios" / "paper-n100.toml", check_bounds=False)
+    dense = {s: b.spectral_radius(b.error_map(n100, s)) for s in (0, 49, 99)}
+    monkeypatch.setattr(b, "ARNOLDI_FROM", 0)
+    for s, radius in dense.items():
+        assert abs(b.error_map_radius(n100, s) - radius) < 1e-9, s
