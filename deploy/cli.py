@@ -177,14 +177,14 @@ def _figure_path(value: str) -> Path:
 
 
 def _check_seed(seed: int | None) -> None:
-    from model.system import MAX_SEED
+    from model.validate import MAX_SEED
 
     if seed is not None and not 0 <= seed <= MAX_SEED:
         raise CliError(f"--seed: must be in 0..{MAX_SEED}, got {seed}")
 
 
 def _default_out(name: str) -> Path:
-    from model.system import run_label
+    from model.validate import run_label
 
     return Path("runs") / f"{time.strftime('%Y%m%d-%H%M%S')}-{run_label(name)}"
 
@@ -193,7 +193,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     from deploy.figures import draw_all
     from deploy.records import read_run, write_run
     from model.simulate import simulate
-    from model.system import MAX_MEMORY, MAX_RUNS, memory_estimate
+    from model.validate import MAX_MEMORY, MAX_RUNS, memory_estimate
 
     sc = _load(args.scenario)
     runs = sc.runs if args.runs is None else args.runs

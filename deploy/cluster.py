@@ -32,7 +32,8 @@ from deploy.forked import ForkedProcess, can_fork, fork_node, forking, preload
 from deploy.lifeline import launcher_env
 from deploy.topology import Placement, endpoint, node_names, placements, sensor_neighbours
 from model.faults import Fault
-from model.system import Scenario, run_label
+from model.system import Scenario
+from model.validate import run_label
 
 log = logging.getLogger("tasknet.up")
 

@@ -20,36 +20,24 @@ from model import bounds as bnd
 from model.faults import Fault, FaultError, parse_faults
 from model.graph import adjacency, alpha_max, default_alpha, is_connected, laplacian, spectrum
 from model.reference import Reference, UnreachableError, minimum_energy_reference
+from model.validate import (  # noqa: F401  (ScenarioError is part of this module's API)
+    MAX_HORIZON,
+    MAX_MEMORY,
+    MAX_NAME,
+    MAX_ROUNDS,
+    MAX_RUNS,
+    MAX_SEED,
+    MAX_SENSORS,
+    Reader,
+    ScenarioError,
+    int_list,
+    memory_estimate,
+    missing,
+    show,
+)
 
 BOUND_KINDS = ("theorem", "tight")
 NOISE_DISTRIBUTIONS = ("ball", "none")
-
-# Limits, each with its reason (issue 14): past them a run would overflow, or not fit, or not end.
-MAX_MAGNITUDE = 1e12       # any number: squares of sums over the horizon must stay finite in float64
-MAX_SEED = 2**63 - 1       # numpy's SeedSequence takes any int, the records store int64
-MAX_HORIZON = 100_000      # T_u + the stage lengths: references are built tick by tick at load (~2 s here)
-MAX_ROUNDS = 1_000         # L: one message per edge and round per tick
-MAX_RUNS = 100_000         # Monte Carlo runs of one simulate
-MAX_SENSORS = 10_000
-MAX_MEMORY = 4 * 2**30     # what the engine's arrays and records of one simulate may take (of 24 GiB here)
-MAX_NAME = 64
-LABEL_CHARS = frozenset("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789._-")
-
-
-def run_label(name: str) -> str:
-    """A scenario name as a run-directory label: a name is a label, never a path ('../x' -> 'x')."""
-    label = "".join(c if c in LABEL_CHARS else "-" for c in name).strip(".-")
-    return label[:MAX_NAME] or "scenario"
-
-
-def memory_estimate(runs: int, horizon: int, n_sensors: int, n: int) -> int:
-    """Bytes one simulate needs: every run's error series, and the first run's x, estimates, r and u."""
-    return 8 * horizon * (runs * 6 + (n_sensors + 4) * n)
-
-
-class ScenarioError(ValueError):
-    """A scenario field is missing, malformed, or breaks an assumption of the paper."""
-
 
 @dataclass(frozen=True, eq=False)
 class Scenario:
@@ -128,109 +116,11 @@ class Scenario:
 # --------------------------------------------------------------------------- reading
 
 
-class _Reader:
-    """Typed access to the TOML tree that reports the field path of every error."""
-
-    def __init__(self, source: str) -> None:
-        self.source = source
-
-    def fail(self, path: str, reason: str) -> ScenarioError:
-        return ScenarioError(f"{self.source}: {path}: {reason}")
-
-    def table(self, data: dict, key: str, path: str, allowed: set[str], required: bool = True) -> dict:
-        here = f"{path}.{key}" if path else key
-        if key not in data:
-            if required:
-                raise self.fail(here, "missing table")
-            return {}
-        value = data[key]
-        if not isinstance(value, dict):
-            raise self.fail(here, f"must be a table, got {type(value).__name__}")
-        self.no_unknown(value, here, allowed)
-        return value
-
-    def no_unknown(self, value: dict, path: str, allowed: set[str]) -> None:
-        for k in value:
-            if k not in allowed:
-                expected = ", ".join(sorted(allowed))
-                raise self.fail(f"{path}.{k}" if path else k, f"unknown field (expected one of {expected})")
-
-    def number(self, value: Any, path: str, *, integer: bool = False, positive: bool = False,
-               nonnegative: bool = False, maximum: float = MAX_MAGNITUDE, why: str = "") -> float | int:
-        limit = f"must be at most {maximum:.6g}{' in magnitude' if maximum == MAX_MAGNITUDE else ''}" \
-            f"{f' ({why})' if why else ''}"
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise self.fail(path, f"must be a number, got {_show(value)}")
-        if isinstance(value, int) and abs(value) > maximum:   # before float(): 10**400 does not convert
-            raise self.fail(path, f"{limit}, got {_digits(value)}")
-        if integer and not (isinstance(value, int) or float(value).is_integer()):
-            raise self.fail(path, f"must be an integer, got {value}")
-        if not np.isfinite(value):
-            raise self.fail(path, f"must be finite, got {value}")
-        if positive and value <= 0:
-            raise self.fail(path, f"must be > 0, got {value}")
-        if nonnegative and value < 0:
-            raise self.fail(path, f"must be >= 0, got {value}")
-        if abs(value) > maximum:
-            raise self.fail(path, f"{limit}, got {value:.6g}")
-        return int(value) if integer else float(value)
-
-    def field(self, data: dict, key: str, path: str, default: Any = ..., **checks: Any) -> Any:
-        here = f"{path}.{key}" if path else key
-        if key not in data:
-            if default is ...:
-                raise self.fail(here, "missing field")
-            return default
-        return self.number(data[key], here, **checks)
-
-    def array(self, value: Any, path: str, ndim: int, shape: tuple[int | None, ...] | None = None) -> np.ndarray:
-        kind = "matrix" if ndim == 2 else "vector"
-        rows = value if ndim == 2 and isinstance(value, list) else [value]
-        if not all(isinstance(row, list) for row in rows):
-            raise self.fail(path, f"must be a {kind} of numbers")
-        for v in (v for row in rows for v in row):   # a string that looks like a number is not one
-            if isinstance(v, bool) or not isinstance(v, (int, float, list)):
-                raise self.fail(path, f"must hold numbers only, got {_show(v)}")
-            if isinstance(v, int) and abs(v) > MAX_MAGNITUDE:
-                raise self.fail(path, f"must hold numbers of magnitude at most {MAX_MAGNITUDE:.6g}, got {_digits(v)}")
-        try:
-            arr = np.array(value, dtype=float)
-        except (TypeError, ValueError, OverflowError):
-            raise self.fail(path, f"must be a {kind} of numbers") from None
-        if arr.ndim != ndim or arr.size == 0:
-            kind = "a non-empty matrix (list of rows)" if ndim == 2 else "a non-empty vector"
-            raise self.fail(path, f"must be {kind}, got shape {arr.shape}")
-        if not np.all(np.isfinite(arr)):
-            raise self.fail(path, "must hold finite numbers")
-        if np.abs(arr).max() > MAX_MAGNITUDE:
-            raise self.fail(path, f"must hold numbers of magnitude at most {MAX_MAGNITUDE:.6g} (larger ones "
-                            f"overflow the bounds' sums), got {np.abs(arr).max():.6g}")
-        if shape is not None:
-            for want, got in zip(shape, arr.shape):
-                if want is not None and want != got:
-                    raise self.fail(path, f"must have shape {_shape(shape)}, got {arr.shape}")
-        arr.setflags(write=False)
-        return arr
-
-
-def _read_faults(rd: _Reader, data: dict, n_sensors: int, horizon: int) -> tuple[Fault, ...]:
+def _read_faults(rd: Reader, data: dict, n_sensors: int, horizon: int) -> tuple[Fault, ...]:
     try:
         return parse_faults(data.get("faults", []), n_sensors, horizon)
     except FaultError as exc:
         raise ScenarioError(f"{rd.source}: {exc}") from None
-
-
-def _digits(value: int) -> str:
-    """A huge integer, shown by its size (str() of one past 4300 digits raises)."""
-    return f"an integer of ~{int(value.bit_length() * 0.30103) + 1} digits" if abs(value) > 10**30 else str(value)
-
-
-def _show(value: Any) -> str:
-    return repr(value) if not isinstance(value, (dict, list)) else type(value).__name__
-
-
-def _shape(shape: tuple[int | None, ...]) -> str:
-    return "(" + ", ".join("any" if s is None else str(s) for s in shape) + ")"
 
 
 def load_scenario(path: str | Path, check_bounds: bool = True) -> Scenario:
@@ -257,7 +147,7 @@ def load_scenario(path: str | Path, check_bounds: bool = True) -> Scenario:
 
 def scenario_from_dict(data: dict, source: str = "<scenario>", check_bounds: bool = True) -> Scenario:
     """Build and validate a Scenario from a parsed TOML tree."""
-    rd = _Reader(source)
+    rd = Reader(source)
     rd.no_unknown(data, "", {"name", "description", "plant", "noise", "sensors", "graph", "estimator",
                              "control", "tasks", "initial", "bounds", "run", "faults"})
     name = data.get("name", Path(source).stem)
@@ -265,11 +155,11 @@ def scenario_from_dict(data: dict, source: str = "<scenario>", check_bounds: boo
         raise rd.fail("name", f"must be a non-empty line of at most {MAX_NAME} printable characters")
 
     plant = rd.table(data, "plant", "", {"A", "B"})
-    a = rd.array(plant.get("A"), "plant.A", 2) if "A" in plant else _missing(rd, "plant.A")
+    a = rd.array(plant.get("A"), "plant.A", 2) if "A" in plant else missing(rd, "plant.A")
     n = a.shape[0]
     if a.shape != (n, n):
         raise rd.fail("plant.A", f"must be square, got shape {a.shape}")
-    b = rd.array(plant.get("B"), "plant.B", 2, (n, None)) if "B" in plant else _missing(rd, "plant.B")
+    b = rd.array(plant.get("B"), "plant.B", 2, (n, None)) if "B" in plant else missing(rd, "plant.B")
     p = b.shape[1]
 
     noise = rd.table(data, "noise", "", {"q_w", "q_v", "distribution"})
@@ -278,7 +168,7 @@ def scenario_from_dict(data: dict, source: str = "<scenario>", check_bounds: boo
     distribution = noise.get("distribution", "ball")
     if distribution not in NOISE_DISTRIBUTIONS:
         raise rd.fail("noise.distribution",
-                      f"must be one of {', '.join(NOISE_DISTRIBUTIONS)}, got {_show(distribution)}")
+                      f"must be one of {', '.join(NOISE_DISTRIBUTIONS)}, got {show(distribution)}")
 
     c_list, g_list = _read_sensors(rd, data, n)
     n_sensors = len(c_list)
@@ -306,7 +196,7 @@ def scenario_from_dict(data: dict, source: str = "<scenario>", check_bounds: boo
                         why="each round is a message per edge per tick")
 
     control = rd.table(data, "control", "", {"K", "T_u"})
-    k_gain = rd.array(control.get("K"), "control.K", 2, (p, n)) if "K" in control else _missing(rd, "control.K")
+    k_gain = rd.array(control.get("K"), "control.K", 2, (p, n)) if "K" in control else missing(rd, "control.K")
     t_u = rd.field(control, "T_u", "control", default=0, integer=True, nonnegative=True, maximum=MAX_HORIZON,
                    why="ticks of the whole run")
     rho_abk = bnd.spectral_radius(a + b @ k_gain)
@@ -321,9 +211,9 @@ def scenario_from_dict(data: dict, source: str = "<scenario>", check_bounds: boo
     tasks = rd.table(data, "tasks", "", {"balls", "stage_lengths", "dwell", "schedule"})
     centers, radii = _read_balls(rd, tasks, n)
     n_stages = len(radii) - 1
-    stage_lengths = _int_list(rd, tasks, "stage_lengths", "tasks", n_stages, minimum=1)
-    dwell = _int_list(rd, tasks, "dwell", "tasks", n_stages, minimum=1, default=[1] * n_stages)
-    schedule = _int_list(rd, tasks, "schedule", "tasks", n_stages, minimum=1)
+    stage_lengths = int_list(rd, tasks, "stage_lengths", "tasks", n_stages, minimum=1)
+    dwell = int_list(rd, tasks, "dwell", "tasks", n_stages, minimum=1, default=[1] * n_stages)
+    schedule = int_list(rd, tasks, "schedule", "tasks", n_stages, minimum=1)
     horizon = t_u + int(stage_lengths.sum())
     if horizon > MAX_HORIZON:
         raise rd.fail("tasks.stage_lengths", f"T_u + the stage lengths = {horizon} ticks; at most {MAX_HORIZON} "
@@ -351,7 +241,7 @@ def scenario_from_dict(data: dict, source: str = "<scenario>", check_bounds: boo
     bounds = rd.table(data, "bounds", "", {"kind", "rho", "tau", "gamma"}, required=False)
     kind = bounds.get("kind", "theorem")
     if kind not in BOUND_KINDS:
-        raise rd.fail("bounds.kind", f"must be one of {', '.join(BOUND_KINDS)}, got {_show(kind)}")
+        raise rd.fail("bounds.kind", f"must be one of {', '.join(BOUND_KINDS)}, got {show(kind)}")
     rho = rd.field(bounds, "rho", "bounds", default=None, positive=True)
     tau = rd.field(bounds, "tau", "bounds", default=None, positive=True)
     gamma = rd.field(bounds, "gamma", "bounds", default=None, positive=True)
@@ -387,11 +277,7 @@ def scenario_from_dict(data: dict, source: str = "<scenario>", check_bounds: boo
     return sc
 
 
-def _missing(rd: _Reader, path: str) -> Any:
-    raise rd.fail(path, "missing field")
-
-
-def _read_sensors(rd: _Reader, data: dict, n: int) -> tuple[list[np.ndarray], list[np.ndarray]]:
+def _read_sensors(rd: Reader, data: dict, n: int) -> tuple[list[np.ndarray], list[np.ndarray]]:
     groups = data.get("sensors")
     if groups is None:
         raise rd.fail("sensors", "missing: give [[sensors]] tables with ids, C and G")
@@ -429,7 +315,7 @@ def _read_sensors(rd: _Reader, data: dict, n: int) -> tuple[list[np.ndarray], li
     return [c for c, _ in ordered], [g for _, g in ordered]
 
 
-def _group_ids(rd: _Reader, group: dict, path: str) -> list[int]:
+def _group_ids(rd: Reader, group: dict, path: str) -> list[int]:
     if "id" in group:
         return [rd.number(group["id"], f"{path}.id", integer=True, positive=True, maximum=MAX_SENSORS, why="sensors")]
     if "ids" not in group:
@@ -444,7 +330,7 @@ def _group_ids(rd: _Reader, group: dict, path: str) -> list[int]:
     return list(range(first, last + 1))
 
 
-def _read_edges(rd: _Reader, graph: dict, n_sensors: int) -> np.ndarray:
+def _read_edges(rd: Reader, graph: dict, n_sensors: int) -> np.ndarray:
     if "edges" not in graph:
         raise rd.fail("graph.edges", "missing field")
     raw = graph["edges"]
@@ -454,7 +340,7 @@ def _read_edges(rd: _Reader, graph: dict, n_sensors: int) -> np.ndarray:
     for k, edge in enumerate(raw):
         path = f"graph.edges[{k}]"
         if not isinstance(edge, list) or len(edge) != 2:
-            raise rd.fail(path, f"must be a pair [i, j], got {_show(edge)}")
+            raise rd.fail(path, f"must be a pair [i, j], got {show(edge)}")
         i, j = (rd.number(v, path, integer=True, positive=True) for v in edge)
         for v in (i, j):
             if v > n_sensors:
@@ -470,7 +356,7 @@ def _read_edges(rd: _Reader, graph: dict, n_sensors: int) -> np.ndarray:
     return edges
 
 
-def _read_balls(rd: _Reader, tasks: dict, n: int) -> tuple[np.ndarray, np.ndarray]:
+def _read_balls(rd: Reader, tasks: dict, n: int) -> tuple[np.ndarray, np.ndarray]:
     balls = tasks.get("balls")
     if not isinstance(balls, list) or len(balls) < 2:
         raise rd.fail("tasks.balls", "must list ball 0 (holding x(0)) and at least one task ball")
@@ -491,29 +377,7 @@ def _read_balls(rd: _Reader, tasks: dict, n: int) -> tuple[np.ndarray, np.ndarra
     return c, r
 
 
-def _int_list(rd: _Reader, table: dict, key: str, path: str, length: int, minimum: int,
-              default: list[int] | None = None) -> np.ndarray:
-    here = f"{path}.{key}"
-    if key not in table:
-        if default is None:
-            raise rd.fail(here, "missing field")
-        values = default
-    else:
-        values = table[key]
-    if not isinstance(values, list):
-        raise rd.fail(here, f"must be a list of {length} integers")
-    if len(values) != length:
-        raise rd.fail(here, f"must have one entry per stage (balls - 1 = {length}), got {len(values)}")
-    out = np.array([rd.number(v, f"{here}[{k}]", integer=True, maximum=MAX_HORIZON) for k, v in enumerate(values)],
-                   dtype=int)
-    for k, v in enumerate(out):
-        if v < minimum:
-            raise rd.fail(f"{here}[{k}]", f"must be >= {minimum}, got {v}")
-    out.setflags(write=False)
-    return out
-
-
-def _check_bound_parameters(rd: _Reader, sc: Scenario) -> None:
+def _check_bound_parameters(rd: Reader, sc: Scenario) -> None:
     """(8) for the chosen rho, tau and gamma >= gamma_0 (Theorem 4.1)."""
     tb = bnd.theorem_bounds(sc)
     if not bnd.condition_8_holds(tb.rho, tb.tau, tb.lambda_max_P):

@@ -1,0 +1,162 @@
+"""The validation layer of scenario files: typed access to the TOML tree, limits with reasons.
+
+Every error is a ScenarioError of one line naming the field path and what is wrong with it
+(`scenarios/x.toml: tasks.balls[2].radius: must be > 0, got -5`); model/system.py builds the
+Scenario with it.  Pure: numpy only, no I/O.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+# Limits, each with its reason (issue 14): past them a run would overflow, or not fit, or not end.
+MAX_MAGNITUDE = 1e12       # any number: squares of sums over the horizon must stay finite in float64
+MAX_SEED = 2**63 - 1       # numpy's SeedSequence takes any int, the records store int64
+MAX_HORIZON = 100_000      # T_u + the stage lengths: references are built tick by tick at load (~2 s here)
+MAX_ROUNDS = 1_000         # L: one message per edge and round per tick
+MAX_RUNS = 100_000         # Monte Carlo runs of one simulate
+MAX_SENSORS = 10_000
+MAX_MEMORY = 4 * 2**30     # what the engine's arrays and records of one simulate may take (of 24 GiB here)
+MAX_NAME = 64
+LABEL_CHARS = frozenset("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789._-")
+
+
+def run_label(name: str) -> str:
+    """A scenario name as a run-directory label: a name is a label, never a path ('../x' -> 'x')."""
+    label = "".join(c if c in LABEL_CHARS else "-" for c in name).strip(".-")
+    return label[:MAX_NAME] or "scenario"
+
+
+def memory_estimate(runs: int, horizon: int, n_sensors: int, n: int) -> int:
+    """Bytes one simulate needs: every run's error series, and the first run's x, estimates, r and u."""
+    return 8 * horizon * (runs * 6 + (n_sensors + 4) * n)
+
+
+class ScenarioError(ValueError):
+    """A scenario field is missing, malformed, or breaks an assumption of the paper."""
+
+
+class Reader:
+    """Typed access to the TOML tree that reports the field path of every error."""
+
+    def __init__(self, source: str) -> None:
+        self.source = source
+
+    def fail(self, path: str, reason: str) -> ScenarioError:
+        return ScenarioError(f"{self.source}: {path}: {reason}")
+
+    def table(self, data: dict, key: str, path: str, allowed: set[str], required: bool = True) -> dict:
+        here = f"{path}.{key}" if path else key
+        if key not in data:
+            if required:
+                raise self.fail(here, "missing table")
+            return {}
+        value = data[key]
+        if not isinstance(value, dict):
+            raise self.fail(here, f"must be a table, got {type(value).__name__}")
+        self.no_unknown(value, here, allowed)
+        return value
+
+    def no_unknown(self, value: dict, path: str, allowed: set[str]) -> None:
+        for k in value:
+            if k not in allowed:
+                expected = ", ".join(sorted(allowed))
+                raise self.fail(f"{path}.{k}" if path else k, f"unknown field (expected one of {expected})")
+
+    def number(self, value: Any, path: str, *, integer: bool = False, positive: bool = False,
+               nonnegative: bool = False, maximum: float = MAX_MAGNITUDE, why: str = "") -> float | int:
+        limit = f"must be at most {maximum:.6g}{' in magnitude' if maximum == MAX_MAGNITUDE else ''}" \
+            f"{f' ({why})' if why else ''}"
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise self.fail(path, f"must be a number, got {show(value)}")
+        if isinstance(value, int) and abs(value) > maximum:   # before float(): 10**400 does not convert
+            raise self.fail(path, f"{limit}, got {_digits(value)}")
+        if integer and not (isinstance(value, int) or float(value).is_integer()):
+            raise self.fail(path, f"must be an integer, got {value}")
+        if not np.isfinite(value):
+            raise self.fail(path, f"must be finite, got {value}")
+        if positive and value <= 0:
+            raise self.fail(path, f"must be > 0, got {value}")
+        if nonnegative and value < 0:
+            raise self.fail(path, f"must be >= 0, got {value}")
+        if abs(value) > maximum:
+            raise self.fail(path, f"{limit}, got {value:.6g}")
+        return int(value) if integer else float(value)
+
+    def field(self, data: dict, key: str, path: str, default: Any = ..., **checks: Any) -> Any:
+        here = f"{path}.{key}" if path else key
+        if key not in data:
+            if default is ...:
+                raise self.fail(here, "missing field")
+            return default
+        return self.number(data[key], here, **checks)
+
+    def array(self, value: Any, path: str, ndim: int, shape: tuple[int | None, ...] | None = None) -> np.ndarray:
+        kind = "matrix" if ndim == 2 else "vector"
+        rows = value if ndim == 2 and isinstance(value, list) else [value]
+        if not all(isinstance(row, list) for row in rows):
+            raise self.fail(path, f"must be a {kind} of numbers")
+        for v in (v for row in rows for v in row):   # a string that looks like a number is not one
+            if isinstance(v, bool) or not isinstance(v, (int, float, list)):
+                raise self.fail(path, f"must hold numbers only, got {show(v)}")
+            if isinstance(v, int) and abs(v) > MAX_MAGNITUDE:
+                raise self.fail(path, f"must hold numbers of magnitude at most {MAX_MAGNITUDE:.6g}, got {_digits(v)}")
+        try:
+            arr = np.array(value, dtype=float)
+        except (TypeError, ValueError, OverflowError):
+            raise self.fail(path, f"must be a {kind} of numbers") from None
+        if arr.ndim != ndim or arr.size == 0:
+            kind = "a non-empty matrix (list of rows)" if ndim == 2 else "a non-empty vector"
+            raise self.fail(path, f"must be {kind}, got shape {arr.shape}")
+        if not np.all(np.isfinite(arr)):
+            raise self.fail(path, "must hold finite numbers")
+        if np.abs(arr).max() > MAX_MAGNITUDE:
+            raise self.fail(path, f"must hold numbers of magnitude at most {MAX_MAGNITUDE:.6g} (larger ones "
+                            f"overflow the bounds' sums), got {np.abs(arr).max():.6g}")
+        if shape is not None:
+            for want, got in zip(shape, arr.shape):
+                if want is not None and want != got:
+                    raise self.fail(path, f"must have shape {_shape(shape)}, got {arr.shape}")
+        arr.setflags(write=False)
+        return arr
+
+
+def _digits(value: int) -> str:
+    """A huge integer, shown by its size (str() of one past 4300 digits raises)."""
+    return f"an integer of ~{int(value.bit_length() * 0.30103) + 1} digits" if abs(value) > 10**30 else str(value)
+
+
+def show(value: Any) -> str:
+    return repr(value) if not isinstance(value, (dict, list)) else type(value).__name__
+
+
+def _shape(shape: tuple[int | None, ...]) -> str:
+    return "(" + ", ".join("any" if s is None else str(s) for s in shape) + ")"
+
+
+def missing(rd: Reader, path: str) -> Any:
+    raise rd.fail(path, "missing field")
+
+
+def int_list(rd: Reader, table: dict, key: str, path: str, length: int, minimum: int,
+              default: list[int] | None = None) -> np.ndarray:
+    here = f"{path}.{key}"
+    if key not in table:
+        if default is None:
+            raise rd.fail(here, "missing field")
+        values = default
+    else:
+        values = table[key]
+    if not isinstance(values, list):
+        raise rd.fail(here, f"must be a list of {length} integers")
+    if len(values) != length:
+        raise rd.fail(here, f"must have one entry per stage (balls - 1 = {length}), got {len(values)}")
+    out = np.array([rd.number(v, f"{here}[{k}]", integer=True, maximum=MAX_HORIZON) for k, v in enumerate(values)],
+                   dtype=int)
+    for k, v in enumerate(out):
+        if v < minimum:
+            raise rd.fail(f"{here}[{k}]", f"must be >= {minimum}, got {v}")
+    out.setflags(write=False)
+    return out
