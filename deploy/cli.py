@@ -239,7 +239,11 @@ def cmd_report(args: argparse.Namespace) -> int:
     for name in ("summary.json", "trace.parquet", "scenario.toml"):
         if not (run_dir / name).is_file():
             raise CliError(f"{run_dir}: not a run directory (no {name})")
-    summary, trace = read_run(run_dir)
+    try:
+        summary, trace = read_run(run_dir)
+    except (OSError, ValueError, KeyError) as exc:   # JSONDecodeError, ArrowInvalid are ValueErrors
+        raise CliError(f"{run_dir}: its records are unreadable ({exc.__class__.__name__}: "
+                       f"{str(exc).splitlines()[0][:120]})") from None
     sc = _load(str(run_dir / "scenario.toml"))
     made = draw_all(sc, trace, summary, run_dir / "figures")
     print(f"{run_dir}: drew {len(made)} figures in {run_dir / 'figures'}")

@@ -155,3 +155,12 @@ def test_edge_cases_check_bound_and_simulate(tmp_path, capsys, case):
     assert main(["simulate", str(path), "--runs", "2", "--out", str(out)]) == 0
     assert (out / "figures" / "fig1_state_plane.png").stat().st_size > 10_000
     assert "Traceback" not in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("broken", ["trace.parquet", "summary.json"])
+def test_report_of_corrupt_records_is_one_line(tmp_path, capsys, broken):
+    out = tmp_path / "run"
+    assert main(["simulate", str(SMALL), "--runs", "1", "--no-figures", "--out", str(out)]) == 0
+    (out / broken).write_bytes(b"\x00\xffnot a record")
+    capsys.readouterr()
+    _one_line_error(capsys, ["report", str(out)], "its records are unreadable")
