@@ -85,13 +85,13 @@ def zenoh_config(mode: str, listen: Iterable[str] = (), connect: Iterable[str] =
     if credentials is not None and credentials.tls and mode == "peer" and not listen:
         listen = [f"{SCHEME}/127.0.0.1:0"]   # a peer listens anyway (default: TCP on every interface)
     if listen:
-        conf["listen"] = {"endpoints": list(listen)}
+        conf["listen"] = {"endpoints": listen}
         # a launcher's 300 nodes connect at once on 2 busy cores: let them queue (defaults: 100 pending, 10 s)
         conf["transport"]["unicast"] = {"accept_pending": ACCEPT_PENDING, "accept_timeout": ACCEPT_TIMEOUT_MS}
     if connect:
         # retried every 0.1-1 s: peers start in any order, and 300 clients starting at once keep a router
         # busy for seconds (a client otherwise gives up at the first refusal)
-        conf["connect"] = {"endpoints": list(connect),
+        conf["connect"] = {"endpoints": connect,
                            "retry": {"period_init_ms": 100, "period_max_ms": 1000, "period_increase_factor": 2}}
         if mode == "client" and patient:
             conf["connect"]["timeout_ms"] = CONNECT_TIMEOUT_MS

@@ -53,14 +53,13 @@ def read_run_file(path: Path) -> dict | None:
 
 def find_run(run: str | None, root: Path = RUNS) -> tuple[Path, dict]:
     """(run directory, run.json) of RUN, or of the newest live run; a corrupt run.json is skipped."""
+    if run and (Path(run) / "run.json").is_file():   # a run directory: read only its own run.json
+        info = read_run_file(Path(run) / "run.json")
+        if info is None:
+            raise ControlError(f"{Path(run) / 'run.json'} is not a readable tasknet run.json")
+        return Path(run), info
     runs = [(p, info) for p in sorted(root.glob("*/run.json")) if (info := read_run_file(p)) is not None]
     if run:
-        path = Path(run)
-        if (path / "run.json").is_file():
-            info = read_run_file(path / "run.json")
-            if info is None:
-                raise ControlError(f"{path / 'run.json'} is not a readable tasknet run.json")
-            return path, info
         candidates = [(p.parent, info) for p, info in runs if info["run_id"] == run]
         if not candidates:
             raise ControlError(f"no run {run!r} (give a run directory or a run id under {root}/)")
