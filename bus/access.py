@@ -57,6 +57,8 @@ def role_keys(keys: Keys, role: str, neighbours: dict[int, list[int]], rounds: i
                 [keys.status_all(), keys.x_all(), keys.health_all(), keys.alive_all(), keys.ready_all()])
     if role == CONTROL:
         return [], [keys.control()]
+    if role == ROUTER:   # another host's router (--hosts): it carries every role's traffic, checked where it entered
+        return [keys.everything()], [keys.everything()]
     raise ValueError(f"no access rules for role {role!r}")
 
 
@@ -85,7 +87,9 @@ def access_control(keys: Keys, roles: list[str], neighbours: dict[int, list[int]
             _rule(f"{tag}-declare", "egress", DECLARE_OUT, [keys.everything()]),
         ) if r is not None]
         rules += own
-        subjects.append({"id": tag, by: [tag if by == "usernames" else role]})
+        # another host's router is known by its certificate: a login names only the dialling end
+        named_by = "cert_common_names" if role == ROUTER else by
+        subjects.append({"id": tag, named_by: [tag if named_by == "usernames" else role]})
         policies.append({"id": f"{tag}-policy", "rules": [r["id"] for r in own], "subjects": [tag]})
     return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects,
             "policies": policies}

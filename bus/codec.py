@@ -18,7 +18,7 @@ from typing import Any
 import msgpack
 import numpy as np
 
-from bus.keys import Keys, ParsedKey
+from bus.keys import Keys, ParsedKey, is_role
 
 VERSION = 1
 MAX_PAYLOAD = 64 * 1024
@@ -85,9 +85,13 @@ def lost_msg(kind: str, t: int, i: int | None = None, l: int | None = None) -> b
     return pack(kind, lost=True, **ids)
 
 
-def ctl_msg(action: str, ms: float = 0.0, jitter_ms: float = 0.0, loss: float = 0.0) -> bytes:
-    """Launcher -> node: impair (delay) or heal the node's outgoing messages."""
-    return pack("ctl", action=action, ms=float(ms), jitter_ms=float(jitter_ms), loss=float(loss))
+CTL_ACTIONS = ("delay", "heal", "cut", "link")
+
+
+def ctl_msg(action: str, ms: float = 0.0, jitter_ms: float = 0.0, loss: float = 0.0, peer: str = "") -> bytes:
+    """Launcher -> node: impair (delay) or heal the node's outgoing messages; cut, impair (link) or
+    heal its link from `peer` (bus/links.py)."""
+    return pack("ctl", action=action, ms=float(ms), jitter_ms=float(jitter_ms), loss=float(loss), peer=peer)
 
 
 def health_msg(role: str, t: int, stats: dict[str, int | float | str]) -> bytes:
@@ -245,8 +249,13 @@ class Codec:
     def _check_ctl(self, parsed: ParsedKey, body: dict) -> None:
         from model.faults import FaultError, check_delay
 
-        if body.get("action") not in ("delay", "heal"):
-            raise BadMessage("ctl action must be delay or heal")
+        if body.get("action") not in CTL_ACTIONS:
+            raise BadMessage(f"ctl action must be one of {', '.join(CTL_ACTIONS)}")
+        peer = body.setdefault("peer", "")
+        if not isinstance(peer, str) or (peer and not is_role(peer.split("/"))):
+            raise BadMessage("ctl peer must be a role name")
+        if body["action"] in ("cut", "link") and not peer:
+            raise BadMessage(f"ctl {body['action']} needs a peer")
         try:
             check_delay(body.get("ms"), body.get("jitter_ms"), body.get("loss"))
         except FaultError as exc:

@@ -151,12 +151,12 @@ class Keys:
                 return ParsedKey("start", None)
             case ["center", ("u" | "tick" | "status") as kind, t]:
                 return _with_tick(kind, t)
-            case [("ctl" | "health") as kind, *role] if _is_role(role):
+            case [("ctl" | "health") as kind, *role] if is_role(role):
                 return ParsedKey(kind, None, role="/".join(role))
         raise ValueError("unknown key")
 
 
-def _is_role(parts: list[str]) -> bool:
+def is_role(parts: list[str]) -> bool:
     return parts in (["plant"], ["center"]) or (len(parts) == 2 and parts[0] == "sensor" and parts[1].isascii()
                                                 and parts[1].isdigit() and len(parts[1]) <= 9)
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import logging
+import os
 import time
 import zlib
 from collections.abc import Callable, Iterable
@@ -20,6 +21,7 @@ from bus.clock import Clock
 from bus.codec import BadMessage, Codec, Message
 from bus.impair import Impairment
 from bus.keys import Keys
+from bus.links import HOSTS_ENV, InboundLinks, read_host_rules
 from bus.records import RecordWriter
 from bus.recovery import RECOVER_AFTER_S, RECOVER_EVERY_S
 from bus.session import WAKE, Handshake, Node, StopFlag, hello_period_max, lease_ms
@@ -117,6 +119,10 @@ class RoleRuntime:
         # a stable seed (str hashes change per process): a scripted loss loses the same messages each run
         self.impairment = Impairment(self.node.put, seed=zlib.crc32(f"{opts.seed}/{role}".encode()),
                                      null_messages=opts.period_s is None)
+        # the links into this node: emulated hosts' delays and live edge faults (bus/links.py)
+        self.links = InboundLinks(role, opts.seed or 0, null_messages=opts.period_s is None,
+                                  base=read_host_rules(os.environ.get(HOSTS_ENV), role))
+        self._token_sets: list[tuple[set[str], set[str], set[str]]] = []   # (roles, holding, holding truly)
         self.health: dict[str, int | float | str] = {}   # what the role reports to `tasknet status`
         self._health_at = 0.0
         self.health_period = health_period(sc.n_sensors)
@@ -149,26 +155,55 @@ class RoleRuntime:
                  "missing_inputs": c.missing_inputs, "lost": c.lost, "recovered": self.node.recovered,
                  "held_inputs": c.held_inputs, "impaired_lost": c.impaired_lost + self.impairment.dropped,
                  "delay_ms": self.impairment.ms, "jitter_ms": self.impairment.jitter_ms,
-                 "loss": self.impairment.loss, **self.health}
+                 "loss": self.impairment.loss, "cut_from": ",".join(s for s in self.links.faults
+                                                                       if self.links.is_cut(s)),
+                 "link_lost": self.links.lost, "link_delayed": self.links.delayed, **self.health}
         self.node.put(self.keys.health(self.role), codec.health_msg(self.role, self.tick, stats))
 
     def _control(self, msg: Message) -> None:
         b = msg.body
-        if b["action"] == "delay":
+        peer = b.get("peer", "")
+        if b["action"] == "cut":
+            self.links.cut(peer)
+            self._mask(peer, True)
+            self.event(self.tick, f"link from {peer} cut: {peer} is left out", "WARN")
+        elif b["action"] == "link":
+            self.links.delay(peer, b["ms"], b["jitter_ms"], b["loss"])
+            self.event(self.tick, f"link from {peer} delayed {b['ms']:g} ms (jitter {b['jitter_ms']:g} ms, "
+                                  f"loss {b['loss']:g})", "WARN")
+        elif b["action"] == "heal" and peer:
+            for sender in self.links.heal(peer):
+                self._mask(sender, False)
+                self.event(self.tick, f"link from {sender} healed")
+        elif b["action"] == "delay":
             self.impairment.set(b["ms"], b["jitter_ms"], b["loss"])
             self.event(self.tick, f"outgoing messages delayed {b['ms']:g} ms (jitter {b['jitter_ms']:g} ms, "
                                   f"loss {b['loss']:g})", "WARN")
         else:
             self.impairment.heal()
-            self.event(self.tick, "outgoing messages healed")
+            for sender in self.links.heal():
+                self._mask(sender, False)
+            self.event(self.tick, "outgoing messages and incoming links healed")
+
+    def _mask(self, role: str, cut: bool) -> None:
+        """A cut link: its sender counts as gone here; healed, as its tokens say."""
+        for roles, holding, truth in self._token_sets:
+            if role in roles:
+                if cut:
+                    holding.discard(role)
+                elif role in truth:
+                    holding.add(role)
 
     def receive(self, timeout: float, need: int = 1) -> Message | None:
         """The next valid message, or None on timeout; invalid ones are counted, logged and dropped.
 
         need: how many messages the caller still waits for, at least (it sleeps until they came)."""
-        item = self.node.get(timeout, need)
+        held = self.links.due()
+        if held is not None:
+            return self._counted(held)
+        item = self.node.get(self.links.wait_s(timeout), 1 if self.links.holding else need)
         if item is None:
-            return None
+            return self._counted(self.links.due())
         key, payload = item
         if key == WAKE:
             return None
@@ -188,7 +223,10 @@ class RoleRuntime:
         if msg.kind == "ctl":
             self._control(msg)
             return None
-        if msg.lost:
+        return self._counted(self.links.admit(msg))
+
+    def _counted(self, msg: Message | None) -> Message | None:
+        if msg is not None and msg.lost:
             self.counters.lost += 1
         return msg
 
@@ -233,14 +271,19 @@ class RoleRuntime:
     def _watch_tokens(self, roles: set[str], key_of: Callable[[str], str], all_key: str,
                       gone_note: str | None) -> set[str]:
         holding: set[str] = set()
+        truth: set[str] = set()   # holding, but for the senders of cut links (bus/links.py)
         keys = self.keys
+        self._token_sets.append((roles, holding, truth))
 
         def on_change(key: str, is_alive: bool) -> None:
             role = keys.role_of_token(key)
             if role in roles:
                 if is_alive:
-                    holding.add(role)
+                    truth.add(role)
+                    if not self.links.is_cut(role):
+                        holding.add(role)
                 else:
+                    truth.discard(role)
                     holding.discard(role)
                     if gone_note:
                         self.log.warning("%s: %s %s", self.role, role, gone_note)

@@ -55,7 +55,7 @@ def scheme(tls: bool) -> str:
 
 def uses_tls(endpoints: list[str]) -> bool:
     """Whether these endpoints are TLS ones; a mix of schemes is refused (CredentialsError)."""
-    schemes = {ep.split("/", 1)[0] for ep in endpoints}
+    schemes = {ep.split("/", 1)[0] for ep in endpoints} - {"unixsock-stream"}
     if len(schemes) > 1:
         raise CredentialsError(f"endpoints {', '.join(endpoints)}: one scheme for all, tcp/ or {SCHEME}/")
     return schemes == {SCHEME}
@@ -138,8 +138,8 @@ class Credentials:
         auth = conf.setdefault("transport", {}).setdefault("auth", {})
         if mode == "client" and self.login:
             auth["usrpwd"] = self.password_login()
-        elif mode == "router":
-            auth["usrpwd"] = self.users()
+        elif mode == "router":   # checks every login; logs in itself where it links to another router
+            auth["usrpwd"] = {**self.users(), **(self.password_login() if self.login else {})}
         if accepts_links:   # the router, and every peer: enforce the rules on each of its links
             conf["access_control"] = self.access_control()
             if os.environ.get(AUDIT_ENV):

@@ -293,18 +293,6 @@ def cmd_chaos(args: argparse.Namespace) -> int:
     return run_chaos(sc, args.seed, args.rate, Path(args.out) if args.out else None, StopFlag())
 
 
-def cmd_act(args: argparse.Namespace) -> int:
-    """kill | pause | resume | restart | delay | heal NODE of a running cluster."""
-    from deploy.control import ControlError, act
-
-    params = {"ms": args.ms, "jitter_ms": args.jitter, "loss": args.loss} if args.command == "delay" else {}
-    try:
-        print(act(args.run, args.command, args.node, **params))
-    except ControlError as exc:
-        raise CliError(str(exc)) from None
-    return 0
-
-
 def _faults_file(path: str, sc) -> tuple:
     """The [[faults]] tables of a --faults FILE, checked like a scenario's."""
     import tomllib
@@ -324,17 +312,6 @@ def _faults_file(path: str, sc) -> tuple:
         return parse_faults(data.get("faults", []), sc.n_sensors, sc.horizon)
     except FaultError as exc:
         raise CliError(f"{path}: {exc}") from None
-
-
-def cmd_status(args: argparse.Namespace) -> int:
-    from deploy.control import ControlError, format_status, status
-
-    try:
-        st = status(args.run)
-    except ControlError as exc:
-        raise CliError(str(exc)) from None
-    print(json.dumps(st, indent=2) if args.json else format_status(st))
-    return 0
 
 
 def cmd_node(args: argparse.Namespace) -> int:
@@ -366,12 +343,15 @@ def cmd_up(args: argparse.Namespace) -> int:
     if period is not None and not 0 < period <= 60_000:
         raise CliError(f"--period: must be in (0, 60000] ms, got {period:g}")
     faults = tuple(sorted(sc.faults + (_faults_file(args.faults, sc) if args.faults else ()), key=lambda f: f.tick))
+    hosts = _hosts(args, sc, faults)
     opts = UpOptions(run=args.run, seed=args.seed, out=out, topology=args.topology, rerun=rerun,
                      rerun_url=args.rerun_url, deadline_s=args.deadline,
                      period_s=period / 1000 if period is not None else None, faults=faults, bound=args.bound,
-                     fork=not args.fresh_interpreters, secure=not args.insecure, audit=args.audit, tls=args.tls)
+                     fork=not args.fresh_interpreters, secure=not args.insecure, audit=args.audit, tls=args.tls,
+                     hosts=hosts)
     stop = StopFlag()
     print(f"tasknet up: {sc.name}, {sc.n_sensors} sensors + plant + center, topology {args.topology}, "
+          f"{hosts.summary(sc) + ', ' if hosts else ''}"
           f"run {args.run}{', INSECURE (no TLS, logins or access control)' if args.insecure else ''} -> {out}",
           flush=True)
     started = time.perf_counter()
@@ -383,6 +363,30 @@ def cmd_up(args: argparse.Namespace) -> int:
     end = RunEnd(outcome.code, outcome.message, time.perf_counter() - started, outcome.startup_s, outcome.lost,
                  outcome.restarted, cluster.exit_codes(), recorder_dropped)
     return finish_run(sc, out, info, end)
+
+
+def _hosts(args: argparse.Namespace, sc, faults: tuple):
+    """--hosts N|FILE: the placement, on a machine that can emulate it; host faults name its hosts."""
+    from deploy.hosts import HostsError, hosts_option
+    from deploy.netns import unavailable
+
+    named = sorted({f.host for f in faults if f.host})
+    if args.hosts is None:
+        if named:
+            raise CliError(f"faults: {named[0]}: partition and reconnect need emulated hosts (--hosts)")
+        return None
+    if args.topology != "router":
+        raise CliError(f"--hosts: each host has its own router; not with --topology {args.topology}")
+    try:
+        hosts = hosts_option(args.hosts, sc)
+        for host in named:
+            hosts.check_host(host)
+    except HostsError as exc:
+        raise CliError(str(exc)) from None
+    why = unavailable()
+    if why:
+        raise CliError(f"--hosts: {why}")
+    return hosts
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -431,6 +435,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--realtime", action="store_true", help="the plant ticks on the wall clock (default: lock-step)")
     p.add_argument("--period", type=float, help="realtime tick period in ms (default 100)")
     p.add_argument("--faults", help="TOML file of [[faults]] tables to apply (added to the scenario's)")
+    p.add_argument("--hosts", help="spread the nodes over emulated hosts: a number, or a hosts TOML file "
+                                   "(docs/hosts.md; needs root)")
     view = p.add_mutually_exclusive_group()
     view.add_argument("--viewer", action="store_true", help="open the native Rerun viewer on a live hub")
     view.add_argument("--web", action="store_true", help="serve the Rerun web viewer and print its URL")
@@ -438,23 +444,9 @@ def build_parser() -> argparse.ArgumentParser:
     view.add_argument("--no-rerun", action="store_true", help="no telemetry")
     p.set_defaults(func=cmd_up)
 
-    p = sub.add_parser("status", help="a cluster's tick, eta, s(t) and which nodes are alive, paused or dead")
-    p.add_argument("run", nargs="?", help="run directory or run id (default: the newest running cluster)")
-    p.add_argument("--json", action="store_true", help="print JSON")
-    p.set_defaults(func=cmd_status)
+    from deploy.cli_cluster import add_parsers
 
-    actions = {"kill": "kill one node (SIGKILL)", "pause": "freeze one node (SIGSTOP)",
-               "resume": "resume a paused node (SIGCONT)", "restart": "restart a sensor; it rejoins the run",
-               "delay": "delay (and lose) one node's outgoing messages", "heal": "undo delay"}
-    for name, what in actions.items():
-        p = sub.add_parser(name, help=f"{what} of a running cluster")
-        p.add_argument("node", help="plant, center or sensor/<i>")
-        if name == "delay":
-            p.add_argument("ms", type=float, help="added latency, ms")
-            p.add_argument("--jitter", type=float, default=0.0, help="uniform jitter +- ms (default 0)")
-            p.add_argument("--loss", type=float, default=0.0, help="probability a message is lost (default 0)")
-        p.add_argument("--run", help="run directory or run id (default: the newest running cluster under runs/)")
-        p.set_defaults(func=cmd_act)
+    add_parsers(sub)
 
     p = sub.add_parser("node", help="run one role as this process (what `up` starts; for other hosts)")
     from deploy.node import add_arguments
@@ -480,6 +472,11 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     from model.system import ScenarioError
 
+    argv = sys.argv[1:] if argv is None else argv
+    if argv[:1] == ["router"]:   # `tasknet router ...`: a host's Zenoh router (deploy/router.py, deploy/plan.py)
+        from deploy.router import main as router_main
+
+        return router_main(argv[1:])
     parser = build_parser()
     try:
         args = parser.parse_args(argv)

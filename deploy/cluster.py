@@ -28,8 +28,12 @@ from bus.security import AUDIT_ENV
 from deploy import lifeline
 from deploy import rerun_server as rrs
 from deploy.credentials import make_credentials
+from deploy.emulation import Emulation
 from deploy.forked import ForkedProcess, can_fork, fork_node, forking, preload
+from deploy.hosts import Hosts
 from deploy.lifeline import launcher_env
+from deploy.netns import enter
+from deploy.plan import RunArgs, local_router, node_argv
 from deploy.topology import Placement, endpoint, node_names, placements, sensor_neighbours
 from model.faults import Fault
 from model.system import Scenario
@@ -56,6 +60,7 @@ class UpOptions:
     secure: bool = True                # TLS + logins + access control (bus/security.py); False: --insecure
     audit: bool = False                # log every access-control decision; the summary counts denials
     tls: bool = False                  # router topology: mutual TLS as well as logins (peers always use TLS)
+    hosts: Hosts | None = None         # --hosts: emulated hosts, one namespace and router each (deploy/emulation.py)
 
     @property
     def uses_tls(self) -> bool:
@@ -98,21 +103,29 @@ class Cluster:
         self.keys = Keys(run_id)
         self.started_at = time.time()
         self.credentials: Path | None = None   # the run's credentials folder (secure runs)
+        self.emulation = Emulation(self, opts.hosts) if opts.hosts is not None else None
 
     # ------------------------------------------------------------- start
 
     def _spawn(self, name: str, argv: list[str], into: list[Child], fork: bool = False,
-               foreign: bool = False) -> Child:
+               foreign: bool = False, netns: str | None = None) -> Child:
         """Start argv as `name`; fork: argv is a `python -m deploy ...` command, run in a forked child.
 
-        Every child dies with the launcher (deploy/lifeline.py): ours arm that themselves, a foreign
-        program (foreign=True: Rerun, stopped by SIGINT so it finishes its file) is armed here."""
+        netns: in that network namespace (an emulated host): a forked child enters it, a program is
+        run by `ip netns exec`.  Every child dies with the launcher (deploy/lifeline.py): ours arm that
+        themselves, a foreign program (foreign=True: Rerun, stopped by SIGINT so it finishes its file)
+        is armed here."""
         launcher = os.getpid()
         log_path = self.logs / f"{name.replace('/', '-')}.log"
         env = launcher_env(dict(os.environ, PYTHONUNBUFFERED="1", **({AUDIT_ENV: "1"} if self.opts.audit else {})))
+        if self.emulation is not None:
+            env.update(self.emulation.node_env())
         if fork:
-            proc: subprocess.Popen | ForkedProcess = fork_node(argv[3:], log_path, env)
+            proc: subprocess.Popen | ForkedProcess = fork_node(argv[3:], log_path, env,
+                                                               (lambda: enter(netns)) if netns else None)
         else:
+            if netns:
+                argv = ["ip", "netns", "exec", netns, *argv]
             with open(log_path, "ab") as handle:
                 # own process group: Ctrl-C reaches the launcher only, which stops children in order
                 # a program that is not ours (Rerun) gets its lifeline here: nothing runs a thread yet
@@ -145,6 +158,9 @@ class Cluster:
 
     def placement(self, name: str, rejoining: bool = False) -> Placement:
         """Where `name` (a node, or "recorder") listens and what it connects to in this run's topology."""
+        if self.emulation is not None:   # every node a client of its own host's router
+            return Placement("client", connect=(self.endpoint if name == "recorder" else
+                                                local_router(self.opts.uses_tls),))
         return placements(self.opts.topology, self.sc, self.endpoint, self.ports,
                           frozenset({name}) if rejoining else frozenset(), self.opts.uses_tls)[name]
 
@@ -157,7 +173,8 @@ class Cluster:
             shutil.rmtree(folder)
         roles = node_names(self.sc) + [RECORDER, CONTROL]
         # a router knows each client by its login; peers know each other by their certificates
-        acl = access_control(self.keys, roles, sensor_neighbours(self.sc), self.sc.L,
+        acl = access_control(self.keys, roles + ([ROUTER] if self.emulation else []), sensor_neighbours(self.sc),
+                             self.sc.L,
                              by="usernames" if self.opts.topology == "router" else "cert_common_names")
         self.credentials = make_credentials(folder, self.run_id, roles + [ROUTER], acl)
 
@@ -165,7 +182,9 @@ class Cluster:
         port = rrs.free_port()
         self.endpoint = endpoint(port, self.opts.uses_tls)
         self.ports = {name: rrs.free_port() for name in node_names(self.sc)} if self.opts.topology != "router" else {}
-        if self.opts.topology == "router":
+        if self.emulation is not None:
+            self.endpoint = self.emulation.start(self.opts.uses_tls)
+        elif self.opts.topology == "router":
             argv = [sys.executable, "-m", "deploy.router", "--listen", self.endpoint] + self._credentials_argv()
             self.router = self._spawn("router", argv, self.servers)
             if not rrs.wait_for_port(port, 15.0, self.router.proc):
@@ -186,33 +205,27 @@ class Cluster:
             self.children.remove(old)
             self.retired.append(old)
         sensor_id = int(name.split("/")[1])
-        child = self._spawn(name, self.node_argv("sensor", sensor_id, rejoining=True) + ["--rejoin"], self.children)
+        child = self._spawn(name, self.node_argv("sensor", sensor_id, rejoining=True) + ["--rejoin"], self.children,
+                            netns=self.netns(name))
         self.write_run_file()
         return child.proc.pid
 
     def _credentials_argv(self) -> list[str]:
         return ["--credentials", str(self.credentials)] if self.credentials else []
 
+    def run_args(self) -> RunArgs:
+        """What every node of this run is told (deploy/plan.py)."""
+        o = self.opts
+        return RunArgs(self.run_dir / "scenario.toml", self.run_id, self.records, o.run, o.deadline_s, o.seed,
+                       o.period_s, self.rerun_url, self.credentials, o.bound)
+
     def node_argv(self, role: str, sensor_id: int | None = None, rejoining: bool = False) -> list[str]:
-        argv = [sys.executable, "-m", "deploy", "node", role, str(self.run_dir / "scenario.toml"),
-                "--run-id", self.run_id, "--run", str(self.opts.run), "--records", str(self.records),
-                "--deadline", str(self.opts.deadline_s), "--validated"] + self._credentials_argv()
         place = self.placement(f"sensor/{sensor_id}" if role == "sensor" else role, rejoining)
-        argv += ["--mode", place.mode] + [a for ep in place.connect for a in ("--connect", ep)] + \
-            [a for ep in place.listen for a in ("--listen", ep)] + (["--links-only"] if place.links_only else [])
-        if self.opts.seed is not None:
-            argv += ["--seed", str(self.opts.seed)]
-        if self.opts.period_s is not None:
-            argv += ["--period", f"{self.opts.period_s * 1000:g}"]
-        if self.rerun_url:
-            argv += ["--rerun-url", self.rerun_url]
-        if sensor_id is not None:
-            argv += ["--id", str(sensor_id)]
-        if role == "center":
-            argv.append("--expect-recorder")
-            if self.opts.bound:
-                argv += ["--bound", self.opts.bound]
-        return argv
+        return [sys.executable, "-m", "deploy", *node_argv(self.run_args(), role, place, sensor_id)]
+
+    def netns(self, name: str) -> str | None:
+        """The namespace of node `name`'s emulated host (None: this machine's own)."""
+        return self.emulation.ns_of(name) if self.emulation is not None else None
 
     def start_roles(self) -> None:
         """Plant, center, sensors: forked when this process may still fork (no thread, no session yet)."""
@@ -224,10 +237,11 @@ class Cluster:
         self.write_run_file()
 
     def _start_roles(self, fork: bool) -> None:
-        self._spawn("plant", self.node_argv("plant"), self.children, fork)
-        self._spawn("center", self.node_argv("center"), self.children, fork)
+        self._spawn("plant", self.node_argv("plant"), self.children, fork, netns=self.netns("plant"))
+        self._spawn("center", self.node_argv("center"), self.children, fork, netns=self.netns("center"))
         for i in range(1, self.sc.n_sensors + 1):
-            self._spawn(f"sensor/{i}", self.node_argv("sensor", i), self.children, fork)
+            name = f"sensor/{i}"
+            self._spawn(name, self.node_argv("sensor", i), self.children, fork, netns=self.netns(name))
 
     def write_run_file(self) -> None:
         """run.json: how other terminals (and tests) find this run: endpoint, run id, processes."""
@@ -240,7 +254,9 @@ class Cluster:
                 "started_at": self.started_at, "run": self.opts.run, "seed": self.opts.seed,
                 "bound": self.opts.bound or self.sc.bound_kind,
                 "period_ms": None if self.opts.period_s is None else 1000 * self.opts.period_s,
-                "faults": [f.describe() + f" at tick {f.tick}" for f in self.opts.faults]}
+                "faults": [f.describe() + f" at tick {f.tick}" for f in self.opts.faults],
+                "hosts": self.opts.hosts.as_dict() if self.opts.hosts else None,
+                "namespaces": self.emulation.lab.created if self.emulation else []}
         tmp = self.run_dir / "run.json.tmp"
         tmp.write_text(json.dumps(info, indent=2))
         os.replace(tmp, self.run_dir / "run.json")
@@ -272,14 +288,20 @@ class Cluster:
             log.warning("rerun rrd optimize failed; keeping the raw recording: %s", done.stderr[-300:])
 
     def stop_servers(self) -> None:
-        # router first (roles are gone), then Rerun: SIGINT makes the saver finish its file
-        if self.router is not None and self.router.alive():
-            send_signal(self.router.proc, signal.SIGTERM)
-        reap([self.router] if self.router else [], 5.0)
+        # routers and relays first (roles are gone), then Rerun: SIGINT makes the saver finish its file
+        ours = [c for c in self.servers if c.name.startswith(("router", "relay"))]
+        for child in ours:
+            if child.alive():
+                send_signal(child.proc, signal.SIGTERM)
+        reap(ours, 5.0)
         for child in self.servers:
-            if child is not self.router and child.alive():
+            if child not in ours and child.alive():
                 send_signal(child.proc, signal.SIGINT)
-        reap([c for c in self.servers if c is not self.router], 10.0)
+        reap([c for c in self.servers if c not in ours], 10.0)
+        if self.emulation is not None:
+            left = self.emulation.stop()
+            if left:
+                log.warning("could not remove the namespaces %s", ", ".join(left))
 
 
 def send_signal(proc: subprocess.Popen, sig: int) -> None:

@@ -113,10 +113,21 @@ def ask_launcher(info: dict, request: dict) -> dict:
     return answers[0]
 
 
-def act(run: str | None, action: str, node: str, **params: float) -> str:
-    """kill | pause | resume | restart | delay | heal one node of a running cluster, via its launcher."""
+def act(run: str | None, action: str, node: str, peer: str | None = None, **params: float) -> str:
+    """kill | pause | resume | restart | delay | heal | cut one node (or link: peer) of a running cluster,
+    or partition | reconnect one of its hosts (node: the host), via its launcher."""
     path, info = find_run(run)
-    node = check_node_name(info, node)
+    if action in ("partition", "reconnect"):
+        hosts = (info.get("hosts") or {}).get("names", [])
+        if not hosts:
+            raise ControlError(f"run {info['run_id']} has no emulated hosts (tasknet up --hosts)")
+        if node not in hosts:
+            raise ControlError(f"unknown host {node!r}: run {info['run_id']} has {', '.join(hosts)}")
+        request: dict = {"action": action, "host": node}
+    else:
+        request = {"action": action, "node": check_node_name(info, node), **params}
+        if peer is not None:
+            request["peer"] = check_node_name(info, peer)
     if not launcher_alive(info):
         raise ControlError(f"run {info['run_id']} is not running")
     if action == "delay":
@@ -126,7 +137,7 @@ def act(run: str | None, action: str, node: str, **params: float) -> str:
             check_delay(params.get("ms", 0.0), params.get("jitter_ms", 0.0), params.get("loss", 0.0))
         except FaultError as exc:
             raise ControlError(str(exc)) from None
-    answer = ask_launcher(info, {"action": action, "node": node, **params})
+    answer = ask_launcher(info, request)
     return f"{answer['message']} (run {info['run_id']}, {path})"
 
 
@@ -175,15 +186,27 @@ def format_status(st: dict) -> str:
         lines.append(f"  network: {len(m['live'])} sensors live, {'connected' if m['connected'] else 'NOT connected'}"
                      f", {'collectively detectable' if m['detectable'] else 'NOT collectively detectable'} "
                      f"(rho(A - G'C') = {m['detectability_radius']:.4g})")
-    lines.append(f"  {'node':10s} {'state':8s} {'tick':>6s} {'degree':>6s} {'late':>7s} {'missed':>7s} "
+    host_of = st.get("host_of", {})
+    host_head = f"{'host':8s} " if host_of else ""
+    lines.append(f"  {'node':10s} {host_head}{'state':8s} {'tick':>6s} {'degree':>6s} {'late':>7s} {'missed':>7s} "
                  f"{'lost':>7s} {'invalid':>7s}  delay")
     for name, n in st["nodes"].items():
         delay = f"{n['delay_ms']:g} ms ±{n.get('jitter_ms', 0):g}, loss {n.get('loss', 0):g}" if n.get("delay_ms") \
             or n.get("loss") else ""
-        lines.append(f"  {name:10s} {n['state']:8s} {_cell(n.get('tick'))} {_cell(n.get('degree'))} "
+        delay += f"  cut from {n['cut_from']}" if n.get("cut_from") else ""
+        host = f"{host_of.get(name, '-'):8s} " if host_of else ""
+        lines.append(f"  {name:10s} {host}{n['state']:8s} {_cell(n.get('tick'))} {_cell(n.get('degree'))} "
                      f"{_cell(n.get('late'), 7)} {_cell(n.get('missed'), 7)} {_cell(n.get('lost'), 7)} "
                      f"{_cell(n.get('dropped_invalid'), 7)}"
                      f"  {delay}")
+    for link in st.get("host_links", []):
+        params = ", ".join(p for p in (f"rate {link['rate']}" if link.get("rate") else "",
+                                        f"delay {link['delay_ms']:g} ms ±{link['jitter_ms']:g}, loss {link['loss']:g}"
+                                        if link["delay_ms"] or link["jitter_ms"] or link["loss"] else "") if p)
+        lines.append(f"  host link {link['link']:10s} {'up' if link['up'] else 'DOWN (partitioned)'}"
+                     f"{'  ' + params if params else ''}")
+    for fault in st.get("link_faults", []):
+        lines.append(f"  link fault: {fault}")
     for fault in st.get("faults_pending", []):
         lines.append(f"  pending: {fault}")
     return "\n".join(lines)

@@ -29,7 +29,7 @@ import zenoh
 
 from bus import codec
 from bus.keys import role_name
-from model.faults import ACTIONS, Fault, FaultError, check_delay, check_node
+from model.faults import ACTIONS, HOST_ACTIONS, Fault, FaultError, check_delay, check_host_name, check_link, check_node
 from model.membership import membership_report
 
 log = logging.getLogger("tasknet.control")
@@ -47,6 +47,7 @@ class Controller:
         self.paused: set[str] = set()
         self.resume_at: dict[str, float] = {}   # pause ... for_s: node -> monotonic time of its resume
         self.delays: dict[str, tuple[float, float, float]] = {}
+        self.link_faults: dict[tuple[str, str], str] = {}   # (sender, receiver) -> "cut" or a delay
         self.applied: list[dict] = []
 
     # ----------------------------------------------------------------- loop
@@ -92,11 +93,16 @@ class Controller:
         action = req.get("action")
         if action not in ACTIONS:
             raise FaultError(f"unknown action {action!r}: use one of {', '.join(ACTIONS)} or status")
-        node = check_node(req.get("node"), self.cluster.sc.n_sensors)
+        t = max(self.rec.last_tick, 0)
+        if action in HOST_ACTIONS:
+            return Fault(t, action, "", host=check_host_name(req.get("host")))
+        n = self.cluster.sc.n_sensors
+        node = check_node(req.get("node"), n)
+        peer = check_link(node, req["peer"], n) if req.get("peer") or action == "cut" else ""
         if action == "delay":
             ms, jitter, loss = check_delay(req.get("ms", 0.0), req.get("jitter_ms", 0.0), req.get("loss", 0.0))
-            return Fault(max(self.rec.last_tick, 0), action, node, ms, jitter, loss)
-        return Fault(max(self.rec.last_tick, 0), action, node)
+            return Fault(t, action, node, ms, jitter, loss, peer=peer)
+        return Fault(t, action, node, peer=peer)
 
     # ----------------------------------------------------------------- actions
 
@@ -105,7 +111,12 @@ class Controller:
         child = self.cluster.child(fault.node)
         running = child is not None and child.alive()
         action, node = fault.action, fault.node
-        if action == "restart":
+        if fault.host:
+            done = self._host(fault)
+            node = fault.host
+        elif fault.peer:
+            done = self._link(fault)
+        elif action == "restart":
             if not node.startswith("sensor/"):
                 raise FaultError(f"restart {node}: only sensors can be restarted (the plant and the center "
                                  "hold the run's state)")
@@ -139,11 +150,45 @@ class Controller:
         else:
             self.rec.node.put(self.cluster.keys.ctl(node), codec.ctl_msg("heal"))
             self.delays.pop(node, None)
-            done = f"healed {node}'s outgoing messages"
+            healed = [pair for pair in self.link_faults if node in pair]
+            for sender, receiver in healed:   # the far ends of its link faults too
+                self.rec.node.put(self.cluster.keys.ctl(receiver), codec.ctl_msg("heal", peer=sender))
+                del self.link_faults[(sender, receiver)]
+            done = f"healed {node}'s outgoing messages" + (f" and its {len(healed)} link faults" if healed else "")
         t = max(self.rec.last_tick, 0)
         self.rec.event(t, f"{done} ({why})", "WARN", action, node)
         self.applied.append({"t": t, "action": action, "node": node, "why": why})
         return f"{done} at tick {t}"
+
+    def _host(self, fault: Fault) -> str:
+        emulation = self.cluster.emulation
+        if emulation is None:
+            raise FaultError(f"{fault.action} {fault.host}: this run has no emulated hosts (tasknet up --hosts)")
+        try:
+            return emulation.partition(fault.host) if fault.action == "partition" else emulation.reconnect(fault.host)
+        except ValueError as exc:
+            raise FaultError(str(exc)) from None
+
+    def _link(self, fault: Fault) -> str:
+        """cut A B: both ends leave the other out; delay A MS --to B: A's messages to B; heal A B: both ways."""
+        a, b = fault.node, fault.peer
+        ctl = self.cluster.keys.ctl
+        if fault.action == "cut":
+            for sender, receiver in ((a, b), (b, a)):
+                self.rec.node.put(ctl(receiver), codec.ctl_msg("cut", peer=sender))
+                self.link_faults[(sender, receiver)] = "cut"
+            return f"cut the link {a} - {b}"
+        if fault.action == "delay":
+            self.rec.node.put(ctl(b), codec.ctl_msg("link", fault.ms, fault.jitter_ms, fault.loss, peer=a))
+            self.link_faults[(a, b)] = f"{fault.ms:g} ms"
+            return f"delaying {a}'s messages to {b} by {fault.ms:g} ms (jitter {fault.jitter_ms:g} ms, " \
+                   f"loss {fault.loss:g})"
+        if fault.action != "heal":
+            raise FaultError(f"{fault.action} takes no peer")
+        for sender, receiver in ((a, b), (b, a)):
+            self.rec.node.put(ctl(receiver), codec.ctl_msg("heal", peer=sender))
+            self.link_faults.pop((sender, receiver), None)
+        return f"healed the link {a} - {b}"
 
     # ----------------------------------------------------------------- status
 
@@ -169,7 +214,16 @@ class Controller:
                 "time_mode": "realtime" if self.cluster.opts.period_s else "lockstep",
                 "tick": rec.last_tick, "eta": st.get("eta"), "s": st.get("s"), "nodes": nodes,
                 "membership": membership_report(sc, live).as_dict(), "faults_applied": self.applied[-20:],
-                "faults_pending": [f.describe() + f" at tick {f.tick}" for f in self.pending]}
+                "faults_pending": [f.describe() + f" at tick {f.tick}" for f in self.pending],
+                "link_faults": [f"{s} -> {r}: {what}" for (s, r), what in self.link_faults.items()],
+                **self._hosts_status()}
+
+    def _hosts_status(self) -> dict:
+        emulation = self.cluster.emulation
+        if emulation is None:
+            return {}
+        return {"hosts": {h: emulation.hosts.nodes_on(h) for h in emulation.hosts.names},
+                "host_of": emulation.hosts.where, "host_links": emulation.link_states()}
 
     def resume_all(self) -> None:
         """Before stopping: a paused process cannot act on SIGTERM."""

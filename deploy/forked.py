@@ -25,6 +25,7 @@ import sys
 import threading
 import time
 import traceback
+from collections.abc import Callable
 from pathlib import Path
 
 from deploy import lifeline
@@ -116,8 +117,11 @@ def forking():
         gc.unfreeze()
 
 
-def fork_node(argv: list[str], log_path: Path, env: dict[str, str]) -> ForkedProcess:
-    """Fork and run `tasknet node` with argv (what follows `python -m deploy`) in the child (within forking())."""
+def fork_node(argv: list[str], log_path: Path, env: dict[str, str],
+              enter: Callable[[], None] | None = None) -> ForkedProcess:
+    """Fork and run `tasknet node` with argv (what follows `python -m deploy`) in the child (within forking()).
+
+    enter: run first in the child (into an emulated host's network namespace, deploy/netns.enter)."""
     sys.stdout.flush()   # else the child's copy of the buffers lands in its log
     sys.stderr.flush()
     pid = os.fork()
@@ -125,6 +129,8 @@ def fork_node(argv: list[str], log_path: Path, env: dict[str, str]) -> ForkedPro
         return ForkedProcess(pid)
     code = 1
     try:
+        if enter is not None:
+            enter()
         _become_node(log_path, env)
         from deploy.cli import main
 

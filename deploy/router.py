@@ -13,7 +13,7 @@ import zenoh
 
 from bus.access import ROUTER
 from bus.security import Credentials, uses_tls
-from bus.session import StopFlag, zenoh_config
+from bus.session import ROUTER_LEASE_MS, StopFlag, zenoh_config
 from deploy import lifeline
 
 CLOSE_TIMEOUT_S = 2.0
@@ -22,15 +22,22 @@ CLOSE_TIMEOUT_S = 2.0
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description="tasknet's Zenoh router")
     parser.add_argument("--listen", action="append", required=True, help="endpoint, e.g. tcp/127.0.0.1:7447")
+    parser.add_argument("--connect", action="append", default=[],
+                        help="another host's router to link to (emulated or real hosts, deploy/plan.py)")
+    parser.add_argument("--lease", type=int, help=f"lease of its links, ms (default {ROUTER_LEASE_MS})")
     parser.add_argument("--credentials", help="the run's credentials folder (TLS, logins, access control)")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s router %(levelname)s %(message)s")
     stop = StopFlag()
     lifeline.arm()   # started by a launcher: end with it
-    creds = Credentials(Path(args.credentials), ROUTER, tls=uses_tls(args.listen), login=False) \
-        if args.credentials else None
-    session = zenoh.open(zenoh_config("router", listen=args.listen, credentials=creds))
-    logging.info("router listening on %s", ", ".join(args.listen))
+    # linked to other routers: it logs in to them as `router` (they know each other by that login)
+    # (its nodes may reach it over plain TCP on loopback while other routers use TLS: a mix is fine here)
+    creds = Credentials(Path(args.credentials), ROUTER, tls=any(uses_tls([ep]) for ep in args.listen + args.connect),
+                        login=bool(args.connect)) if args.credentials else None
+    session = zenoh.open(zenoh_config("router", listen=args.listen, connect=args.connect, lease=args.lease,
+                                      credentials=creds))
+    logging.info("router listening on %s%s", ", ".join(args.listen),
+                 f", linking to {', '.join(args.connect)}" if args.connect else "")
     try:
         while not stop.event.wait(0.5):
             pass

@@ -160,7 +160,11 @@ def _watch(cluster: Cluster, rec: Recorder, control: Controller, sensors_gone: S
     for role in control.paused & rec.gone_since.keys():
         rec.gone_since[role] = now
     router = cluster.router
-    return Watch(router_exit=router.proc.poll() if router is not None else None,
+    router_exit = router.proc.poll() if router is not None else None
+    if cluster.emulation is not None:   # a host's router: its host is cut off from the run
+        died = cluster.emulation.router_exit()
+        router_exit = died[1] if died else None
+    return Watch(router_exit=router_exit,
                  gone_for={role: now - t for role, t in rec.gone_since.items()},
                  running={c.name for c in cluster.children if c.alive()}, paused=set(control.paused),
                  started=rec.first_status_at is not None, complete=rec.complete, plant_tick=rec.plant_tick,

@@ -1,7 +1,9 @@
 """Scripted faults: `[[faults]]` entries of a scenario (or of a `--faults FILE`), validated.
 
 Each entry names a tick, an action and a node; delay also takes ms, jitter_ms
-and loss.  The launcher applies an entry once the center has reached its tick
+and loss.  Link faults name two sensors (`cut`, and `delay` / `heal` with `peer`: the link from node to
+peer); host faults (`partition`, `reconnect`) name a host of `--hosts` instead of a node.  The
+launcher applies an entry once the center has reached its tick
 (deploy/faults.py); this module only reads and checks them.
 """
 
@@ -10,7 +12,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-ACTIONS = ("kill", "pause", "resume", "restart", "delay", "heal")
+ACTIONS = ("kill", "pause", "resume", "restart", "delay", "heal", "cut", "partition", "reconnect")
+HOST_ACTIONS = ("partition", "reconnect")
+PEER_ACTIONS = ("cut", "delay", "heal")
 ROLES = ("plant", "center")
 MAX_PAUSE_S = 600.0   # pause ... for_s: a lock-step pause of the plant or the center stops every tick meanwhile
 
@@ -28,11 +32,33 @@ class Fault:
     jitter_ms: float = 0.0
     loss: float = 0.0   # delay: probability that an outgoing message is dropped
     for_s: float = 0.0  # pause: resumed after this many seconds of wall time (0: by a resume entry)
+    peer: str = ""      # cut, delay, heal: the link between node and this sensor (delay: node -> peer)
+    host: str = ""      # partition, reconnect: an emulated host (--hosts)
 
     def describe(self) -> str:
+        if self.host:
+            return f"{self.action} {self.host}"
         extra = f" {self.ms:g} ms (jitter {self.jitter_ms:g} ms, loss {self.loss:g})" if self.action == "delay" else ""
         extra += f" for {self.for_s:g} s" if self.for_s else ""
-        return f"{self.action} {self.node}{extra}"
+        link = (f" {self.peer}" if self.action == "cut" else f" --to {self.peer}") if self.peer else ""
+        return f"{self.action} {self.node}{link}{extra}"
+
+
+def check_host_name(host: Any) -> str:
+    """A host name as --hosts FILE allows it (whether the run has it is checked when it is applied)."""
+    import re
+
+    if isinstance(host, str) and re.fullmatch(r"[a-z][a-z0-9]{0,7}", host):
+        return host
+    raise FaultError(f"unknown host {host!r}: a host name is 1-8 lower-case letters and digits (h1, h2, ...)")
+
+
+def check_link(node: str, peer: Any, n_sensors: int) -> str:
+    """The other end of a link fault: a sensor other than node (node is a sensor too)."""
+    peer = check_node(peer, n_sensors)
+    if not (node.startswith("sensor/") and peer.startswith("sensor/")) or peer == node:
+        raise FaultError(f"a link fault is between two different sensors, got {node} and {peer}")
+    return peer
 
 
 def check_node(node: Any, n_sensors: int) -> str:
@@ -68,20 +94,39 @@ def parse_faults(entries: Any, n_sensors: int, horizon: int, path: str = "faults
         here = f"{path}[{k}]"
         if not isinstance(entry, dict):
             raise FaultError(f"{here}: must be a table")
-        unknown = set(entry) - {"tick", "action", "node", "ms", "jitter_ms", "loss", "for_s"}
+        unknown = set(entry) - {"tick", "action", "node", "ms", "jitter_ms", "loss", "for_s", "peer", "host"}
         if unknown:
             raise FaultError(f"{here}.{sorted(unknown)[0]}: unknown field (expected tick, action, node, ms, "
-                             "jitter_ms, loss, for_s)")
+                             "jitter_ms, loss, for_s, peer, host)")
         tick = entry.get("tick")
         if isinstance(tick, bool) or not isinstance(tick, int) or not 0 <= tick < horizon:
             raise FaultError(f"{here}.tick: must be an integer in 0..{horizon - 1}, got {tick!r}")
         action = entry.get("action")
         if action not in ACTIONS:
             raise FaultError(f"{here}.action: must be one of {', '.join(ACTIONS)}, got {action!r}")
+        if action in HOST_ACTIONS:
+            extra = set(entry) - {"tick", "action", "host"}
+            if extra:
+                raise FaultError(f"{here}.{sorted(extra)[0]}: {action} takes a host only")
+            try:
+                out.append(Fault(tick, action, "", host=check_host_name(entry.get("host"))))
+            except FaultError as exc:
+                raise FaultError(f"{here}.host: {exc}") from None
+            continue
+        if "host" in entry:
+            raise FaultError(f"{here}.host: only for action = \"partition\" or \"reconnect\"")
         try:
             node = check_node(entry.get("node"), n_sensors)
         except FaultError as exc:
             raise FaultError(f"{here}.node: {exc}") from None
+        peer = ""
+        if "peer" in entry or action == "cut":
+            if action not in PEER_ACTIONS:
+                raise FaultError(f"{here}.peer: only for action = \"cut\", \"delay\" or \"heal\"")
+            try:
+                peer = check_link(node, entry.get("peer"), n_sensors)
+            except FaultError as exc:
+                raise FaultError(f"{here}.peer: {exc}") from None
         if action == "restart" and not node.startswith("sensor/"):
             raise FaultError(f"{here}.action: restart is for sensors only (the plant and the center hold the "
                              f"run's state), got node {node!r}")
@@ -92,7 +137,7 @@ def parse_faults(entries: Any, n_sensors: int, horizon: int, path: str = "faults
                 ms, jitter, loss = check_delay(entry["ms"], entry.get("jitter_ms", 0.0), entry.get("loss", 0.0))
             except FaultError as exc:
                 raise FaultError(f"{here}.{exc}") from None
-            out.append(Fault(tick, action, node, ms, jitter, loss))
+            out.append(Fault(tick, action, node, ms, jitter, loss, peer=peer))
         else:
             extra = set(entry) & {"ms", "jitter_ms", "loss"}
             if extra:
@@ -102,5 +147,5 @@ def parse_faults(entries: Any, n_sensors: int, horizon: int, path: str = "faults
                 raise FaultError(f"{here}.for_s: only for action = \"pause\"")
             if isinstance(for_s, bool) or not isinstance(for_s, (int, float)) or not 0 <= for_s <= MAX_PAUSE_S:
                 raise FaultError(f"{here}.for_s: must be a number of seconds in [0, {MAX_PAUSE_S:g}], got {for_s!r}")
-            out.append(Fault(tick, action, node, for_s=float(for_s)))
+            out.append(Fault(tick, action, node, for_s=float(for_s), peer=peer))
     return tuple(sorted(out, key=lambda f: f.tick))

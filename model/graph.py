@@ -60,3 +60,62 @@ def consensus_matrix(lap: np.ndarray, alpha: float) -> np.ndarray:
 def neighbours(adj: np.ndarray) -> list[np.ndarray]:
     """N_i for every sensor, as 0-based index arrays."""
     return [np.flatnonzero(row) for row in adj]
+
+
+def cut_edges(adj: np.ndarray, parts: np.ndarray) -> int:
+    """Edges whose two ends lie in different parts."""
+    i, j = np.nonzero(np.triu(adj))
+    return int(np.sum(parts[i] != parts[j]))
+
+
+def balanced_parts(adj: np.ndarray, k: int) -> np.ndarray:
+    """Part 0..k-1 of each node: sizes differ by at most one, few edges cut (host placement, issue 12).
+
+    Spectral order (the Fiedler vector of each connected piece, pieces one after another), cut into k
+    consecutive chunks, then greedy swaps of two nodes in different parts while one lowers the cut."""
+    n = adj.shape[0]
+    if not 1 <= k <= n:
+        raise ValueError(f"cannot split {n} nodes into {k} parts")
+    order = _spectral_order(adj)
+    sizes = [n // k + (1 if p < n % k else 0) for p in range(k)]
+    parts = np.empty(n, dtype=int)
+    parts[order] = np.repeat(np.arange(k), sizes)
+    nbr = neighbours(adj)
+    improved = True
+    while improved and k > 1:
+        improved = False
+        for a in range(n):
+            for b in range(a + 1, n):
+                pa, pb = parts[a], parts[b]
+                if pa == pb:
+                    continue
+                # cut change if a and b trade places (their own edge stays cut either way)
+                gain = (sum(parts[j] == pb for j in nbr[a] if j != b) - sum(parts[j] == pa for j in nbr[a])
+                        + sum(parts[j] == pa for j in nbr[b] if j != a) - sum(parts[j] == pb for j in nbr[b]))
+                if gain > 0:
+                    parts[a], parts[b] = pb, pa
+                    improved = True
+    return parts
+
+
+def _spectral_order(adj: np.ndarray) -> np.ndarray:
+    n = adj.shape[0]
+    seen = np.zeros(n, dtype=bool)
+    order: list[int] = []
+    for start in range(n):
+        if seen[start]:
+            continue
+        piece, frontier = [start], [start]
+        seen[start] = True
+        while frontier:
+            nxt = [int(j) for i in frontier for j in np.nonzero(adj[i])[0] if not seen[j]]
+            for j in nxt:
+                seen[j] = True
+            piece += list(dict.fromkeys(nxt))
+            frontier = list(dict.fromkeys(nxt))
+        idx = np.array(sorted(piece))
+        if len(idx) > 2:
+            _, vecs = np.linalg.eigh(laplacian(adj[np.ix_(idx, idx)]))
+            idx = idx[np.argsort(vecs[:, 1], kind="stable")]
+        order += [int(i) for i in idx]
+    return np.array(order)

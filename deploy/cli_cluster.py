@@ -1,0 +1,119 @@
+"""The commands that act on a running cluster, and `tasknet plan`: `status | kill | pause | resume |
+restart | delay | heal | cut | partition | reconnect`, each a request to the run's launcher
+(deploy/control.py)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+from pathlib import Path
+
+from deploy.cli import CliError, _load, _out_dir
+
+NODE_ACTIONS = {"kill": "kill one node (SIGKILL)", "pause": "freeze one node (SIGSTOP)",
+                "resume": "resume a paused node (SIGCONT)", "restart": "restart a sensor; it rejoins the run",
+                "delay": "delay (and lose) one node's outgoing messages, or with --to those to one sensor",
+                "heal": "undo delay and the node's link faults, or with PEER the link between two sensors",
+                "cut": "cut the link between two sensors: each leaves the other out"}
+HOST_ACTIONS = {"partition": "cut an emulated host off (its links go down)",
+                "reconnect": "bring a partitioned host's links back up"}
+RUN_HELP = "run directory or run id (default: the newest running cluster under runs/)"
+
+
+def add_parsers(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("status", help="a cluster's tick, eta, s(t), which nodes are alive, paused or dead, "
+                                      "and its hosts and links")
+    p.add_argument("run", nargs="?", help="run directory or run id (default: the newest running cluster)")
+    p.add_argument("--json", action="store_true", help="print JSON")
+    p.set_defaults(func=cmd_status)
+    for name, what in NODE_ACTIONS.items():
+        p = sub.add_parser(name, help=f"{what} of a running cluster")
+        p.add_argument("node", help="plant, center or sensor/<i>")
+        if name in ("cut", "heal"):
+            p.add_argument("peer", nargs="?" if name == "heal" else None, help="the sensor at the link's other end")
+        if name == "delay":
+            p.add_argument("ms", type=float, help="added latency, ms")
+            p.add_argument("--jitter", type=float, default=0.0, help="uniform jitter +- ms (default 0)")
+            p.add_argument("--loss", type=float, default=0.0, help="probability a message is lost (default 0)")
+            p.add_argument("--to", dest="peer", help="only the messages to this sensor (the link NODE -> PEER)")
+        p.add_argument("--run", help=RUN_HELP)
+        p.set_defaults(func=cmd_act)
+    for name, what in HOST_ACTIONS.items():
+        p = sub.add_parser(name, help=f"{what} (tasknet up --hosts)")
+        p.add_argument("node", metavar="host", help="h1, h2, ... (tasknet status lists them)")
+        p.add_argument("--run", help=RUN_HELP)
+        p.set_defaults(func=cmd_act)
+
+    p = sub.add_parser("plan", help="the commands to run on each host for a run spread over hosts")
+    p.add_argument("scenario", help="scenario TOML file")
+    p.add_argument("--hosts", required=True, help="number of hosts, or a hosts TOML file (docs/hosts.md)")
+    p.add_argument("--out", help="folder for the run's scenario copy and credentials (default plan-<run-id>)")
+    p.add_argument("--rerun-url", help="Rerun gRPC URL every node streams to (default: none)")
+    p.add_argument("--tls", action="store_true", help="mutual TLS between hosts as well as logins")
+    p.add_argument("--insecure", action="store_true", help="no credentials at all")
+    p.set_defaults(func=cmd_plan)
+
+
+def cmd_act(args: argparse.Namespace) -> int:
+    from deploy.control import ControlError, act
+
+    params = {"ms": args.ms, "jitter_ms": args.jitter, "loss": args.loss} if args.command == "delay" else {}
+    try:
+        print(act(args.run, args.command, args.node, getattr(args, "peer", None), **params))
+    except ControlError as exc:
+        raise CliError(str(exc)) from None
+    return 0
+
+
+def cmd_status(args: argparse.Namespace) -> int:
+    from deploy.control import ControlError, format_status, status
+
+    try:
+        st = status(args.run)
+    except ControlError as exc:
+        raise CliError(str(exc)) from None
+    print(json.dumps(st, indent=2) if args.json else format_status(st))
+    return 0
+
+
+def cmd_plan(args: argparse.Namespace) -> int:
+    """Write the run's scenario and credentials to --out; print each host's commands."""
+    from bus.access import CONTROL, RECORDER, ROUTER, access_control
+    from bus.keys import Keys
+    from bus.session import lease_ms
+    from deploy.cluster import new_run_id
+    from deploy.credentials import make_credentials
+    from deploy.hosts import HostsError, hosts_option
+    from deploy.plan import RunArgs, format_plan, host_commands
+    from deploy.topology import node_names, sensor_neighbours
+
+    sc = _load(args.scenario)
+    if args.tls and args.insecure:
+        raise CliError("--tls: not with --insecure")
+    try:
+        hosts = hosts_option(args.hosts, sc)
+    except HostsError as exc:
+        raise CliError(str(exc)) from None
+    missing = [h for h in hosts.names if h not in hosts.addresses]
+    if len(hosts.names) > 1 and missing:
+        raise CliError(f"--hosts: host {missing[0]} has no address (real hosts need `address = \"...\"` in the "
+                       "hosts file; --hosts N is for the emulation: tasknet up --hosts N)")
+    run_id = new_run_id(sc)
+    out = _out_dir(args.out or f"plan-{run_id}", sc.name)
+    shutil.copyfile(sc.source, out / "scenario.toml")
+    creds = None
+    if not args.insecure:
+        roles = node_names(sc) + [RECORDER, CONTROL, ROUTER]
+        acl = access_control(Keys(run_id), roles, sensor_neighbours(sc), sc.L, by="usernames")
+        creds = make_credentials(out / "credentials", run_id, roles, acl)
+    (out / "hosts.json").write_text(json.dumps(hosts.as_dict(), indent=2))
+    run = RunArgs(Path("scenario.toml"), run_id, Path("records"), rerun_url=args.rerun_url,
+                  credentials=Path("credentials") if creds else None, validated=False, expect_recorder=False)
+    commands = host_commands(run, hosts, lambda _h, other: hosts.addresses[other],
+                             lambda h: [hosts.addresses[h]] if h in hosts.addresses else [], args.tls,
+                             lease_ms(sc.n_sensors))
+    print(f"# tasknet plan: {sc.name}, run {run_id}; {hosts.summary(sc)}")
+    print(f"# copy {out} to every host and run these in it (routers first):\n")
+    print(format_plan(commands, hosts))
+    return 0
