@@ -154,9 +154,9 @@ class _Progress:
 def _out_dir(value: str | None, name: str, flag: str = "--out") -> Path:
     """The run directory to write: made now, so a file in the way or an unwritable place is one line."""
     out = Path(value) if value else _default_out(name)
-    if out.exists() and not out.is_dir():
-        raise CliError(f"{flag}: {out} exists and is not a directory")
     try:
+        if out.exists() and not out.is_dir():
+            raise CliError(f"{flag}: {out} exists and is not a directory")
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise CliError(f"{flag}: cannot create {out}: {exc.strerror or exc}") from None
@@ -233,6 +233,7 @@ def cmd_report(args: argparse.Namespace) -> int:
     from deploy.records import read_run
 
     run_dir = Path(args.dir)
+    _sweep_namespaces()
     if not (run_dir / "summary.json").exists() and (run_dir / "run.json").is_file() \
             and (run_dir / "records").is_dir():
         return _report_orphan(run_dir)
@@ -248,6 +249,16 @@ def cmd_report(args: argparse.Namespace) -> int:
     made = draw_all(sc, trace, summary, run_dir / "figures")
     print(f"{run_dir}: drew {len(made)} figures in {run_dir / 'figures'}")
     return 0
+
+
+def _sweep_namespaces() -> None:
+    """Remove the emulated hosts of launchers that were killed (deploy/netns.py), saying so."""
+    from deploy.netns import sweep, unavailable
+
+    if unavailable() is None:
+        gone = sweep()
+        if gone:
+            print(f"tasknet: removed {len(gone)} namespaces left by launchers that died: {', '.join(gone)}")
 
 
 def _report_orphan(run_dir: Path) -> int:
@@ -274,9 +285,17 @@ def _report_orphan(run_dir: Path) -> int:
     last_wall = max((r["wall"] for r in read_rows(center)), default=started) if center.is_dir() else started
     lost = tuple(sorted(name.replace("-", "/") for name, c in counters(run_dir / "records").items()
                         if c is None and name.startswith("sensor-")))
-    print(f"tasknet report: {run_dir} has no summary (its launcher died): merging the nodes' records")
-    end = RunEnd(EXIT_FAILED, "the launcher died before the run ended (merged afterwards by tasknet report)",
-                 max(0.0, last_wall - started) if started else 0.0, lost=lost)
+    wall = max(0.0, last_wall - started) if started else 0.0
+    if json.loads((run_dir / "run.json").read_text()).get("planned"):   # tasknet plan: no launcher at all
+        found = counters(run_dir / "records")
+        ended = [r for r in ("plant", "center") if found.get(r) is not None]
+        print(f"tasknet report: {run_dir} is a planned run (tasknet plan): merging the nodes' records")
+        end = RunEnd(0, "complete (a planned run; records merged by tasknet report)", wall, lost=lost) \
+            if len(ended) == 2 else RunEnd(EXIT_FAILED, "the plant or the center did not finish", wall, lost=lost)
+    else:
+        print(f"tasknet report: {run_dir} has no summary (its launcher died): merging the nodes' records")
+        end = RunEnd(EXIT_FAILED, "the launcher died before the run ended (merged afterwards by tasknet report)",
+                     wall, lost=lost)
     finish_run(sc, run_dir, info, end)
     return 0
 
@@ -344,6 +363,7 @@ def cmd_up(args: argparse.Namespace) -> int:
         raise CliError(f"--period: must be in (0, 60000] ms, got {period:g}")
     faults = tuple(sorted(sc.faults + (_faults_file(args.faults, sc) if args.faults else ()), key=lambda f: f.tick))
     hosts = _hosts(args, sc, faults)
+    _check_links(sc, faults)
     opts = UpOptions(run=args.run, seed=args.seed, out=out, topology=args.topology, rerun=rerun,
                      rerun_url=args.rerun_url, deadline_s=args.deadline,
                      period_s=period / 1000 if period is not None else None, faults=faults, bound=args.bound,
@@ -359,10 +379,22 @@ def cmd_up(args: argparse.Namespace) -> int:
     info = RunInfo(run_id=run_id, topology=args.topology, run=args.run,
                    seed=sc.seed if args.seed is None else args.seed, bound=args.bound or sc.bound_kind,
                    period_ms=period, faults=tuple(f.describe() + f" at tick {f.tick}" for f in faults),
-                   secure=not args.insecure, audit=args.audit, tls=opts.uses_tls)
+                   secure=not args.insecure, audit=args.audit, tls=opts.uses_tls,
+                   hosts=len(hosts.names) if hosts else 0)
     end = RunEnd(outcome.code, outcome.message, time.perf_counter() - started, outcome.startup_s, outcome.lost,
                  outcome.restarted, cluster.exit_codes(), recorder_dropped)
     return finish_run(sc, out, info, end)
+
+
+def _check_links(sc, faults: tuple) -> None:
+    from model.faults import FaultError, check_edge
+
+    for f in faults:
+        if f.peer:
+            try:
+                check_edge(f.node, f.peer, sc.adjacency)
+            except FaultError as exc:
+                raise CliError(f"faults: {f.describe()} at tick {f.tick}: {exc}") from None
 
 
 def _hosts(args: argparse.Namespace, sc, faults: tuple):

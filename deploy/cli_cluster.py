@@ -7,6 +7,7 @@ from __future__ import annotations
 import argparse
 import json
 import shutil
+import time
 from pathlib import Path
 
 from deploy.cli import CliError, _load, _out_dir
@@ -108,12 +109,18 @@ def cmd_plan(args: argparse.Namespace) -> int:
         acl = access_control(Keys(run_id), roles, sensor_neighbours(sc), sc.L, by="usernames")
         creds = make_credentials(out / "credentials", run_id, roles, acl)
     (out / "hosts.json").write_text(json.dumps(hosts.as_dict(), indent=2))
+    # what `tasknet report DIR` needs to merge the records gathered here after the run
+    (out / "run.json").write_text(json.dumps({
+        "run_id": run_id, "planned": True, "topology": "router", "launcher_pid": None, "pids": {},
+        "credentials": "credentials" if creds else None, "hosts": hosts.as_dict(), "started_at": time.time(),
+        "run": 0, "seed": None, "bound": sc.bound_kind, "faults": []}, indent=2))
     run = RunArgs(Path("scenario.toml"), run_id, Path("records"), rerun_url=args.rerun_url,
                   credentials=Path("credentials") if creds else None, validated=False, expect_recorder=False)
     commands = host_commands(run, hosts, lambda _h, other: hosts.addresses[other],
                              lambda h: [hosts.addresses[h]] if h in hosts.addresses else [], args.tls,
                              lease_ms(sc.n_sensors))
     print(f"# tasknet plan: {sc.name}, run {run_id}; {hosts.summary(sc)}")
-    print(f"# copy {out} to every host and run these in it (routers first):\n")
+    print(f"# copy {out} to every host and run these in it (routers first); then gather every host's "
+          f"records/ into one {out}/records and run `tasknet report {out}`\n")
     print(format_plan(commands, hosts))
     return 0

@@ -29,7 +29,17 @@ import zenoh
 
 from bus import codec
 from bus.keys import role_name
-from model.faults import ACTIONS, HOST_ACTIONS, Fault, FaultError, check_delay, check_host_name, check_link, check_node
+from model.faults import (
+    ACTIONS,
+    HOST_ACTIONS,
+    Fault,
+    FaultError,
+    check_delay,
+    check_edge,
+    check_host_name,
+    check_link,
+    check_node,
+)
 from model.membership import membership_report
 
 log = logging.getLogger("tasknet.control")
@@ -172,6 +182,7 @@ class Controller:
     def _link(self, fault: Fault) -> str:
         """cut A B: both ends leave the other out; delay A MS --to B: A's messages to B; heal A B: both ways."""
         a, b = fault.node, fault.peer
+        check_edge(a, b, self.cluster.sc.adjacency)
         ctl = self.cluster.keys.ctl
         if fault.action == "cut":
             for sender, receiver in ((a, b), (b, a)):

@@ -111,7 +111,8 @@ def switching_bound(trace: pa.Table, summary: dict, ax: plt.Axes) -> None:
 
 
 FAULT_COLORS = {"kill": "tab:red", "pause": "tab:purple", "resume": "tab:green", "restart": "tab:blue",
-                "delay": "tab:orange", "heal": "tab:olive"}
+                "delay": "tab:orange", "heal": "tab:olive", "cut": "tab:brown", "partition": "black",
+                "reconnect": "tab:cyan"}
 
 
 def fault_events(summary: dict) -> list[dict]:
@@ -133,7 +134,8 @@ def fault_timeline(trace: pa.Table, summary: dict, ax: plt.Axes) -> None:
     seen = set()
     for e in applied:
         action = e["action"]
-        ax.axvline(e["t"], color=FAULT_COLORS[action], lw=1.0, ls="-.", label=action if action not in seen else None)
+        ax.axvline(e["t"], color=FAULT_COLORS.get(action, "0.4"), lw=1.0, ls="-.",
+                   label=action if action not in seen else None)
         ax.annotate(e["text"].split(" (")[0].replace("'s outgoing messages", ""), (e["t"], 1.0),
                     xycoords=("data", "axes fraction"), rotation=90, fontsize=6, va="top", ha="right")
         seen.add(action)

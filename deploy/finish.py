@@ -51,13 +51,15 @@ class RunInfo:
     secure: bool = True      # TLS, logins and access control (False: tasknet up --insecure)
     audit: bool = False      # every access-control decision logged: the summary counts the denials
     tls: bool = False        # the links are mutual TLS (peer and graph always; router with --tls)
+    hosts: int = 0           # emulated hosts (--hosts): their routers link by mutual TLS
 
     @property
     def security(self) -> str:
         if not self.secure:
             return SECURITY_OFF
         who = "certificates" if self.topology != "router" else "logins and certificates" if self.tls else "logins"
-        return f"{who}, access control{', mutual TLS' if self.tls else ', plain TCP on loopback'}"
+        between = ", mutual TLS between hosts" if self.hosts > 1 and not self.tls else ""
+        return f"{who}, access control{', mutual TLS' if self.tls else ', plain TCP on loopback'}{between}"
 
     @classmethod
     def from_run_file(cls, path: Path, sc: Scenario) -> RunInfo:
@@ -66,7 +68,8 @@ class RunInfo:
                    seed=int(info.get("seed", sc.seed) if info.get("seed") is not None else sc.seed),
                    bound=info.get("bound") or sc.bound_kind, period_ms=info.get("period_ms"),
                    faults=tuple(info.get("faults", ())), secure=bool(info.get("credentials")),
-                   audit=bool(info.get("audit")), tls=str(info.get("endpoint", "")).startswith("tls/"))
+                   audit=bool(info.get("audit")), tls=str(info.get("endpoint", "")).startswith("tls/"),
+                   hosts=len((info.get("hosts") or {}).get("names", [])))
 
 
 def outcome_kind(code: int) -> str:

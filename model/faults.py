@@ -85,6 +85,13 @@ def check_delay(ms: Any, jitter_ms: Any, loss: Any) -> tuple[float, float, float
     return float(ms), float(jitter_ms), float(loss)
 
 
+def check_edge(node: str, peer: str, adjacency: Any) -> None:
+    """A link fault's two sensors must be neighbours in the graph (else there is no link to fault)."""
+    i, j = int(node.split("/")[1]), int(peer.split("/")[1])
+    if not adjacency[i - 1, j - 1]:
+        raise FaultError(f"{node} and {peer} are not neighbours: there is no link between them to fault")
+
+
 def parse_faults(entries: Any, n_sensors: int, horizon: int, path: str = "faults") -> tuple[Fault, ...]:
     """The `[[faults]]` array of tables, sorted by tick; FaultError('faults[2].action: ...') if bad."""
     if not isinstance(entries, list):

@@ -1,0 +1,312 @@
+"""Emulated hosts and link faults (issue 12): real namespaces, real routers, real processes."""
+
+from __future__ import annotations
+
+import json
+import os
+import shlex
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from cluster_helpers import (
+    ROOT,
+    assert_matches_engine,
+    pid_alive,
+    run_up,
+    start_up,
+    stop,
+    summary,
+    wait_for_run_file,
+    wait_for_tick,
+)
+
+from bus.codec import Message
+from bus.links import InboundLinks, host_rules
+from conftest import PAPER, SMALL
+from deploy.hosts import HostsError, hosts_from_dict, spread
+from deploy.netns import namespaces, unavailable
+from model.graph import balanced_parts, cut_edges
+
+NO_NETNS = unavailable()
+needs_netns = pytest.mark.skipif(NO_NETNS is not None, reason=NO_NETNS or "")
+
+
+def _ours(pid: int) -> list[str]:
+    return [ns for ns in namespaces() if ns.startswith(f"tasknet-{pid}-")]
+
+
+def _records(out, role: str) -> dict:
+    from bus.records import read_records
+
+    return read_records(out / "records" / role).to_pydict()
+
+
+# ------------------------------------------------------------------ placement as data
+
+def test_spread_balances_the_sensors_and_cuts_few_edges(paper):
+    adj = paper.adjacency
+    for k in (2, 3, 4):
+        parts = balanced_parts(adj, k)
+        sizes = np.bincount(parts, minlength=k)
+        assert sizes.max() - sizes.min() <= 1
+        # far better than a split by id (the paper's graph is a random geometric one)
+        by_id = np.repeat(np.arange(k), [len(p) for p in np.array_split(np.arange(len(adj)), k)])
+        assert cut_edges(adj, parts) < cut_edges(adj, by_id)
+    hosts = spread(paper, 3)
+    assert hosts.names == ("h1", "h2", "h3") and hosts.host_of("plant") == hosts.host_of("center") == "h1"
+    assert len(hosts.links) == 3 and hosts.edges_cut(paper) <= 10
+    assert sorted(hosts.where) == sorted(["plant", "center"] + [f"sensor/{i}" for i in range(1, 31)])
+
+
+def test_hosts_file_names_hosts_nodes_and_links(small):
+    hosts = hosts_from_dict({
+        "hosts": [{"name": "a", "nodes": ["center"]}, {"name": "b", "nodes": ["plant"]}],
+        "links": [{"between": ["b", "a"], "rate": "10mbit", "delay_ms": 5, "jitter_ms": 1, "loss": 0.1}]}, small)
+    assert hosts.host_of("plant") == "b" and hosts.host_of("center") == "a"
+    (link,) = hosts.links
+    assert (link.a, link.b, link.rate, link.delay_ms, link.loss) == ("a", "b", "10mbit", 5.0, 0.1)
+    rules = host_rules(hosts.as_dict(), "center")
+    assert rules["plant"].ms == 5.0 and "center" not in rules
+    assert all(hosts.host_of(s) != hosts.host_of("center") for s in rules if s.startswith("sensor/"))
+
+
+@pytest.mark.parametrize("data, message", [
+    ({"hosts": []}, "hosts: must be a non-empty array"),
+    ({"hosts": [{"name": "H1"}]}, "hosts[0].name: must be 1-8 lower-case"),
+    ({"hosts": [{"name": "a"}, {"name": "a"}]}, "hosts[1].name: 'a' named twice"),
+    ({"hosts": [{"name": "a", "nodes": ["sensor/1"]}, {"name": "b"}]}, "sensor/2 is on no host"),
+    ({"hosts": [{"name": "a", "nodes": ["sensor/9"]}]}, "hosts[0].nodes: unknown node 'sensor/9'"),
+    ({"hosts": [{"name": "a", "nodes": ["plant"]}, {"name": "b", "nodes": ["plant"]}]}, "plant is placed twice"),
+    ({"hosts": [{"name": "a"}, {"name": "b"}], "links": [{"between": ["a", "c"]}]}, "links[0].between"),
+    ({"hosts": [{"name": "a"}, {"name": "b"}], "links": [{"between": ["a", "b"], "rate": "fast"}]},
+     "links[0].rate: must be a tc rate"),
+    ({"hosts": [{"name": "a"}, {"name": "b"}], "links": [{"between": ["a", "b"], "loss": 2}]}, "loss"),
+    ({"hosts": [{"name": "a", "address": "nowhere"}]}, "hosts[0].address: must be an IP address"),
+    ({"hosts": [{"name": "a"}], "routers": 1}, "routers: unknown table"),
+])
+def test_bad_hosts_files_name_the_field(small, data, message):
+    with pytest.raises(HostsError, match=message.replace("[", r"\[").replace("]", r"\]")):
+        hosts_from_dict(data, small, "h.toml")
+
+
+def test_inbound_links_delay_in_order_lose_by_identity_and_cut():
+    links = InboundLinks("sensor/2", seed=7, null_messages=True)
+    links.delay("sensor/1", 20, 15, 0.0)
+    msgs = [Message("est", t, 1, 0, False, {}) for t in range(20)]
+    assert all(links.admit(m) is None for m in msgs)
+    got, deadline = [], time.monotonic() + 2
+    while len(got) < 20 and time.monotonic() < deadline:
+        time.sleep(links.wait_s(0.1))
+        while (m := links.due()) is not None:
+            got.append(m.t)
+    assert got == list(range(20))   # jitter never reorders one link
+    lossy = InboundLinks("sensor/2", seed=7, null_messages=True)
+    lossy.delay("sensor/1", 0, 0, 0.5)
+    first = [lossy.admit(m).lost for m in msgs]
+    again = InboundLinks("sensor/2", seed=7, null_messages=True)
+    again.delay("sensor/1", 0, 0, 0.5)
+    assert first == [again.admit(m).lost for m in msgs] and 3 < sum(first) < 17   # the same ones lost
+    links.cut("sensor/1")
+    assert links.admit(msgs[0]) is None and links.is_cut("sensor/1")
+    assert links.admit(Message("est", 0, 3, 0, False, {})) is not None   # other links untouched
+    assert links.heal("sensor/1") == ["sensor/1"] and links.admit(msgs[0]) is not None
+
+
+# ------------------------------------------------------------------ the cluster
+
+def test_a_cut_link_leaves_both_ends_out_and_heals(tmp_path, small):
+    faults = tmp_path / "cut.toml"
+    faults.write_text('[[faults]]\ntick = 40\naction = "cut"\nnode = "sensor/1"\npeer = "sensor/2"\n'
+                      '[[faults]]\ntick = 80\naction = "heal"\nnode = "sensor/1"\npeer = "sensor/2"\n')
+    out = tmp_path / "run"
+    proc = run_up(SMALL, out, "--no-rerun", "--faults", str(faults))
+    assert proc.returncode == 0, proc.stderr
+    degree = {i: dict(zip(*(_records(out, f"sensor-{i}")[k] for k in ("t", "degree")))) for i in range(1, 7)}
+    nbrs = {i: int(small.adjacency[i - 1].sum()) for i in range(1, 7)}
+    cut_span = range(45, 78)
+    for i in (1, 2):   # each leaves the other out while the link is cut, and uses it again once healed
+        assert all(degree[i][t] == nbrs[i] - 1 for t in cut_span), (i, [degree[i][t] for t in cut_span])
+        assert degree[i][30] == degree[i][90] == nbrs[i]
+    for i in (3, 4, 5, 6):   # the rest of the graph is untouched
+        assert all(d == nbrs[i] for t, d in degree[i].items() if t > 0), i
+    texts = [e["text"] for e in summary(out)["events"]]
+    assert any("cut the link sensor/1 - sensor/2" in t for t in texts)
+    assert any("healed the link sensor/1 - sensor/2" in t for t in texts)
+
+
+def test_link_faults_need_neighbours_and_hosts_need_a_host(tmp_path):
+    faults = tmp_path / "f.toml"
+    faults.write_text('[[faults]]\ntick = 4\naction = "cut"\nnode = "sensor/1"\npeer = "sensor/3"\n')
+    proc = run_up(SMALL, tmp_path / "a", "--no-rerun", "--faults", str(faults))
+    assert proc.returncode == 2 and "sensor/1 and sensor/3 are not neighbours" in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1
+    faults.write_text('[[faults]]\ntick = 4\naction = "partition"\nhost = "h2"\n')
+    proc = run_up(SMALL, tmp_path / "b", "--no-rerun", "--faults", str(faults))
+    assert proc.returncode == 2 and "need emulated hosts (--hosts)" in proc.stderr
+    for extra, message in ((("--hosts", "2", "--topology", "graph"), "each host has its own router"),
+                           (("--hosts", "99"), "--hosts: must be 1..6"),
+                           (("--hosts", "nofile.toml"), "neither a number of hosts nor a file")):
+        proc = run_up(SMALL, tmp_path / "c", "--no-rerun", *extra)
+        assert proc.returncode == 2 and message in proc.stderr, proc.stderr
+        assert "Traceback" not in proc.stderr
+
+
+@needs_netns
+def test_hosts_reproduce_the_engine_and_leave_nothing_behind(tmp_path, small):
+    out = tmp_path / "h3"
+    proc = run_up(SMALL, out, "--hosts", "3", "--run", "2")
+    assert proc.returncode == 0, proc.stderr
+    assert "3 hosts" in proc.stdout
+    assert_matches_engine(out, small, run=2)
+    info = json.loads((out / "run.json").read_text())
+    assert len(info["namespaces"]) == 3 and set(info["hosts"]["names"]) == {"h1", "h2", "h3"}
+    assert not set(info["namespaces"]) & set(namespaces())   # every namespace, and its links, is gone
+    assert not [n for n, pid in info["pids"].items() if pid_alive(pid)]
+    # every host's nodes reached the one Rerun recording through their relays
+    from rerun.chunk import RrdReader
+
+    paths = {str(c.entity_path) for c in RrdReader(out / "recording.rrd").stream()}
+    assert {f"/world/sensors/{i}" for i in range(1, 7)} <= paths
+
+
+@needs_netns
+def test_sigterm_and_a_crash_remove_the_namespaces(tmp_path):
+    from cluster_helpers import long_small
+
+    scenario = long_small(tmp_path)
+    out = tmp_path / "term"
+    proc = start_up(scenario, out, "--hosts", "2", "--no-rerun")
+    info = wait_for_run_file(out)
+    wait_for_tick(out, 50)
+    assert len(_ours(info["launcher_pid"])) == 2
+    code, _, stderr = stop(proc, signal.SIGTERM)
+    assert code == 130 and "interrupted by SIGTERM" in stderr
+    assert _ours(info["launcher_pid"]) == []
+    out = tmp_path / "crash"
+    proc = start_up(scenario, out, "--hosts", "2", "--no-rerun")
+    info = wait_for_run_file(out)
+    wait_for_tick(out, 50)
+    os.kill(info["pids"]["plant"], signal.SIGKILL)
+    _, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 1 and "plant" in stderr
+    assert _ours(info["launcher_pid"]) == []
+    # a launcher killed outright leaves its namespaces; the next report (or --hosts run) removes them
+    out = tmp_path / "kill9"
+    proc = start_up(scenario, out, "--hosts", "2", "--no-rerun")
+    info = wait_for_run_file(out)
+    wait_for_tick(out, 50)
+    proc.kill()
+    proc.wait(timeout=30)
+    deadline = time.monotonic() + 30
+    while any(pid_alive(p) for p in info["pids"].values()) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    report = subprocess.run([sys.executable, "-m", "deploy", "report", str(out)], capture_output=True, text=True,
+                            cwd=ROOT, timeout=120)
+    assert _ours(info["launcher_pid"]) == [], report.stdout + report.stderr
+
+
+@needs_netns
+def test_partition_of_a_host_and_its_return(tmp_path, paper):
+    faults = tmp_path / "p.toml"
+    faults.write_text('[[faults]]\ntick = 300\naction = "partition"\nhost = "h3"\n'
+                      '[[faults]]\ntick = 500\naction = "reconnect"\nhost = "h3"\n')
+    out = tmp_path / "part"
+    proc = run_up(PAPER, out, "--hosts", "3", "--faults", str(faults), timeout=400)
+    assert proc.returncode == 0, proc.stderr
+    s = summary(out)
+    assert s["outcome"] == "complete"
+    assert s["errors"]["estimation_final"] < 0.05
+    on_h3 = [n for n, h in json.loads((out / "run.json").read_text())["hosts"]["where"].items() if h == "h3"]
+    texts = [(e["t"], e["node"], e["text"]) for e in s["events"]]
+    assert any("partitioned h3" in t for _, _, t in texts) and any("reconnected h3" in t for _, _, t in texts)
+    # the rest left h3's sensors out, and each of them rejoined after the reconnect
+    gone = [t for t, node, text in texts if "gone; " in text or "is gone" in text]
+    assert gone and min(gone) >= 300
+    rejoined = {node for t, node, text in texts if "rejoined" in text and t >= 500}
+    assert rejoined >= set(on_h3) - {"plant", "center"}, (rejoined, on_h3)
+    from rerun.chunk import RrdReader
+
+    logged = []
+    for chunk in RrdReader(out / "recording.rrd").stream().filter(content="/events"):
+        batch = chunk.to_record_batch()
+        logged += [str(v) for col in batch.column_names if col.endswith("text") for v in batch.column(col).to_pylist()]
+    assert any("partitioned h3" in t for t in logged) and any("reconnected h3" in t for t in logged)
+
+
+@needs_netns
+def test_the_plan_run_by_hand_in_two_namespaces_forms_a_cluster(tmp_path):
+    tag = f"tasknet-{os.getpid()}-"
+    ns = {"a": tag + "a", "b": tag + "b"}
+    try:
+        for name in ns.values():
+            subprocess.run(["ip", "netns", "add", name], check=True)
+            subprocess.run(["ip", "-n", name, "link", "set", "lo", "up"], check=True)
+        subprocess.run(["ip", "link", "add", "eth0", "netns", ns["a"], "type", "veth", "peer", "name", "eth0",
+                        "netns", ns["b"]], check=True)
+        for host, addr in (("a", "10.78.0.1"), ("b", "10.78.0.2")):
+            subprocess.run(["ip", "-n", ns[host], "addr", "add", f"{addr}/24", "dev", "eth0"], check=True)
+            subprocess.run(["ip", "-n", ns[host], "link", "set", "eth0", "up"], check=True)
+        hosts = tmp_path / "hosts.toml"
+        hosts.write_text('[[hosts]]\nname = "a"\naddress = "10.78.0.1"\n[[hosts]]\nname = "b"\n'
+                         'address = "10.78.0.2"\n')
+        plan_dir = tmp_path / "plan"
+        plan = subprocess.run([sys.executable, "-m", "deploy", "plan", str(SMALL), "--hosts", str(hosts),
+                               "--out", str(plan_dir)], capture_output=True, text=True, cwd=ROOT, timeout=60)
+        assert plan.returncode == 0, plan.stderr
+        procs: dict[str, subprocess.Popen] = {}
+        host = None
+        for line in plan.stdout.splitlines():
+            if line.startswith("# host "):
+                host = line.split()[2]
+            elif line.startswith("tasknet "):
+                argv = shlex.split(line.removesuffix(" &"))[1:]
+                name = argv[0] if argv[0] == "router" else argv[1] + (f"-{argv[-1]}" if argv[1] == "sensor" else "")
+                log = open(tmp_path / f"{host}-{name}.log", "w")
+                procs[f"{host}/{name}"] = subprocess.Popen(
+                    ["ip", "netns", "exec", ns[host], sys.executable, "-m", "deploy", *argv], cwd=plan_dir,
+                    stdout=log, stderr=subprocess.STDOUT, env={**os.environ, "PYTHONPATH": str(ROOT)})
+                if argv[0] == "router":
+                    time.sleep(0.5)
+        assert len(procs) == 2 + 8
+        assert procs["a/center"].wait(timeout=120) == 0, (tmp_path / "a-center.log").read_text()[-2000:]
+        for name, p in procs.items():
+            if "router" not in name:
+                assert p.wait(timeout=60) == 0, name
+        report = subprocess.run([sys.executable, "-m", "deploy", "report", str(plan_dir)], capture_output=True,
+                                text=True, cwd=ROOT, timeout=120)
+        assert report.returncode == 0, report.stdout + report.stderr
+        assert summary(plan_dir)["outcome"] == "complete"
+    finally:
+        for p in locals().get("procs", {}).values():
+            if p.poll() is None:
+                p.terminate()
+                p.wait(timeout=10)
+        for name in ns.values():
+            subprocess.run(["ip", "netns", "del", name], capture_output=True)
+
+
+@needs_netns
+def test_without_root_hosts_say_so_in_one_line(tmp_path):
+    import shutil
+    import tempfile
+
+    out = Path(tempfile.mkdtemp(prefix="tasknet-nobody-"))   # (pytest's own folders are root's only)
+    os.chmod(out, 0o777)
+    try:
+        env = {**os.environ, "HOME": str(out)}   # nobody's own home: matplotlib writes its cache there
+        as_nobody = ["setpriv", "--reuid=65534", "--regid=65534", "--clear-groups", sys.executable, "-m", "deploy"]
+        proc = subprocess.run([*as_nobody, "up", str(SMALL), "--hosts", "2", "--out", str(out / "run")],
+                              capture_output=True, text=True, cwd=ROOT, timeout=60, env=env)
+        assert proc.returncode == 2, proc.stderr
+        assert "emulated hosts need root" in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
+        # and an unwritable --out is one line too
+        proc = subprocess.run([*as_nobody, "up", str(SMALL), "--out", str(tmp_path / "x")], capture_output=True,
+                              text=True, cwd=ROOT, timeout=60, env=env)
+        assert proc.returncode == 2 and "Traceback" not in proc.stderr, proc.stderr
+    finally:
+        shutil.rmtree(out, ignore_errors=True)
