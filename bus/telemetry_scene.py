@@ -12,38 +12,53 @@ from model.system import Scenario
 BALL_COLOR = (60, 120, 220)
 SCHEDULED_COLOR = (220, 60, 60)
 NODE_COLOR = (180, 180, 180)
+DEAD_COLOR = (40, 40, 40)
+# emulated hosts (--hosts): one colour each (tab10 without its red, which marks s(t))
+HOST_COLORS = [(31, 119, 180), (44, 160, 44), (255, 127, 14), (148, 103, 189), (140, 86, 75), (227, 119, 194),
+               (127, 127, 127), (188, 189, 34), (23, 190, 207)]
 
 
-def graph_nodes(rr: Any, sc: Scenario, current: int | None = None, dead: set[int] = frozenset()) -> Any:
-    """GraphNodes of the sensor network; `current` (1-based) is s(t), dead nodes are dark."""
+def graph_nodes(rr: Any, sc: Scenario, current: int | None = None, dead: set[int] = frozenset(),
+                hosts: list[str] | None = None) -> Any:
+    """GraphNodes of the sensor network; `current` (1-based) is s(t), dead nodes are dark.
+
+    hosts: each sensor's emulated host (in id order): the node takes its host's colour and name."""
     ids = [str(i + 1) for i in range(sc.n_sensors)]
+    names = sorted(set(hosts), key=lambda h: (len(h), h)) if hosts else []
     colors = []
     for i in range(1, sc.n_sensors + 1):
         if i in dead:
-            colors.append((40, 40, 40))
+            colors.append(DEAD_COLOR)
         elif i == current:
             colors.append(SCHEDULED_COLOR)
+        elif hosts:
+            colors.append(HOST_COLORS[names.index(hosts[i - 1]) % len(HOST_COLORS)])
         else:
             colors.append(NODE_COLOR)
-    return rr.GraphNodes(ids, labels=ids, colors=colors, positions=sc.positions * 100.0)
+    labels = [f"{i} {hosts[int(i) - 1]}" for i in ids] if hosts else ids
+    return rr.GraphNodes(ids, labels=labels, colors=colors, positions=sc.positions * 100.0)
+
+
+def graph_edges(rr: Any, sc: Scenario, cut: set[frozenset[int]] = frozenset()) -> Any:
+    """GraphEdges of the links in use: a cut link (tasknet cut, 1-based ids) is left out while it is cut."""
+    return rr.GraphEdges([(str(i + 1), str(j + 1)) for i, j in sc.edges if frozenset((i + 1, j + 1)) not in cut],
+                         graph_type="undirected")
 
 
 FAULT_MARKS = "plots/error/faults"
 
 
 def scene(sc: Scenario) -> list[tuple[str, Callable[[Any], Any]]]:
-    """Static entities.  The graph's nodes are temporal (graph_nodes at each change of s(t)):
-    static data would hide every later change."""
+    """Static entities.  The graph's nodes and edges are temporal (graph_nodes at each change of s(t)
+    or of the live set, graph_edges at each cut or heal): static data would hide every later change."""
     centers = np.asarray(sc.ball_centers)[:, :2]
     radii = np.asarray(sc.ball_radii)
     refs = [np.asarray(ref.r)[:, :2] for ref in sc.references]
-    edges = [(str(i + 1), str(j + 1)) for i, j in sc.edges]
     return [
         ("world/balls", lambda rr: rr.Ellipses2D(centers=centers, half_sizes=np.column_stack([radii, radii]),
                                                  labels=[f"ball {k}" for k in range(len(radii))],
                                                  colors=[BALL_COLOR] * len(radii))),
         ("world/references", lambda rr: rr.LineStrips2D(refs, colors=[(120, 120, 120)] * len(refs))),
-        ("network", lambda rr: rr.GraphEdges(edges, graph_type="undirected")),
         # faults the launcher applied, marked on the error plot at the estimation error of that tick
         (FAULT_MARKS, lambda rr: rr.SeriesPoints(colors=[(230, 60, 60)], markers=[rr.components.MarkerShape.Cross],
                                                  names=["fault applied"], marker_sizes=[6.0])),

@@ -166,6 +166,9 @@ class Controller:
                 del self.link_faults[(sender, receiver)]
             done = f"healed {node}'s outgoing messages" + (f" and its {len(healed)} link faults" if healed else "")
         t = max(self.rec.last_tick, 0)
+        if fault.peer or action == "heal":   # the graph view draws the links in use
+            self.rec.show_links({frozenset(int(r.split("/")[1]) for r in pair)
+                                 for pair, what in self.link_faults.items() if what == "cut"})
         self.rec.event(t, f"{done} ({why})", "WARN", action, node)
         self.applied.append({"t": t, "action": action, "node": node, "why": why})
         return f"{done} at tick {t}"

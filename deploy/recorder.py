@@ -18,7 +18,7 @@ from bus.records import RecordWriter
 from bus.runtime import log_event, scenario_codec
 from bus.session import WAKE, Handshake, Node, lease_ms
 from bus.telemetry import Telemetry
-from bus.telemetry_scene import FAULT_MARKS, graph_nodes
+from bus.telemetry_scene import FAULT_MARKS, graph_edges, graph_nodes
 from deploy.cluster import Cluster
 from model.membership import membership_report
 
@@ -54,6 +54,9 @@ class Recorder:
         self._membership_changed = False
         self._changed_at = 0.0
         self.membership: list[dict] = []        # the report after each change (tick, live, connected, ...)
+        hosts = cluster.opts.hosts
+        self.hosts = [hosts.host_of(f"sensor/{i}") for i in range(1, sc.n_sensors + 1)] if hosts else None
+        self.cut: set[frozenset[int]] = set()   # links cut now (tasknet cut), drawn without them
         self.node.watch(self.keys.alive_all(), self._on_token)
         self.handshake = Handshake(self.node, [], {"plant", "center"}, codec.hello(RECORDER))
         self.x: dict[int, np.ndarray] = {}
@@ -112,8 +115,17 @@ class Recorder:
                    "INFO" if report.connected and report.detectable else "WARN")
         dead = set(range(1, self.sc.n_sensors + 1)) - ids
         s = self.current_s
-        self.telemetry.at("network", t, lambda rr: graph_nodes(rr, self.sc, s, dead))
+        self.telemetry.at("network", t, lambda rr: graph_nodes(rr, self.sc, s, dead, self.hosts))
+        if previous is None:
+            self.show_links(self.cut, 0)
         self.telemetry.scalar("plots/network/live_sensors", t, float(len(live)))
+
+    def show_links(self, cut: set[frozenset[int]], t: int | None = None) -> None:
+        """The graph's edges in Rerun from tick t (default: now) on: those of cut links left out."""
+        self.cut = set(cut)
+        edges = set(self.cut)
+        self.telemetry.at("network", max(self.last_tick, 0) if t is None else t,
+                          lambda rr: graph_edges(rr, self.sc, edges))
 
     def pump(self, timeout: float, budget_s: float = 0.02) -> None:
         """Handle what has arrived, for at most budget_s: a flood must not starve supervision."""
@@ -164,7 +176,7 @@ class Recorder:
             self.current_s = s = st["s"]
             tel.text("events", t, f"s(t) = sensor {s}")
             dead = {i for i in range(1, self.sc.n_sensors + 1) if i - 1 not in self.live_sensors}
-            tel.at("network", t, lambda rr: graph_nodes(rr, self.sc, s, dead))
+            tel.at("network", t, lambda rr: graph_nodes(rr, self.sc, s, dead, self.hosts))
         tel.end_tick()
         self.last_tick = max(self.last_tick, t)
         self.last_status = st

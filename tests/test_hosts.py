@@ -124,7 +124,7 @@ def test_a_cut_link_leaves_both_ends_out_and_heals(tmp_path, small):
     faults.write_text('[[faults]]\ntick = 40\naction = "cut"\nnode = "sensor/1"\npeer = "sensor/2"\n'
                       '[[faults]]\ntick = 80\naction = "heal"\nnode = "sensor/1"\npeer = "sensor/2"\n')
     out = tmp_path / "run"
-    proc = run_up(SMALL, out, "--no-rerun", "--faults", str(faults))
+    proc = run_up(SMALL, out, "--faults", str(faults))
     assert proc.returncode == 0, proc.stderr
     degree = {i: dict(zip(*(_records(out, f"sensor-{i}")[k] for k in ("t", "degree")))) for i in range(1, 7)}
     nbrs = {i: int(small.adjacency[i - 1].sum()) for i in range(1, 7)}
@@ -137,6 +137,25 @@ def test_a_cut_link_leaves_both_ends_out_and_heals(tmp_path, small):
     texts = [e["text"] for e in summary(out)["events"]]
     assert any("cut the link sensor/1 - sensor/2" in t for t in texts)
     assert any("healed the link sensor/1 - sensor/2" in t for t in texts)
+    # Rerun's graph view draws the links in use: without 1-2 from the cut to the heal
+    edges = {t: {frozenset((e["first"], e["second"])) for e in row}
+             for t, row in _network(out, "tick", "GraphEdges:edges")}
+    all_edges = {frozenset((str(i + 1), str(j + 1))) for i, j in small.edges}
+    assert edges[0] == all_edges
+    assert [t for t, e in edges.items() if e == all_edges - {frozenset(("1", "2"))}] == [40]
+    assert max(edges) == 80 and edges[80] == all_edges
+
+
+def _network(out, *columns: str) -> list[tuple]:
+    """(tick, value) rows of the graph view's entity in the recording."""
+    from rerun.chunk import RrdReader
+
+    rows = []
+    for chunk in RrdReader(out / "recording.rrd").stream().filter(content="/network"):
+        batch = chunk.to_record_batch()
+        if all(c in batch.column_names for c in columns):
+            rows += zip(*(batch.column(c).to_pylist() for c in columns))
+    return sorted(rows, key=lambda r: r[0])
 
 
 def test_link_faults_need_neighbours_and_hosts_need_a_host(tmp_path):
@@ -172,6 +191,19 @@ def test_hosts_reproduce_the_engine_and_leave_nothing_behind(tmp_path, small):
 
     paths = {str(c.entity_path) for c in RrdReader(out / "recording.rrd").stream()}
     assert {f"/world/sensors/{i}" for i in range(1, 7)} <= paths
+    # the graph view colours each sensor by its host and names the host
+    where = info["hosts"]["where"]
+    _, labels, colors = _network(out, "tick", "GraphNodes:labels", "GraphNodes:colors")[0]
+    assert labels == [f"{i} {where[f'sensor/{i}']}" for i in range(1, 7)]
+    from bus.telemetry_scene import SCHEDULED_COLOR
+
+    red = int.from_bytes(bytes([*SCHEDULED_COLOR, 255]), "big")   # s(t) is red whatever its host
+    by_host: dict[str, set] = {}
+    for i, color in enumerate(colors, 1):
+        if color != red:
+            by_host.setdefault(where[f"sensor/{i}"], set()).add(color)
+    assert len(by_host) == 3 and all(len(c) == 1 for c in by_host.values())   # one colour per host
+    assert len(set().union(*by_host.values())) == 3                            # and a different one each
 
 
 @needs_netns
