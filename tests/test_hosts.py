@@ -342,3 +342,31 @@ def test_without_root_hosts_say_so_in_one_line(tmp_path):
         assert proc.returncode == 2 and "Traceback" not in proc.stderr, proc.stderr
     finally:
         shutil.rmtree(out, ignore_errors=True)
+
+
+@needs_netns
+def test_a_hosts_file_places_nodes_and_its_links_limit_delay_and_lose(tmp_path, small):
+    from cluster_helpers import long_small
+
+    hosts = tmp_path / "hosts.toml"
+    hosts.write_text('[[hosts]]\nname = "a"\nnodes = ["center"]\n[[hosts]]\nname = "b"\nnodes = ["plant"]\n'
+                     '[[links]]\nbetween = ["a", "b"]\nrate = "20mbit"\ndelay_ms = 2.0\njitter_ms = 1.0\n'
+                     'loss = 0.05\n')
+    out = tmp_path / "file"
+    proc = start_up(long_small(tmp_path, 300), out, "--hosts", str(hosts), "--no-rerun")
+    info = wait_for_run_file(out)
+    wait_for_tick(out, 20)
+    qdisc = subprocess.run(["tc", "-n", f"tasknet-{info['launcher_pid']}-a", "qdisc", "show", "dev", "to-b"],
+                           capture_output=True, text=True).stdout
+    assert "tbf" in qdisc and "20Mbit" in qdisc, qdisc   # a real rate limit on the link
+    _, stderr = proc.communicate(timeout=300)
+    assert proc.returncode == 0, stderr
+    where = info["hosts"]["where"]
+    assert where["plant"] == "b" and where["center"] == "a"
+    counters = {r: json.loads((out / "records" / r.replace("/", "-") / "counters.json").read_text())
+                for r in where}
+    # messages over the a-b link are lost (5 %, by identity: as null messages in lock-step), none elsewhere
+    assert counters["plant"]["lost"] > 0                                  # u(t) from the center on a
+    across = [r for r in where if r.startswith("sensor/") and where[r] != where["plant"]]
+    assert across and sum(counters[r]["lost"] for r in across) > 0
+    assert summary(out)["outcome"] == "complete"
