@@ -27,11 +27,29 @@ def test_fault_entries_are_read_sorted_and_checked():
                        n_sensors=6, horizon=100)
     assert got == (Fault(10, "delay", "center", 30.0, 5.0, 0.1), Fault(50, "kill", "sensor/3"))
     assert got[0].describe() == "delay center 30 ms (jitter 5 ms, loss 0.1)"
+    links = parse_faults([{"tick": 1, "action": "cut", "node": "sensor/1", "peer": "sensor/2"},
+                          {"tick": 2, "action": "delay", "node": "sensor/3", "peer": "sensor/4", "ms": 9},
+                          {"tick": 3, "action": "partition", "host": "h2"}], n_sensors=6, horizon=100)
+    assert [f.describe() for f in links] == ["cut sensor/1 sensor/2",
+                                             "delay sensor/3 --to sensor/4 9 ms (jitter 0 ms, loss 0)",
+                                             "partition h2"]
 
 
 @pytest.mark.parametrize("entry, message", [
     ({"tick": 5, "action": "explode", "node": "plant"},
-     "faults[0].action: must be one of kill, pause, resume, restart, delay, heal, got 'explode'"),
+     "faults[0].action: must be one of kill, pause, resume, restart, delay, heal, cut, partition, reconnect, "
+     "got 'explode'"),
+    ({"tick": 5, "action": "cut", "node": "sensor/1"}, "faults[0].peer: unknown node None"),
+    ({"tick": 5, "action": "cut", "node": "sensor/1", "peer": "sensor/1"},
+     "faults[0].peer: a link fault is between two different sensors, got sensor/1 and sensor/1"),
+    ({"tick": 5, "action": "cut", "node": "plant", "peer": "sensor/1"},
+     "faults[0].peer: a link fault is between two different sensors"),
+    ({"tick": 5, "action": "kill", "node": "sensor/1", "peer": "sensor/2"},
+     'faults[0].peer: only for action = "cut", "delay" or "heal"'),
+    ({"tick": 5, "action": "partition", "node": "sensor/1"}, "faults[0].node: partition takes a host only"),
+    ({"tick": 5, "action": "partition", "host": "H 3"}, "faults[0].host: unknown host 'H 3'"),
+    ({"tick": 5, "action": "kill", "node": "plant", "host": "h1"},
+     'faults[0].host: only for action = "partition" or "reconnect"'),
     ({"tick": 5, "action": "kill", "node": "sensor/7"},
      "faults[0].node: unknown node 'sensor/7': use plant, center or sensor/1..sensor/6"),
     ({"tick": 500, "action": "kill", "node": "plant"}, "faults[0].tick: must be an integer in 0..144, got 500"),
@@ -186,6 +204,11 @@ def test_control_and_health_messages_are_validated(small):
         codec.decode(keys.health("center"), health_msg("plant", 7, {}))
     with pytest.raises(BadMessage, match="unknown key"):
         codec.decode(keys.ns + "/ctl/sensor/x", ctl_msg("heal"))
+    assert codec.decode(keys.ctl("sensor/3"), ctl_msg("cut", peer="sensor/2")).body["peer"] == "sensor/2"
+    with pytest.raises(BadMessage, match="ctl cut needs a peer"):
+        codec.decode(keys.ctl("sensor/3"), ctl_msg("cut"))
+    with pytest.raises(BadMessage, match="ctl peer must be a role name"):
+        codec.decode(keys.ctl("sensor/3"), ctl_msg("link", 5, peer="../x"))
 
 
 def test_lockstep_loss_sends_the_null_message_and_loses_the_same_messages_every_time():
