@@ -12,6 +12,7 @@ Sections (each can be run alone with --only NAME):
   scale      N = 100 and N = 300 (scenarios/paper-n*.toml, short stages): tick 0, ticks/s, PSS, threads
   realtime   --period 20, 15, 10 and 2 ms on the paper scenario: late fraction, open loop, keep-up verdict
   security   logins + access control (router, router --tls) and mutual TLS (graph) against --insecure
+  hosts      the cluster over 1 and 3 emulated hosts (namespaces, a router each) against one router
   chaos      `tasknet chaos` on 10 seeds of the small scenario: runs whose invariants all held, faults survived
   cluster    `tasknet up` of the paper scenario (L = 1 and 5, router and peer,
              N = 10, 30, 60): steady ticks/s, time to tick 0, CPU per tick, RSS
@@ -112,6 +113,12 @@ def bench_security() -> dict:
     return run()
 
 
+def bench_hosts() -> dict:
+    from bench.hosts import bench_hosts as run
+
+    return run()
+
+
 def bench_chaos() -> dict:
     from bench.chaos import bench_chaos as run
 
@@ -126,7 +133,7 @@ def bench_faults() -> dict:
 
 SECTIONS = {"inprocess": bench_inprocess, "cluster": bench_cluster, "tight": bench_tight, "faults": bench_faults,
             "floor": bench_floor, "scale": bench_scale, "realtime": bench_realtime, "chaos": bench_chaos,
-            "security": bench_security}
+            "security": bench_security, "hosts": bench_hosts}
 
 
 def main() -> None:
