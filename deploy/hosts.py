@@ -152,7 +152,7 @@ def hosts_option(value: str, sc: Scenario) -> Hosts:
 def hosts_from_dict(data: dict, sc: Scenario, source: str = "hosts") -> Hosts:
     unknown = set(data) - {"hosts", "links"}
     if unknown:
-        raise HostsError(f"{source}: {sorted(unknown)[0]}: unknown table (expected [[hosts]], [[links]])")
+        raise HostsError(f"{source}: {sorted(map(str, unknown))[0]}: unknown table (expected [[hosts]], [[links]])")
     entries = data.get("hosts")
     if not isinstance(entries, list) or not entries or not all(isinstance(e, dict) for e in entries):
         raise HostsError(f"{source}: hosts: must be a non-empty array of tables ([[hosts]])")
@@ -165,7 +165,7 @@ def hosts_from_dict(data: dict, sc: Scenario, source: str = "hosts") -> Hosts:
         here = f"{source}: hosts[{k}]"
         extra = set(entry) - {"name", "nodes", "address"}
         if extra:
-            raise HostsError(f"{here}.{sorted(extra)[0]}: unknown field (expected name, nodes, address)")
+            raise HostsError(f"{here}.{sorted(map(str, extra))[0]}: unknown field (expected name, nodes, address)")
         name = entry.get("name")
         if not isinstance(name, str) or not HOST_NAME.match(name):
             raise HostsError(f"{here}.name: must be 1-8 lower-case letters and digits, starting with a letter, "
@@ -214,7 +214,7 @@ def _links(entries: Any, names: list[str], source: str) -> dict[frozenset, Link]
         here = f"{source}: links[{k}]"
         extra = set(entry) - {"between", "rate", "delay_ms", "jitter_ms", "loss"}
         if extra:
-            raise HostsError(f"{here}.{sorted(extra)[0]}: unknown field (expected between, rate, delay_ms, "
+            raise HostsError(f"{here}.{sorted(map(str, extra))[0]}: unknown field (expected between, rate, delay_ms, "
                              "jitter_ms, loss)")
         pair = entry.get("between")
         if not (isinstance(pair, list) and len(pair) == 2 and all(p in names for p in pair) and pair[0] != pair[1]):

@@ -92,3 +92,27 @@ def test_a_file_with_junk_inserted_is_exit_0_or_2_and_one_line(tmp_path_factory,
     err = capsys.readouterr().err
     assert code in (0, 2), err
     assert code == 0 or (err.count("\n") == 1 and err.startswith("tasknet: error: ")), err
+
+
+HOSTS_BASE = {"hosts": [{"name": "a", "nodes": ["plant", "center"], "address": "10.0.0.1"},
+                        {"name": "b", "address": "10.0.0.2"}],
+              "links": [{"between": ["a", "b"], "rate": "10mbit", "delay_ms": 1.0, "jitter_ms": 0.5, "loss": 0.1}]}
+HOSTS_PATHS = _paths(HOSTS_BASE)
+
+
+@FAST
+@given(mutations=st.lists(st.tuples(st.sampled_from(HOSTS_PATHS), WRONG), min_size=1, max_size=3))
+def test_a_mutated_hosts_file_is_a_placement_or_one_line(small, mutations):
+    """--hosts FILE (issue 12): every mutation gives a placement or one HostsError line."""
+    from deploy.hosts import Hosts, HostsError, hosts_from_dict
+
+    tree = copy.deepcopy(HOSTS_BASE)
+    for path, value in mutations:
+        try:
+            _set(tree, path, value)
+        except (KeyError, IndexError, TypeError):
+            pass
+    try:
+        assert isinstance(hosts_from_dict(tree, small, "h.toml"), Hosts)
+    except HostsError as exc:
+        assert "\n" not in str(exc) and str(exc).startswith("h.toml: "), repr(exc)
