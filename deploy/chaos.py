@@ -13,7 +13,6 @@ then the invariants every run must keep, each printed with what was found.
 from __future__ import annotations
 
 import json
-import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -22,6 +21,7 @@ import numpy as np
 
 from bus.records import read_records
 from deploy.finish import RunEnd, RunInfo, finish_run
+from deploy.lifeline import pid_alive
 from deploy.up import UpOptions, new_run_id, run_cluster
 from model.chaos import SETTLE, chaos_schedule, killed_for_good
 from model.faults import Fault
@@ -74,25 +74,12 @@ def invariants(sc: Scenario, faults: tuple[Fault, ...], out: Path) -> list[Check
     checks = [Check("outcome", summary["outcome"] == expected,
                     f"{summary['outcome']} ({summary['reason']}); expected {expected}")]
     info = json.loads((out / "run.json").read_text())
-    left = [name for name, pid in info["pids"].items() if _alive(pid)]
+    left = [name for name, pid in info["pids"].items() if pid_alive(pid)]
     checks.append(Check("processes", not left, "none left" if not left else f"still running: {', '.join(left)}"))
     checks.append(_records(sc, out, summary, every - gone))
     if expected == "complete":
         checks.append(_recovery(sc, faults, out, summary))
     return checks
-
-
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    try:
-        return Path(f"/proc/{pid}/stat").read_text().split()[2] != "Z"
-    except OSError:
-        return False
 
 
 def _records(sc: Scenario, out: Path, summary: dict, live: set[str]) -> Check:

@@ -34,3 +34,18 @@ def arm(sig: int = signal.SIGTERM, launcher: int | None = None) -> None:
 def launcher_env(env: dict[str, str]) -> dict[str, str]:
     """env for a child of this launcher."""
     return {**env, ENV: str(os.getpid())}
+
+
+def pid_alive(pid: int) -> bool:
+    """Whether process `pid` runs (a zombie does not; another user's process does)."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[-1].split()[0] != "Z"
+    except OSError:
+        return False

@@ -21,6 +21,7 @@ import subprocess
 from pathlib import Path
 
 from deploy.hosts import Hosts, Link
+from deploy.lifeline import pid_alive
 
 PREFIX = "tasknet-"
 NETNS_DIR = Path("/run/netns")
@@ -64,20 +65,10 @@ def sweep() -> list[str]:
     removed = []
     for name in namespaces():
         owner = _OWNED.match(name)
-        if owner and not _alive(int(owner.group(1))):
+        if owner and not pid_alive(int(owner.group(1))):
             _run(["ip", "netns", "del", name], check=False)
             removed.append(name)
     return removed
-
-
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
 
 
 class Lab:
