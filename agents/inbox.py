@@ -22,9 +22,9 @@ import time
 
 import numpy as np
 
-from bus import codec
-from bus.keys import role_name
-from bus.runtime import RoleRuntime
+from tasknet.bus import codec
+from tasknet.bus.keys import role_name
+from tasknet.bus.runtime import RoleRuntime
 
 WINDOW = 8             # ticks ahead of this sensor that a message may legitimately be
 AHEAD = 2 * WINDOW     # the center this far ahead: this sensor fell behind and resynchronises

@@ -26,16 +26,16 @@ from collections.abc import Callable
 
 import numpy as np
 
-from agents.inbox import Inbox
-from bus import codec
-from bus.clock import SENSOR_SPAN
-from bus.keys import HELLO, role_name
-from bus.runtime import RoleOptions, RoleRuntime, start_timeout, wait_until
-from bus.telemetry import entity_sensor
-from model.estimator import consensus_step, local_update, prediction
-from model.graph import neighbours
-from model.reference import ReferenceTable
-from model.system import Scenario
+from tasknet.agents.inbox import Inbox
+from tasknet.bus import codec
+from tasknet.bus.clock import SENSOR_SPAN
+from tasknet.bus.keys import HELLO, role_name
+from tasknet.bus.runtime import RoleOptions, RoleRuntime, start_timeout, wait_until
+from tasknet.bus.telemetry import entity_sensor
+from tasknet.model.estimator import consensus_step, local_update, prediction
+from tasknet.model.graph import neighbours
+from tasknet.model.reference import ReferenceTable
+from tasknet.model.system import Scenario
 
 REJOIN_TIMEOUT_S = 60.0   # lock-step only: in realtime a sensor never gives up while the run goes on
 SKIP_LAG = 2              # realtime: this many ticks behind the wall clock, skip to the present

@@ -24,7 +24,7 @@ def bench_chaos(seeds=SEEDS, rate: float = RATE) -> dict:
                         .replace("radius = 0.5 }", "radius = 0.001 }"))
         for seed in seeds:
             started = time.perf_counter()
-            done = subprocess.run([sys.executable, "-m", "deploy", "chaos", str(path), "--seed", str(seed),
+            done = subprocess.run([sys.executable, "-m", "tasknet.deploy", "chaos", str(path), "--seed", str(seed),
                                    "--faults-per-100-ticks", str(rate), "--out", str(Path(tmp) / f"run{seed}")],
                                   capture_output=True, text=True, cwd=ROOT, timeout=900)
             held = re.search(r"(\d+)/(\d+) invariants held, (\d+) faults applied", done.stdout)

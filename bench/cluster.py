@@ -48,7 +48,7 @@ def _pss_and_threads(pids: list[int]) -> tuple[list[int], list[int]]:
 
 
 def _center_rows(out: Path) -> int:
-    from bus.records import count_rows
+    from tasknet.bus.records import count_rows
 
     return count_rows(out / "records" / "center")
 
@@ -57,7 +57,7 @@ def run_cluster(scenario: Path, *extra: str, ok_codes: tuple[int, ...] = (0,)) -
     """One `tasknet up`, sampled from outside: CPU per tick and RSS in the middle of the run."""
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "run"
-        argv = [sys.executable, "-m", "deploy", "up", str(scenario), "--out", str(out), *extra]
+        argv = [sys.executable, "-m", "tasknet.deploy", "up", str(scenario), "--out", str(out), *extra]
         started = time.perf_counter()
         proc = subprocess.Popen(argv, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         samples: list[tuple[float, float, int, list[int], int]] = []
@@ -127,8 +127,8 @@ def zenoh_round_trip(samples: int = 500) -> dict:
     """Ping-pong between two client sessions through a router on loopback (all in one process)."""
     import zenoh
 
-    from bus.session import zenoh_config
-    from deploy.rerun_server import free_port
+    from tasknet.bus.session import zenoh_config
+    from tasknet.deploy.rerun_server import free_port
 
     port = free_port()
     router = zenoh.open(zenoh_config("router", listen=[f"tcp/127.0.0.1:{port}"]))

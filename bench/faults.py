@@ -24,7 +24,7 @@ SMALL = ROOT / "scenarios" / "small.toml"
 
 
 def _wait_ticks(out: Path, tick: int, timeout: float = 120) -> None:
-    from bus.records import count_rows
+    from tasknet.bus.records import count_rows
 
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
@@ -35,14 +35,15 @@ def _wait_ticks(out: Path, tick: int, timeout: float = 120) -> None:
 
 
 def bench_faults() -> dict:
-    from deploy.control import ask_launcher
+    from tasknet.deploy.control import ask_launcher
 
     with tempfile.TemporaryDirectory() as tmp:
         scenario = Path(tmp) / "long.toml"
         scenario.write_text(SMALL.read_text().replace("stage_lengths = [60, 80]", "stage_lengths = [3000, 80]")
                             .replace("radius = 0.5 }", "radius = 0.001 }"))
         out = Path(tmp) / "run"
-        proc = subprocess.Popen([sys.executable, "-m", "deploy", "up", str(scenario), "--out", str(out), "--no-rerun"],
+        proc = subprocess.Popen([sys.executable, "-m", "tasknet.deploy", "up", str(scenario), "--out", str(out),
+                                 "--no-rerun"],
                                 cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         try:
             while not (out / "run.json").exists():
@@ -95,7 +96,7 @@ def _lossy_run(loss: float) -> dict:
         faults.write_text(f'[[faults]]\ntick = 10\naction = "delay"\nnode = "sensor/3"\nms = 0\nloss = {loss}\n')
         out = Path(tmp) / "run"
         started = time.perf_counter()
-        subprocess.run([sys.executable, "-m", "deploy", "up", str(SMALL), "--out", str(out), "--no-rerun",
+        subprocess.run([sys.executable, "-m", "tasknet.deploy", "up", str(SMALL), "--out", str(out), "--no-rerun",
                         "--faults", str(faults)], cwd=ROOT, check=True, capture_output=True)
         wall = time.perf_counter() - started
         s = json.loads((out / "summary.json").read_text())

@@ -17,7 +17,7 @@ import tempfile
 from pathlib import Path
 
 from bench.cluster import PAPER, ROOT, run_cluster, sized_scenario, variant
-from bus.session import ZENOH_RUNTIME
+from tasknet.bus.session import ZENOH_RUNTIME
 
 # beside the repository; TASKNET_SHARED names that folder when the bench runs from a worktree elsewhere
 SKELETON = Path(os.environ.get("TASKNET_SHARED", ROOT.parent / "shared")) / "tools" / "tick_skeleton.py"

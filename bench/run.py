@@ -35,8 +35,8 @@ sys.path.insert(0, str(ROOT))
 
 import numpy as np  # noqa: E402
 
-from model.simulate import simulate, simulate_per_sensor  # noqa: E402
-from model.system import load_scenario  # noqa: E402
+from tasknet.model.simulate import simulate, simulate_per_sensor  # noqa: E402
+from tasknet.model.system import load_scenario  # noqa: E402
 
 PAPER = ROOT / "scenarios" / "paper.toml"
 
@@ -73,7 +73,7 @@ def bench_cluster() -> dict:
 
 
 def bench_tight() -> dict:
-    from model.tight import TightBound, bounds_along, timeout_history
+    from tasknet.model.tight import TightBound, bounds_along, timeout_history
 
     sc = load_scenario(PAPER)
     started = time.perf_counter()

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 from collections.abc import Iterable
 
-from bus.keys import Keys, role_name
+from tasknet.bus.keys import Keys, role_name
 
 CONTROL = "control"     # `tasknet status|kill|...`: may only ask the launcher's control queryable
 RECORDER = "recorder"   # the launcher's own session

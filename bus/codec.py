@@ -18,7 +18,7 @@ from typing import Any
 import msgpack
 import numpy as np
 
-from bus.keys import Keys, ParsedKey, is_role
+from tasknet.bus.keys import Keys, ParsedKey, is_role
 
 VERSION = 1
 MAX_PAYLOAD = 64 * 1024
@@ -247,7 +247,7 @@ class Codec:
         self._wall(body)
 
     def _check_ctl(self, parsed: ParsedKey, body: dict) -> None:
-        from model.faults import FaultError, check_delay
+        from tasknet.model.faults import FaultError, check_delay
 
         if body.get("action") not in CTL_ACTIONS:
             raise BadMessage(f"ctl action must be one of {', '.join(CTL_ACTIONS)}")

@@ -28,7 +28,7 @@ import zlib
 from collections import deque
 from collections.abc import Callable
 
-from bus.codec import lost_msg
+from tasknet.bus.codec import lost_msg
 
 
 class Impairment:

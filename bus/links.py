@@ -26,7 +26,7 @@ import zlib
 from dataclasses import dataclass
 from pathlib import Path
 
-from bus.codec import LOSSY, Message, lost_msg
+from tasknet.bus.codec import LOSSY, Message, lost_msg
 
 HOSTS_ENV = "TASKNET_HOSTS"   # set by the host emulation: the run's hosts.json, whose links a node applies
 FROM_PLANT = ("y", "x")

@@ -16,17 +16,17 @@ from collections.abc import Callable, Iterable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-from bus import codec
-from bus.clock import Clock
-from bus.codec import BadMessage, Codec, Message
-from bus.impair import Impairment
-from bus.keys import Keys
-from bus.links import HOSTS_ENV, InboundLinks, read_host_rules
-from bus.records import RecordWriter
-from bus.recovery import RECOVER_AFTER_S, RECOVER_EVERY_S
-from bus.session import WAKE, Handshake, Node, StopFlag, hello_period_max, lease_ms
-from bus.telemetry import Telemetry
-from model.system import Scenario
+from tasknet.bus import codec
+from tasknet.bus.clock import Clock
+from tasknet.bus.codec import BadMessage, Codec, Message
+from tasknet.bus.impair import Impairment
+from tasknet.bus.keys import Keys
+from tasknet.bus.links import HOSTS_ENV, InboundLinks, read_host_rules
+from tasknet.bus.records import RecordWriter
+from tasknet.bus.recovery import RECOVER_AFTER_S, RECOVER_EVERY_S
+from tasknet.bus.session import WAKE, Handshake, Node, StopFlag, hello_period_max, lease_ms
+from tasknet.bus.telemetry import Telemetry
+from tasknet.model.system import Scenario
 
 DROP_LOG_EVERY = 100
 EXIT_DEADLINE = 3

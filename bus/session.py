@@ -33,9 +33,9 @@ os.environ.setdefault("ZENOH_RUNTIME", ZENOH_RUNTIME)
 
 import zenoh  # noqa: E402
 
-from bus.keys import Keys  # noqa: E402
-from bus.recovery import RECOVER_QUERY_TIMEOUT_S, Recent  # noqa: E402
-from bus.security import SCHEME, Credentials  # noqa: E402
+from tasknet.bus.keys import Keys  # noqa: E402
+from tasknet.bus.recovery import RECOVER_QUERY_TIMEOUT_S, Recent  # noqa: E402
+from tasknet.bus.security import SCHEME, Credentials  # noqa: E402
 
 log = logging.getLogger("tasknet.bus")
 

@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from model.system import Scenario
+from tasknet.model.system import Scenario
 
 BALL_COLOR = (60, 120, 220)
 SCHEDULED_COLOR = (220, 60, 60)

@@ -16,14 +16,14 @@ import time
 
 import numpy as np
 
-from bus import codec
-from bus.clock import CENTER_MARGIN
-from bus.keys import HELLO, role_name
-from bus.runtime import RoleOptions, RoleRuntime, start_timeout, wait_until
-from model.control import CenterLaw
-from model.failover import backup_sensor, hop_matrix
-from model.switching import CAUSES, NO_SWITCH
-from model.system import Scenario
+from tasknet.bus import codec
+from tasknet.bus.clock import CENTER_MARGIN
+from tasknet.bus.keys import HELLO, role_name
+from tasknet.bus.runtime import RoleOptions, RoleRuntime, start_timeout, wait_until
+from tasknet.model.control import CenterLaw
+from tasknet.model.failover import backup_sensor, hop_matrix
+from tasknet.model.switching import CAUSES, NO_SWITCH
+from tasknet.model.system import Scenario
 
 ROLE = "center"
 WINDOW = 8

@@ -16,7 +16,7 @@ import re
 from collections import Counter
 from pathlib import Path
 
-from bus.security import role_of_user
+from tasknet.bus.security import role_of_user
 
 CACHED_KINDS = 9   # Zenoh 1.10's ACL cache entry: query, reply, put, delete, 3 declarations, 2 liveliness
 _ANSI = re.compile(r"\x1b\[[0-9;]*m")

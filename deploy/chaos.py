@@ -19,13 +19,13 @@ from pathlib import Path
 
 import numpy as np
 
-from bus.records import read_records
-from deploy.finish import RunEnd, RunInfo, finish_run
-from deploy.lifeline import pid_alive
-from deploy.up import UpOptions, new_run_id, run_cluster
-from model.chaos import SETTLE, chaos_schedule, killed_for_good
-from model.faults import Fault
-from model.system import Scenario
+from tasknet.bus.records import read_records
+from tasknet.deploy.finish import RunEnd, RunInfo, finish_run
+from tasknet.deploy.lifeline import pid_alive
+from tasknet.deploy.up import UpOptions, new_run_id, run_cluster
+from tasknet.model.chaos import SETTLE, chaos_schedule, killed_for_good
+from tasknet.model.faults import Fault
+from tasknet.model.system import Scenario
 
 RECOVERY_TICKS = 100
 RECOVERY_FACTOR = 10.0
@@ -123,7 +123,7 @@ def _recording_rows(rrd: Path) -> dict[str, int] | None:
 def _recovery(sc: Scenario, faults: tuple[Fault, ...], out: Path, summary: dict) -> Check:
     import pyarrow.parquet as pq
 
-    from model.simulate import simulate
+    from tasknet.model.simulate import simulate
 
     trace = pq.read_table(out / "trace.parquet")
     start = (max(f.tick for f in faults) if faults else 0) + RECOVERY_TICKS

@@ -22,10 +22,22 @@ class _Parser(argparse.ArgumentParser):
         raise CliError(f"{self.prog}: {message}")
 
 
-def _load(path: str):
-    from model.system import load_scenario
+def scenario_path(value: str) -> str:
+    """A scenario file, or the name of a shipped one (`paper`, `small`, ...: tasknet/scenarios)."""
+    from tasknet.scenarios import shipped
 
-    return load_scenario(path)
+    if Path(value).exists() or "/" in value or value.endswith(".toml"):
+        return value
+    found = shipped().get(value)
+    if found is None:
+        raise CliError(f"{value}: no such file, nor a shipped scenario ({', '.join(shipped())})")
+    return str(found)
+
+
+def _load(path: str):
+    from tasknet.model.system import load_scenario
+
+    return load_scenario(scenario_path(path))
 
 
 def _fmt(value: object) -> str:
@@ -35,8 +47,8 @@ def _fmt(value: object) -> str:
 
 
 def cmd_check(args: argparse.Namespace) -> int:
-    from deploy.records import graph_summary
-    from model.bounds import assumption_report, theorem_bounds
+    from tasknet.deploy.records import graph_summary
+    from tasknet.model.bounds import assumption_report, theorem_bounds
 
     sc = _load(args.scenario)
     report = assumption_report(sc, theorem_bounds(sc))
@@ -65,8 +77,8 @@ def cmd_check(args: argparse.Namespace) -> int:
 
 def side_by_side(sc) -> list[dict]:
     """chi and phi of both bounds at a few ticks of a run in which every stage times out."""
-    from model.control import CenterLaw
-    from model.tight import TightBound, bounds_along, timeout_history
+    from tasknet.model.control import CenterLaw
+    from tasknet.model.tight import TightBound, bounds_along, timeout_history
 
     ends = [int(sc.T_u + c - 1) for c in np.cumsum(sc.stage_lengths)]
     ticks = [t for t in sorted({0, sc.T_u, 10, 100, *ends}) if t < sc.horizon]
@@ -82,7 +94,7 @@ def side_by_side(sc) -> list[dict]:
 
 
 def cmd_bounds(args: argparse.Namespace) -> int:
-    from model.bounds import assumption_report, stage_reach, theorem_bounds
+    from tasknet.model.bounds import assumption_report, stage_reach, theorem_bounds
 
     sc = _load(args.scenario)
     figure = _figure_path(args.figure) if args.figure else None
@@ -92,7 +104,7 @@ def cmd_bounds(args: argparse.Namespace) -> int:
             "stages": stage_reach(sc, tb),
             "side_by_side": side_by_side(sc)}
     if args.json:
-        from deploy.records import json_safe
+        from tasknet.deploy.records import json_safe
 
         print(json.dumps(json_safe(data), indent=2))
         return 0
@@ -111,8 +123,8 @@ def cmd_bounds(args: argparse.Namespace) -> int:
               f"chi at its timeout tick {st['timeout_tick']} = {st['chi_at_timeout']:.4g}, "
               f"phi floor {st['phi_floor']:.4g}")
     if args.figure:
-        from deploy.figures import bound_comparison
-        from model.simulate import simulate
+        from tasknet.deploy.figures import bound_comparison
+        from tasknet.model.simulate import simulate
 
         runs = {kind: simulate(sc, runs=1, bound=kind) for kind in ("theorem", "tight")}
         bound_comparison(sc, runs, figure)
@@ -134,7 +146,7 @@ class _Progress:
     """Progress of the in-process engine: a bar with ticks/s."""
 
     def __init__(self, label: str) -> None:
-        from deploy.progress import ProgressLine
+        from tasknet.deploy.progress import ProgressLine
 
         self.line = ProgressLine()
         self.label = label
@@ -177,23 +189,23 @@ def _figure_path(value: str) -> Path:
 
 
 def _check_seed(seed: int | None) -> None:
-    from model.validate import MAX_SEED
+    from tasknet.model.validate import MAX_SEED
 
     if seed is not None and not 0 <= seed <= MAX_SEED:
         raise CliError(f"--seed: must be in 0..{MAX_SEED}, got {seed}")
 
 
 def _default_out(name: str) -> Path:
-    from model.validate import run_label
+    from tasknet.model.validate import run_label
 
     return Path("runs") / f"{time.strftime('%Y%m%d-%H%M%S')}-{run_label(name)}"
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
-    from deploy.figures import draw_all
-    from deploy.records import read_run, write_run
-    from model.simulate import simulate
-    from model.validate import MAX_MEMORY, MAX_RUNS, memory_estimate
+    from tasknet.deploy.figures import draw_all
+    from tasknet.deploy.records import read_run, write_run
+    from tasknet.model.simulate import simulate
+    from tasknet.model.validate import MAX_MEMORY, MAX_RUNS, memory_estimate
 
     sc = _load(args.scenario)
     runs = sc.runs if args.runs is None else args.runs
@@ -229,8 +241,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
 
 def cmd_report(args: argparse.Namespace) -> int:
-    from deploy.figures import draw_all
-    from deploy.records import read_run
+    from tasknet.deploy.figures import draw_all
+    from tasknet.deploy.records import read_run
 
     run_dir = Path(args.dir)
     _sweep_namespaces()
@@ -253,7 +265,7 @@ def cmd_report(args: argparse.Namespace) -> int:
 
 def _sweep_namespaces() -> None:
     """Remove the emulated hosts of launchers that were killed (deploy/netns.py), saying so."""
-    from deploy.netns import sweep, unavailable
+    from tasknet.deploy.netns import sweep, unavailable
 
     if unavailable() is None:
         gone = sweep()
@@ -265,9 +277,9 @@ def _report_orphan(run_dir: Path) -> int:
     """A cluster run whose launcher died before it wrote the summary: merge what the nodes recorded."""
     import json
 
-    from bus.records import read_rows
-    from deploy.finish import EXIT_FAILED, RunEnd, RunInfo, finish_run, orphaned
-    from deploy.merge import counters
+    from tasknet.bus.records import read_rows
+    from tasknet.deploy.finish import EXIT_FAILED, RunEnd, RunInfo, finish_run, orphaned
+    from tasknet.deploy.merge import counters
 
     try:
         busy = orphaned(run_dir)
@@ -301,8 +313,8 @@ def _report_orphan(run_dir: Path) -> int:
 
 
 def cmd_chaos(args: argparse.Namespace) -> int:
-    from bus.session import StopFlag
-    from deploy.chaos import run_chaos
+    from tasknet.bus.session import StopFlag
+    from tasknet.deploy.chaos import run_chaos
 
     sc = _load(args.scenario)
     if args.seed < 0:
@@ -316,7 +328,7 @@ def _faults_file(path: str, sc) -> tuple:
     """The [[faults]] tables of a --faults FILE, checked like a scenario's."""
     import tomllib
 
-    from model.faults import FaultError, parse_faults
+    from tasknet.model.faults import FaultError, parse_faults
 
     try:
         data = tomllib.loads(Path(path).read_text())
@@ -334,15 +346,15 @@ def _faults_file(path: str, sc) -> tuple:
 
 
 def cmd_node(args: argparse.Namespace) -> int:
-    from deploy.node import run_node
+    from tasknet.deploy.node import run_node
 
     return run_node(args, CliError)
 
 
 def cmd_up(args: argparse.Namespace) -> int:
-    from bus.session import StopFlag
-    from deploy.finish import RunEnd, RunInfo, finish_run
-    from deploy.up import UpOptions, new_run_id, run_cluster
+    from tasknet.bus.session import StopFlag
+    from tasknet.deploy.finish import RunEnd, RunInfo, finish_run
+    from tasknet.deploy.up import UpOptions, new_run_id, run_cluster
 
     sc = _load(args.scenario)
     if args.run < 0:
@@ -387,7 +399,7 @@ def cmd_up(args: argparse.Namespace) -> int:
 
 
 def _check_links(sc, faults: tuple) -> None:
-    from model.faults import FaultError, check_edge
+    from tasknet.model.faults import FaultError, check_edge
 
     for f in faults:
         if f.peer:
@@ -399,8 +411,8 @@ def _check_links(sc, faults: tuple) -> None:
 
 def _hosts(args: argparse.Namespace, sc, faults: tuple):
     """--hosts N|FILE: the placement, on a machine that can emulate it; host faults name its hosts."""
-    from deploy.hosts import HostsError, hosts_option
-    from deploy.netns import unavailable
+    from tasknet.deploy.hosts import HostsError, hosts_option
+    from tasknet.deploy.netns import unavailable
 
     named = sorted({f.host for f in faults if f.host})
     if args.hosts is None:
@@ -476,12 +488,12 @@ def build_parser() -> argparse.ArgumentParser:
     view.add_argument("--no-rerun", action="store_true", help="no telemetry")
     p.set_defaults(func=cmd_up)
 
-    from deploy.cli_cluster import add_parsers
+    from tasknet.deploy.cli_cluster import add_parsers
 
     add_parsers(sub)
 
     p = sub.add_parser("node", help="run one role as this process (what `up` starts; for other hosts)")
-    from deploy.node import add_arguments
+    from tasknet.deploy.node import add_arguments
 
     add_arguments(p)
     p.set_defaults(func=cmd_node)
@@ -502,11 +514,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from model.system import ScenarioError
+    from tasknet.model.system import ScenarioError
 
     argv = sys.argv[1:] if argv is None else argv
     if argv[:1] == ["router"]:   # `tasknet router ...`: a host's Zenoh router (deploy/router.py, deploy/plan.py)
-        from deploy.router import main as router_main
+        from tasknet.deploy.router import main as router_main
 
         return router_main(argv[1:])
     parser = build_parser()

@@ -10,7 +10,7 @@ import shutil
 import time
 from pathlib import Path
 
-from deploy.cli import CliError, _load, _out_dir
+from tasknet.deploy.cli import CliError, _load, _out_dir
 
 NODE_ACTIONS = {"kill": "kill one node (SIGKILL)", "pause": "freeze one node (SIGSTOP)",
                 "resume": "resume a paused node (SIGCONT)", "restart": "restart a sensor; it rejoins the run",
@@ -57,7 +57,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
 
 
 def cmd_act(args: argparse.Namespace) -> int:
-    from deploy.control import ControlError, act
+    from tasknet.deploy.control import ControlError, act
 
     params = {"ms": args.ms, "jitter_ms": args.jitter, "loss": args.loss} if args.command == "delay" else {}
     try:
@@ -68,7 +68,7 @@ def cmd_act(args: argparse.Namespace) -> int:
 
 
 def cmd_status(args: argparse.Namespace) -> int:
-    from deploy.control import ControlError, format_status, status
+    from tasknet.deploy.control import ControlError, format_status, status
 
     try:
         st = status(args.run)
@@ -80,14 +80,14 @@ def cmd_status(args: argparse.Namespace) -> int:
 
 def cmd_plan(args: argparse.Namespace) -> int:
     """Write the run's scenario and credentials to --out; print each host's commands."""
-    from bus.access import CONTROL, RECORDER, ROUTER, access_control
-    from bus.keys import Keys
-    from bus.session import lease_ms
-    from deploy.cluster import new_run_id
-    from deploy.credentials import make_credentials
-    from deploy.hosts import HostsError, hosts_option
-    from deploy.plan import RunArgs, format_plan, host_commands
-    from deploy.topology import node_names, sensor_neighbours
+    from tasknet.bus.access import CONTROL, RECORDER, ROUTER, access_control
+    from tasknet.bus.keys import Keys
+    from tasknet.bus.session import lease_ms
+    from tasknet.deploy.cluster import new_run_id
+    from tasknet.deploy.credentials import make_credentials
+    from tasknet.deploy.hosts import HostsError, hosts_option
+    from tasknet.deploy.plan import RunArgs, format_plan, host_commands
+    from tasknet.deploy.topology import node_names, sensor_neighbours
 
     sc = _load(args.scenario)
     if args.tls and args.insecure:

@@ -2,7 +2,7 @@
 
 Every role runs `tasknet node ROLE` in its own process group, stdout/stderr
 to `logs/`: forked from the launcher at start-up (deploy/forked.py: the
-imports are done once), a fresh interpreter (`python -m deploy node`) for a
+imports are done once), a fresh interpreter (`python -m tasknet.deploy node`) for a
 restart; `run.json` names the run id, the
 endpoint and every PID (how `tasknet status|kill|...` and the tests find it).
 """
@@ -22,22 +22,22 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from bus.access import CONTROL, RECORDER, ROUTER, access_control
-from bus.keys import Keys
-from bus.security import AUDIT_ENV
-from deploy import lifeline
-from deploy import rerun_server as rrs
-from deploy.credentials import make_credentials
-from deploy.emulation import Emulation
-from deploy.forked import ForkedProcess, can_fork, fork_node, forking, preload
-from deploy.hosts import Hosts
-from deploy.lifeline import launcher_env
-from deploy.netns import enter
-from deploy.plan import RunArgs, local_router, node_argv
-from deploy.topology import Placement, endpoint, node_names, placements, sensor_neighbours
-from model.faults import Fault
-from model.system import Scenario
-from model.validate import run_label
+from tasknet.bus.access import CONTROL, RECORDER, ROUTER, access_control
+from tasknet.bus.keys import Keys
+from tasknet.bus.security import AUDIT_ENV
+from tasknet.deploy import lifeline
+from tasknet.deploy import rerun_server as rrs
+from tasknet.deploy.credentials import make_credentials
+from tasknet.deploy.emulation import Emulation
+from tasknet.deploy.forked import ForkedProcess, can_fork, fork_node, forking, preload
+from tasknet.deploy.hosts import Hosts
+from tasknet.deploy.lifeline import launcher_env
+from tasknet.deploy.netns import enter
+from tasknet.deploy.plan import RunArgs, local_router, node_argv
+from tasknet.deploy.topology import Placement, endpoint, node_names, placements, sensor_neighbours
+from tasknet.model.faults import Fault
+from tasknet.model.system import Scenario
+from tasknet.model.validate import run_label
 
 log = logging.getLogger("tasknet.up")
 
@@ -109,7 +109,7 @@ class Cluster:
 
     def _spawn(self, name: str, argv: list[str], into: list[Child], fork: bool = False,
                foreign: bool = False, netns: str | None = None) -> Child:
-        """Start argv as `name`; fork: argv is a `python -m deploy ...` command, run in a forked child.
+        """Start argv as `name`; fork: argv is a `python -m tasknet.deploy ...` command, run in a forked child.
 
         netns: in that network namespace (an emulated host): a forked child enters it, a program is
         run by `ip netns exec`.  Every child dies with the launcher (deploy/lifeline.py): ours arm that
@@ -185,7 +185,7 @@ class Cluster:
         if self.emulation is not None:
             self.endpoint = self.emulation.start(self.opts.uses_tls)
         elif self.opts.topology == "router":
-            argv = [sys.executable, "-m", "deploy.router", "--listen", self.endpoint] + self._credentials_argv()
+            argv = [sys.executable, "-m", "tasknet.deploy.router", "--listen", self.endpoint] + self._credentials_argv()
             self.router = self._spawn("router", argv, self.servers)
             if not rrs.wait_for_port(port, 15.0, self.router.proc):
                 raise RuntimeError(f"the Zenoh router did not start (see {self.router.log_path})")
@@ -221,7 +221,7 @@ class Cluster:
 
     def node_argv(self, role: str, sensor_id: int | None = None, rejoining: bool = False) -> list[str]:
         place = self.placement(f"sensor/{sensor_id}" if role == "sensor" else role, rejoining)
-        return [sys.executable, "-m", "deploy", *node_argv(self.run_args(), role, place, sensor_id)]
+        return [sys.executable, "-m", "tasknet.deploy", *node_argv(self.run_args(), role, place, sensor_id)]
 
     def netns(self, name: str) -> str | None:
         """The namespace of node `name`'s emulated host (None: this machine's own)."""

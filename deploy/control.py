@@ -75,7 +75,7 @@ def find_run(run: str | None, root: Path = RUNS) -> tuple[Path, dict]:
 
 
 def check_node_name(info: dict, node: str) -> str:
-    from model.faults import FaultError, check_node
+    from tasknet.model.faults import FaultError, check_node
 
     sensors = sum(1 for n in info["pids"] if n.startswith("sensor/"))
     try:
@@ -88,10 +88,10 @@ def ask_launcher(info: dict, request: dict) -> dict:
     """Send one request to the run's launcher over Zenoh; its JSON answer (ControlError if it says no)."""
     import zenoh
 
-    from bus.access import CONTROL
-    from bus.keys import Keys
-    from bus.security import Credentials
-    from bus.session import zenoh_config
+    from tasknet.bus.access import CONTROL
+    from tasknet.bus.keys import Keys
+    from tasknet.bus.security import Credentials
+    from tasknet.bus.session import zenoh_config
 
     keys = Keys(info["run_id"])
     creds = Credentials.for_node(Path(info["credentials"]), CONTROL, "client", [info["endpoint"]],
@@ -131,7 +131,7 @@ def act(run: str | None, action: str, node: str, peer: str | None = None, **para
     if not launcher_alive(info):
         raise ControlError(f"run {info['run_id']} is not running")
     if action == "delay":
-        from model.faults import FaultError, check_delay
+        from tasknet.model.faults import FaultError, check_delay
 
         try:
             check_delay(params.get("ms", 0.0), params.get("jitter_ms", 0.0), params.get("loss", 0.0))
@@ -162,7 +162,7 @@ def status(run: str | None) -> dict:
 
 
 def status_from_records(path: Path, info: dict) -> dict:
-    from bus.records import read_records
+    from tasknet.bus.records import read_records
 
     running = launcher_alive(info)
     # once the launcher is gone its PIDs may belong to other processes: do not look at them

@@ -27,9 +27,9 @@ from collections.abc import Callable
 
 import zenoh
 
-from bus import codec
-from bus.keys import role_name
-from model.faults import (
+from tasknet.bus import codec
+from tasknet.bus.keys import role_name
+from tasknet.model.faults import (
     ACTIONS,
     HOST_ACTIONS,
     Fault,
@@ -40,7 +40,7 @@ from model.faults import (
     check_link,
     check_node,
 )
-from model.membership import membership_report
+from tasknet.model.membership import membership_report
 
 log = logging.getLogger("tasknet.control")
 

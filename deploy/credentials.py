@@ -26,7 +26,7 @@ from cryptography.hazmat.primitives import hashes, serialization
 from cryptography.hazmat.primitives.asymmetric import ec
 from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 
-from bus.security import ACL_FILE, CA_FILE, USERS_FILE, file_stem
+from tasknet.bus.security import ACL_FILE, CA_FILE, USERS_FILE, file_stem
 
 VALID_DAYS = 30   # a run's credentials outlive any run; a leaked set stops working within a month
 

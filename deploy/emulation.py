@@ -23,13 +23,13 @@ import tempfile
 import time
 from pathlib import Path
 
-from bus.links import HOSTS_ENV
-from bus.session import lease_ms
-from deploy import rerun_server as rrs
-from deploy.hosts import Hosts, HostsError
-from deploy.netns import Lab, sweep
-from deploy.plan import ROUTER_PORT, host_commands, router_argv
-from deploy.topology import endpoint
+from tasknet.bus.links import HOSTS_ENV
+from tasknet.bus.session import lease_ms
+from tasknet.deploy import rerun_server as rrs
+from tasknet.deploy.hosts import Hosts, HostsError
+from tasknet.deploy.netns import Lab, sweep
+from tasknet.deploy.plan import ROUTER_PORT, host_commands, router_argv
+from tasknet.deploy.topology import endpoint
 
 log = logging.getLogger("tasknet.up")
 
@@ -80,7 +80,7 @@ class Emulation:
         for host in self.hosts.names:
             argv = router_argv(host, self.hosts, self.lab.addresses(host), self.lab.reach, tls,
                                cluster.credentials, self.lease())
-            self.routers[host] = cluster._spawn(f"router-{host}", [sys.executable, "-m", "deploy", *argv],
+            self.routers[host] = cluster._spawn(f"router-{host}", [sys.executable, "-m", "tasknet.deploy", *argv],
                                                 cluster.servers, netns=self.lab.ns(host))
             forwards = [f"tcp:127.0.0.1:{rerun_port}=unix:{self.sockets / 'rerun.sock'}"] if rerun_port else []
             if host == self.hosts.names[0]:
@@ -107,7 +107,7 @@ class Emulation:
         return int(found.group(1))
 
     def _relay(self, name: str, forwards: list[str], netns: str | None) -> None:
-        argv = [sys.executable, "-m", "deploy.relay"] + [a for f in forwards for a in ("--forward", f)]
+        argv = [sys.executable, "-m", "tasknet.deploy.relay"] + [a for f in forwards for a in ("--forward", f)]
         child = self.cluster._spawn(name, argv, self.cluster.servers, netns=netns)
         _wait_for_line(child, "relay ready", READY_TIMEOUT_S)
 

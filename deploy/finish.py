@@ -12,12 +12,12 @@ import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from deploy.audit import denials, describe
-from deploy.figures import draw_all
-from deploy.keepup import keep_up
-from deploy.merge import counters, merge_cluster, read_events, steady_ticks_per_s
-from deploy.records import read_run, write_run
-from model.system import Scenario
+from tasknet.deploy.audit import denials, describe
+from tasknet.deploy.figures import draw_all
+from tasknet.deploy.keepup import keep_up
+from tasknet.deploy.merge import counters, merge_cluster, read_events, steady_ticks_per_s
+from tasknet.deploy.records import read_run, write_run
+from tasknet.model.system import Scenario
 
 EXIT_FAILED = 1
 EXIT_OVERLOADED = 4     # realtime: the run went to its end but did not keep up with its period (deploy/keepup.py)
@@ -152,7 +152,7 @@ def _print_summary(sc: Scenario, out: Path, summary: dict, ticks: int, end: RunE
 
 def orphaned(out: Path) -> str | None:
     """Why the run in `out` cannot be reported yet (its launcher still runs), or None."""
-    from deploy.control import launcher_alive
+    from tasknet.deploy.control import launcher_alive
 
     info = json.loads((out / "run.json").read_text())
     return f"its launcher (pid {info['launcher_pid']}) is still running" if launcher_alive(info) else None

@@ -28,9 +28,10 @@ import traceback
 from collections.abc import Callable
 from pathlib import Path
 
-from deploy import lifeline
+from tasknet.deploy import lifeline
 
-PRELOAD = ("agents.process", "center.process", "plant.process", "deploy.node", "deploy.cli")
+PRELOAD = ("tasknet.agents.process", "tasknet.center.process", "tasknet.plant.process",
+           "tasknet.deploy.node", "tasknet.deploy.cli")
 
 
 def preload() -> None:
@@ -119,7 +120,7 @@ def forking():
 
 def fork_node(argv: list[str], log_path: Path, env: dict[str, str],
               enter: Callable[[], None] | None = None) -> ForkedProcess:
-    """Fork and run `tasknet node` with argv (what follows `python -m deploy`) in the child (within forking()).
+    """Fork and run `tasknet node` with argv (what follows `python -m tasknet.deploy`) in the child (within forking()).
 
     enter: run first in the child (into an emulated host's network namespace, deploy/netns.enter)."""
     sys.stdout.flush()   # else the child's copy of the buffers lands in its log
@@ -132,7 +133,7 @@ def fork_node(argv: list[str], log_path: Path, env: dict[str, str],
         if enter is not None:
             enter()
         _become_node(log_path, env)
-        from deploy.cli import main
+        from tasknet.deploy.cli import main
 
         code = main(argv)
     except SystemExit as exc:

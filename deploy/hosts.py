@@ -31,10 +31,10 @@ from typing import Any
 
 import numpy as np
 
-from deploy.topology import node_names
-from model.faults import FaultError, check_delay, check_node
-from model.graph import balanced_parts, cut_edges
-from model.system import Scenario
+from tasknet.deploy.topology import node_names
+from tasknet.model.faults import FaultError, check_delay, check_node
+from tasknet.model.graph import balanced_parts, cut_edges
+from tasknet.model.system import Scenario
 
 HOST_NAME = re.compile(r"^[a-z][a-z0-9]{0,7}$")   # part of namespace and interface names (15 bytes at most)
 MAX_HOSTS = 16            # every pair of hosts is a link with its own /24 (120 of them)

@@ -12,11 +12,11 @@ from pathlib import Path
 import numpy as np
 import pyarrow as pa
 
-from bus.records import read_records, read_rows
-from model.bounds import theorem_bounds
-from model.simulate import SimResult, Switch
-from model.switching import CAUSES, NO_SWITCH
-from model.system import Scenario
+from tasknet.bus.records import read_records, read_rows
+from tasknet.model.bounds import theorem_bounds
+from tasknet.model.simulate import SimResult, Switch
+from tasknet.model.switching import CAUSES, NO_SWITCH
+from tasknet.model.system import Scenario
 
 
 def _matrix(table: pa.Table, column: str) -> np.ndarray:

@@ -20,8 +20,8 @@ import shutil
 import subprocess
 from pathlib import Path
 
-from deploy.hosts import Hosts, Link
-from deploy.lifeline import pid_alive
+from tasknet.deploy.hosts import Hosts, Link
+from tasknet.deploy.lifeline import pid_alive
 
 PREFIX = "tasknet-"
 NETNS_DIR = Path("/run/netns")

@@ -10,11 +10,11 @@ from pathlib import Path
 
 import zenoh
 
-from bus.keys import role_name
-from bus.runtime import RoleOptions
-from bus.security import Credentials, CredentialsError
-from deploy import lifeline
-from model.system import load_scenario
+from tasknet.bus.keys import role_name
+from tasknet.bus.runtime import RoleOptions
+from tasknet.bus.security import Credentials, CredentialsError
+from tasknet.deploy import lifeline
+from tasknet.model.system import load_scenario
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 EXIT_NO_LINK = 1
@@ -45,7 +45,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run_node(args: argparse.Namespace, fail: type[Exception]) -> int:
-    sc = load_scenario(args.scenario, check_bounds=not args.validated)
+    from tasknet.deploy.cli import scenario_path
+
+    sc = load_scenario(scenario_path(args.scenario), check_bounds=not args.validated)
     if args.role == "sensor" and (args.id is None or not 1 <= args.id <= sc.n_sensors):
         raise fail(f"node sensor: --id must be 1..{sc.n_sensors}, got {args.id}")
     if args.run < 0:
@@ -106,17 +108,17 @@ def _connect(args: argparse.Namespace) -> list[str]:
 
 def _run_role(args: argparse.Namespace, sc, opts: RoleOptions) -> int:
     if args.role == "plant":
-        from plant.process import run_plant
+        from tasknet.plant.process import run_plant
 
         return run_plant(sc, opts)
     if args.role == "center":
-        from bus.keys import role_name
-        from center.process import run_center
+        from tasknet.bus.keys import role_name
+        from tasknet.center.process import run_center
 
         expect = {"plant"} | {role_name("sensor", i + 1) for i in range(sc.n_sensors)}
         if args.expect_recorder:
             expect.add("recorder")
         return run_center(sc, opts, expect)
-    from agents.process import run_sensor
+    from tasknet.agents.process import run_sensor
 
     return run_sensor(sc, opts, args.id)

@@ -12,9 +12,9 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-from bus.security import scheme
-from deploy.hosts import Hosts
-from deploy.topology import Placement
+from tasknet.bus.security import scheme
+from tasknet.deploy.hosts import Hosts
+from tasknet.deploy.topology import Placement
 
 ROUTER_PORT = 7447   # every host's router, on every one of its addresses (its own namespace: no clash)
 

@@ -13,14 +13,14 @@ from collections.abc import Callable
 
 import numpy as np
 
-from bus import codec
-from bus.records import RecordWriter
-from bus.runtime import log_event, scenario_codec
-from bus.session import WAKE, Handshake, Node, lease_ms
-from bus.telemetry import Telemetry
-from bus.telemetry_scene import FAULT_MARKS, graph_edges, graph_nodes
-from deploy.cluster import Cluster
-from model.membership import membership_report
+from tasknet.bus import codec
+from tasknet.bus.records import RecordWriter
+from tasknet.bus.runtime import log_event, scenario_codec
+from tasknet.bus.session import WAKE, Handshake, Node, lease_ms
+from tasknet.bus.telemetry import Telemetry
+from tasknet.bus.telemetry_scene import FAULT_MARKS, graph_edges, graph_nodes
+from tasknet.deploy.cluster import Cluster
+from tasknet.model.membership import membership_report
 
 log = logging.getLogger("tasknet.up")
 
@@ -191,7 +191,7 @@ class Recorder:
 
 def log_static_scene(rec: Recorder) -> None:
     """Task balls, references, the sensor graph and the layout: logged once by the recorder."""
-    from bus.telemetry_scene import blueprint, scene
+    from tasknet.bus.telemetry_scene import blueprint, scene
 
     for entity, factory in scene(rec.sc):
         rec.telemetry.static(entity, factory)

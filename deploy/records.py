@@ -11,10 +11,10 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from model.bounds import assumption_report, stage_reach
-from model.graph import is_connected, spectrum
-from model.simulate import SimResult
-from model.system import Scenario
+from tasknet.model.bounds import assumption_report, stage_reach
+from tasknet.model.graph import is_connected, spectrum
+from tasknet.model.simulate import SimResult
+from tasknet.model.system import Scenario
 
 BOUND_KEYS = ("kind", "lambda_max_P", "lambda_min_P", "lambda_max_Pstar", "lambda_min_Pstar", "lambda_c", "kappa",
               "rho", "tau", "gamma0", "gamma", "d0", "varpi", "L0", "L0_ceil", "chi_0", "chi_inf", "R_Tu", "lam",

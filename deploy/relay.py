@@ -1,6 +1,6 @@
 """Byte relays between network namespaces, over Unix sockets (which every namespace sees).
 
-`python -m deploy.relay --forward tcp:127.0.0.1:9000=unix:/run/x.sock ...`: accept on the left side,
+`python -m tasknet.deploy.relay --forward tcp:127.0.0.1:9000=unix:/run/x.sock ...`: accept on the left side,
 connect to the right, copy both ways.  Emulated hosts use two halves for each bridge, one in each
 namespace: the launcher reaches h1's router (root 127.0.0.1:Q -> socket -> h1's 127.0.0.1:7447), and
 every host's nodes reach the Rerun server (their 127.0.0.1:P -> socket -> root's 127.0.0.1:P).  The
@@ -17,7 +17,7 @@ import os
 import signal
 import sys
 
-from deploy import lifeline
+from tasknet.deploy import lifeline
 
 CHUNK = 1 << 16
 

@@ -1,4 +1,4 @@
-"""A Zenoh router as its own process: `python -m deploy.router --listen tcp/127.0.0.1:PORT`."""
+"""A Zenoh router as its own process: `python -m tasknet.deploy.router --listen tcp/127.0.0.1:PORT`."""
 
 from __future__ import annotations
 
@@ -11,10 +11,10 @@ from pathlib import Path
 
 import zenoh
 
-from bus.access import ROUTER
-from bus.security import Credentials, uses_tls
-from bus.session import ROUTER_LEASE_MS, StopFlag, zenoh_config
-from deploy import lifeline
+from tasknet.bus.access import ROUTER
+from tasknet.bus.security import Credentials, uses_tls
+from tasknet.bus.session import ROUTER_LEASE_MS, StopFlag, zenoh_config
+from tasknet.deploy import lifeline
 
 CLOSE_TIMEOUT_S = 2.0
 

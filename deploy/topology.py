@@ -15,9 +15,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from bus.security import scheme
-from model.graph import neighbours
-from model.system import Scenario
+from tasknet.bus.security import scheme
+from tasknet.model.graph import neighbours
+from tasknet.model.system import Scenario
 
 TOPOLOGIES = ("router", "peer", "graph")
 

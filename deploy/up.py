@@ -20,16 +20,16 @@ from pathlib import Path
 
 import zenoh
 
-from bus.runtime import start_timeout
-from bus.session import StopFlag
-from deploy.cluster import Cluster, UpOptions, new_run_id, reap
-from deploy.controller import Controller
-from deploy.finish import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OVERLOADED, outcome_kind
-from deploy.keepup import keep_up
-from deploy.progress import ProgressLine
-from deploy.recorder import Recorder, log_static_scene
-from deploy.verdict import SensorsGone, Watch, failure
-from model.system import Scenario
+from tasknet.bus.runtime import start_timeout
+from tasknet.bus.session import StopFlag
+from tasknet.deploy.cluster import Cluster, UpOptions, new_run_id, reap
+from tasknet.deploy.controller import Controller
+from tasknet.deploy.finish import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OVERLOADED, outcome_kind
+from tasknet.deploy.keepup import keep_up
+from tasknet.deploy.progress import ProgressLine
+from tasknet.deploy.recorder import Recorder, log_static_scene
+from tasknet.deploy.verdict import SensorsGone, Watch, failure
+from tasknet.model.system import Scenario
 
 __all__ = ["EXIT_OVERLOADED", "UpOptions", "new_run_id", "outcome_kind", "run_cluster"]
 

@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 if TYPE_CHECKING:
-    from model.system import Scenario
+    from tasknet.model.system import Scenario
 
 
 def spectral_radius(m: np.ndarray) -> float:
@@ -317,7 +317,7 @@ def theorem_bounds(sc: Scenario) -> TheoremBounds:
 
 def assumption_report(sc: Scenario, tb: TheoremBounds) -> dict:
     """Which assumptions hold (Assumption 2.1 (ii)-(iv), alpha range, (7)), with the numbers behind them."""
-    from model.graph import alpha_max, is_connected, spectrum
+    from tasknet.model.graph import alpha_max, is_connected, spectrum
 
     lambda2, lambda_max = spectrum(sc.laplacian)
     rho_abk = spectral_radius(sc.A + sc.B @ sc.K)

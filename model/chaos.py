@@ -14,8 +14,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from model.faults import Fault
-from model.system import Scenario
+from tasknet.model.faults import Fault
+from tasknet.model.system import Scenario
 
 WARMUP = 20      # no fault before this tick
 SETTLE = 150     # fault-free ticks at the end (the recovery check looks 100 ticks past the last fault)

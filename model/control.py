@@ -11,11 +11,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from model.bounds import TheoremBounds, theorem_bounds
-from model.reference import ReferenceTable
-from model.switching import NO_SWITCH, SwitchState, event_bound, is_complete, switch_step
-from model.system import Scenario
-from model.tight import TightBound
+from tasknet.model.bounds import TheoremBounds, theorem_bounds
+from tasknet.model.reference import ReferenceTable
+from tasknet.model.switching import NO_SWITCH, SwitchState, event_bound, is_complete, switch_step
+from tasknet.model.system import Scenario
+from tasknet.model.tight import TightBound
 
 
 def control_law(xhat_s: np.ndarray, r: np.ndarray, u_r: np.ndarray, K: np.ndarray, control_on: bool) -> np.ndarray:

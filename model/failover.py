@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from model.system import Scenario
+from tasknet.model.system import Scenario
 
 
 def hops_from(adj: np.ndarray, source: int) -> np.ndarray:

@@ -12,9 +12,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from model.bounds import collective_gain, spectral_radius
-from model.failover import hops_from
-from model.system import Scenario
+from tasknet.model.bounds import collective_gain, spectral_radius
+from tasknet.model.failover import hops_from
+from tasknet.model.system import Scenario
 
 
 @dataclass(frozen=True)

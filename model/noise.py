@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from model.system import Scenario
+from tasknet.model.system import Scenario
 
 
 @dataclass(frozen=True)

@@ -13,13 +13,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from model import estimator
-from model.bounds import TheoremBounds, theorem_bounds
-from model.control import CenterLaw, measure, measure_sensor, plant_step
-from model.graph import consensus_matrix, neighbours
-from model.noise import RunNoise, draw_run
-from model.switching import CAUSES, NO_SWITCH
-from model.system import Scenario
+from tasknet.model import estimator
+from tasknet.model.bounds import TheoremBounds, theorem_bounds
+from tasknet.model.control import CenterLaw, measure, measure_sensor, plant_step
+from tasknet.model.graph import consensus_matrix, neighbours
+from tasknet.model.noise import RunNoise, draw_run
+from tasknet.model.switching import CAUSES, NO_SWITCH
+from tasknet.model.system import Scenario
 
 
 @dataclass

@@ -16,11 +16,11 @@ from typing import Any
 
 import numpy as np
 
-from model import bounds as bnd
-from model.faults import Fault, FaultError, parse_faults
-from model.graph import adjacency, alpha_max, default_alpha, is_connected, laplacian, spectrum
-from model.reference import Reference, UnreachableError, minimum_energy_reference
-from model.validate import (  # noqa: F401  (ScenarioError is part of this module's API)
+from tasknet.model import bounds as bnd
+from tasknet.model.faults import Fault, FaultError, parse_faults
+from tasknet.model.graph import adjacency, alpha_max, default_alpha, is_connected, laplacian, spectrum
+from tasknet.model.reference import Reference, UnreachableError, minimum_energy_reference
+from tasknet.model.validate import (  # noqa: F401  (ScenarioError is part of this module's API)
     MAX_HORIZON,
     MAX_MEMORY,
     MAX_NAME,

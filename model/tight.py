@@ -30,10 +30,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from model.bounds import block_diag
-from model.noise import RunNoise
-from model.reference import ReferenceTable
-from model.system import Scenario
+from tasknet.model.bounds import block_diag
+from tasknet.model.noise import RunNoise
+from tasknet.model.reference import ReferenceTable
+from tasknet.model.system import Scenario
 
 CHUNK = 16          # ticks of a segment evaluated per batch
 SAFETY = 1 + 1e-9   # rounding of the norms

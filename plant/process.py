@@ -13,12 +13,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from bus import codec
-from bus.keys import HELLO
-from bus.runtime import RoleOptions, RoleRuntime, start_timeout, wait_until
-from model.control import measure_sensor, plant_step
-from model.noise import draw_run
-from model.system import Scenario
+from tasknet.bus import codec
+from tasknet.bus.keys import HELLO
+from tasknet.bus.runtime import RoleOptions, RoleRuntime, start_timeout, wait_until
+from tasknet.model.control import measure_sensor, plant_step
+from tasknet.model.noise import draw_run
+from tasknet.model.system import Scenario
 
 ROLE = "plant"
 WINDOW = 8  # ticks ahead that a message may legitimately be

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pyarrow.parquet as pq
 
-from bus.records import count_rows
+from tasknet.bus.records import count_rows
 
 ROOT = Path(__file__).resolve().parents[1]
 SMALL = ROOT / "scenarios" / "small.toml"
@@ -28,7 +28,7 @@ INSECURE = os.environ.get("TASKNET_TEST_INSECURE") == "1"
 def up_command(scenario: Path | str, out: Path, *extra: str) -> list[str]:
     extra = tuple(extra) + (("--insecure",) if INSECURE and "--insecure" not in extra and "--audit" not in extra
                             else ())
-    return [sys.executable, "-m", "deploy", "up", str(scenario), "--out", str(out), *extra]
+    return [sys.executable, "-m", "tasknet.deploy", "up", str(scenario), "--out", str(out), *extra]
 
 
 def run_up(scenario: Path | str, out: Path, *extra: str, timeout: float = 300) -> subprocess.CompletedProcess:
@@ -115,7 +115,7 @@ def run_beside(proc: subprocess.Popen, work, sessions: tuple = ()) -> tuple[int,
 
 def assert_matches_engine(out: Path, sc, run: int, atol: float = 1e-9, bound: str = "theorem"):
     """The cluster run equals the in-process run of the same Monte Carlo index, tick by tick."""
-    from model.simulate import simulate
+    from tasknet.model.simulate import simulate
 
     ref = simulate(sc, runs=1, first_run=run, bound=bound)
     s = summary(out)

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from model.system import Scenario, load_scenario
+from tasknet.model.system import Scenario, load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / "scenarios" / "paper.toml"

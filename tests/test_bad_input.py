@@ -8,8 +8,8 @@ import time
 import pytest
 
 from conftest import SMALL
-from deploy.cli import main
-from deploy.control import find_run, launcher_alive
+from tasknet.deploy.cli import main
+from tasknet.deploy.control import find_run, launcher_alive
 
 BIG = "9" * 400
 

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 from scipy.linalg import block_diag
 
-from model import bounds as bnd
-from model.simulate import simulate
+from tasknet.model import bounds as bnd
+from tasknet.model.simulate import simulate
 
 
 def _literal(sc):
@@ -149,8 +149,8 @@ def test_error_map_matches_simulated_noise_free_errors(small):
 def test_the_fast_forms_of_lambda_c_and_kappa_equal_their_definitions(paper, small, monkeypatch):
     """eq. (6) as printed (dense Nn x Nn norms) against the N x N and Lanczos forms used at large N."""
     from conftest import ROOT
-    from model import bounds as b
-    from model.system import load_scenario
+    from tasknet.model import bounds as b
+    from tasknet.model.system import load_scenario
 
     n100 = load_scenario(ROOT / "scenarios" / "paper-n100.toml", check_bounds=False)
     for sc in (paper, small, n100):
@@ -168,8 +168,8 @@ def test_the_fast_forms_of_lambda_c_and_kappa_equal_their_definitions(paper, sma
 
 def test_the_error_map_radius_by_arnoldi_equals_the_dense_one(monkeypatch):
     from conftest import ROOT
-    from model import bounds as b
-    from model.system import load_scenario
+    from tasknet.model import bounds as b
+    from tasknet.model.system import load_scenario
 
     n100 = load_scenario(ROOT / "scenarios" / "paper-n100.toml", check_bounds=False)
     dense = {s: b.spectral_radius(b.error_map(n100, s)) for s in (0, 49, 99)}

@@ -8,8 +8,8 @@ import sys
 import pytest
 
 from conftest import ROOT, SMALL
-from model.chaos import SETTLE, WARMUP, chaos_schedule
-from model.system import load_scenario
+from tasknet.model.chaos import SETTLE, WARMUP, chaos_schedule
+from tasknet.model.system import load_scenario
 
 
 def _long_small(tmp_path):
@@ -45,7 +45,7 @@ def test_chaos_on_the_small_scenario_ends_honestly_and_reports_every_invariant(t
     """One fault per 100 ticks: the outcome is the table's and no process is left -- always; the records
     and recovery invariants are checked and reported (on denser schedules some seeds still break them:
     `make bench` runs 10 seeds and says how many held, README "Faults of the whole system")."""
-    done = subprocess.run([sys.executable, "-m", "deploy", "chaos", str(_long_small(tmp_path)), "--seed", str(seed),
+    done = subprocess.run([sys.executable, "-m", "tasknet.deploy", "chaos", str(_long_small(tmp_path)), "--seed", str(seed),
                            "--faults-per-100-ticks", "1", "--out", str(tmp_path / "run")],
                           capture_output=True, text=True, cwd=ROOT, timeout=600)
     out = done.stdout

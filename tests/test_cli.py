@@ -7,7 +7,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from conftest import PAPER, SMALL
-from deploy.cli import main
+from tasknet.deploy.cli import main
 
 SUMMARY_KEYS = {"scenario", "engine", "runs", "seed", "ticks", "wall_s", "graph", "assumptions", "bounds",
                 "switches", "switch_ticks", "errors"}

@@ -6,6 +6,7 @@ import signal
 
 import numpy as np
 import pytest
+
 from cluster_helpers import (
     assert_matches_engine,
     pid_alive,
@@ -16,7 +17,6 @@ from cluster_helpers import (
     wait_for_run_file,
     wait_for_tick,
 )
-
 from conftest import PAPER, SMALL
 
 pytestmark = pytest.mark.cluster
@@ -78,7 +78,7 @@ def test_trace_has_the_simulate_columns_plus_cluster_ones(small_run):
 def test_recording_holds_the_entities_and_every_row(small_run, small):
     from rerun.chunk import RrdReader
 
-    from bus.records import read_records
+    from tasknet.bus.records import read_records
 
     out, _ = small_run
     rrd = out / "recording.rrd"
@@ -127,7 +127,7 @@ def test_sigterm_stops_every_process_and_keeps_the_records(tmp_path, small):
     # nothing recorded is lost: every sensor row in the records is in the recording too
     from rerun.chunk import RrdReader
 
-    from bus.records import read_records
+    from tasknet.bus.records import read_records
 
     rows: dict[str, int] = {}
     for chunk in RrdReader(out / "recording.rrd").stream():
@@ -178,17 +178,17 @@ def test_node_rejects_bad_arguments_in_one_line(tmp_path):
 
     from cluster_helpers import ROOT
 
-    proc = subprocess.run([sys.executable, "-m", "deploy", "node", "sensor", str(SMALL), "--id", "9"],
+    proc = subprocess.run([sys.executable, "-m", "tasknet.deploy", "node", "sensor", str(SMALL), "--id", "9"],
                           capture_output=True, text=True, cwd=ROOT, timeout=60)
     assert proc.returncode == 2
     assert proc.stderr.strip() == "tasknet: error: node sensor: --id must be 1..6, got 9"
-    proc = subprocess.run([sys.executable, "-m", "deploy", "up", str(SMALL), "--run-id", "a/b"],
+    proc = subprocess.run([sys.executable, "-m", "tasknet.deploy", "up", str(SMALL), "--run-id", "a/b"],
                           capture_output=True, text=True, cwd=ROOT, timeout=60)
     assert proc.returncode == 2 and "--run-id: must be one key chunk" in proc.stderr
 
 
 def test_a_second_run_into_the_same_directory_starts_its_records_afresh(tmp_path, small):
-    from bus.records import read_records
+    from tasknet.bus.records import read_records
 
     out = tmp_path / "again"
     for _ in range(2):

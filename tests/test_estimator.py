@@ -4,9 +4,9 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from model import estimator
-from model.control import control_law
-from model.graph import adjacency, consensus_matrix, laplacian, neighbours
+from tasknet.model import estimator
+from tasknet.model.control import control_law
+from tasknet.model.graph import adjacency, consensus_matrix, laplacian, neighbours
 
 
 def _random_setup(rng, n_sensors, n, p, m_max):

@@ -11,6 +11,7 @@ import time
 
 import numpy as np
 import pytest
+
 from cluster_helpers import (
     ROOT,
     long_small,
@@ -23,18 +24,17 @@ from cluster_helpers import (
     wait_for_run_file,
     wait_for_tick,
 )
-
-from bus.records import read_records
 from conftest import PAPER, SMALL
-from deploy.control import format_status
-from model.simulate import simulate
+from tasknet.bus.records import read_records
+from tasknet.deploy.control import format_status
+from tasknet.model.simulate import simulate
 
 pytestmark = pytest.mark.cluster
 PAPER_FAULTS = ROOT / "scenarios" / "faults" / "paper-faults.toml"
 
 
 def tasknet(*args: str, cwd=ROOT) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "deploy", *args], capture_output=True, text=True, cwd=cwd,
+    return subprocess.run([sys.executable, "-m", "tasknet.deploy", *args], capture_output=True, text=True, cwd=cwd,
                           timeout=60)
 
 

@@ -10,15 +10,15 @@ import time
 import numpy as np
 import pytest
 
-from bus.codec import BadMessage, ctl_msg, est_msg, health_msg, lost_msg, pack
-from bus.impair import Impairment
-from bus.keys import Keys
-from bus.runtime import scenario_codec
 from conftest import PAPER, ROOT, SMALL, raw
-from model.failover import backup_sensor, hop_matrix, hops_from
-from model.faults import Fault, parse_faults
-from model.membership import components, membership_report
-from model.system import ScenarioError, scenario_from_dict
+from tasknet.bus.codec import BadMessage, ctl_msg, est_msg, health_msg, lost_msg, pack
+from tasknet.bus.impair import Impairment
+from tasknet.bus.keys import Keys
+from tasknet.bus.runtime import scenario_codec
+from tasknet.model.failover import backup_sensor, hop_matrix, hops_from
+from tasknet.model.faults import Fault, parse_faults
+from tasknet.model.membership import components, membership_report
+from tasknet.model.system import ScenarioError, scenario_from_dict
 
 
 def test_fault_entries_are_read_sorted_and_checked():
@@ -74,12 +74,12 @@ def test_a_bad_fault_entry_is_one_line_naming_it(entry, message):
 def test_up_rejects_a_bad_faults_file_in_one_line(tmp_path):
     bad = tmp_path / "f.toml"
     bad.write_text('[[faults]]\ntick = 3\naction = "pause"\nnode = "sensor/99"\n')
-    done = subprocess.run([sys.executable, "-m", "deploy", "up", str(PAPER), "--faults", str(bad), "--out",
+    done = subprocess.run([sys.executable, "-m", "tasknet.deploy", "up", str(PAPER), "--faults", str(bad), "--out",
                            str(tmp_path / "r")], capture_output=True, text=True, cwd=ROOT, timeout=60)
     assert done.returncode == 2
     assert done.stderr == (f"tasknet: error: {bad}: faults[0].node: unknown node 'sensor/99': use plant, center "
                            "or sensor/1..sensor/30\n")
-    done = subprocess.run([sys.executable, "-m", "deploy", "up", str(PAPER), "--period", "50"],
+    done = subprocess.run([sys.executable, "-m", "tasknet.deploy", "up", str(PAPER), "--period", "50"],
                           capture_output=True, text=True, cwd=ROOT, timeout=60)
     assert done.returncode == 2 and done.stderr == "tasknet: error: --period: only with --realtime\n"
 
@@ -87,7 +87,7 @@ def test_up_rejects_a_bad_faults_file_in_one_line(tmp_path):
 @pytest.mark.parametrize("command", [["pause", "sensor/2"], ["resume", "plant"], ["restart", "sensor/1"],
                                      ["delay", "center", "30"], ["heal", "sensor/4"]])
 def test_control_commands_without_a_running_cluster_say_so(tmp_path, command):
-    done = subprocess.run([sys.executable, "-m", "deploy", *command], capture_output=True, text=True, cwd=tmp_path,
+    done = subprocess.run([sys.executable, "-m", "tasknet.deploy", *command], capture_output=True, text=True, cwd=tmp_path,
                           timeout=60)
     assert done.returncode == 2
     assert done.stderr == "tasknet: error: no running cluster under runs/ (start one with `tasknet up`)\n"

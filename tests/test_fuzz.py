@@ -13,8 +13,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from conftest import PAPER, SMALL
-from deploy.cli import main
-from model.system import ScenarioError, scenario_from_dict
+from tasknet.deploy.cli import main
+from tasknet.model.system import ScenarioError, scenario_from_dict
 
 BASES = {"small": tomllib.loads(SMALL.read_text()), "paper": tomllib.loads(PAPER.read_text())}
 EXAMPLES = int(os.environ.get("TASKNET_FUZZ_EXAMPLES", "300"))   # a longer hunt: TASKNET_FUZZ_EXAMPLES=4000 (passed, 2026-12-16)
@@ -104,7 +104,7 @@ HOSTS_PATHS = _paths(HOSTS_BASE)
 @given(mutations=st.lists(st.tuples(st.sampled_from(HOSTS_PATHS), WRONG), min_size=1, max_size=3))
 def test_a_mutated_hosts_file_is_a_placement_or_one_line(small, mutations):
     """--hosts FILE (issue 12): every mutation gives a placement or one HostsError line."""
-    from deploy.hosts import Hosts, HostsError, hosts_from_dict
+    from tasknet.deploy.hosts import Hosts, HostsError, hosts_from_dict
 
     tree = copy.deepcopy(HOSTS_BASE)
     for path, value in mutations:

@@ -1,6 +1,14 @@
 import numpy as np
 
-from model.graph import adjacency, consensus_matrix, default_alpha, is_connected, laplacian, neighbours, spectrum
+from tasknet.model.graph import (
+    adjacency,
+    consensus_matrix,
+    default_alpha,
+    is_connected,
+    laplacian,
+    neighbours,
+    spectrum,
+)
 
 
 def test_paper_graph_spectrum_within_two_percent_of_section_5(paper):

@@ -11,13 +11,13 @@ import msgpack
 import numpy as np
 import pytest
 import zenoh
-from cluster_helpers import assert_matches_engine, run_beside, start_up, summary, wait_for_run_file, wait_for_tick
 
-from bus import codec
-from bus.keys import Keys
-from bus.session import zenoh_config
+from cluster_helpers import assert_matches_engine, run_beside, start_up, summary, wait_for_run_file, wait_for_tick
 from conftest import SMALL
-from model.system import load_scenario
+from tasknet.bus import codec
+from tasknet.bus.keys import Keys
+from tasknet.bus.session import zenoh_config
+from tasknet.model.system import load_scenario
 
 pytestmark = pytest.mark.cluster
 

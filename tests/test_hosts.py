@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
 from cluster_helpers import (
     ROOT,
     assert_matches_engine,
@@ -24,13 +25,12 @@ from cluster_helpers import (
     wait_for_run_file,
     wait_for_tick,
 )
-
-from bus.codec import Message
-from bus.links import InboundLinks, host_rules
 from conftest import PAPER, SMALL
-from deploy.hosts import HostsError, hosts_from_dict, spread
-from deploy.netns import namespaces, unavailable
-from model.graph import balanced_parts, cut_edges
+from tasknet.bus.codec import Message
+from tasknet.bus.links import InboundLinks, host_rules
+from tasknet.deploy.hosts import HostsError, hosts_from_dict, spread
+from tasknet.deploy.netns import namespaces, unavailable
+from tasknet.model.graph import balanced_parts, cut_edges
 
 NO_NETNS = unavailable()
 needs_netns = pytest.mark.skipif(NO_NETNS is not None, reason=NO_NETNS or "")
@@ -41,7 +41,7 @@ def _ours(pid: int) -> list[str]:
 
 
 def _records(out, role: str) -> dict:
-    from bus.records import read_records
+    from tasknet.bus.records import read_records
 
     return read_records(out / "records" / role).to_pydict()
 
@@ -195,7 +195,7 @@ def test_hosts_reproduce_the_engine_and_leave_nothing_behind(tmp_path, small):
     where = info["hosts"]["where"]
     _, labels, colors = _network(out, "tick", "GraphNodes:labels", "GraphNodes:colors")[0]
     assert labels == [f"{i} {where[f'sensor/{i}']}" for i in range(1, 7)]
-    from bus.telemetry_scene import SCHEDULED_COLOR
+    from tasknet.bus.telemetry_scene import SCHEDULED_COLOR
 
     red = int.from_bytes(bytes([*SCHEDULED_COLOR, 255]), "big")   # s(t) is red whatever its host
     by_host: dict[str, set] = {}
@@ -237,7 +237,7 @@ def test_sigterm_and_a_crash_remove_the_namespaces(tmp_path):
     deadline = time.monotonic() + 30
     while any(pid_alive(p) for p in info["pids"].values()) and time.monotonic() < deadline:
         time.sleep(0.1)
-    report = subprocess.run([sys.executable, "-m", "deploy", "report", str(out)], capture_output=True, text=True,
+    report = subprocess.run([sys.executable, "-m", "tasknet.deploy", "report", str(out)], capture_output=True, text=True,
                             cwd=ROOT, timeout=120)
     assert _ours(info["launcher_pid"]) == [], report.stdout + report.stderr
 
@@ -287,7 +287,7 @@ def test_the_plan_run_by_hand_in_two_namespaces_forms_a_cluster(tmp_path):
         hosts.write_text('[[hosts]]\nname = "a"\naddress = "10.78.0.1"\n[[hosts]]\nname = "b"\n'
                          'address = "10.78.0.2"\n')
         plan_dir = tmp_path / "plan"
-        plan = subprocess.run([sys.executable, "-m", "deploy", "plan", str(SMALL), "--hosts", str(hosts),
+        plan = subprocess.run([sys.executable, "-m", "tasknet.deploy", "plan", str(SMALL), "--hosts", str(hosts),
                                "--out", str(plan_dir)], capture_output=True, text=True, cwd=ROOT, timeout=60)
         assert plan.returncode == 0, plan.stderr
         procs: dict[str, subprocess.Popen] = {}
@@ -300,7 +300,7 @@ def test_the_plan_run_by_hand_in_two_namespaces_forms_a_cluster(tmp_path):
                 name = argv[0] if argv[0] == "router" else argv[1] + (f"-{argv[-1]}" if argv[1] == "sensor" else "")
                 log = open(tmp_path / f"{host}-{name}.log", "w")
                 procs[f"{host}/{name}"] = subprocess.Popen(
-                    ["ip", "netns", "exec", ns[host], sys.executable, "-m", "deploy", *argv], cwd=plan_dir,
+                    ["ip", "netns", "exec", ns[host], sys.executable, "-m", "tasknet.deploy", *argv], cwd=plan_dir,
                     stdout=log, stderr=subprocess.STDOUT, env={**os.environ, "PYTHONPATH": str(ROOT)})
                 if argv[0] == "router":
                     time.sleep(0.5)
@@ -309,7 +309,7 @@ def test_the_plan_run_by_hand_in_two_namespaces_forms_a_cluster(tmp_path):
         for name, p in procs.items():
             if "router" not in name:
                 assert p.wait(timeout=60) == 0, name
-        report = subprocess.run([sys.executable, "-m", "deploy", "report", str(plan_dir)], capture_output=True,
+        report = subprocess.run([sys.executable, "-m", "tasknet.deploy", "report", str(plan_dir)], capture_output=True,
                                 text=True, cwd=ROOT, timeout=120)
         assert report.returncode == 0, report.stdout + report.stderr
         assert summary(plan_dir)["outcome"] == "complete"
@@ -331,7 +331,7 @@ def test_without_root_hosts_say_so_in_one_line(tmp_path):
     os.chmod(out, 0o777)
     try:
         env = {**os.environ, "HOME": str(out)}   # nobody's own home: matplotlib writes its cache there
-        as_nobody = ["setpriv", "--reuid=65534", "--regid=65534", "--clear-groups", sys.executable, "-m", "deploy"]
+        as_nobody = ["setpriv", "--reuid=65534", "--regid=65534", "--clear-groups", sys.executable, "-m", "tasknet.deploy"]
         proc = subprocess.run([*as_nobody, "up", str(SMALL), "--hosts", "2", "--out", str(out / "run")],
                               capture_output=True, text=True, cwd=ROOT, timeout=60, env=env)
         assert proc.returncode == 2, proc.stderr

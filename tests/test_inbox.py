@@ -7,13 +7,13 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from agents import inbox
-from agents.inbox import Inbox
-from bus.clock import Clock
-from bus.codec import Message
-from bus.keys import Keys
-from bus.runtime import Counters
-from bus.session import StopFlag
+from tasknet.agents import inbox
+from tasknet.agents.inbox import Inbox
+from tasknet.bus.clock import Clock
+from tasknet.bus.codec import Message
+from tasknet.bus.keys import Keys
+from tasknet.bus.runtime import Counters
+from tasknet.bus.session import StopFlag
 
 
 def make_inbox(small) -> Inbox:

@@ -11,8 +11,8 @@ import time
 
 import numpy as np
 import pytest
-from cluster_helpers import ROOT, pid_alive, start_up, summary, trace_arrays, wait_for_run_file, wait_for_tick
 
+from cluster_helpers import ROOT, pid_alive, start_up, summary, trace_arrays, wait_for_run_file, wait_for_tick
 from conftest import PAPER
 
 pytestmark = pytest.mark.cluster
@@ -28,7 +28,7 @@ def test_killing_s_fails_over_within_a_tick(tmp_path, paper):
     proc = start_up(PAPER, out, "--no-rerun")
     wait_for_run_file(out)
     wait_for_tick(out, 300)
-    killed = subprocess.run([sys.executable, "-m", "deploy", "kill", "sensor/1", "--run", str(out)],
+    killed = subprocess.run([sys.executable, "-m", "tasknet.deploy", "kill", "sensor/1", "--run", str(out)],
                             capture_output=True, text=True, cwd=ROOT, timeout=60)   # s(t) of stage 0
     assert killed.returncode == 0 and killed.stdout.startswith("killed sensor/1 (pid "), killed.stderr
     stdout, stderr = proc.communicate(timeout=600)
@@ -76,7 +76,7 @@ def test_losing_the_plant_or_the_center_ends_the_run_cleanly(tmp_path, victim):
 
 def test_kill_names_unknown_nodes_and_runs_in_one_line(tmp_path):
     def kill(*args):
-        return subprocess.run([sys.executable, "-m", "deploy", "kill", *args], capture_output=True, text=True,
+        return subprocess.run([sys.executable, "-m", "tasknet.deploy", "kill", *args], capture_output=True, text=True,
                               cwd=tmp_path, timeout=60)
 
     done = kill("sensor/3")

@@ -8,6 +8,7 @@ import signal
 import time
 
 import pytest
+
 from cluster_helpers import (
     long_small,
     pid_alive,
@@ -17,7 +18,6 @@ from cluster_helpers import (
     wait_for_run_file,
     wait_for_tick,
 )
-
 from conftest import SMALL
 
 pytestmark = pytest.mark.cluster

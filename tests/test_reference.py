@@ -3,7 +3,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from model.reference import (
+from tasknet.model.reference import (
     ReferenceTable,
     UnreachableError,
     minimum_energy_reference,

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from conftest import PAPER, ROOT, SMALL, raw
-from deploy.cli import main
-from model.system import ScenarioError, scenario_from_dict
+from tasknet.deploy.cli import main
+from tasknet.model.system import ScenarioError, scenario_from_dict
 
 
 def _set(d, path, value):
@@ -140,7 +140,7 @@ def test_cli_usage_error_is_one_line(capsys):
 
 def test_cli_as_a_process_never_shows_a_traceback(tmp_path):
     path = _write(tmp_path, PAPER.read_text().replace("alpha = 0.29", "alpha = 0.5"))
-    proc = subprocess.run([sys.executable, "-m", "deploy", "check", path], capture_output=True, text=True, cwd=ROOT)
+    proc = subprocess.run([sys.executable, "-m", "tasknet.deploy", "check", path], capture_output=True, text=True, cwd=ROOT)
     assert proc.returncode == 2
     assert "Traceback" not in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
     assert "graph.alpha: must be in (0, 2/lambda_max(L))" in proc.stderr

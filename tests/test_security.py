@@ -14,19 +14,19 @@ from pathlib import Path
 import numpy as np
 import pytest
 import zenoh
-from cluster_helpers import assert_matches_engine, run_beside, start_up, summary, wait_for_run_file, wait_for_tick
 from cryptography import x509
 
-from bus import codec
-from bus.access import CONTROL, RECORDER, access_control, role_keys
-from bus.keys import Keys
-from bus.security import Credentials, CredentialsError
-from bus.session import zenoh_config
+from cluster_helpers import assert_matches_engine, run_beside, start_up, summary, wait_for_run_file, wait_for_tick
 from conftest import ROOT, SMALL
-from deploy.audit import denials, describe, senders
-from deploy.credentials import make_credentials
-from deploy.topology import node_names, sensor_neighbours
-from model.system import load_scenario
+from tasknet.bus import codec
+from tasknet.bus.access import CONTROL, RECORDER, access_control, role_keys
+from tasknet.bus.keys import Keys
+from tasknet.bus.security import Credentials, CredentialsError
+from tasknet.bus.session import zenoh_config
+from tasknet.deploy.audit import denials, describe, senders
+from tasknet.deploy.credentials import make_credentials
+from tasknet.deploy.topology import node_names, sensor_neighbours
+from tasknet.model.system import load_scenario
 
 ROGUE = "sensor/3"   # the credentials the attacker holds
 
@@ -91,7 +91,7 @@ def test_node_with_unusable_credentials_is_one_line_exit_2(tmp_path, small, prob
     argv = {"missing": ["--connect", "tls/127.0.0.1:7447"],
             "plain peer": ["--mode", "peer", "--connect", "tcp/127.0.0.1:7447"],
             "mixed": ["--connect", "tcp/127.0.0.1:7447", "--connect", "tls/127.0.0.1:7448"]}[problem]
-    done = subprocess.run([sys.executable, "-m", "deploy", "node", "sensor", str(SMALL), "--id", "3", *argv,
+    done = subprocess.run([sys.executable, "-m", "tasknet.deploy", "node", "sensor", str(SMALL), "--id", "3", *argv,
                            "--credentials", str(folder)], capture_output=True, text=True, cwd=ROOT, timeout=60)
     assert done.returncode == 2, done.stderr
     assert done.stderr.count("\n") == 1 and "Traceback" not in done.stderr

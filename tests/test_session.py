@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import time
 
-from bus.keys import Keys
-from bus.session import WAKE, Node
-from deploy.rerun_server import free_port
+from tasknet.bus.keys import Keys
+from tasknet.bus.session import WAKE, Node
+from tasknet.deploy.rerun_server import free_port
 
 
 def test_a_node_s_last_messages_come_before_its_going():

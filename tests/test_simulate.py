@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from model.noise import draw_run
-from model.simulate import simulate, simulate_per_sensor
+from tasknet.model.noise import draw_run
+from tasknet.model.simulate import simulate, simulate_per_sensor
 
 
 @pytest.mark.parametrize("name", ["paper", "small"])

@@ -2,8 +2,8 @@
 
 import numpy as np
 
-from model.control import CenterLaw
-from model.switching import EVENT, NO_SWITCH, TIMEOUT, SwitchState, event_bound, is_complete, switch_step
+from tasknet.model.control import CenterLaw
+from tasknet.model.switching import EVENT, NO_SWITCH, TIMEOUT, SwitchState, event_bound, is_complete, switch_step
 
 R = np.array([10.0])
 

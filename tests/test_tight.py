@@ -11,11 +11,11 @@ from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
 from conftest import SMALL, raw
-from model.bounds import theorem_bounds
-from model.noise import draw_run
-from model.simulate import simulate
-from model.system import ScenarioError, scenario_from_dict
-from model.tight import ErrorSystem, TightBound, bounds_along, timeout_history, worst_case_noise
+from tasknet.model.bounds import theorem_bounds
+from tasknet.model.noise import draw_run
+from tasknet.model.simulate import simulate
+from tasknet.model.system import ScenarioError, scenario_from_dict
+from tasknet.model.tight import ErrorSystem, TightBound, bounds_along, timeout_history, worst_case_noise
 
 
 def errors(res, run: int = 0) -> tuple[np.ndarray, np.ndarray]:

@@ -10,6 +10,7 @@ import sys
 import time
 
 import pytest
+
 from cluster_helpers import (
     ROOT,
     assert_matches_engine,
@@ -21,10 +22,9 @@ from cluster_helpers import (
     wait_for_run_file,
     wait_for_tick,
 )
-
 from conftest import PAPER, SMALL
-from deploy.topology import expected_links, placements
-from model.graph import neighbours
+from tasknet.deploy.topology import expected_links, placements
+from tasknet.model.graph import neighbours
 
 
 def _ports(sc) -> dict[str, int]:
@@ -67,7 +67,7 @@ def test_a_restarted_sensor_connects_to_every_neighbour_and_other_topologies_are
 # ---------------------------------------------------------------- real clusters
 
 def _status(out) -> dict:
-    done = subprocess.run([sys.executable, "-m", "deploy", "status", str(out), "--json"], capture_output=True,
+    done = subprocess.run([sys.executable, "-m", "tasknet.deploy", "status", str(out), "--json"], capture_output=True,
                           text=True, cwd=ROOT, timeout=60)
     assert done.returncode == 0, done.stderr
     return json.loads(done.stdout)

@@ -5,8 +5,8 @@ from __future__ import annotations
 
 from dataclasses import replace
 
-from deploy.keepup import keep_up
-from deploy.verdict import CUT_OFF_S, Watch, failure, stall_limit
+from tasknet.deploy.keepup import keep_up
+from tasknet.deploy.verdict import CUT_OFF_S, Watch, failure, stall_limit
 
 RUNNING = Watch(router_exit=None, gone_for={}, running={"plant", "center", "sensor/1"}, paused=set(), started=True,
                 complete=False, plant_tick=50, plant_still_s=0.1, live_sensors=6, sensors_gone_s=0.0,

@@ -5,6 +5,8 @@ from __future__ import annotations
 import time
 
 import pytest
+from test_faults import applied, tasknet
+
 from cluster_helpers import (
     assert_matches_engine,
     long_small,
@@ -16,9 +18,7 @@ from cluster_helpers import (
     wait_for_run_file,
     wait_for_tick,
 )
-from test_faults import applied, tasknet
-
-from model.system import load_scenario
+from tasknet.model.system import load_scenario
 
 pytestmark = pytest.mark.cluster
 

@@ -90,8 +90,8 @@ def _stable_schedule(text: str, n: int, radius: float = 0.995) -> list[int]:
     import tempfile
 
     sys.path.insert(0, str(PAPER.parents[1]))
-    from model.bounds import error_map_radii
-    from model.system import load_scenario
+    from tasknet.model.bounds import error_map_radii
+    from tasknet.model.system import load_scenario
 
     with tempfile.NamedTemporaryFile("w", suffix=".toml") as f:
         f.write(re.sub(r"^schedule = \[.*?\].*$", "schedule = [1, 1, 1]", text, flags=re.M))

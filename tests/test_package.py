@@ -1,0 +1,40 @@
+"""The wheel (issue 13): one top-level import package, the scenarios inside it, a clean build."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import venv
+
+from cluster_helpers import ROOT
+
+
+def test_the_wheel_installs_tasknet_alone_and_runs_a_shipped_scenario_outside_the_repo(tmp_path):
+    built = subprocess.run([sys.executable, "-m", "pip", "wheel", "-v", "--no-deps", str(ROOT), "-w",
+                            str(tmp_path / "dist")], capture_output=True, text=True, timeout=600)
+    assert built.returncode == 0, built.stderr[-2000:]
+    assert "Deprecat" not in built.stdout + built.stderr   # (an SPDX license string, no legacy fields)
+    (wheel,) = (tmp_path / "dist").glob("tasknet-*.whl")
+    env_dir = tmp_path / "venv"
+    venv.create(env_dir, with_pip=True)
+    py = env_dir / "bin" / "python"
+    installed = subprocess.run([str(py), "-m", "pip", "install", "-q", str(wheel)], capture_output=True, text=True,
+                               timeout=900)
+    assert installed.returncode == 0, installed.stderr[-2000:]
+    away = tmp_path / "elsewhere"
+    away.mkdir()
+    tops = subprocess.run([str(py), "-c", "import importlib.metadata as m; "
+                           "print(m.distribution('tasknet').read_text('top_level.txt'))"],
+                          capture_output=True, text=True, cwd=away)
+    assert tops.stdout.split() == ["tasknet"]
+    for name in ("model", "bus", "deploy"):   # nobody's `model` or `bus` is shadowed
+        probe = subprocess.run([str(py), "-c", f"import {name}"], capture_output=True, text=True, cwd=away)
+        assert probe.returncode != 0 and "No module named" in probe.stderr
+    up = subprocess.run([str(env_dir / "bin" / "tasknet"), "up", "small", "--no-rerun", "--out", "run"],
+                        capture_output=True, text=True, cwd=away, timeout=300)
+    assert up.returncode == 0, up.stderr[-2000:]
+    assert json.loads((away / "run" / "summary.json").read_text())["outcome"] == "complete"
+    bad = subprocess.run([str(env_dir / "bin" / "tasknet"), "check", "nosuch"], capture_output=True, text=True,
+                         cwd=away)
+    assert bad.returncode == 2 and "nor a shipped scenario (paper-n100, paper-n300, paper, small)" in bad.stderr
