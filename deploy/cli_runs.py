@@ -1,0 +1,107 @@
+"""The commands on run directories: `tasknet report DIR` (redraw, or merge an orphan's records) and
+`tasknet compare BASELINE RUN` (a fault run against its fault-free baseline, deploy/compare.py)."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from tasknet.deploy.cli import CliError, _figure_path, _load
+
+
+def add_parsers(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("report", help="redraw the figures of a run directory (merge its records first if its "
+                                      "launcher died)")
+    p.add_argument("dir", help="run directory written by simulate or up")
+    p.set_defaults(func=cmd_report)
+    p = sub.add_parser("compare", help="a fault run against its fault-free baseline: switches, errors, the "
+                                       "worst ratios and the sensors hit hardest, and a figure")
+    p.add_argument("baseline", help="run directory of the fault-free run")
+    p.add_argument("run", help="run directory of the run with faults (same scenario)")
+    p.add_argument("--figure", help="figure to write (default RUN/figures/compare.png)")
+    p.set_defaults(func=cmd_compare)
+
+
+def cmd_compare(args: argparse.Namespace) -> int:
+    from tasknet.deploy.compare import CompareError, compare, draw_comparison, format_comparison
+
+    try:
+        c = compare(Path(args.baseline), Path(args.run))
+    except CompareError as exc:
+        raise CliError(str(exc)) from None
+    figure = _figure_path(args.figure) if args.figure else Path(args.run) / "figures" / "compare.png"
+    draw_comparison(c, figure)
+    print(format_comparison(c, figure))
+    return 0
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    from tasknet.deploy.figures import draw_all
+    from tasknet.deploy.records import read_run
+
+    run_dir = Path(args.dir)
+    _sweep_namespaces()
+    if not (run_dir / "summary.json").exists() and (run_dir / "run.json").is_file() \
+            and (run_dir / "records").is_dir():
+        return _report_orphan(run_dir)
+    for name in ("summary.json", "trace.parquet", "scenario.toml"):
+        if not (run_dir / name).is_file():
+            raise CliError(f"{run_dir}: not a run directory (no {name})")
+    try:
+        summary, trace = read_run(run_dir)
+    except (OSError, ValueError, KeyError) as exc:   # JSONDecodeError, ArrowInvalid are ValueErrors
+        raise CliError(f"{run_dir}: its records are unreadable ({exc.__class__.__name__}: "
+                       f"{str(exc).splitlines()[0][:120]})") from None
+    sc = _load(str(run_dir / "scenario.toml"))
+    made = draw_all(sc, trace, summary, run_dir / "figures")
+    print(f"{run_dir}: drew {len(made)} figures in {run_dir / 'figures'}")
+    return 0
+
+
+def _sweep_namespaces() -> None:
+    """Remove the emulated hosts of launchers that were killed (deploy/netns.py), saying so."""
+    from tasknet.deploy.netns import sweep, unavailable
+
+    if unavailable() is None:
+        gone = sweep()
+        if gone:
+            print(f"tasknet: removed {len(gone)} namespaces left by launchers that died: {', '.join(gone)}")
+
+
+def _report_orphan(run_dir: Path) -> int:
+    """A cluster run whose launcher died before it wrote the summary: merge what the nodes recorded."""
+    import json
+
+    from tasknet.bus.records import read_rows
+    from tasknet.deploy.finish import EXIT_FAILED, RunEnd, RunInfo, finish_run, orphaned
+    from tasknet.deploy.merge import counters
+
+    try:
+        busy = orphaned(run_dir)
+    except (OSError, ValueError) as exc:
+        raise CliError(f"{run_dir}/run.json: unreadable: {exc}") from None
+    if busy:
+        raise CliError(f"{run_dir}: the run is not over ({busy}); report it when it has ended")
+    sc = _load(str(run_dir / "scenario.toml"))
+    try:
+        info = RunInfo.from_run_file(run_dir / "run.json", sc)
+        started = float(json.loads((run_dir / "run.json").read_text()).get("started_at") or 0.0)
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise CliError(f"{run_dir}/run.json: unreadable: {exc}") from None
+    center = run_dir / "records" / "center"
+    last_wall = max((r["wall"] for r in read_rows(center)), default=started) if center.is_dir() else started
+    lost = tuple(sorted(name.replace("-", "/") for name, c in counters(run_dir / "records").items()
+                        if c is None and name.startswith("sensor-")))
+    wall = max(0.0, last_wall - started) if started else 0.0
+    if json.loads((run_dir / "run.json").read_text()).get("planned"):   # tasknet plan: no launcher at all
+        found = counters(run_dir / "records")
+        ended = [r for r in ("plant", "center") if found.get(r) is not None]
+        print(f"tasknet report: {run_dir} is a planned run (tasknet plan): merging the nodes' records")
+        end = RunEnd(0, "complete (a planned run; records merged by tasknet report)", wall, lost=lost) \
+            if len(ended) == 2 else RunEnd(EXIT_FAILED, "the plant or the center did not finish", wall, lost=lost)
+    else:
+        print(f"tasknet report: {run_dir} has no summary (its launcher died): merging the nodes' records")
+        end = RunEnd(EXIT_FAILED, "the launcher died before the run ended (merged afterwards by tasknet report)",
+                     wall, lost=lost)
+    finish_run(sc, run_dir, info, end)
+    return 0
