@@ -6,7 +6,6 @@ import subprocess
 import sys
 
 from cluster_helpers import ROOT, run_up
-
 from conftest import SMALL
 
 
