@@ -4,7 +4,7 @@ VENV   := .venv
 STAMP  := $(VENV)/.installed
 PY     := $(VENV)/bin/python
 
-.PHONY: demo test bench lint clean
+.PHONY: demo test bench figures lint clean
 
 $(STAMP): pyproject.toml
 	@$(PYTHON) -m venv --help >/dev/null 2>&1 || { apt-get update && apt-get install -y python3-venv; }
@@ -21,6 +21,12 @@ demo: $(STAMP)
 test: $(STAMP)
 	$(VENV)/bin/ruff check .
 	$(PY) -m pytest
+
+# every README picture from fresh runs; the viewers render on the CPU (mesa's lavapipe, Chromium's SwiftShader)
+figures: $(STAMP)
+	@{ command -v chromium >/dev/null && dpkg -s mesa-vulkan-drivers >/dev/null 2>&1; } || \
+		{ apt-get update && apt-get install -y mesa-vulkan-drivers chromium; }
+	$(PY) docs/make_figures.py
 
 bench: $(STAMP)
 	$(PY) bench/run.py --out bench.json

@@ -276,5 +276,6 @@ class _Skips:
 def _record(rt: RoleRuntime, t: int, xhat: np.ndarray, received: list[int] | None = None, missed: int = 0,
             degree: int = 0, rounds: int = 0) -> None:
     """One row per tick: xhat_i(t) and how its consensus went (effective degree and L in the last step)."""
+    rt.estimate = (t, xhat)
     rt.record({"t": t, "xhat": xhat.tolist(), "received": received or [], "missing": missed, "degree": degree,
                "rounds": rounds})

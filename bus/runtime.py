@@ -16,6 +16,8 @@ from collections.abc import Callable, Iterable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
+import numpy as np
+
 from tasknet.bus import codec
 from tasknet.bus.clock import Clock
 from tasknet.bus.codec import BadMessage, Codec, Message
@@ -124,6 +126,7 @@ class RoleRuntime:
                                   base=read_host_rules(os.environ.get(HOSTS_ENV), role))
         self._token_sets: list[tuple[set[str], set[str], set[str]]] = []   # (roles, holding, holding truly)
         self.health: dict[str, int | float | str] = {}   # what the role reports to `tasknet status`
+        self.estimate: tuple[int, np.ndarray] | None = None   # a sensor's newest (t, xhat_i(t)), in its reports
         self._health_at = 0.0
         self.health_period = health_period(sc.n_sensors)
         self.tick = -1
@@ -158,6 +161,8 @@ class RoleRuntime:
                  "loss": self.impairment.loss, "cut_from": ",".join(s for s in self.links.faults
                                                                        if self.links.is_cut(s)),
                  "link_lost": self.links.lost, "link_delayed": self.links.delayed, **self.health}
+        if self.estimate is not None:   # the launcher colours the graph by each sensor's own error
+            stats["xhat_t"], stats["xhat"] = self.estimate[0], ",".join(f"{v:.9g}" for v in self.estimate[1])
         self.node.put(self.keys.health(self.role), codec.health_msg(self.role, self.tick, stats))
 
     def _control(self, msg: Message) -> None:

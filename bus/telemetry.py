@@ -28,7 +28,8 @@ def entity_sensor(i: int) -> str:
 
 
 class Telemetry:
-    """Batched columns per entity; kinds: 'points' (2-D), 'scalar', 'ellipse' (centre + radius), 'text'."""
+    """Batched columns per entity; kinds: 'points' (2-D), 'scalar', 'strip' (a 2-D line), 'ellipse' (centre +
+    radius), 'text'."""
 
     def __init__(self, url: str | None, run_id: str, batch: int = 50, send_properties: bool = False) -> None:
         self.url = url
@@ -36,6 +37,7 @@ class Telemetry:
         self.batch = batch
         self._rows: dict[tuple[str, str], list[tuple[int, Any]]] = defaultdict(list)
         self._events: list[tuple[str, int, Any]] = []   # rare archetypes logged at one tick
+        self._static: list[tuple[str | None, Any]] = []  # static archetypes (entity None: a blueprint), sent first
         self._pending = 0
         self._rr: Any = None
         self._rec: Any = None
@@ -81,6 +83,10 @@ class Telemetry:
     def scalar(self, entity: str, t: int, value: float) -> None:
         self.add("scalar", entity, t, float(value))
 
+    def strip(self, entity: str, t: int, points: np.ndarray) -> None:
+        """A line through `points` (k x 2) at tick t: a trail that moves with the run."""
+        self.add("strip", entity, t, np.asarray(points, dtype=float)[:, :2])
+
     def ellipse(self, entity: str, t: int, center: np.ndarray, radius: float) -> None:
         self.add("ellipse", entity, t, (np.asarray(center, dtype=float)[:2], float(radius)))
 
@@ -99,14 +105,14 @@ class Telemetry:
             self._events.append((entity, t, archetype_factory))
 
     def static(self, entity: str, archetype_factory: Any) -> None:
-        """Log a static archetype (built by archetype_factory(rr)) once connected; blocks until then."""
-        if not self.url or not self._wait(30.0):
-            return
-        self._rr.log(entity, archetype_factory(self._rr), static=True, recording=self._rec)
+        """Log a static archetype (built by archetype_factory(rr)) with the next batch (never blocks)."""
+        if self.enabled:
+            self._static.append((entity, archetype_factory))
 
     def blueprint(self, factory: Any) -> None:
-        if self.url and self._wait(30.0):
-            self._rec.send_blueprint(factory(self._rr))
+        """Send the layout built by factory(rr) with the next batch (a later one replaces it)."""
+        if self.enabled:
+            self._static.append((None, factory))
 
     def _wait(self, timeout: float) -> bool:
         self._ready.wait(timeout)
@@ -118,6 +124,12 @@ class Telemetry:
         if self._rec is None:
             return
         rr = self._rr
+        for entity, factory in self._static:
+            if entity is None:
+                self._rec.send_blueprint(factory(rr))
+            else:
+                self._rec.log(entity, factory(rr), static=True)
+        self._static.clear()
         for entity, t, factory in self._events:
             self._rec.set_time(TIMELINE, sequence=t)
             self._rec.log(entity, factory(rr))
@@ -132,6 +144,8 @@ class Telemetry:
                 cols = rr.Points2D.columns(positions=np.array(values))
             elif kind == "scalar":
                 cols = rr.Scalars.columns(scalars=np.array(values))
+            elif kind == "strip":
+                cols = rr.LineStrips2D.columns(strips=values)
             elif kind == "ellipse":
                 centers = np.array([c for c, _ in values])
                 radii = np.array([[r, r] for _, r in values])

@@ -18,25 +18,44 @@ HOST_COLORS = [(31, 119, 180), (44, 160, 44), (255, 127, 14), (148, 103, 189), (
                (127, 127, 127), (188, 189, 34), (23, 190, 207)]
 
 
-def graph_nodes(rr: Any, sc: Scenario, current: int | None = None, dead: set[int] = frozenset(),
-                hosts: list[str] | None = None) -> Any:
-    """GraphNodes of the sensor network; `current` (1-based) is s(t), dead nodes are dark.
+ERROR_SCALE = (1e-4, 1e2)   # estimation errors coloured from green (at or below) to red (at or above), log scale
+NODE_RADIUS, SCHEDULED_RADIUS = 6.0, 11.0
 
-    hosts: each sensor's emulated host (in id order): the node takes its host's colour and name."""
+
+def error_color(err: float) -> tuple[int, int, int]:
+    """green -> yellow -> red along log10 of the error between ERROR_SCALE's ends."""
+    lo, hi = np.log10(ERROR_SCALE)
+    x = float(np.clip((np.log10(max(err, 1e-300)) - lo) / (hi - lo), 0.0, 1.0)) if np.isfinite(err) else 1.0
+    return (int(255 * min(1.0, 2 * x)), int(200 * min(1.0, 2 * (1 - x))), 40)
+
+
+def graph_nodes(rr: Any, sc: Scenario, current: int | None = None, dead: set[int] = frozenset(),
+                hosts: list[str] | None = None, errors: dict[int, float] | None = None) -> Any:
+    """GraphNodes of the sensor network; `current` (1-based) is s(t), drawn larger; dead nodes are dark.
+
+    errors: each sensor's own estimation error ||xhat_i - x||, which colours it (error_color); a sensor
+    with none yet takes its host's colour (hosts: each sensor's emulated host, in id order, also in its
+    label), else grey."""
     ids = [str(i + 1) for i in range(sc.n_sensors)]
     names = sorted(set(hosts), key=lambda h: (len(h), h)) if hosts else []
+    errors = errors or {}
     colors = []
     for i in range(1, sc.n_sensors + 1):
         if i in dead:
             colors.append(DEAD_COLOR)
-        elif i == current:
-            colors.append(SCHEDULED_COLOR)
+        elif i in errors:
+            colors.append(error_color(errors[i]))
         elif hosts:
             colors.append(HOST_COLORS[names.index(hosts[i - 1]) % len(HOST_COLORS)])
+        elif i == current:
+            colors.append(SCHEDULED_COLOR)
         else:
             colors.append(NODE_COLOR)
     labels = [f"{i} {hosts[int(i) - 1]}" for i in ids] if hosts else ids
-    return rr.GraphNodes(ids, labels=labels, colors=colors, positions=sc.positions * 100.0)
+    labels = [f"{lab} s(t)" if k + 1 == current else lab for k, lab in enumerate(labels)]
+    radii = [SCHEDULED_RADIUS if i == current else NODE_RADIUS for i in range(1, sc.n_sensors + 1)]
+    return rr.GraphNodes(ids, labels=labels, colors=colors, radii=radii, positions=sc.positions * 100.0,
+                         show_labels=False)
 
 
 def graph_edges(rr: Any, sc: Scenario, cut: set[frozenset[int]] = frozenset()) -> Any:
@@ -46,6 +65,7 @@ def graph_edges(rr: Any, sc: Scenario, cut: set[frozenset[int]] = frozenset()) -
 
 
 FAULT_MARKS = "plots/error/faults"
+LOG10 = "plots/log10"   # errors and bounds as log10 series (they fall over five decades)
 
 
 def scene(sc: Scenario) -> list[tuple[str, Callable[[Any], Any]]]:
@@ -62,7 +82,20 @@ def scene(sc: Scenario) -> list[tuple[str, Callable[[Any], Any]]]:
         # faults the launcher applied, marked on the error plot at the estimation error of that tick
         (FAULT_MARKS, lambda rr: rr.SeriesPoints(colors=[(230, 60, 60)], markers=[rr.components.MarkerShape.Cross],
                                                  names=["fault applied"], marker_sizes=[6.0])),
+        (f"{LOG10}/faults", lambda rr: rr.SeriesPoints(colors=[(230, 60, 60)], names=["fault applied"],
+                                                       markers=[rr.components.MarkerShape.Cross], marker_sizes=[6.0])),
+        *((f"{LOG10}/{name}", (lambda rr, c=color, n=label: rr.SeriesLines(colors=[c], names=[n], widths=[1.5])))
+          for name, color, label in SERIES),
+        *((f"world/trail/{name}", (lambda rr, c=color: rr.LineStrips2D.from_fields(
+            colors=[c], radii=rr.components.Radius.ui_points(2.0)))) for name, color in TRAILS),
     ]
+
+
+# log10 series: (entity under LOG10, colour, legend)
+SERIES = (("estimation", (255, 160, 40), "estimation error of s(t)"), ("tracking", (90, 160, 255), "tracking error"),
+          ("target_radius", (235, 235, 235), "target radius R"), ("f", (200, 90, 230), "f(t)"),
+          ("g", (60, 200, 170), "g(t) = phi + ||r - c||"))
+TRAILS = (("x", (235, 235, 235)), ("xhat_s", (255, 160, 40)))   # the true state, and s(t)'s estimate of it
 
 
 def plane_bounds(sc: Scenario, margin: float = 0.1) -> tuple[list[float], list[float]]:
@@ -75,23 +108,35 @@ def plane_bounds(sc: Scenario, margin: float = 0.1) -> tuple[list[float], list[f
     return [float(lo[0] - pad[0]), float(hi[0] + pad[0])], [float(lo[1] - pad[1]), float(hi[1] + pad[1])]
 
 
-def blueprint(rr: Any, sc: Scenario) -> Any:
+def blueprint(rr: Any, sc: Scenario, last_tick: int | None = None) -> Any:
+    """The layout: the state plane over the sensor graph | log10 errors, log10 bound and the event log.
+
+    last_tick: the time series span ticks 0..last_tick (the run's end; default: the horizon)."""
     import rerun.blueprint as rrb
 
     x_range, y_range = plane_bounds(sc)
+    end = sc.horizon - 1 if last_tick is None else max(int(last_tick), 1)
+    span = rrb.TimeAxis(view_range=rrb.TimeRange(start=rrb.TimeRangeBoundary.absolute(seq=0),
+                                                  end=rrb.TimeRangeBoundary.absolute(seq=end)))
     return rrb.Blueprint(
         rrb.Horizontal(
-            rrb.Spatial2DView(name="state plane", origin="world",
-                              visual_bounds=rrb.VisualBounds2D(x_range=x_range, y_range=y_range)),
             rrb.Vertical(
-                rrb.TimeSeriesView(name="errors", origin="plots/error"),
-                rrb.TimeSeriesView(name="event-triggered bound", origin="plots/bound"),
+                rrb.Spatial2DView(name="state plane: x (white) and xhat_s (orange) trails, O(xhat_s, chi)",
+                                  origin="world", visual_bounds=rrb.VisualBounds2D(x_range=x_range, y_range=y_range)),
+                rrb.GraphView(name="sensor network: colour = own estimation error (green 1e-4 .. red 1e2), "
+                                   "larger = s(t), dark = dead", origin="network"),
+                row_shares=[3, 2],
             ),
             rrb.Vertical(
-                rrb.GraphView(name="sensor network", origin="network"),
+                rrb.TimeSeriesView(name="log10 errors against log10 target radius", origin=LOG10,
+                                   contents=[f"$origin/{e}" for e in ("estimation", "tracking", "target_radius",
+                                                                      "faults")], axis_x=span),
+                rrb.TimeSeriesView(name="log10 event-triggered bound: f(t), g(t), target radius", origin=LOG10,
+                                   contents=[f"$origin/{e}" for e in ("f", "g", "target_radius")], axis_x=span),
                 rrb.TextLogView(name="events", origin="events"),
+                row_shares=[2, 2, 1.3],
             ),
-            column_shares=[2, 2, 1],
+            column_shares=[1, 1],
         ),
         rrb.TimePanel(timeline="tick", play_state="following"),
         collapse_panels=True,

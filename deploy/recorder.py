@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import logging
 import time
+from collections import deque
 from collections.abc import Callable
 
 import numpy as np
@@ -18,7 +19,7 @@ from tasknet.bus.records import RecordWriter
 from tasknet.bus.runtime import log_event, scenario_codec
 from tasknet.bus.session import WAKE, Handshake, Node, lease_ms
 from tasknet.bus.telemetry import Telemetry
-from tasknet.bus.telemetry_scene import FAULT_MARKS, graph_edges, graph_nodes
+from tasknet.bus.telemetry_scene import FAULT_MARKS, LOG10, graph_edges, graph_nodes
 from tasknet.deploy.cluster import Cluster
 from tasknet.model.membership import membership_report
 
@@ -26,6 +27,9 @@ log = logging.getLogger("tasknet.up")
 
 RECORDER = "recorder"
 MEMBERSHIP_SETTLE_S = 0.3   # report a change of the live set once it has held this long (tokens flap on resume)
+TRUTH_KEPT = 2000           # ticks of x(t) kept to score the sensors' reported estimates
+COLOURS_EVERY_S = 0.5       # the graph's colours (each sensor's own error) change at most this often
+TRAIL_TICKS, TRAIL_EVERY = 300, 3   # the state plane's trails of x and xhat_s: a point every 3 ticks
 
 
 class Recorder:
@@ -68,6 +72,12 @@ class Recorder:
         self.current_s: int | None = None
         self.last_status: dict = {}
         self.complete = False    # the center said done: tokens that go now are the run ending
+        self.truth: dict[int, np.ndarray] = {}          # x(t) of the last TRUTH_KEPT ticks
+        self.sensor_errors: dict[int, float] = {}      # 1-based id -> ||xhat_i - x|| of its last report
+        self._colours_at = 0.0
+        self._errors_new = False
+        self._trails: dict[str, deque] = {"x": deque(maxlen=TRAIL_TICKS // TRAIL_EVERY),
+                                          "xhat_s": deque(maxlen=TRAIL_TICKS // TRAIL_EVERY)}
 
     def _on_token(self, key: str, alive: bool) -> None:   # from pump(): note the change, reported later
         role = self.keys.role_of_token(key)
@@ -87,6 +97,7 @@ class Recorder:
         log_event(log, self.events, self.telemetry, "launcher", t, text, level, action, target)
         if action and np.isfinite(self.est_error):
             self.telemetry.scalar(FAULT_MARKS, t, self.est_error)
+            self.telemetry.scalar(f"{LOG10}/faults", t, _log10(self.est_error))
 
     def check_membership(self, finished: Callable[[], set[int]]) -> None:
         """After tick 0, every change of the live sensor set: connectivity and collective detectability.
@@ -113,12 +124,33 @@ class Recorder:
                       f"{'collectively detectable' if report.detectable else 'NOT collectively detectable'} "
                       f"(rho(A - G'C') = {report.detectability_radius:.4g})",
                    "INFO" if report.connected and report.detectable else "WARN")
-        dead = set(range(1, self.sc.n_sensors + 1)) - ids
-        s = self.current_s
-        self.telemetry.at("network", t, lambda rr: graph_nodes(rr, self.sc, s, dead, self.hosts))
+        self._graph(t, set(range(1, self.sc.n_sensors + 1)) - ids)
         if previous is None:
             self.show_links(self.cut, 0)
         self.telemetry.scalar("plots/network/live_sensors", t, float(len(live)))
+
+    def _score(self, body: dict) -> None:
+        """A sensor's report of its estimate: its own error against the truth of that tick."""
+        stats, role = body.get("stats", {}), body.get("role", "")
+        t, packed = stats.get("xhat_t"), stats.get("xhat")
+        if not role.startswith("sensor/") or not isinstance(packed, str) or t not in self.truth:
+            return
+        try:
+            xhat = np.array([float(v) for v in packed.split(",")])
+        except ValueError:
+            return
+        x = self.truth[t]
+        if xhat.shape == x.shape:
+            self.sensor_errors[int(role[7:])] = float(np.linalg.norm(xhat - x))
+            self._errors_new = True
+
+    def _graph(self, t: int, dead: set[int] | None = None) -> None:
+        """The graph's nodes at tick t: s(t) larger, each sensor coloured by its own error, the dead dark."""
+        if dead is None:
+            dead = {i for i in range(1, self.sc.n_sensors + 1) if i - 1 not in self.live_sensors}
+        s, errors = self.current_s, dict(self.sensor_errors)
+        self.telemetry.at("network", t, lambda rr: graph_nodes(rr, self.sc, s, dead, self.hosts, errors))
+        self._colours_at, self._errors_new = time.monotonic(), False
 
     def show_links(self, cut: set[frozenset[int]], t: int | None = None) -> None:
         """The graph's edges in Rerun from tick t (default: now) on: those of cut links left out."""
@@ -154,14 +186,18 @@ class Recorder:
             self.handshake.heard(msg.body["role"])
         elif msg.kind == "health":
             self.health[msg.body["role"]] = msg.body
+            self._score(msg.body)
         elif msg.kind == "x":
             self.x[msg.t] = msg.body["x"]
+            self.truth[msg.t] = msg.body["x"]
+            self.truth.pop(msg.t - TRUTH_KEPT, None)
             if msg.t > self.plant_tick:
                 self.plant_tick, self.plant_moved_at = msg.t, time.monotonic()
         elif msg.kind == "status":
             if self.first_status_at is None:
                 self.first_status_at = time.monotonic()
                 self.telemetry.go.set()
+                log_static_scene(self)   # the balls, references and layout from the first batch on (live views)
             self.status[msg.t] = msg.body
             self.complete = self.complete or msg.body["done"]
         for t in sorted(set(self.x) & set(self.status)):
@@ -170,13 +206,27 @@ class Recorder:
     def _tick(self, t: int, x: np.ndarray, st: dict) -> None:
         tel = self.telemetry
         self.est_error = float(np.linalg.norm(st["xhat_s"] - x))
+        tracking = float(np.linalg.norm(x - st["r"]))
         tel.scalar("plots/error/estimation", t, self.est_error)
-        tel.scalar("plots/error/tracking", t, float(np.linalg.norm(x - st["r"])))
+        tel.scalar("plots/error/tracking", t, tracking)
+        sc = self.sc
+        target = min(int(st["eta"]) + 1, sc.n_stages)
+        radius = float(sc.ball_radii[target])
+        for name, value in (("estimation", self.est_error), ("tracking", tracking), ("f", st["f"]),
+                            ("g", st["phi"] + float(np.linalg.norm(st["r"] - sc.ball_centers[target]))),
+                            ("target_radius", radius)):
+            tel.scalar(f"{LOG10}/{name}", t, _log10(value))
+        if t % TRAIL_EVERY == 0 and sc.n >= 2:
+            for name, point in (("x", x), ("xhat_s", st["xhat_s"])):
+                self._trails[name].append(np.asarray(point, dtype=float)[:2])
+                if len(self._trails[name]) > 1:
+                    tel.strip(f"world/trail/{name}", t, np.array(self._trails[name]))
         if st["s"] != self.current_s:
-            self.current_s = s = st["s"]
-            tel.text("events", t, f"s(t) = sensor {s}")
-            dead = {i for i in range(1, self.sc.n_sensors + 1) if i - 1 not in self.live_sensors}
-            tel.at("network", t, lambda rr: graph_nodes(rr, self.sc, s, dead, self.hosts))
+            self.current_s = st["s"]
+            tel.text("events", t, f"s(t) = sensor {st['s']}")
+            self._graph(t)
+        elif self._errors_new and time.monotonic() - self._colours_at >= COLOURS_EVERY_S:
+            self._graph(t)
         tel.end_tick()
         self.last_tick = max(self.last_tick, t)
         self.last_status = st
@@ -189,12 +239,16 @@ class Recorder:
             self.node.close()
 
 
-def log_static_scene(rec: Recorder) -> None:
-    """Task balls, references, the sensor graph and the layout: logged once by the recorder."""
+def log_static_scene(rec: Recorder, final: bool = False) -> None:
+    """Task balls, references and the layout (final: only the layout, its time series spanning the run)."""
     from tasknet.bus.telemetry_scene import blueprint, scene
 
-    for entity, factory in scene(rec.sc):
-        rec.telemetry.static(entity, factory)
-    rec.telemetry.blueprint(lambda rr: blueprint(rr, rec.sc))
+    if not final:
+        for entity, factory in scene(rec.sc):
+            rec.telemetry.static(entity, factory)
+    last = rec.last_tick if final else None
+    rec.telemetry.blueprint(lambda rr: blueprint(rr, rec.sc, last))
 
 
+def _log10(value: float) -> float:
+    return float(np.log10(value)) if value > 0 and np.isfinite(value) else float("nan")

@@ -87,3 +87,14 @@ def server_commands(mode: str, rrd: Path, port: int, web_port: int | None = None
 def saver_command(rrd: Path, hub_port: int) -> list[str]:
     """A second client of a live hub that writes what the hub receives to recording.rrd."""
     return [str(rerun_binary()), grpc_url(hub_port), "--save", str(rrd)]
+
+
+def native_screenshot(rrd: Path, png: Path, size: tuple[int, int] = (1600, 900)) -> None:
+    """The native viewer, headless, on software Vulkan (Debian's mesa-vulkan-drivers).  The recording
+    comes on stdin: opened as a file (it has a footer) it loads lazily, and the shot shows empty views."""
+    import os
+
+    with open(rrd, "rb") as data:
+        subprocess.run([str(rerun_binary()), "-", "--headless", "--screenshot-to", str(png), "--window-size",
+                        f"{size[0]}x{size[1]}"], stdin=data, check=True, timeout=300, capture_output=True,
+                       env={**os.environ, "WGPU_BACKEND": "vulkan"})

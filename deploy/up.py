@@ -75,7 +75,7 @@ def run_cluster(sc: Scenario, opts: UpOptions, run_dir: Path, run_id: str,
             controller.resume_all()
         if recorder is not None:
             if recorder.telemetry.url and recorder.first_status_at is not None:
-                log_static_scene(recorder)
+                log_static_scene(recorder, final=True)
             recorder.close()
         if outcome.code == 0:
             reap(cluster.children, 15.0, kill=False)   # they end by themselves after the last tick
