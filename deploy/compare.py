@@ -162,7 +162,7 @@ def draw_comparison(c: Comparison, path: Path) -> Path:
 
     from tasknet.deploy.figures import FAULT_COLORS
 
-    fig, axes = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
+    fig, axes = plt.subplots(3, 1, figsize=(9, 8), sharex=True, gridspec_kw={"height_ratios": [3, 3, 2]})
     for ax, label, b, r in ((axes[0], "estimation error of s(t)", c.base.est, c.run.est),
                             (axes[1], "tracking error ||x - r||", c.base.track, c.run.track)):
         ax.semilogy(c.base.t, np.maximum(b, 1e-300), color="0.45", lw=1.2, label="baseline")
@@ -179,7 +179,16 @@ def draw_comparison(c: Comparison, path: Path) -> Path:
         ax.set_ylabel(label)
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(fontsize=7, loc="upper right")
-    axes[1].set_xlabel("tick t (dotted: switches)")
+    n = min(len(c.base.est), len(c.run.est))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = np.where(c.base.est[:n] >= FLOOR, c.run.est[:n] / c.base.est[:n], np.nan)
+    axes[2].semilogy(c.base.t[:n], ratio, color="tab:red", lw=0.8)
+    axes[2].axhline(1.0, color="0.45", lw=0.8)
+    for e in c.faults:
+        axes[2].axvline(e["t"], color=FAULT_COLORS.get(e["action"], "0.4"), lw=1.0, ls="-.")
+    axes[2].set_ylabel("estimation error\nrun / baseline")
+    axes[2].grid(True, which="both", alpha=0.3)
+    axes[2].set_xlabel("tick t (dotted: switches)")
     axes[0].set_title(f"{c.run.path.name} against {c.base.path.name}", fontsize=9)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
