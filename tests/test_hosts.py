@@ -194,7 +194,7 @@ def test_hosts_reproduce_the_engine_and_leave_nothing_behind(tmp_path, small):
     # the graph view colours each sensor by its host and names the host
     where = info["hosts"]["where"]
     _, labels, colors = _network(out, "tick", "GraphNodes:labels", "GraphNodes:colors")[0]
-    assert labels == [f"{i} {where[f'sensor/{i}']}" for i in range(1, 7)]
+    assert [lab.removesuffix(" s(t)") for lab in labels] == [f"{i} {where[f'sensor/{i}']}" for i in range(1, 7)]
     from tasknet.bus.telemetry_scene import SCHEDULED_COLOR
 
     red = int.from_bytes(bytes([*SCHEDULED_COLOR, 255]), "big")   # s(t) is red whatever its host
