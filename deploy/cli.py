@@ -75,8 +75,23 @@ def cmd_check(args: argparse.Namespace) -> int:
     return 0
 
 
+def tight_limit(sc) -> str | None:
+    """Why the tight bound cannot be computed for this scenario's size (model/validate.tight_cost)."""
+    from tasknet.model.validate import tight_cost
+
+    return tight_cost(sc.horizon, sc.n_sensors, sc.n, int(sum(c.shape[0] for c in sc.C)))
+
+
+def _check_bound(sc, kind: str | None) -> None:
+    """--bound tight on a scenario too large for it: one line."""
+    why = tight_limit(sc) if kind == "tight" else None
+    if why:
+        raise CliError(f"--bound tight: {why}; use --bound theorem at this size")
+
+
 def side_by_side(sc) -> list[dict]:
-    """chi and phi of both bounds at a few ticks of a run in which every stage times out."""
+    """chi and phi of both bounds at a few ticks of a run in which every stage times out (the tight
+    ones NaN where the scenario is too large for the tight bound: tight_limit)."""
     from tasknet.model.control import CenterLaw
     from tasknet.model.tight import TightBound, bounds_along, timeout_history
 
@@ -88,7 +103,8 @@ def side_by_side(sc) -> list[dict]:
     for t in range(max(ticks) + 1):
         d = law.tick(t, far)
         theorem[t] = (float(d.chi[0]), float(d.phi[0]))
-    tight = bounds_along(TightBound(sc), timeout_history(sc), np.array(ticks))
+    tight = np.full((len(ticks), 2), np.nan) if tight_limit(sc) else \
+        bounds_along(TightBound(sc), timeout_history(sc), np.array(ticks))
     return [{"t": t, "chi_theorem": theorem[t][0], "chi_tight": float(ct), "phi_theorem": theorem[t][1],
              "phi_tight": float(pt)} for t, (ct, pt) in zip(ticks, tight)]
 
@@ -102,7 +118,7 @@ def cmd_bounds(args: argparse.Namespace) -> int:
     data = {"scenario": sc.name, "theorem": tb.as_dict(), "assumptions": assumption_report(sc, tb),
             "task_radii": sc.ball_radii[1:].tolist(),
             "stages": stage_reach(sc, tb),
-            "side_by_side": side_by_side(sc)}
+            "side_by_side": side_by_side(sc), "tight_skipped": tight_limit(sc)}
     if args.json:
         from tasknet.deploy.records import json_safe
 
@@ -123,6 +139,7 @@ def cmd_bounds(args: argparse.Namespace) -> int:
               f"chi at its timeout tick {st['timeout_tick']} = {st['chi_at_timeout']:.4g}, "
               f"phi floor {st['phi_floor']:.4g}")
     if args.figure:
+        _check_bound(sc, "tight")
         from tasknet.deploy.figures import bound_comparison
         from tasknet.model.simulate import simulate
 
@@ -133,6 +150,8 @@ def cmd_bounds(args: argparse.Namespace) -> int:
                   + ", ".join(f"t={w.t} by {w.cause}" for w in res.switches[0]))
         print(f"  figure: {args.figure}")
     print("  both bounds along a run whose stages all time out (tight: model/tight.py, bounds.kind = \"tight\")")
+    if data["tight_skipped"]:
+        print(f"    tight: not computed: {data['tight_skipped']}")
     print(f"    {'t':>6s} {'chi theorem':>12s} {'chi tight':>11s} {'ratio':>9s} {'phi theorem':>12s} "
           f"{'phi tight':>11s}")
     for row in data["side_by_side"]:
@@ -218,6 +237,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     if args.run < 0:
         raise CliError(f"--run: must be >= 0, got {args.run}")
     _check_seed(args.seed)
+    _check_bound(sc, args.bound)
     out = _out_dir(args.out, sc.name)
     bar = _Progress(f"simulate {sc.name} x{runs}")
     res = simulate(sc, runs=runs, first_run=args.run, seed=args.seed, progress=bar, bound=args.bound)
@@ -302,6 +322,7 @@ def cmd_up(args: argparse.Namespace) -> int:
     if period is not None and not 0 < period <= 60_000:
         raise CliError(f"--period: must be in (0, 60000] ms, got {period:g}")
     faults = tuple(sorted(sc.faults + (_faults_file(args.faults, sc) if args.faults else ()), key=lambda f: f.tick))
+    _check_bound(sc, args.bound)
     hosts = _hosts(args, sc, faults)
     _check_links(sc, faults)
     opts = UpOptions(run=args.run, seed=args.seed, out=out, topology=args.topology, rerun=rerun,

@@ -34,6 +34,7 @@ from tasknet.model.validate import (  # noqa: F401  (ScenarioError is part of th
     memory_estimate,
     missing,
     show,
+    tight_cost,
 )
 
 BOUND_KINDS = ("theorem", "tight")
@@ -254,6 +255,9 @@ def scenario_from_dict(data: dict, source: str = "<scenario>", check_bounds: boo
     if need > MAX_MEMORY:
         raise rd.fail("run.runs", f"{runs} runs x {horizon} ticks x {n_sensors} sensors would need "
                       f"~{need / 2**30:.1f} GiB; at most {MAX_MEMORY / 2**30:.0f} GiB")
+    too_big = tight_cost(horizon, n_sensors, n, int(sum(c.shape[0] for c in c_list))) if kind == "tight" else None
+    if too_big:
+        raise rd.fail("bounds.kind", f"{too_big}: use \"theorem\" at this size")
 
     references = []
     for k in range(n_stages):

@@ -188,7 +188,9 @@ class Segment:
         self._own = system.noise                    # M^i N for the next i
         self._own_maps: list[dict[int, Family]] = []  # M^i N, i = 0.. (for the next segment)
         self._det = [self.xi_det]                   # xi_det(start + j)
-        self.values = np.zeros((0, 2))              # (chi, phi) at start + j
+        self._rows: list[np.ndarray] = []           # E M^j (2, n, D): what the earlier groups reach tick j by
+        self._inseg_at: list[np.ndarray] = []       # the segment's own noise at tick j (2,)
+        self._values: dict[int, np.ndarray] = {}    # (chi, phi) at start + j, evaluated on demand
 
     def reference(self, t: int) -> tuple[np.ndarray, np.ndarray]:
         """(r(t), u_ff(t)) of this segment's stage."""
@@ -196,43 +198,51 @@ class Segment:
         return r[0], (u[0] if t >= self.system.sc.T_u else np.zeros_like(u[0]))
 
     def bound(self, t: int) -> tuple[float, float]:
-        """(chi_tight(t), phi_tight(t)), evaluating the segment up to t if needed."""
+        """(chi_tight(t), phi_tight(t)), evaluating the segment up to t if needed.
+
+        The earlier groups' part (the costly one: every noise group before the segment) is evaluated
+        for CHUNK ticks at once when the ticks are asked in order (the center), else for t alone
+        (`tasknet bounds` asks for a few ticks)."""
         j = t - self.start
-        while len(self.values) <= j:
-            self._evaluate(CHUNK)
-        chi, phi = self.values[j]
+        if j not in self._values:
+            block = range(j, j + CHUNK) if j - 1 in self._values or j == 0 else range(j, j + 1)
+            self._advance(block[-1] + 1)
+            self._evaluate(list(block))
+        chi, phi = self._values[j]
         return float(chi), float(phi)
 
-    def _evaluate(self, count: int) -> None:
+    def _advance(self, ticks: int) -> None:
+        """The per-tick state (rows, the segment's own noise, xi_det) for ticks 0..ticks-1 of the segment."""
         sys_, sc, n = self.system, self.system.sc, self.system.n
-        rows, dets, inseg = [], [], []
-        for _ in range(count):
-            j = len(self.values) + len(rows)
-            rows.append(self.E @ self._power)
+        while len(self._rows) < ticks:
+            j = len(self._rows)
+            self._rows.append(self.E @ self._power)
             if j >= len(self._det):
                 r_t, u_t = self.reference(self.start + j - 1)
                 d = np.zeros(sys_.dim)
                 d[-n:] = sc.A @ r_t + sc.B @ u_t - self.reference(self.start + j)[0]
                 self._det.append(self.M @ self._det[j - 1] + d)
-            dets.append(self._det[j])
-            inseg.append(self._inseg.copy())
+            self._inseg_at.append(self._inseg.copy())
             # the segment's own noise: the groups of tick start + i reach tick start + j through M^(j-1-i)
             self._own_maps.append(self._own)
             self._inseg = self._inseg + sum(f.contribution(self.E) for f in self._own.values())
             self._own = {w: f.mapped(self.M) for w, f in self._own.items()}
             self._power = self.M @ self._power
-        p = np.stack(rows)                                        # (J, 2, n, D)
+
+    def _evaluate(self, js: list[int]) -> None:
+        n = self.system.n
+        p = np.stack([self._rows[j] for j in js])                 # (J, 2, n, D)
         pre = sum(f.contribution(p) for f in self.pre.values())   # (J, 2)
-        det_norm = np.array([[0.0, np.linalg.norm(det[-n:])] for det in dets])
-        self.values = np.vstack([self.values, (pre + np.array(inseg)) * SAFETY + det_norm])
+        for k, j in enumerate(js):
+            det_norm = np.array([0.0, np.linalg.norm(self._det[j][-n:])])
+            self._values[j] = (pre[k] + self._inseg_at[j]) * SAFETY + det_norm
 
     def state_at(self, t: int, next_reference: tuple[np.ndarray, np.ndarray]) -> tuple[dict[int, Family],
                                                                                            np.ndarray]:
         """(every earlier noise group's map to tick t, xi_det(t)) where the next segment begins at t."""
         sys_, sc, n = self.system, self.system.sc, self.system.n
         j = t - self.start
-        while len(self._own_maps) < j or len(self._det) < j:
-            self._evaluate(CHUNK)
+        self._advance(j)
         power = np.linalg.matrix_power(self.M, j)
         carried = {w: f.mapped(power) for w, f in self.pre.items()}
         own = [_with_tick(self._own_maps[j - 1 - i], self.start + i) for i in range(j)]   # oldest first

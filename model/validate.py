@@ -34,6 +34,26 @@ def memory_estimate(runs: int, horizon: int, n_sensors: int, n: int) -> int:
     return 8 * horizon * (runs * 6 + (n_sensors + 4) * n)
 
 
+MAX_TIGHT_MEMORY = 8 * 2**30   # the tight bound's noise maps (a third of this machine's 24 GiB)
+
+
+def tight_memory_estimate(horizon: int, n_sensors: int, n: int, outputs: int) -> int:
+    """Bytes the tight bound holds at the end of a run: every noise group's map to the state (e, x - r),
+    D = N n + n rows by (n + sum of output sizes) columns per tick, half of it twice while a segment's
+    maps are joined (measured: paper-n300, 6.0 GB peak; this gives 6.1)."""
+    return int(1.5 * 8 * (n_sensors * n + n) * (horizon * (n + outputs) + 2 * n))
+
+
+def tight_cost(horizon: int, n_sensors: int, n: int, outputs: int) -> str | None:
+    """Why the tight bound cannot be computed for this size (None: it can)."""
+    need = tight_memory_estimate(horizon, n_sensors, n, outputs)
+    if need <= MAX_TIGHT_MEMORY:
+        return None
+    return (f"the tight bound would hold ~{need / 2**30:.0f} GiB of noise maps ({n_sensors * n + n} states x "
+            f"{horizon * (n + outputs):.3g} noise columns over {horizon} ticks); "
+            f"at most {MAX_TIGHT_MEMORY / 2**30:.0f} GiB")
+
+
 class ScenarioError(ValueError):
     """A scenario field is missing, malformed, or breaks an assumption of the paper."""
 

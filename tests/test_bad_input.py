@@ -164,3 +164,28 @@ def test_report_of_corrupt_records_is_one_line(tmp_path, capsys, broken):
     (out / broken).write_bytes(b"\x00\xffnot a record")
     capsys.readouterr()
     _one_line_error(capsys, ["report", str(out)], "its records are unreadable")
+
+
+def test_n1000_check_and_bounds_run_and_the_tight_bound_refuses_with_its_reason(tmp_path, capsys):
+    """N = 1000 (issue 14): check and bounds run (their time is a bench figure, bench/run.py --only validate);
+    the tight bound's noise maps would take ~47 GiB, so it is left out of bounds and refused as a bound."""
+    import subprocess
+    import sys
+
+    from conftest import ROOT
+
+    made = subprocess.run([sys.executable, str(ROOT / "scenarios" / "tools" / "make_sized.py"), "1000"],
+                          capture_output=True, text=True, timeout=120)
+    assert made.returncode == 0, made.stderr
+    big = tmp_path / "n1000.toml"
+    big.write_text(made.stdout)
+    assert main(["check", str(big)]) == 0
+    assert main(["bounds", str(big)]) == 0
+    out = capsys.readouterr().out
+    assert "tight: not computed: the tight bound would hold ~47 GiB of noise maps (2002 states x" in out
+    assert "chi theorem" in out and "nan" in out
+    _one_line_error(capsys, ["simulate", str(big), "--bound", "tight", "--runs", "1"],
+                    "--bound tight: the tight bound would hold ~47 GiB")
+    tight = tmp_path / "tight.toml"
+    tight.write_text(made.stdout.replace('kind = "theorem"', 'kind = "tight"', 1))
+    _one_line_error(capsys, ["check", str(tight)], 'bounds.kind: the tight bound would hold ~47 GiB')
