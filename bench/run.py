@@ -13,6 +13,7 @@ Sections (each can be run alone with --only NAME):
   realtime   --period 20, 15, 10 and 2 ms on the paper scenario: late fraction, open loop, keep-up verdict
   security   logins + access control (router, router --tls) and mutual TLS (graph) against --insecure
   hosts      the cluster over 1 and 3 emulated hosts (namespaces, a router each) against one router
+  validate   `tasknet check` and `tasknet bounds` at N = 30, 300 and 1000
   chaos      `tasknet chaos` on 10 seeds of the small scenario: runs whose invariants all held, faults survived
   cluster    `tasknet up` of the paper scenario (L = 1 and 5, router and peer,
              N = 10, 30, 60): steady ticks/s, time to tick 0, CPU per tick, RSS
@@ -119,6 +120,12 @@ def bench_hosts() -> dict:
     return run()
 
 
+def bench_validate() -> dict:
+    from bench.validate import bench_validate as run
+
+    return run()
+
+
 def bench_chaos() -> dict:
     from bench.chaos import bench_chaos as run
 
@@ -133,7 +140,7 @@ def bench_faults() -> dict:
 
 SECTIONS = {"inprocess": bench_inprocess, "cluster": bench_cluster, "tight": bench_tight, "faults": bench_faults,
             "floor": bench_floor, "scale": bench_scale, "realtime": bench_realtime, "chaos": bench_chaos,
-            "security": bench_security, "hosts": bench_hosts}
+            "security": bench_security, "hosts": bench_hosts, "validate": bench_validate}
 
 
 def main() -> None:

@@ -214,6 +214,29 @@ def _check_seed(seed: int | None) -> None:
         raise CliError(f"--seed: must be in 0..{MAX_SEED}, got {seed}")
 
 
+MAX_DEADLINE_S = 3600.0
+ENDPOINT_SCHEMES = ("tcp", "tls", "udp", "quic", "ws", "unixsock-stream")
+
+
+def check_deadline(value: float) -> None:
+    if not 0 < value <= MAX_DEADLINE_S:   # (NaN fails too)
+        raise CliError(f"--deadline: must be a number of seconds in (0, {MAX_DEADLINE_S:g}], got {value:g}")
+
+
+def check_endpoints(values: list[str] | None, flag: str) -> None:
+    """Zenoh endpoints as `<scheme>/<address>`: one line naming the bad one (Zenoh's own error comes later)."""
+    for ep in values or []:
+        scheme, _, address = ep.partition("/")
+        if scheme not in ENDPOINT_SCHEMES or not address or any(c.isspace() for c in ep):
+            raise CliError(f"{flag}: {ep!r} is not a Zenoh endpoint: use <scheme>/<address>, scheme one of "
+                           f"{', '.join(ENDPOINT_SCHEMES)} (e.g. tcp/127.0.0.1:7447)")
+
+
+def check_rerun_url(url: str | None) -> None:
+    if url is not None and not url.startswith(("rerun://", "rerun+http://", "rerun+https://")):
+        raise CliError(f"--rerun-url: {url!r} is not a Rerun gRPC URL (rerun+http://HOST:PORT/proxy)")
+
+
 def _default_out(name: str) -> Path:
     from tasknet.model.validate import run_label
 
@@ -313,6 +336,8 @@ def cmd_up(args: argparse.Namespace) -> int:
     if any(c in run_id for c in "/*$?# "):
         raise CliError(f"--run-id: must be one key chunk (no / * $ ? # or spaces), got {run_id!r}")
     _check_seed(args.seed)
+    check_deadline(args.deadline)
+    check_rerun_url(args.rerun_url)
     out = _out_dir(args.out or str(Path("runs") / run_id), sc.name)
     if args.period is not None and not args.realtime:
         raise CliError("--period: only with --realtime")

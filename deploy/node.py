@@ -45,9 +45,16 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run_node(args: argparse.Namespace, fail: type[Exception]) -> int:
-    from tasknet.deploy.cli import scenario_path
+    from tasknet.deploy.cli import _check_seed, check_deadline, check_endpoints, check_rerun_url, scenario_path
 
     sc = load_scenario(scenario_path(args.scenario), check_bounds=not args.validated)
+    _check_seed(args.seed)
+    check_deadline(args.deadline)
+    check_endpoints(args.connect, "--connect")
+    check_endpoints(args.listen, "--listen")
+    check_rerun_url(args.rerun_url)
+    if any(c in args.run_id for c in "/*$?# ") or not args.run_id:
+        raise fail(f"--run-id: must be one key chunk (no / * $ ? # or spaces), got {args.run_id!r}")
     if args.role == "sensor" and (args.id is None or not 1 <= args.id <= sc.n_sensors):
         raise fail(f"node sensor: --id must be 1..{sc.n_sensors}, got {args.id}")
     if args.run < 0:
@@ -91,8 +98,10 @@ def run_node(args: argparse.Namespace, fail: type[Exception]) -> int:
 
 def _credentials(args: argparse.Namespace, name: str, fail: type[Exception]) -> Path | None:
     """The credentials folder, checked before any session opens: a missing file is one line, exit 2."""
-    if not args.credentials:
+    if args.credentials is None:
         return None
+    if not args.credentials.strip() or "\x00" in args.credentials:
+        raise fail(f"node {name}: --credentials: {args.credentials!r} is not a folder")
     folder = Path(args.credentials)
     try:
         Credentials.for_node(folder, role_name(args.role, args.id), args.mode,

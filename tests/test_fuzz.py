@@ -9,6 +9,7 @@ import os
 import time
 import tomllib
 
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -44,6 +45,30 @@ WRONG = st.one_of(
 )
 
 
+CHILD = os.environ.get("TASKNET_FUZZ_CHILD") == "1"
+MEMORY_CAP_MB = 512   # the whole hunt's peak RSS (measured: 118 MB): bounded memory, not only one line (issue 14)
+in_child = pytest.mark.skipif(not CHILD, reason="runs inside test_the_hunt_stays_within_its_memory_cap")
+
+
+def test_the_hunt_stays_within_its_memory_cap():
+    """Every fuzz test below, in a child process whose peak RSS is measured (RUSAGE_CHILDREN of a fresh
+    wrapper holds only that child)."""
+    import subprocess
+    import sys
+
+    from conftest import ROOT
+
+    wrapper = ("import resource, subprocess, sys; "
+               "code = subprocess.call([sys.executable, '-m', 'pytest', '-q', '-p', 'no:cacheprovider', "
+               "'tests/test_fuzz.py', '-k', 'not memory_cap']); "
+               "print('maxrss_kb', resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss); sys.exit(code)")
+    done = subprocess.run([sys.executable, "-c", wrapper], capture_output=True, text=True, cwd=ROOT, timeout=1200,
+                          env={**os.environ, "TASKNET_FUZZ_CHILD": "1"})
+    assert done.returncode == 0, done.stdout[-3000:]
+    peak_mb = int(done.stdout.split("maxrss_kb")[-1].split()[0]) / 1024
+    assert peak_mb < MEMORY_CAP_MB, f"the fuzz hunt peaked at {peak_mb:.0f} MB"
+
+
 def _set(tree, path: tuple, value) -> None:
     for key in path[:-1]:
         tree = tree[key]
@@ -59,6 +84,7 @@ def _assert_one_line(call) -> None:
     assert time.monotonic() - started < 20
 
 
+@in_child
 @FAST
 @given(base=st.sampled_from(sorted(BASES)), data=st.data(), value=WRONG)
 def test_any_field_set_to_anything_is_a_scenario_or_one_line(base, data, value):
@@ -68,6 +94,7 @@ def test_any_field_set_to_anything_is_a_scenario_or_one_line(base, data, value):
     _assert_one_line(lambda: scenario_from_dict(tree, "fuzz", check_bounds=True))
 
 
+@in_child
 @FAST
 @given(base=st.sampled_from(sorted(BASES)), data=st.data())
 def test_a_field_removed_is_a_scenario_or_one_line(base, data):
@@ -80,6 +107,7 @@ def test_a_field_removed_is_a_scenario_or_one_line(base, data):
     _assert_one_line(lambda: scenario_from_dict(tree, "fuzz", check_bounds=True))
 
 
+@in_child
 @settings(max_examples=EXAMPLES // 2, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(position=st.floats(min_value=0, max_value=1), junk=st.text(min_size=1, max_size=8))
 def test_a_file_with_junk_inserted_is_exit_0_or_2_and_one_line(tmp_path_factory, capsys, position, junk):
@@ -100,6 +128,7 @@ HOSTS_BASE = {"hosts": [{"name": "a", "nodes": ["plant", "center"], "address": "
 HOSTS_PATHS = _paths(HOSTS_BASE)
 
 
+@in_child
 @FAST
 @given(mutations=st.lists(st.tuples(st.sampled_from(HOSTS_PATHS), WRONG), min_size=1, max_size=3))
 def test_a_mutated_hosts_file_is_a_placement_or_one_line(small, mutations):
@@ -116,3 +145,44 @@ def test_a_mutated_hosts_file_is_a_placement_or_one_line(small, mutations):
         assert isinstance(hosts_from_dict(tree, small, "h.toml"), Hosts)
     except HostsError as exc:
         assert "\n" not in str(exc) and str(exc).startswith("h.toml: "), repr(exc)
+
+
+NODE_BASE = ["node", "sensor", str(SMALL), "--id", "3", "--run-id", "r", "--connect", "tcp/127.0.0.1:1"]
+_not_number = st.text(max_size=8).filter(lambda s: not s.strip().lstrip("+-").replace(".", "", 1).isdigit())
+NODE_BAD = {   # flag -> values that are wrong for it whatever else the command says
+    "role": st.text(max_size=10).filter(lambda s: s not in ("plant", "center", "sensor")),
+    "--id": st.one_of(st.integers(max_value=0), st.integers(min_value=7), _not_number).map(str),
+    "--run": st.one_of(st.integers(max_value=-1), _not_number).map(str),
+    "--seed": st.one_of(st.integers(max_value=-1), st.integers(min_value=2**63), _not_number).map(str),
+    "--deadline": st.one_of(st.floats(max_value=0), st.floats(min_value=3601), st.just("nan"), _not_number).map(str),
+    "--period": st.one_of(st.floats(max_value=0), st.floats(min_value=60_001), st.just("nan")).map(str),
+    "--connect": st.text(max_size=20).filter(lambda s: "/" not in s or s.split("/", 1)[0] not in
+                                              ("tcp", "tls", "udp", "quic", "ws", "unixsock-stream")),
+    "--rerun-url": st.text(max_size=20).filter(lambda s: not s.startswith("rerun")),
+    "--run-id": st.sampled_from(["", "a/b", "*", "x y", "$", "#1", "?"]),
+    "--credentials": st.sampled_from(["/nonexistent", "", "\x00"]),
+    "--mode": st.text(max_size=8).filter(lambda s: s not in ("client", "peer")),
+    "--unknown-flag": st.just("1"),
+}
+
+
+@in_child
+@FAST
+@given(flag=st.sampled_from(sorted(NODE_BAD)), data=st.data())
+def test_tasknet_node_with_a_bad_argument_is_one_line_exit_2(capsys, flag, data):
+    """`tasknet node` (issue 14): any one argument wrong is exit 2 and one line, before any session opens."""
+    value = data.draw(NODE_BAD[flag])
+    argv = list(NODE_BASE)
+    if flag == "role":
+        argv[1] = value
+    elif flag in argv:
+        argv[argv.index(flag) + 1] = value
+    else:
+        argv += [flag, value]
+    capsys.readouterr()
+    started = time.monotonic()
+    code = main(argv)
+    err = capsys.readouterr().err
+    assert code == 2, (argv, err)
+    assert err.count("\n") == 1 and err.startswith("tasknet"), err
+    assert time.monotonic() - started < 10
