@@ -191,19 +191,28 @@ def test_hosts_reproduce_the_engine_and_leave_nothing_behind(tmp_path, small):
 
     paths = {str(c.entity_path) for c in RrdReader(out / "recording.rrd").stream()}
     assert {f"/world/sensors/{i}" for i in range(1, 7)} <= paths
-    # the graph view colours each sensor by its host and names the host
+    # the graph view names each sensor's host (its colour is its own error once it reports one)
     where = info["hosts"]["where"]
-    _, labels, colors = _network(out, "tick", "GraphNodes:labels", "GraphNodes:colors")[0]
+    _, labels = _network(out, "tick", "GraphNodes:labels")[0]
     assert [lab.removesuffix(" s(t)") for lab in labels] == [f"{i} {where[f'sensor/{i}']}" for i in range(1, 7)]
-    from tasknet.bus.telemetry_scene import SCHEDULED_COLOR
 
-    red = int.from_bytes(bytes([*SCHEDULED_COLOR, 255]), "big")   # s(t) is red whatever its host
-    by_host: dict[str, set] = {}
-    for i, color in enumerate(colors, 1):
-        if color != red:
-            by_host.setdefault(where[f"sensor/{i}"], set()).add(color)
-    assert len(by_host) == 3 and all(len(c) == 1 for c in by_host.values())   # one colour per host
-    assert len(set().union(*by_host.values())) == 3                            # and a different one each
+
+def test_before_any_error_is_known_the_graph_colours_sensors_by_host(small):
+    import rerun as rr
+
+    from tasknet.bus.telemetry_scene import error_color, graph_nodes
+
+    hosts = ["h1", "h2", "h1", "h3", "h2", "h3"]
+    nodes = graph_nodes(rr, small, current=2, hosts=hosts)
+    colors = [int(c) for c in nodes.colors.as_arrow_array().to_pylist()]
+    by_host = {h: {c for c, hh in zip(colors, hosts) if hh == h} for h in set(hosts)}
+    assert all(len(c) == 1 for c in by_host.values()) and len(set().union(*by_host.values())) == 3
+    with_errors = graph_nodes(rr, small, current=2, hosts=hosts, errors={1: 1e-4, 2: 1e2}, dead={6})
+    got = [int(c) for c in with_errors.colors.as_arrow_array().to_pylist()]
+    packed = lambda rgb: int.from_bytes(bytes([*rgb, 255]), "big")  # noqa: E731
+    assert got[0] == packed(error_color(1e-4)) and got[1] == packed(error_color(1e2)) and got[0] != got[1]
+    assert got[5] == packed((40, 40, 40))                               # dead: dark
+    assert with_errors.radii.as_arrow_array().to_pylist()[1] > with_errors.radii.as_arrow_array().to_pylist()[0]
 
 
 @needs_netns
