@@ -108,7 +108,8 @@ def default_rho_tau(lambda_max_p: float) -> float:
     """rho = tau = sqrt(1 + 1/(3(lambda_max(P) - 1))) - 1: equality in (8) (paper-notes)."""
     if lambda_max_p <= 1.0 + 1e-12:
         return float("inf")
-    return float(np.sqrt(1.0 + 1.0 / (3.0 * (lambda_max_p - 1.0))) - 1.0)
+    # expm1/log1p: for a huge lambda_max(P) (a gain of 1e7, fuzzed) sqrt(1 + x) - 1 rounds to 0 in float64
+    return float(np.expm1(0.5 * np.log1p(1.0 / (3.0 * (lambda_max_p - 1.0)))))
 
 
 def condition_8_holds(rho: float, tau: float, lambda_max_p: float) -> bool:
@@ -151,7 +152,7 @@ def gamma0(rho: float, tau: float, p: np.ndarray, bk: np.ndarray, gbar: np.ndarr
             worst = max(worst, float(np.linalg.eigvalsh(n_sensors * chol.T @ xxt @ chol)[-1]))
             if not control_on:
                 break   # without BK, X is the same for every s
-    return float(np.sqrt(3 * (1 + rho) * (1 + 1 / tau) * worst))
+    return float(np.sqrt(3 * (1 + rho) * (1 + 1 / tau) * worst)) if tau > 0 else float("inf")
 
 
 def varpi(lambda_max_p: float) -> float:
@@ -189,7 +190,7 @@ def l0(gamma: float, kap: float, rho: float, tau: float, lam_c: float, norm_abk:
         return 0.0
     denominator = np.log(1.0 / lam_c)
     first = np.log(gamma * kap * np.sqrt(3 * (1 + rho) * (1 + tau))) if gamma * kap > 0 else -np.inf
-    second = np.log((max(norm_abk, norm_a) + kap) * np.sqrt(3 * (1 + rho) * (1 + 1 / tau)))
+    second = np.log((max(norm_abk, norm_a) + kap) * np.sqrt(3 * (1 + rho) * (1 + 1 / tau))) if tau > 0 else np.inf
     return float(max(first, second) / denominator)
 
 

@@ -176,3 +176,19 @@ def test_the_error_map_radius_by_arnoldi_equals_the_dense_one(monkeypatch):
     monkeypatch.setattr(b, "ARNOLDI_FROM", 0)
     for s, radius in dense.items():
         assert abs(b.error_map_radius(n100, s) - radius) < 1e-9, s
+
+
+def test_a_huge_gain_keeps_rho_and_tau_positive():
+    """Found by the fuzz: a gain of 4.8e7 makes lambda_max(P) ~1e30, and sqrt(1 + x) - 1 rounded rho = tau to
+    0 (a ZeroDivisionError in gamma_0); now they stay positive and the scenario loads."""
+    import tomllib
+
+    from conftest import SMALL
+    from tasknet.model.bounds import default_rho_tau, theorem_bounds
+    from tasknet.model.system import scenario_from_dict
+
+    assert 0 < default_rho_tau(1e31) < 1e-30
+    data = tomllib.loads(SMALL.read_text())
+    data["sensors"][0]["G"][1][0] = 48428004
+    tb = theorem_bounds(scenario_from_dict(data, "huge gain"))
+    assert tb.tau > 0 and tb.gamma0 > 0
