@@ -148,7 +148,18 @@ def test_a_mutated_hosts_file_is_a_placement_or_one_line(small, mutations):
 
 
 NODE_BASE = ["node", "sensor", str(SMALL), "--id", "3", "--run-id", "r", "--connect", "tcp/127.0.0.1:1"]
-_not_number = st.text(max_size=8).filter(lambda s: not s.strip().lstrip("+-").replace(".", "", 1).isdigit())
+def _parses(text: str) -> bool:
+    """Whether argparse's int or float would take it ('1_0', ' 3', '1e3', 'inf' all are numbers)."""
+    for kind in (int, float):
+        try:
+            kind(text)
+            return True
+        except ValueError:
+            pass
+    return False
+
+
+_not_number = st.text(max_size=8).filter(lambda s: not _parses(s))
 NODE_BAD = {   # flag -> values that are wrong for it whatever else the command says
     "role": st.text(max_size=10).filter(lambda s: s not in ("plant", "center", "sensor")),
     "--id": st.one_of(st.integers(max_value=0), st.integers(min_value=7), _not_number).map(str),
