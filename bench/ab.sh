@@ -3,6 +3,7 @@
 #   bash bench/ab.sh REV [ROUNDS]
 # REV is checked out in a temporary worktree and run with this tree's .venv; each round prints the
 # skeleton (../shared/tools/tick_skeleton.py, router + FIFO), then `tasknet up` of the paper scenario
+# (REV as `python -m deploy`, this tree as `python -m tasknet.deploy`: the package moved in issue 13)
 # (stages 400/400/400, no recording) from REV and from this tree.  Compare the ratios, not the figures.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -17,6 +18,6 @@ skeleton() { "$py" ../shared/tools/tick_skeleton.py --scenario scenarios/paper.t
 for _ in $(seq "$rounds"); do
   echo "skeleton: $(skeleton)"
   echo "old: $(cd "$tmp/old" && "$py" -m deploy up "$tmp/paper-1200.toml" --no-rerun --out "$tmp/old-run" 2>&1 | grep 'ticks in')"
-  echo "new: $("$py" -m deploy up "$tmp/paper-1200.toml" --no-rerun --out "$tmp/new-run" 2>&1 | grep 'ticks in')"
+  echo "new: $("$py" -m tasknet.deploy up "$tmp/paper-1200.toml" --no-rerun --out "$tmp/new-run" 2>&1 | grep 'ticks in')"
 done
 echo "skeleton: $(skeleton)"

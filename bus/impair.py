@@ -31,6 +31,12 @@ from collections.abc import Callable
 from tasknet.bus.codec import lost_msg
 
 
+def lost_by_identity(null: bytes, salt: int, loss: float) -> bool:
+    """Whether a message is lost: decided by its identity (kind, tick, sender, round, in its null message)
+    and a salt, not by when it is sent, so a scripted loss loses the same messages each run."""
+    return zlib.crc32(null, salt) < loss * 2**32
+
+
 class Impairment:
     def __init__(self, put: Callable[[str, bytes], None], seed: int = 0, null_messages: bool = False) -> None:
         self._put = put
@@ -64,7 +70,7 @@ class Impairment:
             return
         if lossy is not None and self.loss:
             null = lost_msg(*lossy)
-            if self._lost(null):
+            if lost_by_identity(null, self._salt, self.loss):
                 self.dropped += 1
                 if not self.null_messages:
                     return
@@ -83,11 +89,6 @@ class Impairment:
                 self._thread = threading.Thread(target=self._serve, name="impairment", daemon=False)
                 self._thread.start()
             self._cv.notify()
-
-    def _lost(self, null: bytes) -> bool:
-        """Whether this message is lost: decided by its identity (kind, tick, sender, round, in its null
-        message) and the seed, not by when it is sent, so a scripted loss loses the same messages each run."""
-        return zlib.crc32(null, self._salt) < self.loss * 2**32
 
     def _serve(self) -> None:
         while True:

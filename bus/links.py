@@ -27,6 +27,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from tasknet.bus.codec import LOSSY, Message, lost_msg
+from tasknet.bus.impair import lost_by_identity
 
 HOSTS_ENV = "TASKNET_HOSTS"   # set by the host emulation: the run's hosts.json, whose links a node applies
 FROM_PLANT = ("y", "x")
@@ -80,7 +81,6 @@ class InboundLinks:
 
     def __init__(self, role: str, seed: int, null_messages: bool,
                  base: dict[str, LinkRule] | None = None) -> None:
-        self.role = role
         self.null_messages = null_messages
         self.base = dict(base or {})      # the host links (fixed for the run)
         self.faults: dict[str, LinkRule] = {}   # live: cut / delay --to, until healed
@@ -113,7 +113,7 @@ class InboundLinks:
 
     def admit(self, msg: Message) -> Message | None:
         """The message as the link delivers it now: itself, its null message, or None (held or gone)."""
-        if msg.hello:
+        if msg.hello or not (self.faults or self.base):
             return msg
         sender = sender_of(msg)
         rule = self.rule(sender) if sender is not None else None
@@ -122,7 +122,8 @@ class InboundLinks:
         if rule.cut:
             self.cut_dropped += 1
             return None
-        if rule.loss and msg.kind in LOSSY and not msg.lost and self._lost(msg, rule.loss):
+        if rule.loss and msg.kind in LOSSY and not msg.lost and \
+                lost_by_identity(lost_msg(msg.kind, msg.t, msg.i, msg.l), self._salt, rule.loss):
             self.lost += 1
             if not self.null_messages:
                 return None
@@ -137,9 +138,6 @@ class InboundLinks:
         heapq.heappush(self._held, (due, self._seq, msg))
         self.delayed += 1
         return None
-
-    def _lost(self, msg: Message, loss: float) -> bool:
-        return zlib.crc32(lost_msg(msg.kind, msg.t, msg.i, msg.l), self._salt) < loss * 2**32
 
     def due(self) -> Message | None:
         """A held message whose time has come."""

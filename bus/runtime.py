@@ -160,7 +160,8 @@ class RoleRuntime:
                  "delay_ms": self.impairment.ms, "jitter_ms": self.impairment.jitter_ms,
                  "loss": self.impairment.loss, "cut_from": ",".join(s for s in self.links.faults
                                                                        if self.links.is_cut(s)),
-                 "link_lost": self.links.lost, "link_delayed": self.links.delayed, **self.health}
+                 "link_lost": self.links.lost, "link_delayed": self.links.delayed,
+                 "link_cut_dropped": self.links.cut_dropped, **self.health}
         if self.estimate is not None:   # the launcher colours the graph by each sensor's own error
             stats["xhat_t"], stats["xhat"] = self.estimate[0], ",".join(f"{v:.9g}" for v in self.estimate[1])
         self.node.put(self.keys.health(self.role), codec.health_msg(self.role, self.tick, stats))

@@ -22,10 +22,6 @@ import urllib.request
 from pathlib import Path
 
 
-def available() -> bool:
-    return shutil.which("chromium") is not None
-
-
 def screenshot(url: str, png: Path, size: tuple[int, int] = (1600, 900), settle_s: float = 25.0,
                timeout_s: float = 120.0) -> Path:
     """Load url, wait settle_s, write the visible page to png."""

@@ -37,16 +37,16 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
 def cmd_report(args: argparse.Namespace) -> int:
     from tasknet.deploy.figures import draw_all
-    from tasknet.deploy.records import read_run
+    from tasknet.deploy.records import missing_run_file, read_run
 
     run_dir = Path(args.dir)
     _sweep_namespaces()
     if not (run_dir / "summary.json").exists() and (run_dir / "run.json").is_file() \
             and (run_dir / "records").is_dir():
         return _report_orphan(run_dir)
-    for name in ("summary.json", "trace.parquet", "scenario.toml"):
-        if not (run_dir / name).is_file():
-            raise CliError(f"{run_dir}: not a run directory (no {name})")
+    missing = missing_run_file(run_dir)
+    if missing:
+        raise CliError(f"{run_dir}: not a run directory (no {missing})")
     try:
         summary, trace = read_run(run_dir)
     except (OSError, ValueError, KeyError) as exc:   # JSONDecodeError, ArrowInvalid are ValueErrors

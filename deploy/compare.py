@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from tasknet.deploy.records import read_run
+from tasknet.deploy.records import missing_run_file, read_run
 
 FLOOR = 1e-9   # ratios only where the baseline's error is at least this (the errors fall over decades)
 
@@ -41,9 +41,9 @@ class Worst:
 
 
 def _check_dir(path: Path) -> None:
-    for name in ("summary.json", "trace.parquet", "scenario.toml"):
-        if not (path / name).is_file():
-            raise CompareError(f"{path}: not a run directory (no {name})")
+    missing = missing_run_file(path)
+    if missing:
+        raise CompareError(f"{path}: not a run directory (no {missing})")
 
 
 def _side(path: Path) -> Side:

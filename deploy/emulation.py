@@ -48,7 +48,6 @@ class Emulation:
         sockets.mkdir(parents=True, exist_ok=True)
         self.sockets = sockets
         self.routers: dict[str, object] = {}    # host -> Child
-        self.events: list[str] = []
 
     def ns_of(self, node: str) -> str:
         return self.lab.ns(self.hosts.host_of(node))

@@ -59,11 +59,6 @@ class Link:
     def impaired(self) -> bool:
         return self.delay_ms > 0 or self.jitter_ms > 0 or self.loss > 0
 
-    def describe(self) -> str:
-        parts = ([f"rate {self.rate}"] if self.rate else []) + ([
-            f"delay {self.delay_ms:g} ms (jitter {self.jitter_ms:g} ms, loss {self.loss:g})"] if self.impaired else [])
-        return f"{self.a}-{self.b}" + (f": {', '.join(parts)}" if parts else "")
-
 
 @dataclass(frozen=True)
 class Hosts:

@@ -137,9 +137,6 @@ class Lab:
         self.created = []
         return left
 
-    def exec_prefix(self, host: str) -> list[str]:
-        return ["ip", "netns", "exec", self.ns(host)]
-
 
 def enter(ns: str) -> None:
     """Move this (single-threaded, freshly forked) process into namespace `ns`, as `ip netns exec` would."""

@@ -129,11 +129,28 @@ class Recorder:
             self.show_links(self.cut, 0)
         self.telemetry.scalar("plots/network/live_sensors", t, float(len(live)))
 
+    def _plot(self, t: int, x: np.ndarray, st: dict, tracking: float) -> None:
+        """The errors (linear and log10), the bound's f and g, the target radius, and the trails."""
+        tel, sc = self.telemetry, self.sc
+        tel.scalar("plots/error/estimation", t, self.est_error)
+        tel.scalar("plots/error/tracking", t, tracking)
+        target = min(int(st["eta"]) + 1, sc.n_stages)
+        for name, value in (("estimation", self.est_error), ("tracking", tracking), ("f", st["f"]),
+                            ("g", st["phi"] + float(np.linalg.norm(st["r"] - sc.ball_centers[target]))),
+                            ("target_radius", float(sc.ball_radii[target]))):
+            tel.scalar(f"{LOG10}/{name}", t, _log10(value))
+        if t % TRAIL_EVERY == 0 and sc.n >= 2:
+            for name, point in (("x", x), ("xhat_s", st["xhat_s"])):
+                self._trails[name].append(np.asarray(point, dtype=float)[:2])
+                if len(self._trails[name]) > 1:
+                    tel.strip(f"world/trail/{name}", t, np.array(self._trails[name]))
+
     def _score(self, body: dict) -> None:
         """A sensor's report of its estimate: its own error against the truth of that tick."""
         stats, role = body.get("stats", {}), body.get("role", "")
         t, packed = stats.get("xhat_t"), stats.get("xhat")
-        if not role.startswith("sensor/") or not isinstance(packed, str) or t not in self.truth:
+        if not self.telemetry.enabled or not role.startswith("sensor/") or not isinstance(packed, str) \
+                or t not in self.truth:
             return
         try:
             xhat = np.array([float(v) for v in packed.split(",")])
@@ -207,20 +224,8 @@ class Recorder:
         tel = self.telemetry
         self.est_error = float(np.linalg.norm(st["xhat_s"] - x))
         tracking = float(np.linalg.norm(x - st["r"]))
-        tel.scalar("plots/error/estimation", t, self.est_error)
-        tel.scalar("plots/error/tracking", t, tracking)
-        sc = self.sc
-        target = min(int(st["eta"]) + 1, sc.n_stages)
-        radius = float(sc.ball_radii[target])
-        for name, value in (("estimation", self.est_error), ("tracking", tracking), ("f", st["f"]),
-                            ("g", st["phi"] + float(np.linalg.norm(st["r"] - sc.ball_centers[target]))),
-                            ("target_radius", radius)):
-            tel.scalar(f"{LOG10}/{name}", t, _log10(value))
-        if t % TRAIL_EVERY == 0 and sc.n >= 2:
-            for name, point in (("x", x), ("xhat_s", st["xhat_s"])):
-                self._trails[name].append(np.asarray(point, dtype=float)[:2])
-                if len(self._trails[name]) > 1:
-                    tel.strip(f"world/trail/{name}", t, np.array(self._trails[name]))
+        if tel.enabled:
+            self._plot(t, x, st, tracking)
         if st["s"] != self.current_s:
             self.current_s = st["s"]
             tel.text("events", t, f"s(t) = sensor {st['s']}")

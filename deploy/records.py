@@ -144,5 +144,13 @@ def write_run(res: SimResult, out: Path, engine: str, extra: dict | None = None,
     return data
 
 
+RUN_FILES = ("summary.json", "trace.parquet", "scenario.toml")
+
+
+def missing_run_file(run_dir: Path) -> str | None:
+    """The first file a finished run directory lacks (None: it has them all)."""
+    return next((name for name in RUN_FILES if not (run_dir / name).is_file()), None)
+
+
 def read_run(run_dir: Path) -> tuple[dict, pa.Table]:
     return json.loads((run_dir / "summary.json").read_text()), pq.read_table(run_dir / "trace.parquet")
