@@ -30,6 +30,7 @@ WINDOW = 8             # ticks ahead of this sensor that a message may legitimat
 AHEAD = 2 * WINDOW     # the center this far ahead: this sensor fell behind and resynchronises
 RESUMED_S = 2.0        # after SIGCONT, this long: the center more than a tick ahead means the run moved on
 OVERTAKEN_GRACE_S = 0.3   # lock-step: an overtaken message is asked again at once and waited for this long
+NEVER = -1e9
 
 
 class Inbox:
@@ -54,7 +55,8 @@ class Inbox:
         self.newest_y = -1
         self._overtaken_at: dict[tuple, float] = {}   # lock-step: (tick, kind, ...) -> when first seen overtaken
         self._roles = {j: role_name("sensor", j) for j in nbrs}   # (polled many times a round)
-        self._continued_at = -1e9   # when SIGCONT came: this process was paused, what it buffered may be stale
+        self._continued_at = NEVER   # when SIGCONT came: this process was paused, what it buffered may be stale
+        self._last_step = rt.sc.horizon - 1   # no step of a run goes past it
         rt.stop.on_continue.append(self._on_continue)
 
     def _on_continue(self) -> None:
@@ -62,7 +64,7 @@ class Inbox:
 
     @property
     def frozen(self) -> bool:
-        return time.monotonic() - self._continued_at < RESUMED_S
+        return self._continued_at != NEVER and time.monotonic() - self._continued_at < RESUMED_S
 
     # ------------------------------------------------------------------ input
 
@@ -177,24 +179,33 @@ class Inbox:
         # tick(t_c + 1) says done: steps up to t_c - 1 (which give xhat(t_c)) still belong to the run.
         # No run goes past its horizon either: a sensor whose link lapsed when the done tick went out
         # (realtime overload) stops there instead of stepping on alone
-        if self.t is not None and self.t >= self.rt.sc.horizon - 1:
+        t = self.t
+        if t is not None and t >= self._last_step:
             return True
-        return self.done_at is not None and (self.t is None or self.t >= self.done_at - 1)
+        return self.done_at is not None and (t is None or t >= self.done_at - 1)
+
+    def interrupted(self) -> bool:
+        """The step under way cannot go on: the run ended, or this sensor must resynchronise."""
+        return self.finished() or self.behind()
 
     def behind(self) -> bool:
         """Resynchronise: the center is far ahead, or this process was paused and the run moved on."""
-        if self.t is None:
+        t = self.t
+        if t is None:
+            return False
+        if self.newest > t + AHEAD:
+            return True
+        if not self.frozen:
             return False
         # an overloaded sensor behind the wall clock skips ahead instead (agents/process.py); a resumed one
         # rejoins, as its own estimate is as old as its pause
         clock = self.rt.clock
-        moved_on = self.newest > self.t + 1 or (clock.realtime and clock.started and clock.current_tick() > self.t + 1)
-        return self.newest > self.t + AHEAD or (self.frozen and moved_on)
+        return self.newest > t + 1 or (clock.realtime and clock.started and clock.current_tick() > t + 1)
 
     def start_sync(self) -> None:
         """Forget what is buffered (stale: this sensor is behind) and take the next fresh tick."""
         self.t = None
-        self._continued_at = -1e9
+        self._continued_at = NEVER
         self.admitted = {j: 0 for j in self.nbrs}   # a rejoining sensor waits for every live neighbour
         self.y.clear()
         self.ticks.clear()

@@ -30,7 +30,7 @@ from tasknet.agents.inbox import Inbox
 from tasknet.bus import codec
 from tasknet.bus.clock import SENSOR_SPAN
 from tasknet.bus.keys import HELLO, role_name
-from tasknet.bus.runtime import RoleOptions, RoleRuntime, start_timeout, wait_until
+from tasknet.bus.runtime import RoleOptions, RoleRuntime, start_timeout, wait_for, wait_until
 from tasknet.bus.telemetry import entity_sensor
 from tasknet.model.estimator import consensus_step, local_update, prediction
 from tasknet.model.graph import neighbours
@@ -65,6 +65,7 @@ def run_sensor(sc: Scenario, opts: RoleOptions, sensor_id: int) -> int:
         alive = rt.watch_alive({role_name("sensor", j) for j in nbrs})
         synced = rt.watch_ready({role_name("sensor", j) for j in nbrs})   # neighbours not resynchronising
         box = Inbox(rt, nbrs, alive, syncing=opts.rejoin, synced=synced)
+        degree_max = len(nbrs)
         on_message = box.on_message
         clock = rt.clock
 
@@ -101,10 +102,9 @@ def run_sensor(sc: Scenario, opts: RoleOptions, sensor_id: int) -> int:
                     return 0 if box.finished() else rt.stopped("could not rejoin")
                 t, xhat = start
                 continue
-            have = wait_until(rt, lambda t=t: box.inputs(t) or box.finished() or box.behind(),
-                              on_message, clock.timeout(t + 1, scale=6), need=lambda t=t: box.inputs_missing(t),
-                              recover=lambda t=t: box.inputs_keys(t))
-            if box.finished() or box.behind():
+            have = wait_for(rt, lambda t=t: box.inputs_missing(t), box.interrupted, on_message,
+                            clock.timeout(t + 1, scale=6), recover=lambda t=t: box.inputs_keys(t))
+            if box.interrupted():
                 continue
             if not have and not clock.realtime:
                 return rt.stopped(f"no y({t}) or tick {t}")
@@ -134,23 +134,25 @@ def run_sensor(sc: Scenario, opts: RoleOptions, sensor_id: int) -> int:
                     return [j for j in nbrs
                             if j not in got and box.expected(j, t + 1) and not box.overtaken(j, t + 1, l)]
 
-                wait_until(rt, lambda missing=missing: not missing() or box.finished() or box.behind(), on_message,
-                           # (lock-step: 6 watchdogs, as for y(t): a plant frozen while it published y(t)
-                           # holds some neighbours back that long, and what was lost is asked again)
-                           clock.timeout(t + 1 + SENSOR_SPAN * (l + 1) / sc.L, scale=6),
-                           need=lambda m=missing: len(m()),
-                           recover=lambda m=missing, t=t, l=l: [keys.est(j, t + 1, l) for j in m()])
-                if box.finished() or box.behind():   # the run ended (or moved on) during this round
+                # (every neighbour's iterate here: nothing is missing, and nothing to ask of the inbox)
+                wait_for(rt, lambda got=got, missing=missing: 0 if len(got) == degree_max else len(missing()),
+                         box.interrupted, on_message,
+                         # (lock-step: 6 watchdogs, as for y(t): a plant frozen while it published y(t)
+                         # holds some neighbours back that long, and what was lost is asked again)
+                         clock.timeout(t + 1 + SENSOR_SPAN * (l + 1) / sc.L, scale=6),
+                         recover=lambda m=missing, t=t, l=l: [keys.est(j, t + 1, l) for j in m()])
+                if box.interrupted():   # the run ended (or moved on) during this round
                     break
                 present = [j for j in nbrs if got.get(j) is not None]   # sorted by id: the sum order is fixed
-                left_out = [j for j in nbrs if j not in got and not box.expected(j, t + 1)]
-                rt.counters.left_out_dead += len(left_out)
-                lost = sum(1 for j in nbrs if j in got and got[j] is None)    # null messages: no deadline passed
-                missed += len(nbrs) - len(present) - len(left_out) - lost
+                if len(present) < degree_max:
+                    left_out = [j for j in nbrs if j not in got and not box.expected(j, t + 1)]
+                    rt.counters.left_out_dead += len(left_out)
+                    lost = sum(1 for j in nbrs if j in got and got[j] is None)   # null messages: no deadline passed
+                    missed += degree_max - len(present) - len(left_out) - lost
                 received.append(len(present))
                 xbar = consensus_step(xbar, np.array([got[j] for j in present]).reshape(-1, sc.n), sc.alpha)
                 del box.iterates[(t + 1, l)]
-            if box.finished() or box.behind():
+            if box.interrupted():
                 continue
             rt.counters.missed += missed
             xhat = xbar
@@ -159,7 +161,8 @@ def run_sensor(sc: Scenario, opts: RoleOptions, sensor_id: int) -> int:
             degree, rounds = (received[-1] if received else 0), sum(1 for k in received if k > 0)
             rt.health.update(degree=degree, rounds=rounds, phase="running")
             _record(rt, t, xhat, received, missed, degree, rounds)
-            rt.telemetry.points(entity_sensor(sensor_id), t, xhat)
+            if rt.telemetry.enabled:
+                rt.telemetry.points(entity_sensor(sensor_id), t, xhat)
             rt.telemetry.end_tick()
         if not clock.realtime and box.done_at is None:
             # lock-step: leave once the center has read the last final (it says done after that);

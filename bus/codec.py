@@ -29,7 +29,7 @@ class BadMessage(ValueError):
     """A message that fails validation; `.reason` says why in a few words."""
 
 
-@dataclass
+@dataclass(slots=True)
 class Message:
     kind: str
     t: int | None
@@ -59,8 +59,9 @@ def start(t0: float = 0.0) -> bytes:
     return pack("start", t0=float(t0))
 
 
+# (the three a tick sends most build their map at once: pack's merge costs a third of the encoding)
 def y_msg(i: int, t: int, y: np.ndarray) -> bytes:
-    return pack("y", i=i, t=t, y=vec(y))
+    return msgpack.packb({"v": VERSION, "k": "y", "i": i, "t": t, "y": vec(y)}, use_bin_type=True)
 
 
 def x_msg(t: int, x: np.ndarray) -> bytes:
@@ -68,7 +69,7 @@ def x_msg(t: int, x: np.ndarray) -> bytes:
 
 
 def est_msg(i: int, t: int, l: int, x: np.ndarray) -> bytes:
-    return pack("est", i=i, t=t, l=l, x=vec(x))
+    return msgpack.packb({"v": VERSION, "k": "est", "i": i, "t": t, "l": l, "x": vec(x)}, use_bin_type=True)
 
 
 def u_msg(t: int, u: np.ndarray, done: bool) -> bytes:

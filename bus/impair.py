@@ -44,6 +44,7 @@ class Impairment:
         self._rng = random.Random(seed)   # jitter
         self._salt = zlib.crc32(seed.to_bytes(8, "little"))
         self.ms = self.jitter_ms = self.loss = 0.0
+        self.active = False
         self.dropped = 0          # lost on purpose (loss), null message or not
         self.delayed = 0
         self._queue: deque[tuple[float, str, bytes]] = deque()   # (due, key, payload), due never decreasing
@@ -52,11 +53,13 @@ class Impairment:
         self._closed = False
 
     @property
-    def active(self) -> bool:
-        return self.ms > 0 or self.jitter_ms > 0 or self.loss > 0
+    def pending(self) -> bool:
+        """Delayed messages still in flight (a send must queue behind them)."""
+        return bool(self._queue)
 
     def set(self, ms: float, jitter_ms: float, loss: float) -> None:
         self.ms, self.jitter_ms, self.loss = ms, jitter_ms, loss
+        self.active = ms > 0 or jitter_ms > 0 or loss > 0   # (read on every send)
 
     def heal(self) -> None:
         """Back to a perfect link; messages already in flight still arrive when due."""

@@ -31,7 +31,7 @@ def role_name(role: str, node_id: int | None = None) -> str:
     return f"sensor/{node_id}" if role == "sensor" else role
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)   # (not frozen: a frozen dataclass costs 1 us to build, 5 times a tick)
 class ParsedKey:
     kind: str                 # "y", "x", "est", "u", "tick", "status", "start", "ctl", "health"
     t: int | None             # None for hello / start

@@ -15,8 +15,7 @@ duplicate and counted as such.
 from __future__ import annotations
 
 import logging
-import threading
-from collections import deque
+from itertools import islice
 
 import zenoh
 
@@ -29,32 +28,31 @@ KEEP_PUTS = 4096        # per node: the plant's 31 keys a tick for ~130 ticks at
 
 
 class Recent:
-    """A node's last KEEP_PUTS puts by key, answered to queries (Zenoh calls `answer` on its thread)."""
+    """A node's last KEEP_PUTS puts by key (at least; up to twice as many), answered to queries.
+
+    add() runs on the main loop, answer() on a Zenoh thread: no lock, every step is one dict
+    operation or one list() of it, each atomic under the GIL (the plant adds 31 keys a tick)."""
 
     def __init__(self, keep: int = KEEP_PUTS) -> None:
         self.keep = keep
-        self._payloads: dict[str, bytes] = {}
-        self._order: deque[str] = deque()
-        self._lock = threading.Lock()
+        self._payloads: dict[str, bytes] = {}   # in the order the keys were first put
         self.answered = 0
 
     def add(self, key: str, payload: bytes) -> None:
-        with self._lock:
-            if key not in self._payloads:
-                self._order.append(key)
-                if len(self._order) > self.keep:
-                    self._payloads.pop(self._order.popleft(), None)
-            self._payloads[key] = payload
+        payloads = self._payloads
+        payloads[key] = payload
+        if len(payloads) >= 2 * self.keep:   # forget the oldest half at once
+            for old in list(islice(payloads, len(payloads) - self.keep)):
+                del payloads[old]
 
     def answer(self, query: zenoh.Query) -> None:
         key = str(query.key_expr)
-        with self._lock:
-            if "*" in key or "$" in key:
-                wanted = zenoh.KeyExpr(key)
-                found = [(k, p) for k, p in self._payloads.items() if wanted.intersects(zenoh.KeyExpr(k))]
-            else:
-                payload = self._payloads.get(key)
-                found = [] if payload is None else [(key, payload)]
+        if "*" in key or "$" in key:
+            wanted = zenoh.KeyExpr(key)
+            found = [(k, p) for k, p in list(self._payloads.items()) if wanted.intersects(zenoh.KeyExpr(k))]
+        else:
+            payload = self._payloads.get(key)
+            found = [] if payload is None else [(key, payload)]
         for k, payload in found:
             try:
                 query.reply(k, payload)

@@ -140,6 +140,20 @@ class RoleRuntime:
         self.impairment.send(key, payload, lossy)
         self.counters.sent += 1
 
+    def send_all(self, messages: Iterable[tuple[str, bytes, tuple | None]]) -> None:
+        """send() of each (key, payload, lossy); without an impairment straight to the session (the plant's
+        y_i(t) for every sensor, each tick)."""
+        impairment = self.impairment
+        if impairment.active or impairment.pending:
+            for key, payload, lossy in messages:
+                self.send(key, payload, lossy)
+            return
+        put, sent = self.node.put, 0
+        for key, payload, _ in messages:
+            put(key, payload)
+            sent += 1
+        self.counters.sent += sent
+
     def event(self, t: int, text: str, level: str = "INFO") -> None:
         log_event(self.log, self.events, self.telemetry, self.role, t, text, level)
 
@@ -204,12 +218,18 @@ class RoleRuntime:
         """The next valid message, or None on timeout; invalid ones are counted, logged and dropped.
 
         need: how many messages the caller still waits for, at least (it sleeps until they came)."""
-        held = self.links.due()
-        if held is not None:
-            return self._counted(held)
-        item = self.node.get(self.links.wait_s(timeout), 1 if self.links.holding else need)
-        if item is None:
-            return self._counted(self.links.due())
+        links = self.links
+        if links.holding:   # delayed on an impaired link (bus/links.py)
+            held = links.due()
+            if held is not None:
+                return self._counted(held)
+            item = self.node.get(links.wait_s(timeout), 1)
+            if item is None:
+                return self._counted(links.due())
+        else:
+            item = self.node.get(timeout, need)
+            if item is None:
+                return None
         key, payload = item
         if key == WAKE:
             return None
@@ -335,6 +355,20 @@ def log_event(log: logging.Logger, events: RecordWriter | None, telemetry: Telem
     telemetry.text("events", max(int(t), 0), f"{node}: {text}", level)
 
 
+def wait_for(rt: RoleRuntime, pending: Callable[[], int], interrupted: Callable[[], bool],
+             on_message: Callable[[Message], None], timeout: float,
+             recover: Callable[[], Iterable[str]] | None = None) -> bool:
+    """wait_until for a countable set of messages: pending() says how many are still to come (0: done);
+    interrupted() ends the wait early too.  pending() is counted once per wake-up (it also arms it)."""
+    left = [1]
+
+    def done() -> bool:
+        left[0] = pending()
+        return left[0] == 0 or interrupted()
+
+    return wait_until(rt, done, on_message, timeout, need=lambda: left[0], recover=recover)
+
+
 def wait_until(rt: RoleRuntime, done: Callable[[], bool], on_message: Callable[[Message], None],
                timeout: float, need: Callable[[], int] | None = None,
                recover: Callable[[], Iterable[str]] | None = None) -> bool:
@@ -353,12 +387,13 @@ def wait_until(rt: RoleRuntime, done: Callable[[], bool], on_message: Callable[[
     lockstep = not rt.clock.realtime
     ask_at = now + RECOVER_AFTER_S if recover is not None and lockstep else float("inf")
     rt.heartbeat()
+    stopped, node = rt.stop.is_set, rt.node
     while not done():
-        if rt.stop.is_set():
+        if stopped():
             return False
         now = time.monotonic()
-        if lockstep:
-            deadline += rt.node.pop_frozen()
+        if lockstep and node.frozen_s:
+            deadline += node.pop_frozen()
         if now >= ask_at:
             for selector in recover():
                 rt.node.ask(selector)

@@ -105,6 +105,7 @@ class StopFlag:
 
     def __init__(self, install: bool = True) -> None:
         self.event = threading.Event()
+        self.is_set = self.event.is_set   # (polled in every wait: one C call)
         self.signal: int | None = None
         self.wakers: list[Callable[[], None]] = []   # called in the handler: a sleeping main loop wakes at once
         self.continued_at = -1e9   # when SIGCONT last came: this process was paused (`tasknet pause`)
@@ -125,8 +126,6 @@ class StopFlag:
         for hook in self.on_continue + self.wakers:
             hook()
 
-    def is_set(self) -> bool:
-        return self.event.is_set()
 
 
 class Mailbox:
@@ -153,7 +152,7 @@ class Mailbox:
             self._wake.put(None)
 
     def alert(self, sample: zenoh.Sample) -> None:
-        self.samples.append(sample)
+        self.samples.append(_Token(sample))
         if self._need > 0:
             self._need = 0
             self._wake.put(None)
@@ -285,7 +284,8 @@ class Node:
             timeout = max(0.0, min(timeout, self._grace_until - entered))
         sample = self.mailbox.take(timeout, need)
         now = time.monotonic()
-        self._note_freeze(entered, now, timeout)
+        if now - entered - timeout > FROZEN_S or self.continued_at() > self._continue_seen:
+            self._note_freeze(entered, now, timeout)
         self._returned = now
         if self._parked and now >= self._grace_until:
             for key, on_change in self._parked.items():   # gone for good: the grace is over
@@ -297,7 +297,11 @@ class Node:
         if sample is None:
             return None
         key = str(sample.key_expr)
-        if isinstance(sample, _Replied):
+        kind = type(sample)
+        if kind is _Token:
+            self._asked.discard(key)
+            return self._token_changed(key, sample.kind == zenoh.SampleKind.PUT, now)
+        if kind is _Replied:
             if key not in self._asked:   # the original came first: this copy is spare, not late
                 self.recovered_spare += 1
                 return None
@@ -305,16 +309,19 @@ class Node:
             self._asked.discard(key)
         elif self._asked:
             self._asked.discard(key)
+        return key, sample.payload.to_bytes()
+
+    def _token_changed(self, key: str, alive: bool, now: float) -> tuple[str, bytes]:
+        """A liveliness sample: its watcher told (a going only after the grace of a freeze)."""
         for prefix, is_prefix, on_change in self._watchers:
             if key.startswith(prefix) if is_prefix else key == prefix:
-                alive = sample.kind == zenoh.SampleKind.PUT
                 if not alive and now < self._grace_until:
                     self._parked[key] = on_change
                     return WAKE, b""
                 self._parked.pop(key, None)
                 on_change(key, alive)
-                return WAKE, b""
-        return key, sample.payload.to_bytes()
+                break
+        return WAKE, b""
 
     def _note_freeze(self, entered: float, now: float, timeout: float) -> None:
         """A wait that overran, a long gap between two calls, or SIGCONT: this process was frozen."""
@@ -353,6 +360,15 @@ class Node:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+class _Token:
+    """A liveliness sample (Mailbox.alert): only these are matched against the watchers."""
+
+    __slots__ = ("key_expr", "kind")
+
+    def __init__(self, sample: zenoh.Sample) -> None:
+        self.key_expr, self.kind = sample.key_expr, sample.kind
 
 
 class _Replied:

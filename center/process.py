@@ -90,9 +90,8 @@ def run_center(sc: Scenario, opts: RoleOptions, expect: set[str]) -> int:
         def broadcast_tick(t: int, done: bool) -> None:
             eta, s_then = int(law.state.eta[0]), int(law.sensor()[0])
             nxt = next_sensor(sc, eta)
-            live = live_sensors(sc, alive)
-            if nxt not in live or nxt == s_then:
-                nxt = backup_sensor(sc, eta, s_then, live, hops)
+            if role_name("sensor", nxt + 1) not in alive or nxt == s_then:
+                nxt = backup_sensor(sc, eta, s_then, live_sensors(sc, alive), hops)
                 nxt = s_then if nxt is None else nxt
             backup[0] = nxt
             # tick 0 and the last tick are run control (release, end), never lost
@@ -255,6 +254,9 @@ def _fail_over(rt: RoleRuntime, law: CenterLaw, sc: Scenario, t: int, s: int, fi
 
 def _telemetry(rt: RoleRuntime, sc: Scenario, t: int, eta: int, xhat_s: np.ndarray, d) -> None:
     tel = rt.telemetry
+    if not tel.enabled:
+        tel.end_tick()
+        return
     target = min(eta + 1, sc.n_stages)
     tel.points("world/xhat_s", t, xhat_s)
     tel.points("world/r", t, d.r[0])

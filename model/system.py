@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import tomllib
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 from typing import Any
 
@@ -93,7 +94,7 @@ class Scenario:
     def n_stages(self) -> int:
         return len(self.stage_lengths)
 
-    @property
+    @cached_property   # (the roles' hot loops read these every tick; a scenario never changes)
     def output_dims(self) -> np.ndarray:
         return np.array([c.shape[0] for c in self.C])
 
@@ -105,7 +106,7 @@ class Scenario:
     def laplacian(self) -> np.ndarray:
         return laplacian(self.adjacency)
 
-    @property
+    @cached_property
     def horizon(self) -> int:
         """Ticks t = 0 .. horizon-1 that a run can last: T_u plus every stage to its timeout."""
         return int(self.T_u + self.stage_lengths.sum())

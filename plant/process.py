@@ -16,7 +16,8 @@ import numpy as np
 from tasknet.bus import codec
 from tasknet.bus.keys import HELLO
 from tasknet.bus.runtime import RoleOptions, RoleRuntime, start_timeout, wait_until
-from tasknet.model.control import measure_sensor, plant_step
+from tasknet.model.control import measure, plant_step
+from tasknet.model.estimator import stacked_padded_gains
 from tasknet.model.noise import draw_run
 from tasknet.model.system import Scenario
 
@@ -30,7 +31,9 @@ def run_plant(sc: Scenario, opts: RoleOptions) -> int:
     try:
         noise = draw_run(sc, opts.run, opts.seed)
         x = noise.x0.copy()
-        dims = sc.output_dims
+        dims = [int(m) for m in sc.output_dims]
+        _, outputs = stacked_padded_gains(sc.G, sc.C)
+        sensors = range(1, sc.n_sensors + 1)
         rt.node.subscribe(keys.u_all())
         hello_keys = [keys.y(i + 1, HELLO) for i in range(sc.n_sensors)] + [keys.x(HELLO)]
         rt.start_handshake(hello_keys, {"center"})
@@ -58,9 +61,8 @@ def run_plant(sc: Scenario, opts: RoleOptions) -> int:
 
         def publish(t: int) -> None:
             rt.send(keys.x(t), codec.x_msg(t, x))
-            for i in range(sc.n_sensors):
-                y_i = measure_sensor(sc.C[i], x, noise.v[t, i, : dims[i]])
-                rt.send(keys.y(i + 1, t), codec.y_msg(i + 1, t, y_i), ("y", t, i + 1))
+            y = measure(x, noise.v[t], outputs)   # every sensor's y_i(t) at once (zero-padded rows)
+            rt.send_all((keys.y(i, t), codec.y_msg(i, t, y[i - 1, : dims[i - 1]]), ("y", t, i)) for i in sensors)
 
         def wait_wall(ticks: float) -> None:   # realtime: let the wall clock reach t0 + ticks P
             if clock.realtime:
