@@ -11,12 +11,13 @@ lost in lock-step (bus/impair.py).
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
+from math import isfinite
 from typing import Any
 
 import msgpack
 import numpy as np
+from msgpack import unpackb
 
 from tasknet.bus.keys import Keys, ParsedKey, is_role
 
@@ -128,10 +129,10 @@ class Codec:
         if len(payload) > MAX_PAYLOAD:
             raise BadMessage("payload too large")
         try:
-            body = msgpack.unpackb(payload, raw=False, strict_map_key=True)
+            body = unpackb(payload, raw=False, strict_map_key=True)
         except Exception:  # msgpack raises several types for garbage
             raise BadMessage("not msgpack") from None
-        if not isinstance(body, dict) or body.get("v") != VERSION:
+        if type(body) is not dict or body.get("v") != VERSION:
             raise BadMessage("not a v1 message")
         kind = body.get("k")
         if parsed.hello:
@@ -142,9 +143,9 @@ class Codec:
             raise BadMessage(f"kind {str(kind)[:12]!r} on a {parsed.kind} key")
         if "lost" in body:
             self._check_lost(parsed, body)
-            return Message(parsed.kind, parsed.t, parsed.i, parsed.l, False, {}, lost=True)
-        self._checks[parsed.kind](parsed, body)
-        return Message(parsed.kind, parsed.t, parsed.i, parsed.l, False, body)
+            return Message(kind, parsed.t, parsed.i, parsed.l, False, {}, lost=True)
+        self._checks[kind](parsed, body)
+        return Message(kind, parsed.t, parsed.i, parsed.l, False, body)
 
     # ------------------------------------------------------------ validators
 
@@ -165,10 +166,10 @@ class Codec:
 
     def _vector(self, body: dict, field: str, size: int) -> None:
         raw = body.get(field)
-        if not isinstance(raw, bytes) or len(raw) != 8 * size:
+        if type(raw) is not bytes or len(raw) != 8 * size:
             raise BadMessage(f"{field} must be {size} float64")
         arr = np.frombuffer(raw, dtype="<f8")
-        if not all(map(math.isfinite, arr.tolist())):   # (a numpy reduction costs more for a few numbers)
+        if not all(map(isfinite, arr.tolist())):   # (a numpy reduction costs more for a few numbers)
             raise BadMessage(f"{field} not finite")
         body[field] = arr
 
@@ -205,9 +206,18 @@ class Codec:
         self._vector(body, "x", self.n)
 
     def _check_est(self, parsed: ParsedKey, body: dict) -> None:
-        self._tick(parsed, body)
-        self._sensor(parsed, body)
-        self._round(parsed, body)
+        # (_tick, _sensor and _round inline: a sensor decodes several of these a tick)
+        t, i, l = body.get("t"), body.get("i"), body.get("l")
+        if type(t) is not int or t != parsed.t:
+            raise BadMessage("tick in payload does not match key")
+        if not 0 <= t <= self.horizon + 1:
+            raise BadMessage(f"tick {t} out of range")
+        if type(i) is not int or i != parsed.i:
+            raise BadMessage("sender id in payload does not match key")
+        if not 1 <= i <= self.n_sensors:
+            raise BadMessage(f"unknown sensor {i}")
+        if type(l) is not int or l != parsed.l or not 0 <= l <= self.rounds:
+            raise BadMessage("bad consensus round")
         self._vector(body, "x", self.n)
 
     def _check_u(self, parsed: ParsedKey, body: dict) -> None:

@@ -49,6 +49,7 @@ class Keys:
             raise ValueError(f"run id {run_id!r} must be one key chunk")
         self.run_id = run_id
         self.ns = f"tasknet/{run_id}"
+        self._ns_slash, self._cut = self.ns + "/", len(self.ns) + 1
 
     # data keys
     def y(self, i: int, t: int | str) -> str:
@@ -136,23 +137,30 @@ class Keys:
         return rest.split("/", 1)[1]
 
     def parse(self, key: str) -> ParsedKey:
-        """Split a data key into its parts; raises ValueError for anything that is not one of ours."""
-        if not key.startswith(self.ns + "/"):
+        """Split a data key into its parts; raises ValueError for anything that is not one of ours.
+
+        (Every message of a tick passes here: the common keys are matched first, numbers by _int.)"""
+        if not key.startswith(self._ns_slash):
             raise ValueError("outside this run's namespace")
-        parts = key[len(self.ns) + 1:].split("/")
-        match parts:
-            case ["plant", "x", t]:
-                return _with_tick("x", t)
-            case ["plant", i, "y", t]:
-                return _with_tick("y", t, i=_int(i))
-            case ["net", i, "est", t, l]:
-                return _with_tick("est", t, i=_int(i), l=_int(l))
-            case ["center", "u", t] if t == START:
+        parts = key[self._cut:].split("/")
+        n, head = len(parts), parts[0]
+        if head == "net" and n == 5 and parts[2] == "est":
+            t = parts[3]
+            return ParsedKey("est", None if t == HELLO else _int(t), _int(parts[1]), _int(parts[4]), t == HELLO)
+        if head == "plant" and n == 4 and parts[2] == "y":
+            t = parts[3]
+            return ParsedKey("y", None if t == HELLO else _int(t), _int(parts[1]), None, t == HELLO)
+        if head == "center" and n == 3:
+            kind, t = parts[1], parts[2]
+            if kind == "u" and t == START:
                 return ParsedKey("start", None)
-            case ["center", ("u" | "tick" | "status") as kind, t]:
-                return _with_tick(kind, t)
-            case [("ctl" | "health") as kind, *role] if is_role(role):
-                return ParsedKey(kind, None, role="/".join(role))
+            if kind in ("u", "tick", "status"):
+                return ParsedKey(kind, None if t == HELLO else _int(t), None, None, t == HELLO)
+        elif head == "plant" and n == 3 and parts[1] == "x":
+            t = parts[2]
+            return ParsedKey("x", None if t == HELLO else _int(t), None, None, t == HELLO)
+        elif head in ("ctl", "health") and is_role(parts[1:]):
+            return ParsedKey(head, None, role="/".join(parts[1:]))
         raise ValueError("unknown key")
 
 
@@ -162,12 +170,6 @@ def is_role(parts: list[str]) -> bool:
 
 
 def _int(chunk: str) -> int:
-    if not (chunk.isascii() and chunk.isdigit()) or len(chunk) > 9:
-        raise ValueError(f"bad number {chunk[:12]!r}")
-    return int(chunk)
-
-
-def _with_tick(kind: str, t: str, i: int | None = None, l: int | None = None) -> ParsedKey:
-    if t == HELLO:
-        return ParsedKey(kind, None, i, l, hello=True)
-    return ParsedKey(kind, _int(t), i, l)
+    if chunk.isdigit() and chunk.isascii() and len(chunk) <= 9:
+        return int(chunk)
+    raise ValueError(f"bad number {chunk[:12]!r}")

@@ -125,6 +125,7 @@ class RoleRuntime:
         self.links = InboundLinks(role, opts.seed or 0, null_messages=opts.period_s is None,
                                   base=read_host_rules(os.environ.get(HOSTS_ENV), role))
         self._token_sets: list[tuple[set[str], set[str], set[str]]] = []   # (roles, holding, holding truly)
+        self.token_changes = 0   # grows with every token change seen (and link cut): what depends on them is stale
         self.health: dict[str, int | float | str] = {}   # what the role reports to `tasknet status`
         self.estimate: tuple[int, np.ndarray] | None = None   # a sensor's newest (t, xhat_i(t)), in its reports
         self._health_at = 0.0
@@ -207,6 +208,7 @@ class RoleRuntime:
 
     def _mask(self, role: str, cut: bool) -> None:
         """A cut link: its sender counts as gone here; healed, as its tokens say."""
+        self.token_changes += 1
         for roles, holding, truth in self._token_sets:
             if role in roles:
                 if cut:
@@ -303,6 +305,7 @@ class RoleRuntime:
 
         def on_change(key: str, is_alive: bool) -> None:
             role = keys.role_of_token(key)
+            self.token_changes += 1
             if role in roles:
                 if is_alive:
                     truth.add(role)

@@ -87,12 +87,18 @@ def run_center(sc: Scenario, opts: RoleOptions, expect: set[str]) -> int:
         t0 = time.time() + 0.1 if opts.period_s else 0.0   # realtime: tick t begins at t0 + t P
         rt.clock.start(t0)
 
+        chosen: dict[tuple[int, int, int], int] = {}   # (eta, s, token changes) -> s_next
+
         def broadcast_tick(t: int, done: bool) -> None:
             eta, s_then = int(law.state.eta[0]), int(law.sensor()[0])
             nxt = next_sensor(sc, eta)
             if role_name("sensor", nxt + 1) not in alive or nxt == s_then:
-                nxt = backup_sensor(sc, eta, s_then, live_sensors(sc, alive), hops)
-                nxt = s_then if nxt is None else nxt
+                memo = (eta, s_then, rt.token_changes)   # (the last stage asks every tick: the same answer)
+                if memo not in chosen:
+                    chosen.clear()
+                    other = backup_sensor(sc, eta, s_then, live_sensors(sc, alive), hops)
+                    chosen[memo] = s_then if other is None else other
+                nxt = chosen[memo]
             backup[0] = nxt
             # tick 0 and the last tick are run control (release, end), never lost
             rt.send(keys.tick(t), codec.tick_msg(t, eta, int(law.state.t_eta[0]), s_then + 1, nxt + 1, done, t0),
