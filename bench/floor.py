@@ -9,12 +9,16 @@ cluster runs (skeleton, cluster, skeleton, ...) so a drift shows as a spread, no
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
+import signal
 import subprocess
 import sys
 import tempfile
 from pathlib import Path
+
+import numpy as np
 
 from bench.cluster import PAPER, ROOT, run_cluster, sized_scenario, variant
 from tasknet.bus.session import ZENOH_RUNTIME
@@ -26,6 +30,9 @@ SKELETON = Path(os.environ.get("TASKNET_SHARED", ROOT.parent / "shared")) / "too
 VARIANTS = (("router", "fifo", ""), ("router", "callback", ""), ("router", "fifo", ZENOH_RUNTIME))
 
 
+SKELETON_TIMEOUT_S = 300
+
+
 def skeleton(scenario: Path, topology: str, handler: str, ticks: int, runtime: str = "") -> dict:
     if not SKELETON.exists():
         return {"error": f"{SKELETON} not found (the shared tools sit beside the repository)"}
@@ -34,10 +41,22 @@ def skeleton(scenario: Path, topology: str, handler: str, ticks: int, runtime: s
     env = {k: v for k, v in os.environ.items() if k != "ZENOH_RUNTIME"}
     if runtime:
         env["ZENOH_RUNTIME"] = runtime
-    done = subprocess.run(argv, capture_output=True, text=True, timeout=900, env=env)
-    if done.returncode != 0:
-        return {"error": done.stderr.strip()[-400:]}
-    return json.loads(done.stdout.strip().splitlines()[-1])
+    # its own session: a skeleton that hangs (at N = 100 one lost start-up message blocks a FIFO recv
+    # for good) is killed with every role it started, and the bench goes on
+    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+                            start_new_session=True)
+    try:
+        out, err = proc.communicate(timeout=SKELETON_TIMEOUT_S)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.communicate()
+        return {"error": f"no result within {SKELETON_TIMEOUT_S} s (killed)"}
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGKILL)   # roles it left behind after a failure
+    if proc.returncode != 0 or not out.strip():
+        return {"error": err.strip()[-400:]}
+    return json.loads(out.strip().splitlines()[-1])
 
 
 def compare(name: str, scenario: Path, skeleton_ticks: int, clusters: dict[str, tuple[str, ...]],
@@ -53,8 +72,9 @@ def compare(name: str, scenario: Path, skeleton_ticks: int, clusters: dict[str, 
         # every other round the other way round: a drift within the round biases no cluster row
         for label, extra in (reversed(clusters.items()) if k % 2 else clusters.items()):
             runs.setdefault(label, []).append(run_cluster(scenario, *extra))
-    best = max(max(v) for v in floor.values())
-    shipped = max(max(v) for k, v in floor.items() if not k.endswith("_handover"))
+    # (a variant that failed or hung is NaN: the best is over the others)
+    best = float(np.nanmax([x for v in floor.values() for x in v]))
+    shipped = float(np.nanmax([x for k, v in floor.items() if not k.endswith("_handover") for x in v]))
     out: dict = {"scenario": name, "skeleton_ticks_per_s": floor, "best_skeleton_ticks_per_s": best,
                  "best_shipped_skeleton_ticks_per_s": shipped, "cluster": {}}
     for label, rows in runs.items():
