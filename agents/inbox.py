@@ -5,9 +5,10 @@ Algorithm 2.  Membership rule (docs/architecture.md, "Membership and failover"):
 waited for in the rounds of tick t iff its liveliness token is alive, it holds
 `ready` (a sensor withdraws it while it resynchronises), and it is admitted
 for t.  A neighbour whose token went away is no longer admitted; it is
-admitted again from the first iterate it sends for a round still to come
-(a restarted or resumed sensor announces itself that way), so nobody waits
-for a sensor that is still resynchronising.  Nor is an iterate waited for
+admitted again from the first iterate it sends for the step under way or the
+one just done (a restarted or resumed sensor announces itself that way), and
+waited for from the step under way on; nobody waits for a sensor that is still
+resynchronising (it has withdrawn `ready`).  Nor is an iterate waited for
 once a later one from the same neighbour is here (a link keeps its order, so
 it was dropped on the way): `overtaken`, and `inputs` for y(t) and tick(t).
 In lock-step a message dropped on the way may still come, asked again from
@@ -89,8 +90,12 @@ class Inbox:
             if msg.l >= rt.sc.L:
                 rt.counters.ignored += 1   # a neighbour's final estimate, meant for the center
                 return
-            if self.admitted[j] is None and self.t is not None and msg.t > self.t and self.live(j):
-                self.admitted[j] = msg.t
+            # readmitted by an iterate of the step under way or of the one just done (msg.t = self.t): a
+            # neighbour that keeps pace, waited for from this step on.  (Only by one "for a round still to
+            # come", two sensors that both left each other out would never readmit: each advances as soon
+            # as its step is done, so the other's iterates always come for a step just done.)
+            if self.admitted[j] is None and self.t is not None and msg.t >= self.t and self.live(j):
+                self.admitted[j] = max(msg.t, self.t + 1)
                 if not self.frozen:   # just resumed: its tokens flapped, not the neighbour's
                     rt.event(self.t, f"neighbour sensor {j} is back (from tick {msg.t})")
             if not lo < msg.t <= hi + 1:     # an iterate of xhat(t') belongs to step t' - 1

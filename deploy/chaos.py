@@ -7,7 +7,8 @@ then the invariants every run must keep, each printed with what was found.
     records    the plant's and the center's rows cover every tick, and every sensor alive at the end
                has rows to the end; the recording holds the same rows
     recovery   after the last fault + 100 ticks, the estimation error of s(t) is within 10x of the
-               fault-free run's (the in-process engine, same noise), on average
+               fault-free run's (the in-process engine, same noise, the same sensor read), on average;
+               the fault-free run goes without the sensors killed for good (fault_free, I21)
 """
 
 from __future__ import annotations
@@ -123,6 +124,7 @@ def _recording_rows(rrd: Path) -> dict[str, int] | None:
 def _recovery(sc: Scenario, faults: tuple[Fault, ...], out: Path, summary: dict) -> Check:
     import pyarrow.parquet as pq
 
+    from tasknet.model.bounds import theorem_bounds
     from tasknet.model.simulate import simulate
 
     trace = pq.read_table(out / "trace.parquet")
@@ -132,10 +134,29 @@ def _recovery(sc: Scenario, faults: tuple[Fault, ...], out: Path, summary: dict)
         return Check("recovery", False, f"the run ended at tick {ticks}, before tick {start}")
     x = np.array(trace.column("x").to_pylist(), dtype=float)
     xhat_s = np.array(trace.column("xhat_s").to_pylist(), dtype=float)
-    ref = simulate(sc, runs=1, first_run=0)
+    read = np.array(trace.column("s").to_pylist(), dtype=int) - 1   # the sensor the center read at t
+    reference, without = fault_free(sc, faults)
+    ref = simulate(reference, runs=1, first_run=0, bounds=theorem_bounds(sc))   # (f(t) as the run's)
     err = np.linalg.norm(xhat_s[start:ticks] - x[start:ticks], axis=1).mean()
-    base = np.linalg.norm(ref.xhat_s[start:ticks, 0] - ref.x[start:ticks, 0], axis=1).mean()
+    # the same sensor's error in the fault-free run (the engine, same noise)
+    steps = np.arange(start, ticks)
+    base = np.linalg.norm(ref.xhat_first[steps, read[start:ticks]] - ref.x[start:ticks, 0], axis=1).mean()
     ratio = err / base if base > 0 else float("inf")
-    return Check("recovery", ratio <= RECOVERY_FACTOR,
-                 f"mean estimation error of s(t) from tick {start}: {err:.3g} against {base:.3g} fault-free "
-                 f"({ratio:.2f}x, at most {RECOVERY_FACTOR:g}x)")
+    network = f" of the network without {', '.join(without)}" if without else ""
+    return Check("recovery", bool(ratio <= RECOVERY_FACTOR),
+                 f"mean estimation error of s(t) from tick {start}: {err:.3g} against {base:.3g} fault-free"
+                 f"{network} ({ratio:.2f}x, at most {RECOVERY_FACTOR:g}x)")
+
+
+def fault_free(sc: Scenario, faults: tuple[Fault, ...]) -> tuple[Scenario, list[str]]:
+    """The fault-free run the recovery is measured against, and the sensors it goes without.
+
+    Interpretation I21 (docs/interpretations.md): a sensor killed for good takes its measurements
+    and its edges with it, and no run can recover them; the reference is then the network without it
+    (its edges removed from tick 0, alpha kept, as the cluster's rounds keep it on the surviving edges)."""
+    gone = sorted(killed_for_good(faults), key=lambda n: int(n.split("/")[1]))
+    dead = {int(n.split("/")[1]) - 1 for n in gone}
+    if not dead:
+        return sc, []
+    edges = np.array([e for e in sc.edges.tolist() if not dead & set(e)], dtype=sc.edges.dtype).reshape(-1, 2)
+    return sc.with_overrides(edges=edges), gone

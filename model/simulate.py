@@ -73,11 +73,12 @@ class SimResult:
 
 def simulate(sc: Scenario, runs: int | None = None, first_run: int = 0, seed: int | None = None,
              progress: Callable[[int, int], None] | None = None, bound: str | None = None,
-             noise: list[RunNoise] | None = None) -> SimResult:
+             noise: list[RunNoise] | None = None, bounds: TheoremBounds | None = None) -> SimResult:
     """Run Monte Carlo runs first_run .. first_run+runs-1 of a scenario, all at once.
 
     bound: "theorem" or "tight" (default: the scenario's bounds.kind); noise: given instead of drawn
-    (e.g. model.tight.worst_case_noise), one RunNoise per run.
+    (e.g. model.tight.worst_case_noise), one RunNoise per run; bounds: eq. (6)'s constants to use
+    instead of the scenario's own (a graph with sensors removed has none: `tasknet chaos`'s reference).
     """
     started = time.perf_counter()
     bound = bound or sc.bound_kind
@@ -87,7 +88,7 @@ def simulate(sc: Scenario, runs: int | None = None, first_run: int = 0, seed: in
     noise = noise or [draw_run(sc, first_run + j, seed) for j in range(runs)]
     w = np.stack([nz.w for nz in noise], axis=1)          # (T, R, n)
     v = np.stack([nz.v for nz in noise], axis=1)          # (T, R, N, M)
-    bounds = theorem_bounds(sc)
+    bounds = bounds or theorem_bounds(sc)
     center = CenterLaw(sc, runs, bounds, bound=bound)
     gains, outputs = estimator.stacked_padded_gains(sc.G, sc.C)
     mixing = consensus_matrix(sc.laplacian, sc.alpha)
