@@ -28,7 +28,7 @@ import numpy as np
 
 from tasknet.agents.inbox import Inbox
 from tasknet.bus import codec
-from tasknet.bus.clock import SENSOR_SPAN
+from tasknet.bus.clock import PACE_TICKS, SENSOR_SPAN
 from tasknet.bus.keys import HELLO, role_name
 from tasknet.bus.runtime import RoleOptions, RoleRuntime, start_timeout, wait_for, wait_until
 from tasknet.bus.telemetry import entity_sensor
@@ -119,7 +119,9 @@ def run_sensor(sc: Scenario, opts: RoleOptions, sensor_id: int) -> int:
             last_tick = tick
             r, u_r = table.lookup_one(tick["eta"], t, tick["t_eta"])
             xbar = local_update(xhat, y_t, r, u_r, t >= sc.T_u, sc.A, sc.B, sc.K, sc.G[i], sc.C[i])
-            may_be_s = guessing or sensor_id in (tick["s"], tick["s_next"])
+            # (lock-step: every PACE_TICKS a beacon for the center's pace too, bus/clock.py)
+            may_be_s = guessing or sensor_id in (tick["s"], tick["s_next"]) or \
+                (not clock.realtime and (t + 1) % PACE_TICKS == 0)
             received, missed = [], 0
             for l in range(sc.L + 1):
                 if l < sc.L or may_be_s:

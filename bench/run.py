@@ -14,6 +14,7 @@ Sections (each can be run alone with --only NAME):
   security   logins + access control (router, router --tls) and mutual TLS (graph) against --insecure
   hosts      the cluster over 1 and 3 emulated hosts (namespaces, a router each) against one router
   validate   `tasknet check` and `tasknet bounds` at N = 30, 300 and 1000
+  hotpath    each role's Python per tick with the bus replayed (bench/hotpath.py): CPU us per tick
   chaos      `tasknet chaos` on 10 seeds of the small scenario: runs whose invariants all held, faults survived
   cluster    `tasknet up` of the paper scenario (L = 1 and 5, router and peer,
              N = 10, 30, 60): steady ticks/s, time to tick 0, CPU per tick, RSS
@@ -132,6 +133,21 @@ def bench_chaos() -> dict:
     return run()
 
 
+def bench_hotpath(repeats: int = 3) -> dict:
+    """bench/hotpath.py in a child (it fakes the Zenoh session): each role's CPU per tick, best of `repeats`."""
+    import subprocess
+
+    best: dict[str, float] = {}
+    for _ in range(repeats):
+        done = subprocess.run([sys.executable, str(ROOT / "bench" / "hotpath.py"), "--ticks", "3000"],
+                              capture_output=True, text=True, timeout=600, cwd=ROOT)
+        for line in done.stdout.splitlines():
+            row = json.loads(line)
+            best[row["role"]] = min(best.get(row["role"], float("inf")), row["us_per_tick"])
+    return {"note": "one role's main loop against a replayed bus (bench/hotpath.py), 3000 ticks of the paper "
+                    f"scenario, CPU microseconds per tick, best of {repeats}", "us_per_tick": best}
+
+
 def bench_faults() -> dict:
     from bench.faults import bench_faults as run
 
@@ -140,7 +156,7 @@ def bench_faults() -> dict:
 
 SECTIONS = {"inprocess": bench_inprocess, "cluster": bench_cluster, "tight": bench_tight, "faults": bench_faults,
             "floor": bench_floor, "scale": bench_scale, "realtime": bench_realtime, "chaos": bench_chaos,
-            "security": bench_security, "hosts": bench_hosts, "validate": bench_validate}
+            "security": bench_security, "hosts": bench_hosts, "validate": bench_validate, "hotpath": bench_hotpath}
 
 
 def main() -> None:

@@ -7,6 +7,7 @@ in the start and tick messages.  Budgets inside one period:
 
     plant      publishes x(t), y(t) at t0 + t P; applies u(t) at t0 + (t + 1) P (held if late)
     center     waits for xhat_s(t) until t0 + (t + 1 - CENTER_MARGIN) P
+               (lock-step: and, every PACE_TICKS, for every sensor in sync to be that far along)
     sensor     step t (y(t) -> xhat(t+1)): inputs until t0 + (t + 1) P,
                round l until t0 + (t + 1 + SENSOR_SPAN (l + 1) / L) P
 """
@@ -17,6 +18,12 @@ import time
 
 CENTER_MARGIN = 0.1
 SENSOR_SPAN = 0.6
+# Lock-step pace: every sensor sends its final estimate of each tick that is a multiple of PACE_TICKS (a
+# beacon: whether or not it may be s(t)), and at each such tick t the center waits until every sensor in
+# sync has reported t - PACE_TICKS.  Without it only s(t) paces the run: a part of the graph cut off from
+# s(t) that is slower (rejoining, say) falls behind for good (`tasknet chaos`); with it no sensor in sync
+# lags 2 PACE_TICKS (< agents/inbox.AHEAD), for N / PACE_TICKS more messages a tick.
+PACE_TICKS = 5
 
 
 class Clock:

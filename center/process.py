@@ -17,7 +17,7 @@ import time
 import numpy as np
 
 from tasknet.bus import codec
-from tasknet.bus.clock import CENTER_MARGIN
+from tasknet.bus.clock import CENTER_MARGIN, PACE_TICKS
 from tasknet.bus.keys import HELLO, role_name
 from tasknet.bus.runtime import RoleOptions, RoleRuntime, start_timeout, wait_until
 from tasknet.model.control import CenterLaw
@@ -51,22 +51,37 @@ def run_center(sc: Scenario, opts: RoleOptions, expect: set[str]) -> int:
         # x(t) only as the plant's clock, never its value: lock-step open loop must not run ahead of the plant
         rt.node.subscribe(keys.x_all())
         plant_at = [-1]
+        clock = [0]
         ready: set[str] = set()
-        rt.node.watch(keys.ready_all(), lambda key, alive: (ready.add if alive else ready.discard)(
-            keys.role_of_token(key)))
+        progress: dict[int, int] = {}   # sensor (0-based) -> the newest tick it has reported (PACE_TICKS)
+
+        def on_ready(key: str, is_ready: bool) -> None:
+            role = keys.role_of_token(key)
+            (ready.add if is_ready else ready.discard)(role)
+            if is_ready and role in sensor_of:   # in sync (again): it reports from the tick under way on
+                i = sensor_of[role]
+                progress[i] = max(progress.get(i, -1), clock[0])
+
+        sensor_of = {role_name("sensor", i + 1): i for i in range(sc.n_sensors)}
+        rt.node.watch(keys.ready_all(), on_ready)
         hello_keys = [keys.u(HELLO), keys.tick(HELLO), keys.status(HELLO)]
         rt.start_handshake(hello_keys, {role_name("sensor", i + 1) for i in range(sc.n_sensors)})
 
         finals = Finals(ready)
         # a frozen plant holds the estimates back: its token's going makes a lock-step wait start over
         rt.node.watch(keys.alive("plant"), lambda _key, is_alive: finals.plant_went() if not is_alive else None)
-        clock = [0]
         alive = rt.watch_alive({role_name("sensor", i + 1) for i in range(sc.n_sensors)})
+
+        def lagging(tau: int) -> list[int]:
+            """Sensors in sync (alive, `ready`) that have not reported tick tau yet (0-based)."""
+            return [i for role, i in sensor_of.items() if progress.get(i, -1) < tau and role in alive and role in ready]
 
         def on_message(msg: codec.Message) -> None:
             if msg.kind == "x":
                 plant_at[0] = max(plant_at[0], msg.t)
             elif msg.kind == "est" and msg.l == sc.L:
+                if msg.t > progress.get(msg.i - 1, -1):   # (a null message is progress too)
+                    progress[msg.i - 1] = msg.t
                 key = (msg.t, msg.i - 1)
                 if msg.t < clock[0]:
                     rt.counters.ignored += 1   # s_next's spare estimate for a tick already done
@@ -119,6 +134,10 @@ def run_center(sc: Scenario, opts: RoleOptions, expect: set[str]) -> int:
                     # s(t)'s estimate needs y(t): a plant that is slow (or paused) is not a late sensor
                     wait_until(rt, lambda t=t: plant_at[0] >= t, on_message, rt.clock.timeout(t, scale=6),
                                recover=lambda t=t: [keys.x(t)])
+                    if t % PACE_TICKS == 0:   # every sensor in sync at most 2 PACE_TICKS behind (bus/clock.py)
+                        tau = t - PACE_TICKS
+                        wait_until(rt, lambda tau=tau: not lagging(tau), on_message, rt.clock.timeout(t, scale=6),
+                                   recover=lambda tau=tau: [keys.est(i + 1, tau, sc.L) for i in lagging(tau)])
                 got, s, mode = _estimate_for(rt, law, sc, t, s, finals, alive, backup[0], on_message)
                 if got is None and rt.stop.is_set():
                     return rt.stopped(f"no estimate for tick {t}")
