@@ -5,10 +5,10 @@ Algorithm 2.  Membership rule (docs/architecture.md, "Membership and failover"):
 waited for in the rounds of tick t iff its liveliness token is alive, it holds
 `ready` (a sensor withdraws it while it resynchronises), and it is admitted
 for t.  A neighbour whose token went away is no longer admitted; it is
-admitted again from the first iterate it sends for the step under way or the
-one just done (a restarted or resumed sensor announces itself that way), and
-waited for from the step under way on; nobody waits for a sensor that is still
-resynchronising (it has withdrawn `ready`).  Nor is an iterate waited for
+admitted again by the first iterate it sends while it holds `ready`, at most
+AHEAD ticks behind (a restarted or resumed sensor announces itself that way),
+and waited for from the step under way on; nobody waits for a sensor that is
+still resynchronising (it has withdrawn `ready`).  Nor is an iterate waited for
 once a later one from the same neighbour is here (a link keeps its order, so
 it was dropped on the way): `overtaken`, and `inputs` for y(t) and tick(t).
 In lock-step a message dropped on the way may still come, asked again from
@@ -90,14 +90,15 @@ class Inbox:
             if msg.l >= rt.sc.L:
                 rt.counters.ignored += 1   # a neighbour's final estimate, meant for the center
                 return
-            # readmitted by an iterate of the step under way or of the one just done (msg.t = self.t): a
-            # neighbour that keeps pace, waited for from this step on.  (Only by one "for a round still to
-            # come", two sensors that both left each other out would never readmit: each advances as soon
-            # as its step is done, so the other's iterates always come for a step just done.)
-            if self.admitted[j] is None and self.t is not None and msg.t >= self.t and self.live(j):
+            # readmitted by any iterate from a neighbour in sync (it holds `ready`) at most AHEAD ticks
+            # behind, and waited for from the step under way on: it catches up (it has every input), and
+            # lock-step waits for it meanwhile.  (Only by one "for a round still to come", a sensor that had
+            # left out a slower neighbour never readmitted it -- it finishes each step before the other's
+            # iterate for it comes -- and ran its local filter alone: found by `tasknet chaos`.)
+            if self.admitted[j] is None and self.t is not None and msg.t > self.t - AHEAD and self.live(j):
                 self.admitted[j] = max(msg.t, self.t + 1)
                 if not self.frozen:   # just resumed: its tokens flapped, not the neighbour's
-                    rt.event(self.t, f"neighbour sensor {j} is back (from tick {msg.t})")
+                    rt.event(self.t, f"neighbour sensor {j} is back (from tick {self.admitted[j]})")
             if not lo < msg.t <= hi + 1:     # an iterate of xhat(t') belongs to step t' - 1
                 rt.counters.late += 1
                 return
