@@ -22,7 +22,8 @@ SENSOR_SPAN = 0.6
 # beacon: whether or not it may be s(t)), and at each such tick t the center waits until every sensor in
 # sync has reported t - PACE_TICKS.  Without it only s(t) paces the run: a part of the graph cut off from
 # s(t) that is slower (rejoining, say) falls behind for good (`tasknet chaos`); with it no sensor in sync
-# lags 2 PACE_TICKS (< agents/inbox.AHEAD), for N / PACE_TICKS more messages a tick.
+# lags 2 PACE_TICKS (< agents/inbox.AHEAD), for N / PACE_TICKS more messages a tick.  A sensor that
+# resynchronises is waited for too, for center.process.RESYNC_WAIT_S at most: it rejoins where the run waits.
 PACE_TICKS = 5
 
 

@@ -72,9 +72,23 @@ def run_center(sc: Scenario, opts: RoleOptions, expect: set[str]) -> int:
         rt.node.watch(keys.alive("plant"), lambda _key, is_alive: finals.plant_went() if not is_alive else None)
         alive = rt.watch_alive({role_name("sensor", i + 1) for i in range(sc.n_sensors)})
 
+        unready_since: dict[int, float] = {}   # alive sensors seen resynchronising, since when
+
         def lagging(tau: int) -> list[int]:
-            """Sensors in sync (alive, `ready`) that have not reported tick tau yet (0-based)."""
-            return [i for role, i in sensor_of.items() if progress.get(i, -1) < tau and role in alive and role in ready]
+            """Sensors (0-based) the pace waits for at tau: in sync (alive, `ready`) and not at tau yet, or
+            alive and resynchronising for less than RESYNC_WAIT_S (it rejoins at the tick the run waits at,
+            not behind a run that raced on without it)."""
+            now, late = time.monotonic(), []
+            for role, i in sensor_of.items():
+                if role not in alive:
+                    continue
+                if role in ready:
+                    unready_since.pop(i, None)
+                    if progress.get(i, -1) < tau:
+                        late.append(i)
+                elif now - unready_since.setdefault(i, now) < RESYNC_WAIT_S:
+                    late.append(i)
+            return late
 
         def on_message(msg: codec.Message) -> None:
             if msg.kind == "x":

@@ -77,3 +77,22 @@ def test_in_lockstep_an_overtaken_message_is_waited_for_a_grace_as_it_is_asked_a
     assert not box.inputs(4) and box.inputs_keys(4) == ["tasknet/t/plant/3/y/4"]   # it may still come
     time.sleep(0.25)
     assert box.inputs(4) and box.inputs_keys(4) == []                               # it did not: given up
+
+
+def test_a_neighbour_in_sync_that_is_behind_is_readmitted_and_waited_for(small):
+    """Chaos seeds 1 and 4: a sensor that had left out a slower neighbour never took it back (its iterates
+    were always for steps already done), ran its local filter alone and diverged."""
+    box = make_inbox(small)
+    box.advance(40)
+    box.alive.discard("sensor/2")
+    assert not box.expected(2, 41)            # gone: left out
+    box.on_message(est(2, 38, 0))             # an iterate while it is gone readmits nothing
+    assert box.admitted[2] is None
+    box.alive.add("sensor/2")                 # back and in sync, three steps behind this one
+    box.on_message(est(2, 38, 0))
+    assert box.admitted[2] == 41 and box.expected(2, 41)   # waited for from the step under way
+    box.alive.discard("sensor/4")
+    assert not box.expected(4, 41)
+    box.alive.add("sensor/4")
+    box.on_message(est(4, 40 - inbox.AHEAD, 0))   # too far behind: it resynchronises first
+    assert box.admitted[4] is None
