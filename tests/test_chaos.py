@@ -41,17 +41,18 @@ def test_the_same_seed_draws_the_same_schedule_and_keeps_its_rules(tmp_path, pap
 
 @pytest.mark.cluster
 @pytest.mark.parametrize("seed", [2, 3])
-def test_chaos_on_the_small_scenario_ends_honestly_and_reports_every_invariant(tmp_path, seed):
-    """One fault per 100 ticks: the outcome is the table's and no process is left -- always; the records
-    and recovery invariants are checked and reported (on denser schedules some seeds still break them:
-    `make bench` runs 10 seeds and says how many held, README "Faults of the whole system")."""
+def test_chaos_on_the_small_scenario_keeps_every_invariant(tmp_path, seed):
+    """One fault per 100 ticks: the outcome is the table's, no process is left, every live node's rows are in
+    the records and the recording, and s(t)'s error is back within 10x of the fault-free run's (on denser
+    schedules one seed in ten still breaks the records one: `make bench` runs 10 seeds, README "Faults of
+    the whole system")."""
     done = subprocess.run([sys.executable, "-m", "tasknet.deploy", "chaos", str(_long_small(tmp_path)), "--seed", str(seed),
                            "--faults-per-100-ticks", "1", "--out", str(tmp_path / "run")],
                           capture_output=True, text=True, cwd=ROOT, timeout=600)
     out = done.stdout
     assert "ok    outcome: complete" in out and "ok    processes: none left" in out, out[-3000:] + done.stderr[-2000:]
     for name in ("records", "recovery"):
-        assert f"ok    {name}:" in out or f"FAIL  {name}:" in out
-    assert done.returncode == (0 if "invariants held" in out and "FAIL" not in out else 1)
+        assert f"ok    {name}:" in out, out[-3000:]
+    assert done.returncode == 0 and "4/4 invariants held" in out
     schedule = [line for line in out.splitlines() if line.startswith("  tick ")]
     assert len(schedule) >= 4 and "Traceback" not in done.stderr
