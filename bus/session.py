@@ -127,7 +127,6 @@ class StopFlag:
             hook()
 
 
-
 class Mailbox:
     """A process's received samples, in arrival order, and a wake-up armed for a number of them.
 
