@@ -18,6 +18,7 @@ from tasknet.bus.records import count_rows
 
 ROOT = Path(__file__).resolve().parents[1]
 SMALL = ROOT / "scenarios" / "small.toml"
+PAPER = ROOT / "scenarios" / "paper.toml"
 
 
 # TASKNET_TEST_INSECURE=1 runs every cluster test with `--insecure` (the suite must pass both ways);
@@ -127,6 +128,16 @@ def assert_matches_engine(out: Path, sc, run: int, atol: float = 1e-9, bound: st
     np.testing.assert_allclose(got["xhat"], ref.xhat_first, rtol=0, atol=atol)
     np.testing.assert_allclose(got["xhat_s"], ref.xhat_s[:, 0], rtol=0, atol=atol)
     return ref
+
+
+def short_paper(tmp_path, stage_lengths: tuple[int, int, int] = (500, 100, 100)) -> Path:
+    """The paper scenario with shorter stages: the same graph, sensors and schedule in a third of the ticks."""
+    path = tmp_path / "short-paper.toml"
+    lengths = ", ".join(map(str, stage_lengths))
+    text = PAPER.read_text().replace("stage_lengths = [900, 200, 1000]", f"stage_lengths = [{lengths}]")
+    assert text != PAPER.read_text()
+    path.write_text(text)
+    return path
 
 
 def long_small(tmp_path, ticks: int = 1500):

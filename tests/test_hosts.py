@@ -25,7 +25,7 @@ from cluster_helpers import (
     wait_for_run_file,
     wait_for_tick,
 )
-from conftest import PAPER, SMALL
+from conftest import SMALL
 from tasknet.bus.codec import Message
 from tasknet.bus.links import InboundLinks, host_rules
 from tasknet.deploy.hosts import HostsError, hosts_from_dict, spread
@@ -252,12 +252,14 @@ def test_sigterm_and_a_crash_remove_the_namespaces(tmp_path):
 
 
 @needs_netns
-def test_partition_of_a_host_and_its_return(tmp_path, paper):
+def test_partition_of_a_host_and_its_return(tmp_path):
+    from cluster_helpers import short_paper
+
     faults = tmp_path / "p.toml"
     faults.write_text('[[faults]]\ntick = 300\naction = "partition"\nhost = "h3"\n'
                       '[[faults]]\ntick = 500\naction = "reconnect"\nhost = "h3"\n')
     out = tmp_path / "part"
-    proc = run_up(PAPER, out, "--hosts", "3", "--faults", str(faults), timeout=400)
+    proc = run_up(short_paper(tmp_path), out, "--hosts", "3", "--faults", str(faults), timeout=400)
     assert proc.returncode == 0, proc.stderr
     s = summary(out)
     assert s["outcome"] == "complete"

@@ -12,8 +12,16 @@ import time
 import numpy as np
 import pytest
 
-from cluster_helpers import ROOT, pid_alive, start_up, summary, trace_arrays, wait_for_run_file, wait_for_tick
-from conftest import PAPER
+from cluster_helpers import (
+    ROOT,
+    pid_alive,
+    short_paper,
+    start_up,
+    summary,
+    trace_arrays,
+    wait_for_run_file,
+    wait_for_tick,
+)
 
 pytestmark = pytest.mark.cluster
 
@@ -25,7 +33,7 @@ def test_killing_s_fails_over_within_a_tick(tmp_path, paper):
     import pyarrow.parquet as pq
 
     out = tmp_path / "run"
-    proc = start_up(PAPER, out, "--no-rerun")
+    proc = start_up(short_paper(tmp_path), out, "--no-rerun")     # stages of 500, 100 and 100 ticks
     wait_for_run_file(out)
     wait_for_tick(out, 300)
     killed = subprocess.run([sys.executable, "-m", "tasknet.deploy", "kill", "sensor/1", "--run", str(out)],
@@ -41,9 +49,9 @@ def test_killing_s_fails_over_within_a_tick(tmp_path, paper):
     sensor = np.array(trace.column("s").to_pylist())
     stage = np.array(trace.column("eta").to_pylist())
     switched = int(np.argmax((sensor != 1) & (stage == 0)))
-    assert 300 <= switched and np.all(sensor[switched:900] == 15)  # the next sensor on the schedule
-    assert np.all(sensor[900:1100] == 15) and np.all(sensor[1100:] == 30)
-    assert [(w["t"], w["cause"]) for w in s["switches"]] == [(899, "timeout"), (1099, "timeout"), (2099, "timeout")]
+    assert 300 <= switched and np.all(sensor[switched:500] == 15)  # the next sensor on the schedule
+    assert np.all(sensor[500:600] == 15) and np.all(sensor[600:] == 30)
+    assert [(w["t"], w["cause"]) for w in s["switches"]] == [(499, "timeout"), (599, "timeout"), (699, "timeout")]
     got = trace_arrays(out)
     est = np.linalg.norm(got["xhat_s"] - got["x"], axis=-1)
     assert est[switched - 1: switched + 2].max() < 0.05           # no jump: sensor 15 had converged too

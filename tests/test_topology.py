@@ -16,15 +16,17 @@ from cluster_helpers import (
     assert_matches_engine,
     long_small,
     run_up,
+    short_paper,
     start_up,
     stop,
     summary,
     wait_for_run_file,
     wait_for_tick,
 )
-from conftest import PAPER, SMALL
+from conftest import SMALL
 from tasknet.deploy.topology import expected_links, placements
 from tasknet.model.graph import neighbours
+from tasknet.model.system import load_scenario
 
 
 def _ports(sc) -> dict[str, int]:
@@ -99,16 +101,17 @@ def test_graph_topology_links_are_the_graph_as_zenoh_reports_them(tmp_path, smal
 
 
 @pytest.mark.cluster
-def test_graph_topology_reproduces_the_engine(tmp_path, small, paper):
+def test_graph_topology_reproduces_the_engine(tmp_path, small):
     out = tmp_path / "small"
     done = run_up(SMALL, out, "--topology", "graph", "--no-rerun", "--run", "2")
     assert done.returncode == 0, done.stderr
     assert summary(out)["topology"] == "graph"
     assert_matches_engine(out, small, run=2)
-    out = tmp_path / "paper"
-    done = run_up(PAPER, out, "--topology", "graph", "--no-rerun", timeout=600)
+    out = tmp_path / "paper"      # the paper's graph and sensors; the full 2100 ticks run in test_cluster.py
+    scenario = short_paper(tmp_path)
+    done = run_up(scenario, out, "--topology", "graph", "--no-rerun", timeout=600)
     assert done.returncode == 0, done.stderr
-    assert_matches_engine(out, paper, run=0)
+    assert_matches_engine(out, load_scenario(scenario), run=0)
 
 
 @pytest.mark.cluster
