@@ -25,6 +25,16 @@ SENSOR_SPAN = 0.6
 # lags 2 PACE_TICKS (< agents/inbox.AHEAD), for N / PACE_TICKS more messages a tick.  A sensor that
 # resynchronises is waited for too, for center.process.RESYNC_WAIT_S at most: it rejoins where the run waits.
 PACE_TICKS = 5
+# Realtime: tick 0 begins this long after the release, so that what every process does on the release
+# (its first health report, the launcher's first membership report, N wake-ups) is over before the first
+# period: with 0.1 s the first 10-20 ticks of the paper scenario at 15 ms ran late (2026-12-16).
+REALTIME_LEAD_S = 0.5
+REALTIME_LEAD_S_PER_SENSOR = 0.005
+
+
+def realtime_lead(n_sensors: int) -> float:
+    """Seconds from the release of tick 0 to its wall-clock start t0 (realtime mode)."""
+    return REALTIME_LEAD_S + REALTIME_LEAD_S_PER_SENSOR * n_sensors
 
 
 class Clock:

@@ -17,7 +17,7 @@ import time
 import numpy as np
 
 from tasknet.bus import codec
-from tasknet.bus.clock import CENTER_MARGIN, PACE_TICKS
+from tasknet.bus.clock import CENTER_MARGIN, PACE_TICKS, realtime_lead
 from tasknet.bus.keys import HELLO, role_name
 from tasknet.bus.runtime import RoleOptions, RoleRuntime, start_timeout, wait_until
 from tasknet.model.control import CenterLaw
@@ -113,7 +113,8 @@ def run_center(sc: Scenario, opts: RoleOptions, expect: set[str]) -> int:
 
         backup = [next_sensor(sc, 0)]   # s_next of the last broadcast: its final estimate is always sent
         hops = hop_matrix(sc.adjacency)   # asked every tick of the last stage (s_next = s there)
-        t0 = time.time() + 0.1 if opts.period_s else 0.0   # realtime: tick t begins at t0 + t P
+        # realtime: tick t begins at t0 + t P
+        t0 = time.time() + realtime_lead(sc.n_sensors) if opts.period_s else 0.0
         rt.clock.start(t0)
 
         chosen: dict[tuple[int, int, int], int] = {}   # (eta, s, token changes) -> s_next
