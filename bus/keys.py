@@ -20,6 +20,7 @@ A key whose <t> chunk is `hello` carries a start-up hello (bus/session.py, hands
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 
 HELLO = "hello"
@@ -50,6 +51,10 @@ class Keys:
         self.run_id = run_id
         self.ns = f"tasknet/{run_id}"
         self._ns_slash, self._cut = self.ns + "/", len(self.ns) + 1
+        # every data key in one match (a tick brings a sensor five of them): est, y, u/tick/status, x
+        number, tick = r"(0|[1-9]\d{0,8})", r"(0|[1-9]\d{0,8}|hello)"
+        self._data = re.compile(rf"{re.escape(self.ns)}/(?:net/{number}/est/{tick}/{number}|plant/{number}/y/{tick}"
+                               rf"|center/(u|tick|status)/{tick}|plant/x/{tick})", re.ASCII)
 
     # data keys
     def y(self, i: int, t: int | str) -> str:
@@ -139,37 +144,28 @@ class Keys:
     def parse(self, key: str) -> ParsedKey:
         """Split a data key into its parts; raises ValueError for anything that is not one of ours.
 
-        (Every message of a tick passes here: the common keys are matched first, numbers by _int.)"""
+        (Every message of a tick passes here: one regular expression parses the data keys, numbers
+        without leading zeros and at most 9 digits.)"""
+        data = self._data.fullmatch(key)
+        if data is not None:
+            i, t, l, y_i, y_t, kind, c_t, x_t = data.groups()
+            if i is not None:
+                return ParsedKey("est", None if t == HELLO else int(t), int(i), int(l), t == HELLO)
+            if y_i is not None:
+                return ParsedKey("y", None if y_t == HELLO else int(y_t), int(y_i), None, y_t == HELLO)
+            if kind is not None:
+                return ParsedKey(kind, None if c_t == HELLO else int(c_t), None, None, c_t == HELLO)
+            return ParsedKey("x", None if x_t == HELLO else int(x_t), None, None, x_t == HELLO)
         if not key.startswith(self._ns_slash):
             raise ValueError("outside this run's namespace")
         parts = key[self._cut:].split("/")
-        n, head = len(parts), parts[0]
-        if head == "net" and n == 5 and parts[2] == "est":
-            t = parts[3]
-            return ParsedKey("est", None if t == HELLO else _int(t), _int(parts[1]), _int(parts[4]), t == HELLO)
-        if head == "plant" and n == 4 and parts[2] == "y":
-            t = parts[3]
-            return ParsedKey("y", None if t == HELLO else _int(t), _int(parts[1]), None, t == HELLO)
-        if head == "center" and n == 3:
-            kind, t = parts[1], parts[2]
-            if kind == "u" and t == START:
-                return ParsedKey("start", None)
-            if kind in ("u", "tick", "status"):
-                return ParsedKey(kind, None if t == HELLO else _int(t), None, None, t == HELLO)
-        elif head == "plant" and n == 3 and parts[1] == "x":
-            t = parts[2]
-            return ParsedKey("x", None if t == HELLO else _int(t), None, None, t == HELLO)
-        elif head in ("ctl", "health") and is_role(parts[1:]):
-            return ParsedKey(head, None, role="/".join(parts[1:]))
+        if parts == ["center", "u", START]:
+            return ParsedKey("start", None)
+        if parts[0] in ("ctl", "health") and is_role(parts[1:]):
+            return ParsedKey(parts[0], None, role="/".join(parts[1:]))
         raise ValueError("unknown key")
 
 
 def is_role(parts: list[str]) -> bool:
     return parts in (["plant"], ["center"]) or (len(parts) == 2 and parts[0] == "sensor" and parts[1].isascii()
                                                 and parts[1].isdigit() and len(parts[1]) <= 9)
-
-
-def _int(chunk: str) -> int:
-    if chunk.isdigit() and chunk.isascii() and len(chunk) <= 9:
-        return int(chunk)
-    raise ValueError(f"bad number {chunk[:12]!r}")

@@ -391,6 +391,7 @@ def wait_until(rt: RoleRuntime, done: Callable[[], bool], on_message: Callable[[
     ask_at = now + RECOVER_AFTER_S if recover is not None and lockstep else float("inf")
     rt.heartbeat()
     stopped, node = rt.stop.is_set, rt.node
+    queued = node.mailbox.samples
     while not done():
         if stopped():
             return False
@@ -406,8 +407,12 @@ def wait_until(rt: RoleRuntime, done: Callable[[], bool], on_message: Callable[[
             return False
         msg = rt.receive(max(0.0, min(left, rt.due_in(), IDLE_POLL_S, ask_at - now)),
                          need() if need is not None else 1)
-        if msg is not None:
+        while msg is not None:
             on_message(msg)
+            # a wake-up often finds several (it waits for `need`): take them without the round above
+            if not queued or done():
+                break
+            msg = rt.receive(0.0)
         if rt.handshake is not None and not rt.handshake.released:
             rt.handshake.tick()
         rt.heartbeat()
