@@ -21,7 +21,7 @@ from tasknet.bus.clock import CENTER_MARGIN, PACE_TICKS, realtime_lead
 from tasknet.bus.keys import HELLO, role_name
 from tasknet.bus.runtime import RoleOptions, RoleRuntime, start_timeout, wait_until
 from tasknet.model.control import CenterLaw
-from tasknet.model.failover import backup_sensor, hop_matrix
+from tasknet.model.failover import backup_sensor, detectable_sensors, hop_matrix
 from tasknet.model.switching import CAUSES, NO_SWITCH
 from tasknet.model.system import Scenario
 
@@ -134,6 +134,26 @@ def run_center(sc: Scenario, opts: RoleOptions, expect: set[str]) -> int:
             rt.send(keys.tick(t), codec.tick_msg(t, eta, int(law.state.t_eta[0]), s_then + 1, nxt + 1, done, t0),
                     None if done or t == 0 else ("tick", t))
 
+        parts_seen = [-1]   # token changes when the live graph's parts were last looked at
+
+        def leave_undetectable_part(t: int) -> None:
+            """I22 (model/failover.py): a live s(t+1) in a part of the live graph that cannot estimate the
+            state alone is left, from tick t+1, for the sensor of a part that can (looked at on token changes)."""
+            if parts_seen[0] == rt.token_changes:
+                return
+            parts_seen[0] = rt.token_changes
+            live, s_then = live_sensors(sc, alive), int(law.sensor()[0])
+            if s_then not in live:
+                return   # gone: _fail_over's business when its estimate does not come
+            good = detectable_sensors(sc, live)
+            if s_then in good or not good:
+                return
+            other = backup_sensor(sc, int(law.state.eta[0]), s_then, live, hops)
+            if other is not None and other in good:
+                law.reassign(other, t + 1)
+                rt.event(t, f"sensor {s_then + 1}'s part of the live graph is not collectively detectable; "
+                            f"reading sensor {other + 1} from tick {t + 1}", "WARN")
+
         rt.send(keys.u("start"), codec.start(t0))
         broadcast_tick(0, False)
         rt.log.info("center: tick 0 released")
@@ -177,6 +197,8 @@ def run_center(sc: Scenario, opts: RoleOptions, expect: set[str]) -> int:
             rt.send(keys.u(t), codec.u_msg(t, d.u[0], done), None if done else ("u", t))
             rt.send(keys.status(t), codec.status_msg(t, eta, s + 1, xhat_s, d.r[0], d.u[0], float(d.f[0]),
                                                      float(d.chi[0]), float(d.phi[0]), cause, done))
+            if not done:
+                leave_undetectable_part(t)
             broadcast_tick(t + 1, done)   # after the status: the recorder learns of the end before sensors leave
             rt.record({"t": t, "wall": time.time(), "eta": eta, "s": s + 1, "t_eta": int(law.state.t_eta[0]),
                        "xhat_s": xhat_s.tolist(),

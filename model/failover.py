@@ -2,14 +2,23 @@
 
 Policy, in order: the next live sensor on the schedule (later stages first, so a
 switch later needs no second change), else the live sensor nearest to s in graph
-hops (ties: the lower id).  None when no sensor is alive: the center then
-predicts open loop.
+hops (ties: the lower id) -- each first among the sensors of a detectable part
+of the live graph, then among all live ones.  None when no sensor is alive: the
+center then predicts open loop.
+
+Interpretation I22 (docs/interpretations.md): a part (connected component) of the
+live graph runs its consensus alone, so its sensors' estimates converge only if
+the part is collectively detectable by itself: A - G'C' Schur with G'C' averaged
+over that part (I18 applied to each part).  The center reads a sensor of such a
+part, and leaves a live s(t) whose part is not one when another part is
+(center/process.py).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from tasknet.model.bounds import collective_gain, spectral_radius
 from tasknet.model.system import Scenario
 
 
@@ -34,14 +43,44 @@ def hop_matrix(adj: np.ndarray) -> np.ndarray:
     return np.array([hops_from(adj, i) for i in range(len(adj))])
 
 
+def live_parts(adj: np.ndarray, alive: set[int]) -> list[set[int]]:
+    """The connected components of the graph induced by the live sensors (0-based)."""
+    parts, unseen = [], set(alive)
+    while unseen:
+        start = min(unseen)
+        part, frontier = {start}, [start]
+        while frontier:
+            for j in np.flatnonzero(adj[frontier.pop()]):
+                if int(j) in unseen and int(j) not in part:
+                    part.add(int(j))
+                    frontier.append(int(j))
+        parts.append(part)
+        unseen -= part
+    return parts
+
+
+def part_detectable(sc: Scenario, part: set[int]) -> bool:
+    """I22: A - G'C' Schur stable with G'C' the mean of G_i C_i over the part (eq. (2) on the part alone)."""
+    ids = sorted(part)
+    return spectral_radius(sc.A - collective_gain([sc.G[i] for i in ids], [sc.C[i] for i in ids])) < 1.0
+
+
+def detectable_sensors(sc: Scenario, alive: set[int]) -> set[int]:
+    """The live sensors (0-based) whose part of the live graph is collectively detectable by itself."""
+    return {i for part in live_parts(sc.adjacency, alive) if part_detectable(sc, part) for i in part}
+
+
 def backup_sensor(sc: Scenario, eta: int, s: int, alive: set[int], hops: np.ndarray | None = None) -> int | None:
     """The sensor (0-based) that takes over from s in stage eta, given the live set (0-based).
 
     hops: hop_matrix(sc.adjacency), if the caller keeps it (the center asks every tick)."""
-    for k in range(eta + 1, sc.n_stages):
-        cand = int(sc.schedule[k])
-        if cand != s and cand in alive:
-            return cand
     dist = hops[s] if hops is not None else hops_from(sc.adjacency, s)
-    live = sorted((dist[j], j) for j in alive if j != s and np.isfinite(dist[j]))
-    return int(live[0][1]) if live else None
+    for pool in (detectable_sensors(sc, alive), alive):
+        for k in range(eta + 1, sc.n_stages):
+            cand = int(sc.schedule[k])
+            if cand != s and cand in pool:
+                return cand
+        near = sorted((dist[j], j) for j in pool if j != s and np.isfinite(dist[j]))
+        if near:
+            return int(near[0][1])
+    return None

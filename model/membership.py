@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from tasknet.model.bounds import collective_gain, spectral_radius
-from tasknet.model.failover import hops_from
+from tasknet.model.failover import live_parts
 from tasknet.model.system import Scenario
 
 
@@ -32,12 +32,7 @@ class MembershipReport:
 
 def components(adj: np.ndarray) -> int:
     """Number of connected components of an undirected graph."""
-    unseen = np.ones(len(adj), dtype=bool)
-    count = 0
-    while unseen.any():
-        count += 1
-        unseen &= ~np.isfinite(hops_from(adj, int(np.argmax(unseen))))
-    return count
+    return len(live_parts(adj, set(range(len(adj)))))
 
 
 def membership_report(sc: Scenario, live: set[int]) -> MembershipReport:

@@ -15,7 +15,14 @@ from tasknet.bus.codec import BadMessage, ctl_msg, est_msg, health_msg, lost_msg
 from tasknet.bus.impair import Impairment
 from tasknet.bus.keys import Keys
 from tasknet.bus.runtime import scenario_codec
-from tasknet.model.failover import backup_sensor, hop_matrix, hops_from
+from tasknet.model.failover import (
+    backup_sensor,
+    detectable_sensors,
+    hop_matrix,
+    hops_from,
+    live_parts,
+    part_detectable,
+)
 from tasknet.model.faults import Fault, parse_faults
 from tasknet.model.membership import components, membership_report
 from tasknet.model.system import ScenarioError, scenario_from_dict
@@ -246,7 +253,7 @@ def test_null_messages_carry_ids_only_and_are_checked(small):
             codec.decode(key, payload)
 
 
-def test_failover_policy_next_on_the_schedule_else_nearest_by_hops(paper):
+def test_failover_policy_next_on_the_schedule_else_nearest_by_hops(paper):   # in a detectable part first
     hops = hop_matrix(paper.adjacency)
     assert all(np.array_equal(hops[i], hops_from(paper.adjacency, i)) for i in range(paper.n_sensors))
     everyone = set(range(paper.n_sensors))
@@ -258,9 +265,28 @@ def test_failover_policy_next_on_the_schedule_else_nearest_by_hops(paper):
         eta, s = int(rng.integers(paper.n_stages)), int(rng.integers(paper.n_sensors))
         got = backup_sensor(paper, eta, s, live, hops)
         assert got == backup_sensor(paper, eta, s, live)
-        if got is not None and got not in paper.schedule[eta + 1:]:   # the nearest live one by hops
-            assert all(hops[s][got] <= hops[s][j] for j in live if j != s)
+        pool = detectable_sensors(paper, live) - {s}
+        pool = pool if any(np.isfinite(hops[s][j]) for j in pool) or any(
+            j in pool for j in paper.schedule[eta + 1:]) else live - {s}
+        if got is not None:
+            assert got in pool
+        if got is not None and got not in paper.schedule[eta + 1:]:   # the nearest of its pool by hops
+            assert all(hops[s][got] <= hops[s][j] for j in pool)
     assert backup_sensor(paper, 2, 29, set(), hops) is None
+
+
+def test_a_part_of_the_live_graph_that_is_not_detectable_is_not_read(paper):
+    """I22: sensors 21-30 measure x2 only (C = [0 1]), and x1 is not detectable from x2 alone."""
+    live = {i - 1 for i in [23, 24, 29, 30, *range(1, 11)]}
+    parts = live_parts(paper.adjacency, live)
+    assert sorted(sorted(j + 1 for j in p) for p in parts) == [[1, 2, 3, 4, 5, 7, 10], [6], [8], [9],
+                                                              [23, 24, 29, 30]]
+    assert not part_detectable(paper, {22, 23, 28, 29}) and part_detectable(paper, {5})
+    assert detectable_sensors(paper, live) == set(range(10))
+    # s(t) = 30 in the last stage, gone: not its live neighbours 24, 29, 23 (their part cannot estimate x1)
+    # but the nearest sensor of a detectable part: 6, three hops away (30-24-12-6)
+    assert backup_sensor(paper, 2, 29, live - {29}) == 5
+    assert backup_sensor(paper, 2, 29, {22, 23, 28}) == 22   # no detectable part: the nearest live one (23)
 
 
 def test_a_pause_may_last_a_wall_clock_time():

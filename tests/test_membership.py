@@ -99,3 +99,29 @@ def test_kill_names_unknown_nodes_and_runs_in_one_line(tmp_path):
     done = kill("sensor/9", "--run", str(run))
     assert done.returncode == 2
     assert done.stderr.strip() == "tasknet: error: unknown node 'sensor/9': use plant, center or sensor/1..sensor/1"
+
+
+def test_a_live_s_cut_off_in_a_part_that_cannot_estimate_the_state_is_left(tmp_path):
+    """I22: sensor 5 measures x3 only, and x1 (eigenvalue 1) is not detectable from it; killing sensors 4 and 6
+    leaves it alone.  The center reads sensor 2 instead (the next on the schedule, in the part {1, 2, 3})."""
+    from cluster_helpers import long_small, run_up
+
+    scenario = long_small(tmp_path, ticks=400)
+    scenario.write_text(scenario.read_text().replace("schedule = [2, 5]", "schedule = [5, 2]"))
+    faults = tmp_path / "f.toml"
+    faults.write_text("".join(f'[[faults]]\ntick = 150\naction = "kill"\nnode = "sensor/{i}"\n' for i in (4, 6)))
+    out = tmp_path / "run"
+    done = run_up(scenario, out, "--no-rerun", "--faults", str(faults))
+    assert done.returncode == 0, done.stderr
+    s = summary(out)
+    assert s["outcome"] == "complete" and sorted(s["lost"]) == ["sensor/4", "sensor/6"]
+    texts = [(e["t"], e["text"]) for e in s["events"]]
+    left = [t for t, text in texts if "sensor 5's part of the live graph is not collectively detectable; "
+                                      "reading sensor 2" in text]
+    assert len(left) == 1 and 150 <= left[0] < 170, texts
+    import pyarrow.parquet as pq
+
+    sensor = np.array(pq.read_table(out / "trace.parquet").column("s").to_pylist())
+    assert np.all(sensor[:150] == 5) and np.all(sensor[left[0] + 1: 400] == 2)
+    got = trace_arrays(out)
+    assert np.linalg.norm(got["xhat_s"][-1] - got["x"][-1]) < 0.05
