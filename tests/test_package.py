@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 import venv
@@ -24,17 +25,18 @@ def test_the_wheel_installs_tasknet_alone_and_runs_a_shipped_scenario_outside_th
     assert installed.returncode == 0, installed.stderr[-2000:]
     away = tmp_path / "elsewhere"
     away.mkdir()
+    clean = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}   # (a checkout on it would be found)
     tops = subprocess.run([str(py), "-c", "import importlib.metadata as m; "
                            "print(m.distribution('tasknet').read_text('top_level.txt'))"],
-                          capture_output=True, text=True, cwd=away)
+                          capture_output=True, text=True, cwd=away, env=clean)
     assert tops.stdout.split() == ["tasknet"]
     for name in ("model", "bus", "deploy"):   # nobody's `model` or `bus` is shadowed
-        probe = subprocess.run([str(py), "-c", f"import {name}"], capture_output=True, text=True, cwd=away)
+        probe = subprocess.run([str(py), "-c", f"import {name}"], capture_output=True, text=True, cwd=away, env=clean)
         assert probe.returncode != 0 and "No module named" in probe.stderr
     up = subprocess.run([str(env_dir / "bin" / "tasknet"), "up", "small", "--no-rerun", "--out", "run"],
-                        capture_output=True, text=True, cwd=away, timeout=300)
+                        capture_output=True, text=True, cwd=away, timeout=300, env=clean)
     assert up.returncode == 0, up.stderr[-2000:]
     assert json.loads((away / "run" / "summary.json").read_text())["outcome"] == "complete"
     bad = subprocess.run([str(env_dir / "bin" / "tasknet"), "check", "nosuch"], capture_output=True, text=True,
-                         cwd=away)
+                         cwd=away, env=clean)
     assert bad.returncode == 2 and "nor a shipped scenario (paper-n100, paper-n300, paper, small)" in bad.stderr
