@@ -259,8 +259,8 @@ def cmd_up(args: argparse.Namespace) -> int:
     if args.insecure and (args.audit or args.tls):
         raise CliError(f"{'--audit' if args.audit else '--tls'}: not with --insecure (no credentials at all)")
     period = (args.period if args.period is not None else 100.0) if args.realtime else None
-    if period is not None and not 0 < period <= 60_000:
-        raise CliError(f"--period: must be in (0, 60000] ms, got {period:g}")
+    if period is not None and period != "auto" and not 0 < period <= 60_000:
+        raise CliError(f"--period: must be in (0, 60000] ms or auto, got {period:g}")
     faults = tuple(sorted(sc.faults + (_faults_file(args.faults, sc) if args.faults else ()), key=lambda f: f.tick))
     from tasknet.deploy.cli_bounds import check_bound
 
@@ -269,7 +269,7 @@ def cmd_up(args: argparse.Namespace) -> int:
     _check_links(sc, faults)
     opts = UpOptions(run=args.run, seed=args.seed, out=out, topology=args.topology, rerun=rerun,
                      rerun_url=args.rerun_url, deadline_s=args.deadline,
-                     period_s=period / 1000 if period is not None else None, faults=faults, bound=args.bound,
+                     period_s=period / 1000 if period not in (None, "auto") else None, faults=faults, bound=args.bound,
                      fork=not args.fresh_interpreters, secure=not args.insecure, audit=args.audit, tls=args.tls,
                      hosts=hosts)
     stop = StopFlag()
@@ -277,6 +277,11 @@ def cmd_up(args: argparse.Namespace) -> int:
           f"{hosts.summary(sc) + ', ' if hosts else ''}"
           f"run {args.run}{', INSECURE (no TLS, logins or access control)' if args.insecure else ''} -> {out}",
           flush=True)
+    if period == "auto":
+        period = _auto_period(sc, opts, run_id, stop)
+        if period is None:
+            return 130
+        opts.period_s = period / 1000
     started = time.perf_counter()
     cluster, outcome, recorder_dropped = run_cluster(sc, opts, out, run_id, stop)
     info = RunInfo(run_id=run_id, topology=args.topology, run=args.run,
@@ -287,6 +292,26 @@ def cmd_up(args: argparse.Namespace) -> int:
     end = RunEnd(outcome.code, outcome.message, time.perf_counter() - started, outcome.startup_s, outcome.lost,
                  outcome.restarted, cluster.exit_codes(), recorder_dropped)
     return finish_run(sc, out, info, end)
+
+
+def _auto_period(sc, opts, run_id: str, stop) -> float | None:
+    """--period auto (deploy/autoperiod.py); None if Ctrl-C stopped the calibration."""
+    from tasknet.deploy.autoperiod import CalibrationError, choose_period
+
+    try:
+        return choose_period(sc, opts, run_id, stop)
+    except CalibrationError as exc:
+        raise CliError(f"--period auto: {exc}") from None
+
+
+def _period(text: str) -> float | str:
+    """--period: milliseconds, or auto."""
+    if text == "auto":
+        return text
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number of ms or auto, got {text!r}") from None
 
 
 def _check_links(sc, faults: tuple) -> None:
@@ -370,7 +395,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--audit", action="store_true",
                    help="log every access-control decision and count the denials per role in the summary (slow)")
     p.add_argument("--realtime", action="store_true", help="the plant ticks on the wall clock (default: lock-step)")
-    p.add_argument("--period", type=float, help="realtime tick period in ms (default 100)")
+    p.add_argument("--period", type=_period, help="realtime tick period in ms (default 100), or auto: "
+                                                   "measured by a short lock-step run first (deploy/autoperiod.py)")
     p.add_argument("--faults", help="TOML file of [[faults]] tables to apply (added to the scenario's)")
     p.add_argument("--hosts", help="spread the nodes over emulated hosts: a number, or a hosts TOML file "
                                    "(docs/hosts.md; needs root)")

@@ -102,7 +102,12 @@ def forking():
     and so copies the whole heap, once per child (measured: 45 ms of the launcher's CPU per fork,
     100 forks in 7.8 s).  Frozen, the children's collections skip the launcher's objects too.
     The children wait at a gate until the last fork is done: else 300 of them starting their
-    sessions starve the launcher that forks them (N = 300: 15.8 s to fork them all)."""
+    sessions starve the launcher that forks them (N = 300: 15.8 s to fork them all).  No other
+    Python thread may be alive here: with one idle thread in the launcher (an Event.wait loop)
+    during the forks the cluster ran ~50 % slower a tick for the whole run, even when that thread
+    ended 2 s later (paper scenario: 19.1-20.1 against 13.3 ms; 2026-12-16, the cause in CPython or
+    glibc not pinned down), so a caller that must watch a run polls from the launcher's loop
+    instead (deploy/autoperiod.py)."""
     global _gate
     gc.collect()
     gc.freeze()

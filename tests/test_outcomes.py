@@ -76,6 +76,23 @@ def test_realtime_that_keeps_up_exits_zero(tmp_path):
     assert s["outcome"] == "complete" and s["keep_up"]["kept_up"], s["keep_up"]
 
 
+def test_period_auto_measures_the_lockstep_tick_and_runs_at_its_multiple(tmp_path):
+    import re
+
+    from tasknet.deploy.autoperiod import AUTO_FACTOR
+
+    out = tmp_path / "run"
+    done = run_up(long_small(tmp_path, ticks=400), out, "--no-rerun", "--realtime", "--period", "auto")
+    assert done.returncode in (0, 4), done.stderr + done.stdout
+    said = re.search(r"period auto: lock-step took ([\d.]+) ms a tick \(median\); realtime at (\d+) ms", done.stdout)
+    assert said, done.stdout
+    tick_ms, period = float(said[1]), float(said[2])
+    assert 0 < tick_ms < 200 and period >= AUTO_FACTOR * tick_ms and period - AUTO_FACTOR * tick_ms < 1.05
+    s = summary(out)
+    assert s["time_mode"] == "realtime" and s["keep_up"]["period_ms"] == period
+    assert s["outcome"] == ("complete" if done.returncode == 0 else "overloaded") and s["ticks"] > 400
+
+
 def test_a_node_lost_before_tick_0_fails_the_run_at_once(tmp_path):
     out = tmp_path / "run"
     proc = start_up(long_small(tmp_path), out, "--no-rerun")
