@@ -89,11 +89,11 @@ def test_up_rejects_a_bad_faults_file_in_one_line(tmp_path):
     done = subprocess.run([sys.executable, "-m", "tasknet.deploy", "up", str(PAPER), "--period", "50"],
                           capture_output=True, text=True, cwd=ROOT, timeout=60)
     assert done.returncode == 2 and done.stderr == "tasknet: error: --period: only with --realtime\n"
-    for period, why in [("fast", "must be a number of ms or auto, got 'fast'"),
-                        ("0", "must be in (0, 60000] ms or auto, got 0")]:
+    for period, why in [("fast", "tasknet up: argument --period: must be a number of ms or auto, got 'fast'"),
+                        ("0", "--period: must be in (0, 60000] ms or auto, got 0")]:
         done = subprocess.run([sys.executable, "-m", "tasknet.deploy", "up", str(PAPER), "--realtime", "--period",
                                period], capture_output=True, text=True, cwd=ROOT, timeout=60)
-        assert done.returncode == 2 and done.stderr == f"tasknet: error: --period: {why}\n", done.stderr
+        assert done.returncode == 2 and done.stderr == f"tasknet: error: {why}\n", done.stderr
 
 
 @pytest.mark.parametrize("command", [["pause", "sensor/2"], ["resume", "plant"], ["restart", "sensor/1"],

@@ -12,8 +12,10 @@ from cluster_helpers import ROOT
 
 
 def test_the_wheel_installs_tasknet_alone_and_runs_a_shipped_scenario_outside_the_repo(tmp_path):
+    # (a checkout on PYTHONPATH would be found, and pip would take it for an installed tasknet)
+    clean = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
     built = subprocess.run([sys.executable, "-m", "pip", "wheel", "-v", "--no-deps", str(ROOT), "-w",
-                            str(tmp_path / "dist")], capture_output=True, text=True, timeout=600)
+                            str(tmp_path / "dist")], capture_output=True, text=True, timeout=600, env=clean)
     assert built.returncode == 0, built.stderr[-2000:]
     assert "Deprecat" not in built.stdout + built.stderr   # (an SPDX license string, no legacy fields)
     (wheel,) = (tmp_path / "dist").glob("tasknet-*.whl")
@@ -21,11 +23,10 @@ def test_the_wheel_installs_tasknet_alone_and_runs_a_shipped_scenario_outside_th
     venv.create(env_dir, with_pip=True)
     py = env_dir / "bin" / "python"
     installed = subprocess.run([str(py), "-m", "pip", "install", "-q", str(wheel)], capture_output=True, text=True,
-                               timeout=900)
+                               timeout=900, env=clean)
     assert installed.returncode == 0, installed.stderr[-2000:]
     away = tmp_path / "elsewhere"
     away.mkdir()
-    clean = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}   # (a checkout on it would be found)
     tops = subprocess.run([str(py), "-c", "import importlib.metadata as m; "
                            "print(m.distribution('tasknet').read_text('top_level.txt'))"],
                           capture_output=True, text=True, cwd=away, env=clean)
