@@ -109,6 +109,10 @@ def forking():
     glibc not pinned down), so a caller that must watch a run polls from the launcher's loop
     instead (deploy/autoperiod.py)."""
     global _gate
+    others = [t.name for t in threading.enumerate() if t is not threading.current_thread()]
+    if others:
+        logging.getLogger("tasknet.launcher").warning(
+            "forking the roles with other threads alive (%s): they will run slower", ", ".join(others))
     gc.collect()
     gc.freeze()
     gc.disable()

@@ -297,3 +297,25 @@ def test_a_part_of_the_live_graph_that_is_not_detectable_is_not_read(paper):
 def test_a_pause_may_last_a_wall_clock_time():
     got = parse_faults([{"tick": 7, "action": "pause", "node": "plant", "for_s": 2.5}], n_sensors=6, horizon=100)
     assert got == (Fault(7, "pause", "plant", for_s=2.5),) and got[0].describe() == "pause plant for 2.5 s"
+
+
+def test_forking_the_roles_with_another_thread_alive_warns(caplog):
+    """deploy/forked.py: roles forked while another Python thread is alive ran ~50 % slower a tick."""
+    import logging
+    import threading
+
+    from tasknet.deploy.forked import forking
+
+    with caplog.at_level(logging.WARNING, logger="tasknet.launcher"):
+        done = threading.Event()
+        idle = threading.Thread(target=done.wait, name="idle-watcher")
+        idle.start()
+        try:
+            with forking():
+                pass
+        finally:
+            done.set()
+            idle.join()
+    (warning,) = [r.getMessage() for r in caplog.records]   # (other tests' threads may be listed too)
+    assert warning.startswith("forking the roles with other threads alive (") and "idle-watcher" in warning
+    assert warning.endswith("): they will run slower")
