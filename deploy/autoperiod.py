@@ -17,6 +17,7 @@ import math
 import os
 import tempfile
 import time
+import traceback
 from dataclasses import replace
 from pathlib import Path
 
@@ -58,6 +59,9 @@ def lockstep_tick_ms(sc: Scenario, opts: UpOptions, run_id: str, stop: StopFlag)
                 said = {"tick_ms": _calibrate(sc, opts, run_id, stop)}
             except CalibrationError as exc:
                 said = {"error": str(exc)}
+            except BaseException as exc:   # (the parent says it in one line; the details go to stderr)
+                traceback.print_exc()
+                said = {"error": f"the calibration failed: {exc!r}"[:300]}
             os.write(write_end, json.dumps(said).encode())
             code = 0
         finally:
