@@ -239,7 +239,7 @@ def cmd_node(args: argparse.Namespace) -> int:
 
 def cmd_up(args: argparse.Namespace) -> int:
     from tasknet.bus.session import StopFlag
-    from tasknet.deploy.finish import RunEnd, RunInfo, finish_run
+    from tasknet.deploy.finish import EXIT_INTERRUPTED, RunEnd, RunInfo, finish_run
     from tasknet.deploy.up import UpOptions, new_run_id, run_cluster
 
     sc = _load(args.scenario)
@@ -280,7 +280,7 @@ def cmd_up(args: argparse.Namespace) -> int:
     if period == "auto":
         period = _auto_period(sc, opts, run_id, stop)
         if period is None:
-            return 130
+            return EXIT_INTERRUPTED
         opts.period_s = period / 1000
     started = time.perf_counter()
     cluster, outcome, recorder_dropped = run_cluster(sc, opts, out, run_id, stop)

@@ -59,10 +59,15 @@ def live_parts(adj: np.ndarray, alive: set[int]) -> list[set[int]]:
     return parts
 
 
+def detectability_radius(sc: Scenario, sensors: set[int]) -> float:
+    """rho(A - G'C') with G'C' the mean of G_i C_i over `sensors` (0-based): eq. (2) restricted to them (I18)."""
+    ids = sorted(sensors)
+    return spectral_radius(sc.A - collective_gain([sc.G[i] for i in ids], [sc.C[i] for i in ids]))
+
+
 def part_detectable(sc: Scenario, part: set[int]) -> bool:
-    """I22: A - G'C' Schur stable with G'C' the mean of G_i C_i over the part (eq. (2) on the part alone)."""
-    ids = sorted(part)
-    return spectral_radius(sc.A - collective_gain([sc.G[i] for i in ids], [sc.C[i] for i in ids])) < 1.0
+    """I22: the part of the live graph is collectively detectable by itself (eq. (2) on the part alone)."""
+    return detectability_radius(sc, part) < 1.0
 
 
 def detectable_sensors(sc: Scenario, alive: set[int]) -> set[int]:

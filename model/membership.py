@@ -12,8 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from tasknet.model.bounds import collective_gain, spectral_radius
-from tasknet.model.failover import live_parts
+from tasknet.model.failover import detectability_radius, live_parts
 from tasknet.model.system import Scenario
 
 
@@ -41,6 +40,6 @@ def membership_report(sc: Scenario, live: set[int]) -> MembershipReport:
     if not ids:
         return MembershipReport((), False, 0, False, float("nan"))
     sub = sc.adjacency[np.ix_(ids, ids)]
-    radius = spectral_radius(sc.A - collective_gain([sc.G[i] for i in ids], [sc.C[i] for i in ids]))
+    radius = detectability_radius(sc, live)
     parts = components(sub)
     return MembershipReport(tuple(i + 1 for i in ids), parts == 1, parts, radius < 1.0, radius)
