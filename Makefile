@@ -4,35 +4,41 @@ VENV   := .venv
 STAMP  := $(VENV)/.installed
 PY     := $(VENV)/bin/python
 
-.PHONY: demo test bench figures lint clean
+.PHONY: demo test bench figures lint clean native
 
 $(STAMP): pyproject.toml
 	@$(PYTHON) -m venv --help >/dev/null 2>&1 || { apt-get update && apt-get install -y python3-venv; }
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV) || { rm -rf $(VENV); apt-get update && apt-get install -y python3-venv && $(PYTHON) -m venv $(VENV); }
 	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q -e '.[test]'
+	$(PY) -m pip install -q -e '.[test,native]'
 	@touch $(STAMP)
 
-demo: $(STAMP)
+# the hot path compiled (tasknet/native.py): only what changed is rebuilt; a machine without a C compiler
+# or Python's headers runs the same sources interpreted
+native: $(STAMP)
+	@command -v cc >/dev/null || { apt-get update && apt-get install -y gcc python3-dev; } || true
+	@$(PY) -m tasknet.native build || true
+
+demo: native
 	$(VENV)/bin/tasknet simulate scenarios/paper.toml --out runs/demo-inprocess
 	$(VENV)/bin/tasknet up scenarios/paper.toml --out runs/demo
 	$(VENV)/bin/tasknet bounds scenarios/paper.toml --figure runs/demo/figures/bounds_theorem_vs_tight.png
 
-test: $(STAMP)
+test: native
 	$(VENV)/bin/ruff check .
 	$(PY) -m pytest
 
 # every README picture from fresh runs; the viewers render on the CPU (mesa's lavapipe, Chromium's SwiftShader)
-figures: $(STAMP)
+figures: native
 	@{ command -v chromium >/dev/null && dpkg -s mesa-vulkan-drivers >/dev/null 2>&1; } || \
 		{ apt-get update && apt-get install -y mesa-vulkan-drivers chromium; }
 	$(PY) docs/make_figures.py
 
-bench: $(STAMP)
+bench: native
 	$(PY) bench/run.py --out bench.json
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
 
 clean:
-	rm -rf $(VENV) runs bench.json .pytest_cache .hypothesis
+	rm -rf $(VENV) runs bench.json .pytest_cache .hypothesis build/native

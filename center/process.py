@@ -57,7 +57,10 @@ def run_center(sc: Scenario, opts: RoleOptions, expect: set[str]) -> int:
 
         def on_ready(key: str, is_ready: bool) -> None:
             role = keys.role_of_token(key)
-            (ready.add if is_ready else ready.discard)(role)
+            if is_ready:
+                ready.add(role)
+            else:
+                ready.discard(role)
             if is_ready and role in sensor_of:   # in sync (again): it reports from the tick under way on
                 i = sensor_of[role]
                 progress[i] = max(progress.get(i, -1), clock[0])

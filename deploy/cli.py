@@ -238,6 +238,7 @@ def cmd_node(args: argparse.Namespace) -> int:
 
 
 def cmd_up(args: argparse.Namespace) -> int:
+    from tasknet import native
     from tasknet.bus.session import StopFlag
     from tasknet.deploy.finish import EXIT_INTERRUPTED, RunEnd, RunInfo, finish_run
     from tasknet.deploy.up import UpOptions, new_run_id, run_cluster
@@ -275,7 +276,8 @@ def cmd_up(args: argparse.Namespace) -> int:
     stop = StopFlag()
     print(f"tasknet up: {sc.name}, {sc.n_sensors} sensors + plant + center, topology {args.topology}, "
           f"{hosts.summary(sc) + ', ' if hosts else ''}"
-          f"run {args.run}{', INSECURE (no TLS, logins or access control)' if args.insecure else ''} -> {out}",
+          f"{native.status()}, run {args.run}{', INSECURE (no TLS, logins or access control)' if args.insecure else ''}"
+          f" -> {out}",
           flush=True)
     if period == "auto":
         period = _auto_period(sc, opts, run_id, stop)

@@ -12,3 +12,7 @@ from pathlib import Path
 _checkout = Path(__file__).resolve().parent.parent
 if (_checkout / "pyproject.toml").is_file() and (_checkout / "model" / "system.py").is_file():
     __path__.append(str(_checkout))   # noqa: F821  (a package's __path__)
+
+from tasknet import native as _native  # noqa: E402  (the compiled hot path, while it is fresh)
+
+_native.install()
