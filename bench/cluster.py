@@ -53,13 +53,15 @@ def _center_rows(out: Path) -> int:
     return count_rows(out / "records" / "center")
 
 
-def run_cluster(scenario: Path, *extra: str, ok_codes: tuple[int, ...] = (0,)) -> dict:
-    """One `tasknet up`, sampled from outside: CPU per tick and RSS in the middle of the run."""
+def run_cluster(scenario: Path, *extra: str, ok_codes: tuple[int, ...] = (0,), env: dict | None = None) -> dict:
+    """One `tasknet up`, sampled from outside: CPU per tick and RSS in the middle of the run (`env`: added to
+    the environment, e.g. TASKNET_PURE=1)."""
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "run"
         argv = [sys.executable, "-m", "tasknet.deploy", "up", str(scenario), "--out", str(out), *extra]
         started = time.perf_counter()
-        proc = subprocess.Popen(argv, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        proc = subprocess.Popen(argv, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                env={**os.environ, **(env or {})})
         samples: list[tuple[float, float, int, list[int], int]] = []
         memory: list[tuple[list[int], list[int]]] = []
 

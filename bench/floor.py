@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from bench.cluster import PAPER, ROOT, run_cluster, sized_scenario, variant
+from tasknet import native
 from tasknet.bus.session import ZENOH_RUNTIME
 
 # beside the repository; TASKNET_SHARED names that folder when the bench runs from a worktree elsewhere
@@ -61,6 +62,7 @@ def skeleton(scenario: Path, topology: str, handler: str, ticks: int, runtime: s
 
 def compare(name: str, scenario: Path, skeleton_ticks: int, clusters: dict[str, tuple[str, ...]],
             repeats: int = 2) -> dict:
+    # (a cluster row's arguments may start with "TASKNET_PURE=1": an environment variable for that run)
     """Skeleton variants and cluster runs of one scenario, alternated `repeats` times; ratios to the best."""
     floor: dict[str, list[float]] = {}
     runs: dict[str, list[dict]] = {}
@@ -71,7 +73,9 @@ def compare(name: str, scenario: Path, skeleton_ticks: int, clusters: dict[str, 
             floor.setdefault(label, []).append(res.get("ticks_per_s") or float("nan"))
         # every other round the other way round: a drift within the round biases no cluster row
         for label, extra in (reversed(clusters.items()) if k % 2 else clusters.items()):
-            runs.setdefault(label, []).append(run_cluster(scenario, *extra))
+            env = dict(a.split("=", 1) for a in extra if a.startswith("TASKNET_"))
+            runs.setdefault(label, []).append(run_cluster(scenario, *(a for a in extra if a not in
+                                                                      {f"{k}={v}" for k, v in env.items()}), env=env))
     # (a variant that failed or hung is NaN: the best is over the others)
     best = float(np.nanmax([x for v in floor.values() for x in v]))
     shipped = float(np.nanmax([x for k, v in floor.items() if not k.endswith("_handover") for x in v]))
@@ -100,8 +104,11 @@ def bench_floor() -> dict:
         return {
             "note": "lock-step; cluster rows run 300 ticks of the paper scenario (stages 100/100/100), 1200 with the "
                     "recording on, or 120 of N = 100; each ratio is to the best skeleton variant measured in the same "
-                    "section; the skeleton always runs one consensus round (its L = 5 row is the L = 1 floor)",
-            "paper": compare("paper", paper, 600, {"no_recording": ("--no-rerun",)}),
+                    "section; the skeleton always runs one consensus round (its L = 5 row is the L = 1 floor); "
+                    "*_interpreted: TASKNET_PURE=1, the hot path not compiled (tasknet/native.py)",
+            "hot_path": native.status(),
+            "paper": compare("paper", paper, 600, {"no_recording": ("--no-rerun",),
+                                                   "no_recording_interpreted": ("--no-rerun", "TASKNET_PURE=1")}),
             "paper_recording": compare("paper, 1200 ticks, recording on", paper_long, 600, {"recording": ()},
                                        repeats=1),
             "paper_L5": compare("paper, L = 5", paper_l5, 400, {"no_recording": ("--no-rerun",)}, repeats=1),

@@ -137,15 +137,23 @@ def bench_hotpath(repeats: int = 3) -> dict:
     """bench/hotpath.py in a child (it fakes the Zenoh session): each role's CPU per tick, best of `repeats`."""
     import subprocess
 
-    best: dict[str, float] = {}
+    from tasknet import native
+
+    best: dict[str, dict[str, float]] = {"compiled": {}, "interpreted": {}}
     for _ in range(repeats):
-        done = subprocess.run([sys.executable, str(ROOT / "bench" / "hotpath.py"), "--ticks", "3000"],
-                              capture_output=True, text=True, timeout=600, cwd=ROOT)
-        for line in done.stdout.splitlines():
-            row = json.loads(line)
-            best[row["role"]] = min(best.get(row["role"], float("inf")), row["us_per_tick"])
+        for mode, pure in (("compiled", "0"), ("interpreted", "1")):   # alternating: the VM drifts
+            done = subprocess.run([sys.executable, str(ROOT / "bench" / "hotpath.py"), "--ticks", "3000"],
+                                  capture_output=True, text=True, timeout=600, cwd=ROOT,
+                                  env={**os.environ, "TASKNET_PURE": pure})
+            for line in done.stdout.splitlines():
+                row = json.loads(line)
+                best[mode][row["role"]] = min(best[mode].get(row["role"], float("inf")), row["us_per_tick"])
     return {"note": "one role's main loop against a replayed bus (bench/hotpath.py), 3000 ticks of the paper "
-                    f"scenario, CPU microseconds per tick, best of {repeats}", "us_per_tick": best}
+                    f"scenario, CPU microseconds per tick, best of {repeats}; compiled: the hot path as built by "
+                    "tasknet/native.py, interpreted: TASKNET_PURE=1", "hot_path": native.status(),
+            "us_per_tick": best["compiled"], "us_per_tick_interpreted": best["interpreted"],
+            "ratio_compiled_to_interpreted": {r: round(best["compiled"][r] / best["interpreted"][r], 3)
+                                              for r in best["compiled"] if r in best["interpreted"]}}
 
 
 def bench_faults() -> dict:
@@ -166,8 +174,10 @@ def main() -> None:
     args = parser.parse_args()
     out = Path(args.out)
     data = json.loads(out.read_text()) if out.exists() else {}
+    from tasknet import native
+
     data["machine"] = {"cpus": os.cpu_count(), "python": platform.python_version(), "platform": platform.platform(),
-                       "date": time.strftime("%Y-%m-%d %H:%M:%S")}
+                       "date": time.strftime("%Y-%m-%d %H:%M:%S"), "hot_path": native.status()}
     for name in args.only or sorted(SECTIONS):
         print(f"bench: {name} ...", flush=True)
         data[name] = SECTIONS[name]()
