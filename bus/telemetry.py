@@ -10,6 +10,7 @@ everything, flushes and disconnects, so a normal end or SIGTERM loses nothing.
 
 from __future__ import annotations
 
+import gc
 import logging
 import threading
 from collections import defaultdict
@@ -56,6 +57,8 @@ class Telemetry:
         self.go.wait()
         try:
             import rerun as rr
+
+            gc.freeze()   # rerun's modules live as long as the process (deploy/node.py: why)
 
             rec = rr.RecordingStream(APP_ID, recording_id=self.run_id, send_properties=send_properties)
             rec.connect_grpc(self.url)
