@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import cProfile
+import gc
 import json
 import pstats
 import sys
@@ -235,6 +236,7 @@ def run(role: str, ticks: int, profile: bool = False) -> dict:
     bus_session.zenoh.open = lambda conf: FakeSession()
     with tempfile.TemporaryDirectory() as tmp:
         opts = RoleOptions(run_id=RUN_ID, connect=[], records=Path(tmp), seed=1)
+        gc.freeze()   # as every role does when it starts (deploy/node.py)
         prof = cProfile.Profile() if profile else None
         t0, c0 = time.perf_counter(), time.thread_time()
         if prof:
