@@ -17,7 +17,7 @@ $(STAMP): pyproject.toml
 # or Python's headers runs the same sources interpreted
 native: $(STAMP)
 	@command -v cc >/dev/null || { apt-get update && apt-get install -y gcc python3-dev; } || true
-	@$(PY) -m tasknet.native build || true
+	@$(PY) -m tasknet.build_native || true
 
 demo: native
 	$(VENV)/bin/tasknet simulate scenarios/paper.toml --out runs/demo-inprocess

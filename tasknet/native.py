@@ -3,7 +3,7 @@
 The cluster on 2 cores is CPU-bound, and a role's main loop runs every tick on caches its 32
 neighbours have just emptied, where interpreted Python pays most (README, "The hot path").  The
 modules in `HOT` are compiled from their unchanged sources into `native_dir()` (`make` does it;
-`python -m tasknet.native build`), one extension per module and a manifest with the SHA-256 of the
+`python -m tasknet.build_native`), one extension per module and a manifest with the SHA-256 of the
 source each was built from.  `install()` (called by `tasknet/__init__.py`) puts a finder in front
 of the import system that loads a module's extension only while its source still has that hash:
 an edited module is imported from its source at once, never from a stale build.  The same source
@@ -174,22 +174,3 @@ def build(where: Path | None = None, jobs: int = 2, modules: tuple[str, ...] = H
                 built[name] = {"file": file, "sha256": digest}
     (where / MANIFEST).write_text(json.dumps({"abi": _abi(), "modules": built}, indent=1, sort_keys=True))
     return len(todo)
-
-
-def main(argv: list[str] | None = None) -> int:
-    args = sys.argv[1:] if argv is None else argv
-    if args[:1] != ["build"]:
-        print("usage: python -m tasknet.native build", file=sys.stderr)
-        return 2
-    try:
-        n = build()
-    except Exception as exc:   # a machine without a compiler runs the same sources interpreted
-        print(f"tasknet: the compiled hot path was not built ({type(exc).__name__}: {exc}); "
-              "every module runs interpreted", file=sys.stderr)
-        return 1
-    print(f"tasknet: compiled hot path in {native_dir()} ({n} of {len(HOT)} modules rebuilt)")
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())
