@@ -28,7 +28,7 @@ from tasknet.deploy.finish import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OVERLOADED
 from tasknet.deploy.keepup import keep_up
 from tasknet.deploy.progress import ProgressLine
 from tasknet.deploy.recorder import Recorder, log_static_scene
-from tasknet.deploy.verdict import SensorsGone, Watch, failure
+from tasknet.deploy.verdict import SensorsGone, Watch, failure, plant_still
 from tasknet.model.system import Scenario
 
 __all__ = ["EXIT_OVERLOADED", "UpOptions", "new_run_id", "outcome_kind", "run_cluster"]
@@ -168,8 +168,8 @@ def _watch(cluster: Cluster, rec: Recorder, control: Controller, sensors_gone: S
                  gone_for={role: now - t for role, t in rec.gone_since.items()},
                  running={c.name for c in cluster.children if c.alive()}, paused=set(control.paused),
                  started=rec.first_status_at is not None, complete=rec.complete, plant_tick=rec.plant_tick,
-                 # the launcher's own queue long (overload): its view of the plant is stale, not the plant
-                 plant_still_s=0.0 if len(rec.node.mailbox.samples) > OBSERVER_BACKLOG else now - rec.plant_moved_at,
+                 plant_still_s=plant_still(now, rec.plant_moved_at, rec.first_status_at,
+                                           len(rec.node.mailbox.samples), OBSERVER_BACKLOG),
                  live_sensors=len(rec.live_sensors),
                  sensors_gone_s=sensors_gone.seconds(len(rec.live_sensors)) if rec.sensors_seen else 0.0,
                  deadline_s=cluster.opts.deadline_s, period_s=cluster.opts.period_s)

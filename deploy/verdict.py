@@ -48,6 +48,17 @@ def stall_limit(deadline_s: float, period_s: float | None) -> float:
     return deadline_s + STALL_MARGIN_S if period_s is None else float("inf")
 
 
+def plant_still(now: float, moved_at: float, released_at: float | None, backlog: int, backlog_limit: int) -> float:
+    """Seconds the plant has published no new x(t), as the launcher sees it.
+
+    Counted from the release of tick 0 at the earliest: the start-up before it (seconds at N = 300)
+    is not the plant standing still.  0 while the launcher's own queue is longer than backlog_limit
+    (overload): its view of the plant is stale then, not the plant."""
+    if backlog > backlog_limit:
+        return 0.0
+    return now - max(moved_at, released_at if released_at is not None else now)
+
+
 def failure(w: Watch) -> str | None:
     """The reason the run has failed, or None while it may go on."""
     if w.router_exit is not None:

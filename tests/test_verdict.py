@@ -6,7 +6,7 @@ from __future__ import annotations
 from dataclasses import replace
 
 from tasknet.deploy.keepup import keep_up
-from tasknet.deploy.verdict import CUT_OFF_S, Watch, failure, stall_limit
+from tasknet.deploy.verdict import CUT_OFF_S, Watch, failure, plant_still, stall_limit
 
 RUNNING = Watch(router_exit=None, gone_for={}, running={"plant", "center", "sensor/1"}, paused=set(), started=True,
                 complete=False, plant_tick=50, plant_still_s=0.1, live_sensors=6, sensors_gone_s=0.0,
@@ -57,3 +57,12 @@ def test_keep_up_counts_every_node_and_needs_no_open_loop_no_hold_no_skip():
     assert not keep_up(ok, 10.0, lost_nodes=1).kept_up
     assert "did NOT keep up" in keep_up({**ok, "plant": {"held_inputs": 2}}, 2.0).line()
     assert keep_up({"sensor/1": None}, 5.0).late_fraction == 0.0   # a node that wrote no counters
+
+
+def test_the_plant_stands_still_only_from_the_release_of_tick_0():
+    # N = 300: 11 s of start-up, then status(0) has come and x(0) not yet: 0.5 s still, not 11.5
+    assert plant_still(now=111.5, moved_at=100.0, released_at=111.0, backlog=0, backlog_limit=200) == 0.5
+    # before the release nothing stands still; after x(5) at 130, it counts from there
+    assert plant_still(now=105.0, moved_at=100.0, released_at=None, backlog=0, backlog_limit=200) == 0.0
+    assert plant_still(now=146.0, moved_at=130.0, released_at=111.0, backlog=0, backlog_limit=200) == 16.0
+    assert plant_still(now=146.0, moved_at=130.0, released_at=111.0, backlog=500, backlog_limit=200) == 0.0
