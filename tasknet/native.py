@@ -73,7 +73,8 @@ class _FreshExtensions(importlib.abc.MetaPathFinder):
         self.where, self.built = where, built
         self.loaded: list[str] = []
 
-    def find_spec(self, fullname: str, path: object = None, target: object = None):
+    def find_spec(self, fullname: str, path: object = None,
+                  target: object = None) -> importlib.machinery.ModuleSpec | None:
         name = fullname.removeprefix("tasknet.")
         entry = self.built.get(name) if name != fullname else None
         if entry is None:
