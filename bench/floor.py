@@ -74,8 +74,8 @@ def compare(name: str, scenario: Path, skeleton_ticks: int, clusters: dict[str, 
         # every other round the other way round: a drift within the round biases no cluster row
         for label, extra in (reversed(clusters.items()) if k % 2 else clusters.items()):
             env = dict(a.split("=", 1) for a in extra if a.startswith("TASKNET_"))
-            runs.setdefault(label, []).append(run_cluster(scenario, *(a for a in extra if a not in
-                                                                      {f"{k}={v}" for k, v in env.items()}), env=env))
+            args = [a for a in extra if not a.startswith("TASKNET_")]
+            runs.setdefault(label, []).append(run_cluster(scenario, *args, env=env))
     # (a variant that failed or hung is NaN: the best is over the others)
     best = float(np.nanmax([x for v in floor.values() for x in v]))
     shipped = float(np.nanmax([x for k, v in floor.items() if not k.endswith("_handover") for x in v]))

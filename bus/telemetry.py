@@ -58,7 +58,7 @@ class Telemetry:
         try:
             import rerun as rr
 
-            gc.freeze()   # rerun's modules live as long as the process (deploy/node.py: why)
+            gc.freeze()   # rerun's ~30 000 objects live as long as the process (deploy/node.py: why)
 
             rec = rr.RecordingStream(APP_ID, recording_id=self.run_id, send_properties=send_properties)
             rec.connect_grpc(self.url)

@@ -117,9 +117,10 @@ def _connect(args: argparse.Namespace) -> list[str]:
 
 
 def _run_role(args: argparse.Namespace, sc, opts: RoleOptions) -> int:
-    # Every object alive now (the modules, the scenario, what the launcher built before the fork) lives
-    # as long as the role: out of the collector's sight, a collection no longer walks (and, in a forked
-    # child, copies) the tens of thousands of them (paper cluster, 3 alternating rounds: 62 -> 69 ticks/s)
+    # The launcher froze its own heap before forking (deploy/forked.py); what this role has built since
+    # (its scenario: ~12 000 objects for the paper's; everything in a fresh interpreter: ~84 000) lives as
+    # long as the role too, so the collector need not walk it (paper cluster, 3 alternating rounds: 62 -> 69
+    # ticks/s)
     gc.freeze()
     if args.role == "plant":
         from tasknet.plant.process import run_plant

@@ -71,7 +71,6 @@ class _FreshExtensions(importlib.abc.MetaPathFinder):
 
     def __init__(self, where: Path, built: dict) -> None:
         self.where, self.built = where, built
-        self.loaded: list[str] = []
 
     def find_spec(self, fullname: str, path: object = None,
                   target: object = None) -> importlib.machinery.ModuleSpec | None:
@@ -85,7 +84,6 @@ class _FreshExtensions(importlib.abc.MetaPathFinder):
                 return None
         except OSError:
             return None
-        self.loaded.append(name)
         loader = importlib.machinery.ExtensionFileLoader(fullname, str(ext))
         return importlib.util.spec_from_file_location(fullname, ext, loader=loader)
 
