@@ -10,7 +10,10 @@ AHEAD ticks behind (a restarted or resumed sensor announces itself that way),
 and waited for from the step under way on; nobody waits for a sensor that is
 still resynchronising (it has withdrawn `ready`).  Nor is an iterate waited for
 once a later one from the same neighbour is here (a link keeps its order, so
-it was dropped on the way): `overtaken`, and `inputs` for y(t) and tick(t).
+it was dropped on the way): `overtaken`, and `inputs` for y(t).  tick(t), the center's
+{eta, t_eta, s, s_next} valid at t, comes with y(t) (the plant relays it, plant/process.py); None
+there means the plant held u(t-1) and has none: the sensor keeps its last one.  Only the end of the
+run comes as a tick message of its own, from the center.
 In lock-step a message dropped on the way may still come, asked again from
 its sender (bus/recovery.py: a plant that reconnected after a pause published
 before it knew its subscribers again): it is asked for at once and given
@@ -47,7 +50,7 @@ class Inbox:
         self.ticks: dict[int, dict | None] = {}
         self.iterates: dict[tuple[int, int], dict[int, np.ndarray | None]] = {}
         self.t: int | None = None if syncing else 0    # the step under way; None while resynchronising
-        self.newest = -1                                # the newest tick the center has announced
+        self.newest = -1                                # the newest tick announced (a y(t), or the end)
         self.done_at: int | None = None
         self.admitted: dict[int, int | None] = {j: 0 for j in nbrs}
         # the newest iterate (tick, round) heard from each neighbour, and the newest y: one link keeps
@@ -71,13 +74,16 @@ class Inbox:
 
     def on_message(self, msg: codec.Message) -> None:
         rt = self.rt
-        if msg.kind == "tick":
+        kind = msg.kind
+        if kind == "y" or kind == "tick":
             self.newest = max(self.newest, msg.t)
-            if not msg.lost:
-                rt.clock.start(msg.body["t0"])
-                if msg.body["done"]:
+            if kind == "tick":   # the end of the run (a tick message is nothing else)
+                if not msg.lost and msg.body["done"]:
+                    rt.clock.start(msg.body["t0"])
                     self.done_at = msg.t
-                    return
+                return
+            if not msg.lost and msg.body["tick"] is not None:
+                rt.clock.start(msg.body["tick"]["t0"])
         lo, hi = self._window()
         if msg.kind == "est":
             j = msg.i
@@ -107,11 +113,13 @@ class Inbox:
         if not lo <= msg.t <= hi:
             rt.counters.late += 1
             return
-        if msg.kind == "y":
+        if kind == "y":
             self.newest_y = max(self.newest_y, msg.t)
-            _store(rt, self.y, msg.t, _data(msg, "y"))
-        else:
-            _store(rt, self.ticks, msg.t, None if msg.lost else msg.body)
+            if msg.t in self.y:
+                rt.counters.duplicate += 1
+                return
+            self.y[msg.t] = _data(msg, "y")
+            self.ticks[msg.t] = None if msg.lost else msg.body["tick"]
 
     def _window(self) -> tuple[int, int]:
         if self.t is None and self.newest < 0:
@@ -157,29 +165,23 @@ class Inbox:
         keys, node = self.rt.keys, getattr(self.rt, "node", None)
         if node is not None:
             t, kind = what[0], what[1]
-            node.ask(keys.est(what[2], t, what[3]) if kind == "est" else keys.y(self.sensor_id, t) if kind == "y"
-                     else keys.tick(t))
+            node.ask(keys.est(what[2], t, what[3]) if kind == "est" else keys.y(self.sensor_id, t))
 
     def inputs(self, t: int) -> bool:
-        """y(t) and tick(t) are here, or will not come (a later one from the same sender is here)."""
-        return self.inputs_missing(t) == 0
+        """y(t), and with it tick(t), is here, or will not come (a later y from the plant is here)."""
+        return not self._y_to_come(t)
 
     def _y_to_come(self, t: int) -> bool:
         return t not in self.y and (self.newest_y <= t or not self._given_up((t, "y")))
 
-    def _tick_to_come(self, t: int) -> bool:
-        return t not in self.ticks and (self.newest <= t or not self._given_up((t, "tick")))
-
     def inputs_missing(self, t: int) -> int:
-        """How many of y(t) and tick(t) are still to come: neither here nor overtaken by a later one from
-        the same sender (0: the step can start)."""
-        return self._y_to_come(t) + self._tick_to_come(t)
+        """1 while y(t) (and the tick(t) it carries) is still to come: neither here nor overtaken by a later
+        one from the plant; 0: the step can start."""
+        return self._y_to_come(t)
 
     def inputs_keys(self, t: int) -> list[str]:
-        """The keys of y(t) and tick(t) that are still to come (asked again after a long wait)."""
-        keys = self.rt.keys
-        return ([keys.y(self.sensor_id, t)] if self._y_to_come(t) else []) + \
-            ([keys.tick(t)] if self._tick_to_come(t) else [])
+        """The key of y(t) while it is still to come (asked again after a long wait)."""
+        return [self.rt.keys.y(self.sensor_id, t)] if self._y_to_come(t) else []
 
     def finished(self) -> bool:
         # tick(t_c + 1) says done: steps up to t_c - 1 (which give xhat(t_c)) still belong to the run.

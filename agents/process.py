@@ -1,7 +1,8 @@
 """Sensor i: Algorithm 2 (distributed filter with predicted control) over the bus.
 
     For t = 0, 1, ...
-        receive y_i(t) from the plant and {eta, t_eta, s} valid at t from the center
+        receive y_i(t) from the plant and {eta, t_eta, s} valid at t from the center (relayed by the
+            plant with y_i(t): the center's decision rides on u(t-1), plant/process.py)
         predicted control and estimation update -> xbar_{i,0}(t+1)    model.estimator.local_update
         For l = 1..L
             send xbar_{i,l-1}(t+1) to the neighbours               net/<i>/est/<t+1>/<l-1>
@@ -15,7 +16,7 @@ lambda_max(L) above 2/alpha, so the round stays stable); a neighbour whose token
 (agents/inbox.py).  A missing y_i(t) at the deadline means predict without correction; a missing tick(t)
 keeps the last one.  In lock-step a message lost by a loss fault comes as its null message (bus/impair.py)
 and counts as missing at once.  A restarted sensor, or one that was paused while the run went on,
-rejoins: it takes tick and eta from the center's tick message and seeds its estimate with the mean of its
+rejoins: it takes tick and eta from the tick(t) its y(t) carries and seeds its estimate with the mean of its
 neighbours' latest iterates (_rejoin).
 """
 
@@ -55,7 +56,7 @@ def run_sensor(sc: Scenario, opts: RoleOptions, sensor_id: int) -> int:
         nbrs = [int(j) + 1 for j in neighbours(sc.adjacency)[i]]
         table = ReferenceTable.build(sc.references, sc.A, sc.B)
         rt.node.subscribe(keys.y_of(sensor_id))
-        rt.node.subscribe(keys.tick_all())
+        rt.node.subscribe(keys.tick_all())   # the end of the run (tick(t) comes with y(t))
         for j in nbrs:
             rt.node.subscribe(keys.est_of(j, sc.L))
         if not opts.rejoin:
@@ -107,7 +108,7 @@ def run_sensor(sc: Scenario, opts: RoleOptions, sensor_id: int) -> int:
             if box.interrupted():
                 continue
             if not have and not clock.realtime:
-                return rt.stopped(f"no y({t}) or tick {t}")
+                return rt.stopped(f"no y({t})")
             tick = box.ticks.pop(t, None)
             y_t = box.y.pop(t, None)
             if tick is None or y_t is None:     # late (realtime) or lost (a null message came)
@@ -243,7 +244,7 @@ def _rejoin(rt: RoleRuntime, sc: Scenario, box: Inbox, nbrs: list[int], synced: 
 
 def _predictor(sc: Scenario, table: ReferenceTable, t: int, xhat: np.ndarray,
                tick: dict) -> Callable[[int], np.ndarray]:
-    """tau -> xhat(t) predicted open loop to tau on the last tick message's eta, t_eta (model/estimator.py)."""
+    """tau -> xhat(t) predicted open loop to tau on the last tick(t)'s eta, t_eta (model/estimator.py)."""
     def predict(tau: int) -> np.ndarray:
         x = xhat
         for k in range(t, tau):

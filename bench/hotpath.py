@@ -4,7 +4,7 @@ The cluster on 2 cores is CPU-bound (README, "Performance"): every microsecond a
 spends per tick is paid 32 times a tick, and the plant's and the center's lie on the tick's critical
 path.  Here one role runs its real main loop (agents/, center/, plant/, bus/runtime.py, bus/session.Node)
 in this process against a fake session that answers each put at once with what the rest of the
-cluster would send (a sensor's neighbours' iterates, y(t+1) and tick(t+1); the plant's u(t); the
+cluster would send (a sensor's neighbours' iterates and y(t+1) with tick(t+1); the plant's u(t); the
 center's x(t) and final estimates), so nothing waits and what is timed is the role's own work:
 decoding, bookkeeping, maths, records.  A benchmark, never a test: the real bus is in tests/.
 
@@ -147,8 +147,9 @@ def _world_sensor(sc: Scenario, keys: Keys, ticks: int) -> Callable:
     own = keys.est(SENSOR, "", 0).rsplit("/", 2)[0] + "/"
 
     def inputs(s: FakeSession, t: int) -> None:
-        s.send(keys.y(SENSOR, t), codec.y_msg(SENSOR, t, y))
-        s.send(keys.tick(t), codec.tick_msg(t, 0, 0, 1, 2, t >= ticks - 1))
+        s.send(keys.y(SENSOR, t), codec.y_msg(SENSOR, t, y, [0, 0, 1, 2]))   # with tick(t), as the plant relays it
+        if t >= ticks - 1:
+            s.send(keys.tick(t), codec.tick_msg(t, 0, 0, 1, 2, True))
 
     def world(s: FakeSession, key: str, payload: bytes) -> None:
         if key.startswith(own) and key.endswith("/0"):
@@ -176,18 +177,19 @@ def _world_plant(sc: Scenario, keys: Keys, ticks: int) -> Callable:
             if not s.state.get("started"):
                 s.state["started"] = True
                 s.send(keys.u(HELLO), codec.hello("center"))
-                s.send(keys.u("start"), codec.start(0.0))
+                s.send(keys.u("start"), codec.start(0.0, (0, 0, 1, 2)))
         elif key.startswith(last_y):
             t = _tick_of(key)
-            s.send(keys.u(t), codec.u_msg(t, u, t + 1 >= ticks))
+            s.send(keys.u(t), codec.u_msg(t, u, t + 1 >= ticks, (0, 0, 1, 2)))
     FakeSession.tokens = [keys.alive("center"), keys.ready("center")]
     return world
 
 
 def _world_center(sc: Scenario, keys: Keys, ticks: int) -> Callable:
-    """The plant and the sensors: x(t+1) and the finals of s(t+1) and s_next on each tick(t+1)."""
+    """The plant and the sensors: x(t+1) and the finals of s(t+1) and s_next on each u(t), which carries
+    the decision for t + 1."""
     x = np.linspace(0.1, 0.4, sc.n)
-    tick_prefix = keys.tick("")
+    u_prefix = keys.u("")
 
     def world(s: FakeSession, key: str, payload: bytes) -> None:
         if key.endswith(HELLO):
@@ -195,14 +197,15 @@ def _world_center(sc: Scenario, keys: Keys, ticks: int) -> Callable:
                 s.state["hellos"] = True
                 for i in range(1, sc.n_sensors + 1):
                     s.send(keys.est(i, HELLO, sc.L), codec.hello(role_name("sensor", i)))
-        elif key.startswith(tick_prefix):
+        elif key.startswith(u_prefix):
             t = _tick_of(key)
-            if t is None or t == 0:
-                return
             body = codec.msgpack.unpackb(payload)
+            if t is None or "d" not in body:
+                return
+            t += 1
             s.send(keys.x(t), codec.x_msg(t, x))
             # s(t) and its backup; every sensor on the lock-step pace's ticks (bus/clock.PACE_TICKS)
-            senders = range(1, sc.n_sensors + 1) if t % PACE_TICKS == 0 else sorted({body["s"], body["s_next"]})
+            senders = range(1, sc.n_sensors + 1) if t % PACE_TICKS == 0 else sorted(set(body["d"][2:]))
             for i in senders:
                 s.send(keys.est(i, t, sc.L), codec.est_msg(i, t, sc.L, x))
     roles = ["plant"] + [role_name("sensor", i) for i in range(1, sc.n_sensors + 1)]

@@ -55,14 +55,22 @@ def hello(role: str) -> bytes:
     return pack("hello", role=role)
 
 
-def start(t0: float = 0.0) -> bytes:
-    """Releases tick 0; t0 > 0: realtime mode, tick t begins at wall time t0 + t * period."""
-    return pack("start", t0=float(t0))
+def start(t0: float = 0.0, decision: tuple[int, int, int, int] | None = None) -> bytes:
+    """Releases tick 0; t0 > 0: realtime mode, tick t begins at wall time t0 + t * period.  decision: the
+    center's (eta, t_eta, s, s_next) valid at tick 0, which the plant relays with y(0)."""
+    return pack("start", t0=float(t0), **({} if decision is None else {"d": list(decision)}))
 
 
 # (the three a tick sends most build their map at once: pack's merge costs a third of the encoding)
-def y_msg(i: int, t: int, y: np.ndarray) -> bytes:
-    return msgpack.packb({"v": VERSION, "k": "y", "i": i, "t": t, "y": vec(y)}, use_bin_type=True)
+def y_msg(i: int, t: int, y: np.ndarray, decision: list[int] | None = None, t0: float = 0.0) -> bytes:
+    """y_i(t), with the center's decision (eta, t_eta, s, s_next) valid at t that came with u(t-1) (None: it
+    did not come, the plant held u) and, in realtime, t0: the sensors' tick(t) travels with their y(t)."""
+    body = {"v": VERSION, "k": "y", "i": i, "t": t, "y": vec(y)}
+    if decision is not None:
+        body["d"] = decision
+    if t0:
+        body["t0"] = t0
+    return msgpack.packb(body, use_bin_type=True)
 
 
 def x_msg(t: int, x: np.ndarray) -> bytes:
@@ -73,8 +81,10 @@ def est_msg(i: int, t: int, l: int, x: np.ndarray) -> bytes:
     return msgpack.packb({"v": VERSION, "k": "est", "i": i, "t": t, "l": l, "x": vec(x)}, use_bin_type=True)
 
 
-def u_msg(t: int, u: np.ndarray, done: bool) -> bytes:
-    return pack("u", t=t, u=vec(u), done=done)
+def u_msg(t: int, u: np.ndarray, done: bool, decision: tuple[int, int, int, int] | None = None) -> bytes:
+    """u(t), and the center's decision (eta, t_eta, s, s_next) valid at t + 1 for the plant to relay with
+    y(t + 1) (none once done)."""
+    return pack("u", t=t, u=vec(u), done=done, **({} if decision is None else {"d": list(decision)}))
 
 
 def tick_msg(t: int, eta: int, t_eta: int, s: int, s_next: int, done: bool, t0: float = 0.0) -> bytes:
@@ -200,6 +210,35 @@ class Codec:
         self._tick(parsed, body)
         i = self._sensor(parsed, body)
         self._vector(body, "y", self.output_dims[i - 1])
+        # the sensor's tick(t), relayed by the plant: None where u(t-1) did not come (held)
+        d = body.get("d")
+        if d is None:
+            if "t0" in body:
+                self._wall(body)
+            body["tick"] = None
+            return
+        self._decision(body)
+        body["tick"] = {"eta": d[0], "t_eta": d[1], "s": d[2], "s_next": d[3], "t0": body.setdefault("t0", 0.0)}
+        self._wall(body)
+
+    def _decision(self, body: dict) -> None:
+        """An optional `d` = [eta, t_eta, s, s_next]: the center's decision, relayed (y) or to relay (u, start)."""
+        d = body.get("d")
+        if d is None:
+            return
+        if type(d) is not list or len(d) != 4 or not all(type(v) is int for v in d):
+            raise BadMessage("d must be [eta, t_eta, s, s_next], four ints")
+        self._decision_range(*d)
+
+    def _decision_range(self, eta: int, t_eta: int, s: int, s_next: int) -> None:
+        if not 0 <= eta <= self.n_stages:
+            raise BadMessage("eta out of range")
+        if not 0 <= t_eta <= self.horizon:
+            raise BadMessage("t_eta out of range")
+        if not 1 <= s <= self.n_sensors:
+            raise BadMessage("s names no sensor")
+        if not 1 <= s_next <= self.n_sensors:
+            raise BadMessage("s_next names no sensor")
 
     def _check_x(self, parsed: ParsedKey, body: dict) -> None:
         self._tick(parsed, body)
@@ -224,19 +263,14 @@ class Codec:
         self._tick(parsed, body)
         self._vector(body, "u", self.p)
         self._flag(body, "done")
+        self._decision(body)
 
     def _check_tick(self, parsed: ParsedKey, body: dict) -> None:
         self._tick(parsed, body)
         self._ints(body, "eta", "t_eta", "s", "s_next")
         self._flag(body, "done")
         self._wall(body)
-        if not 0 <= body["eta"] <= self.n_stages:
-            raise BadMessage("eta out of range")
-        if not 0 <= body["t_eta"] <= self.horizon:
-            raise BadMessage("t_eta out of range")
-        for f in ("s", "s_next"):
-            if not 1 <= body[f] <= self.n_sensors:
-                raise BadMessage(f"{f} names no sensor")
+        self._decision_range(body["eta"], body["t_eta"], body["s"], body["s_next"])
 
     def _check_status(self, parsed: ParsedKey, body: dict) -> None:
         self._tick(parsed, body)
@@ -256,6 +290,7 @@ class Codec:
 
     def _check_start(self, parsed: ParsedKey, body: dict) -> None:
         self._wall(body)
+        self._decision(body)
 
     def _check_ctl(self, parsed: ParsedKey, body: dict) -> None:
         from tasknet.model.faults import FaultError, check_delay

@@ -6,8 +6,9 @@
             (s(t) gone, late or its estimate lost: read the backup s_next instead, or predict open loop;
              model/failover.py)
         u(t) by (5); f(t) with chi(t), phi(t) of (6); switch?   model.control.CenterLaw
-        send u(t) to the plant                           center/u/<t>
-        broadcast {eta, t_eta, s, s_next} valid at t+1   center/tick/<t+1>
+        send u(t) to the plant, with {eta, t_eta, s, s_next} valid at t+1    center/u/<t>
+            (the plant relays that decision to each sensor with y(t+1): the sensors' tick(t+1))
+    end:    broadcast tick(t+1) done                     center/tick/<t+1>
 """
 
 from __future__ import annotations
@@ -114,7 +115,7 @@ def run_center(sc: Scenario, opts: RoleOptions, expect: set[str]) -> int:
             return rt.stopped(f"roles not ready: {sorted(everyone - ready)}")
         rt.release()
 
-        backup = [next_sensor(sc, 0)]   # s_next of the last broadcast: its final estimate is always sent
+        backup = [next_sensor(sc, 0)]   # s_next of the last decision sent: its final estimate is always sent
         hops = hop_matrix(sc.adjacency)   # asked every tick of the last stage (s_next = s there)
         # realtime: tick t begins at t0 + t P
         t0 = time.time() + realtime_lead(sc.n_sensors) if opts.period_s else 0.0
@@ -122,7 +123,8 @@ def run_center(sc: Scenario, opts: RoleOptions, expect: set[str]) -> int:
 
         chosen: dict[tuple[int, int, int], int] = {}   # (eta, s, token changes) -> s_next
 
-        def broadcast_tick(t: int, done: bool) -> None:
+        def decision() -> tuple[int, int, int, int]:
+            """{eta, t_eta, s, s_next} (1-based sensors) valid at the next tick: the sensors' tick message."""
             eta, s_then = int(law.state.eta[0]), int(law.sensor()[0])
             nxt = next_sensor(sc, eta)
             if role_name("sensor", nxt + 1) not in alive or nxt == s_then:
@@ -133,9 +135,7 @@ def run_center(sc: Scenario, opts: RoleOptions, expect: set[str]) -> int:
                     chosen[memo] = s_then if other is None else other
                 nxt = chosen[memo]
             backup[0] = nxt
-            # tick 0 and the last tick are run control (release, end), never lost
-            rt.send(keys.tick(t), codec.tick_msg(t, eta, int(law.state.t_eta[0]), s_then + 1, nxt + 1, done, t0),
-                    None if done or t == 0 else ("tick", t))
+            return eta, int(law.state.t_eta[0]), s_then + 1, nxt + 1
 
         parts_seen = [-1]   # token changes when the live graph's parts were last looked at
 
@@ -157,8 +157,7 @@ def run_center(sc: Scenario, opts: RoleOptions, expect: set[str]) -> int:
                 rt.event(t, f"sensor {s_then + 1}'s part of the live graph is not collectively detectable; "
                             f"reading sensor {other + 1} from tick {t + 1}", "WARN")
 
-        rt.send(keys.u("start"), codec.start(t0))
-        broadcast_tick(0, False)
+        rt.send(keys.u("start"), codec.start(t0, decision()))   # (the plant relays tick 0 with y(0))
         rt.log.info("center: tick 0 released")
         t = 0
         xhat_s = np.array(sc.initial_estimate, dtype=float)
@@ -197,12 +196,15 @@ def run_center(sc: Scenario, opts: RoleOptions, expect: set[str]) -> int:
             done = bool(law.complete[0])
             cause = int(d.cause[0])
             u_prev = d.u[0]
-            rt.send(keys.u(t), codec.u_msg(t, d.u[0], done), None if done else ("u", t))
-            rt.send(keys.status(t), codec.status_msg(t, eta, s + 1, xhat_s, d.r[0], d.u[0], float(d.f[0]),
-                                                     float(d.chi[0]), float(d.phi[0]), cause, done))
             if not done:
                 leave_undetectable_part(t)
-            broadcast_tick(t + 1, done)   # after the status: the recorder learns of the end before sensors leave
+            rt.send(keys.u(t), codec.u_msg(t, d.u[0], done, None if done else decision()),
+                    None if done else ("u", t))
+            rt.send(keys.status(t), codec.status_msg(t, eta, s + 1, xhat_s, d.r[0], d.u[0], float(d.f[0]),
+                                                     float(d.chi[0]), float(d.phi[0]), cause, done))
+            if done:   # (after the status: the recorder learns of the end before the sensors leave)
+                end = decision()
+                rt.send(keys.tick(t + 1), codec.tick_msg(t + 1, *end, True, t0))
             rt.record({"t": t, "wall": time.time(), "eta": eta, "s": s + 1, "t_eta": int(law.state.t_eta[0]),
                        "xhat_s": xhat_s.tolist(),
                        "r": d.r[0].tolist(), "u_r": d.u_r[0].tolist(), "u": d.u[0].tolist(), "f": float(d.f[0]),

@@ -3,7 +3,10 @@
     on start:      publish x(0) and y_i(0) for every sensor
     on u(t):       x(t+1) = A x(t) + B u(t) + w(t); publish x(t+1), y_i(t+1)
     on u(t).done:  the run is complete
-The noise is drawn by model/noise.py exactly as the in-process engine draws it.
+The noise is drawn by model/noise.py exactly as the in-process engine draws it.  Each y_i(t) also
+carries the center's decision {eta, t_eta, s, s_next} valid at t, which came with u(t-1) (with the start
+message for t = 0): a sensor's tick(t) travels with its y(t) instead of as 30 more messages a tick
+(docs/architecture.md, "Tick order").  A held u(t-1) brings none: the sensors keep their last one.
 Realtime mode (bus/clock.py): x(t), y(t) go out at t0 + t P, u(t) is applied at t0 + (t + 1) P; a u(t)
 that has not come by then is replaced by the last one applied (held), counted, and dropped if it comes;
 in lock-step a u(t) lost by a loss fault (its null message came) is held the same way.
@@ -41,19 +44,23 @@ def run_plant(sc: Scenario, opts: RoleOptions) -> int:
         clock = rt.clock
         started = [False]
         current = [0]   # the tick the plant is at
-        inputs: dict[int, tuple[np.ndarray, bool]] = {}
+        inputs: dict[int, tuple[np.ndarray, bool, list[int] | None] | None] = {}
+        decision: list[list[int] | None] = [None]   # the center's decision valid at the tick published next
+        t0 = [0.0]
 
         def on_message(msg: codec.Message) -> None:
             if msg.kind == "start":
                 started[0] = True
                 clock.start(msg.body["t0"])
+                t0[0] = msg.body["t0"]
+                decision[0] = msg.body.get("d")
             elif msg.kind == "u":
                 if not current[0] <= msg.t <= current[0] + WINDOW:
                     rt.counters.late += 1
                 elif msg.t in inputs:
                     rt.counters.duplicate += 1
                 else:   # None: lost (lock-step: its null message came), held like a late one
-                    inputs[msg.t] = None if msg.lost else (msg.body["u"], msg.body["done"])
+                    inputs[msg.t] = None if msg.lost else (msg.body["u"], msg.body["done"], msg.body.get("d"))
 
         if not wait_until(rt, lambda: started[0], on_message, timeout=start_timeout(sc.n_sensors)):
             return rt.stopped("no start")
@@ -62,7 +69,9 @@ def run_plant(sc: Scenario, opts: RoleOptions) -> int:
         def publish(t: int) -> None:
             rt.send(keys.x(t), codec.x_msg(t, x))
             y = measure(x, noise.v[t], outputs)   # every sensor's y_i(t) at once (zero-padded rows)
-            rt.send_all((keys.y(i, t), codec.y_msg(i, t, y[i - 1, : dims[i - 1]]), ("y", t, i)) for i in sensors)
+            d, start = decision[0], t0[0]
+            rt.send_all((keys.y(i, t), codec.y_msg(i, t, y[i - 1, : dims[i - 1]], d, start), ("y", t, i))
+                        for i in sensors)
 
         def wait_wall(ticks: float) -> None:   # realtime: let the wall clock reach t0 + ticks P
             if clock.realtime:
@@ -77,11 +86,11 @@ def run_plant(sc: Scenario, opts: RoleOptions) -> int:
             came = wait_until(rt, lambda t=t: t in inputs, on_message, timeout=clock.timeout(t + 1, scale=6),
                               recover=lambda t=t: [keys.u(t)])
             if came and inputs[t] is not None:
-                u, done = inputs.pop(t)
+                u, done, decision[0] = inputs.pop(t)
                 held = False
             elif (came or clock.realtime) and not rt.stop.is_set():
                 inputs.pop(t, None)
-                u, done, held = u_held, False, True
+                u, done, held, decision[0] = u_held, False, True, None
                 rt.counters.held_inputs += 1
             else:
                 return rt.stopped(f"no u({t})")

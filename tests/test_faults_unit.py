@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from conftest import PAPER, ROOT, SMALL, raw
-from tasknet.bus.codec import BadMessage, ctl_msg, est_msg, health_msg, lost_msg, pack
+from tasknet.bus.codec import BadMessage, ctl_msg, est_msg, health_msg, lost_msg, pack, start, u_msg, y_msg
 from tasknet.bus.impair import Impairment
 from tasknet.bus.keys import Keys
 from tasknet.bus.runtime import scenario_codec
@@ -319,3 +319,24 @@ def test_forking_the_roles_with_another_thread_alive_warns(caplog):
     (warning,) = [r.getMessage() for r in caplog.records]   # (other tests' threads may be listed too)
     assert warning.startswith("forking the roles with other threads alive (") and "idle-watcher" in warning
     assert warning.endswith("): they will run slower")
+
+
+def test_the_centers_decision_rides_on_u_and_y_and_is_checked(small):
+    """tick(t) travels with y(t): the center puts its decision for t + 1 on u(t), the plant relays it."""
+    keys = Keys("r")
+    codec = scenario_codec(keys, small)
+    assert codec.decode(keys.u(7), u_msg(7, np.zeros(1), False, (1, 6, 2, 3))).body["d"] == [1, 6, 2, 3]
+    assert "d" not in codec.decode(keys.u(7), u_msg(7, np.zeros(1), True)).body
+    got = codec.decode(keys.y(2, 8), y_msg(2, 8, np.zeros(1), [1, 6, 2, 3], 12.5)).body["tick"]
+    assert got == {"eta": 1, "t_eta": 6, "s": 2, "s_next": 3, "t0": 12.5}
+    assert codec.decode(keys.y(2, 8), y_msg(2, 8, np.zeros(1))).body["tick"] is None   # held u(7): none
+    assert codec.decode(keys.u("start"), start(0.0, (0, 0, 1, 2))).body["d"] == [0, 0, 1, 2]
+    for key, payload, why in [
+            (keys.y(2, 8), y_msg(2, 8, np.zeros(1), [1, 6, 2]), "four ints"),
+            (keys.y(2, 8), y_msg(2, 8, np.zeros(1), [1, 6, 2, 3.0]), "four ints"),
+            (keys.y(2, 8), y_msg(2, 8, np.zeros(1), [1, 6, 2, 99]), "s_next names no sensor"),
+            (keys.y(2, 8), y_msg(2, 8, np.zeros(1), [1, 6, 2, 3], -2.0), "t0"),
+            (keys.u(7), u_msg(7, np.zeros(1), False, (9, 6, 2, 3)), "eta out of range"),
+            (keys.u("start"), start(0.0, (0, 10**6, 1, 2)), "t_eta out of range")]:
+        with pytest.raises(BadMessage, match=why):
+            codec.decode(key, payload)

@@ -39,6 +39,8 @@ def _payloads(t: int, i: int, horizon: int) -> list[bytes]:
         codec.est_msg(i, t, 7, np.zeros(3)),                               # no such round
         codec.u_msg(t, np.array([math.inf]), False), codec.u_msg(t, np.zeros(4), False),
         codec.tick_msg(t, 9, 0, 1, 1, False), codec.tick_msg(t, 0, 0, 99, 1, False),
+        codec.y_msg(i, t, np.zeros(1), [9, 0, 1, 1]), codec.y_msg(i, t, np.zeros(1), [0, 0, 1]),   # bad tick(t)
+        codec.y_msg(i, t, np.zeros(1), [0, 0, 1, 1], t0=-1.0), codec.u_msg(t, np.zeros(1), False, (0, 0, 0, 1)),
         codec.x_msg(t, nan3),
         codec.est_msg(i, horizon + 50, 0, np.zeros(3)),                    # far future (key says t)
         codec.pack("status", t=t, eta=0, s=1),

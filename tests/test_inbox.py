@@ -43,37 +43,55 @@ def test_a_later_iterate_from_a_neighbour_means_an_earlier_missing_one_is_not_co
     assert box.expected(2, 5) and box.expected(4, 5)   # membership is another matter: both are in the run
 
 
-def tick(t: int) -> Message:
-    return Message("tick", t, None, None, False, {"t0": 0.0, "done": False, "eta": 0, "t_eta": 0})
+TICK = {"eta": 0, "t_eta": 0, "s": 1, "s_next": 2, "t0": 0.0}
+
+
+def y(t: int, tick: dict | None = TICK) -> Message:
+    """y_3(t) as the plant sends it: with tick(t), the center's decision (None: the plant held u(t-1))."""
+    return Message("y", t, 3, None, False, {"y": np.zeros(1), "tick": tick})
 
 
 def test_inputs_are_there_or_known_not_to_come(small, monkeypatch):
     monkeypatch.setattr(inbox, "OVERTAKEN_GRACE_S", 0.0)
     box = make_inbox(small)
     box.advance(4)
-    box.on_message(Message("y", 5, None, None, False, {"y": np.zeros(1)}))
-    assert not box.inputs(4)                # no tick(4) yet
-    box.on_message(tick(4))
+    assert not box.inputs(4)                # nothing yet
+    box.on_message(y(5))
     assert box.inputs(4)                    # y(4) is not coming: the plant's y(5) is here
-    assert not box.inputs(5)                # y(5) here, tick(5) not yet announced
-    box.on_message(tick(6))
-    assert box.inputs(5)                    # tick(5) is not coming now that tick(6) is here
-    assert 4 not in box.y and 5 in box.y and 5 not in box.ticks
+    assert box.inputs(5) and box.ticks[5] == TICK   # y(5) brought tick(5)
+    assert 4 not in box.y and 4 not in box.ticks
+
+
+def test_a_y_without_the_centers_decision_is_a_missing_tick_not_one_to_wait_for(small):
+    box = make_inbox(small)
+    box.advance(4)
+    box.on_message(y(4, tick=None))         # the plant held u(3): it had no decision to relay
+    assert box.inputs(4) and box.ticks[4] is None and box.y[4] is not None
+    box.on_message(y(4))
+    assert box.rt.counters.duplicate == 1 and box.ticks[4] is None
+
+
+def test_only_the_end_of_the_run_comes_as_a_tick_message(small):
+    box = make_inbox(small)
+    box.advance(4)
+    box.on_message(Message("tick", 9, None, None, False, {**TICK, "done": True}))
+    assert box.done_at == 9 and box.newest == 9 and not box.ticks
+    box.advance(8)
+    assert box.finished()
 
 
 def test_the_inputs_still_missing_are_named_by_key_for_recovery(small):
     box = make_inbox(small)
-    assert box.inputs_keys(0) == ["tasknet/t/plant/3/y/0", "tasknet/t/center/tick/0"]
-    box.on_message(Message("y", 0, 3, None, False, {"y": np.zeros(1)}))
-    assert box.inputs_keys(0) == ["tasknet/t/center/tick/0"]
+    assert box.inputs_keys(0) == ["tasknet/t/plant/3/y/0"]
+    box.on_message(y(0))
+    assert box.inputs_keys(0) == []
 
 
 def test_in_lockstep_an_overtaken_message_is_waited_for_a_grace_as_it_is_asked_again(small, monkeypatch):
     monkeypatch.setattr(inbox, "OVERTAKEN_GRACE_S", 0.2)
     box = make_inbox(small)
     box.advance(4)
-    box.on_message(tick(4))
-    box.on_message(Message("y", 5, None, None, False, {"y": np.zeros(1)}))
+    box.on_message(y(5))
     assert not box.inputs(4) and box.inputs_keys(4) == ["tasknet/t/plant/3/y/4"]   # it may still come
     time.sleep(0.25)
     assert box.inputs(4) and box.inputs_keys(4) == []                               # it did not: given up
