@@ -43,7 +43,7 @@ def role_keys(keys: Keys, role: str, neighbours: dict[int, list[int]], rounds: i
     if role.startswith("sensor/"):
         i = int(role.split("/", 1)[1])
         nbrs = [role_name("sensor", j) for j in neighbours[i]]
-        return ([keys.outputs(role), keys.health(role), *tokens(keys, role)],
+        return ([keys.outputs(role), keys.health(role), keys.tel(role), *tokens(keys, role)],
                 [keys.y_of(i), keys.tick_all(), keys.ctl(role), *(keys.outputs(n) for n in nbrs),
                  *(t for n in nbrs for t in tokens(keys, n))])
     if role == "plant":
@@ -54,7 +54,8 @@ def role_keys(keys: Keys, role: str, neighbours: dict[int, list[int]], rounds: i
                 [keys.finals(rounds), keys.x_all(), keys.ctl(role), keys.alive_all(), keys.ready_all()])
     if role == RECORDER:   # reads; its only puts are the control plane's ctl/<role> and its answers
         return ([keys.ctl_all(), keys.control(), *tokens(keys, role)],
-                [keys.status_all(), keys.x_all(), keys.health_all(), keys.alive_all(), keys.ready_all()])
+                [keys.status_all(), keys.x_all(), keys.health_all(), keys.tel_all(), keys.alive_all(),
+                 keys.ready_all()])
     if role == CONTROL:
         return [], [keys.control()]
     if role == ROUTER:   # another host's router (--hosts): it carries every role's traffic, checked where it entered

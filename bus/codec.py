@@ -110,6 +110,18 @@ def health_msg(role: str, t: int, stats: dict[str, int | float | str]) -> bytes:
     return pack("health", role=role, t=t, stats=stats)
 
 
+TEL_KINDS = {"points": 2, "scalar": 1, "text": 0}   # relayable row kinds -> floats per row (0: [text, level])
+TEL_ROWS_MAX = 1000
+TEL_TEXT_MAX = 2000
+
+
+def tel_msg(role: str, kind: str, entity: str, ticks: list[int], values: list) -> bytes:
+    """Sensor -> launcher: rows of one Rerun entity (bus/telemetry.RelayedTelemetry), ticks as int64."""
+    floats = TEL_KINDS[kind]
+    data = [list(v) for v in values] if floats == 0 else vec(np.asarray(values, dtype=float).reshape(-1))
+    return pack("tel", role=role, rows=kind, entity=entity, t=np.asarray(ticks, dtype="<i8").tobytes(), vals=data)
+
+
 def status_msg(t: int, eta: int, s: int, xhat_s: np.ndarray, r: np.ndarray, u: np.ndarray, f: float, chi: float,
                phi: float, cause: int, done: bool = False) -> bytes:
     return pack("status", t=t, eta=eta, s=s, xhat_s=vec(xhat_s), r=vec(r), u=vec(u), f=f, chi=chi, phi=phi,
@@ -128,7 +140,7 @@ class Codec:
         self.horizon = horizon
         self.rounds = rounds
         self.n_stages = n_stages
-        kinds = ("y", "x", "est", "u", "tick", "status", "start", "ctl", "health")
+        kinds = ("y", "x", "est", "u", "tick", "status", "start", "ctl", "health", "tel")
         self._checks = {kind: getattr(self, f"_check_{kind}") for kind in kinds}
 
     def decode(self, key: str, payload: bytes) -> Message:
@@ -306,6 +318,33 @@ class Codec:
             check_delay(body.get("ms"), body.get("jitter_ms"), body.get("loss"))
         except FaultError as exc:
             raise BadMessage(f"ctl {exc}") from None
+
+    def _check_tel(self, parsed: ParsedKey, body: dict) -> None:
+        role = body.get("role")
+        if role != parsed.role:
+            raise BadMessage("role in payload does not match key")
+        kind, entity, raw = body.get("rows"), body.get("entity"), body.get("t")
+        if type(kind) is not str or kind not in TEL_KINDS:
+            raise BadMessage(f"tel kind must be one of {', '.join(TEL_KINDS)}")
+        # a sensor logs its own estimate and its events, nothing of anyone else's
+        if not role.startswith("sensor/") or entity not in (f"world/sensors/{role[7:]}", "events"):
+            raise BadMessage("tel entity is not the sender's")
+        if type(raw) is not bytes or len(raw) % 8 or not 0 < len(raw) // 8 <= TEL_ROWS_MAX:
+            raise BadMessage(f"tel t must be 1..{TEL_ROWS_MAX} int64")
+        ticks = np.frombuffer(raw, dtype="<i8")
+        if ticks.min() < 0 or ticks.max() > self.horizon + 1:
+            raise BadMessage("tel tick out of range")
+        body["t"] = ticks
+        floats = TEL_KINDS[kind]
+        if floats:
+            self._vector(body, "vals", floats * len(ticks))
+            body["vals"] = body["vals"].reshape(len(ticks), floats) if floats > 1 else body["vals"]
+            return
+        rows = body.get("vals")
+        if type(rows) is not list or len(rows) != len(ticks) or not all(
+                type(r) is list and len(r) == 2 and all(type(f) is str and len(f) <= TEL_TEXT_MAX for f in r)
+                for r in rows):
+            raise BadMessage("tel text rows must be [text, level] pairs")
 
     def _check_health(self, parsed: ParsedKey, body: dict) -> None:
         if body.get("role") != parsed.role:

@@ -7,13 +7,15 @@ Sensor ids on the wire are 1-based as in the paper.
     plant/x/<t>            plant -> recorder          true x(t) (never read by center or sensors)
     net/<i>/est/<t>/<l>    sensor i -> neighbours     xbar_{i,l}(t), l < L; l = L: final xhat_i(t) (center)
     center/u/<t>           center -> plant            u(t); center/u/start releases tick 0
-    center/tick/<t>        center -> sensors          {eta, t_eta, s, s_next} valid at t
+    center/tick/<t>        center -> sensors          the end of the run (tick(t) = {eta, t_eta, s, s_next}
+                                                      valid at t comes with y_i(t), relayed by the plant)
     center/status/<t>      center -> recorder         what the center computed at t
     alive/<role>           liveliness token per process (role = plant, center, sensor/<i>, recorder)
     ready/<role>           liveliness token: this process has heard every sender it reads (a sensor
                            withdraws it while it resynchronises, agents/process.py _rejoin)
     ctl/<role>             launcher -> node           delay / heal that node's outgoing messages
     health/<role>          node -> launcher           tick, degree now, counters (about twice a second)
+    tel/<role>             sensor -> launcher         its Rerun rows, relayed into the recording (bus/telemetry.py)
     launcher/control       queryable of the launcher: control requests from other terminals
 A key whose <t> chunk is `hello` carries a start-up hello (bus/session.py, handshake).
 """
@@ -34,12 +36,12 @@ def role_name(role: str, node_id: int | None = None) -> str:
 
 @dataclass(slots=True)   # (not frozen: a frozen dataclass costs 1 us to build, 5 times a tick)
 class ParsedKey:
-    kind: str                 # "y", "x", "est", "u", "tick", "status", "start", "ctl", "health"
+    kind: str                 # "y", "x", "est", "u", "tick", "status", "start", "ctl", "health", "tel"
     t: int | None             # None for hello / start
     i: int | None = None      # sensor id of y / est keys
     l: int | None = None      # consensus round of est keys
     hello: bool = False
-    role: str | None = None   # ctl / health keys: the node addressed or reporting
+    role: str | None = None   # ctl / health / tel keys: the node addressed or reporting
 
 
 class Keys:
@@ -108,6 +110,12 @@ class Keys:
     def health_all(self) -> str:
         return f"{self.ns}/health/**"
 
+    def tel(self, role: str) -> str:
+        return f"{self.ns}/tel/{role}"
+
+    def tel_all(self) -> str:
+        return f"{self.ns}/tel/**"
+
     def control(self) -> str:
         return f"{self.ns}/launcher/control"
 
@@ -161,7 +169,7 @@ class Keys:
         parts = key[self._cut:].split("/")
         if parts == ["center", "u", START]:
             return ParsedKey("start", None)
-        if parts[0] in ("ctl", "health") and is_role(parts[1:]):
+        if parts[0] in ("ctl", "health", "tel") and is_role(parts[1:]):
             return ParsedKey(parts[0], None, role="/".join(parts[1:]))
         raise ValueError("unknown key")
 

@@ -27,7 +27,7 @@ from tasknet.bus.links import HOSTS_ENV, InboundLinks, read_host_rules
 from tasknet.bus.records import RecordWriter
 from tasknet.bus.recovery import RECOVER_AFTER_S, RECOVER_EVERY_S
 from tasknet.bus.session import WAKE, Handshake, Node, StopFlag, hello_period_max, lease_ms
-from tasknet.bus.telemetry import Telemetry
+from tasknet.bus.telemetry import RelayedTelemetry, Rows, Telemetry
 from tasknet.model.system import Scenario
 
 DROP_LOG_EVERY = 100
@@ -82,6 +82,7 @@ class RoleOptions:
     rejoin: bool = False           # a restarted sensor: resynchronise with the running cluster
     bound: str = "theorem"         # center: the bound behind f(t), "theorem" (eq. 6) or "tight"
     credentials: Path | None = None   # the run's credentials folder (bus/security.py); None: insecure
+    relay_telemetry: bool = False  # a sensor's Rerun rows go to the launcher over the bus (bus/telemetry.py)
 
 
 START_TIMEOUT_S = 120.0
@@ -115,7 +116,11 @@ class RoleRuntime:
         directory = opts.records / role.replace("/", "-") if opts.records else None
         self.records = RecordWriter(directory) if directory else None
         self.events = RecordWriter(directory / "events", batch_rows=1) if directory else None
-        self.telemetry = Telemetry(opts.rerun_url, opts.run_id, send_properties=send_properties)
+        if opts.relay_telemetry:
+            tel_key = self.keys.tel(role)
+            self.telemetry: Rows = RelayedTelemetry(lambda payload: self.node.put(tel_key, payload), role)
+        else:
+            self.telemetry = Telemetry(opts.rerun_url, opts.run_id, send_properties=send_properties)
         self.handshake: Handshake | None = None
         self.clock = Clock(opts.period_s, opts.deadline_s)
         # a stable seed (str hashes change per process): a scripted loss loses the same messages each run
@@ -346,7 +351,7 @@ class RoleRuntime:
             self.node.close()
 
 
-def log_event(log: logging.Logger, events: RecordWriter | None, telemetry: Telemetry, node: str, t: int, text: str,
+def log_event(log: logging.Logger, events: RecordWriter | None, telemetry: Rows, node: str, t: int, text: str,
               level: str = "INFO", action: str | None = None, target: str | None = None) -> None:
     """A fault or a reaction to one: logged, in the node's event records and on the Rerun text log `events`.
 

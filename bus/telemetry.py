@@ -6,6 +6,11 @@ ticks (one `rr.log` per tick per process is far too slow for 30 processes on
 thread: the control loop never waits for telemetry, and rows logged before
 the connection is up are sent with the next batch.  `close()` sends
 everything, flushes and disconnects, so a normal end or SIGTERM loses nothing.
+
+A sensor's rows may instead go over the bus to the launcher, whose recorder
+logs them into the same recording (RelayedTelemetry, `tasknet up
+--sensor-telemetry relay`, the default): one Rerun connection instead of 31,
+for the same recording (README, "Performance").
 """
 
 from __future__ import annotations
@@ -14,6 +19,7 @@ import gc
 import logging
 import threading
 from collections import defaultdict
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -28,24 +34,104 @@ def entity_sensor(i: int) -> str:
     return f"world/sensors/{i}"
 
 
-class Telemetry:
-    """Batched columns per entity; kinds: 'points' (2-D), 'scalar', 'strip' (a 2-D line), 'ellipse' (centre +
-    radius), 'text'."""
+class Rows:
+    """Rows buffered per (kind, entity) and sent every `batch` ticks; kinds: 'points' (2-D), 'scalar',
+    'strip' (a 2-D line), 'ellipse' (centre + radius), 'text'."""
 
-    def __init__(self, url: str | None, run_id: str, batch: int = 50, send_properties: bool = False) -> None:
-        self.url = url
-        self.run_id = run_id
+    def __init__(self, batch: int) -> None:
         self.batch = batch
         self._rows: dict[tuple[str, str], list[tuple[int, Any]]] = defaultdict(list)
+        self._pending = 0
+        self.rows_sent = 0
+        self.go = threading.Event()   # set once the run has started: start-up CPU goes to reaching tick 0
+
+    @property
+    def enabled(self) -> bool:
+        raise NotImplementedError
+
+    def add(self, kind: str, entity: str, t: int, value: Any) -> None:
+        if not self.enabled:
+            return
+        self._rows[(kind, entity)].append((t, value))
+
+    def points(self, entity: str, t: int, xy: np.ndarray) -> None:
+        self.add("points", entity, t, np.asarray(xy, dtype=float)[:2])
+
+    def scalar(self, entity: str, t: int, value: float) -> None:
+        self.add("scalar", entity, t, float(value))
+
+    def strip(self, entity: str, t: int, points: np.ndarray) -> None:
+        """A line through `points` (k x 2) at tick t: a trail that moves with the run."""
+        self.add("strip", entity, t, np.asarray(points, dtype=float)[:, :2])
+
+    def ellipse(self, entity: str, t: int, center: np.ndarray, radius: float) -> None:
+        self.add("ellipse", entity, t, (np.asarray(center, dtype=float)[:2], float(radius)))
+
+    def text(self, entity: str, t: int, message: str, level: str = "INFO") -> None:
+        self.add("text", entity, t, (message, level))
+
+    def end_tick(self) -> None:
+        """Call once per tick: sends the buffers every `batch` ticks once the link is up."""
+        self._pending += 1
+        if self._pending >= self.batch and self._can_send():
+            self.send()
+
+    def _can_send(self) -> bool:
+        return True
+
+    def send(self) -> None:
+        raise NotImplementedError
+
+
+class RelayedTelemetry(Rows):
+    """A sensor's rows published on the bus (tel/<role>, one message per entity and batch) for the launcher's
+    recorder to log into the recording (deploy/recorder.py): no Rerun stream, gRPC connection and threads of
+    its own.  Points, scalars and text only (what a sensor logs)."""
+
+    def __init__(self, publish: Callable[[bytes], None], role: str, batch: int = 50) -> None:
+        super().__init__(batch)
+        self.publish = publish
+        self.role = role
+
+    @property
+    def enabled(self) -> bool:
+        return True
+
+    def send(self) -> None:
+        from tasknet.bus.codec import TEL_KINDS, TEL_ROWS_MAX, tel_msg
+
+        for (kind, entity), rows in self._rows.items():
+            if kind not in TEL_KINDS:
+                log.warning("telemetry: %s rows of %s cannot be relayed (dropped)", kind, entity)
+                rows.clear()
+            for first in range(0, len(rows), TEL_ROWS_MAX):
+                part = rows[first:first + TEL_ROWS_MAX]
+                try:
+                    self.publish(tel_msg(self.role, kind, entity, [t for t, _ in part], [v for _, v in part]))
+                    self.rows_sent += len(part)
+                except Exception as exc:   # telemetry must never take a role down
+                    log.warning("telemetry: relaying %s failed: %s", entity, exc)
+            rows.clear()
+        self._pending = 0
+
+    def close(self) -> None:
+        self.send()
+
+
+class Telemetry(Rows):
+    """A Rerun stream of this process: batched columns per entity (send_columns), rare events and static
+    archetypes."""
+
+    def __init__(self, url: str | None, run_id: str, batch: int = 50, send_properties: bool = False) -> None:
+        super().__init__(batch)
+        self.url = url
+        self.run_id = run_id
         self._events: list[tuple[str, int, Any]] = []   # rare archetypes logged at one tick
         self._static: list[tuple[str | None, Any]] = []  # static archetypes (entity None: a blueprint), sent first
-        self._pending = 0
         self._rr: Any = None
         self._rec: Any = None
         self._failed = False
-        self.rows_sent = 0
         self._ready = threading.Event()
-        self.go = threading.Event()   # set once the run has started: start-up CPU goes to reaching tick 0
         if url:
             self._thread = threading.Thread(target=self._connect, args=(send_properties,), name="rerun-connect",
                                             daemon=False)
@@ -73,34 +159,13 @@ class Telemetry:
     def enabled(self) -> bool:
         return self.url is not None and not self._failed
 
-    # ------------------------------------------------------------- buffering
+    def _can_send(self) -> bool:
+        return self._ready.is_set()
 
-    def add(self, kind: str, entity: str, t: int, value: Any) -> None:
-        if not self.enabled:
-            return
-        self._rows[(kind, entity)].append((t, value))
-
-    def points(self, entity: str, t: int, xy: np.ndarray) -> None:
-        self.add("points", entity, t, np.asarray(xy, dtype=float)[:2])
-
-    def scalar(self, entity: str, t: int, value: float) -> None:
-        self.add("scalar", entity, t, float(value))
-
-    def strip(self, entity: str, t: int, points: np.ndarray) -> None:
-        """A line through `points` (k x 2) at tick t: a trail that moves with the run."""
-        self.add("strip", entity, t, np.asarray(points, dtype=float)[:, :2])
-
-    def ellipse(self, entity: str, t: int, center: np.ndarray, radius: float) -> None:
-        self.add("ellipse", entity, t, (np.asarray(center, dtype=float)[:2], float(radius)))
-
-    def text(self, entity: str, t: int, message: str, level: str = "INFO") -> None:
-        self.add("text", entity, t, (message, level))
-
-    def end_tick(self) -> None:
-        """Call once per tick: sends the buffers every `batch` ticks once rerun is connected."""
-        self._pending += 1
-        if self._pending >= self.batch and self._ready.is_set():
-            self.send()
+    def forward(self, kind: str, entity: str, ticks: np.ndarray, values: Any) -> None:
+        """Rows another process relayed (RelayedTelemetry), sent with this stream's next batch."""
+        if self.enabled:
+            self._rows[(kind, entity)].extend(zip(ticks.tolist(), values if kind == "text" else list(values)))
 
     def at(self, entity: str, t: int, archetype_factory: Any) -> None:
         """Log an archetype built by archetype_factory(rr) at tick t (for rare changes, e.g. s(t))."""

@@ -272,7 +272,7 @@ def cmd_up(args: argparse.Namespace) -> int:
                      rerun_url=args.rerun_url, deadline_s=args.deadline,
                      period_s=period / 1000 if period not in (None, "auto") else None, faults=faults, bound=args.bound,
                      fork=not args.fresh_interpreters, secure=not args.insecure, audit=args.audit, tls=args.tls,
-                     hosts=hosts)
+                     hosts=hosts, relay_telemetry=args.sensor_telemetry == "relay")
     stop = StopFlag()
     print(f"tasknet up: {sc.name}, {sc.n_sensors} sensors + plant + center, topology {args.topology}, "
           f"{hosts.summary(sc) + ', ' if hosts else ''}"
@@ -407,6 +407,9 @@ def build_parser() -> argparse.ArgumentParser:
     view.add_argument("--web", action="store_true", help="serve the Rerun web viewer and print its URL")
     view.add_argument("--rerun-url", help="stream to an existing Rerun server at this gRPC URL")
     view.add_argument("--no-rerun", action="store_true", help="no telemetry")
+    p.add_argument("--sensor-telemetry", choices=("relay", "direct"), default="relay",
+                   help="relay (default): each sensor's rows reach the recording over the bus, through the "
+                        "launcher's stream; direct: every sensor streams to Rerun itself (slower, README)")
     p.set_defaults(func=cmd_up)
 
     from tasknet.deploy.cli_cluster import add_parsers

@@ -61,6 +61,7 @@ class UpOptions:
     audit: bool = False                # log every access-control decision; the summary counts denials
     tls: bool = False                  # router topology: mutual TLS as well as logins (peers always use TLS)
     hosts: Hosts | None = None         # --hosts: emulated hosts, one namespace and router each (deploy/emulation.py)
+    relay_telemetry: bool = True       # sensors' Rerun rows over the bus to the recorder (bus/telemetry.py)
 
     @property
     def uses_tls(self) -> bool:
@@ -217,7 +218,7 @@ class Cluster:
         """What every node of this run is told (deploy/plan.py)."""
         o = self.opts
         return RunArgs(self.run_dir / "scenario.toml", self.run_id, self.records, o.run, o.deadline_s, o.seed,
-                       o.period_s, self.rerun_url, self.credentials, o.bound)
+                       o.period_s, self.rerun_url, self.credentials, o.bound, relay_telemetry=o.relay_telemetry)
 
     def node_argv(self, role: str, sensor_id: int | None = None, rejoining: bool = False) -> list[str]:
         place = self.placement(f"sensor/{sensor_id}" if role == "sensor" else role, rejoining)

@@ -34,6 +34,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--run", type=int, default=0, help="Monte Carlo run index whose noise the plant draws")
     p.add_argument("--seed", type=int, help="base seed (default: the scenario's)")
     p.add_argument("--rerun-url", help="Rerun gRPC URL to stream to (default: no telemetry)")
+    p.add_argument("--relay-telemetry", action="store_true",
+                   help="sensor: send its Rerun rows over the bus to the launcher's recorder instead")
     p.add_argument("--records", help="directory for this process's records")
     p.add_argument("--deadline", type=float, default=10.0, help="lock-step watchdog per wait, seconds")
     p.add_argument("--expect-recorder", action="store_true", help="center: wait for the launcher's recorder too")
@@ -62,6 +64,8 @@ def run_node(args: argparse.Namespace, fail: type[Exception]) -> int:
         raise fail(f"node: --run must be >= 0, got {args.run}")
     if args.period is not None and not 0 < args.period <= 60_000:
         raise fail(f"node: --period must be in (0, 60000] ms, got {args.period:g}")
+    if args.relay_telemetry and (args.role != "sensor" or args.rerun_url):
+        raise fail("node: --relay-telemetry is for sensors, instead of --rerun-url")
     if args.rejoin and args.role != "sensor":
         raise fail("node: --rejoin is for sensors only (the plant and the center hold the run's state)")
     name = f"sensor-{args.id}" if args.role == "sensor" else args.role
@@ -73,7 +77,7 @@ def run_node(args: argparse.Namespace, fail: type[Exception]) -> int:
                        records=Path(args.records) if args.records else None, deadline_s=args.deadline,
                        run=args.run, seed=args.seed, period_s=args.period / 1000 if args.period else None,
                        rejoin=args.rejoin, bound=args.bound or sc.bound_kind,
-                       credentials=_credentials(args, name, fail))
+                       credentials=_credentials(args, name, fail), relay_telemetry=args.relay_telemetry)
     profile_dir = os.environ.get("TASKNET_PROFILE")   # a directory: cProfile each role into <name>.prof
     try:
         if profile_dir:

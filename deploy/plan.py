@@ -34,6 +34,7 @@ class RunArgs:
     bound: str | None = None
     validated: bool = True        # the launcher checked condition (8) already
     expect_recorder: bool = True  # the launcher's own session takes part in the handshake
+    relay_telemetry: bool = False  # sensors send their Rerun rows to the launcher's recorder over the bus
 
 
 def credentials_argv(credentials: Path | None) -> list[str]:
@@ -51,7 +52,9 @@ def node_argv(run: RunArgs, role: str, place: Placement, sensor_id: int | None =
         argv += ["--seed", str(run.seed)]
     if run.period_s is not None:
         argv += ["--period", f"{run.period_s * 1000:g}"]
-    if run.rerun_url:
+    if run.rerun_url and role == "sensor" and run.relay_telemetry:
+        argv.append("--relay-telemetry")
+    elif run.rerun_url:
         argv += ["--rerun-url", run.rerun_url]
     if sensor_id is not None:
         argv += ["--id", str(sensor_id)]

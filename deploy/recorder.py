@@ -47,6 +47,8 @@ class Recorder:
         self.node.subscribe(self.keys.status_all())
         self.node.subscribe(self.keys.x_all())
         self.node.subscribe(self.keys.health_all())
+        if self.telemetry.enabled:
+            self.node.subscribe(self.keys.tel_all())   # the sensors' rows (bus/telemetry.RelayedTelemetry)
         self.node.token(self.keys.alive(RECORDER))
         self.events = RecordWriter(cluster.records / "launcher" / "events", batch_rows=1)
         self.health: dict[str, dict] = {}
@@ -176,11 +178,14 @@ class Recorder:
         self.telemetry.at("network", max(self.last_tick, 0) if t is None else t,
                           lambda rr: graph_edges(rr, self.sc, edges))
 
-    def pump(self, timeout: float, budget_s: float = 0.02) -> None:
-        """Handle what has arrived, for at most budget_s: a flood must not starve supervision."""
+    def pump(self, timeout: float, budget_s: float = 0.02) -> int:
+        """Handle what has arrived, for at most budget_s: a flood must not starve supervision.  Returns how
+        many samples came."""
         item = self.node.get(timeout)
         until = time.monotonic() + budget_s
+        came = 0
         while item is not None:
+            came += 1
             key, payload = item
             if key == WAKE:
                 item = self.node.get(0)
@@ -197,6 +202,7 @@ class Recorder:
             if time.monotonic() > until:
                 break
             item = self.node.get(0)
+        return came
 
     def _on(self, msg: codec.Message) -> None:
         if msg.hello:
@@ -204,6 +210,10 @@ class Recorder:
         elif msg.kind == "health":
             self.health[msg.body["role"]] = msg.body
             self._score(msg.body)
+        elif msg.kind == "tel":
+            body = msg.body
+            self.telemetry.forward(body["rows"], body["entity"], body["t"], body["vals"])
+            return
         elif msg.kind == "x":
             self.x[msg.t] = msg.body["x"]
             self.truth[msg.t] = msg.body["x"]
@@ -235,6 +245,13 @@ class Recorder:
         tel.end_tick()
         self.last_tick = max(self.last_tick, t)
         self.last_status = st
+
+    def drain(self, quiet_s: float = 0.3, limit_s: float = 5.0) -> None:
+        """Handle what is still coming (the sensors' last relayed rows, sent as they stop) until it has been
+        quiet for quiet_s."""
+        until = time.monotonic() + limit_s
+        while time.monotonic() < until and self.pump(quiet_s, budget_s=1.0):
+            pass
 
     def close(self) -> None:
         try:

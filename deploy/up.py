@@ -73,13 +73,14 @@ def run_cluster(sc: Scenario, opts: UpOptions, run_dir: Path, run_id: str,
         if controller is not None:
             controller.close()
             controller.resume_all()
-        if recorder is not None:
-            if recorder.telemetry.url and recorder.first_status_at is not None:
-                log_static_scene(recorder, final=True)
-            recorder.close()
         if outcome.code == 0:
             reap(cluster.children, 15.0, kill=False)   # they end by themselves after the last tick
         killed = cluster.stop_children()
+        if recorder is not None:   # (after the roles: a sensor sends its last relayed rows as it stops)
+            recorder.drain()
+            if recorder.telemetry.url and recorder.first_status_at is not None:
+                log_static_scene(recorder, final=True)
+            recorder.close()
         cluster.stop_servers()
         cluster.finish_recording()
         if killed and outcome.code == 0:

@@ -75,6 +75,26 @@ def trace_arrays(out: Path) -> dict[str, np.ndarray]:
     return {name: np.array(tr.column(name).to_pylist(), dtype=float) for name in ("x", "u", "xhat", "xhat_s")}
 
 
+def recording_rows(rrd: Path) -> dict[str, int]:
+    """Rows per entity path in a Rerun recording."""
+    from rerun.chunk import RrdReader
+
+    rows: dict[str, int] = {}
+    for chunk in RrdReader(rrd).stream():
+        rows[str(chunk.entity_path)] = rows.get(str(chunk.entity_path), 0) + chunk.num_rows
+    return rows
+
+
+def assert_every_sensor_row_recorded(out: Path, n_sensors: int) -> dict[str, int]:
+    """Each sensor's estimates in the recording, row for row as in its records (row 0 is xhat(0))."""
+    from tasknet.bus.records import read_records
+
+    rows = recording_rows(out / "recording.rrd")
+    for i in range(1, n_sensors + 1):
+        assert rows.get(f"/world/sensors/{i}") == read_records(out / "records" / f"sensor-{i}").num_rows - 1, i
+    return rows
+
+
 def pid_alive(pid: int) -> bool:
     try:
         os.kill(pid, 0)

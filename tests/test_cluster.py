@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from cluster_helpers import (
+    assert_every_sensor_row_recorded,
     assert_matches_engine,
     pid_alive,
     run_up,
@@ -83,12 +84,9 @@ def test_recording_holds_the_entities_and_every_row(small_run, small):
     out, _ = small_run
     rrd = out / "recording.rrd"
     assert rrd.exists()
-    reader = RrdReader(rrd)
-    stores = reader.recordings()
+    stores = RrdReader(rrd).recordings()
     assert len(stores) == 1 and stores[0].recording_id == summary(out)["run_id"]
-    rows: dict[str, int] = {}
-    for chunk in reader.stream():
-        rows[str(chunk.entity_path)] = rows.get(str(chunk.entity_path), 0) + chunk.num_rows
+    rows = assert_every_sensor_row_recorded(out, small.n_sensors)   # relayed by the launcher (the default)
     for entity in ["/world/x", "/world/xhat_s", "/world/controlled_ball", "/world/r", "/plots/bound/f",
                    "/plots/bound/chi", "/plots/bound/phi", "/plots/error/estimation", "/plots/error/tracking",
                    "/events", "/world/balls", "/world/references", "/network", "/plots/error/faults"] + \
@@ -97,9 +95,6 @@ def test_recording_holds_the_entities_and_every_row(small_run, small):
     assert rows["/network"] >= 1 + small.n_stages   # edges (static) + nodes at every change of s(t)
     ticks = summary(out)["ticks"]
     assert rows["/world/x"] == ticks and rows["/world/xhat_s"] == ticks and rows["/plots/bound/f"] == ticks
-    for i in range(1, 7):
-        recorded = read_records(out / "records" / f"sensor-{i}").num_rows - 1   # row 0 is xhat(0)
-        assert rows[f"/world/sensors/{i}"] == recorded
 
 
 def test_paper_scenario_cluster_equals_engine(tmp_path, paper):
@@ -124,16 +119,11 @@ def test_sigterm_stops_every_process_and_keeps_the_records(tmp_path, small):
     s = summary(out)
     assert s["complete"] is False and s["ticks"] >= 150
     assert set(s["exit_codes"].values()) == {0}, s["exit_codes"]   # every child ended cleanly on SIGTERM
-    # nothing recorded is lost: every sensor row in the records is in the recording too
-    from rerun.chunk import RrdReader
-
+    # nothing recorded is lost: every sensor row in the records is in the recording too (their last rows
+    # relayed as they stopped)
     from tasknet.bus.records import read_records
 
-    rows: dict[str, int] = {}
-    for chunk in RrdReader(out / "recording.rrd").stream():
-        rows[str(chunk.entity_path)] = rows.get(str(chunk.entity_path), 0) + chunk.num_rows
-    for i in range(1, small.n_sensors + 1):
-        assert rows.get(f"/world/sensors/{i}") == read_records(out / "records" / f"sensor-{i}").num_rows - 1
+    rows = assert_every_sensor_row_recorded(out, small.n_sensors)
     assert rows.get("/world/x") == read_records(out / "records" / "plant").num_rows
     for log in (out / "logs").glob("*.log"):
         text = log.read_text()
@@ -145,8 +135,10 @@ def test_cluster_with_the_tight_bound_switches_like_the_engine(tmp_path, small):
     from rerun.chunk import RrdReader
 
     out = tmp_path / "tight"
-    proc = run_up(SMALL, out, "--bound", "tight", "--run", "1")
+    # (and every sensor streaming to Rerun itself, as before the relay)
+    proc = run_up(SMALL, out, "--bound", "tight", "--run", "1", "--sensor-telemetry", "direct")
     assert proc.returncode == 0, proc.stderr
+    assert_every_sensor_row_recorded(out, small.n_sensors)
     ref = assert_matches_engine(out, small, run=1, bound="tight")
     s = summary(out)
     assert s["bound"] == "tight" and s["bounds"]["kind"] == "tight"

@@ -340,3 +340,50 @@ def test_the_centers_decision_rides_on_u_and_y_and_is_checked(small):
             (keys.u("start"), start(0.0, (0, 10**6, 1, 2)), "t_eta out of range")]:
         with pytest.raises(BadMessage, match=why):
             codec.decode(key, payload)
+
+
+def test_relayed_telemetry_rows_are_checked_and_only_the_senders_own(small):
+    """A sensor's Rerun rows over the bus (bus/telemetry.RelayedTelemetry) for the launcher to log."""
+    from tasknet.bus.codec import tel_msg
+    from tasknet.bus.telemetry import RelayedTelemetry
+
+    keys = Keys("r")
+    codec = scenario_codec(keys, small)
+    sent: list[bytes] = []
+    tel = RelayedTelemetry(sent.append, "sensor/3", batch=2)
+    tel.points("world/sensors/3", 7, np.array([1.0, 2.0, 3.0]))
+    tel.text("events", 7, "rejoined", "WARN")
+    tel.end_tick()
+    assert sent == []
+    tel.points("world/sensors/3", 8, np.array([4.0, 5.0, 6.0]))
+    tel.end_tick()
+    got = {m.body["entity"]: m.body for m in (codec.decode(keys.tel("sensor/3"), p) for p in sent)}
+    assert got["world/sensors/3"]["t"].tolist() == [7, 8]
+    assert got["world/sensors/3"]["vals"].tolist() == [[1.0, 2.0], [4.0, 5.0]]
+    assert got["events"]["vals"] == [["rejoined", "WARN"]] and tel.rows_sent == 3
+    for key, payload, why in [
+            (keys.tel("sensor/4"), tel_msg("sensor/3", "points", "world/sensors/3", [1], [[0.0, 0.0]]), "role"),
+            (keys.tel("sensor/3"), tel_msg("sensor/3", "points", "world/sensors/4", [1], [[0.0, 0.0]]),
+             "not the sender's"),
+            (keys.tel("sensor/3"), tel_msg("sensor/3", "points", "world/x", [1], [[0.0, 0.0]]), "not the sender's"),
+            (keys.tel("sensor/3"), tel_msg("sensor/3", "scalar", "events", [1, 2], [0.0]), "vals must be"),
+            (keys.tel("sensor/3"), tel_msg("sensor/3", "scalar", "events", [10**6], [0.0]), "tick out of range"),
+            (keys.tel("sensor/3"), tel_msg("sensor/3", "text", "events", [1], [[1, "INFO"]]), "text rows"),
+            (keys.tel("sensor/3"), tel_msg("sensor/3", "scalar", "events", [1] * 1001, [0.0] * 1001), "1..1000"),
+            (keys.tel("sensor/3"), pack("tel", role="sensor/3", rows="strip", entity="events", t=b"", vals=[]),
+             "tel kind")]:
+        with pytest.raises(BadMessage, match=why):
+            codec.decode(key, payload)
+
+
+def test_a_relaying_sensor_is_told_so_instead_of_the_rerun_url(tmp_path):
+    from tasknet.deploy.plan import RunArgs, node_argv
+    from tasknet.deploy.topology import Placement
+
+    place = Placement("client", connect=("tcp/127.0.0.1:7447",))
+    run = RunArgs(tmp_path / "s.toml", "r", tmp_path, rerun_url="rerun+http://127.0.0.1:9/proxy", relay_telemetry=True)
+    assert "--relay-telemetry" in node_argv(run, "sensor", place, 3)
+    assert "--rerun-url" not in node_argv(run, "sensor", place, 3)
+    assert "--rerun-url" in node_argv(run, "plant", place) and "--relay-telemetry" not in node_argv(run, "center", place)
+    direct = RunArgs(tmp_path / "s.toml", "r", tmp_path, rerun_url="rerun+http://127.0.0.1:9/proxy")
+    assert "--rerun-url" in node_argv(direct, "sensor", place, 3)

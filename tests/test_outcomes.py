@@ -87,7 +87,9 @@ def test_period_auto_measures_the_lockstep_tick_and_runs_at_its_multiple(tmp_pat
     said = re.search(r"period auto: lock-step took ([\d.]+) ms a tick \(median\); realtime at (\d+) ms", done.stdout)
     assert said, done.stdout
     tick_ms, period = float(said[1]), float(said[2])
-    assert 0 < tick_ms < 200 and period >= AUTO_FACTOR * tick_ms and period - AUTO_FACTOR * tick_ms < 1.05
+    # (the tick is printed to 0.1 ms: 3.3 may be 3.35, whose 1.8x = 6.03 rounds up to 7)
+    assert 0 < tick_ms < 200 and period >= AUTO_FACTOR * (tick_ms - 0.05)
+    assert period - AUTO_FACTOR * (tick_ms + 0.05) < 1 + 1e-9
     s = summary(out)
     assert s["time_mode"] == "realtime" and s["keep_up"]["period_ms"] == period
     assert s["outcome"] == ("complete" if done.returncode == 0 else "overloaded") and s["ticks"] > 400

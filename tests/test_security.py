@@ -49,8 +49,9 @@ def test_each_role_may_produce_only_its_own_keys_and_consume_only_its_inputs(pap
     keys = Keys("r")
     nbrs = sensor_neighbours(paper)
     produces, consumes = role_keys(keys, "sensor/3", nbrs, paper.L)
-    assert produces == ["tasknet/r/net/3/**", "tasknet/r/health/sensor/3", "tasknet/r/alive/sensor/3",
-                        "tasknet/r/ready/sensor/3"]
+    assert produces == ["tasknet/r/net/3/**", "tasknet/r/health/sensor/3", "tasknet/r/tel/sensor/3",
+                        "tasknet/r/alive/sensor/3", "tasknet/r/ready/sensor/3"]
+    assert "tasknet/r/tel/**" in role_keys(keys, RECORDER, nbrs, paper.L)[1]   # the relayed Rerun rows
     assert "tasknet/r/plant/3/y/*" in consumes and "tasknet/r/center/tick/*" in consumes
     assert {c for c in consumes if "/net/" in c} == {f"tasknet/r/net/{j}/**" for j in nbrs[3]}
     assert not any("center/u" in c or "plant/x" in c for c in consumes)
