@@ -79,7 +79,6 @@ def test_trace_has_the_simulate_columns_plus_cluster_ones(small_run):
 def test_recording_holds_the_entities_and_every_row(small_run, small):
     from rerun.chunk import RrdReader
 
-    from tasknet.bus.records import read_records
 
     out, _ = small_run
     rrd = out / "recording.rrd"
