@@ -105,12 +105,14 @@ def bench_floor() -> dict:
             "note": "lock-step; cluster rows run 300 ticks of the paper scenario (stages 100/100/100), 1200 with the "
                     "recording on, or 120 of N = 100; each ratio is to the best skeleton variant measured in the same "
                     "section; the skeleton always runs one consensus round (its L = 5 row is the L = 1 floor); "
-                    "*_interpreted: TASKNET_PURE=1, the hot path not compiled (tasknet/native.py)",
+                    "*_interpreted: TASKNET_PURE=1, the hot path not compiled (tasknet/native.py); recording_direct: "
+                    "--sensor-telemetry direct (each sensor its own Rerun stream)",
             "hot_path": native.status(),
             "paper": compare("paper", paper, 600, {"no_recording": ("--no-rerun",),
                                                    "no_recording_interpreted": ("--no-rerun", "TASKNET_PURE=1")}),
-            "paper_recording": compare("paper, 1200 ticks, recording on", paper_long, 600, {"recording": ()},
-                                       repeats=1),
+            # (recording_direct: every sensor its own Rerun stream, as before the relay, bus/telemetry.py)
+            "paper_recording": compare("paper, 1200 ticks, recording on", paper_long, 600, {
+                "recording": (), "recording_direct": ("--sensor-telemetry", "direct")}, repeats=2),
             "paper_L5": compare("paper, L = 5", paper_l5, 400, {"no_recording": ("--no-rerun",)}, repeats=1),
             "N100": compare("N = 100", n100, 200, {"no_recording": ("--no-rerun",)}, repeats=1),
         }

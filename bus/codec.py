@@ -5,7 +5,7 @@ little-endian float64 bytes (exact, and cheap to pack).  `Codec.decode` checks
 type, shape, finite values, that the sender id of the payload matches its key,
 and the tick range; anything else raises BadMessage, which the roles count,
 log and drop (never crash).  A null message {"v": 1, "k": kind, "lost": true,
-ids} carries only the ids of a y, est, u or tick message that a loss fault
+ids} carries only the ids of a y, est or u message that a loss fault
 lost in lock-step (bus/impair.py).
 """
 
@@ -23,7 +23,7 @@ from tasknet.bus.keys import Keys, ParsedKey, is_role
 
 VERSION = 1
 MAX_PAYLOAD = 64 * 1024
-LOSSY = ("y", "est", "u", "tick")   # the emulated network's data; observation and run control are never lost
+LOSSY = ("y", "est", "u")   # the emulated network's data (tick(t) rides on y(t)); observation and run control never
 
 
 class BadMessage(ValueError):

@@ -244,11 +244,12 @@ def test_null_messages_carry_ids_only_and_are_checked(small):
     msg = codec.decode(keys.est(3, 40, 1), lost_msg("est", 40, 3, 1))
     assert msg.lost and (msg.kind, msg.t, msg.i, msg.l, msg.body) == ("est", 40, 3, 1, {})
     assert codec.decode(keys.y(2, 7), lost_msg("y", 7, 2)).lost
-    assert codec.decode(keys.u(7), lost_msg("u", 7)).lost and codec.decode(keys.tick(8), lost_msg("tick", 8)).lost
+    assert codec.decode(keys.u(7), lost_msg("u", 7)).lost
     assert not codec.decode(keys.est(3, 40, 1), est_msg(3, 40, 1, np.zeros(3))).lost
     for key, payload, why in [
             (keys.x(7), lost_msg("x", 7), "cannot be a null message"),              # observations are never lost
             (keys.status(7), lost_msg("status", 7), "cannot be a null message"),
+            (keys.tick(8), lost_msg("tick", 8), "cannot be a null message"),          # the end of the run
             (keys.est(3, 40, 1), pack("est", lost=1, t=40, i=3, l=1), "cannot be a null message"),
             (keys.est(3, 40, 1), lost_msg("est", 40, 4, 1), "sender id"),
             (keys.est(3, 40, 1), lost_msg("est", 41, 3, 1), "tick in payload"),
