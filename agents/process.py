@@ -69,6 +69,7 @@ def run_sensor(sc: Scenario, opts: RoleOptions, sensor_id: int) -> int:
         degree_max = len(nbrs)
         on_message = box.on_message
         clock = rt.clock
+        _rehearse(rt, sc, table, sensor_id, nbrs)
 
         if opts.rejoin:
             start = _rejoin(rt, sc, box, nbrs, synced, "restarted")
@@ -167,15 +168,32 @@ def run_sensor(sc: Scenario, opts: RoleOptions, sensor_id: int) -> int:
             if rt.telemetry.enabled:
                 rt.telemetry.points(entity_sensor(sensor_id), t, xhat)
             rt.telemetry.end_tick()
-        if not clock.realtime and box.done_at is None:
-            # lock-step: leave once the center has read the last final (it says done after that);
-            # else on a loaded machine this token's going can overtake that final to the center
-            wait_until(rt, lambda: box.done_at is not None, on_message, clock.timeout(sc.horizon),
+        if box.done_at is None:
+            # leave once the center has read the last final (it says done after that); else on a loaded
+            # machine this token's going, and 29 others', can overtake that final to the center (realtime:
+            # the center then read it late and the plant held the last u; at most until one tick later)
+            wait_until(rt, lambda: box.done_at is not None, on_message,
+                       clock.timeout(sc.horizon + 1) if clock.realtime else clock.timeout(sc.horizon),
                        recover=lambda: [keys.tick(sc.horizon)])
         rt.log.info("%s: done at tick %s", role, box.done_at)
         return 0
     finally:
         rt.close()
+
+
+def _rehearse(rt: RoleRuntime, sc: Scenario, table: ReferenceTable, sensor_id: int, nbrs: list[int]) -> None:
+    """One step's maths and messages on made-up data, thrown away, before tick 0: the first real ticks
+    then run at their usual speed (30 sensors doing all of it for the first time at once made the
+    first realtime ticks of the paper scenario ~20 ms late, enough at 15 ms to start a run late)."""
+    i, keys, decode = sensor_id - 1, rt.keys, rt.codec.decode
+    xhat = np.array(sc.initial_estimate, dtype=float)
+    y = sc.C[i] @ xhat
+    r, u_r = table.lookup_one(0, 0, 0)
+    xbar = local_update(xhat, y, r, u_r, sc.T_u == 0, sc.A, sc.B, sc.K, sc.G[i], sc.C[i])
+    decode(keys.y(sensor_id, 1), codec.y_msg(sensor_id, 1, y, [0, 0, 1, 1]))
+    got = [decode(keys.est(j, 1, 0), codec.est_msg(j, 1, 0, xbar)).body["x"] for j in nbrs]
+    consensus_step(xbar, np.array(got).reshape(-1, sc.n), sc.alpha)
+    prediction(xbar, r, u_r, False, sc.A, sc.B, sc.K)
 
 
 def _rejoin(rt: RoleRuntime, sc: Scenario, box: Inbox, nbrs: list[int], synced: set[str], why: str,
