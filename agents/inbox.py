@@ -11,9 +11,9 @@ and waited for from the step under way on; nobody waits for a sensor that is
 still resynchronising (it has withdrawn `ready`).  Nor is an iterate waited for
 once a later one from the same neighbour is here (a link keeps its order, so
 it was dropped on the way): `overtaken`, and `inputs` for y(t).  tick(t), the center's
-{eta, t_eta, s, s_next} valid at t, comes with y(t) (the plant relays it, plant/process.py); None
-there means the plant held u(t-1) and has none: the sensor keeps its last one.  Only the end of the
-run comes as a tick message of its own, from the center.
+{eta, t_eta, s, s_next} valid at t, comes with y(t) (the plant relays it, plant/process.py; `held`:
+the plant held u(t-1), and this is the last decision it had).  Only the end of the run comes as a
+tick message of its own, from the center.
 In lock-step a message dropped on the way may still come, asked again from
 its sender (bus/recovery.py: a plant that reconnected after a pause published
 before it knew its subscribers again): it is asked for at once and given

@@ -112,7 +112,9 @@ def run_sensor(sc: Scenario, opts: RoleOptions, sensor_id: int) -> int:
                 return rt.stopped(f"no y({t})")
             tick = box.ticks.pop(t, None)
             y_t = box.y.pop(t, None)
-            if tick is None or y_t is None:     # late (realtime) or lost (a null message came)
+            # late (realtime) or lost (a null message came); or the plant held u(t-1), and tick(t) is the
+            # last decision it had (its s and s_next read on, so no final in case: that would be 30 more)
+            if tick is None or y_t is None or tick["held"]:
                 rt.counters.missing_inputs += 1
             guessing = tick is None          # on the last tick's eta and s: send the final in case it is s(t)
             tick = tick or last_tick

@@ -15,6 +15,7 @@ in the start and tick messages.  Budgets inside one period:
 from __future__ import annotations
 
 import time
+import zlib
 
 CENTER_MARGIN = 0.1
 SENSOR_SPAN = 0.6
@@ -30,6 +31,13 @@ PACE_TICKS = 5
 # period: with 0.1 s the first 10-20 ticks of the paper scenario at 15 ms ran late (2026-12-16).
 REALTIME_LEAD_S = 0.5
 REALTIME_LEAD_S_PER_SENSOR = 0.005
+
+
+def stagger(name: str) -> float:
+    """A fraction in [0, 1) fixed per process: where in its period its periodic work (records, health)
+    falls.  Phases from tick 0 on would line 32 processes' flushes and reports up at one instant, a
+    burst that made every ~68th tick of a 15 ms realtime run late (and its first ones)."""
+    return (zlib.crc32(name.encode()) % 1000) / 1000
 
 
 def realtime_lead(n_sensors: int) -> float:

@@ -62,12 +62,16 @@ def start(t0: float = 0.0, decision: tuple[int, int, int, int] | None = None) ->
 
 
 # (the three a tick sends most build their map at once: pack's merge costs a third of the encoding)
-def y_msg(i: int, t: int, y: np.ndarray, decision: list[int] | None = None, t0: float = 0.0) -> bytes:
-    """y_i(t), with the center's decision (eta, t_eta, s, s_next) valid at t that came with u(t-1) (None: it
-    did not come, the plant held u) and, in realtime, t0: the sensors' tick(t) travels with their y(t)."""
+def y_msg(i: int, t: int, y: np.ndarray, decision: list[int] | None = None, t0: float = 0.0,
+          held: bool = False) -> bytes:
+    """y_i(t), with the center's decision (eta, t_eta, s, s_next) valid at t that came with u(t-1) (held: the
+    plant held u(t-1), and this is the last decision it had) and, in realtime, t0: the sensors' tick(t)
+    travels with their y(t)."""
     body = {"v": VERSION, "k": "y", "i": i, "t": t, "y": vec(y)}
     if decision is not None:
         body["d"] = decision
+        if held:
+            body["h"] = True
     if t0:
         body["t0"] = t0
     return msgpack.packb(body, use_bin_type=True)
@@ -230,7 +234,11 @@ class Codec:
             body["tick"] = None
             return
         self._decision(body)
-        body["tick"] = {"eta": d[0], "t_eta": d[1], "s": d[2], "s_next": d[3], "t0": body.setdefault("t0", 0.0)}
+        held = body.get("h", False)
+        if type(held) is not bool:
+            raise BadMessage("h must be a bool")
+        body["tick"] = {"eta": d[0], "t_eta": d[1], "s": d[2], "s_next": d[3], "t0": body.setdefault("t0", 0.0),
+                        "held": held}
         self._wall(body)
 
     def _decision(self, body: dict) -> None:

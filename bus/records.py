@@ -17,15 +17,21 @@ from typing import Any
 
 import msgpack
 
+from tasknet.bus.clock import stagger
+
 PATTERN = "part-*.msgpack"
 
 
 class RecordWriter:
+    """Rows flushed every batch_rows or max_age_s, whichever first, counted from a batch's first row and
+    staggered per process (bus/clock.stagger: the processes' flushes spread, not all at one tick)."""
+
     def __init__(self, directory: Path, batch_rows: int = 100, max_age_s: float = 1.0) -> None:
         self.directory = Path(directory)
         self.directory.mkdir(parents=True, exist_ok=True)
-        self.batch_rows = batch_rows
-        self.max_age_s = max_age_s
+        phase = stagger(str(self.directory))
+        self.batch_rows = batch_rows + int(phase * batch_rows / 2) if batch_rows > 1 else batch_rows
+        self.max_age_s = max_age_s * (1 - phase / 2)
         self._rows: list[dict[str, Any]] = []
         # a restarted process appends to what its earlier incarnation wrote
         self._part = 1 + max((int(p.stem.split("-")[1]) for p in self.directory.glob(PATTERN)), default=-1)
@@ -33,8 +39,11 @@ class RecordWriter:
         self.rows_written = 0
 
     def append(self, row: dict[str, Any]) -> None:
-        self._rows.append(row)
-        if len(self._rows) >= self.batch_rows or time.monotonic() - self._since > self.max_age_s:
+        rows = self._rows
+        if not rows:   # (the age of a batch, not of the writer: a long start-up is no reason to flush)
+            self._since = time.monotonic()
+        rows.append(row)
+        if len(rows) >= self.batch_rows or time.monotonic() - self._since > self.max_age_s:
             self.flush()
 
     def flush(self) -> None:

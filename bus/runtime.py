@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from tasknet.bus import codec
-from tasknet.bus.clock import Clock
+from tasknet.bus.clock import Clock, stagger
 from tasknet.bus.codec import BadMessage, Codec, Message
 from tasknet.bus.impair import Impairment
 from tasknet.bus.keys import Keys
@@ -275,7 +275,8 @@ class RoleRuntime:
         """Tick 0 has come: stop the hellos and let telemetry connect (it waited to spare start-up CPU)."""
         if self.handshake is not None:
             self.handshake.released = True
-        self._health_at = -self.health_period   # report at once: the launcher may have missed the last one
+        # report soon (the launcher may have missed the last one), each process at its own phase
+        self._health_at = time.monotonic() - self.health_period * (1 - 0.5 * stagger(self.role))
         self.telemetry.go.set()
 
     def start_handshake(self, hello_keys: Iterable[str], expect: Iterable[str]) -> None:

@@ -6,7 +6,8 @@
 The noise is drawn by model/noise.py exactly as the in-process engine draws it.  Each y_i(t) also
 carries the center's decision {eta, t_eta, s, s_next} valid at t, which came with u(t-1) (with the start
 message for t = 0): a sensor's tick(t) travels with its y(t) instead of as 30 more messages a tick
-(docs/architecture.md, "Tick order").  A held u(t-1) brings none: the sensors keep their last one.
+(docs/architecture.md, "Tick order").  A held u(t-1) brings none: y(t) then carries the last decision
+the plant has, marked held (it changes only at a switch or a failover, and its s_next is who reads on).
 Realtime mode (bus/clock.py): x(t), y(t) go out at t0 + t P, u(t) is applied at t0 + (t + 1) P; a u(t)
 that has not come by then is replaced by the last one applied (held), counted, and dropped if it comes;
 in lock-step a u(t) lost by a loss fault (its null message came) is held the same way.
@@ -45,7 +46,8 @@ def run_plant(sc: Scenario, opts: RoleOptions) -> int:
         started = [False]
         current = [0]   # the tick the plant is at
         inputs: dict[int, tuple[np.ndarray, bool, list[int] | None] | None] = {}
-        decision: list[list[int] | None] = [None]   # the center's decision valid at the tick published next
+        decision: list[list[int] | None] = [None]   # the center's last decision, for the tick published next
+        stale = [False]   # it came with an earlier u than u(t-1): that one was held
         t0 = [0.0]
 
         def on_message(msg: codec.Message) -> None:
@@ -69,8 +71,8 @@ def run_plant(sc: Scenario, opts: RoleOptions) -> int:
         def publish(t: int) -> None:
             rt.send(keys.x(t), codec.x_msg(t, x))
             y = measure(x, noise.v[t], outputs)   # every sensor's y_i(t) at once (zero-padded rows)
-            d, start = decision[0], t0[0]
-            rt.send_all((keys.y(i, t), codec.y_msg(i, t, y[i - 1, : dims[i - 1]], d, start), ("y", t, i))
+            d, start, held = decision[0], t0[0], stale[0]
+            rt.send_all((keys.y(i, t), codec.y_msg(i, t, y[i - 1, : dims[i - 1]], d, start, held), ("y", t, i))
                         for i in sensors)
 
         def wait_wall(ticks: float) -> None:   # realtime: let the wall clock reach t0 + ticks P
@@ -87,10 +89,10 @@ def run_plant(sc: Scenario, opts: RoleOptions) -> int:
                               recover=lambda t=t: [keys.u(t)])
             if came and inputs[t] is not None:
                 u, done, decision[0] = inputs.pop(t)
-                held = False
+                held = stale[0] = False
             elif (came or clock.realtime) and not rt.stop.is_set():
                 inputs.pop(t, None)
-                u, done, held, decision[0] = u_held, False, True, None
+                u, done, held, stale[0] = u_held, False, True, True
                 rt.counters.held_inputs += 1
             else:
                 return rt.stopped(f"no u({t})")

@@ -329,14 +329,17 @@ def test_the_centers_decision_rides_on_u_and_y_and_is_checked(small):
     assert codec.decode(keys.u(7), u_msg(7, np.zeros(1), False, (1, 6, 2, 3))).body["d"] == [1, 6, 2, 3]
     assert "d" not in codec.decode(keys.u(7), u_msg(7, np.zeros(1), True)).body
     got = codec.decode(keys.y(2, 8), y_msg(2, 8, np.zeros(1), [1, 6, 2, 3], 12.5)).body["tick"]
-    assert got == {"eta": 1, "t_eta": 6, "s": 2, "s_next": 3, "t0": 12.5}
-    assert codec.decode(keys.y(2, 8), y_msg(2, 8, np.zeros(1))).body["tick"] is None   # held u(7): none
+    assert got == {"eta": 1, "t_eta": 6, "s": 2, "s_next": 3, "t0": 12.5, "held": False}
+    # the plant held u(7): y(8) carries the last decision it had, marked held
+    assert codec.decode(keys.y(2, 8), y_msg(2, 8, np.zeros(1), [1, 6, 2, 3], held=True)).body["tick"]["held"]
+    assert codec.decode(keys.y(2, 8), y_msg(2, 8, np.zeros(1))).body["tick"] is None
     assert codec.decode(keys.u("start"), start(0.0, (0, 0, 1, 2))).body["d"] == [0, 0, 1, 2]
     for key, payload, why in [
             (keys.y(2, 8), y_msg(2, 8, np.zeros(1), [1, 6, 2]), "four ints"),
             (keys.y(2, 8), y_msg(2, 8, np.zeros(1), [1, 6, 2, 3.0]), "four ints"),
             (keys.y(2, 8), y_msg(2, 8, np.zeros(1), [1, 6, 2, 99]), "s_next names no sensor"),
             (keys.y(2, 8), y_msg(2, 8, np.zeros(1), [1, 6, 2, 3], -2.0), "t0"),
+            (keys.y(2, 8), pack("y", i=2, t=8, y=np.zeros(1).tobytes(), d=[1, 6, 2, 3], h=1), "h must be a bool"),
             (keys.u(7), u_msg(7, np.zeros(1), False, (9, 6, 2, 3)), "eta out of range"),
             (keys.u("start"), start(0.0, (0, 10**6, 1, 2)), "t_eta out of range")]:
         with pytest.raises(BadMessage, match=why):

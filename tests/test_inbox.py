@@ -43,11 +43,11 @@ def test_a_later_iterate_from_a_neighbour_means_an_earlier_missing_one_is_not_co
     assert box.expected(2, 5) and box.expected(4, 5)   # membership is another matter: both are in the run
 
 
-TICK = {"eta": 0, "t_eta": 0, "s": 1, "s_next": 2, "t0": 0.0}
+TICK = {"eta": 0, "t_eta": 0, "s": 1, "s_next": 2, "t0": 0.0, "held": False}
 
 
 def y(t: int, tick: dict | None = TICK) -> Message:
-    """y_3(t) as the plant sends it: with tick(t), the center's decision (None: the plant held u(t-1))."""
+    """y_3(t) as the plant sends it: with tick(t), the center's decision (None: none had come)."""
     return Message("y", t, 3, None, False, {"y": np.zeros(1), "tick": tick})
 
 
@@ -65,7 +65,7 @@ def test_inputs_are_there_or_known_not_to_come(small, monkeypatch):
 def test_a_y_without_the_centers_decision_is_a_missing_tick_not_one_to_wait_for(small):
     box = make_inbox(small)
     box.advance(4)
-    box.on_message(y(4, tick=None))         # the plant held u(3): it had no decision to relay
+    box.on_message(y(4, tick=None))         # (a plant that never had a decision to relay)
     assert box.inputs(4) and box.ticks[4] is None and box.y[4] is not None
     box.on_message(y(4))
     assert box.rt.counters.duplicate == 1 and box.ticks[4] is None
