@@ -62,6 +62,10 @@ class Controller:
 
     # ----------------------------------------------------------------- loop
 
+    def next_tick(self) -> int | None:
+        """The tick of the next scripted fault (the recorder pauses there for it), None if none is left."""
+        return self.pending[0].tick if self.pending else None
+
     def pump(self) -> None:
         """Timed resumes that are due, scripted faults whose tick the center has reached, then the requests."""
         now = time.monotonic()

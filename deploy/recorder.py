@@ -178,9 +178,10 @@ class Recorder:
         self.telemetry.at("network", max(self.last_tick, 0) if t is None else t,
                           lambda rr: graph_edges(rr, self.sc, edges))
 
-    def pump(self, timeout: float, budget_s: float = 0.02) -> int:
-        """Handle what has arrived, for at most budget_s: a flood must not starve supervision.  Returns how
-        many samples came."""
+    def pump(self, timeout: float, budget_s: float = 0.02, stop_at: int | None = None) -> int:
+        """Handle what has arrived, for at most budget_s: a flood must not starve supervision; and no further
+        than tick stop_at (a scripted fault's: it is applied there, not a few ticks on).  Returns how many
+        samples came."""
         item = self.node.get(timeout)
         until = time.monotonic() + budget_s
         came = 0
@@ -199,7 +200,7 @@ class Recorder:
                                 self.dropped)
             else:
                 self._on(msg)
-            if time.monotonic() > until:
+            if time.monotonic() > until or (stop_at is not None and self.last_tick >= stop_at):
                 break
             item = self.node.get(0)
         return came

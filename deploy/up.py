@@ -105,7 +105,7 @@ def supervise(cluster: Cluster, rec: Recorder, control: Controller, stop: StopFl
         if stop.is_set():
             name = signal.Signals(stop.signal).name if stop.signal else "a signal"
             return outcome(EXIT_INTERRUPTED, f"interrupted by {name}: stopped every process, records kept")
-        rec.pump(0.05)
+        rec.pump(0.05, stop_at=control.next_tick())
         control.pump()
         rec.check_membership(lambda: {int(c.name[7:]) - 1 for c in cluster.children
                                       if c.name.startswith("sensor/") and c.proc.poll() == 0})
