@@ -15,7 +15,6 @@ import logging
 import os
 import queue
 import signal
-import threading
 import time
 from collections import deque
 from collections.abc import Callable, Iterable
@@ -101,11 +100,17 @@ def zenoh_config(mode: str, listen: Iterable[str] = (), connect: Iterable[str] =
 
 
 class StopFlag:
-    """Set by SIGTERM / SIGINT; the main loop watches it (handlers do nothing else)."""
+    """Set by SIGTERM / SIGINT; the main loop watches it (handlers do nothing else).
+
+    No lock is taken in the handler: a signal that comes while the main thread is inside the first
+    handler's lock runs the handler again there, and a second acquire deadlocks.  (With a
+    threading.Event, a router killed with its launcher was found stuck for good in three nested
+    Event.set() calls.)  SimpleQueue.put may be called from a signal handler."""
 
     def __init__(self, install: bool = True) -> None:
-        self.event = threading.Event()
-        self.is_set = self.event.is_set   # (polled in every wait: one C call)
+        self._set = False
+        self._wake: queue.SimpleQueue[None] = queue.SimpleQueue()
+        self.is_set: Callable[[], bool] = self._is_set   # (an attribute: a caller may put its own condition)
         self.signal: int | None = None
         self.wakers: list[Callable[[], None]] = []   # called in the handler: a sleeping main loop wakes at once
         self.continued_at = -1e9   # when SIGCONT last came: this process was paused (`tasknet pause`)
@@ -115,9 +120,25 @@ class StopFlag:
                 signal.signal(sig, self._handle)
             signal.signal(signal.SIGCONT, self._continued)
 
+    def _is_set(self) -> bool:
+        return self._set
+
+    def set(self) -> None:
+        self._set = True
+        self._wake.put(None)
+
+    def wait(self, timeout: float) -> bool:
+        """Sleep until set or `timeout` seconds have passed; whether it is set."""
+        if not self._set:
+            try:
+                self._wake.get(timeout=timeout)
+            except queue.Empty:
+                pass
+        return self._set
+
     def _handle(self, signum: int, _frame: object) -> None:
         self.signal = signum
-        self.event.set()
+        self.set()
         for wake in self.wakers:
             wake()
 

@@ -39,7 +39,7 @@ def main(argv: list[str] | None = None) -> int:
     logging.info("router listening on %s%s", ", ".join(args.listen),
                  f", linking to {', '.join(args.connect)}" if args.connect else "")
     try:
-        while not stop.event.wait(0.5):
+        while not stop.wait(0.5):
             pass
     finally:
         # a router with access control whose clients all died at once (its launcher was killed) was

@@ -114,3 +114,20 @@ def test_a_neighbour_in_sync_that_is_behind_is_readmitted_and_waited_for(small):
     box.alive.add("sensor/4")
     box.on_message(est(4, 40 - inbox.AHEAD, 0))   # too far behind: it resynchronises first
     assert box.admitted[4] is None
+
+
+def test_the_stop_flag_takes_no_lock_in_its_handler():
+    """A second signal runs the handler again inside the first one; with a lock there (threading.Event) a
+    router killed with its launcher deadlocked in nested set() calls.  Here the nested call returns."""
+    flag = StopFlag(install=False)
+    assert flag.wait(0.01) is False and not flag.is_set()
+    nested: list[int] = []
+
+    def again() -> None:   # as if the next SIGTERM came while the handler runs
+        if not nested:
+            nested.append(1)
+            flag._handle(15, None)
+
+    flag.wakers.append(again)
+    flag._handle(15, None)
+    assert flag.is_set() and flag.wait(5.0) is True and nested == [1] and flag.signal == 15
