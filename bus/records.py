@@ -47,7 +47,6 @@ class RecordWriter:
             self.flush()
 
     def flush(self) -> None:
-        self._since = time.monotonic()
         if not self._rows:
             return
         final = self.directory / f"part-{self._part:05d}.msgpack"
