@@ -259,7 +259,9 @@ def test_partition_of_a_host_and_its_return(tmp_path):
     faults.write_text('[[faults]]\ntick = 300\naction = "partition"\nhost = "h3"\n'
                       '[[faults]]\ntick = 500\naction = "reconnect"\nhost = "h3"\n')
     out = tmp_path / "part"
-    proc = run_up(short_paper(tmp_path), out, "--hosts", "3", "--faults", str(faults), timeout=400)
+    # (the sensors of h3 are back some 1-2 s after the reconnect, Zenoh's retry and the rejoin's waits: on a
+    # faster cluster that is more ticks, so the last stages leave 400 ticks to converge after it)
+    proc = run_up(short_paper(tmp_path, (500, 200, 200)), out, "--hosts", "3", "--faults", str(faults), timeout=400)
     assert proc.returncode == 0, proc.stderr
     s = summary(out)
     assert s["outcome"] == "complete"
