@@ -301,7 +301,8 @@ class _Skips:
 
 def _record(rt: RoleRuntime, t: int, xhat: np.ndarray, received: list[int] | None = None, missed: int = 0,
             degree: int = 0, rounds: int = 0) -> None:
-    """One row per tick: xhat_i(t) and how its consensus went (effective degree and L in the last step)."""
+    """One row per tick: xhat_i(t), when it was done, and how its consensus went (effective degree and L in the
+    last step)."""
     rt.estimate = (t, xhat)
-    rt.record({"t": t, "xhat": xhat.tolist(), "received": received or [], "missing": missed, "degree": degree,
-               "rounds": rounds})
+    rt.record({"t": t, "wall": time.time(), "xhat": xhat.tolist(), "received": received or [], "missing": missed,
+               "degree": degree, "rounds": rounds})

@@ -169,6 +169,11 @@ class RoleRuntime:
         if now - self._health_at < self.health_period:
             return
         self._health_at = now
+        self._report()
+
+    def _report(self) -> None:
+        # (apart from heartbeat: compiled, a function with a generator in it allocates its closure at every
+        # call, and heartbeat is called at every wake-up)
         c = self.counters
         zid, peers = self.node.links()
         stats = {"zid": zid, "peers": ",".join(peers),

@@ -42,13 +42,21 @@ def is_connected(adj: np.ndarray) -> bool:
 
 def alpha_max(lap: np.ndarray) -> float:
     """2 / lambda_max(L): consensus converges for 0 < alpha < this (inf for a lone sensor, L = 0)."""
-    lambda_max = spectrum(lap)[1]
+    return alpha_max_of(spectrum(lap)[1])
+
+
+def alpha_max_of(lambda_max: float) -> float:
+    """2 / lambda_max(L), from lambda_max (inf for L = 0)."""
     return 2.0 / lambda_max if lambda_max > 0 else float("inf")
 
 
 def default_alpha(lap: np.ndarray) -> float:
     """alpha = 2 / (lambda_2 + lambda_max), the choice of Section 5 (1 for a lone sensor: L = 0)."""
-    lambda2, lambda_max = spectrum(lap)
+    return default_alpha_of(*spectrum(lap))
+
+
+def default_alpha_of(lambda2: float, lambda_max: float) -> float:
+    """2 / (lambda_2 + lambda_max), from the two eigenvalues (1 for L = 0)."""
     return 2.0 / (lambda2 + lambda_max) if lambda_max > 0 else 1.0
 
 

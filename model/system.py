@@ -19,7 +19,7 @@ import numpy as np
 
 from tasknet.model import bounds as bnd
 from tasknet.model.faults import Fault, FaultError, parse_faults
-from tasknet.model.graph import adjacency, alpha_max, default_alpha, is_connected, laplacian, spectrum
+from tasknet.model.graph import adjacency, alpha_max_of, default_alpha_of, is_connected, laplacian, spectrum
 from tasknet.model.reference import Reference, UnreachableError, minimum_energy_reference
 from tasknet.model.validate import (  # noqa: F401  (ScenarioError is part of this module's API)
     MAX_HORIZON,
@@ -186,12 +186,13 @@ def scenario_from_dict(data: dict, source: str = "<scenario>", check_bounds: boo
     if not is_connected(adj):
         raise rd.fail("graph.edges", "the graph is not connected (Assumption 2.1 (iv))")
     lap = laplacian(adj)
-    _, lambda_max = spectrum(lap)
-    alpha = rd.field(graph, "alpha", "graph", default=default_alpha(lap))
+    lambda2, lambda_max = spectrum(lap)   # (once: N = 300 processes each load the scenario at start-up)
+    alpha = rd.field(graph, "alpha", "graph", default=default_alpha_of(lambda2, lambda_max))
     # strictly inside, with room for rounding: at 2/lambda_max, I - alpha L has an eigenvalue of -1
     # (a lone sensor has L = 0: any alpha > 0 leaves its estimate alone)
-    if not 0 < alpha < alpha_max(lap) * (1 - 1e-9):
-        raise rd.fail("graph.alpha", f"must be in (0, 2/lambda_max(L)) = (0, {alpha_max(lap):.6g}), got {alpha}")
+    limit = alpha_max_of(lambda_max)
+    if not 0 < alpha < limit * (1 - 1e-9):
+        raise rd.fail("graph.alpha", f"must be in (0, 2/lambda_max(L)) = (0, {limit:.6g}), got {alpha}")
 
     est = rd.table(data, "estimator", "", {"L", "initial_estimate"})
     n_rounds = rd.field(est, "L", "estimator", integer=True, nonnegative=True, maximum=MAX_ROUNDS,

@@ -15,6 +15,8 @@ in lock-step a u(t) lost by a loss fault (its null message came) is held the sam
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 
 from tasknet.bus import codec
@@ -97,7 +99,7 @@ def run_plant(sc: Scenario, opts: RoleOptions) -> int:
             else:
                 return rt.stopped(f"no u({t})")
             u_held = u
-            rt.record({"t": t, "x": x.tolist(), "u": u.tolist(), "held": held})
+            rt.record({"t": t, "wall": time.time(), "x": x.tolist(), "u": u.tolist(), "held": held})
             rt.telemetry.points("world/x", t, x)
             rt.telemetry.end_tick()
             if done or t + 1 >= sc.horizon:
