@@ -41,8 +41,13 @@ class Message:
     lost: bool = False   # a null message: the sender's loss fault lost this one (lock-step, bus/impair.py)
 
 
+F8 = np.dtype("<f8")   # (a dtype object: a "<f8" string is parsed again at every call)
+I8 = np.dtype("<i8")
+KEY_NUMBER_MAX = 10 ** 9   # Keys.parse takes numbers of at most 9 digits
+
+
 def vec(a: np.ndarray) -> bytes:
-    return np.ascontiguousarray(a, dtype="<f8").tobytes()
+    return np.ascontiguousarray(a, dtype=F8).tobytes()
 
 
 def pack(kind: str, **fields: Any) -> bytes:
@@ -123,7 +128,7 @@ def tel_msg(role: str, kind: str, entity: str, ticks: list[int], values: list) -
     """Sensor -> launcher: rows of one Rerun entity (bus/telemetry.RelayedTelemetry), ticks as int64."""
     floats = TEL_KINDS[kind]
     data = [list(v) for v in values] if floats == 0 else vec(np.asarray(values, dtype=float).reshape(-1))
-    return pack("tel", role=role, rows=kind, entity=entity, t=np.asarray(ticks, dtype="<i8").tobytes(), vals=data)
+    return pack("tel", role=role, rows=kind, entity=entity, t=np.asarray(ticks, dtype=I8).tobytes(), vals=data)
 
 
 def status_msg(t: int, eta: int, s: int, xhat_s: np.ndarray, r: np.ndarray, u: np.ndarray, f: float, chi: float,
@@ -148,6 +153,34 @@ class Codec:
         self._checks = {kind: getattr(self, f"_check_{kind}") for kind in kinds}
 
     def decode(self, key: str, payload: bytes) -> Message:
+        if len(payload) <= MAX_PAYLOAD:
+            try:
+                body = unpackb(payload, raw=False, strict_map_key=True)
+            except Exception:  # msgpack raises several types for garbage
+                body = None
+            parsed = self._canonical(key, body)
+            if parsed is not None:   # (checked as below, in the same order, without parsing the key)
+                self._checks[parsed.kind](parsed, body)
+                return Message(parsed.kind, parsed.t, parsed.i, parsed.l, False, body)
+        return self._decode(key, payload)
+
+    def _canonical(self, key: str, body: object) -> ParsedKey | None:
+        """The ids of a y or est message (the most frequent by far) whose key is the one its own ids make:
+        Keys.parse of that key would give the same.  None: anything else (decoded by _decode)."""
+        if type(body) is not dict or body.get("v") != VERSION or "lost" in body:
+            return None
+        kind, t, i = body.get("k"), body.get("t"), body.get("i")
+        if type(t) is not int or type(i) is not int or not (0 <= t < KEY_NUMBER_MAX and 0 <= i < KEY_NUMBER_MAX):
+            return None
+        if kind == "est":
+            l = body.get("l")
+            if type(l) is int and 0 <= l < KEY_NUMBER_MAX and key == self.keys.est(i, t, l):
+                return ParsedKey("est", t, i, l, False)
+        elif kind == "y" and key == self.keys.y(i, t):
+            return ParsedKey("y", t, i, None, False)
+        return None
+
+    def _decode(self, key: str, payload: bytes) -> Message:
         try:
             parsed = self.keys.parse(key)
         except ValueError as exc:
@@ -194,7 +227,7 @@ class Codec:
         raw = body.get(field)
         if type(raw) is not bytes or len(raw) != 8 * size:
             raise BadMessage(f"{field} must be {size} float64")
-        arr = np.frombuffer(raw, dtype="<f8")
+        arr = np.frombuffer(raw, dtype=F8)
         if not all(map(isfinite, arr.tolist())):   # (a numpy reduction costs more for a few numbers)
             raise BadMessage(f"{field} not finite")
         body[field] = arr
@@ -305,7 +338,7 @@ class Codec:
 
     def _wall(self, body: dict) -> None:
         t0 = body.get("t0")
-        if not isinstance(t0, float) or not np.isfinite(t0) or t0 < 0:
+        if not isinstance(t0, float) or not isfinite(t0) or t0 < 0:
             raise BadMessage("t0 must be a wall time >= 0")
 
     def _check_start(self, parsed: ParsedKey, body: dict) -> None:
@@ -339,7 +372,7 @@ class Codec:
             raise BadMessage("tel entity is not the sender's")
         if type(raw) is not bytes or len(raw) % 8 or not 0 < len(raw) // 8 <= TEL_ROWS_MAX:
             raise BadMessage(f"tel t must be 1..{TEL_ROWS_MAX} int64")
-        ticks = np.frombuffer(raw, dtype="<i8")
+        ticks = np.frombuffer(raw, dtype=I8)
         if ticks.min() < 0 or ticks.max() > self.horizon + 1:
             raise BadMessage("tel tick out of range")
         body["t"] = ticks
