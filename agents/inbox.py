@@ -13,7 +13,7 @@ once a later one from the same neighbour is here (a link keeps its order, so
 it was dropped on the way): `overtaken`, and `inputs` for y(t).  tick(t), the center's
 {eta, t_eta, s, s_next} valid at t, comes with y(t) (the plant relays it, plant/process.py; `held`:
 the plant held u(t-1), and this is the last decision it had).  Only the end of the run comes as a
-tick message of its own, from the center.
+tick message of its own, from the center, and in realtime the release of tick 0 (its t0, for the warm-up).
 In lock-step a message dropped on the way may still come, asked again from
 its sender (bus/recovery.py: a plant that reconnected after a pause published
 before it knew its subscribers again): it is asked for at once and given
@@ -77,10 +77,11 @@ class Inbox:
         kind = msg.kind
         if kind == "y" or kind == "tick":
             self.newest = max(self.newest, msg.t)
-            if kind == "tick":   # the end of the run (a tick message is nothing else)
-                if not msg.lost and msg.body["done"]:
+            if kind == "tick":   # the end of the run, or (realtime) the release of tick 0 with t0
+                if not msg.lost:
                     rt.clock.start(msg.body["t0"])
-                    self.done_at = msg.t
+                    if msg.body["done"]:
+                        self.done_at = msg.t
                 return
             if not msg.lost and msg.body["tick"] is not None:
                 rt.clock.start(msg.body["tick"]["t0"])

@@ -29,7 +29,7 @@ import numpy as np
 
 from tasknet.agents.inbox import Inbox
 from tasknet.bus import codec
-from tasknet.bus.clock import PACE_TICKS, SENSOR_SPAN
+from tasknet.bus.clock import PACE_TICKS, SENSOR_SPAN, WARM_UP_S
 from tasknet.bus.keys import HELLO, role_name
 from tasknet.bus.runtime import RoleOptions, RoleRuntime, start_timeout, wait_for, wait_until
 from tasknet.bus.telemetry import entity_sensor
@@ -79,6 +79,13 @@ def run_sensor(sc: Scenario, opts: RoleOptions, sensor_id: int) -> int:
         else:
             # tick 0, and every neighbour's tokens seen (else it would count as dead in round 0)
             started = lambda: 0 in box.ticks and len(alive) == len(synced) == len(nbrs)  # noqa: E731
+            if not wait_until(rt, lambda: started() or box.finished() or clock.started, on_message,
+                              timeout=start_timeout(sc.n_sensors)):
+                return rt.stopped("no tick 0")
+            if clock.started and not started():   # realtime: t0 is ahead; warm up just before it (bus/clock.py)
+                wait_until(rt, lambda: started() or box.finished(), on_message,
+                           max(0.0, clock.timeout(0) - WARM_UP_S))
+                _rehearse(rt, sc, table, sensor_id, nbrs)
             if not wait_until(rt, lambda: started() or box.finished(), on_message,
                               timeout=start_timeout(sc.n_sensors)):
                 return rt.stopped("no tick 0")

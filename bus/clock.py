@@ -31,6 +31,11 @@ PACE_TICKS = 5
 # period: with 0.1 s the first 10-20 ticks of the paper scenario at 15 ms ran late (2026-12-16).
 REALTIME_LEAD_S = 0.5
 REALTIME_LEAD_S_PER_SENSOR = 0.005
+# ... and the center announces t0 to the sensors as it releases tick 0, so that every role rehearses its
+# tick's work WARM_UP_S before t0: after the lead's sleep the first ticks otherwise run on cold caches (a
+# process woken after a long sleep on this VM takes 3x the CPU for the same work; y(0) reached the 30
+# sensors over 15 ms, and s(1)'s estimate came late at the center in 2 of 3 runs at 15 ms)
+WARM_UP_S = 0.01
 
 
 def stagger(name: str) -> float:

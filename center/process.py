@@ -158,6 +158,8 @@ def run_center(sc: Scenario, opts: RoleOptions, expect: set[str]) -> int:
                             f"reading sensor {other + 1} from tick {t + 1}", "WARN")
 
         rt.send(keys.u("start"), codec.start(t0, decision()))   # (the plant relays tick 0 with y(0))
+        if t0:   # realtime: t0 to the sensors now, for their warm-up before it (bus/clock.WARM_UP_S)
+            rt.send(keys.tick(0), codec.tick_msg(0, *decision(), False, t0))
         rt.log.info("center: tick 0 released")
         t = 0
         xhat_s = np.array(sc.initial_estimate, dtype=float)

@@ -20,6 +20,7 @@ import time
 import numpy as np
 
 from tasknet.bus import codec
+from tasknet.bus.clock import WARM_UP_S
 from tasknet.bus.keys import HELLO
 from tasknet.bus.runtime import RoleOptions, RoleRuntime, start_timeout, wait_until
 from tasknet.model.control import measure, plant_step
@@ -83,6 +84,11 @@ def run_plant(sc: Scenario, opts: RoleOptions) -> int:
 
         t = 0
         u_held = np.zeros(sc.p)
+        if clock.realtime:   # warm up just before t0 (bus/clock.WARM_UP_S): y(0)'s messages, built and dropped
+            wait_until(rt, lambda: rt.stop.is_set(), on_message, max(0.0, clock.timeout(0) - WARM_UP_S))
+            y = measure(x, noise.v[0], outputs)
+            for i in sensors:
+                codec.y_msg(i, 0, y[i - 1, : dims[i - 1]], decision[0], t0[0])
         wait_wall(0)
         publish(0)
         while True:
