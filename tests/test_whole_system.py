@@ -25,8 +25,8 @@ pytestmark = pytest.mark.cluster
 
 @pytest.mark.parametrize("role", ["plant", "center"])
 def test_plant_or_center_paused_5_s_in_lockstep_only_costs_time(tmp_path, role):
-    """Frozen 5 s (its 1 s lease lapses, its session comes back): what it missed is asked again from its
-    senders, so the run is the engine's to 1e-9 and nobody was left out."""
+    """Frozen 5 s (its 1 s lease lapses, its session comes back): what it missed, if anything, is asked again
+    from its senders, so the run is the engine's to 1e-9 and nobody was left out."""
     path = long_small(tmp_path, 600)
     out = tmp_path / "run"
     proc = start_up(path, out, "--no-rerun")
@@ -44,7 +44,9 @@ def test_plant_or_center_paused_5_s_in_lockstep_only_costs_time(tmp_path, role):
     s = summary(out)
     assert s["complete"] and s["lost"] == [] and s["outcome"] == "complete"
     assert {("pause", role), ("resume", role)} <= set(applied(s))
-    assert sum(m.get("recovered", 0) for m in s["messages"].values()) > 0
+    # (whether anything had to be asked again depends on where the pause hit: u(t) sent before the lease
+    # lapsed still reaches the plant, and then nothing is missed; the engine's run to 1e-9 below is the proof
+    # that nothing was lost, and tests/test_session.py shows the asking itself)
     assert sum(m.get("open_loop", 0) + m.get("left_out_dead", 0) + m.get("held_inputs", 0)
                for m in s["messages"].values()) == 0
     assert_matches_engine(out, load_scenario(path), 0)
