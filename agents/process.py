@@ -78,16 +78,15 @@ def run_sensor(sc: Scenario, opts: RoleOptions, sensor_id: int) -> int:
             t, xhat = start
         else:
             # tick 0, and every neighbour's tokens seen (else it would count as dead in round 0)
-            started = lambda: 0 in box.ticks and len(alive) == len(synced) == len(nbrs)  # noqa: E731
-            if not wait_until(rt, lambda: started() or box.finished() or clock.started, on_message,
-                              timeout=start_timeout(sc.n_sensors)):
+            def started() -> bool:
+                return box.finished() or (0 in box.ticks and len(alive) == len(synced) == len(nbrs))
+
+            if not wait_until(rt, lambda: started() or clock.started, on_message, start_timeout(sc.n_sensors)):
                 return rt.stopped("no tick 0")
-            if clock.started and not started():   # realtime: t0 is ahead; warm up just before it (bus/clock.py)
-                wait_until(rt, lambda: started() or box.finished(), on_message,
-                           max(0.0, clock.timeout(0) - WARM_UP_S))
+            if not started():   # realtime: t0 was announced ahead; warm up just before it (bus/clock.py)
+                wait_until(rt, started, on_message, max(0.0, clock.timeout(0) - WARM_UP_S))
                 _rehearse(rt, sc, table, sensor_id, nbrs)
-            if not wait_until(rt, lambda: started() or box.finished(), on_message,
-                              timeout=start_timeout(sc.n_sensors)):
+            if not wait_until(rt, started, on_message, start_timeout(sc.n_sensors)):
                 return rt.stopped("no tick 0")
             t, xhat = 0, np.array(sc.initial_estimate, dtype=float)
             _record(rt, t, xhat)

@@ -46,6 +46,17 @@ I8 = np.dtype("<i8")
 KEY_NUMBER_MAX = 10 ** 9   # Keys.parse takes numbers of at most 9 digits
 
 
+_UNREAD = object()    # a payload not unpacked yet
+_GARBAGE = object()   # a payload that is not msgpack
+
+
+def _unpack(payload: bytes) -> object:
+    try:
+        return unpackb(payload, raw=False, strict_map_key=True)
+    except Exception:  # msgpack raises several types for garbage
+        return _GARBAGE
+
+
 def vec(a: np.ndarray) -> bytes:
     return np.ascontiguousarray(a, dtype=F8).tobytes()
 
@@ -153,16 +164,14 @@ class Codec:
         self._checks = {kind: getattr(self, f"_check_{kind}") for kind in kinds}
 
     def decode(self, key: str, payload: bytes) -> Message:
+        body: object = _UNREAD
         if len(payload) <= MAX_PAYLOAD:
-            try:
-                body = unpackb(payload, raw=False, strict_map_key=True)
-            except Exception:  # msgpack raises several types for garbage
-                body = None
+            body = _unpack(payload)
             parsed = self._canonical(key, body)
             if parsed is not None:   # (checked as below, in the same order, without parsing the key)
                 self._checks[parsed.kind](parsed, body)
                 return Message(parsed.kind, parsed.t, parsed.i, parsed.l, False, body)
-        return self._decode(key, payload)
+        return self._decode(key, payload, body)
 
     def _canonical(self, key: str, body: object) -> ParsedKey | None:
         """The ids of a y or est message (the most frequent by far) whose key is the one its own ids make:
@@ -180,17 +189,18 @@ class Codec:
             return ParsedKey("y", t, i, None, False)
         return None
 
-    def _decode(self, key: str, payload: bytes) -> Message:
+    def _decode(self, key: str, payload: bytes, body: object = _UNREAD) -> Message:
+        """Any message, its key parsed; body: its payload already unpacked by decode, if it was."""
         try:
             parsed = self.keys.parse(key)
         except ValueError as exc:
             raise BadMessage(f"key: {exc}") from None
         if len(payload) > MAX_PAYLOAD:
             raise BadMessage("payload too large")
-        try:
-            body = unpackb(payload, raw=False, strict_map_key=True)
-        except Exception:  # msgpack raises several types for garbage
-            raise BadMessage("not msgpack") from None
+        if body is _UNREAD:
+            body = _unpack(payload)
+        if body is _GARBAGE:
+            raise BadMessage("not msgpack")
         if type(body) is not dict or body.get("v") != VERSION:
             raise BadMessage("not a v1 message")
         kind = body.get("k")

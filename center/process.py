@@ -157,9 +157,10 @@ def run_center(sc: Scenario, opts: RoleOptions, expect: set[str]) -> int:
                 rt.event(t, f"sensor {s_then + 1}'s part of the live graph is not collectively detectable; "
                             f"reading sensor {other + 1} from tick {t + 1}", "WARN")
 
-        rt.send(keys.u("start"), codec.start(t0, decision()))   # (the plant relays tick 0 with y(0))
+        first = decision()
+        rt.send(keys.u("start"), codec.start(t0, first))   # (the plant relays tick 0 with y(0))
         if t0:   # realtime: t0 to the sensors now, for their warm-up before it (bus/clock.WARM_UP_S)
-            rt.send(keys.tick(0), codec.tick_msg(0, *decision(), False, t0))
+            rt.send(keys.tick(0), codec.tick_msg(0, *first, False, t0))
         rt.log.info("center: tick 0 released")
         t = 0
         xhat_s = np.array(sc.initial_estimate, dtype=float)

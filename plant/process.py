@@ -71,12 +71,15 @@ def run_plant(sc: Scenario, opts: RoleOptions) -> int:
             return rt.stopped("no start")
         rt.release()
 
-        def publish(t: int) -> None:
-            rt.send(keys.x(t), codec.x_msg(t, x))
+        def outputs_of(t: int) -> list[tuple[str, bytes, tuple]]:
             y = measure(x, noise.v[t], outputs)   # every sensor's y_i(t) at once (zero-padded rows)
             d, start, held = decision[0], t0[0], stale[0]
-            rt.send_all((keys.y(i, t), codec.y_msg(i, t, y[i - 1, : dims[i - 1]], d, start, held), ("y", t, i))
-                        for i in sensors)
+            return [(keys.y(i, t), codec.y_msg(i, t, y[i - 1, : dims[i - 1]], d, start, held), ("y", t, i))
+                    for i in sensors]
+
+        def publish(t: int) -> None:
+            rt.send(keys.x(t), codec.x_msg(t, x))
+            rt.send_all(outputs_of(t))
 
         def wait_wall(ticks: float) -> None:   # realtime: let the wall clock reach t0 + ticks P
             if clock.realtime:
@@ -85,10 +88,8 @@ def run_plant(sc: Scenario, opts: RoleOptions) -> int:
         t = 0
         u_held = np.zeros(sc.p)
         if clock.realtime:   # warm up just before t0 (bus/clock.WARM_UP_S): y(0)'s messages, built and dropped
-            wait_until(rt, lambda: rt.stop.is_set(), on_message, max(0.0, clock.timeout(0) - WARM_UP_S))
-            y = measure(x, noise.v[0], outputs)
-            for i in sensors:
-                codec.y_msg(i, 0, y[i - 1, : dims[i - 1]], decision[0], t0[0])
+            wait_wall(-WARM_UP_S / clock.period_s)
+            outputs_of(0)
         wait_wall(0)
         publish(0)
         while True:

@@ -80,6 +80,16 @@ def test_only_the_end_of_the_run_comes_as_a_tick_message(small):
     assert box.finished()
 
 
+def test_the_realtime_release_tick_starts_the_clock_and_does_not_end_the_run(small):
+    """tick(0), not done, is how the center announces t0 ahead of it (the sensors' warm-up, bus/clock.py)."""
+    box = make_inbox(small)
+    box.rt.clock = Clock(0.015, 10.0)
+    t0 = time.time() + 0.5
+    box.on_message(Message("tick", 0, None, None, False, {**TICK, "done": False, "t0": t0}))
+    assert box.rt.clock.started and box.rt.clock.t0 == t0
+    assert box.done_at is None and not box.finished() and 0 not in box.ticks   # (tick 0 comes with y(0))
+
+
 def test_the_inputs_still_missing_are_named_by_key_for_recovery(small):
     box = make_inbox(small)
     assert box.inputs_keys(0) == ["tasknet/t/plant/3/y/0"]
