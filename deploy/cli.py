@@ -33,10 +33,10 @@ def scenario_path(value: str) -> str:
     return str(found)
 
 
-def _load(path: str):
+def _load(path: str, keep: bool = False):
     from tasknet.model.system import load_scenario
 
-    return load_scenario(scenario_path(path))
+    return load_scenario(scenario_path(path), keep=keep)
 
 
 def _fmt(value: object) -> str:
@@ -243,7 +243,7 @@ def cmd_up(args: argparse.Namespace) -> int:
     from tasknet.deploy.finish import EXIT_INTERRUPTED, RunEnd, RunInfo, finish_run
     from tasknet.deploy.up import UpOptions, new_run_id, run_cluster
 
-    sc = _load(args.scenario)
+    sc = _load(args.scenario, keep=True)   # the roles forked from here inherit it
     if args.run < 0:
         raise CliError(f"--run: must be >= 0, got {args.run}")
     rerun = "none" if args.no_rerun else "viewer" if args.viewer else "web" if args.web else \

@@ -125,12 +125,20 @@ def _read_faults(rd: Reader, data: dict, n_sensors: int, horizon: int) -> tuple[
         raise ScenarioError(f"{rd.source}: {exc}") from None
 
 
-def load_scenario(path: str | Path, check_bounds: bool = True) -> Scenario:
+# the launcher's scenario, by the text it was parsed from: the roles it forks inherit it (deploy/forked.py)
+_kept: tuple[str, bool, Scenario] | None = None
+
+
+def load_scenario(path: str | Path, check_bounds: bool = True, keep: bool = False) -> Scenario:
     """Read and validate a scenario file; raises ScenarioError with a one-line message.
 
     check_bounds=False skips condition (8) (it needs the Lyapunov solutions): for
     node processes given a scenario the launcher has already validated.
+    keep=True (`tasknet up`): a later load of the same text in this process, or in a role forked
+    from it, returns this scenario instead of parsing it again -- its references are built tick by
+    tick, and at N = 300 the roles' loads were ~40 ms of CPU each, 12 CPU s before tick 0.
     """
+    global _kept
     source = str(path)
     try:
         text = Path(path).read_text(encoding="utf-8")
@@ -138,13 +146,18 @@ def load_scenario(path: str | Path, check_bounds: bool = True) -> Scenario:
         raise ScenarioError(f"{source}: cannot read: {exc.strerror or exc}") from None
     except UnicodeDecodeError as exc:
         raise ScenarioError(f"{source}: not UTF-8 text (byte {exc.start}); TOML files are UTF-8") from None
+    if _kept is not None and _kept[0] == text and _kept[1] >= check_bounds:
+        return dataclasses.replace(_kept[2], source=source)
     try:
         data = tomllib.loads(text)
     except (tomllib.TOMLDecodeError, ValueError) as exc:   # ValueError: an integer of > 4300 digits
         raise ScenarioError(f"{source}: not valid TOML: {str(exc).split(';')[0]}") from None
     except RecursionError:
         raise ScenarioError(f"{source}: not valid TOML: arrays or tables nested too deep") from None
-    return scenario_from_dict(data, source, check_bounds)
+    sc = scenario_from_dict(data, source, check_bounds)
+    if keep:
+        _kept = (text, check_bounds, sc)
+    return sc
 
 
 def scenario_from_dict(data: dict, source: str = "<scenario>", check_bounds: bool = True) -> Scenario:

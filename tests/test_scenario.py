@@ -111,6 +111,29 @@ def test_arrays_are_read_only(paper):
         paper.A[0, 0] = 3.0
 
 
+def test_a_kept_scenario_is_not_parsed_again(tmp_path, monkeypatch):
+    # `tasknet up` keeps its scenario; the roles it forks load the run's copy of the same text
+    from tasknet.model import system
+
+    monkeypatch.setattr(system, "_kept", None)
+    kept = system.load_scenario(PAPER, keep=True)
+    parsed = []
+    real = system.scenario_from_dict
+    monkeypatch.setattr(system, "scenario_from_dict", lambda *a: parsed.append(a) or real(*a))
+    copy = tmp_path / "scenario.toml"
+    copy.write_bytes(PAPER.read_bytes())
+    sc = system.load_scenario(copy, check_bounds=False)
+    assert parsed == [] and sc.source == str(copy) and sc.references is kept.references
+    assert sc.horizon == kept.horizon and np.array_equal(sc.A, kept.A)
+    # another text, or more checks than the kept one had, is parsed
+    copy.write_text(PAPER.read_text() + "\n# changed\n")
+    assert system.load_scenario(copy, check_bounds=False).references is not kept.references and len(parsed) == 1
+    monkeypatch.setattr(system, "_kept", None)
+    system.load_scenario(PAPER, check_bounds=False, keep=True)
+    system.load_scenario(PAPER)
+    assert len(parsed) == 3
+
+
 def _write(tmp_path, text):
     path = tmp_path / "x.toml"
     path.write_text(text)
