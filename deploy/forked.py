@@ -134,11 +134,15 @@ def fork_node(argv: list[str], log_path: Path, env: dict[str, str],
     enter: run first in the child (into an emulated host's network namespace, deploy/netns.enter)."""
     sys.stdout.flush()   # else the child's copy of the buffers lands in its log
     sys.stderr.flush()
+    # a stop signal that comes before the child has its own handlers waits, then ends it (_become_node)
+    mask = signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
     pid = os.fork()
     if pid:
+        signal.pthread_sigmask(signal.SIG_SETMASK, mask)
         return ForkedProcess(pid)
     code = 1
     try:
+        _default_handlers(mask)
         if enter is not None:
             enter()
         _become_node(log_path, env)
@@ -157,6 +161,18 @@ def fork_node(argv: list[str], log_path: Path, env: dict[str, str],
             os._exit(code)
 
 
+STOP_SIGNALS = {signal.SIGINT, signal.SIGTERM}
+
+
+def _default_handlers(mask: set) -> None:
+    """Default handlers, then the signals that came since the fork: a stop before the node has its own
+    handlers ends the process (it holds nothing yet).  With the launcher's handler it only set a flag
+    the node never reads, and the launcher killed the process 10 s later."""
+    for sig in (*STOP_SIGNALS, signal.SIGCHLD):
+        signal.signal(sig, signal.SIG_DFL)
+    signal.pthread_sigmask(signal.SIG_SETMASK, mask)
+
+
 def _become_node(log_path: Path, env: dict[str, str]) -> None:
     """What a fresh interpreter would have: its own process group, stdio to its log, default handlers."""
     os.setpgid(0, 0)
@@ -167,8 +183,6 @@ def _become_node(log_path: Path, env: dict[str, str]) -> None:
         os.read(read_end, 1)
         os.close(read_end)
     gc.enable()      # (the launcher's objects stay frozen: this process's collections skip them)
-    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGCHLD):
-        signal.signal(sig, signal.SIG_DFL)
     out = os.open(log_path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
     devnull = os.open(os.devnull, os.O_RDONLY)
     os.dup2(devnull, 0)

@@ -95,14 +95,51 @@ def test_period_auto_measures_the_lockstep_tick_and_runs_at_its_multiple(tmp_pat
     assert s["outcome"] == ("complete" if done.returncode == 0 else "overloaded") and s["ticks"] > 400
 
 
+def _forked_roles(launcher: int) -> set[int]:
+    """The roles the launcher has forked so far: children with its command line (a fork keeps it) once
+    the router runs (they come after it; before it, such a child is a subprocess not yet exec'd)."""
+    def cmdline(pid: int) -> bytes:
+        try:
+            with open(f"/proc/{pid}/cmdline", "rb") as f:
+                return f.read()
+        except OSError:
+            return b""
+
+    try:
+        with open(f"/proc/{launcher}/task/{launcher}/children") as f:
+            kids = {p: cmdline(p) for p in map(int, f.read().split())}
+    except OSError:
+        return set()
+    if not any(b"tasknet.deploy.router" in c for c in kids.values()):
+        return set()
+    own = cmdline(launcher)
+    return {p for p, c in kids.items() if c == own}
+
+
 def test_a_node_lost_before_tick_0_fails_the_run_at_once(tmp_path):
     out = tmp_path / "run"
     proc = start_up(long_small(tmp_path), out, "--no-rerun")
-    info = wait_for_run_file(out)    # written as soon as the roles are spawned, long before tick 0
+    # every role held (SIGSTOP) as soon as it is forked, so tick 0 cannot come before the kill: run.json
+    # is written once the roles are started, and a small cluster can reach tick 0 within a poll of it
+    held: set[int] = set()
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline:
+        written = (out / "run.json").exists()
+        for pid in _forked_roles(proc.pid) - held:
+            os.kill(pid, signal.SIGSTOP)
+            held.add(pid)
+        if written:
+            break
+        time.sleep(0.001)
+    info = wait_for_run_file(out)
+    roles = {pid for name, pid in info["pids"].items() if name in ("plant", "center") or name.startswith("sensor/")}
+    assert held == roles
     code, stderr, took = _end_after(proc, lambda: os.kill(info["pids"]["sensor/1"], signal.SIGKILL))
     assert code == 1 and took < 10, stderr
     assert "sensor/1 exited before tick 0 (code -9)" in stderr and "Traceback" not in stderr
-    _no_process_left(info)
+    center_log = out / "logs" / "center.log"   # (none if the center was held before it opened it)
+    assert not center_log.exists() or "tick 0 released" not in center_log.read_text()
+    _no_process_left(info)   # the launcher resumes whom it stops (SIGTERM, then SIGCONT)
 
 
 def test_losing_every_sensor_fails_the_run(tmp_path):
