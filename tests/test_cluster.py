@@ -18,7 +18,9 @@ from cluster_helpers import (
     wait_for_run_file,
     wait_for_tick,
 )
-from conftest import PAPER, SMALL
+from conftest import PAPER, ROOT, SMALL
+from tasknet.bus.records import read_records
+from tasknet.model.system import load_scenario
 
 pytestmark = pytest.mark.cluster
 
@@ -101,6 +103,24 @@ def test_paper_scenario_cluster_equals_engine(tmp_path, paper):
     proc = run_up(PAPER, out, "--no-rerun", timeout=600)
     assert proc.returncode == 0, proc.stderr
     assert_matches_engine(out, paper, run=0)
+
+
+def test_n100_cluster_equals_engine(tmp_path):
+    # N = 100 (issue 9): 102 processes start, run lock-step and end like the engine, every sensor recorded
+    path = tmp_path / "n100.toml"
+    text = (ROOT / "scenarios" / "paper-n100.toml").read_text()
+    path.write_text(text.replace("stage_lengths = [900, 200, 1000]", "stage_lengths = [20, 20, 20]"))
+    assert path.read_text() != text
+    out = tmp_path / "n100"
+    proc = run_up(path, out, "--no-rerun", timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    sc = load_scenario(path)
+    assert sc.n_sensors == 100
+    assert_matches_engine(out, sc, run=0)
+    s = summary(out)
+    assert s["processes"] == 102 and s["outcome"] == "complete"
+    # every sensor's row of each tick in its records: xhat(0) .. xhat(59)
+    assert {read_records(out / "records" / f"sensor-{i}").num_rows for i in range(1, 101)} == {s["ticks"]}
 
 
 def test_sigterm_stops_every_process_and_keeps_the_records(tmp_path, small):
