@@ -134,9 +134,13 @@ def fork_node(argv: list[str], log_path: Path, env: dict[str, str],
     enter: run first in the child (into an emulated host's network namespace, deploy/netns.enter)."""
     sys.stdout.flush()   # else the child's copy of the buffers lands in its log
     sys.stderr.flush()
-    # a stop signal that comes before the child has its own handlers waits, then ends it (_become_node)
+    # a stop signal that comes before the child has its own handlers waits, then ends it (_default_handlers)
     mask = signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
-    pid = os.fork()
+    try:
+        pid = os.fork()
+    except BaseException:   # (no child: the launcher's signals as they were)
+        signal.pthread_sigmask(signal.SIG_SETMASK, mask)
+        raise
     if pid:
         signal.pthread_sigmask(signal.SIG_SETMASK, mask)
         return ForkedProcess(pid)

@@ -29,7 +29,7 @@ from tasknet.deploy.keepup import keep_up
 from tasknet.deploy.progress import ProgressLine
 from tasknet.deploy.recorder import Recorder, log_static_scene
 from tasknet.deploy.verdict import SensorsGone, Watch, failure, plant_still
-from tasknet.model.system import Scenario
+from tasknet.model.system import Scenario, kept_text
 
 __all__ = ["EXIT_OVERLOADED", "UpOptions", "new_run_id", "outcome_kind", "run_cluster"]
 
@@ -52,7 +52,11 @@ def run_cluster(sc: Scenario, opts: UpOptions, run_dir: Path, run_id: str,
     """Run the cluster to its end; returns it, the outcome and how many invalid messages the recorder dropped."""
     started = time.monotonic()
     cluster = Cluster(sc, opts, run_dir, run_id)
-    shutil.copyfile(sc.source, run_dir / "scenario.toml")
+    text = kept_text(sc)   # what the launcher parsed, even if the file changed since: the roles read this
+    if text is None:
+        shutil.copyfile(sc.source, run_dir / "scenario.toml")
+    else:
+        (run_dir / "scenario.toml").write_text(text, encoding="utf-8")
     recorder = controller = None
     outcome = Outcome(EXIT_FAILED, "did not start")
     try:

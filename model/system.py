@@ -160,6 +160,11 @@ def load_scenario(path: str | Path, check_bounds: bool = True, keep: bool = Fals
     return sc
 
 
+def kept_text(sc: Scenario) -> str | None:
+    """The text sc was parsed from, if it is the kept scenario (load_scenario keep=True), else None."""
+    return _kept[0] if _kept is not None and _kept[2] is sc else None
+
+
 def scenario_from_dict(data: dict, source: str = "<scenario>", check_bounds: bool = True) -> Scenario:
     """Build and validate a Scenario from a parsed TOML tree."""
     rd = Reader(source)

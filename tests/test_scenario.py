@@ -124,6 +124,7 @@ def test_a_kept_scenario_is_not_parsed_again(tmp_path, monkeypatch):
     copy.write_bytes(PAPER.read_bytes())
     sc = system.load_scenario(copy, check_bounds=False)
     assert parsed == [] and sc.source == str(copy) and sc.references is kept.references
+    assert system.kept_text(kept) == PAPER.read_text() and system.kept_text(sc) is None
     assert sc.horizon == kept.horizon and np.array_equal(sc.A, kept.A)
     # another text, or more checks than the kept one had, is parsed
     copy.write_text(PAPER.read_text() + "\n# changed\n")
