@@ -94,3 +94,14 @@ def access_control(keys: Keys, roles: list[str], neighbours: dict[int, list[int]
         policies.append({"id": f"{tag}-policy", "rules": [r["id"] for r in own], "subjects": [tag]})
     return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects,
             "policies": policies}
+
+
+def only_subjects(acl: dict, roles: Iterable[str]) -> dict:
+    """acl cut down to the subjects of `roles`: a graph peer links with its neighbours, the plant, the
+    center and the launcher only, and anyone else finds no rule of its own (default deny).  Building
+    the whole run's rules cost each of N = 100 peers ~150 ms of CPU before tick 0."""
+    tags = {role.replace("/", "-") for role in roles}
+    policies = [p for p in acl["policies"] if set(p["subjects"]) <= tags]
+    kept = {r for p in policies for r in p["rules"]}
+    return {**acl, "subjects": [s for s in acl["subjects"] if s["id"] in tags],
+            "rules": [r for r in acl["rules"] if r["id"] in kept], "policies": policies}

@@ -20,8 +20,11 @@ from __future__ import annotations
 import json
 import os
 import stat
+from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
+
+from tasknet.bus.access import only_subjects
 
 CA_FILE = "ca.pem"
 USERS_FILE = "users.txt"
@@ -67,16 +70,18 @@ class Credentials:
     role: str            # who this process is: a role, "recorder", "router" or "control"
     tls: bool = True     # present its certificate (its endpoints are tls/)
     login: bool = True   # a client logs in with its password: to a router (a peer has no dictionary)
+    link_roles: frozenset[str] | None = None   # the only roles it links with (graph); None: any of the run
 
     @classmethod
     def for_node(cls, folder: Path, role: str, mode: str, endpoints: list[str],
-                 login: bool | None = None) -> Credentials:
+                 login: bool | None = None, link_roles: Iterable[str] | None = None) -> Credentials:
         """A node's credentials for its endpoints: TLS if they are tls/; a client logs in (unless told)."""
         tls = uses_tls(endpoints)
         if mode == "peer" and not tls:
             raise CredentialsError(f"a peer's identity is its certificate: use {SCHEME}/ endpoints, "
                                    f"got {', '.join(endpoints) or 'none'}")
-        return cls(folder, role, tls=tls, login=mode == "client" if login is None else login)
+        return cls(folder, role, tls=tls, login=mode == "client" if login is None else login,
+                   link_roles=None if link_roles is None else frozenset(link_roles))
 
     def path(self, name: str) -> Path:
         return self.folder / name
@@ -127,9 +132,16 @@ class Credentials:
 
     def access_control(self) -> dict:
         try:
-            return json.loads(Path(self._need(ACL_FILE, False)).read_text())
+            acl = json.loads(Path(self._need(ACL_FILE, False)).read_text())
         except (OSError, ValueError) as exc:
             raise CredentialsError(f"credentials: {self.path(ACL_FILE)} is not readable JSON: {exc}") from None
+        if self.link_roles is None:
+            return acl
+        try:
+            return only_subjects(acl, self.link_roles)
+        except (KeyError, TypeError) as exc:
+            raise CredentialsError(f"credentials: {self.path(ACL_FILE)} is no access_control section: "
+                                   f"{exc!r}") from None
 
     def apply(self, conf: dict, mode: str, accepts_links: bool) -> None:
         """Add TLS, user/password and access control to a Zenoh config dict for `mode`."""

@@ -197,14 +197,15 @@ class Node:
 
     def __init__(self, keys: Keys, role: str, mode: str = "client", connect: Iterable[str] = (),
                  listen: Iterable[str] = (), links_only: bool = False, lease: int = LEASE_MS,
-                 credentials: Path | None = None) -> None:
+                 credentials: Path | None = None, link_roles: Iterable[str] | None = None) -> None:
         self.keys = keys
         self.role = role
         # after a freeze this process's session lapsed and comes back: every remote token it knew goes
         # and returns meanwhile; a going is applied only if it still holds after this grace
         self.grace_s = 2 * lease / 1000 + 2.0
         listen, connect = list(listen), list(connect)
-        creds = Credentials.for_node(credentials, role, mode, [*listen, *connect]) if credentials else None
+        creds = Credentials.for_node(credentials, role, mode, [*listen, *connect],
+                                     link_roles=link_roles) if credentials else None
         self.session = zenoh.open(zenoh_config(mode, listen=listen, connect=connect, links_only=links_only,
                                                patient=True, lease=lease, credentials=creds))
         # every subscriber's samples, data and liveliness, in arrival order, run on Zenoh's receiving

@@ -19,8 +19,9 @@ from cryptography import x509
 from cluster_helpers import assert_matches_engine, run_beside, start_up, summary, wait_for_run_file, wait_for_tick
 from conftest import ROOT, SMALL
 from tasknet.bus import codec
-from tasknet.bus.access import CONTROL, RECORDER, access_control, role_keys
+from tasknet.bus.access import CONTROL, RECORDER, access_control, only_subjects, role_keys
 from tasknet.bus.keys import Keys
+from tasknet.bus.runtime import graph_link_roles
 from tasknet.bus.security import Credentials, CredentialsError
 from tasknet.bus.session import zenoh_config
 from tasknet.deploy.audit import denials, describe, senders
@@ -64,6 +65,16 @@ def test_each_role_may_produce_only_its_own_keys_and_consume_only_its_inputs(pap
     assert produce["flows"] == ["ingress"] and "put" in produce["messages"] and "query" not in produce["messages"]
     with pytest.raises(ValueError, match="no access rules"):
         role_keys(keys, "intruder", nbrs, paper.L)
+    # a graph peer enforces the rules of whom it links with only: anyone else finds none (default deny)
+    links = graph_link_roles(paper, "sensor/3")
+    assert links == {f"sensor/{j}" for j in nbrs[3]} | {"plant", "center", RECORDER, CONTROL, "router"}
+    assert graph_link_roles(paper, "plant") is None and graph_link_roles(paper, "center") is None
+    cut = only_subjects(acl, links)
+    tags = {r.replace("/", "-") for r in links} - {"router"}   # (no other host's router in this run)
+    assert {x["id"] for x in cut["subjects"]} == tags and cut["default_permission"] == "deny"
+    assert {p["id"] for p in cut["policies"]} == {f"{t}-policy" for t in tags}
+    assert {r["id"].rsplit("-", 1)[0] for r in cut["rules"]} == tags
+    assert not any(r["id"].startswith("sensor-3-") for r in cut["rules"])   # (3 is no neighbour of itself)
 
 
 def test_credentials_are_private_and_name_their_role(tmp_path, small):
