@@ -128,10 +128,16 @@ def test_a_cut_link_leaves_both_ends_out_and_heals(tmp_path, small):
     assert proc.returncode == 0, proc.stderr
     degree = {i: dict(zip(*(_records(out, f"sensor-{i}")[k] for k in ("t", "degree")))) for i in range(1, 7)}
     nbrs = {i: int(small.adjacency[i - 1].sum()) for i in range(1, 7)}
-    cut_span = range(45, 78)
+    # the cut and the heal reach the two ends by ctl messages while the run goes on: their own events say
+    # when (1-5 ticks after the scripted tick seen, once 13); the span between is what they must show
+    events = summary(out)["events"]
+    cut_at = max(e["t"] for e in events if e["text"].startswith("link from") and " cut" in e["text"])
+    healed_at = [e["t"] for e in events if e["text"].startswith("link from") and "healed" in e["text"]]
+    cut_span = range(cut_at + 1, min(healed_at))
+    assert cut_at < 50 and len(cut_span) >= 25 and max(healed_at) + 5 < small.horizon, (cut_at, healed_at)
     for i in (1, 2):   # each leaves the other out while the link is cut, and uses it again once healed
         assert all(degree[i][t] == nbrs[i] - 1 for t in cut_span), (i, [degree[i][t] for t in cut_span])
-        assert degree[i][30] == degree[i][90] == nbrs[i]
+        assert degree[i][30] == degree[i][max(healed_at) + 5] == nbrs[i]
     for i in (3, 4, 5, 6):   # the rest of the graph is untouched
         assert all(d == nbrs[i] for t, d in degree[i].items() if t > 0), i
     texts = [e["text"] for e in summary(out)["events"]]

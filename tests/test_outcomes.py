@@ -65,7 +65,10 @@ def test_realtime_overload_keeps_every_node_and_says_it_did_not_keep_up(tmp_path
     assert s["lost"] == [] and s["ticks"] > 400
     k = s["keep_up"]
     assert not k["kept_up"] and k["late"] > 0 and k["period_ms"] == 2
-    assert sum(m.get("rejoins", 0) for m in s["messages"].values() if m) == 0   # behind: skipped, not rejoined
+    # behind, a sensor skips to the present; it rejoins only if it was off the CPU for AHEAD (16) ticks,
+    # 32 ms here, which a loaded CI machine did once (a fresh clone, 2026-12-17): no loop of rejoins
+    rejoins = sum(m.get("rejoins", 0) for m in s["messages"].values() if m)
+    assert rejoins <= 2 and k["skipped"] > 10 * max(rejoins, 1), (rejoins, k["skipped"])
 
 
 def test_realtime_that_keeps_up_exits_zero(tmp_path):
