@@ -133,7 +133,7 @@ def test_a_cut_link_leaves_both_ends_out_and_heals(tmp_path, small):
     events = summary(out)["events"]
     cut_at = max(e["t"] for e in events if e["text"].startswith("link from") and " cut" in e["text"])
     healed_at = [e["t"] for e in events if e["text"].startswith("link from") and "healed" in e["text"]]
-    cut_span = range(cut_at + 1, min(healed_at))
+    cut_span = range(cut_at + 2, min(healed_at))   # (the step under way when the cut came may still sum it)
     assert cut_at < 50 and len(cut_span) >= 25 and max(healed_at) + 5 < small.horizon, (cut_at, healed_at)
     for i in (1, 2):   # each leaves the other out while the link is cut, and uses it again once healed
         assert all(degree[i][t] == nbrs[i] - 1 for t in cut_span), (i, [degree[i][t] for t in cut_span])
