@@ -211,6 +211,11 @@ def scenario_from_dict(data: dict, source: str = "<scenario>", check_bounds: boo
     limit = alpha_max_of(lambda_max)
     if not 0 < alpha < limit * (1 - 1e-9):
         raise rd.fail("graph.alpha", f"must be in (0, 2/lambda_max(L)) = (0, {limit:.6g}), got {alpha}")
+    # lambda_c of eq. (6) is < 1 in exact arithmetic; a tiny alpha rounds it to 1 (no contraction: the
+    # theorem's L0 is infinite).  Found by the fuzzer: alpha = 1.6e-64 ended in an OverflowError
+    if n_sensors > 1 and max(abs(1 - alpha * lambda2), abs(1 - alpha * lambda_max)) >= 1:
+        raise rd.fail("graph.alpha", f"too small: lambda_c = ||I - alpha L - P|| rounds to 1 (eq. (6)), "
+                      f"so consensus would not contract; got {alpha}")
 
     est = rd.table(data, "estimator", "", {"L", "initial_estimate"})
     n_rounds = rd.field(est, "L", "estimator", integer=True, nonnegative=True, maximum=MAX_ROUNDS,

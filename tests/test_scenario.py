@@ -25,6 +25,7 @@ def _set(d, path, value):
 DELETE = object()
 
 CASES = [
+    ("graph.alpha", 1.6346888780361698e-64, r"graph\.alpha: too small: lambda_c .* rounds to 1"),   # (the fuzzer's)
     ("tasks.balls.2.radius", -5, r"tasks\.balls\[2\]\.radius: must be > 0, got -5"),
     ("tasks.balls.1.center", [1.0], r"tasks\.balls\[1\]\.center: must have shape \(2\), got \(1,\)"),
     ("tasks.stage_lengths", [900, 200], r"tasks\.stage_lengths: must have one entry per stage \(balls - 1 = 3\), got 2"),
