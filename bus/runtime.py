@@ -19,17 +19,15 @@ from pathlib import Path
 import numpy as np
 
 from tasknet.bus import codec
-from tasknet.bus.access import CONTROL, RECORDER, ROUTER
 from tasknet.bus.clock import Clock, stagger
 from tasknet.bus.codec import BadMessage, Codec, Message
 from tasknet.bus.impair import Impairment
-from tasknet.bus.keys import Keys, role_name
+from tasknet.bus.keys import Keys
 from tasknet.bus.links import HOSTS_ENV, InboundLinks, read_host_rules
 from tasknet.bus.records import RecordWriter
 from tasknet.bus.recovery import RECOVER_AFTER_S, RECOVER_EVERY_S
 from tasknet.bus.session import WAKE, Handshake, Node, StopFlag, hello_period_max, lease_ms
 from tasknet.bus.telemetry import RelayedTelemetry, Rows, Telemetry
-from tasknet.model.graph import neighbours
 from tasknet.model.system import Scenario
 
 DROP_LOG_EVERY = 100
@@ -84,6 +82,7 @@ class RoleOptions:
     rejoin: bool = False           # a restarted sensor: resynchronise with the running cluster
     bound: str = "theorem"         # center: the bound behind f(t), "theorem" (eq. 6) or "tight"
     credentials: Path | None = None   # the run's credentials folder (bus/security.py); None: insecure
+    link_roles: frozenset[str] | None = None   # graph: the only roles it links with (deploy/topology.py)
     relay_telemetry: bool = False  # a sensor's Rerun rows go to the launcher over the bus (bus/telemetry.py)
 
 
@@ -100,17 +99,6 @@ def scenario_codec(keys: Keys, sc: Scenario) -> Codec:
     return Codec(keys, sc.n, sc.p, [int(m) for m in sc.output_dims], sc.horizon, sc.L, sc.n_stages)
 
 
-def graph_link_roles(sc: Scenario, role: str) -> set[str] | None:
-    """The roles a graph-topology sensor links with (its neighbours, the plant, the center, the launcher's
-    recorder and control, another host's router), whose rules alone it enforces; None: any (the plant and
-    the center link with every sensor)."""
-    if not role.startswith("sensor/"):
-        return None
-    i = int(role.split("/", 1)[1]) - 1
-    return {role_name("sensor", int(j) + 1) for j in neighbours(sc.adjacency)[i]} | \
-        {"plant", "center", RECORDER, CONTROL, ROUTER}
-
-
 class RoleRuntime:
     def __init__(self, sc: Scenario, opts: RoleOptions, role: str, send_properties: bool = False) -> None:
         self.sc = sc
@@ -121,7 +109,7 @@ class RoleRuntime:
         self.keys = Keys(opts.run_id)
         self.node = Node(self.keys, role, mode=opts.mode, connect=opts.connect, listen=opts.listen or (),
                          links_only=opts.links_only, lease=lease_ms(sc.n_sensors), credentials=opts.credentials,
-                         link_roles=graph_link_roles(sc, role) if opts.links_only else None)
+                         link_roles=opts.link_roles)
         self.stop.wakers.append(self.node.mailbox.wake)
         self.node.continued_at = lambda: self.stop.continued_at
         self.node.serve(self.keys.outputs(role))

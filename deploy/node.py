@@ -15,6 +15,7 @@ from tasknet.bus.keys import role_name
 from tasknet.bus.runtime import RoleOptions
 from tasknet.bus.security import Credentials, CredentialsError
 from tasknet.deploy import lifeline
+from tasknet.deploy.topology import enforced_roles
 from tasknet.model.system import load_scenario
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
@@ -77,7 +78,8 @@ def run_node(args: argparse.Namespace, fail: type[Exception]) -> int:
                        records=Path(args.records) if args.records else None, deadline_s=args.deadline,
                        run=args.run, seed=args.seed, period_s=args.period / 1000 if args.period else None,
                        rejoin=args.rejoin, bound=args.bound or sc.bound_kind,
-                       credentials=_credentials(args, name, fail), relay_telemetry=args.relay_telemetry)
+                       credentials=_credentials(args, name, fail), relay_telemetry=args.relay_telemetry,
+                       link_roles=enforced_roles(sc, role_name(args.role, args.id)) if args.links_only else None)
     profile_dir = os.environ.get("TASKNET_PROFILE")   # a directory: cProfile each role into <name>.prof
     try:
         if profile_dir:

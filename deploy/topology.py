@@ -15,6 +15,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from tasknet.bus.access import CONTROL, ROUTER
 from tasknet.bus.security import scheme
 from tasknet.model.graph import neighbours
 from tasknet.model.system import Scenario
@@ -81,3 +82,12 @@ def expected_links(sc: Scenario) -> dict[str, set[str]]:
         out["plant"].add(name)
         out["center"].add(name)
     return out
+
+
+def enforced_roles(sc: Scenario, role: str) -> frozenset[str] | None:
+    """graph: the roles whose access rules a sensor enforces on its links -- the ones it links with
+    (expected_links), the launcher's control and another host's router; anyone else finds no rule of
+    its own (bus/access.only_subjects).  None for the plant and the center: they link with everyone."""
+    if not role.startswith("sensor/"):
+        return None
+    return frozenset(expected_links(sc)[role] | {CONTROL, ROUTER})

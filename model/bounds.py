@@ -72,7 +72,13 @@ def lambda_c(lap: np.ndarray, alpha: float, n: int) -> float:
     and P_Nn removes exactly that direction, so the norm is max over the other eigenvalues of
     |1 - alpha lambda_k(L)| (the Kronecker factor I_n repeats them): an N x N eigenproblem, not Nn x Nn."""
     ev = np.linalg.eigvalsh(lap)
-    return float(np.max(np.abs(1.0 - alpha * ev[1:]))) if len(ev) > 1 else 0.0
+    return lambda_c_of(float(ev[1]), float(ev[-1]), alpha) if len(ev) > 1 else 0.0
+
+
+def lambda_c_of(lambda2: float, lambda_max: float, alpha: float) -> float:
+    """lambda_c of eq. (6) from the ends of L's spectrum: |1 - alpha lambda| is convex in lambda, so its
+    maximum over lambda_2(L) .. lambda_max(L) is at one end."""
+    return max(abs(1.0 - alpha * lambda2), abs(1.0 - alpha * lambda_max))
 
 
 def disagreement_norm(blocks: list[np.ndarray]) -> float:

@@ -146,7 +146,7 @@ def load_scenario(path: str | Path, check_bounds: bool = True, keep: bool = Fals
         raise ScenarioError(f"{source}: cannot read: {exc.strerror or exc}") from None
     except UnicodeDecodeError as exc:
         raise ScenarioError(f"{source}: not UTF-8 text (byte {exc.start}); TOML files are UTF-8") from None
-    if _kept is not None and _kept[0] == text and _kept[1] >= check_bounds:
+    if _kept is not None and _kept[0] == text and (_kept[1] or not check_bounds):
         return dataclasses.replace(_kept[2], source=source)
     try:
         data = tomllib.loads(text)
@@ -213,7 +213,7 @@ def scenario_from_dict(data: dict, source: str = "<scenario>", check_bounds: boo
         raise rd.fail("graph.alpha", f"must be in (0, 2/lambda_max(L)) = (0, {limit:.6g}), got {alpha}")
     # lambda_c of eq. (6) is < 1 in exact arithmetic; a tiny alpha rounds it to 1 (no contraction: the
     # theorem's L0 is infinite).  Found by the fuzzer: alpha = 1.6e-64 ended in an OverflowError
-    if n_sensors > 1 and max(abs(1 - alpha * lambda2), abs(1 - alpha * lambda_max)) >= 1:
+    if n_sensors > 1 and bnd.lambda_c_of(lambda2, lambda_max, alpha) >= 1:
         raise rd.fail("graph.alpha", f"too small: lambda_c = ||I - alpha L - P|| rounds to 1 (eq. (6)), "
                       f"so consensus would not contract; got {alpha}")
 

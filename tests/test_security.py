@@ -21,12 +21,11 @@ from conftest import ROOT, SMALL
 from tasknet.bus import codec
 from tasknet.bus.access import CONTROL, RECORDER, access_control, only_subjects, role_keys
 from tasknet.bus.keys import Keys
-from tasknet.bus.runtime import graph_link_roles
 from tasknet.bus.security import Credentials, CredentialsError
 from tasknet.bus.session import zenoh_config
 from tasknet.deploy.audit import denials, describe, senders
 from tasknet.deploy.credentials import make_credentials
-from tasknet.deploy.topology import node_names, sensor_neighbours
+from tasknet.deploy.topology import enforced_roles, node_names, sensor_neighbours
 from tasknet.model.system import load_scenario
 
 ROGUE = "sensor/3"   # the credentials the attacker holds
@@ -66,9 +65,9 @@ def test_each_role_may_produce_only_its_own_keys_and_consume_only_its_inputs(pap
     with pytest.raises(ValueError, match="no access rules"):
         role_keys(keys, "intruder", nbrs, paper.L)
     # a graph peer enforces the rules of whom it links with only: anyone else finds none (default deny)
-    links = graph_link_roles(paper, "sensor/3")
+    links = enforced_roles(paper, "sensor/3")
     assert links == {f"sensor/{j}" for j in nbrs[3]} | {"plant", "center", RECORDER, CONTROL, "router"}
-    assert graph_link_roles(paper, "plant") is None and graph_link_roles(paper, "center") is None
+    assert enforced_roles(paper, "plant") is None and enforced_roles(paper, "center") is None
     cut = only_subjects(acl, links)
     tags = {r.replace("/", "-") for r in links} - {"router"}   # (no other host's router in this run)
     assert {x["id"] for x in cut["subjects"]} == tags and cut["default_permission"] == "deny"
