@@ -72,6 +72,8 @@ def sized_scenario(n: int, seed: int | None = None) -> str:
     groups = [(1, third, "[[1.0, 1.0]]"), (third + 1, 2 * third, "[[1.0, 0.0]]"), (2 * third + 1, n, "[[0.0, 1.0]]")]
     text = PAPER.read_text()
     text = re.sub(r'^name = .*$', f'name = "paper-n{n}"', text, count=1, flags=re.M)
+    text = re.sub(r'^description = .*$', f'description = "Section 5\'s system with N = {n} sensors, '
+                  f'n = 2, three task balls, L = 1"', text, count=1, flags=re.M)
     text = re.sub(r"\[\[sensors\]\].*?(?=\[graph\])", "".join(
         f"[[sensors]]\nids = [{a}, {b}]\nC = {c}\nG = [[0.34], [0.54]]\n\n" for a, b, c in groups), text, flags=re.S)
     text = re.sub(r"^edges = .*$", "edges = " + json.dumps([[i + 1, j + 1] for i, j in edges]), text, flags=re.M)
