@@ -26,19 +26,27 @@ from tasknet.bus.session import ZENOH_RUNTIME
 
 # beside the repository; TASKNET_SHARED names that folder when the bench runs from a worktree elsewhere
 SKELETON = Path(os.environ.get("TASKNET_SHARED", ROOT.parent / "shared")) / "tools" / "tick_skeleton.py"
+# the same tick started by a barrier instead of a 6 s settle: the shared one never finishes at N = 300
+BARRIER_SKELETON = ROOT / "bench" / "skeleton.py"
 # (topology, handler, Zenoh runtime): the skeleton as shipped, and with the runtime the cluster uses
 # (bus/session.ZENOH_RUNTIME), which speeds the skeleton up too -- the floor is the best of them
 VARIANTS = (("router", "fifo", ""), ("router", "callback", ""), ("router", "fifo", ZENOH_RUNTIME))
+BARRIER_VARIANTS = (("barrier", "fifo", ""), ("barrier", "fifo", ZENOH_RUNTIME))
 
 
 SKELETON_TIMEOUT_S = 300
 
 
 def skeleton(scenario: Path, topology: str, handler: str, ticks: int, runtime: str = "") -> dict:
-    if not SKELETON.exists():
+    """topology "barrier": bench/skeleton.py (router topology, started by a barrier)."""
+    if topology == "barrier":
+        argv = [sys.executable, str(BARRIER_SKELETON), "--scenario", str(scenario), "--handler", handler,
+                "--ticks", str(ticks)]
+    elif not SKELETON.exists():
         return {"error": f"{SKELETON} not found (the shared tools sit beside the repository)"}
-    argv = [sys.executable, str(SKELETON), "--scenario", str(scenario), "--topology", topology,
-            "--handler", handler, "--ticks", str(ticks)]
+    else:
+        argv = [sys.executable, str(SKELETON), "--scenario", str(scenario), "--topology", topology,
+                "--handler", handler, "--ticks", str(ticks)]
     env = {k: v for k, v in os.environ.items() if k != "ZENOH_RUNTIME"}
     if runtime:
         env["ZENOH_RUNTIME"] = runtime
@@ -61,13 +69,13 @@ def skeleton(scenario: Path, topology: str, handler: str, ticks: int, runtime: s
 
 
 def compare(name: str, scenario: Path, skeleton_ticks: int, clusters: dict[str, tuple[str, ...]],
-            repeats: int = 2) -> dict:
+            repeats: int = 2, variants: tuple = VARIANTS) -> dict:
     # (a cluster row's arguments may start with "TASKNET_PURE=1": an environment variable for that run)
     """Skeleton variants and cluster runs of one scenario, alternated `repeats` times; ratios to the best."""
     floor: dict[str, list[float]] = {}
     runs: dict[str, list[dict]] = {}
     for k in range(repeats):
-        for topology, handler, runtime in VARIANTS:
+        for topology, handler, runtime in variants:
             res = skeleton(scenario, topology, handler, skeleton_ticks, runtime)
             label = f"{topology}_{handler}" + ("_handover" if runtime else "")
             floor.setdefault(label, []).append(res.get("ticks_per_s") or float("nan"))
@@ -101,12 +109,16 @@ def bench_floor() -> dict:
         paper_l5.write_text(variant(PAPER.read_text(), rounds=5, stages=[100, 100, 100]))
         n100 = tmpd / "paper-n100.toml"
         n100.write_text(sized_scenario(100, [40, 40, 40]))
+        n300 = tmpd / "paper-n300.toml"
+        n300.write_text(sized_scenario(300, [40, 40, 40]))
         return {
             "note": "lock-step; cluster rows run 300 ticks of the paper scenario (stages 100/100/100), 1200 with the "
-                    "recording on, or 120 of N = 100; each ratio is to the best skeleton variant measured in the same "
-                    "section; the skeleton always runs one consensus round (its L = 5 row is the L = 1 floor); "
-                    "*_interpreted: TASKNET_PURE=1, the hot path not compiled (tasknet/native.py); recording_direct: "
-                    "--sensor-telemetry direct (each sensor its own Rerun stream)",
+                    "recording on, or 120 of N = 100 and N = 300; each ratio is to the best skeleton variant measured "
+                    "in the same section; the skeleton always runs one consensus round (its L = 5 row is the L = 1 "
+                    "floor); *_interpreted: TASKNET_PURE=1, the hot path not compiled (tasknet/native.py); "
+                    "recording_direct: --sensor-telemetry direct (each sensor its own Rerun stream); barrier_*: "
+                    "bench/skeleton.py, the same tick started by a barrier (the shared script loses a start-up message "
+                    "at N = 300 and never ends)",
             "hot_path": native.status(),
             "paper": compare("paper", paper, 600, {"no_recording": ("--no-rerun",),
                                                    "no_recording_interpreted": ("--no-rerun", "TASKNET_PURE=1")}),
@@ -114,7 +126,10 @@ def bench_floor() -> dict:
             "paper_recording": compare("paper, 1200 ticks, recording on", paper_long, 600, {
                 "recording": (), "recording_direct": ("--sensor-telemetry", "direct")}, repeats=2),
             "paper_L5": compare("paper, L = 5", paper_l5, 400, {"no_recording": ("--no-rerun",)}, repeats=1),
-            "N100": compare("N = 100", n100, 200, {"no_recording": ("--no-rerun",)}, repeats=1),
+            "N100": compare("N = 100", n100, 200, {"no_recording": ("--no-rerun",)}, repeats=1,
+                            variants=VARIANTS + BARRIER_VARIANTS[:1]),
+            "N300": compare("N = 300", n300, 100, {"no_recording": ("--no-rerun",)}, repeats=1,
+                            variants=BARRIER_VARIANTS),
         }
 
 

@@ -21,10 +21,30 @@ import zenoh
 
 log = logging.getLogger("tasknet.bus")
 
-RECOVER_AFTER_S = 0.5   # a lock-step wait this long asks again (a normal one lasts milliseconds)
+RECOVER_AFTER_S = 0.5   # a lock-step wait this long asks again (a normal one lasts milliseconds) ...
 RECOVER_EVERY_S = 0.5
+RECOVER_WAITS = 6       # ... or this many times a usual wait, when the cluster is that slow (N = 300)
+RECOVER_AFTER_MAX_S = 5.0
+WAIT_EWMA = 0.05
 RECOVER_QUERY_TIMEOUT_S = 2.0
 KEEP_PUTS = 4096        # per node: the plant's 31 keys a tick for ~130 ticks at N = 30
+
+
+class AskDelay:
+    """How long a lock-step wait goes before it asks again: RECOVER_AFTER_S, or RECOVER_WAITS times the
+    usual wait of this node (an EWMA of the waits that ended in what they waited for), up to
+    RECOVER_AFTER_MAX_S.  At N = 300 on 2 cores a tick takes ~0.3-1 s: a fixed 0.5 s asked again for
+    nearly every message, every reply a spare copy, and the extra queries slowed the cluster further
+    until leases lapsed (README, "N = 300 in a slow hour")."""
+
+    def __init__(self) -> None:
+        self.usual_s = 0.0
+
+    def waited(self, seconds: float) -> None:
+        self.usual_s += WAIT_EWMA * (min(seconds, RECOVER_AFTER_MAX_S) - self.usual_s)
+
+    def seconds(self) -> float:
+        return min(max(RECOVER_AFTER_S, RECOVER_WAITS * self.usual_s), RECOVER_AFTER_MAX_S)
 
 
 class Recent:

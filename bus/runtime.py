@@ -25,7 +25,7 @@ from tasknet.bus.impair import Impairment
 from tasknet.bus.keys import Keys
 from tasknet.bus.links import HOSTS_ENV, InboundLinks, read_host_rules
 from tasknet.bus.records import RecordWriter
-from tasknet.bus.recovery import RECOVER_AFTER_S, RECOVER_EVERY_S
+from tasknet.bus.recovery import AskDelay
 from tasknet.bus.session import WAKE, Handshake, Node, StopFlag, hello_period_max, lease_ms
 from tasknet.bus.telemetry import RelayedTelemetry, Rows, Telemetry
 from tasknet.model.system import Scenario
@@ -138,6 +138,7 @@ class RoleRuntime:
         self._health_at = 0.0
         self.health_period = health_period(sc.n_sensors)
         self.tick = -1
+        self.ask_delay = AskDelay()   # lock-step: when a wait asks again for what it misses (bus/recovery.py)
         self.node.subscribe(self.keys.ctl(role))
         self.node.token(self.keys.alive(role))
 
@@ -395,13 +396,14 @@ def wait_until(rt: RoleRuntime, done: Callable[[], bool], on_message: Callable[[
     nothing to receive it sleeps until its next hello or health report is due (N idle processes on
     2 cores: each wake-up counts), and a signal wakes it at once.
 
-    recover(): in lock-step, the keys still missing; asked again from their senders after
-    RECOVER_AFTER_S and every RECOVER_EVERY_S (bus/recovery.py).  Time this process spent frozen
-    does not count against a lock-step deadline."""
-    now = time.monotonic()
+    recover(): in lock-step, the keys still missing; asked again from their senders after the node's
+    ask delay, and as often again (bus/recovery.AskDelay).  Time this process spent frozen does not
+    count against a lock-step deadline."""
+    now = started = time.monotonic()
     deadline = now + timeout
     lockstep = not rt.clock.realtime
-    ask_at = now + RECOVER_AFTER_S if recover is not None and lockstep else float("inf")
+    ask_every = rt.ask_delay.seconds()
+    ask_at = now + ask_every if recover is not None and lockstep else float("inf")
     rt.heartbeat()
     stopped, node = rt.stop.is_set, rt.node
     queued = node.mailbox.samples
@@ -414,7 +416,7 @@ def wait_until(rt: RoleRuntime, done: Callable[[], bool], on_message: Callable[[
         if now >= ask_at:
             for selector in recover():
                 rt.node.ask(selector)
-            ask_at = now + RECOVER_EVERY_S
+            ask_at = now + ask_every
         left = deadline - now
         if left <= 0:
             return False
@@ -429,4 +431,6 @@ def wait_until(rt: RoleRuntime, done: Callable[[], bool], on_message: Callable[[
         if rt.handshake is not None and not rt.handshake.released:
             rt.handshake.tick()
         rt.heartbeat()
+    if recover is not None:
+        rt.ask_delay.waited(time.monotonic() - started)
     return True

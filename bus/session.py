@@ -40,11 +40,11 @@ log = logging.getLogger("tasknet.bus")
 
 LEASE_MS = 1000       # a frozen node's token vanishes in ~1 s (default lease: 10 s)
 ROUTER_LEASE_MS = 10_000   # the router's own: its death is seen by the launcher at once, not by its silence
-LEASE_MS_PER_SENSOR = 10   # large clusters: 300 interpreters starting on 2 cores miss 1 s keep-alives
+LEASE_MS_PER_SENSOR = 20   # large clusters: 300 processes on 2 slow cores missed 1 s, and at times 3 s, keep-alives
 
 
 def lease_ms(n_sensors: int) -> int:
-    """A node's lease: 1 s up to 100 sensors, then 10 ms per sensor (3 s at N = 300)."""
+    """A node's lease: 1 s up to 50 sensors, then 20 ms per sensor (6 s at N = 300)."""
     return max(LEASE_MS, LEASE_MS_PER_SENSOR * n_sensors)
 KEEP_ALIVE = 4
 HELLO_PERIOD_S = 0.05      # first hello period; it doubles up to hello_period_max(N)

@@ -60,3 +60,24 @@ def test_what_was_missed_is_asked_again_and_a_spare_reply_is_dropped():
     finally:
         receiver.close()
         sender.close()
+
+
+def test_a_slow_cluster_asks_again_later():
+    """bus/recovery.AskDelay: 0.5 s while waits are short; RECOVER_WAITS times the usual wait when a tick
+    takes seconds (N = 300 on 2 cores), never more than RECOVER_AFTER_MAX_S."""
+    from tasknet.bus.recovery import RECOVER_AFTER_MAX_S, RECOVER_AFTER_S, RECOVER_WAITS, AskDelay
+
+    delay = AskDelay()
+    assert delay.seconds() == RECOVER_AFTER_S
+    for _ in range(200):
+        delay.waited(0.005)            # N = 30: waits of milliseconds
+    assert delay.seconds() == RECOVER_AFTER_S
+    for _ in range(200):
+        delay.waited(0.4)              # N = 300 in a slow hour
+    assert abs(delay.seconds() - RECOVER_WAITS * 0.4) < 0.01
+    for _ in range(200):
+        delay.waited(60.0)             # a frozen plant: a wait counts as at most the cap
+    assert delay.seconds() == RECOVER_AFTER_MAX_S
+    for _ in range(200):
+        delay.waited(0.0)              # fast again: back to the floor
+    assert delay.seconds() == RECOVER_AFTER_S
