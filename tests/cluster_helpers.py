@@ -121,7 +121,9 @@ def run_beside(proc: subprocess.Popen, work, sessions: tuple = ()) -> tuple[int,
     thread = threading.Thread(target=work, args=(stop, sent))
     try:
         thread.start()
-        code = proc.wait(timeout=300)
+        # (communicate, not wait: a launcher whose output fills a pipe nobody reads blocks for good -- a
+        # slow hour's 3-minute run under garbage printed more than 64 KB)
+        _out, err = proc.communicate(timeout=300)
     finally:
         stop.set()
         if thread.ident is not None:
@@ -131,7 +133,7 @@ def run_beside(proc: subprocess.Popen, work, sessions: tuple = ()) -> tuple[int,
                 session.close()
         if proc.poll() is None:
             proc.kill()
-    return code, proc.stderr.read(), sent[0]
+    return proc.returncode, err, sent[0]
 
 
 def assert_matches_engine(out: Path, sc, run: int, atol: float = 1e-9, bound: str = "theorem"):
