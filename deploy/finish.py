@@ -109,9 +109,12 @@ def finish_run(sc: Scenario, out: Path, info: RunInfo, end: RunEnd) -> int:
              "exit_codes": end.exit_codes, "events": events,
              "recording": str(out / "recording.rrd") if (out / "recording.rrd").exists() else None}
     summary = write_run(res, out, "cluster", extra, merged["columns"])
-    _, trace = read_run(out)
-    draw_all(sc, trace, summary, out / "figures")
+    if code != EXIT_FAILED:
+        _, trace = read_run(out)
+        draw_all(sc, trace, summary, out / "figures")
     _print_summary(sc, out, summary, res.ticks, end, keep, messages)
+    if code == EXIT_FAILED:   # (matplotlib took 2-3 s of a failed run's exit, which must come within seconds)
+        print(f"  figures: not drawn for a failed run; `tasknet report {out}` draws them from its records")
     print(f"  security: {info.security}" + (f"; {describe(summary['denied'])}" if info.audit else ""))
     if code != 0:
         print(f"tasknet: error: {reason}", file=sys.stderr)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import shutil
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -107,7 +108,8 @@ def trace_table(res: SimResult, extra_columns: dict[str, np.ndarray] | None = No
     """One row per tick: run-averaged errors and the first run's signals (issue 2's column list)."""
     sc = res.scenario
     est, track = res.estimation_error, res.tracking_error
-    with np.errstate(invalid="ignore"):
+    with np.errstate(invalid="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)   # ticks a failed run never reached: all NaN
         est_mean, track_mean = np.nanmean(est, axis=1), np.nanmean(track, axis=1)
     eta0 = res.eta[:, 0]
     target = sc.ball_centers[np.clip(eta0 + 1, 1, sc.n_stages)]
