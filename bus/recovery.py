@@ -21,8 +21,7 @@ import zenoh
 
 log = logging.getLogger("tasknet.bus")
 
-RECOVER_AFTER_S = 0.5   # a lock-step wait this long asks again (a normal one lasts milliseconds) ...
-RECOVER_EVERY_S = 0.5
+RECOVER_AFTER_S = 0.5   # a lock-step wait this long asks again, and as often again (a normal one lasts ms) ...
 RECOVER_WAITS = 6       # ... or this many times a usual wait, when the cluster is that slow (N = 300)
 RECOVER_AFTER_MAX_S = 5.0
 WAIT_EWMA = 0.05
@@ -35,7 +34,7 @@ class AskDelay:
     usual wait of this node (an EWMA of the waits that ended in what they waited for), up to
     RECOVER_AFTER_MAX_S.  At N = 300 on 2 cores a tick takes ~0.3-1 s: a fixed 0.5 s asked again for
     nearly every message, every reply a spare copy, and the extra queries slowed the cluster further
-    until leases lapsed (README, "N = 300 in a slow hour")."""
+    until leases lapsed (README, "N = 300 gets a floor, and fails less in a slow hour")."""
 
     def __init__(self) -> None:
         self.usual_s = 0.0
