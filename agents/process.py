@@ -3,7 +3,7 @@
     For t = 0, 1, ...
         receive y_i(t) from the plant and {eta, t_eta, s} valid at t from the center (relayed by the
             plant with y_i(t): the center's decision rides on u(t-1), plant/process.py)
-        predicted control and estimation update -> xbar_{i,0}(t+1)    model.estimator.local_update
+        predicted control and estimation update -> xbar_{i,0}(t+1)    model.estimator.local_update (gathered)
         For l = 1..L
             send xbar_{i,l-1}(t+1) to the neighbours               net/<i>/est/<t+1>/<l-1>
             receive xbar_{j,l-1}(t+1) from every neighbour j
@@ -33,7 +33,7 @@ from tasknet.bus.clock import PACE_TICKS, SENSOR_SPAN, WARM_UP_S
 from tasknet.bus.keys import HELLO, role_name
 from tasknet.bus.runtime import RoleOptions, RoleRuntime, start_timeout, wait_for, wait_until
 from tasknet.bus.telemetry import entity_sensor
-from tasknet.model.estimator import consensus_step, local_update, prediction
+from tasknet.model.estimator import consensus_step, gathered_update, local_update_matrix, prediction
 from tasknet.model.graph import neighbours
 from tasknet.model.reference import ReferenceTable
 from tasknet.model.system import Scenario
@@ -55,6 +55,7 @@ def run_sensor(sc: Scenario, opts: RoleOptions, sensor_id: int) -> int:
     try:
         nbrs = [int(j) + 1 for j in neighbours(sc.adjacency)[i]]
         table = ReferenceTable.build(sc.references, sc.A, sc.B)
+        update = {on: local_update_matrix(sc.A, sc.B, sc.K, sc.G[i], sc.C[i], on) for on in (False, True)}
         rt.node.subscribe(keys.y_of(sensor_id))
         rt.node.subscribe(keys.tick_all())   # the end of the run (tick(t) comes with y(t))
         for j in nbrs:
@@ -69,7 +70,7 @@ def run_sensor(sc: Scenario, opts: RoleOptions, sensor_id: int) -> int:
         degree_max = len(nbrs)
         on_message = box.on_message
         clock = rt.clock
-        _rehearse(rt, sc, table, sensor_id, nbrs)
+        _rehearse(rt, sc, table, update, sensor_id, nbrs)
 
         if opts.rejoin:
             start = _rejoin(rt, sc, box, nbrs, synced, "restarted")
@@ -85,7 +86,7 @@ def run_sensor(sc: Scenario, opts: RoleOptions, sensor_id: int) -> int:
                 return rt.stopped("no tick 0")
             if not started():   # realtime: t0 was announced ahead; warm up just before it (bus/clock.py)
                 wait_until(rt, started, on_message, max(0.0, clock.timeout(0) - WARM_UP_S))
-                _rehearse(rt, sc, table, sensor_id, nbrs)
+                _rehearse(rt, sc, table, update, sensor_id, nbrs)
             if not wait_until(rt, started, on_message, start_timeout(sc.n_sensors)):
                 return rt.stopped("no tick 0")
             t, xhat = 0, np.array(sc.initial_estimate, dtype=float)
@@ -128,7 +129,7 @@ def run_sensor(sc: Scenario, opts: RoleOptions, sensor_id: int) -> int:
                 y_t = sc.C[i] @ xhat   # no measurement in time: predict without correction
             last_tick = tick
             r, u_r = table.lookup_one(tick["eta"], t, tick["t_eta"])
-            xbar = local_update(xhat, y_t, r, u_r, t >= sc.T_u, sc.A, sc.B, sc.K, sc.G[i], sc.C[i])
+            xbar = gathered_update(update[t >= sc.T_u], xhat, y_t, r, u_r)   # local_update, gathered
             # (lock-step: every PACE_TICKS a beacon for the center's pace too, bus/clock.py)
             may_be_s = guessing or sensor_id in (tick["s"], tick["s_next"]) or \
                 (not clock.realtime and (t + 1) % PACE_TICKS == 0)
@@ -162,7 +163,7 @@ def run_sensor(sc: Scenario, opts: RoleOptions, sensor_id: int) -> int:
                     lost = sum(1 for j in nbrs if j in got and got[j] is None)   # null messages: no deadline passed
                     missed += degree_max - len(present) - len(left_out) - lost
                 received.append(len(present))
-                xbar = consensus_step(xbar, np.array([got[j] for j in present]).reshape(-1, sc.n), sc.alpha)
+                xbar = consensus_step(xbar, [got[j] for j in present], sc.alpha)
                 del box.iterates[(t + 1, l)]
             if box.interrupted():
                 continue
@@ -189,7 +190,8 @@ def run_sensor(sc: Scenario, opts: RoleOptions, sensor_id: int) -> int:
         rt.close()
 
 
-def _rehearse(rt: RoleRuntime, sc: Scenario, table: ReferenceTable, sensor_id: int, nbrs: list[int]) -> None:
+def _rehearse(rt: RoleRuntime, sc: Scenario, table: ReferenceTable, update: dict[bool, np.ndarray],
+              sensor_id: int, nbrs: list[int]) -> None:
     """One step's maths and messages on made-up data, thrown away, before tick 0: the first real ticks
     then run at their usual speed (30 sensors doing all of it for the first time at once made the
     first realtime ticks of the paper scenario ~20 ms late, enough at 15 ms to start a run late)."""
@@ -197,10 +199,10 @@ def _rehearse(rt: RoleRuntime, sc: Scenario, table: ReferenceTable, sensor_id: i
     xhat = np.array(sc.initial_estimate, dtype=float)
     y = sc.C[i] @ xhat
     r, u_r = table.lookup_one(0, 0, 0)
-    xbar = local_update(xhat, y, r, u_r, sc.T_u == 0, sc.A, sc.B, sc.K, sc.G[i], sc.C[i])
+    xbar = gathered_update(update[sc.T_u == 0], xhat, y, r, u_r)
     decode(keys.y(sensor_id, 1), codec.y_msg(sensor_id, 1, y, [0, 0, 1, 1]))
     got = [decode(keys.est(j, 1, 0), codec.est_msg(j, 1, 0, xbar)).body["x"] for j in nbrs]
-    consensus_step(xbar, np.array(got).reshape(-1, sc.n), sc.alpha)
+    consensus_step(xbar, got, sc.alpha)
     prediction(xbar, r, u_r, False, sc.A, sc.B, sc.K)
 
 

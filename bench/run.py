@@ -15,6 +15,7 @@ Sections (each can be run alone with --only NAME):
   hosts      the cluster over 1 and 3 emulated hosts (namespaces, a router each) against one router
   validate   `tasknet check` and `tasknet bounds` at N = 30, 300 and 1000
   hotpath    each role's Python per tick with the bus replayed (bench/hotpath.py): CPU us per tick
+  pieces     the pieces of a sensor's tick alone, warm and on emptied caches (bench/pieces.py)
   chaos      `tasknet chaos` on 10 seeds of the small scenario: runs whose invariants all held, faults survived
   cluster    `tasknet up` of the paper scenario (L = 1 and 5, router and peer,
              N = 10, 30, 60): steady ticks/s, time to tick 0, CPU per tick, RSS
@@ -156,6 +157,18 @@ def bench_hotpath(repeats: int = 3) -> dict:
                                               for r in best["compiled"] if r in best["interpreted"]}}
 
 
+def bench_pieces() -> dict:
+    """bench/pieces.py in a child (compiled, as the cluster runs it): microseconds per piece, warm and cold."""
+    import subprocess
+
+    done = subprocess.run([sys.executable, str(ROOT / "bench" / "pieces.py")], capture_output=True, text=True,
+                          timeout=600, cwd=ROOT, check=True)
+    return {"note": "each piece of a sensor's tick alone, a loop of calls (warm) and after a sweep of sweep_kb "
+                    "before each call (cold: the cluster's caches); the general decoder and local_update beside "
+                    "the fixed layouts (bus/wire.py) and gathered_update the sensor uses",
+            **json.loads(done.stdout.splitlines()[-1])}
+
+
 def bench_faults() -> dict:
     from bench.faults import bench_faults as run
 
@@ -164,7 +177,8 @@ def bench_faults() -> dict:
 
 SECTIONS = {"inprocess": bench_inprocess, "cluster": bench_cluster, "tight": bench_tight, "faults": bench_faults,
             "floor": bench_floor, "scale": bench_scale, "realtime": bench_realtime, "chaos": bench_chaos,
-            "security": bench_security, "hosts": bench_hosts, "validate": bench_validate, "hotpath": bench_hotpath}
+            "security": bench_security, "hosts": bench_hosts, "validate": bench_validate, "hotpath": bench_hotpath,
+            "pieces": bench_pieces}
 
 
 def main() -> None:

@@ -19,6 +19,7 @@ import msgpack
 import numpy as np
 from msgpack import unpackb
 
+from tasknet.bus import wire
 from tasknet.bus.keys import Keys, ParsedKey, is_role
 
 VERSION = 1
@@ -82,7 +83,10 @@ def y_msg(i: int, t: int, y: np.ndarray, decision: list[int] | None = None, t0: 
           held: bool = False) -> bytes:
     """y_i(t), with the center's decision (eta, t_eta, s, s_next) valid at t that came with u(t-1) (held: the
     plant held u(t-1), and this is the last decision it had) and, in realtime, t0: the sensors' tick(t)
-    travels with their y(t)."""
+    travels with their y(t).  In bus/wire.py's fixed layout where it fits one."""
+    fixed = wire.y_bytes(i, t, y, decision, t0, held)
+    if fixed is not None:
+        return fixed
     body = {"v": VERSION, "k": "y", "i": i, "t": t, "y": vec(y)}
     if decision is not None:
         body["d"] = decision
@@ -98,6 +102,10 @@ def x_msg(t: int, x: np.ndarray) -> bytes:
 
 
 def est_msg(i: int, t: int, l: int, x: np.ndarray) -> bytes:
+    """xbar_{i,l}(t), in bus/wire.py's fixed layout where it fits one."""
+    fixed = wire.est_bytes(i, t, l, x)
+    if fixed is not None:
+        return fixed
     return msgpack.packb({"v": VERSION, "k": "est", "i": i, "t": t, "l": l, "x": vec(x)}, use_bin_type=True)
 
 
@@ -164,6 +172,9 @@ class Codec:
         self._checks = {kind: getattr(self, f"_check_{kind}") for kind in kinds}
 
     def decode(self, key: str, payload: bytes) -> Message:
+        fixed = self._fixed(key, payload)
+        if fixed is not None:
+            return fixed
         body: object = _UNREAD
         if len(payload) <= MAX_PAYLOAD:
             body = _unpack(payload)
@@ -172,6 +183,31 @@ class Codec:
                 self._checks[parsed.kind](parsed, body)
                 return Message(parsed.kind, parsed.t, parsed.i, parsed.l, False, body)
         return self._decode(key, payload, body)
+
+    def _fixed(self, key: str, payload: bytes) -> Message | None:
+        """An est or y message in bus/wire.py's fixed layout that passes every check _check_est or _check_y
+        makes, read without unpacking it; None: anything else (decoded the general way, which says what is
+        wrong with it)."""
+        ids = wire.read_est(payload, self.n)
+        if ids is not None:
+            i, t, l = ids
+            if t <= self.horizon + 1 and 1 <= i <= self.n_sensors and l <= self.rounds and \
+                    key == self.keys.est(i, t, l):
+                return Message("est", t, i, l, False, {"x": np.frombuffer(payload, F8, self.n, wire.EST_HEAD.size)})
+            return None
+        fields = wire.read_y(payload)
+        if fields is None:
+            return None
+        i, t, eta, t_eta, s, s_next, held, t0, m = fields
+        if t > self.horizon + 1 or not 1 <= i <= self.n_sensors or m != self.output_dims[i - 1] \
+                or not isfinite(t0) or t0 < 0 or key != self.keys.y(i, t):
+            return None
+        try:
+            self._decision_range(eta, t_eta, s, s_next)
+        except BadMessage:
+            return None
+        tick = {"eta": eta, "t_eta": t_eta, "s": s, "s_next": s_next, "t0": t0, "held": held}
+        return Message("y", t, i, None, False, {"y": np.frombuffer(payload, F8, m, wire.Y_HEAD.size), "tick": tick})
 
     def _canonical(self, key: str, body: object) -> ParsedKey | None:
         """The ids of a y or est message (the most frequent by far) whose key is the one its own ids make:

@@ -15,6 +15,9 @@ as Section 3.2 says it does.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+from functools import lru_cache
+
 import numpy as np
 
 
@@ -78,12 +81,37 @@ def prediction(xhat_i: np.ndarray, r: np.ndarray, u_r: np.ndarray, control_on: b
     return A @ xhat_i + B @ uhat_i
 
 
-def consensus_step(own: np.ndarray, received: np.ndarray, alpha: float) -> np.ndarray:
-    """xbar_{i,l} = xbar_{i,l-1} - alpha sum_j (xbar_{i,l-1} - xbar_{j,l-1}) over the iterates received.
+def local_update_matrix(A: np.ndarray, B: np.ndarray, K: np.ndarray, G_i: np.ndarray, C_i: np.ndarray,
+                        control_on: bool) -> np.ndarray:
+    """local_update's terms gathered into one matrix M, xbar_{i,0}(t+1) = M [xhat_i(t); y_i(t); r(t); u_r(t)]:
+    M = [A + B K - G_i C_i, G_i, -B K, B], or [A - G_i C_i, G_i, 0, 0] before T_u (Algorithm 2)."""
+    if control_on:
+        return np.hstack([A + B @ K - G_i @ C_i, G_i, -B @ K, B])
+    return np.hstack([A - G_i @ C_i, G_i, np.zeros((A.shape[0], A.shape[1] + B.shape[1]))])
 
-    received: (k, n), one row per neighbour j whose xbar_{j,l-1} arrived.
+
+def gathered_update(M: np.ndarray, xhat_i: np.ndarray, y_i: np.ndarray, r: np.ndarray, u_r: np.ndarray) -> np.ndarray:
+    """xbar_{i,0}(t+1) = M [xhat_i(t); y_i(t); r(t); u_r(t)], M from local_update_matrix: local_update in two
+    numpy calls instead of ten (a sensor process makes them every tick, on cold caches)."""
+    return M @ np.concatenate((xhat_i, y_i, r, u_r))
+
+
+def consensus_step(own: np.ndarray, received: Sequence[np.ndarray], alpha: float) -> np.ndarray:
+    """xbar_{i,l} = xbar_{i,l-1} - alpha sum_j (xbar_{i,l-1} - xbar_{j,l-1}) over the iterates received
+    (Algorithm 2), as the row of I - alpha L it is: (1 - k alpha) xbar_{i,l-1} + alpha sum_j xbar_{j,l-1}.
+
+    received: one iterate xbar_{j,l-1} per neighbour j whose iterate arrived (a list, or rows of an array).
     """
-    return own - alpha * (len(received) * own - np.add.reduce(received, axis=0))
+    return mixing_row(len(received), alpha) @ np.array([own, *received])
+
+
+@lru_cache(maxsize=256)
+def mixing_row(k: int, alpha: float) -> np.ndarray:
+    """[1 - k alpha, alpha, ..., alpha]: sensor i's row of I - alpha L over itself and k neighbours."""
+    row = np.full(k + 1, alpha)
+    row[0] = 1.0 - k * alpha
+    row.flags.writeable = False
+    return row
 
 
 def stacked_padded_gains(gains: tuple[np.ndarray, ...], outputs: tuple[np.ndarray, ...]

@@ -160,7 +160,8 @@ def simulate_per_sensor(sc: Scenario, run: int = 0, seed: int | None = None) -> 
     """One run as a plain per-sensor Python loop (what a MATLAB-style script does).
 
     Each sensor calls estimator.local_update and consensus_step with its
-    neighbours' iterates, exactly as a sensor process does; the benchmark's
+    neighbours' iterates, as a sensor process does (it makes local_update with
+    its matrices gathered, estimator.gathered_update); the benchmark's
     baseline and the check that both forms of Algorithm 2 agree.
     """
     started = time.perf_counter()

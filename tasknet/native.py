@@ -24,7 +24,7 @@ import sys
 from pathlib import Path
 
 # the modules (under tasknet.) a role runs every tick
-HOT = ("bus.keys", "bus.codec", "bus.session", "bus.runtime", "bus.links", "bus.impair", "bus.records",
+HOT = ("bus.keys", "bus.wire", "bus.codec", "bus.session", "bus.runtime", "bus.links", "bus.impair", "bus.records",
        "bus.clock", "bus.recovery", "bus.telemetry", "agents.inbox", "agents.process", "center.process",
        "plant.process", "model.control", "model.estimator", "model.reference", "model.switching",
        "deploy.recorder")

@@ -66,6 +66,22 @@ def test_consensus_step_formula_and_isolated_sensor():
     expect = own - 0.2 * ((own - received[0]) + (own - received[1]) + (own - received[2]))
     np.testing.assert_allclose(estimator.consensus_step(own, received, 0.2), expect)
     np.testing.assert_array_equal(estimator.consensus_step(own, np.zeros((0, 2)), 0.2), own)
+    np.testing.assert_allclose(estimator.consensus_step(own, list(received), 0.2), expect)   # as a sensor calls it
+    np.testing.assert_array_equal(estimator.consensus_step(own, [], 0.2), own)
+
+
+def test_gathered_update_is_local_update():
+    rng = np.random.default_rng(9)
+    for n, m, p in ((2, 1, 2), (4, 3, 2), (3, 2, 1)):
+        A, B, K = rng.normal(size=(n, n)), rng.normal(size=(n, p)), rng.normal(size=(p, n))
+        G_i, C_i = rng.normal(size=(n, m)), rng.normal(size=(m, n))
+        for on in (False, True):
+            M = estimator.local_update_matrix(A, B, K, G_i, C_i, on)
+            for _ in range(20):
+                xhat, y, r, u_r = rng.normal(size=n), rng.normal(size=m), rng.normal(size=n), rng.normal(size=p)
+                np.testing.assert_allclose(estimator.gathered_update(M, xhat, y, r, u_r),
+                                           estimator.local_update(xhat, y, r, u_r, on, A, B, K, G_i, C_i),
+                                           rtol=1e-12, atol=1e-12)
 
 
 def test_estimation_update_is_algorithm_2_line():
