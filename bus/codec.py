@@ -6,7 +6,9 @@ type, shape, finite values, that the sender id of the payload matches its key,
 and the tick range; anything else raises BadMessage, which the roles count,
 log and drop (never crash).  A null message {"v": 1, "k": kind, "lost": true,
 ids} carries only the ids of a y, est or u message that a loss fault
-lost in lock-step (bus/impair.py).
+lost in lock-step (bus/impair.py).  est and y, most of a tick's messages, are
+written as their maps in one fixed byte layout each and read without unpacking
+(bus/wire.py); the checks are the same.
 """
 
 from __future__ import annotations
@@ -78,7 +80,8 @@ def start(t0: float = 0.0, decision: tuple[int, int, int, int] | None = None) ->
     return pack("start", t0=float(t0), **({} if decision is None else {"d": list(decision)}))
 
 
-# (the three a tick sends most build their map at once: pack's merge costs a third of the encoding)
+# (the messages a tick sends most build their map at once where it has no fixed layout: pack's merge costs
+# a third of the encoding)
 def y_msg(i: int, t: int, y: np.ndarray, decision: list[int] | None = None, t0: float = 0.0,
           held: bool = False) -> bytes:
     """y_i(t), with the center's decision (eta, t_eta, s, s_next) valid at t that came with u(t-1) (held: the
