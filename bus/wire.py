@@ -31,12 +31,15 @@ EST_HEAD = struct.Struct(">13sI3sI3sI3sB")
 Y_OPEN, Y_T, Y_D, Y_INT, Y_H, Y_T0, Y_Y = (b"\x88\xa1v\x01\xa1k\xa1y\xa1i\xce", b"\xa1t\xce", b"\xa1d\x94\xce",
                                           b"\xce", b"\xa1h", b"\xa2t0\xcb", b"\xa1y\xc4")
 Y_HEAD = struct.Struct(">11sI3sI4sI1sI1sI1sI2sB4sd3sB")
-_BOOL = {b"\xc2"[0]: False, b"\xc3"[0]: True}
+_BOOL = {0xc2: False, 0xc3: True}   # msgpack's false and true
 _VECTORS = [struct.Struct(f"<{k}d") for k in range(VECTOR_MAX + 1)]
 
 
 def _ids_fit(*ids: int) -> bool:
-    return all(type(v) is int and 0 <= v <= U32_MAX for v in ids)
+    for v in ids:   # (a loop, not all() of a generator: compiled, that allocates at every message sent)
+        if type(v) is not int or not 0 <= v <= U32_MAX:
+            return False
+    return True
 
 
 def est_bytes(i: int, t: int, l: int, x: np.ndarray) -> bytes | None:
