@@ -20,6 +20,7 @@ from tasknet.bus.session import zenoh_config
 from tasknet.model.system import load_scenario
 
 pytestmark = pytest.mark.cluster
+SPRAY_PAUSE_S = 0.2   # between rounds of ~650 garbage messages: thousands dropped by every role (at 0.02 s: 150 s a run)
 
 
 def _payloads(t: int, i: int, horizon: int) -> list[bytes]:
@@ -66,7 +67,7 @@ def _spray(session: zenoh.Session, keys: Keys, sc, stop: threading.Event, sent: 
             session.put(key, codec.tick_msg(0, 0, 0, 1, 1, True))
             sent[0] += 1
         t = min(t + 7, horizon - 1)
-        time.sleep(0.02)
+        time.sleep(SPRAY_PAUSE_S)
 
 
 def test_garbage_on_every_key_changes_nothing(tmp_path):
