@@ -32,6 +32,8 @@ BARRIER_SKELETON = ROOT / "bench" / "skeleton.py"
 # (bus/session.ZENOH_RUNTIME), which speeds the skeleton up too -- the floor is the best of them
 VARIANTS = (("router", "fifo", ""), ("router", "callback", ""), ("router", "fifo", ZENOH_RUNTIME))
 BARRIER_VARIANTS = (("barrier", "fifo", ""), ("barrier", "fifo", ZENOH_RUNTIME))
+# the cluster's own receive mechanism (bus/session.Mailbox) in the bare tick: what it costs before any work
+MAILBOX_VARIANT = (("barrier", "mailbox", ZENOH_RUNTIME),)
 
 
 SKELETON_TIMEOUT_S = 300
@@ -118,10 +120,12 @@ def bench_floor() -> dict:
                     "floor); *_interpreted: TASKNET_PURE=1, the hot path not compiled (tasknet/native.py); "
                     "recording_direct: --sensor-telemetry direct (each sensor its own Rerun stream); barrier_*: "
                     "bench/skeleton.py, the same tick started by a barrier (the shared script loses a start-up message "
-                    "at N = 300 and never ends)",
+                    "at N = 300 and never ends); barrier_mailbox: that tick taking its messages the cluster's way "
+                    "(direct callbacks into one mailbox, bus/session.Mailbox)",
             "hot_path": native.status(),
             "paper": compare("paper", paper, 600, {"no_recording": ("--no-rerun",),
-                                                   "no_recording_interpreted": ("--no-rerun", "TASKNET_PURE=1")}),
+                                                   "no_recording_interpreted": ("--no-rerun", "TASKNET_PURE=1")},
+                             variants=VARIANTS + MAILBOX_VARIANT),
             # (recording_direct: every sensor its own Rerun stream, as before the relay, bus/telemetry.py)
             "paper_recording": compare("paper, 1200 ticks, recording on", paper_long, 600, {
                 "recording": (), "recording_direct": ("--sensor-telemetry", "direct")}, repeats=2),

@@ -10,7 +10,7 @@ on 2 cores take ~40 s), a start-up message is lost and a FIFO `recv` blocks for 
 role declares a liveliness token after its subscribers, the center waits for all of them and
 sends `go`, and only then the tick starts: the same messages, no settle time.
 
-    python -m bench.skeleton --scenario scenarios/paper-n300.toml [--handler fifo|callback] [--ticks 100]
+    python -m bench.skeleton --scenario scenarios/paper-n300.toml [--handler fifo|callback|mailbox] [--ticks 100]
 
 prints one JSON line: ticks/s, the start-up seconds, and how busy the cores were meanwhile.
 """
@@ -27,6 +27,7 @@ import sys
 import threading
 import time
 import tomllib
+from collections import deque
 
 START_TIMEOUT_S = 600.0
 PAYLOAD = b"x" * 40
@@ -53,7 +54,9 @@ def _free_port() -> int:
 
 
 class _Inbox:
-    """Wait for expected keys: on one FIFO channel per subscription, or one queue fed by callbacks."""
+    """Wait for expected keys: on one FIFO channel per subscription, on one queue fed by callbacks (each
+    with its Python thread), or the cluster's way (`mailbox`, bus/session.Mailbox: direct callbacks on
+    Zenoh's receiving thread into one deque, one wake-up armed for the number of keys still awaited)."""
 
     def __init__(self, session: object, handler: str) -> None:
         import zenoh
@@ -63,10 +66,27 @@ class _Inbox:
         self.queue: queue.SimpleQueue[str] = queue.SimpleQueue()
         self.have: set[str] = set()
         self.keep: list[object] = []
+        self.samples: deque[object] = deque()
+        self.need = 1
+        # (made only when used: a Callback that no subscriber took kept the process from exiting)
+        self.direct = zenoh.handlers.Callback(self._deliver, indirect=False) if handler == "mailbox" else None
+
+    def _deliver(self, sample: object) -> None:
+        self.samples.append(sample)
+        self.need -= 1
+        if self.need == 0:
+            self.queue.put("")
+
+    def close(self) -> None:
+        """Undeclare first: a session left with direct callbacks hung the process at its exit."""
+        for sub in [*self.keep, *self.channels.values()]:
+            sub.undeclare()
 
     def subscribe(self, pattern: str) -> None:
         if self.handler == "fifo":
             self.channels[pattern] = self.session.declare_subscriber(pattern, self.zenoh.handlers.FifoChannel(256))
+        elif self.handler == "mailbox":
+            self.keep.append(self.session.declare_subscriber(pattern, self.direct))
         else:
             self.keep.append(self.session.declare_subscriber(pattern, lambda smp: self.queue.put(str(smp.key_expr))))
 
@@ -77,6 +97,16 @@ class _Inbox:
                 got = str(self.channels[pattern].recv().key_expr)
                 if got != key:
                     raise RuntimeError(f"expected {key}, got {got}")
+            return
+        if self.handler == "mailbox":
+            while not set(expected) <= self.have:
+                if not self.samples:
+                    self.need = len(set(expected) - self.have)
+                    if not self.samples:
+                        self.queue.get(timeout=60)
+                while self.samples:
+                    self.have.add(str(self.samples.popleft().key_expr))
+            self.have.difference_update(expected)
             return
         while not set(expected) <= self.have:
             self.have.add(self.queue.get(timeout=60))
@@ -136,6 +166,7 @@ def role_main(a: argparse.Namespace) -> None:
             put(f"c/u/{t}")
             box.wait_for({f"n/1/est/{t + 1}/1": "n/1/est/*/1"})
         print(json.dumps({"ticks_per_s": round(a.ticks / (time.perf_counter() - t0), 2)}), flush=True)
+        box.close()
         return
     box.keep.append(s.declare_subscriber("sk/go", lambda _smp: go.set()))
     box.keep.append(s.liveliness().declare_token(f"sk/ready/{me}"))
@@ -154,6 +185,7 @@ def role_main(a: argparse.Namespace) -> None:
             if i == 1:
                 put(f"n/1/est/{t + 1}/1")
     time.sleep(1.0)   # the last messages leave before the session closes
+    box.close()
     s.close()
 
 
@@ -166,7 +198,7 @@ def _busy_s() -> float:
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--scenario", required=True)
-    p.add_argument("--handler", choices=["callback", "fifo"], default="fifo")
+    p.add_argument("--handler", choices=["callback", "fifo", "mailbox"], default="fifo")
     p.add_argument("--ticks", type=int, default=100)
     p.add_argument("--role", help=argparse.SUPPRESS)
     p.add_argument("--id", type=int, default=0, help=argparse.SUPPRESS)
