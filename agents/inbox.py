@@ -122,6 +122,34 @@ class Inbox:
             self.y[msg.t] = _data(msg, "y")
             self.ticks[msg.t] = None if msg.lost else msg.body["tick"]
 
+    def express_y(self, t: int) -> None:
+        """y(t) by the express lane (bus/runtime.RoleRuntime.take_expected), if it is the next sample to come."""
+        rt = self.rt
+        for key, payload in rt.take_expected({rt.keys.y(self.sensor_id, t): t}, 1):
+            msg = rt.admit(key, payload)
+            if msg is not None:
+                self.on_message(msg)
+
+    def express_round(self, t: int, l: int, got: dict[int, np.ndarray | None], waited: list[int]) -> None:
+        """The iterates xbar_{j,l}(t) of the neighbours `waited` for, by the express lane, into `got`: what
+        on_message does with them, for iterates of the step under way from admitted neighbours."""
+        rt = self.rt
+        keys, codec, est_from, admitted = rt.keys, rt.codec, rt.counters.est_from, self.admitted
+        want = {keys.est(j, t, l): j for j in waited}
+        if not want:
+            return
+        for key, payload in rt.take_expected(want, len(want)):
+            j = want[key]
+            x = codec.est_x(payload, j, t, l)
+            if x is None or admitted[j] is None or self.t != t - 1:
+                msg = rt.admit(key, payload)   # (invalid, or a neighbour coming back: the general way)
+                if msg is not None:
+                    self.on_message(msg)
+                continue
+            est_from[j] = est_from.get(j, 0) + 1
+            self.heard[j] = max(self.heard[j], (t, l))
+            _store(rt, got, j, x)
+
     def _window(self) -> tuple[int, int]:
         if self.t is None and self.newest < 0:
             return -1, 1 << 30          # a restarted sensor before its first tick message: keep all

@@ -111,8 +111,11 @@ def run_sensor(sc: Scenario, opts: RoleOptions, sensor_id: int) -> int:
                     return 0 if box.finished() else rt.stopped("could not rejoin")
                 t, xhat = start
                 continue
-            have = wait_for(rt, lambda t=t: box.inputs_missing(t), box.interrupted, on_message,
-                            clock.timeout(t + 1, scale=6), recover=lambda t=t: box.inputs_keys(t))
+            if box.inputs_missing(t) and rt.express():   # (the next sample is y(t) in a healthy lock-step tick)
+                box.express_y(t)
+            have = not box.inputs_missing(t) or \
+                wait_for(rt, lambda t=t: box.inputs_missing(t), box.interrupted, on_message,
+                         clock.timeout(t + 1, scale=6), recover=lambda t=t: box.inputs_keys(t))
             if box.interrupted():
                 continue
             if not have and not clock.realtime:
@@ -147,13 +150,16 @@ def run_sensor(sc: Scenario, opts: RoleOptions, sensor_id: int) -> int:
                     return [j for j in nbrs
                             if j not in got and box.expected(j, t + 1) and not box.overtaken(j, t + 1, l)]
 
+                if len(got) < degree_max and rt.express():
+                    box.express_round(t + 1, l, got, missing())
                 # (every neighbour's iterate here: nothing is missing, and nothing to ask of the inbox)
-                wait_for(rt, lambda got=got, missing=missing: 0 if len(got) == degree_max else len(missing()),
-                         box.interrupted, on_message,
-                         # (lock-step: 6 watchdogs, as for y(t): a plant frozen while it published y(t)
-                         # holds some neighbours back that long, and what was lost is asked again)
-                         clock.timeout(t + 1 + SENSOR_SPAN * (l + 1) / sc.L, scale=6),
-                         recover=lambda m=missing, t=t, l=l: [keys.est(j, t + 1, l) for j in m()])
+                if len(got) < degree_max:
+                    wait_for(rt, lambda got=got, missing=missing: 0 if len(got) == degree_max else len(missing()),
+                             box.interrupted, on_message,
+                             # (lock-step: 6 watchdogs, as for y(t): a plant frozen while it published y(t)
+                             # holds some neighbours back that long, and what was lost is asked again)
+                             clock.timeout(t + 1 + SENSOR_SPAN * (l + 1) / sc.L, scale=6),
+                             recover=lambda m=missing, t=t, l=l: [keys.est(j, t + 1, l) for j in m()])
                 if box.interrupted():   # the run ended (or moved on) during this round
                     break
                 present = [j for j in nbrs if got.get(j) is not None]   # sorted by id: the sum order is fixed

@@ -212,6 +212,13 @@ class Codec:
         tick = {"eta": eta, "t_eta": t_eta, "s": s, "s_next": s_next, "t0": t0, "held": held}
         return Message("y", t, i, None, False, {"y": np.frombuffer(payload, F8, m, wire.Y_HEAD.size), "tick": tick})
 
+    def est_x(self, payload: bytes, i: int, t: int, l: int) -> np.ndarray | None:
+        """x of an est payload in bus/wire.py's fixed layout whose ids are (i, t, l), the ids of the key it came
+        on (known valid: the express lane, RoleRuntime.take_expected); None: anything else (decode says what)."""
+        if wire.read_est(payload, self.n) != (i, t, l):
+            return None
+        return np.frombuffer(payload, F8, self.n, wire.EST_HEAD.size)
+
     def _canonical(self, key: str, body: object) -> ParsedKey | None:
         """The ids of a y or est message (the most frequent by far) whose key is the one its own ids make:
         Keys.parse of that key would give the same.  None: anything else (decoded by _decode)."""

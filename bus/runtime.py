@@ -40,6 +40,7 @@ def health_period(n_sensors: int) -> float:
     """Seconds between two health reports of a node: 0.5 s up to 100 sensors, then 5 ms per sensor."""
     return max(HEALTH_PERIOD_S, HEALTH_S_PER_SENSOR * n_sensors)
 IDLE_POLL_S = 0.5   # the longest sleep in wait_until: a safety net, every wake-up has its own cause
+EXPRESS_S = 0.25    # the longest an express lane waits (RoleRuntime.take_expected) before wait_until takes over
 WATCH_EACH_MAX = 16   # watch_alive subscribes to each token when it watches at most this many roles
 
 
@@ -249,6 +250,11 @@ class RoleRuntime:
         if key == WAKE:
             return None
         self.counters.received += 1
+        return self.admit(key, payload)
+
+    def admit(self, key: str, payload: bytes) -> Message | None:
+        """A received sample as the role sees it: decoded (invalid ones counted, logged and dropped), hellos
+        and run control applied here, then through its inbound link (bus/links.py)."""
         try:
             msg = self.codec.decode(key, payload)
         except BadMessage as exc:
@@ -265,6 +271,26 @@ class RoleRuntime:
             self._control(msg)
             return None
         return self._counted(self.links.admit(msg))
+
+    def express(self) -> bool:
+        """Whether a lock-step wait may take what it expects by the express lane (take_expected): no link rule
+        to apply, no token going parked, the handshake over."""
+        links, node = self.links, self.node
+        return not (self.clock.realtime or links.holding or links.faults or links.base or node.parked()
+                    or (self.handshake is not None and not self.handshake.released))
+
+    def take_expected(self, want: dict[str, object], need: int) -> list[tuple[str, bytes]]:
+        """Up to `need` of the samples a wait expects, keyed by `want`, taken straight from the mailbox while they
+        are the next ones there, for at most EXPRESS_S (bus/session.Node.take_expected); the wait's own loop
+        (wait_until) takes the rest and everything else.  In a healthy lock-step tick this is every sample a
+        sensor waits for, without the general path's decoding by kind and its deadline bookkeeping."""
+        started = time.monotonic()
+        taken = self.node.take_expected(want, need, min(EXPRESS_S, max(0.0, self.due_in())))
+        self.counters.received += len(taken)
+        if len(taken) == need:   # what wait_until notes of a wait that ended in what it waited for
+            self.ask_delay.waited(time.monotonic() - started)
+        self.heartbeat()
+        return taken
 
     def _counted(self, msg: Message | None) -> Message | None:
         if msg is not None and msg.lost:

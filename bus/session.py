@@ -291,6 +291,10 @@ class Node:
         self.recent.add(key, payload)
         self._last_put = time.monotonic()
 
+    def parked(self) -> bool:
+        """A token going waits out a freeze's grace: get() may have to apply it before the next sample."""
+        return bool(self._parked)
+
     def pop_frozen(self) -> float:
         """Seconds this process was frozen since the last call (a lock-step wait does not count them)."""
         frozen, self.frozen_s = self.frozen_s, 0.0
@@ -300,14 +304,9 @@ class Node:
         """The next (key, payload); a liveliness change is applied here and comes out as (WAKE, b"").
 
         need: with nothing received yet, sleep until that many samples have come (Mailbox.take)."""
-        entered = time.monotonic()
         if self._parked:
-            timeout = max(0.0, min(timeout, self._grace_until - entered))
-        sample = self.mailbox.take(timeout, need)
-        now = time.monotonic()
-        if now - entered - timeout > FROZEN_S or self.continued_at() > self._continue_seen:
-            self._note_freeze(entered, now, timeout)
-        self._returned = now
+            timeout = max(0.0, min(timeout, self._grace_until - time.monotonic()))
+        sample, now = self._take(timeout, need)
         if self._parked and now >= self._grace_until:
             for key, on_change in self._parked.items():   # gone for good: the grace is over
                 on_change(key, False)
@@ -331,6 +330,40 @@ class Node:
         elif self._asked:
             self._asked.discard(key)
         return key, sample.payload.to_bytes()
+
+    def take_expected(self, want: dict[str, object], need: int, timeout: float) -> list[tuple[str, bytes]]:
+        """The express lane of a wait: (key, payload) of the data samples at the head of the mailbox whose keys
+        are in `want`, taken in arrival order until `need` came, anything else reached the head (left there
+        for get()), or `timeout` passed.  Only while no token going is parked: then get() would do nothing
+        to such a sample but read it (the caller checks, RoleRuntime.express)."""
+        taken: list[tuple[str, bytes]] = []
+        samples = self.mailbox.samples
+        deadline = time.monotonic() + timeout
+        left = timeout
+        while len(taken) < need:
+            sample, now = self._take(left, need - len(taken))
+            left = max(0.0, deadline - now)
+            if sample is None:
+                break
+            kind = type(sample)
+            key = str(sample.key_expr) if kind is not _Token and kind is not _Replied else ""
+            if key not in want:
+                samples.appendleft(sample)
+                break
+            if self._asked:   # (as get() does: the original came)
+                self._asked.discard(key)
+            taken.append((key, sample.payload.to_bytes()))
+        return taken
+
+    def _take(self, timeout: float, need: int) -> tuple[zenoh.Sample | None, float]:
+        """Mailbox.take, noting a freeze (a wait that overran, or SIGCONT); the sample and the time it returned."""
+        entered = time.monotonic()
+        sample = self.mailbox.take(timeout, need)
+        now = time.monotonic()
+        if now - entered - timeout > FROZEN_S or self.continued_at() > self._continue_seen:
+            self._note_freeze(entered, now, timeout)
+        self._returned = now
+        return sample, now
 
     def _token_changed(self, key: str, alive: bool, now: float) -> tuple[str, bytes]:
         """A liveliness sample: its watcher told (a going only after the grace of a freeze)."""

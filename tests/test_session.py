@@ -81,3 +81,40 @@ def test_a_slow_cluster_asks_again_later():
     for _ in range(200):
         delay.waited(0.0)              # fast again: back to the floor
     assert delay.seconds() == RECOVER_AFTER_S
+
+
+def test_the_express_lane_takes_only_what_the_wait_expects_and_stops_at_anything_else():
+    """Node.take_expected: the expected samples at the head of the mailbox, in arrival order; the first other
+    sample (data or a token) stops it and stays at the head for get(), which sees it as before."""
+    keys = Keys("express")
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    node = Node(keys, "sensor/4", mode="peer", listen=[endpoint])
+    alive: set[str] = set()
+    node.watch(keys.alive("sensor/1"), lambda key, up: (alive.add if up else alive.discard)(keys.role_of_token(key)))
+    node.subscribe(keys.est_of(1, 1))
+    node.subscribe(keys.est_of(2, 1))
+    other = Node(keys, "sensor/1", mode="peer", connect=[endpoint])
+    try:
+        other.token(keys.alive("sensor/1"))
+        deadline = time.monotonic() + 10
+        while "sensor/1" not in alive and time.monotonic() < deadline:
+            node.get(0.05)
+        assert "sensor/1" in alive
+        time.sleep(0.3)
+        want = {keys.est(1, 5, 0): 1, keys.est(2, 5, 0): 2}
+        other.put(keys.est(1, 5, 0), b"a")
+        other.put(keys.est(1, 6, 0), b"b")     # from ahead: not expected
+        other.put(keys.est(2, 5, 0), b"c")
+        assert node.take_expected(want, 2, 5.0) == [(keys.est(1, 5, 0), b"a")]
+        assert node.get(1.0) == (keys.est(1, 6, 0), b"b")   # left at the head, in order
+        assert node.take_expected(want, 1, 5.0) == [(keys.est(2, 5, 0), b"c")]
+        # nothing comes: it gives up after its timeout, and a token's going is not taken either
+        started = time.monotonic()
+        assert node.take_expected(want, 1, 0.2) == []
+        assert 0.15 <= time.monotonic() - started < 2.0
+        other.close()
+        assert node.take_expected(want, 1, 5.0) == []
+        assert node.get(1.0) == (WAKE, b"") and "sensor/1" not in alive
+    finally:
+        other.close()
+        node.close()
