@@ -122,14 +122,6 @@ class Inbox:
             self.y[msg.t] = _data(msg, "y")
             self.ticks[msg.t] = None if msg.lost else msg.body["tick"]
 
-    def express_y(self, t: int) -> None:
-        """y(t) by the express lane (bus/runtime.RoleRuntime.take_expected), if it is the next sample to come."""
-        rt = self.rt
-        for key, payload in rt.take_expected({rt.keys.y(self.sensor_id, t): t}, 1):
-            msg = rt.admit(key, payload)
-            if msg is not None:
-                self.on_message(msg)
-
     def express_round(self, t: int, l: int, got: dict[int, np.ndarray | None], waited: list[int]) -> None:
         """The iterates xbar_{j,l}(t) of the neighbours `waited` for, by the express lane, into `got`: what
         on_message does with them, for iterates of the step under way from admitted neighbours."""

@@ -111,8 +111,8 @@ def run_sensor(sc: Scenario, opts: RoleOptions, sensor_id: int) -> int:
                     return 0 if box.finished() else rt.stopped("could not rejoin")
                 t, xhat = start
                 continue
-            if box.inputs_missing(t) and rt.express():   # (the next sample is y(t) in a healthy lock-step tick)
-                box.express_y(t)
+            if box.inputs_missing(t):   # (in a healthy lock-step tick the next sample is y(t))
+                rt.expect({keys.y(sensor_id, t): t}, 1, on_message)
             have = not box.inputs_missing(t) or \
                 wait_for(rt, lambda t=t: box.inputs_missing(t), box.interrupted, on_message,
                          clock.timeout(t + 1, scale=6), recover=lambda t=t: box.inputs_keys(t))

@@ -292,6 +292,15 @@ class RoleRuntime:
         self.heartbeat()
         return taken
 
+    def expect(self, want: dict[str, object], need: int, on_message: Callable[[Message], None]) -> None:
+        """Before a lock-step wait: what it expects, by the express lane if it is open, through admit() to
+        on_message (y(t) of a sensor, u(t) of the plant); whatever is still missing is the wait's."""
+        if self.express():
+            for key, payload in self.take_expected(want, need):
+                msg = self.admit(key, payload)
+                if msg is not None:
+                    on_message(msg)
+
     def _counted(self, msg: Message | None) -> Message | None:
         if msg is not None and msg.lost:
             self.counters.lost += 1

@@ -94,6 +94,8 @@ def run_plant(sc: Scenario, opts: RoleOptions) -> int:
         publish(0)
         while True:
             rt.tick = t
+            if t not in inputs:
+                rt.expect({keys.u(t): t}, 1, on_message)
             came = wait_until(rt, lambda t=t: t in inputs, on_message, timeout=clock.timeout(t + 1, scale=6),
                               recover=lambda t=t: [keys.u(t)])
             if came and inputs[t] is not None:
