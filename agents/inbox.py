@@ -123,18 +123,18 @@ class Inbox:
             self.ticks[msg.t] = None if msg.lost else msg.body["tick"]
 
     def express_round(self, t: int, l: int, got: dict[int, np.ndarray | None], waited: list[int]) -> None:
-        """The iterates xbar_{j,l}(t) of the neighbours `waited` for, by the express lane, into `got`: what
-        on_message does with them, for iterates of the step under way from admitted neighbours."""
+        """The iterates xbar_{j,l}(t) of the step under way from the neighbours `waited` for (each expected(j, t):
+        admitted, and the round in its window), by the express lane, into `got`: what on_message does with them."""
         rt = self.rt
-        keys, codec, est_from, admitted = rt.keys, rt.codec, rt.counters.est_from, self.admitted
+        keys, codec, est_from = rt.keys, rt.codec, rt.counters.est_from
         want = {keys.est(j, t, l): j for j in waited}
         if not want:
             return
         for key, payload in rt.take_expected(want, len(want)):
             j = want[key]
             x = codec.est_x(payload, j, t, l)
-            if x is None or admitted[j] is None or self.t != t - 1:
-                msg = rt.admit(key, payload)   # (invalid, or a neighbour coming back: the general way)
+            if x is None:
+                msg = rt.admit(key, payload)   # (not the fixed layout of these ids: the general way says why)
                 if msg is not None:
                     self.on_message(msg)
                 continue

@@ -346,8 +346,7 @@ class Node:
             if sample is None:
                 break
             kind = type(sample)
-            key = str(sample.key_expr) if kind is not _Token and kind is not _Replied else ""
-            if key not in want:
+            if kind is _Token or kind is _Replied or (key := str(sample.key_expr)) not in want:
                 samples.appendleft(sample)
                 break
             if self._asked:   # (as get() does: the original came)
