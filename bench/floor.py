@@ -120,8 +120,8 @@ def bench_floor() -> dict:
                     "floor); *_interpreted: TASKNET_PURE=1, the hot path not compiled (tasknet/native.py); "
                     "recording_direct: --sensor-telemetry direct (each sensor its own Rerun stream); barrier_*: "
                     "bench/skeleton.py, the same tick started by a barrier (the shared script loses a start-up message "
-                    "at N = 300 and never ends); barrier_mailbox: that tick taking its messages the cluster's way "
-                    "(direct callbacks into one mailbox, bus/session.Mailbox)",
+                    "at N = 100 and N = 300 and never ends); barrier_mailbox: that tick taking its messages the "
+                    "cluster's way (direct callbacks into one mailbox, bus/session.Mailbox)",
             "hot_path": native.status(),
             "paper": compare("paper", paper, 600, {"no_recording": ("--no-rerun",),
                                                    "no_recording_interpreted": ("--no-rerun", "TASKNET_PURE=1")},
@@ -130,8 +130,10 @@ def bench_floor() -> dict:
             "paper_recording": compare("paper, 1200 ticks, recording on", paper_long, 600, {
                 "recording": (), "recording_direct": ("--sensor-telemetry", "direct")}, repeats=2),
             "paper_L5": compare("paper, L = 5", paper_l5, 400, {"no_recording": ("--no-rerun",)}, repeats=1),
+            # (the shared script's 6 s settle loses a start-up message at N = 100 too: its FIFO variants never
+            # finished there, and cost the bench 300 s each)
             "N100": compare("N = 100", n100, 200, {"no_recording": ("--no-rerun",)}, repeats=1,
-                            variants=VARIANTS + BARRIER_VARIANTS[:1]),
+                            variants=BARRIER_VARIANTS),
             "N300": compare("N = 300", n300, 100, {"no_recording": ("--no-rerun",)}, repeats=1,
                             variants=BARRIER_VARIANTS),
         }

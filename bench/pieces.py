@@ -1,7 +1,7 @@
 """The pieces of a sensor's tick, each timed warm and on emptied caches (`make bench`, section pieces).
 
 In the cluster a sensor's main loop runs on caches its 32 neighbour processes have just used: the
-same call costs it several times what it costs in a loop alone (README, "The receive path").  Here
+same call costs it several times what it costs in a loop alone (docs/performance.md, "The receive path").  Here
 each piece runs alone, once as a loop of calls, once with a sweep over `--sweep-kb` of memory before
 every call (a 4 MiB sweep empties this VM's 1 MiB L2 and half its 8 MiB L3), so the pieces can be
 compared as the cluster pays for them.  The general decoder and local_update are timed beside the

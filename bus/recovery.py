@@ -34,7 +34,7 @@ class AskDelay:
     usual wait of this node (an EWMA of the waits that ended in what they waited for), up to
     RECOVER_AFTER_MAX_S.  At N = 300 on 2 cores a tick takes ~0.3-1 s: a fixed 0.5 s asked again for
     nearly every message, every reply a spare copy, and the extra queries slowed the cluster further
-    until leases lapsed (README, "N = 300 gets a floor, and fails less in a slow hour")."""
+    until leases lapsed (docs/performance.md, "N = 300 gets a floor, and fails less in a slow hour")."""
 
     def __init__(self) -> None:
         self.usual_s = 0.0

@@ -9,7 +9,7 @@ last, as bin8 of little-endian float64:
 
 So a payload is one struct's header and the vector after it.  A sensor decodes ~4.5 of these a
 tick on caches its 32 neighbour processes have just emptied; unpacking a map into a dict, then
-validating the dict, cost it 2-3x what reading the header does (README, "The receive path").
+validating the dict, cost it 2-3x what reading the header does (docs/performance.md, "The receive path").
 `read_est` / `read_y` give the fields of a payload in this layout, or None for anything else (a null
 message, a held y without a decision, a vector too long for bin8, garbage), which bus/codec.py
 decodes the general way; either way it applies the same checks.

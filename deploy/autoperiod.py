@@ -2,7 +2,7 @@
 
 On this kind of machine a realtime period P keeps up when the lock-step tick of the same
 hour is well under it: on 2026-12-16 the paper scenario kept up at 15 ms while lock-step
-took 10.3 ms a tick, and fell behind at 15 ms while it took 14-17 ms (README, "Scale and
+took 10.3 ms a tick, and fell behind at 15 ms while it took 14-17 ms (docs/performance.md, "Scale and
 realtime").  A tick's CPU over the machine's cores is the budget, and it moves by half
 within a day, so the period is measured right before the run: the same scenario, topology
 and security in lock-step for CALIBRATION_TICKS, stopped there, and P = AUTO_FACTOR times

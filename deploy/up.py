@@ -36,6 +36,10 @@ __all__ = ["EXIT_OVERLOADED", "UpOptions", "new_run_id", "outcome_kind", "run_cl
 log = logging.getLogger("tasknet.up")
 
 OBSERVER_BACKLOG = 200      # messages queued at the launcher: past this its view of the plant's tick is stale
+# The launcher wakes for every message it records (x(t) and status(t): ~2 a tick); the checks of the
+# children, the verdict, membership and the progress line run at most this often.  50 ms is far inside
+# every verdict's seconds; run at every wake-up they made the launcher's tick cost 0.79 ms, not 0.58.
+SUPERVISE_EVERY_S = 0.05
 
 
 @dataclass
@@ -105,12 +109,16 @@ def supervise(cluster: Cluster, rec: Recorder, control: Controller, stop: StopFl
         restarted = tuple(sorted({c.name for c in cluster.retired}))
         return Outcome(code, message, startup, tuple(dict.fromkeys(lost)), restarted)
 
+    checked = 0.0
     while True:
         if stop.is_set():
             name = signal.Signals(stop.signal).name if stop.signal else "a signal"
             return outcome(EXIT_INTERRUPTED, f"interrupted by {name}: stopped every process, records kept")
-        rec.pump(0.05, stop_at=control.next_tick())
+        rec.pump(SUPERVISE_EVERY_S, stop_at=control.next_tick())
         control.pump()
+        if time.monotonic() - checked < SUPERVISE_EVERY_S:
+            continue
+        checked = time.monotonic()
         rec.check_membership(lambda: {int(c.name[7:]) - 1 for c in cluster.children
                                       if c.name.startswith("sensor/") and c.proc.poll() == 0})
         if not rec.handshake.ready:

@@ -1,7 +1,7 @@
 """The hot path compiled: the per-tick modules of every role built by Cython, loaded only while fresh.
 
 The cluster on 2 cores is CPU-bound, and a role's main loop runs every tick on caches its 32
-neighbours have just emptied, where interpreted Python pays most (README, "The hot path").  The
+neighbours have just emptied, where interpreted Python pays most (docs/performance.md, "The hot path").  The
 modules in `HOT` are compiled from their unchanged sources into `native_dir()` (`make` does it;
 `python -m tasknet.build_native`), one extension per module and a manifest with the SHA-256 of the
 source each was built from.  `install()` (called by `tasknet/__init__.py`) puts a finder in front
