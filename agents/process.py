@@ -126,7 +126,10 @@ def run_sensor(sc: Scenario, opts: RoleOptions, sensor_id: int) -> int:
             # last decision it had (its s and s_next read on, so no final in case: that would be 30 more)
             if tick is None or y_t is None or tick["held"]:
                 rt.counters.missing_inputs += 1
-            guessing = tick is None          # on the last tick's eta and s: send the final in case it is s(t)
+            # on the last tick's eta and s; lock-step: send the final in case it is s(t) (the center waits for it).
+            # Realtime: only as the s or s_next of that decision; the center waits for nobody past its deadline,
+            # and every sensor's final in case, once y(t) came late to most, made s(t)'s late too (2026-12-18)
+            guessing = tick is None and not clock.realtime
             tick = tick or last_tick
             if y_t is None:
                 y_t = sc.C[i] @ xhat   # no measurement in time: predict without correction

@@ -60,6 +60,7 @@ class Counters:
     lost: int = 0              # incoming null messages: a sender's loss fault lost them (lock-step)
     failovers: int = 0         # center: s(t) was gone and another sensor was read
     open_loop: int = 0         # center: ticks predicted without any estimate
+    reseeded: int = 0          # center: ... of which predicted from an estimate that came late (I23)
     recovered: int = 0         # samples asked again from their sender after a long lock-step wait (bus/recovery.py)
     recovered_spare: int = 0   # ... whose original came meanwhile (dropped: neither late nor duplicate)
     duplicate: int = 0
@@ -183,7 +184,7 @@ class RoleRuntime:
         stats = {"zid": zid, "peers": ",".join(peers),
                  "late": c.late, "missed": c.missed, "dropped_invalid": c.dropped_invalid, "sent": c.sent,
                  "received": c.received, "left_out_dead": c.left_out_dead, "failovers": c.failovers,
-                 "open_loop": c.open_loop, "rejoins": c.rejoins, "skipped": c.skipped,
+                 "open_loop": c.open_loop, "reseeded": c.reseeded, "rejoins": c.rejoins, "skipped": c.skipped,
                  "missing_inputs": c.missing_inputs, "lost": c.lost, "recovered": self.node.recovered,
                  "held_inputs": c.held_inputs, "impaired_lost": c.impaired_lost + self.impairment.dropped,
                  "delay_ms": self.impairment.ms, "jitter_ms": self.impairment.jitter_ms,

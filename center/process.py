@@ -3,8 +3,8 @@
     start:  when every role is ready, release tick 0 (center/u/start, center/tick/0)
     For t = T_u, T_u + 1, ...   (before T_u: u = 0, no switching)
         receive xhat_{s(t)}(t) from sensor s(t)          net/<s>/est/<t>/<L>
-            (s(t) gone, late or its estimate lost: read the backup s_next instead, or predict open loop;
-             model/failover.py)
+            (s(t) gone, late or its estimate lost: read the backup s_next instead, or predict open loop
+             from the newest estimate that came, I23; model/failover.py)
         u(t) by (5); f(t) with chi(t), phi(t) of (6); switch?   model.control.CenterLaw
         send u(t) to the plant, with {eta, t_eta, s, s_next} valid at t+1    center/u/<t>
             (the plant relays that decision to each sensor with y(t+1): the sensors' tick(t+1))
@@ -21,7 +21,7 @@ from tasknet.bus import codec
 from tasknet.bus.clock import CENTER_MARGIN, PACE_TICKS, realtime_lead
 from tasknet.bus.keys import HELLO, role_name
 from tasknet.bus.runtime import RoleOptions, RoleRuntime, start_timeout, wait_until
-from tasknet.model.control import CenterLaw
+from tasknet.model.control import CenterLaw, open_loop
 from tasknet.model.failover import backup_sensor, detectable_sensors, hop_matrix
 from tasknet.model.switching import CAUSES, NO_SWITCH
 from tasknet.model.system import Scenario
@@ -55,6 +55,8 @@ def run_center(sc: Scenario, opts: RoleOptions, expect: set[str]) -> int:
         clock = [0]
         ready: set[str] = set()
         progress: dict[int, int] = {}   # sensor (0-based) -> the newest tick it has reported (PACE_TICKS)
+        came_late = LateEstimate()
+        read_from: set[int] = set()     # (0-based) the sensors whose late estimates it keeps
 
         def on_ready(key: str, is_ready: bool) -> None:
             role = keys.role_of_token(key)
@@ -102,7 +104,9 @@ def run_center(sc: Scenario, opts: RoleOptions, expect: set[str]) -> int:
                     progress[msg.i - 1] = msg.t
                 key = (msg.t, msg.i - 1)
                 if msg.t < clock[0]:
-                    rt.counters.ignored += 1   # s_next's spare estimate for a tick already done
+                    rt.counters.ignored += 1   # s_next's spare estimate for a tick already done, or a late one
+                    if not msg.lost and msg.i - 1 in read_from:
+                        came_late.offer(msg.t, msg.body["x"])
                 elif msg.t > clock[0] + WINDOW:
                     rt.counters.late += 1
                 elif key in finals:
@@ -116,6 +120,7 @@ def run_center(sc: Scenario, opts: RoleOptions, expect: set[str]) -> int:
         rt.release()
 
         backup = [next_sensor(sc, 0)]   # s_next of the last decision sent: its final estimate is always sent
+        read_from = {int(law.sensor()[0]), backup[0]}
         hops = hop_matrix(sc.adjacency)   # asked every tick of the last stage (s_next = s there)
         # realtime: tick t begins at t0 + t P
         t0 = time.time() + realtime_lead(sc.n_sensors) if opts.period_s else 0.0
@@ -185,8 +190,10 @@ def run_center(sc: Scenario, opts: RoleOptions, expect: set[str]) -> int:
                         rt, lambda t=t: plant_at[0] >= t, on_message, rt.clock.timeout(t)):
                     # open loop paces on nothing but the plant: never compute u(t) before the plant is at t
                     return rt.stopped(f"the plant at tick {t} (it is at {plant_at[0]})")
-                # no live sensor could answer: predict open loop, xhat(t) = A xhat(t-1) + B u(t-1)
-                xhat_s = got if got is not None else sc.A @ xhat_s + sc.B @ u_prev
+                if got is not None:
+                    xhat_s = came_late.read(t, got)
+                else:   # no estimate in time: predict open loop, from the newest that came (I23)
+                    xhat_s = came_late.predict(rt, sc, t, xhat_s, u_prev)
                 if _missed(mode) and not _missed(previous_mode):
                     rt.event(t, f"{mode} (counted each tick until its estimates come in time again)", "WARN")
                 elif _missed(previous_mode) and not _missed(mode):
@@ -199,10 +206,12 @@ def run_center(sc: Scenario, opts: RoleOptions, expect: set[str]) -> int:
             done = bool(law.complete[0])
             cause = int(d.cause[0])
             u_prev = d.u[0]
+            came_late.sent(t, u_prev)
             if not done:
                 leave_undetectable_part(t)
             rt.send(keys.u(t), codec.u_msg(t, d.u[0], done, None if done else decision()),
                     None if done else ("u", t))
+            read_from = {s, int(law.sensor()[0]), backup[0]}   # (at t + 1: s(t)'s late estimate counts too)
             rt.send(keys.status(t), codec.status_msg(t, eta, s + 1, xhat_s, d.r[0], d.u[0], float(d.f[0]),
                                                      float(d.chi[0]), float(d.phi[0]), cause, done))
             if done:   # (after the status: the recorder learns of the end before the sensors leave)
@@ -250,6 +259,44 @@ def _estimate_for(rt: RoleRuntime, law: CenterLaw, sc: Scenario, t: int, s: int,
             return finals.pop((t, backup)), backup, f"sensor {s + 1} {why}, read sensor {backup + 1}"
     rt.counters.open_loop += 1
     return None, s, f"sensor {s + 1} {why}, open loop"
+
+
+class LateEstimate:
+    """Interpretation I23: with no estimate in time (realtime overload, say) the center predicts open loop from
+    the newest estimate it has, even one that came after its tick was done, through the u it sent since:
+    xhat(t) = open_loop(xhat_s(t'), u(t'), ..., u(t-1)).  Predicting from its own last prediction instead
+    drifts with every u the plant held and every w, and on an overloaded machine, where every estimate
+    comes a little late, nothing ever corrects it: the plant diverged (2026-12-18)."""
+
+    KEEP = 2 * WINDOW   # ticks of u kept: an estimate older than that is not worth predicting from
+
+    def __init__(self) -> None:
+        self.newest = -1                    # the tick of the newest estimate the center's xhat_s rests on
+        self.late: tuple[int, np.ndarray] | None = None
+        self.inputs: dict[int, np.ndarray] = {}
+
+    def offer(self, t: int, x: np.ndarray) -> None:
+        """An estimate of a sensor the center reads, for tick t, which came after t was done."""
+        if t > self.newest and (self.late is None or t > self.late[0]):
+            self.late = (t, x)
+
+    def sent(self, t: int, u: np.ndarray) -> None:
+        self.inputs[t] = u
+        self.inputs.pop(t - self.KEEP, None)
+
+    def read(self, t: int, x: np.ndarray) -> np.ndarray:
+        """xhat_s(t) came in time."""
+        self.newest, self.late = t, None
+        return x
+
+    def predict(self, rt: RoleRuntime, sc: Scenario, t: int, xhat_prev: np.ndarray, u_prev: np.ndarray) -> np.ndarray:
+        """xhat(t) open loop: from the estimate that came late if it is newer, else xhat(t) = A xhat(t-1) + B u(t-1)."""
+        if self.late is not None and all(k in self.inputs for k in range(self.late[0], t)):
+            t_late, x = self.late
+            self.newest, self.late = t_late, None
+            rt.counters.reseeded += 1
+            return open_loop(x, [self.inputs[k] for k in range(t_late, t)], sc.A, sc.B)
+        return open_loop(xhat_prev, [u_prev], sc.A, sc.B)
 
 
 class Finals(dict):

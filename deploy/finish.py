@@ -131,7 +131,9 @@ def _print_summary(sc: Scenario, out: Path, summary: dict, ticks: int, end: RunE
         print(f"  realtime: {keep.line()}")
     open_loop = (messages.get("center") or {}).get("open_loop", 0)
     if open_loop:
-        print(f"  open loop: {open_loop} of {ticks} ticks predicted without any estimate")
+        reseeded = (messages.get("center") or {}).get("reseeded", 0)
+        print(f"  open loop: {open_loop} of {ticks} ticks predicted without any estimate in time"
+              + (f" ({reseeded} from one that came late)" if reseeded else ""))
     print(f"  switches: {causes or 'none'}")
     err = summary["errors"]
     print(f"  final errors: estimation {err['estimation_final']:.4g}, tracking {err['tracking_final']:.4g}")

@@ -28,6 +28,13 @@ def plant_step(x: np.ndarray, u: np.ndarray, w: np.ndarray, A: np.ndarray, B: np
     return x @ A.T + u @ B.T + w
 
 
+def open_loop(xhat: np.ndarray, inputs: list[np.ndarray], A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """xhat(t + k) = A xhat(t+k-1) + B u(t+k-1) through inputs u(t), ..., u(t+k-1): system (1) without w."""
+    for u in inputs:
+        xhat = A @ xhat + B @ u
+    return xhat
+
+
 def measure(x: np.ndarray, v: np.ndarray, C: np.ndarray) -> np.ndarray:
     """y_i(t) = C_i x(t) + v_i(t) for every sensor, system (1); C zero-padded (N, M_max, n)."""
     return np.einsum("imn,...n->...im", C, x) + v

@@ -51,6 +51,10 @@ def run_plant(sc: Scenario, opts: RoleOptions) -> int:
         inputs: dict[int, tuple[np.ndarray, bool, list[int] | None] | None] = {}
         decision: list[list[int] | None] = [None]   # the center's last decision, for the tick published next
         stale = [False]   # it came with an earlier u than u(t-1): that one was held
+        # realtime: the newest u that came after its tick was done, and its decision: what a hold applies
+        # next (I23), not the last u that came in time, which under a steady overload may be ancient
+        came_late: list = [-1, None, None]
+        held_from = [-1]   # the tick of the u the plant holds
         t0 = [0.0]
 
         def on_message(msg: codec.Message) -> None:
@@ -62,6 +66,8 @@ def run_plant(sc: Scenario, opts: RoleOptions) -> int:
             elif msg.kind == "u":
                 if not current[0] <= msg.t <= current[0] + WINDOW:
                     rt.counters.late += 1
+                    if held_from[0] < msg.t < current[0] and not msg.lost and msg.t > came_late[0]:
+                        came_late[:] = [msg.t, msg.body["u"], msg.body.get("d")]
                 elif msg.t in inputs:
                     rt.counters.duplicate += 1
                 else:   # None: lost (lock-step: its null message came), held like a late one
@@ -101,8 +107,12 @@ def run_plant(sc: Scenario, opts: RoleOptions) -> int:
             if came and inputs[t] is not None:
                 u, done, decision[0] = inputs.pop(t)
                 held = stale[0] = False
+                held_from[0] = t
             elif (came or clock.realtime) and not rt.stop.is_set():
                 inputs.pop(t, None)
+                if came_late[0] > held_from[0]:   # a newer u came late: hold that one (I23)
+                    held_from[0], u_held = came_late[0], came_late[1]
+                    decision[0] = came_late[2] or decision[0]
                 u, done, held, stale[0] = u_held, False, True, True
                 rt.counters.held_inputs += 1
             else:

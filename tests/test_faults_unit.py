@@ -391,3 +391,36 @@ def test_a_relaying_sensor_is_told_so_instead_of_the_rerun_url(tmp_path):
     assert "--rerun-url" in node_argv(run, "plant", place) and "--relay-telemetry" not in node_argv(run, "center", place)
     direct = RunArgs(tmp_path / "s.toml", "r", tmp_path, rerun_url="rerun+http://127.0.0.1:9/proxy")
     assert "--rerun-url" in node_argv(direct, "sensor", place, 3)
+
+
+def test_open_loop_predicts_from_the_newest_estimate_even_one_that_came_late(small):   # I23
+    from types import SimpleNamespace
+
+    from tasknet.bus.runtime import Counters
+    from tasknet.center.process import LateEstimate
+    from tasknet.model.control import open_loop
+
+    rng = np.random.default_rng(3)
+    A, B = small.A, small.B
+    us = {t: rng.normal(size=small.p) for t in range(40)}
+    rt = SimpleNamespace(counters=Counters())
+    est = LateEstimate()
+    for t in range(6):
+        est.sent(t, us[t])
+    x2, x1, x4 = (rng.normal(size=small.n) for _ in range(3))
+    assert np.array_equal(est.read(2, x2), x2)          # in time: used as it is
+    est.offer(1, x1)                                    # older than what the estimate rests on: no use
+    prev = rng.normal(size=small.n)
+    assert np.allclose(est.predict(rt, small, 3, prev, us[2]), A @ prev + B @ us[2])
+    est.offer(4, x4)                                    # s(4)'s estimate, after tick 4 was done
+    got = est.predict(rt, small, 6, prev, us[5])
+    assert np.allclose(got, A @ (A @ x4 + B @ us[4]) + B @ us[5])
+    assert np.allclose(got, open_loop(x4, [us[4], us[5]], A, B)) and rt.counters.reseeded == 1
+    # used once: the next tick without an estimate predicts from that prediction
+    assert np.allclose(est.predict(rt, small, 7, got, us[6]), A @ got + B @ us[6]) and rt.counters.reseeded == 1
+    est.offer(5, x1)                                    # older than the tick the prediction rests on (4 -> 6, 7)
+    assert est.late is not None and est.newest == 4     # (newer than 4: kept, though the chain went on)
+    for t in range(6, 40):
+        est.sent(t, us[t])
+    # too old to predict from (its u are forgotten): from the last prediction
+    assert np.allclose(est.predict(rt, small, 39, prev, us[38]), A @ prev + B @ us[38])

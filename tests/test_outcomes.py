@@ -69,6 +69,12 @@ def test_realtime_overload_keeps_every_node_and_says_it_did_not_keep_up(tmp_path
     # 32 ms here, which a loaded CI machine did once (a fresh clone, 2026-12-17): no loop of rejoins
     rejoins = sum(m.get("rejoins", 0) for m in s["messages"].values() if m)
     assert rejoins <= 2 and k["skipped"] > 10 * max(rejoins, 1), (rejoins, k["skipped"])
+    # the center predicted open loop, some ticks from an estimate that came late (I23; unit-tested in
+    # test_faults_unit); and no sensor sent its final in case it was s(t): the center ignores such
+    center = s["messages"]["center"]
+    assert center["open_loop"] > 0 and 0 <= center["reseeded"] <= center["open_loop"]
+    # (s(t) and s_next send their finals: at most 2 a tick come after their tick, where all N did before)
+    assert center["ignored"] < 2 * s["ticks"], center
 
 
 def test_realtime_that_keeps_up_exits_zero(tmp_path):
