@@ -106,7 +106,7 @@ def run_cluster(scenario: Path, *extra: str, ok_codes: tuple[int, ...] = (0,), e
             "threads_per_sensor_median": float(np.median(threads)) if threads else None,
             "startup_s": summary["startup_s"], "wall_s": wall, "processes": summary["processes"],
             "cpu_s_per_tick": cpu_per_tick, "rss_mb_per_sensor_median": rss_mb,
-            "switches": [(s["t"], s["cause"]) for s in summary["switches"]]}
+            "switches": [(s["t"], s["cause"]) for s in summary["switches"]], "errors": summary.get("errors")}
 
 
 def variant(text: str, rounds: int | None = None, stages: list[int] | None = None) -> str:

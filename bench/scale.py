@@ -20,11 +20,17 @@ def bench_scale() -> dict:
 
 
 def bench_realtime() -> dict:
-    out: dict = {"note": "the paper scenario with stages 200/200/200 (600 ticks), --realtime, no recording"}
+    out: dict = {"note": "the paper scenario with stages 200/200/200 (600 ticks), --realtime, no recording; "
+                         "error_vs_lockstep: the final estimation error over that of a lock-step run of the same "
+                         "scenario and noise (the target: within 2x)"}
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "paper-600.toml"
         path.write_text(variant(PAPER.read_text(), stages=[200, 200, 200]))
+        out["lockstep"] = lockstep = run_cluster(path, "--no-rerun")
+        reference = (lockstep.get("errors") or {}).get("estimation_final")
         for period in (20, 15, 10, 2):
-            out[f"period_{period}ms"] = run_cluster(path, "--no-rerun", "--realtime", "--period", str(period),
-                                                    ok_codes=(0, 4))
+            row = run_cluster(path, "--no-rerun", "--realtime", "--period", str(period), ok_codes=(0, 4))
+            final = (row.get("errors") or {}).get("estimation_final")
+            row["error_vs_lockstep"] = final / reference if final is not None and reference else None
+            out[f"period_{period}ms"] = row
     return out
