@@ -29,9 +29,9 @@ def plant_step(x: np.ndarray, u: np.ndarray, w: np.ndarray, A: np.ndarray, B: np
 
 
 def open_loop(xhat: np.ndarray, inputs: list[np.ndarray], A: np.ndarray, B: np.ndarray) -> np.ndarray:
-    """xhat(t + k) = A xhat(t+k-1) + B u(t+k-1) through inputs u(t), ..., u(t+k-1): system (1) without w."""
+    """xhat(t + k) through inputs u(t), ..., u(t+k-1): plant_step without w, system (1)."""
     for u in inputs:
-        xhat = A @ xhat + B @ u
+        xhat = plant_step(xhat, u, 0.0, A, B)
     return xhat
 
 

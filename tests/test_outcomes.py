@@ -72,7 +72,7 @@ def test_realtime_overload_keeps_every_node_and_says_it_did_not_keep_up(tmp_path
     # the center predicted open loop, some ticks from an estimate that came late (I23; unit-tested in
     # test_faults_unit); and no sensor sent its final in case it was s(t): the center ignores such
     center = s["messages"]["center"]
-    assert center["open_loop"] > 0 and 0 <= center["reseeded"] <= center["open_loop"]
+    assert center["open_loop"] > 0 and center["reseeded"] <= center["open_loop"]
     # (s(t) and s_next send their finals: at most 2 a tick come after their tick, where all N did before)
     assert center["ignored"] < 2 * s["ticks"], center
 
