@@ -122,15 +122,17 @@ class Inbox:
             self.y[msg.t] = _data(msg, "y")
             self.ticks[msg.t] = None if msg.lost else msg.body["tick"]
 
-    def express_round(self, t: int, l: int, got: dict[int, np.ndarray | None], waited: list[int]) -> None:
+    def express_round(self, t: int, l: int, got: dict[int, np.ndarray | None], waited: list[int],
+                      timeout: float) -> None:
         """The iterates xbar_{j,l}(t) of the step under way from the neighbours `waited` for (each expected(j, t):
-        admitted, and the round in its window), by the express lane, into `got`: what on_message does with them."""
+        admitted, and the round in its window), by the express lane within the round's `timeout`, into `got`:
+        what on_message does with them."""
         rt = self.rt
         keys, codec, est_from = rt.keys, rt.codec, rt.counters.est_from
         want = {keys.est(j, t, l): j for j in waited}
         if not want:
             return
-        for key, payload in rt.take_expected(want, len(want)):
+        for key, payload in rt.take_expected(want, len(want), timeout):
             j = want[key]
             x = codec.est_x(payload, j, t, l)
             if x is None:

@@ -112,7 +112,7 @@ def run_sensor(sc: Scenario, opts: RoleOptions, sensor_id: int) -> int:
                 t, xhat = start
                 continue
             if box.inputs_missing(t):   # (in a healthy lock-step tick the next sample is y(t))
-                rt.expect({keys.y(sensor_id, t): t}, 1, on_message)
+                rt.expect({keys.y(sensor_id, t): t}, 1, on_message, clock.timeout(t + 1, scale=6))
             have = not box.inputs_missing(t) or \
                 wait_for(rt, lambda t=t: box.inputs_missing(t), box.interrupted, on_message,
                          clock.timeout(t + 1, scale=6), recover=lambda t=t: box.inputs_keys(t))
@@ -153,15 +153,15 @@ def run_sensor(sc: Scenario, opts: RoleOptions, sensor_id: int) -> int:
                     return [j for j in nbrs
                             if j not in got and box.expected(j, t + 1) and not box.overtaken(j, t + 1, l)]
 
+                # (lock-step: 6 watchdogs, as for y(t): a plant frozen while it published y(t) holds some
+                # neighbours back that long, and what was lost is asked again)
+                round_end = t + 1 + SENSOR_SPAN * (l + 1) / sc.L
                 if len(got) < degree_max and rt.express():
-                    box.express_round(t + 1, l, got, missing())
+                    box.express_round(t + 1, l, got, missing(), clock.timeout(round_end, scale=6))
                 # (every neighbour's iterate here: nothing is missing, and nothing to ask of the inbox)
                 if len(got) < degree_max:
                     wait_for(rt, lambda got=got, missing=missing: 0 if len(got) == degree_max else len(missing()),
-                             box.interrupted, on_message,
-                             # (lock-step: 6 watchdogs, as for y(t): a plant frozen while it published y(t)
-                             # holds some neighbours back that long, and what was lost is asked again)
-                             clock.timeout(t + 1 + SENSOR_SPAN * (l + 1) / sc.L, scale=6),
+                             box.interrupted, on_message, clock.timeout(round_end, scale=6),
                              recover=lambda m=missing, t=t, l=l: [keys.est(j, t + 1, l) for j in m()])
                 if box.interrupted():   # the run ended (or moved on) during this round
                     break

@@ -274,30 +274,32 @@ class RoleRuntime:
         return self._counted(self.links.admit(msg))
 
     def express(self) -> bool:
-        """Whether a lock-step wait may take what it expects by the express lane (take_expected): no link rule
-        to apply, no token going parked, the handshake over."""
+        """Whether a wait may take what it expects by the express lane (take_expected): no link rule to apply,
+        no token going parked, the handshake over.  Lock-step and realtime alike: the lane waits no longer
+        than the wait's own deadline, and what comes after it takes the general path (late, counted)."""
         links, node = self.links, self.node
-        return not (self.clock.realtime or links.holding or links.faults or links.base or node.parked()
+        return not (links.holding or links.faults or links.base or node.parked()
                     or (self.handshake is not None and not self.handshake.released))
 
-    def take_expected(self, want: dict[str, object], need: int) -> list[tuple[str, bytes]]:
+    def take_expected(self, want: dict[str, object], need: int, timeout: float) -> list[tuple[str, bytes]]:
         """Up to `need` of the samples a wait expects, keyed by `want`, taken straight from the mailbox while they
-        are the next ones there, for at most EXPRESS_S (bus/session.Node.take_expected); the wait's own loop
-        (wait_until) takes the rest and everything else.  In a healthy lock-step tick this is every sample a
-        sensor waits for, without the general path's decoding by kind and its deadline bookkeeping."""
+        are the next ones there, for at most EXPRESS_S and the wait's `timeout` (bus/session.Node.take_expected);
+        the wait's own loop (wait_until) takes the rest and everything else.  In a healthy tick this is every
+        sample a sensor waits for, without the general path's decoding by kind and its deadline bookkeeping."""
         started = time.monotonic()
-        taken = self.node.take_expected(want, need, min(EXPRESS_S, max(0.0, self.due_in())))
+        taken = self.node.take_expected(want, need, max(0.0, min(EXPRESS_S, self.due_in(), timeout)))
         self.counters.received += len(taken)
         if len(taken) == need:   # what wait_until notes of a wait that ended in what it waited for
             self.ask_delay.waited(time.monotonic() - started)
         self.heartbeat()
         return taken
 
-    def expect(self, want: dict[str, object], need: int, on_message: Callable[[Message], None]) -> None:
-        """Before a lock-step wait: what it expects, by the express lane if it is open, through admit() to
-        on_message (y(t) of a sensor, u(t) of the plant); whatever is still missing is the wait's."""
+    def expect(self, want: dict[str, object], need: int, on_message: Callable[[Message], None],
+               timeout: float) -> None:
+        """Before a wait of `timeout` seconds: what it expects, by the express lane if it is open, through admit()
+        to on_message (y(t) of a sensor, u(t) of the plant); whatever is still missing is the wait's."""
         if self.express():
-            for key, payload in self.take_expected(want, need):
+            for key, payload in self.take_expected(want, need, timeout):
                 msg = self.admit(key, payload)
                 if msg is not None:
                     on_message(msg)

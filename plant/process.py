@@ -101,7 +101,7 @@ def run_plant(sc: Scenario, opts: RoleOptions) -> int:
         while True:
             rt.tick = t
             if t not in inputs:
-                rt.expect({keys.u(t): t}, 1, on_message)
+                rt.expect({keys.u(t): t}, 1, on_message, clock.timeout(t + 1, scale=6))
             came = wait_until(rt, lambda t=t: t in inputs, on_message, timeout=clock.timeout(t + 1, scale=6),
                               recover=lambda t=t: [keys.u(t)])
             if came and inputs[t] is not None:

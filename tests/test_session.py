@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import signal
 import time
 
 from tasknet.bus.keys import Keys
+from tasknet.bus.runtime import EXPRESS_S, RoleOptions, RoleRuntime
 from tasknet.bus.session import WAKE, Node
 from tasknet.deploy.rerun_server import free_port
 
@@ -118,3 +120,37 @@ def test_the_express_lane_takes_only_what_the_wait_expects_and_stops_at_anything
     finally:
         other.close()
         node.close()
+
+
+def test_the_express_lane_is_open_in_realtime_and_keeps_the_wait_s_own_deadline(small):
+    """RoleRuntime.take_expected in realtime: what came is taken by key, and with nothing coming it gives up at
+    the wait's wall-clock deadline (a tick's or a round's), not after EXPRESS_S."""
+    saved = {sig: signal.getsignal(sig) for sig in (signal.SIGTERM, signal.SIGINT, signal.SIGCONT)}
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    rt = RoleRuntime(small, RoleOptions("rtexpress", connect=[], mode="peer", listen=[endpoint], period_s=0.05),
+                     "sensor/4")
+    keys = rt.keys
+    other = Node(keys, "sensor/1", mode="peer", connect=[endpoint])
+    try:
+        rt.node.subscribe(keys.est_of(1, small.L))
+        alive = rt.watch_alive({"sensor/1"})
+        other.token(keys.alive("sensor/1"))
+        deadline = time.monotonic() + 10
+        while "sensor/1" not in alive and time.monotonic() < deadline:
+            rt.receive(0.05)
+        assert "sensor/1" in alive
+        rt.release()
+        rt._health_at = time.monotonic()   # (its next report half a second off: not what ends the lane)
+        rt.clock.start(time.time())
+        assert rt.clock.realtime and rt.express()
+        other.put(keys.est(1, 5, 0), b"a")
+        assert rt.take_expected({keys.est(1, 5, 0): 1}, 1, rt.clock.timeout(20)) == [(keys.est(1, 5, 0), b"a")]
+        ends_in = rt.clock.timeout(rt.clock.current_tick() + 2)   # 50-100 ms
+        started = time.monotonic()
+        assert rt.take_expected({keys.est(1, 6, 0): 1}, 1, ends_in) == []
+        assert ends_in - 0.01 <= time.monotonic() - started < min(EXPRESS_S, ends_in + 0.1)
+    finally:
+        other.close()
+        rt.close()
+        for sig, handler in saved.items():
+            signal.signal(sig, handler)
