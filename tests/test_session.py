@@ -139,12 +139,18 @@ def test_the_express_lane_is_open_in_realtime_and_keeps_the_wait_s_own_deadline(
         while "sensor/1" not in alive and time.monotonic() < deadline:
             rt.receive(0.05)
         assert "sensor/1" in alive
+        settled = time.monotonic() + 0.3   # (declarations spread; whatever else was on its way is taken)
+        while time.monotonic() < settled:
+            rt.receive(0.05)
         rt.release()
-        rt._health_at = time.monotonic()   # (its next report half a second off: not what ends the lane)
         rt.clock.start(time.time())
         assert rt.clock.realtime and rt.express()
         other.put(keys.est(1, 5, 0), b"a")
+        time.sleep(0.2)
+        rt._health_at = time.monotonic()   # (its next report half a second off: not what ends the lane)
         assert rt.take_expected({keys.est(1, 5, 0): 1}, 1, rt.clock.timeout(20)) == [(keys.est(1, 5, 0), b"a")]
+        for _ in range(3):   # (the wake-ups that sample left: any wake-up ends the lane at once, as a signal's does)
+            assert rt.receive(0.0) is None
         ends_in = rt.clock.timeout(rt.clock.current_tick() + 2)   # 50-100 ms
         started = time.monotonic()
         assert rt.take_expected({keys.est(1, 6, 0): 1}, 1, ends_in) == []
