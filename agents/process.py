@@ -29,7 +29,7 @@ import numpy as np
 
 from tasknet.agents.inbox import Inbox
 from tasknet.bus import codec
-from tasknet.bus.clock import PACE_TICKS, SENSOR_SPAN, WARM_UP_S
+from tasknet.bus.clock import SENSOR_SPAN, WARM_UP_S, beacon_at
 from tasknet.bus.keys import HELLO, role_name
 from tasknet.bus.runtime import RoleOptions, RoleRuntime, start_timeout, wait_for, wait_until
 from tasknet.bus.telemetry import entity_sensor
@@ -138,7 +138,7 @@ def run_sensor(sc: Scenario, opts: RoleOptions, sensor_id: int) -> int:
             xbar = gathered_update(update[t >= sc.T_u], xhat, y_t, r, u_r)   # local_update, gathered
             # (lock-step: every PACE_TICKS a beacon for the center's pace too, bus/clock.py)
             may_be_s = guessing or sensor_id in (tick["s"], tick["s_next"]) or \
-                (not clock.realtime and (t + 1) % PACE_TICKS == 0)
+                (not clock.realtime and beacon_at(sensor_id, t + 1))
             received, missed = [], 0
             for l in range(sc.L + 1):
                 if l < sc.L or may_be_s:

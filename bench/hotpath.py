@@ -32,7 +32,7 @@ sys.path.insert(0, str(ROOT))
 
 from tasknet.bus import codec  # noqa: E402
 from tasknet.bus import session as bus_session  # noqa: E402
-from tasknet.bus.clock import PACE_TICKS  # noqa: E402
+from tasknet.bus.clock import beacon_at  # noqa: E402
 from tasknet.bus.keys import HELLO, Keys, role_name  # noqa: E402
 from tasknet.bus.runtime import RoleOptions  # noqa: E402
 from tasknet.model.graph import neighbours  # noqa: E402
@@ -204,8 +204,8 @@ def _world_center(sc: Scenario, keys: Keys, ticks: int) -> Callable:
                 return
             t += 1
             s.send(keys.x(t), codec.x_msg(t, x))
-            # s(t) and its backup; every sensor on the lock-step pace's ticks (bus/clock.PACE_TICKS)
-            senders = range(1, sc.n_sensors + 1) if t % PACE_TICKS == 0 else sorted(set(body["d"][2:]))
+            # s(t) and its backup; the sensors whose pace beacon falls on t (bus/clock.beacon_at)
+            senders = sorted(set(body["d"][2:]) | {i for i in range(1, sc.n_sensors + 1) if beacon_at(i, t)})
             for i in senders:
                 s.send(keys.est(i, t, sc.L), codec.est_msg(i, t, sc.L, x))
     roles = ["plant"] + [role_name("sensor", i) for i in range(1, sc.n_sensors + 1)]

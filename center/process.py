@@ -18,7 +18,7 @@ import time
 import numpy as np
 
 from tasknet.bus import codec
-from tasknet.bus.clock import CENTER_MARGIN, PACE_TICKS, realtime_lead
+from tasknet.bus.clock import CENTER_MARGIN, PACE_TICKS, beacon_at, realtime_lead
 from tasknet.bus.keys import HELLO, role_name
 from tasknet.bus.runtime import RoleOptions, RoleRuntime, start_timeout, wait_until
 from tasknet.model.control import CenterLaw, open_loop
@@ -80,12 +80,14 @@ def run_center(sc: Scenario, opts: RoleOptions, expect: set[str]) -> int:
 
         unready_since: dict[int, float] = {}   # alive sensors seen resynchronising, since when
 
+        beaconing = [[(role, i) for role, i in sensor_of.items() if beacon_at(i + 1, k)] for k in range(PACE_TICKS)]
+
         def lagging(tau: int) -> list[int]:
-            """Sensors (0-based) the pace waits for at tau: in sync (alive, `ready`) and not at tau yet, or
-            alive and resynchronising for less than RESYNC_WAIT_S (it rejoins at the tick the run waits at,
-            not behind a run that raced on without it)."""
+            """Sensors (0-based) whose beacon falls on tau that the pace waits for: in sync (alive, `ready`) and
+            not at tau yet, or alive and resynchronising for less than RESYNC_WAIT_S (it rejoins at the tick
+            the run waits at, not behind a run that raced on without it)."""
             now, late = time.monotonic(), []
-            for role, i in sensor_of.items():
+            for role, i in beaconing[tau % PACE_TICKS]:
                 if role not in alive:
                     continue
                 if role in ready:
@@ -179,8 +181,8 @@ def run_center(sc: Scenario, opts: RoleOptions, expect: set[str]) -> int:
                     # s(t)'s estimate needs y(t): a plant that is slow (or paused) is not a late sensor
                     wait_until(rt, lambda t=t: plant_at[0] >= t, on_message, rt.clock.timeout(t, scale=6),
                                recover=lambda t=t: [keys.x(t)])
-                    if t % PACE_TICKS == 0:   # every sensor in sync at most 2 PACE_TICKS behind (bus/clock.py)
-                        tau = t - PACE_TICKS
+                    tau = t - PACE_TICKS   # every sensor in sync at most 2 PACE_TICKS behind (bus/clock.py)
+                    if tau >= 0 and lagging(tau):
                         wait_until(rt, lambda tau=tau: not lagging(tau), on_message, rt.clock.timeout(t, scale=6),
                                    recover=lambda tau=tau: [keys.est(i + 1, tau, sc.L) for i in lagging(tau)])
                 got, s, mode = _estimate_for(rt, law, sc, t, s, finals, alive, backup[0], on_message)
