@@ -25,8 +25,8 @@ def test_each_sensor_beacons_once_every_pace_ticks_and_each_tick_a_fifth_of_them
 
 @pytest.mark.cluster
 def test_the_center_hears_every_sensor_every_pace_ticks_and_never_all_at_once(tmp_path, paper):
-    """Tapped on the bus (--insecure: an outsider's session): the finals of each tick come from s(t), s_next
-    and the backup, and the sixth of the sensors whose beacon falls on it; every sensor's beacon comes every
+    """Tapped on the bus (--insecure: an outsider's session): the finals of each tick come from s(t) and
+    s_next(t) and the fifth of the sensors whose beacon falls on it; every sensor's beacon comes every
     PACE_TICKS ticks; and the run still equals the engine."""
     path = short_paper(tmp_path, (60, 60, 60))
     sc = load_scenario(path)
@@ -57,7 +57,7 @@ def test_the_center_hears_every_sensor_every_pace_ticks_and_never_all_at_once(tm
     first, last = heard[0] + PACE_TICKS, sc.horizon - 1
     assert first < 20 and heard[-1] == last, (heard[:5], heard[-5:])
     most = max(len(finals.get(t, ())) for t in range(first, last + 1))
-    # s(t), s_next(t) and a backup besides the beacons; at once they were all 30 on every 5th tick
+    # s(t) and s_next(t) besides the beacons, and one to spare; before, all 30 came on every 5th tick
     assert most <= math.ceil(sc.n_sensors / PACE_TICKS) + 3, most
     for i in range(1, sc.n_sensors + 1):
         for t in range(first, last + 1):
