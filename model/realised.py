@@ -1,0 +1,454 @@
+"""The error map of the network a run actually had, and the bounds chi, phi sound for it (I24).
+
+model/tight.py bounds the errors of Algorithm 2 on the nominal consensus matrix.  Under faults a
+sensor sums only the iterates that came, predicts without correction when y_i(t) did not come,
+steps on a stale tick(t), or is reseeded when it rejoins, and the center may read a backup or
+predict open loop: the error then runs through other, time-varying maps.  With the state
+
+    xi(k) = (e_1(k), ..., e_N(k), c(k), z(k)),   e_i = xhat_i - x,  c = xhat_c - x,  z = x - r_c
+
+(c the error of the estimate the center used at k, r_c the center's reference) one tick is
+
+    ẽ_i = (A + BK - m_i G_i C_i) e_i - BK c + m_i G_i v_i + B delta_i - w        local update of sensor i
+    e(k+1) = W(k) ẽ                        W(k) = prod_l (I - alpha L_{k,l}): the rounds as summed
+    z(k+1) = (A + BK) z + BK c + w + d(k) - B du(k)
+    c(k+1) = e_j(k+1)                      the center read sensor j's final of tick k+1
+           = A c(k) + B du(k) - w(k)       ... or predicted open loop from its last estimate
+
+with L_{k,l} built row by row from the neighbours each sensor summed in round l (directed where a
+loss was one-way), m_i = 1 if y_i(k) was used, delta_i = K (r_c - r_i) + u_{r,i} - u_{r,c} + du the
+known cost of a stale tick(k) or a held u (du = u_c - u_applied), d(k) = A r_c(k) + B u_r,c(k) -
+r_c(k+1) the reference's jumps.  A rejoiner's row is the mean over the neighbours whose round-0
+iterates seeded it (a convex combination), or -z + (xhat(0) - r_c): seeded from the initial estimate.
+BK, u_r and delta are zero before T_u.  Fault-free this is model/tight.py's map (c a copy of e_s).
+
+For y = E xi(t) (E picks c: chi; z: phi), with xi_det the deterministic part,
+
+    ||y(t)|| <= ||E xi_det(t)|| + q_x ||E Phi(t,0) X_e0|| + q_r ||E Phi(t,0) X_z0||
+                + sum_{k<t} [ q_w ||R(k+1) N_w|| + q_v sum_i ||R(k+1) N_{v,i}(k)|| ],   R(k) = E Phi(t, k)
+
+attained in any one direction by aligned noise.  `exact_bounds` evaluates it for every tick by one
+backward sweep batched over the targets; `WindowedBound` is the center's online form: exact back to
+an anchor a (every H ticks) and a sound tail ||E Phi(t, a)||_2 beta_a, with beta_a a bound on the
+noise-driven part of ||xi(a)|| carried from anchor to anchor.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from tasknet.model.graph import neighbours
+from tasknet.model.reference import ReferenceTable
+from tasknet.model.system import Scenario
+from tasknet.model.tight import SAFETY, block_norms
+
+CHAIN = -1     # a center source: predicted open loop from the estimate of the tick before
+WINDOW = 600   # WindowedBound's anchor spacing (certificate-notes: H = 600 costs 1.00-1.10x fault-free)
+
+
+@dataclass(frozen=True)
+class Step:
+    """What sensor i did in step k, xhat_i(k) -> xhat_i(k+1), where it was not Algorithm 2 on the whole graph.
+
+    summed: per round l = 1..L, the neighbours (0-based) whose iterate it summed; () every round nominal
+    y: y_i(k) used (False: predicted without correction)
+    tick: (eta, t_eta) it stepped on, when not the center's decision valid at k (a stale or guessed tick)
+    seed: xhat_i(k+1) seeded when it rejoined: the mean of these sensors' round-0 iterates, or "initial"
+    running: False where it did not compute the step at all (dead, paused, resynchronising)
+    """
+
+    summed: tuple[tuple[int, ...], ...] = ()
+    y: bool = True
+    tick: tuple[int, int] | None = None
+    seed: tuple[int, ...] | str | None = None
+    running: bool = True
+
+    @property
+    def nominal(self) -> bool:
+        return not self.summed and self.y and self.tick is None and self.seed is None and self.running
+
+    def mixing_key(self) -> tuple:
+        return (self.summed, self.y, self.seed, self.running)
+
+
+NOMINAL = Step()
+
+
+@dataclass
+class CenterTick:
+    """The center at tick k: the decision valid at k, where its estimate came from, u(k) sent and applied.
+
+    source = (j, t'): xhat_c(k) rests on sensor j's (0-based) final estimate of tick t', predicted open
+    loop through u(t'), ..., u(k-1) when t' < k.
+    """
+
+    eta: int
+    t_eta: int
+    source: tuple[int, int]
+    u: np.ndarray
+    u_applied: np.ndarray
+
+
+@dataclass
+class Realised:
+    """A run's realised network: each sensor's non-nominal steps and the center's ticks 0..T-1."""
+
+    steps: dict[tuple[int, int], Step] = field(default_factory=dict)    # (k, i) -> Step, deviations only
+    center: list[CenterTick] = field(default_factory=list)
+
+    @property
+    def ticks(self) -> int:
+        return len(self.center)
+
+    def step(self, k: int, i: int) -> Step:
+        return self.steps.get((k, i), NOMINAL)
+
+    def deviations_at(self, k: int) -> tuple[tuple[int, Step], ...]:
+        return self._by_tick().get(k, ())
+
+    def _by_tick(self) -> dict[int, tuple[tuple[int, Step], ...]]:
+        cached = getattr(self, "_index", None)
+        if cached is None or cached[0] != len(self.steps):
+            index: dict[int, list[tuple[int, Step]]] = {}
+            for (k, i), st in sorted(self.steps.items()):
+                if not st.nominal:
+                    index.setdefault(k, []).append((i, st))
+            cached = (len(self.steps), {k: tuple(v) for k, v in index.items()})
+            self._index = cached
+        return cached[1]
+
+    @property
+    def faulted(self) -> bool:
+        """Anything but Algorithm 2 on the whole graph with the center reading s(t) fresh and u applied."""
+        if any(not st.nominal for st in self.steps.values()):
+            return True
+        return any(c.source[1] != k or not np.array_equal(c.u, c.u_applied) for k, c in enumerate(self.center))
+
+
+def nominal_realised(sc: Scenario, decisions: list[tuple[int, int, int]], u: np.ndarray) -> Realised:
+    """A fault-free run: (eta, t_eta, s) per tick (s 0-based) and u(t) sent and applied."""
+    return Realised({}, [CenterTick(eta, t_eta, (s, k), u[k], u[k]) for k, (eta, t_eta, s) in enumerate(decisions)])
+
+
+class ErrorModel:
+    """The scenario's pieces of the realised map: per-tick matrices M(k), N_v(k), N_w, b(k), cached by structure."""
+
+    def __init__(self, sc: Scenario, table: ReferenceTable | None = None) -> None:
+        self.sc = sc
+        self.n, self.N = sc.n, sc.n_sensors
+        self.D = (self.N + 2) * self.n
+        self.table = table or ReferenceTable.build(sc.references, sc.A, sc.B)
+        self.nbrs = [tuple(int(j) for j in row) for row in neighbours(sc.adjacency)]
+        self.dims = [int(g.shape[1]) for g in sc.G]
+        self.v_cols = np.concatenate([[0], np.cumsum(self.dims)]).astype(int)
+        self.bk = sc.B @ sc.K
+        n, N = self.n, self.N
+        self.c_at, self.z_at = N * n, (N + 1) * n
+        nw = np.zeros((self.D, n))
+        nw[: self.z_at] = -np.tile(np.eye(n), (N + 1, 1))   # every e_i and c: -w ...
+        nw[self.z_at:] = np.eye(n)                           # ... z: +w
+        self.NW = nw
+        x_e0 = np.zeros((self.D, n))
+        x_e0[: self.z_at] = np.tile(np.eye(n), (N + 1, 1))   # e(0) = 1 (x) eps, and c(0) = eps (I20)
+        x_z0 = np.zeros((self.D, n))
+        x_z0[self.z_at:] = np.eye(n)
+        self.X_e0, self.X_z0 = x_e0, x_z0
+        self._cache: dict[tuple, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+
+    # -------------------------------------------------------------- one tick
+
+    def mixing(self, devs: tuple[tuple[int, Step], ...]) -> tuple[np.ndarray, tuple[int, ...]]:
+        """W(k) = prod_l (I - alpha L_{k,l}) as realised (N x N), and the sensors seeded from the initial estimate."""
+        sc, N = self.sc, self.N
+        rounds = max(sc.L, 1)
+        total = np.eye(N)
+        special = {i: st for i, st in devs if st.summed or st.seed is not None or not st.running}
+        initial = tuple(i for i, st in special.items() if st.seed == "initial")
+        for l in range(rounds if sc.L else 0):
+            w = np.eye(N) - sc.alpha * sc.laplacian if not special else self._nominal_round()
+            if special:
+                for i, st in special.items():
+                    w[i] = 0.0
+                    if st.seed is not None or not st.running:
+                        if isinstance(st.seed, tuple) and l == 0:
+                            w[i, list(st.seed)] = 1.0 / len(st.seed)
+                        else:
+                            w[i, i] = 1.0   # (rounds after a seed's, a sensor not running: kept as is)
+                        continue
+                    got = st.summed[l] if l < len(st.summed) else self.nbrs[i]
+                    w[i, i] = 1.0 - len(got) * sc.alpha
+                    if got:
+                        w[i, list(got)] = sc.alpha
+            total = w @ total
+        if not sc.L:   # L = 0: no consensus; a mean seed still averages the round-0 iterates
+            for i, st in special.items():
+                if isinstance(st.seed, tuple):
+                    total[i] = 0.0
+                    total[i, list(st.seed)] = 1.0 / len(st.seed)
+        for i in initial:
+            total[i] = 0.0
+        return total, initial
+
+    def _nominal_round(self) -> np.ndarray:
+        return np.eye(self.N) - self.sc.alpha * self.sc.laplacian
+
+    def matrices(self, k: int, realised: Realised) -> tuple[np.ndarray, np.ndarray, tuple]:
+        """(M(k), N_v(k), key): xi(k) -> xi(k+1) and the map of v(k), for the realised structure of tick k."""
+        devs = realised.deviations_at(k)
+        on = k >= self.sc.T_u
+        nxt = realised.center[k + 1].source if k + 1 < realised.ticks else (None, k + 1)
+        kind = ("fresh", nxt[0]) if nxt[1] == k + 1 else ("chain",) if nxt[0] == CHAIN else ("reseed",)
+        y_off = tuple(i for i, st in devs if not st.y or not st.running)
+        key = (tuple((i, st.mixing_key()) for i, st in devs if st.mixing_key() != NOMINAL.mixing_key()),
+               y_off, on, kind)
+        hit = self._cache.get(key)
+        if hit is None:
+            hit = self._build(devs, y_off, on, kind)
+            if len(self._cache) > 4096:
+                self._cache.clear()
+            self._cache[key] = hit
+        return hit[0], hit[1], key
+
+    def _build(self, devs, y_off, on, kind) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        sc, n, N, D = self.sc, self.n, self.N, self.D
+        w_tot, initial = self.mixing(devs)
+        bk = self.bk if on else np.zeros((n, n))
+        used = np.ones(N, dtype=bool)
+        used[list(y_off)] = False
+        F = np.stack([sc.A + bk - (sc.G[j] @ sc.C[j] if used[j] else 0.0) for j in range(N)])   # (N, n, n)
+        M = np.zeros((D, D))
+        M[: N * n, : N * n] = (w_tot[:, :, None, None] * F[None]).transpose(0, 2, 1, 3).reshape(N * n, N * n)
+        M[: N * n, self.c_at: self.z_at] = -np.tile(bk, (N, 1))
+        M[self.z_at:, self.c_at: self.z_at] = bk
+        M[self.z_at:, self.z_at:] = sc.A + bk
+        NV = np.zeros((D, int(self.v_cols[-1])))
+        for j in range(N):
+            if used[j]:
+                cols = slice(self.v_cols[j], self.v_cols[j + 1])
+                NV[: N * n, cols] = np.kron(w_tot[:, j:j + 1], sc.G[j])
+        for i in initial:   # e_i(k+1) = xhat(0) - r_c(k+1) - z(k+1)
+            rows = slice(i * n, (i + 1) * n)
+            M[rows] = -M[self.z_at:]
+            NV[rows] = 0.0
+        if kind[0] == "fresh":
+            j = kind[1]
+            M[self.c_at: self.z_at] = M[j * n:(j + 1) * n]
+            NV[self.c_at: self.z_at] = NV[j * n:(j + 1) * n]
+        elif kind[0] == "chain":
+            M[self.c_at: self.z_at, self.c_at: self.z_at] = sc.A
+        M.flags.writeable = NV.flags.writeable = False
+        return M, NV, w_tot
+
+    def mixing_of(self, key: tuple) -> np.ndarray:
+        return self._cache[key][2]
+
+    def reference(self, c: CenterTick, k: int) -> tuple[np.ndarray, np.ndarray]:
+        """(r_c(k), u_ff,c(k)): the center's reference and its feed-forward (zero before T_u)."""
+        r, u = self.table.lookup_one(c.eta, k, c.t_eta)
+        return r, (u if k >= self.sc.T_u else np.zeros_like(u))
+
+    def deterministic_input(self, k: int, realised: Realised, key: tuple) -> np.ndarray | None:
+        """b(k): the known part of xi(k+1) - M(k) xi(k) (stale ticks, held u, reference jumps, initial seeds);
+        None where it is zero."""
+        sc, n, N = self.sc, self.n, self.N
+        ck = realised.center[k]
+        if k + 1 >= realised.ticks:
+            return None
+        c1 = realised.center[k + 1]
+        on = k >= sc.T_u
+        r_c, u_c = self.reference(ck, k)
+        r_next = self.reference(c1, k + 1)[0]
+        du = ck.u - ck.u_applied
+        b = np.zeros(self.D)
+        b[self.z_at:] = sc.A @ r_c + sc.B @ u_c - r_next - sc.B @ du
+        local = np.zeros((N, n))
+        if on:
+            local[:] = sc.B @ du
+        for i, st in realised.deviations_at(k):
+            if st.tick is not None and on:
+                r_i, u_i = self.table.lookup_one(st.tick[0], k, st.tick[1])
+                local[i] = sc.B @ (sc.K @ (r_c - r_i) + u_i - u_c + du)
+        w_tot = self.mixing_of(key)
+        b[: N * n] = (w_tot @ local).reshape(-1)
+        for i in (i for i, st in realised.deviations_at(k) if st.seed == "initial"):
+            b[i * n:(i + 1) * n] = np.asarray(sc.initial_estimate, dtype=float) - r_next - b[self.z_at:]
+        kind = key[3]
+        if kind[0] == "fresh":
+            b[self.c_at: self.z_at] = b[kind[1] * n:(kind[1] + 1) * n]
+        elif kind[0] == "chain":
+            b[self.c_at: self.z_at] = sc.B @ du
+        return b if np.any(b) else None
+
+    def selectors(self) -> np.ndarray:
+        """(2 n, D): the rows of c (chi) and z (phi)."""
+        n = self.n
+        e = np.zeros((2 * n, self.D))
+        e[:n, self.c_at: self.z_at] = np.eye(n)
+        e[n:, self.z_at:] = np.eye(n)
+        return e
+
+
+def reseeds(realised: Realised) -> dict[int, tuple[int, int]]:
+    """Ticks k whose center estimate was predicted from a late estimate (j, t') with t' < k - 1 (I23)."""
+    out = {}
+    for k, c in enumerate(realised.center):
+        j, tp = c.source
+        if tp != k and j != CHAIN:
+            out[k] = (j, tp)
+    return out
+
+
+# ------------------------------------------------------------------ the deterministic part, forward
+
+
+def deterministic(model: ErrorModel, realised: Realised, until: int | None = None) -> np.ndarray:
+    """xi_det(k) for k = 0..until (default: every tick): (ticks, D)."""
+    sc, n = model.sc, model.n
+    T = realised.ticks if until is None else until + 1
+    out = np.zeros((T, model.D))
+    late = reseeds(realised)
+    for k in range(T - 1):
+        M, _, key = model.matrices(k, realised)
+        xi = M @ out[k]
+        b = model.deterministic_input(k, realised, key)
+        if b is not None:
+            xi = xi + b
+        if k + 1 in late:   # c(k+1) = A^(k+1-t') e_j(t') + sum_q A^(k-q) B du(q)
+            j, tp = late[k + 1]
+            c = out[tp, j * n:(j + 1) * n].copy()
+            for q in range(tp, k + 1):
+                cq = realised.center[q]
+                c = sc.A @ c + sc.B @ (cq.u - cq.u_applied)
+            xi[model.c_at: model.z_at] = c
+        out[k + 1] = xi
+    return out
+
+
+# ------------------------------------------------------------------ the backward sweep
+
+
+def sweep(model: ErrorModel, realised: Realised, targets: np.ndarray, stop: int) -> tuple[np.ndarray, np.ndarray]:
+    """The noise groups of ticks stop..t-1 mapped to each target t: (sum over groups of q_g ||E Phi N_g||
+    per target and block (targets, 2), E Phi(t, stop) stacked (targets, 2 n, D)).
+
+    One backward pass over the ticks, every target's rows stacked: R(k) = R(k+1) M(k)."""
+    sc, n = model.sc, model.n
+    E = model.selectors()
+    order = np.argsort(-np.asarray(targets))
+    targets = np.asarray(targets)[order]
+    acc = np.zeros((len(targets), 2))
+    stack = np.zeros((0, model.D))
+    owners = np.zeros(0, dtype=int)
+    late = reseeds(realised)
+    pending: dict[int, list[tuple[np.ndarray, np.ndarray, int]]] = {}   # tick -> (rows idx, coef, block j)
+    pending_w: dict[int, list[tuple[np.ndarray, np.ndarray]]] = {}
+    nxt = 0
+    top = int(targets[0]) if len(targets) else stop
+    v_widths = model.dims
+    for k in range(top - 1, stop - 1, -1):
+        while nxt < len(targets) and targets[nxt] == k + 1:
+            stack = np.vstack([stack, E])
+            owners = np.concatenate([owners, np.full(E.shape[0], nxt)])
+            nxt += 1
+        if not len(stack):
+            continue
+        if k + 1 in late:   # c(k+1) was predicted from (j, t'): its coefficient goes back to e_j(t') and w(t'..k)
+            j, tp = late[k + 1]
+            coef = stack[:, model.c_at: model.z_at].copy()
+            stack[:, model.c_at: model.z_at] = 0.0
+            power = np.eye(n)
+            for q in range(k, tp - 1, -1):
+                pending_w.setdefault(q, []).append((np.arange(len(stack)), -coef @ power))
+                power = power @ sc.A
+            pending.setdefault(tp, []).append((np.arange(len(stack)), coef @ power, j))
+        M, NV, _ = model.matrices(k, realised)
+        cw = stack @ model.NW
+        for idx, c in pending_w.pop(k, ()):
+            cw[idx] += c
+        block_owner = owners[::n] * 2 + (np.arange(len(owners))[::n] // n) % 2
+        _accumulate_blocks(acc, block_owner, cw, [n], sc.q_w, n)
+        if NV.shape[1]:
+            _accumulate_blocks(acc, block_owner, stack @ NV, v_widths, sc.q_v, n)
+        stack = stack @ M
+        for idx, c, j in pending.pop(k, ()):
+            stack[idx, j * n:(j + 1) * n] += c
+    while nxt < len(targets):   # targets at `stop` itself: no noise after it
+        stack = np.vstack([stack, E])
+        owners = np.concatenate([owners, np.full(E.shape[0], nxt)])
+        nxt += 1
+    out_acc = np.zeros_like(acc)
+    out_acc[order] = acc
+    maps = np.zeros((len(targets), E.shape[0], model.D))
+    maps[order] = stack.reshape(len(targets), E.shape[0], model.D)   # (appended in sorted order)
+    return out_acc, maps
+
+
+def _accumulate_blocks(acc: np.ndarray, block_owner: np.ndarray, coef: np.ndarray, widths: list[int], q: float,
+                       n: int) -> None:
+    """acc.flat[block_owner] += q * sum over column groups (of the given widths) of each n-row block's norm."""
+    blocks = coef.reshape(-1, n, coef.shape[1])        # (blocks, n, cols)
+    if len(set(widths)) == 1:
+        w = widths[0]
+        g = blocks.reshape(blocks.shape[0], n, -1, w).transpose(0, 1, 3, 2)   # (blocks, n, w, groups)
+        total = block_norms(g).sum(axis=-1)
+    else:
+        total, start = np.zeros(blocks.shape[0]), 0
+        for w in widths:
+            total = total + block_norms(blocks[:, :, start:start + w][..., None])[..., 0]
+            start += w
+    np.add.at(acc.reshape(-1), block_owner, q * total)
+
+
+def exact_bounds(model: ErrorModel, realised: Realised, ticks: np.ndarray | None = None,
+                 det: np.ndarray | None = None) -> np.ndarray:
+    """(chi_realised(t), phi_realised(t)) for the given ticks (default all): (len, 2), exact for the run's network."""
+    T = realised.ticks
+    ticks = np.arange(T) if ticks is None else np.asarray(ticks)
+    det = deterministic(model, realised) if det is None else det
+    acc, phis = sweep(model, realised, ticks, 0)
+    sc, n = model.sc, model.n
+    out = np.zeros((len(ticks), 2))
+    for idx, t in enumerate(ticks):
+        p = phis[idx]
+        init = np.array([sc.q_x * _norm_block(p[:n] @ model.X_e0) + sc.q_r * _norm_block(p[:n] @ model.X_z0),
+                         sc.q_x * _norm_block(p[n:] @ model.X_e0) + sc.q_r * _norm_block(p[n:] @ model.X_z0)])
+        d = det[t]
+        out[idx] = (acc[idx] + init) * SAFETY + [np.linalg.norm(d[model.c_at: model.z_at]),
+                                                 np.linalg.norm(d[model.z_at:])]
+    return out
+
+
+def _norm_block(m: np.ndarray) -> float:
+    """Spectral norm of a small matrix."""
+    return float(np.sqrt(max(np.linalg.eigvalsh(m @ m.T)[-1], 0.0))) if m.size else 0.0
+
+
+def errors_from_noise(model: ErrorModel, realised: Realised, x0: np.ndarray, w: np.ndarray,
+                      v: np.ndarray) -> np.ndarray:
+    """xi(k) for k = 0..T-1 driven by the given noise (x(0), w, v padded (T, N, M_max)): the recursion itself,
+    for checking it against the algorithm (model/replay.py)."""
+    sc, n, N = model.sc, model.n, model.N
+    T = realised.ticks
+    late = reseeds(realised)
+    xi = np.zeros((T, model.D))
+    r0 = model.reference(realised.center[0], 0)[0]
+    eps = np.asarray(sc.initial_estimate, dtype=float) - x0
+    xi[0] = model.X_e0 @ eps + model.X_z0 @ (x0 - r0)
+    vs = np.concatenate([v[:, i, : model.dims[i]] for i in range(N)], axis=1)   # (T, sum M_i)
+    for k in range(T - 1):
+        M, NV, key = model.matrices(k, realised)
+        nxt = M @ xi[k] + model.NW @ w[k] + NV @ vs[k]
+        b = model.deterministic_input(k, realised, key)
+        if b is not None:
+            nxt = nxt + b
+        if k + 1 in late:
+            j, tp = late[k + 1]
+            c = xi[tp, j * n:(j + 1) * n].copy()
+            for q in range(tp, k + 1):
+                cq = realised.center[q]
+                c = sc.A @ c + sc.B @ (cq.u - cq.u_applied) - w[q]
+            nxt[model.c_at: model.z_at] = c
+        xi[k + 1] = nxt
+    return xi
