@@ -45,7 +45,8 @@ from tasknet.model.system import Scenario
 from tasknet.model.tight import SAFETY, block_norms
 
 CHAIN = -1     # a center source: predicted open loop from the estimate of the tick before
-WINDOW = 600   # WindowedBound's anchor spacing (certificate-notes: H = 600 costs 1.00-1.10x fault-free)
+WINDOW = 600   # WindowedBound's anchor spacing H
+MIN_LAG = 20   # ... and the fewest ticks between a target and its anchor: just after one the tail costs most
 
 
 @dataclass(frozen=True)
@@ -292,11 +293,14 @@ class ErrorModel:
 
 def reseeds(realised: Realised) -> dict[int, tuple[int, int]]:
     """Ticks k whose center estimate was predicted from a late estimate (j, t') with t' < k - 1 (I23)."""
-    out = {}
-    for k, c in enumerate(realised.center):
-        j, tp = c.source
+    cached = getattr(realised, "_reseeds", None)
+    start = 0 if cached is None else cached[0]
+    out = {} if cached is None else cached[1]
+    for k in range(start, realised.ticks):
+        j, tp = realised.center[k].source
         if tp != k and j != CHAIN:
             out[k] = (j, tp)
+    realised._reseeds = (realised.ticks, out)
     return out
 
 
@@ -452,3 +456,277 @@ def errors_from_noise(model: ErrorModel, realised: Realised, x0: np.ndarray, w: 
             nxt[model.c_at: model.z_at] = c
         xi[k + 1] = nxt
     return xi
+
+
+# ------------------------------------------------------------------ the online form
+
+
+def spectral_norms(blocks: np.ndarray) -> np.ndarray:
+    """Spectral norms of matrices (..., rows, width), by the smaller Gram matrix."""
+    rows, width = blocks.shape[-2], blocks.shape[-1]
+    if rows == 1 or width == 1:
+        return np.sqrt(np.square(blocks).sum(axis=(-2, -1)))
+    if width <= rows:
+        return block_norms(np.swapaxes(blocks, -2, -1)[..., None])[..., 0] if width <= 3 else \
+            np.sqrt(np.maximum(np.linalg.eigvalsh(np.swapaxes(blocks, -2, -1) @ blocks)[..., -1], 0.0))
+    return block_norms(blocks[..., None])[..., 0] if rows <= 3 else \
+        np.sqrt(np.maximum(np.linalg.eigvalsh(blocks @ np.swapaxes(blocks, -2, -1))[..., -1], 0.0))
+
+
+class Timeline:
+    """The per-tick matrices of a growing Realised (the center's), kept until the structure of a tick changes."""
+
+    def __init__(self, model: ErrorModel, realised: Realised) -> None:
+        self.model, self.realised = model, realised
+        self._at: list[tuple[np.ndarray, np.ndarray, tuple]] = []
+        self._det = np.zeros((0, model.D, 1 + 2 * model.n))
+
+    def invalidate(self, k: int) -> None:
+        """The structure of tick k (a sensor's step, or the center's source at k + 1) is known anew."""
+        k = max(int(k), 0)
+        del self._at[k:]
+        self._det = self._det[: k + 1]
+
+    def at(self, k: int) -> tuple[np.ndarray, np.ndarray, tuple]:
+        while len(self._at) <= k:
+            self._at.append(self.model.matrices(len(self._at), self.realised))
+        return self._at[k]
+
+    def forward(self, t: int) -> np.ndarray:
+        """[xi_det(t), Phi(t, 0) X_e0, Phi(t, 0) X_z0]: the known part and the initial groups mapped forward,
+        (D, 1 + 2 n), late reseeds included."""
+        model, realised, sc, n = self.model, self.realised, self.model.sc, self.model.n
+        if len(self._det) == 0:
+            self._det = np.hstack([np.zeros((model.D, 1)), model.X_e0, model.X_z0])[None]
+        if len(self._det) <= t:
+            late = reseeds(realised)
+            rows = list(self._det)
+            for k in range(len(rows) - 1, t):
+                M, _, key = self.at(k)
+                f = M @ rows[k]
+                b = model.deterministic_input(k, realised, key)
+                if b is not None:
+                    f[:, 0] += b
+                if k + 1 in late:   # c(k+1) = A^(k+1-t') e_j(t') + sum_q A^(k-q) (B du(q) - w(q))
+                    j, tp = late[k + 1]
+                    c = rows[tp][j * n:(j + 1) * n].copy()
+                    for q in range(tp, k + 1):
+                        cq = realised.center[q]
+                        c = sc.A @ c
+                        c[:, 0] += sc.B @ (cq.u - cq.u_applied)
+                    f[model.c_at: model.z_at] = c
+                rows.append(f)
+            self._det = np.array(rows)
+        return self._det[t]
+
+    def det(self, t: int) -> np.ndarray:
+        """xi_det(t)."""
+        return self.forward(t)[:, 0]
+
+
+def window_sweep(line: Timeline, rows: np.ndarray, t: int, stop: int, block: int, chunk: int = 64
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """For one target: sum over the noise groups of ticks stop..t-1 of q_g ||P R(k+1) N_g|| for each block P of
+    `block` rows of `rows` (len(rows) // block,), and R(stop) = rows Phi(t, stop).
+
+    The rows are swept back and kept `chunk` ticks at a time, whose norms are then taken all at once."""
+    model, sc = line.model, line.model.sc
+    late = {k: v for k, v in reseeds(line.realised).items() if stop < k <= t}
+    acc = np.zeros(len(rows) // block)
+    r = rows.copy()
+    pend: dict[int, list[np.ndarray]] = {}
+    pend_w: dict[int, np.ndarray] = {}
+    kept: list[tuple[int, np.ndarray]] = []
+
+    def flush() -> None:
+        if not kept:
+            return
+        ks = [k for k, _ in kept]
+        stack = np.stack([m for _, m in kept])                       # (K, rows, D): R(k+1)
+        cw = stack @ model.NW
+        for idx, k in enumerate(ks):
+            if k in pend_w:
+                cw[idx] += pend_w.pop(k)
+        acc[:] += sc.q_w * spectral_norms(cw.reshape(len(ks), -1, block, cw.shape[-1])).sum(axis=0)
+        groups: dict[tuple, list[int]] = {}
+        for idx, k in enumerate(ks):
+            groups.setdefault(line.at(k)[2], []).append(idx)
+        uniform = len(set(model.dims)) == 1
+        for idx in groups.values():
+            NV = line.at(ks[idx[0]])[1]
+            cv = stack[idx] @ NV                                     # (K', rows, sum M)
+            cv = cv.reshape(len(idx), -1, block, cv.shape[-1])
+            if uniform:   # every sensor's columns at once: (K', blocks, N, block, M)
+                w = model.dims[0]
+                parts = cv.reshape(cv.shape[0], cv.shape[1], block, model.N, w).transpose(0, 1, 3, 2, 4)
+                acc[:] += sc.q_v * spectral_norms(parts).sum(axis=(0, 2))
+                continue
+            start = 0
+            for w in model.dims:
+                acc[:] += sc.q_v * spectral_norms(cv[..., start:start + w]).sum(axis=0)
+                start += w
+        kept.clear()
+
+    n = model.n
+    for k in range(t - 1, stop - 1, -1):
+        if k + 1 in late:
+            j, tp = late[k + 1]
+            coef = r[:, model.c_at: model.z_at].copy()
+            r[:, model.c_at: model.z_at] = 0.0
+            power = np.eye(n)
+            for q in range(k, tp - 1, -1):
+                pend_w[q] = pend_w.get(q, 0.0) - coef @ power
+                power = power @ sc.A
+            pend.setdefault(tp, []).append((coef @ power, j))
+        kept.append((k, r))
+        M = line.at(k)[0]
+        r = r @ M
+        for c, j in pend.pop(k, ()):
+            r[:, j * n:(j + 1) * n] += c
+        if len(kept) >= chunk:
+            flush()
+    flush()
+    return acc, r
+
+
+class WindowedBound:
+    """chi and phi of the realised map online: exact back to an anchor a = m H, with a sound tail before it.
+
+    The initial groups (e(0), z(0): q_x and q_r are large) are carried exactly, Phi(a, 0) X_0 mapped forward
+    (Timeline.forward).  The noise groups before a are bounded per block of the state (each e_i, c, z): beta_a[i] >= the
+    noise-driven part of ||xi_i(a)||, beta_0 = 0 and
+
+        beta_{m+1}[i] = sum_g q_g ||E_i Phi(a_{m+1}, k_g+1) N_g||_2 + sum_j ||E_i Phi(a_{m+1}, a_m) E_j'||_2 beta_m[j]
+
+    over the window's groups g, so the tail sum_j ||E Phi(t, a) E_j'||_2 beta_a[j] is sound (the triangle
+    inequality over blocks, and ||P X|| <= ||P|| ||X||).  Never below exact_bounds."""
+
+    def __init__(self, model: ErrorModel, realised: Realised, window: int = WINDOW) -> None:
+        self.model, self.realised, self.window = model, realised, window
+        self.line = Timeline(model, realised)
+        self.blocks = model.N + 2
+        self._beta: dict[int, np.ndarray] = {0: np.zeros(self.blocks)}
+        self._E = model.selectors()
+
+    def invalidate(self, k: int) -> None:
+        self.line.invalidate(k)
+        for a in [a for a in self._beta if a > k]:
+            del self._beta[a]
+
+    def anchor(self, t: int) -> int:
+        """The anchor of tick t's window: MIN_LAG ticks back at least, no late reseed in (a, t] reaching behind it."""
+        return self._safe(t, (max(t - MIN_LAG, 0) // self.window) * self.window)
+
+    def _safe(self, t: int, a: int) -> int:
+        late = reseeds(self.realised)
+        while a > 0 and any(a < k <= t and tp < a for k, (_, tp) in late.items()):
+            a -= self.window
+        return max(a, 0)
+
+    def beta(self, a: int) -> np.ndarray:
+        """Per block of the state, a bound on the part of xi(a) - xi_det(a) that the noise after tick 0 drives."""
+        if a not in self._beta:
+            prev = self._safe(a, a - self.window)
+            D, n = self.model.D, self.model.n
+            acc, r = window_sweep(self.line, np.eye(D), a, prev, n, chunk=max(4, 4096 // D))
+            self._beta[a] = acc + self._block_norms(r) @ self.beta(prev)
+        return self._beta[a]
+
+    def _block_norms(self, r: np.ndarray) -> np.ndarray:
+        """||P_o Phi E_j'||_2 for each block o of the rows and each block j of the state: (rows // n, N + 2)."""
+        n = self.model.n
+        return spectral_norms(r.reshape(-1, n, self.blocks, n).transpose(0, 2, 1, 3))
+
+    def bound(self, t: int) -> tuple[float, float]:
+        """(chi(t), phi(t)) for the structure known up to t (the center's source at t included)."""
+        model, sc, n = self.model, self.model.sc, self.model.n
+        a = self.anchor(t)
+        acc, r = window_sweep(self.line, self._E, t, a, n)
+        y = r @ self.line.forward(a)[:, 1:]                      # (2 n, 2 n): both outputs, both initial groups
+        blocks = y.reshape(2, n, 2, n)
+        init = sc.q_x * spectral_norms(blocks[:, :, 0]) + sc.q_r * spectral_norms(blocks[:, :, 1])
+        tail = self._block_norms(r) @ self.beta(a) if a else 0.0
+        noise = (acc + init + tail) * SAFETY
+        d = self.line.det(t)
+        return (float(noise[0] + np.linalg.norm(d[model.c_at: model.z_at])),
+                float(noise[1] + np.linalg.norm(d[model.z_at:])))
+
+
+# ------------------------------------------------------------------ attaining it
+
+
+def group_maps(model: ErrorModel, realised: Realised, t: int, block: int = 0
+               ) -> tuple[list[tuple[int, int, np.ndarray]], np.ndarray]:
+    """The maps of every noise group to block `block` (0: c, chi; 1: z, phi) of xi(t): [(tick, source, T_g)] with
+    source -2 e(0), -1 z(0), 0 w(tick), i+1 v_i(tick), T_g (n, width); and xi_det's part of that block."""
+    sc, n = model.sc, model.n
+    line = Timeline(model, realised)
+    late = reseeds(realised)
+    rows = model.selectors()[block * n:(block + 1) * n]
+    out: list[tuple[int, int, np.ndarray]] = []
+    r = rows.copy()
+    pend, pend_w = {}, {}
+    for k in range(t - 1, -1, -1):
+        if k + 1 in late:
+            j, tp = late[k + 1]
+            coef = r[:, model.c_at: model.z_at].copy()
+            r[:, model.c_at: model.z_at] = 0.0
+            power = np.eye(n)
+            for q in range(k, tp - 1, -1):
+                pend_w[q] = pend_w.get(q, 0.0) - coef @ power
+                power = power @ sc.A
+            pend.setdefault(tp, []).append((coef @ power, j))
+        M, NV, _ = line.at(k)
+        out.append((k, 0, r @ model.NW + pend_w.pop(k, 0.0)))
+        cv = r @ NV
+        for i in range(model.N):
+            part = cv[:, model.v_cols[i]: model.v_cols[i + 1]]
+            if np.any(part):
+                out.append((k, i + 1, part))
+        r = r @ M
+        for c, j in pend.pop(k, ()):
+            r[:, j * n:(j + 1) * n] += c
+    out.append((-1, -2, r @ model.X_e0))
+    out.append((-1, -1, r @ model.X_z0))
+    d = line.det(t)[model.c_at + block * n: model.c_at + (block + 1) * n]
+    return out, d
+
+
+def worst_case_noise(model: ErrorModel, realised: Realised, t: int, block: int = 0, angles: int = 720
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    """Noise within Assumption 2.1 (i) that pushes block `block` of xi(t) furthest along its worst direction:
+    (x(0), w (T, n), v (T, N, M_max), the value it reaches along that direction, <= the bound).
+
+    For a direction d each group's worst input is q_g T_g^T d / ||T_g^T d||, reaching <d, det> + sum_g q_g
+    ||T_g^T d||; d is searched over `angles` directions (n = 2) or the top singular vectors (n > 2)."""
+    sc, n = model.sc, model.n
+    maps, det = group_maps(model, realised, t, block)
+    q = {-2: sc.q_x, -1: sc.q_r, 0: sc.q_w}
+    if n == 2:
+        th = np.linspace(0, 2 * np.pi, angles, endpoint=False)
+        cands = np.stack([np.cos(th), np.sin(th)], axis=1)
+    else:
+        rng = np.random.default_rng(0)
+        cands = rng.standard_normal((angles, n))
+        cands /= np.linalg.norm(cands, axis=1, keepdims=True)
+    score = cands @ det
+    for _, src, m in maps:
+        score = score + q.get(src, sc.q_v) * np.linalg.norm(cands @ m, axis=1)
+    d = cands[int(np.argmax(score))]
+    m_max = max(model.dims)
+    x0 = np.array(sc.initial_estimate, dtype=float)
+    w = np.zeros((realised.ticks, n))
+    v = np.zeros((realised.ticks, model.N, m_max))
+    for tick, src, m in maps:
+        g = m.T @ d
+        norm = np.linalg.norm(g)
+        if norm == 0:
+            continue
+        u = q.get(src, sc.q_v) * g / norm
+        if src == -2:
+            x0 = x0 - u              # e(0) = xhat(0) - x(0) = eps
+        elif src == 0:
+            w[tick] = u
+        elif src > 0:
+            v[tick, src - 1, : len(u)] = u
+    return x0, w, v, float(np.max(score))
