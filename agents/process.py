@@ -23,7 +23,6 @@ neighbours' latest iterates (_rejoin).
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
 
 import numpy as np
 
@@ -124,8 +123,10 @@ def run_sensor(sc: Scenario, opts: RoleOptions, sensor_id: int) -> int:
             y_t = box.y.pop(t, None)
             # late (realtime) or lost (a null message came); or the plant held u(t-1), and tick(t) is the
             # last decision it had (its s and s_next read on, so no final in case: that would be 30 more)
-            if tick is None or y_t is None or tick["held"]:
+            stale = tick is None or tick["held"]
+            if stale or y_t is None:
                 rt.counters.missing_inputs += 1
+            dev = _deviation(y_t is not None, tick or last_tick, stale)   # what the realised map needs (I24)
             # on the last tick's eta and s; lock-step: send the final in case it is s(t) (the center waits for it).
             # Realtime: only as the s or s_next of that decision; the center waits for nobody past its deadline,
             # and every sensor's final in case, once y(t) came late to most, made s(t)'s late too (2026-12-18)
@@ -139,7 +140,7 @@ def run_sensor(sc: Scenario, opts: RoleOptions, sensor_id: int) -> int:
             # (lock-step: every PACE_TICKS a beacon for the center's pace too, bus/clock.py)
             may_be_s = guessing or sensor_id in (tick["s"], tick["s_next"]) or \
                 (not clock.realtime and beacon_at(sensor_id, t + 1))
-            received, missed = [], 0
+            received, summed, missed = [], [], 0
             for l in range(sc.L + 1):
                 if l < sc.L or may_be_s:
                     rt.send(keys.est(sensor_id, t + 1, l), codec.est_msg(sensor_id, t + 1, l, xbar),
@@ -172,6 +173,7 @@ def run_sensor(sc: Scenario, opts: RoleOptions, sensor_id: int) -> int:
                     lost = sum(1 for j in nbrs if j in got and got[j] is None)   # null messages: no deadline passed
                     missed += degree_max - len(present) - len(left_out) - lost
                 received.append(len(present))
+                summed.append(present)
                 xbar = consensus_step(xbar, [got[j] for j in present], sc.alpha)
                 del box.iterates[(t + 1, l)]
             if box.interrupted():
@@ -182,7 +184,9 @@ def run_sensor(sc: Scenario, opts: RoleOptions, sensor_id: int) -> int:
             box.advance(t)
             degree, rounds = (received[-1] if received else 0), sum(1 for k in received if k > 0)
             rt.health.update(degree=degree, rounds=rounds, phase="running")
-            _record(rt, t, xhat, received, missed, degree, rounds)
+            if any(len(p) < degree_max for p in summed):
+                dev["P"] = summed
+            _record(rt, t, xhat, received, missed, degree, rounds, dev)
             if rt.telemetry.enabled:
                 rt.telemetry.points(entity_sensor(sensor_id), t, xhat)
             rt.telemetry.end_tick()
@@ -216,7 +220,7 @@ def _rehearse(rt: RoleRuntime, sc: Scenario, table: ReferenceTable, update: dict
 
 
 def _rejoin(rt: RoleRuntime, sc: Scenario, box: Inbox, nbrs: list[int], synced: set[str], why: str,
-            own: Callable[[int], np.ndarray] | None = None) -> tuple[int, np.ndarray] | None:
+            own: _Predictor | None = None) -> tuple[int, np.ndarray] | None:
     """Resynchronise with the running cluster: (tau, xhat(tau)) to resume from, or None.
 
     tau is the newest tick whose y(tau) and tick(tau) (eta, t_eta, s from the center) are here along
@@ -259,12 +263,14 @@ def _rejoin(rt: RoleRuntime, sc: Scenario, box: Inbox, nbrs: list[int], synced: 
         return None
     if sc.L == 0 or alone:
         xhat, seeds = (own(tau) if alone and own is not None else np.array(sc.initial_estimate, dtype=float)), []
+        how = own.how if alone and own is not None else {"seed": "initial"}
     else:
         got = box.iterates[(tau, 0)]
         wait_until(rt, lambda: all(j in got or not box.live(j) or box.overtaken(j, tau, 0) for j in nbrs),
                    box.on_message, SEED_GRACE_S)
         seeds = sorted(j for j in got if got[j] is not None)
         xhat = np.mean([got[j] for j in seeds], axis=0)
+        how = {"seed": seeds}
         del box.iterates[(tau, 0)]
     box.resume_at(tau)
     rt.counters.rejoins += 1
@@ -273,22 +279,30 @@ def _rejoin(rt: RoleRuntime, sc: Scenario, box: Inbox, nbrs: list[int], synced: 
         f"{'its own prediction' if own is not None else 'the initial estimate'} (no neighbour was in sync)"
     rt.event(tau, f"rejoined ({why}) at tick {tau}: eta {tick['eta']}, s(t) = sensor {tick['s']}, "
                   f"estimate seeded from {seeded}", "WARN")
-    _record(rt, tau, xhat)
+    _record(rt, tau, xhat, dev=how)
     rt.health["phase"] = "running"
     rt.set_ready(True)
     return tau, xhat
 
 
-def _predictor(sc: Scenario, table: ReferenceTable, t: int, xhat: np.ndarray,
-               tick: dict) -> Callable[[int], np.ndarray]:
-    """tau -> xhat(t) predicted open loop to tau on the last tick(t)'s eta, t_eta (model/estimator.py)."""
-    def predict(tau: int) -> np.ndarray:
-        x = xhat
-        for k in range(t, tau):
-            r, u_r = table.lookup_one(tick["eta"], k, tick["t_eta"])
+class _Predictor:
+    """tau -> xhat(t) predicted open loop to tau on the last tick(t)'s eta, t_eta (model/estimator.py); `how`: the
+    steps t..tau-1 as the realised map reads them (predicted without y or neighbours, on that tick)."""
+
+    def __init__(self, sc: Scenario, table: ReferenceTable, t: int, xhat: np.ndarray, tick: dict) -> None:
+        self.sc, self.table, self.t, self.xhat, self.tick = sc, table, t, xhat, tick
+        self.how = {"seed": "own", "from": t, "tk": [tick["eta"], tick["t_eta"]]}
+
+    def __call__(self, tau: int) -> np.ndarray:
+        sc, tick, x = self.sc, self.tick, self.xhat
+        for k in range(self.t, tau):
+            r, u_r = self.table.lookup_one(tick["eta"], k, tick["t_eta"])
             x = prediction(x, r, u_r, k >= sc.T_u, sc.A, sc.B, sc.K)
         return x
-    return predict
+
+
+def _predictor(sc: Scenario, table: ReferenceTable, t: int, xhat: np.ndarray, tick: dict) -> _Predictor:
+    return _Predictor(sc, table, t, xhat, tick)
 
 
 class _Skips:
@@ -301,12 +315,13 @@ class _Skips:
 
     def skip(self, sc: Scenario, table: ReferenceTable, box: Inbox, t: int, xhat: np.ndarray, tick: dict,
              to: int) -> tuple[int, np.ndarray]:
-        xhat = _predictor(sc, table, t, xhat, tick)(to)   # (the center's newer eta, t_eta are stale now)
+        predictor = _predictor(sc, table, t, xhat, tick)   # (the center's newer eta, t_eta are stale now)
+        xhat = predictor(to)
         rt = self.rt
         rt.counters.skipped += to - t
         self._unreported += to - t
         box.resume_at(to)
-        _record(rt, to, xhat)
+        _record(rt, to, xhat, dev={**predictor.how, "seed": "skip"})
         now = time.monotonic()
         if now - self._event_at >= SKIP_EVENT_S:
             self._event_at = now
@@ -316,10 +331,25 @@ class _Skips:
         return to, xhat
 
 
+def _deviation(y_used: bool, tick: dict, stale: bool) -> dict:
+    """The step's local part where it was not Algorithm 2's: y_i(t) not used (m), stepped on a stale tick (tk)."""
+    dev: dict = {}
+    if not y_used:
+        dev["m"] = False
+    if stale:
+        dev["tk"] = [tick["eta"], tick["t_eta"]]
+    return dev
+
+
 def _record(rt: RoleRuntime, t: int, xhat: np.ndarray, received: list[int] | None = None, missed: int = 0,
-            degree: int = 0, rounds: int = 0) -> None:
-    """One row per tick: xhat_i(t), when it was done, and how its consensus went (effective degree and L in the
-    last step)."""
+            degree: int = 0, rounds: int = 0, dev: dict | None = None) -> None:
+    """One row per tick: xhat_i(t), when it was done, how its consensus went (effective degree and L in the last
+    step), and what the step did where it was not Algorithm 2 on the whole graph (model/realised.py, I24): P the
+    neighbours summed per round, m False where y was not used, tk the stale tick it stepped on, seed how a
+    rejoin seeded xhat(t) (neighbours' ids, "initial", "own" or "skip": predicted from tick `from` on tk)."""
     rt.estimate = (t, xhat)
-    rt.record({"t": t, "wall": time.time(), "xhat": xhat.tolist(), "received": received or [], "missing": missed,
-               "degree": degree, "rounds": rounds})
+    row = {"t": t, "wall": time.time(), "xhat": xhat.tolist(), "received": received or [], "missing": missed,
+           "degree": degree, "rounds": rounds}
+    if dev:
+        row["dev"] = dev
+    rt.record(row)

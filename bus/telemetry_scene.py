@@ -66,6 +66,7 @@ def graph_edges(rr: Any, sc: Scenario, cut: set[frozenset[int]] = frozenset()) -
 
 FAULT_MARKS = "plots/error/faults"
 LOG10 = "plots/log10"   # errors and bounds as log10 series (they fall over five decades)
+CERTIFICATE = "plots/certificate"   # log10(||xhat_s - x|| / chi) and its zero line: above it, chi was false
 
 
 def scene(sc: Scenario) -> list[tuple[str, Callable[[Any], Any]]]:
@@ -86,6 +87,8 @@ def scene(sc: Scenario) -> list[tuple[str, Callable[[Any], Any]]]:
                                                        markers=[rr.components.MarkerShape.Cross], marker_sizes=[6.0])),
         *((f"{LOG10}/{name}", (lambda rr, c=color, n=label: rr.SeriesLines(colors=[c], names=[n], widths=[1.5])))
           for name, color, label in SERIES),
+        *((f"{CERTIFICATE}/{name}", (lambda rr, c=color, n=label: rr.SeriesLines(colors=[c], names=[n], widths=[1.5])))
+          for name, color, label in CERTIFICATE_SERIES),
         *((f"world/trail/{name}", (lambda rr, c=color: rr.LineStrips2D.from_fields(
             colors=[c], radii=rr.components.Radius.ui_points(2.0)))) for name, color in TRAILS),
     ]
@@ -95,6 +98,8 @@ def scene(sc: Scenario) -> list[tuple[str, Callable[[Any], Any]]]:
 SERIES = (("estimation", (255, 160, 40), "estimation error of s(t)"), ("tracking", (90, 160, 255), "tracking error"),
           ("target_radius", (235, 235, 235), "target radius R"), ("f", (200, 90, 230), "f(t)"),
           ("g", (60, 200, 170), "g(t) = phi + ||r - c||"))
+CERTIFICATE_SERIES = (("log10_ratio", (255, 90, 90), "log10 ||xhat_s - x|| / chi"),
+                      ("zero", (235, 235, 235), "0: chi exactly met"))
 TRAILS = (("x", (235, 235, 235)), ("xhat_s", (255, 160, 40)))   # the true state, and s(t)'s estimate of it
 
 
@@ -133,8 +138,10 @@ def blueprint(rr: Any, sc: Scenario, last_tick: int | None = None) -> Any:
                                                                       "faults")], axis_x=span),
                 rrb.TimeSeriesView(name="log10 event-triggered bound: f(t), g(t), target radius", origin=LOG10,
                                    contents=[f"$origin/{e}" for e in ("f", "g", "target_radius")], axis_x=span),
+                rrb.TimeSeriesView(name="certificate: log10 ||xhat_s - x|| / chi (above 0: chi was false)",
+                                   origin=CERTIFICATE, axis_x=span),
                 rrb.TextLogView(name="events", origin="events"),
-                row_shares=[2, 2, 1.3],
+                row_shares=[2, 2, 1.5, 1.3],
             ),
             column_shares=[1, 1],
         ),

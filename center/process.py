@@ -23,6 +23,7 @@ from tasknet.bus.keys import HELLO, role_name
 from tasknet.bus.runtime import RoleOptions, RoleRuntime, start_timeout, wait_until
 from tasknet.model.control import CenterLaw, open_loop
 from tasknet.model.failover import backup_sensor, detectable_sensors, hop_matrix
+from tasknet.model.realised import CHAIN
 from tasknet.model.switching import CAUSES, NO_SWITCH
 from tasknet.model.system import Scenario
 
@@ -108,7 +109,7 @@ def run_center(sc: Scenario, opts: RoleOptions, expect: set[str]) -> int:
                 if msg.t < clock[0]:
                     rt.counters.ignored += 1   # s_next's spare estimate for a tick already done, or a late one
                     if not msg.lost and msg.i - 1 in read_from:
-                        came_late.offer(msg.t, msg.body["x"])
+                        came_late.offer(msg.t, msg.body["x"], msg.i - 1)
                 elif msg.t > clock[0] + WINDOW:
                     rt.counters.late += 1
                 elif key in finals:
@@ -193,7 +194,7 @@ def run_center(sc: Scenario, opts: RoleOptions, expect: set[str]) -> int:
                     # open loop paces on nothing but the plant: never compute u(t) before the plant is at t
                     return rt.stopped(f"the plant at tick {t} (it is at {plant_at[0]})")
                 if got is not None:
-                    xhat_s = came_late.read(t, got)
+                    xhat_s = came_late.read(t, got, s)
                 else:   # no estimate in time: predict open loop, from the newest that came (I23)
                     xhat_s = came_late.predict(rt, sc, t, xhat_s, u_prev)
                 if _missed(mode) and not _missed(previous_mode):
@@ -219,8 +220,9 @@ def run_center(sc: Scenario, opts: RoleOptions, expect: set[str]) -> int:
             if done:   # (after the status: the recorder learns of the end before the sensors leave)
                 end = decision()
                 rt.send(keys.tick(t + 1), codec.tick_msg(t + 1, *end, True, t0))
+            src = came_late.source if t > 0 else (s, 0)   # what xhat_s rests on (model/realised.CenterTick)
             rt.record({"t": t, "wall": time.time(), "eta": eta, "s": s + 1, "t_eta": int(law.state.t_eta[0]),
-                       "xhat_s": xhat_s.tolist(),
+                       "src": [src[0] + 1, src[1]], "xhat_s": xhat_s.tolist(),
                        "r": d.r[0].tolist(), "u_r": d.u_r[0].tolist(), "u": d.u[0].tolist(), "f": float(d.f[0]),
                        "chi": float(d.chi[0]), "phi": float(d.phi[0]), "cause": cause, "mode": mode})
             _telemetry(rt, sc, t, eta, xhat_s, d)
@@ -274,30 +276,35 @@ class LateEstimate:
 
     def __init__(self) -> None:
         self.newest = -1                    # the tick of the newest estimate the center's xhat_s rests on
-        self.late: tuple[int, np.ndarray] | None = None
+        self.late: tuple[int, np.ndarray, int] | None = None
         self.inputs: dict[int, np.ndarray] = {}
+        # (sensor 0-based, tick) of the estimate xhat_s rests on; (CHAIN, tick): predicted from the tick before
+        self.source: tuple[int, int] = (CHAIN, -1)
 
-    def offer(self, t: int, x: np.ndarray) -> None:
+    def offer(self, t: int, x: np.ndarray, sensor: int) -> None:
         """An estimate of a sensor the center reads, for tick t, which came after t was done."""
         if t > self.newest and (self.late is None or t > self.late[0]):
-            self.late = (t, x)
+            self.late = (t, x, sensor)
 
     def sent(self, t: int, u: np.ndarray) -> None:
         self.inputs[t] = u
         self.inputs.pop(t - self.KEEP, None)
 
-    def read(self, t: int, x: np.ndarray) -> np.ndarray:
-        """xhat_s(t) came in time."""
+    def read(self, t: int, x: np.ndarray, sensor: int) -> np.ndarray:
+        """xhat_s(t) came in time (from `sensor`, 0-based)."""
         self.newest, self.late = t, None
+        self.source = (sensor, t)
         return x
 
     def predict(self, rt: RoleRuntime, sc: Scenario, t: int, xhat_prev: np.ndarray, u_prev: np.ndarray) -> np.ndarray:
         """xhat(t) open loop: from the estimate that came late if it is newer, else xhat(t) = A xhat(t-1) + B u(t-1)."""
         if self.late is not None and all(k in self.inputs for k in range(self.late[0], t)):
-            t_late, x = self.late
+            t_late, x, sensor = self.late
             self.newest, self.late = t_late, None
+            self.source = (sensor, t_late)
             rt.counters.reseeded += 1
             return open_loop(x, [self.inputs[k] for k in range(t_late, t)], sc.A, sc.B)
+        self.source = (CHAIN, self.newest)
         return open_loop(xhat_prev, [u_prev], sc.A, sc.B)
 
 

@@ -180,7 +180,14 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     bar = _Progress(f"simulate {sc.name} x{runs}")
     res = simulate(sc, runs=runs, first_run=args.run, seed=args.seed, progress=bar, bound=args.bound)
     bar.close()
-    summary = write_run(res, out, "inprocess", {"bound": res.bound})
+    from tasknet.deploy.certify import certify
+    from tasknet.deploy.finish import outcome_kind, unsafe_outcome
+    from tasknet.model.certificate import describe
+
+    certificate, columns = certify(res)
+    code, reason = unsafe_outcome(0, "complete", certificate)
+    summary = write_run(res, out, "inprocess", {"bound": res.bound, "certificate": certificate,
+                                                 "outcome": outcome_kind(code), "reason": reason}, columns)
     if not args.no_figures:
         _, trace = read_run(out)
         draw_all(sc, trace, summary, out / "figures")
@@ -195,7 +202,10 @@ def cmd_simulate(args: argparse.Namespace) -> int:
           f"tracking {err['tracking_final']:.4g}")
     ev = summary["event_possible"]
     print(f"  chi_inf = {ev['chi_inf']:.4g}, phi_inf = {ev['phi_inf']:.4g} against task radii {ev['task_radii']}")
-    return 0
+    print(f"  certificate: {describe(certificate)}")
+    if code:
+        print(f"  outcome: {outcome_kind(code)}: {reason}")
+    return code
 
 
 def cmd_chaos(args: argparse.Namespace) -> int:
@@ -353,6 +363,7 @@ def _hosts(args: argparse.Namespace, sc, faults: tuple):
 
 def build_parser() -> argparse.ArgumentParser:
     from tasknet.deploy.cli_bounds import cmd_bounds
+    from tasknet.model.system import BOUND_HELP, BOUND_KINDS
 
     parser = _Parser(prog="tasknet", description="Distributed estimation and event-triggered task switching "
                      "(He, Hashemi, Johansson) as a sensor-network emulator.")
@@ -373,7 +384,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--runs", type=int, help="Monte Carlo runs (default: the scenario's run.runs)")
     p.add_argument("--seed", type=int, help="base seed (default: the scenario's run.seed)")
     p.add_argument("--run", type=int, default=0, help="index of the first Monte Carlo run (default 0)")
-    p.add_argument("--bound", choices=("theorem", "tight"), help="bound used by f(t) (default: the scenario's)")
+    p.add_argument("--bound", choices=BOUND_KINDS, help=BOUND_HELP)
     p.add_argument("--out", help="output directory (default runs/<timestamp>-<scenario>)")
     p.add_argument("--no-figures", action="store_true", help="skip drawing figures")
     p.set_defaults(func=cmd_simulate)
@@ -385,7 +396,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", help="run directory (default runs/<run-id>)")
     p.add_argument("--topology", choices=("router", "peer", "graph"), default="router",
                    help="Zenoh topology: router (default), peer (full mesh), graph (links = the sensor graph)")
-    p.add_argument("--bound", choices=("theorem", "tight"), help="bound used by f(t) (default: the scenario's)")
+    p.add_argument("--bound", choices=BOUND_KINDS, help=BOUND_HELP)
     p.add_argument("--deadline", type=float, default=10.0, help="lock-step watchdog per wait, seconds")
     p.add_argument("--run-id", help="run id: Zenoh namespace and Rerun recording id (default: made up)")
     p.add_argument("--fresh-interpreters", action="store_true",

@@ -20,9 +20,9 @@ def tight_limit(sc) -> str | None:
 
 def check_bound(sc, kind: str | None) -> None:
     """--bound tight on a scenario too large for it: one line."""
-    why = tight_limit(sc) if kind == "tight" else None
+    why = tight_limit(sc) if kind in ("tight", "nominal") else None
     if why:
-        raise CliError(f"--bound tight: {why}; use --bound theorem at this size")
+        raise CliError(f"--bound {kind}: {why}; use --bound theorem at this size")
 
 
 def side_by_side(sc) -> list[dict]:

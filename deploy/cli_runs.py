@@ -53,8 +53,43 @@ def cmd_report(args: argparse.Namespace) -> int:
         raise CliError(f"{run_dir}: its records are unreadable ({exc.__class__.__name__}: "
                        f"{str(exc).splitlines()[0][:120]})") from None
     sc = _load(str(run_dir / "scenario.toml"))
+    code = _reaudit(sc, run_dir, summary, trace)
     made = draw_all(sc, trace, summary, run_dir / "figures")
     print(f"{run_dir}: drew {len(made)} figures in {run_dir / 'figures'}")
+    return code
+
+
+def _reaudit(sc, run_dir: Path, summary: dict, trace) -> int:
+    """The certificate again from what the trace says now (model/certificate.py); summary.json is brought up to
+    date if it changed.  Returns EXIT_UNSAFE for a run that switched by event outside its target ball, else 0."""
+    import json
+
+    from tasknet.deploy.certify import recertify
+    from tasknet.deploy.finish import EXIT_UNSAFE, outcome_kind, unsafe_outcome
+    from tasknet.deploy.records import json_safe
+    from tasknet.model.certificate import describe
+
+    try:
+        cert = recertify(sc, trace, summary)
+    except (KeyError, ValueError, TypeError, IndexError) as exc:
+        raise CliError(f"{run_dir}: its trace cannot be audited ({exc.__class__.__name__}: "
+                       f"{str(exc).splitlines()[0][:120] if str(exc) else ''})") from None
+    runs = int(summary.get("runs") or 1)
+    which = f" (run {summary.get('first_run', 0)} of {runs}, from its trace)" if runs > 1 else ""
+    print(f"  certificate{which}: {describe(cert)}")
+    outcome = summary.get("outcome", "complete")
+    code = {"complete": 0, "overloaded": 4, "unsafe": 0}.get(outcome, 1)
+    code, reason = unsafe_outcome(code, summary.get("reason", outcome), cert)
+    before = summary.get("certificate") or {}
+    if before.get("unsafe_switches") != cert["unsafe_switches"] and (runs == 1 or cert["unsafe_switches"]) or \
+            (runs == 1 and "certificate" not in summary):   # (a batch's own numbers stand unless the verdict changed)
+        summary["certificate"] = cert
+        if code == EXIT_UNSAFE:
+            summary.update(outcome=outcome_kind(code), reason=reason, complete=False)
+        (run_dir / "summary.json").write_text(json.dumps(json_safe(summary), indent=2) + "\n")
+    if code == EXIT_UNSAFE:
+        print(f"  outcome: unsafe: {reason}")
+        return EXIT_UNSAFE
     return 0
 
 

@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from tasknet.deploy.records import missing_run_file, read_run
+from tasknet.model.certificate import describe as describe_certificate
 
 FLOOR = 1e-9   # ratios only where the baseline's error is at least this (the errors fall over decades)
 
@@ -136,6 +137,11 @@ def format_comparison(c: Comparison, figure: Path | None) -> str:
         lines.append(f"  to eta {eta:<3d} {sb.get(eta, '-'):>18s} {sr.get(eta, '-'):>18s}{mark}")
     faults = "; ".join(f"t={e['t']} {e['action']} {e.get('target', '')}".rstrip() for e in c.faults)
     lines.append(f"  faults in the run: {faults or 'none'}")
+    for label, side in (("baseline", c.base), ("run", c.run)):
+        cert = side.summary.get("certificate")
+        lines.append(f"  certificate of the {label}: " + (describe_certificate(cert) if cert else "not audited "
+                                                          "(a run recorded before the certificate audit)"))
+        lines.append(f"    outcome: {side.summary.get('outcome', '-')}")
     lines.append(f"  {'error':22s} {'final baseline':>14s} {'final run':>10s} {'worst ratio':>12s} {'at tick':>8s}")
     for label, b, r in (("estimation of s(t)", c.base.est, c.run.est), ("tracking", c.base.track, c.run.track)):
         w = worst(b, r, c.base.t)

@@ -13,14 +13,17 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from tasknet.deploy.audit import denials, describe
+from tasknet.deploy.certify import certify
 from tasknet.deploy.figures import draw_all
 from tasknet.deploy.keepup import keep_up
 from tasknet.deploy.merge import counters, merge_cluster, read_events, steady_ticks_per_s
 from tasknet.deploy.records import read_run, write_run
+from tasknet.model.certificate import describe as describe_certificate
 from tasknet.model.system import Scenario
 
 EXIT_FAILED = 1
 EXIT_OVERLOADED = 4     # realtime: the run went to its end but did not keep up with its period (deploy/keepup.py)
+EXIT_UNSAFE = 5         # Algorithm 1 switched by event while x(t) was outside the target ball (model/certificate.py)
 EXIT_INTERRUPTED = 130
 SECURITY_OFF = "OFF (--insecure: plain TCP, anyone who reaches the endpoint may speak as any role)"
 
@@ -73,8 +76,21 @@ class RunInfo:
 
 
 def outcome_kind(code: int) -> str:
-    """complete (0), failed (1), overloaded (4), interrupted (130): the one word for a run's end."""
-    return {0: "complete", EXIT_OVERLOADED: "overloaded", EXIT_INTERRUPTED: "interrupted"}.get(code, "failed")
+    """complete (0), failed (1), overloaded (4), unsafe (5), interrupted (130): the one word for a run's end."""
+    return {0: "complete", EXIT_OVERLOADED: "overloaded", EXIT_UNSAFE: "unsafe",
+            EXIT_INTERRUPTED: "interrupted"}.get(code, "failed")
+
+
+def unsafe_outcome(code: int, reason: str, certificate: dict) -> tuple[int, str]:
+    """A run that went to its end (complete or overloaded) but switched by event outside its target ball is unsafe;
+    violations of the bound without such a switch are reported and do not change the outcome."""
+    bad = [s for s in certificate["switches"] if s["cause"] == "event" and not s["inside"]]
+    if code not in (0, EXIT_OVERLOADED) or not certificate.get("unsafe_switches"):
+        return code, reason
+    where = f" (first at t={bad[0]['t']}: x {bad[0]['distance']:.4g} from ball {bad[0]['to_eta']}'s centre, " \
+            f"radius {bad[0]['radius']:.4g})" if bad else ""
+    return EXIT_UNSAFE, f"{certificate['unsafe_switches']} switch(es) by event with x outside the target ball" \
+                        f"{where}, on a certificate that was false"
 
 
 def finish_run(sc: Scenario, out: Path, info: RunInfo, end: RunEnd) -> int:
@@ -95,8 +111,11 @@ def finish_run(sc: Scenario, out: Path, info: RunInfo, end: RunEnd) -> int:
     faulted = any(e.get("action") for e in events)   # lateness a fault caused is the experiment, not overload
     if keep is not None and code == 0 and not keep.kept_up and not faulted:
         code, reason = EXIT_OVERLOADED, keep.line()
+    certificate, certificate_columns = certify(res, records)
+    code, reason = unsafe_outcome(code, reason, certificate)
     kind = outcome_kind(code)
-    extra = {"run_id": info.run_id, "topology": info.topology, "outcome": kind, "reason": reason,
+    extra = {"run_id": info.run_id, "certificate": certificate, "topology": info.topology, "outcome": kind,
+             "reason": reason,
              "security": info.security,
              "denied": denials(out / "logs") if info.audit else None,
              "complete": code == 0, "keep_up": keep.as_dict() if keep else None,
@@ -108,7 +127,7 @@ def finish_run(sc: Scenario, out: Path, info: RunInfo, end: RunEnd) -> int:
              "messages": {**messages, "recorder": {"dropped_invalid": end.recorder_dropped}},
              "exit_codes": end.exit_codes, "events": events,
              "recording": str(out / "recording.rrd") if (out / "recording.rrd").exists() else None}
-    summary = write_run(res, out, "cluster", extra, merged["columns"])
+    summary = write_run(res, out, "cluster", extra, {**merged["columns"], **certificate_columns})
     if code != EXIT_FAILED:
         _, trace = read_run(out)
         draw_all(sc, trace, summary, out / "figures")
@@ -135,6 +154,7 @@ def _print_summary(sc: Scenario, out: Path, summary: dict, ticks: int, end: RunE
         print(f"  open loop: {open_loop} of {ticks} ticks predicted without any estimate in time"
               + (f" ({reseeded} from one that came late)" if reseeded else ""))
     print(f"  switches: {causes or 'none'}")
+    print(f"  certificate: {describe_certificate(summary['certificate'])}")
     err = summary["errors"]
     print(f"  final errors: estimation {err['estimation_final']:.4g}, tracking {err['tracking_final']:.4g}")
 

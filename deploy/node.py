@@ -16,7 +16,7 @@ from tasknet.bus.runtime import RoleOptions
 from tasknet.bus.security import Credentials, CredentialsError
 from tasknet.deploy import lifeline
 from tasknet.deploy.topology import enforced_roles
-from tasknet.model.system import load_scenario
+from tasknet.model.system import BOUND_HELP, BOUND_KINDS, load_scenario
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 EXIT_NO_LINK = 1
@@ -43,7 +43,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--validated", action="store_true", help="skip condition (8): the launcher checked it")
     p.add_argument("--period", type=float, help="realtime mode: the tick period in ms (default: lock-step)")
     p.add_argument("--rejoin", action="store_true", help="sensor: join a run already under way (a restart)")
-    p.add_argument("--bound", choices=("theorem", "tight"), help="center: bound behind f(t) (default: the scenario's)")
+    p.add_argument("--bound", choices=BOUND_KINDS, help="center: " + BOUND_HELP)
     p.add_argument("--credentials", help="the run's credentials folder (this role's .password; with tls/ "
                                          "endpoints also ca.pem and its .pem and .key); none: an --insecure run")
 

@@ -19,9 +19,11 @@ from tasknet.bus.records import RecordWriter
 from tasknet.bus.runtime import log_event, scenario_codec
 from tasknet.bus.session import WAKE, Handshake, Node, lease_ms
 from tasknet.bus.telemetry import Telemetry
-from tasknet.bus.telemetry_scene import FAULT_MARKS, LOG10, graph_edges, graph_nodes
+from tasknet.bus.telemetry_scene import CERTIFICATE, FAULT_MARKS, LOG10, graph_edges, graph_nodes
 from tasknet.deploy.cluster import Cluster
+from tasknet.model.certificate import TOLERANCE, switch_check
 from tasknet.model.membership import membership_report
+from tasknet.model.switching import CAUSES, EVENT
 
 log = logging.getLogger("tasknet.up")
 
@@ -80,6 +82,9 @@ class Recorder:
         self._errors_new = False
         self._trails: dict[str, deque] = {"x": deque(maxlen=TRAIL_TICKS // TRAIL_EVERY),
                                           "xhat_s": deque(maxlen=TRAIL_TICKS // TRAIL_EVERY)}
+        self.bound = cluster.opts.bound or sc.bound_kind
+        self.violated_at: int | None = None     # the first tick whose ||xhat_s - x|| exceeded chi
+        self.unsafe: list[int] = []             # event switches with x(t) outside the target ball
 
     def _on_token(self, key: str, alive: bool) -> None:   # from pump(): note the change, reported later
         role = self.keys.role_of_token(key)
@@ -146,6 +151,28 @@ class Recorder:
                 self._trails[name].append(np.asarray(point, dtype=float)[:2])
                 if len(self._trails[name]) > 1:
                     tel.strip(f"world/trail/{name}", t, np.array(self._trails[name]))
+
+    def _certificate(self, t: int, x: np.ndarray, st: dict) -> None:
+        """The truth against the center's certificate, as the ticks come (model/certificate.py does it exactly at
+        the end): WARN at the first tick whose chi was false and at each event switch with x outside its ball."""
+        chi = float(st["chi"])
+        if np.isfinite(chi) and chi >= 0:
+            if self.est_error > chi * (1 + TOLERANCE) + 1e-12 and self.violated_at is None:
+                self.violated_at = t
+                self.event(t, f"certificate violated: ||xhat_s - x|| = {self.est_error:.4g} > chi = {chi:.4g} "
+                              f"(x{self.est_error / chi if chi else float('inf'):.3g}); the {self.bound} bound does "
+                              "not hold for this run's network", "WARN")
+            if self.telemetry.enabled and chi > 0 and self.est_error > 0:
+                self.telemetry.scalar(f"{CERTIFICATE}/log10_ratio", t, float(np.log10(self.est_error / chi)))
+                self.telemetry.scalar(f"{CERTIFICATE}/zero", t, 0.0)
+        if int(st["cause"]) == EVENT:
+            to = min(int(st["eta"]) + 1, self.sc.n_stages)
+            check = switch_check(self.sc, t, to, CAUSES[EVENT], x)
+            if not check["inside"]:
+                self.unsafe.append(t)
+                self.event(t, f"UNSAFE switch by event: x is {check['distance']:.4g} from ball {to}'s centre, "
+                              f"radius {check['radius']:.4g} (margin {check['margin']:.4g}): Algorithm 1 moved on "
+                              "on a false certificate", "WARN")
 
     def _score(self, body: dict) -> None:
         """A sensor's report of its estimate: its own error against the truth of that tick."""
@@ -235,6 +262,7 @@ class Recorder:
         tel = self.telemetry
         self.est_error = float(np.linalg.norm(st["xhat_s"] - x))
         tracking = float(np.linalg.norm(x - st["r"]))
+        self._certificate(t, x, st)
         if tel.enabled:
             self._plot(t, x, st, tracking)
         if st["s"] != self.current_s:

@@ -65,8 +65,10 @@ class CenterLaw:
     """Algorithm 1 for `runs` independent runs.
 
     bound "theorem": chi(t), phi(t) of eq. (6), phi kept incrementally (restarting at each switch);
-    bound "tight": chi_tight, phi_tight of model/tight.py along each run's history of segments
-    (a new segment at T_u, at every switch and at every failover).
+    bound "nominal" (and "tight", which is nominal where no fault reached the estimates: the engine's runs):
+    chi_tight, phi_tight of model/tight.py along each run's history of segments (a new segment at T_u, at
+    every switch and at every failover).  tick(..., given=(chi, phi)): a bound the caller computed (the center
+    process's sound one, center/certificate.py), or (inf, inf): no certificate, only a timeout switches.
     """
 
     def __init__(self, sc: Scenario, runs: int = 1, bounds: TheoremBounds | None = None,
@@ -75,7 +77,7 @@ class CenterLaw:
         self.bounds = bounds or theorem_bounds(sc)
         self.table = ReferenceTable.build(sc.references, sc.A, sc.B)
         self.state = SwitchState.initial(runs, sc.T_u)
-        self.tight = (tight or TightBound(sc, self.table)) if bound == "tight" else None
+        self.tight = (tight or TightBound(sc, self.table)) if bound in ("tight", "nominal") else None
         s0 = int(sc.schedule[0])
         self.history = [((0, s0, 0, sc.T_u),) for _ in range(runs)]
         # phi(t) = sqrt(lmax/lmin * start^2 * decay + beta/lmin * noise_sum), eq. (6)

@@ -38,7 +38,12 @@ from tasknet.model.validate import (  # noqa: F401  (ScenarioError is part of th
     tight_cost,
 )
 
-BOUND_KINDS = ("theorem", "tight")
+# theorem: eq. (6) as printed; nominal: model/tight.py on the whole graph (no fault); tight: the bound sound for
+# the network the run actually had (model/realised.py, I24) -- nominal wherever no fault reached the estimates
+BOUND_KINDS = ("theorem", "nominal", "tight")
+BOUND_HELP = ("bound behind f(t): theorem (eq. 6), nominal (the tight bound of the whole graph) or tight (sound for "
+              "the network the run had; default: the scenario's)")
+TIGHT_KINDS = ("nominal", "tight")   # computed from exact error maps: their size limit applies
 NOISE_DISTRIBUTIONS = ("ball", "none")
 
 @dataclass(frozen=True, eq=False)
@@ -280,7 +285,7 @@ def scenario_from_dict(data: dict, source: str = "<scenario>", check_bounds: boo
     if need > MAX_MEMORY:
         raise rd.fail("run.runs", f"{runs} runs x {horizon} ticks x {n_sensors} sensors would need "
                       f"~{need / 2**30:.1f} GiB; at most {MAX_MEMORY / 2**30:.0f} GiB")
-    too_big = tight_cost(horizon, n_sensors, n, int(sum(c.shape[0] for c in c_list))) if kind == "tight" else None
+    too_big = tight_cost(horizon, n_sensors, n, int(sum(c.shape[0] for c in c_list))) if kind in TIGHT_KINDS else None
     if too_big:
         raise rd.fail("bounds.kind", f"{too_big}: use \"theorem\" at this size")
 
