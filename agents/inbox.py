@@ -49,6 +49,7 @@ class Inbox:
         self.y: dict[int, np.ndarray | None] = {}
         self.ticks: dict[int, dict | None] = {}
         self.iterates: dict[tuple[int, int], dict[int, np.ndarray | None]] = {}
+        self.cones: dict[tuple[int, int], dict[int, list[int]]] = {}   # the cones some iterates carried (reports.py)
         self.t: int | None = None if syncing else 0    # the step under way; None while resynchronising
         self.newest = -1                                # the newest tick announced (a y(t), or the end)
         self.done_at: int | None = None
@@ -110,6 +111,8 @@ class Inbox:
                 rt.counters.late += 1
                 return
             _store(rt, self.iterates.setdefault((msg.t, msg.l), {}), j, _data(msg, "x"))
+            if "c" in msg.body:
+                self.cones.setdefault((msg.t, msg.l), {})[j] = msg.body["c"]
             return
         if not lo <= msg.t <= hi:
             rt.counters.late += 1
@@ -143,6 +146,11 @@ class Inbox:
             est_from[j] = est_from.get(j, 0) + 1
             self.heard[j] = max(self.heard[j], (t, l))
             _store(rt, got, j, x)
+
+    def cones_of(self, t: int, l: int, senders: list[int]) -> list[list[int] | None]:
+        """The cones the round's iterates of `senders` carried (agents/reports.py); [] when none did."""
+        got = self.cones.get((t, l))
+        return [got.get(j) for j in senders] if got else []
 
     def _window(self) -> tuple[int, int]:
         if self.t is None and self.newest < 0:
@@ -241,6 +249,7 @@ class Inbox:
         self.y.clear()
         self.ticks.clear()
         self.iterates.clear()
+        self.cones.clear()
 
     def resume_at(self, tau: int) -> None:
         self.t = tau
@@ -250,6 +259,8 @@ class Inbox:
         self.t = t
         for key in [k for k in self.iterates if k[0] <= t]:   # stragglers of rounds already summed
             del self.iterates[key]
+        if self.cones:
+            self.cones = {k: v for k, v in self.cones.items() if k[0] > t}
         if self._overtaken_at:
             self._overtaken_at = {k: v for k, v in self._overtaken_at.items() if k[0] >= t}
 
@@ -259,6 +270,7 @@ class Inbox:
                 del box[k]
         for k in [k for k in self.iterates if k[0] < floor]:
             del self.iterates[k]
+        self.cones = {k: v for k, v in self.cones.items() if k[0] >= floor}
 
     def seed_candidate(self, rounds: int) -> int | None:
         """The newest fresh tick tau with y(tau), tick(tau) and (if L >= 1) some neighbour's xbar_{j,0}(tau).

@@ -27,6 +27,7 @@ import time
 import numpy as np
 
 from tasknet.agents.inbox import Inbox
+from tasknet.agents.reports import StepReports
 from tasknet.bus import codec
 from tasknet.bus.clock import SENSOR_SPAN, WARM_UP_S, beacon_at
 from tasknet.bus.keys import HELLO, role_name
@@ -66,13 +67,14 @@ def run_sensor(sc: Scenario, opts: RoleOptions, sensor_id: int) -> int:
         alive = rt.watch_alive({role_name("sensor", j) for j in nbrs})
         synced = rt.watch_ready({role_name("sensor", j) for j in nbrs})   # neighbours not resynchronising
         box = Inbox(rt, nbrs, alive, syncing=opts.rejoin, synced=synced)
+        reports = StepReports(rt, sensor_id, nbrs, sc.L)   # what the center's certificate needs (I24)
         degree_max = len(nbrs)
         on_message = box.on_message
         clock = rt.clock
         _rehearse(rt, sc, table, update, sensor_id, nbrs)
 
         if opts.rejoin:
-            start = _rejoin(rt, sc, box, nbrs, synced, "restarted")
+            start = _rejoin(rt, sc, box, nbrs, synced, "restarted", reports)
             if start is None:
                 return 0 if box.finished() else rt.stopped("could not rejoin")
             t, xhat = start
@@ -99,12 +101,12 @@ def run_sensor(sc: Scenario, opts: RoleOptions, sensor_id: int) -> int:
                 present = min(clock.current_tick(), sc.horizon - 1)   # (the wall clock runs on past the run)
                 if present >= t + SKIP_LAG and not box.frozen and not box.behind():
                     # overloaded: step t is past its deadline already; predict up to the present, go on there
-                    t, xhat = skips.skip(sc, table, box, t, xhat, last_tick, present)
+                    t, xhat = skips.skip(sc, table, box, t, xhat, last_tick, present, reports)
                     continue
             if box.behind():
                 # its own estimate predicted forward, if it is recent enough to seed from (a long pause: not)
                 fresh = last_tick is not None and box.newest - t <= OWN_SEED_MAX_TICKS
-                start = _rejoin(rt, sc, box, nbrs, synced, "fell behind",
+                start = _rejoin(rt, sc, box, nbrs, synced, "fell behind", reports,
                                 own=_predictor(sc, table, t, xhat, last_tick) if fresh else None)
                 if start is None:
                     return 0 if box.finished() else rt.stopped("could not rejoin")
@@ -127,6 +129,7 @@ def run_sensor(sc: Scenario, opts: RoleOptions, sensor_id: int) -> int:
             if stale or y_t is None:
                 rt.counters.missing_inputs += 1
             dev = _deviation(y_t is not None, tick or last_tick, stale)   # what the realised map needs (I24)
+            reports.begin(t, y_t is not None, dev.get("tk"))
             # on the last tick's eta and s; lock-step: send the final in case it is s(t) (the center waits for it).
             # Realtime: only as the s or s_next of that decision; the center waits for nobody past its deadline,
             # and every sensor's final in case, once y(t) came late to most, made s(t)'s late too (2026-12-18)
@@ -142,8 +145,11 @@ def run_sensor(sc: Scenario, opts: RoleOptions, sensor_id: int) -> int:
                 (not clock.realtime and beacon_at(sensor_id, t + 1))
             received, summed, missed = [], [], 0
             for l in range(sc.L + 1):
+                if l == sc.L:
+                    reports.end()   # (before the final: the center reads the report first)
                 if l < sc.L or may_be_s:
-                    rt.send(keys.est(sensor_id, t + 1, l), codec.est_msg(sensor_id, t + 1, l, xbar),
+                    rt.send(keys.est(sensor_id, t + 1, l),
+                            codec.est_msg(sensor_id, t + 1, l, xbar, reports.wire(), reports.sent if l == sc.L else 0),
                             ("est", t + 1, sensor_id, l))
                 if l == sc.L:
                     break
@@ -174,9 +180,11 @@ def run_sensor(sc: Scenario, opts: RoleOptions, sensor_id: int) -> int:
                     missed += degree_max - len(present) - len(left_out) - lost
                 received.append(len(present))
                 summed.append(present)
+                reports.summed(l, present, box.cones_of(t + 1, l, present))
                 xbar = consensus_step(xbar, [got[j] for j in present], sc.alpha)
                 del box.iterates[(t + 1, l)]
             if box.interrupted():
+                reports.end()   # (what the step did so far may have left in its iterates)
                 continue
             rt.counters.missed += missed
             xhat = xbar
@@ -220,7 +228,7 @@ def _rehearse(rt: RoleRuntime, sc: Scenario, table: ReferenceTable, update: dict
 
 
 def _rejoin(rt: RoleRuntime, sc: Scenario, box: Inbox, nbrs: list[int], synced: set[str], why: str,
-            own: _Predictor | None = None) -> tuple[int, np.ndarray] | None:
+            reports: StepReports, own: _Predictor | None = None) -> tuple[int, np.ndarray] | None:
     """Resynchronise with the running cluster: (tau, xhat(tau)) to resume from, or None.
 
     tau is the newest tick whose y(tau) and tick(tau) (eta, t_eta, s from the center) are here along
@@ -264,6 +272,10 @@ def _rejoin(rt: RoleRuntime, sc: Scenario, box: Inbox, nbrs: list[int], synced: 
     if sc.L == 0 or alone:
         xhat, seeds = (own(tau) if alone and own is not None else np.array(sc.initial_estimate, dtype=float)), []
         how = own.how if alone and own is not None else {"seed": "initial"}
+        if alone and own is not None:
+            reports.predicted(own.t, tau, own.how["tk"])
+        else:
+            reports.seeded(tau, "initial", [])
     else:
         got = box.iterates[(tau, 0)]
         wait_until(rt, lambda: all(j in got or not box.live(j) or box.overtaken(j, tau, 0) for j in nbrs),
@@ -271,6 +283,7 @@ def _rejoin(rt: RoleRuntime, sc: Scenario, box: Inbox, nbrs: list[int], synced: 
         seeds = sorted(j for j in got if got[j] is not None)
         xhat = np.mean([got[j] for j in seeds], axis=0)
         how = {"seed": seeds}
+        reports.seeded(tau, seeds, box.cones_of(tau, 0, seeds))
         del box.iterates[(tau, 0)]
     box.resume_at(tau)
     rt.counters.rejoins += 1
@@ -314,13 +327,14 @@ class _Skips:
         self._unreported = 0
 
     def skip(self, sc: Scenario, table: ReferenceTable, box: Inbox, t: int, xhat: np.ndarray, tick: dict,
-             to: int) -> tuple[int, np.ndarray]:
+             to: int, reports: StepReports) -> tuple[int, np.ndarray]:
         predictor = _predictor(sc, table, t, xhat, tick)   # (the center's newer eta, t_eta are stale now)
         xhat = predictor(to)
         rt = self.rt
         rt.counters.skipped += to - t
         self._unreported += to - t
         box.resume_at(to)
+        reports.predicted(t, to, predictor.how["tk"])
         _record(rt, to, xhat, dev={**predictor.how, "seed": "skip"})
         now = time.monotonic()
         if now - self._event_at >= SKIP_EVENT_S:

@@ -100,16 +100,43 @@ def y_msg(i: int, t: int, y: np.ndarray, decision: list[int] | None = None, t0: 
     return msgpack.packb(body, use_bin_type=True)
 
 
-def x_msg(t: int, x: np.ndarray) -> bytes:
-    return pack("x", t=t, x=vec(x))
+def x_msg(t: int, x: np.ndarray, held_from: int | None = None) -> bytes:
+    """x(t); held_from: the tick of the u the plant applied at t - 1 when it held an earlier one (-1: none had come,
+    it applied 0), for the center's certificate (center/certificate.py)."""
+    return pack("x", t=t, x=vec(x), **({} if held_from is None else {"h": held_from}))
 
 
-def est_msg(i: int, t: int, l: int, x: np.ndarray) -> bytes:
-    """xbar_{i,l}(t), in bus/wire.py's fixed layout where it fits one."""
-    fixed = wire.est_bytes(i, t, l, x)
-    if fixed is not None:
-        return fixed
-    return msgpack.packb({"v": VERSION, "k": "est", "i": i, "t": t, "l": l, "x": vec(x)}, use_bin_type=True)
+def est_msg(i: int, t: int, l: int, x: np.ndarray, cone: list[int] | None = None, reports: int = 0) -> bytes:
+    """xbar_{i,l}(t), in bus/wire.py's fixed layout where it fits one.  cone: [sensor, q, step, ...], the newest
+    report of each sensor whose changed step is in this iterate's past (center/certificate.py); reports: how many
+    reports sensor i has sent (on its final estimates).  Both only where there is something to say."""
+    if not cone and not reports:
+        fixed = wire.est_bytes(i, t, l, x)
+        if fixed is not None:
+            return fixed
+    body = {"v": VERSION, "k": "est", "i": i, "t": t, "l": l, "x": vec(x)}
+    if cone:
+        body["c"] = cone
+    if reports:
+        body["q"] = reports
+    return msgpack.packb(body, use_bin_type=True)
+
+
+def dev_msg(i: int, q: int, step: int, summed: list[list[int]] | None, y_used: bool, tick: list[int] | None,
+            seed: list[int] | str | None = None, first: int | None = None) -> bytes:
+    """Sensor i's q-th report: from step `step` on it summed `summed` (per round; None: every neighbour), used y
+    (y_used) and stepped on `tick` ([eta, t_eta], None: the center's), until its next report; seed: at that step it
+    was seeded (neighbours' ids, "initial"); first: steps first..step were predicted without inputs (own, skip)."""
+    body: dict = {"i": i, "q": q, "s": step, "m": y_used}
+    if summed is not None:
+        body["P"] = summed
+    if tick is not None:
+        body["tk"] = tick
+    if seed is not None:
+        body["seed"] = seed
+    if first is not None:
+        body["from"] = first
+    return pack("dev", **body)
 
 
 def u_msg(t: int, u: np.ndarray, done: bool, decision: tuple[int, int, int, int] | None = None) -> bytes:
@@ -171,7 +198,7 @@ class Codec:
         self.horizon = horizon
         self.rounds = rounds
         self.n_stages = n_stages
-        kinds = ("y", "x", "est", "u", "tick", "status", "start", "ctl", "health", "tel")
+        kinds = ("y", "x", "est", "dev", "u", "tick", "status", "start", "ctl", "health", "tel")
         self._checks = {kind: getattr(self, f"_check_{kind}") for kind in kinds}
 
     def decode(self, key: str, payload: bytes) -> Message:
@@ -352,6 +379,9 @@ class Codec:
     def _check_x(self, parsed: ParsedKey, body: dict) -> None:
         self._tick(parsed, body)
         self._vector(body, "x", self.n)
+        h = body.get("h")
+        if h is not None and (type(h) is not int or not -1 <= h < body["t"] - 1):
+            raise BadMessage("h must be the tick of an earlier u (-1: none yet, zero applied)")
 
     def _check_est(self, parsed: ParsedKey, body: dict) -> None:
         # (_tick, _sensor and _round inline: a sensor decodes several of these a tick)
@@ -367,6 +397,45 @@ class Codec:
         if type(l) is not int or l != parsed.l or not 0 <= l <= self.rounds:
             raise BadMessage("bad consensus round")
         self._vector(body, "x", self.n)
+        if "c" in body or "q" in body:
+            self._cone(body)
+
+    def _cone(self, body: dict) -> None:
+        """est's optional cone [sensor, q, step, ...] and report count q (center/certificate.py)."""
+        cone, q = body.get("c", []), body.get("q", 0)
+        if type(q) is not int or not 0 <= q < KEY_NUMBER_MAX:
+            raise BadMessage("q must be a report count")
+        if type(cone) is not list or len(cone) % 3 or len(cone) > 3 * self.n_sensors or not all(
+                type(v) is int and 0 <= v < KEY_NUMBER_MAX for v in cone) or not all(
+                1 <= cone[k] <= self.n_sensors and cone[k + 1] >= 1 and cone[k + 2] <= self.horizon + 1
+                for k in range(0, len(cone), 3)):
+            raise BadMessage("c must be [sensor, report, step, ...]")
+
+    def _check_dev(self, parsed: ParsedKey, body: dict) -> None:
+        i, q, step = body.get("i"), body.get("q"), body.get("s")
+        if type(i) is not int or i != parsed.i or not 1 <= i <= self.n_sensors:
+            raise BadMessage("sender id in payload does not match key")
+        if type(q) is not int or q != parsed.t or q < 1:
+            raise BadMessage("q in payload does not match key")
+        if type(step) is not int or not 0 <= step <= self.horizon:
+            raise BadMessage("s must be a step of the run")
+        self._flag(body, "m")
+        summed = body.get("P")
+        if summed is not None and (type(summed) is not list or len(summed) != max(self.rounds, 1) or not all(
+                type(p) is list and len(p) <= self.n_sensors and all(
+                    type(j) is int and 1 <= j <= self.n_sensors for j in p) for p in summed)):
+            raise BadMessage("P must be one list of sensor ids per round")
+        tick = body.get("tk")
+        if tick is not None and (type(tick) is not list or len(tick) != 2 or not all(type(v) is int for v in tick)
+                                 or not 0 <= tick[0] <= self.n_stages or not 0 <= tick[1] <= self.horizon):
+            raise BadMessage("tk must be [eta, t_eta]")
+        seed = body.get("seed")
+        if seed is not None and seed != "initial" and (type(seed) is not list or not seed or not all(
+                type(j) is int and 1 <= j <= self.n_sensors for j in seed)):
+            raise BadMessage("seed must be sensor ids or \"initial\"")
+        first = body.get("from")
+        if first is not None and (type(first) is not int or not 0 <= first <= step):
+            raise BadMessage("from must be a step before s")
 
     def _check_u(self, parsed: ParsedKey, body: dict) -> None:
         self._tick(parsed, body)

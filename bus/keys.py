@@ -6,6 +6,8 @@ Sensor ids on the wire are 1-based as in the paper.
     plant/<i>/y/<t>        plant -> sensor i          y_i(t)
     plant/x/<t>            plant -> recorder          true x(t) (never read by center or sensors)
     net/<i>/est/<t>/<l>    sensor i -> neighbours     xbar_{i,l}(t), l < L; l = L: final xhat_i(t) (center)
+    net/<i>/dev/<q>        sensor i -> center         its q-th report of a step that was not as the one before
+                                                      (what it summed, used, seeded: center/certificate.py)
     center/u/<t>           center -> plant            u(t); center/u/start releases tick 0
     center/tick/<t>        center -> sensors          the end of the run (tick(t) = {eta, t_eta, s, s_next}
                                                       valid at t comes with y_i(t), relayed by the plant)
@@ -36,7 +38,7 @@ def role_name(role: str, node_id: int | None = None) -> str:
 
 @dataclass(slots=True)   # (not frozen: a frozen dataclass costs 1 us to build, 5 times a tick)
 class ParsedKey:
-    kind: str                 # "y", "x", "est", "u", "tick", "status", "start", "ctl", "health", "tel"
+    kind: str                 # "y", "x", "est", "dev", "u", "tick", "status", "start", "ctl", "health", "tel"
     t: int | None             # None for hello / start
     i: int | None = None      # sensor id of y / est keys
     l: int | None = None      # consensus round of est keys
@@ -88,6 +90,12 @@ class Keys:
         """Neighbour j's consensus iterates.  With L = 1 only round 0 is needed, and the pattern
         leaves out j's final estimate (meant for the center), so Zenoh never sends it here."""
         return f"{self.ns}/net/{j}/est/*/0" if rounds == 1 else f"{self.ns}/net/{j}/est/**"
+
+    def dev(self, i: int, q: int) -> str:
+        return f"{self.ns}/net/{i}/dev/{q}"
+
+    def devs(self) -> str:
+        return f"{self.ns}/net/*/dev/*"
 
     def finals(self, rounds: int) -> str:
         return f"{self.ns}/net/*/est/*/{rounds}"
@@ -169,9 +177,16 @@ class Keys:
         parts = key[self._cut:].split("/")
         if parts == ["center", "u", START]:
             return ParsedKey("start", None)
+        if len(parts) == 4 and parts[0] == "net" and parts[2] == "dev" and _number(parts[1]) and _number(parts[3]):
+            return ParsedKey("dev", int(parts[3]), int(parts[1]))   # (t: the report's number q)
         if parts[0] in ("ctl", "health", "tel") and is_role(parts[1:]):
             return ParsedKey(parts[0], None, role="/".join(parts[1:]))
         raise ValueError("unknown key")
+
+
+def _number(chunk: str) -> bool:
+    """A key's number: at most 9 digits, no leading zero."""
+    return chunk.isascii() and chunk.isdigit() and len(chunk) <= 9 and (chunk == "0" or chunk[0] != "0")
 
 
 def is_role(parts: list[str]) -> bool:

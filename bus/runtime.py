@@ -61,6 +61,7 @@ class Counters:
     failovers: int = 0         # center: s(t) was gone and another sensor was read
     open_loop: int = 0         # center: ticks predicted without any estimate
     reseeded: int = 0          # center: ... of which predicted from an estimate that came late (I23)
+    reports: int = 0           # sensor: steps reported to the center as not like the one before (agents/reports.py)
     recovered: int = 0         # samples asked again from their sender after a long lock-step wait (bus/recovery.py)
     recovered_spare: int = 0   # ... whose original came meanwhile (dropped: neither late nor duplicate)
     duplicate: int = 0

@@ -21,6 +21,7 @@ from tasknet.bus import codec
 from tasknet.bus.clock import CENTER_MARGIN, PACE_TICKS, beacon_at, realtime_lead
 from tasknet.bus.keys import HELLO, role_name
 from tasknet.bus.runtime import RoleOptions, RoleRuntime, start_timeout, wait_until
+from tasknet.center.certificate import REPORT_WAIT_S, CenterCertificate
 from tasknet.model.control import CenterLaw, open_loop
 from tasknet.model.failover import backup_sensor, detectable_sensors, hop_matrix
 from tasknet.model.realised import CHAIN
@@ -49,7 +50,11 @@ def run_center(sc: Scenario, opts: RoleOptions, expect: set[str]) -> int:
     keys = rt.keys
     try:
         law = CenterLaw(sc, 1, bound=opts.bound)
+        # --bound tight: chi, phi sound for the network the run had, as the center knows it (I24, I25)
+        cert = CenterCertificate(sc, law.table) if opts.bound == "tight" else None
         rt.node.subscribe(keys.finals(sc.L))
+        if cert is not None:
+            rt.node.subscribe(keys.devs())
         # x(t) only as the plant's clock, never its value: lock-step open loop must not run ahead of the plant
         rt.node.subscribe(keys.x_all())
         plant_at = [-1]
@@ -102,7 +107,14 @@ def run_center(sc: Scenario, opts: RoleOptions, expect: set[str]) -> int:
         def on_message(msg: codec.Message) -> None:
             if msg.kind == "x":
                 plant_at[0] = max(plant_at[0], msg.t)
+                if cert is not None:
+                    cert.on_x(msg)
+            elif msg.kind == "dev":
+                if cert is not None:
+                    cert.on_report(msg)
             elif msg.kind == "est" and msg.l == sc.L:
+                if cert is not None and ("c" in msg.body or "q" in msg.body):
+                    cert.on_final(msg)
                 if msg.t > progress.get(msg.i - 1, -1):   # (a null message is progress too)
                     progress[msg.i - 1] = msg.t
                 key = (msg.t, msg.i - 1)
@@ -136,34 +148,44 @@ def run_center(sc: Scenario, opts: RoleOptions, expect: set[str]) -> int:
             eta, s_then = int(law.state.eta[0]), int(law.sensor()[0])
             nxt = next_sensor(sc, eta)
             if role_name("sensor", nxt + 1) not in alive or nxt == s_then:
-                memo = (eta, s_then, rt.token_changes)   # (the last stage asks every tick: the same answer)
+                memo = (eta, s_then, rt.token_changes, graph_changes())   # (the last stage asks every tick)
                 if memo not in chosen:
                     chosen.clear()
-                    other = backup_sensor(sc, eta, s_then, live_sensors(sc, alive), hops)
+                    other = backup_sensor(sc, eta, s_then, live_sensors(sc, alive), hops, realised_graph())
                     chosen[memo] = s_then if other is None else other
                 nxt = chosen[memo]
             backup[0] = nxt
             return eta, int(law.state.t_eta[0]), s_then + 1, nxt + 1
 
-        parts_seen = [-1]   # token changes when the live graph's parts were last looked at
+        parts_seen = [None]   # (token changes, reports) when the live graph's parts were last looked at
+
+        def graph_changes() -> int:
+            return cert.changes if cert is not None else 0
+
+        def realised_graph():
+            """The graph as the sensors' reports have it (--bound tight), cut links left out; else the scenario's."""
+            return cert.realised_adjacency() if cert is not None and cert.realised.deviating else None
 
         def leave_undetectable_part(t: int) -> None:
             """I22 (model/failover.py): a live s(t+1) in a part of the live graph that cannot estimate the
-            state alone is left, from tick t+1, for the sensor of a part that can (looked at on token changes)."""
-            if parts_seen[0] == rt.token_changes:
+            state alone is left, from tick t+1, for the sensor of a part that can (looked at on token changes and,
+            with --bound tight, on the sensors' reports: a cut link is seen there, not in the tokens)."""
+            if parts_seen[0] == (rt.token_changes, graph_changes()):
                 return
-            parts_seen[0] = rt.token_changes
+            parts_seen[0] = (rt.token_changes, graph_changes())
             live, s_then = live_sensors(sc, alive), int(law.sensor()[0])
             if s_then not in live:
                 return   # gone: _fail_over's business when its estimate does not come
-            good = detectable_sensors(sc, live)
+            adj = realised_graph()
+            good = detectable_sensors(sc, live, adj)
             if s_then in good or not good:
                 return
-            other = backup_sensor(sc, int(law.state.eta[0]), s_then, live, hops)
+            other = backup_sensor(sc, int(law.state.eta[0]), s_then, live, hops, adj)
             if other is not None and other in good:
                 law.reassign(other, t + 1)
-                rt.event(t, f"sensor {s_then + 1}'s part of the live graph is not collectively detectable; "
-                            f"reading sensor {other + 1} from tick {t + 1}", "WARN")
+                rt.counters.failovers += 1
+                rt.event(t, f"sensor {s_then + 1}'s part of the {'realised' if adj is not None else 'live'} graph is "
+                            f"not collectively detectable; reading sensor {other + 1} from tick {t + 1}", "WARN")
 
         first = decision()
         rt.send(keys.u("start"), codec.start(t0, first))   # (the plant relays tick 0 with y(0))
@@ -205,7 +227,11 @@ def run_center(sc: Scenario, opts: RoleOptions, expect: set[str]) -> int:
             for key in [k for k in finals if k[0] < t]:
                 del finals[key]
             eta = int(law.state.eta[0])
-            d = law.tick(t, xhat_s[None, :])
+            src = came_late.source if t > 0 else (s, 0)   # what xhat_s rests on (model/realised.CenterTick)
+            given = None if cert is None else _certify(rt, cert, law, t, src, plant_at[0], on_message)
+            d = law.tick(t, xhat_s[None, :], given)
+            if cert is not None:
+                cert.sent_u(t, d.u[0])
             done = bool(law.complete[0])
             cause = int(d.cause[0])
             u_prev = d.u[0]
@@ -220,7 +246,6 @@ def run_center(sc: Scenario, opts: RoleOptions, expect: set[str]) -> int:
             if done:   # (after the status: the recorder learns of the end before the sensors leave)
                 end = decision()
                 rt.send(keys.tick(t + 1), codec.tick_msg(t + 1, *end, True, t0))
-            src = came_late.source if t > 0 else (s, 0)   # what xhat_s rests on (model/realised.CenterTick)
             rt.record({"t": t, "wall": time.time(), "eta": eta, "s": s + 1, "t_eta": int(law.state.t_eta[0]),
                        "src": [src[0] + 1, src[1]], "xhat_s": xhat_s.tolist(),
                        "r": d.r[0].tolist(), "u_r": d.u_r[0].tolist(), "u": d.u[0].tolist(), "f": float(d.f[0]),
@@ -236,6 +261,36 @@ def run_center(sc: Scenario, opts: RoleOptions, expect: set[str]) -> int:
             clock[0] = t
     finally:
         rt.close()
+
+
+def _certify(rt: RoleRuntime, cert: CenterCertificate, law: CenterLaw, t: int, src: tuple[int, int], plant_at: int,
+             on_message) -> tuple[float, float] | None:
+    """chi(t), phi(t) sound for what the center knows (center/certificate.py); None: no fault has reached the
+    estimates yet, the law's own (nominal) bound is that.  Lock-step waits briefly for a report the estimate rests
+    on; a tick still lacking one is uncertified (inf: only a timeout switches there), with an event."""
+    eta, t_eta, s_law = int(law.state.eta[0]), int(law.state.t_eta[0]), int(law.sensor()[0])
+    cert.read(t, src)
+    if cert.wanted() and not rt.clock.realtime:
+        def asks() -> list[str]:
+            return [rt.keys.dev(i, q) for i, want in cert.wanted() for q in range(cert.have.get(i, 0) + 1, want + 1)]
+
+        wait_until(rt, lambda: not cert.wanted(), on_message, REPORT_WAIT_S, recover=asks)
+        if cert.wanted():
+            cert.give_up()
+    if src != (s_law, t):
+        cert.sources_faulted = True
+    chi, phi = cert.bound(t, eta, t_eta, src, plant_at)
+    if not cert.faulted():
+        return None
+    missing = cert.missing()
+    if missing and cert.uncertified_since is None:
+        cert.uncertified_since = t
+        rt.event(t, f"certificate: tick {t} uncertified (only a timeout can switch): the estimate rests on report(s) "
+                    f"{', '.join(f'{q} of sensor {i}' for i, q in missing[:4])} that have not come", "WARN")
+    elif not missing and cert.uncertified_since is not None:
+        rt.event(t, f"certificate: certified again from tick {t} (uncertified since {cert.uncertified_since})")
+        cert.uncertified_since = None
+    return chi, phi
 
 
 def _estimate_for(rt: RoleRuntime, law: CenterLaw, sc: Scenario, t: int, s: int, finals: Finals, alive: set[str],
@@ -386,7 +441,8 @@ def _telemetry(rt: RoleRuntime, sc: Scenario, t: int, eta: int, xhat_s: np.ndarr
     target = min(eta + 1, sc.n_stages)
     tel.points("world/xhat_s", t, xhat_s)
     tel.points("world/r", t, d.r[0])
-    tel.ellipse("world/controlled_ball", t, xhat_s, float(d.chi[0]))
+    if np.isfinite(d.chi[0]):   # (an uncertified tick has no controlled ball)
+        tel.ellipse("world/controlled_ball", t, xhat_s, float(d.chi[0]))
     tel.scalar("plots/bound/f", t, d.f[0])
     tel.scalar("plots/bound/g", t, d.phi[0] + np.linalg.norm(d.r[0] - sc.ball_centers[target]))
     tel.scalar("plots/bound/chi", t, float(d.chi[0]))

@@ -132,8 +132,10 @@ class CenterLaw:
     def complete(self) -> np.ndarray:
         return is_complete(self.state, self._k_star)
 
-    def tick(self, t: int, xhat_s: np.ndarray) -> TickDecision:
-        """Algorithm 1 at tick t: control law, f(t), switching; advances the state to t+1."""
+    def tick(self, t: int, xhat_s: np.ndarray, given: tuple[float, float] | None = None) -> TickDecision:
+        """Algorithm 1 at tick t: control law, f(t), switching; advances the state to t+1.
+
+        given: (chi(t), phi(t)) computed by the caller (one run), instead of the law's own bound."""
         sc, tb = self.sc, self.bounds
         eta = self.state.eta
         idx = np.minimum(eta, self._k_star)
@@ -141,7 +143,7 @@ class CenterLaw:
         r, u_r = self.reference(t)
         control_on = t >= sc.T_u
         u = control_law(xhat_s, r, u_r, sc.K, control_on)
-        chi_t, phi_tight = self._bounds_now(t)
+        chi_t, phi_tight = self._bounds_now(t) if given is None else (np.array([given[0]]), np.array([given[1]]))
         phi_t = tb.phi(self.phi_start, self.phi_decay, self.phi_noise_sum) if phi_tight is None else phi_tight
         f = event_bound(chi_t, phi_t, xhat_s, r, self._targets[idx])
         cause = np.full(len(eta), NO_SWITCH)

@@ -70,17 +70,22 @@ def part_detectable(sc: Scenario, part: set[int]) -> bool:
     return detectability_radius(sc, part) < 1.0
 
 
-def detectable_sensors(sc: Scenario, alive: set[int]) -> set[int]:
-    """The live sensors (0-based) whose part of the live graph is collectively detectable by itself."""
-    return {i for part in live_parts(sc.adjacency, alive) if part_detectable(sc, part) for i in part}
+def detectable_sensors(sc: Scenario, alive: set[int], adj: np.ndarray | None = None) -> set[int]:
+    """The live sensors (0-based) whose part of the live graph is collectively detectable by itself.
+
+    adj: the graph as realised (links cut or lost left out, center/certificate.py); default the scenario's."""
+    return {i for part in live_parts(sc.adjacency if adj is None else adj, alive) if part_detectable(sc, part)
+            for i in part}
 
 
-def backup_sensor(sc: Scenario, eta: int, s: int, alive: set[int], hops: np.ndarray | None = None) -> int | None:
+def backup_sensor(sc: Scenario, eta: int, s: int, alive: set[int], hops: np.ndarray | None = None,
+                  adj: np.ndarray | None = None) -> int | None:
     """The sensor (0-based) that takes over from s in stage eta, given the live set (0-based).
 
-    hops: hop_matrix(sc.adjacency), if the caller keeps it (the center asks every tick)."""
+    hops: hop_matrix(sc.adjacency), if the caller keeps it (the center asks every tick); adj: the realised graph
+    (detectability of each part over it, I22)."""
     dist = hops[s] if hops is not None else hops_from(sc.adjacency, s)
-    for pool in (detectable_sensors(sc, alive), alive):
+    for pool in (detectable_sensors(sc, alive, adj), alive):
         for k in range(eta + 1, sc.n_stages):
             cand = int(sc.schedule[k])
             if cand != s and cand in pool:

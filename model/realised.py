@@ -479,13 +479,13 @@ class Timeline:
     def __init__(self, model: ErrorModel, realised: Realised) -> None:
         self.model, self.realised = model, realised
         self._at: list[tuple[np.ndarray, np.ndarray, tuple]] = []
-        self._det = np.zeros((0, model.D, 1 + 2 * model.n))
+        self._fwd: list[np.ndarray] = [np.hstack([np.zeros((model.D, 1)), model.X_e0, model.X_z0])]
 
     def invalidate(self, k: int) -> None:
         """The structure of tick k (a sensor's step, or the center's source at k + 1) is known anew."""
         k = max(int(k), 0)
         del self._at[k:]
-        self._det = self._det[: k + 1]
+        del self._fwd[k + 1:]
 
     def at(self, k: int) -> tuple[np.ndarray, np.ndarray, tuple]:
         while len(self._at) <= k:
@@ -496,11 +496,9 @@ class Timeline:
         """[xi_det(t), Phi(t, 0) X_e0, Phi(t, 0) X_z0]: the known part and the initial groups mapped forward,
         (D, 1 + 2 n), late reseeds included."""
         model, realised, sc, n = self.model, self.realised, self.model.sc, self.model.n
-        if len(self._det) == 0:
-            self._det = np.hstack([np.zeros((model.D, 1)), model.X_e0, model.X_z0])[None]
-        if len(self._det) <= t:
+        rows = self._fwd
+        if len(rows) <= t:
             late = reseeds(realised)
-            rows = list(self._det)
             for k in range(len(rows) - 1, t):
                 M, _, key = self.at(k)
                 f = M @ rows[k]
@@ -516,8 +514,7 @@ class Timeline:
                         c[:, 0] += sc.B @ (cq.u - cq.u_applied)
                     f[model.c_at: model.z_at] = c
                 rows.append(f)
-            self._det = np.array(rows)
-        return self._det[t]
+        return rows[t]
 
     def det(self, t: int) -> np.ndarray:
         """xi_det(t)."""

@@ -84,7 +84,8 @@ def run_plant(sc: Scenario, opts: RoleOptions) -> int:
                     for i in sensors]
 
         def publish(t: int) -> None:
-            rt.send(keys.x(t), codec.x_msg(t, x))
+            # (h: the u applied at t - 1 was an earlier one, held: the center's certificate counts its cost)
+            rt.send(keys.x(t), codec.x_msg(t, x, held_from[0] if held_from[0] < t - 1 else None))
             rt.send_all(outputs_of(t))
 
         def wait_wall(ticks: float) -> None:   # realtime: let the wall clock reach t0 + ticks P
