@@ -46,7 +46,7 @@ from tasknet.model.tight import SAFETY, block_norms
 
 CHAIN = -1     # a center source: predicted open loop from the estimate of the tick before
 WINDOW = 600   # WindowedBound's anchor spacing H
-MIN_LAG = 20   # ... and the fewest ticks between a target and its anchor: just after one the tail costs most
+MIN_LAG = 60   # ... and the fewest ticks between a target and its anchor: just after one the tail costs most
 
 
 @dataclass(frozen=True)

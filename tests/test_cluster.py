@@ -99,10 +99,20 @@ def test_recording_holds_the_entities_and_every_row(small_run, small):
 
 
 def test_paper_scenario_cluster_equals_engine(tmp_path, paper):
+    # with the sound bound: fault-free it is the nominal tight bound, to rounding, and switches by event as it does
     out = tmp_path / "paper"
-    proc = run_up(PAPER, out, "--no-rerun", timeout=600)
+    proc = run_up(PAPER, out, "--no-rerun", "--bound", "tight", timeout=600)
     assert proc.returncode == 0, proc.stderr
-    assert_matches_engine(out, paper, run=0)
+    ref = assert_matches_engine(out, paper, run=0, bound="tight")
+    s = summary(out)
+    assert [(w["t"], w["cause"]) for w in s["switches"]] == [(836, "event"), (1031, "event"), (2025, "event")]
+    import pyarrow.parquet as pq
+
+    chi = np.array(pq.read_table(out / "trace.parquet").column("chi").to_pylist())
+    np.testing.assert_allclose(chi, ref.chi[:, 0], rtol=1e-9)
+    cert = s["certificate"]
+    assert cert["chi_violations"] == cert["phi_violations"] == cert["unsafe_switches"] == 0
+    assert cert["ticks_checked"] == s["ticks"] and not cert["faulted"] and "certificate: tight bound held" in proc.stdout
 
 
 def test_n100_cluster_equals_engine(tmp_path):
@@ -164,6 +174,8 @@ def test_cluster_with_the_tight_bound_switches_like_the_engine(tmp_path, small):
     assert [w["cause"] for w in s["switches"]] == ["event", "timeout"]    # (the same ticks: checked above)
     chi = np.array(pq.read_table(out / "trace.parquet").column("chi").to_pylist())
     np.testing.assert_allclose(chi, ref.chi[:, 0], rtol=1e-12)
+    cert = s["certificate"]
+    assert cert["chi_violations"] == cert["phi_violations"] == cert["unsafe_switches"] == 0 and not cert["faulted"]
     # the controlled ball O(xhat_s, chi) in Rerun has the tight radius
     radius = {}
     for chunk in RrdReader(out / "recording.rrd").stream().filter(content="/world/controlled_ball",

@@ -86,6 +86,11 @@ def test_scripted_faults_on_the_paper_scenario_leave_the_run_complete(paper_faul
     assert set(when) == set(script)
     assert all(script[k] <= when[k] <= script[k] + 10 for k in script), when
     assert (out / "figures" / "faults.png").stat().st_size > 10_000
+    # the bound sound for the network the run had (a pause, a kill, a restart, a lossy delay) holds on every tick
+    cert = s["certificate"]
+    assert cert["faulted"] and cert["realised"]["method"] == "exact"
+    assert cert["realised"]["chi_violations"] == cert["realised"]["phi_violations"] == 0
+    assert cert["chi_violations"] == 0 and cert["unsafe_switches"] == 0   # (eq. (6) is huge; every switch timed out)
     # the dead sensor's neighbours left it out at once instead of waiting for the deadline
     for j in (6, 11, 24):
         m = s["messages"][f"sensor-{j}"]
