@@ -9,6 +9,8 @@ then the invariants every run must keep, each printed with what was found.
     recovery   after the last fault + 100 ticks, the estimation error of s(t) is within 10x of the
                fault-free run's (the in-process engine, same noise, the same sensor read), on average;
                the fault-free run goes without the sensors killed for good (fault_free, I21)
+    certificate no switch by event with x(t) outside its target ball, and ||xhat_s - x|| and ||x - r|| within
+               the bound sound for the network the run had (model/realised.py) on every tick
 """
 
 from __future__ import annotations
@@ -78,9 +80,28 @@ def invariants(sc: Scenario, faults: tuple[Fault, ...], out: Path) -> list[Check
     left = [name for name, pid in info["pids"].items() if pid_alive(pid)]
     checks.append(Check("processes", not left, "none left" if not left else f"still running: {', '.join(left)}"))
     checks.append(_records(sc, out, summary, every - gone))
+    checks.append(certificate_check(summary))
     if expected == "complete":
         checks.append(_recovery(sc, faults, out, summary))
     return checks
+
+
+def certificate_check(summary: dict) -> Check:
+    """The invariant `certificate`: no unsafe switch, no violation of the bound sound for the run's network."""
+    cert = summary.get("certificate")
+    if not cert:
+        return Check("certificate", False, "the run has no certificate audit")
+    real = cert.get("realised") or {}
+    unsafe = cert.get("unsafe_switches", 0)
+    if not real or real.get("ticks_checked") is None:
+        return Check("certificate", False, f"{unsafe} unsafe switches; the sound bound was "
+                                           f"{real.get('method', 'not computed')}")
+    violations = real["chi_violations"] + real["phi_violations"]
+    worst = "n/a" if real.get("worst_ratio") is None else f"{real['worst_ratio']:.3g}"
+    return Check("certificate", unsafe == 0 and violations == 0,
+                 f"{unsafe} unsafe switches; the sound bound ({real['method']}) violated on {violations} of "
+                 f"{real['ticks_checked']} ticks (worst ||xhat_s - x|| / chi {worst}); the {cert['bound']} bound in "
+                 f"use violated on {cert['chi_violations']}")
 
 
 def _records(sc: Scenario, out: Path, summary: dict, live: set[str]) -> Check:

@@ -163,6 +163,8 @@ def draw_all(sc: Scenario, trace: pa.Table, summary: dict, out: Path) -> list[Pa
     }
     if summary.get("faults") or summary.get("lost"):
         jobs["faults.png"] = lambda ax: fault_timeline(trace, summary, ax)
+    if "chi_sound" in trace.column_names:
+        jobs["certificate.png"] = lambda ax: certificate_plot(trace, summary, ax)
     for name, draw in jobs.items():
         fig, ax = plt.subplots(figsize=(7, 5) if "fig1" in name or "fig3" in name else
                                (10, 5) if name == "faults.png" else (8, 4))
@@ -172,6 +174,48 @@ def draw_all(sc: Scenario, trace: pa.Table, summary: dict, out: Path) -> list[Pa
         plt.close(fig)
         made.append(out / name)
     return made
+
+
+def certificate_plot(trace: pa.Table, summary: dict, ax: plt.Axes, title: str | None = None) -> None:
+    """||xhat_s - x|| against the chi the center used and the chi sound for the run's network (model/certificate.py):
+    where the error is above the bound in use, the certificate was false."""
+    t = trace.column("t").to_numpy()
+    err = np.linalg.norm(_vec(trace, "xhat_s") - _vec(trace, "x"), axis=1)
+    chi, sound = _col(trace, "chi").astype(float), _col(trace, "chi_sound").astype(float)
+    bound = (summary.get("certificate") or {}).get("bound", summary.get("bound", "?"))
+    ax.semilogy(t, np.where(np.isfinite(chi), chi, np.nan), color="tab:blue", lw=1.2,
+                label=f"chi in use ({bound})")
+    ax.semilogy(t, sound, color="tab:green", lw=1.0, ls="--", label="chi sound for the run's network")
+    ax.semilogy(t, err, color="k", lw=0.8, label="||xhat_s - x|| (the truth)")
+    over = np.isfinite(chi) & (err > chi)
+    if over.any():
+        ax.fill_between(t, err, np.where(over, chi, err), where=over, color="tab:red", alpha=0.35,
+                        label=f"certificate false ({int(over.sum())} ticks)")
+    uncertified = ~np.isfinite(chi)
+    if uncertified.any():
+        ax.plot(t[uncertified], err[uncertified], "|", color="tab:orange", ms=6, label="uncertified (timeout only)")
+    for e in summary.get("events", []):
+        if e.get("action"):
+            ax.axvline(e["t"], color="tab:red", lw=0.6, alpha=0.5)
+    for w in (summary.get("certificate") or {}).get("switches", []):
+        ax.axvline(w["t"], color="grey" if w["inside"] else "tab:red", lw=1.0 if w["inside"] else 2.0,
+                   ls="-" if w["cause"] == "event" else "--")
+    ax.set_xlabel("tick t")
+    ax.set_ylabel("error and bound")
+    ax.set_title(title or f"Certificate: ||xhat_s - x|| <= chi ({summary.get('outcome', '')})")
+    ax.legend(fontsize=8, loc="upper right")
+
+
+def certificate_comparison(runs: list[tuple[str, pa.Table, dict]], path: Path) -> Path:
+    """The certificate of several runs one above the other (README: the nominal and the sound bound under a cut)."""
+    fig, axes = plt.subplots(len(runs), 1, figsize=(10, 3.6 * len(runs)), sharex=True)
+    for ax, (title, trace, summary) in zip(np.atleast_1d(axes), runs):
+        certificate_plot(trace, summary, ax, title)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
 
 
 def bound_comparison(sc: Scenario, runs: dict, path: Path) -> Path:

@@ -6,6 +6,8 @@
     docs/figures/rerun_web.png                                   the same in the web viewer (headless Chromium)
     docs/figures/faults.png, compare_faults.png                  the scripted-fault run, and compare against the
                                                                  fault-free cluster run
+    docs/figures/certificate_cut.png                             sensor 30's links cut: the nominal bound against
+                                                                 the sound one (scenarios/faults/cut-s30.toml)
 
 Needs Debian's mesa-vulkan-drivers (the native viewer renders on the CPU) and chromium; the Makefile's
 `figures` target installs them.  Runs go to runs/figures-*.
@@ -65,8 +67,30 @@ def main() -> int:
             "--no-rerun")
     shutil.copyfile(faults / "figures" / "faults.png", FIGURES / "faults.png")
     tasknet("compare", str(cluster), str(faults), "--figure", str(FIGURES / "compare_faults.png"))
+    certificate_figure()
     print(f"make_figures: every README picture remade in {FIGURES}")
     return 0
+
+
+def certificate_figure() -> None:
+    """The README's cut example: one run per bound, the same cut of s(t)'s links (the nominal run ends unsafe)."""
+    import json
+
+    import pyarrow.parquet as pq
+
+    from tasknet.deploy.figures import certificate_comparison
+
+    cut = ROOT / "scenarios" / "faults" / "cut-s30.toml"
+    runs = []
+    for bound, label in (("nominal", "--bound nominal: the bound of the whole graph"),
+                         ("tight", "--bound tight: the bound sound for the network the run had")):
+        out = RUNS / f"figures-cut-{bound}"
+        print(f"+ tasknet up paper --bound {bound} --faults {cut} --no-rerun --out {out}", flush=True)
+        subprocess.run([sys.executable, "-m", "tasknet.deploy", "up", "paper", "--bound", bound, "--faults", str(cut),
+                        "--no-rerun", "--out", str(out)], cwd=ROOT)   # (the nominal run ends unsafe: exit 5)
+        summary = json.loads((out / "summary.json").read_text())
+        runs.append((f"{label}: {summary['outcome']}", pq.read_table(out / "trace.parquet"), summary))
+    certificate_comparison(runs, FIGURES / "certificate_cut.png")
 
 
 if __name__ == "__main__":

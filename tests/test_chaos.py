@@ -53,6 +53,6 @@ def test_chaos_on_the_small_scenario_keeps_every_invariant(tmp_path, seed):
     assert "ok    outcome: complete" in out and "ok    processes: none left" in out, out[-3000:] + done.stderr[-2000:]
     for name in ("records", "recovery"):
         assert f"ok    {name}:" in out, out[-3000:]
-    assert done.returncode == 0 and "4/4 invariants held" in out
+    assert done.returncode == 0 and "5/5 invariants held" in out
     schedule = [line for line in out.splitlines() if line.startswith("  tick ")]
     assert len(schedule) >= 4 and "Traceback" not in done.stderr
