@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Old code against new, alternated in one sitting, with the bare tick before each round:
-#   bash bench/ab.sh REV [ROUNDS] [SCENARIO]
+#   bash bench/ab.sh REV [ROUNDS] [SCENARIO]      (AB_ARGS="...": more `tasknet up` arguments for both, e.g. faults)
 # REV is checked out in a temporary worktree, its hot path compiled there (tasknet/native.py), and run
 # with this tree's .venv.  Each round runs the best skeleton (../shared/tools/tick_skeleton.py, router +
 # FIFO, Zenoh's work handed over as the cluster ships it), then `tasknet up SCENARIO --no-rerun` from REV
@@ -27,7 +27,8 @@ skeleton() {
 }
 up() {   # DIR [ENV...]: ticks/s and CPU ms a tick of one run
   local dir=$1; shift
-  (cd "$dir" && env "$@" /usr/bin/time -f "CPU %U %S" "$py" -m tasknet.deploy up "$scenario" --no-rerun \
+  # shellcheck disable=SC2086
+  (cd "$dir" && env "$@" /usr/bin/time -f "CPU %U %S" "$py" -m tasknet.deploy up "$scenario" --no-rerun ${AB_ARGS:-} \
       --out "$tmp/run" 2>&1 | "$py" -c "
 import re, sys
 text = sys.stdin.read()

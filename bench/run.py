@@ -17,6 +17,8 @@ Sections (each can be run alone with --only NAME):
   hotpath    each role's Python per tick with the bus replayed (bench/hotpath.py): CPU us per tick
   pieces     the pieces of a sensor's tick alone, warm and on emptied caches (bench/pieces.py)
   chaos      `tasknet chaos` on 10 seeds of the small scenario: runs whose invariants all held, faults survived
+  certificate  the sound bound online per tick at N = 30, 100, 300, the offline audit's time, and the paper with
+             s(t)'s links cut under --bound tight and nominal (bench/certificate.py)
   cluster    `tasknet up` of the paper scenario (L = 1 and 5, router and peer,
              N = 10, 30, 60): steady ticks/s, time to tick 0, CPU per tick, RSS
              per sensor; a Zenoh round trip and the (L + 3)-hop latency floor.
@@ -175,10 +177,16 @@ def bench_faults() -> dict:
     return run()
 
 
-SECTIONS = {"inprocess": bench_inprocess, "cluster": bench_cluster, "tight": bench_tight, "faults": bench_faults,
-            "floor": bench_floor, "scale": bench_scale, "realtime": bench_realtime, "chaos": bench_chaos,
-            "security": bench_security, "hosts": bench_hosts, "validate": bench_validate, "hotpath": bench_hotpath,
-            "pieces": bench_pieces}
+def bench_certificate() -> dict:
+    from bench.certificate import bench_certificate as run
+
+    return run()
+
+
+SECTIONS = {"certificate": bench_certificate, "inprocess": bench_inprocess, "cluster": bench_cluster,
+            "tight": bench_tight, "faults": bench_faults, "floor": bench_floor, "scale": bench_scale,
+            "realtime": bench_realtime, "chaos": bench_chaos, "security": bench_security, "hosts": bench_hosts,
+            "validate": bench_validate, "hotpath": bench_hotpath, "pieces": bench_pieces}
 
 
 def main() -> None:

@@ -128,6 +128,16 @@ class Realised:
         return any(c.source[1] != k or not np.array_equal(c.u, c.u_applied) for k, c in enumerate(self.center))
 
 
+def timeout_decisions(sc: Scenario, ticks: int) -> list[tuple[int, int, int]]:
+    """(eta, t_eta, s) per tick (s 0-based) of a run whose every stage ends by timeout."""
+    out, eta, t_eta = [], 0, sc.T_u
+    for k in range(ticks):
+        out.append((eta, t_eta, int(sc.schedule[min(eta, sc.n_stages - 1)])))
+        if eta < sc.n_stages and k == t_eta + sc.stage_lengths[eta] - 1:
+            eta, t_eta = eta + 1, k + 1
+    return out
+
+
 def nominal_realised(sc: Scenario, decisions: list[tuple[int, int, int]], u: np.ndarray) -> Realised:
     """A fault-free run: (eta, t_eta, s) per tick (s 0-based) and u(t) sent and applied."""
     return Realised({}, [CenterTick(eta, t_eta, (s, k), u[k], u[k]) for k, (eta, t_eta, s) in enumerate(decisions)])
@@ -307,30 +317,38 @@ def reseeds(realised: Realised) -> dict[int, tuple[int, int]]:
 # ------------------------------------------------------------------ the deterministic part, forward
 
 
-def deterministic(model: ErrorModel, realised: Realised, until: int | None = None) -> np.ndarray:
-    """xi_det(k) for k = 0..until (default: every tick): (ticks, D)."""
-    sc, n = model.sc, model.n
-    T = realised.ticks if until is None else until + 1
-    out = np.zeros((T, model.D))
-    late = reseeds(realised)
-    for k in range(T - 1):
-        M, _, key = model.matrices(k, realised)
-        xi = M @ out[k]
-        b = model.deterministic_input(k, realised, key)
-        if b is not None:
-            xi = xi + b
-        if k + 1 in late:   # c(k+1) = A^(k+1-t') e_j(t') + sum_q A^(k-q) B du(q)
-            j, tp = late[k + 1]
-            c = out[tp, j * n:(j + 1) * n].copy()
-            for q in range(tp, k + 1):
-                cq = realised.center[q]
-                c = sc.A @ c + sc.B @ (cq.u - cq.u_applied)
-            xi[model.c_at: model.z_at] = c
-        out[k + 1] = xi
-    return out
+def deterministic(model: ErrorModel, realised: Realised) -> np.ndarray:
+    """xi_det(k) for every tick: (ticks, D) (Timeline.forward's first column)."""
+    line = Timeline(model, realised)
+    return np.array([line.det(k) for k in range(realised.ticks)])
 
 
 # ------------------------------------------------------------------ the backward sweep
+
+
+def _carry_back(r: np.ndarray, model: ErrorModel, k: int, late: dict, pend: dict, pend_w: dict) -> None:
+    """c(k+1) was predicted from a late estimate (j, t') (I23): move the rows' coefficient on c(k+1) to e_j(t')
+    and to each w(t'..k), pending until the sweep reaches those ticks (c(k+1) = A^(k+1-t') e_j(t') + ...)."""
+    j, tp = late[k + 1]
+    coef = r[:, model.c_at: model.z_at].copy()
+    r[:, model.c_at: model.z_at] = 0.0
+    power = np.eye(model.n)
+    for q in range(k, tp - 1, -1):
+        pend_w.setdefault(q, []).append(-coef @ power)
+        power = power @ model.sc.A
+    pend.setdefault(tp, []).append((coef @ power, j))
+
+
+def _pending_w(cw: np.ndarray, pend_w: dict, k: int) -> np.ndarray:
+    """The coefficients on w(k) with what late reseeds added (to the rows that were there when they were met)."""
+    for c in pend_w.pop(k, ()):
+        cw[: len(c)] += c
+    return cw
+
+
+def _pending_e(r: np.ndarray, pend: dict, k: int, n: int) -> None:
+    for c, j in pend.pop(k, ()):
+        r[: len(c), j * n:(j + 1) * n] += c
 
 
 def sweep(model: ErrorModel, realised: Realised, targets: np.ndarray, stop: int) -> tuple[np.ndarray, np.ndarray]:
@@ -346,8 +364,8 @@ def sweep(model: ErrorModel, realised: Realised, targets: np.ndarray, stop: int)
     stack = np.zeros((0, model.D))
     owners = np.zeros(0, dtype=int)
     late = reseeds(realised)
-    pending: dict[int, list[tuple[np.ndarray, np.ndarray, int]]] = {}   # tick -> (rows idx, coef, block j)
-    pending_w: dict[int, list[tuple[np.ndarray, np.ndarray]]] = {}
+    pending: dict[int, list[tuple[np.ndarray, int]]] = {}   # tick -> (coef, block j): late reseeds met
+    pending_w: dict[int, list[np.ndarray]] = {}
     nxt = 0
     top = int(targets[0]) if len(targets) else stop
     v_widths = model.dims
@@ -358,26 +376,16 @@ def sweep(model: ErrorModel, realised: Realised, targets: np.ndarray, stop: int)
             nxt += 1
         if not len(stack):
             continue
-        if k + 1 in late:   # c(k+1) was predicted from (j, t'): its coefficient goes back to e_j(t') and w(t'..k)
-            j, tp = late[k + 1]
-            coef = stack[:, model.c_at: model.z_at].copy()
-            stack[:, model.c_at: model.z_at] = 0.0
-            power = np.eye(n)
-            for q in range(k, tp - 1, -1):
-                pending_w.setdefault(q, []).append((np.arange(len(stack)), -coef @ power))
-                power = power @ sc.A
-            pending.setdefault(tp, []).append((np.arange(len(stack)), coef @ power, j))
+        if k + 1 in late:
+            _carry_back(stack, model, k, late, pending, pending_w)
         M, NV, _ = model.matrices(k, realised)
-        cw = stack @ model.NW
-        for idx, c in pending_w.pop(k, ()):
-            cw[idx] += c
+        cw = _pending_w(stack @ model.NW, pending_w, k)
         block_owner = owners[::n] * 2 + (np.arange(len(owners))[::n] // n) % 2
         _accumulate_blocks(acc, block_owner, cw, [n], sc.q_w, n)
         if NV.shape[1]:
             _accumulate_blocks(acc, block_owner, stack @ NV, v_widths, sc.q_v, n)
         stack = stack @ M
-        for idx, c, j in pending.pop(k, ()):
-            stack[idx, j * n:(j + 1) * n] += c
+        _pending_e(stack, pending, k, n)
     while nxt < len(targets):   # targets at `stop` itself: no noise after it
         stack = np.vstack([stack, E])
         owners = np.concatenate([owners, np.full(E.shape[0], nxt)])
@@ -531,8 +539,8 @@ def window_sweep(line: Timeline, rows: np.ndarray, t: int, stop: int, block: int
     late = {k: v for k, v in reseeds(line.realised).items() if stop < k <= t}
     acc = np.zeros(len(rows) // block)
     r = rows.copy()
-    pend: dict[int, list[np.ndarray]] = {}
-    pend_w: dict[int, np.ndarray] = {}
+    pend: dict[int, list[tuple[np.ndarray, int]]] = {}
+    pend_w: dict[int, list[np.ndarray]] = {}
     kept: list[tuple[int, np.ndarray]] = []
 
     def flush() -> None:
@@ -543,7 +551,7 @@ def window_sweep(line: Timeline, rows: np.ndarray, t: int, stop: int, block: int
         cw = stack @ model.NW
         for idx, k in enumerate(ks):
             if k in pend_w:
-                cw[idx] += pend_w.pop(k)
+                cw[idx] = _pending_w(cw[idx], pend_w, k)
         acc[:] += sc.q_w * spectral_norms(cw.reshape(len(ks), -1, block, cw.shape[-1])).sum(axis=0)
         groups: dict[tuple, list[int]] = {}
         for idx, k in enumerate(ks):
@@ -567,19 +575,10 @@ def window_sweep(line: Timeline, rows: np.ndarray, t: int, stop: int, block: int
     n = model.n
     for k in range(t - 1, stop - 1, -1):
         if k + 1 in late:
-            j, tp = late[k + 1]
-            coef = r[:, model.c_at: model.z_at].copy()
-            r[:, model.c_at: model.z_at] = 0.0
-            power = np.eye(n)
-            for q in range(k, tp - 1, -1):
-                pend_w[q] = pend_w.get(q, 0.0) - coef @ power
-                power = power @ sc.A
-            pend.setdefault(tp, []).append((coef @ power, j))
+            _carry_back(r, model, k, late, pend, pend_w)
         kept.append((k, r))
-        M = line.at(k)[0]
-        r = r @ M
-        for c, j in pend.pop(k, ()):
-            r[:, j * n:(j + 1) * n] += c
+        r = r @ line.at(k)[0]
+        _pending_e(r, pend, k, n)
         if len(kept) >= chunk:
             flush()
     flush()
@@ -656,7 +655,7 @@ def group_maps(model: ErrorModel, realised: Realised, t: int, block: int = 0
                ) -> tuple[list[tuple[int, int, np.ndarray]], np.ndarray]:
     """The maps of every noise group to block `block` (0: c, chi; 1: z, phi) of xi(t): [(tick, source, T_g)] with
     source -2 e(0), -1 z(0), 0 w(tick), i+1 v_i(tick), T_g (n, width); and xi_det's part of that block."""
-    sc, n = model.sc, model.n
+    n = model.n
     line = Timeline(model, realised)
     late = reseeds(realised)
     rows = model.selectors()[block * n:(block + 1) * n]
@@ -665,24 +664,16 @@ def group_maps(model: ErrorModel, realised: Realised, t: int, block: int = 0
     pend, pend_w = {}, {}
     for k in range(t - 1, -1, -1):
         if k + 1 in late:
-            j, tp = late[k + 1]
-            coef = r[:, model.c_at: model.z_at].copy()
-            r[:, model.c_at: model.z_at] = 0.0
-            power = np.eye(n)
-            for q in range(k, tp - 1, -1):
-                pend_w[q] = pend_w.get(q, 0.0) - coef @ power
-                power = power @ sc.A
-            pend.setdefault(tp, []).append((coef @ power, j))
+            _carry_back(r, model, k, late, pend, pend_w)
         M, NV, _ = line.at(k)
-        out.append((k, 0, r @ model.NW + pend_w.pop(k, 0.0)))
+        out.append((k, 0, _pending_w(r @ model.NW, pend_w, k)))
         cv = r @ NV
         for i in range(model.N):
             part = cv[:, model.v_cols[i]: model.v_cols[i + 1]]
             if np.any(part):
                 out.append((k, i + 1, part))
         r = r @ M
-        for c, j in pend.pop(k, ()):
-            r[:, j * n:(j + 1) * n] += c
+        _pending_e(r, pend, k, n)
     out.append((-1, -2, r @ model.X_e0))
     out.append((-1, -1, r @ model.X_z0))
     d = line.det(t)[model.c_at + block * n: model.c_at + (block + 1) * n]

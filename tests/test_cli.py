@@ -14,7 +14,7 @@ SUMMARY_KEYS = {"scenario", "engine", "runs", "seed", "ticks", "wall_s", "graph"
 TRACE_COLUMNS = {"t", "eta", "s", "est_err_mean", "est_err_p5", "est_err_p95", "track_err_mean", "track_err_p5",
                  "track_err_p95", "f", "chi", "phi", "x", "xhat_s", "r", "u"}
 FIGURES = {"fig1_state_plane.png", "fig3_sensor_graph.png", "fig4a_tracking_error.png",
-           "fig4b_estimation_error.png", "fig5b_switching.png"}
+           "fig4b_estimation_error.png", "fig5b_switching.png", "certificate.png"}
 
 
 def test_simulate_writes_summary_trace_and_figures(tmp_path, capsys):

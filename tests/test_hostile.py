@@ -45,6 +45,8 @@ def _payloads(t: int, i: int, horizon: int) -> list[bytes]:
         codec.x_msg(t, nan3),
         codec.est_msg(i, horizon + 50, 0, np.zeros(3)),                    # far future (key says t)
         codec.pack("status", t=t, eta=0, s=1),
+        codec.dev_msg(i, 1, horizon + 9, None, True, None), codec.pack("dev", i=i, q=1, s=t, m=1),   # bad reports
+        codec.est_msg(i, t, 0, np.zeros(2), [i, 0, t]),                    # a cone naming report 0
     ]
 
 
@@ -58,7 +60,7 @@ def _spray(session: zenoh.Session, keys: Keys, sc, stop: threading.Event, sent: 
                 for payload in _payloads(t, i, horizon):
                     session.put(key, payload)
                     sent[0] += 1
-        for key in (keys.u(t), keys.tick(t), keys.x(t), keys.status(t), keys.u("start")):
+        for key in (keys.u(t), keys.tick(t), keys.x(t), keys.status(t), keys.u("start"), keys.dev(1, 1)):
             for payload in _payloads(t, 1, horizon):
                 session.put(key, payload)
                 sent[0] += 1

@@ -25,20 +25,11 @@ from tasknet.model.realised import (
     errors_from_noise,
     exact_bounds,
     nominal_realised,
+    timeout_decisions,
     worst_case_noise,
 )
 from tasknet.model.replay import replay
 from tasknet.model.simulate import simulate
-
-
-def timeout_decisions(sc, ticks: int) -> list[tuple[int, int, int]]:
-    """(eta, t_eta, s) per tick of a run whose every stage ends by timeout."""
-    out, eta, t_eta = [], 0, sc.T_u
-    for k in range(ticks):
-        out.append((eta, t_eta, int(sc.schedule[min(eta, sc.n_stages - 1)])))
-        if eta < sc.n_stages and k == t_eta + sc.stage_lengths[eta] - 1:
-            eta, t_eta = eta + 1, k + 1
-    return out
 
 
 def random_pattern(sc, seed: int, ticks: int, rate: float = 0.05) -> tuple[Realised, list[int]]:

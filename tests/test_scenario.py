@@ -58,7 +58,7 @@ CASES = [
     ("estimator.L", 1.5, r"estimator\.L: must be an integer, got 1\.5"),
     ("estimator.initial_estimate", [0.0, float("nan")], r"estimator\.initial_estimate: must hold finite numbers"),
     ("initial.state", "random", r"initial\.state: must be \"polar\" or a vector of 2 numbers"),
-    ("bounds.kind", "loose", r"bounds\.kind: must be one of theorem, tight, got 'loose'"),
+    ("bounds.kind", "loose", r"bounds\.kind: must be one of theorem, nominal, tight, got 'loose'"),
     ("bounds.rho", 0.5, r"bounds\.rho: \(1\+rho\)\(1\+tau\) = [\d.]+ exceeds 1 \+ 1/\(3\(lambda_max\(P\)-1\)\) = [\d.]+, condition \(8\)"),
     ("bounds.gamma", 1.0, r"bounds\.gamma: must be >= gamma_0 = [\d.]+ \(condition \(8\)\), got 1\.0"),
     ("run.runs", 0, r"run\.runs: must be > 0, got 0"),

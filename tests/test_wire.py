@@ -126,3 +126,40 @@ def test_bad_values_in_the_layout_are_refused_with_the_general_reason():
         assert payload.startswith((wire.EST_OPEN, wire.Y_OPEN))   # written in the fixed layout, refused on reading
         with pytest.raises(BadMessage, match=reason):
             CODEC.decode(key, payload)
+
+
+def test_reports_cones_and_held_u_are_checked():
+    """The certificate's messages (agents/reports.py, center/certificate.py): what is well formed decodes, the rest is
+    refused with a reason (never a crash)."""
+    good = codec.dev_msg(3, 2, 100, [[2, 4]], False, [1, 837])
+    msg = CODEC.decode(KEYS.dev(3, 2), good)
+    assert (msg.kind, msg.i, msg.t, msg.body["P"], msg.body["tk"], msg.body["m"]) == ("dev", 3, 2, [[2, 4]], [1, 837],
+                                                                                     False)
+    assert CODEC.decode(KEYS.dev(3, 3), codec.dev_msg(3, 3, 5, None, True, None, seed="initial")).body["seed"] == \
+        "initial"
+    bad = {
+        KEYS.dev(3, 2): [codec.dev_msg(4, 2, 100, None, True, None),          # sender is not the key's
+                         codec.dev_msg(3, 5, 100, None, True, None),          # q is not the key's
+                         codec.dev_msg(3, 2, 10**6, None, True, None),        # no such step
+                         codec.dev_msg(3, 2, 100, [[2], [4]], True, None),    # two rounds, L = 1
+                         codec.dev_msg(3, 2, 100, [[0]], True, None),         # no sensor 0
+                         codec.dev_msg(3, 2, 100, None, True, [1]),           # tk of one int
+                         codec.dev_msg(3, 2, 100, None, True, None, seed="x"),
+                         codec.dev_msg(3, 2, 100, None, True, None, first=101),
+                         codec.pack("dev", i=3, q=2, s=100, m="yes")],
+        KEYS.dev(3, 0): [codec.dev_msg(3, 0, 100, None, True, None)],         # reports are numbered from 1
+        KEYS.est(4, 17, 1): [codec.est_msg(4, 17, 1, np.zeros(2), [3, 1]),    # not triples
+                             codec.est_msg(4, 17, 1, np.zeros(2), [31, 1, 5]),  # no sensor 31
+                             codec.est_msg(4, 17, 1, np.zeros(2), [3, 0, 5]),   # report 0
+                             codec.pack("est", i=4, t=17, l=1, x=codec.vec(np.zeros(2)), q=-1)],
+        KEYS.x(9): [codec.x_msg(9, np.zeros(2), 8), codec.x_msg(9, np.zeros(2), -2)],
+    }
+    for key, payloads in bad.items():
+        for payload in payloads:
+            with pytest.raises(BadMessage):
+                CODEC.decode(key, payload)
+    est = CODEC.decode(KEYS.est(4, 17, 1), codec.est_msg(4, 17, 1, np.array([1.0, 2.0]), [3, 1, 16], 2))
+    assert est.body["c"] == [3, 1, 16] and est.body["q"] == 2 and est.body["x"].tolist() == [1.0, 2.0]
+    assert wire.read_est(codec.est_msg(4, 17, 1, np.zeros(2), [3, 1, 16]), 2) is None   # (not the fixed layout)
+    assert CODEC.decode(KEYS.x(9), codec.x_msg(9, np.zeros(2), 3)).body["h"] == 3
+    assert CODEC.decode(KEYS.x(9), codec.x_msg(9, np.zeros(2), -1)).body["h"] == -1
