@@ -28,6 +28,8 @@ sys.path.insert(0, str(ROOT))
 
 from tasknet.model.graph import neighbours  # noqa: E402
 from tasknet.model.realised import (  # noqa: E402
+    MIN_LAG,
+    WINDOW,
     CenterTick,
     ErrorModel,
     Realised,
@@ -57,22 +59,26 @@ def bench_online(sizes: tuple[str, ...] = ("paper", "paper-n100", "paper-n300"))
     out = {}
     for name in sizes:
         sc = load_scenario(ROOT / "scenarios" / f"{name}.toml")
-        ticks = 1300 if sc.n_sensors <= 100 else 700
+        ticks = 1000
         realised = cut_run(sc, ticks, 100)
         model = ErrorModel(sc)
         online = WindowedBound(model, realised)
+        anchor = 3 * WINDOW
         started = time.perf_counter()
-        online.beta(600)
-        beta_s = time.perf_counter() - started
-        sample = range(661, 661 + (30 if sc.n_sensors <= 100 else 8))
+        online.beta(anchor)   # (and the anchors before it: each costs the same)
+        beta_s = (time.perf_counter() - started) / 3
+        online.bound(anchor + MIN_LAG - 1)   # (the ticks before, built once in a run: not a tick's cost)
+        # ticks over a whole window: sweeps of MIN_LAG .. MIN_LAG + WINDOW - 1 ticks
+        sample = range(anchor + MIN_LAG, anchor + MIN_LAG + WINDOW, 10 if sc.n_sensors <= 100 else 40)
         started = time.perf_counter()
         for t in sample:
             online.bound(t)
         per_tick = (time.perf_counter() - started) / len(sample)
         out[name] = {"sensors": sc.n_sensors, "state_dim": model.D, "per_tick_ms": 1000 * per_tick,
-                     "window_ticks": 600, "min_lag": 60, "beta_per_anchor_s": beta_s,
-                     "ticks_sampled": f"{sample.start}..{sample.stop - 1} (sweeps of {sample.start - 600}.."
-                                      f"{sample.stop - 601} ticks)"}
+                     "per_tick_with_anchors_ms": 1000 * (per_tick + beta_s / WINDOW),
+                     "window_ticks": WINDOW, "min_lag": MIN_LAG, "beta_per_anchor_s": beta_s,
+                     "ticks_sampled": f"{len(sample)} ticks over {sample.start}..{sample.stop - 1} (sweeps of "
+                                      f"{MIN_LAG}..{MIN_LAG + WINDOW - 1} ticks)"}
     return out
 
 

@@ -45,8 +45,8 @@ from tasknet.model.system import Scenario
 from tasknet.model.tight import SAFETY, block_norms
 
 CHAIN = -1     # a center source: predicted open loop from the estimate of the tick before
-WINDOW = 600   # WindowedBound's anchor spacing H
-MIN_LAG = 60   # ... and the fewest ticks between a target and its anchor: just after one the tail costs most
+WINDOW = 200   # WindowedBound's anchor spacing H (with MIN_LAG: 1.00-1.03x the exact bound, fault-free and cut)
+MIN_LAG = 100  # ... and the fewest ticks between a target and its anchor: just after one the tail costs most
 
 
 @dataclass(frozen=True)

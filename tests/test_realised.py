@@ -118,7 +118,7 @@ def test_the_windowed_form_is_sound_and_close_fault_free(paper):
     online = WindowedBound(model, realised)
     ratio = np.array([online.bound(t) for t in range(ticks)]) / exact
     assert ratio.min() >= 1 - 1e-12
-    assert ratio.max() <= 1.2   # (1.043 measured with H = 600)
+    assert ratio.max() <= 1.2   # (1.030 measured: H = 200, 100 ticks at least between target and anchor)
 
 
 @settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
