@@ -148,9 +148,9 @@ def run_sensor(sc: Scenario, opts: RoleOptions, sensor_id: int) -> int:
                 if l == sc.L:
                     reports.end()   # (before the final: the center reads the report first)
                 if l < sc.L or may_be_s:
-                    rt.send(keys.est(sensor_id, t + 1, l),
-                            codec.est_msg(sensor_id, t + 1, l, xbar, reports.wire(), reports.sent if l == sc.L else 0),
-                            ("est", t + 1, sensor_id, l))
+                    count = reports.newest if l == sc.L else 0   # (the center's: finals only)
+                    payload = codec.est_msg(sensor_id, t + 1, l, xbar, reports.wire(), count)
+                    rt.send(keys.est(sensor_id, t + 1, l), payload, ("est", t + 1, sensor_id, l))
                 if l == sc.L:
                     break
                 got = box.iterates.setdefault((t + 1, l), {})

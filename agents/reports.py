@@ -17,18 +17,28 @@ before the iterates that carry them).  Fault-free the cones are empty and the me
 
 from __future__ import annotations
 
+import os
+import random
+import time
+
 from tasknet.bus import codec
 from tasknet.bus.runtime import RoleRuntime
 
 CONE_TICKS = 64
+# A report's number q = stream * STREAM + seq.  Each incarnation of a sensor numbers a stream of its own, drawn
+# at random, from seq 1: a restarted sensor cannot know how many reports the one it replaces sent, and the
+# center takes contiguity per (sensor, stream).  (A key's number has at most 9 digits: streams up to 99 999.)
+STREAM = 10_000
 UNKNOWN = object()   # the structure before a step that must be reported whatever it is (after a rejoin)
 
 
 class StepReports:
     def __init__(self, rt: RoleRuntime, sensor_id: int, nbrs: list[int], rounds: int) -> None:
         self.rt, self.i, self.nbrs, self.rounds = rt, sensor_id, nbrs, max(rounds, 1)
-        self.sent = 0                                # reports so far (q of the newest)
-        self.cone: dict[int, tuple[int, int]] = {}   # sensor -> (q, step) of its newest report in this past
+        self.stream = random.Random(time.time_ns() ^ (os.getpid() << 20) ^ sensor_id).randrange(1, 100_000)
+        self.sent = 0                                # reports of this stream so far (seq of the newest)
+        # (sensor, stream) -> (seq, step) of the newest report of that stream in this past
+        self.cone: dict[tuple[int, int], tuple[int, int]] = {}
         self._prev: object = (None, True, None)      # (P per round or None, m, tick) of the step before
         self._cur: list = [None, True, None]
         self._step = -1
@@ -39,7 +49,7 @@ class StepReports:
     def begin(self, t: int, y_used: bool, tick: list[int] | None) -> None:
         """Step t starts: y_i(t) used or not, stepped on `tick` ([eta, t_eta]) if not the center's fresh one."""
         if self.cone and t % 16 == 0:
-            self.cone = {j: e for j, e in self.cone.items() if e[1] >= t - CONE_TICKS}
+            self.cone = {key: e for key, e in self.cone.items() if e[1] >= t - CONE_TICKS}
         self._step, self._changed = t, False
         self._cur = [None, y_used, tick]
         prev = self._prev
@@ -64,36 +74,50 @@ class StepReports:
         """The step is over (before its final estimate goes out): report it if it was not as the one before."""
         if self._changed:
             summed, y_used, tick = self._cur
-            self._send(codec.dev_msg(self.i, self.sent + 1, self._step, summed, y_used, tick))
+            self._send(lambda q: codec.dev_msg(self.i, q, self._step, summed, y_used, tick))
             self._prev = (None if summed is None else [list(p) for p in summed], y_used, tick)
+
+    @property
+    def newest(self) -> int:
+        """The number q of the newest report sent (0: none yet), as the final estimates carry it."""
+        return self.stream * STREAM + self.sent if self.sent else 0
+
+    def _next(self) -> int:
+        if self.sent + 1 >= STREAM:   # (10 000 reports: go on in a fresh stream)
+            self.stream, self.sent = self.stream % 99_999 + 1, 0
+        return self.stream * STREAM + self.sent + 1
 
     def _mark(self) -> None:
         if not self._changed:
             self._changed = True
-            self.cone[self.i] = (self.sent + 1, self._step)
+            q = self._next()
+            self.cone[(self.i, q // STREAM)] = (q % STREAM, self._step)
 
-    def _send(self, payload: bytes) -> None:
+    def _send(self, payload_of) -> None:
+        q = self._next()
         self.sent += 1
-        self.rt.node.put(self.rt.keys.dev(self.i, self.sent), payload)
+        self.rt.node.put(self.rt.keys.dev(self.i, q), payload_of(q))
         self.rt.counters.reports += 1
 
     # ---------------------------------------------------------------- rejoins and skips
 
     def seeded(self, tau: int, seed: list[int] | str, cones: list[list[int] | None]) -> None:
         """xhat(tau) was seeded (step tau - 1): the mean of these neighbours' round-0 iterates, or "initial"."""
-        self.cone = {}
+        self.cone = {key: e for key, e in self.cone.items() if key[0] == self.i}   # (its own reports stay named)
         for c in cones:
             if c:
                 self.merge(c)
-        self.cone[self.i] = (self.sent + 1, tau - 1)
-        self._send(codec.dev_msg(self.i, self.sent + 1, tau - 1, None, True, None, seed=seed))
+        q = self._next()
+        self.cone[(self.i, q // STREAM)] = (q % STREAM, tau - 1)
+        self._send(lambda q: codec.dev_msg(self.i, q, tau - 1, None, True, None, seed=seed))
         self._prev = UNKNOWN
 
     def predicted(self, first: int, to: int, tick: list[int]) -> None:
         """Steps first..to-1 were predicted without y and without neighbours, on `tick` (a skip, or seeding
         from its own estimate)."""
-        self.cone[self.i] = (self.sent + 1, to - 1)   # (its estimate rests on its own past: the cone stays)
-        self._send(codec.dev_msg(self.i, self.sent + 1, first, [[] for _ in range(self.rounds)], False, tick))
+        q = self._next()
+        self.cone[(self.i, q // STREAM)] = (q % STREAM, to - 1)   # (its estimate rests on its own past: it stays)
+        self._send(lambda q: codec.dev_msg(self.i, q, first, [[] for _ in range(self.rounds)], False, tick))
         self._prev = UNKNOWN
 
     # ---------------------------------------------------------------- cones
@@ -101,16 +125,16 @@ class StepReports:
     def merge(self, cone: list[int]) -> None:
         mine = self.cone
         for k in range(0, len(cone), 3):
-            j, q = cone[k], cone[k + 1]
-            have = mine.get(j)
-            if have is None or q > have[0]:
-                mine[j] = (q, cone[k + 2])
+            key, seq = (cone[k], cone[k + 1] // STREAM), cone[k + 1] % STREAM
+            have = mine.get(key)
+            if have is None or seq > have[0]:
+                mine[key] = (seq, cone[k + 2])
 
     def wire(self) -> list[int] | None:
         """The cone as it travels: [sensor, q, step, ...], None when empty."""
         if not self.cone:
             return None
         out: list[int] = []
-        for j, (q, step) in self.cone.items():
-            out += (j, q, step)
+        for (j, stream), (seq, step) in self.cone.items():
+            out += (j, stream * STREAM + seq, step)
         return out

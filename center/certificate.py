@@ -10,10 +10,11 @@ exactly: the law's own segments.  From the first deviation on it is the realised
     the plant          which u it applied (x(t) names it when it held an earlier one)
 
 A tick is *certified* when that knowledge is complete for the estimate used: every report named in the cones
-of the finals the center has read is here (reports of one sensor are numbered, so having report q means
-having all before it), and the plant's x(t) is here.  In lock-step the center waits briefly for a report
-that is missing (asking its sender again); a tick still incomplete is left *uncertified*, chi = phi = inf, so
-only Algorithm 1's timeout can switch there (I25), with an event saying which report it lacks.
+of the finals the center has read is here (each incarnation of a sensor numbers its reports in a stream of its
+own, so having report seq of a stream means having all before it), and the plant's x(t) is here.  In
+lock-step the center waits briefly for a report that is missing (asking its sender again); a tick still
+incomplete is left *uncertified*, chi = phi = inf, so only Algorithm 1's timeout can switch there (I25), with
+an event saying which report it lacks.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ import bisect
 
 import numpy as np
 
+from tasknet.agents.reports import STREAM
 from tasknet.bus import codec
 from tasknet.model.realised import CHAIN, NOMINAL, CenterTick, ErrorModel, Realised, Step, WindowedBound
 from tasknet.model.reference import ReferenceTable
@@ -84,14 +86,18 @@ class Reported(Realised):
 class CenterCertificate:
     """What the center knows of the realised network, and chi, phi sound for it (`--bound tight`)."""
 
-    def __init__(self, sc: Scenario, table: ReferenceTable) -> None:
+    def __init__(self, sc: Scenario, table: ReferenceTable, keep=None) -> None:
+        """keep(row): where each report received is recorded (the audit fills a killed sensor's lost rows from
+        them, deploy/certify.py)."""
         self.sc = sc
+        self.keep = keep
         self.realised = Reported(sc.n_sensors, sc.L)
         self.model = ErrorModel(sc, table)
         self.online = WindowedBound(self.model, self.realised)
-        self.have: dict[int, int] = {}             # sensor (1-based) -> every report up to this number is here
-        self._early: dict[int, set[int]] = {}      # reports that came before an earlier one of the same sensor
-        self.required: dict[int, int] = {}         # sensor -> the newest report an estimate used rests on
+        # (sensor 1-based, stream) -> every report of that stream up to this seq is here
+        self.have: dict[tuple[int, int], int] = {}
+        self._early: dict[tuple[int, int], set[int]] = {}   # reports that came before an earlier one of the stream
+        self.required: dict[tuple[int, int], int] = {}      # -> the newest report an estimate used rests on
         self.cones: dict[tuple[int, int], list[int]] = {}   # (tick, sensor 0-based) -> the cone its final carried
         self.held: set[int] = set()                # ticks at which the plant applied an earlier u
         self._held: dict[int, int] = {}            # ... not yet entered: tick -> the tick of the u it applied
@@ -104,9 +110,9 @@ class CenterCertificate:
 
     def on_report(self, msg: codec.Message) -> None:
         b = msg.body
-        i, q = msg.i, msg.t
-        have = self.have.get(i, 0)
-        if q <= have or q in self._early.get(i, ()):
+        stream, seq = (msg.i, msg.t // STREAM), msg.t % STREAM
+        have = self.have.get(stream, 0)
+        if seq <= have or seq in self._early.get(stream, ()):
             return
         rounds = self.realised.rounds
         summed = tuple(tuple(j - 1 for j in p) for p in b["P"]) if b.get("P") is not None else ()
@@ -115,14 +121,16 @@ class CenterCertificate:
         st = Step(summed=summed if len(summed) == rounds else (), y=b["m"], tick=tick)
         seed_step = None if seed is None else Step(seed="initial" if seed == "initial" else
                                                    tuple(j - 1 for j in seed))
-        self.realised.report(i - 1, b["s"], st, seed_step)
+        self.realised.report(msg.i - 1, b["s"], st, seed_step)
+        if self.keep is not None:
+            self.keep({k: v for k, v in b.items() if k not in ("v", "k")})
         self.online.invalidate(b["s"])
-        early = self._early.setdefault(i, set())
-        early.add(q)
+        early = self._early.setdefault(stream, set())
+        early.add(seq)
         while have + 1 in early:
             have += 1
             early.discard(have)
-        self.have[i] = have
+        self.have[stream] = have
         self.changes += 1
 
     def on_final(self, msg: codec.Message) -> None:
@@ -151,15 +159,20 @@ class CenterCertificate:
             cone = self.cones.get((tp, j))
             if cone:
                 for k in range(0, len(cone), 3):
-                    sensor, q = cone[k], cone[k + 1]
-                    if q > self.required.get(sensor, 0):
-                        self.required[sensor] = q
+                    stream, seq = (cone[k], cone[k + 1] // STREAM), cone[k + 1] % STREAM
+                    if seq > self.required.get(stream, 0):
+                        self.required[stream] = seq
 
-    def missing(self) -> list[tuple[int, int]]:
-        """(sensor 1-based, report) pairs the estimates used rest on that have not come."""
-        return [(i, q) for i, q in self.required.items() if self.have.get(i, 0) < q]
+    def missing(self) -> list[tuple[int, int, int]]:
+        """(sensor 1-based, stream, seq) of the reports the estimates used rest on that have not come."""
+        return [(i, stream, seq) for (i, stream), seq in self.required.items() if self.have.get((i, stream), 0) < seq]
 
-    def wanted(self) -> list[tuple[int, int]]:
+    def asks(self) -> list[tuple[int, int]]:
+        """(sensor, q) of every report still wanted: each missing one and the ones before it in its stream."""
+        return [(i, stream * STREAM + s) for i, stream, want in self.wanted()
+                for s in range(self.have.get((i, stream), 0) + 1, want + 1)]
+
+    def wanted(self) -> list[tuple[int, int, int]]:
         """The missing reports still worth waiting for (not given up on)."""
         return [m for m in self.missing() if m not in self.gave_up]
 

@@ -20,6 +20,7 @@ import numpy as np
 from tasknet.bus import codec
 from tasknet.bus.clock import CENTER_MARGIN, PACE_TICKS, beacon_at, realtime_lead
 from tasknet.bus.keys import HELLO, role_name
+from tasknet.bus.records import RecordWriter
 from tasknet.bus.runtime import RoleOptions, RoleRuntime, start_timeout, wait_until
 from tasknet.center.certificate import REPORT_WAIT_S, CenterCertificate
 from tasknet.model.control import CenterLaw, open_loop
@@ -48,10 +49,12 @@ def run_center(sc: Scenario, opts: RoleOptions, expect: set[str]) -> int:
     """expect: the roles whose `ready/<role>` tokens release tick 0 (plant, every sensor, recorder)."""
     rt = RoleRuntime(sc, opts, ROLE)
     keys = rt.keys
+    reports = None
     try:
         law = CenterLaw(sc, 1, bound=opts.bound)
         # --bound tight: chi, phi sound for the network the run had, as the center knows it (I24, I25)
-        cert = CenterCertificate(sc, law.table) if opts.bound == "tight" else None
+        reports = RecordWriter(rt.records.directory / "reports", batch_rows=1) if rt.records is not None else None
+        cert = CenterCertificate(sc, law.table, reports.append if reports else None) if opts.bound == "tight" else None
         rt.node.subscribe(keys.finals(sc.L))
         if cert is not None:
             rt.node.subscribe(keys.devs())
@@ -260,6 +263,8 @@ def run_center(sc: Scenario, opts: RoleOptions, expect: set[str]) -> int:
             t += 1
             clock[0] = t
     finally:
+        if reports is not None:
+            reports.close()
         rt.close()
 
 
@@ -271,10 +276,8 @@ def _certify(rt: RoleRuntime, cert: CenterCertificate, law: CenterLaw, t: int, s
     eta, t_eta, s_law = int(law.state.eta[0]), int(law.state.t_eta[0]), int(law.sensor()[0])
     cert.read(t, src)
     if cert.wanted() and not rt.clock.realtime:
-        def asks() -> list[str]:
-            return [rt.keys.dev(i, q) for i, want in cert.wanted() for q in range(cert.have.get(i, 0) + 1, want + 1)]
-
-        wait_until(rt, lambda: not cert.wanted(), on_message, REPORT_WAIT_S, recover=asks)
+        wait_until(rt, lambda: not cert.wanted(), on_message, REPORT_WAIT_S,
+                   recover=lambda: [rt.keys.dev(i, q) for i, q in cert.asks()])
         if cert.wanted():
             cert.give_up()
     if src != (s_law, t):
@@ -286,7 +289,8 @@ def _certify(rt: RoleRuntime, cert: CenterCertificate, law: CenterLaw, t: int, s
     if missing and cert.uncertified_since is None:
         cert.uncertified_since = t
         rt.event(t, f"certificate: tick {t} uncertified (only a timeout can switch): the estimate rests on report(s) "
-                    f"{', '.join(f'{q} of sensor {i}' for i, q in missing[:4])} that have not come", "WARN")
+                    f"{', '.join(f'{seq} of sensor {i} (stream {stream})' for i, stream, seq in missing[:4])} that "
+                    "have not come", "WARN")
     elif not missing and cert.uncertified_since is not None:
         rt.event(t, f"certificate: certified again from tick {t} (uncertified since {cert.uncertified_since})")
         cert.uncertified_since = None

@@ -4,7 +4,9 @@ The realised network comes from the records: each sensor's rows say where a step
 on the whole graph (`dev`: the neighbours summed per round, y not used, a stale tick, a rejoin's seed),
 the center's rows where its estimate came from (`src`), the plant's rows the u it applied.  A step a
 sensor's records lack although a neighbour summed its iterate there (a killed process loses its last
-unflushed rows) is taken as nominal and counted (`steps_assumed_nominal`).
+unflushed rows) is taken from the reports the center received (`records/center/reports`, --bound tight: a
+structure holds until the sensor's next report), else as the structure of the sensor's last row, and counted
+(`steps_assumed`).
 """
 
 from __future__ import annotations
@@ -87,7 +89,7 @@ def certify(res: SimResult, records: Path | None = None) -> tuple[dict, dict[str
             sound, method = sound_bound(sc, realised, res.ticks)
     cert = audit(res, sound, method)
     cert["faulted"] = faulted
-    cert["steps_assumed_nominal"] = assumed
+    cert["steps_assumed"] = assumed
     est, track = res.estimation_error[:, 0], res.tracking_error[:, 0]
     cols = {"chi_ratio": ratio(est, res.chi[:, 0]), "phi_ratio": ratio(track, res.phi[:, 0])}
     if sound is not None:
@@ -147,16 +149,50 @@ def realised_from_records(sc, records: Path, res: SimResult) -> tuple[Realised, 
             else:   # seeded at step t - 1: the mean of these neighbours' round-0 iterates, or xhat(0)
                 ran[t - 1, i] = True
                 steps[(t - 1, i)] = Step(seed="initial" if seed == "initial" else tuple(int(j) - 1 for j in seed))
+    reported = _reports(records)
     assumed = 0
-    for k in range(T - 1):
-        for i in range(N):
+    for i in range(N):
+        last = Step()   # the structure of its last recorded step: it holds until it changes
+        for k in range(T - 1):
             if ran[k, i]:
+                st = steps.get((k, i))
+                if st is None or st.seed is None:
+                    last = Step(summed=st.summed) if st is not None else Step()
                 continue
-            if summed_by.get((k, i)):
-                assumed += 1   # (its row was lost: a neighbour summed its iterate, so it ran)
-            else:
+            if not summed_by.get((k, i)):
                 steps[(k, i)] = Step(running=False)
+                continue
+            assumed += 1   # (its row was lost -- a neighbour summed its iterate, so it ran): as reported, or as before
+            st = _reported_step(reported.get(i + 1, []), k, L)
+            st = st if st is not None else last
+            if not st.nominal:
+                steps[(k, i)] = st
     return Realised(steps, ticks), assumed
+
+
+def _reports(records: Path) -> dict[int, list[dict]]:
+    """The reports the center received (--bound tight), per sensor (1-based), by step."""
+    path = records / "center" / "reports"
+    out: dict[int, list[dict]] = {}
+    for row in read_rows(path) if path.is_dir() else []:
+        out.setdefault(int(row["i"]), []).append(row)
+    for rows in out.values():
+        rows.sort(key=lambda r: r["s"])
+    return out
+
+
+def _reported_step(rows: list[dict], k: int, rounds: int) -> Step | None:
+    """Step k's structure as the sensor's reports have it: its newest report at or before k (a seed only at its own
+    step); None without one."""
+    before = [r for r in rows if r["s"] <= k and (r.get("seed") is None or r["s"] == k)]
+    if not before:
+        return None
+    r = before[-1]
+    if r.get("seed") is not None:
+        return Step(seed="initial" if r["seed"] == "initial" else tuple(int(j) - 1 for j in r["seed"]))
+    summed = tuple(tuple(int(j) - 1 for j in p) for p in r["P"]) if r.get("P") else ()
+    return Step(summed=summed if len(summed) == max(rounds, 1) else (), y=bool(r["m"]),
+                tick=tuple(r["tk"]) if r.get("tk") else None)
 
 
 def result_from_trace(sc, trace, summary: dict) -> SimResult:
@@ -190,7 +226,7 @@ def recertify(sc, trace, summary: dict) -> dict:
     before = summary.get("certificate") or {}
     method = (before.get("realised") or {}).get("method") or "as recorded in the trace"
     cert = audit(res, sound, method)
-    for key in ("faulted", "steps_assumed_nominal"):
+    for key in ("faulted", "steps_assumed"):
         if key in before:
             cert[key] = before[key]
     return cert

@@ -167,6 +167,8 @@ class ErrorModel:
         x_z0[self.z_at:] = np.eye(n)
         self.X_e0, self.X_z0 = x_e0, x_z0
         self._cache: dict[tuple, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+        cols = int(self.v_cols[-1])   # (about 256 MB of structures: 4096 at N = 30, 44 at N = 300)
+        self._cache_max = max(16, min(4096, int(256e6 // (8 * (self.D * (self.D + cols) + self.N * self.N)))))
 
     # -------------------------------------------------------------- one tick
 
@@ -207,20 +209,29 @@ class ErrorModel:
 
     def matrices(self, k: int, realised: Realised) -> tuple[np.ndarray, np.ndarray, tuple]:
         """(M(k), N_v(k), key): xi(k) -> xi(k+1) and the map of v(k), for the realised structure of tick k."""
+        key = self.key(k, realised)
+        M, NV, _ = self.by_key(key)
+        return M, NV, key
+
+    def key(self, k: int, realised: Realised) -> tuple:
+        """What M(k) and N_v(k) depend on: the rounds as summed, the y not used, control on, the center's source."""
         devs = realised.deviations_at(k)
-        on = k >= self.sc.T_u
         nxt = realised.center[k + 1].source if k + 1 < realised.ticks else (None, k + 1)
         kind = ("fresh", nxt[0]) if nxt[1] == k + 1 else ("chain",) if nxt[0] == CHAIN else ("reseed",)
-        y_off = tuple(i for i, st in devs if not st.y or not st.running)
-        key = (tuple((i, st.mixing_key()) for i, st in devs if st.mixing_key() != NOMINAL.mixing_key()),
-               y_off, on, kind)
+        return (tuple((i, st.mixing_key()) for i, st in devs if st.mixing_key() != NOMINAL.mixing_key()),
+                tuple(i for i, st in devs if not st.y or not st.running), k >= self.sc.T_u, kind)
+
+    def by_key(self, key: tuple) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(M, N_v, W) of a structure, built once and kept while the cache's memory allows (the oldest go first)."""
         hit = self._cache.get(key)
         if hit is None:
+            mixing, y_off, on, kind = key
+            devs = tuple((i, Step(summed=m[0], y=m[1], seed=m[2], running=m[3])) for i, m in mixing)
             hit = self._build(devs, y_off, on, kind)
-            if len(self._cache) > 4096:
-                self._cache.clear()
+            if len(self._cache) >= self._cache_max:
+                del self._cache[next(iter(self._cache))]
             self._cache[key] = hit
-        return hit[0], hit[1], key
+        return hit
 
     def _build(self, devs, y_off, on, kind) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         sc, n, N, D = self.sc, self.n, self.N, self.D
@@ -253,7 +264,7 @@ class ErrorModel:
         return M, NV, w_tot
 
     def mixing_of(self, key: tuple) -> np.ndarray:
-        return self._cache[key][2]
+        return self.by_key(key)[2]
 
     def reference(self, c: CenterTick, k: int) -> tuple[np.ndarray, np.ndarray]:
         """(r_c(k), u_ff,c(k)): the center's reference and its feed-forward (zero before T_u)."""
@@ -486,19 +497,22 @@ class Timeline:
 
     def __init__(self, model: ErrorModel, realised: Realised) -> None:
         self.model, self.realised = model, realised
-        self._at: list[tuple[np.ndarray, np.ndarray, tuple]] = []
+        self._keys: list[tuple] = []   # each tick's structure (the matrices stay in the model's cache)
         self._fwd: list[np.ndarray] = [np.hstack([np.zeros((model.D, 1)), model.X_e0, model.X_z0])]
 
     def invalidate(self, k: int) -> None:
         """The structure of tick k (a sensor's step, or the center's source at k + 1) is known anew."""
         k = max(int(k), 0)
-        del self._at[k:]
+        del self._keys[k:]
         del self._fwd[k + 1:]
 
     def at(self, k: int) -> tuple[np.ndarray, np.ndarray, tuple]:
-        while len(self._at) <= k:
-            self._at.append(self.model.matrices(len(self._at), self.realised))
-        return self._at[k]
+        keys = self._keys
+        while len(keys) <= k:
+            keys.append(self.model.key(len(keys), self.realised))
+        key = keys[k]
+        M, NV, _ = self.model.by_key(key)
+        return M, NV, key
 
     def forward(self, t: int) -> np.ndarray:
         """[xi_det(t), Phi(t, 0) X_e0, Phi(t, 0) X_z0]: the known part and the initial groups mapped forward,

@@ -107,3 +107,51 @@ def test_an_edited_trace_is_audited_unsafe(tmp_path):
     assert "UNSAFE" in edited.stdout and "outcome: unsafe" in edited.stdout
     after = json.loads((out / "summary.json").read_text())
     assert after["outcome"] == "unsafe" and after["certificate"]["unsafe_switches"] == 1
+
+
+KILL_AND_RESTART = """
+[[faults]]
+tick = 200
+action = "cut"
+node = "sensor/3"
+peer = "sensor/4"
+[[faults]]
+tick = 300
+action = "kill"
+node = "sensor/3"
+[[faults]]
+tick = 500
+action = "restart"
+node = "sensor/3"
+[[faults]]
+tick = 700
+action = "heal"
+node = "sensor/3"
+peer = "sensor/4"
+"""
+
+
+def test_the_center_knows_the_network_the_records_show_through_a_kill_and_a_restart(tmp_path):
+    """A cut, the cut sensor killed (losing its unflushed rows) and restarted (a new incarnation numbering its reports
+    anew), the cut healed: the center's online bound is never below the exact bound of the records' network."""
+    from cluster_helpers import long_small
+
+    faults = tmp_path / "faults.toml"
+    faults.write_text(KILL_AND_RESTART)
+    out = tmp_path / "run"
+    proc = run_up(long_small(tmp_path, 1200), out, "--no-rerun", "--bound", "tight", "--faults", str(faults))
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    s = summary(out)
+    cert = s["certificate"]
+    assert s["restarted"] == ["sensor/3"] and cert["faulted"]
+    assert cert["chi_violations"] == cert["phi_violations"] == cert["unsafe_switches"] == 0
+    assert cert["realised"]["chi_violations"] == 0 and cert["realised"]["method"] == "exact"
+    tr = pq.read_table(out / "trace.parquet")
+    chi = np.array(tr.column("chi").to_pylist(), dtype=float)
+    exact = np.array(tr.column("chi_sound").to_pylist(), dtype=float)
+    online = np.isfinite(chi)
+    assert online.sum() >= len(chi) - 5
+    assert np.min(chi[online] / exact[online]) >= 1 - 1e-9
+    assert np.max(chi[online] / exact[online]) <= 1.2
+    reports = s["messages"]["sensor-3"]["reports"]
+    assert reports >= 1   # (the new incarnation's own: its seed, and the heal)
