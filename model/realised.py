@@ -372,35 +372,37 @@ def sweep(model: ErrorModel, realised: Realised, targets: np.ndarray, stop: int)
     order = np.argsort(-np.asarray(targets))
     targets = np.asarray(targets)[order]
     acc = np.zeros((len(targets), 2))
-    stack = np.zeros((0, model.D))
-    owners = np.zeros(0, dtype=int)
+    per = E.shape[0]
+    buf = np.zeros((len(targets) * per, model.D))    # every target's rows, the active ones a prefix (sorted)
+    owners = np.repeat(np.arange(len(targets)), per)
+    blocks = owners[::n] * 2 + (np.arange(len(owners))[::n] // n) % 2   # (target, chi or phi) of each n rows
     late = reseeds(realised)
     pending: dict[int, list[tuple[np.ndarray, int]]] = {}   # tick -> (coef, block j): late reseeds met
     pending_w: dict[int, list[np.ndarray]] = {}
-    nxt = 0
+    nxt, rows = 0, 0
     top = int(targets[0]) if len(targets) else stop
     v_widths = model.dims
     for k in range(top - 1, stop - 1, -1):
         while nxt < len(targets) and targets[nxt] == k + 1:
-            stack = np.vstack([stack, E])
-            owners = np.concatenate([owners, np.full(E.shape[0], nxt)])
-            nxt += 1
-        if not len(stack):
+            buf[rows:rows + per] = E
+            rows, nxt = rows + per, nxt + 1
+        if not rows:
             continue
+        stack = buf[:rows]
         if k + 1 in late:
             _carry_back(stack, model, k, late, pending, pending_w)
         M, NV, _ = model.matrices(k, realised)
         cw = _pending_w(stack @ model.NW, pending_w, k)
-        block_owner = owners[::n] * 2 + (np.arange(len(owners))[::n] // n) % 2
-        _accumulate_blocks(acc, block_owner, cw, [n], sc.q_w, n)
+        owner = blocks[: rows // n]
+        _accumulate_blocks(acc, owner, cw, [n], sc.q_w, n)
         if NV.shape[1]:
-            _accumulate_blocks(acc, block_owner, stack @ NV, v_widths, sc.q_v, n)
-        stack = stack @ M
-        _pending_e(stack, pending, k, n)
+            _accumulate_blocks(acc, owner, stack @ NV, v_widths, sc.q_v, n)
+        buf[:rows] = stack @ M
+        _pending_e(buf[:rows], pending, k, n)
     while nxt < len(targets):   # targets at `stop` itself: no noise after it
-        stack = np.vstack([stack, E])
-        owners = np.concatenate([owners, np.full(E.shape[0], nxt)])
-        nxt += 1
+        buf[rows:rows + per] = E
+        rows, nxt = rows + per, nxt + 1
+    stack = buf
     out_acc = np.zeros_like(acc)
     out_acc[order] = acc
     maps = np.zeros((len(targets), E.shape[0], model.D))

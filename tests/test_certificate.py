@@ -17,7 +17,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
-from cluster_helpers import PAPER, ROOT, SMALL, run_up, summary
+from cluster_helpers import PAPER, ROOT, SMALL, run_up, short_paper, summary
 from tasknet.deploy.finish import EXIT_UNSAFE
 
 pytestmark = pytest.mark.cluster
@@ -56,8 +56,10 @@ def test_the_nominal_bound_under_a_cut_of_s_is_false_and_the_run_unsafe(tmp_path
 
 
 def test_the_sound_bound_under_a_cut_of_s_holds_and_the_center_fails_over(tmp_path, cut_file):
+    # (the last stage shortened to 400 ticks: the failover comes at once, and the switch by event at ~1425)
     out = tmp_path / "tight"
-    proc = run_up(PAPER, out, "--no-rerun", "--bound", "tight", "--faults", str(cut_file), timeout=600)
+    proc = run_up(short_paper(tmp_path, (900, 200, 400)), out, "--no-rerun", "--bound", "tight", "--faults",
+                  str(cut_file), timeout=600)
     assert proc.returncode == 0, proc.stderr[-2000:]
     s = summary(out)
     cert = s["certificate"]
