@@ -117,6 +117,16 @@ def _figure_path(value: str) -> Path:
         raise CliError(f"--figure: {path.name} must end in one of .{', .'.join(sorted(formats))}")
     if not path.parent.is_dir():
         raise CliError(f"--figure: the folder {path.parent} does not exist")
+    if path.is_dir():
+        raise CliError(f"--figure: {path} is a folder, not a file to write")
+    existed = path.exists()
+    try:   # (before the work: /proc, a read-only folder or file would fail only when the figure is saved)
+        with open(path, "ab"):
+            pass
+        if not existed:
+            path.unlink()
+    except OSError as exc:
+        raise CliError(f"--figure: cannot write {path}: {exc.strerror or exc}") from None
     return path
 
 

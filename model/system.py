@@ -34,8 +34,10 @@ from tasknet.model.validate import (  # noqa: F401  (ScenarioError is part of th
     int_list,
     memory_estimate,
     missing,
+    read_text_file,
     show,
     tight_cost,
+    validation_cost,
 )
 
 # theorem: eq. (6) as printed; nominal: model/tight.py on the whole graph (no fault); tight: the bound sound for
@@ -145,12 +147,7 @@ def load_scenario(path: str | Path, check_bounds: bool = True, keep: bool = Fals
     """
     global _kept
     source = str(path)
-    try:
-        text = Path(path).read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ScenarioError(f"{source}: cannot read: {exc.strerror or exc}") from None
-    except UnicodeDecodeError as exc:
-        raise ScenarioError(f"{source}: not UTF-8 text (byte {exc.start}); TOML files are UTF-8") from None
+    text = read_text_file(source)
     if _kept is not None and _kept[0] == text and (_kept[1] or not check_bounds):
         return dataclasses.replace(_kept[2], source=source)
     try:
@@ -197,6 +194,9 @@ def scenario_from_dict(data: dict, source: str = "<scenario>", check_bounds: boo
 
     c_list, g_list = _read_sensors(rd, data, n)
     n_sensors = len(c_list)
+    too_costly = validation_cost(n_sensors, n)   # (before the spectrum: refused within a second, not a minute)
+    if too_costly:
+        raise rd.fail("sensors", too_costly)
 
     graph = rd.table(data, "graph", "", {"edges", "positions", "alpha"})
     edges = _read_edges(rd, graph, n_sensors)

@@ -54,6 +54,46 @@ def tight_cost(horizon: int, n_sensors: int, n: int, outputs: int) -> str | None
             f"at most {MAX_TIGHT_MEMORY / 2**30:.0f} GiB")
 
 
+MAX_VALIDATION_S = 30.0             # checking a scenario: eigenvalues of its Laplacian, eq. (6)'s matrices
+VALIDATION_S_PER_STATE3 = 2.3e-11   # ... measured here: 3000 sensors of 3 states in 16.5 s (2026-12-22), ~(N n)^3
+MAX_SCENARIO_BYTES = 8 * 2**20      # a scenario file (paper-n300.toml is 12 kB; 10 000 sensors' edges ~1 MB)
+
+
+def validation_cost(n_sensors: int, n: int) -> str | None:
+    """Why a scenario of this size is not checked (None: it is): its validation would take too long here."""
+    seconds = VALIDATION_S_PER_STATE3 * (n_sensors * n) ** 3
+    if seconds <= MAX_VALIDATION_S:
+        return None
+    largest = int((MAX_VALIDATION_S / VALIDATION_S_PER_STATE3) ** (1 / 3) / n)
+    return (f"{n_sensors} sensors of {n} states: checking this scenario would take ~{seconds:.0f} s here (the "
+            f"Laplacian's spectrum and eq. (6)'s matrices of {n_sensors * n} rows grow as (N n)^3); at most "
+            f"~{largest} sensors at n = {n}")
+
+
+def read_text_file(path: str, what: str = "scenario", limit: int = MAX_SCENARIO_BYTES) -> str:
+    """A UTF-8 text file of at most `limit` bytes, or a one-line ScenarioError: not a regular file (a device, a
+    fifo, a folder: /dev/zero would be read forever), too large, unreadable, not UTF-8."""
+    import os
+    import stat
+
+    try:
+        info = os.stat(path)
+        if not stat.S_ISREG(info.st_mode):
+            raise ScenarioError(f"{path}: not a regular file (a {what} is a TOML text file)")
+        if info.st_size > limit:
+            raise ScenarioError(f"{path}: {info.st_size} bytes, larger than any {what} (at most {limit // 2**20} MiB)")
+        with open(path, "rb") as f:
+            raw = f.read(limit + 1)
+    except OSError as exc:
+        raise ScenarioError(f"{path}: cannot read: {exc.strerror or exc}") from None
+    if len(raw) > limit:
+        raise ScenarioError(f"{path}: larger than any {what} (at most {limit // 2**20} MiB)")
+    try:
+        return raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(f"{path}: not UTF-8 text (byte {exc.start}); TOML files are UTF-8") from None
+
+
 class ScenarioError(ValueError):
     """A scenario field is missing, malformed, or breaks an assumption of the paper."""
 

@@ -189,3 +189,38 @@ def test_n1000_check_and_bounds_run_and_the_tight_bound_refuses_with_its_reason(
     tight = tmp_path / "tight.toml"
     tight.write_text(made.stdout.replace('kind = "theorem"', 'kind = "tight"', 1))
     _one_line_error(capsys, ["check", str(tight)], 'bounds.kind: the tight bound would hold ~47 GiB')
+
+
+def _folder(path):
+    path.mkdir()
+    return path
+
+
+def _ring(tmp_path, n_sensors: int):
+    """The small scenario's system on a ring of n_sensors sensors, all alike (a big graph, a small file)."""
+    text = SMALL.read_text()
+    head, rest = text.split("[[sensors]]", 1)
+    sensors = f'[[sensors]]\nids = [1, {n_sensors}]\nC = [[1.0, 0.0, 0.0]]\nG = [[1.2], [0.6], [0.2]]\n\n'
+    edges = ", ".join(f"[{i}, {i % n_sensors + 1}]" for i in range(1, n_sensors + 1))
+    path = tmp_path / f"ring{n_sensors}.toml"
+    path.write_text(head + sensors + f"[graph]\nedges = [{edges}]\n\n" + rest[rest.index("[estimator]"):])
+    return path
+
+
+def test_inputs_that_would_cost_minutes_or_never_end_are_refused_at_once(tmp_path, capsys):
+    """issue 33: a 5000-sensor ring (its check ran past a minute), a device that reads forever, a folder, a figure
+    where nothing can be written: one line, exit 2, before any work."""
+    for argv, expect in (
+            (["check", str(_ring(tmp_path, 5000))], "sensors: 5000 sensors of 3 states: checking this scenario would "
+                                                    "take ~"),
+            (["check", "/dev/zero"], "/dev/zero: not a regular file"),
+            (["simulate", "/dev/urandom"], "/dev/urandom: not a regular file"),
+            (["check", str(tmp_path)], "not a regular file"),
+            (["bounds", str(SMALL), "--figure", "/proc/x.png"], "--figure: cannot write /proc/x.png"),
+            (["bounds", str(SMALL), "--figure", str(_folder(tmp_path / "a.png"))], "is a folder")):
+        started = time.monotonic()
+        _one_line_error(capsys, argv, expect)
+        assert time.monotonic() - started < 3, argv
+    big = tmp_path / "big.toml"
+    big.write_bytes(b"# " + b"x" * (9 * 2**20) + b"\n")
+    _one_line_error(capsys, ["check", str(big)], "larger than any scenario")
