@@ -261,6 +261,7 @@ def cmd_up(args: argparse.Namespace) -> int:
     from tasknet import native
     from tasknet.bus.session import StopFlag
     from tasknet.deploy.finish import EXIT_INTERRUPTED, RunEnd, RunInfo, finish_run
+    from tasknet.deploy.freezes import GRACE_S
     from tasknet.deploy.up import UpOptions, new_run_id, run_cluster
 
     sc = _load(args.scenario, keep=True)   # the roles forked from here inherit it
@@ -273,6 +274,9 @@ def cmd_up(args: argparse.Namespace) -> int:
         raise CliError(f"--run-id: must be one key chunk (no / * $ ? # or spaces), got {run_id!r}")
     _check_seed(args.seed)
     check_deadline(args.deadline)
+    grace = GRACE_S if args.grace is None else args.grace
+    if not 0 < grace <= 600:
+        raise CliError(f"--grace: must be in (0, 600] seconds, got {grace:g}")
     check_rerun_url(args.rerun_url)
     out = _out_dir(args.out or str(Path("runs") / run_id), sc.name)
     if args.period is not None and not args.realtime:
@@ -292,7 +296,7 @@ def cmd_up(args: argparse.Namespace) -> int:
                      rerun_url=args.rerun_url, deadline_s=args.deadline,
                      period_s=period / 1000 if period not in (None, "auto") else None, faults=faults, bound=args.bound,
                      fork=not args.fresh_interpreters, secure=not args.insecure, audit=args.audit, tls=args.tls,
-                     hosts=hosts, relay_telemetry=args.sensor_telemetry == "relay")
+                     hosts=hosts, relay_telemetry=args.sensor_telemetry == "relay", grace_s=grace)
     stop = StopFlag()
     print(f"tasknet up: {sc.name}, {sc.n_sensors} sensors + plant + center, topology {args.topology}, "
           f"{hosts.summary(sc) + ', ' if hosts else ''}"
@@ -408,6 +412,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="Zenoh topology: router (default), peer (full mesh), graph (links = the sensor graph)")
     p.add_argument("--bound", choices=BOUND_KINDS, help=BOUND_HELP)
     p.add_argument("--deadline", type=float, default=10.0, help="lock-step watchdog per wait, seconds")
+    p.add_argument("--grace", type=float, default=None,
+                   help="seconds a frozen or cut-off role is waited for before it is lost (default 15)")
     p.add_argument("--run-id", help="run id: Zenoh namespace and Rerun recording id (default: made up)")
     p.add_argument("--fresh-interpreters", action="store_true",
                    help="start every role as a fresh interpreter instead of forking it from the launcher")

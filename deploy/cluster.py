@@ -30,6 +30,7 @@ from tasknet.deploy import rerun_server as rrs
 from tasknet.deploy.credentials import make_credentials
 from tasknet.deploy.emulation import Emulation
 from tasknet.deploy.forked import ForkedProcess, can_fork, fork_node, forking, preload
+from tasknet.deploy.freezes import GRACE_S
 from tasknet.deploy.hosts import Hosts
 from tasknet.deploy.lifeline import launcher_env
 from tasknet.deploy.netns import enter
@@ -62,6 +63,7 @@ class UpOptions:
     tls: bool = False                  # router topology: mutual TLS as well as logins (peers always use TLS)
     hosts: Hosts | None = None         # --hosts: emulated hosts, one namespace and router each (deploy/emulation.py)
     relay_telemetry: bool = True       # sensors' Rerun rows over the bus to the recorder (bus/telemetry.py)
+    grace_s: float = GRACE_S           # a frozen or cut-off role is waited for this long (deploy/freezes.py)
 
     @property
     def uses_tls(self) -> bool:

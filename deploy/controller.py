@@ -29,6 +29,7 @@ import zenoh
 
 from tasknet.bus import codec
 from tasknet.bus.keys import role_name
+from tasknet.deploy.freezes import Freezes
 from tasknet.model.faults import (
     ACTIONS,
     HOST_ACTIONS,
@@ -55,6 +56,8 @@ class Controller:
         self.requests: queue.SimpleQueue = queue.SimpleQueue()
         self.queryable = recorder.node.session.declare_queryable(cluster.keys.control(), self.requests.put)
         self.paused: set[str] = set()
+        self.freezes = Freezes(cluster.opts.grace_s, lambda text, level="INFO": recorder.event(
+            max(recorder.last_tick, 0), text, level))
         self.resume_at: dict[str, float] = {}   # pause ... for_s: node -> monotonic time of its resume
         self.delays: dict[str, tuple[float, float, float]] = {}
         self.link_faults: dict[tuple[str, str], str] = {}   # (sender, receiver) -> "cut" or a delay
@@ -214,6 +217,9 @@ class Controller:
         child = self.cluster.child(name)
         if child is None or not child.alive():
             return "dead"
+        frozen = self.freezes.frozen_for(name)
+        if frozen is not None:
+            return f"frozen {frozen:.1f} s" + (" (past the grace: lost)" if name in self.freezes.lost else "")
         return "paused" if name in self.paused else "alive"
 
     def status(self) -> dict:

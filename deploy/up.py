@@ -103,6 +103,7 @@ def supervise(cluster: Cluster, rec: Recorder, control: Controller, stop: StopFl
     startup = None
     lost: list[str] = []
     sensors_gone = SensorsGone()
+    freezes = control.freezes
 
     def outcome(code: int, message: str) -> Outcome:
         progress.close()
@@ -119,6 +120,7 @@ def supervise(cluster: Cluster, rec: Recorder, control: Controller, stop: StopFl
         if time.monotonic() - checked < SUPERVISE_EVERY_S:
             continue
         checked = time.monotonic()
+        freezes.check(cluster.children, control.paused)
         rec.check_membership(lambda: {int(c.name[7:]) - 1 for c in cluster.children
                                       if c.name.startswith("sensor/") and c.proc.poll() == 0})
         if not rec.handshake.ready:
@@ -167,10 +169,13 @@ def _last_line(path: Path) -> str:
 
 def _watch(cluster: Cluster, rec: Recorder, control: Controller, sensors_gone: SensorsGone) -> Watch:
     now = time.monotonic()
-    # frozen on purpose: its silence is not a failure, and its clocks restart when it is resumed
-    if "plant" in control.paused:
+    # paused on purpose or frozen from outside (deploy/freezes.py): its silence is not a loss -- the frozen one
+    # has its grace -- and its clocks restart when it continues
+    frozen = {name: s for name in list(control.freezes.since) if (s := control.freezes.frozen_for(name)) is not None}
+    held = control.paused | frozen.keys()
+    if "plant" in held:
         rec.plant_moved_at = now
-    for role in control.paused & rec.gone_since.keys():
+    for role in held & rec.gone_since.keys():
         rec.gone_since[role] = now
     router = cluster.router
     router_exit = router.proc.poll() if router is not None else None
@@ -185,7 +190,8 @@ def _watch(cluster: Cluster, rec: Recorder, control: Controller, sensors_gone: S
                                            len(rec.node.mailbox.samples), OBSERVER_BACKLOG),
                  live_sensors=len(rec.live_sensors),
                  sensors_gone_s=sensors_gone.seconds(len(rec.live_sensors)) if rec.sensors_seen else 0.0,
-                 deadline_s=cluster.opts.deadline_s, period_s=cluster.opts.period_s)
+                 deadline_s=cluster.opts.deadline_s, period_s=cluster.opts.period_s, grace_s=cluster.opts.grace_s,
+                 frozen=frozen)
 
 
 class _Progress:

@@ -36,13 +36,13 @@ def _no_process_left(info: dict) -> None:
     assert not [name for name, pid in info["pids"].items() if pid_alive(pid)]
 
 
-# the router SIGKILLed; the plant frozen behind the launcher's back (not a `tasknet pause`): its link
-# lapses after the 1 s lease, then the 3 s grace
+# the router SIGKILLed; the plant frozen behind the launcher's back (not a `tasknet pause`) past a short grace
+# (deploy/freezes.py: a freeze within the grace only costs time, tests/test_whole_system.py)
 @pytest.mark.parametrize("node, sig, reason, within_s", [("router", signal.SIGKILL, "router died", 5),
-                                                         ("plant", signal.SIGSTOP, "plant cut off", 10)])
+                                                         ("plant", signal.SIGSTOP, "plant frozen past the grace", 10)])
 def test_losing_the_router_or_the_plant_fails_the_run_within_seconds(tmp_path, node, sig, reason, within_s):
     out = tmp_path / "run"
-    proc = start_up(long_small(tmp_path), out, "--no-rerun")
+    proc = start_up(long_small(tmp_path), out, "--no-rerun", "--grace", "2")
     info = wait_for_run_file(out)
     wait_for_tick(out, 100)
     code, stderr, took = _end_after(proc, lambda: os.kill(info["pids"][node], sig))

@@ -6,11 +6,12 @@ from __future__ import annotations
 from dataclasses import replace
 
 from tasknet.deploy.keepup import keep_up
-from tasknet.deploy.verdict import CUT_OFF_S, Watch, failure, plant_still, stall_limit
+from tasknet.deploy.verdict import Watch, failure, plant_still, stall_limit
 
 RUNNING = Watch(router_exit=None, gone_for={}, running={"plant", "center", "sensor/1"}, paused=set(), started=True,
                 complete=False, plant_tick=50, plant_still_s=0.1, live_sensors=6, sensors_gone_s=0.0,
-                deadline_s=10.0, period_s=None)
+                deadline_s=10.0, period_s=None, grace_s=15.0)
+GRACE = RUNNING.grace_s
 
 
 def test_a_healthy_run_goes_on():
@@ -23,17 +24,28 @@ def test_the_router_dying_fails_the_run_even_before_tick_0():
 
 
 def test_plant_or_center_cut_off_after_the_grace():
-    assert failure(replace(RUNNING, gone_for={"plant": CUT_OFF_S - 0.5})) is None
-    assert "plant cut off" in failure(replace(RUNNING, gone_for={"plant": CUT_OFF_S + 0.1}))
-    assert "center cut off" in failure(replace(RUNNING, gone_for={"center": CUT_OFF_S + 0.1}))
+    assert failure(replace(RUNNING, gone_for={"plant": GRACE - 0.5})) is None   # (a lapsed lease may come back)
+    assert "plant cut off" in failure(replace(RUNNING, gone_for={"plant": GRACE + 0.1}))
+    assert "center cut off" in failure(replace(RUNNING, gone_for={"center": GRACE + 0.1}))
     # paused on purpose, or already exited (its own exit code decides): not a cut
     assert failure(replace(RUNNING, gone_for={"plant": 9.0}, paused={"plant"})) is None
     assert failure(replace(RUNNING, gone_for={"plant": 9.0}, running={"center"})) is None
 
 
+def test_a_frozen_plant_or_center_is_waited_for_up_to_the_grace():
+    frozen = replace(RUNNING, gone_for={"plant": GRACE - 1}, frozen={"plant": GRACE - 1})
+    assert failure(frozen) is None
+    reason = failure(replace(frozen, frozen={"plant": GRACE + 0.5}, gone_for={"plant": GRACE + 0.5}))
+    assert "plant frozen past the grace" in reason and "15 s" in reason
+    assert "center frozen past the grace" in failure(replace(RUNNING, frozen={"center": GRACE + 1}))
+    # a frozen plant is not a stalled one (its freeze has its own rule)
+    assert failure(replace(RUNNING, plant_still_s=GRACE + 6, frozen={"plant": 2.0})) is None
+
+
 def test_a_stalled_plant_fails_the_run_after_the_watchdog_and_a_margin():
-    limit = stall_limit(10.0, None)
-    assert limit == 15.0 and stall_limit(10.0, 0.01) == float("inf")   # realtime: the clock drives the plant
+    limit = stall_limit(10.0, None, GRACE)
+    assert limit == 20.0 and stall_limit(10.0, 0.01) == float("inf")   # realtime: the clock drives the plant
+    assert stall_limit(10.0, None) == 15.0 and stall_limit(10.0, None, 20.0) == 25.0   # (a frozen role's grace)
     assert failure(replace(RUNNING, plant_still_s=limit - 1)) is None
     reason = failure(replace(RUNNING, plant_still_s=limit + 1))
     assert "plant stopped advancing" in reason and "tick 50" in reason
@@ -41,7 +53,7 @@ def test_a_stalled_plant_fails_the_run_after_the_watchdog_and_a_margin():
 
 
 def test_no_live_sensor_fails_the_run_but_not_at_its_end():
-    assert "every sensor is lost" in failure(replace(RUNNING, live_sensors=0, sensors_gone_s=CUT_OFF_S + 1))
+    assert "every sensor is lost" in failure(replace(RUNNING, live_sensors=0, sensors_gone_s=GRACE + 1))
     assert failure(replace(RUNNING, live_sensors=0, sensors_gone_s=1.0)) is None
     assert failure(replace(RUNNING, live_sensors=0, sensors_gone_s=30.0, complete=True)) is None
 

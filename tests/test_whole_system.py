@@ -23,19 +23,28 @@ from tasknet.model.system import load_scenario
 pytestmark = pytest.mark.cluster
 
 
-@pytest.mark.parametrize("role", ["plant", "center"])
-def test_plant_or_center_paused_5_s_in_lockstep_only_costs_time(tmp_path, role):
-    """Frozen 5 s (its 1 s lease lapses, its session comes back): what it missed, if anything, is asked again
-    from its senders, so the run is the engine's to 1e-9 and nobody was left out."""
+@pytest.mark.parametrize("role, how", [("plant", "pause"), ("plant", "SIGSTOP"), ("center", "SIGSTOP")])
+def test_plant_or_center_frozen_5_s_in_lockstep_only_costs_time(tmp_path, role, how):
+    """Frozen 5 s -- by `tasknet pause`, or from outside by SIGSTOP and SIGCONT, what a GC pause or a stalled VM
+    does (deploy/freezes.py: within the grace) -- its 1 s lease lapses and its session comes back: what it missed,
+    if anything, is asked again from its senders, so the run is the engine's to 1e-9 and nobody was left out."""
+    import os
+    import signal
+
     path = long_small(tmp_path, 600)
     out = tmp_path / "run"
     proc = start_up(path, out, "--no-rerun")
     try:
-        wait_for_run_file(out)
+        info = wait_for_run_file(out)
         wait_for_tick(out, 100)
-        assert tasknet("pause", role, "--run", str(out)).returncode == 0
-        time.sleep(5)
-        assert tasknet("resume", role, "--run", str(out)).returncode == 0
+        if how == "pause":
+            assert tasknet("pause", role, "--run", str(out)).returncode == 0
+            time.sleep(5)
+            assert tasknet("resume", role, "--run", str(out)).returncode == 0
+        else:
+            os.kill(info["pids"][role], signal.SIGSTOP)
+            time.sleep(5)
+            os.kill(info["pids"][role], signal.SIGCONT)
         _, stderr = proc.communicate(timeout=300)
     finally:
         if proc.poll() is None:
@@ -43,7 +52,12 @@ def test_plant_or_center_paused_5_s_in_lockstep_only_costs_time(tmp_path, role):
     assert proc.returncode == 0, stderr
     s = summary(out)
     assert s["complete"] and s["lost"] == [] and s["outcome"] == "complete"
-    assert {("pause", role), ("resume", role)} <= set(applied(s))
+    if how == "pause":
+        assert {("pause", role), ("resume", role)} <= set(applied(s))
+    else:   # the launcher saw the process stopped, and continue
+        texts = [e["text"] for e in s["events"] if e["node"] == "launcher"]
+        assert any(t.startswith(f"{role} frozen: its process is stopped") for t in texts), texts
+        assert any(t.startswith(f"{role} continued after") and "frozen" in t for t in texts), texts
     # (whether anything had to be asked again depends on where the pause hit: u(t) sent before the lease
     # lapsed still reaches the plant, and then nothing is missed; the engine's run to 1e-9 below is the proof
     # that nothing was lost, and tests/test_session.py shows the asking itself)
