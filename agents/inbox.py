@@ -234,12 +234,15 @@ class Inbox:
             return False
         if self.newest > t + AHEAD:
             return True
-        if not self.frozen:
+        clock = self.rt.clock
+        if not self.frozen or not clock.realtime:
+            # (lock-step: a frozen sensor is waited for by its neighbours, deploy/freezes.py -- the run gets a few
+            # ticks ahead of it at most and it goes on where it was; one left out on purpose, paused by a fault,
+            # finds the run far ahead and rejoins by the rule above)
             return False
         # an overloaded sensor behind the wall clock skips ahead instead (agents/process.py); a resumed one
         # rejoins, as its own estimate is as old as its pause
-        clock = self.rt.clock
-        return self.newest > t + 1 or (clock.realtime and clock.started and clock.current_tick() > t + 1)
+        return self.newest > t + 1 or (clock.started and clock.current_tick() > t + 1)
 
     def start_sync(self) -> None:
         """Forget what is buffered (stale: this sensor is behind) and take the next fresh tick."""

@@ -155,12 +155,13 @@ def lost_msg(kind: str, t: int, i: int | None = None, l: int | None = None) -> b
     return pack(kind, lost=True, **ids)
 
 
-CTL_ACTIONS = ("delay", "heal", "cut", "link")
+CTL_ACTIONS = ("delay", "heal", "cut", "link", "gone")
 
 
 def ctl_msg(action: str, ms: float = 0.0, jitter_ms: float = 0.0, loss: float = 0.0, peer: str = "") -> bytes:
     """Launcher -> node: impair (delay) or heal the node's outgoing messages; cut, impair (link) or
-    heal its link from `peer` (bus/links.py)."""
+    heal its link from `peer` (bus/links.py); gone: `peer`'s process ended or was paused on purpose, so its token's
+    going is not a freeze to wait out (bus/session.Node.declare_gone)."""
     return pack("ctl", action=action, ms=float(ms), jitter_ms=float(jitter_ms), loss=float(loss), peer=peer)
 
 
@@ -478,7 +479,7 @@ class Codec:
         peer = body.setdefault("peer", "")
         if not isinstance(peer, str) or (peer and not is_role(peer.split("/"))):
             raise BadMessage("ctl peer must be a role name")
-        if body["action"] in ("cut", "link") and not peer:
+        if body["action"] in ("cut", "link", "gone") and not peer:
             raise BadMessage(f"ctl {body['action']} needs a peer")
         try:
             check_delay(body.get("ms"), body.get("jitter_ms"), body.get("loss"))

@@ -79,6 +79,7 @@ class RoleOptions:
     rerun_url: str | None = None
     records: Path | None = None
     deadline_s: float = 10.0     # lock-step watchdog per wait
+    grace_s: float = 15.0        # lock-step: a peer's token going is waited out this long (a freeze, deploy/freezes.py)
     run: int = 0
     seed: int | None = None
     period_s: float | None = None  # realtime mode: the plant's tick period; None: lock-step
@@ -114,6 +115,9 @@ class RoleRuntime:
                          links_only=opts.links_only, lease=lease_ms(sc.n_sensors), credentials=opts.credentials,
                          link_roles=opts.link_roles)
         self.stop.wakers.append(self.node.mailbox.wake)
+        # lock-step: a frozen peer is waited for (its going parked for the grace) unless the launcher says it is gone;
+        # realtime: a frozen peer costs ticks, and is left out at once
+        self.node.peer_grace_s = opts.grace_s if opts.period_s is None else 0.0
         self.node.continued_at = lambda: self.stop.continued_at
         self.node.serve(self.keys.outputs(role))
         self.codec = scenario_codec(self.keys, sc)
@@ -208,6 +212,8 @@ class RoleRuntime:
             self.links.delay(peer, b["ms"], b["jitter_ms"], b["loss"])
             self.event(self.tick, f"link from {peer} delayed {b['ms']:g} ms (jitter {b['jitter_ms']:g} ms, "
                                   f"loss {b['loss']:g})", "WARN")
+        elif b["action"] == "gone":   # the launcher saw its process end, or paused it on purpose: no waiting
+            self.node.declare_gone(peer)
         elif b["action"] == "heal" and peer:
             for sender in self.links.heal(peer):
                 self._mask(sender, False)

@@ -62,6 +62,7 @@ DRAIN_S = 0.1   # on the way out, the last puts get this long to leave before th
 WAKE = ""   # inbox key of a membership change: wakes the main loop so it re-checks what it waits for
 ASKED_MAX = 10_000
 FROZEN_S = 1.0   # a wait that overran its timeout by this much, or SIGCONT: this process was frozen
+READY_SETTLE_S = 0.3   # lock-step: a `ready` going alone waits this long for its `alive` to go too (a freeze)
 
 
 def zenoh_config(mode: str, listen: Iterable[str] = (), connect: Iterable[str] = (),
@@ -230,7 +231,12 @@ class Node:
         self._returned = time.monotonic()
         self._continue_seen = -1e9
         self._grace_until = -1e9
-        self._parked: dict[str, Callable[[str, bool], None]] = {}   # tokens gone during the grace
+        # tokens gone and not applied yet: key -> (its watcher, when it is applied unless it comes back)
+        self._parked: dict[str, tuple[Callable[[str, bool], None], float]] = {}
+        self.peer_grace_s = 0.0   # lock-step: a peer's going is a freeze until this long (RoleRuntime sets it)
+        self._gone: set[str] = set()   # roles the launcher said are gone (their goings apply at once)
+        self._up: set[str] = set()     # roles whose alive token is up: a `ready` going alone is on purpose
+        self._alive_prefix, self._ready_prefix = keys.alive(""), keys.ready("")
 
     # ----------------------------------------------------------- wiring
 
@@ -295,6 +301,20 @@ class Node:
         """A token going waits out a freeze's grace: get() may have to apply it before the next sample."""
         return bool(self._parked)
 
+    def is_parked(self, role: str) -> bool:
+        """Whether a going of `role`'s tokens is being waited out (a freeze, maybe)."""
+        suffix = "/" + role
+        return any(k.endswith(suffix) for k in self._parked)
+
+    def declare_gone(self, role: str) -> None:
+        """The launcher saw `role`'s process end (or paused it on purpose): its goings apply now, not after a grace."""
+        self._gone.add(role)
+        suffix = "/" + role
+        for key in [k for k in self._parked if k.endswith(suffix)]:
+            on_change, _ = self._parked.pop(key)
+            on_change(key, False)
+        self.mailbox.wake()
+
     def pop_frozen(self) -> float:
         """Seconds this process was frozen since the last call (a lock-step wait does not count them)."""
         frozen, self.frozen_s = self.frozen_s, 0.0
@@ -305,12 +325,14 @@ class Node:
 
         need: with nothing received yet, sleep until that many samples have come (Mailbox.take)."""
         if self._parked:
-            timeout = max(0.0, min(timeout, self._grace_until - time.monotonic()))
+            first = min(until for _, until in self._parked.values())
+            timeout = max(0.0, min(timeout, first - time.monotonic()))
         sample, now = self._take(timeout, need)
-        if self._parked and now >= self._grace_until:
-            for key, on_change in self._parked.items():   # gone for good: the grace is over
-                on_change(key, False)
-            self._parked.clear()
+        if self._parked and any(until <= now for _, until in self._parked.values()):
+            for key, (on_change, until) in list(self._parked.items()):   # gone for good: its grace is over
+                if until <= now:
+                    del self._parked[key]
+                    on_change(key, False)
             if sample is not None:
                 self.mailbox.samples.appendleft(sample)
             return WAKE, b""
@@ -365,16 +387,43 @@ class Node:
         return sample, now
 
     def _token_changed(self, key: str, alive: bool, now: float) -> tuple[str, bytes]:
-        """A liveliness sample: its watcher told (a going only after the grace of a freeze)."""
+        """A liveliness sample: its watcher told -- a going only after a grace when this process was frozen (every
+        remote token flaps as its session comes back), or in lock-step when the peer may be frozen (a frozen role
+        only costs time, deploy/freezes.py), unless the launcher said that peer is gone."""
         for prefix, is_prefix, on_change in self._watchers:
             if key.startswith(prefix) if is_prefix else key == prefix:
-                if not alive and now < self._grace_until:
-                    self._parked[key] = on_change
-                    return WAKE, b""
-                self._parked.pop(key, None)
+                role = self.keys.role_of_token(key)
+                is_alive_key = key.startswith(self._alive_prefix)
+                if alive and is_alive_key:
+                    self._gone.discard(role)   # (back: a restart, a resume)
+                    self._up.add(role)
+                if not alive:
+                    until = self._peer_grace(role, is_alive_key, now)
+                    if until > now:
+                        held = self._parked.get(key)
+                        self._parked[key] = (on_change, max(until, held[1] if held else until))
+                        return WAKE, b""
+                if self._parked.pop(key, None) is not None and alive:
+                    break   # (its going was never applied: nothing to tell)
                 on_change(key, alive)
                 break
         return WAKE, b""
+
+    def _peer_grace(self, role: str, is_alive_key: bool, now: float) -> float:
+        """Until when a going of `role`'s token is held: this process's own freeze's grace at least; in lock-step
+        the peer's grace (a freeze only costs time) unless the launcher said it is gone; a `ready` going while its
+        `alive` token is up is a resynchronisation on purpose, held READY_SETTLE_S only (if `alive` goes too
+        meanwhile, it was a freeze)."""
+        if role in self._gone or self.peer_grace_s <= 0:
+            return self._grace_until
+        if not is_alive_key:
+            return max(self._grace_until, now + (READY_SETTLE_S if role in self._up else self.peer_grace_s))
+        self._up.discard(role)
+        until = now + self.peer_grace_s
+        ready = self._ready_prefix + role
+        if ready in self._parked:   # (its ready went first: the same freeze)
+            self._parked[ready] = (self._parked[ready][0], max(self._parked[ready][1], until))
+        return max(self._grace_until, until)
 
     def _note_freeze(self, entered: float, now: float, timeout: float) -> None:
         """A wait that overran, a long gap between two calls, or SIGCONT: this process was frozen."""

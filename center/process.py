@@ -406,7 +406,7 @@ def _wait_final(rt: RoleRuntime, sc: Scenario, t: int, sensor: int, finals: Fina
     for _ in range(1 if realtime else LOCKSTEP_RESTARTS + 1):
         finals.plant_gone = False
         if wait_until(rt, done, on_message, timeout, recover=lambda: [rt.keys.est(sensor + 1, t, sc.L)]) \
-                or not finals.plant_gone:
+                or not (finals.plant_gone or rt.node.is_parked(role)):   # (the plant or this sensor frozen: again)
             break
     return bool(unready) and (t, sensor) not in finals
 

@@ -220,7 +220,8 @@ class Cluster:
         """What every node of this run is told (deploy/plan.py)."""
         o = self.opts
         return RunArgs(self.run_dir / "scenario.toml", self.run_id, self.records, o.run, o.deadline_s, o.seed,
-                       o.period_s, self.rerun_url, self.credentials, o.bound, relay_telemetry=o.relay_telemetry)
+                       o.period_s, self.rerun_url, self.credentials, o.bound, relay_telemetry=o.relay_telemetry,
+                       grace_s=o.grace_s)
 
     def node_argv(self, role: str, sensor_id: int | None = None, rejoining: bool = False) -> list[str]:
         place = self.placement(f"sensor/{sensor_id}" if role == "sensor" else role, rejoining)

@@ -25,6 +25,7 @@ import signal
 import time
 from collections.abc import Callable
 
+import numpy as np
 import zenoh
 
 from tasknet.bus import codec
@@ -137,6 +138,7 @@ class Controller:
             if not node.startswith("sensor/"):
                 raise FaultError(f"restart {node}: only sensors can be restarted (the plant and the center "
                                  "hold the run's state)")
+            self.announce_gone(node)   # (its old incarnation: killed now, not frozen)
             pid = self.restart_child(node)
             self.paused.discard(node)
             self.delays.pop(node, None)
@@ -146,10 +148,12 @@ class Controller:
         elif action == "kill":
             _signal(child.proc.pid, signal.SIGKILL)
             self.paused.discard(node)
+            self.announce_gone(node)
             done = f"killed {node} (pid {child.proc.pid})"
         elif action == "pause":
             _signal(child.proc.pid, signal.SIGSTOP)
             self.paused.add(node)
+            self.announce_gone(node)   # (a pause on purpose takes the sensor out; a freeze from outside is waited for)
             done = f"paused {node} (pid {child.proc.pid})"
             if fault.for_s:
                 self.resume_at[node] = time.monotonic() + fault.for_s
@@ -185,9 +189,23 @@ class Controller:
         if emulation is None:
             raise FaultError(f"{fault.action} {fault.host}: this run has no emulated hosts (tasknet up --hosts)")
         try:
-            return emulation.partition(fault.host) if fault.action == "partition" else emulation.reconnect(fault.host)
+            done = emulation.partition(fault.host) if fault.action == "partition" else emulation.reconnect(fault.host)
         except ValueError as exc:
             raise FaultError(str(exc)) from None
+        if fault.action == "partition":   # the rest of the run leaves its sensors out at once (no freeze to wait out)
+            for node in emulation.hosts.nodes_on(fault.host):
+                self.announce_gone(node)
+        return done
+
+    def announce_gone(self, node: str) -> None:
+        """Tell whoever watches sensor `node` (its neighbours, the center) that its token's going is no freeze: it
+        died, was killed, paused or partitioned on purpose (bus/session.Node.declare_gone)."""
+        if not node.startswith("sensor/"):
+            return
+        i = int(node.split("/")[1]) - 1
+        ctl = self.cluster.keys.ctl
+        for receiver in ["center", *(f"sensor/{int(j) + 1}" for j in np.flatnonzero(self.cluster.sc.adjacency[i]))]:
+            self.rec.node.put(ctl(receiver), codec.ctl_msg("gone", peer=node))
 
     def _link(self, fault: Fault) -> str:
         """cut A B: both ends leave the other out; delay A MS --to B: A's messages to B; heal A B: both ways."""

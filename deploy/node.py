@@ -39,6 +39,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="sensor: send its Rerun rows over the bus to the launcher's recorder instead")
     p.add_argument("--records", help="directory for this process's records")
     p.add_argument("--deadline", type=float, default=10.0, help="lock-step watchdog per wait, seconds")
+    p.add_argument("--grace", type=float, default=15.0,
+                   help="lock-step: seconds a neighbour's token going is waited out (a freeze) before it is left out")
     p.add_argument("--expect-recorder", action="store_true", help="center: wait for the launcher's recorder too")
     p.add_argument("--validated", action="store_true", help="skip condition (8): the launcher checked it")
     p.add_argument("--period", type=float, help="realtime mode: the tick period in ms (default: lock-step)")
@@ -54,6 +56,8 @@ def run_node(args: argparse.Namespace, fail: type[Exception]) -> int:
     sc = load_scenario(scenario_path(args.scenario), check_bounds=not args.validated)
     _check_seed(args.seed)
     check_deadline(args.deadline)
+    if not 0 <= args.grace <= 600:
+        raise fail(f"--grace: must be in [0, 600] seconds, got {args.grace:g}")
     check_endpoints(args.connect, "--connect")
     check_endpoints(args.listen, "--listen")
     check_rerun_url(args.rerun_url)
@@ -76,6 +80,7 @@ def run_node(args: argparse.Namespace, fail: type[Exception]) -> int:
                        mode=args.mode,
                        listen=args.listen, links_only=args.links_only, rerun_url=args.rerun_url,
                        records=Path(args.records) if args.records else None, deadline_s=args.deadline,
+                       grace_s=args.grace,
                        run=args.run, seed=args.seed, period_s=args.period / 1000 if args.period else None,
                        rejoin=args.rejoin, bound=args.bound or sc.bound_kind,
                        credentials=_credentials(args, name, fail), relay_telemetry=args.relay_telemetry,

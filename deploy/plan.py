@@ -35,6 +35,7 @@ class RunArgs:
     validated: bool = True        # the launcher checked condition (8) already
     expect_recorder: bool = True  # the launcher's own session takes part in the handshake
     relay_telemetry: bool = False  # sensors send their Rerun rows to the launcher's recorder over the bus
+    grace_s: float = 15.0          # lock-step: a peer's token going is waited out this long (deploy/freezes.py)
 
 
 def credentials_argv(credentials: Path | None) -> list[str]:
@@ -44,7 +45,7 @@ def credentials_argv(credentials: Path | None) -> list[str]:
 def node_argv(run: RunArgs, role: str, place: Placement, sensor_id: int | None = None) -> list[str]:
     """`node ROLE SCENARIO ...` (what follows `tasknet`) for a role placed at `place`."""
     argv = ["node", role, str(run.scenario), "--run-id", run.run_id, "--run", str(run.run),
-            "--records", str(run.records), "--deadline", f"{run.deadline_s:g}"]
+            "--records", str(run.records), "--deadline", f"{run.deadline_s:g}", "--grace", f"{run.grace_s:g}"]
     argv += (["--validated"] if run.validated else []) + credentials_argv(run.credentials)
     argv += ["--mode", place.mode] + [a for ep in place.connect for a in ("--connect", ep)] + \
         [a for ep in place.listen for a in ("--listen", ep)] + (["--links-only"] if place.links_only else [])

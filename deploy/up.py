@@ -141,6 +141,8 @@ def supervise(cluster: Cluster, rec: Recorder, control: Controller, stop: StopFl
             if code != 0 and startup is None:   # tick 0 waits for every role: fail now, not at the timeout
                 return outcome(EXIT_FAILED, f"{child.name} exited before tick 0 (code {code}): "
                                             f"{_last_line(child.log_path)}")
+            if child.name.startswith("sensor/"):
+                control.announce_gone(child.name)   # (its neighbours and the center need not wait out a freeze)
             if code != 0 and child.name.startswith("sensor/"):
                 # a sensor may die (killed by hand, or a fault): its neighbours leave it out, the run goes on
                 lost.append(child.name)

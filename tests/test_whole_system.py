@@ -23,11 +23,13 @@ from tasknet.model.system import load_scenario
 pytestmark = pytest.mark.cluster
 
 
-@pytest.mark.parametrize("role, how", [("plant", "pause"), ("plant", "SIGSTOP"), ("center", "SIGSTOP")])
+@pytest.mark.parametrize("role, how", [("plant", "pause"), ("plant", "SIGSTOP"), ("center", "SIGSTOP"),
+                                       ("sensor/3", "SIGSTOP")])
 def test_plant_or_center_frozen_5_s_in_lockstep_only_costs_time(tmp_path, role, how):
     """Frozen 5 s -- by `tasknet pause`, or from outside by SIGSTOP and SIGCONT, what a GC pause or a stalled VM
     does (deploy/freezes.py: within the grace) -- its 1 s lease lapses and its session comes back: what it missed,
-    if anything, is asked again from its senders, so the run is the engine's to 1e-9 and nobody was left out."""
+    if anything, is asked again from its senders, so the run is the engine's to 1e-9 and nobody was left out (a
+    frozen sensor too: its neighbours and the center wait its going out, bus/session.Node)."""
     import os
     import signal
 
