@@ -4,6 +4,7 @@ then the invariants every run must keep, each printed with what was found.
     outcome    the summary's outcome is the one the table gives for this schedule (complete, or failed
                when it kills every sensor for good)
     processes  no process of the run is left
+    namespaces no network namespace of the run is left (with --hosts)
     records    the plant's and the center's rows cover every tick, and every sensor alive at the end
                has rows to the end; the recording holds the same rows
     recovery   after the last fault + 100 ticks, the estimation error of s(t) is within 10x of the
@@ -15,7 +16,9 @@ then the invariants every run must keep, each printed with what was found.
 
 from __future__ import annotations
 
+import contextlib
 import json
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -26,7 +29,7 @@ from tasknet.bus.records import read_records
 from tasknet.deploy.finish import RunEnd, RunInfo, finish_run
 from tasknet.deploy.lifeline import pid_alive
 from tasknet.deploy.up import UpOptions, new_run_id, run_cluster
-from tasknet.model.chaos import SETTLE, chaos_schedule, killed_for_good
+from tasknet.model.chaos import SETTLE, chaos_schedule, drawn, fault_kind, killed_for_good
 from tasknet.model.faults import Fault
 from tasknet.model.system import Scenario
 
@@ -41,29 +44,46 @@ class Check:
     detail: str
 
 
-def run_chaos(sc: Scenario, seed: int, faults_per_100: float, out: Path | None, stop) -> int:
-    faults = chaos_schedule(sc, seed, faults_per_100)
-    print(f"tasknet chaos: {sc.name}, seed {seed}, {len(faults)} faults over {sc.horizon} ticks "
-          f"(the last {SETTLE} fault-free):")
+def run_chaos(sc: Scenario, seed: int, faults_per_100: float, out: Path | None, stop, hosts=None,
+              as_json: bool = False, bound: str | None = None) -> int:
+    """Draw the schedule, run it, check the invariants; 0 when every one held.  hosts: --hosts N's placement;
+    as_json: one JSON document on stdout (the run's own summary goes to stderr)."""
+    placed = {h: hosts.nodes_on(h) for h in hosts.names} if hosts else None
+    faults = chaos_schedule(sc, seed, faults_per_100, {h: [n for n in nodes if n.startswith("sensor/")]
+                                                       for h, nodes in placed.items()} if placed else None)
+    say = (lambda *a, **k: print(*a, file=sys.stderr, **k)) if as_json else print
+    kinds = drawn(faults)
+    say(f"tasknet chaos: {sc.name}, seed {seed}, {len(faults)} faults over {sc.horizon} ticks (the last {SETTLE} "
+        f"fault-free){f', {len(hosts.names)} hosts' if hosts else ''}; drew "
+        + (", ".join(f"{n} {k}" for k, n in kinds.items()) or "nothing") + ":")
     for f in faults:
-        print(f"  tick {f.tick:5d}  {f.describe()}")
+        say(f"  tick {f.tick:5d}  {f.describe()}")
     run_id = new_run_id(sc)
     out = out or Path("runs") / f"{run_id}-chaos{seed}"
     out.mkdir(parents=True, exist_ok=True)
-    opts = UpOptions(out=out, faults=faults)
+    opts = UpOptions(out=out, faults=faults, hosts=hosts, bound=bound)
     started = time.perf_counter()
-    cluster, outcome, dropped = run_cluster(sc, opts, out, run_id, stop)
-    info = RunInfo(run_id=run_id, topology=opts.topology, run=0, seed=sc.seed, bound=sc.bound_kind,
-                   faults=tuple(f.describe() + f" at tick {f.tick}" for f in faults))
-    end = RunEnd(outcome.code, outcome.message, time.perf_counter() - started, outcome.startup_s, outcome.lost,
-                 outcome.restarted, cluster.exit_codes(), dropped)
-    finish_run(sc, out, info, end)
+    with contextlib.redirect_stdout(sys.stderr) if as_json else contextlib.nullcontext():
+        cluster, outcome, dropped = run_cluster(sc, opts, out, run_id, stop)
+        info = RunInfo(run_id=run_id, topology=opts.topology, run=0, seed=sc.seed, bound=bound or sc.bound_kind,
+                       faults=tuple(f.describe() + f" at tick {f.tick}" for f in faults),
+                       hosts=len(hosts.names) if hosts else 0)
+        end = RunEnd(outcome.code, outcome.message, time.perf_counter() - started, outcome.startup_s,
+                     outcome.lost, outcome.restarted, cluster.exit_codes(), dropped)
+        finish_run(sc, out, info, end)
     checks = invariants(sc, faults, out)
-    print(f"tasknet chaos: invariants of seed {seed}:")
-    for c in checks:
-        print(f"  {'ok  ' if c.ok else 'FAIL'}  {c.name}: {c.detail}")
     held = sum(c.ok for c in checks)
-    print(f"tasknet chaos: {held}/{len(checks)} invariants held, {len(faults)} faults applied -> {out}")
+    if as_json:
+        print(json.dumps({"scenario": sc.name, "seed": seed, "hosts": len(hosts.names) if hosts else 0,
+                          "faults": [{"tick": f.tick, "fault": f.describe(), "kind": fault_kind(f)} for f in faults],
+                          "drawn": kinds, "invariants": [{"name": c.name, "ok": c.ok, "detail": c.detail}
+                                                         for c in checks],
+                          "held": held, "out": str(out)}, indent=2))
+    else:
+        print(f"tasknet chaos: invariants of seed {seed}:")
+        for c in checks:
+            print(f"  {'ok  ' if c.ok else 'FAIL'}  {c.name}: {c.detail}")
+        print(f"tasknet chaos: {held}/{len(checks)} invariants held, {len(faults)} faults applied -> {out}")
     return 0 if held == len(checks) else 1
 
 
@@ -79,11 +99,22 @@ def invariants(sc: Scenario, faults: tuple[Fault, ...], out: Path) -> list[Check
     info = json.loads((out / "run.json").read_text())
     left = [name for name, pid in info["pids"].items() if pid_alive(pid)]
     checks.append(Check("processes", not left, "none left" if not left else f"still running: {', '.join(left)}"))
+    if info.get("hosts"):
+        checks.append(_namespaces(info))
     checks.append(_records(sc, out, summary, every - gone))
     checks.append(certificate_check(summary))
     if expected == "complete":
         checks.append(_recovery(sc, faults, out, summary))
     return checks
+
+
+def _namespaces(info: dict) -> Check:
+    """No network namespace of this run's launcher is left (deploy/netns.py names them tasknet-<pid>-<host>)."""
+    from tasknet.deploy.netns import PREFIX, namespaces
+
+    mine = f"{PREFIX}{info.get('launcher_pid')}-"
+    left = [ns for ns in namespaces() if ns.startswith(mine)]
+    return Check("namespaces", not left, "none left" if not left else f"still there: {', '.join(left)}")
 
 
 def certificate_check(summary: dict) -> Check:

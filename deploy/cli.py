@@ -227,7 +227,13 @@ def cmd_chaos(args: argparse.Namespace) -> int:
         raise CliError(f"--seed: must be >= 0, got {args.seed}")
     if not 0 <= args.rate <= 50:
         raise CliError(f"--faults-per-100-ticks: must be in [0, 50], got {args.rate:g}")
-    return run_chaos(sc, args.seed, args.rate, Path(args.out) if args.out else None, StopFlag())
+    args.topology = "router"
+    hosts = _hosts(args, sc, ())
+    from tasknet.deploy.cli_bounds import check_bound
+
+    check_bound(sc, args.bound)
+    return run_chaos(sc, args.seed, args.rate, Path(args.out) if args.out else None, StopFlag(), hosts, args.json,
+                     args.bound)
 
 
 def _faults_file(path: str, sc) -> tuple:
@@ -459,6 +465,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--faults-per-100-ticks", type=float, default=2.0, dest="rate",
                    help="how many faults per 100 ticks (default 2)")
     p.add_argument("--out", help="run directory (default runs/<run-id>-chaos<seed>)")
+    p.add_argument("--hosts", help="emulated hosts, as for up (N or FILE): host partitions are drawn too")
+    p.add_argument("--bound", choices=BOUND_KINDS, help=BOUND_HELP)
+    p.add_argument("--json", action="store_true", help="the schedule and the invariants as one JSON document")
     p.set_defaults(func=cmd_chaos)
     return parser
 

@@ -60,6 +60,7 @@ class Controller:
         self.freezes = Freezes(cluster.opts.grace_s, lambda text, level="INFO": recorder.event(
             max(recorder.last_tick, 0), text, level))
         self.resume_at: dict[str, float] = {}   # pause ... for_s: node -> monotonic time of its resume
+        self.thaw_at: dict[str, float] = {}     # freeze ... for_s: node -> monotonic time of its SIGCONT
         self.delays: dict[str, tuple[float, float, float]] = {}
         self.link_faults: dict[tuple[str, str], str] = {}   # (sender, receiver) -> "cut" or a delay
         self.applied: list[dict] = []
@@ -78,6 +79,12 @@ class Controller:
                 del self.resume_at[node]
                 if node in self.paused:
                     self.apply(Fault(max(self.rec.last_tick, 0), "resume", node), "its pause is over")
+        for node, at in list(self.thaw_at.items()):   # a freeze's end: SIGCONT, as whoever froze it would
+            if now >= at:
+                del self.thaw_at[node]
+                child = self.cluster.child(node)
+                if child is not None and child.alive():
+                    _signal(child.proc.pid, signal.SIGCONT)
         while self.pending and self.rec.last_tick >= self.pending[0].tick:
             fault = self.pending.pop(0)
             try:
@@ -162,6 +169,10 @@ class Controller:
             _signal(child.proc.pid, signal.SIGCONT)
             self.paused.discard(node)
             done = f"resumed {node} (pid {child.proc.pid})"
+        elif action == "freeze":   # SIGSTOP from outside, not announced: the run sees a frozen role (deploy/freezes.py)
+            _signal(child.proc.pid, signal.SIGSTOP)
+            self.thaw_at[node] = time.monotonic() + fault.for_s
+            done = f"froze {node} (pid {child.proc.pid}) for {fault.for_s:g} s, unannounced"
         elif action == "delay":
             self.rec.node.put(self.cluster.keys.ctl(node), codec.ctl_msg("delay", fault.ms, fault.jitter_ms,
                                                                          fault.loss))
@@ -268,12 +279,13 @@ class Controller:
                 "host_of": emulation.hosts.where, "host_links": emulation.link_states()}
 
     def resume_all(self) -> None:
-        """Before stopping: a paused process cannot act on SIGTERM."""
-        for name in list(self.paused):
+        """Before stopping: a paused (or frozen) process cannot act on SIGTERM."""
+        for name in list(self.paused) + list(self.thaw_at):
             child = self.cluster.child(name)
             if child is not None and child.alive():
                 _signal(child.proc.pid, signal.SIGCONT)
         self.paused.clear()
+        self.thaw_at.clear()
 
     def close(self) -> None:
         try:

@@ -49,8 +49,8 @@ class Freezes:
             frozen = name not in paused and child.alive() and stopped(child.proc.pid)
             if frozen and name not in self.since:
                 self.since[name] = now
-                self.event(f"{name} frozen: its process is stopped (not by a fault); waited for up to the grace "
-                           f"({self.grace_s:g} s)", "WARN")
+                self.event(f"{name} frozen: its process is stopped (not paused by a fault); waited for up to the "
+                           f"grace ({self.grace_s:g} s)", "WARN")
             elif frozen and name not in self.lost and now - self.since[name] > self.grace_s:
                 self.lost.add(name)
                 self.event(f"{name} frozen past the grace ({self.grace_s:g} s): lost", "WARN")

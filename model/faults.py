@@ -1,18 +1,19 @@
 """Scripted faults: `[[faults]]` entries of a scenario (or of a `--faults FILE`), validated.
 
-Each entry names a tick, an action and a node; delay also takes ms, jitter_ms
-and loss.  Link faults name two sensors (`cut`, and `delay` / `heal` with `peer`: the link from node to
-peer); host faults (`partition`, `reconnect`) name a host of `--hosts` instead of a node.  The
-launcher applies an entry once the center has reached its tick
-(deploy/faults.py); this module only reads and checks them.
-"""
+Each entry names a tick, an action and a node; delay also takes ms, jitter_ms and loss; freeze takes for_s
+(SIGSTOP, then SIGCONT after for_s seconds of wall time, not announced: what a GC pause or a stalled VM does --
+a frozen role is waited for up to the run's grace, deploy/freezes.py -- where a pause is a scripted outage its
+neighbours leave out).  Link faults name two sensors (`cut`, and `delay` / `heal` with `peer`: the link from
+node to peer); host faults (`partition`, `reconnect`) name a host of `--hosts` instead of a node.  The launcher
+applies an entry once the center has reached its tick (deploy/controller.py); this module only reads and
+checks them."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 from typing import Any
 
-ACTIONS = ("kill", "pause", "resume", "restart", "delay", "heal", "cut", "partition", "reconnect")
+ACTIONS = ("kill", "pause", "resume", "restart", "delay", "heal", "cut", "partition", "reconnect", "freeze")
 HOST_ACTIONS = ("partition", "reconnect")
 PEER_ACTIONS = ("cut", "delay", "heal")
 ROLES = ("plant", "center")
@@ -31,7 +32,7 @@ class Fault:
     ms: float = 0.0     # delay: added latency of the node's outgoing messages
     jitter_ms: float = 0.0
     loss: float = 0.0   # delay: probability that an outgoing message is dropped
-    for_s: float = 0.0  # pause: resumed after this many seconds of wall time (0: by a resume entry)
+    for_s: float = 0.0  # pause: resumed after this many seconds of wall time (0: by a resume entry); freeze: its length
     peer: str = ""      # cut, delay, heal: the link between node and this sensor (delay: node -> peer)
     host: str = ""      # partition, reconnect: an emulated host (--hosts)
 
@@ -40,7 +41,7 @@ class Fault:
             return f"{self.action} {self.host}"
         extra = f" {self.ms:g} ms (jitter {self.jitter_ms:g} ms, loss {self.loss:g})" if self.action == "delay" else ""
         extra += f" for {self.for_s:g} s" if self.for_s else ""
-        link = (f" {self.peer}" if self.action == "cut" else f" --to {self.peer}") if self.peer else ""
+        link = (f" --to {self.peer}" if self.action == "delay" else f" {self.peer}") if self.peer else ""
         return f"{self.action} {self.node}{link}{extra}"
 
 
@@ -150,9 +151,13 @@ def parse_faults(entries: Any, n_sensors: int, horizon: int, path: str = "faults
             if extra:
                 raise FaultError(f"{here}.{sorted(extra)[0]}: only for action = \"delay\"")
             for_s = entry.get("for_s", 0.0)
-            if "for_s" in entry and action != "pause":
-                raise FaultError(f"{here}.for_s: only for action = \"pause\"")
-            if isinstance(for_s, bool) or not isinstance(for_s, (int, float)) or not 0 <= for_s <= MAX_PAUSE_S:
-                raise FaultError(f"{here}.for_s: must be a number of seconds in [0, {MAX_PAUSE_S:g}], got {for_s!r}")
+            if "for_s" in entry and action not in ("pause", "freeze"):
+                raise FaultError(f"{here}.for_s: only for action = \"pause\" or \"freeze\"")
+            if action == "freeze" and "for_s" not in entry:
+                raise FaultError(f"{here}.for_s: missing field (freeze needs for_s, its length in seconds)")
+            if isinstance(for_s, bool) or not isinstance(for_s, (int, float)) or not 0 <= for_s <= MAX_PAUSE_S or \
+                    (action == "freeze" and for_s <= 0):
+                raise FaultError(f"{here}.for_s: must be a number of seconds in ({'0' if action == 'freeze' else '[0'}"
+                                 f", {MAX_PAUSE_S:g}], got {for_s!r}".replace("([0", "[0"))
             out.append(Fault(tick, action, node, for_s=float(for_s), peer=peer))
     return tuple(sorted(out, key=lambda f: f.tick))

@@ -1,14 +1,18 @@
-"""`tasknet chaos` (issue 10): the schedule is the seed's, and on real clusters every invariant holds."""
+"""`tasknet chaos` (issues 10, 33): the schedule is the seed's and draws every fault kind, and on real clusters
+every invariant holds -- the certificate's included."""
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 
 import pytest
 
 from conftest import ROOT, SMALL
-from tasknet.model.chaos import SETTLE, WARMUP, chaos_schedule
+from tasknet.deploy.freezes import GRACE_S
+from tasknet.deploy.hosts import hosts_option
+from tasknet.model.chaos import FREEZE_S, SETTLE, WARMUP, chaos_schedule, drawn
 from tasknet.model.system import load_scenario
 
 
@@ -19,40 +23,70 @@ def _long_small(tmp_path):
     return path
 
 
+def _sensors_by_host(sc, n_hosts: int) -> dict[str, list[str]]:
+    hosts = hosts_option(str(n_hosts), sc)
+    return {h: [n for n in hosts.nodes_on(h) if n.startswith("sensor/")] for h in hosts.names}
+
+
 def test_the_same_seed_draws_the_same_schedule_and_keeps_its_rules(tmp_path, paper):
     sc = load_scenario(_long_small(tmp_path))
     first = chaos_schedule(sc, 7, 3.0)
     assert first == chaos_schedule(sc, 7, 3.0) and first != chaos_schedule(sc, 8, 3.0)
     assert all(WARMUP <= f.tick < sc.horizon - SETTLE for f in first)
-    assert {f.action for f in first} <= {"kill", "pause", "resume", "restart", "delay", "heal"}
-    # every role pause is timed (in lock-step no tick passes while the plant or the center is frozen)
+    # every role pause is timed (in lock-step no tick passes while the plant or the center is frozen), every
+    # freeze well inside the grace
     assert all(f.for_s > 0 for f in first if f.action == "pause" and f.node in ("plant", "center"))
-    # never more than a third of the sensors down at once
+    kinds: dict[str, int] = {}
+    for seed in range(30):
+        for f in chaos_schedule(sc, seed, 3.0, _sensors_by_host(sc, 2)):
+            assert f.action != "freeze" or 0 < f.for_s <= FREEZE_S[1] < GRACE_S
+        for kind, count in drawn(chaos_schedule(sc, seed, 3.0, _sensors_by_host(sc, 2))).items():
+            kinds[kind] = kinds.get(kind, 0) + count
+    # every kind is drawn: sensors, links, hosts, freezes of any role, the roles' timed pauses
+    assert {"kill", "pause", "restart", "delay", "cut", "link delay", "partition", "freeze", "freeze plant",
+            "freeze center", "role pause"} <= set(kinds), kinds
+    assert "partition" not in drawn(chaos_schedule(sc, 2, 3.0))   # (no hosts, no partition)
+    # never more than a third of the sensors down at once by kills and pauses, nothing else while a host is out
     for seed in range(20):
         down: set[str] = set()
-        for f in chaos_schedule(load_scenario(ROOT / "scenarios" / "paper.toml"), seed, 5.0):
+        parted = False
+        for f in chaos_schedule(load_scenario(ROOT / "scenarios" / "paper.toml"), seed, 5.0,
+                                _sensors_by_host(paper, 3)):
             if f.action in ("kill", "pause") and f.node.startswith("sensor/"):
+                assert not parted
                 down.add(f.node)
             elif f.action in ("resume", "restart"):
                 down.discard(f.node)
+            elif f.action == "partition":
+                assert not down and not parted
+                parted = True
+            elif f.action == "reconnect":
+                parted = False
             assert len(down) <= paper.n_sensors // 3
     assert chaos_schedule(sc, 1, 0.0) == ()
 
 
 @pytest.mark.cluster
-@pytest.mark.parametrize("seed", [2, 3])
-def test_chaos_on_the_small_scenario_keeps_every_invariant(tmp_path, seed):
-    """One fault per 100 ticks: the outcome is the table's, no process is left, every live node's rows are in
-    the records and the recording, and s(t)'s error is back within 10x of the fault-free run's (on denser
-    schedules one seed in ten still breaks the records one: `make bench` runs 10 seeds, README "Faults of
-    the whole system")."""
-    done = subprocess.run([sys.executable, "-m", "tasknet.deploy", "chaos", str(_long_small(tmp_path)), "--seed", str(seed),
-                           "--faults-per-100-ticks", "1", "--out", str(tmp_path / "run")],
-                          capture_output=True, text=True, cwd=ROOT, timeout=600)
-    out = done.stdout
-    assert "ok    outcome: complete" in out and "ok    processes: none left" in out, out[-3000:] + done.stderr[-2000:]
-    for name in ("records", "recovery"):
-        assert f"ok    {name}:" in out, out[-3000:]
-    assert done.returncode == 0 and "5/5 invariants held" in out
-    schedule = [line for line in out.splitlines() if line.startswith("  tick ")]
-    assert len(schedule) >= 4 and "Traceback" not in done.stderr
+@pytest.mark.parametrize("seed, hosts", [(2, None), (3, None), (2, 2)])
+def test_chaos_on_the_small_scenario_keeps_every_invariant(tmp_path, seed, hosts):
+    """Two faults per 100 ticks of every kind -- seeds 2 and 3 draw link cuts, link delays with loss and
+    unannounced freezes, seed 2 on two hosts a partition and its reconnect: the outcome is the table's, no
+    process (nor namespace) is left, every live node's rows are in the records and the recording, the
+    certificate held (no unsafe switch, the bound sound for the run's network never violated), and s(t)'s error
+    is back within 10x of the fault-free run's."""
+    argv = [sys.executable, "-m", "tasknet.deploy", "chaos", str(_long_small(tmp_path)), "--seed", str(seed),
+            "--faults-per-100-ticks", "2", "--out", str(tmp_path / "run"), "--json"]
+    done = subprocess.run(argv + (["--hosts", str(hosts)] if hosts else []), capture_output=True, text=True,
+                          cwd=ROOT, timeout=600)
+    assert "Traceback" not in done.stderr, done.stderr[-3000:]
+    report = json.loads(done.stdout)
+    checks = {c["name"]: c for c in report["invariants"]}
+    assert set(checks) == {"outcome", "processes", "records", "certificate", "recovery"} | \
+        ({"namespaces"} if hosts else set()), checks
+    failed = {name: c["detail"] for name, c in checks.items() if not c["ok"]}
+    assert not failed and done.returncode == 0, failed
+    kinds = report["drawn"]
+    assert kinds.get("cut") and kinds.get("link delay") and any(k.startswith("freeze") for k in kinds), kinds
+    if hosts:
+        assert kinds.get("partition") and any(f["fault"].startswith("reconnect") for f in report["faults"])
+    assert report["held"] == len(checks) and len(report["faults"]) >= 4
