@@ -147,7 +147,8 @@ def _process_state(pid: int) -> str:
         state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
     except (FileNotFoundError, ProcessLookupError, IndexError):
         return "dead"
-    return {"Z": "dead", "X": "dead", "T": "paused", "t": "paused"}.get(state, "alive")
+    stopped = "stopped (paused or frozen)"   # (without the launcher a pause and a freeze look the same)
+    return {"Z": "dead", "X": "dead", "T": stopped, "t": stopped}.get(state, "alive")
 
 
 def status(run: str | None) -> dict:

@@ -249,7 +249,12 @@ class Controller:
         frozen = self.freezes.frozen_for(name)
         if frozen is not None:
             return f"frozen {frozen:.1f} s" + (" (past the grace: lost)" if name in self.freezes.lost else "")
-        return "paused" if name in self.paused else "alive"
+        if name in self.paused:
+            return "paused"
+        gone = self.rec.gone_since.get(name) if name in ("plant", "center") else \
+            (None if int(name.split("/")[1]) - 1 in self.rec.live_sensors else self.rec.sensor_gone_at(name))
+        # its process runs, but its token is gone: it cannot reach the run, or the run it
+        return f"cut off {time.monotonic() - gone:.1f} s" if gone is not None else "alive"
 
     def status(self) -> dict:
         rec, sc = self.rec, self.cluster.sc

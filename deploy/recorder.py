@@ -57,6 +57,7 @@ class Recorder:
         self.live_sensors: set[int] = set()     # from liveliness tokens (0-based)
         self.sensors_seen = False               # some sensor's token has been seen (tick 0 needs them all)
         self.gone_since: dict[str, float] = {}  # plant / center: when their token went (they hold the run)
+        self._sensor_gone: dict[str, float] = {}   # sensors whose token is gone: since when
         self.plant_tick = -1                    # the newest x(t) the plant has published
         self.plant_moved_at = time.monotonic()  # when plant_tick last grew
         self._membership_changed = False
@@ -96,8 +97,16 @@ class Recorder:
         if role.startswith("sensor/") and role[7:].isascii() and role[7:].isdigit():
             self.sensors_seen = True
             (self.live_sensors.add if alive else self.live_sensors.discard)(int(role[7:]) - 1)
+            if alive:
+                self._sensor_gone.pop(role, None)
+            else:
+                self._sensor_gone.setdefault(role, time.monotonic())
             self._membership_changed = True
             self._changed_at = time.monotonic()
+
+    def sensor_gone_at(self, role: str) -> float | None:
+        """When sensor `role`'s token went (None: it is up, or was never seen)."""
+        return self._sensor_gone.get(role)
 
     def event(self, t: int, text: str, level: str = "INFO", action: str | None = None,
               target: str | None = None) -> None:
