@@ -406,7 +406,8 @@ class Codec:
         cone, q = body.get("c", []), body.get("q", 0)
         if type(q) is not int or not 0 <= q < KEY_NUMBER_MAX:
             raise BadMessage("q must be a report count")
-        if type(cone) is not list or len(cone) % 3 or len(cone) > 3 * self.n_sensors or not all(
+        # (a sensor restarted within the cone's 64 steps has an entry per incarnation: its reports' streams)
+        if type(cone) is not list or len(cone) % 3 or len(cone) > 3 * (4 * self.n_sensors + 16) or not all(
                 type(v) is int and 0 <= v < KEY_NUMBER_MAX for v in cone) or not all(
                 1 <= cone[k] <= self.n_sensors and cone[k + 1] >= 1 and cone[k + 2] <= self.horizon + 1
                 for k in range(0, len(cone), 3)):

@@ -42,6 +42,7 @@ def health_period(n_sensors: int) -> float:
 IDLE_POLL_S = 0.5   # the longest sleep in wait_until: a safety net, every wake-up has its own cause
 EXPRESS_S = 0.25    # the longest an express lane waits (RoleRuntime.take_expected) before wait_until takes over
 WATCH_EACH_MAX = 16   # watch_alive subscribes to each token when it watches at most this many roles
+RESUBSCRIBE_AFTER = 5   # lock-step waits in a row that only asking again ended: declare the subscriptions anew
 
 
 @dataclass
@@ -64,6 +65,7 @@ class Counters:
     reports: int = 0           # sensor: steps reported to the center as not like the one before (agents/reports.py)
     recovered: int = 0         # samples asked again from their sender after a long lock-step wait (bus/recovery.py)
     recovered_spare: int = 0   # ... whose original came meanwhile (dropped: neither late nor duplicate)
+    resubscribed: int = 0      # times its subscriptions were declared anew (its waits ended only by asking)
     duplicate: int = 0
     ignored: int = 0
     est_from: dict[int, int] = field(default_factory=dict)   # consensus iterates received, per sender id
@@ -146,6 +148,7 @@ class RoleRuntime:
         self.health_period = health_period(sc.n_sensors)
         self.tick = -1
         self.ask_delay = AskDelay()   # lock-step: when a wait asks again for what it misses (bus/recovery.py)
+        self._asked_waits = 0         # lock-step waits in a row that ended only by asking (note_asked)
         self.node.subscribe(self.keys.ctl(role))
         self.node.token(self.keys.alive(role))
 
@@ -311,6 +314,16 @@ class RoleRuntime:
                 if msg is not None:
                     on_message(msg)
 
+    def note_asked(self, asked: bool) -> None:
+        """A lock-step wait ended, by asking again or not: one that keeps ending so only gets its inputs as replies
+        (its subscriptions do not reach their publishers any more), so it declares them anew."""
+        self._asked_waits = self._asked_waits + 1 if asked else 0
+        if self._asked_waits >= RESUBSCRIBE_AFTER:
+            self._asked_waits = 0
+            self.node.resubscribe()
+            self.log.info("%s: %d waits in a row ended only by asking again: subscriptions declared anew",
+                          self.role, RESUBSCRIBE_AFTER)
+
     def _counted(self, msg: Message | None) -> Message | None:
         if msg is not None and msg.lost:
             self.counters.lost += 1
@@ -396,6 +409,7 @@ class RoleRuntime:
                 self.log.info("%s: %d delayed messages still in flight at exit", self.role, in_flight)
             self.counters.recovered = self.node.recovered
             self.counters.recovered_spare = self.node.recovered_spare
+            self.counters.resubscribed = self.node.resubscribed
             if self.records is not None:
                 self.records.close()
                 self.events.close()
@@ -449,6 +463,7 @@ def wait_until(rt: RoleRuntime, done: Callable[[], bool], on_message: Callable[[
     lockstep = not rt.clock.realtime
     ask_every = rt.ask_delay.seconds()
     ask_at = now + ask_every if recover is not None and lockstep else float("inf")
+    asked = False
     rt.heartbeat()
     stopped, node = rt.stop.is_set, rt.node
     queued = node.mailbox.samples
@@ -461,6 +476,7 @@ def wait_until(rt: RoleRuntime, done: Callable[[], bool], on_message: Callable[[
         if now >= ask_at:
             for selector in recover():
                 rt.node.ask(selector)
+                asked = True
             ask_at = now + ask_every
         left = deadline - now
         if left <= 0:
@@ -477,5 +493,7 @@ def wait_until(rt: RoleRuntime, done: Callable[[], bool], on_message: Callable[[
             rt.handshake.tick()
         rt.heartbeat()
     if recover is not None:
-        rt.ask_delay.waited(time.monotonic() - started)
+        if not asked:   # (a wait an ask ended says nothing of the usual wait: fed in, it grew 25 % a tick to 5 s)
+            rt.ask_delay.waited(time.monotonic() - started)
+        rt.note_asked(asked)
     return True

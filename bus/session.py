@@ -217,6 +217,8 @@ class Node:
         # (token key or prefix, whether it is a prefix, on_change)
         self._watchers: list[tuple[str, bool, Callable[[str, bool], None]]] = []
         self._subscribers: list = []
+        self._data_subs: dict[str, object] = {}   # pattern -> its data subscriber (resubscribe)
+        self.resubscribed = 0
         self._tokens: dict[str, object] = {}
         self._closed = False
         self._last_put = -1e9
@@ -242,7 +244,18 @@ class Node:
 
     def subscribe(self, pattern: str) -> None:
         """Deliver every sample matching `pattern` to the inbox."""
-        self._subscribers.append(self.session.declare_subscriber(pattern, self._direct))
+        sub = self.session.declare_subscriber(pattern, self._direct)
+        self._subscribers.append(sub)
+        self._data_subs[pattern] = sub
+
+    def resubscribe(self) -> None:
+        """Declare every data subscription anew: after a host's partition and return, a far router was seen not to
+        route to some of a node's subscriptions any more (it got its inputs only by asking, bus/runtime.py)."""
+        for pattern, old in list(self._data_subs.items()):
+            _quietly(old.undeclare)
+            self._subscribers.remove(old)
+            self.subscribe(pattern)
+        self.resubscribed += 1
 
     def watch(self, pattern: str, on_change: Callable[[str, bool], None]) -> None:
         """Liveliness: on_change(key, alive) for each token matching pattern, current ones included.

@@ -160,3 +160,36 @@ def test_the_express_lane_is_open_in_realtime_and_keeps_the_wait_s_own_deadline(
         rt.close()
         for sig, handler in saved.items():
             signal.signal(sig, handler)
+
+
+def test_a_node_whose_waits_end_only_by_asking_declares_its_subscriptions_anew():
+    """bus/runtime.note_asked: after a host's partition and return, a far router was seen to route none of some
+    sensors' inputs, which came only as replies to asking again (and the ask delay, fed those waits, grew 25 % a tick
+    to 5 s).  Such waits no longer feed the ask delay, and five in a row re-declare the subscriptions, which must
+    deliver as before."""
+    from types import SimpleNamespace
+
+    from tasknet.bus.recovery import RECOVER_AFTER_S, AskDelay
+    from tasknet.bus.runtime import RESUBSCRIBE_AFTER
+
+    keys = Keys("resub")
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    sender = Node(keys, "plant", mode="peer", listen=[endpoint])
+    receiver = Node(keys, "sensor/1", mode="peer", connect=[endpoint])
+    try:
+        receiver.subscribe(keys.y_of(1))
+        time.sleep(0.5)
+        rt = SimpleNamespace(node=receiver, _asked_waits=0, role="sensor/1",
+                             log=__import__("logging").getLogger("test"), ask_delay=AskDelay())
+        for _ in range(RESUBSCRIBE_AFTER - 1):
+            RoleRuntime.note_asked(rt, True)
+        assert receiver.resubscribed == 0
+        RoleRuntime.note_asked(rt, True)
+        assert receiver.resubscribed == 1 and rt._asked_waits == 0
+        time.sleep(0.5)
+        sender.put(keys.y(1, 3), b"y3")
+        assert receiver.get(5) == (keys.y(1, 3), b"y3")
+        assert rt.ask_delay.seconds() == RECOVER_AFTER_S
+    finally:
+        receiver.close()
+        sender.close()

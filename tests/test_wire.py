@@ -158,6 +158,9 @@ def test_reports_cones_and_held_u_are_checked():
         for payload in payloads:
             with pytest.raises(BadMessage):
                 CODEC.decode(key, payload)
+    # a cone names each incarnation's stream of reports: every sensor restarted once is twice N entries
+    two_each = [v for i in range(1, SC.n_sensors + 1) for stream in (7, 8) for v in (i, stream * 10_000 + 1, 16)]
+    assert CODEC.decode(KEYS.est(4, 17, 1), codec.est_msg(4, 17, 1, np.zeros(2), two_each)).body["c"] == two_each
     est = CODEC.decode(KEYS.est(4, 17, 1), codec.est_msg(4, 17, 1, np.array([1.0, 2.0]), [3, 1, 16], 2))
     assert est.body["c"] == [3, 1, 16] and est.body["q"] == 2 and est.body["x"].tolist() == [1.0, 2.0]
     assert wire.read_est(codec.est_msg(4, 17, 1, np.zeros(2), [3, 1, 16]), 2) is None   # (not the fixed layout)
