@@ -44,7 +44,7 @@ def test_fault_entries_are_read_sorted_and_checked():
 
 @pytest.mark.parametrize("entry, message", [
     ({"tick": 5, "action": "explode", "node": "plant"},
-     "faults[0].action: must be one of kill, pause, resume, restart, delay, heal, cut, partition, reconnect, "
+     "faults[0].action: must be one of kill, pause, resume, restart, delay, heal, cut, partition, reconnect, freeze, "
      "got 'explode'"),
     ({"tick": 5, "action": "cut", "node": "sensor/1"}, "faults[0].peer: unknown node None"),
     ({"tick": 5, "action": "cut", "node": "sensor/1", "peer": "sensor/1"},
