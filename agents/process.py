@@ -93,7 +93,7 @@ def run_sensor(sc: Scenario, opts: RoleOptions, sensor_id: int) -> int:
             t, xhat = 0, np.array(sc.initial_estimate, dtype=float)
             _record(rt, t, xhat)
         rt.release()
-        last_tick: dict | None = None
+        last_tick: dict | None = None   # the newest decision known (a lost tick(t) steps on it)
         skips = _Skips(rt)
         while not box.finished():
             rt.tick = t
@@ -128,6 +128,7 @@ def run_sensor(sc: Scenario, opts: RoleOptions, sensor_id: int) -> int:
             stale = tick is None or tick["held"]
             if stale or y_t is None:
                 rt.counters.missing_inputs += 1
+            last_tick = last_tick or _opening_decision(sc)   # (tick(t) lost before any came: a lossy link)
             dev = _deviation(y_t is not None, tick or last_tick, stale)   # what the realised map needs (I24)
             reports.begin(t, y_t is not None, dev.get("tk"))
             # on the last tick's eta and s; lock-step: send the final in case it is s(t) (the center waits for it).
@@ -343,6 +344,13 @@ class _Skips:
                          f"without inputs ({rt.counters.skipped} skipped so far)", "WARN")
             self._unreported = 0
         return to, xhat
+
+
+def _opening_decision(sc: Scenario) -> dict:
+    """Algorithm 1's decision before its first switch (stage 1 from T_u, its scheduled sensor): what a sensor
+    steps on when every tick(t) so far was lost (its s and s_next unknown: it sends its finals in case)."""
+    s = int(sc.schedule[0]) + 1
+    return {"eta": 0, "t_eta": int(sc.T_u), "s": s, "s_next": s, "held": False}
 
 
 def _deviation(y_used: bool, tick: dict, stale: bool) -> dict:

@@ -389,3 +389,25 @@ def test_a_hosts_file_places_nodes_and_its_links_limit_delay_and_lose(tmp_path, 
     across = [r for r in where if r.startswith("sensor/") and where[r] != where["plant"]]
     assert across and sum(counters[r]["lost"] for r in across) > 0
     assert summary(out)["outcome"] == "complete"
+
+
+@needs_netns
+@pytest.mark.parametrize("loss", [0.2, 1.0])
+def test_a_lossy_host_link_costs_messages_never_nodes(tmp_path, loss):
+    # issue 34: a tick(t) lost before any came reached the far host's sensors as None and killed them
+    hosts = tmp_path / "hosts.toml"
+    hosts.write_text('[[hosts]]\nname = "a"\nnodes = ["plant", "center"]\n[[hosts]]\nname = "b"\n'
+                     f'[[links]]\nbetween = ["a", "b"]\nloss = {loss}\n')
+    out = tmp_path / "run"
+    proc = run_up(SMALL, out, "--hosts", str(hosts), "--no-rerun")
+    assert proc.returncode == 0, proc.stderr
+    got = summary(out)
+    assert got["outcome"] == "complete" and got["lost"] == [] and not got["restarted"]
+    assert not [f.name for f in (out / "logs").iterdir() if "Traceback" in f.read_text()]
+    where = json.loads((out / "run.json").read_text())["hosts"]["where"]
+    far = [r for r, h in where.items() if h == "b"]
+    assert sum(got["messages"][r.replace("/", "-")]["lost"] for r in far) > 0   # messages were lost, and counted
+    # the sound bound of the run's network accounts for what the lost inputs did to the estimates
+    sound = got["certificate"]["realised"]
+    assert sound["chi_violations"] == 0 and sound["uncertified_ticks"] == 0 and got["certificate"]["unsafe_switches"] == 0
+    assert got["errors"]["estimation_final"] < 0.05
