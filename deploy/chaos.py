@@ -58,6 +58,9 @@ def run_chaos(sc: Scenario, seed: int, faults_per_100: float, out: Path | None, 
         + (", ".join(f"{n} {k}" for k, n in kinds.items()) or "nothing") + ":")
     for f in faults:
         say(f"  tick {f.tick:5d}  {f.describe()}")
+    if not faults:   # (nothing broken: its invariants would say nothing about surviving faults)
+        say("tasknet chaos: error: the schedule drew no fault; raise --faults-per-100-ticks or use a longer scenario")
+        return 2
     run_id = new_run_id(sc)
     out = out or Path("runs") / f"{run_id}-chaos{seed}"
     out.mkdir(parents=True, exist_ok=True)

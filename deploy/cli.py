@@ -95,16 +95,15 @@ class _Progress:
         self.line.close()
 
 
-def _out_dir(value: str | None, name: str, flag: str = "--out") -> Path:
-    """The run directory to write: made now, so a file in the way or an unwritable place is one line."""
-    out = Path(value) if value else _default_out(name)
-    try:
-        if out.exists() and not out.is_dir():
-            raise CliError(f"{flag}: {out} exists and is not a directory")
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise CliError(f"{flag}: cannot create {out}: {exc.strerror or exc}") from None
-    return out
+RUN_MARKS = ("summary.json", "run.json")   # an earlier run of simulate or up, which a new one may replace
+
+
+def _out_dir(value: str | None, name: str, flag: str = "--out", replaces: tuple[str, ...] = RUN_MARKS) -> Path:
+    """The run directory to write, made now (deploy/files.py): a system folder, a file in the way, an unwritable
+    place or a folder holding something else than an earlier run is one line, before any work."""
+    from tasknet.deploy.files import out_folder
+
+    return out_folder(value or _default_out(name), flag, replaces)
 
 
 def _figure_path(value: str) -> Path:
@@ -221,33 +220,30 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 def cmd_chaos(args: argparse.Namespace) -> int:
     from tasknet.bus.session import StopFlag
     from tasknet.deploy.chaos import run_chaos
+    from tasknet.model.chaos import SETTLE, WARMUP
 
     sc = _load(args.scenario)
-    if args.seed < 0:
-        raise CliError(f"--seed: must be >= 0, got {args.seed}")
-    if not 0 <= args.rate <= 50:
-        raise CliError(f"--faults-per-100-ticks: must be in [0, 50], got {args.rate:g}")
+    _check_seed(args.seed)   # (as up checks it: a schedule's seed is the run's)
+    if not 0 < args.rate <= 50:
+        raise CliError(f"--faults-per-100-ticks: must be in (0, 50], got {args.rate:g}")
+    if sc.horizon <= WARMUP + SETTLE:
+        raise CliError(f"{sc.source}: a horizon of {sc.horizon} ticks leaves no tick for a fault (chaos draws them "
+                       f"after tick {WARMUP} and keeps the last {SETTLE} fault-free); use a longer scenario")
     args.topology = "router"
     hosts = _hosts(args, sc, ())
     from tasknet.deploy.cli_bounds import check_bound
 
     check_bound(sc, args.bound)
-    return run_chaos(sc, args.seed, args.rate, Path(args.out) if args.out else None, StopFlag(), hosts, args.json,
-                     args.bound)
+    out = _out_dir(args.out, "", replaces=RUN_MARKS) if args.out else None
+    return run_chaos(sc, args.seed, args.rate, out, StopFlag(), hosts, args.json, args.bound)
 
 
 def _faults_file(path: str, sc) -> tuple:
     """The [[faults]] tables of a --faults FILE, checked like a scenario's."""
-    import tomllib
-
+    from tasknet.deploy.files import read_toml
     from tasknet.model.faults import FaultError, parse_faults
 
-    try:
-        data = tomllib.loads(Path(path).read_text())
-    except OSError as exc:
-        raise CliError(f"--faults {path}: cannot read: {exc.strerror or exc}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise CliError(f"--faults {path}: not valid TOML: {exc}") from None
+    data = read_toml(path, "faults file")
     extra = set(data) - {"faults"}
     if extra:
         raise CliError(f"{path}: {sorted(extra)[0]}: unknown field (a faults file holds [[faults]] tables only)")
@@ -284,7 +280,6 @@ def cmd_up(args: argparse.Namespace) -> int:
     if not 0 < grace <= 600:
         raise CliError(f"--grace: must be in (0, 600] seconds, got {grace:g}")
     check_rerun_url(args.rerun_url)
-    out = _out_dir(args.out or str(Path("runs") / run_id), sc.name)
     if args.period is not None and not args.realtime:
         raise CliError("--period: only with --realtime")
     if args.insecure and (args.audit or args.tls):
@@ -298,6 +293,7 @@ def cmd_up(args: argparse.Namespace) -> int:
     check_bound(sc, args.bound)
     hosts = _hosts(args, sc, faults)
     _check_links(sc, faults)
+    out = _out_dir(args.out or str(Path("runs") / run_id), sc.name)   # (after every check: nothing made in vain)
     opts = UpOptions(run=args.run, seed=args.seed, out=out, topology=args.topology, rerun=rerun,
                      rerun_url=args.rerun_url, deadline_s=args.deadline,
                      period_s=period / 1000 if period not in (None, "auto") else None, faults=faults, bound=args.bound,

@@ -101,7 +101,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
         raise CliError(f"--hosts: host {missing[0]} has no address (real hosts need `address = \"...\"` in the "
                        "hosts file; --hosts N is for the emulation: tasknet up --hosts N)")
     run_id = new_run_id(sc)
-    out = _out_dir(args.out or f"plan-{run_id}", sc.name)
+    out = _out_dir(args.out or f"plan-{run_id}", sc.name, replaces=())   # (never over a run, nor its credentials)
     shutil.copyfile(sc.source, out / "scenario.toml")
     creds = None
     if not args.insecure:

@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import ipaddress
 import re
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -134,13 +133,15 @@ def hosts_option(value: str, sc: Scenario) -> Hosts:
         if len(value) > 3:
             raise HostsError(f"--hosts: at most {MAX_HOSTS} hosts, got {value}")
         return spread(sc, int(value))
+    from tasknet.deploy.files import FileError, read_toml
+
     path = Path(value)
+    if not path.exists():
+        raise HostsError(f"--hosts: {value!r} is neither a number of hosts nor a file")
     try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise HostsError(f"--hosts: {value!r} is neither a number of hosts nor a file") from None
-    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError, RecursionError) as exc:
-        raise HostsError(f"{path}: not a readable TOML file: {str(exc).splitlines()[0][:200]}") from None
+        data = read_toml(path, "hosts file")
+    except FileError as exc:
+        raise HostsError(str(exc)) from None
     return hosts_from_dict(data, sc, str(path))
 
 

@@ -9,7 +9,6 @@ The file format is documented in docs/scenarios.md.
 from __future__ import annotations
 
 import dataclasses
-import tomllib
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
@@ -34,6 +33,7 @@ from tasknet.model.validate import (  # noqa: F401  (ScenarioError is part of th
     int_list,
     memory_estimate,
     missing,
+    parse_toml,
     read_text_file,
     show,
     tight_cost,
@@ -150,12 +150,7 @@ def load_scenario(path: str | Path, check_bounds: bool = True, keep: bool = Fals
     text = read_text_file(source)
     if _kept is not None and _kept[0] == text and (_kept[1] or not check_bounds):
         return dataclasses.replace(_kept[2], source=source)
-    try:
-        data = tomllib.loads(text)
-    except (tomllib.TOMLDecodeError, ValueError) as exc:   # ValueError: an integer of > 4300 digits
-        raise ScenarioError(f"{source}: not valid TOML: {str(exc).split(';')[0]}") from None
-    except RecursionError:
-        raise ScenarioError(f"{source}: not valid TOML: arrays or tables nested too deep") from None
+    data = parse_toml(text, source)
     sc = scenario_from_dict(data, source, check_bounds)
     if keep:
         _kept = (text, check_bounds, sc)

@@ -2,11 +2,12 @@
 
 Every error is a ScenarioError of one line naming the field path and what is wrong with it
 (`scenarios/x.toml: tasks.balls[2].radius: must be > 0, got -5`); model/system.py builds the
-Scenario with it.  Pure: numpy only, no I/O.
+Scenario with it.  Pure (numpy), but for read_text_file: the one place an input file is read (deploy/files.py).
 """
 
 from __future__ import annotations
 
+import tomllib
 from typing import Any
 
 import numpy as np
@@ -56,6 +57,7 @@ def tight_cost(horizon: int, n_sensors: int, n: int, outputs: int) -> str | None
 
 MAX_VALIDATION_S = 30.0             # checking a scenario: eigenvalues of its Laplacian, eq. (6)'s matrices
 VALIDATION_S_PER_STATE3 = 2.3e-11   # ... measured here: 3000 sensors of 3 states in 16.5 s (2026-12-22), ~(N n)^3
+MAX_DEPTH = 32                      # nesting of tables and arrays in an input file (a scenario needs 4)
 MAX_SCENARIO_BYTES = 8 * 2**20      # a scenario file (paper-n300.toml is 12 kB; 10 000 sensors' edges ~1 MB)
 
 
@@ -79,7 +81,7 @@ def read_text_file(path: str, what: str = "scenario", limit: int = MAX_SCENARIO_
     try:
         info = os.stat(path)
         if not stat.S_ISREG(info.st_mode):
-            raise ScenarioError(f"{path}: not a regular file (a {what} is a TOML text file)")
+            raise ScenarioError(f"{path}: not a regular file (a {what} is a text file)")
         if info.st_size > limit:
             raise ScenarioError(f"{path}: {info.st_size} bytes, larger than any {what} (at most {limit // 2**20} MiB)")
         with open(path, "rb") as f:
@@ -96,6 +98,28 @@ def read_text_file(path: str, what: str = "scenario", limit: int = MAX_SCENARIO_
 
 class ScenarioError(ValueError):
     """A scenario field is missing, malformed, or breaks an assumption of the paper."""
+
+
+def depth(value: Any, limit: int = MAX_DEPTH) -> int:
+    """How deep tables and arrays nest in a parsed tree (stops counting past `limit`)."""
+    level, layer = 0, [value] if isinstance(value, (dict, list)) else []
+    while layer and level <= limit:
+        level += 1
+        layer = [v for x in layer for v in (x.values() if isinstance(x, dict) else x) if isinstance(v, (dict, list))]
+    return level
+
+
+def parse_toml(text: str, source: str) -> dict:
+    """A TOML document as a dict; ScenarioError (one line) when it is not TOML or nests too deep."""
+    try:
+        data = tomllib.loads(text)
+    except (tomllib.TOMLDecodeError, ValueError) as exc:   # ValueError: an integer of > 4300 digits
+        raise ScenarioError(f"{source}: not valid TOML: {str(exc).split(';')[0][:200]}") from None
+    except RecursionError:
+        raise ScenarioError(f"{source}: not valid TOML: arrays or tables nested too deep") from None
+    if depth(data) > MAX_DEPTH:
+        raise ScenarioError(f"{source}: arrays or tables nested deeper than {MAX_DEPTH} levels")
+    return data
 
 
 class Reader:

@@ -78,8 +78,9 @@ def test_not_utf8_is_one_line(tmp_path, capsys):
 def test_bad_arguments_are_one_line(tmp_path, capsys):
     _one_line_error(capsys, ["simulate", str(SMALL), "--seed", "-5", "--out", str(tmp_path / "o")], "--seed:")
     (tmp_path / "file").write_text("x")
-    _one_line_error(capsys, ["simulate", str(SMALL), "--out", str(tmp_path / "file")], "is not a directory")
-    _one_line_error(capsys, ["simulate", str(SMALL), "--out", "/proc/nope/x"], "--out: cannot create")
+    _one_line_error(capsys, ["simulate", str(SMALL), "--out", str(tmp_path / "file")], "exists and is not a folder")
+    _one_line_error(capsys, ["simulate", str(SMALL), "--out", "/proc/nope/x"], "--out: /proc/nope/x is a system folder")
+    _one_line_error(capsys, ["simulate", str(SMALL), "--out", str(tmp_path / "file" / "x")], "--out: cannot write to")
     _one_line_error(capsys, ["bounds", str(SMALL), "--figure", str(tmp_path / "x.xyz")], "--figure: x.xyz")
     _one_line_error(capsys, ["simulate", str(SMALL), "--runs", "1000000000"], "--runs: must be in 1..")
 
