@@ -65,11 +65,22 @@ def _parts(directory: Path) -> list[Path]:
     return sorted(Path(directory).glob(PATTERN))
 
 
+class RecordsError(ValueError):
+    """A part file that is not what a records writer wrote (truncated, not msgpack, not rows): one line."""
+
+
 def read_rows(directory: Path) -> list[dict[str, Any]]:
     """Every row of one process's complete part files, in order."""
     rows: list[dict[str, Any]] = []
     for part in _parts(directory):
-        rows.extend(msgpack.unpackb(part.read_bytes(), raw=False))
+        try:
+            got = msgpack.unpackb(part.read_bytes(), raw=False)
+        except (ValueError, msgpack.UnpackException, OSError) as exc:   # (ExtraData, FormatError are ValueErrors)
+            raise RecordsError(f"{part}: not a records file (truncated, or not msgpack: "
+                               f"{exc.__class__.__name__})") from None
+        if not isinstance(got, list) or not all(isinstance(r, dict) for r in got):
+            raise RecordsError(f"{part}: not a records file (a part holds an array of rows)")
+        rows.extend(got)
     return rows
 
 

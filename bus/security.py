@@ -123,8 +123,17 @@ class Credentials:
 
     def password_login(self) -> dict:
         """transport/auth/usrpwd of a client: its role's user name and password."""
-        password = Path(self._need(f"{file_stem(self.role)}.password", True)).read_text().strip()
+        password = self._text(f"{file_stem(self.role)}.password", True).strip()
         return {"user": file_stem(self.role), "password": password}
+
+    def _text(self, name: str, secret: bool) -> str:
+        """A credential file's text (a regular UTF-8 file of at most 1 MiB), or one line naming it."""
+        from tasknet.model.validate import ScenarioError, read_text_file
+
+        try:
+            return read_text_file(self._need(name, secret), "credential file", 2**20)
+        except ScenarioError as exc:
+            raise CredentialsError(f"credentials: {exc}") from None
 
     def users(self) -> dict:
         """transport/auth/usrpwd of the router: the dictionary of every role's password."""
@@ -132,8 +141,8 @@ class Credentials:
 
     def access_control(self) -> dict:
         try:
-            acl = json.loads(Path(self._need(ACL_FILE, False)).read_text())
-        except (OSError, ValueError) as exc:
+            acl = json.loads(self._text(ACL_FILE, False))
+        except (ValueError, RecursionError) as exc:
             raise CredentialsError(f"credentials: {self.path(ACL_FILE)} is not readable JSON: {exc}") from None
         if self.link_roles is None:
             return acl

@@ -469,6 +469,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from tasknet.bus.records import RecordsError
+    from tasknet.bus.security import CredentialsError
     from tasknet.model.system import ScenarioError
 
     argv = sys.argv[1:] if argv is None else argv
@@ -480,7 +482,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         args = parser.parse_args(argv)
         return args.func(args)
-    except (CliError, ScenarioError) as exc:
+    except (CliError, ScenarioError, RecordsError, CredentialsError) as exc:
         print(f"tasknet: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
     except KeyboardInterrupt:

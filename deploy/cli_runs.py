@@ -30,33 +30,50 @@ def cmd_compare(args: argparse.Namespace) -> int:
     except CompareError as exc:
         raise CliError(str(exc)) from None
     figure = _figure_path(args.figure) if args.figure else Path(args.run) / "figures" / "compare.png"
-    draw_comparison(c, figure)
-    print(format_comparison(c, figure))
+    try:
+        text = format_comparison(c, figure)
+        draw_comparison(c, figure)
+    except (KeyError, TypeError, ValueError, IndexError) as exc:   # (fields of the right type that disagree)
+        raise CliError(f"{args.baseline}, {args.run}: their files disagree, they cannot be compared "
+                       f"({exc.__class__.__name__}: {str(exc).splitlines()[0][:120] if str(exc) else ''})") from None
+    print(text)
     return 0
 
 
 def cmd_report(args: argparse.Namespace) -> int:
     from tasknet.deploy.figures import draw_all
-    from tasknet.deploy.records import missing_run_file, read_run
+    from tasknet.deploy.records import missing_run_file
+    from tasknet.deploy.run_folder import read_run
 
     run_dir = Path(args.dir)
     _sweep_namespaces()
     if not (run_dir / "summary.json").exists() and (run_dir / "run.json").is_file() \
             and (run_dir / "records").is_dir():
         return _report_orphan(run_dir)
+    if not run_dir.is_dir():
+        raise CliError(f"{run_dir}: no such run folder")
     missing = missing_run_file(run_dir)
     if missing:
         raise CliError(f"{run_dir}: not a run directory (no {missing})")
-    try:
-        summary, trace = read_run(run_dir)
-    except (OSError, ValueError, KeyError) as exc:   # JSONDecodeError, ArrowInvalid are ValueErrors
-        raise CliError(f"{run_dir}: its records are unreadable ({exc.__class__.__name__}: "
-                       f"{str(exc).splitlines()[0][:120]})") from None
+    summary, trace = read_run(run_dir)   # (checked: one line naming the file and field, deploy/run_folder.py)
     sc = _load(str(run_dir / "scenario.toml"))
+    _fits(sc, trace, run_dir)
     code = _reaudit(sc, run_dir, summary, trace)
-    made = draw_all(sc, trace, summary, run_dir / "figures")
+    try:
+        made = draw_all(sc, trace, summary, run_dir / "figures")
+    except (KeyError, TypeError, ValueError, IndexError) as exc:   # (fields of the right type that disagree)
+        raise CliError(f"{run_dir}: its files disagree, the figures cannot be drawn ({exc.__class__.__name__}: "
+                       f"{str(exc).splitlines()[0][:120] if str(exc) else ''})") from None
     print(f"{run_dir}: drew {len(made)} figures in {run_dir / 'figures'}")
     return code
+
+
+def _fits(sc, trace, run_dir: Path) -> None:
+    """The trace is of this scenario: its vectors have the plant's order and one per sensor."""
+    x, xhat = trace.column("x").to_pylist(), trace.column("xhat").to_pylist()
+    if len(x[0]) != sc.n or (xhat[0] and (len(xhat[0]) != sc.n_sensors or len(xhat[0][0]) != sc.n)):
+        raise CliError(f"{run_dir}/trace.parquet: its vectors do not fit {sc.name} ({sc.n} states, "
+                       f"{sc.n_sensors} sensors): not this scenario's run")
 
 
 def _reaudit(sc, run_dir: Path, summary: dict, trace) -> int:
@@ -105,30 +122,25 @@ def _sweep_namespaces() -> None:
 
 def _report_orphan(run_dir: Path) -> int:
     """A cluster run whose launcher died before it wrote the summary: merge what the nodes recorded."""
-    import json
 
     from tasknet.bus.records import read_rows
     from tasknet.deploy.finish import EXIT_FAILED, RunEnd, RunInfo, finish_run, orphaned
     from tasknet.deploy.merge import counters
+    from tasknet.deploy.run_folder import read_run_file
 
-    try:
-        busy = orphaned(run_dir)
-    except (OSError, ValueError) as exc:
-        raise CliError(f"{run_dir}/run.json: unreadable: {exc}") from None
+    busy = orphaned(run_dir)   # (run.json checked: one line naming what is wrong, deploy/run_folder.py)
     if busy:
         raise CliError(f"{run_dir}: the run is not over ({busy}); report it when it has ended")
     sc = _load(str(run_dir / "scenario.toml"))
-    try:
-        info = RunInfo.from_run_file(run_dir / "run.json", sc)
-        started = float(json.loads((run_dir / "run.json").read_text()).get("started_at") or 0.0)
-    except (OSError, ValueError, KeyError, TypeError) as exc:
-        raise CliError(f"{run_dir}/run.json: unreadable: {exc}") from None
+    info = RunInfo.from_run_file(run_dir / "run.json", sc)
+    run_file = read_run_file(run_dir / "run.json")
+    started = float(run_file.get("started_at") or 0.0)
     center = run_dir / "records" / "center"
     last_wall = max((r["wall"] for r in read_rows(center)), default=started) if center.is_dir() else started
     lost = tuple(sorted(name.replace("-", "/") for name, c in counters(run_dir / "records").items()
                         if c is None and name.startswith("sensor-")))
     wall = max(0.0, last_wall - started) if started else 0.0
-    if json.loads((run_dir / "run.json").read_text()).get("planned"):   # tasknet plan: no launcher at all
+    if run_file.get("planned"):   # tasknet plan: no launcher at all
         found = counters(run_dir / "records")
         ended = [r for r in ("plant", "center") if found.get(r) is not None]
         print(f"tasknet report: {run_dir} is a planned run (tasknet plan): merging the nodes' records")
@@ -138,5 +150,5 @@ def _report_orphan(run_dir: Path) -> int:
         print(f"tasknet report: {run_dir} has no summary (its launcher died): merging the nodes' records")
         end = RunEnd(EXIT_FAILED, "the launcher died before the run ended (merged afterwards by tasknet report)",
                      wall, lost=lost)
-    finish_run(sc, run_dir, info, end)
-    return 0
+    code = finish_run(sc, run_dir, info, end)
+    return 0 if (run_dir / "summary.json").is_file() else code or 1   # (merged: the report did its job)

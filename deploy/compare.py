@@ -7,13 +7,14 @@ where it happened, and the sensors whose own estimates suffered most.
 
 from __future__ import annotations
 
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from tasknet.deploy.records import missing_run_file, read_run
+from tasknet.deploy.files import FileError, read_toml
+from tasknet.deploy.records import missing_run_file
+from tasknet.deploy.run_folder import RunFolderError, read_run
 from tasknet.model.certificate import describe as describe_certificate
 
 FLOOR = 1e-9   # ratios only where the baseline's error is at least this (the errors fall over decades)
@@ -42,6 +43,8 @@ class Worst:
 
 
 def _check_dir(path: Path) -> None:
+    if not path.is_dir():
+        raise CompareError(f"{path}: no such run folder")
     missing = missing_run_file(path)
     if missing:
         raise CompareError(f"{path}: not a run directory (no {missing})")
@@ -50,9 +53,9 @@ def _check_dir(path: Path) -> None:
 def _side(path: Path) -> Side:
     try:
         summary, trace = read_run(path)
-        cols = {c: np.array(trace.column(c).to_pylist(), dtype=float) for c in ("t", "x", "xhat_s", "r", "xhat")}
-    except (OSError, ValueError, KeyError) as exc:
-        raise CompareError(f"{path}: its records are unreadable ({exc.__class__.__name__})") from None
+    except RunFolderError as exc:
+        raise CompareError(str(exc)) from None
+    cols = {c: np.array(trace.column(c).to_pylist(), dtype=float) for c in ("t", "x", "xhat_s", "r", "xhat")}
     x = cols["x"]
     return Side(path, summary, cols["t"].astype(int), np.linalg.norm(cols["xhat_s"] - x, axis=-1),
                 np.linalg.norm(x - cols["r"], axis=-1), np.linalg.norm(cols["xhat"] - x[:, None, :], axis=-1))
@@ -61,9 +64,9 @@ def _side(path: Path) -> Side:
 def _system(path: Path) -> dict:
     """The scenario without its scripted faults (a fault run may add them to the same system)."""
     try:
-        data = tomllib.loads((path / "scenario.toml").read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
-        raise CompareError(f"{path}/scenario.toml: unreadable ({exc.__class__.__name__})") from None
+        data = read_toml(path / "scenario.toml", "scenario")
+    except FileError as exc:
+        raise CompareError(str(exc)) from None
     data.pop("faults", None)
     return data
 
@@ -113,6 +116,8 @@ class Comparison:
 def compare(base: Path, run: Path) -> Comparison:
     _check_dir(base)
     _check_dir(run)
+    if base.resolve() == run.resolve():
+        raise CompareError(f"{base} and {run} are the same run: compare a fault run with its fault-free baseline")
     check_comparable(base, run)
     notes: list[str] = []
     b, r = _side(base), _side(run)

@@ -40,24 +40,26 @@ def launcher_alive(info: dict) -> bool:
 
 def read_run_file(path: Path) -> dict | None:
     """run.json, or None (with a warning) when it is unreadable, corrupt or not one of ours."""
+    from tasknet.deploy.files import FileError
+    from tasknet.deploy.run_folder import read_run_file as checked
+
     try:
-        info = json.loads(path.read_text())
-    except (OSError, ValueError) as exc:
-        print(f"tasknet: warning: skipping {path}: {exc.__class__.__name__}: {str(exc)[:80]}", file=sys.stderr)
+        return checked(path)
+    except FileError as exc:
+        print(f"tasknet: warning: skipping {exc}", file=sys.stderr)
         return None
-    if not isinstance(info, dict) or not isinstance(info.get("run_id"), str) or not isinstance(info.get("pids"), dict):
-        print(f"tasknet: warning: skipping {path}: not a tasknet run.json", file=sys.stderr)
-        return None
-    return info
 
 
 def find_run(run: str | None, root: Path = RUNS) -> tuple[Path, dict]:
     """(run directory, run.json) of RUN, or of the newest live run; a corrupt run.json is skipped."""
     if run and (Path(run) / "run.json").is_file():   # a run directory: read only its own run.json
-        info = read_run_file(Path(run) / "run.json")
-        if info is None:
-            raise ControlError(f"{Path(run) / 'run.json'} is not a readable tasknet run.json")
-        return Path(run), info
+        from tasknet.deploy.files import FileError
+        from tasknet.deploy.run_folder import read_run_file as checked
+
+        try:
+            return Path(run), checked(Path(run) / "run.json")
+        except FileError as exc:
+            raise ControlError(str(exc)) from None
     runs = [(p, info) for p in sorted(root.glob("*/run.json")) if (info := read_run_file(p)) is not None]
     if run:
         candidates = [(p.parent, info) for p, info in runs if info["run_id"] == run]

@@ -7,7 +7,6 @@ and kept their records), so nothing recorded is lost either way.
 
 from __future__ import annotations
 
-import json
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -66,7 +65,9 @@ class RunInfo:
 
     @classmethod
     def from_run_file(cls, path: Path, sc: Scenario) -> RunInfo:
-        info = json.loads(path.read_text())
+        from tasknet.deploy.run_folder import read_run_file
+
+        info = read_run_file(path)
         return cls(run_id=info["run_id"], topology=info.get("topology", "router"), run=int(info.get("run", 0)),
                    seed=int(info.get("seed", sc.seed) if info.get("seed") is not None else sc.seed),
                    bound=info.get("bound") or sc.bound_kind, period_ms=info.get("period_ms"),
@@ -178,6 +179,7 @@ def _print_summary(sc: Scenario, out: Path, summary: dict, ticks: int, end: RunE
 def orphaned(out: Path) -> str | None:
     """Why the run in `out` cannot be reported yet (its launcher still runs), or None."""
     from tasknet.deploy.control import launcher_alive
+    from tasknet.deploy.run_folder import read_run_file
 
-    info = json.loads((out / "run.json").read_text())
+    info = read_run_file(out / "run.json")
     return f"its launcher (pid {info['launcher_pid']}) is still running" if launcher_alive(info) else None

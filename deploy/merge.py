@@ -6,13 +6,15 @@ simulate`, so summary.json and trace.parquet have one schema for both engines.
 
 from __future__ import annotations
 
-import json
+import sys
 from pathlib import Path
 
 import numpy as np
 import pyarrow as pa
 
 from tasknet.bus.records import read_records, read_rows
+from tasknet.deploy.files import FileError
+from tasknet.deploy.run_folder import read_counters
 from tasknet.model.bounds import theorem_bounds
 from tasknet.model.simulate import SimResult, Switch
 from tasknet.model.switching import CAUSES, NO_SWITCH
@@ -32,8 +34,11 @@ def counters(records: Path) -> dict[str, dict]:
     for name, path in process_dirs(records).items():
         if name == "launcher":
             continue
-        f = path / "counters.json"
-        out[name] = json.loads(f.read_text()) if f.exists() else None
+        try:
+            out[name] = read_counters(path / "counters.json")
+        except FileError as exc:   # (a disk or a person broke it: as if the node had died, said once)
+            print(f"tasknet: warning: {exc}; counted as a node that died", file=sys.stderr)
+            out[name] = None
     return out
 
 

@@ -164,7 +164,7 @@ def test_report_of_corrupt_records_is_one_line(tmp_path, capsys, broken):
     assert main(["simulate", str(SMALL), "--runs", "1", "--no-figures", "--out", str(out)]) == 0
     (out / broken).write_bytes(b"\x00\xffnot a record")
     capsys.readouterr()
-    _one_line_error(capsys, ["report", str(out)], "its records are unreadable")
+    _one_line_error(capsys, ["report", str(out)], f"{out / broken}: not ")
 
 
 def test_n1000_check_and_bounds_run_and_the_tight_bound_refuses_with_its_reason(tmp_path, capsys):
