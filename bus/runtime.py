@@ -115,7 +115,7 @@ class RoleRuntime:
         self.keys = Keys(opts.run_id)
         self.node = Node(self.keys, role, mode=opts.mode, connect=opts.connect, listen=opts.listen or (),
                          links_only=opts.links_only, lease=lease_ms(sc.n_sensors), credentials=opts.credentials,
-                         link_roles=opts.link_roles)
+                         link_roles=opts.link_roles, stopped=self.stop.is_set)
         self.stop.wakers.append(self.node.mailbox.wake)
         # lock-step: a frozen peer is waited for (its going parked for the grace) unless the launcher says it is gone;
         # realtime: a frozen peer costs ticks, and is left out at once

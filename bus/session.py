@@ -15,6 +15,7 @@ import logging
 import os
 import queue
 import signal
+import threading
 import time
 from collections import deque
 from collections.abc import Callable, Iterable
@@ -98,6 +99,33 @@ def zenoh_config(mode: str, listen: Iterable[str] = (), connect: Iterable[str] =
     if credentials is not None:
         credentials.apply(conf, mode, accepts_links=mode != "client")
     return zenoh.Config.from_json5(json.dumps(conf))
+
+
+class OpenInterrupted(Exception):
+    """SIGINT or SIGTERM came while a session was still opening (a connect that cannot succeed yet)."""
+
+
+def open_session(conf: zenoh.Config, stopped: Callable[[], bool] | None = None) -> zenoh.Session:
+    """zenoh.open, waited for in slices so that SIGINT / SIGTERM end the wait (OpenInterrupted): the open
+    blocks in native code, where no Python signal handler runs.  The open itself cannot be cancelled; its
+    thread is a daemon, and the caller leaves with os._exit."""
+    done: list = []
+
+    def opener() -> None:
+        try:
+            done.append(zenoh.open(conf))
+        except BaseException as exc:   # (handed to the caller's thread)
+            done.append(exc)
+
+    thread = threading.Thread(target=opener, name="zenoh-open", daemon=True)
+    thread.start()
+    while thread.is_alive():
+        thread.join(0.1)
+        if stopped is not None and stopped() and not done:
+            raise OpenInterrupted("stopped while its session was opening")
+    if isinstance(done[0], BaseException):
+        raise done[0]
+    return done[0]
 
 
 class StopFlag:
@@ -198,7 +226,8 @@ class Node:
 
     def __init__(self, keys: Keys, role: str, mode: str = "client", connect: Iterable[str] = (),
                  listen: Iterable[str] = (), links_only: bool = False, lease: int = LEASE_MS,
-                 credentials: Path | None = None, link_roles: Iterable[str] | None = None) -> None:
+                 credentials: Path | None = None, link_roles: Iterable[str] | None = None,
+                 stopped: Callable[[], bool] | None = None) -> None:
         self.keys = keys
         self.role = role
         # after a freeze this process's session lapsed and comes back: every remote token it knew goes
@@ -207,8 +236,8 @@ class Node:
         listen, connect = list(listen), list(connect)
         creds = Credentials.for_node(credentials, role, mode, [*listen, *connect],
                                      link_roles=link_roles) if credentials else None
-        self.session = zenoh.open(zenoh_config(mode, listen=listen, connect=connect, links_only=links_only,
-                                               patient=True, lease=lease, credentials=creds))
+        self.session = open_session(zenoh_config(mode, listen=listen, connect=connect, links_only=links_only,
+                                                 patient=True, lease=lease, credentials=creds), stopped)
         # every subscriber's samples, data and liveliness, in arrival order, run on Zenoh's receiving
         # thread (indirect=False): no Python thread per subscriber; the main loop reads key and payload
         self.mailbox = Mailbox()

@@ -146,16 +146,30 @@ def check_deadline(value: float) -> None:
 
 
 def check_endpoints(values: list[str] | None, flag: str) -> None:
-    """Zenoh endpoints as `<scheme>/<address>`: one line naming the bad one (Zenoh's own error comes later)."""
+    """Zenoh endpoints as `<scheme>/<host>:<port>`: one line naming the bad one (Zenoh's own error comes later)."""
     for ep in values or []:
         scheme, _, address = ep.partition("/")
         if scheme not in ENDPOINT_SCHEMES or not address or any(c.isspace() for c in ep):
             raise CliError(f"{flag}: {ep!r} is not a Zenoh endpoint: use <scheme>/<address>, scheme one of "
                            f"{', '.join(ENDPOINT_SCHEMES)} (e.g. tcp/127.0.0.1:7447)")
+        if scheme != "unixsock-stream":
+            host, _, port = address.split("#")[0].rpartition(":")
+            if not host or not port.isdigit() or not 0 <= int(port) <= 65535:
+                raise CliError(f"{flag}: {ep!r}: the address must be <host>:<port>, port in 0..65535")
 
 
 def check_rerun_url(url: str | None) -> None:
-    if url is not None and not url.startswith(("rerun://", "rerun+http://", "rerun+https://")):
+    from urllib.parse import urlsplit
+
+    if url is None:
+        return
+    try:
+        parts = urlsplit(url)
+        port = parts.port
+    except ValueError:
+        parts, port = None, None
+    if parts is None or parts.scheme not in ("rerun", "rerun+http", "rerun+https") or not parts.hostname or \
+            (port is not None and not 0 < port <= 65535):
         raise CliError(f"--rerun-url: {url!r} is not a Rerun gRPC URL (rerun+http://HOST:PORT/proxy)")
 
 
@@ -385,6 +399,8 @@ def build_parser() -> argparse.ArgumentParser:
                      "(He, Hashemi, Johansson) as a sensor-network emulator.")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
+    sub.add_parser("router", help="a host's Zenoh router, for runs across real hosts (tasknet plan prints its "
+                                  "command; `tasknet router --help`)", add_help=False)
     p = sub.add_parser("check", help="validate a scenario and print its assumptions")
     p.add_argument("scenario", help="scenario TOML file")
     p.set_defaults(func=cmd_check)

@@ -14,12 +14,14 @@ import zenoh
 from tasknet.bus.keys import role_name
 from tasknet.bus.runtime import RoleOptions
 from tasknet.bus.security import Credentials, CredentialsError
+from tasknet.bus.session import CONNECT_TIMEOUT_MS, OpenInterrupted
 from tasknet.deploy import lifeline
 from tasknet.deploy.topology import enforced_roles
 from tasknet.model.system import BOUND_HELP, BOUND_KINDS, load_scenario
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 EXIT_NO_LINK = 1
+EXIT_INTERRUPTED = 130
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -85,6 +87,8 @@ def run_node(args: argparse.Namespace, fail: type[Exception]) -> int:
                        rejoin=args.rejoin, bound=args.bound or sc.bound_kind,
                        credentials=_credentials(args, name, fail), relay_telemetry=args.relay_telemetry,
                        link_roles=enforced_roles(sc, role_name(args.role, args.id)) if args.links_only else None)
+    logging.getLogger("tasknet").info("%s: joining run %s at %s (giving up after %d s)", name, args.run_id,
+                                      ", ".join(_connect(args) or args.listen or []), CONNECT_TIMEOUT_MS // 1000)
     profile_dir = os.environ.get("TASKNET_PROFILE")   # a directory: cProfile each role into <name>.prof
     try:
         if profile_dir:
@@ -95,6 +99,9 @@ def run_node(args: argparse.Namespace, fail: type[Exception]) -> int:
             prof.dump_stats(str(Path(profile_dir) / f"{name}.prof"))
         else:
             code = _run_role(args, sc, opts)
+    except OpenInterrupted:   # SIGINT / SIGTERM before it joined (a connect that cannot succeed yet)
+        print(f"tasknet node {name}: stopped before it joined the run", file=sys.stderr)
+        code = EXIT_INTERRUPTED
     except zenoh.ZError as exc:   # no link to the run (router gone, wrong endpoint): one line, exit 1
         hint = " (is the run up, and are these its credentials? a link with others is refused)" \
             if args.credentials else ""
