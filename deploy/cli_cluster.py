@@ -5,12 +5,13 @@ restart | delay | heal | cut | partition | reconnect`, each a request to the run
 from __future__ import annotations
 
 import argparse
+import ipaddress
 import json
 import shutil
 import time
 from pathlib import Path
 
-from tasknet.deploy.cli import CliError, _load, _out_dir
+from tasknet.deploy.cli import CliError, _load, _out_dir, check_rerun_url
 
 NODE_ACTIONS = {"kill": "kill one node (SIGKILL)", "pause": "freeze one node (SIGSTOP)",
                 "resume": "resume a paused node (SIGCONT)", "restart": "restart a sensor; it rejoins the run",
@@ -78,6 +79,23 @@ def cmd_status(args: argparse.Namespace) -> int:
     return 0
 
 
+def _honoured(sc, hosts, source: str) -> None:
+    """What a plan cannot carry out is refused, never dropped: it shapes no real link, and a planned run has no
+    launcher to apply faults."""
+    shaped = [link for link in hosts.links if link.rate or link.impaired]
+    if shaped:
+        link = shaped[0]
+        raise CliError(f"{source}: links: the link {link.a}-{link.b} is shaped (rate, delay, jitter or loss); a plan "
+                       "runs on a real network, which tasknet does not shape: remove its [[links]], or emulate it "
+                       "with tasknet up --hosts")
+    if sc.faults:
+        raise CliError(f"{sc.source}: faults: a planned run has no launcher to apply its {len(sc.faults)} "
+                       "scripted fault(s); remove [[faults]], or run it with tasknet up")
+    if any(hosts.addresses.get(h) and ipaddress.ip_address(hosts.addresses[h]).is_loopback for h in hosts.names) \
+            and len(hosts.names) > 1:
+        raise CliError(f"{source}: a loopback address names no other host; give each host its network address")
+
+
 def cmd_plan(args: argparse.Namespace) -> int:
     """Write the run's scenario and credentials to --out; print each host's commands."""
     from tasknet.bus.access import CONTROL, RECORDER, ROUTER, access_control
@@ -100,6 +118,8 @@ def cmd_plan(args: argparse.Namespace) -> int:
     if len(hosts.names) > 1 and missing:
         raise CliError(f"--hosts: host {missing[0]} has no address (real hosts need `address = \"...\"` in the "
                        "hosts file; --hosts N is for the emulation: tasknet up --hosts N)")
+    check_rerun_url(args.rerun_url)
+    _honoured(sc, hosts, args.hosts)
     run_id = new_run_id(sc)
     out = _out_dir(args.out or f"plan-{run_id}", sc.name, replaces=())   # (never over a run, nor its credentials)
     shutil.copyfile(sc.source, out / "scenario.toml")

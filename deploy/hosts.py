@@ -38,6 +38,13 @@ from tasknet.model.system import Scenario
 HOST_NAME = re.compile(r"^[a-z][a-z0-9]{0,7}$")   # part of namespace and interface names (15 bytes at most)
 MAX_HOSTS = 16            # every pair of hosts is a link with its own /24 (120 of them)
 RATE = re.compile(r"^[0-9]{1,9}(\.[0-9]{1,6})?(bit|kbit|mbit|gbit)$")
+MIN_RATE_BITS, MAX_RATE_BITS = 8e3, 100e9   # tc's tbf: bits per second
+
+
+def rate_bits(rate: str) -> float:
+    """A tc rate ("10mbit") in bits per second."""
+    unit = next(u for u in ("kbit", "mbit", "gbit", "bit") if rate.endswith(u))
+    return float(rate[: -len(unit)]) * {"bit": 1, "kbit": 1e3, "mbit": 1e6, "gbit": 1e9}[unit]
 
 
 class HostsError(ValueError):
@@ -171,6 +178,9 @@ def hosts_from_dict(data: dict, sc: Scenario, source: str = "hosts") -> Hosts:
         names.append(name)
         if "address" in entry:
             addresses[name] = _address(entry["address"], f"{here}.address")
+            twice = [h for h in addresses if h != name and addresses[h] == addresses[name]]
+            if twice:
+                raise HostsError(f"{here}.address: {addresses[name]} is host {twice[0]}'s address too")
         nodes = entry.get("nodes", [])
         if not isinstance(nodes, list):
             raise HostsError(f"{here}.nodes: must be an array of node names")
@@ -196,10 +206,17 @@ def hosts_from_dict(data: dict, sc: Scenario, source: str = "hosts") -> Hosts:
 
 
 def _address(value: Any, here: str) -> str:
+    """A host's own unicast address: not unspecified, multicast, broadcast or reserved."""
     try:
-        return str(ipaddress.ip_address(value if isinstance(value, str) else ""))
+        address = ipaddress.ip_address(value if isinstance(value, str) else "")
     except ValueError:
         raise HostsError(f"{here}: must be an IP address, got {value!r}") from None
+    why = "unspecified (every address)" if address.is_unspecified else "multicast" if address.is_multicast else \
+        "the broadcast address" if address == ipaddress.IPv4Address("255.255.255.255") else \
+        "reserved" if address.is_reserved else None
+    if why:
+        raise HostsError(f"{here}: {address} is {why}; a host needs its own unicast address")
+    return str(address)
 
 
 def _links(entries: Any, names: list[str], source: str) -> dict[frozenset, Link]:
@@ -220,6 +237,9 @@ def _links(entries: Any, names: list[str], source: str) -> dict[frozenset, Link]
         rate = entry.get("rate")
         if rate is not None and not (isinstance(rate, str) and RATE.match(rate)):
             raise HostsError(f"{here}.rate: must be a tc rate such as \"10mbit\" or \"512kbit\", got {rate!r}")
+        if rate is not None and not MIN_RATE_BITS <= rate_bits(rate) <= MAX_RATE_BITS:
+            raise HostsError(f"{here}.rate: must be in 8kbit..100gbit (a slower link holds one tick's messages for "
+                             f"seconds), got {rate!r}")
         try:
             ms, jitter, loss = check_delay(entry.get("delay_ms", 0.0), entry.get("jitter_ms", 0.0),
                                            entry.get("loss", 0.0))
