@@ -293,6 +293,10 @@ class Controller:
         self.thaw_at.clear()
 
     def close(self) -> None:
+        for fault in self.pending:   # (the run ended before their tick: said, and listed in the summary)
+            self.rec.event(self.rec.last_tick, f"scripted {fault.describe()} not applied: the run ended at tick "
+                                               f"{self.rec.last_tick}, before its tick {fault.tick}", "WARN")
+        self.pending = []
         try:
             self.queryable.undeclare()
         except zenoh.ZError as exc:

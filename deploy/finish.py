@@ -115,6 +115,10 @@ def finish_run(sc: Scenario, out: Path, info: RunInfo, end: RunEnd) -> int:
     certificate, certificate_columns = certify(res, records)
     code, reason = unsafe_outcome(code, reason, certificate)
     kind = outcome_kind(code)
+    not_applied = [e["text"].removeprefix("scripted ") for e in events
+                   if str(e.get("text", "")).startswith("scripted ") and " not applied: " in str(e.get("text"))]
+    if not_applied and code == 0:   # (what the run was asked to do and did not: the outcome says so)
+        reason = f"{reason}, but {len(not_applied)} scripted fault(s) were not applied ({not_applied[0]})"
     extra = {"run_id": info.run_id, "certificate": certificate, "topology": info.topology, "outcome": kind,
              "reason": reason,
              "security": info.security,
@@ -123,7 +127,7 @@ def finish_run(sc: Scenario, out: Path, info: RunInfo, end: RunEnd) -> int:
              "startup_s": end.startup_s, "lost": list(end.lost),
              "restarted": list(end.restarted), "bound": info.bound,
              "time_mode": "realtime" if period is not None else "lockstep",
-             "period_ms": period, "faults": list(info.faults),
+             "period_ms": period, "faults": list(info.faults), "faults_not_applied": not_applied,
              "ticks_per_s": steady_ticks_per_s(merged["walls"]), "processes": 2 + sc.n_sensors,
              "messages": {**messages, "recorder": {"dropped_invalid": end.recorder_dropped}},
              "exit_codes": end.exit_codes, "events": events,
@@ -146,7 +150,10 @@ def _print_summary(sc: Scenario, out: Path, summary: dict, ticks: int, end: RunE
     tps = summary.get("ticks_per_s")
     print(f"{sc.name}: {ticks} ticks in {end.wall_s:.1f} s ({tps or float('nan'):.0f} ticks/s steady, "
           f"tick 0 after {end.startup_s or float('nan'):.2f} s) -> {out}")
-    print(f"  outcome: {summary['outcome']}" + ("" if summary["complete"] else f": {summary['reason']}"))
+    if summary["complete"] and summary.get("faults_not_applied"):
+        print(f"  outcome: {summary['reason']}")   # ("complete, but 1 scripted fault(s) were not applied ...")
+    else:
+        print(f"  outcome: {summary['outcome']}" + ("" if summary["complete"] else f": {summary['reason']}"))
     if keep is not None:
         print(f"  realtime: {keep.line()}")
     open_loop = (messages.get("center") or {}).get("open_loop", 0)

@@ -93,10 +93,16 @@ def check_edge(node: str, peer: str, adjacency: Any) -> None:
         raise FaultError(f"{node} and {peer} are not neighbours: there is no link between them to fault")
 
 
+MAX_FAULTS = 1000   # scripted faults of one run (a chaos schedule of the paper scenario draws ~40)
+
+
 def parse_faults(entries: Any, n_sensors: int, horizon: int, path: str = "faults") -> tuple[Fault, ...]:
     """The `[[faults]]` array of tables, sorted by tick; FaultError('faults[2].action: ...') if bad."""
     if not isinstance(entries, list):
         raise FaultError(f"{path}: must be an array of tables ([[faults]])")
+    if len(entries) > MAX_FAULTS:
+        raise FaultError(f"{path}: at most {MAX_FAULTS} faults, got {len(entries)} (each is applied between two "
+                         "ticks, in order; thousands hold the run back)")
     out = []
     for k, entry in enumerate(entries):
         here = f"{path}[{k}]"
