@@ -4,6 +4,7 @@ byte by byte; every outcome is a Scenario or one ScenarioError line (CLI: exit 0
 from __future__ import annotations
 
 import copy
+import json
 import math
 import os
 import time
@@ -197,3 +198,77 @@ def test_tasknet_node_with_a_bad_argument_is_one_line_exit_2(capsys, flag, data)
     assert code == 2, (argv, err)
     assert err.count("\n") == 1 and err.startswith("tasknet"), err
     assert time.monotonic() - started < 10
+
+
+FAULTS_BASE = [{"tick": 5, "action": "delay", "node": "sensor/2", "ms": 3.0, "jitter_ms": 1.0, "loss": 0.1},
+               {"tick": 9, "action": "cut", "node": "sensor/1", "peer": "sensor/2"},
+               {"tick": 12, "action": "pause", "node": "plant", "for_s": 1.0},
+               {"tick": 14, "action": "freeze", "node": "center", "for_s": 0.5},
+               {"tick": 20, "action": "partition", "host": "h1"}]
+FAULTS_PATHS = _paths({"faults": FAULTS_BASE})
+
+
+@in_child
+@FAST
+@given(mutations=st.lists(st.tuples(st.sampled_from(FAULTS_PATHS), WRONG), min_size=1, max_size=3))
+def test_a_mutated_faults_file_is_faults_or_one_line(small, mutations):
+    """--faults FILE (issue 34): every mutation gives faults or one FaultError line naming the field."""
+    from tasknet.model.faults import Fault, FaultError, parse_faults
+
+    tree = {"faults": copy.deepcopy(FAULTS_BASE)}
+    for path, value in mutations:
+        try:
+            _set(tree, path, value)
+        except (KeyError, IndexError, TypeError):
+            pass
+    try:
+        got = parse_faults(tree["faults"], small.n_sensors, small.horizon)
+        assert all(isinstance(f, Fault) for f in got)
+    except FaultError as exc:
+        assert "\n" not in str(exc) and str(exc).startswith("faults"), repr(exc)
+
+
+@pytest.fixture(scope="module")
+def simulated(tmp_path_factory):
+    out = tmp_path_factory.mktemp("fuzzrun") / "run"
+    assert main(["simulate", str(SMALL), "--runs", "1", "--no-figures", "--out", str(out)]) == 0
+    return out, json.loads((out / "summary.json").read_text())
+
+
+@in_child
+@settings(max_examples=max(20, EXAMPLES // 5), deadline=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
+@given(data=st.data(), value=WRONG)
+def test_a_mutated_run_summary_is_reported_or_one_line(simulated, tmp_path_factory, capsys, monkeypatch, data, value):
+    """`tasknet report` and `compare` of a run whose summary.json a disk or a person changed (issue 34): exit 0
+    or one line, exit 2 (drawing is left out: its errors go through the same guard)."""
+    import shutil
+
+    import tasknet.deploy.compare as compare_module
+    import tasknet.deploy.figures as figures
+
+    base, tree = simulated
+    tree = copy.deepcopy(tree)
+    paths = [p for p in _paths(tree) if p[0] != "events" or len(p) < 3][:4000]
+    path = data.draw(st.sampled_from(paths))
+    if data.draw(st.booleans()):
+        _set(tree, path, value)
+    else:
+        parent = tree
+        for key in path[:-1]:
+            parent = parent[key]
+        del parent[path[-1]]
+    run = tmp_path_factory.mktemp("mutated") / "run"
+    shutil.copytree(base, run)
+    try:
+        (run / "summary.json").write_text(json.dumps(tree))
+    except ValueError:   # (a value JSON cannot hold: an integer of > 4300 digits)
+        return
+    monkeypatch.setattr(figures, "draw_all", lambda *a, **k: [])
+    monkeypatch.setattr(compare_module, "draw_comparison", lambda *a, **k: None)
+    for argv in (["report", str(run)], ["compare", str(base), str(run), "--figure", str(run / "c.png")]):
+        capsys.readouterr()
+        code = main(argv)
+        err = capsys.readouterr().err
+        assert code in (0, 2, 5), (argv, err)
+        assert code != 2 or (err.count("\n") == 1 and err.startswith("tasknet: error: ")), err
