@@ -106,7 +106,8 @@ def _calibrate(sc: Scenario, opts: UpOptions, run_id: str, stop: StopFlag) -> fl
 
 def choose_period(sc: Scenario, opts: UpOptions, run_id: str, stop: StopFlag) -> float | None:
     """The period (ms) for this run, said on stdout; None if `stop` ended the calibration."""
-    print(f"tasknet up: period auto: measuring the lock-step tick ({CALIBRATION_TICKS} ticks) ...", flush=True)
+    print(f"tasknet up: period auto: measuring the lock-step tick ({min(CALIBRATION_TICKS, sc.horizon)} ticks) ...",
+          flush=True)
     try:
         tick_ms = lockstep_tick_ms(sc, opts, run_id, stop)
     except CalibrationError:

@@ -166,6 +166,8 @@ class Controller:
                 self.resume_at[node] = time.monotonic() + fault.for_s
                 done += f" for {fault.for_s:g} s"
         elif action == "resume":
+            if node not in self.paused:
+                raise FaultError(f"resume {node}: it is not paused")
             _signal(child.proc.pid, signal.SIGCONT)
             self.paused.discard(node)
             done = f"resumed {node} (pid {child.proc.pid})"

@@ -56,6 +56,8 @@ def check_host_name(host: Any) -> str:
 
 def check_link(node: str, peer: Any, n_sensors: int) -> str:
     """The other end of a link fault: a sensor other than node (node is a sensor too)."""
+    if peer is None or peer == "":
+        raise FaultError(f"missing: a link fault names its other end, peer = \"sensor/J\" (J in 1..{n_sensors})")
     peer = check_node(peer, n_sensors)
     if not (node.startswith("sensor/") and peer.startswith("sensor/")) or peer == node:
         raise FaultError(f"a link fault is between two different sensors, got {node} and {peer}")
