@@ -76,6 +76,17 @@ def _set(tree, path: tuple, value) -> None:
     tree[path[-1]] = value
 
 
+def _mutated(tree, mutations: list[tuple]) -> dict:
+    """A copy of tree with each (path, value) set where the path still leads (an earlier one may have cut it)."""
+    tree = copy.deepcopy(tree)
+    for path, value in mutations:
+        try:
+            _set(tree, path, value)
+        except (KeyError, IndexError, TypeError):
+            pass
+    return tree
+
+
 def _assert_one_line(call) -> None:
     started = time.monotonic()
     try:
@@ -136,12 +147,7 @@ def test_a_mutated_hosts_file_is_a_placement_or_one_line(small, mutations):
     """--hosts FILE (issue 12): every mutation gives a placement or one HostsError line."""
     from tasknet.deploy.hosts import Hosts, HostsError, hosts_from_dict
 
-    tree = copy.deepcopy(HOSTS_BASE)
-    for path, value in mutations:
-        try:
-            _set(tree, path, value)
-        except (KeyError, IndexError, TypeError):
-            pass
+    tree = _mutated(HOSTS_BASE, mutations)
     try:
         assert isinstance(hosts_from_dict(tree, small, "h.toml"), Hosts)
     except HostsError as exc:
@@ -215,12 +221,7 @@ def test_a_mutated_faults_file_is_faults_or_one_line(small, mutations):
     """--faults FILE (issue 34): every mutation gives faults or one FaultError line naming the field."""
     from tasknet.model.faults import Fault, FaultError, parse_faults
 
-    tree = {"faults": copy.deepcopy(FAULTS_BASE)}
-    for path, value in mutations:
-        try:
-            _set(tree, path, value)
-        except (KeyError, IndexError, TypeError):
-            pass
+    tree = _mutated({"faults": FAULTS_BASE}, mutations)
     try:
         got = parse_faults(tree["faults"], small.n_sensors, small.horizon)
         assert all(isinstance(f, Fault) for f in got)
