@@ -158,7 +158,8 @@ def test_losing_every_sensor_fails_the_run(tmp_path):
     wait_for_tick(out, 100)
     sensors = [pid for name, pid in info["pids"].items() if name.startswith("sensor/")]
     code, stderr, took = _end_after(proc, lambda: [os.kill(pid, signal.SIGKILL) for pid in sensors])
-    assert code == 1 and took < 10, stderr
+    # (the center runs open loop to the horizon first: ~250 ticks, 10.5 s once on a loaded machine)
+    assert code == 1 and took < 25, stderr
     assert "every sensor is lost" in stderr and "Traceback" not in stderr
     s = summary(out)
     assert s["outcome"] == "failed" and not s["complete"] and "every sensor is lost" in s["reason"]
