@@ -26,7 +26,8 @@ RUN_HELP = "run directory or run id (default: the newest running cluster under r
 def add_parsers(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("status", help="a cluster's tick, eta, s(t), which nodes are alive, paused or dead, "
                                       "and its hosts and links")
-    p.add_argument("run", nargs="?", help="run directory or run id (default: the newest running cluster)")
+    p.add_argument("run", nargs="?", help="run directory or run id (the same as --run)")
+    p.add_argument("--run", dest="run_option", help=RUN_HELP)
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=cmd_status)
     for name, what in NODE_ACTIONS.items():
@@ -68,11 +69,18 @@ def cmd_act(args: argparse.Namespace) -> int:
     return 0
 
 
+def one_run(positional: str | None, option: str | None) -> str | None:
+    """RUN given as an argument or as --run (every command that addresses a run takes both), not two."""
+    if positional and option and positional != option:
+        raise CliError(f"the run is named twice ({positional!r} and --run {option!r}): give it once")
+    return positional or option
+
+
 def cmd_status(args: argparse.Namespace) -> int:
     from tasknet.deploy.control import ControlError, format_status, status
 
     try:
-        st = status(args.run)
+        st = status(one_run(args.run, args.run_option))
     except ControlError as exc:
         raise CliError(str(exc)) from None
     print(json.dumps(st, indent=2) if args.json else format_status(st))

@@ -7,24 +7,43 @@ import argparse
 from pathlib import Path
 
 from tasknet.deploy.cli import CliError, _figure_path, _load
+from tasknet.deploy.cli_cluster import one_run
 
 
 def add_parsers(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("report", help="redraw the figures of a run directory (merge its records first if its "
                                       "launcher died)")
-    p.add_argument("dir", help="run directory written by simulate or up")
+    p.add_argument("dir", nargs="?", help="run directory written by simulate or up (the same as --run; default: "
+                                          "the newest run under runs/)")
+    p.add_argument("--run", help="run directory or run id under runs/")
     p.set_defaults(func=cmd_report)
     p = sub.add_parser("compare", help="a fault run against its fault-free baseline: switches, errors, the "
                                        "worst ratios and the sensors hit hardest, and a figure")
     p.add_argument("baseline", help="run directory of the fault-free run")
-    p.add_argument("run", help="run directory of the run with faults (same scenario)")
+    p.add_argument("run", nargs="?", help="run directory of the run with faults, same scenario (the same as --run; "
+                                          "default: the newest run under runs/)")
+    p.add_argument("--run", dest="run_option", help="run directory or run id under runs/")
     p.add_argument("--figure", help="figure to write (default RUN/figures/compare.png)")
     p.set_defaults(func=cmd_compare)
+
+
+def run_folder(run: str | None, root: Path = Path("runs")) -> Path:
+    """A run folder: RUN as a folder, or a run id under runs/, or (None) the newest run under runs/."""
+    if run is not None:
+        path = Path(run)
+        if path.is_dir() or not (root / run).is_dir():
+            return path
+        return root / run
+    runs = [p.parent for name in ("summary.json", "run.json") for p in root.glob(f"*/{name}")]
+    if not runs:
+        raise CliError(f"no run under {root}/: name one (a run folder or a run id)")
+    return max(set(runs), key=lambda p: p.stat().st_mtime)
 
 
 def cmd_compare(args: argparse.Namespace) -> int:
     from tasknet.deploy.compare import CompareError, compare, draw_comparison, format_comparison
 
+    args.run = str(run_folder(one_run(args.run, args.run_option)))
     try:
         c = compare(Path(args.baseline), Path(args.run))
     except CompareError as exc:
@@ -45,7 +64,7 @@ def cmd_report(args: argparse.Namespace) -> int:
     from tasknet.deploy.records import missing_run_file
     from tasknet.deploy.run_folder import read_run
 
-    run_dir = Path(args.dir)
+    run_dir = run_folder(one_run(args.dir, args.run))
     _sweep_namespaces()
     if not (run_dir / "summary.json").exists() and (run_dir / "run.json").is_file() \
             and (run_dir / "records").is_dir():

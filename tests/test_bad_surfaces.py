@@ -277,3 +277,17 @@ def test_compare_of_a_run_with_itself_and_of_no_folder(finished, tmp_path, capsy
     _one_line(capsys, ["compare", str(finished), str(finished)], "are the same run")
     _one_line(capsys, ["compare", str(finished), str(tmp_path / "nothing")], "no such run folder")
     _one_line(capsys, ["report", str(tmp_path / "nothing")], "no such run folder")
+
+
+@pytest.mark.cluster
+def test_a_run_is_named_the_same_way_by_every_command(finished, tmp_path, capsys, monkeypatch):
+    assert main(["report", "--run", str(finished)]) == 0
+    _one_line(capsys, ["report", str(finished), "--run", str(tmp_path)], "the run is named twice")
+    _one_line(capsys, ["status", str(finished), "--run", str(tmp_path)], "the run is named twice")
+    _one_line(capsys, ["compare", str(finished), "--run", str(finished)], "are the same run")
+    monkeypatch.chdir(tmp_path)   # (no runs/ here: nothing to default to)
+    _one_line(capsys, ["report"], "no run under runs/")
+    (tmp_path / "runs").mkdir()
+    shutil.copytree(finished, tmp_path / "runs" / "newest")
+    capsys.readouterr()
+    assert main(["report"]) == 0 and "runs/newest: drew" in capsys.readouterr().out
