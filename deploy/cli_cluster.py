@@ -12,14 +12,10 @@ import time
 from pathlib import Path
 
 from tasknet.deploy.cli import CliError, _load, _out_dir, check_rerun_url
+from tasknet.model.faults import FAULT_KINDS
 
-NODE_ACTIONS = {"kill": "kill one node (SIGKILL)", "pause": "freeze one node (SIGSTOP)",
-                "resume": "resume a paused node (SIGCONT)", "restart": "restart a sensor; it rejoins the run",
-                "delay": "delay (and lose) one node's outgoing messages, or with --to those to one sensor",
-                "heal": "undo delay and the node's link faults, or with PEER the link between two sensors",
-                "cut": "cut the link between two sensors: each leaves the other out"}
-HOST_ACTIONS = {"partition": "cut an emulated host off (its links go down)",
-                "reconnect": "bring a partitioned host's links back up"}
+NODE_ACTIONS = {n: k.does for n, k in FAULT_KINDS.items() if k.on == "node" and k.command}
+HOST_ACTIONS = {n: k.does for n, k in FAULT_KINDS.items() if k.on == "host" and k.command}
 RUN_HELP = "run directory or run id (default: the newest running cluster under runs/)"
 
 
@@ -31,7 +27,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=cmd_status)
     for name, what in NODE_ACTIONS.items():
-        p = sub.add_parser(name, help=f"{what} of a running cluster")
+        p = sub.add_parser(name, help=f"{what} (a running cluster)")
         p.add_argument("node", help="plant, center or sensor/<i>")
         if name in ("cut", "heal"):
             p.add_argument("peer", nargs="?" if name == "heal" else None, help="the sensor at the link's other end")

@@ -133,62 +133,13 @@ class Controller:
 
     def apply(self, fault: Fault, why: str) -> str:
         """Do it; the event goes to the records and the Rerun text log at the tick reached."""
-        child = self.cluster.child(fault.node)
-        running = child is not None and child.alive()
         action, node = fault.action, fault.node
         if fault.host:
-            done = self._host(fault)
-            node = fault.host
+            done, node = self._host(fault), fault.host
         elif fault.peer:
             done = self._link(fault)
-        elif action == "restart":
-            if not node.startswith("sensor/"):
-                raise FaultError(f"restart {node}: only sensors can be restarted (the plant and the center "
-                                 "hold the run's state)")
-            self.announce_gone(node)   # (its old incarnation: killed now, not frozen)
-            pid = self.restart_child(node)
-            self.paused.discard(node)
-            self.delays.pop(node, None)
-            done = f"restarted {node} (new pid {pid}); it rejoins the run"
-        elif not running:
-            raise FaultError(f"{action} {node}: the node is not running")
-        elif action == "kill":
-            _signal(child.proc.pid, signal.SIGKILL)
-            self.paused.discard(node)
-            self.announce_gone(node)
-            done = f"killed {node} (pid {child.proc.pid})"
-        elif action == "pause":
-            _signal(child.proc.pid, signal.SIGSTOP)
-            self.paused.add(node)
-            self.announce_gone(node)   # (a pause on purpose takes the sensor out; a freeze from outside is waited for)
-            done = f"paused {node} (pid {child.proc.pid})"
-            if fault.for_s:
-                self.resume_at[node] = time.monotonic() + fault.for_s
-                done += f" for {fault.for_s:g} s"
-        elif action == "resume":
-            if node not in self.paused:
-                raise FaultError(f"resume {node}: it is not paused")
-            _signal(child.proc.pid, signal.SIGCONT)
-            self.paused.discard(node)
-            done = f"resumed {node} (pid {child.proc.pid})"
-        elif action == "freeze":   # SIGSTOP from outside, not announced: the run sees a frozen role (deploy/freezes.py)
-            _signal(child.proc.pid, signal.SIGSTOP)
-            self.thaw_at[node] = time.monotonic() + fault.for_s
-            done = f"froze {node} (pid {child.proc.pid}) for {fault.for_s:g} s, unannounced"
-        elif action == "delay":
-            self.rec.node.put(self.cluster.keys.ctl(node), codec.ctl_msg("delay", fault.ms, fault.jitter_ms,
-                                                                         fault.loss))
-            self.delays[node] = (fault.ms, fault.jitter_ms, fault.loss)
-            done = f"delaying {node}'s outgoing messages by {fault.ms:g} ms (jitter {fault.jitter_ms:g} ms, " \
-                   f"loss {fault.loss:g})"
         else:
-            self.rec.node.put(self.cluster.keys.ctl(node), codec.ctl_msg("heal"))
-            self.delays.pop(node, None)
-            healed = [pair for pair in self.link_faults if node in pair]
-            for sender, receiver in healed:   # the far ends of its link faults too
-                self.rec.node.put(self.cluster.keys.ctl(receiver), codec.ctl_msg("heal", peer=sender))
-                del self.link_faults[(sender, receiver)]
-            done = f"healed {node}'s outgoing messages" + (f" and its {len(healed)} link faults" if healed else "")
+            done = getattr(self, f"_{action}")(fault)   # (one method per kind of model/faults.FAULT_KINDS)
         t = max(self.rec.last_tick, 0)
         if fault.peer or action == "heal":   # the graph view draws the links in use
             self.rec.show_links({frozenset(int(r.split("/")[1]) for r in pair)
@@ -196,6 +147,78 @@ class Controller:
         self.rec.event(t, f"{done} ({why})", "WARN", action, node)
         self.applied.append({"t": t, "action": action, "node": node, "why": why})
         return f"{done} at tick {t}"
+
+    def _running(self, fault: Fault) -> int:
+        """The pid of the fault's node, or FaultError if it is not running."""
+        child = self.cluster.child(fault.node)
+        if child is None or not child.alive():
+            raise FaultError(f"{fault.action} {fault.node}: the node is not running")
+        return child.proc.pid
+
+    def _restart(self, fault: Fault) -> str:
+        node = fault.node
+        if not node.startswith("sensor/"):
+            raise FaultError(f"restart {node}: only sensors can be restarted (the plant and the center "
+                             "hold the run's state)")
+        self.announce_gone(node)   # (its old incarnation: killed now, not frozen)
+        pid = self.restart_child(node)
+        self.paused.discard(node)
+        self.delays.pop(node, None)
+        return f"restarted {node} (new pid {pid}); it rejoins the run"
+
+    def _kill(self, fault: Fault) -> str:
+        pid = self._running(fault)
+        _signal(pid, signal.SIGKILL)
+        self.paused.discard(fault.node)
+        self.announce_gone(fault.node)
+        return f"killed {fault.node} (pid {pid})"
+
+    def _pause(self, fault: Fault) -> str:
+        pid = self._running(fault)
+        _signal(pid, signal.SIGSTOP)
+        self.paused.add(fault.node)
+        self.announce_gone(fault.node)   # (a pause on purpose takes the sensor out; a freeze is waited for)
+        if not fault.for_s:
+            return f"paused {fault.node} (pid {pid})"
+        self.resume_at[fault.node] = time.monotonic() + fault.for_s
+        return f"paused {fault.node} (pid {pid}) for {fault.for_s:g} s"
+
+    def _resume(self, fault: Fault) -> str:
+        pid = self._running(fault)
+        if fault.node not in self.paused:
+            raise FaultError(f"resume {fault.node}: it is not paused")
+        _signal(pid, signal.SIGCONT)
+        self.paused.discard(fault.node)
+        return f"resumed {fault.node} (pid {pid})"
+
+    def _freeze(self, fault: Fault) -> str:
+        """SIGSTOP from outside, not announced: the run sees a frozen role (deploy/freezes.py)."""
+        pid = self._running(fault)
+        _signal(pid, signal.SIGSTOP)
+        self.thaw_at[fault.node] = time.monotonic() + fault.for_s
+        return f"froze {fault.node} (pid {pid}) for {fault.for_s:g} s, unannounced"
+
+    def _delay(self, fault: Fault) -> str:
+        node = fault.node
+        self._running(fault)
+        self.rec.node.put(self.cluster.keys.ctl(node), codec.ctl_msg("delay", fault.ms, fault.jitter_ms, fault.loss))
+        self.delays[node] = (fault.ms, fault.jitter_ms, fault.loss)
+        return f"delaying {node}'s outgoing messages by {fault.ms:g} ms (jitter {fault.jitter_ms:g} ms, " \
+               f"loss {fault.loss:g})"
+
+    def _heal(self, fault: Fault) -> str:
+        node = fault.node
+        self._running(fault)
+        self.rec.node.put(self.cluster.keys.ctl(node), codec.ctl_msg("heal"))
+        self.delays.pop(node, None)
+        healed = [pair for pair in self.link_faults if node in pair]
+        for sender, receiver in healed:   # the far ends of its link faults too
+            self.rec.node.put(self.cluster.keys.ctl(receiver), codec.ctl_msg("heal", peer=sender))
+            del self.link_faults[(sender, receiver)]
+        return f"healed {node}'s outgoing messages" + (f" and its {len(healed)} link faults" if healed else "")
+
+    def _cut(self, fault: Fault) -> str:
+        raise FaultError(f"cut {fault.node}: a cut names the link's other end (cut SENSOR SENSOR)")
 
     def _host(self, fault: Fault) -> str:
         emulation = self.cluster.emulation

@@ -11,6 +11,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pyarrow as pa  # noqa: E402
 
+from tasknet.model.faults import FAULT_KINDS
 from tasknet.model.system import Scenario  # noqa: E402
 
 STAGE_COLORS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown")
@@ -110,9 +111,7 @@ def switching_bound(trace: pa.Table, summary: dict, ax: plt.Axes) -> None:
     ax.legend(fontsize=8)
 
 
-FAULT_COLORS = {"kill": "tab:red", "pause": "tab:purple", "resume": "tab:green", "restart": "tab:blue",
-                "delay": "tab:orange", "heal": "tab:olive", "cut": "tab:brown", "partition": "black",
-                "reconnect": "tab:cyan"}
+FAULT_COLORS = {name: kind.color for name, kind in FAULT_KINDS.items()}
 
 
 def fault_events(summary: dict) -> list[dict]:

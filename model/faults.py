@@ -13,10 +13,46 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-ACTIONS = ("kill", "pause", "resume", "restart", "delay", "heal", "cut", "partition", "reconnect", "freeze")
-HOST_ACTIONS = ("partition", "reconnect")
-PEER_ACTIONS = ("cut", "delay", "heal")
+
+@dataclass(frozen=True)
+class FaultKind:
+    """One kind of fault, in one place: what it acts on, the fields an entry of it may carry, what it does (the
+    help of its live command, if it has one) and its colour in the figures.  deploy/controller.py applies it."""
+    name: str
+    on: str                             # "node" (plant, center, sensor/<i>) or "host" (an emulated host)
+    does: str
+    color: str
+    fields: frozenset[str] = frozenset()   # beyond tick, action and node (or host)
+    command: bool = True                # a live command of its own (`tasknet NAME`)
+
+
+FAULT_KINDS: dict[str, FaultKind] = {k.name: k for k in (
+    FaultKind("kill", "node", "kill one node (SIGKILL)", "tab:red"),
+    FaultKind("pause", "node", "pause one node on purpose (SIGSTOP; its neighbours leave it out)",
+              "tab:purple", frozenset({"for_s"})),
+    FaultKind("resume", "node", "resume a paused node (SIGCONT)", "tab:green"),
+    FaultKind("restart", "node", "restart a sensor; it rejoins the run", "tab:blue"),
+    FaultKind("delay", "node", "delay (and lose) one node's outgoing messages, or with --to those to one sensor",
+              "tab:orange", frozenset({"ms", "jitter_ms", "loss", "peer"})),
+    FaultKind("heal", "node", "undo delay and the node's link faults, or with PEER the link between two sensors",
+              "tab:olive", frozenset({"peer"})),
+    FaultKind("cut", "node", "cut the link between two sensors: each leaves the other out", "tab:brown",
+              frozenset({"peer"})),
+    FaultKind("partition", "host", "cut an emulated host off (its links go down)", "black"),
+    FaultKind("reconnect", "host", "bring a partitioned host's links back up", "tab:cyan"),
+    FaultKind("freeze", "node", "stop a node unannounced for for_s seconds (SIGSTOP, then SIGCONT): what a GC "
+              "pause or a stalled VM does", "tab:pink", frozenset({"for_s"}), command=False),
+)}
+ACTIONS = tuple(FAULT_KINDS)
+HOST_ACTIONS = tuple(n for n, k in FAULT_KINDS.items() if k.on == "host")
+PEER_ACTIONS = tuple(n for n, k in FAULT_KINDS.items() if "peer" in k.fields)
 ROLES = ("plant", "center")
+
+
+def only_for(field: str) -> str:
+    """'only for action = "pause" or "freeze"': the kinds whose entries may carry `field` ("host": host faults)."""
+    names = [f'"{n}"' for n, k in FAULT_KINDS.items() if (k.on == "host" if field == "host" else field in k.fields)]
+    return "only for action = " + (", ".join(names[:-1]) + " or " + names[-1] if len(names) > 1 else names[0])
 MAX_PAUSE_S = 600.0   # pause ... for_s: a lock-step pause of the plant or the center stops every tick meanwhile
 
 
@@ -130,7 +166,7 @@ def parse_faults(entries: Any, n_sensors: int, horizon: int, path: str = "faults
                 raise FaultError(f"{here}.host: {exc}") from None
             continue
         if "host" in entry:
-            raise FaultError(f"{here}.host: only for action = \"partition\" or \"reconnect\"")
+            raise FaultError(f"{here}.host: {only_for('host')}")
         try:
             node = check_node(entry.get("node"), n_sensors)
         except FaultError as exc:
@@ -138,7 +174,7 @@ def parse_faults(entries: Any, n_sensors: int, horizon: int, path: str = "faults
         peer = ""
         if "peer" in entry or action == "cut":
             if action not in PEER_ACTIONS:
-                raise FaultError(f"{here}.peer: only for action = \"cut\", \"delay\" or \"heal\"")
+                raise FaultError(f"{here}.peer: {only_for('peer')}")
             try:
                 peer = check_link(node, entry.get("peer"), n_sensors)
             except FaultError as exc:
@@ -157,10 +193,10 @@ def parse_faults(entries: Any, n_sensors: int, horizon: int, path: str = "faults
         else:
             extra = set(entry) & {"ms", "jitter_ms", "loss"}
             if extra:
-                raise FaultError(f"{here}.{sorted(extra)[0]}: only for action = \"delay\"")
+                raise FaultError(f"{here}.{sorted(extra)[0]}: {only_for(sorted(extra)[0])}")
             for_s = entry.get("for_s", 0.0)
-            if "for_s" in entry and action not in ("pause", "freeze"):
-                raise FaultError(f"{here}.for_s: only for action = \"pause\" or \"freeze\"")
+            if "for_s" in entry and "for_s" not in FAULT_KINDS[action].fields:
+                raise FaultError(f"{here}.for_s: {only_for('for_s')}")
             if action == "freeze" and "for_s" not in entry:
                 raise FaultError(f"{here}.for_s: missing field (freeze needs for_s, its length in seconds)")
             if isinstance(for_s, bool) or not isinstance(for_s, (int, float)) or not 0 <= for_s <= MAX_PAUSE_S or \

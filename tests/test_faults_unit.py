@@ -52,7 +52,7 @@ def test_fault_entries_are_read_sorted_and_checked():
     ({"tick": 5, "action": "cut", "node": "plant", "peer": "sensor/1"},
      "faults[0].peer: a link fault is between two different sensors"),
     ({"tick": 5, "action": "kill", "node": "sensor/1", "peer": "sensor/2"},
-     'faults[0].peer: only for action = "cut", "delay" or "heal"'),
+     'faults[0].peer: only for action = "delay", "heal" or "cut"'),
     ({"tick": 5, "action": "partition", "node": "sensor/1"}, "faults[0].node: partition takes a host only"),
     ({"tick": 5, "action": "partition", "host": "H 3"}, "faults[0].host: unknown host 'H 3'"),
     ({"tick": 5, "action": "kill", "node": "plant", "host": "h1"},
@@ -428,3 +428,21 @@ def test_open_loop_predicts_from_the_newest_estimate_even_one_that_came_late(sma
         est.sent(t, us[t])
     # too old to predict from (its u are forgotten): from the last prediction
     assert np.allclose(est.predict(rt, small, 39, prev, us[38]), A @ prev + B @ us[38])
+
+
+def test_every_fault_kind_is_one_registry_entry_with_its_implementation():
+    """model/faults.FAULT_KINDS: a kind's fields, help and colour in one place; the launcher applies each node kind
+    by a method of its name, each host kind through the emulation; the CLI offers the live ones."""
+    from tasknet.deploy.cli_cluster import HOST_ACTIONS as HOST_COMMANDS
+    from tasknet.deploy.cli_cluster import NODE_ACTIONS as NODE_COMMANDS
+    from tasknet.deploy.controller import Controller
+    from tasknet.deploy.figures import FAULT_COLORS
+    from tasknet.model.faults import ACTIONS, FAULT_KINDS
+
+    assert tuple(FAULT_KINDS) == ACTIONS
+    for name, kind in FAULT_KINDS.items():
+        assert FAULT_COLORS[name] == kind.color and kind.does
+        if kind.on == "node":
+            assert callable(getattr(Controller, f"_{name}", None)), name
+        assert (name in NODE_COMMANDS or name in HOST_COMMANDS) == kind.command, name
+    assert len(set(FAULT_COLORS.values())) == len(FAULT_COLORS)   # (each kind its own mark in the figures)
