@@ -16,3 +16,14 @@ if (_checkout / "pyproject.toml").is_file() and (_checkout / "model" / "system.p
 from tasknet import native as _native  # noqa: E402  (the compiled hot path, while it is fresh)
 
 _native.install()
+
+__all__ = ["Cluster", "Result"]
+
+
+def __getattr__(name: str):
+    """`from tasknet import Cluster`: the Python API (deploy/api.py), imported when first asked for."""
+    if name in __all__:
+        from tasknet.deploy import api
+
+        return getattr(api, name)
+    raise AttributeError(f"module 'tasknet' has no attribute {name!r}")
