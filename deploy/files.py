@@ -71,19 +71,19 @@ def out_folder(value: str | Path, flag: str = "--out", replaces: tuple[str, ...]
     writable, or not empty -- unless it holds `replaces` (a file that marks the command's own earlier output,
     e.g. summary.json of a finished run it may write again) and no live launcher."""
     out = Path(value)
-    if is_system_folder(out):
-        raise FileError(f"{flag}: {out} is a system folder; write runs to a folder of your own")
-    if out.exists() and not out.is_dir():
-        raise FileError(f"{flag}: {out} exists and is not a folder")
-    if out.is_dir() and any(out.iterdir()):
-        earlier = replaces and any((out / name).is_file() for name in replaces)
-        if not earlier:
-            raise FileError(f"{flag}: {out} is not empty (and not an earlier run of this command); use a new "
-                            f"or empty folder")
-        live = _live_launcher(out)
-        if live:
-            raise FileError(f"{flag}: {out} is a run in progress ({live}); use another folder")
-    try:
+    try:   # (stat, listing and making it may each be refused: a folder of another user's)
+        if is_system_folder(out):
+            raise FileError(f"{flag}: {out} is a system folder; write runs to a folder of your own")
+        if out.exists() and not out.is_dir():
+            raise FileError(f"{flag}: {out} exists and is not a folder")
+        if out.is_dir() and any(out.iterdir()):
+            earlier = replaces and any((out / name).is_file() for name in replaces)
+            if not earlier:
+                raise FileError(f"{flag}: {out} is not empty (and not an earlier run of this command); use a new "
+                                f"or empty folder")
+            live = _live_launcher(out)
+            if live:
+                raise FileError(f"{flag}: {out} is a run in progress ({live}); use another folder")
         out.mkdir(parents=True, exist_ok=True)
         probe = out / f".tasknet-write-{os.getpid()}"
         probe.write_bytes(b"")

@@ -23,6 +23,7 @@ plant and the center go to the first host unless a host lists them.
 from __future__ import annotations
 
 import ipaddress
+import os
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -143,7 +144,7 @@ def hosts_option(value: str, sc: Scenario) -> Hosts:
     from tasknet.deploy.files import FileError, read_toml
 
     path = Path(value)
-    if not path.exists():
+    if not os.path.lexists(value):   # (os.path: a folder it may not look into is no traceback)
         raise HostsError(f"--hosts: {value!r} is neither a number of hosts nor a file")
     try:
         data = read_toml(path, "hosts file")

@@ -32,104 +32,149 @@ ROLE = "plant"
 WINDOW = 8  # ticks ahead that a message may legitimately be
 
 
+class PlantInbox:
+    """What the plant receives: the start (t0 and the center's first decision), u(t) for the ticks at most WINDOW
+    ahead, and -- realtime -- the newest u that came after its tick was done."""
+
+    def __init__(self, rt: RoleRuntime) -> None:
+        self.rt = rt
+        self.started = False
+        self.t0 = 0.0
+        self.current = 0   # the tick the plant is at
+        self.inputs: dict[int, tuple[np.ndarray, bool, list[int] | None] | None] = {}
+        self.decision: list[int] | None = None   # the center's last decision, for the tick published next
+        self.hold = HeldInput()
+
+    def on_message(self, msg: codec.Message) -> None:
+        if msg.kind == "start":
+            self.started = True
+            self.rt.clock.start(msg.body["t0"])
+            self.t0 = msg.body["t0"]
+            self.decision = msg.body.get("d")
+        elif msg.kind == "u":
+            if not self.current <= msg.t <= self.current + WINDOW:
+                self.rt.counters.late += 1
+                if not msg.lost:
+                    self.hold.came_late(msg.t, msg.body["u"], msg.body.get("d"), self.current)
+            elif msg.t in self.inputs:
+                self.rt.counters.duplicate += 1
+            else:   # None: lost (lock-step: its null message came), held like a late one
+                self.inputs[msg.t] = None if msg.lost else (msg.body["u"], msg.body["done"], msg.body.get("d"))
+
+
+class HeldInput:
+    """The u the plant applies when u(t) did not come in time, or was lost (interpretation I23): the newest u
+    that came after its tick was done if there is one newer than the one held, else the one applied last."""
+
+    def __init__(self) -> None:
+        self.u = None          # what a hold applies (None before the first u: zeros)
+        self.applied_at = -1   # the tick of the u the plant holds (or last applied)
+        self.stale = False     # the u applied at t - 1 was an earlier one, held
+        self._late: tuple[int, np.ndarray | None, list[int] | None] = (-1, None, None)
+
+    def came_late(self, t: int, u: np.ndarray, decision: list[int] | None, current: int) -> None:
+        if self.applied_at < t < current and t > self._late[0]:
+            self._late = (t, u, decision)
+
+    def applied(self, t: int, u: np.ndarray) -> None:
+        self.u, self.applied_at, self.stale = u, t, False
+
+    def held(self, decision: list[int] | None, p: int) -> tuple[np.ndarray, list[int] | None]:
+        """(the u to hold, the decision that now goes with y(t+1))."""
+        t_late, u_late, d_late = self._late
+        if t_late > self.applied_at:   # a newer u came late: hold that one (I23)
+            self.u, self.applied_at, decision = u_late, t_late, d_late or decision
+        self.stale = True
+        return (self.u if self.u is not None else np.zeros(p)), decision
+
+
 def run_plant(sc: Scenario, opts: RoleOptions) -> int:
+    """System (1) as a process: publish x(t) and every y_i(t), wait for u(t), step."""
     rt = RoleRuntime(sc, opts, ROLE)
     keys = rt.keys
     try:
         noise = draw_run(sc, opts.run, opts.seed)
         x = noise.x0.copy()
-        dims = [int(m) for m in sc.output_dims]
-        _, outputs = stacked_padded_gains(sc.G, sc.C)
-        sensors = range(1, sc.n_sensors + 1)
         rt.node.subscribe(keys.u_all())
-        hello_keys = [keys.y(i + 1, HELLO) for i in range(sc.n_sensors)] + [keys.x(HELLO)]
-        rt.start_handshake(hello_keys, {"center"})
-
-        clock = rt.clock
-        started = [False]
-        current = [0]   # the tick the plant is at
-        inputs: dict[int, tuple[np.ndarray, bool, list[int] | None] | None] = {}
-        decision: list[list[int] | None] = [None]   # the center's last decision, for the tick published next
-        stale = [False]   # it came with an earlier u than u(t-1): that one was held
-        # realtime: the newest u that came after its tick was done, and its decision: what a hold applies
-        # next (I23), not the last u that came in time, which under a steady overload may be ancient
-        came_late: list = [-1, None, None]
-        held_from = [-1]   # the tick of the u the plant holds
-        t0 = [0.0]
-
-        def on_message(msg: codec.Message) -> None:
-            if msg.kind == "start":
-                started[0] = True
-                clock.start(msg.body["t0"])
-                t0[0] = msg.body["t0"]
-                decision[0] = msg.body.get("d")
-            elif msg.kind == "u":
-                if not current[0] <= msg.t <= current[0] + WINDOW:
-                    rt.counters.late += 1
-                    if held_from[0] < msg.t < current[0] and not msg.lost and msg.t > came_late[0]:
-                        came_late[:] = [msg.t, msg.body["u"], msg.body.get("d")]
-                elif msg.t in inputs:
-                    rt.counters.duplicate += 1
-                else:   # None: lost (lock-step: its null message came), held like a late one
-                    inputs[msg.t] = None if msg.lost else (msg.body["u"], msg.body["done"], msg.body.get("d"))
-
-        if not wait_until(rt, lambda: started[0], on_message, timeout=start_timeout(sc.n_sensors)):
+        rt.start_handshake([keys.y(i + 1, HELLO) for i in range(sc.n_sensors)] + [keys.x(HELLO)], {"center"})
+        box = PlantInbox(rt)
+        if not wait_until(rt, lambda: box.started, box.on_message, timeout=start_timeout(sc.n_sensors)):
             return rt.stopped("no start")
         rt.release()
-
-        def outputs_of(t: int) -> list[tuple[str, bytes, tuple]]:
-            y = measure(x, noise.v[t], outputs)   # every sensor's y_i(t) at once (zero-padded rows)
-            d, start, held = decision[0], t0[0], stale[0]
-            return [(keys.y(i, t), codec.y_msg(i, t, y[i - 1, : dims[i - 1]], d, start, held), ("y", t, i))
-                    for i in sensors]
-
-        def publish(t: int) -> None:
-            # (h: the u applied at t - 1 was an earlier one, held: the center's certificate counts its cost)
-            rt.send(keys.x(t), codec.x_msg(t, x, held_from[0] if held_from[0] < t - 1 else None))
-            rt.send_all(outputs_of(t))
-
-        def wait_wall(ticks: float) -> None:   # realtime: let the wall clock reach t0 + ticks P
-            if clock.realtime:
-                wait_until(rt, lambda: rt.stop.is_set(), on_message, clock.timeout(ticks))
-
+        out = _Outputs(rt, sc, box, noise)
         t = 0
-        u_held = np.zeros(sc.p)
-        if clock.realtime:   # warm up just before t0 (bus/clock.WARM_UP_S): y(0)'s messages, built and dropped
-            wait_wall(-WARM_UP_S / clock.period_s)
-            outputs_of(0)
-        wait_wall(0)
-        publish(0)
+        out.warm_up()
+        out.publish(0, x)
         while True:
             rt.tick = t
-            if t not in inputs:
-                rt.expect({keys.u(t): t}, 1, on_message, clock.timeout(t + 1, scale=6))
-            came = wait_until(rt, lambda t=t: t in inputs, on_message, timeout=clock.timeout(t + 1, scale=6),
-                              recover=lambda t=t: [keys.u(t)])
-            if came and inputs[t] is not None:
-                u, done, decision[0] = inputs.pop(t)
-                held = stale[0] = False
-                held_from[0] = t
-            elif (came or clock.realtime) and not rt.stop.is_set():
-                inputs.pop(t, None)
-                if came_late[0] > held_from[0]:   # a newer u came late: hold that one (I23)
-                    held_from[0], u_held = came_late[0], came_late[1]
-                    decision[0] = came_late[2] or decision[0]
-                u, done, held, stale[0] = u_held, False, True, True
-                rt.counters.held_inputs += 1
-            else:
+            got = _next_input(rt, box, t)
+            if got is None:
                 return rt.stopped(f"no u({t})")
-            u_held = u
+            u, done, held = got
             rt.record({"t": t, "wall": time.time(), "x": x.tolist(), "u": u.tolist(), "held": held})
             rt.telemetry.points("world/x", t, x)
             rt.telemetry.end_tick()
             if done or t + 1 >= sc.horizon:
                 break
-            wait_wall(t + 1)
-            x = plant_step(x, u, noise.w[t], sc.A, sc.B)
+            out.wait_wall(t + 1)
+            x = plant_step(x, u, noise.w[t], sc.A, sc.B)   # system (1)
             t += 1
-            current[0] = t
-            publish(t)
+            box.current = t
+            out.publish(t, x)
         rt.log.info("plant: complete at tick %d", t)
         return 0
     finally:
         rt.close()
+
+
+def _next_input(rt: RoleRuntime, box: PlantInbox, t: int) -> tuple[np.ndarray, bool, bool] | None:
+    """(u(t), whether the run is done, whether u was held), or None: lock-step and no u(t) came at all."""
+    clock = rt.clock
+    if t not in box.inputs:
+        rt.expect({rt.keys.u(t): t}, 1, box.on_message, clock.timeout(t + 1, scale=6))
+    came = wait_until(rt, lambda: t in box.inputs, box.on_message, timeout=clock.timeout(t + 1, scale=6),
+                      recover=lambda: [rt.keys.u(t)])
+    if came and box.inputs[t] is not None:
+        u, done, box.decision = box.inputs.pop(t)
+        box.hold.applied(t, u)
+        return u, done, False
+    if not (came or clock.realtime) or rt.stop.is_set():
+        return None
+    box.inputs.pop(t, None)
+    u, box.decision = box.hold.held(box.decision, rt.sc.p)
+    rt.counters.held_inputs += 1
+    return u, False, True
+
+
+class _Outputs:
+    """x(t) to the center and every y_i(t) to its sensor, on the wall clock in realtime."""
+
+    def __init__(self, rt: RoleRuntime, sc: Scenario, box: PlantInbox, noise) -> None:
+        self.rt, self.box, self.noise = rt, box, noise
+        self.dims = [int(m) for m in sc.output_dims]
+        _, self.gains = stacked_padded_gains(sc.G, sc.C)
+        self.sensors = range(1, sc.n_sensors + 1)
+
+    def messages(self, t: int, x: np.ndarray) -> list[tuple[str, bytes, tuple]]:
+        keys, box = self.rt.keys, self.box
+        y = measure(x, self.noise.v[t], self.gains)   # every sensor's y_i(t) at once (zero-padded rows)
+        return [(keys.y(i, t), codec.y_msg(i, t, y[i - 1, : self.dims[i - 1]], box.decision, box.t0,
+                                           box.hold.stale), ("y", t, i)) for i in self.sensors]
+
+    def publish(self, t: int, x: np.ndarray) -> None:
+        # (h: the u applied at t - 1 was an earlier one, held: the center's certificate counts its cost)
+        held_from = self.box.hold.applied_at
+        self.rt.send(self.rt.keys.x(t), codec.x_msg(t, x, held_from if held_from < t - 1 else None))
+        self.rt.send_all(self.messages(t, x))
+
+    def wait_wall(self, ticks: float) -> None:
+        """Realtime: let the wall clock reach t0 + ticks P (lock-step: at once)."""
+        if self.rt.clock.realtime:
+            wait_until(self.rt, self.rt.stop.is_set, self.box.on_message, self.rt.clock.timeout(ticks))
+
+    def warm_up(self) -> None:
+        """Realtime: y(0)'s messages built and dropped just before t0 (bus/clock.WARM_UP_S), then wait for t0."""
+        if self.rt.clock.realtime:
+            self.wait_wall(-WARM_UP_S / self.rt.clock.period_s)
+            self.messages(0, self.noise.x0)
+        self.wait_wall(0)
