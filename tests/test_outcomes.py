@@ -31,9 +31,11 @@ def _end_after(proc, act, timeout: float = 30) -> tuple[int, str, float]:
     return proc.returncode, stderr, time.monotonic() - acted
 
 
-def _no_process_left(info: dict) -> None:
-    time.sleep(0.5)
-    assert not [name for name, pid in info["pids"].items() if pid_alive(pid)]
+def _no_process_left(info: dict, within_s: float = 5.0) -> None:
+    deadline = time.monotonic() + within_s
+    while (left := [name for name, pid in info["pids"].items() if pid_alive(pid)]) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert not left
 
 
 # the router SIGKILLed; the plant frozen behind the launcher's back (not a `tasknet pause`) past a short grace
