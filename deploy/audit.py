@@ -34,9 +34,9 @@ def _kind(message: str) -> str:
 def denials(logs: Path) -> dict[str, dict[str, int]]:
     """{role: {"put (ingress)": n, ...}} over every log in `logs` (a role the log never names: its zid)."""
     counts: dict[str, Counter] = {}
+    roles: dict[str, str] = {}   # zid -> role, over every log: a peer that knows no subject for a zid (the graph
+    denied: list[tuple[str, str]] = []   # topology's link rules name only neighbours) logs no role for it
     for path in sorted(logs.glob("*.log")):
-        roles: dict[str, str] = {}
-        denied: list[tuple[str, str]] = []
         precomputing: dict[str, int] = {}   # thread -> decisions still to come of a cache entry
         with open(path, errors="replace") as handle:
             for raw in handle:
@@ -56,8 +56,8 @@ def denials(logs: Path) -> dict[str, dict[str, int]]:
                 m = _DENIED.search(line) if "unauthorized" in line else None
                 if m:
                     denied.append((m["zid"] or m["czid"], f"{_kind(m['msg'])} ({m['flow']})"))
-        for zid, what in denied:
-            counts.setdefault(roles.get(zid, f"zid {zid}"), Counter())[what] += 1
+    for zid, what in denied:
+        counts.setdefault(roles.get(zid, f"zid {zid}"), Counter())[what] += 1
     return {who: dict(c.most_common()) for who, c in sorted(counts.items())}
 
 
