@@ -167,6 +167,7 @@ def test_report_of_corrupt_records_is_one_line(tmp_path, capsys, broken):
     _one_line_error(capsys, ["report", str(out)], f"{out / broken}: not ")
 
 
+@pytest.mark.cluster
 def test_n1000_check_and_bounds_run_and_the_tight_bound_refuses_with_its_reason(tmp_path, capsys):
     """N = 1000 (issue 14): check and bounds run (their time is a bench figure, bench/run.py --only validate);
     the tight bound's noise maps would take ~47 GiB, so it is left out of bounds and refused as a bound."""

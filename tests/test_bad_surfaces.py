@@ -164,6 +164,7 @@ def _tasknet(*argv: str, timeout: float = 30) -> subprocess.CompletedProcess:
                           timeout=timeout)
 
 
+@pytest.mark.cluster
 def test_a_router_that_cannot_listen_says_so_in_one_line():
     done = _tasknet("router", "--listen", "tcp/10.255.254.253:7447")   # an address not on this host
     assert done.returncode == 1 and "Traceback" not in done.stderr, done.stderr
@@ -172,6 +173,7 @@ def test_a_router_that_cannot_listen_says_so_in_one_line():
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+@pytest.mark.cluster
 def test_a_node_whose_connect_cannot_succeed_ends_on_a_signal(sig):
     proc = subprocess.Popen([sys.executable, "-m", "tasknet.deploy", "node", "plant", str(SMALL), "--connect",
                              "tcp/127.0.0.1:1"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)

@@ -5,6 +5,8 @@ from __future__ import annotations
 import subprocess
 import sys
 
+import pytest
+
 from cluster_helpers import ROOT, run_up
 from conftest import SMALL
 
@@ -14,6 +16,7 @@ def _tasknet(*args: str) -> subprocess.CompletedProcess:
                           timeout=300)
 
 
+@pytest.mark.cluster
 def test_compare_a_fault_run_with_its_baseline(tmp_path):
     base = tmp_path / "base"
     assert _tasknet("simulate", str(SMALL), "--runs", "1", "--out", str(base), "--no-figures").returncode == 0
@@ -35,6 +38,7 @@ def test_compare_a_fault_run_with_its_baseline(tmp_path):
     assert _tasknet("compare", str(base), str(run), "--figure", str(figure)).returncode == 0 and figure.exists()
 
 
+@pytest.mark.cluster
 def test_compare_refuses_runs_of_different_scenarios_in_one_line(tmp_path):
     a, b = tmp_path / "a", tmp_path / "b"
     assert _tasknet("simulate", "small", "--runs", "1", "--out", str(a), "--no-figures").returncode == 0

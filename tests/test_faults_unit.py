@@ -78,6 +78,7 @@ def test_a_bad_fault_entry_is_one_line_naming_it(entry, message):
     assert "\n" not in str(err.value)
 
 
+@pytest.mark.cluster
 def test_up_rejects_a_bad_faults_file_in_one_line(tmp_path):
     bad = tmp_path / "f.toml"
     bad.write_text('[[faults]]\ntick = 3\naction = "pause"\nnode = "sensor/99"\n')
@@ -98,6 +99,7 @@ def test_up_rejects_a_bad_faults_file_in_one_line(tmp_path):
 
 @pytest.mark.parametrize("command", [["pause", "sensor/2"], ["resume", "plant"], ["restart", "sensor/1"],
                                      ["delay", "center", "30"], ["heal", "sensor/4"]])
+@pytest.mark.cluster
 def test_control_commands_without_a_running_cluster_say_so(tmp_path, command):
     done = subprocess.run([sys.executable, "-m", "tasknet.deploy", *command], capture_output=True, text=True, cwd=tmp_path,
                           timeout=60)

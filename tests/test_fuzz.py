@@ -51,6 +51,7 @@ MEMORY_CAP_MB = 512   # the whole hunt's peak RSS (measured: 118 MB): bounded me
 in_child = pytest.mark.skipif(not CHILD, reason="runs inside test_the_hunt_stays_within_its_memory_cap")
 
 
+@pytest.mark.cluster
 def test_the_hunt_stays_within_its_memory_cap():
     """Every fuzz test below, in a child process whose peak RSS is measured (RUSAGE_CHILDREN of a fresh
     wrapper holds only that child)."""

@@ -119,6 +119,7 @@ def test_inbound_links_delay_in_order_lose_by_identity_and_cut():
 
 # ------------------------------------------------------------------ the cluster
 
+@pytest.mark.cluster
 def test_a_cut_link_leaves_both_ends_out_and_heals(tmp_path, small):
     faults = tmp_path / "cut.toml"
     faults.write_text('[[faults]]\ntick = 40\naction = "cut"\nnode = "sensor/1"\npeer = "sensor/2"\n'
@@ -164,6 +165,7 @@ def _network(out, *columns: str) -> list[tuple]:
     return sorted(rows, key=lambda r: r[0])
 
 
+@pytest.mark.cluster
 def test_link_faults_need_neighbours_and_hosts_need_a_host(tmp_path):
     faults = tmp_path / "f.toml"
     faults.write_text('[[faults]]\ntick = 4\naction = "cut"\nnode = "sensor/1"\npeer = "sensor/3"\n')
@@ -182,6 +184,7 @@ def test_link_faults_need_neighbours_and_hosts_need_a_host(tmp_path):
 
 
 @needs_netns
+@pytest.mark.cluster
 def test_hosts_reproduce_the_engine_and_leave_nothing_behind(tmp_path, small):
     out = tmp_path / "h3"
     proc = run_up(SMALL, out, "--hosts", "3", "--run", "2")
@@ -222,6 +225,7 @@ def test_before_any_error_is_known_the_graph_colours_sensors_by_host(small):
 
 
 @needs_netns
+@pytest.mark.cluster
 def test_sigterm_and_a_crash_remove_the_namespaces(tmp_path):
     from cluster_helpers import long_small
 
@@ -258,6 +262,7 @@ def test_sigterm_and_a_crash_remove_the_namespaces(tmp_path):
 
 
 @needs_netns
+@pytest.mark.cluster
 def test_partition_of_a_host_and_its_return(tmp_path):
     from cluster_helpers import short_paper
 
@@ -290,6 +295,7 @@ def test_partition_of_a_host_and_its_return(tmp_path):
 
 
 @needs_netns
+@pytest.mark.cluster
 def test_the_plan_run_by_hand_in_two_namespaces_forms_a_cluster(tmp_path):
     tag = f"tasknet-{os.getpid()}-"
     ns = {"a": tag + "a", "b": tag + "b"}
@@ -342,6 +348,7 @@ def test_the_plan_run_by_hand_in_two_namespaces_forms_a_cluster(tmp_path):
 
 
 @needs_netns
+@pytest.mark.cluster
 def test_without_root_hosts_say_so_in_one_line(tmp_path):
     import shutil
     import tempfile
@@ -364,6 +371,7 @@ def test_without_root_hosts_say_so_in_one_line(tmp_path):
 
 
 @needs_netns
+@pytest.mark.cluster
 def test_a_hosts_file_places_nodes_and_its_links_limit_delay_and_lose(tmp_path, small):
     from cluster_helpers import long_small
 
@@ -393,6 +401,7 @@ def test_a_hosts_file_places_nodes_and_its_links_limit_delay_and_lose(tmp_path, 
 
 @needs_netns
 @pytest.mark.parametrize("loss", [0.2, 1.0])
+@pytest.mark.cluster
 def test_a_lossy_host_link_costs_messages_never_nodes(tmp_path, loss):
     # issue 34: a tick(t) lost before any came reached the far host's sensors as None and killed them
     hosts = tmp_path / "hosts.toml"

@@ -25,6 +25,7 @@ def _probe(where, **env) -> list[str]:
     return out.stdout.splitlines()
 
 
+@pytest.mark.cluster
 def test_a_fresh_build_is_imported_a_changed_source_is_not(tmp_path):
     where = tmp_path / "native"
     assert native.build(where, modules=("bus.clock",)) == 1
@@ -46,6 +47,7 @@ def test_a_fresh_build_is_imported_a_changed_source_is_not(tmp_path):
     assert native.build(where, modules=("bus.clock",)) == 1          # the build catches up
 
 
+@pytest.mark.cluster
 def test_a_build_for_another_interpreter_is_ignored(tmp_path):
     where = tmp_path / "native"
     native.build(where, modules=("bus.clock",))
@@ -55,6 +57,7 @@ def test_a_build_for_another_interpreter_is_ignored(tmp_path):
     assert _probe(where)[0].endswith("bus/clock.py")
 
 
+@pytest.mark.cluster
 def test_the_interpreted_sources_reproduce_the_engine_too(tmp_path, small):
     out = tmp_path / "pure"
     proc = subprocess.run(up_command(SMALL, out, "--no-rerun"), capture_output=True, text=True, cwd=ROOT,

@@ -8,9 +8,12 @@ import subprocess
 import sys
 import venv
 
+import pytest
+
 from cluster_helpers import ROOT
 
 
+@pytest.mark.cluster
 def test_the_wheel_installs_tasknet_alone_and_runs_a_shipped_scenario_outside_the_repo(tmp_path):
     # (a checkout on PYTHONPATH would be found, and pip would take it for an installed tasknet)
     clean = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}

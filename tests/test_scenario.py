@@ -163,6 +163,7 @@ def test_cli_usage_error_is_one_line(capsys):
     assert len(err) == 1 and "required" in err[0]
 
 
+@pytest.mark.cluster
 def test_cli_as_a_process_never_shows_a_traceback(tmp_path):
     path = _write(tmp_path, PAPER.read_text().replace("alpha = 0.29", "alpha = 0.5"))
     proc = subprocess.run([sys.executable, "-m", "tasknet.deploy", "check", path], capture_output=True, text=True, cwd=ROOT)

@@ -97,6 +97,7 @@ def test_credentials_are_private_and_name_their_role(tmp_path, small):
 
 
 @pytest.mark.parametrize("problem", ["missing", "plain peer", "mixed"])
+@pytest.mark.cluster
 def test_node_with_unusable_credentials_is_one_line_exit_2(tmp_path, small, problem):
     folder = tmp_path / "nowhere" if problem == "missing" else _issue(tmp_path / "cred", small)
     argv = {"missing": ["--connect", "tls/127.0.0.1:7447"],

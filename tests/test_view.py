@@ -28,6 +28,7 @@ def _columns(rrd, entity: str, *columns: str) -> list[tuple]:
     return sorted(rows, key=lambda r: r[0])
 
 
+@pytest.mark.cluster
 def test_the_recording_holds_log10_series_trails_and_colours_by_each_sensors_error(tmp_path, small):
     out = tmp_path / "run"
     proc = run_up(SMALL, out)
