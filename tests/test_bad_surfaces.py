@@ -178,8 +178,9 @@ def test_a_node_whose_connect_cannot_succeed_ends_on_a_signal(sig):
     proc = subprocess.Popen([sys.executable, "-m", "tasknet.deploy", "node", "plant", str(SMALL), "--connect",
                              "tcp/127.0.0.1:1"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
     try:
-        time.sleep(3)   # (inside zenoh.open: a native call no Python handler interrupts)
-        assert proc.poll() is None
+        said = proc.stderr.readline()   # (its first line comes just before zenoh.open, a native call that no
+        time.sleep(0.5)                 # Python handler interrupts, and which keeps trying for 60 s)
+        assert "joining run default at tcp/127.0.0.1:1 (giving up after 60 s)" in said and proc.poll() is None
         started = time.monotonic()
         proc.send_signal(sig)
         _, err = proc.communicate(timeout=10)
@@ -188,7 +189,6 @@ def test_a_node_whose_connect_cannot_succeed_ends_on_a_signal(sig):
         if proc.poll() is None:
             proc.kill()
     assert proc.returncode == 130 and "Traceback" not in err, err
-    assert "joining run default at tcp/127.0.0.1:1 (giving up after 60 s)" in err
     assert "stopped before it joined the run" in err
 
 
