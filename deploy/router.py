@@ -75,9 +75,10 @@ def main(argv: list[str] | None = None) -> int:
     try:
         session = open_session(zenoh_config("router", listen=args.listen, connect=args.connect, lease=args.lease,
                                             credentials=creds), stop.is_set)
-    except OpenInterrupted:
+    except OpenInterrupted:   # (its open goes on in a daemon thread: leave without interpreter finalization)
         print("tasknet router: stopped before it was listening", file=sys.stderr)
-        return 130
+        sys.stderr.flush()
+        os._exit(130)
     except (zenoh.ZError, CredentialsError) as exc:   # (an address not on this host, a port in use, ...)
         print(f"tasknet router: error: cannot listen on {', '.join(args.listen)}: "
               f"{str(exc).split(' at ')[0].splitlines()[0][:200]}", file=sys.stderr)
