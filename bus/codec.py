@@ -21,7 +21,7 @@ import msgpack
 import numpy as np
 from msgpack import unpackb
 
-from tasknet.bus import wire
+from tasknet.bus import entities, wire
 from tasknet.bus.keys import Keys, ParsedKey, is_role
 
 VERSION = 1
@@ -495,7 +495,7 @@ class Codec:
         if type(kind) is not str or kind not in TEL_KINDS:
             raise BadMessage(f"tel kind must be one of {', '.join(TEL_KINDS)}")
         # a sensor logs its own estimate and its events, nothing of anyone else's
-        if not role.startswith("sensor/") or entity not in (f"world/sensors/{role[7:]}", "events"):
+        if not role.startswith("sensor/") or entity not in (_own_entity(role), entities.EVENTS):
             raise BadMessage("tel entity is not the sender's")
         if type(raw) is not bytes or len(raw) % 8 or not 0 < len(raw) // 8 <= TEL_ROWS_MAX:
             raise BadMessage(f"tel t must be 1..{TEL_ROWS_MAX} int64")
@@ -523,3 +523,9 @@ class Codec:
         if not isinstance(stats, dict) or len(stats) > 64 or not all(
                 isinstance(k, str) and (v is None or isinstance(v, (int, float, str))) for k, v in stats.items()):
             raise BadMessage("stats must be a small map of numbers")
+
+
+def _own_entity(role: str) -> str | None:
+    """A relaying sensor's own Rerun entity (bus/entities.py), None for a role that is no sensor."""
+    tail = role[len("sensor/"):]
+    return entities.sensor(int(tail)) if role.startswith("sensor/") and tail.isdigit() else None

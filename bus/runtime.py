@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from tasknet.bus import codec
+from tasknet.bus import codec, entities
 from tasknet.bus.clock import Clock, stagger
 from tasknet.bus.codec import BadMessage, Codec, Message
 from tasknet.bus.impair import Impairment
@@ -428,7 +428,7 @@ def log_event(log: logging.Logger, events: RecordWriter | None, telemetry: Rows,
     if events is not None:
         events.append({"t": int(t), "wall": time.time(), "node": node, "level": level, "text": text,
                        "action": action or "", "target": target or ""})
-    telemetry.text("events", max(int(t), 0), f"{node}: {text}", level)
+    telemetry.text(entities.EVENTS, max(int(t), 0), f"{node}: {text}", level)
 
 
 def wait_for(rt: RoleRuntime, pending: Callable[[], int], interrupted: Callable[[], bool],

@@ -24,14 +24,15 @@ from typing import Any
 
 import numpy as np
 
+from tasknet.bus import entities
+
 log = logging.getLogger("tasknet.telemetry")
 
 APP_ID = "tasknet"
 TIMELINE = "tick"
 
 
-def entity_sensor(i: int) -> str:
-    return f"world/sensors/{i}"
+entity_sensor = entities.sensor   # (sensor i's own estimate: bus/entities.py)
 
 
 class Rows:

@@ -7,6 +7,8 @@ from typing import Any
 
 import numpy as np
 
+from tasknet.bus import entities
+from tasknet.bus.entities import CERTIFICATE, FAULT_MARKS, LOG10
 from tasknet.model.system import Scenario
 
 BALL_COLOR = (60, 120, 220)
@@ -64,9 +66,6 @@ def graph_edges(rr: Any, sc: Scenario, cut: set[frozenset[int]] = frozenset()) -
                          graph_type="undirected")
 
 
-FAULT_MARKS = "plots/error/faults"
-LOG10 = "plots/log10"   # errors and bounds as log10 series (they fall over five decades)
-CERTIFICATE = "plots/certificate"   # log10(||xhat_s - x|| / chi) and its zero line: above it, chi was false
 
 
 def scene(sc: Scenario) -> list[tuple[str, Callable[[Any], Any]]]:
@@ -76,10 +75,10 @@ def scene(sc: Scenario) -> list[tuple[str, Callable[[Any], Any]]]:
     radii = np.asarray(sc.ball_radii)
     refs = [np.asarray(ref.r)[:, :2] for ref in sc.references]
     return [
-        ("world/balls", lambda rr: rr.Ellipses2D(centers=centers, half_sizes=np.column_stack([radii, radii]),
+        (entities.BALLS, lambda rr: rr.Ellipses2D(centers=centers, half_sizes=np.column_stack([radii, radii]),
                                                  labels=[f"ball {k}" for k in range(len(radii))],
                                                  colors=[BALL_COLOR] * len(radii))),
-        ("world/references", lambda rr: rr.LineStrips2D(refs, colors=[(120, 120, 120)] * len(refs))),
+        (entities.REFERENCES, lambda rr: rr.LineStrips2D(refs, colors=[(120, 120, 120)] * len(refs))),
         # faults the launcher applied, marked on the error plot at the estimation error of that tick
         (FAULT_MARKS, lambda rr: rr.SeriesPoints(colors=[(230, 60, 60)], markers=[rr.components.MarkerShape.Cross],
                                                  names=["fault applied"], marker_sizes=[6.0])),
@@ -89,7 +88,7 @@ def scene(sc: Scenario) -> list[tuple[str, Callable[[Any], Any]]]:
           for name, color, label in SERIES),
         *((f"{CERTIFICATE}/{name}", (lambda rr, c=color, n=label: rr.SeriesLines(colors=[c], names=[n], widths=[1.5])))
           for name, color, label in CERTIFICATE_SERIES),
-        *((f"world/trail/{name}", (lambda rr, c=color: rr.LineStrips2D.from_fields(
+        *((entities.trail(name), (lambda rr, c=color: rr.LineStrips2D.from_fields(
             colors=[c], radii=rr.components.Radius.ui_points(2.0)))) for name, color in TRAILS),
     ]
 
@@ -127,9 +126,10 @@ def blueprint(rr: Any, sc: Scenario, last_tick: int | None = None) -> Any:
         rrb.Horizontal(
             rrb.Vertical(
                 rrb.Spatial2DView(name="state plane: x (white) and xhat_s (orange) trails, O(xhat_s, chi)",
-                                  origin="world", visual_bounds=rrb.VisualBounds2D(x_range=x_range, y_range=y_range)),
+                                  origin=entities.WORLD,
+                                  visual_bounds=rrb.VisualBounds2D(x_range=x_range, y_range=y_range)),
                 rrb.GraphView(name="sensor network: colour = own estimation error (green 1e-4 .. red 1e2), "
-                                   "larger = s(t), dark = dead", origin="network"),
+                                   "larger = s(t), dark = dead", origin=entities.NETWORK),
                 row_shares=[3, 2],
             ),
             rrb.Vertical(
@@ -140,7 +140,7 @@ def blueprint(rr: Any, sc: Scenario, last_tick: int | None = None) -> Any:
                                    contents=[f"$origin/{e}" for e in ("f", "g", "target_radius")], axis_x=span),
                 rrb.TimeSeriesView(name="certificate: log10 ||xhat_s - x|| / chi (above 0: chi was false)",
                                    origin=CERTIFICATE, axis_x=span),
-                rrb.TextLogView(name="events", origin="events"),
+                rrb.TextLogView(name="events", origin=entities.EVENTS),
                 row_shares=[2, 2, 1.5, 1.3],
             ),
             column_shares=[1, 1],

@@ -17,7 +17,7 @@ import time
 
 import numpy as np
 
-from tasknet.bus import codec
+from tasknet.bus import codec, entities
 from tasknet.bus.clock import CENTER_MARGIN, PACE_TICKS, beacon_at, realtime_lead
 from tasknet.bus.keys import HELLO, role_name
 from tasknet.bus.records import RecordWriter
@@ -443,16 +443,16 @@ def _telemetry(rt: RoleRuntime, sc: Scenario, t: int, eta: int, xhat_s: np.ndarr
         tel.end_tick()
         return
     target = min(eta + 1, sc.n_stages)
-    tel.points("world/xhat_s", t, xhat_s)
-    tel.points("world/r", t, d.r[0])
+    tel.points(entities.XHAT_S, t, xhat_s)
+    tel.points(entities.R, t, d.r[0])
     if np.isfinite(d.chi[0]):   # (an uncertified tick has no controlled ball)
-        tel.ellipse("world/controlled_ball", t, xhat_s, float(d.chi[0]))
-    tel.scalar("plots/bound/f", t, d.f[0])
-    tel.scalar("plots/bound/g", t, d.phi[0] + np.linalg.norm(d.r[0] - sc.ball_centers[target]))
-    tel.scalar("plots/bound/chi", t, float(d.chi[0]))
-    tel.scalar("plots/bound/phi", t, d.phi[0])
-    tel.scalar("plots/bound/target_radius", t, sc.ball_radii[target])
+        tel.ellipse(entities.CONTROLLED_BALL, t, xhat_s, float(d.chi[0]))
+    tel.scalar(entities.bound("f"), t, d.f[0])
+    tel.scalar(entities.bound("g"), t, d.phi[0] + np.linalg.norm(d.r[0] - sc.ball_centers[target]))
+    tel.scalar(entities.bound("chi"), t, float(d.chi[0]))
+    tel.scalar(entities.bound("phi"), t, d.phi[0])
+    tel.scalar(entities.bound("target_radius"), t, sc.ball_radii[target])
     cause = int(d.cause[0])
     if cause != NO_SWITCH:
-        tel.text("events", t, f"switch to stage {eta + 1} by {CAUSES[cause]} (f = {d.f[0]:.4g})")
+        tel.text(entities.EVENTS, t, f"switch to stage {eta + 1} by {CAUSES[cause]} (f = {d.f[0]:.4g})")
     tel.end_tick()

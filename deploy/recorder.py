@@ -14,12 +14,13 @@ from collections.abc import Callable
 
 import numpy as np
 
-from tasknet.bus import codec
+from tasknet.bus import codec, entities
+from tasknet.bus.entities import CERTIFICATE, FAULT_MARKS, LOG10
 from tasknet.bus.records import RecordWriter
 from tasknet.bus.runtime import log_event, scenario_codec
 from tasknet.bus.session import WAKE, Handshake, Node, lease_ms
 from tasknet.bus.telemetry import Telemetry
-from tasknet.bus.telemetry_scene import CERTIFICATE, FAULT_MARKS, LOG10, graph_edges, graph_nodes
+from tasknet.bus.telemetry_scene import graph_edges, graph_nodes
 from tasknet.deploy.cluster import Cluster
 from tasknet.model.certificate import TOLERANCE, switch_check
 from tasknet.model.membership import membership_report
@@ -143,13 +144,13 @@ class Recorder:
         self._graph(t, set(range(1, self.sc.n_sensors + 1)) - ids)
         if previous is None:
             self.show_links(self.cut, 0)
-        self.telemetry.scalar("plots/network/live_sensors", t, float(len(live)))
+        self.telemetry.scalar(entities.LIVE_SENSORS, t, float(len(live)))
 
     def _plot(self, t: int, x: np.ndarray, st: dict, tracking: float) -> None:
         """The errors (linear and log10), the bound's f and g, the target radius, and the trails."""
         tel, sc = self.telemetry, self.sc
-        tel.scalar("plots/error/estimation", t, self.est_error)
-        tel.scalar("plots/error/tracking", t, tracking)
+        tel.scalar(entities.ESTIMATION, t, self.est_error)
+        tel.scalar(entities.TRACKING, t, tracking)
         target = min(int(st["eta"]) + 1, sc.n_stages)
         for name, value in (("estimation", self.est_error), ("tracking", tracking), ("f", st["f"]),
                             ("g", st["phi"] + float(np.linalg.norm(st["r"] - sc.ball_centers[target]))),
@@ -159,7 +160,7 @@ class Recorder:
             for name, point in (("x", x), ("xhat_s", st["xhat_s"])):
                 self._trails[name].append(np.asarray(point, dtype=float)[:2])
                 if len(self._trails[name]) > 1:
-                    tel.strip(f"world/trail/{name}", t, np.array(self._trails[name]))
+                    tel.strip(entities.trail(name), t, np.array(self._trails[name]))
 
     def _certificate(self, t: int, x: np.ndarray, st: dict) -> None:
         """The truth against the center's certificate, as the ticks come (model/certificate.py does it exactly at
@@ -204,14 +205,14 @@ class Recorder:
         if dead is None:
             dead = {i for i in range(1, self.sc.n_sensors + 1) if i - 1 not in self.live_sensors}
         s, errors = self.current_s, dict(self.sensor_errors)
-        self.telemetry.at("network", t, lambda rr: graph_nodes(rr, self.sc, s, dead, self.hosts, errors))
+        self.telemetry.at(entities.NETWORK, t, lambda rr: graph_nodes(rr, self.sc, s, dead, self.hosts, errors))
         self._colours_at, self._errors_new = time.monotonic(), False
 
     def show_links(self, cut: set[frozenset[int]], t: int | None = None) -> None:
         """The graph's edges in Rerun from tick t (default: now) on: those of cut links left out."""
         self.cut = set(cut)
         edges = set(self.cut)
-        self.telemetry.at("network", max(self.last_tick, 0) if t is None else t,
+        self.telemetry.at(entities.NETWORK, max(self.last_tick, 0) if t is None else t,
                           lambda rr: graph_edges(rr, self.sc, edges))
 
     def pump(self, timeout: float, budget_s: float = 0.02, stop_at: int | None = None) -> int:
@@ -276,7 +277,7 @@ class Recorder:
             self._plot(t, x, st, tracking)
         if st["s"] != self.current_s:
             self.current_s = st["s"]
-            tel.text("events", t, f"s(t) = sensor {st['s']}")
+            tel.text(entities.EVENTS, t, f"s(t) = sensor {st['s']}")
             self._graph(t)
         elif self._errors_new and time.monotonic() - self._colours_at >= COLOURS_EVERY_S:
             self._graph(t)

@@ -19,7 +19,7 @@ import time
 
 import numpy as np
 
-from tasknet.bus import codec
+from tasknet.bus import codec, entities
 from tasknet.bus.clock import WARM_UP_S
 from tasknet.bus.keys import HELLO
 from tasknet.bus.runtime import RoleOptions, RoleRuntime, start_timeout, wait_until
@@ -112,7 +112,7 @@ def run_plant(sc: Scenario, opts: RoleOptions) -> int:
                 return rt.stopped(f"no u({t})")
             u, done, held = got
             rt.record({"t": t, "wall": time.time(), "x": x.tolist(), "u": u.tolist(), "held": held})
-            rt.telemetry.points("world/x", t, x)
+            rt.telemetry.points(entities.X, t, x)
             rt.telemetry.end_tick()
             if done or t + 1 >= sc.horizon:
                 break
