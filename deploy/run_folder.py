@@ -25,6 +25,16 @@ SUMMARY_OPTIONAL = {"outcome": str, "reason": str, "events": list, "certificate"
                     "faults": list, "time_mode": str, "first_run": int, "errors": dict, "bound": str,
                     "complete": bool, "restarted": list, "messages": dict}
 SWITCH_FIELDS = {"t": int, "to_eta": int, "cause": str}
+# summary.json: certificate (model/certificate.audit): the fields report, compare and chaos read
+CERT_NUMBERS = ("ticks_checked", "uncertified_ticks", "chi_violations", "phi_violations")
+CERT_OPTIONAL = {"bound": str, **dict.fromkeys(CERT_NUMBERS, int), "unsafe_switches": int, "switches": list,
+                 "first_violation": (dict, type(None)), "worst_ratio": (*NUMBER, type(None)),
+                 "worst_phi_ratio": (*NUMBER, type(None)), "realised": (dict, type(None)), "faulted": bool,
+                 "steps_assumed": int}
+CERT_SWITCH_FIELDS = {"t": int, "to_eta": int, "cause": str, "inside": bool}
+CERT_SWITCH_OPTIONAL = {"margin": NUMBER, "distance": NUMBER, "radius": NUMBER}
+REALISED_OPTIONAL = {"method": str, **dict.fromkeys(CERT_NUMBERS, int), "first_violation": (dict, type(None)),
+                     "worst_ratio": (*NUMBER, type(None)), "worst_phi_ratio": (*NUMBER, type(None))}
 RUN_FILE_FIELDS = {"run_id": str, "pids": dict}
 RUN_FILE_OPTIONAL = {"launcher_pid": (int, type(None)), "planned": bool, "started_at": NUMBER, "topology": str,
                      "credentials": (str, type(None)), "hosts": (dict, type(None)), "out": str}
@@ -80,13 +90,18 @@ def read_summary(run_dir: Path) -> dict:
             raise RunFolderError(f"{where}: events[{k}]: must be an object, got {_json_name(e)}")
     cert = summary.get("certificate")
     if cert is not None:
-        for name in ("realised",):
-            if name in cert and not isinstance(cert[name], (dict, type(None))):
-                raise RunFolderError(f"{where}: certificate.{name}: must be an object")
-        for k, w in enumerate(cert.get("switches") or []):
-            if not isinstance(w, dict):
-                raise RunFolderError(f"{where}: certificate.switches[{k}]: must be an object")
+        _check_certificate(cert, f"{where}: certificate")
     return summary
+
+
+def _check_certificate(cert: dict, where: str) -> None:
+    _fields(cert, {}, CERT_OPTIONAL, where)
+    for k, w in enumerate(cert.get("switches") or []):
+        if not isinstance(w, dict):
+            raise RunFolderError(f"{where}.switches[{k}]: must be an object, got {_json_name(w)}")
+        _fields(w, CERT_SWITCH_FIELDS, CERT_SWITCH_OPTIONAL, f"{where}.switches[{k}]")
+    if cert.get("realised") is not None:
+        _fields(cert["realised"], {}, REALISED_OPTIONAL, f"{where}.realised")
 
 
 def read_trace(run_dir: Path, columns: tuple[str, ...] = tuple(TRACE_COLUMNS)):
