@@ -28,7 +28,7 @@ SENSOR_SPAN = 0.6
 # the 30 that came together every 5th tick queued before s(t)'s estimate at the center, and in a slow
 # hour cost the paper scenario 6-9 % of its ticks a second (in a faster one nothing measurable;
 # 2026-12-18).  A sensor that resynchronises is waited for too, at its beacon's tick, for
-# center.process.RESYNC_WAIT_S at most: it rejoins where the run waits.
+# center.pace.RESYNC_WAIT_S at most: it rejoins where the run waits.
 PACE_TICKS = 5
 
 

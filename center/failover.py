@@ -1,0 +1,170 @@
+"""Which sensor the center reads (model/failover.py, interpretations I22, I23): s(t); its backup s_next for a tick
+when s(t)'s estimate is late, lost or withheld while it resynchronises; the backup for the rest of the stage when
+s(t) is gone; a sensor of a detectable part when s(t)'s part of the live (or realised) graph is not; open loop when
+no estimate comes."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from tasknet.bus.clock import CENTER_MARGIN
+from tasknet.bus.keys import role_name
+from tasknet.bus.runtime import RoleRuntime, wait_until
+from tasknet.center.certificate import CenterCertificate
+from tasknet.center.inbox import CenterInbox
+from tasknet.center.pace import RESYNC_WAIT_S
+from tasknet.model.control import CenterLaw
+from tasknet.model.failover import backup_sensor, detectable_sensors, hop_matrix
+from tasknet.model.system import Scenario
+
+LOCKSTEP_RESTARTS = 5   # a final-estimate watchdog starts over at most this often for a frozen plant
+
+
+def next_sensor(sc: Scenario, eta: int) -> int:
+    """The sensor that becomes s(t+1) if stage eta switches now (0-based)."""
+    return int(sc.schedule[min(eta + 1, sc.n_stages - 1)])
+
+
+def live_sensors(sc: Scenario, alive: set[str]) -> set[int]:
+    """The sensors (0-based) whose liveliness tokens are alive."""
+    return {i for i in range(sc.n_sensors) if role_name("sensor", i + 1) in alive}
+
+
+def missed(mode: str) -> bool:
+    """s(t) alive but its estimate did not come (late, or lost): the modes reported on change only."""
+    return mode.startswith("sensor ") and any(f" {why}" in mode for why in ("late", "lost", "resynchronising"))
+
+
+class Failover:
+    def __init__(self, rt: RoleRuntime, sc: Scenario, law: CenterLaw, inbox: CenterInbox, alive: set[str],
+                 cert: CenterCertificate | None) -> None:
+        self.rt, self.sc, self.law, self.inbox, self.alive, self.cert = rt, sc, law, inbox, alive, cert
+        self.backup = next_sensor(sc, 0)   # s_next of the last decision sent: its final estimate is always sent
+        self.hops = hop_matrix(sc.adjacency)   # asked every tick of the last stage (s_next = s there)
+        self._chosen: dict[tuple, int] = {}   # (eta, s, token changes, graph changes) -> s_next
+        self._parts_seen: tuple[int, int] | None = None   # (token changes, graph changes) last looked at
+
+    # -- the decision sent with u(t): who is s(t+1), and who stands by -------------------------------------
+    def decision(self) -> tuple[int, int, int, int]:
+        """{eta, t_eta, s, s_next} (1-based sensors) valid at the next tick: the sensors' tick message."""
+        law, sc = self.law, self.sc
+        eta, s_then = int(law.state.eta[0]), int(law.sensor()[0])
+        nxt = next_sensor(sc, eta)
+        if role_name("sensor", nxt + 1) not in self.alive or nxt == s_then:
+            memo = (eta, s_then, self.rt.token_changes, self._graph_changes())   # (the last stage asks every tick)
+            if memo not in self._chosen:
+                self._chosen.clear()
+                other = backup_sensor(sc, eta, s_then, live_sensors(sc, self.alive), self.hops, self._realised_graph())
+                self._chosen[memo] = s_then if other is None else other
+            nxt = self._chosen[memo]
+        self.backup = nxt
+        return eta, int(law.state.t_eta[0]), s_then + 1, nxt + 1
+
+    def _graph_changes(self) -> int:
+        return self.cert.changes if self.cert is not None else 0
+
+    def _realised_graph(self) -> np.ndarray | None:
+        """The graph as the sensors' reports have it (--bound tight), cut links left out; else the scenario's."""
+        cert = self.cert
+        return cert.realised_adjacency() if cert is not None and cert.realised.deviating else None
+
+    def leave_undetectable_part(self, t: int) -> None:
+        """I22 (model/failover.py): a live s(t+1) in a part of the live graph that cannot estimate the
+        state alone is left, from tick t+1, for the sensor of a part that can (looked at on token changes and,
+        with --bound tight, on the sensors' reports: a cut link is seen there, not in the tokens)."""
+        seen = (self.rt.token_changes, self._graph_changes())
+        if self._parts_seen == seen:
+            return
+        self._parts_seen = seen
+        sc, law = self.sc, self.law
+        live, s_then = live_sensors(sc, self.alive), int(law.sensor()[0])
+        if s_then not in live:
+            return   # gone: fail_over's business when its estimate does not come
+        adj = self._realised_graph()
+        good = detectable_sensors(sc, live, adj)
+        if s_then in good or not good:
+            return
+        other = backup_sensor(sc, int(law.state.eta[0]), s_then, live, self.hops, adj)
+        if other is not None and other in good:
+            law.reassign(other, t + 1)
+            self.rt.counters.failovers += 1
+            self.rt.event(t, f"sensor {s_then + 1}'s part of the {'realised' if adj is not None else 'live'} graph "
+                             f"is not collectively detectable; reading sensor {other + 1} from tick {t + 1}", "WARN")
+
+    # -- the estimate of tick t ------------------------------------------------------------------------------
+    def estimate_for(self, t: int, s: int) -> tuple[np.ndarray | None, int, str]:
+        """xhat_{s(t)}(t), failing over when s(t) is gone: (estimate or None, the sensor used, what happened)."""
+        finals, backup = self.inbox.finals, self.backup
+        resynchronising = self.wait_final(t, s)
+        if finals.get((t, s)) is not None:
+            return finals.pop((t, s)), s, "normal"
+        if role_name("sensor", s + 1) not in self.alive and (t, s) not in finals:
+            return self._fail_over(t, s)
+        # s(t) is alive but late, or its estimate was lost (lock-step: its null message came), or it is
+        # resynchronising (no `ready` token, agents/process.py _rejoin): read the backup for this tick only
+        # (a late or lost estimate is no reason to change s(t))
+        why = "lost" if finals.pop((t, s), 0) is None else "resynchronising" if resynchronising else "late"
+        if backup != s:
+            if why != "late":   # the backup's estimate is on its way: wait for it as for s(t)'s
+                self.wait_final(t, backup)
+            if finals.get((t, backup)) is not None:
+                self.rt.counters.failovers += 1
+                return finals.pop((t, backup)), backup, f"sensor {s + 1} {why}, read sensor {backup + 1}"
+        self.rt.counters.open_loop += 1
+        return None, s, f"sensor {s + 1} {why}, open loop"
+
+    def _fail_over(self, t: int, s: int) -> tuple[np.ndarray | None, int, str]:
+        """s(t) is gone: the backup takes over for the rest of the stage (model/failover.py)."""
+        rt, law, finals, backup = self.rt, self.law, self.inbox.finals, self.backup
+        live = live_sensors(self.sc, self.alive)
+        if backup in live and backup != s:
+            # the backup (s_next of the last tick) sent its final estimate for this very tick
+            self.wait_final(t, backup)
+            if finals.get((t, backup)) is not None:
+                law.reassign(backup, t)
+                rt.counters.failovers += 1
+                rt.event(t, f"failover: sensor {s + 1} is gone; reading sensor {backup + 1}", "WARN")
+                return finals.pop((t, backup)), backup, f"failover from sensor {s + 1} to {backup + 1}"
+        nxt = backup_sensor(self.sc, int(law.state.eta[0]), s, live)
+        if nxt is not None:
+            law.reassign(nxt, t + 1)   # its estimate comes from the next tick on
+        rt.counters.open_loop += 1
+        rt.event(t, f"open loop: no estimate from sensor {s + 1} (gone); predicting open loop"
+                 + (f", reading sensor {nxt + 1} next" if nxt is not None else ", no live sensor"), "WARN")
+        return None, s, "open loop" + (f", then sensor {nxt + 1}" if nxt is not None else ", no live sensor")
+
+    def wait_final(self, t: int, sensor: int) -> bool:
+        """Until sensor's (0-based) final estimate for tick t is here or the sensor is gone; True if the sensor
+        was resynchronising meanwhile (no `ready` token: its final for t will not come).
+
+        Realtime: a resynchronising sensor is not waited for.  Lock-step: it is, until it holds `ready`
+        again (a restart takes a second or two; not waiting would let the center race on open loop while
+        nothing paces it), for RESYNC_WAIT_S at most; and a watchdog during which the plant's token went
+        (frozen, or reconnecting) starts over, up to LOCKSTEP_RESTARTS times: the estimate waits for
+        y(t), and y(t) for the plant."""
+        rt, inbox = self.rt, self.inbox
+        role = role_name("sensor", sensor + 1)
+        realtime = rt.clock.realtime
+        # lock-step: the watchdog; realtime: u(t) must reach the plant by t0 + (t+1) P
+        timeout = rt.clock.timeout(t + 1 - CENTER_MARGIN)
+        unready_at: float | None = None   # when it was first seen resynchronising
+
+        def done() -> bool:
+            nonlocal unready_at
+            if (t, sensor) in inbox.finals or role not in self.alive:
+                return True
+            if role not in inbox.ready:
+                if unready_at is None:
+                    unready_at = time.monotonic()
+                return realtime or time.monotonic() - unready_at > RESYNC_WAIT_S
+            return unready_at is not None   # resynchronised meanwhile: it starts from a later tick
+
+        keys, L = rt.keys, self.sc.L
+        for _ in range(1 if realtime else LOCKSTEP_RESTARTS + 1):
+            inbox.plant_gone = False
+            if wait_until(rt, done, inbox.on_message, timeout, recover=lambda: [keys.est(sensor + 1, t, L)]) \
+                    or not (inbox.plant_gone or rt.node.is_parked(role)):   # (the plant or this sensor frozen: again)
+                break
+        return unready_at is not None and (t, sensor) not in inbox.finals
