@@ -18,6 +18,10 @@ keeps the last one.  In lock-step a message lost by a loss fault comes as its nu
 and counts as missing at once.  A restarted sensor, or one that was paused while the run went on,
 rejoins: it takes tick and eta from the tick(t) its y(t) carries and seeds its estimate with the mean of its
 neighbours' latest iterates (_rejoin).
+
+The loop (Sensor.run) feeds Algorithm 2's step (Sensor.step, its rounds in Sensor._consensus); beside it the named
+parts: the start (Sensor._start), the rejoin (_rejoin, _seed), the realtime skip (_Skips), the inbox with its
+express lane and asking again (agents/inbox.py) and the reports for the certificate (agents/reports.py).
 """
 
 from __future__ import annotations
@@ -28,11 +32,10 @@ import numpy as np
 
 from tasknet.agents.inbox import Inbox
 from tasknet.agents.reports import StepReports
-from tasknet.bus import codec
+from tasknet.bus import codec, entities
 from tasknet.bus.clock import SENSOR_SPAN, WARM_UP_S, beacon_at
 from tasknet.bus.keys import HELLO, role_name
 from tasknet.bus.runtime import RoleOptions, RoleRuntime, start_timeout, wait_for, wait_until
-from tasknet.bus.telemetry import entity_sensor
 from tasknet.model.estimator import consensus_step, gathered_update, local_update_matrix, prediction
 from tasknet.model.graph import neighbours
 from tasknet.model.reference import ReferenceTable
@@ -47,15 +50,28 @@ OWN_SEED_MAX_TICKS = 50   # ... if it is at most this many ticks old (open-loop 
 SETTLE_S = 0.3        # a rejoining sensor first lets stale queued messages pass
 
 
+class _Stop(Exception):
+    """The run cannot go on for this sensor (the reason, for its log and exit code)."""
+
+
 def run_sensor(sc: Scenario, opts: RoleOptions, sensor_id: int) -> int:
-    i = sensor_id - 1
-    role = role_name("sensor", sensor_id)
-    rt = RoleRuntime(sc, opts, role)
-    keys = rt.keys
+    rt = RoleRuntime(sc, opts, role_name("sensor", sensor_id))
     try:
-        nbrs = [int(j) + 1 for j in neighbours(sc.adjacency)[i]]
-        table = ReferenceTable.build(sc.references, sc.A, sc.B)
-        update = {on: local_update_matrix(sc.A, sc.B, sc.K, sc.G[i], sc.C[i], on) for on in (False, True)}
+        return Sensor(rt, sc, opts, sensor_id).run()
+    finally:
+        rt.close()
+
+
+class Sensor:
+    """Algorithm 2 at sensor `sensor_id` (1-based), fed by the bus."""
+
+    def __init__(self, rt: RoleRuntime, sc: Scenario, opts: RoleOptions, sensor_id: int) -> None:
+        self.rt, self.sc, self.id, self.i, keys = rt, sc, sensor_id, sensor_id - 1, rt.keys
+        self.restarted = opts.rejoin
+        self.nbrs = nbrs = [int(j) + 1 for j in neighbours(sc.adjacency)[self.i]]
+        self.table = ReferenceTable.build(sc.references, sc.A, sc.B)
+        self.update = {on: local_update_matrix(sc.A, sc.B, sc.K, sc.G[self.i], sc.C[self.i], on)
+                       for on in (False, True)}
         rt.node.subscribe(keys.y_of(sensor_id))
         rt.node.subscribe(keys.tick_all())   # the end of the run (tick(t) comes with y(t))
         for j in nbrs:
@@ -64,152 +80,199 @@ def run_sensor(sc: Scenario, opts: RoleOptions, sensor_id: int) -> int:
             # round 0 reaches the neighbours, round L the center (the same key when L = 0)
             rt.start_handshake(sorted({keys.est(sensor_id, HELLO, 0), keys.est(sensor_id, HELLO, sc.L)}),
                                {"plant", "center"} | {role_name("sensor", j) for j in nbrs})
-        alive = rt.watch_alive({role_name("sensor", j) for j in nbrs})
-        synced = rt.watch_ready({role_name("sensor", j) for j in nbrs})   # neighbours not resynchronising
-        box = Inbox(rt, nbrs, alive, syncing=opts.rejoin, synced=synced)
-        reports = StepReports(rt, sensor_id, nbrs, sc.L)   # what the center's certificate needs (I24)
-        degree_max = len(nbrs)
-        on_message = box.on_message
-        clock = rt.clock
-        _rehearse(rt, sc, table, update, sensor_id, nbrs)
+        self.alive = rt.watch_alive({role_name("sensor", j) for j in nbrs})
+        self.synced = rt.watch_ready({role_name("sensor", j) for j in nbrs})   # neighbours not resynchronising
+        self.box = Inbox(rt, nbrs, self.alive, syncing=opts.rejoin, synced=self.synced)
+        self.reports = StepReports(rt, sensor_id, nbrs, sc.L)   # what the center's certificate needs (I24)
+        self.degree_max = len(nbrs)
+        self.last_tick: dict | None = None   # the newest decision known (a lost tick(t) steps on it)
+        self.skips = _Skips(rt)
+        _rehearse(rt, sc, self.table, self.update, sensor_id, nbrs)
 
-        if opts.rejoin:
-            start = _rejoin(rt, sc, box, nbrs, synced, "restarted", reports)
-            if start is None:
-                return 0 if box.finished() else rt.stopped("could not rejoin")
-            t, xhat = start
-        else:
-            # tick 0, and every neighbour's tokens seen (else it would count as dead in round 0)
-            def started() -> bool:
-                return box.finished() or (0 in box.ticks and len(alive) == len(synced) == len(nbrs))
-
-            if not wait_until(rt, lambda: started() or clock.started, on_message, start_timeout(sc.n_sensors)):
-                return rt.stopped("no tick 0")
-            if not started():   # realtime: t0 was announced ahead; warm up just before it (bus/clock.py)
-                wait_until(rt, started, on_message, max(0.0, clock.timeout(0) - WARM_UP_S))
-                _rehearse(rt, sc, table, update, sensor_id, nbrs)
-            if not wait_until(rt, started, on_message, start_timeout(sc.n_sensors)):
-                return rt.stopped("no tick 0")
-            t, xhat = 0, np.array(sc.initial_estimate, dtype=float)
-            _record(rt, t, xhat)
-        rt.release()
-        last_tick: dict | None = None   # the newest decision known (a lost tick(t) steps on it)
-        skips = _Skips(rt)
-        while not box.finished():
-            rt.tick = t
-            if clock.realtime and clock.started and last_tick is not None:
-                present = min(clock.current_tick(), sc.horizon - 1)   # (the wall clock runs on past the run)
-                if present >= t + SKIP_LAG and not box.frozen and not box.behind():
-                    # overloaded: step t is past its deadline already; predict up to the present, go on there
-                    t, xhat = skips.skip(sc, table, box, t, xhat, last_tick, present, reports)
-                    continue
-            if box.behind():
-                # its own estimate predicted forward, if it is recent enough to seed from (a long pause: not)
-                fresh = last_tick is not None and box.newest - t <= OWN_SEED_MAX_TICKS
-                start = _rejoin(rt, sc, box, nbrs, synced, "fell behind", reports,
-                                own=_predictor(sc, table, t, xhat, last_tick) if fresh else None)
-                if start is None:
-                    return 0 if box.finished() else rt.stopped("could not rejoin")
-                t, xhat = start
-                continue
-            if box.inputs_missing(t):   # (in a healthy lock-step tick the next sample is y(t))
-                rt.expect({keys.y(sensor_id, t): t}, 1, on_message, clock.timeout(t + 1, scale=6))
-            have = not box.inputs_missing(t) or \
-                wait_for(rt, lambda t=t: box.inputs_missing(t), box.interrupted, on_message,
-                         clock.timeout(t + 1, scale=6), recover=lambda t=t: box.inputs_keys(t))
-            if box.interrupted():
-                continue
-            if not have and not clock.realtime:
-                return rt.stopped(f"no y({t})")
-            tick = box.ticks.pop(t, None)
-            y_t = box.y.pop(t, None)
-            # late (realtime) or lost (a null message came); or the plant held u(t-1), and tick(t) is the
-            # last decision it had (its s and s_next read on, so no final in case: that would be 30 more)
-            stale = tick is None or tick["held"]
-            if stale or y_t is None:
-                rt.counters.missing_inputs += 1
-            last_tick = last_tick or _opening_decision(sc)   # (tick(t) lost before any came: a lossy link)
-            dev = _deviation(y_t is not None, tick or last_tick, stale)   # what the realised map needs (I24)
-            reports.begin(t, y_t is not None, dev.get("tk"))
-            # on the last tick's eta and s; lock-step: send the final in case it is s(t) (the center waits for it).
-            # Realtime: only as the s or s_next of that decision; the center waits for nobody past its deadline,
-            # and every sensor's final in case, once y(t) came late to most, made s(t)'s late too (2026-12-18)
-            guessing = tick is None and not clock.realtime
-            tick = tick or last_tick
-            if y_t is None:
-                y_t = sc.C[i] @ xhat   # no measurement in time: predict without correction
-            last_tick = tick
-            r, u_r = table.lookup_one(tick["eta"], t, tick["t_eta"])
-            xbar = gathered_update(update[t >= sc.T_u], xhat, y_t, r, u_r)   # local_update, gathered
-            # (lock-step: every PACE_TICKS a beacon for the center's pace too, bus/clock.py)
-            may_be_s = guessing or sensor_id in (tick["s"], tick["s_next"]) or \
-                (not clock.realtime and beacon_at(sensor_id, t + 1))
-            received, summed, missed = [], [], 0
-            for l in range(sc.L + 1):
-                if l == sc.L:
-                    reports.end()   # (before the final: the center reads the report first)
-                if l < sc.L or may_be_s:
-                    count = reports.newest if l == sc.L else 0   # (the center's: finals only)
-                    payload = codec.est_msg(sensor_id, t + 1, l, xbar, reports.wire(), count)
-                    rt.send(keys.est(sensor_id, t + 1, l), payload, ("est", t + 1, sensor_id, l))
-                if l == sc.L:
-                    break
-                got = box.iterates.setdefault((t + 1, l), {})
-
-                def missing(got: dict = got, t: int = t, l: int = l) -> list[int]:
-                    # waited-for neighbours whose iterate is neither here nor known not to come (agents/inbox.py)
-                    return [j for j in nbrs
-                            if j not in got and box.expected(j, t + 1) and not box.overtaken(j, t + 1, l)]
-
-                # (lock-step: 6 watchdogs, as for y(t): a plant frozen while it published y(t) holds some
-                # neighbours back that long, and what was lost is asked again)
-                round_end = t + 1 + SENSOR_SPAN * (l + 1) / sc.L
-                if len(got) < degree_max and rt.express():
-                    box.express_round(t + 1, l, got, missing(), clock.timeout(round_end, scale=6))
-                # (every neighbour's iterate here: nothing is missing, and nothing to ask of the inbox)
-                if len(got) < degree_max:
-                    wait_for(rt, lambda got=got, missing=missing: 0 if len(got) == degree_max else len(missing()),
-                             box.interrupted, on_message, clock.timeout(round_end, scale=6),
-                             recover=lambda m=missing, t=t, l=l: [keys.est(j, t + 1, l) for j in m()])
-                if box.interrupted():   # the run ended (or moved on) during this round
-                    break
-                present = [j for j in nbrs if got.get(j) is not None]   # sorted by id: the sum order is fixed
-                if len(present) < degree_max:
-                    left_out = [j for j in nbrs if j not in got and not box.expected(j, t + 1)]
-                    rt.counters.left_out_dead += len(left_out)
-                    lost = sum(1 for j in nbrs if j in got and got[j] is None)   # null messages: no deadline passed
-                    missed += degree_max - len(present) - len(left_out) - lost
-                received.append(len(present))
-                summed.append(present)
-                reports.summed(l, present, box.cones_of(t + 1, l, present))
-                xbar = consensus_step(xbar, [got[j] for j in present], sc.alpha)
-                del box.iterates[(t + 1, l)]
-            if box.interrupted():
-                reports.end()   # (what the step did so far may have left in its iterates)
-                continue
-            rt.counters.missed += missed
-            xhat = xbar
-            t += 1
-            box.advance(t)
-            degree, rounds = (received[-1] if received else 0), sum(1 for k in received if k > 0)
-            rt.health.update(degree=degree, rounds=rounds, phase="running")
-            if any(len(p) < degree_max for p in summed):
-                dev["P"] = summed
-            _record(rt, t, xhat, received, missed, degree, rounds, dev)
-            if rt.telemetry.enabled:
-                rt.telemetry.points(entity_sensor(sensor_id), t, xhat)
-            rt.telemetry.end_tick()
-        if box.done_at is None:
-            # leave once the center has read the last final (it says done after that); else on a loaded
-            # machine this token's going, and 29 others', can overtake that final to the center (realtime:
-            # the center then read it late and the plant held the last u; at most until one tick later)
-            wait_until(rt, lambda: box.done_at is not None, on_message,
-                       clock.timeout(sc.horizon + 1) if clock.realtime else clock.timeout(sc.horizon),
-                       recover=lambda: [keys.tick(sc.horizon)])
-        rt.log.info("%s: done at tick %s", role, box.done_at)
+    def run(self) -> int:
+        rt, box = self.rt, self.box
+        try:
+            t, xhat = self._start()
+            rt.release()
+            while not box.finished():
+                rt.tick = t
+                present = self._behind_the_clock(t)
+                if present is not None:   # overloaded: predict up to the present, go on there
+                    t, xhat = self.skips.skip(self.sc, self.table, box, t, xhat, self.last_tick, present,
+                                              self.reports)
+                elif box.behind():
+                    t, xhat = self._fall_back(t, xhat)
+                else:
+                    inputs = self._inputs(t)
+                    xbar = None if inputs is None else self.step(t, xhat, *inputs)
+                    if xbar is not None:
+                        t, xhat = t + 1, xbar
+        except _Stop as stop:
+            return 0 if box.finished() else rt.stopped(str(stop))
+        self._leave()
         return 0
-    finally:
-        rt.close()
+
+    # -- the start, the rejoin, the skip: where the loop is not Algorithm 2's next step ------------------
+    def _start(self) -> tuple[int, np.ndarray]:
+        """(0, the initial estimate) once tick 0 is here and every neighbour's tokens are seen (else it would count
+        as dead in round 0); a restarted sensor rejoins the running cluster instead."""
+        rt, clock, on_message = self.rt, self.rt.clock, self.box.on_message
+        if self.restarted:
+            return self._rejoin("restarted")
+        timeout = start_timeout(self.sc.n_sensors)
+        if not wait_until(rt, lambda: self._started() or clock.started, on_message, timeout):
+            raise _Stop("no tick 0")
+        if not self._started():   # realtime: t0 was announced ahead; warm up just before it (bus/clock.py)
+            wait_until(rt, self._started, on_message, max(0.0, clock.timeout(0) - WARM_UP_S))
+            _rehearse(rt, self.sc, self.table, self.update, self.id, self.nbrs)
+        if not wait_until(rt, self._started, on_message, timeout):
+            raise _Stop("no tick 0")
+        xhat = np.array(self.sc.initial_estimate, dtype=float)
+        _record(rt, 0, xhat)
+        return 0, xhat
+
+    def _started(self) -> bool:
+        box, n = self.box, self.degree_max
+        return box.finished() or (0 in box.ticks and len(self.alive) == len(self.synced) == n)
+
+    def _rejoin(self, why: str, own: _Predictor | None = None) -> tuple[int, np.ndarray]:
+        start = _rejoin(self.rt, self.sc, self.box, self.nbrs, why, self.reports, own)
+        if start is None:
+            raise _Stop("could not rejoin")
+        return start
+
+    def _fall_back(self, t: int, xhat: np.ndarray) -> tuple[int, np.ndarray]:
+        """Fell behind (paused, or partitioned, while the run went on): rejoin, from its own estimate predicted
+        forward if it is recent enough to seed from (a long pause: not)."""
+        fresh = self.last_tick is not None and self.box.newest - t <= OWN_SEED_MAX_TICKS
+        return self._rejoin("fell behind", _Predictor(self.sc, self.table, t, xhat, self.last_tick) if fresh else None)
+
+    def _behind_the_clock(self, t: int) -> int | None:
+        """Realtime: the wall clock's tick when step t is past its deadline already (SKIP_LAG behind), else None."""
+        clock, box = self.rt.clock, self.box
+        if not (clock.realtime and clock.started and self.last_tick is not None):
+            return None
+        present = min(clock.current_tick(), self.sc.horizon - 1)   # (the wall clock runs on past the run)
+        return present if present >= t + SKIP_LAG and not box.frozen and not box.behind() else None
+
+    def _inputs(self, t: int) -> tuple[dict | None, np.ndarray | None] | None:
+        """(tick(t), y_i(t)), either None where it did not come in time; None: the run ended or moved on."""
+        rt, box, clock, keys = self.rt, self.box, self.rt.clock, self.rt.keys
+        if box.inputs_missing(t):   # (in a healthy lock-step tick the next sample is y(t))
+            rt.expect({keys.y(self.id, t): t}, 1, box.on_message, clock.timeout(t + 1, scale=6))
+        have = not box.inputs_missing(t) or \
+            wait_for(rt, lambda: box.inputs_missing(t), box.interrupted, box.on_message,
+                     clock.timeout(t + 1, scale=6), recover=lambda: box.inputs_keys(t))
+        if box.interrupted():
+            return None
+        if not have and not clock.realtime:
+            raise _Stop(f"no y({t})")
+        return box.ticks.pop(t, None), box.y.pop(t, None)
+
+    def _leave(self) -> None:
+        """Leave once the center has read the last final (it says done after that); else on a loaded machine this
+        token's going, and 29 others', can overtake that final to the center (realtime: the center then read it
+        late and the plant held the last u; at most until one tick later)."""
+        rt, box, clock, sc = self.rt, self.box, self.rt.clock, self.sc
+        if box.done_at is None:
+            wait_until(rt, lambda: box.done_at is not None, box.on_message,
+                       clock.timeout(sc.horizon + 1) if clock.realtime else clock.timeout(sc.horizon),
+                       recover=lambda: [rt.keys.tick(sc.horizon)])
+        rt.log.info("%s: done at tick %s", rt.role, box.done_at)
+
+    # -- Algorithm 2 -----------------------------------------------------------------------------------------
+    def step(self, t: int, xhat: np.ndarray, tick: dict | None, y_t: np.ndarray | None) -> np.ndarray | None:
+        """xhat_i(t) -> xhat_i(t+1): the local update, L consensus rounds, the final to the center; None if the
+        run ended or moved on during the rounds."""
+        rt, sc, reports, box = self.rt, self.sc, self.reports, self.box
+        # late (realtime) or lost (a null message came); or the plant held u(t-1), and tick(t) is the
+        # last decision it had (its s and s_next read on, so no final in case: that would be 30 more)
+        stale = tick is None or tick["held"]
+        if stale or y_t is None:
+            rt.counters.missing_inputs += 1
+        last = self.last_tick or _opening_decision(sc)   # (tick(t) lost before any came: a lossy link)
+        dev = _deviation(y_t is not None, tick or last, stale)   # what the realised map needs (I24)
+        reports.begin(t, y_t is not None, dev.get("tk"))
+        # on the last tick's eta and s; lock-step: send the final in case it is s(t) (the center waits for it).
+        # Realtime: only as the s or s_next of that decision; the center waits for nobody past its deadline,
+        # and every sensor's final in case, once y(t) came late to most, made s(t)'s late too (2026-12-18)
+        guessing = tick is None and not rt.clock.realtime
+        tick = self.last_tick = tick or last
+        if y_t is None:
+            y_t = sc.C[self.i] @ xhat   # no measurement in time: predict without correction
+        r, u_r = self.table.lookup_one(tick["eta"], t, tick["t_eta"])
+        xbar = gathered_update(self.update[t >= sc.T_u], xhat, y_t, r, u_r)   # local_update, gathered
+        # (lock-step: every PACE_TICKS a beacon for the center's pace too, bus/clock.py)
+        may_be_s = guessing or self.id in (tick["s"], tick["s_next"]) or \
+            (not rt.clock.realtime and beacon_at(self.id, t + 1))
+        rounds = self._consensus(t + 1, xbar, may_be_s)
+        if box.interrupted():   # the run ended (or moved on) during this step
+            reports.end()   # (what the step did so far may have left in its iterates)
+            return None
+        xbar, summed, missed = rounds
+        rt.counters.missed += missed
+        box.advance(t + 1)
+        received = [len(p) for p in summed]
+        degree, rounds_done = (received[-1] if received else 0), sum(1 for k in received if k > 0)
+        rt.health.update(degree=degree, rounds=rounds_done, phase="running")
+        if any(k < self.degree_max for k in received):
+            dev["P"] = summed
+        _record(rt, t + 1, xbar, received, missed, degree, rounds_done, dev)
+        if rt.telemetry.enabled:
+            rt.telemetry.points(entities.sensor(self.id), t + 1, xbar)
+        rt.telemetry.end_tick()
+        return xbar
+
+    def _consensus(self, t1: int, xbar: np.ndarray, may_be_s: bool) -> tuple[np.ndarray, list[list[int]], int] | None:
+        """For l = 1..L: send xbar_{i,l-1}(t1), receive the neighbours', consensus_step; then xbar_{i,L}(t1) to the
+        center if i may be s(t1).  (xhat_i(t1), the neighbours summed per round, iterates missed); None if cut short."""
+        rt, sc, box, reports, nbrs, keys = self.rt, self.sc, self.box, self.reports, self.nbrs, self.rt.keys
+        summed, missed = [], 0
+        for l in range(sc.L + 1):
+            if l == sc.L:
+                reports.end()   # (before the final: the center reads the report first)
+            if l < sc.L or may_be_s:
+                count = reports.newest if l == sc.L else 0   # (the center's: finals only)
+                payload = codec.est_msg(self.id, t1, l, xbar, reports.wire(), count)
+                rt.send(keys.est(self.id, t1, l), payload, ("est", t1, self.id, l))
+            if l == sc.L:
+                break
+            got = self._round(t1, l)
+            if got is None:
+                return None
+            present = [j for j in nbrs if got.get(j) is not None]   # sorted by id: the sum order is fixed
+            if len(present) < self.degree_max:
+                left_out = [j for j in nbrs if j not in got and not box.expected(j, t1)]
+                rt.counters.left_out_dead += len(left_out)
+                lost = sum(1 for j in nbrs if j in got and got[j] is None)   # null messages: no deadline passed
+                missed += self.degree_max - len(present) - len(left_out) - lost
+            summed.append(present)
+            reports.summed(l, present, box.cones_of(t1, l, present))
+            xbar = consensus_step(xbar, [got[j] for j in present], sc.alpha)
+            del box.iterates[(t1, l)]
+        return xbar, summed, missed
+
+    def _round(self, t1: int, l: int) -> dict | None:
+        """The neighbours' xbar_{j,l}(t1) by id (None: a null message), once each is here or not waited for any more
+        (gone, overtaken, its deadline passed); None if the run ended or moved on meanwhile.  Lock-step: 6 watchdogs,
+        as for y(t): a plant frozen while it published y(t) holds some neighbours back that long, and what was lost
+        is asked again."""
+        rt, box, clock, keys, n = self.rt, self.box, self.rt.clock, self.rt.keys, self.degree_max
+        got = box.iterates.setdefault((t1, l), {})
+        if len(got) < n:
+            round_end = t1 + SENSOR_SPAN * (l + 1) / self.sc.L
+            if rt.express():
+                box.express_round(t1, l, got, self._missing(got, t1, l), clock.timeout(round_end, scale=6))
+            if len(got) < n:   # (every neighbour's iterate here: nothing is missing, nothing to ask of the inbox)
+                wait_for(rt, lambda: 0 if len(got) == n else len(self._missing(got, t1, l)), box.interrupted,
+                         box.on_message, clock.timeout(round_end, scale=6),
+                         recover=lambda: [keys.est(j, t1, l) for j in self._missing(got, t1, l)])
+        return None if box.interrupted() else got
+
+    def _missing(self, got: dict, t1: int, l: int) -> list[int]:
+        """Waited-for neighbours whose iterate is neither here nor known not to come (agents/inbox.py)."""
+        box = self.box
+        return [j for j in self.nbrs if j not in got and box.expected(j, t1) and not box.overtaken(j, t1, l)]
 
 
 def _rehearse(rt: RoleRuntime, sc: Scenario, table: ReferenceTable, update: dict[bool, np.ndarray],
@@ -228,8 +291,8 @@ def _rehearse(rt: RoleRuntime, sc: Scenario, table: ReferenceTable, update: dict
     prediction(xbar, r, u_r, False, sc.A, sc.B, sc.K)
 
 
-def _rejoin(rt: RoleRuntime, sc: Scenario, box: Inbox, nbrs: list[int], synced: set[str], why: str,
-            reports: StepReports, own: _Predictor | None = None) -> tuple[int, np.ndarray] | None:
+def _rejoin(rt: RoleRuntime, sc: Scenario, box: Inbox, nbrs: list[int], why: str, reports: StepReports,
+            own: _Predictor | None = None) -> tuple[int, np.ndarray] | None:
     """Resynchronise with the running cluster: (tau, xhat(tau)) to resume from, or None.
 
     tau is the newest tick whose y(tau) and tick(tau) (eta, t_eta, s from the center) are here along
@@ -247,29 +310,49 @@ def _rejoin(rt: RoleRuntime, sc: Scenario, box: Inbox, nbrs: list[int], synced: 
         # let what was queued before a pause flow in and go (stale), keeping only how far the center is
         wait_until(rt, lambda: rt.stop.is_set(), box.on_message, SETTLE_S)
         box.start_sync()
-    limit = float("inf") if rt.clock.realtime else REJOIN_TIMEOUT_S
-
-    def nobody_in_sync() -> bool:
-        return not any(box.live(j) for j in nbrs)
-
-    alone = False
-    while not (rt.stop.is_set() or box.finished()):
-        if not wait_until(rt, lambda: box.seed_candidate(sc.L) is not None or box.finished() or nobody_in_sync(),
-                          box.on_message, limit):
-            break
-        if box.seed_candidate(sc.L) is not None or box.finished():
-            break
-        # every live neighbour resynchronises too: give the tokens SEED_ALONE_S to settle, then seed alone
-        if not wait_until(rt, lambda: box.seed_candidate(sc.L) is not None or not nobody_in_sync(),
-                          box.on_message, SEED_ALONE_S) and nobody_in_sync():
-            alone = True
-            wait_until(rt, lambda: box.seed_candidate(0) is not None or box.finished(), box.on_message, limit)
-            break
+    alone = _wait_for_seed(rt, sc, box, nbrs)
     if rt.stop.is_set() or box.finished():
         return None
     tau = box.seed_candidate(0 if alone else sc.L)
     if tau is None:
         return None
+    xhat, how, seeded = _seed(rt, sc, box, nbrs, reports, tau, alone, own)
+    box.resume_at(tau)
+    rt.counters.rejoins += 1
+    tick = box.ticks[tau]
+    rt.event(tau, f"rejoined ({why}) at tick {tau}: eta {tick['eta']}, s(t) = sensor {tick['s']}, "
+                  f"estimate seeded from {seeded}", "WARN")
+    _record(rt, tau, xhat, dev=how)
+    rt.health["phase"] = "running"
+    rt.set_ready(True)
+    return tau, xhat
+
+
+def _wait_for_seed(rt: RoleRuntime, sc: Scenario, box: Inbox, nbrs: list[int]) -> bool:
+    """Until a tick to seed from is here (or the run ends); True: it seeds alone, no live neighbour being in sync
+    for SEED_ALONE_S (lock-step gives up after REJOIN_TIMEOUT_S, realtime never while the run goes on)."""
+    limit = float("inf") if rt.clock.realtime else REJOIN_TIMEOUT_S
+
+    def nobody_in_sync() -> bool:
+        return not any(box.live(j) for j in nbrs)
+
+    while not (rt.stop.is_set() or box.finished()):
+        if not wait_until(rt, lambda: box.seed_candidate(sc.L) is not None or box.finished() or nobody_in_sync(),
+                          box.on_message, limit):
+            return False
+        if box.seed_candidate(sc.L) is not None or box.finished():
+            return False
+        # every live neighbour resynchronises too: give the tokens SEED_ALONE_S to settle, then seed alone
+        if not wait_until(rt, lambda: box.seed_candidate(sc.L) is not None or not nobody_in_sync(),
+                          box.on_message, SEED_ALONE_S) and nobody_in_sync():
+            wait_until(rt, lambda: box.seed_candidate(0) is not None or box.finished(), box.on_message, limit)
+            return True
+    return False
+
+
+def _seed(rt: RoleRuntime, sc: Scenario, box: Inbox, nbrs: list[int], reports: StepReports, tau: int, alone: bool,
+          own: _Predictor | None) -> tuple[np.ndarray, dict, str]:
+    """xhat(tau) a rejoin starts from, reported (I24); how, as its record's `dev` has it; and the same in words."""
     if sc.L == 0 or alone:
         xhat, seeds = (own(tau) if alone and own is not None else np.array(sc.initial_estimate, dtype=float)), []
         how = own.how if alone and own is not None else {"seed": "initial"}
@@ -286,17 +369,9 @@ def _rejoin(rt: RoleRuntime, sc: Scenario, box: Inbox, nbrs: list[int], synced: 
         how = {"seed": seeds}
         reports.seeded(tau, seeds, box.cones_of(tau, 0, seeds))
         del box.iterates[(tau, 0)]
-    box.resume_at(tau)
-    rt.counters.rejoins += 1
-    tick = box.ticks[tau]
     seeded = f"sensors {seeds}" if seeds or sc.L == 0 else \
         f"{'its own prediction' if own is not None else 'the initial estimate'} (no neighbour was in sync)"
-    rt.event(tau, f"rejoined ({why}) at tick {tau}: eta {tick['eta']}, s(t) = sensor {tick['s']}, "
-                  f"estimate seeded from {seeded}", "WARN")
-    _record(rt, tau, xhat, dev=how)
-    rt.health["phase"] = "running"
-    rt.set_ready(True)
-    return tau, xhat
+    return xhat, how, seeded
 
 
 class _Predictor:
@@ -315,10 +390,6 @@ class _Predictor:
         return x
 
 
-def _predictor(sc: Scenario, table: ReferenceTable, t: int, xhat: np.ndarray, tick: dict) -> _Predictor:
-    return _Predictor(sc, table, t, xhat, tick)
-
-
 class _Skips:
     """Realtime catch-up: ticks predicted open loop (no y, no neighbours) to reach the wall clock's tick."""
 
@@ -329,7 +400,7 @@ class _Skips:
 
     def skip(self, sc: Scenario, table: ReferenceTable, box: Inbox, t: int, xhat: np.ndarray, tick: dict,
              to: int, reports: StepReports) -> tuple[int, np.ndarray]:
-        predictor = _predictor(sc, table, t, xhat, tick)   # (the center's newer eta, t_eta are stale now)
+        predictor = _Predictor(sc, table, t, xhat, tick)   # (the center's newer eta, t_eta are stale now)
         xhat = predictor(to)
         rt = self.rt
         rt.counters.skipped += to - t

@@ -24,15 +24,10 @@ from typing import Any
 
 import numpy as np
 
-from tasknet.bus import entities
-
 log = logging.getLogger("tasknet.telemetry")
 
 APP_ID = "tasknet"
 TIMELINE = "tick"
-
-
-entity_sensor = entities.sensor   # (sensor i's own estimate: bus/entities.py)
 
 
 class Rows:
