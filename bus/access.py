@@ -11,7 +11,9 @@ each link, for the role the link authenticated (its login, or its certificate):
                              query                                                      on what it produces
                              declare_subscriber, declare_queryable, liveliness sub.     anywhere in the run
 
-So a sensor can neither publish as another role nor receive anything but its inputs; a process
+So a sensor can neither publish as another role nor receive anything but its inputs; the `observer` (a
+user's own live client, deploy/observe.py) can subscribe to x, u, the center's status, health, the final
+estimates and the tokens, and nothing else, not even ask again for what it missed; a process
 without the run's credentials has no link at all (bus/security.py).  Egress declarations
 carry no data: they tell a publisher that someone listens (the center's one subscription to every
 final estimate, `net/*/est/*/L`, is no key of any one sensor) and a peer where to send a query.
@@ -24,6 +26,7 @@ from collections.abc import Iterable
 from tasknet.bus.keys import Keys, role_name
 
 CONTROL = "control"     # `tasknet status|kill|...`: may only ask the launcher's control queryable
+OBSERVER = "observer"   # a user's live client (deploy/observe.py): may only subscribe, to what a plot needs
 RECORDER = "recorder"   # the launcher's own session
 ROUTER = "router"
 
@@ -32,6 +35,8 @@ CONSUME_IN = ["declare_subscriber", "query", "declare_liveliness_subscriber", "l
 DELIVER_OUT = ["put", "reply", "liveliness_token"]
 ASK_OUT = ["query"]
 DECLARE_OUT = ["declare_subscriber", "declare_queryable", "declare_liveliness_subscriber"]
+OBSERVE_IN = ["declare_subscriber", "declare_liveliness_subscriber", "liveliness_query"]   # (no query: it asks
+# no role's queryable for what it missed, so it adds no work to the run)
 
 
 def tokens(keys: Keys, role: str) -> list[str]:
@@ -58,6 +63,9 @@ def role_keys(keys: Keys, role: str, neighbours: dict[int, list[int]], rounds: i
                  keys.ready_all()])
     if role == CONTROL:
         return [], [keys.control()]
+    if role == OBSERVER:   # read-only: it produces nothing, so no put, reply or token of its reaches anyone
+        return [], [keys.x_all(), keys.u_all(), keys.status_all(), keys.health_all(), keys.finals(rounds),
+                    keys.alive_all(), keys.ready_all()]
     if role == ROUTER:   # another host's router (--hosts): it carries every role's traffic, checked where it entered
         return [keys.everything()], [keys.everything()]
     raise ValueError(f"no access rules for role {role!r}")
@@ -82,7 +90,7 @@ def access_control(keys: Keys, roles: list[str], neighbours: dict[int, list[int]
         tag = role.replace("/", "-")
         own = [r for r in (
             _rule(f"{tag}-produce", "ingress", PRODUCE_IN, produces),
-            _rule(f"{tag}-consume", "ingress", CONSUME_IN, consumes),
+            _rule(f"{tag}-consume", "ingress", OBSERVE_IN if role == OBSERVER else CONSUME_IN, consumes),
             _rule(f"{tag}-deliver", "egress", DELIVER_OUT, consumes),
             _rule(f"{tag}-ask", "egress", ASK_OUT, produces),
             _rule(f"{tag}-declare", "egress", DECLARE_OUT, [keys.everything()]),

@@ -9,6 +9,9 @@
         result = net.wait()
     print(result.outcome, result.summary["certificate"]["unsafe_switches"], result.trace.num_rows)
 
+`net.observe()` (or `tasknet.observe(run)` from another process) reads a running cluster live with the run's
+read-only `observer` identity (deploy/observe.py).
+
 A Cluster runs `tasknet up` as its own process (the launcher, which supervises every node) and talks to it
 as the CLI's live commands do (deploy/control.py); what it returns is the run folder read as data
 (deploy/run_folder.py).  Leaving the `with` block stops a run that is still going (SIGINT: every process
@@ -22,11 +25,15 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from tasknet.bus.records import count_rows
+
+if TYPE_CHECKING:
+    from tasknet.deploy.observe import Observation
 
 START_TIMEOUT_S = 120.0
 
@@ -214,6 +221,13 @@ class Cluster:
         from tasknet.deploy.control import status
 
         return status(str(self.out))
+
+    def observe(self, kinds: Iterable[str] | None = None, timeout: float | None = 30.0) -> Iterator[Observation]:
+        """The run's x, u, the center's status, switches, health and tokens as they come, with its read-only
+        `observer` identity (deploy/observe.py)."""
+        from tasknet.deploy.observe import KINDS, observe
+
+        return observe(self.out, KINDS if kinds is None else kinds, timeout)
 
     def pids(self) -> dict[str, int]:
         from tasknet.deploy.run_folder import read_run_file

@@ -102,7 +102,7 @@ def _honoured(sc, hosts, source: str) -> None:
 
 def cmd_plan(args: argparse.Namespace) -> int:
     """Write the run's scenario and credentials to --out; print each host's commands."""
-    from tasknet.bus.access import CONTROL, RECORDER, ROUTER, access_control
+    from tasknet.bus.access import CONTROL, OBSERVER, RECORDER, ROUTER, access_control
     from tasknet.bus.keys import Keys
     from tasknet.bus.session import lease_ms
     from tasknet.deploy.cluster import new_run_id
@@ -129,7 +129,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
     shutil.copyfile(sc.source, out / "scenario.toml")
     creds = None
     if not args.insecure:
-        roles = node_names(sc) + [RECORDER, CONTROL, ROUTER]
+        roles = node_names(sc) + [RECORDER, CONTROL, OBSERVER, ROUTER]
         acl = access_control(Keys(run_id), roles, sensor_neighbours(sc), sc.L, by="usernames")
         creds = make_credentials(out / "credentials", run_id, roles, acl)
     (out / "hosts.json").write_text(json.dumps(hosts.as_dict(), indent=2))

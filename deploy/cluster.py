@@ -22,7 +22,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from tasknet.bus.access import CONTROL, RECORDER, ROUTER, access_control
+from tasknet.bus.access import CONTROL, OBSERVER, RECORDER, ROUTER, access_control
 from tasknet.bus.keys import Keys
 from tasknet.bus.security import AUDIT_ENV
 from tasknet.deploy import lifeline
@@ -174,7 +174,7 @@ class Cluster:
         folder = self.run_dir / "credentials"
         if folder.exists():   # a run directory used before: its old identities must not work here
             shutil.rmtree(folder)
-        roles = node_names(self.sc) + [RECORDER, CONTROL]
+        roles = node_names(self.sc) + [RECORDER, CONTROL, OBSERVER]
         # a router knows each client by its login; peers know each other by their certificates
         acl = access_control(self.keys, roles + ([ROUTER] if self.emulation else []), sensor_neighbours(self.sc),
                              self.sc.L,

@@ -17,13 +17,18 @@ from tasknet import native as _native  # noqa: E402  (the compiled hot path, whi
 
 _native.install()
 
-__all__ = ["Cluster", "Result"]
+__all__ = ["Cluster", "Result", "observe", "Observation"]
 
 
 def __getattr__(name: str):
-    """`from tasknet import Cluster`: the Python API (deploy/api.py), imported when first asked for."""
-    if name in __all__:
+    """`from tasknet import Cluster`: the Python API (deploy/api.py, deploy/observe.py), imported when first asked
+    for."""
+    if name in ("Cluster", "Result"):
         from tasknet.deploy import api
 
         return getattr(api, name)
+    if name in ("observe", "Observation"):
+        from tasknet.deploy import observe
+
+        return getattr(observe, name)
     raise AttributeError(f"module 'tasknet' has no attribute {name!r}")

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import json
+import time
+
 import pytest
 
 from cluster_helpers import INSECURE, long_small, pid_alive
@@ -41,3 +44,43 @@ def test_leaving_the_block_stops_the_run_and_keeps_its_records(tmp_path):
 def test_a_cluster_that_cannot_start_says_why(tmp_path):
     with pytest.raises(ClusterError, match="tasknet up exited with 2: tasknet: error: .*nothing.toml: cannot read"):
         Cluster(tmp_path / "nothing.toml", out=tmp_path / "run").start()
+
+
+def test_an_observer_reads_a_secured_run_live_and_can_change_nothing(tmp_path):
+    """tasknet.observe (deploy/observe.py): the run's x, u, status, switches and tokens, decoded, while it runs;
+    with the observer's credentials a put on a node's control key or the plant's input reaches no one."""
+    import zenoh
+
+    import tasknet
+    from tasknet.bus import codec
+    from tasknet.bus.access import OBSERVER
+    from tasknet.bus.keys import Keys
+    from tasknet.bus.security import Credentials
+    from tasknet.bus.session import zenoh_config
+
+    with Cluster(long_small(tmp_path, 500), out=tmp_path / "run", insecure=False) as net:
+        net.until(tick=20)
+        info = json.loads((net.out / "run.json").read_text())
+        keys = Keys(info["run_id"])
+        creds = Credentials.for_node(net.out / "credentials", OBSERVER, "client", [info["endpoint"]], login=True)
+        with zenoh.open(zenoh_config("client", connect=[info["endpoint"]], credentials=creds)) as rogue:
+            for _ in range(3):   # (denied at the router: nothing raises here, nothing arrives there)
+                rogue.put(keys.ctl("sensor/1"), codec.ctl_msg("delay", 500.0, 0.0, 0.9))
+                rogue.put(keys.ctl("plant"), codec.ctl_msg("delay", 500.0, 0.0, 0.9))
+                time.sleep(0.1)
+        seen: dict[str, list] = {}
+        for obs in tasknet.observe(net.out, kinds=("x", "u", "status", "switch", "left")):
+            seen.setdefault(obs.kind, []).append(obs)
+            if obs.kind == "status" and len(seen["status"]) == 30:
+                net.sensor(2).kill()
+            if "left" in seen or len(seen.get("status", [])) > 400:
+                break
+        result = net.wait()
+    assert result.outcome == "complete", result.stderr
+    statuses = [o.t for o in seen["status"]]
+    assert statuses == list(range(statuses[0], statuses[0] + len(statuses))) and statuses[0] >= 20
+    assert {o.role for o in seen["x"]} == {"plant"} and len(seen["x"][0].body["x"]) == 3
+    assert all(o.role == "center" and len(o.body["u"]) == 1 for o in seen["u"])
+    assert [o.role for o in seen["left"]] == ["sensor/2"]
+    # the rogue puts came to nothing: no node was delayed, every event is the kill's
+    assert not [e for e in result.summary["events"] if "delayed" in e["text"]]
