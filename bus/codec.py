@@ -22,6 +22,7 @@ import numpy as np
 from msgpack import unpackb
 
 from tasknet.bus import entities, wire
+from tasknet.bus.control import CTL_ACTIONS
 from tasknet.bus.keys import Keys, ParsedKey, is_role
 
 VERSION = 1
@@ -155,13 +156,8 @@ def lost_msg(kind: str, t: int, i: int | None = None, l: int | None = None) -> b
     return pack(kind, lost=True, **ids)
 
 
-CTL_ACTIONS = ("delay", "heal", "cut", "link", "gone")
-
-
 def ctl_msg(action: str, ms: float = 0.0, jitter_ms: float = 0.0, loss: float = 0.0, peer: str = "") -> bytes:
-    """Launcher -> node: impair (delay) or heal the node's outgoing messages; cut, impair (link) or
-    heal its link from `peer` (bus/links.py); gone: `peer`'s process ended or was paused on purpose, so its token's
-    going is not a freeze to wait out (bus/session.Node.declare_gone)."""
+    """Launcher -> node: one of bus/control.CTL_ACTIONS (delay, heal, cut, link, gone), applied by RoleRuntime."""
     return pack("ctl", action=action, ms=float(ms), jitter_ms=float(jitter_ms), loss=float(loss), peer=peer)
 
 
@@ -475,12 +471,13 @@ class Codec:
     def _check_ctl(self, parsed: ParsedKey, body: dict) -> None:
         from tasknet.model.faults import FaultError, check_delay
 
-        if body.get("action") not in CTL_ACTIONS:
+        action = CTL_ACTIONS.get(body.get("action")) if isinstance(body.get("action"), str) else None
+        if action is None:
             raise BadMessage(f"ctl action must be one of {', '.join(CTL_ACTIONS)}")
         peer = body.setdefault("peer", "")
         if not isinstance(peer, str) or (peer and not is_role(peer.split("/"))):
             raise BadMessage("ctl peer must be a role name")
-        if body["action"] in ("cut", "link", "gone") and not peer:
+        if action.needs_peer and not peer:
             raise BadMessage(f"ctl {body['action']} needs a peer")
         try:
             check_delay(body.get("ms"), body.get("jitter_ms"), body.get("loss"))

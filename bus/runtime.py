@@ -205,31 +205,38 @@ class RoleRuntime:
         self.node.put(self.keys.health(self.role), codec.health_msg(self.role, self.tick, stats))
 
     def _control(self, msg: Message) -> None:
+        """ctl/<role>: the launcher's action (bus/control.CTL_ACTIONS), by its method `_ctl_<action>`."""
         b = msg.body
-        peer = b.get("peer", "")
-        if b["action"] == "cut":
-            self.links.cut(peer)
-            self._mask(peer, True)
-            self.event(self.tick, f"link from {peer} cut: {peer} is left out", "WARN")
-        elif b["action"] == "link":
-            self.links.delay(peer, b["ms"], b["jitter_ms"], b["loss"])
-            self.event(self.tick, f"link from {peer} delayed {b['ms']:g} ms (jitter {b['jitter_ms']:g} ms, "
-                                  f"loss {b['loss']:g})", "WARN")
-        elif b["action"] == "gone":   # the launcher saw its process end, or paused it on purpose: no waiting
-            self.node.declare_gone(peer)
-        elif b["action"] == "heal" and peer:
+        getattr(self, "_ctl_" + b["action"])(b.get("peer", ""), b)
+
+    def _ctl_cut(self, peer: str, b: dict) -> None:
+        self.links.cut(peer)
+        self._mask(peer, True)
+        self.event(self.tick, f"link from {peer} cut: {peer} is left out", "WARN")
+
+    def _ctl_link(self, peer: str, b: dict) -> None:
+        self.links.delay(peer, b["ms"], b["jitter_ms"], b["loss"])
+        self.event(self.tick, f"link from {peer} delayed {b['ms']:g} ms (jitter {b['jitter_ms']:g} ms, "
+                              f"loss {b['loss']:g})", "WARN")
+
+    def _ctl_gone(self, peer: str, b: dict) -> None:   # its process ended, or was paused on purpose: no waiting
+        self.node.declare_gone(peer)
+
+    def _ctl_heal(self, peer: str, b: dict) -> None:
+        if peer:
             for sender in self.links.heal(peer):
                 self._mask(sender, False)
                 self.event(self.tick, f"link from {sender} healed")
-        elif b["action"] == "delay":
-            self.impairment.set(b["ms"], b["jitter_ms"], b["loss"])
-            self.event(self.tick, f"outgoing messages delayed {b['ms']:g} ms (jitter {b['jitter_ms']:g} ms, "
-                                  f"loss {b['loss']:g})", "WARN")
-        else:
-            self.impairment.heal()
-            for sender in self.links.heal():
-                self._mask(sender, False)
-            self.event(self.tick, "outgoing messages and incoming links healed")
+            return
+        self.impairment.heal()
+        for sender in self.links.heal():
+            self._mask(sender, False)
+        self.event(self.tick, "outgoing messages and incoming links healed")
+
+    def _ctl_delay(self, peer: str, b: dict) -> None:
+        self.impairment.set(b["ms"], b["jitter_ms"], b["loss"])
+        self.event(self.tick, f"outgoing messages delayed {b['ms']:g} ms (jitter {b['jitter_ms']:g} ms, "
+                              f"loss {b['loss']:g})", "WARN")
 
     def _mask(self, role: str, cut: bool) -> None:
         """A cut link: its sender counts as gone here; healed, as its tokens say."""

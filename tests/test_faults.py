@@ -28,6 +28,7 @@ from conftest import PAPER, SMALL
 from tasknet.bus.records import read_records
 from tasknet.deploy.control import format_status
 from tasknet.model.simulate import simulate
+from waiting import until
 
 pytestmark = pytest.mark.cluster
 PAPER_FAULTS = ROOT / "scenarios" / "faults" / "paper-faults.toml"
@@ -164,6 +165,11 @@ def test_neighbours_record_their_effective_degree(paper_faults, paper):
 
 # ---------------------------------------------------------------- by hand, lock-step
 
+def _node(out, name: str) -> dict:
+    """`tasknet status --json`'s entry of one node."""
+    return json.loads(tasknet("status", str(out), "--json").stdout)["nodes"][name]
+
+
 def test_pause_for_two_seconds_then_resume_in_lockstep(tmp_path):
     out = tmp_path / "run"
     proc = start_up(long_small(tmp_path), out, "--no-rerun")
@@ -172,10 +178,9 @@ def test_pause_for_two_seconds_then_resume_in_lockstep(tmp_path):
         wait_for_tick(out, 100)
         paused = tasknet("pause", "sensor/3", "--run", str(out))
         assert paused.returncode == 0 and paused.stdout.startswith("paused sensor/3 (pid "), paused.stderr
-        time.sleep(0.3)
-        st = json.loads(tasknet("status", str(out), "--json").stdout)
-        assert st["nodes"]["sensor/3"]["state"] == "paused" and st["nodes"]["sensor/2"]["state"] == "alive"
-        time.sleep(1.7)
+        assert until(lambda: _node(out, "sensor/3")["state"] == "paused", 10, every=0.1)
+        assert _node(out, "sensor/2")["state"] == "alive"
+        time.sleep(1.7)   # (the pause lasts about 2 s)
         tick_paused = json.loads(tasknet("status", str(out), "--json").stdout)["tick"]
         resumed = tasknet("resume", "sensor/3", "--run", str(out))
         assert resumed.returncode == 0 and resumed.stdout.startswith("resumed sensor/3"), resumed.stderr
@@ -185,9 +190,8 @@ def test_pause_for_two_seconds_then_resume_in_lockstep(tmp_path):
             "run's state)\n")
         delayed = tasknet("delay", "sensor/5", "5", "--jitter", "2", "--run", str(out))
         assert delayed.returncode == 0 and "delaying sensor/5's outgoing messages by 5 ms" in delayed.stdout
-        time.sleep(1.0)
-        st = json.loads(tasknet("status", str(out), "--json").stdout)
-        assert st["nodes"]["sensor/5"]["delay_ms"] == 5.0 and st["nodes"]["sensor/3"]["state"] == "alive"
+        assert until(lambda: _node(out, "sensor/5").get("delay_ms") == 5.0, 10, every=0.1)
+        assert _node(out, "sensor/3")["state"] == "alive"
         assert tasknet("heal", "sensor/5", "--run", str(out)).returncode == 0
         stdout, stderr = proc.communicate(timeout=300)
     finally:

@@ -26,6 +26,7 @@ from tasknet.model.failover import (
 from tasknet.model.faults import Fault, parse_faults
 from tasknet.model.membership import components, membership_report
 from tasknet.model.system import ScenarioError, scenario_from_dict
+from waiting import until
 
 
 def test_fault_entries_are_read_sorted_and_checked():
@@ -162,7 +163,7 @@ def test_impairment_delays_in_order_and_loses_the_given_share(links):
     for k in range(5):
         link.send(f"d{k}", b"")
     assert len(got) == 1                    # nothing yet: they are in flight
-    time.sleep(0.3)
+    assert until(lambda: len(got) == 6, 2.0)
     assert [k for _, k in got[1:]] == [f"d{k}" for k in range(5)]
     assert all(0.055 <= at - sent_at <= 0.25 for at, _ in got[1:])
     link.set(0.0, 0.0, 0.5)
@@ -190,7 +191,7 @@ def test_jitter_varies_the_delay_but_never_reorders_the_link(links):
     link.heal()                            # healed with messages in flight: the next ones queue behind them
     link.send("after heal", b"")
     assert len(got) < 51
-    time.sleep(0.3)
+    assert until(lambda: len(got) == 51, 2.0)
     assert [k for _, k in got] == [f"m{k:02d}" for k in range(50)] + ["after heal"]
     assert got[0][0] - sent_at >= 0.004 and len({round(at - sent_at, 3) for at, _ in got}) > 10
     link.send("healthy", b"")              # nothing in flight any more: at once
@@ -446,3 +447,27 @@ def test_every_fault_kind_is_one_registry_entry_with_its_implementation():
             assert callable(getattr(Controller, f"_{name}", None)), name
         assert (name in NODE_COMMANDS or name in HOST_COMMANDS) == kind.command, name
     assert len(set(FAULT_COLORS.values())) == len(FAULT_COLORS)   # (each kind its own mark in the figures)
+
+
+def test_every_control_action_is_one_registry_entry_with_its_method(small):
+    """bus/control.CTL_ACTIONS: the codec refuses any other action and one without the peer it needs; RoleRuntime
+    applies each by its method `_ctl_<name>`."""
+    from tasknet.bus.control import CTL_ACTIONS
+    from tasknet.bus.runtime import RoleRuntime
+
+    keys = Keys("ctl")
+    codec = scenario_codec(keys, small)
+
+    def decode(action, peer: str):
+        return codec.decode(keys.ctl("sensor/3"), pack("ctl", action=action, ms=0.0, jitter_ms=0.0, loss=0.0,
+                                                       peer=peer))
+
+    for name, action in CTL_ACTIONS.items():
+        assert callable(getattr(RoleRuntime, f"_ctl_{name}", None)) and action.does, name
+        assert decode(name, "sensor/2").body["action"] == name
+        if action.needs_peer:
+            with pytest.raises(BadMessage, match="needs a peer"):
+                decode(name, "")
+    for bad in ("explode", "", 3, None, "_mask"):
+        with pytest.raises(BadMessage, match="ctl action must be one of"):
+            decode(bad, "")

@@ -14,6 +14,7 @@ from tasknet.bus.codec import Message
 from tasknet.bus.keys import Keys
 from tasknet.bus.runtime import Counters
 from tasknet.bus.session import StopFlag
+from waiting import until
 
 
 def make_inbox(small) -> Inbox:
@@ -103,8 +104,7 @@ def test_in_lockstep_an_overtaken_message_is_waited_for_a_grace_as_it_is_asked_a
     box.advance(4)
     box.on_message(y(5))
     assert not box.inputs(4) and box.inputs_keys(4) == ["tasknet/t/plant/3/y/4"]   # it may still come
-    time.sleep(0.25)
-    assert box.inputs(4) and box.inputs_keys(4) == []                               # it did not: given up
+    assert until(lambda: box.inputs(4), 2.0) and box.inputs_keys(4) == []          # it did not: given up
 
 
 def test_a_neighbour_in_sync_that_is_behind_is_readmitted_and_waited_for(small):

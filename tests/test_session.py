@@ -9,6 +9,7 @@ from tasknet.bus.keys import Keys
 from tasknet.bus.runtime import EXPRESS_S, RoleOptions, RoleRuntime
 from tasknet.bus.session import WAKE, Node
 from tasknet.deploy.rerun_server import free_port
+from waiting import delivered, until
 
 
 def test_a_node_s_last_messages_come_before_its_going():
@@ -28,7 +29,7 @@ def test_a_node_s_last_messages_come_before_its_going():
         for t in range(5):   # its last iterates, then it leaves while this node is busy elsewhere
             other.put(keys.est(1, t + 1, 0), b"x")
         other.close()        # its token goes after the puts (Node.close lets them leave first)
-        time.sleep(0.5)      # everything has arrived and waits in the inbox
+        assert until(lambda: len(node.mailbox.samples) == 6)   # everything has arrived and waits in the inbox
         seen = []
         while (item := node.get(0.2)) is not None:
             seen.append((item[0] == WAKE, "sensor/1" in alive))
@@ -47,7 +48,7 @@ def test_what_was_missed_is_asked_again_and_a_spare_reply_is_dropped():
     receiver = Node(keys, "sensor/1", mode="peer", connect=[endpoint])
     try:
         receiver.subscribe(keys.y_of(1))
-        time.sleep(0.5)
+        assert delivered(lambda: sender.put(keys.y(1, 0), b"probe"), receiver.get)
         sender.put(keys.y(2, 7), b"y7")        # not subscribed to (sensor 2's): never sent, kept by the sender
         sender.put(keys.y(1, 8), b"y8")        # the original arrives
         assert receiver.get(5) == (keys.y(1, 8), b"y8")
@@ -102,7 +103,8 @@ def test_the_express_lane_takes_only_what_the_wait_expects_and_stops_at_anything
         while "sensor/1" not in alive and time.monotonic() < deadline:
             node.get(0.05)
         assert "sensor/1" in alive
-        time.sleep(0.3)
+        for j in (1, 2):
+            assert delivered(lambda j=j: other.put(keys.est(j, 0, 0), b"probe"), node.get)
         want = {keys.est(1, 5, 0): 1, keys.est(2, 5, 0): 2}
         other.put(keys.est(1, 5, 0), b"a")
         other.put(keys.est(1, 6, 0), b"b")     # from ahead: not expected
@@ -146,7 +148,7 @@ def test_the_express_lane_is_open_in_realtime_and_keeps_the_wait_s_own_deadline(
         rt.clock.start(time.time())
         assert rt.clock.realtime and rt.express()
         other.put(keys.est(1, 5, 0), b"a")
-        time.sleep(0.2)
+        assert until(lambda: rt.node.mailbox.samples)
         rt._health_at = time.monotonic()   # (its next report half a second off: not what ends the lane)
         assert rt.take_expected({keys.est(1, 5, 0): 1}, 1, rt.clock.timeout(20)) == [(keys.est(1, 5, 0), b"a")]
         for _ in range(3):   # (the wake-ups that sample left: any wake-up ends the lane at once, as a signal's does)
@@ -178,7 +180,7 @@ def test_a_node_whose_waits_end_only_by_asking_declares_its_subscriptions_anew()
     receiver = Node(keys, "sensor/1", mode="peer", connect=[endpoint])
     try:
         receiver.subscribe(keys.y_of(1))
-        time.sleep(0.5)
+        assert delivered(lambda: sender.put(keys.y(1, 0), b"probe"), receiver.get)
         rt = SimpleNamespace(node=receiver, _asked_waits=0, role="sensor/1",
                              log=__import__("logging").getLogger("test"), ask_delay=AskDelay())
         for _ in range(RESUBSCRIBE_AFTER - 1):
@@ -186,9 +188,7 @@ def test_a_node_whose_waits_end_only_by_asking_declares_its_subscriptions_anew()
         assert receiver.resubscribed == 0
         RoleRuntime.note_asked(rt, True)
         assert receiver.resubscribed == 1 and rt._asked_waits == 0
-        time.sleep(0.5)
-        sender.put(keys.y(1, 3), b"y3")
-        assert receiver.get(5) == (keys.y(1, 3), b"y3")
+        assert delivered(lambda: sender.put(keys.y(1, 3), b"y3"), receiver.get)   # (the new declaration delivers)
         assert rt.ask_delay.seconds() == RECOVER_AFTER_S
     finally:
         receiver.close()
