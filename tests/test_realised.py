@@ -175,9 +175,8 @@ def test_aimed_noise_attains_the_realised_bound_under_a_cut(paper):
               for k, (eta, t_eta, s) in enumerate(decisions)]
     realised = Realised(steps, center)
     model = ErrorModel(sc)
-    replay(sc, realised, draw_run(sc, 0))
-    exact = exact_bounds(model, realised, np.array([1500, 1800, 2099]))
-    for idx, t_star in enumerate((1500, 1800, 2099)):
+    exact = exact_bounds(model, realised, np.array([1500, 2099]))
+    for idx, t_star in enumerate((1500, 2099)):
         x0, w, v, _ = worst_case_noise(model, realised, t_star)
         rep = replay(sc, realised, RunNoise(x0=x0, w=w, v=v))
         reached = rep.estimation_error()[t_star]

@@ -75,7 +75,7 @@ def test_worst_case_noise_meets_the_bound(paper):
     t_star = 800
     chi_t = bounds_along(tb, history, np.array([t_star]))[0, 0]
     best, best_dir = 0.0, None
-    for angle in np.linspace(0, np.pi, 90, endpoint=False):
+    for angle in np.linspace(0, np.pi, 36, endpoint=False):   # (5 degrees: cos 2.5 deg loses < 0.1 %)
         d = np.array([np.cos(angle), np.sin(angle)])
         _, value = worst_case_noise(paper, history, t_star, d, tb)
         if value > best:
