@@ -27,10 +27,10 @@ import time
 import numpy as np
 
 from tasknet.bus import codec
+from tasknet.bus.clock import WINDOW
 from tasknet.bus.keys import role_name
 from tasknet.bus.runtime import RoleRuntime
 
-WINDOW = 8             # ticks ahead of this sensor that a message may legitimately be
 AHEAD = 2 * WINDOW     # the center this far ahead: this sensor fell behind and resynchronises
 RESUMED_S = 2.0        # after SIGCONT, this long: the center more than a tick ahead means the run moved on
 OVERTAKEN_GRACE_S = 0.3   # lock-step: an overtaken message is asked again at once and waited for this long

@@ -17,6 +17,9 @@ from __future__ import annotations
 import time
 import zlib
 
+# ticks ahead of the one a role is at that a message may legitimately be (further on: counted late, or the
+# role has fallen behind and resynchronises; agents/inbox.py, center/inbox.py, plant/process.py)
+WINDOW = 8
 CENTER_MARGIN = 0.1
 SENSOR_SPAN = 0.6
 # Lock-step pace: every sensor sends its final estimate once every PACE_TICKS ticks (a beacon: whether or

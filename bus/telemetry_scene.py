@@ -8,7 +8,6 @@ from typing import Any
 import numpy as np
 
 from tasknet.bus import entities
-from tasknet.bus.entities import CERTIFICATE, FAULT_MARKS, LOG10
 from tasknet.model.system import Scenario
 
 BALL_COLOR = (60, 120, 220)
@@ -66,34 +65,34 @@ def graph_edges(rr: Any, sc: Scenario, cut: set[frozenset[int]] = frozenset()) -
                          graph_type="undirected")
 
 
-
-
 def scene(sc: Scenario) -> list[tuple[str, Callable[[Any], Any]]]:
     """Static entities.  The graph's nodes and edges are temporal (graph_nodes at each change of s(t)
     or of the live set, graph_edges at each cut or heal): static data would hide every later change."""
     centers = np.asarray(sc.ball_centers)[:, :2]
     radii = np.asarray(sc.ball_radii)
     refs = [np.asarray(ref.r)[:, :2] for ref in sc.references]
+    def fault_marks(rr: Any) -> Any:   # faults the launcher applied, marked at the estimation error of their tick
+        return rr.SeriesPoints(colors=[(230, 60, 60)], markers=[rr.components.MarkerShape.Cross],
+                               names=["fault applied"], marker_sizes=[6.0])
+
+    def line(color: tuple[int, int, int], label: str) -> Callable[[Any], Any]:
+        return lambda rr: rr.SeriesLines(colors=[color], names=[label], widths=[1.5])
+
     return [
         (entities.BALLS, lambda rr: rr.Ellipses2D(centers=centers, half_sizes=np.column_stack([radii, radii]),
                                                  labels=[f"ball {k}" for k in range(len(radii))],
                                                  colors=[BALL_COLOR] * len(radii))),
         (entities.REFERENCES, lambda rr: rr.LineStrips2D(refs, colors=[(120, 120, 120)] * len(refs))),
-        # faults the launcher applied, marked on the error plot at the estimation error of that tick
-        (FAULT_MARKS, lambda rr: rr.SeriesPoints(colors=[(230, 60, 60)], markers=[rr.components.MarkerShape.Cross],
-                                                 names=["fault applied"], marker_sizes=[6.0])),
-        (f"{LOG10}/faults", lambda rr: rr.SeriesPoints(colors=[(230, 60, 60)], names=["fault applied"],
-                                                       markers=[rr.components.MarkerShape.Cross], marker_sizes=[6.0])),
-        *((f"{LOG10}/{name}", (lambda rr, c=color, n=label: rr.SeriesLines(colors=[c], names=[n], widths=[1.5])))
-          for name, color, label in SERIES),
-        *((f"{CERTIFICATE}/{name}", (lambda rr, c=color, n=label: rr.SeriesLines(colors=[c], names=[n], widths=[1.5])))
-          for name, color, label in CERTIFICATE_SERIES),
+        (entities.FAULT_MARKS, fault_marks),
+        (f"{entities.LOG10}/faults", fault_marks),
+        *((f"{entities.LOG10}/{name}", line(color, label)) for name, color, label in SERIES),
+        *((f"{entities.CERTIFICATE}/{name}", line(color, label)) for name, color, label in CERTIFICATE_SERIES),
         *((entities.trail(name), (lambda rr, c=color: rr.LineStrips2D.from_fields(
             colors=[c], radii=rr.components.Radius.ui_points(2.0)))) for name, color in TRAILS),
     ]
 
 
-# log10 series: (entity under LOG10, colour, legend)
+# log10 series: (entity under entities.LOG10, colour, legend)
 SERIES = (("estimation", (255, 160, 40), "estimation error of s(t)"), ("tracking", (90, 160, 255), "tracking error"),
           ("target_radius", (235, 235, 235), "target radius R"), ("f", (200, 90, 230), "f(t)"),
           ("g", (60, 200, 170), "g(t) = phi + ||r - c||"))
@@ -133,13 +132,13 @@ def blueprint(rr: Any, sc: Scenario, last_tick: int | None = None) -> Any:
                 row_shares=[3, 2],
             ),
             rrb.Vertical(
-                rrb.TimeSeriesView(name="log10 errors against log10 target radius", origin=LOG10,
+                rrb.TimeSeriesView(name="log10 errors against log10 target radius", origin=entities.LOG10,
                                    contents=[f"$origin/{e}" for e in ("estimation", "tracking", "target_radius",
                                                                       "faults")], axis_x=span),
-                rrb.TimeSeriesView(name="log10 event-triggered bound: f(t), g(t), target radius", origin=LOG10,
+                rrb.TimeSeriesView(name="log10 event-triggered bound: f(t), g(t), target radius", origin=entities.LOG10,
                                    contents=[f"$origin/{e}" for e in ("f", "g", "target_radius")], axis_x=span),
                 rrb.TimeSeriesView(name="certificate: log10 ||xhat_s - x|| / chi (above 0: chi was false)",
-                                   origin=CERTIFICATE, axis_x=span),
+                                   origin=entities.CERTIFICATE, axis_x=span),
                 rrb.TextLogView(name="events", origin=entities.EVENTS),
                 row_shares=[2, 2, 1.5, 1.3],
             ),

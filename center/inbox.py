@@ -4,10 +4,11 @@ each sensor has reported (the pace's beacons), sorted as they come (Zenoh's call
 from __future__ import annotations
 
 from tasknet.bus import codec
+from tasknet.bus.clock import WINDOW
 from tasknet.bus.keys import role_name
 from tasknet.bus.runtime import RoleRuntime
 from tasknet.center.certificate import CenterCertificate
-from tasknet.center.late import WINDOW, LateEstimate
+from tasknet.center.late import LateEstimate
 from tasknet.model.system import Scenario
 
 

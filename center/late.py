@@ -4,12 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from tasknet.bus.clock import WINDOW
 from tasknet.bus.runtime import Counters
 from tasknet.model.control import open_loop
 from tasknet.model.realised import CHAIN
 from tasknet.model.system import Scenario
-
-WINDOW = 8   # ticks ahead of the one under way whose finals are kept (center/inbox.py)
 
 
 class LateEstimate:

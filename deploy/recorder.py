@@ -15,7 +15,6 @@ from collections.abc import Callable
 import numpy as np
 
 from tasknet.bus import codec, entities
-from tasknet.bus.entities import CERTIFICATE, FAULT_MARKS, LOG10
 from tasknet.bus.records import RecordWriter
 from tasknet.bus.runtime import log_event, scenario_codec
 from tasknet.bus.session import WAKE, Handshake, Node, lease_ms
@@ -113,8 +112,8 @@ class Recorder:
               target: str | None = None) -> None:
         log_event(log, self.events, self.telemetry, "launcher", t, text, level, action, target)
         if action and np.isfinite(self.est_error):
-            self.telemetry.scalar(FAULT_MARKS, t, self.est_error)
-            self.telemetry.scalar(f"{LOG10}/faults", t, _log10(self.est_error))
+            self.telemetry.scalar(entities.FAULT_MARKS, t, self.est_error)
+            self.telemetry.scalar(f"{entities.LOG10}/faults", t, _log10(self.est_error))
 
     def check_membership(self, finished: Callable[[], set[int]]) -> None:
         """After tick 0, every change of the live sensor set: connectivity and collective detectability.
@@ -155,7 +154,7 @@ class Recorder:
         for name, value in (("estimation", self.est_error), ("tracking", tracking), ("f", st["f"]),
                             ("g", st["phi"] + float(np.linalg.norm(st["r"] - sc.ball_centers[target]))),
                             ("target_radius", float(sc.ball_radii[target]))):
-            tel.scalar(f"{LOG10}/{name}", t, _log10(value))
+            tel.scalar(f"{entities.LOG10}/{name}", t, _log10(value))
         if t % TRAIL_EVERY == 0 and sc.n >= 2:
             for name, point in (("x", x), ("xhat_s", st["xhat_s"])):
                 self._trails[name].append(np.asarray(point, dtype=float)[:2])
@@ -173,8 +172,8 @@ class Recorder:
                               f"(x{self.est_error / chi if chi else float('inf'):.3g}); the {self.bound} bound does "
                               "not hold for this run's network", "WARN")
             if self.telemetry.enabled and chi > 0 and self.est_error > 0:
-                self.telemetry.scalar(f"{CERTIFICATE}/log10_ratio", t, float(np.log10(self.est_error / chi)))
-                self.telemetry.scalar(f"{CERTIFICATE}/zero", t, 0.0)
+                self.telemetry.scalar(f"{entities.CERTIFICATE}/log10_ratio", t, float(np.log10(self.est_error / chi)))
+                self.telemetry.scalar(f"{entities.CERTIFICATE}/zero", t, 0.0)
         if int(st["cause"]) == EVENT:
             to = min(int(st["eta"]) + 1, self.sc.n_stages)
             check = switch_check(self.sc, t, to, CAUSES[EVENT], x)

@@ -20,7 +20,7 @@ import time
 import numpy as np
 
 from tasknet.bus import codec, entities
-from tasknet.bus.clock import WARM_UP_S
+from tasknet.bus.clock import WARM_UP_S, WINDOW
 from tasknet.bus.keys import HELLO
 from tasknet.bus.runtime import RoleOptions, RoleRuntime, start_timeout, wait_until
 from tasknet.model.control import measure, plant_step
@@ -29,7 +29,6 @@ from tasknet.model.noise import draw_run
 from tasknet.model.system import Scenario
 
 ROLE = "plant"
-WINDOW = 8  # ticks ahead that a message may legitimately be
 
 
 class PlantInbox:

@@ -17,18 +17,15 @@ from tasknet import native as _native  # noqa: E402  (the compiled hot path, whi
 
 _native.install()
 
-__all__ = ["Cluster", "Result", "observe", "Observation"]
+_API = {"Cluster": "api", "Result": "api", "observe": "observe", "Observation": "observe"}   # name -> deploy/ module
+__all__ = list(_API)
 
 
 def __getattr__(name: str):
     """`from tasknet import Cluster`: the Python API (deploy/api.py, deploy/observe.py), imported when first asked
     for."""
-    if name in ("Cluster", "Result"):
-        from tasknet.deploy import api
+    if name in _API:
+        import importlib
 
-        return getattr(api, name)
-    if name in ("observe", "Observation"):
-        from tasknet.deploy import observe
-
-        return getattr(observe, name)
+        return getattr(importlib.import_module(f"tasknet.deploy.{_API[name]}"), name)
     raise AttributeError(f"module 'tasknet' has no attribute {name!r}")

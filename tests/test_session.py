@@ -9,7 +9,7 @@ from tasknet.bus.keys import Keys
 from tasknet.bus.runtime import EXPRESS_S, RoleOptions, RoleRuntime
 from tasknet.bus.session import WAKE, Node
 from tasknet.deploy.rerun_server import free_port
-from waiting import delivered, until
+from waiting import delivered, next_item, until
 
 
 def test_a_node_s_last_messages_come_before_its_going():
@@ -48,10 +48,10 @@ def test_what_was_missed_is_asked_again_and_a_spare_reply_is_dropped():
     receiver = Node(keys, "sensor/1", mode="peer", connect=[endpoint])
     try:
         receiver.subscribe(keys.y_of(1))
-        assert delivered(lambda: sender.put(keys.y(1, 0), b"probe"), receiver.get)
+        assert delivered(lambda n: sender.put(keys.y(1, 0), n), receiver.get)
         sender.put(keys.y(2, 7), b"y7")        # not subscribed to (sensor 2's): never sent, kept by the sender
         sender.put(keys.y(1, 8), b"y8")        # the original arrives
-        assert receiver.get(5) == (keys.y(1, 8), b"y8")
+        assert next_item(receiver.get) == (keys.y(1, 8), b"y8")
         receiver.ask(keys.y(2, 7))              # asked again, answered from the sender's recent puts
         got = [item for _ in range(5) if (item := receiver.get(0.3)) is not None]
         assert got == [(keys.y(2, 7), b"y7")] and receiver.recovered == 1
@@ -104,13 +104,13 @@ def test_the_express_lane_takes_only_what_the_wait_expects_and_stops_at_anything
             node.get(0.05)
         assert "sensor/1" in alive
         for j in (1, 2):
-            assert delivered(lambda j=j: other.put(keys.est(j, 0, 0), b"probe"), node.get)
+            assert delivered(lambda n, j=j: other.put(keys.est(j, 0, 0), n), node.get)
         want = {keys.est(1, 5, 0): 1, keys.est(2, 5, 0): 2}
         other.put(keys.est(1, 5, 0), b"a")
         other.put(keys.est(1, 6, 0), b"b")     # from ahead: not expected
         other.put(keys.est(2, 5, 0), b"c")
         assert node.take_expected(want, 2, 5.0) == [(keys.est(1, 5, 0), b"a")]
-        assert node.get(1.0) == (keys.est(1, 6, 0), b"b")   # left at the head, in order
+        assert next_item(node.get, 1.0) == (keys.est(1, 6, 0), b"b")   # left at the head, in order
         assert node.take_expected(want, 1, 5.0) == [(keys.est(2, 5, 0), b"c")]
         # nothing comes: it gives up after its timeout, and a token's going is not taken either
         started = time.monotonic()
@@ -180,7 +180,7 @@ def test_a_node_whose_waits_end_only_by_asking_declares_its_subscriptions_anew()
     receiver = Node(keys, "sensor/1", mode="peer", connect=[endpoint])
     try:
         receiver.subscribe(keys.y_of(1))
-        assert delivered(lambda: sender.put(keys.y(1, 0), b"probe"), receiver.get)
+        assert delivered(lambda n: sender.put(keys.y(1, 0), n), receiver.get)
         rt = SimpleNamespace(node=receiver, _asked_waits=0, role="sensor/1",
                              log=__import__("logging").getLogger("test"), ask_delay=AskDelay())
         for _ in range(RESUBSCRIBE_AFTER - 1):
@@ -188,7 +188,7 @@ def test_a_node_whose_waits_end_only_by_asking_declares_its_subscriptions_anew()
         assert receiver.resubscribed == 0
         RoleRuntime.note_asked(rt, True)
         assert receiver.resubscribed == 1 and rt._asked_waits == 0
-        assert delivered(lambda: sender.put(keys.y(1, 3), b"y3"), receiver.get)   # (the new declaration delivers)
+        assert delivered(lambda n: sender.put(keys.y(1, 3), n), receiver.get)   # (the new declaration delivers)
         assert rt.ask_delay.seconds() == RECOVER_AFTER_S
     finally:
         receiver.close()
