@@ -13,8 +13,8 @@ import pyarrow.parquet as pq
 import pytest
 
 from cluster_helpers import ROOT, long_small, run_up, start_up, wait_for_run_file, wait_for_tick
-from conftest import SMALL
 from tasknet.bus.telemetry_scene import error_color
+from tasknet.model.system import load_scenario
 
 
 def _columns(rrd, entity: str, *columns: str) -> list[tuple]:
@@ -29,9 +29,13 @@ def _columns(rrd, entity: str, *columns: str) -> list[tuple]:
 
 
 @pytest.mark.cluster
-def test_the_recording_holds_log10_series_trails_and_colours_by_each_sensors_error(tmp_path, small):
+def test_the_recording_holds_log10_series_trails_and_colours_by_each_sensors_error(tmp_path):
     out = tmp_path / "run"
-    proc = run_up(SMALL, out)
+    # (stages long enough for several of the sensors' health reports, twice a second, which the colours come from:
+    # the small scenario's 140 ticks can end after two, on a fast hour)
+    path = long_small(tmp_path, 400)
+    sc = load_scenario(path)   # (its ball 1 is smaller)
+    proc = run_up(path, out)
     assert proc.returncode == 0, proc.stderr
     rrd = out / "recording.rrd"
     linear = dict((t, v[0]) for t, v in _columns(rrd, "/plots/error/estimation", "tick", "Scalars:scalars"))
@@ -39,7 +43,7 @@ def test_the_recording_holds_log10_series_trails_and_colours_by_each_sensors_err
     assert len(logged) == len(linear) > 100
     np.testing.assert_allclose([logged[t] for t in linear], np.log10([linear[t] for t in linear]), atol=1e-9)
     radius = dict((t, v[0]) for t, v in _columns(rrd, "/plots/log10/target_radius", "tick", "Scalars:scalars"))
-    assert set(np.round(10 ** np.array(list(radius.values())), 9)) <= set(np.round(small.ball_radii, 9))
+    assert set(np.round(10 ** np.array(list(radius.values())), 9)) <= set(np.round(sc.ball_radii, 9))
     for name in ("f", "g", "tracking"):
         assert _columns(rrd, f"/plots/log10/{name}", "tick", "Scalars:scalars"), name
     trail = _columns(rrd, "/world/trail/x", "tick", "LineStrips2D:strips")
@@ -56,7 +60,7 @@ def test_the_recording_holds_log10_series_trails_and_colours_by_each_sensors_err
             candidates = {error_color(e) for e in errors[max(0, t - 150):t + 1, i]}
             if rgb in candidates:
                 coloured += 1
-    assert coloured >= small.n_sensors, (coloured, len(rows))   # at least one full row coloured by the errors
+    assert coloured >= sc.n_sensors, (coloured, len(rows))   # at least one full row coloured by the errors
 
 
 @pytest.mark.skipif(shutil.which("chromium") is None, reason="Debian's chromium is not installed (make figures "
