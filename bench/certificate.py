@@ -26,6 +26,10 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from tasknet import native  # noqa: E402
+
+native.install()   # measured as the roles run it: the compiled hot path, while fresh
+
 from tasknet.model.graph import neighbours  # noqa: E402
 from tasknet.model.realised import (  # noqa: E402
     MIN_LAG,

@@ -30,6 +30,10 @@ import zenoh
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from tasknet import native  # noqa: E402
+
+native.install()   # measured as the roles run it: the compiled hot path, while fresh
+
 from tasknet.bus import codec  # noqa: E402
 from tasknet.bus import session as bus_session  # noqa: E402
 from tasknet.bus.clock import beacon_at  # noqa: E402

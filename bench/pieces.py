@@ -25,6 +25,10 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from tasknet import native  # noqa: E402
+
+native.install()   # measured as the roles run it: the compiled hot path, while fresh
+
 from tasknet.bus import codec  # noqa: E402
 from tasknet.bus.keys import Keys  # noqa: E402
 from tasknet.model.estimator import consensus_step, gathered_update, local_update, local_update_matrix  # noqa: E402

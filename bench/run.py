@@ -38,6 +38,10 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from tasknet import native  # noqa: E402
+
+native.install()   # measured as the roles run it: the compiled hot path, while fresh
+
 import numpy as np  # noqa: E402
 
 from tasknet.model.simulate import simulate, simulate_per_sensor  # noqa: E402
@@ -140,7 +144,6 @@ def bench_hotpath(repeats: int = 3) -> dict:
     """bench/hotpath.py in a child (it fakes the Zenoh session): each role's CPU per tick, best of `repeats`."""
     import subprocess
 
-    from tasknet import native
 
     best: dict[str, dict[str, float]] = {"compiled": {}, "interpreted": {}}
     for _ in range(repeats):
@@ -196,7 +199,6 @@ def main() -> None:
     args = parser.parse_args()
     out = Path(args.out)
     data = json.loads(out.read_text()) if out.exists() else {}
-    from tasknet import native
 
     data["machine"] = {"cpus": os.cpu_count(), "python": platform.python_version(), "platform": platform.platform(),
                        "date": time.strftime("%Y-%m-%d %H:%M:%S"), "hot_path": native.status()}

@@ -514,5 +514,8 @@ if __name__ == "__main__":
 
 
 def entry() -> None:
-    """Console-script entry point."""
+    """Console-script entry point: the compiled hot path, while fresh, then the command."""
+    from tasknet import native
+
+    native.install()
     sys.exit(main())

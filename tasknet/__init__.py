@@ -2,20 +2,11 @@
 Zenoh-based sensor-network emulator.
 
 The packages live at the repository's top level (model/, bus/, agents/, center/, plant/, deploy/,
-scenarios/) and are installed under this one name (pyproject.toml: package-dir), so `pip install`
-shadows no one's `model` or `bus`.  Run from a checkout (an editable install), this package also
-looks in the repository's top level.
+scenarios/); tasknet/model, tasknet/bus, ... are symbolic links to them, so they import as tasknet.model,
+tasknet.bus, ... from a checkout, an editable install and the wheel alike (pyproject.toml).  The compiled
+hot path (tasknet/native.py) is not switched on here: the role entry points (`python -m tasknet.deploy`,
+the `tasknet` command) call `native.install()`, and a library user's process runs the sources.
 """
-
-from pathlib import Path
-
-_checkout = Path(__file__).resolve().parent.parent
-if (_checkout / "pyproject.toml").is_file() and (_checkout / "model" / "system.py").is_file():
-    __path__.append(str(_checkout))   # noqa: F821  (a package's __path__)
-
-from tasknet import native as _native  # noqa: E402  (the compiled hot path, while it is fresh)
-
-_native.install()
 
 _API = {"Cluster": "api", "Result": "api", "observe": "observe", "Observation": "observe"}   # name -> deploy/ module
 __all__ = list(_API)

@@ -4,9 +4,10 @@ The cluster on 2 cores is CPU-bound, and a role's main loop runs every tick on c
 neighbours have just emptied, where interpreted Python pays most (docs/performance.md, "The hot path").  The
 modules in `HOT` are compiled from their unchanged sources into `native_dir()` (`make` does it;
 `python -m tasknet.build_native`), one extension per module and a manifest with the SHA-256 of the
-source each was built from.  `install()` (called by `tasknet/__init__.py`) puts a finder in front
-of the import system that loads a module's extension only while its source still has that hash:
-an edited module is imported from its source at once, never from a stale build.  The same source
+source each was built from.  `install()` (called by the entry points, deploy/__main__.py and
+deploy/cli.entry, and by the benchmarks) puts a finder in front of the import system that loads a
+module's extension only while its source still has that hash: an edited module is imported from its
+source at once, never from a stale build.  The same source
 runs either way (Cython compiles Python semantics; `annotation_typing` is off, so a type hint
 never changes behaviour), and `TASKNET_PURE=1` switches the extensions off.
 """
@@ -89,8 +90,8 @@ class _FreshExtensions(importlib.abc.MetaPathFinder):
         return importlib.util.spec_from_file_location(fullname, ext, loader=loader)
 
 
-def install() -> _FreshExtensions | None:
-    """Put the finder in front of the import system (once); None when pure or nothing is built."""
+def _finder() -> _FreshExtensions | None:
+    """The finder in use, else a new one over what is built (not installed); None when pure or nothing is built."""
     if os.environ.get("TASKNET_PURE") == "1":
         return None
     for finder in sys.meta_path:
@@ -98,16 +99,20 @@ def install() -> _FreshExtensions | None:
             return finder
     where = native_dir()
     built = {name: entry for name, entry in read_manifest(where).items() if name in HOT}
-    if not built:
-        return None
-    finder = _FreshExtensions(where, built)
-    sys.meta_path.insert(0, finder)
+    return _FreshExtensions(where, built) if built else None
+
+
+def install() -> _FreshExtensions | None:
+    """Put the finder in front of the import system (once); None when pure or nothing is built."""
+    finder = _finder()
+    if finder is not None and finder not in sys.meta_path:
+        sys.meta_path.insert(0, finder)
     return finder
 
 
 def fresh_modules() -> list[str]:
-    """The HOT modules this process imports from an extension (fresh builds), without importing them."""
-    finder = install()
+    """The HOT modules whose extension is fresh (what `install()` imports compiled), without installing."""
+    finder = _finder()
     if finder is None:
         return []
     fresh = []

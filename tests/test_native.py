@@ -15,7 +15,7 @@ from tasknet import native
 
 pytest.importorskip("Cython")
 
-PROBE = ("import tasknet.bus.clock as m, tasknet.bus.keys as k; from tasknet import native; "
+PROBE = ("from tasknet import native; native.install(); import tasknet.bus.clock as m, tasknet.bus.keys as k; "
          "print(m.__file__); print(k.__file__); print(native.status()); print(native.compiled_modules())")
 
 

@@ -1,4 +1,5 @@
-"""The wheel (issue 13): one top-level import package, the scenarios inside it, a clean build."""
+"""The package: one top-level import name over the repository's folders, the same in a checkout, an editable
+install and the wheel; the scenarios inside it; a clean build."""
 
 from __future__ import annotations
 
@@ -6,11 +7,39 @@ import json
 import os
 import subprocess
 import sys
+import tomllib
 import venv
+from pathlib import Path
 
 import pytest
 
 from cluster_helpers import ROOT
+from tasknet import native
+
+
+def test_every_package_imports_from_its_top_level_folder_and_nothing_else_does():
+    import importlib
+
+    import tasknet
+
+    assert [Path(p) for p in tasknet.__path__] == [ROOT / "tasknet"]     # no __path__ added to
+    packages = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"]
+    for name in packages[1:]:
+        folder = ROOT / Path(*name.split(".")[1:])
+        assert (ROOT / "tasknet" / Path(*name.split(".")[1:])).resolve() == folder, name
+        if (folder / "__init__.py").is_file():
+            assert Path(importlib.import_module(name).__file__).resolve() == folder / "__init__.py"
+    import tasknet.model.system as system
+
+    assert Path(system.__file__).resolve() == ROOT / "model" / "system.py"
+    with pytest.raises(ModuleNotFoundError):
+        importlib.import_module("tasknet.tests")                         # the tests are not part of it
+
+
+def test_asking_what_is_compiled_switches_nothing_on():
+    before = list(sys.meta_path)
+    native.fresh_modules(), native.status()
+    assert sys.meta_path == before
 
 
 @pytest.mark.cluster

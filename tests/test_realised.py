@@ -98,20 +98,22 @@ def test_fault_free_the_realised_bound_is_the_tight_bound(name, small, paper):
     res = simulate(sc, runs=1, bound="tight")
     decisions, eta, t_eta = [], 0, sc.T_u
     switched = {s.t for s in res.switches[0]}
-    for k in range(res.ticks):
+    ticks = res.ticks if name == "small" else 1100   # (paper: the first two switches, by event at 836 and 1031;
+    for k in range(ticks):                          # the sweep's cost grows with the square of the ticks)
         decisions.append((eta, t_eta, int(res.s[k, 0])))
         if k in switched:
             eta, t_eta = eta + 1, k + 1
-    realised = nominal_realised(sc, decisions, res.u[:, 0])
+    assert len(switched & set(range(ticks))) >= 2
+    realised = nominal_realised(sc, decisions, res.u[:ticks, 0])
     assert not realised.faulted
     got = exact_bounds(ErrorModel(sc), realised)
-    np.testing.assert_allclose(got[:, 0], res.chi[:, 0], rtol=1e-9)
-    np.testing.assert_allclose(got[:, 1], res.phi[:, 0], rtol=1e-9)
+    np.testing.assert_allclose(got[:, 0], res.chi[:ticks, 0], rtol=1e-9)
+    np.testing.assert_allclose(got[:, 1], res.phi[:ticks, 0], rtol=1e-9)
 
 
 def test_the_windowed_form_is_sound_and_close_fault_free(paper):
     sc = paper
-    ticks = 1400
+    ticks = 1000   # (four anchors and their tails; the first stage switch at 899)
     realised = nominal_realised(sc, timeout_decisions(sc, ticks), np.zeros((ticks, sc.p)))
     model = ErrorModel(sc)
     exact = exact_bounds(model, realised)
@@ -164,7 +166,7 @@ def test_the_realised_bound_holds_on_every_tick_and_the_window_never_below(small
 def test_aimed_noise_attains_the_realised_bound_under_a_cut(paper):
     """Link 17-30 cut at tick 1100 (sensor 30 is s(t) in the last stage): sound *and* tight."""
     sc = paper
-    ticks = 2100
+    ticks = 1600   # (the last stage from 1099, the cut from 1100: 500 ticks of it)
     decisions = timeout_decisions(sc, ticks)
     steps = {}
     nbrs = [[int(j) for j in row] for row in neighbours(sc.adjacency)]
@@ -175,8 +177,8 @@ def test_aimed_noise_attains_the_realised_bound_under_a_cut(paper):
               for k, (eta, t_eta, s) in enumerate(decisions)]
     realised = Realised(steps, center)
     model = ErrorModel(sc)
-    exact = exact_bounds(model, realised, np.array([1500, 2099]))
-    for idx, t_star in enumerate((1500, 2099)):
+    exact = exact_bounds(model, realised, np.array([1300, 1599]))
+    for idx, t_star in enumerate((1300, 1599)):
         x0, w, v, _ = worst_case_noise(model, realised, t_star)
         rep = replay(sc, realised, RunNoise(x0=x0, w=w, v=v))
         reached = rep.estimation_error()[t_star]
