@@ -89,14 +89,14 @@ class Inbox:
         lo, hi = self._window()
         if msg.kind == "est":
             j = msg.i
-            rt.counters.est_from[j] = rt.counters.est_from.get(j, 0) + 1
+            rt.count_iterate(j)
             if j not in self.admitted:
-                rt.counters.dropped_invalid += 1
+                rt.count("dropped_invalid")
                 return
             if msg.t <= hi + 1:   # (one from further ahead than a neighbour can be proves nothing)
                 self.heard[j] = max(self.heard[j], (msg.t, msg.l))
             if msg.l >= rt.sc.L:
-                rt.counters.ignored += 1   # a neighbour's final estimate, meant for the center
+                rt.count("ignored")   # a neighbour's final estimate, meant for the center
                 return
             # readmitted by any iterate from a neighbour in sync (it holds `ready`) at most AHEAD ticks
             # behind, and waited for from the step under way on: it catches up (it has every input), and
@@ -108,19 +108,19 @@ class Inbox:
                 if not self.frozen:   # just resumed: its tokens flapped, not the neighbour's
                     rt.event(self.t, f"neighbour sensor {j} is back (from tick {self.admitted[j]})")
             if not lo < msg.t <= hi + 1:     # an iterate of xhat(t') belongs to step t' - 1
-                rt.counters.late += 1
+                rt.count("late")
                 return
             _store(rt, self.iterates.setdefault((msg.t, msg.l), {}), j, _data(msg, "x"))
             if "c" in msg.body:
                 self.cones.setdefault((msg.t, msg.l), {})[j] = msg.body["c"]
             return
         if not lo <= msg.t <= hi:
-            rt.counters.late += 1
+            rt.count("late")
             return
         if kind == "y":
             self.newest_y = max(self.newest_y, msg.t)
             if msg.t in self.y:
-                rt.counters.duplicate += 1
+                rt.count("duplicate")
                 return
             self.y[msg.t] = _data(msg, "y")
             self.ticks[msg.t] = None if msg.lost else msg.body["tick"]
@@ -131,7 +131,7 @@ class Inbox:
         admitted, and the round in its window), by the express lane within the round's `timeout`, into `got`:
         what on_message does with them."""
         rt = self.rt
-        keys, codec, est_from = rt.keys, rt.codec, rt.counters.est_from
+        keys, codec, count_iterate = rt.keys, rt.codec, rt.count_iterate
         want = {keys.est(j, t, l): j for j in waited}
         if not want:
             return
@@ -143,7 +143,7 @@ class Inbox:
                 if msg is not None:
                     self.on_message(msg)
                 continue
-            est_from[j] = est_from.get(j, 0) + 1
+            count_iterate(j)
             self.heard[j] = max(self.heard[j], (t, l))
             _store(rt, got, j, x)
 
@@ -296,6 +296,6 @@ def _data(msg: codec.Message, field: str) -> np.ndarray | None:
 
 def _store(rt: RoleRuntime, box: dict, key: int, value: object) -> None:
     if key in box:
-        rt.counters.duplicate += 1
+        rt.count("duplicate")
     else:
         box[key] = value

@@ -80,8 +80,8 @@ class Sensor:
             # round 0 reaches the neighbours, round L the center (the same key when L = 0)
             rt.start_handshake(sorted({keys.est(sensor_id, HELLO, 0), keys.est(sensor_id, HELLO, sc.L)}),
                                {"plant", "center"} | {role_name("sensor", j) for j in nbrs})
-        self.alive = rt.watch_alive({role_name("sensor", j) for j in nbrs})
-        self.synced = rt.watch_ready({role_name("sensor", j) for j in nbrs})   # neighbours not resynchronising
+        self.alive = rt.tokens.alive({role_name("sensor", j) for j in nbrs})
+        self.synced = rt.tokens.ready({role_name("sensor", j) for j in nbrs})   # neighbours not resynchronising
         self.box = Inbox(rt, nbrs, self.alive, syncing=opts.rejoin, synced=self.synced)
         self.reports = StepReports(rt, sensor_id, nbrs, sc.L)   # what the center's certificate needs (I24)
         self.degree_max = len(nbrs)
@@ -189,7 +189,7 @@ class Sensor:
         # last decision it had (its s and s_next read on, so no final in case: that would be 30 more)
         stale = tick is None or tick["held"]
         if stale or y_t is None:
-            rt.counters.missing_inputs += 1
+            rt.count("missing_inputs")
         last = self.last_tick or _opening_decision(sc)   # (tick(t) lost before any came: a lossy link)
         dev = _deviation(y_t is not None, tick or last, stale)   # what the realised map needs (I24)
         reports.begin(t, y_t is not None, dev.get("tk"))
@@ -210,11 +210,11 @@ class Sensor:
             reports.end()   # (what the step did so far may have left in its iterates)
             return None
         xbar, summed, missed = rounds
-        rt.counters.missed += missed
+        rt.count("missed", missed)
         box.advance(t + 1)
         received = [len(p) for p in summed]
         degree, rounds_done = (received[-1] if received else 0), sum(1 for k in received if k > 0)
-        rt.health.update(degree=degree, rounds=rounds_done, phase="running")
+        rt.health.details.update(degree=degree, rounds=rounds_done, phase="running")
         if any(k < self.degree_max for k in received):
             dev["P"] = summed
         _record(rt, t + 1, xbar, received, missed, degree, rounds_done, dev)
@@ -243,7 +243,7 @@ class Sensor:
             present = [j for j in nbrs if got.get(j) is not None]   # sorted by id: the sum order is fixed
             if len(present) < self.degree_max:
                 left_out = [j for j in nbrs if j not in got and not box.expected(j, t1)]
-                rt.counters.left_out_dead += len(left_out)
+                rt.count("left_out_dead", len(left_out))
                 lost = sum(1 for j in nbrs if j in got and got[j] is None)   # null messages: no deadline passed
                 missed += self.degree_max - len(present) - len(left_out) - lost
             summed.append(present)
@@ -303,8 +303,8 @@ def _rejoin(rt: RoleRuntime, sc: Scenario, box: Inbox, nbrs: list[int], why: str
     itself: own(tau), its estimate predicted to tau, or the initial estimate after a restart.  With
     L = 0 every rejoin starts from the initial estimate.
     """
-    rt.health["phase"] = "rejoining"
-    rt.set_ready(False)
+    rt.health.details["phase"] = "rejoining"
+    rt.tokens.set_ready(False)
     box.start_sync()
     if why != "restarted":
         # let what was queued before a pause flow in and go (stale), keeping only how far the center is
@@ -318,13 +318,13 @@ def _rejoin(rt: RoleRuntime, sc: Scenario, box: Inbox, nbrs: list[int], why: str
         return None
     xhat, how, seeded = _seed(rt, sc, box, nbrs, reports, tau, alone, own)
     box.resume_at(tau)
-    rt.counters.rejoins += 1
+    rt.count("rejoins")
     tick = box.ticks[tau]
     rt.event(tau, f"rejoined ({why}) at tick {tau}: eta {tick['eta']}, s(t) = sensor {tick['s']}, "
                   f"estimate seeded from {seeded}", "WARN")
     _record(rt, tau, xhat, dev=how)
-    rt.health["phase"] = "running"
-    rt.set_ready(True)
+    rt.health.details["phase"] = "running"
+    rt.tokens.set_ready(True)
     return tau, xhat
 
 
@@ -403,7 +403,7 @@ class _Skips:
         predictor = _Predictor(sc, table, t, xhat, tick)   # (the center's newer eta, t_eta are stale now)
         xhat = predictor(to)
         rt = self.rt
-        rt.counters.skipped += to - t
+        rt.count("skipped", to - t)
         self._unreported += to - t
         box.resume_at(to)
         reports.predicted(t, to, predictor.how["tk"])
@@ -440,7 +440,7 @@ def _record(rt: RoleRuntime, t: int, xhat: np.ndarray, received: list[int] | Non
     step), and what the step did where it was not Algorithm 2 on the whole graph (model/realised.py, I24): P the
     neighbours summed per round, m False where y was not used, tk the stale tick it stepped on, seed how a
     rejoin seeded xhat(t) (neighbours' ids, "initial", "own" or "skip": predicted from tick `from` on tk)."""
-    rt.estimate = (t, xhat)
+    rt.health.estimate = (t, xhat)
     row = {"t": t, "wall": time.time(), "xhat": xhat.tolist(), "received": received or [], "missing": missed,
            "degree": degree, "rounds": rounds}
     if dev:

@@ -1,10 +1,18 @@
 """The control actions the launcher sends a node on `ctl/<role>` (deploy/controller.py -> RoleRuntime), one entry
 each, as bus/keys.py is for keys and model/faults.FAULT_KINDS for fault kinds.  The codec checks an action by its
-entry; RoleRuntime applies it by its method `_ctl_<name>`."""
+entry; `ControlActions` applies it by its method of the same name."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from tasknet.bus.impair import Impairment
+    from tasknet.bus.links import InboundLinks
+    from tasknet.bus.session import Node
+    from tasknet.bus.tokens import Tokens
 
 
 @dataclass(frozen=True)
@@ -21,3 +29,45 @@ CTL_ACTIONS: dict[str, CtlAction] = {a.name: a for a in (
     CtlAction("link", True, "delay, jitter and lose the link from the peer (bus/links.py)"),
     CtlAction("gone", True, "the peer's process ended or was paused on purpose: its token's going is no freeze"),
 )}
+
+
+class ControlActions:
+    """The node's side of each action: its outgoing impairment, its inbound links, its peers' tokens.  `note`
+    logs what was done as an event at the node's tick."""
+
+    def __init__(self, links: InboundLinks, impairment: Impairment, node: Node, tokens: Tokens,
+                 note: Callable[..., None]) -> None:
+        self.links, self.impairment, self.node, self.tokens, self.note = links, impairment, node, tokens, note
+
+    def apply(self, body: dict) -> None:
+        """An action the codec admitted (its name is a CTL_ACTIONS entry)."""
+        getattr(self, body["action"])(body.get("peer", ""), body)
+
+    def cut(self, peer: str, b: dict) -> None:
+        self.links.cut(peer)
+        self.tokens.mask(peer, True)
+        self.note(f"link from {peer} cut: {peer} is left out", "WARN")
+
+    def link(self, peer: str, b: dict) -> None:
+        self.links.delay(peer, b["ms"], b["jitter_ms"], b["loss"])
+        self.note(f"link from {peer} delayed {b['ms']:g} ms (jitter {b['jitter_ms']:g} ms, loss {b['loss']:g})",
+                  "WARN")
+
+    def gone(self, peer: str, b: dict) -> None:   # its process ended, or was paused on purpose: no waiting
+        self.node.declare_gone(peer)
+
+    def heal(self, peer: str, b: dict) -> None:
+        if peer:
+            for sender in self.links.heal(peer):
+                self.tokens.mask(sender, False)
+                self.note(f"link from {sender} healed")
+            return
+        self.impairment.heal()
+        for sender in self.links.heal():
+            self.tokens.mask(sender, False)
+        self.note("outgoing messages and incoming links healed")
+
+    def delay(self, peer: str, b: dict) -> None:
+        self.impairment.set(b["ms"], b["jitter_ms"], b["loss"])
+        self.note(f"outgoing messages delayed {b['ms']:g} ms (jitter {b['jitter_ms']:g} ms, loss {b['loss']:g})",
+                  "WARN")

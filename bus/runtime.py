@@ -1,8 +1,11 @@
-"""What every role process shares: its session, codec, counters, records and telemetry.
+"""What every role process shares: its session, codec, inbound links and outgoing impairment, and what it
+keeps (records, events, telemetry).
 
-A role's main loop stays a transcription of its algorithm box; this module
-holds the plumbing: decoding with drop counting, the start-up handshake,
-and an orderly shutdown that keeps every record.
+A role's main loop stays a transcription of its algorithm box; this module holds the transport: receiving
+(decoding with drop counting, the express lane, waits with a deadline), sending, the start-up handshake and an
+orderly shutdown that keeps every record.  Beside it, each in its own module: the counters (bus/counters.py),
+the health reports (bus/health.py), the peers' tokens (bus/tokens.py) and the launcher's control actions
+(bus/control.py).
 """
 
 from __future__ import annotations
@@ -13,14 +16,15 @@ import os
 import time
 import zlib
 from collections.abc import Callable, Iterable
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
-
 from tasknet.bus import codec, entities
-from tasknet.bus.clock import Clock, stagger
+from tasknet.bus.clock import Clock
 from tasknet.bus.codec import BadMessage, Codec, Message
+from tasknet.bus.control import ControlActions
+from tasknet.bus.counters import Counters
+from tasknet.bus.health import Health
 from tasknet.bus.impair import Impairment
 from tasknet.bus.keys import Keys
 from tasknet.bus.links import HOSTS_ENV, InboundLinks, read_host_rules
@@ -28,47 +32,17 @@ from tasknet.bus.records import RecordWriter
 from tasknet.bus.recovery import AskDelay
 from tasknet.bus.session import WAKE, Handshake, Node, StopFlag, hello_period_max, lease_ms
 from tasknet.bus.telemetry import RelayedTelemetry, Rows, Telemetry
+from tasknet.bus.tokens import Tokens
 from tasknet.model.system import Scenario
+
+__all__ = ["Counters", "RoleOptions", "RoleRuntime", "log_event", "scenario_codec", "start_timeout", "wait_for",
+           "wait_until"]
 
 DROP_LOG_EVERY = 100
 EXIT_DEADLINE = 3
-HEALTH_PERIOD_S = 0.5
-HEALTH_S_PER_SENSOR = 0.005   # past 100 sensors each report costs the machine N x: 1.5 s at N = 300
-
-
-def health_period(n_sensors: int) -> float:
-    """Seconds between two health reports of a node: 0.5 s up to 100 sensors, then 5 ms per sensor."""
-    return max(HEALTH_PERIOD_S, HEALTH_S_PER_SENSOR * n_sensors)
 IDLE_POLL_S = 0.5   # the longest sleep in wait_until: a safety net, every wake-up has its own cause
 EXPRESS_S = 0.25    # the longest an express lane waits (RoleRuntime.take_expected) before wait_until takes over
-WATCH_EACH_MAX = 16   # watch_alive subscribes to each token when it watches at most this many roles
 RESUBSCRIBE_AFTER = 5   # lock-step waits in a row that only asking again ended: declare the subscriptions anew
-
-
-@dataclass
-class Counters:
-    sent: int = 0
-    received: int = 0
-    dropped_invalid: int = 0
-    late: int = 0              # arrived after its deadline (or its tick was done): dropped
-    missed: int = 0            # deadlines passed without a live sender's message (left out of that round)
-    left_out_dead: int = 0     # iterates not waited for: the neighbour's liveliness token was gone
-    missing_inputs: int = 0    # sensor: y(t) or tick(t) not there by the deadline (predicted without them)
-    held_inputs: int = 0       # plant: u(t) not there in time, u(t-1) held
-    rejoins: int = 0           # sensor: resynchronised after a restart or after falling behind
-    skipped: int = 0           # sensor, realtime: ticks predicted without inputs to catch up with the wall clock
-    impaired_lost: int = 0     # outgoing messages dropped by a `delay --loss` fault
-    lost: int = 0              # incoming null messages: a sender's loss fault lost them (lock-step)
-    failovers: int = 0         # center: s(t) was gone and another sensor was read
-    open_loop: int = 0         # center: ticks predicted without any estimate
-    reseeded: int = 0          # center: ... of which predicted from an estimate that came late (I23)
-    reports: int = 0           # sensor: steps reported to the center as not like the one before (agents/reports.py)
-    recovered: int = 0         # samples asked again from their sender after a long lock-step wait (bus/recovery.py)
-    recovered_spare: int = 0   # ... whose original came meanwhile (dropped: neither late nor duplicate)
-    resubscribed: int = 0      # times its subscriptions were declared anew (its waits ended only by asking)
-    duplicate: int = 0
-    ignored: int = 0
-    est_from: dict[int, int] = field(default_factory=dict)   # consensus iterates received, per sender id
 
 
 @dataclass
@@ -119,11 +93,13 @@ class RoleRuntime:
         self.stop.wakers.append(self.node.mailbox.wake)
         # lock-step: a frozen peer is waited for (its going parked for the grace) unless the launcher says it is gone;
         # realtime: a frozen peer costs ticks, and is left out at once
-        self.node.peer_grace_s = opts.grace_s if opts.period_s is None else 0.0
-        self.node.continued_at = lambda: self.stop.continued_at
+        self.node.goings.peer_grace_s = opts.grace_s if opts.period_s is None else 0.0
+        self.node.goings.continued_at = lambda: self.stop.continued_at
         self.node.serve(self.keys.outputs(role))
         self.codec = scenario_codec(self.keys, sc)
         self.counters = Counters()
+        self.count = self.counters.count   # the one way a role reports what it counts ...
+        self.count_iterate = self.counters.iterate_from   # ... and the iterates it received, per sender
         directory = opts.records / role.replace("/", "-") if opts.records else None
         self.records = RecordWriter(directory) if directory else None
         self.events = RecordWriter(directory / "events", batch_rows=1) if directory else None
@@ -140,12 +116,9 @@ class RoleRuntime:
         # the links into this node: emulated hosts' delays and live edge faults (bus/links.py)
         self.links = InboundLinks(role, opts.seed or 0, null_messages=opts.period_s is None,
                                   base=read_host_rules(os.environ.get(HOSTS_ENV), role))
-        self._token_sets: list[tuple[set[str], set[str], set[str]]] = []   # (roles, holding, holding truly)
-        self.token_changes = 0   # grows with every token change seen (and link cut): what depends on them is stale
-        self.health: dict[str, int | float | str] = {}   # what the role reports to `tasknet status`
-        self.estimate: tuple[int, np.ndarray] | None = None   # a sensor's newest (t, xhat_i(t)), in its reports
-        self._health_at = 0.0
-        self.health_period = health_period(sc.n_sensors)
+        self.tokens = Tokens(self.node, self.keys, role, self.links, self.log)
+        self.health = Health(self.node, self.keys, role, sc.n_sensors, self.counters, self.impairment, self.links)
+        self.control = ControlActions(self.links, self.impairment, self.node, self.tokens, self._note)
         self.tick = -1
         self.ask_delay = AskDelay()   # lock-step: when a wait asks again for what it misses (bus/recovery.py)
         self._asked_waits = 0         # lock-step waits in a row that ended only by asking (note_asked)
@@ -176,77 +149,12 @@ class RoleRuntime:
     def event(self, t: int, text: str, level: str = "INFO") -> None:
         log_event(self.log, self.events, self.telemetry, self.role, t, text, level)
 
+    def _note(self, text: str, level: str = "INFO") -> None:
+        self.event(self.tick, text, level)
+
     def heartbeat(self) -> None:
-        """About twice a second: tick, counters and role details on health/<role> for `tasknet status`."""
-        now = time.monotonic()
-        if now - self._health_at < self.health_period:
-            return
-        self._health_at = now
-        self._report()
-
-    def _report(self) -> None:
-        # (apart from heartbeat: compiled, a function with a generator in it allocates its closure at every
-        # call, and heartbeat is called at every wake-up)
-        c = self.counters
-        zid, peers = self.node.links()
-        stats = {"zid": zid, "peers": ",".join(peers),
-                 "late": c.late, "missed": c.missed, "dropped_invalid": c.dropped_invalid, "sent": c.sent,
-                 "received": c.received, "left_out_dead": c.left_out_dead, "failovers": c.failovers,
-                 "open_loop": c.open_loop, "reseeded": c.reseeded, "rejoins": c.rejoins, "skipped": c.skipped,
-                 "missing_inputs": c.missing_inputs, "lost": c.lost, "recovered": self.node.recovered,
-                 "held_inputs": c.held_inputs, "impaired_lost": c.impaired_lost + self.impairment.dropped,
-                 "delay_ms": self.impairment.ms, "jitter_ms": self.impairment.jitter_ms,
-                 "loss": self.impairment.loss, "cut_from": ",".join(s for s in self.links.faults
-                                                                       if self.links.is_cut(s)),
-                 "link_lost": self.links.lost, "link_delayed": self.links.delayed,
-                 "link_cut_dropped": self.links.cut_dropped, **self.health}
-        if self.estimate is not None:   # the launcher colours the graph by each sensor's own error
-            stats["xhat_t"], stats["xhat"] = self.estimate[0], ",".join(f"{v:.9g}" for v in self.estimate[1])
-        self.node.put(self.keys.health(self.role), codec.health_msg(self.role, self.tick, stats))
-
-    def _control(self, msg: Message) -> None:
-        """ctl/<role>: the launcher's action (bus/control.CTL_ACTIONS), by its method `_ctl_<action>`."""
-        b = msg.body
-        getattr(self, "_ctl_" + b["action"])(b.get("peer", ""), b)
-
-    def _ctl_cut(self, peer: str, b: dict) -> None:
-        self.links.cut(peer)
-        self._mask(peer, True)
-        self.event(self.tick, f"link from {peer} cut: {peer} is left out", "WARN")
-
-    def _ctl_link(self, peer: str, b: dict) -> None:
-        self.links.delay(peer, b["ms"], b["jitter_ms"], b["loss"])
-        self.event(self.tick, f"link from {peer} delayed {b['ms']:g} ms (jitter {b['jitter_ms']:g} ms, "
-                              f"loss {b['loss']:g})", "WARN")
-
-    def _ctl_gone(self, peer: str, b: dict) -> None:   # its process ended, or was paused on purpose: no waiting
-        self.node.declare_gone(peer)
-
-    def _ctl_heal(self, peer: str, b: dict) -> None:
-        if peer:
-            for sender in self.links.heal(peer):
-                self._mask(sender, False)
-                self.event(self.tick, f"link from {sender} healed")
-            return
-        self.impairment.heal()
-        for sender in self.links.heal():
-            self._mask(sender, False)
-        self.event(self.tick, "outgoing messages and incoming links healed")
-
-    def _ctl_delay(self, peer: str, b: dict) -> None:
-        self.impairment.set(b["ms"], b["jitter_ms"], b["loss"])
-        self.event(self.tick, f"outgoing messages delayed {b['ms']:g} ms (jitter {b['jitter_ms']:g} ms, "
-                              f"loss {b['loss']:g})", "WARN")
-
-    def _mask(self, role: str, cut: bool) -> None:
-        """A cut link: its sender counts as gone here; healed, as its tokens say."""
-        self.token_changes += 1
-        for roles, holding, truth in self._token_sets:
-            if role in roles:
-                if cut:
-                    holding.discard(role)
-                elif role in truth:
-                    holding.add(role)
+        """At every wake-up: the health report, if one is due (bus/health.py)."""
+        self.health.beat(self.tick)
 
     def receive(self, timeout: float, need: int = 1) -> Message | None:
         """The next valid message, or None on timeout; invalid ones are counted, logged and dropped.
@@ -276,7 +184,7 @@ class RoleRuntime:
         try:
             msg = self.codec.decode(key, payload)
         except BadMessage as exc:
-            self.counters.dropped_invalid += 1
+            self.count("dropped_invalid")
             if self.counters.dropped_invalid % DROP_LOG_EVERY == 1:
                 self.log.warning("dropped invalid message on %s: %s (%d dropped so far)", key[-60:], exc,
                                  self.counters.dropped_invalid)
@@ -286,7 +194,7 @@ class RoleRuntime:
                 self.handshake.heard(msg.body["role"])
             return None
         if msg.kind == "ctl":
-            self._control(msg)
+            self.control.apply(msg.body)
             return None
         return self._counted(self.links.admit(msg))
 
@@ -348,8 +256,7 @@ class RoleRuntime:
         """Tick 0 has come: stop the hellos and let telemetry connect (it waited to spare start-up CPU)."""
         if self.handshake is not None:
             self.handshake.released = True
-        # report soon (the launcher may have missed the last one), each process at its own phase
-        self._health_at = time.monotonic() - self.health_period * (1 - 0.5 * stagger(self.role))
+        self.health.soon()
         self.telemetry.go.set()
 
     def start_handshake(self, hello_keys: Iterable[str], expect: Iterable[str]) -> None:
@@ -358,50 +265,10 @@ class RoleRuntime:
 
     def due_in(self) -> float:
         """Seconds until this process must act with no message: a hello, or its health report."""
-        health = self._health_at + self.health_period - time.monotonic()
+        health = self.health.due_in()
         return min(health, self.handshake.due_in()) if self.handshake is not None else health
 
     # ------------------------------------------------------------ records
-
-    def watch_alive(self, roles: set[str]) -> set[str]:
-        """The live subset of `roles`, kept current from their `alive/<role>` liveliness tokens."""
-        return self._watch_tokens(roles, self.keys.alive, self.keys.alive_all(), "is gone (liveliness)")
-
-    def watch_ready(self, roles: set[str]) -> set[str]:
-        """The subset of `roles` holding `ready/<role>`: started, and (a sensor) not resynchronising."""
-        return self._watch_tokens(roles, self.keys.ready, self.keys.ready_all(), None)
-
-    def set_ready(self, ready: bool) -> None:
-        """Declare or withdraw this process's `ready/<role>` token."""
-        (self.node.token if ready else self.node.untoken)(self.keys.ready(self.role))
-
-    def _watch_tokens(self, roles: set[str], key_of: Callable[[str], str], all_key: str,
-                      gone_note: str | None) -> set[str]:
-        holding: set[str] = set()
-        truth: set[str] = set()   # holding, but for the senders of cut links (bus/links.py)
-        keys = self.keys
-        self._token_sets.append((roles, holding, truth))
-
-        def on_change(key: str, is_alive: bool) -> None:
-            role = keys.role_of_token(key)
-            self.token_changes += 1
-            if role in roles:
-                if is_alive:
-                    truth.add(role)
-                    if not self.links.is_cut(role):
-                        holding.add(role)
-                else:
-                    truth.discard(role)
-                    holding.discard(role)
-                    if gone_note:
-                        self.log.warning("%s: %s %s", self.role, role, gone_note)
-
-        if len(roles) <= WATCH_EACH_MAX:   # a sensor: its neighbours' tokens only, not all N (N^2 at start-up)
-            for role in sorted(roles):
-                self.node.watch(key_of(role), on_change)
-        else:
-            self.node.watch(all_key, on_change)
-        return holding
 
     def record(self, row: dict) -> None:
         if self.records is not None:
@@ -420,7 +287,7 @@ class RoleRuntime:
             if self.records is not None:
                 self.records.close()
                 self.events.close()
-                (self.records.directory / "counters.json").write_text(json.dumps(asdict(self.counters)))
+                (self.records.directory / "counters.json").write_text(json.dumps(self.counters.as_dict()))
             self.telemetry.close()
         finally:
             self.node.close()
@@ -443,13 +310,22 @@ def wait_for(rt: RoleRuntime, pending: Callable[[], int], interrupted: Callable[
              recover: Callable[[], Iterable[str]] | None = None) -> bool:
     """wait_until for a countable set of messages: pending() says how many are still to come (0: done);
     interrupted() ends the wait early too.  pending() is counted once per wake-up (it also arms it)."""
-    left = [1]
+    countdown = _Countdown(pending, interrupted)
+    return wait_until(rt, countdown.done, on_message, timeout, need=countdown.need, recover=recover)
 
-    def done() -> bool:
-        left[0] = pending()
-        return left[0] == 0 or interrupted()
 
-    return wait_until(rt, done, on_message, timeout, need=lambda: left[0], recover=recover)
+class _Countdown:
+    """wait_for's condition: pending() counted once per wake-up, its last count what the wait still needs."""
+
+    def __init__(self, pending: Callable[[], int], interrupted: Callable[[], bool]) -> None:
+        self.pending, self.interrupted, self.left = pending, interrupted, 1
+
+    def done(self) -> bool:
+        self.left = self.pending()
+        return self.left == 0 or self.interrupted()
+
+    def need(self) -> int:
+        return self.left
 
 
 def wait_until(rt: RoleRuntime, done: Callable[[], bool], on_message: Callable[[Message], None],
@@ -473,13 +349,14 @@ def wait_until(rt: RoleRuntime, done: Callable[[], bool], on_message: Callable[[
     asked = False
     rt.heartbeat()
     stopped, node = rt.stop.is_set, rt.node
+    goings = node.goings
     queued = node.mailbox.samples
     while not done():
         if stopped():
             return False
         now = time.monotonic()
-        if lockstep and node.frozen_s:
-            deadline += node.pop_frozen()
+        if lockstep and goings.frozen_s:
+            deadline += goings.pop_frozen()
         if now >= ask_at:
             for selector in recover():
                 rt.node.ask(selector)

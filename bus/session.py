@@ -33,6 +33,7 @@ os.environ.setdefault("ZENOH_RUNTIME", ZENOH_RUNTIME)
 
 import zenoh  # noqa: E402
 
+from tasknet.bus.goings import Goings  # noqa: E402
 from tasknet.bus.keys import Keys  # noqa: E402
 from tasknet.bus.recovery import RECOVER_QUERY_TIMEOUT_S, Recent  # noqa: E402
 from tasknet.bus.security import SCHEME, Credentials  # noqa: E402
@@ -62,8 +63,6 @@ ACCEPT_TIMEOUT_MS = 30_000
 DRAIN_S = 0.1   # on the way out, the last puts get this long to leave before the tokens go
 WAKE = ""   # inbox key of a membership change: wakes the main loop so it re-checks what it waits for
 ASKED_MAX = 10_000
-FROZEN_S = 1.0   # a wait that overran its timeout by this much, or SIGCONT: this process was frozen
-READY_SETTLE_S = 0.3   # lock-step: a `ready` going alone waits this long for its `alive` to go too (a freeze)
 
 
 def zenoh_config(mode: str, listen: Iterable[str] = (), connect: Iterable[str] = (),
@@ -230,9 +229,7 @@ class Node:
                  stopped: Callable[[], bool] | None = None) -> None:
         self.keys = keys
         self.role = role
-        # after a freeze this process's session lapsed and comes back: every remote token it knew goes
-        # and returns meanwhile; a going is applied only if it still holds after this grace
-        self.grace_s = 2 * lease / 1000 + 2.0
+        self.goings = Goings(keys, role, lease)   # when a token's going counts (a freeze only costs time)
         listen, connect = list(listen), list(connect)
         creds = Credentials.for_node(credentials, role, mode, [*listen, *connect],
                                      link_roles=link_roles) if credentials else None
@@ -257,17 +254,6 @@ class Node:
         self.recovered = 0              # samples that came as replies to `ask` and were still missing
         self.recovered_spare = 0        # replies whose original had come meanwhile (dropped, not late)
         self._asked: set[str] = set()   # keys asked for whose original has not come yet
-        self.frozen_s = 0.0             # time spent frozen, not yet claimed by a waiter (pop_frozen)
-        self.continued_at: Callable[[], float] = lambda: -1e9   # SIGCONT time (RoleRuntime sets it)
-        self._returned = time.monotonic()
-        self._continue_seen = -1e9
-        self._grace_until = -1e9
-        # tokens gone and not applied yet: key -> (its watcher, when it is applied unless it comes back)
-        self._parked: dict[str, tuple[Callable[[str, bool], None], float]] = {}
-        self.peer_grace_s = 0.0   # lock-step: a peer's going is a freeze until this long (RoleRuntime sets it)
-        self._gone: set[str] = set()   # roles the launcher said are gone (their goings apply at once)
-        self._up: set[str] = set()     # roles whose alive token is up: a `ready` going alone is on purpose
-        self._alive_prefix, self._ready_prefix = keys.alive(""), keys.ready("")
 
     # ----------------------------------------------------------- wiring
 
@@ -341,40 +327,22 @@ class Node:
 
     def parked(self) -> bool:
         """A token going waits out a freeze's grace: get() may have to apply it before the next sample."""
-        return bool(self._parked)
-
-    def is_parked(self, role: str) -> bool:
-        """Whether a going of `role`'s tokens is being waited out (a freeze, maybe)."""
-        suffix = "/" + role
-        return any(k.endswith(suffix) for k in self._parked)
+        return bool(self.goings.parked)
 
     def declare_gone(self, role: str) -> None:
         """The launcher saw `role`'s process end (or paused it on purpose): its goings apply now, not after a grace."""
-        self._gone.add(role)
-        suffix = "/" + role
-        for key in [k for k in self._parked if k.endswith(suffix)]:
-            on_change, _ = self._parked.pop(key)
-            on_change(key, False)
+        self.goings.declare_gone(role)
         self.mailbox.wake()
-
-    def pop_frozen(self) -> float:
-        """Seconds this process was frozen since the last call (a lock-step wait does not count them)."""
-        frozen, self.frozen_s = self.frozen_s, 0.0
-        return frozen
 
     def get(self, timeout: float, need: int = 1) -> tuple[str, bytes] | None:
         """The next (key, payload); a liveliness change is applied here and comes out as (WAKE, b"").
 
         need: with nothing received yet, sleep until that many samples have come (Mailbox.take)."""
-        if self._parked:
-            first = min(until for _, until in self._parked.values())
-            timeout = max(0.0, min(timeout, first - time.monotonic()))
+        goings = self.goings
+        if goings.parked:
+            timeout = max(0.0, min(timeout, goings.first_due() - time.monotonic()))
         sample, now = self._take(timeout, need)
-        if self._parked and any(until <= now for _, until in self._parked.values()):
-            for key, (on_change, until) in list(self._parked.items()):   # gone for good: its grace is over
-                if until <= now:
-                    del self._parked[key]
-                    on_change(key, False)
+        if goings.parked and goings.apply_due(now):
             if sample is not None:
                 self.mailbox.samples.appendleft(sample)
             return WAKE, b""
@@ -423,64 +391,16 @@ class Node:
         entered = time.monotonic()
         sample = self.mailbox.take(timeout, need)
         now = time.monotonic()
-        if now - entered - timeout > FROZEN_S or self.continued_at() > self._continue_seen:
-            self._note_freeze(entered, now, timeout)
-        self._returned = now
+        self.goings.returned(entered, now, timeout)
         return sample, now
 
     def _token_changed(self, key: str, alive: bool, now: float) -> tuple[str, bytes]:
-        """A liveliness sample: its watcher told -- a going only after a grace when this process was frozen (every
-        remote token flaps as its session comes back), or in lock-step when the peer may be frozen (a frozen role
-        only costs time, deploy/freezes.py), unless the launcher said that peer is gone."""
+        """A liveliness sample: its watcher told, or its going parked (bus/goings.py)."""
         for prefix, is_prefix, on_change in self._watchers:
             if key.startswith(prefix) if is_prefix else key == prefix:
-                role = self.keys.role_of_token(key)
-                is_alive_key = key.startswith(self._alive_prefix)
-                if alive and is_alive_key:
-                    self._gone.discard(role)   # (back: a restart, a resume)
-                    self._up.add(role)
-                if not alive:
-                    until = self._peer_grace(role, is_alive_key, now)
-                    if until > now:
-                        held = self._parked.get(key)
-                        self._parked[key] = (on_change, max(until, held[1] if held else until))
-                        return WAKE, b""
-                if self._parked.pop(key, None) is not None and alive:
-                    break   # (its going was never applied: nothing to tell)
-                on_change(key, alive)
+                self.goings.changed(key, alive, on_change, now)
                 break
         return WAKE, b""
-
-    def _peer_grace(self, role: str, is_alive_key: bool, now: float) -> float:
-        """Until when a going of `role`'s token is held: this process's own freeze's grace at least; in lock-step
-        the peer's grace (a freeze only costs time) unless the launcher said it is gone; a `ready` going while its
-        `alive` token is up is a resynchronisation on purpose, held READY_SETTLE_S only (if `alive` goes too
-        meanwhile, it was a freeze)."""
-        if role in self._gone or self.peer_grace_s <= 0:
-            return self._grace_until
-        if not is_alive_key:
-            return max(self._grace_until, now + (READY_SETTLE_S if role in self._up else self.peer_grace_s))
-        self._up.discard(role)
-        until = now + self.peer_grace_s
-        ready = self._ready_prefix + role
-        if ready in self._parked:   # (its ready went first: the same freeze)
-            self._parked[ready] = (self._parked[ready][0], max(self._parked[ready][1], until))
-        return max(self._grace_until, until)
-
-    def _note_freeze(self, entered: float, now: float, timeout: float) -> None:
-        """A wait that overran, a long gap between two calls, or SIGCONT: this process was frozen."""
-        overrun = now - entered - timeout
-        continued = self.continued_at()
-        resumed = continued > self._continue_seen
-        if resumed:   # paused on purpose: maybe outside a wait, so the gap since the last call counts too
-            self._continue_seen = continued
-            overrun = max(overrun, entered - self._returned)
-        if overrun > FROZEN_S or resumed:
-            self.frozen_s += max(overrun, 0.0)
-            self._grace_until = now + self.grace_s
-            (log.info if overrun > FROZEN_S else log.debug)(
-                "%s: frozen for %.1f s: tokens that went meanwhile get %.1f s to come back",
-                self.role, max(overrun, 0.0), self.grace_s)
 
     # ----------------------------------------------------------- shutdown
 

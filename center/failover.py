@@ -53,7 +53,7 @@ class Failover:
         eta, s_then = int(law.state.eta[0]), int(law.sensor()[0])
         nxt = next_sensor(sc, eta)
         if role_name("sensor", nxt + 1) not in self.alive or nxt == s_then:
-            memo = (eta, s_then, self.rt.token_changes, self._graph_changes())   # (the last stage asks every tick)
+            memo = (eta, s_then, self.rt.tokens.changes, self._graph_changes())   # (the last stage asks every tick)
             if memo not in self._chosen:
                 self._chosen.clear()
                 other = backup_sensor(sc, eta, s_then, live_sensors(sc, self.alive), self.hops, self._realised_graph())
@@ -74,7 +74,7 @@ class Failover:
         """I22 (model/failover.py): a live s(t+1) in a part of the live graph that cannot estimate the
         state alone is left, from tick t+1, for the sensor of a part that can (looked at on token changes and,
         with --bound tight, on the sensors' reports: a cut link is seen there, not in the tokens)."""
-        seen = (self.rt.token_changes, self._graph_changes())
+        seen = (self.rt.tokens.changes, self._graph_changes())
         if self._parts_seen == seen:
             return
         self._parts_seen = seen
@@ -89,7 +89,7 @@ class Failover:
         other = backup_sensor(sc, int(law.state.eta[0]), s_then, live, self.hops, adj)
         if other is not None and other in good:
             law.reassign(other, t + 1)
-            self.rt.counters.failovers += 1
+            self.rt.count("failovers")
             self.rt.event(t, f"sensor {s_then + 1}'s part of the {'realised' if adj is not None else 'live'} graph "
                              f"is not collectively detectable; reading sensor {other + 1} from tick {t + 1}", "WARN")
 
@@ -110,9 +110,9 @@ class Failover:
             if why != "late":   # the backup's estimate is on its way: wait for it as for s(t)'s
                 self.wait_final(t, backup)
             if finals.get((t, backup)) is not None:
-                self.rt.counters.failovers += 1
+                self.rt.count("failovers")
                 return finals.pop((t, backup)), backup, f"sensor {s + 1} {why}, read sensor {backup + 1}"
-        self.rt.counters.open_loop += 1
+        self.rt.count("open_loop")
         return None, s, f"sensor {s + 1} {why}, open loop"
 
     def _fail_over(self, t: int, s: int) -> tuple[np.ndarray | None, int, str]:
@@ -124,13 +124,13 @@ class Failover:
             self.wait_final(t, backup)
             if finals.get((t, backup)) is not None:
                 law.reassign(backup, t)
-                rt.counters.failovers += 1
+                rt.count("failovers")
                 rt.event(t, f"failover: sensor {s + 1} is gone; reading sensor {backup + 1}", "WARN")
                 return finals.pop((t, backup)), backup, f"failover from sensor {s + 1} to {backup + 1}"
         nxt = backup_sensor(self.sc, int(law.state.eta[0]), s, live)
         if nxt is not None:
             law.reassign(nxt, t + 1)   # its estimate comes from the next tick on
-        rt.counters.open_loop += 1
+        rt.count("open_loop")
         rt.event(t, f"open loop: no estimate from sensor {s + 1} (gone); predicting open loop"
                  + (f", reading sensor {nxt + 1} next" if nxt is not None else ", no live sensor"), "WARN")
         return None, s, "open loop" + (f", then sensor {nxt + 1}" if nxt is not None else ", no live sensor")
@@ -165,6 +165,6 @@ class Failover:
         for _ in range(1 if realtime else LOCKSTEP_RESTARTS + 1):
             inbox.plant_gone = False
             if wait_until(rt, done, inbox.on_message, timeout, recover=lambda: [keys.est(sensor + 1, t, L)]) \
-                    or not (inbox.plant_gone or rt.node.is_parked(role)):   # (the plant or this sensor frozen: again)
+                    or not (inbox.plant_gone or rt.node.goings.is_parked(role)):   # (either frozen: again)
                 break
         return unready_at is not None and (t, sensor) not in inbox.finals

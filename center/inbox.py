@@ -63,18 +63,18 @@ class CenterInbox:
             self._on_final(msg)
 
     def _on_final(self, msg: codec.Message) -> None:
-        counters, i = self.rt.counters, msg.i - 1
+        count, i = self.rt.count, msg.i - 1
         if msg.t > self.progress.get(i, -1):   # (a null message is progress too)
             self.progress[i] = msg.t
         key = (msg.t, i)
         if msg.t < self.clock:
-            counters.ignored += 1   # s_next's spare estimate for a tick already done, or a late one
+            count("ignored")   # s_next's spare estimate for a tick already done, or a late one
             if not msg.lost and i in self.read_from:
                 self.late.offer(msg.t, msg.body["x"], i)
         elif msg.t > self.clock + WINDOW:
-            counters.late += 1
+            count("late")
         elif key in self.finals:
-            counters.duplicate += 1
+            count("duplicate")
         else:
             self.finals[key] = None if msg.lost else msg.body["x"]   # None: lost (a null message)
 

@@ -68,7 +68,7 @@ class Center:
         sensors = {role_name("sensor", i + 1) for i in range(sc.n_sensors)}
         rt.start_handshake([keys.u(HELLO), keys.tick(HELLO), keys.status(HELLO)], sensors)
         self.inbox.watch_plant()
-        self.alive = rt.watch_alive(sensors)
+        self.alive = rt.tokens.alive(sensors)
         self.pace = Pace(rt, self.inbox, self.alive)
         self.failover = Failover(rt, sc, self.law, self.inbox, self.alive, self.cert)
         self.t0 = 0.0
@@ -129,7 +129,7 @@ class Center:
         if got is not None:
             self.xhat_s = self.late.read(t, got, s)
         else:   # no estimate in time: predict open loop, from the newest that came (I23)
-            self.xhat_s = self.late.predict(rt.counters, self.sc, t, self.xhat_s, self.u_prev)
+            self.xhat_s = self.late.predict(rt.count, self.sc, t, self.xhat_s, self.u_prev)
         if missed(mode) and not missed(self.mode):
             rt.event(t, f"{mode} (counted each tick until its estimates come in time again)", "WARN")
         elif missed(self.mode) and not missed(mode):
@@ -164,7 +164,7 @@ class Center:
                    "r": d.r[0].tolist(), "u_r": d.u_r[0].tolist(), "u": d.u[0].tolist(), "f": float(d.f[0]),
                    "chi": float(d.chi[0]), "phi": float(d.phi[0]), "cause": cause, "mode": self.mode})
         _telemetry(rt, self.sc, t, eta, xhat_s, d)
-        rt.health.update(eta=eta, s=s + 1, mode=self.mode)
+        rt.health.details.update(eta=eta, s=s + 1, mode=self.mode)
         if cause != NO_SWITCH:
             rt.log.info("center: t=%d switch to eta %d by %s (f = %.4g)", t, eta + 1, CAUSES[cause], d.f[0])
         return done

@@ -67,10 +67,10 @@ def test_the_same_seed_draws_the_same_schedule_and_keeps_its_rules(tmp_path, pap
 
 
 @pytest.mark.cluster
-@pytest.mark.parametrize("seed, hosts", [(2, None), (3, None), (2, 2)])
+@pytest.mark.parametrize("seed, hosts", [(2, None), (2, 2)])   # (more seeds: `python bench/run.py --only chaos`)
 def test_chaos_on_the_small_scenario_keeps_every_invariant(tmp_path, seed, hosts):
-    """Two faults per 100 ticks of every kind -- seeds 2 and 3 draw link cuts, link delays with loss and
-    unannounced freezes, seed 2 on two hosts a partition and its reconnect: the outcome is the table's, no
+    """Two faults per 100 ticks of every kind -- seed 2 draws link cuts, link delays with loss and unannounced
+    freezes, on two hosts also a partition and its reconnect: the outcome is the table's, no
     process (nor namespace) is left, every live node's rows are in the records and the recording, the
     certificate held (no unsafe switch, the bound sound for the run's network never violated), and s(t)'s error
     is back within 10x of the fault-free run's."""

@@ -397,7 +397,7 @@ def test_a_relaying_sensor_is_told_so_instead_of_the_rerun_url(tmp_path):
 
 
 def test_open_loop_predicts_from_the_newest_estimate_even_one_that_came_late(small):   # I23
-    from tasknet.bus.runtime import Counters
+    from tasknet.bus.counters import Counters
     from tasknet.center.late import LateEstimate
     from tasknet.model.control import open_loop
     from tasknet.model.realised import CHAIN
@@ -414,21 +414,21 @@ def test_open_loop_predicts_from_the_newest_estimate_even_one_that_came_late(sma
     assert est.source == (1, 2)                         # (what the certificate's map is told: sensor 1, tick 2)
     est.offer(1, x1, 1)                                 # older than what the estimate rests on: no use
     prev = rng.normal(size=small.n)
-    assert np.allclose(est.predict(counters, small, 3, prev, us[2]), A @ prev + B @ us[2])
+    assert np.allclose(est.predict(counters.count, small, 3, prev, us[2]), A @ prev + B @ us[2])
     assert est.source == (CHAIN, 2)                     # open loop from the tick before
     est.offer(4, x4, 3)                                 # s(4)'s estimate, after tick 4 was done
-    got = est.predict(counters, small, 6, prev, us[5])
+    got = est.predict(counters.count, small, 6, prev, us[5])
     assert est.source == (3, 4)
     assert np.allclose(got, A @ (A @ x4 + B @ us[4]) + B @ us[5])
     assert np.allclose(got, open_loop(x4, [us[4], us[5]], A, B)) and counters.reseeded == 1
     # used once: the next tick without an estimate predicts from that prediction
-    assert np.allclose(est.predict(counters, small, 7, got, us[6]), A @ got + B @ us[6]) and counters.reseeded == 1
+    assert np.allclose(est.predict(counters.count, small, 7, got, us[6]), A @ got + B @ us[6]) and counters.reseeded == 1
     est.offer(5, x1, 3)                                 # older than the tick the prediction rests on (4 -> 6, 7)
     assert est.late is not None and est.newest == 4     # (newer than 4: kept, though the chain went on)
     for t in range(6, 40):
         est.sent(t, us[t])
     # too old to predict from (its u are forgotten): from the last prediction
-    assert np.allclose(est.predict(counters, small, 39, prev, us[38]), A @ prev + B @ us[38])
+    assert np.allclose(est.predict(counters.count, small, 39, prev, us[38]), A @ prev + B @ us[38])
 
 
 def test_every_fault_kind_is_one_registry_entry_with_its_implementation():
@@ -449,11 +449,24 @@ def test_every_fault_kind_is_one_registry_entry_with_its_implementation():
     assert len(set(FAULT_COLORS.values())) == len(FAULT_COLORS)   # (each kind its own mark in the figures)
 
 
+def test_a_role_counts_through_one_interface_that_refuses_a_misspelt_counter():
+    from tasknet.bus.counters import Counters
+
+    counters = Counters()
+    counters.count("late")
+    counters.count("skipped", 7)
+    counters.iterate_from(3)
+    counters.iterate_from(3)
+    with pytest.raises(AttributeError):
+        counters.count("lates")
+    kept = counters.as_dict()   # (counters.json)
+    assert kept["late"] == 1 and kept["skipped"] == 7 and kept["est_from"] == {3: 2} and "lates" not in kept
+
+
 def test_every_control_action_is_one_registry_entry_with_its_method(small):
     """bus/control.CTL_ACTIONS: the codec refuses any other action and one without the peer it needs; RoleRuntime
-    applies each by its method `_ctl_<name>`."""
-    from tasknet.bus.control import CTL_ACTIONS
-    from tasknet.bus.runtime import RoleRuntime
+    applies each by the method of its name (bus/control.ControlActions)."""
+    from tasknet.bus.control import CTL_ACTIONS, ControlActions
 
     keys = Keys("ctl")
     codec = scenario_codec(keys, small)
@@ -463,7 +476,7 @@ def test_every_control_action_is_one_registry_entry_with_its_method(small):
                                                        peer=peer))
 
     for name, action in CTL_ACTIONS.items():
-        assert callable(getattr(RoleRuntime, f"_ctl_{name}", None)) and action.does, name
+        assert callable(getattr(ControlActions, name, None)) and action.does, name
         assert decode(name, "sensor/2").body["action"] == name
         if action.needs_peer:
             with pytest.raises(BadMessage, match="needs a peer"):
@@ -471,3 +484,40 @@ def test_every_control_action_is_one_registry_entry_with_its_method(small):
     for bad in ("explode", "", 3, None, "_mask"):
         with pytest.raises(BadMessage, match="ctl action must be one of"):
             decode(bad, "")
+
+
+def test_a_going_that_may_be_a_freeze_is_parked_and_one_the_launcher_announced_is_not():
+    from tasknet.bus.goings import FROZEN_S, READY_SETTLE_S, Goings
+
+    keys = Keys("g")
+    told: list[tuple[str, bool]] = []
+
+    def on_change(key: str, alive: bool) -> None:
+        told.append((keys.role_of_token(key), alive))
+
+    goings = Goings(keys, "sensor/1", lease_ms=1000)
+    goings.peer_grace_s = 15.0                                   # lock-step
+    alive2, ready2 = keys.alive("sensor/2"), keys.ready("sensor/2")
+    goings.changed(alive2, True, on_change, now=0.0)
+    goings.changed(alive2, False, on_change, now=1.0)            # maybe frozen: parked for its grace
+    assert told == [("sensor/2", True)] and goings.is_parked("sensor/2") and goings.first_due() == 16.0
+    assert not goings.apply_due(10.0)
+    goings.changed(alive2, True, on_change, now=12.0)            # back within it: nobody is told of the going
+    assert told == [("sensor/2", True)] and not goings.parked
+    goings.changed(ready2, False, on_change, now=13.0)           # ready alone, alive up: a resync, held briefly
+    assert goings.first_due() == 13.0 + READY_SETTLE_S
+    assert goings.apply_due(13.0 + READY_SETTLE_S) and told[-1] == ("sensor/2", False)
+    goings.changed(alive2, False, on_change, now=20.0)
+    goings.declare_gone("sensor/2")                              # the launcher saw it end: applied at once
+    assert told[-1] == ("sensor/2", False) and len(told) == 3 and not goings.parked
+    goings.changed(alive2, True, on_change, now=21.0)            # restarted: back, and waited out again
+    goings.changed(alive2, False, on_change, now=22.0)
+    assert goings.is_parked("sensor/2")
+
+    realtime = Goings(keys, "sensor/1", lease_ms=1000)           # realtime: a peer's going counts at once ...
+    realtime.changed(alive2, False, on_change, now=30.0)
+    assert told[-1] == ("sensor/2", False) and not realtime.parked
+    realtime.returned(entered=31.0, now=31.5 + FROZEN_S + 2.0, timeout=0.5)   # ... but after its own freeze
+    assert realtime.pop_frozen() == pytest.approx(FROZEN_S + 2.0) and realtime.pop_frozen() == 0.0
+    realtime.changed(alive2, False, on_change, now=35.0)
+    assert realtime.is_parked("sensor/2") and realtime.first_due() == pytest.approx(34.5 + realtime.grace_s)

@@ -11,14 +11,16 @@ from tasknet.agents import inbox
 from tasknet.agents.inbox import Inbox
 from tasknet.bus.clock import Clock
 from tasknet.bus.codec import Message
+from tasknet.bus.counters import Counters
 from tasknet.bus.keys import Keys
-from tasknet.bus.runtime import Counters
 from tasknet.bus.session import StopFlag
 from waiting import until
 
 
 def make_inbox(small) -> Inbox:
-    rt = SimpleNamespace(sc=small, counters=Counters(), clock=Clock(None, 10.0), event=lambda *a, **k: None,
+    counters = Counters()
+    rt = SimpleNamespace(sc=small, counters=counters, count=counters.count, count_iterate=counters.iterate_from,
+                         clock=Clock(None, 10.0), event=lambda *a, **k: None,
                          role="sensor/3", stop=StopFlag(install=False), keys=Keys("t"))
     return Inbox(rt, [2, 4], {"sensor/2", "sensor/4"}, syncing=False)
 

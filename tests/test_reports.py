@@ -8,8 +8,9 @@ import numpy as np
 
 from tasknet.agents.reports import STREAM, StepReports
 from tasknet.bus import codec
+from tasknet.bus.counters import Counters
 from tasknet.bus.keys import Keys
-from tasknet.bus.runtime import Counters, scenario_codec
+from tasknet.bus.runtime import scenario_codec
 from tasknet.center.certificate import CenterCertificate
 from tasknet.model.reference import ReferenceTable
 
@@ -24,7 +25,8 @@ class _Node:
 
 def _sensor(i: int, nbrs: list[int], rounds: int = 1) -> tuple[StepReports, _Node]:
     node = _Node()
-    rt = SimpleNamespace(node=node, keys=Keys("unit"), counters=Counters())
+    counters = Counters()
+    rt = SimpleNamespace(node=node, keys=Keys("unit"), counters=counters, count=counters.count)
     return StepReports(rt, i, nbrs, rounds), node
 
 

@@ -135,7 +135,7 @@ def test_the_express_lane_is_open_in_realtime_and_keeps_the_wait_s_own_deadline(
     other = Node(keys, "sensor/1", mode="peer", connect=[endpoint])
     try:
         rt.node.subscribe(keys.est_of(1, small.L))
-        alive = rt.watch_alive({"sensor/1"})
+        alive = rt.tokens.alive({"sensor/1"})
         other.token(keys.alive("sensor/1"))
         deadline = time.monotonic() + 10
         while "sensor/1" not in alive and time.monotonic() < deadline:
@@ -149,7 +149,7 @@ def test_the_express_lane_is_open_in_realtime_and_keeps_the_wait_s_own_deadline(
         assert rt.clock.realtime and rt.express()
         other.put(keys.est(1, 5, 0), b"a")
         assert until(lambda: rt.node.mailbox.samples)
-        rt._health_at = time.monotonic()   # (its next report half a second off: not what ends the lane)
+        rt.health._at = time.monotonic()   # (its next report half a second off: not what ends the lane)
         assert rt.take_expected({keys.est(1, 5, 0): 1}, 1, rt.clock.timeout(20)) == [(keys.est(1, 5, 0), b"a")]
         for _ in range(3):   # (the wake-ups that sample left: any wake-up ends the lane at once, as a signal's does)
             assert rt.receive(0.0) is None
