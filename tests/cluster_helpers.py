@@ -1,4 +1,5 @@
-"""Start real clusters (`tasknet up` as a subprocess) and read what they leave behind."""
+"""Start real clusters (the API's Cluster, or `tasknet up` as a subprocess where a test reads its exact output)
+and read what they leave behind."""
 
 from __future__ import annotations
 
@@ -15,6 +16,7 @@ import numpy as np
 import pyarrow.parquet as pq
 
 from tasknet.bus.records import count_rows
+from tasknet.deploy.api import Cluster
 
 ROOT = Path(__file__).resolve().parents[1]
 SMALL = ROOT / "scenarios" / "small.toml"
@@ -30,6 +32,11 @@ def up_command(scenario: Path | str, out: Path, *extra: str) -> list[str]:
     extra = tuple(extra) + (("--insecure",) if INSECURE and "--insecure" not in extra and "--audit" not in extra
                             else ())
     return [sys.executable, "-m", "tasknet.deploy", "up", str(scenario), "--out", str(out), *extra]
+
+
+def cluster(scenario: Path | str, out: Path, *extra: str, **options) -> Cluster:
+    """A Cluster (deploy/api.py) as the suite runs it: without TLS when TASKNET_TEST_INSECURE=1."""
+    return Cluster(scenario, out=out, insecure=INSECURE and "--audit" not in extra, extra=tuple(extra), **options)
 
 
 def run_up(scenario: Path | str, out: Path, *extra: str, timeout: float = 300) -> subprocess.CompletedProcess:

@@ -4,7 +4,6 @@ lock-step and realtime, and what the cluster does about them (issue 4)."""
 from __future__ import annotations
 
 import json
-import signal
 import subprocess
 import sys
 import time
@@ -14,6 +13,7 @@ import pytest
 
 from cluster_helpers import (
     ROOT,
+    cluster,
     long_small,
     pid_alive,
     run_up,
@@ -294,9 +294,9 @@ action = "heal"
 node = "sensor/6"
 """)
     out = tmp_path / "run"
-    done = run_up(SMALL, out, "--no-rerun", "--realtime", "--period", "50", "--faults", str(faults))
-    assert done.returncode == 0, done.stderr
-    s = summary(out)
+    done = cluster(SMALL, out, realtime=True, period_ms=50, faults=faults).start().wait(300)
+    assert done.exit_code == 0, done.stderr
+    s = done.summary
     assert s["complete"] and s["time_mode"] == "realtime" and s["period_ms"] == 50
     assert s["ticks"] == 139 and 16 <= s["ticks_per_s"] <= 21       # the wall clock sets the pace: 20 ticks/s
     # the paused sensor's neighbours carried on: a row for every tick of the pause (2 s at 50 ms)
@@ -323,14 +323,14 @@ def test_ctrl_c_with_faults_active_leaves_no_process(tmp_path):
     faults.write_text('[[faults]]\ntick = 30\naction = "pause"\nnode = "sensor/2"\n'
                       '[[faults]]\ntick = 30\naction = "delay"\nnode = "sensor/4"\nms = 20\n')
     out = tmp_path / "run"
-    proc = start_up(long_small(tmp_path), out, "--no-rerun", "--faults", str(faults))
-    info = wait_for_run_file(out)
-    wait_for_tick(out, 100)
-    st = json.loads(tasknet("status", str(out), "--json").stdout)
-    assert st["nodes"]["sensor/2"]["state"] == "paused" and st["nodes"]["sensor/4"]["delay_ms"] == 20.0
-    code, stdout, stderr = stop(proc, signal.SIGINT)
-    assert code == 130 and "interrupted by SIGINT" in stderr and "Traceback" not in stderr
-    assert not [name for name, pid in info["pids"].items() if pid_alive(pid)]
-    s = summary(out)
+    with cluster(long_small(tmp_path), out, faults=faults) as net:
+        pids = net.pids()
+        net.until(100)
+        st = net.status()
+        assert st["nodes"]["sensor/2"]["state"] == "paused" and st["nodes"]["sensor/4"]["delay_ms"] == 20.0
+        done = net.stop()   # (Ctrl-C)
+    assert done.exit_code == 130 and "interrupted by SIGINT" in done.stderr and "Traceback" not in done.stderr
+    assert not [name for name, pid in pids.items() if pid_alive(pid)]
+    s = done.summary
     assert s["complete"] is False and s["ticks"] >= 100
     assert {("pause", "sensor/2"), ("delay", "sensor/4")} == set(applied(s))

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from cluster_helpers import (
-    ROOT,
+    cluster,
     pid_alive,
     short_paper,
     start_up,
@@ -33,15 +33,12 @@ def test_killing_s_fails_over_within_a_tick(tmp_path, paper):
     import pyarrow.parquet as pq
 
     out = tmp_path / "run"
-    proc = start_up(short_paper(tmp_path), out, "--no-rerun")     # stages of 500, 100 and 100 ticks
-    wait_for_run_file(out)
-    wait_for_tick(out, 300)
-    killed = subprocess.run([sys.executable, "-m", "tasknet.deploy", "kill", "sensor/1", "--run", str(out)],
-                            capture_output=True, text=True, cwd=ROOT, timeout=60)   # s(t) of stage 0
-    assert killed.returncode == 0 and killed.stdout.startswith("killed sensor/1 (pid "), killed.stderr
-    stdout, stderr = proc.communicate(timeout=600)
-    assert proc.returncode == 0, stderr
-    s = summary(out)
+    with cluster(short_paper(tmp_path), out) as net:     # stages of 500, 100 and 100 ticks
+        net.until(300)
+        assert net.sensor(1).kill().startswith("killed sensor/1 (pid ")   # s(t) of stage 0
+        result = net.wait(600)
+    assert result.exit_code == 0 and result.outcome == "complete", result.stderr
+    s = result.summary
     assert s["complete"] and s["lost"] == ["sensor/1"]
     assert s["messages"]["center"]["failovers"] == 1
     assert s["messages"]["center"]["open_loop"] == 0          # the backup's estimate was already there
