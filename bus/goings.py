@@ -29,8 +29,8 @@ class Goings:
         self.peer_grace_s = 0.0   # lock-step: a peer's going is a freeze until this long (RoleRuntime sets it)
         self.continued_at: Callable[[], float] = lambda: -1e9   # SIGCONT time (RoleRuntime sets it)
         self.frozen_s = 0.0       # time spent frozen, not yet claimed by a waiter (pop_frozen)
-        self._returned = time.monotonic()
-        self._continue_seen = -1e9
+        self.returned_at = time.monotonic()   # when the last wait returned (Node._take)
+        self.continue_seen = -1e9             # the last SIGCONT noted
         self._grace_until = -1e9
         # tokens gone and not applied yet: key -> (its watcher, when it is applied unless it comes back)
         self.parked: dict[str, tuple[OnChange, float]] = {}
@@ -101,19 +101,17 @@ class Goings:
             self.parked[ready] = (self.parked[ready][0], max(self.parked[ready][1], until))
         return max(self._grace_until, until)
 
-    def returned(self, entered: float, now: float, timeout: float) -> None:
-        """A wait of `timeout` entered at `entered` returned at `now`: if it overran, or SIGCONT came, this process
-        was frozen (paused on purpose maybe outside a wait: the gap since the last return counts too)."""
+    def was_frozen(self, entered: float, now: float, timeout: float) -> None:
+        """A wait of `timeout` entered at `entered` overran at `now`, or SIGCONT came: this process was frozen
+        (paused on purpose maybe outside a wait: the gap since the last return counts too).  Node._take calls it
+        only then (the test is inlined there: it runs at every wake-up)."""
         overrun = now - entered - timeout
         continued = self.continued_at()
-        if overrun > FROZEN_S or continued > self._continue_seen:
-            resumed = continued > self._continue_seen
-            if resumed:
-                self._continue_seen = continued
-                overrun = max(overrun, entered - self._returned)
-            self.frozen_s += max(overrun, 0.0)
-            self._grace_until = now + self.grace_s
-            (log.info if overrun > FROZEN_S else log.debug)(
-                "%s: frozen for %.1f s: tokens that went meanwhile get %.1f s to come back",
-                self.role, max(overrun, 0.0), self.grace_s)
-        self._returned = now
+        if continued > self.continue_seen:
+            self.continue_seen = continued
+            overrun = max(overrun, entered - self.returned_at)
+        self.frozen_s += max(overrun, 0.0)
+        self._grace_until = now + self.grace_s
+        (log.info if overrun > FROZEN_S else log.debug)(
+            "%s: frozen for %.1f s: tokens that went meanwhile get %.1f s to come back",
+            self.role, max(overrun, 0.0), self.grace_s)

@@ -33,7 +33,7 @@ os.environ.setdefault("ZENOH_RUNTIME", ZENOH_RUNTIME)
 
 import zenoh  # noqa: E402
 
-from tasknet.bus.goings import Goings  # noqa: E402
+from tasknet.bus.goings import FROZEN_S, Goings  # noqa: E402
 from tasknet.bus.keys import Keys  # noqa: E402
 from tasknet.bus.recovery import RECOVER_QUERY_TIMEOUT_S, Recent  # noqa: E402
 from tasknet.bus.security import SCHEME, Credentials  # noqa: E402
@@ -391,7 +391,10 @@ class Node:
         entered = time.monotonic()
         sample = self.mailbox.take(timeout, need)
         now = time.monotonic()
-        self.goings.returned(entered, now, timeout)
+        goings = self.goings
+        if now - entered - timeout > FROZEN_S or goings.continued_at() > goings.continue_seen:
+            goings.was_frozen(entered, now, timeout)
+        goings.returned_at = now
         return sample, now
 
     def _token_changed(self, key: str, alive: bool, now: float) -> tuple[str, bytes]:

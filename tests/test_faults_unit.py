@@ -517,7 +517,7 @@ def test_a_going_that_may_be_a_freeze_is_parked_and_one_the_launcher_announced_i
     realtime = Goings(keys, "sensor/1", lease_ms=1000)           # realtime: a peer's going counts at once ...
     realtime.changed(alive2, False, on_change, now=30.0)
     assert told[-1] == ("sensor/2", False) and not realtime.parked
-    realtime.returned(entered=31.0, now=31.5 + FROZEN_S + 2.0, timeout=0.5)   # ... but after its own freeze
+    realtime.was_frozen(entered=31.0, now=31.5 + FROZEN_S + 2.0, timeout=0.5)   # ... but after its own freeze
     assert realtime.pop_frozen() == pytest.approx(FROZEN_S + 2.0) and realtime.pop_frozen() == 0.0
     realtime.changed(alive2, False, on_change, now=35.0)
     assert realtime.is_parked("sensor/2") and realtime.first_due() == pytest.approx(34.5 + realtime.grace_s)
