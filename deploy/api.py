@@ -234,6 +234,10 @@ class Cluster:
 
         return read_run_file(self.out / "run.json")["pids"]
 
+    def node(self, name: str) -> Node:
+        """A node by its name: plant, center or sensor/<i>."""
+        return Node(self, name)
+
     def sensor(self, i: int) -> Node:
         return Node(self, f"sensor/{i}")
 

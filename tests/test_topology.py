@@ -4,29 +4,26 @@ every Zenoh link is an edge of the sensor graph (or a link to the plant, the cen
 from __future__ import annotations
 
 import json
-import signal
 import subprocess
 import sys
-import time
 
 import pytest
 
 from cluster_helpers import (
     ROOT,
     assert_matches_engine,
+    cluster,
     long_small,
     run_up,
     short_paper,
-    start_up,
-    stop,
     summary,
     wait_for_run_file,
-    wait_for_tick,
 )
 from conftest import SMALL
 from tasknet.deploy.topology import expected_links, placements
 from tasknet.model.graph import neighbours
 from tasknet.model.system import load_scenario
+from waiting import until
 
 
 def _ports(sc) -> dict[str, int]:
@@ -78,26 +75,22 @@ def _status(out) -> dict:
 @pytest.mark.cluster
 def test_graph_topology_links_are_the_graph_as_zenoh_reports_them(tmp_path, small):
     out = tmp_path / "run"
-    proc = start_up(long_small(tmp_path), out, "--no-rerun", "--topology", "graph")
-    try:
+    with cluster(long_small(tmp_path), out, topology="graph") as net:
         info = wait_for_run_file(out)
         assert info["topology"] == "graph" and "router" not in info["pids"]
-        wait_for_tick(out, 100)
-        deadline = time.monotonic() + 10   # every node's health report (once a second) has reached the launcher
-        while True:
-            nodes = _status(out)["nodes"]
-            zid = {n["zid"]: name for name, n in nodes.items() if n.get("zid")}
-            if len(zid) == 2 + small.n_sensors or time.monotonic() > deadline:
-                break
-            time.sleep(0.3)
-        assert len(zid) == 2 + small.n_sensors
+        net.until(100)
+
+        def reporting() -> dict[str, str]:   # zid -> node, from every node's health report (once a second)
+            return {n["zid"]: name for name, n in net.status()["nodes"].items() if n.get("zid")}
+
+        assert until(lambda: len(reporting()) == 2 + small.n_sensors, 10, every=0.3)
+        zid, nodes = reporting(), net.status()["nodes"]
         expected = expected_links(small)
         for name, node in nodes.items():
             peers = {zid.get(z, "recorder") for z in node["peers"].split(",") if z}
             assert peers == expected[name], name
-    finally:
-        code, _, stderr = stop(proc, signal.SIGTERM)
-    assert code == 130 and "Traceback" not in stderr
+        done = net.stop()
+    assert done.exit_code == 130 and "Traceback" not in done.stderr
 
 
 @pytest.mark.cluster

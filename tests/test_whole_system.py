@@ -9,10 +9,10 @@ from test_faults import applied, tasknet
 
 from cluster_helpers import (
     assert_matches_engine,
+    cluster,
     long_small,
     pid_alive,
     start_up,
-    stop,
     summary,
     trace_arrays,
     wait_for_run_file,
@@ -26,33 +26,24 @@ pytestmark = pytest.mark.cluster
 @pytest.mark.parametrize("role, how", [("plant", "pause"), ("plant", "SIGSTOP"), ("center", "SIGSTOP"),
                                        ("sensor/3", "SIGSTOP")])
 def test_plant_or_center_frozen_5_s_in_lockstep_only_costs_time(tmp_path, role, how):
-    """Frozen 5 s -- by `tasknet pause`, or from outside by SIGSTOP and SIGCONT, what a GC pause or a stalled VM
-    does (deploy/freezes.py: within the grace) -- its 1 s lease lapses and its session comes back: what it missed,
+    """Frozen 5 s -- paused by the launcher (the API's pause, as `tasknet pause`), or from outside by SIGSTOP and
+    SIGCONT, what a GC pause or a stalled VM does (deploy/freezes.py: within the grace) -- its 1 s lease lapses and its session comes back: what it missed,
     if anything, is asked again from its senders, so the run is the engine's to 1e-9 and nobody was left out (a
     frozen sensor too: its neighbours and the center wait its going out, bus/session.Node)."""
-    import os
-    import signal
-
     path = long_small(tmp_path, 600)
     out = tmp_path / "run"
-    proc = start_up(path, out, "--no-rerun")
-    try:
-        info = wait_for_run_file(out)
-        wait_for_tick(out, 100)
+    with cluster(path, out) as net:
+        net.until(100)
+        node = net.node(role)
         if how == "pause":
-            assert tasknet("pause", role, "--run", str(out)).returncode == 0
-            time.sleep(5)
-            assert tasknet("resume", role, "--run", str(out)).returncode == 0
+            node.pause()
+            time.sleep(5)   # (the fault itself: a 5 s pause)
+            node.resume()
         else:
-            os.kill(info["pids"][role], signal.SIGSTOP)
-            time.sleep(5)
-            os.kill(info["pids"][role], signal.SIGCONT)
-        _, stderr = proc.communicate(timeout=300)
-    finally:
-        if proc.poll() is None:
-            stop(proc)
-    assert proc.returncode == 0, stderr
-    s = summary(out)
+            node.freeze(5)   # SIGSTOP, 5 s, SIGCONT
+        done = net.wait(300)
+    assert done.exit_code == 0, done.stderr
+    s = done.summary
     assert s["complete"] and s["lost"] == [] and s["outcome"] == "complete"
     if how == "pause":
         assert {("pause", role), ("resume", role)} <= set(applied(s))
