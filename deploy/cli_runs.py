@@ -1,5 +1,6 @@
-"""The commands on run directories: `tasknet report DIR` (redraw, or merge an orphan's records) and
-`tasknet compare BASELINE RUN` (a fault run against its fault-free baseline, deploy/compare.py)."""
+"""The commands on run directories: `tasknet report DIR` (redraw, or merge an orphan's records), `tasknet compare
+BASELINE RUN` (a fault run against its fault-free baseline, deploy/compare.py) and `tasknet replay RUN` (a
+cluster run again in the engine from its records, deploy/replay_run.py)."""
 
 from __future__ import annotations
 
@@ -25,6 +26,15 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--run", dest="run_option", help="run directory or run id under runs/")
     p.add_argument("--figure", help="figure to write (default RUN/figures/compare.png)")
     p.set_defaults(func=cmd_compare)
+    p = sub.add_parser("replay", help="run a cluster run again in the engine from what its records say each sensor "
+                                      "summed and used, and print the largest difference (exit 1 above the "
+                                      "tolerance)")
+    p.add_argument("run", nargs="?", help="run directory written by up (the same as --run; default: the newest "
+                                          "run under runs/)")
+    p.add_argument("--run", dest="run_option", help="run directory or run id under runs/")
+    p.add_argument("--tolerance", type=float, default=None, help="largest difference allowed (default 1e-9)")
+    p.add_argument("--json", action="store_true", help="the report as JSON")
+    p.set_defaults(func=cmd_replay)
 
 
 def run_folder(run: str | None, root: Path = Path("runs")) -> Path:
@@ -38,6 +48,43 @@ def run_folder(run: str | None, root: Path = Path("runs")) -> Path:
     if not runs:
         raise CliError(f"no run under {root}/: name one (a run folder or a run id)")
     return max(set(runs), key=lambda p: p.stat().st_mtime)
+
+
+def cmd_replay(args: argparse.Namespace) -> int:
+    import json
+    import math
+
+    from tasknet.deploy.files import FileError
+    from tasknet.deploy.records import missing_run_file
+    from tasknet.deploy.replay_run import TOLERANCE, format_report, replay_run
+    from tasknet.deploy.run_folder import read_summary
+
+    tolerance = TOLERANCE if args.tolerance is None else args.tolerance
+    if not (math.isfinite(tolerance) and tolerance >= 0):
+        raise CliError(f"--tolerance: must be a number >= 0, got {args.tolerance}")
+    run_dir = run_folder(one_run(args.run, args.run_option))
+    if not run_dir.is_dir():
+        raise CliError(f"{run_dir}: no such run folder")
+    missing = missing_run_file(run_dir)
+    if missing:
+        raise CliError(f"{run_dir}: not a run directory (no {missing})")
+    summary = read_summary(run_dir)
+    if summary.get("engine") == "inprocess":
+        raise CliError(f"{run_dir}: a run of the engine (tasknet simulate) has no records to replay: "
+                       "replay a run of `tasknet up`")
+    if not (run_dir / "records" / "center").is_dir() or not (run_dir / "records" / "plant").is_dir():
+        raise CliError(f"{run_dir}: its records lack the center's or the plant's: nothing to replay")
+    sc = _load(str(run_dir / "scenario.toml"))
+    try:
+        report, _ = replay_run(sc, run_dir, int(summary.get("first_run", 0)), int(summary.get("seed", sc.seed)))
+    except (FileError, KeyError, ValueError, IndexError, TypeError) as exc:
+        raise CliError(f"{run_dir}: its records cannot be replayed ({exc.__class__.__name__}: "
+                       f"{str(exc).splitlines()[0][:160] if str(exc) else ''})") from None
+    if args.json:
+        print(json.dumps(report.as_dict(tolerance), indent=1))
+    else:
+        print(format_report(report, tolerance))
+    return 0 if report.held(tolerance) else 1
 
 
 def cmd_compare(args: argparse.Namespace) -> int:
