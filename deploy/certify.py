@@ -17,8 +17,18 @@ import numpy as np
 
 from tasknet.bus.records import read_rows
 from tasknet.model.certificate import audit, ratio
+from tasknet.model.engine_faults import LinkFaults
 from tasknet.model.graph import neighbours
-from tasknet.model.realised import CHAIN, CenterTick, ErrorModel, Realised, Step, WindowedBound, exact_bounds
+from tasknet.model.realised import (
+    CHAIN,
+    CenterTick,
+    ErrorModel,
+    Realised,
+    Step,
+    WindowedBound,
+    exact_bounds,
+    nominal_realised,
+)
 from tasknet.model.simulate import SimResult
 from tasknet.model.switching import NO_SWITCH
 from tasknet.model.tight import TightBound, bounds_along
@@ -70,17 +80,39 @@ def sound_bound(sc, realised: Realised, ticks: int) -> tuple[np.ndarray | None, 
     return None, f"not computed: {sc.n_sensors} sensors x {ticks} ticks is beyond the audit's time budget"
 
 
-def certify(res: SimResult, records: Path | None = None) -> tuple[dict, dict[str, np.ndarray]]:
+def engine_realised(res: SimResult, faults: LinkFaults) -> Realised:
+    """Run 0 of an engine run with link faults as a realised network: each step's summed neighbours (I26)."""
+    sc = res.scenario
+    decisions, eta, t_eta = [], 0, sc.T_u
+    switched = {s.t for s in res.switches[0]}
+    for k in range(res.ticks):
+        decisions.append((eta, t_eta, int(res.s[k, 0])))
+        if k in switched:
+            eta, t_eta = eta + 1, k + 1
+    realised = nominal_realised(sc, decisions, res.u[:, 0])
+    nbrs = [tuple(int(j) for j in row) for row in neighbours(sc.adjacency)]
+    for k in range(res.ticks):
+        for i in range(sc.n_sensors):
+            summed = faults.summed(k, i, nbrs[i])
+            if len(summed) != len(nbrs[i]):
+                realised.steps[(k, i)] = Step(summed=(summed,) * max(sc.L, 1))
+    return realised
+
+
+def certify(res: SimResult, records: Path | None = None,
+            realised: Realised | None = None) -> tuple[dict, dict[str, np.ndarray]]:
     """summary.json's `certificate` and the trace's certificate columns for a run.
 
-    records: a cluster run's records (the realised network); None: the engine's run, on the whole graph."""
+    records: a cluster run's records (the realised network); realised: an engine run's network under its faults
+    (engine_realised); neither: the engine's run, on the whole graph."""
     sc = res.scenario
     assumed = 0
-    if records is None:
+    if records is None and realised is None:
         sound, method = nominal_sound(res), "nominal (the engine's network is the whole graph)"
         faulted = False
     else:
-        realised, assumed = realised_from_records(sc, records, res)
+        if realised is None:
+            realised, assumed = realised_from_records(sc, records, res)
         faulted = realised.faulted
         if not faulted:
             sound, method = nominal_sound(res), "nominal (no fault reached the estimates: the realised network " \

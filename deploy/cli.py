@@ -199,18 +199,22 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     from tasknet.deploy.cli_bounds import check_bound
 
     check_bound(sc, args.bound)
+    faults = _engine_faults(sc, args.faults)
     out = _out_dir(args.out, sc.name)
     bar = _Progress(f"simulate {sc.name} x{runs}")
-    res = simulate(sc, runs=runs, first_run=args.run, seed=args.seed, progress=bar, bound=args.bound)
+    res = simulate(sc, runs=runs, first_run=args.run, seed=args.seed, progress=bar, bound=args.bound,
+                   faults=faults)
     bar.close()
-    from tasknet.deploy.certify import certify
+    from tasknet.deploy.certify import certify, engine_realised
     from tasknet.deploy.finish import outcome_kind, unsafe_outcome
     from tasknet.model.certificate import describe
 
-    certificate, columns = certify(res)
+    certificate, columns = certify(res, realised=engine_realised(res, faults) if faults is not None else None)
     code, reason = unsafe_outcome(0, "complete", certificate)
+    applied = [f"{f.describe()} at tick {f.tick}" for f in faults.events] if faults is not None else []
     summary = write_run(res, out, "inprocess", {"bound": res.bound, "certificate": certificate,
-                                                 "outcome": outcome_kind(code), "reason": reason}, columns)
+                                                 "outcome": outcome_kind(code), "reason": reason,
+                                                 "engine_faults": applied}, columns)
     if not args.no_figures:
         _, trace = read_run(out)
         draw_all(sc, trace, summary, out / "figures")
@@ -250,6 +254,23 @@ def cmd_chaos(args: argparse.Namespace) -> int:
     check_bound(sc, args.bound)
     out = _out_dir(args.out, "", replaces=RUN_MARKS) if args.out else None
     return run_chaos(sc, args.seed, args.rate, out, StopFlag(), hosts, args.json, args.bound)
+
+
+def _engine_faults(sc, path: str | None):
+    """The scenario's [[faults]] and a --faults FILE's, as the engine applies them (model/engine_faults.py); None
+    when there are none."""
+    from tasknet.model.engine_faults import LinkFaults
+    from tasknet.model.faults import FaultError
+
+    faults = tuple(sorted(sc.faults + (_faults_file(path, sc) if path else ()), key=lambda f: f.tick))
+    if not faults:
+        return None
+    _check_links(sc, faults)
+    try:
+        engine = LinkFaults(sc.adjacency, sc.alpha, faults)
+    except FaultError as exc:
+        raise CliError(f"{path or sc.source}: {exc}") from None
+    return engine if engine.any else None
 
 
 def _faults_file(path: str, sc) -> tuple:
@@ -419,6 +440,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--bound", choices=BOUND_KINDS, help=BOUND_HELP)
     p.add_argument("--out", help="output directory (default runs/<timestamp>-<scenario>)")
     p.add_argument("--no-figures", action="store_true", help="skip drawing figures")
+    p.add_argument("--faults", help="faults file: its link cuts and heals applied at their ticks in every run "
+                                    "(the scenario's own [[faults]] too)")
     p.set_defaults(func=cmd_simulate)
 
     p = sub.add_parser("up", help="run a local cluster: router, plant, center and N sensors as processes")

@@ -16,6 +16,7 @@ import numpy as np
 from tasknet.model import estimator
 from tasknet.model.bounds import TheoremBounds, theorem_bounds
 from tasknet.model.control import CenterLaw, measure, measure_sensor, plant_step
+from tasknet.model.engine_faults import LinkFaults
 from tasknet.model.graph import consensus_matrix, neighbours
 from tasknet.model.noise import RunNoise, draw_run
 from tasknet.model.switching import CAUSES, NO_SWITCH
@@ -73,12 +74,14 @@ class SimResult:
 
 def simulate(sc: Scenario, runs: int | None = None, first_run: int = 0, seed: int | None = None,
              progress: Callable[[int, int], None] | None = None, bound: str | None = None,
-             noise: list[RunNoise] | None = None, bounds: TheoremBounds | None = None) -> SimResult:
+             noise: list[RunNoise] | None = None, bounds: TheoremBounds | None = None,
+             faults: LinkFaults | None = None) -> SimResult:
     """Run Monte Carlo runs first_run .. first_run+runs-1 of a scenario, all at once.
 
     bound: "theorem" or "tight" (default: the scenario's bounds.kind); noise: given instead of drawn
     (e.g. model.tight.worst_case_noise), one RunNoise per run; bounds: eq. (6)'s constants to use
-    instead of the scenario's own (a graph with sensors removed has none: `tasknet chaos`'s reference).
+    instead of the scenario's own (a graph with sensors removed has none: `tasknet chaos`'s reference);
+    faults: link faults applied at their ticks, every run alike (model/engine_faults.py, I26).
     """
     started = time.perf_counter()
     bound = bound or sc.bound_kind
@@ -110,7 +113,7 @@ def simulate(sc: Scenario, runs: int | None = None, first_run: int = 0, seed: in
             switches[j].append(Switch(t=t, to_eta=int(eta[j] + 1), cause=CAUSES[int(d.cause[j])], f=float(d.f[j])))
         y = measure(x, v[t], outputs)
         xhat = estimator.filter_step(xhat, y, d.r, d.u_r, t >= sc.T_u, sc.A, sc.B, sc.K, gains, outputs,
-                                     mixing, sc.L)
+                                     faults.mixing(t) if faults is not None else mixing, sc.L)
         x = plant_step(x, d.u, w[t], sc.A, sc.B)
         last = t
         active &= ~center.complete
@@ -156,13 +159,15 @@ class _Recorder:
                          xhat_first=self.xhat_first[cut], switches=switches, wall_s=wall_s)
 
 
-def simulate_per_sensor(sc: Scenario, run: int = 0, seed: int | None = None) -> SimResult:
+def simulate_per_sensor(sc: Scenario, run: int = 0, seed: int | None = None,
+                        faults: LinkFaults | None = None) -> SimResult:
     """One run as a plain per-sensor Python loop (what a MATLAB-style script does).
 
     Each sensor calls estimator.local_update and consensus_step with its
     neighbours' iterates, as a sensor process does (it makes local_update with
     its matrices gathered, estimator.gathered_update); the benchmark's
-    baseline and the check that both forms of Algorithm 2 agree.
+    baseline and the check that both forms of Algorithm 2 agree (with link
+    faults too: each sensor sums only the neighbours it still has a link to).
     """
     started = time.perf_counter()
     seed = sc.seed if seed is None else seed
@@ -189,8 +194,9 @@ def simulate_per_sensor(sc: Scenario, run: int = 0, seed: int | None = None) -> 
             y_i = measure_sensor(sc.C[i], x, nz.v[t, i, : dims[i]])
             iterates.append(estimator.local_update(xhat[i], y_i, d.r[0], d.u_r[0], t >= sc.T_u,
                                                    sc.A, sc.B, sc.K, sc.G[i], sc.C[i]))
+        summed = nbrs if faults is None else [faults.summed(t, i, nbrs[i]) for i in range(sc.n_sensors)]
         for _ in range(sc.L):
-            iterates = [estimator.consensus_step(iterates[i], np.array([iterates[j] for j in nbrs[i]]), sc.alpha)
+            iterates = [estimator.consensus_step(iterates[i], [iterates[j] for j in summed[i]], sc.alpha)
                         for i in range(sc.n_sensors)]
         xhat = iterates
         x = sc.A @ x + sc.B @ d.u[0] + nz.w[t]
