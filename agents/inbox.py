@@ -30,6 +30,7 @@ from tasknet.bus import codec
 from tasknet.bus.clock import WINDOW
 from tasknet.bus.keys import role_name
 from tasknet.bus.runtime import RoleRuntime
+from tasknet.model.engine_faults import is_cut
 
 AHEAD = 2 * WINDOW     # the center this far ahead: this sensor fell behind and resynchronises
 RESUMED_S = 2.0        # after SIGCONT, this long: the center more than a tick ahead means the run moved on
@@ -62,6 +63,9 @@ class Inbox:
         self._roles = {j: role_name("sensor", j) for j in nbrs}   # (polled many times a round)
         self._continued_at = NEVER   # when SIGCONT came: this process was paused, what it buffered may be stale
         self._last_step = rt.sc.horizon - 1   # no step of a run goes past it
+        # the run's scripted link cuts (I26): neighbour -> the steps whose iterates from it are dropped and not
+        # waited for, whenever they come (so the steps are exactly the engine's, model/engine_faults.py)
+        self.cut_steps: dict[int, list[tuple[int, int | None]]] = {}
         rt.stop.on_continue.append(self._on_continue)
 
     def _on_continue(self) -> None:
@@ -92,6 +96,9 @@ class Inbox:
             rt.count_iterate(j)
             if j not in self.admitted:
                 rt.count("dropped_invalid")
+                return
+            if self.cut_steps and j in self.cut_steps and is_cut(self.cut_steps[j], msg.t - 1):
+                rt.count("cut_dropped")
                 return
             if msg.t <= hi + 1:   # (one from further ahead than a neighbour can be proves nothing)
                 self.heard[j] = max(self.heard[j], (msg.t, msg.l))
@@ -168,6 +175,8 @@ class Inbox:
 
     def expected(self, j: int, tick: int) -> bool:
         """Whether neighbour j's iterates for xhat(tick) are waited for."""
+        if self.cut_steps and j in self.cut_steps and is_cut(self.cut_steps[j], tick - 1):
+            return False   # (a scripted cut: not a going, nothing to readmit after it)
         if not self.live(j):
             if self.admitted[j] is not None:
                 self.admitted[j] = None

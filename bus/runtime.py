@@ -64,6 +64,7 @@ class RoleOptions:
     credentials: Path | None = None   # the run's credentials folder (bus/security.py); None: insecure
     link_roles: frozenset[str] | None = None   # graph: the only roles it links with (deploy/topology.py)
     relay_telemetry: bool = False  # a sensor's Rerun rows go to the launcher over the bus (bus/telemetry.py)
+    link_cuts: str = ""            # sensor: the run's scripted link cuts by step (model/engine_faults.py, I26)
 
 
 START_TIMEOUT_S = 120.0

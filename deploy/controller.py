@@ -53,6 +53,8 @@ class Controller:
     def __init__(self, cluster, recorder, faults: tuple[Fault, ...], restart: Callable[[str], int]) -> None:
         self.cluster, self.rec = cluster, recorder
         self.pending = sorted(faults, key=lambda f: f.tick)
+        # scripted link cuts and heals: the sensors apply them at their steps (--link-cuts, I26)
+        self.on_the_nodes = {f for f in faults if f.peer and f.action in ("cut", "heal")}
         self.restart_child = restart
         self.requests: queue.SimpleQueue = queue.SimpleQueue()
         self.queryable = recorder.node.session.declare_queryable(cluster.keys.control(), self.requests.put)
@@ -248,6 +250,14 @@ class Controller:
         a, b = fault.node, fault.peer
         check_edge(a, b, self.cluster.sc.adjacency)
         ctl = self.cluster.keys.ctl
+        if fault in self.on_the_nodes:   # (only the books: what `status` and the graph view show)
+            for pair in ((a, b), (b, a)):
+                if fault.action == "cut":
+                    self.link_faults[pair] = "cut"
+                else:
+                    self.link_faults.pop(pair, None)
+            what = "cut the link" if fault.action == "cut" else "healed the link"
+            return f"{what} {a} - {b} (the sensors apply it from step {fault.tick}, as scripted)"
         if fault.action == "cut":
             for sender, receiver in ((a, b), (b, a)):
                 self.rec.node.put(ctl(receiver), codec.ctl_msg("cut", peer=sender))

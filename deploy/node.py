@@ -47,6 +47,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--validated", action="store_true", help="skip condition (8): the launcher checked it")
     p.add_argument("--period", type=float, help="realtime mode: the tick period in ms (default: lock-step)")
     p.add_argument("--rejoin", action="store_true", help="sensor: join a run already under way (a restart)")
+    p.add_argument("--link-cuts", default="", help="sensor: the run's scripted link cuts, i-j:from:to,... (steps; "
+                                                   "model/engine_faults.py)")
     p.add_argument("--bound", choices=BOUND_KINDS, help="center: " + BOUND_HELP)
     p.add_argument("--credentials", help="the run's credentials folder (this role's .password; with tls/ "
                                          "endpoints also ca.pem and its .pem and .key); none: an --insecure run")
@@ -75,6 +77,12 @@ def run_node(args: argparse.Namespace, fail: type[Exception]) -> int:
         raise fail("node: --relay-telemetry is for sensors, instead of --rerun-url")
     if args.rejoin and args.role != "sensor":
         raise fail("node: --rejoin is for sensors only (the plant and the center hold the run's state)")
+    from tasknet.model.engine_faults import parse_cuts
+
+    try:
+        parse_cuts(args.link_cuts)
+    except ValueError as exc:
+        raise fail(f"node: --link-cuts: {exc}") from None
     name = f"sensor-{args.id}" if args.role == "sensor" else args.role
     lifeline.arm()   # started by a launcher: end (SIGTERM, records kept) when it dies
     logging.basicConfig(level=logging.INFO, format=f"%(asctime)s {name} %(levelname)s %(message)s")
@@ -84,7 +92,7 @@ def run_node(args: argparse.Namespace, fail: type[Exception]) -> int:
                        records=Path(args.records) if args.records else None, deadline_s=args.deadline,
                        grace_s=args.grace,
                        run=args.run, seed=args.seed, period_s=args.period / 1000 if args.period else None,
-                       rejoin=args.rejoin, bound=args.bound or sc.bound_kind,
+                       rejoin=args.rejoin, bound=args.bound or sc.bound_kind, link_cuts=args.link_cuts,
                        credentials=_credentials(args, name, fail), relay_telemetry=args.relay_telemetry,
                        link_roles=enforced_roles(sc, role_name(args.role, args.id)) if args.links_only else None)
     logging.getLogger("tasknet").info("%s: joining run %s at %s (giving up after %d s)", name, args.run_id,

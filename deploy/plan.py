@@ -36,6 +36,7 @@ class RunArgs:
     expect_recorder: bool = True  # the launcher's own session takes part in the handshake
     relay_telemetry: bool = False  # sensors send their Rerun rows to the launcher's recorder over the bus
     grace_s: float = 15.0          # lock-step: a peer's token going is waited out this long (deploy/freezes.py)
+    link_cuts: str = ""            # the scripted link cuts by step, for the sensors (model/engine_faults.py)
 
 
 def credentials_argv(credentials: Path | None) -> list[str]:
@@ -59,6 +60,8 @@ def node_argv(run: RunArgs, role: str, place: Placement, sensor_id: int | None =
         argv += ["--rerun-url", run.rerun_url]
     if sensor_id is not None:
         argv += ["--id", str(sensor_id)]
+    if role == "sensor" and run.link_cuts:
+        argv += ["--link-cuts", run.link_cuts]
     if role == "center":
         if run.expect_recorder:
             argv.append("--expect-recorder")

@@ -143,11 +143,12 @@ def run_beside(proc: subprocess.Popen, work, sessions: tuple = ()) -> tuple[int,
     return proc.returncode, err, sent[0]
 
 
-def assert_matches_engine(out: Path, sc, run: int, atol: float = 1e-9, bound: str = "theorem"):
-    """The cluster run equals the in-process run of the same Monte Carlo index, tick by tick."""
+def assert_matches_engine(out: Path, sc, run: int, atol: float = 1e-9, bound: str = "theorem", faults=None):
+    """The cluster run equals the in-process run of the same Monte Carlo index, tick by tick (with the same link
+    faults: model/engine_faults.LinkFaults)."""
     from tasknet.model.simulate import simulate
 
-    ref = simulate(sc, runs=1, first_run=run, bound=bound)
+    ref = simulate(sc, runs=1, first_run=run, bound=bound, faults=faults)
     s = summary(out)
     assert s["ticks"] == ref.ticks
     assert [(w["t"], w["cause"]) for w in s["switches"]] == [(w.t, w.cause) for w in ref.switches[0]]

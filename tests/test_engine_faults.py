@@ -1,19 +1,22 @@
 """Faults in the engine (model/engine_faults.py, I26): link cuts and heals at exact ticks, vectorised over the runs,
 equal to the per-sensor loop and to Algorithm 2 run under the same realised network (model/replay.py); the CLI's
-`simulate --faults` with its certificate; what the engine does not apply yet is refused in one line."""
+`simulate --faults` with its certificate; what the engine does not apply yet is refused in one line; and a
+lock-step cluster with the same scripted cuts equals the engine with them."""
 
 from __future__ import annotations
 
 import json
+import tomllib
 
 import numpy as np
 import pytest
 
+from cluster_helpers import assert_matches_engine, cluster, summary
 from conftest import PAPER, SMALL
 from tasknet.deploy.certify import engine_realised
 from tasknet.deploy.cli import main
-from tasknet.model.engine_faults import LinkFaults
-from tasknet.model.faults import Fault, FaultError
+from tasknet.model.engine_faults import LinkFaults, cut_intervals, format_cuts, parse_cuts
+from tasknet.model.faults import Fault, FaultError, parse_faults
 from tasknet.model.graph import neighbours
 from tasknet.model.noise import draw_run
 from tasknet.model.replay import replay
@@ -97,3 +100,56 @@ def test_simulate_with_a_faults_file_applies_it_and_audits_the_network_it_had(tm
     assert err.count("\n") == 1 and "faults[0].action: kill is not applied by the engine yet" in err
     assert "run it with `tasknet up`" in err
     assert PAPER.exists()
+
+
+def test_the_schedule_the_sensors_are_given_is_the_engine_s(small):
+    intervals = cut_intervals(_cuts(small))
+    assert parse_cuts(format_cuts(intervals)) == intervals
+    assert intervals == LinkFaults(small.adjacency, small.alpha, _cuts(small)).intervals
+    for bad in ("1-1:3:4", "1-2:5:5", "1-2:x:", "1-2:3"):
+        with pytest.raises(ValueError, match="is not i-j:from:to"):
+            parse_cuts(bad)
+
+
+CUTS = """
+[[faults]]
+tick = 20
+action = "cut"
+node = "sensor/1"
+peer = "sensor/2"
+[[faults]]
+tick = 30
+action = "cut"
+node = "sensor/3"
+peer = "sensor/4"
+[[faults]]
+tick = 60
+action = "heal"
+node = "sensor/1"
+peer = "sensor/2"
+[[faults]]
+tick = 90
+action = "heal"
+node = "sensor/3"
+"""
+
+
+@pytest.mark.cluster
+def test_a_lockstep_cluster_with_scripted_cuts_equals_the_engine_with_them(tmp_path, small):
+    """The sensors apply the scripted cuts at their steps themselves (the launcher's messages would arrive a tick
+    or two late): x, every sensor's estimate, xhat_s, u and the switches are the engine's to 1e-9."""
+    path = tmp_path / "cuts.toml"
+    path.write_text(CUTS)
+    faults = parse_faults(tomllib.loads(CUTS)["faults"], small.n_sensors, small.horizon)
+    nbrs = [set(int(j) + 1 for j in row) for row in neighbours(small.adjacency)]
+    assert 2 in nbrs[0] and 4 in nbrs[2]   # (the links exist)
+    out = tmp_path / "run"
+    done = cluster(SMALL, out, faults=path).start().wait(300)
+    assert done.exit_code == 0 and done.outcome == "complete", done.stderr
+    lf = LinkFaults(small.adjacency, small.alpha, faults)
+    ref = assert_matches_engine(out, small, 0, faults=lf)
+    assert np.abs(ref.xhat_first - simulate(small, runs=1).xhat_first[: ref.ticks]).max() > 1e-6   # they acted
+    s = summary(out)
+    assert s["messages"]["sensor-1"]["cut_dropped"] > 0 and s["messages"]["sensor-4"]["cut_dropped"] > 0
+    assert {(e["action"], e["target"]) for e in s["events"] if e.get("action")} >= {("cut", "sensor/1"),
+                                                                                    ("heal", "sensor/3")}
