@@ -30,7 +30,7 @@ from tasknet.bus import codec
 from tasknet.bus.clock import WINDOW
 from tasknet.bus.keys import role_name
 from tasknet.bus.runtime import RoleRuntime
-from tasknet.model.engine_faults import is_cut
+from tasknet.model.engine_faults import Received, is_cut, lost_on_link
 
 AHEAD = 2 * WINDOW     # the center this far ahead: this sensor fell behind and resynchronises
 RESUMED_S = 2.0        # after SIGCONT, this long: the center more than a tick ahead means the run moved on
@@ -66,6 +66,9 @@ class Inbox:
         # the run's scripted link cuts (I26): neighbour -> the steps whose iterates from it are dropped and not
         # waited for, whenever they come (so the steps are exactly the engine's, model/engine_faults.py)
         self.cut_steps: dict[int, list[tuple[int, int | None]]] = {}
+        # ... and the sensors' scripted losses on the links into it (I27): neighbour -> the losses, whose iterates
+        # it takes as their null messages
+        self.losses: dict[int, Received] = {}
         rt.stop.on_continue.append(self._on_continue)
 
     def _on_continue(self) -> None:
@@ -117,6 +120,9 @@ class Inbox:
             if not lo < msg.t <= hi + 1:     # an iterate of xhat(t') belongs to step t' - 1
                 rt.count("late")
                 return
+            if self.losses and j in self.losses and not msg.lost and lost_on_link(self.losses[j], msg.t, j, msg.l):
+                rt.count("scripted_lost")
+                msg = codec.Message(msg.kind, msg.t, j, msg.l, False, {}, lost=True)
             _store(rt, self.iterates.setdefault((msg.t, msg.l), {}), j, _data(msg, "x"))
             if "c" in msg.body:
                 self.cones.setdefault((msg.t, msg.l), {})[j] = msg.body["c"]
@@ -152,6 +158,9 @@ class Inbox:
                 continue
             count_iterate(j)
             self.heard[j] = max(self.heard[j], (t, l))
+            if self.losses and j in self.losses and lost_on_link(self.losses[j], t, j, l):
+                rt.count("scripted_lost")
+                x = None
             _store(rt, got, j, x)
 
     def cones_of(self, t: int, l: int, senders: list[int]) -> list[list[int] | None]:

@@ -36,7 +36,7 @@ from tasknet.bus import codec, entities
 from tasknet.bus.clock import SENSOR_SPAN, WARM_UP_S, beacon_at
 from tasknet.bus.keys import HELLO, role_name
 from tasknet.bus.runtime import RoleOptions, RoleRuntime, start_timeout, wait_for, wait_until
-from tasknet.model.engine_faults import cuts_of, parse_cuts
+from tasknet.model.engine_faults import cuts_of, losses_into, parse_cuts, parse_losses
 from tasknet.model.estimator import consensus_step, gathered_update, local_update_matrix, prediction
 from tasknet.model.graph import neighbours
 from tasknet.model.reference import ReferenceTable
@@ -84,7 +84,9 @@ class Sensor:
         self.alive = rt.tokens.alive({role_name("sensor", j) for j in nbrs})
         self.synced = rt.tokens.ready({role_name("sensor", j) for j in nbrs})   # neighbours not resynchronising
         self.box = Inbox(rt, nbrs, self.alive, syncing=opts.rejoin, synced=self.synced)
-        self.box.cut_steps = cuts_of(parse_cuts(opts.link_cuts), self.i)   # the run's scripted cuts (I26)
+        self.box.cut_steps = cuts_of(parse_cuts(opts.link_cuts), self.i)   # the run's scripted cuts (I26) ...
+        self.box.losses = losses_into(parse_losses(opts.link_losses), self.i, [j - 1 for j in nbrs],
+                                      sc.seed if opts.seed is None else opts.seed, opts.run)   # ... and losses (I27)
         self.reports = StepReports(rt, sensor_id, nbrs, sc.L)   # what the center's certificate needs (I24)
         self.degree_max = len(nbrs)
         self.last_tick: dict | None = None   # the newest decision known (a lost tick(t) steps on it)

@@ -28,6 +28,7 @@ class Counters:
     recovered_spare: int = 0   # ... whose original came meanwhile (dropped: neither late nor duplicate)
     resubscribed: int = 0      # times its subscriptions were declared anew (its waits ended only by asking)
     cut_dropped: int = 0       # sensor: neighbours' iterates of a step its scripted link cut covers (I26)
+    scripted_lost: int = 0     # sensor: neighbours' iterates its scripted losses lost (taken as null messages, I27)
     duplicate: int = 0
     ignored: int = 0
     est_from: dict[int, int] = field(default_factory=dict)   # consensus iterates received, per sender id

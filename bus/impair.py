@@ -24,25 +24,20 @@ from __future__ import annotations
 import random
 import threading
 import time
-import zlib
 from collections import deque
 from collections.abc import Callable
 
 from tasknet.bus.codec import lost_msg
-
-
-def lost_by_identity(null: bytes, salt: int, loss: float) -> bool:
-    """Whether a message is lost: decided by its identity (kind, tick, sender, round, in its null message)
-    and a salt, not by when it is sent, so a scripted loss loses the same messages each run."""
-    return zlib.crc32(null, salt) < loss * 2**32
+from tasknet.model.loss import is_lost
 
 
 class Impairment:
-    def __init__(self, put: Callable[[str, bytes], None], seed: int = 0, null_messages: bool = False) -> None:
+    def __init__(self, put: Callable[[str, bytes], None], seed: int = 0, null_messages: bool = False,
+                 salt: int = 0) -> None:
         self._put = put
         self.null_messages = null_messages   # lock-step: a lost message is replaced by its null message
         self._rng = random.Random(seed)   # jitter
-        self._salt = zlib.crc32(seed.to_bytes(8, "little"))
+        self._salt = salt   # which messages a loss loses: by their identity (model/loss.py, I27)
         self.ms = self.jitter_ms = self.loss = 0.0
         self.active = False
         self.dropped = 0          # lost on purpose (loss), null message or not
@@ -71,13 +66,11 @@ class Impairment:
         if not self.active and not self._queue:
             self._put(key, payload)
             return
-        if lossy is not None and self.loss:
-            null = lost_msg(*lossy)
-            if lost_by_identity(null, self._salt, self.loss):
-                self.dropped += 1
-                if not self.null_messages:
-                    return
-                payload = null
+        if lossy is not None and self.loss and is_lost(self._salt, self.loss, *lossy):
+            self.dropped += 1
+            if not self.null_messages:
+                return
+            payload = lost_msg(*lossy)
         delay_s = max(0.0, self.ms + self._rng.uniform(-self.jitter_ms, self.jitter_ms)) / 1000.0 \
             if self.active else 0.0
         with self._cv:

@@ -22,12 +22,11 @@ import heapq
 import json
 import random
 import time
-import zlib
 from dataclasses import dataclass
 from pathlib import Path
 
-from tasknet.bus.codec import LOSSY, Message, lost_msg
-from tasknet.bus.impair import lost_by_identity
+from tasknet.bus.codec import LOSSY, Message
+from tasknet.model.loss import is_lost
 
 HOSTS_ENV = "TASKNET_HOSTS"   # set by the host emulation: the run's hosts.json, whose links a node applies
 FROM_PLANT = ("y", "x")
@@ -79,13 +78,13 @@ def read_host_rules(path: str | None, role: str) -> dict[str, LinkRule]:
 class InboundLinks:
     """This node's rules per sender and the messages they hold back."""
 
-    def __init__(self, role: str, seed: int, null_messages: bool,
-                 base: dict[str, LinkRule] | None = None) -> None:
+    def __init__(self, seed: int, null_messages: bool, base: dict[str, LinkRule] | None = None,
+                 salt: int = 0) -> None:
         self.null_messages = null_messages
         self.base = dict(base or {})      # the host links (fixed for the run)
         self.faults: dict[str, LinkRule] = {}   # live: cut / delay --to, until healed
         self._rng = random.Random(seed)
-        self._salt = zlib.crc32(f"{seed}/{role}".encode())
+        self._salt = salt   # which messages a loss loses: by their identity and this receiver (model/loss.py, I27)
         self._held: list[tuple[float, int, Message]] = []
         self._last_due: dict[str, float] = {}
         self._seq = 0
@@ -122,8 +121,8 @@ class InboundLinks:
         if rule.cut:
             self.cut_dropped += 1
             return None
-        if rule.loss and msg.kind in LOSSY and not msg.lost and \
-                lost_by_identity(lost_msg(msg.kind, msg.t, msg.i, msg.l), self._salt, rule.loss):
+        if rule.loss and msg.kind in LOSSY and not msg.lost and is_lost(self._salt, rule.loss, msg.kind, msg.t, msg.i,
+                                                                         msg.l):
             self.lost += 1
             if not self.null_messages:
                 return None

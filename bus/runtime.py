@@ -33,6 +33,7 @@ from tasknet.bus.recovery import AskDelay
 from tasknet.bus.session import WAKE, Handshake, Node, StopFlag, hello_period_max, lease_ms
 from tasknet.bus.telemetry import RelayedTelemetry, Rows, Telemetry
 from tasknet.bus.tokens import Tokens
+from tasknet.model import loss
 from tasknet.model.system import Scenario
 
 __all__ = ["Counters", "RoleOptions", "RoleRuntime", "log_event", "scenario_codec", "start_timeout", "wait_for",
@@ -65,6 +66,7 @@ class RoleOptions:
     link_roles: frozenset[str] | None = None   # graph: the only roles it links with (deploy/topology.py)
     relay_telemetry: bool = False  # a sensor's Rerun rows go to the launcher over the bus (bus/telemetry.py)
     link_cuts: str = ""            # sensor: the run's scripted link cuts by step (model/engine_faults.py, I26)
+    link_losses: str = ""          # sensor: the sensors' scripted losses by step (model/engine_faults.py, I27)
 
 
 START_TIMEOUT_S = 120.0
@@ -111,12 +113,15 @@ class RoleRuntime:
             self.telemetry = Telemetry(opts.rerun_url, opts.run_id, send_properties=send_properties)
         self.handshake: Handshake | None = None
         self.clock = Clock(opts.period_s, opts.deadline_s)
-        # a stable seed (str hashes change per process): a scripted loss loses the same messages each run
-        self.impairment = Impairment(self.node.put, seed=zlib.crc32(f"{opts.seed}/{role}".encode()),
-                                     null_messages=opts.period_s is None)
+        # stable seeds (str hashes change per process); a loss loses the same messages each run as the engine's
+        # (model/loss.py, I27)
+        seed = sc.seed if opts.seed is None else opts.seed
+        self.impairment = Impairment(self.node.put, seed=zlib.crc32(f"{seed}/{role}".encode()),
+                                     null_messages=opts.period_s is None, salt=loss.salt(seed, opts.run, role, "out"))
         # the links into this node: emulated hosts' delays and live edge faults (bus/links.py)
-        self.links = InboundLinks(role, opts.seed or 0, null_messages=opts.period_s is None,
-                                  base=read_host_rules(os.environ.get(HOSTS_ENV), role))
+        self.links = InboundLinks(zlib.crc32(f"{seed}/{role}/in".encode()), null_messages=opts.period_s is None,
+                                  base=read_host_rules(os.environ.get(HOSTS_ENV), role),
+                                  salt=loss.salt(seed, opts.run, role, "in"))
         self.tokens = Tokens(self.node, self.keys, role, self.links, self.log)
         self.health = Health(self.node, self.keys, role, sc.n_sensors, self.counters, self.impairment, self.links)
         self.control = ControlActions(self.links, self.impairment, self.node, self.tokens, self._note)

@@ -81,7 +81,8 @@ def sound_bound(sc, realised: Realised, ticks: int) -> tuple[np.ndarray | None, 
 
 
 def engine_realised(res: SimResult, faults: LinkFaults) -> Realised:
-    """Run 0 of an engine run with link faults as a realised network: each step's summed neighbours (I26)."""
+    """Run 0 of an engine run with link faults as a realised network: each step's summed neighbours per round
+    (I26, I27)."""
     sc = res.scenario
     decisions, eta, t_eta = [], 0, sc.T_u
     switched = {s.t for s in res.switches[0]}
@@ -91,11 +92,12 @@ def engine_realised(res: SimResult, faults: LinkFaults) -> Realised:
             eta, t_eta = eta + 1, k + 1
     realised = nominal_realised(sc, decisions, res.u[:, 0])
     nbrs = [tuple(int(j) for j in row) for row in neighbours(sc.adjacency)]
+    faults.bind(res.seed, [res.first_run])
     for k in range(res.ticks):
         for i in range(sc.n_sensors):
-            summed = faults.summed(k, i, nbrs[i])
-            if len(summed) != len(nbrs[i]):
-                realised.steps[(k, i)] = Step(summed=(summed,) * max(sc.L, 1))
+            summed = faults.summed(k, i, nbrs[i], max(sc.L, 1))
+            if any(len(round_) != len(nbrs[i]) for round_ in summed):
+                realised.steps[(k, i)] = Step(summed=summed)
     return realised
 
 

@@ -31,6 +31,7 @@ import zenoh
 from tasknet.bus import codec
 from tasknet.bus.keys import role_name
 from tasknet.deploy.freezes import Freezes
+from tasknet.model.engine_faults import is_link_loss
 from tasknet.model.faults import (
     ACTIONS,
     HOST_ACTIONS,
@@ -53,8 +54,10 @@ class Controller:
     def __init__(self, cluster, recorder, faults: tuple[Fault, ...], restart: Callable[[str], int]) -> None:
         self.cluster, self.rec = cluster, recorder
         self.pending = sorted(faults, key=lambda f: f.tick)
-        # scripted link cuts and heals: the sensors apply them at their steps (--link-cuts, I26)
-        self.on_the_nodes = {f for f in faults if f.peer and f.action in ("cut", "heal")}
+        # scripted link cuts and link losses: the sensors apply them at their steps (--link-cuts, --link-losses;
+        # I26, I27); a scripted lossy link's latency is still sent (it only costs time)
+        self.scripted_cuts = {f for f in faults if f.peer and f.action == "cut"}
+        self.scripted_losses = {f for f in faults if is_link_loss(f)}
         self.restart_child = restart
         self.requests: queue.SimpleQueue = queue.SimpleQueue()
         self.queryable = recorder.node.session.declare_queryable(cluster.keys.control(), self.requests.put)
@@ -208,6 +211,12 @@ class Controller:
         return f"delaying {node}'s outgoing messages by {fault.ms:g} ms (jitter {fault.jitter_ms:g} ms, " \
                f"loss {fault.loss:g})"
 
+    def _live_loss(self, fault: Fault) -> float:
+        return 0.0 if fault in self.scripted_losses else fault.loss
+
+    def _by_schedule(self, fault: Fault) -> str:
+        return f"; {fault.peer} loses from step {fault.tick}, as scripted" if fault in self.scripted_losses else ""
+
     def _heal(self, fault: Fault) -> str:
         node = fault.node
         self._running(fault)
@@ -250,24 +259,20 @@ class Controller:
         a, b = fault.node, fault.peer
         check_edge(a, b, self.cluster.sc.adjacency)
         ctl = self.cluster.keys.ctl
-        if fault in self.on_the_nodes:   # (only the books: what `status` and the graph view show)
+        if fault in self.scripted_cuts:   # (only the books: what `status` and the graph view show)
             for pair in ((a, b), (b, a)):
-                if fault.action == "cut":
-                    self.link_faults[pair] = "cut"
-                else:
-                    self.link_faults.pop(pair, None)
-            what = "cut the link" if fault.action == "cut" else "healed the link"
-            return f"{what} {a} - {b} (the sensors apply it from step {fault.tick}, as scripted)"
+                self.link_faults[pair] = "cut"
+            return f"cut the link {a} - {b} (the sensors apply it from step {fault.tick}, as scripted)"
         if fault.action == "cut":
             for sender, receiver in ((a, b), (b, a)):
                 self.rec.node.put(ctl(receiver), codec.ctl_msg("cut", peer=sender))
                 self.link_faults[(sender, receiver)] = "cut"
             return f"cut the link {a} - {b}"
         if fault.action == "delay":
-            self.rec.node.put(ctl(b), codec.ctl_msg("link", fault.ms, fault.jitter_ms, fault.loss, peer=a))
+            self.rec.node.put(ctl(b), codec.ctl_msg("link", fault.ms, fault.jitter_ms, self._live_loss(fault), peer=a))
             self.link_faults[(a, b)] = f"{fault.ms:g} ms"
             return f"delaying {a}'s messages to {b} by {fault.ms:g} ms (jitter {fault.jitter_ms:g} ms, " \
-                   f"loss {fault.loss:g})"
+                   f"loss {fault.loss:g}{self._by_schedule(fault)})"
         if fault.action != "heal":
             raise FaultError(f"{fault.action} takes no peer")
         for sender, receiver in ((a, b), (b, a)):

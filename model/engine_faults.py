@@ -12,18 +12,29 @@ cuts (`--link-cuts`, format_cuts / parse_cuts), and a sensor drops a neighbour's
 not wait for them (agents/inbox.py), whenever they arrive, so a lock-step cluster run with scripted cuts equals
 the engine's.  Cuts given live (`tasknet cut`) act when their message arrives instead.
 
+A link's loss (I27): `delay sensor/j --to sensor/i ... loss p` loses consensus iterates on the link j -> i;
+which ones is decided by the message's identity, the receiver and the run (model/loss.py), so every Monte Carlo
+run loses its own and a cluster run of the same seed and run loses the same.  A lost iterate is left out of the
+round's sum, as a null message is in lock-step: the round's matrix is I - alpha L of the iterates that arrived,
+one per run.  The loss acts from the delay's step until a later delay of the same link, a cut or heal of the
+link or a heal of either sensor; its added latency only costs time.  The cluster's sensors apply the same
+schedule to what they receive (`--link-losses`, agents/inbox.py).
+
 What only costs time in lock-step is accepted as nothing to apply: a delay without loss (lock-step waits for
 every message) and a freeze (within the grace it only costs time; the cluster shows it equal to the engine,
-tests/test_whole_system.py).  Every other kind is refused in one line for now: kills, pauses, restarts and
-losses change who steps and what arrives in ways the engine does not model yet.
+tests/test_whole_system.py).  Every other kind is refused in one line for now: kills, pauses, restarts and a
+node's own loss (a sensor's loses its final estimates to the center too, the plant's y(t), the center's u(t))
+change who steps and what arrives in ways the engine does not model yet.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 
+from tasknet.model import loss
 from tasknet.model.faults import Fault, FaultError
 from tasknet.model.graph import consensus_matrix, laplacian
 
@@ -104,28 +115,157 @@ def cuts_of(intervals: dict[Edge, Steps], i: int) -> dict[int, Steps]:
     return {(b if a == i else a) + 1: steps for (a, b), steps in intervals.items() if i in (a, b)}
 
 
+@dataclass(frozen=True)
+class LinkLoss:
+    """A scripted loss of the consensus iterates on the link sender -> receiver (I27), 0-based, over steps
+    [start, end)."""
+
+    sender: int
+    receiver: int
+    p: float
+    start: int
+    end: int | None        # None: to the end of the run
+
+    def covers(self, step: int) -> bool:
+        return self.start <= step and (self.end is None or step < self.end)
+
+
+def is_link_loss(f: Fault) -> bool:
+    """A lossy delay of one link between sensors (delay A --to B)."""
+    return f.action == "delay" and f.loss > 0 and f.node.startswith("sensor/") and f.peer.startswith("sensor/")
+
+
+def loss_schedule(faults: Sequence[Fault]) -> list[LinkLoss]:
+    """The link losses of a faults list, each from its delay's tick until what ends it (a later delay of the
+    same link, a cut or heal of the link, a heal of either sensor)."""
+    open_at: dict[Edge, tuple[int, float]] = {}
+    out: list[LinkLoss] = []
+
+    def close(key: Edge, t: int) -> None:
+        start, p = open_at.pop(key)
+        if t > start:
+            out.append(LinkLoss(key[0], key[1], p, start, t))
+
+    for f in sorted(faults, key=lambda f: f.tick):
+        if not f.node.startswith("sensor/"):
+            continue
+        i = sensor_index(f.node)
+        j = sensor_index(f.peer) if f.peer.startswith("sensor/") else None
+        if f.action == "delay" and j is not None:
+            ended = [(i, j)]
+        elif f.action in LINK_KINDS and j is not None:
+            ended = [(i, j), (j, i)]
+        elif f.action == "heal":
+            ended = [key for key in open_at if i in key]
+        else:
+            continue
+        for key in ended:
+            if key in open_at:
+                close(key, f.tick)
+        if is_link_loss(f):
+            open_at[(i, j)] = (f.tick, f.loss)
+    for key in list(open_at):
+        start, p = open_at.pop(key)
+        out.append(LinkLoss(key[0], key[1], p, start, None))
+    return sorted(out, key=lambda r: (r.start, r.sender, r.receiver))
+
+
+def format_losses(rules: Sequence[LinkLoss]) -> str:
+    """The losses as the launcher passes them to the sensors: `j>i:p:from:to,...` (1-based ids; to empty: the end)."""
+    return ",".join(f"{r.sender + 1}>{r.receiver + 1}:{r.p!r}:{r.start}:"
+                    f"{'' if r.end is None else r.end}" for r in rules)
+
+
+def parse_losses(spec: str) -> list[LinkLoss]:
+    """format_losses' text back; ValueError naming the part that is not `j>i:p:from:to`."""
+    out = []
+    for part in filter(None, spec.split(",")):
+        try:
+            pair, p, a, b = part.split(":")
+            j, i = pair.split(">")
+            rule = LinkLoss(int(j) - 1, int(i) - 1, float(p), int(a), int(b) if b else None)
+        except ValueError:
+            raise ValueError(f"{part!r} is not j>i:p:from:to") from None
+        if rule.sender < 0 or rule.receiver == rule.sender or rule.receiver < 0 or not 0 < rule.p <= 1 \
+                or rule.start < 0 or (rule.end is not None and rule.end <= rule.start):
+            raise ValueError(f"{part!r} is not j>i:p:from:to")
+        out.append(rule)
+    return out
+
+
+Received = list[tuple[int, int | None, float, int]]   # (start, end, p, salt) of the losses on one link
+
+
+def losses_into(rules: Sequence[LinkLoss], i: int, neighbours: Sequence[int], seed: int,
+                run: int) -> dict[int, Received]:
+    """The losses on the links into sensor i (0-based) of a run, by neighbour (1-based, as the bus names them),
+    each with the salt that decides its messages (model/loss.py): the receiver's."""
+    salt = loss.salt(seed, run, f"sensor/{i + 1}", "in")
+    out: dict[int, Received] = {}
+    for r in rules:
+        if r.receiver == i and r.sender in neighbours:
+            out.setdefault(r.sender + 1, []).append((r.start, r.end, r.p, salt))
+    return out
+
+
+def lost_on_link(rules: Received, t: int, j: int, l: int) -> bool:
+    """Whether the iterate xbar_{j,l}(t) (of step t - 1) is lost on a link with these losses."""
+    return any(a <= t - 1 and (b is None or t - 1 < b) and loss.is_lost(salt_, p, "est", t, j, l)
+               for a, b, p, salt_ in rules)
+
+
 class LinkFaults:
-    """The graph each step has under a fault schedule: cut edges as of step k, and its consensus matrix."""
+    """The network each step has under a fault schedule: the graph its cuts left (one consensus matrix for every
+    run), and in each round the iterates its losses let through (one per run, once bound to the runs)."""
 
     def __init__(self, adjacency: np.ndarray, alpha: float, faults: Sequence[Fault]) -> None:
         self.adjacency = np.asarray(adjacency, dtype=float)
         self.alpha = alpha
-        self.events = [f for f in sorted(faults, key=lambda f: f.tick) if f.action in LINK_KINDS]
-        self.intervals = cut_intervals(faults)
         for k, f in enumerate(faults):
             refused = _refusal(f)
             if refused:
                 raise FaultError(f"faults[{k}].action: {refused}")
+        self.events = [f for f in sorted(faults, key=lambda f: f.tick)
+                       if f.action in LINK_KINDS or is_link_loss(f)]
+        self.intervals = cut_intervals(faults)
+        self.losses = loss_schedule(faults)
         self._nominal = consensus_matrix(laplacian(self.adjacency), alpha)
-        self._cache: dict[frozenset[tuple[int, int]], np.ndarray] = {}
+        self._cache: dict[frozenset[Edge], np.ndarray] = {}
+        self._graphs: dict[frozenset[Edge], np.ndarray] = {}
+        self.bind(0, [0])
 
     @property
     def any(self) -> bool:
-        return bool(self.intervals)
+        return bool(self.intervals or self.losses)
+
+    @property
+    def lossy(self) -> bool:
+        return bool(self.losses)
+
+    def bind(self, seed: int, runs: Sequence[int]) -> LinkFaults:
+        """Draw the losses for these Monte Carlo runs of this seed (received() has one row per run)."""
+        n = len(self.adjacency)
+        self.runs = list(runs)
+        self._salt_in = np.array([[loss.salt(seed, r, f"sensor/{i + 1}", "in") for i in range(n)] for r in runs],
+                                 dtype=np.uint64).reshape(len(self.runs), n)
+        self._step_received: tuple = (None, [])
+        return self
 
     def cut_at(self, t: int) -> frozenset[Edge]:
         """The edges cut in step t."""
         return frozenset(e for e, steps in self.intervals.items() if is_cut(steps, t))
+
+    def graph(self, t: int) -> np.ndarray:
+        """The adjacency of the graph step t has (its cuts removed)."""
+        cut = self.cut_at(t)
+        if not cut:
+            return self.adjacency
+        if cut not in self._graphs:
+            adj = self.adjacency.copy()
+            for i, j in cut:
+                adj[i, j] = adj[j, i] = 0.0
+            self._graphs[cut] = adj
+        return self._graphs[cut]
 
     def mixing(self, t: int) -> np.ndarray:
         """I - alpha L of the graph step t has."""
@@ -133,16 +273,34 @@ class LinkFaults:
         if not cut:
             return self._nominal
         if cut not in self._cache:
-            adj = self.adjacency.copy()
-            for i, j in cut:
-                adj[i, j] = adj[j, i] = 0.0
-            self._cache[cut] = consensus_matrix(laplacian(adj), self.alpha)
+            self._cache[cut] = consensus_matrix(laplacian(self.graph(t)), self.alpha)
         return self._cache[cut]
 
-    def summed(self, t: int, i: int, neighbours: Sequence[int]) -> tuple[int, ...]:
-        """The neighbours sensor i sums in each round of step t (model/realised.Step's view of the same graph)."""
-        cut = self.cut_at(t)
-        return tuple(j for j in neighbours if _edge(i, j) not in cut)
+    def received(self, t: int, l: int) -> np.ndarray:
+        """(runs, N, N): [r, i, j] = 1 where sensor i receives neighbour j's iterate xbar_{j,l}(t+1) in round l of
+        step t of run r: an edge of step t's graph whose iterate its losses did not lose (I27)."""
+        adj = self.graph(t)
+        out = np.broadcast_to(adj, (len(self.runs), *adj.shape)).copy()
+        rules = [r for r in self.losses if r.covers(t)]
+        if rules:
+            snd = np.array([r.sender for r in rules])
+            rcv = np.array([r.receiver for r in rules])
+            p = np.array([r.p for r in rules])
+            lost = loss.draw(self._salt_in[:, rcv], "est", t + 1, snd[None, :] + 1, l) < p   # (ids as on the bus)
+            out[:, rcv, snd] *= ~lost
+        return out
+
+    def summed(self, t: int, i: int, neighbours: Sequence[int], rounds: int,
+               run: int = 0) -> tuple[tuple[int, ...], ...]:
+        """The neighbours sensor i sums in each of the rounds of step t of the run-th bound run
+        (model/realised.Step's view of the same network)."""
+        if not self.lossy:
+            cut = self.cut_at(t)
+            return (tuple(j for j in neighbours if _edge(i, j) not in cut),) * rounds
+        if self._step_received[0] != (t, rounds):   # (asked for every sensor of a step in turn)
+            self._step_received = ((t, rounds), [self.received(t, l) for l in range(rounds)])
+        got = self._step_received[1]
+        return tuple(tuple(j for j in neighbours if got[l][run, i, j]) for l in range(rounds))
 
 
 def _refusal(f: Fault) -> str | None:
@@ -151,7 +309,8 @@ def _refusal(f: Fault) -> str | None:
         if f.action == "cut" or f.node.startswith("sensor/"):
             return None
         return f"heal {f.node}: the engine heals only sensors' links (a delay of {f.node} only costs time)"
-    if f.action in TIMING_ONLY or (f.action == "delay" and f.loss == 0):
+    if f.action in TIMING_ONLY or (f.action == "delay" and f.loss == 0) or is_link_loss(f):
         return None
-    what = f"{f.action} with loss" if f.action == "delay" else f.action
-    return f"{what} is not applied by the engine yet (only link cuts and heals): run it with `tasknet up`"
+    what = f"{f.action} of {f.node} with loss" if f.action == "delay" else f.action
+    return f"{what} is not applied by the engine yet (only link cuts, heals and a link's loss, delay A --to B): " \
+           "run it with `tasknet up`"

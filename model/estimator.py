@@ -48,6 +48,12 @@ def consensus_round(xbar: np.ndarray, mixing: np.ndarray) -> np.ndarray:
     return mixing @ xbar
 
 
+def consensus_round_received(xbar: np.ndarray, received: np.ndarray, alpha: float) -> np.ndarray:
+    """xbar_{i,l} = xbar_{i,l-1} - alpha sum_{j received} (xbar_{i,l-1} - xbar_{j,l-1}) for all i, per run
+    (Algorithm 2 over the iterates that arrived): received[r, i, j] = 1 where i got j's iterate in run r."""
+    return xbar - alpha * (received.sum(axis=-1)[..., None] * xbar - received @ xbar)
+
+
 def consensus(xhat_next: np.ndarray, mixing: np.ndarray, rounds: int) -> np.ndarray:
     """xbar_{i,0} = xhat_i(t+1); L rounds; output xhat_i(t+1) = xbar_{i,L} (Algorithm 2)."""
     xbar = xhat_next

@@ -81,7 +81,8 @@ def simulate(sc: Scenario, runs: int | None = None, first_run: int = 0, seed: in
     bound: "theorem" or "tight" (default: the scenario's bounds.kind); noise: given instead of drawn
     (e.g. model.tight.worst_case_noise), one RunNoise per run; bounds: eq. (6)'s constants to use
     instead of the scenario's own (a graph with sensors removed has none: `tasknet chaos`'s reference);
-    faults: link faults applied at their ticks, every run alike (model/engine_faults.py, I26).
+    faults: link faults applied at their ticks (model/engine_faults.py, I26), and sensors' losses drawn for
+    each run (I27).
     """
     started = time.perf_counter()
     bound = bound or sc.bound_kind
@@ -89,6 +90,8 @@ def simulate(sc: Scenario, runs: int | None = None, first_run: int = 0, seed: in
     seed = sc.seed if seed is None else seed
     horizon, n_sensors = sc.horizon, sc.n_sensors
     noise = noise or [draw_run(sc, first_run + j, seed) for j in range(runs)]
+    if faults is not None:
+        faults.bind(seed, range(first_run, first_run + runs))
     w = np.stack([nz.w for nz in noise], axis=1)          # (T, R, n)
     v = np.stack([nz.v for nz in noise], axis=1)          # (T, R, N, M)
     bounds = bounds or theorem_bounds(sc)
@@ -112,8 +115,14 @@ def simulate(sc: Scenario, runs: int | None = None, first_run: int = 0, seed: in
         for j in np.flatnonzero(d.cause != NO_SWITCH):
             switches[j].append(Switch(t=t, to_eta=int(eta[j] + 1), cause=CAUSES[int(d.cause[j])], f=float(d.f[j])))
         y = measure(x, v[t], outputs)
-        xhat = estimator.filter_step(xhat, y, d.r, d.u_r, t >= sc.T_u, sc.A, sc.B, sc.K, gains, outputs,
-                                     faults.mixing(t) if faults is not None else mixing, sc.L)
+        if faults is not None and faults.lossy:   # each run's own losses: a matrix per run and round (I27)
+            uhat = estimator.predicted_control(xhat, d.r, d.u_r, sc.K, t >= sc.T_u)
+            xhat = estimator.estimation_update(xhat, uhat, y, sc.A, sc.B, gains, outputs)
+            for l in range(sc.L):
+                xhat = estimator.consensus_round_received(xhat, faults.received(t, l), sc.alpha)
+        else:
+            xhat = estimator.filter_step(xhat, y, d.r, d.u_r, t >= sc.T_u, sc.A, sc.B, sc.K, gains, outputs,
+                                         faults.mixing(t) if faults is not None else mixing, sc.L)
         x = plant_step(x, d.u, w[t], sc.A, sc.B)
         last = t
         active &= ~center.complete
@@ -172,6 +181,8 @@ def simulate_per_sensor(sc: Scenario, run: int = 0, seed: int | None = None,
     started = time.perf_counter()
     seed = sc.seed if seed is None else seed
     nz = draw_run(sc, run, seed)
+    if faults is not None:
+        faults.bind(seed, [run])
     bounds = theorem_bounds(sc)
     center = CenterLaw(sc, 1, bounds)
     nbrs = neighbours(sc.adjacency)
@@ -194,9 +205,10 @@ def simulate_per_sensor(sc: Scenario, run: int = 0, seed: int | None = None,
             y_i = measure_sensor(sc.C[i], x, nz.v[t, i, : dims[i]])
             iterates.append(estimator.local_update(xhat[i], y_i, d.r[0], d.u_r[0], t >= sc.T_u,
                                                    sc.A, sc.B, sc.K, sc.G[i], sc.C[i]))
-        summed = nbrs if faults is None else [faults.summed(t, i, nbrs[i]) for i in range(sc.n_sensors)]
-        for _ in range(sc.L):
-            iterates = [estimator.consensus_step(iterates[i], [iterates[j] for j in summed[i]], sc.alpha)
+        summed = [[nbrs[i]] * sc.L for i in range(sc.n_sensors)] if faults is None else \
+            [faults.summed(t, i, nbrs[i], sc.L) for i in range(sc.n_sensors)]
+        for l in range(sc.L):
+            iterates = [estimator.consensus_step(iterates[i], [iterates[j] for j in summed[i][l]], sc.alpha)
                         for i in range(sc.n_sensors)]
         xhat = iterates
         x = sc.A @ x + sc.B @ d.u[0] + nz.w[t]

@@ -1,7 +1,8 @@
-"""Faults in the engine (model/engine_faults.py, I26): link cuts and heals at exact ticks, vectorised over the runs,
-equal to the per-sensor loop and to Algorithm 2 run under the same realised network (model/replay.py); the CLI's
-`simulate --faults` with its certificate; what the engine does not apply yet is refused in one line; and a
-lock-step cluster with the same scripted cuts equals the engine with them."""
+"""Faults in the engine (model/engine_faults.py, I26, I27): link cuts and heals at exact ticks, and sensors' losses
+decided by each message's identity (model/loss.py), vectorised over the runs, equal to the per-sensor loop and to
+Algorithm 2 run under the same realised network (model/replay.py); the CLI's `simulate --faults` with its
+certificate; what the engine does not apply yet is refused in one line; and lock-step clusters with the same
+scripted cuts, and losses, equal the engine with them."""
 
 from __future__ import annotations
 
@@ -15,7 +16,19 @@ from cluster_helpers import assert_matches_engine, cluster, summary
 from conftest import PAPER, SMALL
 from tasknet.deploy.certify import engine_realised
 from tasknet.deploy.cli import main
-from tasknet.model.engine_faults import LinkFaults, cut_intervals, format_cuts, parse_cuts
+from tasknet.model import loss
+from tasknet.model.engine_faults import (
+    LinkFaults,
+    LinkLoss,
+    cut_intervals,
+    format_cuts,
+    format_losses,
+    loss_schedule,
+    losses_into,
+    lost_on_link,
+    parse_cuts,
+    parse_losses,
+)
 from tasknet.model.faults import Fault, FaultError, parse_faults
 from tasknet.model.graph import neighbours
 from tasknet.model.noise import draw_run
@@ -38,9 +51,9 @@ def test_a_step_has_the_graph_its_faults_left(small):
     lf = LinkFaults(small.adjacency, small.alpha, _cuts(small))
     nbrs = [tuple(int(j) for j in row) for row in neighbours(small.adjacency)]
     assert lf.cut_at(19) == frozenset() and np.array_equal(lf.mixing(19), np.eye(6) - small.alpha * small.laplacian)
-    assert lf.summed(20, 0, nbrs[0]) == () and all(0 not in lf.summed(20, j, nbrs[j]) for j in nbrs[0])
-    assert lf.summed(50, 0, nbrs[0]) == (nbrs[0][0],)                 # one link healed
-    assert lf.summed(90, 0, nbrs[0]) == nbrs[0]                       # all of them
+    assert lf.summed(20, 0, nbrs[0], 1) == ((),) and all(0 not in lf.summed(20, j, nbrs[j], 1)[0] for j in nbrs[0])
+    assert lf.summed(50, 0, nbrs[0], 2) == ((nbrs[0][0],),) * 2      # one link healed
+    assert lf.summed(90, 0, nbrs[0], 1) == (nbrs[0],)                # all of them
     W = lf.mixing(60)
     assert np.allclose(W.sum(axis=1), 1.0) and np.allclose(W, W.T)    # still a consensus matrix
 
@@ -74,7 +87,8 @@ def test_the_engine_is_algorithm_2_under_the_realised_network_it_had(small):
 
 def test_what_the_engine_does_not_apply_is_refused_naming_the_entry(small):
     for fault, said in [(Fault(5, "kill", "sensor/2"), "kill is not applied by the engine yet"),
-                        (Fault(5, "delay", "sensor/2", loss=0.1), "delay with loss is not applied"),
+                        (Fault(5, "delay", "plant", loss=0.1), "delay of plant with loss is not applied"),
+                        (Fault(5, "delay", "sensor/2", loss=0.1), "delay of sensor/2 with loss"),
                         (Fault(5, "heal", "plant"), "heal plant: the engine heals only sensors' links")]:
         with pytest.raises(FaultError, match="faults\\[1\\].action: " + said.replace("(", "\\(")):
             LinkFaults(small.adjacency, small.alpha, [Fault(1, "cut", "sensor/1", peer="sensor/2"), fault])
@@ -153,3 +167,118 @@ def test_a_lockstep_cluster_with_scripted_cuts_equals_the_engine_with_them(tmp_p
     assert s["messages"]["sensor-1"]["cut_dropped"] > 0 and s["messages"]["sensor-4"]["cut_dropped"] > 0
     assert {(e["action"], e["target"]) for e in s["events"] if e.get("action")} >= {("cut", "sensor/1"),
                                                                                     ("heal", "sensor/3")}
+
+
+# ------------------------------------------------------------------ losses (I27)
+
+def _losses(sc) -> list[Fault]:
+    """The link 2 -> 1 loses 30 % of its iterates from tick 10, the link 1 -> 2 half from 20 (5 ms late), both
+    healed at 80 by healing sensor 2; the link 3 -> 4 loses 20 % from 30 to the end."""
+    return [Fault(10, "delay", "sensor/2", loss=0.3, peer="sensor/1"),
+            Fault(20, "delay", "sensor/1", ms=5.0, loss=0.5, peer="sensor/2"),
+            Fault(80, "heal", "sensor/2"), Fault(30, "delay", "sensor/3", loss=0.2, peer="sensor/4")]
+
+
+def test_a_loss_is_one_rule_for_one_message_and_for_a_batch_of_runs():
+    salts = [loss.salt(7, r, "sensor/3", "in") for r in range(50)]
+    batch = loss.draw(np.array(salts, dtype=np.uint64), "est", 1234, np.full(50, 5), 2)
+    assert batch.tolist() == [loss.draw(s, "est", 1234, 5, 2) for s in salts]   # the bus's and the engine's
+    assert len(set(salts)) == 50 and loss.salt(7, 0, "sensor/3", "in") != loss.salt(7, 0, "sensor/3", "out")
+    draws = np.array([loss.draw(salts[0], "est", t, 5, 0) for t in range(20000)])
+    assert abs((draws < 0.1).mean() - 0.1) < 0.01 and 0 <= draws.min() and draws.max() < 1
+    assert not loss.is_lost(salts[0], 0.0, "u", 5) and loss.is_lost(salts[0], 1.0, "y", 5, 2)
+
+
+def test_a_loss_lasts_until_what_ends_it_and_the_sensors_are_given_the_same(small):
+    rules = loss_schedule(_losses(small) + [Fault(50, "delay", "sensor/3", loss=0.5), Fault(60, "cut", "sensor/4",
+                                                                                              peer="sensor/3")])
+    assert rules == [LinkLoss(1, 0, 0.3, 10, 80), LinkLoss(0, 1, 0.5, 20, 80), LinkLoss(2, 3, 0.2, 30, 60)]
+    link = {"node": "sensor/1", "peer": "sensor/2"}
+    assert loss_schedule([Fault(5, "delay", loss=0.2, **link), Fault(9, "delay", ms=3.0, **link),
+                          Fault(12, "delay", loss=0.4, **link)]) == \
+        [LinkLoss(0, 1, 0.2, 5, 9), LinkLoss(0, 1, 0.4, 12, None)]      # a later delay replaces it
+    assert parse_losses(format_losses(rules)) == rules
+    for bad in ("1>1:0.1:3:4", "1>2:0:3:", "1>2:0.5:5:5", "x>2:0.1:1:", "1>2:0.1:3", "1>*:0.1:3:"):
+        with pytest.raises(ValueError, match="is not j>i:p:from:to"):
+            parse_losses(bad)
+    into = losses_into(rules, 1, [0, 2], small.seed, 0)   # sensor 2's links in: the one from 1
+    assert list(into) == [1] and into[1][0][:3] == (20, 80, 0.5)
+    lf = LinkFaults(small.adjacency, small.alpha, _losses(small)).bind(small.seed, [0])
+    nbrs = [tuple(int(j) for j in row) for row in neighbours(small.adjacency)]
+    for t in range(15, 90):   # what a sensor process drops is what the engine leaves out
+        for i in range(small.n_sensors):
+            into = losses_into(lf.losses, i, nbrs[i], small.seed, 0)
+            kept = tuple(j for j in nbrs[i] if not (j + 1 in into and lost_on_link(into[j + 1], t + 1, j + 1, 0)))
+            assert lf.summed(t, i, nbrs[i], 1) == (kept,), (t, i)
+
+
+@pytest.mark.parametrize("name", ["small", "paper"])
+def test_the_vectorised_engine_with_losses_equals_the_per_sensor_loop_run_by_run(name, request):
+    sc = request.getfixturevalue(name)
+    faults = _losses(sc) if name == "small" else \
+        [Fault(100, "delay", f"sensor/{j + 1}", loss=0.1, peer=f"sensor/{i + 1}")
+         for i in range(sc.n_sensors) for j in neighbours(sc.adjacency)[i]]
+    lf = LinkFaults(sc.adjacency, sc.alpha, faults)
+    vec = simulate(sc, runs=3, faults=lf)
+    for run in (0, 2):   # each run its own losses
+        loop = simulate_per_sensor(sc, run=run, faults=lf)
+        assert [(s.t, s.cause) for s in vec.switches[run]] == [(s.t, s.cause) for s in loop.switches[0]]
+        for attr in ("x", "xhat_s", "u"):
+            np.testing.assert_allclose(getattr(vec, attr)[: loop.ticks, run], getattr(loop, attr)[:, 0],
+                                       rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(vec.xhat_first, simulate_per_sensor(sc, run=0, faults=lf).xhat_first,
+                               rtol=1e-9, atol=1e-9)
+    assert np.abs(vec.xhat_first - simulate(sc, runs=1).xhat_first[: vec.ticks]).max() > 1e-6   # they did act
+    realised = engine_realised(vec, lf)   # run 0's network: Algorithm 2 under it is the engine's run 0
+    rep = replay(sc, realised, draw_run(sc, 0))
+    np.testing.assert_allclose(rep.x, vec.x[:, 0], rtol=1e-12, atol=1e-10)
+    np.testing.assert_allclose(rep.xhat, vec.xhat_first, rtol=1e-12, atol=1e-10)
+
+
+LOSSES = """
+[[faults]]
+tick = 10
+action = "delay"
+node = "sensor/2"
+peer = "sensor/1"
+ms = 0
+loss = 0.3
+[[faults]]
+tick = 20
+action = "delay"
+node = "sensor/1"
+peer = "sensor/2"
+ms = 5
+loss = 0.5
+[[faults]]
+tick = 30
+action = "delay"
+node = "sensor/3"
+peer = "sensor/4"
+ms = 0
+loss = 0.2
+[[faults]]
+tick = 80
+action = "heal"
+node = "sensor/2"
+"""
+
+
+@pytest.mark.cluster
+def test_a_lockstep_cluster_with_scripted_losses_equals_the_engine_with_them(tmp_path, small):
+    """The receivers lose the scripted iterates at their steps, by the messages' identity (I27): x, every
+    sensor's estimate, xhat_s, u and the switches are the engine's run to 1e-9."""
+    path = tmp_path / "losses.toml"
+    path.write_text(LOSSES)
+    faults = parse_faults(tomllib.loads(LOSSES)["faults"], small.n_sensors, small.horizon)
+    assert sorted(faults, key=lambda f: f.tick) == sorted(_losses(small), key=lambda f: f.tick)
+    out = tmp_path / "run"
+    done = cluster(SMALL, out, faults=path).start().wait(300)
+    assert done.exit_code == 0 and done.outcome == "complete", done.stderr
+    lf = LinkFaults(small.adjacency, small.alpha, faults)
+    ref = assert_matches_engine(out, small, 0, faults=lf)
+    assert np.abs(ref.xhat_first - simulate(small, runs=1).xhat_first[: ref.ticks]).max() > 1e-6   # they acted
+    s = summary(out)
+    lost = {i: s["messages"][f"sensor-{i}"]["scripted_lost"] for i in range(1, 7)}
+    assert lost[1] > 0 and lost[2] > 0 and lost[4] > 0 and lost[3] == lost[5] == lost[6] == 0, lost
+    assert s["certificate"]["realised"]["chi_violations"] == 0

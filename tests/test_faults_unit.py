@@ -229,7 +229,8 @@ def test_control_and_health_messages_are_validated(small):
 def test_lockstep_loss_sends_the_null_message_and_loses_the_same_messages_every_time():
     def lost_ticks(seed: int, null_messages: bool) -> tuple[list[int], list[bytes]]:
         got: list[bytes] = []
-        link = Impairment(lambda key, payload: got.append(payload), seed=seed, null_messages=null_messages)
+        link = Impairment(lambda key, payload: got.append(payload), seed=seed, null_messages=null_messages,
+                          salt=seed)
         link.set(0.0, 0.0, 0.2)
         for t in range(500):
             link.send(f"k{t}", b"data", ("est", t, 3, 1))

@@ -95,7 +95,7 @@ def test_bad_hosts_files_name_the_field(small, data, message):
 
 
 def test_inbound_links_delay_in_order_lose_by_identity_and_cut():
-    links = InboundLinks("sensor/2", seed=7, null_messages=True)
+    links = InboundLinks(seed=7, null_messages=True, salt=7)
     links.delay("sensor/1", 20, 15, 0.0)
     msgs = [Message("est", t, 1, 0, False, {}) for t in range(20)]
     assert all(links.admit(m) is None for m in msgs)
@@ -105,10 +105,10 @@ def test_inbound_links_delay_in_order_lose_by_identity_and_cut():
         while (m := links.due()) is not None:
             got.append(m.t)
     assert got == list(range(20))   # jitter never reorders one link
-    lossy = InboundLinks("sensor/2", seed=7, null_messages=True)
+    lossy = InboundLinks(seed=7, null_messages=True, salt=7)
     lossy.delay("sensor/1", 0, 0, 0.5)
     first = [lossy.admit(m).lost for m in msgs]
-    again = InboundLinks("sensor/2", seed=7, null_messages=True)
+    again = InboundLinks(seed=7, null_messages=True, salt=7)
     again.delay("sensor/1", 0, 0, 0.5)
     assert first == [again.admit(m).lost for m in msgs] and 3 < sum(first) < 17   # the same ones lost
     links.cut("sensor/1")
@@ -129,16 +129,12 @@ def test_a_cut_link_leaves_both_ends_out_and_heals(tmp_path, small):
     assert proc.returncode == 0, proc.stderr
     degree = {i: dict(zip(*(_records(out, f"sensor-{i}")[k] for k in ("t", "degree")))) for i in range(1, 7)}
     nbrs = {i: int(small.adjacency[i - 1].sum()) for i in range(1, 7)}
-    # the cut and the heal reach the two ends by ctl messages while the run goes on: their own events say
-    # when (1-5 ticks after the scripted tick seen, once 13); the span between is what they must show
-    events = summary(out)["events"]
-    cut_at = max(e["t"] for e in events if e["text"].startswith("link from") and " cut" in e["text"])
-    healed_at = [e["t"] for e in events if e["text"].startswith("link from") and "healed" in e["text"]]
-    cut_span = range(cut_at + 2, min(healed_at))   # (the step under way when the cut came may still sum it)
-    assert cut_at < 50 and len(cut_span) >= 25 and max(healed_at) + 5 < small.horizon, (cut_at, healed_at)
-    for i in (1, 2):   # each leaves the other out while the link is cut, and uses it again once healed
-        assert all(degree[i][t] == nbrs[i] - 1 for t in cut_span), (i, [degree[i][t] for t in cut_span])
-        assert degree[i][30] == degree[i][max(healed_at) + 5] == nbrs[i]
+    # scripted, the cut and the heal act at their steps exactly: each end leaves the other out of the sums of
+    # steps 40..79 (recorded at ticks 41..80, what xhat(t) summed) and uses it again from step 80 on (I26)
+    for i in (1, 2):
+        cut = [t for t, d in degree[i].items() if t > 0 and d == nbrs[i] - 1]
+        assert cut == list(range(41, 81)), (i, cut)
+        assert all(d == nbrs[i] for t, d in degree[i].items() if t > 0 and t not in cut)
     for i in (3, 4, 5, 6):   # the rest of the graph is untouched
         assert all(d == nbrs[i] for t, d in degree[i].items() if t > 0), i
     texts = [e["text"] for e in summary(out)["events"]]
