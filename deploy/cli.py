@@ -179,20 +179,27 @@ def _default_out(name: str) -> Path:
     return Path("runs") / f"{time.strftime('%Y%m%d-%H%M%S')}-{run_label(name)}"
 
 
-def cmd_simulate(args: argparse.Namespace) -> int:
-    from tasknet.deploy.figures import draw_all
-    from tasknet.deploy.records import read_run, write_run
-    from tasknet.model.simulate import simulate
+def check_runs(sc, runs: int | None) -> int:
+    """--runs (default the scenario's), within the engine's limits of count and memory."""
     from tasknet.model.validate import MAX_MEMORY, MAX_RUNS, memory_estimate
 
-    sc = _load(args.scenario)
-    runs = sc.runs if args.runs is None else args.runs
+    runs = sc.runs if runs is None else runs
     if not 1 <= runs <= MAX_RUNS:
         raise CliError(f"--runs: must be in 1..{MAX_RUNS}, got {runs}")
     need = memory_estimate(runs, sc.horizon, sc.n_sensors, sc.n)
     if need > MAX_MEMORY:
         raise CliError(f"--runs: {runs} runs x {sc.horizon} ticks x {sc.n_sensors} sensors would need "
                        f"~{need / 2**30:.1f} GiB; at most {MAX_MEMORY / 2**30:.0f} GiB")
+    return runs
+
+
+def cmd_simulate(args: argparse.Namespace) -> int:
+    from tasknet.deploy.figures import draw_all
+    from tasknet.deploy.records import read_run, write_run
+    from tasknet.model.simulate import simulate
+
+    sc = _load(args.scenario)
+    runs = check_runs(sc, args.runs)
     if args.run < 0:
         raise CliError(f"--run: must be >= 0, got {args.run}")
     _check_seed(args.seed)
@@ -200,6 +207,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
     check_bound(sc, args.bound)
     faults = _engine_faults(sc, args.faults)
+    check_engine_bound(args.bound or sc.bound_kind, faults is not None)
     out = _out_dir(args.out, sc.name)
     bar = _Progress(f"simulate {sc.name} x{runs}")
     res = simulate(sc, runs=runs, first_run=args.run, seed=args.seed, progress=bar, bound=args.bound,
@@ -271,6 +279,15 @@ def _engine_faults(sc, path: str | None):
     except FaultError as exc:
         raise CliError(f"{path or sc.source}: {exc}") from None
     return engine if engine.any else None
+
+
+def check_engine_bound(bound: str, faulted: bool) -> None:
+    """The engine's center switches on the theorem's or the nominal bound: the sound bound's switching (tight)
+    rests on the sensors' reports of the network they had, which only a cluster sends (I25)."""
+    if faulted and bound == "tight":
+        raise CliError("--bound tight: with faults the engine's center would switch on the nominal bound (the sound "
+                       "bound's switching needs the sensors' reports, a cluster's: tasknet up); use --bound nominal "
+                       "or theorem")
 
 
 def _faults_file(path: str, sc) -> tuple:
@@ -491,8 +508,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_node)
 
     from tasknet.deploy.cli_runs import add_parsers as add_run_parsers
+    from tasknet.deploy.cli_sweep import add_parsers as add_sweep_parsers
 
     add_run_parsers(sub)
+    add_sweep_parsers(sub)
 
     p = sub.add_parser("chaos", help="a random, reproducible fault schedule on a local cluster, then its invariants")
     p.add_argument("scenario", help="scenario TOML file")

@@ -251,3 +251,69 @@ def bound_comparison(sc: Scenario, runs: dict, path: Path) -> Path:
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def sweep_figure(sweep: dict, path: Path) -> Path:
+    """Each number of a sweep (deploy/sweep.py) against its first varied parameter: median and 5-95 % band,
+    one line per value of a second varied parameter; the points checked as clusters ringed."""
+    names = list(sweep["vary"])
+    x_name, by = names[0], (names[1] if len(names) > 1 else None)
+    groups: dict = {}
+    for p in sweep["points"]:
+        groups.setdefault(p["params"][by] if by else None, []).append(p)
+    fig, axes = plt.subplots(2, 2, figsize=(11, 7.5))
+    panels = [("est_final", "final estimation error ||xhat_s - x||", True),
+              ("est_peak", f"peak estimation error (from tick {sweep['peak_from']})", True)]
+    for ax, (key, title, log) in zip(axes[0], panels):
+        for value, pts in groups.items():
+            xs = [p["params"][x_name] for p in pts]
+            med = [p[key]["median"] for p in pts]
+            line, = ax.plot(xs, med, "o-", label=f"{by}={value:g}" if by else "median")
+            ax.fill_between(xs, [p[key]["p5"] for p in pts], [p[key]["p95"] for p in pts], alpha=0.2,
+                            color=line.get_color())
+            ringed = [(x, m) for x, m, p in zip(xs, med, pts) if p["cluster"] is not None]
+            if ringed:
+                ax.plot(*zip(*ringed), "o", mfc="none", mec="black", ms=11,
+                        label="also run as a cluster" if value == next(iter(groups)) else None)
+        ax.set_yscale("log" if log else "linear")
+        ax.set_title(title)
+        ax.set_xlabel(x_name)
+        ax.legend(fontsize=8)
+    ax = axes[1][0]
+    for value, pts in groups.items():
+        xs = [p["params"][x_name] for p in pts]
+        for k in range(len(pts[0]["switches"])):
+            med = [p["switches"][k]["t_median"] for p in pts]
+            line, = ax.plot(xs, [np.nan if m is None else m for m in med], "o-",
+                            label=f"to eta {k + 1}" + (f", {by}={value:g}" if by else ""))
+            ax.fill_between(xs, [_nan(p["switches"][k]["t_p5"]) for p in pts],
+                            [_nan(p["switches"][k]["t_p95"]) for p in pts], alpha=0.15, color=line.get_color())
+    ax.set_title("switch ticks (median, 5-95 %)")
+    ax.set_xlabel(x_name)
+    ax.legend(fontsize=7)
+    ax = axes[1][1]
+    for value, pts in groups.items():
+        xs = [p["params"][x_name] for p in pts]
+        suffix = f", {by}={value:g}" if by else ""
+        ax.plot(xs, [p["runs_unsafe"] / p["runs"] for p in pts], "o-", label="runs with an unsafe switch" + suffix)
+        ax.plot(xs, [p["runs_bound_violated"] / p["runs"] for p in pts], "s--",
+                label=f"runs whose {sweep['bound']} bound was false" + suffix)
+        if all(p.get("sound") for p in pts):
+            ax.plot(xs, [p["sound"]["runs_false"] / p["sound"]["runs"] for p in pts], "^:",
+                    label=f"runs whose sound bound was false ({pts[0]['sound']['runs']} audited)" + suffix)
+            ax.plot(xs, [1 - p["sound"]["certified"] / max(p["sound"]["event_switches"], 1) for p in pts], "v-.",
+                    label="event switches the sound bound would not certify" + suffix)
+    ax.set_ylim(-0.05, 1.05)
+    ax.set_title("the certificate: share of runs")
+    ax.set_xlabel(x_name)
+    ax.legend(fontsize=7)
+    fig.suptitle(f"tasknet sweep {sweep['scenario']}: {sweep['runs']} runs a point, faults from tick {sweep['at']}, "
+                 f"{sweep['bound']} bound")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def _nan(value: float | None) -> float:
+    return np.nan if value is None else value

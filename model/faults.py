@@ -10,6 +10,7 @@ checks them."""
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass
 from typing import Any
 
@@ -205,3 +206,22 @@ def parse_faults(entries: Any, n_sensors: int, horizon: int, path: str = "faults
                                  f", {MAX_PAUSE_S:g}], got {for_s!r}".replace("([0", "[0"))
             out.append(Fault(tick, action, node, for_s=float(for_s), peer=peer))
     return tuple(sorted(out, key=lambda f: f.tick))
+
+
+def faults_toml(faults: Iterable[Fault]) -> str:
+    """A faults file's text of these faults: [[faults]] tables parse_faults reads back as the same faults."""
+    lines = []
+    for f in faults:
+        lines += ["[[faults]]", f"tick = {f.tick}", f'action = "{f.action}"']
+        if f.host:
+            lines += [f'host = "{f.host}"', ""]
+            continue
+        lines.append(f'node = "{f.node}"')
+        if f.peer:
+            lines.append(f'peer = "{f.peer}"')
+        if f.action == "delay":
+            lines += [f"ms = {f.ms!r}", f"jitter_ms = {f.jitter_ms!r}", f"loss = {f.loss!r}"]
+        if f.for_s:
+            lines.append(f"for_s = {f.for_s!r}")
+        lines.append("")
+    return "\n".join(lines)

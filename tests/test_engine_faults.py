@@ -107,6 +107,11 @@ def test_simulate_with_a_faults_file_applies_it_and_audits_the_network_it_had(tm
     assert cert["faulted"] and cert["realised"]["chi_violations"] == 0 and cert["unsafe_switches"] == 0
     assert "certificate:" in capsys.readouterr().out
 
+    assert main(["simulate", str(SMALL), "--faults", str(faults), "--bound", "tight", "--out", str(tmp_path / "t"),
+                 "--no-figures"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--bound tight: with faults the engine's center would switch on the nominal" in err
+
     bad = tmp_path / "kill.toml"
     bad.write_text('[[faults]]\ntick = 20\naction = "kill"\nnode = "sensor/1"\n')
     assert main(["simulate", str(SMALL), "--faults", str(bad), "--out", str(tmp_path / "b"), "--no-figures"]) == 2

@@ -1,0 +1,116 @@
+"""`tasknet sweep` (model/sweep.py, deploy/sweep.py): the grid's faults for each parameter, the numbers of each
+point, a cluster point checked against the engine, the files and the figure, and bad input in one line."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+
+from conftest import SMALL
+from tasknet.deploy.cli import main
+from tasknet.model.engine_faults import LinkFaults, loss_schedule
+from tasknet.model.graph import neighbours
+from tasknet.model.simulate import simulate
+from tasknet.model.sweep import (
+    SweepError,
+    default_at,
+    grid,
+    parse_vary,
+    point_faults,
+    point_summary,
+    run_metrics,
+    scheduled_at,
+    stage_start,
+)
+
+
+def test_each_parameter_is_the_faults_it_names(small):
+    nbrs = neighbours(small.adjacency)
+    degree = sum(len(row) for row in nbrs)
+    lossy = point_faults(small, {"loss": 0.2}, 0, 1)
+    assert len(lossy) == degree and {(f.action, f.loss, f.tick) for f in lossy} == {("delay", 0.2, 0)}
+    assert len(loss_schedule(lossy)) == degree   # every link, both ways
+    scheduled = {int(s) for s in small.schedule}
+    s_lossy = point_faults(small, {"s_loss": 0.5}, 0, 1)
+    assert all(int(f.node[7:]) - 1 in scheduled or int(f.peer[7:]) - 1 in scheduled for f in s_lossy)
+    assert len(s_lossy) == sum(2 * len(nbrs[s]) for s in scheduled) - 2 * sum(
+        1 for a, b in small.edges if a in scheduled and b in scheduled)
+    three, four = point_faults(small, {"cuts": 3}, 40, 1), point_faults(small, {"cuts": 4}, 40, 1)
+    assert len(three) == 3 and three == four[:3] and all(f.action == "cut" and f.tick == 40 for f in four)
+    at = stage_start(small, small.n_stages - 1)
+    down = point_faults(small, {"s_down": 30}, at, 1)
+    s = scheduled_at(small, at)
+    assert s == int(small.schedule[-1]) and [f.action for f in down] == ["cut"] * len(nbrs[s]) + ["heal"]
+    assert down[-1].tick == at + 30 and down[-1].node == f"sensor/{s + 1}"
+    assert point_faults(small, {"loss": 0.0, "cuts": 0, "s_down": 0}, 0, 1) == []
+    assert default_at(small, ["loss"]) == 0 and default_at(small, ["loss", "s_down"]) == at
+
+
+def test_the_vary_and_the_grid_are_checked(small):
+    assert parse_vary("loss=0,0.5", small) == ("loss", [0.0, 0.5])
+    assert grid([("loss", [0.0, 0.5]), ("cuts", [1, 2])]) == [
+        {"loss": 0.0, "cuts": 1}, {"loss": 0.0, "cuts": 2}, {"loss": 0.5, "cuts": 1}, {"loss": 0.5, "cuts": 2}]
+    for text, said in [("speed=1", "NAME one of"), ("loss", "NAME=V1"), ("loss=1.5", "probability"),
+                       ("cuts=x", "not an integer"), ("cuts=99", "the graph has"), ("loss=0.1,0.1", "twice"),
+                       ("s_down=-3", ">= 0")]:
+        with pytest.raises(SweepError, match=said):
+            parse_vary(text, small)
+    with pytest.raises(SweepError, match="varied twice"):
+        grid([("loss", [0.1]), ("loss", [0.2])])
+
+
+def test_a_point_s_numbers_are_its_runs(small):
+    faults = point_faults(small, {"loss": 0.5}, 0, 1)
+    res = simulate(small, runs=8, faults=LinkFaults(small.adjacency, small.alpha, faults))
+    m = run_metrics(res, 30)
+    est = res.estimation_error
+    assert np.allclose(m["est_final"], est[-1]) and np.allclose(m["est_peak"], np.nanmax(est[30:], axis=0))
+    assert m["switch_1_t"].tolist() == [float(r[0].t) for r in res.switches]
+    p = point_summary(small, m)
+    assert p["runs"] == 8 and p["est_final"]["p5"] <= p["est_final"]["median"] <= p["est_final"]["p95"]
+    assert p["switches"][0]["event"] + p["switches"][0]["timeout"] + p["switches"][0]["none"] == 8
+
+
+@pytest.mark.cluster
+def test_a_sweep_of_two_losses_with_a_cluster_point_agrees_and_writes_its_files(tmp_path, capsys):
+    out = tmp_path / "sweep"
+    code = main(["sweep", str(SMALL), "--vary", "loss=0,0.3", "--runs", "10", "--cluster", "1", "--sound", "1",
+                 "--insecure", "--out", str(out)])
+    printed = capsys.readouterr().out
+    assert code == 0, printed
+    sweep = json.loads((out / "sweep.json").read_text())
+    assert [p["params"] for p in sweep["points"]] == [{"loss": 0.0}, {"loss": 0.3}]
+    assert sweep["cluster_points"] == [1] and sweep["agrees"]
+    checked = sweep["points"][1]["cluster"]
+    assert checked["outcome"] == "complete" and checked["switches_equal"] and max(checked["largest"].values()) < 1e-9
+    assert sweep["points"][0]["cluster"] is None and sweep["points"][1]["faults"] > 0
+    assert sweep["points"][1]["sound"] == {"runs": 1, "runs_false": 0, "event_switches": 1, "certified": 1}
+    assert pq.read_table(out / "sweep.parquet").num_rows == 2
+    assert pq.read_table(out / "sweep-runs.parquet").num_rows == 20
+    assert (out / "sweep.png").stat().st_size > 10_000
+    assert "equals the engine" in printed and (out / "points" / "1" / "faults.toml").is_file()
+
+
+@pytest.mark.parametrize("argv, said", [
+    (["--vary", "loss=2"], "--vary loss: a loss is a probability"),
+    (["--vary", "loss=0.1", "--at", "9999"], "--at: must be a tick"),
+    (["--vary", "loss=0.1", "--cluster", "3"], "--cluster: must be in 0..1"),
+    (["--vary", "loss=0.1", "--runs", "0"], "--runs: must be in"),
+    (["--vary", "loss=0.1", "--sound", "5", "--runs", "2"], "--sound: must be in 0..2"),
+    (["--vary", "loss=0.1", "--bound", "tight"], "invalid choice"),
+])
+def test_bad_sweeps_are_one_line(tmp_path, capsys, argv, said):
+    assert main(["sweep", str(SMALL), *argv, "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert said in err and err.count("\n") == 1, err
+
+
+def test_a_sweep_refuses_a_fault_the_engine_does_not_apply(tmp_path, capsys):
+    bad = tmp_path / "kill.toml"
+    bad.write_text('[[faults]]\ntick = 20\naction = "kill"\nnode = "sensor/1"\n')
+    assert main(["sweep", str(SMALL), "--vary", "loss=0.1", "--faults", str(bad), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert "kill is not applied by the engine yet" in err and err.count("\n") == 1
