@@ -287,3 +287,28 @@ def test_a_lockstep_cluster_with_scripted_losses_equals_the_engine_with_them(tmp
     lost = {i: s["messages"][f"sensor-{i}"]["scripted_lost"] for i in range(1, 7)}
     assert lost[1] > 0 and lost[2] > 0 and lost[4] > 0 and lost[3] == lost[5] == lost[6] == 0, lost
     assert s["certificate"]["realised"]["chi_violations"] == 0
+
+
+@pytest.mark.cluster
+def test_a_paper_cluster_with_loss_on_every_link_and_a_cut_equals_the_engine(tmp_path):
+    """The paper's graph and sensors (its stages shortened): 10 % loss on all 92 links from tick 100, sensor 30's
+    links cut at 300 -- the cluster's run is the engine's run to 1e-9."""
+    from cluster_helpers import short_paper
+    from tasknet.model.faults import faults_toml
+    from tasknet.model.sweep import point_faults
+    from tasknet.model.system import load_scenario
+
+    path = short_paper(tmp_path)
+    sc = load_scenario(path)
+    faults = point_faults(sc, {"loss": 0.1}, 100, sc.seed) + \
+        [Fault(300, "cut", "sensor/30", peer=f"sensor/{j + 1}") for j in neighbours(sc.adjacency)[29]]
+    (tmp_path / "faults.toml").write_text(faults_toml(faults))
+    out = tmp_path / "run"
+    done = cluster(path, out, faults=tmp_path / "faults.toml").start().wait(600)
+    assert done.exit_code == 0 and done.outcome == "complete", done.stderr
+    lf = LinkFaults(sc.adjacency, sc.alpha, faults)
+    assert len(lf.losses) == 92
+    ref = assert_matches_engine(out, sc, 0, faults=lf)
+    assert np.abs(ref.xhat_first - simulate(sc, runs=1).xhat_first[: ref.ticks]).max() > 1e-6
+    lost = sum(summary(out)["messages"][f"sensor-{i}"]["scripted_lost"] for i in range(1, 31))
+    assert 0.08 < lost / (92 * (ref.ticks - 100)) < 0.12, lost   # about a tenth of what the links carried
