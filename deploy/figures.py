@@ -304,7 +304,7 @@ def sweep_figure(sweep: dict, path: Path) -> Path:
             ax.plot(xs, [1 - p["sound"]["certified"] / max(p["sound"]["event_switches"], 1) for p in pts], "v-.",
                     label="event switches the sound bound would not certify" + suffix)
     ax.set_ylim(-0.05, 1.05)
-    ax.set_title("the certificate: share of runs")
+    ax.set_title("the certificate: shares of runs (and of event switches)")
     ax.set_xlabel(x_name)
     ax.legend(fontsize=7)
     fig.suptitle(f"tasknet sweep {sweep['scenario']}: {sweep['runs']} runs a point, faults from tick {sweep['at']}, "

@@ -8,6 +8,8 @@
                                                                  fault-free cluster run
     docs/figures/certificate_cut.png                             sensor 30's links cut: the nominal bound against
                                                                  the sound one (scenarios/faults/cut-s30.toml)
+    docs/figures/sweep_loss.png                                  tasknet sweep of the paper over the loss on every
+                                                                 link (one point also as a cluster)
 
 Needs Debian's mesa-vulkan-drivers (the native viewer renders on the CPU) and chromium; the Makefile's
 `figures` target installs them.  Runs go to runs/figures-*.
@@ -30,6 +32,9 @@ RUNS = ROOT / "runs"
 WINDOW = (1600, 900)
 SIMULATED = ("fig1_state_plane.png", "fig3_sensor_graph.png", "fig4a_tracking_error.png",
              "fig4b_estimation_error.png", "fig5b_switching.png")
+
+
+SWEEP_LOSSES = "loss=0,0.1,0.2,0.3,0.4,0.5,0.6,0.7,0.8,0.9"
 
 
 def tasknet(*args: str) -> None:
@@ -68,6 +73,10 @@ def main() -> int:
     shutil.copyfile(faults / "figures" / "faults.png", FIGURES / "faults.png")
     tasknet("compare", str(cluster), str(faults), "--figure", str(FIGURES / "compare_faults.png"))
     certificate_figure()
+    sweep = RUNS / "figures-sweep"
+    tasknet("sweep", "paper", "--vary", SWEEP_LOSSES, "--runs", "20", "--bound", "nominal", "--sound", "1",
+            "--cluster", "1", "--out", str(sweep))
+    shutil.copyfile(sweep / "sweep.png", FIGURES / "sweep_loss.png")
     print(f"make_figures: every README picture remade in {FIGURES}")
     return 0
 

@@ -29,11 +29,25 @@ from tasknet.model.engine_faults import (
     parse_cuts,
     parse_losses,
 )
-from tasknet.model.faults import Fault, FaultError, parse_faults
+from tasknet.model.faults import Fault, FaultError, faults_toml, parse_faults
 from tasknet.model.graph import neighbours
 from tasknet.model.noise import draw_run
 from tasknet.model.replay import replay
 from tasknet.model.simulate import simulate, simulate_per_sensor
+
+
+def _cluster_equals_engine(tmp_path, sc, scenario, faults: list[Fault]) -> tuple:
+    """A lock-step cluster run of `scenario` with these faults scripted: complete, and the engine's run 0 with the
+    same faults to 1e-9 (x, every sensor's estimate, xhat_s, u, the switches); (the engine's run, the summary)."""
+    path = tmp_path / "faults.toml"
+    path.write_text(faults_toml(faults))
+    assert parse_faults(tomllib.loads(path.read_text())["faults"], sc.n_sensors, sc.horizon) == tuple(faults)
+    out = tmp_path / "run"
+    done = cluster(scenario, out, faults=path).start().wait(600)
+    assert done.exit_code == 0 and done.outcome == "complete", done.stderr
+    ref = assert_matches_engine(out, sc, 0, faults=LinkFaults(sc.adjacency, sc.alpha, faults))
+    assert np.abs(ref.xhat_first - simulate(sc, runs=1).xhat_first[: ref.ticks]).max() > 1e-6   # they acted
+    return ref, summary(out)
 
 
 def _cuts(sc) -> list[Fault]:
@@ -130,45 +144,15 @@ def test_the_schedule_the_sensors_are_given_is_the_engine_s(small):
             parse_cuts(bad)
 
 
-CUTS = """
-[[faults]]
-tick = 20
-action = "cut"
-node = "sensor/1"
-peer = "sensor/2"
-[[faults]]
-tick = 30
-action = "cut"
-node = "sensor/3"
-peer = "sensor/4"
-[[faults]]
-tick = 60
-action = "heal"
-node = "sensor/1"
-peer = "sensor/2"
-[[faults]]
-tick = 90
-action = "heal"
-node = "sensor/3"
-"""
-
-
 @pytest.mark.cluster
 def test_a_lockstep_cluster_with_scripted_cuts_equals_the_engine_with_them(tmp_path, small):
     """The sensors apply the scripted cuts at their steps themselves (the launcher's messages would arrive a tick
     or two late): x, every sensor's estimate, xhat_s, u and the switches are the engine's to 1e-9."""
-    path = tmp_path / "cuts.toml"
-    path.write_text(CUTS)
-    faults = parse_faults(tomllib.loads(CUTS)["faults"], small.n_sensors, small.horizon)
     nbrs = [set(int(j) + 1 for j in row) for row in neighbours(small.adjacency)]
     assert 2 in nbrs[0] and 4 in nbrs[2]   # (the links exist)
-    out = tmp_path / "run"
-    done = cluster(SMALL, out, faults=path).start().wait(300)
-    assert done.exit_code == 0 and done.outcome == "complete", done.stderr
-    lf = LinkFaults(small.adjacency, small.alpha, faults)
-    ref = assert_matches_engine(out, small, 0, faults=lf)
-    assert np.abs(ref.xhat_first - simulate(small, runs=1).xhat_first[: ref.ticks]).max() > 1e-6   # they acted
-    s = summary(out)
+    faults = [Fault(20, "cut", "sensor/1", peer="sensor/2"), Fault(30, "cut", "sensor/3", peer="sensor/4"),
+              Fault(60, "heal", "sensor/1", peer="sensor/2"), Fault(90, "heal", "sensor/3")]
+    _, s = _cluster_equals_engine(tmp_path, small, SMALL, faults)
     assert s["messages"]["sensor-1"]["cut_dropped"] > 0 and s["messages"]["sensor-4"]["cut_dropped"] > 0
     assert {(e["action"], e["target"]) for e in s["events"] if e.get("action")} >= {("cut", "sensor/1"),
                                                                                     ("heal", "sensor/3")}
@@ -240,50 +224,11 @@ def test_the_vectorised_engine_with_losses_equals_the_per_sensor_loop_run_by_run
     np.testing.assert_allclose(rep.xhat, vec.xhat_first, rtol=1e-12, atol=1e-10)
 
 
-LOSSES = """
-[[faults]]
-tick = 10
-action = "delay"
-node = "sensor/2"
-peer = "sensor/1"
-ms = 0
-loss = 0.3
-[[faults]]
-tick = 20
-action = "delay"
-node = "sensor/1"
-peer = "sensor/2"
-ms = 5
-loss = 0.5
-[[faults]]
-tick = 30
-action = "delay"
-node = "sensor/3"
-peer = "sensor/4"
-ms = 0
-loss = 0.2
-[[faults]]
-tick = 80
-action = "heal"
-node = "sensor/2"
-"""
-
-
 @pytest.mark.cluster
 def test_a_lockstep_cluster_with_scripted_losses_equals_the_engine_with_them(tmp_path, small):
     """The receivers lose the scripted iterates at their steps, by the messages' identity (I27): x, every
     sensor's estimate, xhat_s, u and the switches are the engine's run to 1e-9."""
-    path = tmp_path / "losses.toml"
-    path.write_text(LOSSES)
-    faults = parse_faults(tomllib.loads(LOSSES)["faults"], small.n_sensors, small.horizon)
-    assert sorted(faults, key=lambda f: f.tick) == sorted(_losses(small), key=lambda f: f.tick)
-    out = tmp_path / "run"
-    done = cluster(SMALL, out, faults=path).start().wait(300)
-    assert done.exit_code == 0 and done.outcome == "complete", done.stderr
-    lf = LinkFaults(small.adjacency, small.alpha, faults)
-    ref = assert_matches_engine(out, small, 0, faults=lf)
-    assert np.abs(ref.xhat_first - simulate(small, runs=1).xhat_first[: ref.ticks]).max() > 1e-6   # they acted
-    s = summary(out)
+    _, s = _cluster_equals_engine(tmp_path, small, SMALL, sorted(_losses(small), key=lambda f: f.tick))
     lost = {i: s["messages"][f"sensor-{i}"]["scripted_lost"] for i in range(1, 7)}
     assert lost[1] > 0 and lost[2] > 0 and lost[4] > 0 and lost[3] == lost[5] == lost[6] == 0, lost
     assert s["certificate"]["realised"]["chi_violations"] == 0
@@ -294,7 +239,6 @@ def test_a_paper_cluster_with_loss_on_every_link_and_a_cut_equals_the_engine(tmp
     """The paper's graph and sensors (its stages shortened): 10 % loss on all 92 links from tick 100, sensor 30's
     links cut at 300 -- the cluster's run is the engine's run to 1e-9."""
     from cluster_helpers import short_paper
-    from tasknet.model.faults import faults_toml
     from tasknet.model.sweep import point_faults
     from tasknet.model.system import load_scenario
 
@@ -302,13 +246,7 @@ def test_a_paper_cluster_with_loss_on_every_link_and_a_cut_equals_the_engine(tmp
     sc = load_scenario(path)
     faults = point_faults(sc, {"loss": 0.1}, 100, sc.seed) + \
         [Fault(300, "cut", "sensor/30", peer=f"sensor/{j + 1}") for j in neighbours(sc.adjacency)[29]]
-    (tmp_path / "faults.toml").write_text(faults_toml(faults))
-    out = tmp_path / "run"
-    done = cluster(path, out, faults=tmp_path / "faults.toml").start().wait(600)
-    assert done.exit_code == 0 and done.outcome == "complete", done.stderr
-    lf = LinkFaults(sc.adjacency, sc.alpha, faults)
-    assert len(lf.losses) == 92
-    ref = assert_matches_engine(out, sc, 0, faults=lf)
-    assert np.abs(ref.xhat_first - simulate(sc, runs=1).xhat_first[: ref.ticks]).max() > 1e-6
-    lost = sum(summary(out)["messages"][f"sensor-{i}"]["scripted_lost"] for i in range(1, 31))
+    assert len(LinkFaults(sc.adjacency, sc.alpha, faults).losses) == 92
+    ref, s = _cluster_equals_engine(tmp_path, sc, path, faults)
+    lost = sum(s["messages"][f"sensor-{i}"]["scripted_lost"] for i in range(1, 31))
     assert 0.08 < lost / (92 * (ref.ticks - 100)) < 0.12, lost   # about a tenth of what the links carried
