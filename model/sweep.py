@@ -9,7 +9,8 @@ The parameters (`tasknet sweep --vary NAME=V1,V2,...`), each a faults list the e
     s_down   d: the links of s(at), the sensor the schedule names for the stage tick `at` falls in (stages of
              their full lengths), are cut at `at` and healed d ticks later (0: no fault)
 
-A point's runs are the Monte Carlo runs 0..R-1 of the seed: each its own noise and, under a loss, its own lost
+Interpretation I28 (docs/interpretations.md) fixes what the names mean.  A point's runs are the Monte Carlo
+runs 0..R-1 of the seed: each its own noise and, under a loss, its own lost
 messages; under cuts every run loses the same links.  Pure numpy, no I/O.
 """
 
