@@ -100,11 +100,11 @@ class Inbox:
             if j not in self.admitted:
                 rt.count("dropped_invalid")
                 return
-            if self.cut_steps and j in self.cut_steps and is_cut(self.cut_steps[j], msg.t - 1):
-                rt.count("cut_dropped")
-                return
             if msg.t <= hi + 1:   # (one from further ahead than a neighbour can be proves nothing)
                 self.heard[j] = max(self.heard[j], (msg.t, msg.l))
+            if self.cut_steps and j in self.cut_steps and is_cut(self.cut_steps[j], msg.t - 1):
+                rt.count("cut_dropped")   # (heard: where it is, e.g. for a sensor stopping at its kill)
+                return
             if msg.l >= rt.sc.L:
                 rt.count("ignored")   # a neighbour's final estimate, meant for the center
                 return

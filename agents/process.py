@@ -35,8 +35,15 @@ from tasknet.agents.reports import StepReports
 from tasknet.bus import codec, entities
 from tasknet.bus.clock import SENSOR_SPAN, WARM_UP_S, beacon_at
 from tasknet.bus.keys import HELLO, role_name
-from tasknet.bus.runtime import RoleOptions, RoleRuntime, start_timeout, wait_for, wait_until
-from tasknet.model.engine_faults import cuts_of, losses_into, parse_cuts, parse_losses
+from tasknet.bus.runtime import (
+    EXIT_KILLED_AS_SCRIPTED,
+    RoleOptions,
+    RoleRuntime,
+    start_timeout,
+    wait_for,
+    wait_until,
+)
+from tasknet.model.engine_faults import cuts_of, losses_into, parse_cuts, parse_kills, parse_losses
 from tasknet.model.estimator import consensus_step, gathered_update, local_update_matrix, prediction
 from tasknet.model.graph import neighbours
 from tasknet.model.reference import ReferenceTable
@@ -87,6 +94,8 @@ class Sensor:
         self.box.cut_steps = cuts_of(parse_cuts(opts.link_cuts), self.i)   # the run's scripted cuts (I26) ...
         self.box.losses = losses_into(parse_losses(opts.link_losses), self.i, [j - 1 for j in nbrs],
                                       sc.seed if opts.seed is None else opts.seed, opts.run)   # ... and losses (I27)
+        # its scripted kill for good (I29): it stops itself before this step (a restarted one rejoins after it)
+        self.stop_at = None if opts.rejoin else parse_kills(opts.kills).get(sensor_id)
         self.reports = StepReports(rt, sensor_id, nbrs, sc.L)   # what the center's certificate needs (I24)
         self.degree_max = len(nbrs)
         self.last_tick: dict | None = None   # the newest decision known (a lost tick(t) steps on it)
@@ -100,6 +109,8 @@ class Sensor:
             rt.release()
             while not box.finished():
                 rt.tick = t
+                if t == self.stop_at:
+                    return self._killed_as_scripted(t)
                 present = self._behind_the_clock(t)
                 if present is not None:   # overloaded: predict up to the present, go on there
                     t, xhat = self.skips.skip(self.sc, self.table, box, t, xhat, self.last_tick, present,
@@ -134,6 +145,18 @@ class Sensor:
         xhat = np.array(self.sc.initial_estimate, dtype=float)
         _record(rt, 0, xhat)
         return 0, xhat
+
+    def _killed_as_scripted(self, t: int) -> int:
+        """Its scripted kill for good at tick t (I29): step t - 1 is done; once every live neighbour has moved on
+        to step t (they leave it out from there, by the schedule) it stops, so no one waits for or asks it for
+        anything again; the launcher counts it as lost."""
+        rt, box = self.rt, self.box
+        if self.sc.L > 0:
+            wait_until(rt, lambda: all(box.heard[j] >= (t + 1, 0) or not box.live(j) for j in self.nbrs),
+                       box.on_message, rt.clock.timeout(t + 1, scale=6))
+        rt.event(t, f"killed as scripted: stopped after step {t - 1}; its neighbours leave it out from step {t}",
+                 "WARN")
+        return EXIT_KILLED_AS_SCRIPTED
 
     def _started(self) -> bool:
         box, n = self.box, self.degree_max

@@ -23,8 +23,8 @@ GOAL_RATIO = 3.0   # issue 36: 10 % loss on every link within 3x of the fault-fr
 
 def bench_engine_faults(repeats: int = 3) -> dict:
     sc = load_scenario(ROOT / "scenarios" / "paper.toml")
-    lossy = LinkFaults(sc.adjacency, sc.alpha, point_faults(sc, {"loss": 0.1}, 0, sc.seed))
-    cut = LinkFaults(sc.adjacency, sc.alpha, [Fault(1100, "cut", "sensor/30", peer=f"sensor/{j + 1}")
+    lossy = LinkFaults(sc, point_faults(sc, {"loss": 0.1}, 0, sc.seed))
+    cut = LinkFaults(sc, [Fault(1100, "cut", "sensor/30", peer=f"sensor/{j + 1}")
                                               for j in neighbours(sc.adjacency)[29]])
     simulate(sc, runs=2)   # warm caches and imports
     walls: dict[str, list[float]] = {"fault_free": [], "loss_10pc_every_link": [], "cut_s30": []}

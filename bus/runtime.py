@@ -41,6 +41,7 @@ __all__ = ["Counters", "RoleOptions", "RoleRuntime", "log_event", "scenario_code
 
 DROP_LOG_EVERY = 100
 EXIT_DEADLINE = 3
+EXIT_KILLED_AS_SCRIPTED = 9   # a sensor that stopped itself at its scripted kill for good (I29)
 IDLE_POLL_S = 0.5   # the longest sleep in wait_until: a safety net, every wake-up has its own cause
 EXPRESS_S = 0.25    # the longest an express lane waits (RoleRuntime.take_expected) before wait_until takes over
 RESUBSCRIBE_AFTER = 5   # lock-step waits in a row that only asking again ended: declare the subscriptions anew
@@ -67,6 +68,7 @@ class RoleOptions:
     relay_telemetry: bool = False  # a sensor's Rerun rows go to the launcher over the bus (bus/telemetry.py)
     link_cuts: str = ""            # sensor: the run's scripted link cuts by step (model/engine_faults.py, I26)
     link_losses: str = ""          # sensor: the sensors' scripted losses by step (model/engine_faults.py, I27)
+    kills: str = ""                # sensor: the sensors killed for good and when (model/engine_faults.py, I29)
 
 
 START_TIMEOUT_S = 120.0

@@ -94,7 +94,12 @@ def engine_realised(res: SimResult, faults: LinkFaults) -> Realised:
     nbrs = [tuple(int(j) for j in row) for row in neighbours(sc.adjacency)]
     faults.bind(res.seed, [res.first_run])
     for k in range(res.ticks):
+        dead = faults.dead(k)
+        for i in dead:
+            realised.steps[(k, i)] = Step(running=False)
         for i in range(sc.n_sensors):
+            if i in dead:
+                continue
             summed = faults.summed(k, i, nbrs[i], max(sc.L, 1))
             if any(len(round_) != len(nbrs[i]) for round_ in summed):
                 realised.steps[(k, i)] = Step(summed=summed)

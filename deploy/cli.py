@@ -275,7 +275,7 @@ def _engine_faults(sc, path: str | None):
         return None
     _check_links(sc, faults)
     try:
-        engine = LinkFaults(sc.adjacency, sc.alpha, faults)
+        engine = LinkFaults(sc, faults)
     except FaultError as exc:
         raise CliError(f"{path or sc.source}: {exc}") from None
     return engine if engine.any else None

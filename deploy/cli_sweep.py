@@ -74,7 +74,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     from tasknet.model.engine_faults import LinkFaults
 
     try:
-        LinkFaults(sc.adjacency, sc.alpha, base)
+        LinkFaults(sc, base)
     except FaultError as exc:
         raise CliError(f"{args.faults or sc.source}: {exc}") from None
     out = _out_dir(args.out, f"{sc.name}-sweep", replaces=SWEEP_MARKS)

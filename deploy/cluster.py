@@ -36,7 +36,14 @@ from tasknet.deploy.lifeline import launcher_env
 from tasknet.deploy.netns import enter
 from tasknet.deploy.plan import RunArgs, local_router, node_argv
 from tasknet.deploy.topology import Placement, endpoint, node_names, placements, sensor_neighbours
-from tasknet.model.engine_faults import cut_intervals, format_cuts, format_losses, loss_schedule
+from tasknet.model.engine_faults import (
+    format_cuts,
+    format_kills,
+    format_losses,
+    kills_of,
+    loss_schedule,
+    scripted_cuts,
+)
 from tasknet.model.faults import Fault
 from tasknet.model.system import Scenario
 from tasknet.model.validate import run_label
@@ -222,8 +229,8 @@ class Cluster:
         o = self.opts
         return RunArgs(self.run_dir / "scenario.toml", self.run_id, self.records, o.run, o.deadline_s, o.seed,
                        o.period_s, self.rerun_url, self.credentials, o.bound, relay_telemetry=o.relay_telemetry,
-                       grace_s=o.grace_s, link_cuts=format_cuts(cut_intervals(o.faults)),
-                       link_losses=format_losses(loss_schedule(o.faults)))
+                       grace_s=o.grace_s, link_cuts=format_cuts(scripted_cuts(o.faults, self.sc.adjacency)),
+                       link_losses=format_losses(loss_schedule(o.faults)), kills=format_kills(kills_of(o.faults)))
 
     def node_argv(self, role: str, sensor_id: int | None = None, rejoining: bool = False) -> list[str]:
         place = self.placement(f"sensor/{sensor_id}" if role == "sensor" else role, rejoining)

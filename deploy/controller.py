@@ -31,7 +31,7 @@ import zenoh
 from tasknet.bus import codec
 from tasknet.bus.keys import role_name
 from tasknet.deploy.freezes import Freezes
-from tasknet.model.engine_faults import is_link_loss
+from tasknet.model.engine_faults import is_link_loss, kills_of
 from tasknet.model.faults import (
     ACTIONS,
     HOST_ACTIONS,
@@ -58,6 +58,8 @@ class Controller:
         # I26, I27); a scripted lossy link's latency is still sent (it only costs time)
         self.scripted_cuts = {f for f in faults if f.peer and f.action == "cut"}
         self.scripted_losses = {f for f in faults if is_link_loss(f)}
+        # scripted kills for good: the sensor stops itself once its step before is done (--kills, I29)
+        self.scripted_kills = {Fault(k, "kill", f"sensor/{i + 1}") for i, k in kills_of(faults).items()}
         self.restart_child = restart
         self.requests: queue.SimpleQueue = queue.SimpleQueue()
         self.queryable = recorder.node.session.declare_queryable(cluster.keys.control(), self.requests.put)
@@ -172,6 +174,9 @@ class Controller:
         return f"restarted {node} (new pid {pid}); it rejoins the run"
 
     def _kill(self, fault: Fault) -> str:
+        if fault in self.scripted_kills:   # (it stops itself: a SIGKILL now could come before its step t - 1 is done)
+            return f"killed {fault.node} for good, as scripted: it stops itself after step {fault.tick - 1}, and its " \
+                   f"neighbours leave it out from step {fault.tick}"
         pid = self._running(fault)
         _signal(pid, signal.SIGKILL)
         self.paused.discard(fault.node)

@@ -49,6 +49,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--rejoin", action="store_true", help="sensor: join a run already under way (a restart)")
     p.add_argument("--link-cuts", default="", help="sensor: the run's scripted link cuts, i-j:from:to,... (steps; "
                                                    "model/engine_faults.py)")
+    p.add_argument("--kills", default="", help="sensor: the sensors killed for good, j:tick,... (each stops itself "
+                                               "after the step before; model/engine_faults.py)")
     p.add_argument("--link-losses", default="", help="sensor: the sensors' scripted losses, j>i:p:from:to,... "
                                                      "(i * for j's own; model/engine_faults.py)")
     p.add_argument("--bound", choices=BOUND_KINDS, help="center: " + BOUND_HELP)
@@ -79,9 +81,9 @@ def run_node(args: argparse.Namespace, fail: type[Exception]) -> int:
         raise fail("node: --relay-telemetry is for sensors, instead of --rerun-url")
     if args.rejoin and args.role != "sensor":
         raise fail("node: --rejoin is for sensors only (the plant and the center hold the run's state)")
-    from tasknet.model.engine_faults import parse_cuts, parse_losses
+    from tasknet.model.engine_faults import parse_cuts, parse_kills, parse_losses
 
-    for option, parse in (("--link-cuts", parse_cuts), ("--link-losses", parse_losses)):
+    for option, parse in (("--link-cuts", parse_cuts), ("--link-losses", parse_losses), ("--kills", parse_kills)):
         try:
             parse(getattr(args, option[2:].replace("-", "_")))
         except ValueError as exc:
@@ -96,7 +98,7 @@ def run_node(args: argparse.Namespace, fail: type[Exception]) -> int:
                        grace_s=args.grace,
                        run=args.run, seed=args.seed, period_s=args.period / 1000 if args.period else None,
                        rejoin=args.rejoin, bound=args.bound or sc.bound_kind, link_cuts=args.link_cuts,
-                       link_losses=args.link_losses,
+                       link_losses=args.link_losses, kills=args.kills,
                        credentials=_credentials(args, name, fail), relay_telemetry=args.relay_telemetry,
                        link_roles=enforced_roles(sc, role_name(args.role, args.id)) if args.links_only else None)
     logging.getLogger("tasknet").info("%s: joining run %s at %s (giving up after %d s)", name, args.run_id,

@@ -38,6 +38,7 @@ class RunArgs:
     grace_s: float = 15.0          # lock-step: a peer's token going is waited out this long (deploy/freezes.py)
     link_cuts: str = ""            # the scripted link cuts by step, for the sensors (model/engine_faults.py)
     link_losses: str = ""          # the sensors' scripted losses by step, for the sensors (model/engine_faults.py)
+    kills: str = ""                # the sensors killed for good and when, for the sensors (model/engine_faults.py)
 
 
 def credentials_argv(credentials: Path | None) -> list[str]:
@@ -65,6 +66,8 @@ def node_argv(run: RunArgs, role: str, place: Placement, sensor_id: int | None =
         argv += ["--link-cuts", run.link_cuts]
     if role == "sensor" and run.link_losses:
         argv += ["--link-losses", run.link_losses]
+    if role == "sensor" and run.kills:
+        argv += ["--kills", run.kills]
     if role == "center":
         if run.expect_recorder:
             argv.append("--expect-recorder")

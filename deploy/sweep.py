@@ -62,7 +62,7 @@ def run_sweep(sc: Scenario, opts: SweepOptions, out: Path) -> dict:
     points, rows = [], []
     for k, params in enumerate(opts.points):
         faults = [*opts.base_faults, *point_faults(sc, params, opts.at, opts.seed)]
-        engine = LinkFaults(sc.adjacency, sc.alpha, faults) if faults else None
+        engine = LinkFaults(sc, faults) if faults else None
         res = simulate(sc, runs=opts.runs, seed=opts.seed, bound=opts.bound, faults=engine,
                        progress=partial(_tell, opts, k) if opts.progress is not None else None)
         metrics = run_metrics(res, opts.peak_from)

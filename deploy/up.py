@@ -20,7 +20,7 @@ from pathlib import Path
 
 import zenoh
 
-from tasknet.bus.runtime import start_timeout
+from tasknet.bus.runtime import EXIT_KILLED_AS_SCRIPTED, start_timeout
 from tasknet.bus.session import StopFlag
 from tasknet.deploy.cluster import Cluster, UpOptions, new_run_id, reap
 from tasknet.deploy.controller import Controller
@@ -146,8 +146,8 @@ def supervise(cluster: Cluster, rec: Recorder, control: Controller, stop: StopFl
             if code != 0 and child.name.startswith("sensor/"):
                 # a sensor may die (killed by hand, or a fault): its neighbours leave it out, the run goes on
                 lost.append(child.name)
-                rec.event(max(rec.last_tick, 0), f"{child.name} died (exit code {code}); the run goes on "
-                                                 "without it", "WARN")
+                how = "stopped at its scripted kill" if code == EXIT_KILLED_AS_SCRIPTED else f"died (exit code {code})"
+                rec.event(max(rec.last_tick, 0), f"{child.name} {how}; the run goes on without it", "WARN")
                 continue
             if code != 0:
                 return outcome(EXIT_FAILED, f"{child.name} exited with code {code} (see {child.log_path})")

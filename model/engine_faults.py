@@ -20,11 +20,18 @@ one per run.  The loss acts from the delay's step until a later delay of the sam
 link or a heal of either sensor; its added latency only costs time.  The cluster's sensors apply the same
 schedule to what they receive (`--link-losses`, agents/inbox.py).
 
+A kill for good (I29): `kill sensor/j` at tick k with no later restart of j: j runs its steps before k and no
+other; from step k no neighbour sums its iterates, as if its links were cut for good, and its estimate is not
+recorded after xhat_j(k).  The cluster's sensor j stops itself once step k - 1 is done and its neighbours have
+moved on (`--kills`), and they leave it out from step k (its edges are in `--link-cuts`), so a lock-step run
+equals the engine.  The engine refuses a kill of a sensor the schedule names (the center's failover is not
+modelled) and one that splits the graph (the center would read another part, I22).
+
 What only costs time in lock-step is accepted as nothing to apply: a delay without loss (lock-step waits for
 every message) and a freeze (within the grace it only costs time; the cluster shows it equal to the engine,
-tests/test_whole_system.py).  Every other kind is refused in one line for now: kills, pauses, restarts and a
-node's own loss (a sensor's loses its final estimates to the center too, the plant's y(t), the center's u(t))
-change who steps and what arrives in ways the engine does not model yet.
+tests/test_whole_system.py).  Every other kind is refused in one line for now: pauses, restarts, kills of the
+plant or the center and a node's own loss (a sensor's loses its final estimates to the center too, the plant's
+y(t), the center's u(t)) change who steps and what arrives in ways the engine does not model yet.
 """
 
 from __future__ import annotations
@@ -36,7 +43,8 @@ import numpy as np
 
 from tasknet.model import loss
 from tasknet.model.faults import Fault, FaultError
-from tasknet.model.graph import consensus_matrix, laplacian
+from tasknet.model.graph import consensus_matrix, is_connected, laplacian
+from tasknet.model.system import Scenario
 
 LINK_KINDS = ("cut", "heal")
 TIMING_ONLY = ("freeze",)   # ... and "delay" without loss
@@ -81,6 +89,48 @@ def cut_intervals(faults: Sequence[Fault]) -> dict[Edge, Steps]:
                 close(edge, f.tick)
     for edge, start in open_at.items():
         out.setdefault(edge, []).append((start, None))
+    return out
+
+
+def kills_of(faults: Sequence[Fault]) -> dict[int, int]:
+    """Sensors (0-based) killed for good -> the tick: a kill with no later restart of the same sensor (I29)."""
+    out: dict[int, int] = {}
+    for f in sorted(faults, key=lambda f: f.tick):
+        if f.node.startswith("sensor/") and f.action in ("kill", "restart"):
+            i = sensor_index(f.node)
+            if f.action == "restart":
+                out.pop(i, None)
+            else:
+                out.setdefault(i, f.tick)
+    return out
+
+
+def scripted_cuts(faults: Sequence[Fault], adjacency: np.ndarray) -> dict[Edge, Steps]:
+    """The steps each edge is cut in: the scripted cuts and heals, and every edge of a sensor killed for good from
+    its kill on (no heal brings those back)."""
+    out = {edge: list(steps) for edge, steps in cut_intervals(faults).items()}
+    for i, k in kills_of(faults).items():
+        for j in np.flatnonzero(np.asarray(adjacency)[i]):
+            out.setdefault(_edge(i, int(j)), []).append((k, None))
+    return out
+
+
+def format_kills(kills: dict[int, int]) -> str:
+    """`j:k,...` (1-based sensor, the tick it is killed at): what each sensor reads its own stop from."""
+    return ",".join(f"{i + 1}:{k}" for i, k in sorted(kills.items()))
+
+
+def parse_kills(spec: str) -> dict[int, int]:
+    """format_kills' text back, 1-based sensor -> tick; ValueError naming the part that is not `j:k`."""
+    out: dict[int, int] = {}
+    for part in filter(None, spec.split(",")):
+        try:
+            j, k = (int(v) for v in part.split(":"))
+        except ValueError:
+            raise ValueError(f"{part!r} is not j:k") from None
+        if j < 1 or k < 0 or j in out:
+            raise ValueError(f"{part!r} is not j:k")
+        out[j] = k
     return out
 
 
@@ -218,25 +268,30 @@ class LinkFaults:
     """The network each step has under a fault schedule: the graph its cuts left (one consensus matrix for every
     run), and in each round the iterates its losses let through (one per run, once bound to the runs)."""
 
-    def __init__(self, adjacency: np.ndarray, alpha: float, faults: Sequence[Fault]) -> None:
-        self.adjacency = np.asarray(adjacency, dtype=float)
-        self.alpha = alpha
+    def __init__(self, sc: Scenario, faults: Sequence[Fault]) -> None:
+        self.adjacency = np.asarray(sc.adjacency, dtype=float)
+        self.alpha = sc.alpha
+        self.kills = kills_of(faults)
         for k, f in enumerate(faults):
-            refused = _refusal(f)
+            refused = _refusal(f, sc, self.kills)
             if refused:
                 raise FaultError(f"faults[{k}].action: {refused}")
         self.events = [f for f in sorted(faults, key=lambda f: f.tick)
-                       if f.action in LINK_KINDS or is_link_loss(f)]
-        self.intervals = cut_intervals(faults)
+                       if f.action in LINK_KINDS or is_link_loss(f) or f.action == "kill"]
+        self.intervals = scripted_cuts(faults, self.adjacency)
         self.losses = loss_schedule(faults)
-        self._nominal = consensus_matrix(laplacian(self.adjacency), alpha)
+        self._nominal = consensus_matrix(laplacian(self.adjacency), self.alpha)
         self._cache: dict[frozenset[Edge], np.ndarray] = {}
         self._graphs: dict[frozenset[Edge], np.ndarray] = {}
         self.bind(0, [0])
 
     @property
     def any(self) -> bool:
-        return bool(self.intervals or self.losses)
+        return bool(self.intervals or self.losses or self.kills)
+
+    def dead(self, t: int) -> list[int]:
+        """The sensors killed for good that do not compute step t (killed at or before tick t)."""
+        return [i for i, k in self.kills.items() if k <= t]
 
     @property
     def lossy(self) -> bool:
@@ -303,14 +358,26 @@ class LinkFaults:
         return tuple(tuple(j for j in neighbours if got[l][run, i, j]) for l in range(rounds))
 
 
-def _refusal(f: Fault) -> str | None:
+def _refusal(f: Fault, sc: Scenario, kills: dict[int, int]) -> str | None:
     """Why the engine does not apply this fault (None: it does, or it only costs time)."""
+    if f.action == "kill" and f.node.startswith("sensor/"):
+        i = sensor_index(f.node)
+        if i not in kills:
+            return f"kill {f.node} followed by its restart is not applied by the engine yet (a rejoin)"
+        if i in {int(s) for s in sc.schedule}:
+            return f"kill {f.node}: the schedule names it (s(t) of a stage), and the center's failover is not in " \
+                   "the engine yet"
+        alive = [j for j in range(sc.n_sensors) if j not in kills]
+        if not is_connected(np.asarray(sc.adjacency)[np.ix_(alive, alive)]):
+            return f"kill {f.node}: the sensors killed leave the graph in parts, and the center would read " \
+                   "another part (I22), which the engine does not model"
+        return None
     if f.action in LINK_KINDS:
         if f.action == "cut" or f.node.startswith("sensor/"):
             return None
         return f"heal {f.node}: the engine heals only sensors' links (a delay of {f.node} only costs time)"
     if f.action in TIMING_ONLY or (f.action == "delay" and f.loss == 0) or is_link_loss(f):
         return None
-    what = f"{f.action} of {f.node} with loss" if f.action == "delay" else f.action
-    return f"{what} is not applied by the engine yet (only link cuts, heals and a link's loss, delay A --to B): " \
-           "run it with `tasknet up`"
+    what = f"{f.action} of {f.node} with loss" if f.action == "delay" else f"{f.action} {f.node}"
+    return f"{what} is not applied by the engine yet (only link cuts, heals, a link's loss, delay A --to B, and " \
+           "kills of sensors for good): run it with `tasknet up`"

@@ -123,6 +123,8 @@ def simulate(sc: Scenario, runs: int | None = None, first_run: int = 0, seed: in
         else:
             xhat = estimator.filter_step(xhat, y, d.r, d.u_r, t >= sc.T_u, sc.A, sc.B, sc.K, gains, outputs,
                                          faults.mixing(t) if faults is not None else mixing, sc.L)
+        if faults is not None and faults.kills:
+            xhat[:, faults.dead(t)] = 0.0   # (killed for good: no one's input any more, I29)
         x = plant_step(x, d.u, w[t], sc.A, sc.B)
         last = t
         active &= ~center.complete
@@ -132,7 +134,14 @@ def simulate(sc: Scenario, runs: int | None = None, first_run: int = 0, seed: in
             break
     res = rec.result(sc, bounds, first_run, seed, last + 1, switches, time.perf_counter() - started)
     res.bound = bound
+    _unrecorded_after_kills(res, faults)
     return res
+
+
+def _unrecorded_after_kills(res: SimResult, faults: LinkFaults | None) -> None:
+    """A sensor killed for good at tick k has no estimate after xhat_j(k) (its records end there, I29)."""
+    for j, k in (faults.kills.items() if faults is not None else ()):
+        res.xhat_first[k + 1:, j] = np.nan
 
 
 class _Recorder:
@@ -201,7 +210,11 @@ def simulate_per_sensor(sc: Scenario, run: int = 0, seed: int | None = None,
         if d.cause[0] != NO_SWITCH:
             switches[0].append(Switch(t=t, to_eta=int(eta[0] + 1), cause=CAUSES[int(d.cause[0])], f=float(d.f[0])))
         iterates = []
+        dead = set(faults.dead(t)) if faults is not None else set()
         for i in range(sc.n_sensors):
+            if i in dead:   # (killed for good: its last estimate stands in, no one sums it, I29)
+                iterates.append(xhat[i])
+                continue
             y_i = measure_sensor(sc.C[i], x, nz.v[t, i, : dims[i]])
             iterates.append(estimator.local_update(xhat[i], y_i, d.r[0], d.u_r[0], t >= sc.T_u,
                                                    sc.A, sc.B, sc.K, sc.G[i], sc.C[i]))
@@ -215,4 +228,6 @@ def simulate_per_sensor(sc: Scenario, run: int = 0, seed: int | None = None,
         last = t
         if center.complete[0]:
             break
-    return rec.result(sc, bounds, run, seed, last + 1, switches, time.perf_counter() - started)
+    res = rec.result(sc, bounds, run, seed, last + 1, switches, time.perf_counter() - started)
+    _unrecorded_after_kills(res, faults)
+    return res

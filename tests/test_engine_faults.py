@@ -45,8 +45,8 @@ def _cluster_equals_engine(tmp_path, sc, scenario, faults: list[Fault]) -> tuple
     out = tmp_path / "run"
     done = cluster(scenario, out, faults=path).start().wait(600)
     assert done.exit_code == 0 and done.outcome == "complete", done.stderr
-    ref = assert_matches_engine(out, sc, 0, faults=LinkFaults(sc.adjacency, sc.alpha, faults))
-    assert np.abs(ref.xhat_first - simulate(sc, runs=1).xhat_first[: ref.ticks]).max() > 1e-6   # they acted
+    ref = assert_matches_engine(out, sc, 0, faults=LinkFaults(sc, faults))
+    assert np.nanmax(np.abs(ref.xhat_first - simulate(sc, runs=1).xhat_first[: ref.ticks])) > 1e-6   # they acted
     return ref, summary(out)
 
 
@@ -62,7 +62,7 @@ def _cuts(sc) -> list[Fault]:
 
 
 def test_a_step_has_the_graph_its_faults_left(small):
-    lf = LinkFaults(small.adjacency, small.alpha, _cuts(small))
+    lf = LinkFaults(small, _cuts(small))
     nbrs = [tuple(int(j) for j in row) for row in neighbours(small.adjacency)]
     assert lf.cut_at(19) == frozenset() and np.array_equal(lf.mixing(19), np.eye(6) - small.alpha * small.laplacian)
     assert lf.summed(20, 0, nbrs[0], 1) == ((),) and all(0 not in lf.summed(20, j, nbrs[j], 1)[0] for j in nbrs[0])
@@ -77,7 +77,7 @@ def test_the_vectorised_engine_with_cuts_equals_the_per_sensor_loop(name, reques
     sc = request.getfixturevalue(name)
     faults = _cuts(sc) if name == "small" else \
         [Fault(1100, "cut", "sensor/30", peer=f"sensor/{j + 1}") for j in neighbours(sc.adjacency)[29]]
-    lf = LinkFaults(sc.adjacency, sc.alpha, faults)
+    lf = LinkFaults(sc, faults)
     vec = simulate(sc, runs=2, faults=lf)
     loop = simulate_per_sensor(sc, run=0, faults=lf)
     assert [(s.t, s.cause) for s in vec.switches[0]] == [(s.t, s.cause) for s in loop.switches[0]]
@@ -89,7 +89,7 @@ def test_the_vectorised_engine_with_cuts_equals_the_per_sensor_loop(name, reques
 
 
 def test_the_engine_is_algorithm_2_under_the_realised_network_it_had(small):
-    lf = LinkFaults(small.adjacency, small.alpha, _cuts(small))
+    lf = LinkFaults(small, _cuts(small))
     res = simulate(small, runs=1, faults=lf)
     realised = engine_realised(res, lf)
     assert realised.faulted and realised.step(25, 0).summed == ((),) * small.L
@@ -100,12 +100,18 @@ def test_the_engine_is_algorithm_2_under_the_realised_network_it_had(small):
 
 
 def test_what_the_engine_does_not_apply_is_refused_naming_the_entry(small):
-    for fault, said in [(Fault(5, "kill", "sensor/2"), "kill is not applied by the engine yet"),
+    for fault, said in [(Fault(5, "pause", "sensor/3"), "pause sensor/3 is not applied by the engine yet"),
+                        (Fault(5, "kill", "plant"), "kill plant is not applied by the engine yet"),
+                        (Fault(5, "kill", "sensor/2"), "kill sensor/2: the schedule names it"),
                         (Fault(5, "delay", "plant", loss=0.1), "delay of plant with loss is not applied"),
                         (Fault(5, "delay", "sensor/2", loss=0.1), "delay of sensor/2 with loss"),
                         (Fault(5, "heal", "plant"), "heal plant: the engine heals only sensors' links")]:
         with pytest.raises(FaultError, match="faults\\[1\\].action: " + said.replace("(", "\\(")):
-            LinkFaults(small.adjacency, small.alpha, [Fault(1, "cut", "sensor/1", peer="sensor/2"), fault])
+            LinkFaults(small, [Fault(1, "cut", "sensor/1", peer="sensor/2"), fault])
+    with pytest.raises(FaultError, match="faults\\[0\\].action: kill sensor/3 followed by its restart"):
+        LinkFaults(small, [Fault(5, "kill", "sensor/3"), Fault(9, "restart", "sensor/3")])
+    with pytest.raises(FaultError, match="faults\\[0\\].action: kill sensor/1: the sensors killed leave the graph"):
+        LinkFaults(small, [Fault(5, "kill", "sensor/1"), Fault(9, "kill", "sensor/4")])   # (2-3 and 5-6 apart)
 
 
 def test_simulate_with_a_faults_file_applies_it_and_audits_the_network_it_had(tmp_path, capsys):
@@ -126,11 +132,11 @@ def test_simulate_with_a_faults_file_applies_it_and_audits_the_network_it_had(tm
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "--bound tight: with faults the engine's center would switch on the nominal" in err
 
-    bad = tmp_path / "kill.toml"
-    bad.write_text('[[faults]]\ntick = 20\naction = "kill"\nnode = "sensor/1"\n')
+    bad = tmp_path / "pause.toml"
+    bad.write_text('[[faults]]\ntick = 20\naction = "pause"\nnode = "sensor/1"\n')
     assert main(["simulate", str(SMALL), "--faults", str(bad), "--out", str(tmp_path / "b"), "--no-figures"]) == 2
     err = capsys.readouterr().err
-    assert err.count("\n") == 1 and "faults[0].action: kill is not applied by the engine yet" in err
+    assert err.count("\n") == 1 and "faults[0].action: pause sensor/1 is not applied by the engine yet" in err
     assert "run it with `tasknet up`" in err
     assert PAPER.exists()
 
@@ -138,7 +144,7 @@ def test_simulate_with_a_faults_file_applies_it_and_audits_the_network_it_had(tm
 def test_the_schedule_the_sensors_are_given_is_the_engine_s(small):
     intervals = cut_intervals(_cuts(small))
     assert parse_cuts(format_cuts(intervals)) == intervals
-    assert intervals == LinkFaults(small.adjacency, small.alpha, _cuts(small)).intervals
+    assert intervals == LinkFaults(small, _cuts(small)).intervals
     for bad in ("1-1:3:4", "1-2:5:5", "1-2:x:", "1-2:3"):
         with pytest.raises(ValueError, match="is not i-j:from:to"):
             parse_cuts(bad)
@@ -192,7 +198,7 @@ def test_a_loss_lasts_until_what_ends_it_and_the_sensors_are_given_the_same(smal
             parse_losses(bad)
     into = losses_into(rules, 1, [0, 2], small.seed, 0)   # sensor 2's links in: the one from 1
     assert list(into) == [1] and into[1][0][:3] == (20, 80, 0.5)
-    lf = LinkFaults(small.adjacency, small.alpha, _losses(small)).bind(small.seed, [0])
+    lf = LinkFaults(small, _losses(small)).bind(small.seed, [0])
     nbrs = [tuple(int(j) for j in row) for row in neighbours(small.adjacency)]
     for t in range(15, 90):   # what a sensor process drops is what the engine leaves out
         for i in range(small.n_sensors):
@@ -207,7 +213,7 @@ def test_the_vectorised_engine_with_losses_equals_the_per_sensor_loop_run_by_run
     faults = _losses(sc) if name == "small" else \
         [Fault(100, "delay", f"sensor/{j + 1}", loss=0.1, peer=f"sensor/{i + 1}")
          for i in range(sc.n_sensors) for j in neighbours(sc.adjacency)[i]]
-    lf = LinkFaults(sc.adjacency, sc.alpha, faults)
+    lf = LinkFaults(sc, faults)
     vec = simulate(sc, runs=3, faults=lf)
     for run in (0, 2):   # each run its own losses
         loop = simulate_per_sensor(sc, run=run, faults=lf)
@@ -246,7 +252,41 @@ def test_a_paper_cluster_with_loss_on_every_link_and_a_cut_equals_the_engine(tmp
     sc = load_scenario(path)
     faults = point_faults(sc, {"loss": 0.1}, 100, sc.seed) + \
         [Fault(300, "cut", "sensor/30", peer=f"sensor/{j + 1}") for j in neighbours(sc.adjacency)[29]]
-    assert len(LinkFaults(sc.adjacency, sc.alpha, faults).losses) == 92
+    assert len(LinkFaults(sc, faults).losses) == 92
     ref, s = _cluster_equals_engine(tmp_path, sc, path, faults)
     lost = sum(s["messages"][f"sensor-{i}"]["scripted_lost"] for i in range(1, 31))
     assert 0.08 < lost / (92 * (ref.ticks - 100)) < 0.12, lost   # about a tenth of what the links carried
+
+
+# ------------------------------------------------------------------ kills for good (I29)
+
+def test_a_sensor_killed_for_good_is_left_out_from_its_step_and_records_nothing_after(small):
+    faults = [Fault(40, "kill", "sensor/3"), Fault(60, "heal", "sensor/3")]   # (no heal brings it back)
+    lf = LinkFaults(small, faults)
+    assert lf.kills == {2: 40} and lf.dead(39) == [] and lf.dead(40) == [2]
+    nbrs = [tuple(int(j) for j in row) for row in neighbours(small.adjacency)]
+    assert all(2 not in lf.summed(70, i, nbrs[i], 1)[0] for i in nbrs[2]) and 2 in lf.summed(39, 1, nbrs[1], 1)[0]
+    vec = simulate(small, runs=2, faults=lf)
+    loop = simulate_per_sensor(small, run=0, faults=lf)
+    np.testing.assert_allclose(vec.xhat_first, loop.xhat_first, rtol=1e-9, atol=1e-12)
+    assert np.isfinite(vec.xhat_first[40, 2]).all() and np.isnan(vec.xhat_first[41:, 2]).all()
+    assert np.isfinite(np.delete(vec.xhat_first, 2, axis=1)).all()
+    realised = engine_realised(vec, lf)
+    assert not realised.step(40, 2).running and realised.step(39, 2).running
+    rep = replay(small, realised, draw_run(small, 0))
+    np.testing.assert_allclose(rep.x, vec.x[:, 0], rtol=0, atol=1e-12)
+    live = [i for i in range(small.n_sensors) if i != 2]
+    np.testing.assert_allclose(rep.xhat[:, live], vec.xhat_first[:, live], rtol=0, atol=1e-12)
+
+
+@pytest.mark.cluster
+def test_a_lockstep_cluster_with_a_scripted_kill_for_good_equals_the_engine(tmp_path, small):
+    """Sensor 3 stops itself after step 39 once its neighbours are on step 40; they leave it out from there (I29);
+    a lossy link as well."""
+    faults = [Fault(20, "delay", "sensor/1", loss=0.3, peer="sensor/4"), Fault(40, "kill", "sensor/3")]
+    _, s = _cluster_equals_engine(tmp_path, small, SMALL, faults)
+    assert s["lost"] == ["sensor/3"]
+    texts = [e["text"] for e in s["events"]]
+    assert any("killed sensor/3 for good, as scripted" in t for t in texts)
+    assert any("sensor/3 stopped at its scripted kill" in t for t in texts)
+    assert s["certificate"]["realised"]["chi_violations"] == 0 and s["certificate"]["faulted"]

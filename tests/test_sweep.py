@@ -64,7 +64,7 @@ def test_the_vary_and_the_grid_are_checked(small):
 
 def test_a_point_s_numbers_are_its_runs(small):
     faults = point_faults(small, {"loss": 0.5}, 0, 1)
-    res = simulate(small, runs=8, faults=LinkFaults(small.adjacency, small.alpha, faults))
+    res = simulate(small, runs=8, faults=LinkFaults(small, faults))
     m = run_metrics(res, 30)
     est = res.estimation_error
     assert np.allclose(m["est_final"], est[-1]) and np.allclose(m["est_peak"], np.nanmax(est[30:], axis=0))
@@ -109,8 +109,8 @@ def test_bad_sweeps_are_one_line(tmp_path, capsys, argv, said):
 
 
 def test_a_sweep_refuses_a_fault_the_engine_does_not_apply(tmp_path, capsys):
-    bad = tmp_path / "kill.toml"
-    bad.write_text('[[faults]]\ntick = 20\naction = "kill"\nnode = "sensor/1"\n')
+    bad = tmp_path / "restart.toml"
+    bad.write_text('[[faults]]\ntick = 20\naction = "restart"\nnode = "sensor/1"\n')
     assert main(["sweep", str(SMALL), "--vary", "loss=0.1", "--faults", str(bad), "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err
-    assert "kill is not applied by the engine yet" in err and err.count("\n") == 1
+    assert "restart sensor/1 is not applied by the engine yet" in err and err.count("\n") == 1
