@@ -72,11 +72,20 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     base = tuple(sorted(sc.faults + (_faults_file(args.faults, sc) if args.faults else ()), key=lambda f: f.tick))
     check_engine_bound(bound, True)
     from tasknet.model.engine_faults import LinkFaults
+    from tasknet.model.sweep import point_faults
 
+    seed = sc.seed if args.seed is None else args.seed
     try:
         LinkFaults(sc, base)
     except FaultError as exc:
         raise CliError(f"{args.faults or sc.source}: {exc}") from None
+    for point in points:   # (every point's faults as the engine takes them, before any work)
+        try:
+            LinkFaults(sc, [*base, *point_faults(sc, point, at, seed)])
+        except SweepError as exc:
+            raise CliError(str(exc)) from None
+        except FaultError as exc:
+            raise CliError(f"--vary {label(point)}: {exc}") from None
     out = _out_dir(args.out, f"{sc.name}-sweep", replaces=SWEEP_MARKS)
     bar = _Progress(f"sweep {sc.name}")
     total = len(points)
@@ -86,7 +95,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         bar(int(1000 * (k + fraction)), 1000 * total)
 
     peak_from = max(at, int(sc.T_u + sc.stage_lengths[0] // 2))
-    opts = SweepOptions(varies=varies, points=points, runs=runs, seed=sc.seed if args.seed is None else args.seed,
+    opts = SweepOptions(varies=varies, points=points, runs=runs, seed=seed,
                         bound=bound, at=at, peak_from=peak_from, base_faults=base, cluster=args.cluster,
                         sound=args.sound,
                         insecure=args.insecure, progress=progress)

@@ -8,6 +8,8 @@ The parameters (`tasknet sweep --vary NAME=V1,V2,...`), each a faults list the e
              one more) are cut at tick `at`, for good
     s_down   d: the links of s(at), the sensor the schedule names for the stage tick `at` falls in (stages of
              their full lengths), are cut at `at` and healed d ticks later (0: no fault)
+    kills    k: k sensors the schedule does not name, drawn at random (one permutation per seed, skipping any
+             that would split the graph: k + 1 kills the same k and one more), killed for good at `at` (I29)
 
 Interpretation I28 (docs/interpretations.md) fixes what the names mean.  A point's runs are the Monte Carlo
 runs 0..R-1 of the seed: each its own noise and, under a loss, its own lost
@@ -23,7 +25,7 @@ import numpy as np
 
 from tasknet.model.certificate import exceeds, switch_check
 from tasknet.model.faults import Fault
-from tasknet.model.graph import neighbours
+from tasknet.model.graph import is_connected, neighbours
 from tasknet.model.simulate import SimResult
 from tasknet.model.system import Scenario
 
@@ -41,6 +43,7 @@ PARAMETERS = {p.name: p for p in (
     Parameter("s_loss", float, "loss on the links of every scheduled sensor s(t), both ways", "start"),
     Parameter("cuts", int, "links cut at random, for good", "last stage"),
     Parameter("s_down", int, "ticks the links of s(t) are down", "last stage"),
+    Parameter("kills", int, "sensors killed at random, for good (never s(t))", "last stage"),
 )}
 
 
@@ -67,6 +70,9 @@ def parse_vary(text: str, sc: Scenario) -> tuple[str, list[float | int]]:
             raise SweepError(f"--vary {name}: must be >= 0, got {raw}")
         if name == "cuts" and value > len(sc.edges):
             raise SweepError(f"--vary cuts: the graph has {len(sc.edges)} links, got {raw}")
+        if name == "kills" and value > sc.n_sensors - len({int(s) for s in sc.schedule}):
+            raise SweepError(f"--vary kills: {sc.n_sensors - len({int(s) for s in sc.schedule})} sensors are not "
+                             f"scheduled, got {raw}")
         if name == "s_down" and value > sc.horizon:
             raise SweepError(f"--vary s_down: the run is at most {sc.horizon} ticks, got {raw}")
         out.append(value)
@@ -100,6 +106,20 @@ def default_at(sc: Scenario, names: list[str]) -> int:
     return stage_start(sc, sc.n_stages - 1) if any(lasts) else 0
 
 
+def killable(sc: Scenario, seed: int, k: int) -> list[int]:
+    """k sensors (0-based) to kill: the schedule's never, in one seeded order, each only if the graph of the rest
+    stays connected."""
+    scheduled = {int(s) for s in sc.schedule}
+    chosen: list[int] = []
+    for i in np.random.default_rng([seed, 0x4B11]).permutation(sc.n_sensors):
+        if len(chosen) == k:
+            break
+        alive = [j for j in range(sc.n_sensors) if j not in chosen and j != i]
+        if int(i) not in scheduled and is_connected(sc.adjacency[np.ix_(alive, alive)]):
+            chosen.append(int(i))
+    return chosen
+
+
 def _link_losses(sc: Scenario, sensors: set[int] | None, p: float, at: int) -> list[Fault]:
     nbrs = neighbours(sc.adjacency)
     return [Fault(at, "delay", f"sensor/{j + 1}", loss=p, peer=f"sensor/{i + 1}")
@@ -119,6 +139,12 @@ def point_faults(sc: Scenario, point: dict[str, float | int], at: int, seed: int
             order = np.random.default_rng([seed, 0x5C07]).permutation(len(sc.edges))
             faults += [Fault(at, "cut", f"sensor/{int(a) + 1}", peer=f"sensor/{int(b) + 1}")
                        for a, b in sc.edges[order[: int(value)]]]
+        elif name == "kills" and value > 0:
+            chosen = killable(sc, seed, int(value))
+            if len(chosen) < value:
+                raise SweepError(f"--vary kills: only {len(chosen)} sensors can be killed without splitting the graph "
+                                 f"(seed {seed}), got {value}")
+            faults += [Fault(at, "kill", f"sensor/{i + 1}") for i in chosen]
         elif name == "s_down" and value > 0:
             s = scheduled_at(sc, at)
             faults += [Fault(at, "cut", f"sensor/{s + 1}", peer=f"sensor/{int(j) + 1}")

@@ -45,7 +45,12 @@ def test_each_parameter_is_the_faults_it_names(small):
     s = scheduled_at(small, at)
     assert s == int(small.schedule[-1]) and [f.action for f in down] == ["cut"] * len(nbrs[s]) + ["heal"]
     assert down[-1].tick == at + 30 and down[-1].node == f"sensor/{s + 1}"
-    assert point_faults(small, {"loss": 0.0, "cuts": 0, "s_down": 0}, 0, 1) == []
+    one, two = point_faults(small, {"kills": 1}, at, 1), point_faults(small, {"kills": 2}, at, 1)
+    assert one == two[:1] and all(f.action == "kill" and int(f.node[7:]) - 1 not in scheduled for f in two)
+    LinkFaults(small, two)   # (the engine takes them: no scheduled sensor, the graph in one piece)
+    with pytest.raises(SweepError, match="only 2 sensors can be killed without splitting the graph"):
+        point_faults(small, {"kills": 4}, at, 1)
+    assert point_faults(small, {"loss": 0.0, "cuts": 0, "s_down": 0, "kills": 0}, 0, 1) == []
     assert default_at(small, ["loss"]) == 0 and default_at(small, ["loss", "s_down"]) == at
 
 
@@ -101,6 +106,8 @@ def test_a_sweep_of_two_losses_with_a_cluster_point_agrees_and_writes_its_files(
     (["--vary", "loss=0.1", "--runs", "0"], "--runs: must be in"),
     (["--vary", "loss=0.1", "--sound", "5", "--runs", "2"], "--sound: must be in 0..2"),
     (["--vary", "loss=0.1", "--bound", "tight"], "invalid choice"),
+    (["--vary", "kills=4"], "--vary kills: only 2 sensors can be killed"),
+    (["--vary", "kills=5"], "--vary kills: 4 sensors are not scheduled, got 5"),
 ])
 def test_bad_sweeps_are_one_line(tmp_path, capsys, argv, said):
     assert main(["sweep", str(SMALL), *argv, "--out", str(tmp_path / "o")]) == 2
