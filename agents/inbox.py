@@ -30,7 +30,7 @@ from tasknet.bus import codec
 from tasknet.bus.clock import WINDOW
 from tasknet.bus.keys import role_name
 from tasknet.bus.runtime import RoleRuntime
-from tasknet.model.engine_faults import Received, is_cut, lost_on_link
+from tasknet.model.schedule import Received, is_cut, lost_on_link
 
 AHEAD = 2 * WINDOW     # the center this far ahead: this sensor fell behind and resynchronises
 RESUMED_S = 2.0        # after SIGCONT, this long: the center more than a tick ahead means the run moved on

@@ -43,10 +43,10 @@ from tasknet.bus.runtime import (
     wait_for,
     wait_until,
 )
-from tasknet.model.engine_faults import cuts_of, losses_into, parse_cuts, parse_kills, parse_losses
 from tasknet.model.estimator import consensus_step, gathered_update, local_update_matrix, prediction
 from tasknet.model.graph import neighbours
 from tasknet.model.reference import ReferenceTable
+from tasknet.model.schedule import cuts_of, losses_into, parse_cuts, parse_kills, parse_losses
 from tasknet.model.system import Scenario
 
 REJOIN_TIMEOUT_S = 60.0   # lock-step only: in realtime a sensor never gives up while the run goes on

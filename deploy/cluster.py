@@ -36,7 +36,8 @@ from tasknet.deploy.lifeline import launcher_env
 from tasknet.deploy.netns import enter
 from tasknet.deploy.plan import RunArgs, local_router, node_argv
 from tasknet.deploy.topology import Placement, endpoint, node_names, placements, sensor_neighbours
-from tasknet.model.engine_faults import (
+from tasknet.model.faults import Fault
+from tasknet.model.schedule import (
     format_cuts,
     format_kills,
     format_losses,
@@ -44,7 +45,6 @@ from tasknet.model.engine_faults import (
     loss_schedule,
     scripted_cuts,
 )
-from tasknet.model.faults import Fault
 from tasknet.model.system import Scenario
 from tasknet.model.validate import run_label
 

@@ -31,7 +31,6 @@ import zenoh
 from tasknet.bus import codec
 from tasknet.bus.keys import role_name
 from tasknet.deploy.freezes import Freezes
-from tasknet.model.engine_faults import is_link_loss, kills_of
 from tasknet.model.faults import (
     ACTIONS,
     HOST_ACTIONS,
@@ -44,6 +43,7 @@ from tasknet.model.faults import (
     check_node,
 )
 from tasknet.model.membership import membership_report
+from tasknet.model.schedule import is_link_loss, kills_of
 
 log = logging.getLogger("tasknet.control")
 

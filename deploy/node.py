@@ -81,7 +81,7 @@ def run_node(args: argparse.Namespace, fail: type[Exception]) -> int:
         raise fail("node: --relay-telemetry is for sensors, instead of --rerun-url")
     if args.rejoin and args.role != "sensor":
         raise fail("node: --rejoin is for sensors only (the plant and the center hold the run's state)")
-    from tasknet.model.engine_faults import parse_cuts, parse_kills, parse_losses
+    from tasknet.model.schedule import parse_cuts, parse_kills, parse_losses
 
     for option, parse in (("--link-cuts", parse_cuts), ("--link-losses", parse_losses), ("--kills", parse_kills)):
         try:

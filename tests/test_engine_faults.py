@@ -17,8 +17,12 @@ from conftest import PAPER, SMALL
 from tasknet.deploy.certify import engine_realised
 from tasknet.deploy.cli import main
 from tasknet.model import loss
-from tasknet.model.engine_faults import (
-    LinkFaults,
+from tasknet.model.engine_faults import LinkFaults
+from tasknet.model.faults import Fault, FaultError, faults_toml, parse_faults
+from tasknet.model.graph import neighbours
+from tasknet.model.noise import draw_run
+from tasknet.model.replay import replay
+from tasknet.model.schedule import (
     LinkLoss,
     cut_intervals,
     format_cuts,
@@ -29,10 +33,6 @@ from tasknet.model.engine_faults import (
     parse_cuts,
     parse_losses,
 )
-from tasknet.model.faults import Fault, FaultError, faults_toml, parse_faults
-from tasknet.model.graph import neighbours
-from tasknet.model.noise import draw_run
-from tasknet.model.replay import replay
 from tasknet.model.simulate import simulate, simulate_per_sensor
 
 

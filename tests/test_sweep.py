@@ -11,8 +11,9 @@ import pytest
 
 from conftest import SMALL
 from tasknet.deploy.cli import main
-from tasknet.model.engine_faults import LinkFaults, loss_schedule
+from tasknet.model.engine_faults import LinkFaults
 from tasknet.model.graph import neighbours
+from tasknet.model.schedule import loss_schedule
 from tasknet.model.simulate import simulate
 from tasknet.model.sweep import (
     SweepError,
