@@ -298,7 +298,8 @@ def _faults_file(path: str, sc) -> tuple:
     data = read_toml(path, "faults file")
     extra = set(data) - {"faults"}
     if extra:
-        raise CliError(f"{path}: {sorted(extra)[0]}: unknown field (a faults file holds [[faults]] tables only)")
+        raise CliError(f"{path}: {sorted(extra, key=str)[0]}: unknown field (a faults file holds [[faults]] tables "
+                       "only)")
     try:
         return parse_faults(data.get("faults", []), sc.n_sensors, sc.horizon)
     except FaultError as exc:

@@ -149,8 +149,8 @@ def parse_faults(entries: Any, n_sensors: int, horizon: int, path: str = "faults
             raise FaultError(f"{here}: must be a table")
         unknown = set(entry) - {"tick", "action", "node", "ms", "jitter_ms", "loss", "for_s", "peer", "host"}
         if unknown:
-            raise FaultError(f"{here}.{sorted(unknown)[0]}: unknown field (expected tick, action, node, ms, "
-                             "jitter_ms, loss, for_s, peer, host)")
+            raise FaultError(f"{here}.{sorted(unknown, key=str)[0]}: unknown field (expected tick, action, node, "
+                             "ms, jitter_ms, loss, for_s, peer, host)")
         tick = entry.get("tick")
         if isinstance(tick, bool) or not isinstance(tick, int) or not 0 <= tick < horizon:
             raise FaultError(f"{here}.tick: must be an integer in 0..{horizon - 1}, got {tick!r}")
@@ -160,7 +160,7 @@ def parse_faults(entries: Any, n_sensors: int, horizon: int, path: str = "faults
         if action in HOST_ACTIONS:
             extra = set(entry) - {"tick", "action", "host"}
             if extra:
-                raise FaultError(f"{here}.{sorted(extra)[0]}: {action} takes a host only")
+                raise FaultError(f"{here}.{sorted(extra, key=str)[0]}: {action} takes a host only")
             try:
                 out.append(Fault(tick, action, "", host=check_host_name(entry.get("host"))))
             except FaultError as exc:
@@ -194,7 +194,7 @@ def parse_faults(entries: Any, n_sensors: int, horizon: int, path: str = "faults
         else:
             extra = set(entry) & {"ms", "jitter_ms", "loss"}
             if extra:
-                raise FaultError(f"{here}.{sorted(extra)[0]}: {only_for(sorted(extra)[0])}")
+                raise FaultError(f"{here}.{sorted(extra, key=str)[0]}: {only_for(sorted(extra, key=str)[0])}")
             for_s = entry.get("for_s", 0.0)
             if "for_s" in entry and "for_s" not in FAULT_KINDS[action].fields:
                 raise FaultError(f"{here}.for_s: {only_for('for_s')}")

@@ -48,6 +48,7 @@ def test_fault_entries_are_read_sorted_and_checked():
      "faults[0].action: must be one of kill, pause, resume, restart, delay, heal, cut, partition, reconnect, freeze, "
      "got 'explode'"),
     ({"tick": 5, "action": "cut", "node": "sensor/1"}, "faults[0].peer: missing: a link fault names its other end"),
+    ({"name": {}, 2: False}, "faults[0].2: unknown field"),   # (keys of two types: the fuzz found a TypeError)
     ({"tick": 5, "action": "cut", "node": "sensor/1", "peer": "sensor/1"},
      "faults[0].peer: a link fault is between two different sensors, got sensor/1 and sensor/1"),
     ({"tick": 5, "action": "cut", "node": "plant", "peer": "sensor/1"},
