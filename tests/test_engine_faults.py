@@ -215,14 +215,13 @@ def test_the_vectorised_engine_with_losses_equals_the_per_sensor_loop_run_by_run
          for i in range(sc.n_sensors) for j in neighbours(sc.adjacency)[i]]
     lf = LinkFaults(sc, faults)
     vec = simulate(sc, runs=3, faults=lf)
-    for run in (0, 2):   # each run its own losses
-        loop = simulate_per_sensor(sc, run=run, faults=lf)
+    loops = {run: simulate_per_sensor(sc, run=run, faults=lf) for run in (0, 2)}   # each run its own losses
+    for run, loop in loops.items():
         assert [(s.t, s.cause) for s in vec.switches[run]] == [(s.t, s.cause) for s in loop.switches[0]]
         for attr in ("x", "xhat_s", "u"):
             np.testing.assert_allclose(getattr(vec, attr)[: loop.ticks, run], getattr(loop, attr)[:, 0],
                                        rtol=1e-9, atol=1e-9)
-    np.testing.assert_allclose(vec.xhat_first, simulate_per_sensor(sc, run=0, faults=lf).xhat_first,
-                               rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(vec.xhat_first, loops[0].xhat_first, rtol=1e-9, atol=1e-9)
     assert np.abs(vec.xhat_first - simulate(sc, runs=1).xhat_first[: vec.ticks]).max() > 1e-6   # they did act
     realised = engine_realised(vec, lf)   # run 0's network: Algorithm 2 under it is the engine's run 0
     rep = replay(sc, realised, draw_run(sc, 0))
@@ -242,20 +241,20 @@ def test_a_lockstep_cluster_with_scripted_losses_equals_the_engine_with_them(tmp
 
 @pytest.mark.cluster
 def test_a_paper_cluster_with_loss_on_every_link_and_a_cut_equals_the_engine(tmp_path):
-    """The paper's graph and sensors (its stages shortened): 10 % loss on all 92 links from tick 100, sensor 30's
-    links cut at 300 -- the cluster's run is the engine's run to 1e-9."""
+    """The paper's graph and sensors (its stages shortened): 10 % loss on all 92 links from tick 50, sensor 30's
+    links cut at 200 -- the cluster's run is the engine's run to 1e-9."""
     from cluster_helpers import short_paper
     from tasknet.model.sweep import point_faults
     from tasknet.model.system import load_scenario
 
-    path = short_paper(tmp_path)
+    path = short_paper(tmp_path, (250, 50, 50))
     sc = load_scenario(path)
-    faults = point_faults(sc, {"loss": 0.1}, 100, sc.seed) + \
-        [Fault(300, "cut", "sensor/30", peer=f"sensor/{j + 1}") for j in neighbours(sc.adjacency)[29]]
+    faults = point_faults(sc, {"loss": 0.1}, 50, sc.seed) + \
+        [Fault(200, "cut", "sensor/30", peer=f"sensor/{j + 1}") for j in neighbours(sc.adjacency)[29]]
     assert len(LinkFaults(sc, faults).losses) == 92
     ref, s = _cluster_equals_engine(tmp_path, sc, path, faults)
     lost = sum(s["messages"][f"sensor-{i}"]["scripted_lost"] for i in range(1, 31))
-    assert 0.08 < lost / (92 * (ref.ticks - 100)) < 0.12, lost   # about a tenth of what the links carried
+    assert 0.08 < lost / (92 * (ref.ticks - 50)) < 0.12, lost   # about a tenth of what the links carried
 
 
 # ------------------------------------------------------------------ kills for good (I29)
