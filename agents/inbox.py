@@ -102,7 +102,7 @@ class Inbox:
                 return
             if msg.t <= hi + 1:   # (one from further ahead than a neighbour can be proves nothing)
                 self.heard[j] = max(self.heard[j], (msg.t, msg.l))
-            if self.cut_steps and j in self.cut_steps and is_cut(self.cut_steps[j], msg.t - 1):
+            if self.cut_steps and self._cut(j, msg.t):
                 rt.count("cut_dropped")   # (heard: where it is, e.g. for a sensor stopping at its kill)
                 return
             if msg.l >= rt.sc.L:
@@ -120,11 +120,11 @@ class Inbox:
             if not lo < msg.t <= hi + 1:     # an iterate of xhat(t') belongs to step t' - 1
                 rt.count("late")
                 return
-            if self.losses and j in self.losses and not msg.lost and lost_on_link(self.losses[j], msg.t, j, msg.l):
-                rt.count("scripted_lost")
-                msg = codec.Message(msg.kind, msg.t, j, msg.l, False, {}, lost=True)
-            _store(rt, self.iterates.setdefault((msg.t, msg.l), {}), j, _data(msg, "x"))
-            if "c" in msg.body:
+            x = _data(msg, "x")
+            if self.losses and x is not None and self._lost(j, msg.t, msg.l):
+                x = None   # (taken as its null message: no data, no cone)
+            _store(rt, self.iterates.setdefault((msg.t, msg.l), {}), j, x)
+            if x is not None and "c" in msg.body:
                 self.cones.setdefault((msg.t, msg.l), {})[j] = msg.body["c"]
             return
         if not lo <= msg.t <= hi:
@@ -158,8 +158,7 @@ class Inbox:
                 continue
             count_iterate(j)
             self.heard[j] = max(self.heard[j], (t, l))
-            if self.losses and j in self.losses and lost_on_link(self.losses[j], t, j, l):
-                rt.count("scripted_lost")
+            if self.losses and self._lost(j, t, l):
                 x = None
             _store(rt, got, j, x)
 
@@ -184,7 +183,7 @@ class Inbox:
 
     def expected(self, j: int, tick: int) -> bool:
         """Whether neighbour j's iterates for xhat(tick) are waited for."""
-        if self.cut_steps and j in self.cut_steps and is_cut(self.cut_steps[j], tick - 1):
+        if self.cut_steps and self._cut(j, tick):
             return False   # (a scripted cut: not a going, nothing to readmit after it)
         if not self.live(j):
             if self.admitted[j] is not None:
@@ -194,6 +193,19 @@ class Inbox:
             return False
         since = self.admitted[j]
         return since is not None and tick >= since
+
+    def _cut(self, j: int, tick: int) -> bool:
+        """Whether the run's scripted cuts drop neighbour j's iterates for xhat(tick) (step tick - 1)."""
+        steps = self.cut_steps.get(j)
+        return steps is not None and is_cut(steps, tick - 1)
+
+    def _lost(self, j: int, tick: int, l: int) -> bool:
+        """Whether the run's scripted losses lose neighbour j's iterate xbar_{j,l}(tick) here (counted)."""
+        rules = self.losses.get(j)
+        if rules is None or not lost_on_link(rules, tick, j, l):
+            return False
+        self.rt.count("scripted_lost")
+        return True
 
     def overtaken(self, j: int, tick: int, l: int) -> bool:
         """Neighbour j's iterate xbar_{j,l}(tick) will not come: a later one of its iterates is here."""

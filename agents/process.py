@@ -92,8 +92,8 @@ class Sensor:
         self.synced = rt.tokens.ready({role_name("sensor", j) for j in nbrs})   # neighbours not resynchronising
         self.box = Inbox(rt, nbrs, self.alive, syncing=opts.rejoin, synced=self.synced)
         self.box.cut_steps = cuts_of(parse_cuts(opts.link_cuts), self.i)   # the run's scripted cuts (I26) ...
-        self.box.losses = losses_into(parse_losses(opts.link_losses), self.i, [j - 1 for j in nbrs],
-                                      sc.seed if opts.seed is None else opts.seed, opts.run)   # ... and losses (I27)
+        self.box.losses = losses_into(parse_losses(opts.link_losses), self.i, [j - 1 for j in nbrs], rt.seed,
+                                      opts.run)   # ... and losses (I27)
         # its scripted kill for good (I29): it stops itself before this step (a restarted one rejoins after it)
         self.stop_at = None if opts.rejoin else parse_kills(opts.kills).get(sensor_id)
         self.reports = StepReports(rt, sensor_id, nbrs, sc.L)   # what the center's certificate needs (I24)

@@ -117,7 +117,7 @@ class RoleRuntime:
         self.clock = Clock(opts.period_s, opts.deadline_s)
         # stable seeds (str hashes change per process); a loss loses the same messages each run as the engine's
         # (model/loss.py, I27)
-        seed = sc.seed if opts.seed is None else opts.seed
+        self.seed = seed = sc.seed if opts.seed is None else opts.seed   # the run's (--seed, else the scenario's)
         self.impairment = Impairment(self.node.put, seed=zlib.crc32(f"{seed}/{role}".encode()),
                                      null_messages=opts.period_s is None, salt=loss.salt(seed, opts.run, role, "out"))
         # the links into this node: emulated hosts' delays and live edge faults (bus/links.py)

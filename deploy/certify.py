@@ -92,7 +92,7 @@ def engine_realised(res: SimResult, faults: LinkFaults) -> Realised:
             eta, t_eta = eta + 1, k + 1
     realised = nominal_realised(sc, decisions, res.u[:, 0])
     nbrs = [tuple(int(j) for j in row) for row in neighbours(sc.adjacency)]
-    faults.bind(res.seed, [res.first_run])
+    faults = faults.bind(res.seed, [res.first_run])
     for k in range(res.ticks):
         dead = faults.dead(k)
         for i in dead:

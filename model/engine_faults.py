@@ -36,6 +36,7 @@ y(t), the center's u(t)) change who steps and what arrives in ways the engine do
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Sequence
 
 import numpy as np
@@ -78,7 +79,7 @@ class LinkFaults:
         self._nominal = consensus_matrix(laplacian(self.adjacency), self.alpha)
         self._cache: dict[frozenset[Edge], np.ndarray] = {}
         self._graphs: dict[frozenset[Edge], np.ndarray] = {}
-        self.bind(0, [0])
+        self._salts(0, [0])
 
     @property
     def any(self) -> bool:
@@ -93,13 +94,18 @@ class LinkFaults:
         return bool(self.losses)
 
     def bind(self, seed: int, runs: Sequence[int]) -> LinkFaults:
-        """Draw the losses for these Monte Carlo runs of this seed (received() has one row per run)."""
+        """These faults with their losses drawn for these Monte Carlo runs of this seed (received() has one row
+        per run); the schedules and the graphs' caches are shared, this one is left as it was."""
+        bound = copy.copy(self)
+        bound._salts(seed, runs)
+        return bound
+
+    def _salts(self, seed: int, runs: Sequence[int]) -> None:
         n = len(self.adjacency)
         self.runs = list(runs)
         self._salt_in = np.array([[loss.salt(seed, r, f"sensor/{i + 1}", "in") for i in range(n)] for r in runs],
                                  dtype=np.uint64).reshape(len(self.runs), n)
         self._step_received: tuple = (None, [])
-        return self
 
     def cut_at(self, t: int) -> frozenset[Edge]:
         """The edges cut in step t."""
@@ -130,14 +136,16 @@ class LinkFaults:
         """(runs, N, N): [r, i, j] = 1 where sensor i receives neighbour j's iterate xbar_{j,l}(t+1) in round l of
         step t of run r: an edge of step t's graph whose iterate its losses did not lose (I27)."""
         adj = self.graph(t)
-        out = np.broadcast_to(adj, (len(self.runs), *adj.shape)).copy()
+        every = np.broadcast_to(adj, (len(self.runs), *adj.shape))
         rules = [r for r in self.losses if r.covers(t)]
-        if rules:
-            snd = np.array([r.sender for r in rules])
-            rcv = np.array([r.receiver for r in rules])
-            p = np.array([r.p for r in rules])
-            lost = loss.draw(self._salt_in[:, rcv], "est", t + 1, snd[None, :] + 1, l) < p   # (ids as on the bus)
-            out[:, rcv, snd] *= ~lost
+        if not rules:
+            return every   # (read-only: a round no loss covers)
+        out = every.copy()
+        snd = np.array([r.sender for r in rules])
+        rcv = np.array([r.receiver for r in rules])
+        p = np.array([r.p for r in rules])
+        lost = loss.draw(self._salt_in[:, rcv], "est", t + 1, snd[None, :] + 1, l) < p   # (ids as on the bus)
+        out[:, rcv, snd] *= ~lost
         return out
 
     def summed(self, t: int, i: int, neighbours: Sequence[int], rounds: int,

@@ -91,7 +91,7 @@ def simulate(sc: Scenario, runs: int | None = None, first_run: int = 0, seed: in
     horizon, n_sensors = sc.horizon, sc.n_sensors
     noise = noise or [draw_run(sc, first_run + j, seed) for j in range(runs)]
     if faults is not None:
-        faults.bind(seed, range(first_run, first_run + runs))
+        faults = faults.bind(seed, range(first_run, first_run + runs))
     w = np.stack([nz.w for nz in noise], axis=1)          # (T, R, n)
     v = np.stack([nz.v for nz in noise], axis=1)          # (T, R, N, M)
     bounds = bounds or theorem_bounds(sc)
@@ -191,7 +191,7 @@ def simulate_per_sensor(sc: Scenario, run: int = 0, seed: int | None = None,
     seed = sc.seed if seed is None else seed
     nz = draw_run(sc, run, seed)
     if faults is not None:
-        faults.bind(seed, [run])
+        faults = faults.bind(seed, [run])
     bounds = theorem_bounds(sc)
     center = CenterLaw(sc, 1, bounds)
     nbrs = neighbours(sc.adjacency)

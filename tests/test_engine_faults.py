@@ -215,6 +215,7 @@ def test_the_vectorised_engine_with_losses_equals_the_per_sensor_loop_run_by_run
          for i in range(sc.n_sensors) for j in neighbours(sc.adjacency)[i]]
     lf = LinkFaults(sc, faults)
     vec = simulate(sc, runs=3, faults=lf)
+    assert lf.runs == [0]   # (simulate drew the runs' losses on its own bound copy)
     loops = {run: simulate_per_sensor(sc, run=run, faults=lf) for run in (0, 2)}   # each run its own losses
     for run, loop in loops.items():
         assert [(s.t, s.cause) for s in vec.switches[run]] == [(s.t, s.cause) for s in loop.switches[0]]
