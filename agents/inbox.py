@@ -64,10 +64,10 @@ class Inbox:
         self._continued_at = NEVER   # when SIGCONT came: this process was paused, what it buffered may be stale
         self._last_step = rt.sc.horizon - 1   # no step of a run goes past it
         # the run's scripted link cuts (I26): neighbour -> the steps whose iterates from it are dropped and not
-        # waited for, whenever they come (so the steps are exactly the engine's, model/engine_faults.py)
+        # waited for, whenever they come (so the steps are exactly the engine's, model/schedule.py)
         self.cut_steps: dict[int, list[tuple[int, int | None]]] = {}
-        # ... and the sensors' scripted losses on the links into it (I27): neighbour -> the losses, whose iterates
-        # it takes as their null messages
+        # ... and the scripted losses on the links into it (I27): neighbour -> the losses, whose iterates it takes
+        # as their null messages
         self.losses: dict[int, Received] = {}
         rt.stop.on_continue.append(self._on_continue)
 

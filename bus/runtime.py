@@ -66,9 +66,9 @@ class RoleOptions:
     credentials: Path | None = None   # the run's credentials folder (bus/security.py); None: insecure
     link_roles: frozenset[str] | None = None   # graph: the only roles it links with (deploy/topology.py)
     relay_telemetry: bool = False  # a sensor's Rerun rows go to the launcher over the bus (bus/telemetry.py)
-    link_cuts: str = ""            # sensor: the run's scripted link cuts by step (model/engine_faults.py, I26)
-    link_losses: str = ""          # sensor: the sensors' scripted losses by step (model/engine_faults.py, I27)
-    kills: str = ""                # sensor: the sensors killed for good and when (model/engine_faults.py, I29)
+    link_cuts: str = ""            # sensor: the run's scripted link cuts by step (model/schedule.py, I26)
+    link_losses: str = ""          # sensor: the run's scripted link losses by step (model/schedule.py, I27)
+    kills: str = ""                # sensor: the sensors killed for good and when (model/schedule.py, I29)
 
 
 START_TIMEOUT_S = 120.0

@@ -48,11 +48,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--period", type=float, help="realtime mode: the tick period in ms (default: lock-step)")
     p.add_argument("--rejoin", action="store_true", help="sensor: join a run already under way (a restart)")
     p.add_argument("--link-cuts", default="", help="sensor: the run's scripted link cuts, i-j:from:to,... (steps; "
-                                                   "model/engine_faults.py)")
+                                                   "model/schedule.py)")
     p.add_argument("--kills", default="", help="sensor: the sensors killed for good, j:tick,... (each stops itself "
-                                               "after the step before; model/engine_faults.py)")
-    p.add_argument("--link-losses", default="", help="sensor: the sensors' scripted losses, j>i:p:from:to,... "
-                                                     "(i * for j's own; model/engine_faults.py)")
+                                               "after the step before; model/schedule.py)")
+    p.add_argument("--link-losses", default="", help="sensor: the run's scripted link losses, j>i:p:from:to,... "
+                                                     "(the link j -> i; model/schedule.py)")
     p.add_argument("--bound", choices=BOUND_KINDS, help="center: " + BOUND_HELP)
     p.add_argument("--credentials", help="the run's credentials folder (this role's .password; with tls/ "
                                          "endpoints also ca.pem and its .pem and .key); none: an --insecure run")

@@ -36,9 +36,9 @@ class RunArgs:
     expect_recorder: bool = True  # the launcher's own session takes part in the handshake
     relay_telemetry: bool = False  # sensors send their Rerun rows to the launcher's recorder over the bus
     grace_s: float = 15.0          # lock-step: a peer's token going is waited out this long (deploy/freezes.py)
-    link_cuts: str = ""            # the scripted link cuts by step, for the sensors (model/engine_faults.py)
-    link_losses: str = ""          # the sensors' scripted losses by step, for the sensors (model/engine_faults.py)
-    kills: str = ""                # the sensors killed for good and when, for the sensors (model/engine_faults.py)
+    link_cuts: str = ""            # the scripted link cuts by step, for the sensors (model/schedule.py)
+    link_losses: str = ""          # the scripted link losses by step, for the sensors (model/schedule.py)
+    kills: str = ""                # the sensors killed for good and when, for the sensors (model/schedule.py)
 
 
 def credentials_argv(credentials: Path | None) -> list[str]:
