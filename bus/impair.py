@@ -29,6 +29,7 @@ from collections.abc import Callable
 
 from tasknet.bus.codec import lost_msg
 from tasknet.model.loss import is_lost
+from tasknet.model.schedule import Sent, lost_as_sent
 
 
 class Impairment:
@@ -40,7 +41,9 @@ class Impairment:
         self._salt = salt   # which messages a loss loses: by their identity (model/loss.py, I27)
         self.ms = self.jitter_ms = self.loss = 0.0
         self.active = False
+        self.scripted: Sent = []  # the node's scripted own losses by step (model/schedule.py, I30)
         self.dropped = 0          # lost on purpose (loss), null message or not
+        self.scripted_lost = 0    # ... of which by the scripted schedule
         self.delayed = 0
         self._queue: deque[tuple[float, str, bytes]] = deque()   # (due, key, payload), due never decreasing
         self._cv = threading.Condition()
@@ -54,7 +57,12 @@ class Impairment:
 
     def set(self, ms: float, jitter_ms: float, loss: float) -> None:
         self.ms, self.jitter_ms, self.loss = ms, jitter_ms, loss
-        self.active = ms > 0 or jitter_ms > 0 or loss > 0   # (read on every send)
+        self.active = ms > 0 or jitter_ms > 0 or loss > 0 or bool(self.scripted)   # (read on every send)
+
+    def script(self, rules: Sent) -> None:
+        """Lose what the schedule says from its steps on, whatever the live impairment (I30)."""
+        self.scripted = list(rules)
+        self.set(self.ms, self.jitter_ms, self.loss)
 
     def heal(self) -> None:
         """Back to a perfect link; messages already in flight still arrive when due."""
@@ -66,13 +74,13 @@ class Impairment:
         if not self.active and not self._queue:
             self._put(key, payload)
             return
-        if lossy is not None and self.loss and is_lost(self._salt, self.loss, *lossy):
+        if lossy is not None and self._loses(lossy):
             self.dropped += 1
             if not self.null_messages:
                 return
             payload = lost_msg(*lossy)
         delay_s = max(0.0, self.ms + self._rng.uniform(-self.jitter_ms, self.jitter_ms)) / 1000.0 \
-            if self.active else 0.0
+            if self.ms or self.jitter_ms else 0.0
         with self._cv:
             if delay_s == 0 and not self._queue:
                 self._put(key, payload)
@@ -85,6 +93,12 @@ class Impairment:
                 self._thread = threading.Thread(target=self._serve, name="impairment", daemon=False)
                 self._thread.start()
             self._cv.notify()
+
+    def _loses(self, lossy: tuple) -> bool:
+        if self.scripted and lost_as_sent(self.scripted, self._salt, *lossy):
+            self.scripted_lost += 1
+            return True
+        return bool(self.loss) and is_lost(self._salt, self.loss, *lossy)
 
     def _serve(self) -> None:
         while True:

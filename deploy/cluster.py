@@ -41,8 +41,10 @@ from tasknet.model.schedule import (
     format_cuts,
     format_kills,
     format_losses,
+    format_own_losses,
     kills_of,
     loss_schedule,
+    own_loss_schedule,
     scripted_cuts,
 )
 from tasknet.model.system import Scenario
@@ -230,7 +232,8 @@ class Cluster:
         return RunArgs(self.run_dir / "scenario.toml", self.run_id, self.records, o.run, o.deadline_s, o.seed,
                        o.period_s, self.rerun_url, self.credentials, o.bound, relay_telemetry=o.relay_telemetry,
                        grace_s=o.grace_s, link_cuts=format_cuts(scripted_cuts(o.faults, self.sc.adjacency)),
-                       link_losses=format_losses(loss_schedule(o.faults)), kills=format_kills(kills_of(o.faults)))
+                       link_losses=format_losses(loss_schedule(o.faults)), kills=format_kills(kills_of(o.faults)),
+                       own_losses=format_own_losses(own_loss_schedule(o.faults)))
 
     def node_argv(self, role: str, sensor_id: int | None = None, rejoining: bool = False) -> list[str]:
         place = self.placement(f"sensor/{sensor_id}" if role == "sensor" else role, rejoining)

@@ -43,7 +43,7 @@ from tasknet.model.faults import (
     check_node,
 )
 from tasknet.model.membership import membership_report
-from tasknet.model.schedule import is_link_loss, kills_of
+from tasknet.model.schedule import is_link_loss, is_own_loss, kills_of
 
 log = logging.getLogger("tasknet.control")
 
@@ -57,7 +57,7 @@ class Controller:
         # scripted link cuts and link losses: the sensors apply them at their steps (--link-cuts, --link-losses;
         # I26, I27); a scripted lossy link's latency is still sent (it only costs time)
         self.scripted_cuts = {f for f in faults if f.peer and f.action == "cut"}
-        self.scripted_losses = {f for f in faults if is_link_loss(f)}
+        self.scripted_losses = {f for f in faults if is_link_loss(f) or is_own_loss(f)}   # (own: I30)
         # scripted kills for good: the sensor stops itself once its step before is done (--kills, I29)
         self.scripted_kills = {Fault(k, "kill", f"sensor/{i + 1}") for i, k in kills_of(faults).items()}
         self.restart_child = restart
@@ -211,16 +211,18 @@ class Controller:
     def _delay(self, fault: Fault) -> str:
         node = fault.node
         self._running(fault)
-        self.rec.node.put(self.cluster.keys.ctl(node), codec.ctl_msg("delay", fault.ms, fault.jitter_ms, fault.loss))
+        self.rec.node.put(self.cluster.keys.ctl(node), codec.ctl_msg("delay", fault.ms, fault.jitter_ms,
+                                                                     self._live_loss(fault)))
         self.delays[node] = (fault.ms, fault.jitter_ms, fault.loss)
         return f"delaying {node}'s outgoing messages by {fault.ms:g} ms (jitter {fault.jitter_ms:g} ms, " \
-               f"loss {fault.loss:g})"
+               f"loss {fault.loss:g}{self._by_schedule(fault)})"
 
     def _live_loss(self, fault: Fault) -> float:
         return 0.0 if fault in self.scripted_losses else fault.loss
 
     def _by_schedule(self, fault: Fault) -> str:
-        return f"; {fault.peer} loses from step {fault.tick}, as scripted" if fault in self.scripted_losses else ""
+        who = fault.peer or fault.node
+        return f"; {who} loses from step {fault.tick}, as scripted" if fault in self.scripted_losses else ""
 
     def _heal(self, fault: Fault) -> str:
         node = fault.node

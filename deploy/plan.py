@@ -39,6 +39,7 @@ class RunArgs:
     link_cuts: str = ""            # the scripted link cuts by step, for the sensors (model/schedule.py)
     link_losses: str = ""          # the scripted link losses by step, for the sensors (model/schedule.py)
     kills: str = ""                # the sensors killed for good and when, for the sensors (model/schedule.py)
+    own_losses: str = ""           # the nodes' scripted own losses by step, for every role (model/schedule.py)
 
 
 def credentials_argv(credentials: Path | None) -> list[str]:
@@ -68,6 +69,8 @@ def node_argv(run: RunArgs, role: str, place: Placement, sensor_id: int | None =
         argv += ["--link-losses", run.link_losses]
     if role == "sensor" and run.kills:
         argv += ["--kills", run.kills]
+    if run.own_losses:
+        argv += ["--own-losses", run.own_losses]
     if role == "center":
         if run.expect_recorder:
             argv.append("--expect-recorder")

@@ -27,11 +27,16 @@ moved on (`--kills`), and they leave it out from step k (its edges are in `--lin
 equals the engine.  The engine refuses a kill of a sensor the schedule names (the center's failover is not
 modelled) and one that splits the graph (the center would read another part, I22).
 
+A node's own loss (I30): `delay NODE ... loss p` without --to loses what NODE sends, by the messages' identity and
+NODE's salt: a sensor's iterates (every neighbour misses the same one, here in received()) and its finals to the
+center (final_lost), the plant's y(t) with the tick(t) on it (y_lost), the center's u(t) (u_lost); what the center,
+the sensors and the plant do then is model/engine_losses.py.  Every role is given the schedule (`--own-losses`)
+and loses the same messages at the same steps (bus/impair.py).
+
 What only costs time in lock-step is accepted as nothing to apply: a delay without loss (lock-step waits for
 every message) and a freeze (within the grace it only costs time; the cluster shows it equal to the engine,
-tests/test_whole_system.py).  Every other kind is refused in one line for now: pauses, restarts, kills of the
-plant or the center and a node's own loss (a sensor's loses its final estimates to the center too, the plant's
-y(t), the center's u(t)) change who steps and what arrives in ways the engine does not model yet.
+tests/test_whole_system.py).  Every other kind is refused in one line for now: pauses, restarts and kills of the
+plant or the center change who steps in ways the engine does not model yet.
 """
 
 from __future__ import annotations
@@ -50,8 +55,10 @@ from tasknet.model.schedule import (
     edge_of,
     is_cut,
     is_link_loss,
+    is_own_loss,
     kills_of,
     loss_schedule,
+    own_loss_schedule,
     scripted_cuts,
     sensor_index,
 )
@@ -67,6 +74,7 @@ class LinkFaults:
     def __init__(self, sc: Scenario, faults: Sequence[Fault]) -> None:
         self.adjacency = np.asarray(sc.adjacency, dtype=float)
         self.alpha = sc.alpha
+        self.rounds = sc.L   # (a final is round L's iterate)
         self.kills = kills_of(faults)
         for k, f in enumerate(faults):
             refused = _refusal(f, sc, self.kills)
@@ -76,6 +84,8 @@ class LinkFaults:
                        if f.action in LINK_KINDS or is_link_loss(f) or f.action == "kill"]
         self.intervals = scripted_cuts(faults, self.adjacency)
         self.losses = loss_schedule(faults)
+        self.own = own_loss_schedule(faults)   # a node's own loss (I30; model/engine_losses.py what it changes)
+        self._own_sensors = [(sensor_index(r.node), r) for r in self.own if r.node.startswith("sensor/")]
         self._nominal = consensus_matrix(laplacian(self.adjacency), self.alpha)
         self._cache: dict[frozenset[Edge], np.ndarray] = {}
         self._graphs: dict[frozenset[Edge], np.ndarray] = {}
@@ -83,7 +93,7 @@ class LinkFaults:
 
     @property
     def any(self) -> bool:
-        return bool(self.intervals or self.losses or self.kills)
+        return bool(self.intervals or self.losses or self.kills or self.own)
 
     def dead(self, t: int) -> list[int]:
         """The sensors killed for good that do not compute step t (killed at or before tick t)."""
@@ -91,7 +101,7 @@ class LinkFaults:
 
     @property
     def lossy(self) -> bool:
-        return bool(self.losses)
+        return bool(self.losses or self.own)
 
     def bind(self, seed: int, runs: Sequence[int]) -> LinkFaults:
         """These faults with their losses drawn for these Monte Carlo runs of this seed (received() has one row
@@ -106,6 +116,8 @@ class LinkFaults:
         self._salt_in = np.array([[loss.salt(seed, r, f"sensor/{i + 1}", "in") for i in range(n)] for r in runs],
                                  dtype=np.uint64).reshape(len(self.runs), n)
         self._step_received: tuple = (None, [])
+        self._salt_out = {r.node: np.array([loss.salt(seed, run, r.node, "out") for run in runs], dtype=np.uint64)
+                          for r in self.own}
 
     def cut_at(self, t: int) -> frozenset[Edge]:
         """The edges cut in step t."""
@@ -138,15 +150,46 @@ class LinkFaults:
         adj = self.graph(t)
         every = np.broadcast_to(adj, (len(self.runs), *adj.shape))
         rules = [r for r in self.losses if r.covers(t)]
-        if not rules:
+        own = [(j, r) for j, r in self._own_sensors if r.covers(t)]
+        if not rules and not own:
             return every   # (read-only: a round no loss covers)
         out = every.copy()
-        snd = np.array([r.sender for r in rules])
-        rcv = np.array([r.receiver for r in rules])
-        p = np.array([r.p for r in rules])
-        lost = loss.draw(self._salt_in[:, rcv], "est", t + 1, snd[None, :] + 1, l) < p   # (ids as on the bus)
-        out[:, rcv, snd] *= ~lost
+        if rules:
+            snd = np.array([r.sender for r in rules])
+            rcv = np.array([r.receiver for r in rules])
+            p = np.array([r.p for r in rules])
+            lost = loss.draw(self._salt_in[:, rcv], "est", t + 1, snd[None, :] + 1, l) < p   # (ids as on the bus)
+            out[:, rcv, snd] *= ~lost
+        for j, r in own:   # (every neighbour misses the same iterate: the sender's salt)
+            out[:, :, j] *= ~(loss.draw(self._salt_out[r.node], "est", t + 1, j + 1, l) < r.p)[:, None]
         return out
+
+    def final_lost(self, t: int) -> np.ndarray | None:
+        """(runs, N): True where sensor j's final xhat_j(t) to the center (round L of step t - 1) is lost by its own
+        loss; None where no sensor's loss covers that step."""
+        own = [(j, r) for j, r in self._own_sensors if r.covers(t - 1)]
+        if not own:
+            return None
+        out = np.zeros((len(self.runs), len(self.adjacency)), dtype=bool)
+        for j, r in own:
+            out[:, j] = loss.draw(self._salt_out[r.node], "est", t, j + 1, self.rounds) < r.p
+        return out
+
+    def y_lost(self, t: int) -> np.ndarray | None:
+        """(runs, N): True where y_i(t) (and the tick(t) on it) is lost by the plant's own loss; None: none is."""
+        rule = self._own_rule("plant", t)
+        if rule is None:
+            return None
+        ids = np.arange(1, len(self.adjacency) + 1, dtype=np.uint64)
+        return loss.draw(self._salt_out["plant"][:, None], "y", t, ids[None, :], 0) < rule.p
+
+    def u_lost(self, t: int) -> np.ndarray | None:
+        """(runs,): True where u(t) is lost by the center's own loss; None: it is not."""
+        rule = self._own_rule("center", t)
+        return None if rule is None else loss.draw(self._salt_out["center"], "u", t, 0, 0) < rule.p
+
+    def _own_rule(self, node: str, step: int):
+        return next((r for r in self.own if r.node == node and r.covers(step)), None)
 
     def summed(self, t: int, i: int, neighbours: Sequence[int], rounds: int,
                run: int = 0) -> tuple[tuple[int, ...], ...]:
@@ -176,11 +219,9 @@ def _refusal(f: Fault, sc: Scenario, kills: dict[int, int]) -> str | None:
                    "another part (I22), which the engine does not model"
         return None
     if f.action in LINK_KINDS:
-        if f.action == "cut" or f.node.startswith("sensor/"):
-            return None
-        return f"heal {f.node}: the engine heals only sensors' links (a delay of {f.node} only costs time)"
-    if f.action in TIMING_ONLY or (f.action == "delay" and f.loss == 0) or is_link_loss(f):
+        return None   # (a heal of the plant or the center ends its own loss)
+    if f.action in TIMING_ONLY or (f.action == "delay" and f.loss == 0) or is_link_loss(f) or is_own_loss(f):
         return None
     what = f"{f.action} of {f.node} with loss" if f.action == "delay" else f"{f.action} {f.node}"
-    return f"{what} is not applied by the engine yet (only link cuts, heals, a link's loss, delay A --to B, and " \
-           "kills of sensors for good): run it with `tasknet up`"
+    return f"{what} is not applied by the engine yet (only link cuts, heals, losses -- a link's, delay A --to B, or " \
+           "a node's own, delay NODE -- and kills of sensors for good): run it with `tasknet up`"

@@ -30,6 +30,15 @@ def predicted_control(xhat: np.ndarray, r: np.ndarray, u_r: np.ndarray, K: np.nd
     return uhat if np.ndim(control_on) == 0 else np.where(np.asarray(control_on)[..., None, None], uhat, 0.0)
 
 
+def predicted_control_each(xhat: np.ndarray, r: np.ndarray, u_r: np.ndarray, K: np.ndarray,
+                           control_on: bool) -> np.ndarray:
+    """uhat_i(t) = K (xhat_i(t) - r_i(t)) + u_{r,i}(t), each sensor on the tick it has (Algorithm 2, Predicted
+    Controller; r, u_r: (..., N, n), (..., N, p)), or 0 before T_u."""
+    if not control_on:
+        return np.zeros(xhat.shape[:-1] + (K.shape[0],))
+    return (xhat - r) @ K.T + u_r
+
+
 def estimation_update(xhat: np.ndarray, uhat: np.ndarray, y: np.ndarray, A: np.ndarray, B: np.ndarray,
                       G: np.ndarray, C: np.ndarray) -> np.ndarray:
     """xhat_i(t+1) = A xhat_i(t) + B uhat_i(t) + G_i (y_i(t) - C_i xhat_i(t)) (Algorithm 2, Estimation Update).

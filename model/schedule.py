@@ -7,6 +7,9 @@ One place for when a scripted fault acts (I26, I27, I29; model/engine_faults.py 
     losses     a link's loss p over [from, to) steps (`delay A --to B ... loss p` until a later delay of the
                link, a cut or heal of it, a heal of either end)    --link-losses 1>2:0.5:20:80
     kills      a sensor killed for good -> its tick (a kill with no later restart)   --kills 3:40
+    own losses a node's outgoing loss p over [from, to) steps (`delay NODE ... loss p` until a later delay of the
+               node or its heal; a sensor's iterates and finals, the plant's y(t), the center's u(t))
+                                                                   --own-losses plant:0.2:10:,sensor/3:0.5:20:80
 
 format_* writes what the launcher passes each sensor; parse_* reads it back, a ValueError naming the part that
 is malformed; cuts_of, losses_into and kills are what one sensor applies.  Pure, no I/O.
@@ -238,3 +241,86 @@ def lost_on_link(rules: Received, t: int, j: int, l: int) -> bool:
     """Whether the iterate xbar_{j,l}(t) (of step t - 1) is lost on a link with these losses."""
     return any(a <= t - 1 and (b is None or t - 1 < b) and loss.is_lost(salt_, p, "est", t, j, l)
                for a, b, p, salt_ in rules)
+
+
+@dataclass(frozen=True)
+class OwnLoss:
+    """A scripted loss of what a node sends (I30): `node` ("sensor/<j>", "plant" or "center") loses each of its
+    messages of the emulated network with probability p over steps [start, end) -- a sensor its consensus
+    iterates and its final estimates, the plant y_i(t) (with the tick(t) riding on it), the center u(t)."""
+
+    node: str
+    p: float
+    start: int
+    end: int | None        # None: to the end of the run
+
+    def covers(self, step: int) -> bool:
+        return self.start <= step and (self.end is None or step < self.end)
+
+
+OWN_LOSS_NODES = ("plant", "center")   # ... and every sensor
+
+
+def is_own_loss(f: Fault) -> bool:
+    """A lossy delay of everything a node sends (delay NODE ... loss p, no --to)."""
+    return f.action == "delay" and f.loss > 0 and not f.peer
+
+
+def own_loss_schedule(faults: Sequence[Fault]) -> list[OwnLoss]:
+    """The nodes' own losses of a faults list, each from its delay's tick until a later delay of the same node
+    (its loss replaced, or gone) or a heal of the node (a heal of one of its links leaves it)."""
+    open_at: dict[str, tuple[int, float]] = {}
+    out: list[OwnLoss] = []
+    for f in sorted(faults, key=lambda f: f.tick):
+        if f.peer or f.action not in ("delay", "heal"):
+            continue
+        if f.node in open_at:
+            start, p = open_at.pop(f.node)
+            if f.tick > start:
+                out.append(OwnLoss(f.node, p, start, f.tick))
+        if is_own_loss(f):
+            open_at[f.node] = (f.tick, f.loss)
+    out += [OwnLoss(node, p, start, None) for node, (start, p) in open_at.items()]
+    return sorted(out, key=lambda r: (r.start, r.node))
+
+
+def format_own_losses(rules: Sequence[OwnLoss]) -> str:
+    """The own losses as the launcher passes them to every node: `node:p:from:to,...` (to empty: the end)."""
+    return ",".join(f"{r.node}:{r.p!r}:{r.start}:{'' if r.end is None else r.end}" for r in rules)
+
+
+def parse_own_losses(spec: str) -> list[OwnLoss]:
+    """format_own_losses' text back; ValueError naming the part that is not `node:p:from:to`."""
+    out = []
+    for part in filter(None, spec.split(",")):
+        try:
+            node, p, a, b = part.split(":")
+            rule = OwnLoss(node, float(p), int(a), int(b) if b else None)
+        except ValueError:
+            raise ValueError(f"{part!r} is not node:p:from:to") from None
+        kind, _, num = node.partition("/")
+        named = node in OWN_LOSS_NODES or (kind == "sensor" and num.isascii() and num.isdigit() and int(num) >= 1)
+        if not named or not 0 < rule.p <= 1 or rule.start < 0 or (rule.end is not None and rule.end <= rule.start):
+            raise ValueError(f"{part!r} is not node:p:from:to")
+        out.append(rule)
+    return out
+
+
+def message_step(kind: str, t: int) -> int:
+    """The step a message of the emulated network belongs to: an iterate xbar(t) to step t - 1 (it computes
+    xhat(t)), y(t) and u(t) to step t."""
+    return t - 1 if kind == "est" else t
+
+
+Sent = list[tuple[int, int | None, float]]   # (start, end, p) of the losses of what one node sends
+
+
+def own_losses_of(rules: Sequence[OwnLoss], node: str) -> Sent:
+    """The losses of what `node` sends."""
+    return [(r.start, r.end, r.p) for r in rules if r.node == node]
+
+
+def lost_as_sent(rules: Sent, salt_: int, kind: str, t: int, i: int | None = None, l: int | None = None) -> bool:
+    """Whether the message (kind, t, i, l) is lost by its sender's own scripted losses (salt: the sender's)."""
+    step = message_step(kind, t)
+    return any(a <= step and (b is None or step < b) and loss.is_lost(salt_, p, kind, t, i, l) for a, b, p in rules)

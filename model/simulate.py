@@ -17,6 +17,7 @@ from tasknet.model import estimator
 from tasknet.model.bounds import TheoremBounds, theorem_bounds
 from tasknet.model.control import CenterLaw, measure, measure_sensor, plant_step
 from tasknet.model.engine_faults import LinkFaults
+from tasknet.model.engine_losses import OwnLosses
 from tasknet.model.graph import consensus_matrix, neighbours
 from tasknet.model.noise import RunNoise, draw_run
 from tasknet.model.switching import CAUSES, NO_SWITCH
@@ -56,6 +57,9 @@ class SimResult:
     switches: list[list[Switch]] = field(default_factory=list)
     wall_s: float = 0.0
     bound: str = "theorem"  # which bound drove f(t): "theorem" (eq. 6) or "tight" (model/tight.py)
+    # run 0 under a node's own loss (I30): per tick the center's source (sensor or CHAIN, tick), the u applied, and
+    # per sensor whether y(t) was used and the (eta, t_eta) it stepped on (model/engine_losses.py)
+    own_first: dict[str, np.ndarray] | None = None
 
     @property
     def runs(self) -> int:
@@ -105,10 +109,11 @@ def simulate(sc: Scenario, runs: int | None = None, first_run: int = 0, seed: in
     rows = np.arange(runs)
     active = np.ones(runs, dtype=bool)
     switches: list[list[Switch]] = [[] for _ in range(runs)]
+    own = OwnLosses(sc, faults, center) if faults is not None and faults.own else None   # (I30)
     last = 0
     for t in range(horizon):
         s = center.sensor()
-        xhat_s = xhat[rows, s]
+        xhat_s = xhat[rows, s] if own is None else own.center_reads(t, xhat, s)
         eta = center.state.eta
         d = center.tick(t, xhat_s)
         rec.record(t, active, eta, d.s, x, xhat_s, d.r, d.u, d.f, d.phi, d.chi, xhat[0])
@@ -116,7 +121,13 @@ def simulate(sc: Scenario, runs: int | None = None, first_run: int = 0, seed: in
             switches[j].append(Switch(t=t, to_eta=int(eta[j] + 1), cause=CAUSES[int(d.cause[j])], f=float(d.f[j])))
         y = measure(x, v[t], outputs)
         if faults is not None and faults.lossy:   # each run's own losses: a matrix per run and round (I27)
-            uhat = estimator.predicted_control(xhat, d.r, d.u_r, sc.K, t >= sc.T_u)
+            if own is None:
+                uhat = estimator.predicted_control(xhat, d.r, d.u_r, sc.K, t >= sc.T_u)
+            else:   # each sensor on the decision it has, predicting where its y(t) was lost (I30)
+                y_used, r_i, u_r_i = own.sensor_inputs(t)
+                if y_used is not None:
+                    y = np.where(y_used[..., None], y, np.einsum("imn,...in->...im", outputs, xhat))
+                uhat = estimator.predicted_control_each(xhat, r_i, u_r_i, sc.K, t >= sc.T_u)
             xhat = estimator.estimation_update(xhat, uhat, y, sc.A, sc.B, gains, outputs)
             for l in range(sc.L):
                 xhat = estimator.consensus_round_received(xhat, faults.received(t, l), sc.alpha)
@@ -125,7 +136,7 @@ def simulate(sc: Scenario, runs: int | None = None, first_run: int = 0, seed: in
                                          faults.mixing(t) if faults is not None else mixing, sc.L)
         if faults is not None and faults.kills:
             xhat[:, faults.dead(t)] = 0.0   # (killed for good: no one's input any more, I29)
-        x = plant_step(x, d.u, w[t], sc.A, sc.B)
+        x = plant_step(x, d.u if own is None else own.applied(t, d.u), w[t], sc.A, sc.B)
         last = t
         active &= ~center.complete
         if progress is not None and (t % 50 == 0 or not active.any()):
@@ -134,6 +145,8 @@ def simulate(sc: Scenario, runs: int | None = None, first_run: int = 0, seed: in
             break
     res = rec.result(sc, bounds, first_run, seed, last + 1, switches, time.perf_counter() - started)
     res.bound = bound
+    if own is not None:
+        res.own_first = {name: np.array(rows_[: res.ticks]) for name, rows_ in own.first.items()}
     _unrecorded_after_kills(res, faults)
     return res
 
@@ -190,6 +203,8 @@ def simulate_per_sensor(sc: Scenario, run: int = 0, seed: int | None = None,
     started = time.perf_counter()
     seed = sc.seed if seed is None else seed
     nz = draw_run(sc, run, seed)
+    if faults is not None and faults.own:
+        raise ValueError("the per-sensor loop applies link faults and kills only, not a node's own loss")
     if faults is not None:
         faults = faults.bind(seed, [run])
     bounds = theorem_bounds(sc)

@@ -103,9 +103,8 @@ def test_what_the_engine_does_not_apply_is_refused_naming_the_entry(small):
     for fault, said in [(Fault(5, "pause", "sensor/3"), "pause sensor/3 is not applied by the engine yet"),
                         (Fault(5, "kill", "plant"), "kill plant is not applied by the engine yet"),
                         (Fault(5, "kill", "sensor/2"), "kill sensor/2: the schedule names it"),
-                        (Fault(5, "delay", "plant", loss=0.1), "delay of plant with loss is not applied"),
-                        (Fault(5, "delay", "sensor/2", loss=0.1), "delay of sensor/2 with loss"),
-                        (Fault(5, "heal", "plant"), "heal plant: the engine heals only sensors' links")]:
+                        (Fault(5, "restart", "sensor/3"), "restart sensor/3 is not applied by the engine yet"),
+                        (Fault(5, "resume", "center"), "resume center is not applied by the engine yet")]:
         with pytest.raises(FaultError, match="faults\\[1\\].action: " + said.replace("(", "\\(")):
             LinkFaults(small, [Fault(1, "cut", "sensor/1", peer="sensor/2"), fault])
     with pytest.raises(FaultError, match="faults\\[0\\].action: kill sensor/3 followed by its restart"):
@@ -290,3 +289,74 @@ def test_a_lockstep_cluster_with_a_scripted_kill_for_good_equals_the_engine(tmp_
     assert any("killed sensor/3 for good, as scripted" in t for t in texts)
     assert any("sensor/3 stopped at its scripted kill" in t for t in texts)
     assert s["certificate"]["realised"]["chi_violations"] == 0 and s["certificate"]["faulted"]
+
+
+# ------------------------------------------------------------------ a node's own loss (I30)
+
+def _own_losses(sc) -> dict[str, list[Fault]]:
+    """Each node kind's own loss, at a tick before the first switch: s(t) of stage 1 (its iterates and its finals),
+    the plant (y(t) and the tick(t) on it), the center (u(t), with the decision on it), healed later."""
+    s1, s2 = (f"sensor/{int(j) + 1}" for j in sc.schedule[:2])   # (s2: the backup while s1 is s(t))
+    return {"sensor": [Fault(15, "delay", s1, loss=0.4), Fault(15, "delay", s2, loss=0.5), Fault(100, "heal", s1)],
+            "plant": [Fault(10, "delay", "plant", ms=2.0, loss=0.3), Fault(90, "delay", "plant", loss=0.1)],
+            "center": [Fault(10, "delay", "center", loss=0.4), Fault(120, "heal", "center")]}
+
+
+def test_a_node_s_own_loss_lasts_until_its_next_delay_or_heal_and_every_role_is_given_it(small):
+    from tasknet.model.schedule import OwnLoss, format_own_losses, own_loss_schedule, parse_own_losses
+
+    faults = [f for fs in _own_losses(small).values() for f in fs] + \
+        [Fault(50, "heal", "sensor/2", peer="sensor/1"), Fault(30, "delay", "sensor/5", loss=0.2, peer="sensor/4")]
+    rules = own_loss_schedule(faults)
+    s1, s2 = (f"sensor/{int(j) + 1}" for j in small.schedule[:2])
+    assert rules == [OwnLoss("center", 0.4, 10, 120), OwnLoss("plant", 0.3, 10, 90), OwnLoss(s1, 0.4, 15, 100),
+                     OwnLoss(s2, 0.5, 15, None), OwnLoss("plant", 0.1, 90, None)]
+    assert parse_own_losses(format_own_losses(rules)) == rules
+    for bad in ("plant:0.5:10", "sensor/0:0.5:1:", "router:0.5:1:", "plant:1.5:1:", "plant:0.5:9:9"):
+        with pytest.raises(ValueError, match="is not node:p:from:to"):
+            parse_own_losses(bad)
+
+
+@pytest.mark.parametrize("kind", ["sensor", "plant", "center"])
+def test_a_node_s_own_loss_changes_what_the_engine_says_it_does(small, kind):
+    """s(t)'s lost finals make its center read the backup or predict open loop; the plant's lost y(t) make sensors
+    predict without it; the center's lost u(t) make the plant hold the last one -- each run its own losses."""
+    lf = LinkFaults(small, _own_losses(small)[kind])
+    res = simulate(small, runs=3, faults=lf)
+    base = simulate(small, runs=3)
+    ticks = min(res.ticks, base.ticks)
+    assert np.abs(res.x[:ticks] - base.x[:ticks]).max() > 1e-6
+    src, used, applied = res.own_first["src"], res.own_first["y_used"], res.own_first["u_applied"]
+    s1 = int(small.schedule[0])
+    if kind == "sensor":
+        assert (src[16:100, 0] != s1).sum() > 10 and (src[16:100, 0] == -1).sum() > 3
+        assert (src[:16, 0] == res.s[:16, 0]).all()
+        assert used.all()
+    elif kind == "plant":
+        assert 0.2 < (~used[10:90]).mean() < 0.4 and 0.05 < (~used[90:]).mean() < 0.15 and used[:10].all()
+    else:
+        held = np.abs(applied - res.u[:, 0]).max(axis=1) > 0
+        assert 10 < held[10:120].sum() and not held[120:].any() and used.all()
+    # each run loses its own messages
+    assert np.abs(res.x[:ticks, 1] - res.x[:ticks, 2]).max() > 1e-9 and \
+        np.abs((res.x - base.x[:ticks])[:ticks, 1]).max() > 1e-6
+
+
+@pytest.mark.cluster
+@pytest.mark.parametrize("kind", ["sensor", "plant", "center"])
+def test_a_lockstep_cluster_with_a_node_s_own_loss_equals_the_engine(tmp_path, small, kind):
+    """The node loses the scripted messages at their steps, by their identity and its own salt (I30): x, every
+    sensor's estimate, xhat_s, u and the switches are the engine's run to 1e-9."""
+    ref, s = _cluster_equals_engine(tmp_path, small, SMALL, _own_losses(small)[kind])
+    node = {"sensor": f"sensor-{int(small.schedule[0]) + 1}", "plant": "plant", "center": "center"}[kind]
+    m = s["messages"]
+    assert m[node]["impaired_lost"] > 0, m[node]
+    sensors = [m[f"sensor-{i}"] for i in range(1, small.n_sensors + 1)]
+    if kind == "sensor":   # s(t)'s final lost: the backup read (failovers), or both lost: open loop
+        assert m["center"]["failovers"] > 0 and m["center"]["open_loop"] > 0, m["center"]
+        assert (ref.own_first["src"][:, 0] == -1).sum() == m["center"]["open_loop"]
+    elif kind == "plant":   # y(t) lost: predicted without it, on the last decision
+        assert all(c["missing_inputs"] > 0 for c in sensors)
+        assert sum(c["missing_inputs"] for c in sensors) == (~ref.own_first["y_used"]).sum()
+    else:   # u(t) lost: the plant held the last one
+        assert m["plant"]["held_inputs"] == m["center"]["impaired_lost"] > 0

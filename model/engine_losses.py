@@ -1,0 +1,140 @@
+"""A node's own loss in the engine (I30): what each run's center reads, each sensor steps on and the plant applies.
+
+A scripted `delay NODE ... loss p` (no --to) loses what NODE sends, message by message by identity (model/loss.py,
+the sender's salt), from its tick's step until a later delay of NODE or its heal (model/schedule.own_loss_schedule):
+
+    sensor j   its iterates xbar_{j,l}(t+1) (every neighbour misses the same one: LinkFaults.received) and its final
+               xhat_j(t+1) to the center;
+    plant      y_i(t) to sensor i, with the tick(t) riding on it: sensor i predicts without correction and steps on
+               the last decision it has (agents/process.py);
+    center     u(t): the plant holds the u it applied last, and relays the decision that came with it
+               (plant/process.py).
+
+What a lock-step cluster does then, and so the engine (run by run, vectorised):
+
+    the center at tick t reads s(t)'s final if it came; else (lost, or never sent: s(t) did not know it was s(t))
+    the backup's -- s_next of the decision it sent with u(t-1) -- if that came; else it predicts open loop from
+    its own xhat_s(t-1) through its u(t-1) (center/failover.py, center/late.py, I23);
+    a sensor sends its final of tick t+1 in step t if the decision it has names it s or s_next, if its tick(t) was
+    lost (it guesses), or as the pace's beacon (model/pace.beacon_at);
+    the decision valid at t+1 goes with u(t): eta and t_eta after Algorithm 1's tick t, s(t+1), and s_next: the
+    next stage's sensor, or in the last stage (where it is s) the backup model/failover.backup_sensor picks.
+
+Pure numpy, no I/O.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from tasknet.model.control import CenterLaw, open_loop
+from tasknet.model.engine_faults import LinkFaults
+from tasknet.model.failover import backup_sensor, hop_matrix
+from tasknet.model.pace import beacon_at
+from tasknet.model.realised import CHAIN
+from tasknet.model.system import Scenario
+
+ETA, T_ETA, S, S_NEXT = range(4)   # a decision's fields, as the sensors' tick(t) carries them (0-based sensors)
+
+
+class OwnLosses:
+    """The per-run state a node's own loss leaves: each sensor's last decision, the plant's held u and the decision it
+    relays, the center's backup and its last estimate; and run 0's deviations, for its realised network."""
+
+    def __init__(self, sc: Scenario, faults: LinkFaults, law: CenterLaw) -> None:
+        self.sc, self.faults, self.law = sc, faults, law
+        runs = len(faults.runs)
+        self.rows = np.arange(runs)
+        self.hops = hop_matrix(sc.adjacency)
+        self._backups: dict[frozenset[int], np.ndarray] = {}
+        first = self.decision(0)
+        self.plant_decision = first                                        # (R, 4): relayed with y(t)
+        self.known = np.repeat(first[:, None, :], sc.n_sensors, axis=1)    # (R, N, 4): each sensor's last
+        self.backup = first[:, S_NEXT]                                     # the center's, for the tick under way
+        self.sends_final = self._sends(1, np.zeros((runs, sc.n_sensors), dtype=bool), 0)   # finals of tick 1
+        self.held = np.zeros((runs, sc.p))      # the u the plant applied last
+        self.xhat_s = np.broadcast_to(sc.initial_estimate, (runs, sc.n)).copy()
+        self.u_prev = np.zeros((runs, sc.p))
+        self.newest = np.zeros(runs, dtype=int)   # the tick the center's estimate rests on
+        self.first: dict[str, list] = {"src": [], "u_applied": [], "y_used": [], "tick": []}   # run 0, per tick
+
+    # -- the decision sent with u(t) ---------------------------------------------------------------------------
+    def decision(self, t: int) -> np.ndarray:
+        """(R, 4): {eta, t_eta, s, s_next} valid after the law's last tick (center/failover.Failover.decision)."""
+        law = self.law
+        eta = law.state.eta
+        s = law.sensor()
+        return np.stack([eta, law.state.t_eta, s, self._s_next(t)[np.minimum(eta, self.sc.n_stages)]], axis=1)
+
+    def _s_next(self, t: int) -> np.ndarray:
+        """By stage eta (0..k*): who stands by -- the next stage's sensor, or the backup where that is s(t)."""
+        dead = frozenset(self.faults.dead(t))
+        if dead not in self._backups:
+            sc, live = self.sc, set(range(self.sc.n_sensors)) - dead
+            out = []
+            for eta in range(sc.n_stages + 1):
+                s = int(sc.schedule[min(eta, sc.n_stages - 1)])
+                nxt = int(sc.schedule[min(eta + 1, sc.n_stages - 1)])
+                if nxt == s or nxt in dead:
+                    other = backup_sensor(sc, min(eta, sc.n_stages - 1), s, live, self.hops)
+                    nxt = s if other is None else other
+                out.append(nxt)
+            self._backups[dead] = np.array(out)
+        return self._backups[dead]
+
+    # -- the center's estimate ---------------------------------------------------------------------------------
+    def center_reads(self, t: int, xhat: np.ndarray, s: np.ndarray) -> np.ndarray:
+        """xhat_s(t) as each run's center has it: s(t)'s final, else the backup's, else open loop (I23)."""
+        if t == 0:
+            self.first["src"].append((int(s[0]), 0))
+            return xhat[self.rows, s]
+        lost = self.faults.final_lost(t)
+        came = self.sends_final if lost is None else self.sends_final & ~lost
+        b = self.backup
+        from_s = came[self.rows, s]
+        from_b = ~from_s & (b != s) & came[self.rows, b]
+        predicted = open_loop(self.xhat_s, [self.u_prev], self.sc.A, self.sc.B)
+        xhat_s = np.where(from_s[:, None], xhat[self.rows, s], np.where(from_b[:, None], xhat[self.rows, b], predicted))
+        read = from_s | from_b
+        self.newest = np.where(read, t, self.newest)
+        self.first["src"].append((int(s[0]) if from_s[0] else int(b[0]) if from_b[0] else CHAIN, int(self.newest[0])))
+        self.xhat_s = xhat_s
+        return xhat_s
+
+    # -- what the sensors step on ------------------------------------------------------------------------------
+    def sensor_inputs(self, t: int) -> tuple[np.ndarray | None, np.ndarray, np.ndarray]:
+        """(y_used (R, N) or None: every y(t) came; r_i(t) (R, N, n) and u_{r,i}(t) (R, N, p) on each sensor's
+        decision), and the finals each will send in step t noted."""
+        y_lost = self.faults.y_lost(t)
+        got = np.ones(self.known.shape[:2], dtype=bool) if y_lost is None else ~y_lost
+        self.known = np.where(got[..., None], self.plant_decision[:, None, :], self.known)
+        self.sends_final = self._sends(t + 1, ~got, t)
+        r, u_r = self.law.table.lookup(self.known[..., ETA], t, self.known[..., T_ETA])
+        self.first["y_used"].append(got[0].copy())
+        self.first["tick"].append(self.known[0, :, :2].copy())
+        return (None if y_lost is None else got), r, u_r
+
+    def _sends(self, t1: int, guessing: np.ndarray, t: int) -> np.ndarray:
+        """(R, N): who sends its final of tick t1 in step t1 - 1 (agents/process.Sensor.step, may_be_s)."""
+        ids = np.arange(self.sc.n_sensors)
+        named = (self.known[..., S] == ids) | (self.known[..., S_NEXT] == ids)
+        beacon = beacon_at(ids + 1, t1)
+        out = guessing | named | beacon
+        dead = self.faults.dead(t)
+        if dead:
+            out[:, dead] = False
+        return out
+
+    # -- what the plant applies, and what it relays ---------------------------------------------------------------
+    def applied(self, t: int, u: np.ndarray) -> np.ndarray:
+        """u(t) where it came, else the u the plant held; the decision sent with it, where it came, is relayed with
+        y(t+1).  Call after the law's tick t."""
+        lost = self.faults.u_lost(t)
+        came = np.ones(len(u), dtype=bool) if lost is None else ~lost | self.law.complete   # (the last u is never lost)
+        sent = self.decision(t + 1)
+        self.held = np.where(came[:, None], u, self.held)
+        self.plant_decision = np.where(came[:, None], sent, self.plant_decision)
+        self.backup = sent[:, S_NEXT]
+        self.u_prev = u
+        self.first["u_applied"].append(self.held[0].copy())
+        return self.held.copy()
