@@ -11,6 +11,7 @@ structure holds until the sensor's next report), else as the structure of the se
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -21,6 +22,7 @@ from tasknet.model.engine_faults import LinkFaults
 from tasknet.model.graph import neighbours
 from tasknet.model.realised import (
     CHAIN,
+    NOMINAL,
     CenterTick,
     ErrorModel,
     Realised,
@@ -81,8 +83,9 @@ def sound_bound(sc, realised: Realised, ticks: int) -> tuple[np.ndarray | None, 
 
 
 def engine_realised(res: SimResult, faults: LinkFaults) -> Realised:
-    """Run 0 of an engine run with link faults as a realised network: each step's summed neighbours per round
-    (I26, I27)."""
+    """Run 0 of an engine run with faults as a realised network: each step's summed neighbours per round (I26,
+    I27), and under a node's own loss (I30) the y(t) not used, the stale decisions stepped on, where the center's
+    estimate came from and the u the plant applied."""
     sc = res.scenario
     decisions, eta, t_eta = [], 0, sc.T_u
     switched = {s.t for s in res.switches[0]}
@@ -91,6 +94,10 @@ def engine_realised(res: SimResult, faults: LinkFaults) -> Realised:
         if k in switched:
             eta, t_eta = eta + 1, k + 1
     realised = nominal_realised(sc, decisions, res.u[:, 0])
+    own = res.own_first
+    if own is not None:
+        for k, c in enumerate(realised.center):
+            c.source, c.u_applied = (int(own["src"][k, 0]), int(own["src"][k, 1])), own["u_applied"][k]
     nbrs = [tuple(int(j) for j in row) for row in neighbours(sc.adjacency)]
     faults = faults.bind(res.seed, [res.first_run])
     for k in range(res.ticks):
@@ -101,8 +108,13 @@ def engine_realised(res: SimResult, faults: LinkFaults) -> Realised:
             if i in dead:
                 continue
             summed = faults.summed(k, i, nbrs[i], max(sc.L, 1))
-            if any(len(round_) != len(nbrs[i]) for round_ in summed):
-                realised.steps[(k, i)] = Step(summed=summed)
+            step = Step(summed=summed) if any(len(round_) != len(nbrs[i]) for round_ in summed) else NOMINAL
+            if own is not None:
+                tick = tuple(int(v) for v in own["tick"][k, i])
+                step = replace(step, y=bool(own["y_used"][k, i]),
+                               tick=None if tick == decisions[k][:2] else tick)
+            if not step.nominal:
+                realised.steps[(k, i)] = step
     return realised
 
 

@@ -52,11 +52,12 @@ class OwnLosses:
         self.known = np.repeat(first[:, None, :], sc.n_sensors, axis=1)    # (R, N, 4): each sensor's last
         self.backup = first[:, S_NEXT]                                     # the center's, for the tick under way
         self.sends_final = self._sends(1, np.zeros((runs, sc.n_sensors), dtype=bool), 0)   # finals of tick 1
-        self.held = np.zeros((runs, sc.p))      # the u the plant applied last
+        self.held = np.zeros((runs, sc.p))      # the u the plant applied last ...
+        self.held_at = np.zeros(runs, dtype=int)   # ... and its tick
         self.xhat_s = np.broadcast_to(sc.initial_estimate, (runs, sc.n)).copy()
         self.u_prev = np.zeros((runs, sc.p))
         self.newest = np.zeros(runs, dtype=int)   # the tick the center's estimate rests on
-        self.first: dict[str, list] = {"src": [], "u_applied": [], "y_used": [], "tick": []}   # run 0, per tick
+        self.first: dict[str, list] = {"src": [], "u_applied": [], "u_from": [], "y_used": [], "tick": []}   # run 0
 
     # -- the decision sent with u(t) ---------------------------------------------------------------------------
     def decision(self, t: int) -> np.ndarray:
@@ -133,8 +134,10 @@ class OwnLosses:
         came = np.ones(len(u), dtype=bool) if lost is None else ~lost | self.law.complete   # (the last u is never lost)
         sent = self.decision(t + 1)
         self.held = np.where(came[:, None], u, self.held)
+        self.held_at = np.where(came, t, self.held_at)
         self.plant_decision = np.where(came[:, None], sent, self.plant_decision)
         self.backup = sent[:, S_NEXT]
         self.u_prev = u
         self.first["u_applied"].append(self.held[0].copy())
+        self.first["u_from"].append(int(self.held_at[0]))
         return self.held.copy()

@@ -57,8 +57,8 @@ class SimResult:
     switches: list[list[Switch]] = field(default_factory=list)
     wall_s: float = 0.0
     bound: str = "theorem"  # which bound drove f(t): "theorem" (eq. 6) or "tight" (model/tight.py)
-    # run 0 under a node's own loss (I30): per tick the center's source (sensor or CHAIN, tick), the u applied, and
-    # per sensor whether y(t) was used and the (eta, t_eta) it stepped on (model/engine_losses.py)
+    # run 0 under a node's own loss (I30): per tick the center's source (sensor or CHAIN, tick), the u applied and
+    # its tick, and per sensor whether y(t) was used and the (eta, t_eta) it stepped on (model/engine_losses.py)
     own_first: dict[str, np.ndarray] | None = None
 
     @property

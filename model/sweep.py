@@ -10,6 +10,10 @@ The parameters (`tasknet sweep --vary NAME=V1,V2,...`), each a faults list the e
              their full lengths), are cut at `at` and healed d ticks later (0: no fault)
     kills    k: k sensors the schedule does not name, drawn at random (one permutation per seed, skipping any
              that would split the graph: k + 1 kills the same k and one more), killed for good at `at` (I29)
+    s_out    p: every sensor the schedule names loses what it sends (its iterates and its finals to the center)
+             with probability p, from tick `at` on (a node's own loss, I30)
+    y_loss   p: the plant loses each y_i(t) (and the tick(t) on it) with probability p, from `at` on (I30)
+    u_loss   p: the center loses each u(t) with probability p, from `at` on: the plant holds the last (I30)
 
 Interpretation I28 (docs/interpretations.md) fixes what the names mean.  A point's runs are the Monte Carlo
 runs 0..R-1 of the seed: each its own noise and, under a loss, its own lost
@@ -44,6 +48,9 @@ PARAMETERS = {p.name: p for p in (
     Parameter("cuts", int, "links cut at random, for good", "last stage"),
     Parameter("s_down", int, "ticks the links of s(t) are down", "last stage"),
     Parameter("kills", int, "sensors killed at random, for good (never s(t))", "last stage"),
+    Parameter("s_out", float, "loss of what every scheduled sensor s(t) sends (iterates and finals)", "start"),
+    Parameter("y_loss", float, "loss of the plant's y(t) to each sensor", "start"),
+    Parameter("u_loss", float, "loss of the center's u(t) to the plant", "start"),
 )}
 
 
@@ -145,6 +152,11 @@ def point_faults(sc: Scenario, point: dict[str, float | int], at: int, seed: int
                 raise SweepError(f"--vary kills: only {len(chosen)} sensors can be killed without splitting the graph "
                                  f"(seed {seed}), got {value}")
             faults += [Fault(at, "kill", f"sensor/{i + 1}") for i in chosen]
+        elif name == "s_out" and value > 0:
+            faults += [Fault(at, "delay", f"sensor/{s + 1}", loss=float(value)) for s in sorted({int(j) for j in
+                                                                                              sc.schedule})]
+        elif name in ("y_loss", "u_loss") and value > 0:
+            faults.append(Fault(at, "delay", "plant" if name == "y_loss" else "center", loss=float(value)))
         elif name == "s_down" and value > 0:
             s = scheduled_at(sc, at)
             faults += [Fault(at, "cut", f"sensor/{s + 1}", peer=f"sensor/{int(j) + 1}")

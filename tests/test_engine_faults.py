@@ -360,3 +360,20 @@ def test_a_lockstep_cluster_with_a_node_s_own_loss_equals_the_engine(tmp_path, s
         assert sum(c["missing_inputs"] for c in sensors) == (~ref.own_first["y_used"]).sum()
     else:   # u(t) lost: the plant held the last one
         assert m["plant"]["held_inputs"] == m["center"]["impaired_lost"] > 0
+
+
+def test_the_engine_under_every_node_s_own_loss_is_algorithm_2_under_the_realised_network_it_had(small):
+    """Run 0's realised network (the y not used, the stale decisions, the center's sources, the u applied) replays
+    to the engine's run, and the audit of `simulate --faults` reads it."""
+    lf = LinkFaults(small, [f for fs in _own_losses(small).values() for f in fs])
+    vec = simulate(small, runs=2, faults=lf)
+    realised = engine_realised(vec, lf)
+    assert realised.faulted
+    assert any(not st.y for st in realised.steps.values()) and any(st.tick for st in realised.steps.values())
+    assert any(c.source[0] == -1 for c in realised.center)
+    assert any(not np.array_equal(c.u, c.u_applied) for c in realised.center)
+    rep = replay(small, realised, draw_run(small, 0), u_from=list(vec.own_first["u_from"]))
+    np.testing.assert_allclose(rep.x, vec.x[:, 0], rtol=0, atol=1e-10)
+    np.testing.assert_allclose(rep.xhat, vec.xhat_first, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(rep.xhat_c, vec.xhat_s[:, 0], rtol=0, atol=1e-10)
+    np.testing.assert_allclose(rep.u_applied, vec.own_first["u_applied"], rtol=0, atol=1e-10)
