@@ -240,21 +240,25 @@ def test_a_lockstep_cluster_with_scripted_losses_equals_the_engine_with_them(tmp
 
 
 @pytest.mark.cluster
-def test_a_paper_cluster_with_loss_on_every_link_and_a_cut_equals_the_engine(tmp_path):
-    """The paper's graph and sensors (its stages shortened): 10 % loss on all 92 links from tick 50, sensor 30's
-    links cut at 200 -- the cluster's run is the engine's run to 1e-9."""
+def test_a_paper_cluster_with_loss_on_every_link_and_node_and_a_cut_equals_the_engine(tmp_path):
+    """The paper's graph and sensors (its stages shortened): 10 % loss on all 92 links from tick 50, and of what
+    the scheduled sensors send, 5 % of y(t) and of u(t), sensor 30's links cut at 200 -- the cluster's run is the
+    engine's run to 1e-9."""
     from cluster_helpers import short_paper
     from tasknet.model.sweep import point_faults
     from tasknet.model.system import load_scenario
 
     path = short_paper(tmp_path, (250, 50, 50))
     sc = load_scenario(path)
-    faults = point_faults(sc, {"loss": 0.1}, 50, sc.seed) + \
+    faults = point_faults(sc, {"loss": 0.1, "s_out": 0.1, "y_loss": 0.05, "u_loss": 0.05}, 50, sc.seed) + \
         [Fault(200, "cut", "sensor/30", peer=f"sensor/{j + 1}") for j in neighbours(sc.adjacency)[29]]
-    assert len(LinkFaults(sc, faults).losses) == 92
+    assert len(LinkFaults(sc, faults).losses) == 92 and len(LinkFaults(sc, faults).own) == 5
     ref, s = _cluster_equals_engine(tmp_path, sc, path, faults)
-    lost = sum(s["messages"][f"sensor-{i}"]["scripted_lost"] for i in range(1, 31))
+    m = s["messages"]
+    lost = sum(m[f"sensor-{i}"]["scripted_lost"] for i in range(1, 31))
     assert 0.08 < lost / (92 * (ref.ticks - 50)) < 0.12, lost   # about a tenth of what the links carried
+    assert m["plant"]["held_inputs"] > 0 and m["center"]["failovers"] > 0
+    assert sum(m[f"sensor-{i}"]["missing_inputs"] for i in range(1, 31)) > 0
 
 
 # ------------------------------------------------------------------ kills for good (I29)
