@@ -19,8 +19,8 @@ Sections (each can be run alone with --only NAME):
   chaos      `tasknet chaos` on 10 seeds of the small scenario: runs whose invariants all held, faults survived
   certificate  the sound bound online per tick at N = 30, 100, 300, the offline audit's time, and the paper with
              s(t)'s links cut under --bound tight and nominal (bench/certificate.py)
-  engine_faults  the paper's 100 runs with 10 % loss on every link and with s(t)'s links cut against fault-free,
-             and a 10 x 20 sweep over the loss (bench/engine_faults.py)
+  engine_faults  the paper's 100 runs with 10 % loss on every link, with s(t)'s links cut and with every node's
+             own loss, against fault-free, and a 10 x 20 sweep over the loss (bench/engine_faults.py)
   cluster    `tasknet up` of the paper scenario (L = 1 and 5, router and peer,
              N = 10, 30, 60): steady ticks/s, time to tick 0, CPU per tick, RSS
              per sensor; a Zenoh round trip and the (L + 3)-hop latency floor.
