@@ -17,6 +17,7 @@ from tasknet.center.inbox import CenterInbox
 from tasknet.center.pace import RESYNC_WAIT_S
 from tasknet.model.control import CenterLaw
 from tasknet.model.failover import backup_sensor, detectable_sensors, hop_matrix
+from tasknet.model.schedule import parse_kills
 from tasknet.model.system import Scenario
 
 LOCKSTEP_RESTARTS = 5   # a final-estimate watchdog starts over at most this often for a frozen plant
@@ -27,9 +28,11 @@ def next_sensor(sc: Scenario, eta: int) -> int:
     return int(sc.schedule[min(eta + 1, sc.n_stages - 1)])
 
 
-def live_sensors(sc: Scenario, alive: set[str]) -> set[int]:
-    """The sensors (0-based) whose liveliness tokens are alive."""
-    return {i for i in range(sc.n_sensors) if role_name("sensor", i + 1) in alive}
+def live_sensors(sc: Scenario, alive: set[str], killed: dict[int, int] | None = None, t: int = 0) -> set[int]:
+    """The sensors (0-based) whose liveliness tokens are alive; a sensor killed for good by script (killed: 0-based
+    -> its tick, I29) by the schedule instead: live while it computes step t (its token goes at wall time)."""
+    killed = killed or {}
+    return {i for i in range(sc.n_sensors) if (t < killed[i] if i in killed else role_name("sensor", i + 1) in alive)}
 
 
 def missed(mode: str) -> bool:
@@ -41,9 +44,12 @@ class Failover:
     def __init__(self, rt: RoleRuntime, sc: Scenario, law: CenterLaw, inbox: CenterInbox, alive: set[str],
                  cert: CenterCertificate | None) -> None:
         self.rt, self.sc, self.law, self.inbox, self.alive, self.cert = rt, sc, law, inbox, alive, cert
+        # the sensors killed for good by script (0-based -> tick): gone from their tick by the schedule, not when their
+        # tokens go, so the failover from one is at the same tick as in the engine (I31)
+        self.killed = {j - 1: k for j, k in parse_kills(rt.opts.kills).items()}
         self.backup = next_sensor(sc, 0)   # s_next of the last decision sent: its final estimate is always sent
         self.hops = hop_matrix(sc.adjacency)   # asked every tick of the last stage (s_next = s there)
-        self._chosen: dict[tuple, int] = {}   # (eta, s, token changes, graph changes) -> s_next
+        self._chosen: dict[tuple, int] = {}   # (eta, s, token changes, graph changes, killed so far) -> s_next
         self._parts_seen: tuple[int, int] | None = None   # (token changes, graph changes) last looked at
 
     # -- the decision sent with u(t): who is s(t+1), and who stands by -------------------------------------
@@ -51,16 +57,29 @@ class Failover:
         """{eta, t_eta, s, s_next} (1-based sensors) valid at the next tick: the sensors' tick message."""
         law, sc = self.law, self.sc
         eta, s_then = int(law.state.eta[0]), int(law.sensor()[0])
-        nxt = next_sensor(sc, eta)
-        if role_name("sensor", nxt + 1) not in self.alive or nxt == s_then:
-            memo = (eta, s_then, self.rt.tokens.changes, self._graph_changes())   # (the last stage asks every tick)
+        nxt, clock = next_sensor(sc, eta), self.inbox.clock   # (read from the next tick)
+        if nxt == s_then or not self._computes(nxt, clock):
+            memo = (eta, s_then, self.rt.tokens.changes, self._graph_changes(),
+                    sum(1 for k in self.killed.values() if k <= clock))   # (the last stage asks every tick)
             if memo not in self._chosen:
                 self._chosen.clear()
-                other = backup_sensor(sc, eta, s_then, live_sensors(sc, self.alive), self.hops, self._realised_graph())
+                other = backup_sensor(sc, eta, s_then, self._live(clock), self.hops, self._realised_graph())
                 self._chosen[memo] = s_then if other is None else other
             nxt = self._chosen[memo]
         self.backup = nxt
         return eta, int(law.state.t_eta[0]), s_then + 1, nxt + 1
+
+    def _computes(self, sensor: int, t: int) -> bool:
+        """Whether `sensor` (0-based) computes step t: by its token, or by the schedule if killed by script."""
+        return t < self.killed[sensor] if sensor in self.killed else role_name("sensor", sensor + 1) in self.alive
+
+    def _live(self, t: int) -> set[int]:
+        """The sensors that compute step t (so have a final of tick t + 1): by their tokens, or by the schedule."""
+        return live_sensors(self.sc, self.alive, self.killed, t)
+
+    def _gone(self, sensor: int, t: int) -> bool:
+        """No final of tick t will come from `sensor` (0-based): its token went, or it was killed by script before."""
+        return not self._computes(sensor, t - 1)
 
     def _graph_changes(self) -> int:
         return self.cert.changes if self.cert is not None else 0
@@ -79,7 +98,7 @@ class Failover:
             return
         self._parts_seen = seen
         sc, law = self.sc, self.law
-        live, s_then = live_sensors(sc, self.alive), int(law.sensor()[0])
+        live, s_then = self._live(t), int(law.sensor()[0])
         if s_then not in live:
             return   # gone: fail_over's business when its estimate does not come
         adj = self._realised_graph()
@@ -100,7 +119,7 @@ class Failover:
         resynchronising = self.wait_final(t, s)
         if finals.get((t, s)) is not None:
             return finals.pop((t, s)), s, "normal"
-        if role_name("sensor", s + 1) not in self.alive and (t, s) not in finals:
+        if self._gone(s, t) and (t, s) not in finals:
             return self._fail_over(t, s)
         # s(t) is alive but late, or its estimate was lost (lock-step: its null message came), or it is
         # resynchronising (no `ready` token, agents/process.py _rejoin): read the backup for this tick only
@@ -118,7 +137,7 @@ class Failover:
     def _fail_over(self, t: int, s: int) -> tuple[np.ndarray | None, int, str]:
         """s(t) is gone: the backup takes over for the rest of the stage (model/failover.py)."""
         rt, law, finals, backup = self.rt, self.law, self.inbox.finals, self.backup
-        live = live_sensors(self.sc, self.alive)
+        live = self._live(t - 1)
         if backup in live and backup != s:
             # the backup (s_next of the last tick) sent its final estimate for this very tick
             self.wait_final(t, backup)
@@ -153,7 +172,7 @@ class Failover:
 
         def done() -> bool:
             nonlocal unready_at
-            if (t, sensor) in inbox.finals or role not in self.alive:
+            if (t, sensor) in inbox.finals or self._gone(sensor, t):
                 return True
             if role not in inbox.ready:
                 if unready_at is None:

@@ -49,8 +49,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--rejoin", action="store_true", help="sensor: join a run already under way (a restart)")
     p.add_argument("--link-cuts", default="", help="sensor: the run's scripted link cuts, i-j:from:to,... (steps; "
                                                    "model/schedule.py)")
-    p.add_argument("--kills", default="", help="sensor: the sensors killed for good, j:tick,... (each stops itself "
-                                               "after the step before; model/schedule.py)")
+    p.add_argument("--kills", default="", help="sensor, center: the sensors killed for good, j:tick,... (each "
+                                               "stops itself after the step before, the center fails over from it "
+                                               "then; model/schedule.py)")
     p.add_argument("--link-losses", default="", help="sensor: the run's scripted link losses, j>i:p:from:to,... "
                                                      "(the link j -> i; model/schedule.py)")
     p.add_argument("--own-losses", default="", help="the nodes' scripted own losses, node:p:from:to,... (what node "

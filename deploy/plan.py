@@ -67,7 +67,7 @@ def node_argv(run: RunArgs, role: str, place: Placement, sensor_id: int | None =
         argv += ["--link-cuts", run.link_cuts]
     if role == "sensor" and run.link_losses:
         argv += ["--link-losses", run.link_losses]
-    if role == "sensor" and run.kills:
+    if role in ("sensor", "center") and run.kills:   # (the center fails over from s(t) at its kill, I31)
         argv += ["--kills", run.kills]
     if run.own_losses:
         argv += ["--own-losses", run.own_losses]

@@ -91,7 +91,7 @@ class CenterLaw:
         self._dwell = np.append(sc.dwell, 1)
         self._stage_length = np.append(sc.stage_lengths, 1)
         self._k_star = k_star
-        self._reassigned: tuple[int, int] | None = None
+        self._reassigned: tuple[np.ndarray, np.ndarray] | None = None   # per run: (its stage or -1, the sensor)
 
     def sensor(self) -> np.ndarray:
         """s(t) per run, 0-based: the stage's scheduled sensor (Section 5), unless reassigned."""
@@ -101,11 +101,19 @@ class CenterLaw:
             s = np.where(self.state.eta == eta, sensor, s)
         return s
 
-    def reassign(self, sensor: int, t: int | None = None) -> None:
-        """Fail over: read `sensor` (0-based) instead of s(t) from tick t for the rest of the stage (one run)."""
-        self._reassigned = (int(self.state.eta[0]), int(sensor))
+    def reassign(self, sensor: int | np.ndarray, t: int | None = None, runs: np.ndarray | None = None) -> None:
+        """Fail over: read `sensor` (0-based) instead of s(t) from tick t for the rest of the stage (every run, or
+        the runs `runs` picks: a bool mask or indices; sensor one for all or one per run)."""
+        n = len(self.state.eta)
+        if self._reassigned is None:
+            self._reassigned = (np.full(n, -1), np.zeros(n, dtype=int))
+        picked = np.zeros(n, dtype=bool)
+        picked[np.arange(n) if runs is None else runs] = True
+        eta, to = self._reassigned
+        self._reassigned = (np.where(picked, self.state.eta, eta), np.where(picked, sensor, to))
         if self.tight is not None and t is not None:
-            self._new_segment(0, t)
+            for run in np.flatnonzero(picked):
+                self._new_segment(int(run), t)
 
     def _new_segment(self, run: int, start: int) -> None:
         s = int(self.sensor()[run])

@@ -30,7 +30,7 @@ modelled) and one that splits the graph (the center would read another part, I22
 A node's own loss (I30): `delay NODE ... loss p` without --to loses what NODE sends, by the messages' identity and
 NODE's salt: a sensor's iterates (every neighbour misses the same one, here in received()) and its finals to the
 center (final_lost), the plant's y(t) with the tick(t) on it (y_lost), the center's u(t) (u_lost); what the center,
-the sensors and the plant do then is model/engine_losses.py.  Every role is given the schedule (`--own-losses`)
+the sensors and the plant do then is model/engine_delivery.py.  Every role is given the schedule (`--own-losses`)
 and loses the same messages at the same steps (bus/impair.py).
 
 What only costs time in lock-step is accepted as nothing to apply: a delay without loss (lock-step waits for
@@ -76,6 +76,7 @@ class LinkFaults:
         self.alpha = sc.alpha
         self.rounds = sc.L   # (a final is round L's iterate)
         self.kills = kills_of(faults)
+        self.scheduled = {int(s) for s in sc.schedule}
         for k, f in enumerate(faults):
             refused = _refusal(f, sc, self.kills)
             if refused:
@@ -84,7 +85,7 @@ class LinkFaults:
                        if f.action in LINK_KINDS or is_link_loss(f) or f.action == "kill"]
         self.intervals = scripted_cuts(faults, self.adjacency)
         self.losses = loss_schedule(faults)
-        self.own = own_loss_schedule(faults)   # a node's own loss (I30; model/engine_losses.py what it changes)
+        self.own = own_loss_schedule(faults)   # a node's own loss (I30; model/engine_delivery.py what it changes)
         self._own_sensors = [(sensor_index(r.node), r) for r in self.own if r.node.startswith("sensor/")]
         self._nominal = consensus_matrix(laplacian(self.adjacency), self.alpha)
         self._cache: dict[frozenset[Edge], np.ndarray] = {}
@@ -98,6 +99,12 @@ class LinkFaults:
     def dead(self, t: int) -> list[int]:
         """The sensors killed for good that do not compute step t (killed at or before tick t)."""
         return [i for i, k in self.kills.items() if k <= t]
+
+    @property
+    def delivery(self) -> bool:
+        """Whether what reaches the center, the sensors or the plant differs from run to run or from the nominal: a
+        node's own loss (I30), a kill of a sensor the schedule names (I31; model/engine_delivery.py)."""
+        return bool(self.own) or any(i in self.scheduled for i in self.kills)
 
     @property
     def lossy(self) -> bool:
@@ -210,9 +217,6 @@ def _refusal(f: Fault, sc: Scenario, kills: dict[int, int]) -> str | None:
         i = sensor_index(f.node)
         if i not in kills:
             return f"kill {f.node} followed by its restart is not applied by the engine yet (a rejoin)"
-        if i in {int(s) for s in sc.schedule}:
-            return f"kill {f.node}: the schedule names it (s(t) of a stage), and the center's failover is not in " \
-                   "the engine yet"
         alive = [j for j in range(sc.n_sensors) if j not in kills]
         if not is_connected(np.asarray(sc.adjacency)[np.ix_(alive, alive)]):
             return f"kill {f.node}: the sensors killed leave the graph in parts, and the center would read " \

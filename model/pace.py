@@ -1,5 +1,5 @@
 """The lock-step pace's beacons: which sensor sends its final estimate at which tick whether or not it may be
-s(t) (bus/clock.py, center/pace.py; the engine's own losses send the same, model/engine_losses.py)."""
+s(t) (bus/clock.py, center/pace.py; the engine's own losses send the same, model/engine_delivery.py)."""
 
 # Lock-step pace: every sensor sends its final estimate once every PACE_TICKS ticks (a beacon: whether or
 # not it may be s(t)), sensor i at the ticks t = i (mod PACE_TICKS), and at each tick t the center waits

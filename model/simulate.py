@@ -16,8 +16,8 @@ import numpy as np
 from tasknet.model import estimator
 from tasknet.model.bounds import TheoremBounds, theorem_bounds
 from tasknet.model.control import CenterLaw, measure, measure_sensor, plant_step
+from tasknet.model.engine_delivery import Delivery
 from tasknet.model.engine_faults import LinkFaults
-from tasknet.model.engine_losses import OwnLosses
 from tasknet.model.graph import consensus_matrix, neighbours
 from tasknet.model.noise import RunNoise, draw_run
 from tasknet.model.switching import CAUSES, NO_SWITCH
@@ -58,7 +58,7 @@ class SimResult:
     wall_s: float = 0.0
     bound: str = "theorem"  # which bound drove f(t): "theorem" (eq. 6) or "tight" (model/tight.py)
     # run 0 under a node's own loss (I30): per tick the center's source (sensor or CHAIN, tick), the u applied and
-    # its tick, and per sensor whether y(t) was used and the (eta, t_eta) it stepped on (model/engine_losses.py)
+    # its tick, and per sensor whether y(t) was used and the (eta, t_eta) it stepped on (model/engine_delivery.py)
     own_first: dict[str, np.ndarray] | None = None
 
     @property
@@ -109,7 +109,8 @@ def simulate(sc: Scenario, runs: int | None = None, first_run: int = 0, seed: in
     rows = np.arange(runs)
     active = np.ones(runs, dtype=bool)
     switches: list[list[Switch]] = [[] for _ in range(runs)]
-    own = OwnLosses(sc, faults, center) if faults is not None and faults.own else None   # (I30)
+    # what reaches each role, under a node's own loss (I30) or a kill of s(t) (I31)
+    own = Delivery(sc, faults, center) if faults is not None and faults.delivery else None
     last = 0
     for t in range(horizon):
         s = center.sensor()
@@ -120,7 +121,7 @@ def simulate(sc: Scenario, runs: int | None = None, first_run: int = 0, seed: in
         for j in np.flatnonzero(d.cause != NO_SWITCH):
             switches[j].append(Switch(t=t, to_eta=int(eta[j] + 1), cause=CAUSES[int(d.cause[j])], f=float(d.f[j])))
         y = measure(x, v[t], outputs)
-        if faults is not None and faults.lossy:   # each run's own losses: a matrix per run and round (I27)
+        if faults is not None and (faults.lossy or own is not None):   # a matrix per run and round (I27)
             if own is None:
                 uhat = estimator.predicted_control(xhat, d.r, d.u_r, sc.K, t >= sc.T_u)
             else:   # each sensor on the decision it has, predicting where its y(t) was lost (I30)
@@ -203,8 +204,9 @@ def simulate_per_sensor(sc: Scenario, run: int = 0, seed: int | None = None,
     started = time.perf_counter()
     seed = sc.seed if seed is None else seed
     nz = draw_run(sc, run, seed)
-    if faults is not None and faults.own:
-        raise ValueError("the per-sensor loop applies link faults and kills only, not a node's own loss")
+    if faults is not None and faults.delivery:
+        raise ValueError("the per-sensor loop applies link faults and kills of unscheduled sensors only, not a node's "
+                         "own loss or the center's failover")
     if faults is not None:
         faults = faults.bind(seed, [run])
     bounds = theorem_bounds(sc)

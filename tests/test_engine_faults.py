@@ -10,6 +10,7 @@ import json
 import tomllib
 
 import numpy as np
+import pyarrow.parquet as pq
 import pytest
 
 from cluster_helpers import assert_matches_engine, cluster, summary
@@ -36,16 +37,16 @@ from tasknet.model.schedule import (
 from tasknet.model.simulate import simulate, simulate_per_sensor
 
 
-def _cluster_equals_engine(tmp_path, sc, scenario, faults: list[Fault]) -> tuple:
+def _cluster_equals_engine(tmp_path, sc, scenario, faults: list[Fault], bound: str = "theorem") -> tuple:
     """A lock-step cluster run of `scenario` with these faults scripted: complete, and the engine's run 0 with the
     same faults to 1e-9 (x, every sensor's estimate, xhat_s, u, the switches); (the engine's run, the summary)."""
     path = tmp_path / "faults.toml"
     path.write_text(faults_toml(faults))
     assert parse_faults(tomllib.loads(path.read_text())["faults"], sc.n_sensors, sc.horizon) == tuple(faults)
     out = tmp_path / "run"
-    done = cluster(scenario, out, faults=path).start().wait(600)
+    done = cluster(scenario, out, "--bound", bound, faults=path).start().wait(600)
     assert done.exit_code == 0 and done.outcome == "complete", done.stderr
-    ref = assert_matches_engine(out, sc, 0, faults=LinkFaults(sc, faults))
+    ref = assert_matches_engine(out, sc, 0, faults=LinkFaults(sc, faults), bound=bound)
     assert np.nanmax(np.abs(ref.xhat_first - simulate(sc, runs=1).xhat_first[: ref.ticks])) > 1e-6   # they acted
     return ref, summary(out)
 
@@ -102,7 +103,6 @@ def test_the_engine_is_algorithm_2_under_the_realised_network_it_had(small):
 def test_what_the_engine_does_not_apply_is_refused_naming_the_entry(small):
     for fault, said in [(Fault(5, "pause", "sensor/3"), "pause sensor/3 is not applied by the engine yet"),
                         (Fault(5, "kill", "plant"), "kill plant is not applied by the engine yet"),
-                        (Fault(5, "kill", "sensor/2"), "kill sensor/2: the schedule names it"),
                         (Fault(5, "restart", "sensor/3"), "restart sensor/3 is not applied by the engine yet"),
                         (Fault(5, "resume", "center"), "resume center is not applied by the engine yet")]:
         with pytest.raises(FaultError, match="faults\\[1\\].action: " + said.replace("(", "\\(")):
@@ -381,3 +381,38 @@ def test_the_engine_under_every_node_s_own_loss_is_algorithm_2_under_the_realise
     np.testing.assert_allclose(rep.xhat, vec.xhat_first, rtol=0, atol=1e-10)
     np.testing.assert_allclose(rep.xhat_c, vec.xhat_s[:, 0], rtol=0, atol=1e-10)
     np.testing.assert_allclose(rep.u_applied, vec.own_first["u_applied"], rtol=0, atol=1e-10)
+
+
+# ------------------------------------------------------------------ a kill of s(t): the center's failover (I31)
+
+def _scheduled_kill(sc, stage: int) -> list[Fault]:
+    """The sensor the schedule names for `stage`, killed for good at tick 30 (stage 0: while it is s(t))."""
+    return [Fault(30, "kill", f"sensor/{int(sc.schedule[stage]) + 1}")]
+
+
+def test_a_killed_s_t_is_failed_over_from_at_its_first_missing_final(small):
+    """Killed at 30 while s(t), sensor 2 has finals up to tick 30; from 31 the center reads the backup (the next
+    stage's sensor) for the rest of the stage.  Killed before its stage, sensor 5 is never read: the stage starts on
+    the sensor the failover picks."""
+    s1, s2 = (int(j) for j in small.schedule[:2])
+    res = simulate(small, runs=3, faults=LinkFaults(small, _scheduled_kill(small, 0)))
+    first = res.switches[0][0].t
+    assert (res.s[:31] == s1).all() and (res.s[31:first + 1] == s2).all()
+    assert [tuple(v) for v in res.own_first["src"][30:32]] == [(s1, 30), (s2, 31)]
+    later = simulate(small, runs=3, faults=LinkFaults(small, _scheduled_kill(small, 1)))
+    assert s2 not in later.s[:later.ticks] and (later.s[later.switches[0][0].t + 1:] != s1).all()
+    with pytest.raises(ValueError, match="per-sensor loop"):
+        simulate_per_sensor(small, faults=LinkFaults(small, _scheduled_kill(small, 0)))
+
+
+@pytest.mark.cluster
+@pytest.mark.parametrize(("stage", "bound"), [(0, "nominal"), (1, "theorem")])
+def test_a_lockstep_cluster_with_a_scheduled_sensor_killed_equals_the_engine(tmp_path, small, stage, bound):
+    """The center knows the scripted kill (--kills) and fails over at the tick of the first final the sensor does
+    not have, as the engine does: x, every estimate, xhat_s, u and the switches to 1e-9 (with the nominal bound
+    too, whose error map starts a new segment at the failover)."""
+    ref, s = _cluster_equals_engine(tmp_path, small, SMALL, _scheduled_kill(small, stage), bound)
+    assert s["lost"] == [f"sensor/{int(small.schedule[stage]) + 1}"]
+    read = np.array(pq.read_table(tmp_path / "run" / "trace.parquet").column("s").to_pylist())
+    assert (read != int(small.schedule[stage]) + 1).any()
+    np.testing.assert_array_equal(read, ref.s[: len(read), 0] + 1)   # (1-based on the trace)
