@@ -69,6 +69,9 @@ class Inbox:
         # ... and the scripted losses on the links into it (I27): neighbour -> the losses, whose iterates it takes
         # as their null messages
         self.losses: dict[int, Received] = {}
+        # ... and its neighbours killed and restarted by script (I32): neighbour -> the step from which it is waited
+        # for again, whatever its tokens say (it rejoins at exactly that tick)
+        self.back_at: dict[int, int] = {}
         rt.stop.on_continue.append(self._on_continue)
 
     def _on_continue(self) -> None:
@@ -185,6 +188,8 @@ class Inbox:
         """Whether neighbour j's iterates for xhat(tick) are waited for."""
         if self.cut_steps and self._cut(j, tick):
             return False   # (a scripted cut: not a going, nothing to readmit after it)
+        if self.back_at and tick - 1 >= self.back_at.get(j, 1 << 30):
+            return True    # (back by script: its tokens come and go with its restart)
         if not self.live(j):
             if self.admitted[j] is not None:
                 self.admitted[j] = None

@@ -46,7 +46,7 @@ from tasknet.bus.runtime import (
 from tasknet.model.estimator import consensus_step, gathered_update, local_update_matrix, prediction
 from tasknet.model.graph import neighbours
 from tasknet.model.reference import ReferenceTable
-from tasknet.model.schedule import cuts_of, losses_into, parse_cuts, parse_kills, parse_losses
+from tasknet.model.schedule import cuts_of, losses_into, parse_cuts, parse_kills, parse_losses, parse_outages
 from tasknet.model.system import Scenario
 
 REJOIN_TIMEOUT_S = 60.0   # lock-step only: in realtime a sensor never gives up while the run goes on
@@ -91,11 +91,19 @@ class Sensor:
         self.alive = rt.tokens.alive({role_name("sensor", j) for j in nbrs})
         self.synced = rt.tokens.ready({role_name("sensor", j) for j in nbrs})   # neighbours not resynchronising
         self.box = Inbox(rt, nbrs, self.alive, syncing=opts.rejoin, synced=self.synced)
-        self.box.cut_steps = cuts_of(parse_cuts(opts.link_cuts), self.i)   # the run's scripted cuts (I26) ...
+        outages = parse_outages(opts.outages)   # sensors killed and restarted by script: (kill, restart) (I32)
+        own_outage = outages.get(sensor_id)
+        # a restart by script rejoins at exactly its tick, seeded from step r - 1, which its own outage cuts
+        self.rejoin_at = own_outage[1] if opts.rejoin and own_outage else None
+        self.box.cut_steps = cuts_of(parse_cuts(opts.link_cuts), self.i,   # the run's scripted cuts (I26) ...
+                                     without=own_outage if self.rejoin_at is not None else None)
         self.box.losses = losses_into(parse_losses(opts.link_losses), self.i, [j - 1 for j in nbrs], rt.seed,
                                       opts.run)   # ... and losses (I27)
-        # its scripted kill for good (I29): it stops itself before this step (a restarted one rejoins after it)
-        self.stop_at = None if opts.rejoin else parse_kills(opts.kills).get(sensor_id)
+        self.box.back_at = {j: r for j, (_, r) in outages.items() if j in nbrs}   # ... neighbours back by script
+        self.kills = parse_kills(opts.kills)
+        # its scripted kill (I29, I32): it stops itself before this step (a restarted one rejoins after it)
+        self.stop_at = None if opts.rejoin else own_outage[0] if own_outage else self.kills.get(sensor_id)
+        self.outages = outages
         self.reports = StepReports(rt, sensor_id, nbrs, sc.L)   # what the center's certificate needs (I24)
         self.degree_max = len(nbrs)
         self.last_tick: dict | None = None   # the newest decision known (a lost tick(t) steps on it)
@@ -132,6 +140,8 @@ class Sensor:
         """(0, the initial estimate) once tick 0 is here and every neighbour's tokens are seen (else it would count
         as dead in round 0); a restarted sensor rejoins the running cluster instead."""
         rt, clock, on_message = self.rt, self.rt.clock, self.box.on_message
+        if self.rejoin_at is not None:
+            return self._rejoin_as_scripted(self.rejoin_at)
         if self.restarted:
             return self._rejoin("restarted")
         timeout = start_timeout(self.sc.n_sensors)
@@ -157,6 +167,48 @@ class Sensor:
         rt.event(t, f"killed as scripted: stopped after step {t - 1}; its neighbours leave it out from step {t}",
                  "WARN")
         return EXIT_KILLED_AS_SCRIPTED
+
+    def _rejoin_as_scripted(self, tau: int) -> tuple[int, np.ndarray]:
+        """Its scripted restart at tick tau (I32): xhat(tau) is the mean of the round-0 iterates xbar_{j,0}(tau) of
+        the neighbours computing step tau - 1 over links no other fault cuts (asked of them: they came before this
+        process was up), or the initial estimate if none came; then Algorithm 2 from step tau on y(tau), tick(tau).
+        The neighbours left it out in steps kill .. tau - 1 and wait for it from step tau, whatever its tokens."""
+        rt, box, sc, keys = self.rt, self.box, self.sc, self.rt.keys
+        rt.health.details["phase"] = "rejoining"
+        rt.tokens.set_ready(False)
+        box.start_sync()
+        seeds = [j for j in self.nbrs if self._computes(j, tau - 1) and not box._cut(j, tau)] if sc.L else []
+        got = box.iterates.setdefault((tau, 0), {})
+
+        def missing() -> list[str]:
+            return ([keys.y(self.id, tau)] if tau not in box.y else []) + \
+                [keys.est(j, tau, 0) for j in seeds if j not in got]
+
+        for key in missing():
+            rt.node.ask(key)
+        if not wait_until(rt, lambda: not missing() or box.finished(), box.on_message,
+                          rt.clock.timeout(tau + 1, scale=6), recover=missing) or box.finished():
+            raise _Stop(f"could not rejoin at tick {tau}")
+        used = sorted(j for j in seeds if got[j] is not None)
+        xhat = np.mean([got[j] for j in used], axis=0) if used else np.array(sc.initial_estimate, dtype=float)
+        reports_seed = used if used else "initial"
+        self.reports.seeded(tau, reports_seed, box.cones_of(tau, 0, used) if used else [])
+        del box.iterates[(tau, 0)]
+        box.resume_at(tau)
+        rt.count("rejoins")
+        rt.event(tau, f"rejoined (restarted, as scripted) at tick {tau}: estimate seeded from "
+                      f"{f'sensors {used}' if used else 'the initial estimate'}", "WARN")
+        _record(rt, tau, xhat, dev={"seed": reports_seed})
+        rt.health.details["phase"] = "running"
+        rt.tokens.set_ready(True)
+        return tau, xhat
+
+    def _computes(self, j: int, t: int) -> bool:
+        """Whether sensor j (1-based) computes step t by the run's script: not killed for good by then, not down
+        between a kill and its restart."""
+        k = self.kills.get(j)
+        down = self.outages.get(j)
+        return (k is None or t < k) and (down is None or not down[0] <= t < down[1])
 
     def _started(self) -> bool:
         box, n = self.box, self.degree_max

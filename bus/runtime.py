@@ -71,6 +71,7 @@ class RoleOptions:
     link_losses: str = ""          # sensor: the run's scripted link losses by step (model/schedule.py, I27)
     kills: str = ""                # sensor: the sensors killed for good and when (model/schedule.py, I29)
     own_losses: str = ""           # every role: the nodes' scripted own losses by step (model/schedule.py, I30)
+    outages: str = ""              # sensor: the sensors killed and restarted by script, and when (I32)
 
 
 START_TIMEOUT_S = 120.0

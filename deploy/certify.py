@@ -103,7 +103,8 @@ def engine_realised(res: SimResult, faults: LinkFaults) -> Realised:
     for k in range(res.ticks):
         dead = faults.dead(k)
         for i in dead:
-            realised.steps[(k, i)] = Step(running=False)
+            seed = res.seeded_first.get((k, i))   # (a rejoin, I32: seeded in this step, not computed)
+            realised.steps[(k, i)] = Step(running=False) if seed is None else Step(seed=seed)
         for i in range(sc.n_sensors):
             if i in dead:
                 continue

@@ -41,9 +41,11 @@ from tasknet.model.schedule import (
     format_cuts,
     format_kills,
     format_losses,
+    format_outages,
     format_own_losses,
     kills_of,
     loss_schedule,
+    outages_of,
     own_loss_schedule,
     scripted_cuts,
 )
@@ -233,7 +235,8 @@ class Cluster:
                        o.period_s, self.rerun_url, self.credentials, o.bound, relay_telemetry=o.relay_telemetry,
                        grace_s=o.grace_s, link_cuts=format_cuts(scripted_cuts(o.faults, self.sc.adjacency)),
                        link_losses=format_losses(loss_schedule(o.faults)), kills=format_kills(kills_of(o.faults)),
-                       own_losses=format_own_losses(own_loss_schedule(o.faults)))
+                       own_losses=format_own_losses(own_loss_schedule(o.faults)),
+                       outages=format_outages(outages_of(o.faults)))
 
     def node_argv(self, role: str, sensor_id: int | None = None, rejoining: bool = False) -> list[str]:
         place = self.placement(f"sensor/{sensor_id}" if role == "sensor" else role, rejoining)

@@ -43,7 +43,7 @@ from tasknet.model.faults import (
     check_node,
 )
 from tasknet.model.membership import membership_report
-from tasknet.model.schedule import is_link_loss, is_own_loss, kills_of
+from tasknet.model.schedule import is_link_loss, is_own_loss, kills_of, outages_of
 
 log = logging.getLogger("tasknet.control")
 
@@ -60,6 +60,8 @@ class Controller:
         self.scripted_losses = {f for f in faults if is_link_loss(f) or is_own_loss(f)}   # (own: I30)
         # scripted kills for good: the sensor stops itself once its step before is done (--kills, I29)
         self.scripted_kills = {Fault(k, "kill", f"sensor/{i + 1}") for i, k in kills_of(faults).items()}
+        # ... and killed to be restarted: it stops itself the same way, and rejoins at its restart's tick (I32)
+        self.scripted_outages = {Fault(k, "kill", f"sensor/{i + 1}"): r for i, (k, r) in outages_of(faults).items()}
         self.restart_child = restart
         self.requests: queue.SimpleQueue = queue.SimpleQueue()
         self.queryable = recorder.node.session.declare_queryable(cluster.keys.control(), self.requests.put)
@@ -177,6 +179,9 @@ class Controller:
         if fault in self.scripted_kills:   # (it stops itself: a SIGKILL now could come before its step t - 1 is done)
             return f"killed {fault.node} for good, as scripted: it stops itself after step {fault.tick - 1}, and its " \
                    f"neighbours leave it out from step {fault.tick}"
+        if fault in self.scripted_outages:
+            return f"killed {fault.node} as scripted: it stops itself after step {fault.tick - 1}, its neighbours " \
+                   f"leave it out from step {fault.tick}, and it rejoins at tick {self.scripted_outages[fault]}"
         pid = self._running(fault)
         _signal(pid, signal.SIGKILL)
         self.paused.discard(fault.node)

@@ -54,6 +54,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                                                "then; model/schedule.py)")
     p.add_argument("--link-losses", default="", help="sensor: the run's scripted link losses, j>i:p:from:to,... "
                                                      "(the link j -> i; model/schedule.py)")
+    p.add_argument("--outages", default="", help="sensor: the sensors killed and restarted by script, "
+                                                 "j:kill:restart,... (each stops itself, and rejoins at the restart's "
+                                                 "tick; model/schedule.py)")
     p.add_argument("--own-losses", default="", help="the nodes' scripted own losses, node:p:from:to,... (what node "
                                                     "sends; each role applies its own; model/schedule.py)")
     p.add_argument("--bound", choices=BOUND_KINDS, help="center: " + BOUND_HELP)
@@ -84,10 +87,10 @@ def run_node(args: argparse.Namespace, fail: type[Exception]) -> int:
         raise fail("node: --relay-telemetry is for sensors, instead of --rerun-url")
     if args.rejoin and args.role != "sensor":
         raise fail("node: --rejoin is for sensors only (the plant and the center hold the run's state)")
-    from tasknet.model.schedule import parse_cuts, parse_kills, parse_losses, parse_own_losses
+    from tasknet.model.schedule import parse_cuts, parse_kills, parse_losses, parse_outages, parse_own_losses
 
     for option, parse in (("--link-cuts", parse_cuts), ("--link-losses", parse_losses), ("--kills", parse_kills),
-                          ("--own-losses", parse_own_losses)):
+                          ("--own-losses", parse_own_losses), ("--outages", parse_outages)):
         try:
             parse(getattr(args, option[2:].replace("-", "_")))
         except ValueError as exc:
@@ -103,6 +106,7 @@ def run_node(args: argparse.Namespace, fail: type[Exception]) -> int:
                        run=args.run, seed=args.seed, period_s=args.period / 1000 if args.period else None,
                        rejoin=args.rejoin, bound=args.bound or sc.bound_kind, link_cuts=args.link_cuts,
                        link_losses=args.link_losses, kills=args.kills, own_losses=args.own_losses,
+                       outages=args.outages,
                        credentials=_credentials(args, name, fail), relay_telemetry=args.relay_telemetry,
                        link_roles=enforced_roles(sc, role_name(args.role, args.id)) if args.links_only else None)
     logging.getLogger("tasknet").info("%s: joining run %s at %s (giving up after %d s)", name, args.run_id,

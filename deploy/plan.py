@@ -40,6 +40,7 @@ class RunArgs:
     link_losses: str = ""          # the scripted link losses by step, for the sensors (model/schedule.py)
     kills: str = ""                # the sensors killed for good and when, for the sensors (model/schedule.py)
     own_losses: str = ""           # the nodes' scripted own losses by step, for every role (model/schedule.py)
+    outages: str = ""              # the sensors killed and restarted by script, for the sensors (model/schedule.py)
 
 
 def credentials_argv(credentials: Path | None) -> list[str]:
@@ -71,6 +72,8 @@ def node_argv(run: RunArgs, role: str, place: Placement, sensor_id: int | None =
         argv += ["--kills", run.kills]
     if run.own_losses:
         argv += ["--own-losses", run.own_losses]
+    if role == "sensor" and run.outages:
+        argv += ["--outages", run.outages]
     if role == "center":
         if run.expect_recorder:
             argv.append("--expect-recorder")

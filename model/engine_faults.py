@@ -58,6 +58,7 @@ from tasknet.model.schedule import (
     is_own_loss,
     kills_of,
     loss_schedule,
+    outages_of,
     own_loss_schedule,
     scripted_cuts,
     sensor_index,
@@ -76,14 +77,16 @@ class LinkFaults:
         self.alpha = sc.alpha
         self.rounds = sc.L   # (a final is round L's iterate)
         self.kills = kills_of(faults)
+        self.outages = outages_of(faults)   # killed and restarted: (kill, restart) ticks (I32)
         self.scheduled = {int(s) for s in sc.schedule}
         for k, f in enumerate(faults):
-            refused = _refusal(f, sc, self.kills)
+            refused = _refusal(f, sc, self.kills, self.outages, faults)
             if refused:
                 raise FaultError(f"faults[{k}].action: {refused}")
         self.events = [f for f in sorted(faults, key=lambda f: f.tick)
                        if f.action in LINK_KINDS or is_link_loss(f) or f.action == "kill"]
         self.intervals = scripted_cuts(faults, self.adjacency)
+        self._others = scripted_cuts(faults, self.adjacency, outages=False)   # (what a rejoiner's seeds cross)
         self.losses = loss_schedule(faults)
         self.own = own_loss_schedule(faults)   # a node's own loss (I30; model/engine_delivery.py what it changes)
         self._own_sensors = [(sensor_index(r.node), r) for r in self.own if r.node.startswith("sensor/")]
@@ -94,11 +97,22 @@ class LinkFaults:
 
     @property
     def any(self) -> bool:
-        return bool(self.intervals or self.losses or self.kills or self.own)
+        return bool(self.intervals or self.losses or self.kills or self.own or self.outages)
 
     def dead(self, t: int) -> list[int]:
-        """The sensors killed for good that do not compute step t (killed at or before tick t)."""
-        return [i for i, k in self.kills.items() if k <= t]
+        """The sensors that do not compute step t: killed for good at or before tick t, or down between a kill and
+        its restart (I32: the restart's tick r seeds xhat(r) in step r - 1, computed again from step r)."""
+        return sorted([i for i, k in self.kills.items() if k <= t] +
+                      [i for i, (k, r) in self.outages.items() if k <= t < r])
+
+    def rejoining(self, t: int) -> list[int]:
+        """The sensors seeded in step t: restarted at tick t + 1 (I32)."""
+        return [i for i, (_, r) in self.outages.items() if r == t + 1]
+
+    @property
+    def per_run(self) -> bool:
+        """Whether a step's rounds differ from run to run or need each round's iterates (losses, rejoins)."""
+        return self.lossy or bool(self.outages)
 
     @property
     def delivery(self) -> bool:
@@ -153,23 +167,39 @@ class LinkFaults:
 
     def received(self, t: int, l: int) -> np.ndarray:
         """(runs, N, N): [r, i, j] = 1 where sensor i receives neighbour j's iterate xbar_{j,l}(t+1) in round l of
-        step t of run r: an edge of step t's graph whose iterate its losses did not lose (I27)."""
+        step t of run r: an edge of step t's graph whose iterate its losses did not lose (I27, I30)."""
         adj = self.graph(t)
         every = np.broadcast_to(adj, (len(self.runs), *adj.shape))
-        rules = [r for r in self.losses if r.covers(t)]
-        own = [(j, r) for j, r in self._own_sensors if r.covers(t)]
-        if not rules and not own:
+        if not any(r.covers(t) for r in self.losses) and not any(r.covers(t) for _, r in self._own_sensors):
             return every   # (read-only: a round no loss covers)
-        out = every.copy()
+        return self._lose(every.copy(), t, l)
+
+    def _lose(self, out: np.ndarray, t: int, l: int) -> np.ndarray:
+        """out (runs, N, N) without the iterates of round l of step t that the losses lose."""
+        rules = [r for r in self.losses if r.covers(t)]
         if rules:
             snd = np.array([r.sender for r in rules])
             rcv = np.array([r.receiver for r in rules])
             p = np.array([r.p for r in rules])
             lost = loss.draw(self._salt_in[:, rcv], "est", t + 1, snd[None, :] + 1, l) < p   # (ids as on the bus)
             out[:, rcv, snd] *= ~lost
-        for j, r in own:   # (every neighbour misses the same iterate: the sender's salt)
-            out[:, :, j] *= ~(loss.draw(self._salt_out[r.node], "est", t + 1, j + 1, l) < r.p)[:, None]
+        for j, r in self._own_sensors:   # (every neighbour misses the same iterate: the sender's salt)
+            if r.covers(t):
+                out[:, :, j] *= ~(loss.draw(self._salt_out[r.node], "est", t + 1, j + 1, l) < r.p)[:, None]
         return out
+
+    def seeds(self, t: int, j: int) -> np.ndarray:
+        """(runs, N): the neighbours whose round-0 iterates xbar_{i,0}(t+1) a sensor rejoining in step t receives
+        (I32): those computing step t, over links no other fault cuts, the iterate not lost."""
+        row = np.asarray(self.adjacency[j], dtype=float).copy()
+        for i in np.flatnonzero(row):
+            steps = self._others.get(edge_of(j, int(i)))
+            if steps is not None and is_cut(steps, t):
+                row[i] = 0.0
+        row[self.dead(t)] = 0.0
+        out = np.zeros((len(self.runs), *self.adjacency.shape))
+        out[:, j] = row
+        return self._lose(out, t, 0)[:, j] > 0
 
     def final_lost(self, t: int) -> np.ndarray | None:
         """(runs, N): True where sensor j's final xhat_j(t) to the center (round L of step t - 1) is lost by its own
@@ -211,13 +241,23 @@ class LinkFaults:
         return tuple(tuple(j for j in neighbours if got[l][run, i, j]) for l in range(rounds))
 
 
-def _refusal(f: Fault, sc: Scenario, kills: dict[int, int]) -> str | None:
+def _refusal(f: Fault, sc: Scenario, kills: dict[int, int], outages: dict[int, tuple[int, int]],
+             faults: Sequence[Fault]) -> str | None:
     """Why the engine does not apply this fault (None: it does, or it only costs time)."""
-    if f.action == "kill" and f.node.startswith("sensor/"):
+    if f.action in ("kill", "restart") and f.node.startswith("sensor/"):
         i = sensor_index(f.node)
-        if i not in kills:
-            return f"kill {f.node} followed by its restart is not applied by the engine yet (a rejoin)"
-        alive = [j for j in range(sc.n_sensors) if j not in kills]
+        if i not in kills and i not in outages:
+            return f"restart {f.node} of a sensor not killed before by script is not applied by the engine yet"
+        if i in outages:
+            k, r = outages[i]
+            if sum(1 for g in faults if g.node == f.node and g.action in ("kill", "restart")) > 2:
+                return f"{f.action} {f.node}: the engine applies one kill and restart of a sensor (then live)"
+            if i in {int(s) for s in sc.schedule}:
+                return f"{f.action} {f.node}: the schedule names it, and the center's failover back to it is not in " \
+                       "the engine yet"
+            if f.action == "restart":
+                return None
+        alive = [j for j in range(sc.n_sensors) if j not in kills and j not in outages]
         if not is_connected(np.asarray(sc.adjacency)[np.ix_(alive, alive)]):
             return f"kill {f.node}: the sensors killed leave the graph in parts, and the center would read " \
                    "another part (I22), which the engine does not model"

@@ -7,6 +7,8 @@ One place for when a scripted fault acts (I26, I27, I29; model/engine_faults.py 
     losses     a link's loss p over [from, to) steps (`delay A --to B ... loss p` until a later delay of the
                link, a cut or heal of it, a heal of either end)    --link-losses 1>2:0.5:20:80
     kills      a sensor killed for good -> its tick (a kill with no later restart)   --kills 3:40
+    outages    a sensor killed and restarted -> (kill tick, restart tick): down from the kill's step, seeded
+               at the restart's tick from its neighbours (I32)              --outages 3:40:70
     own losses a node's outgoing loss p over [from, to) steps (`delay NODE ... loss p` until a later delay of the
                node or its heal; a sensor's iterates and finals, the plant's y(t), the center's u(t))
                                                                    --own-losses plant:0.2:10:,sensor/3:0.5:20:80
@@ -84,13 +86,51 @@ def kills_of(faults: Sequence[Fault]) -> dict[int, int]:
     return out
 
 
-def scripted_cuts(faults: Sequence[Fault], adjacency: np.ndarray) -> dict[Edge, Steps]:
-    """The steps each edge is cut in: the scripted cuts and heals, and every edge of a sensor killed for good from
-    its kill on (no heal brings those back)."""
+def outages_of(faults: Sequence[Fault]) -> dict[int, tuple[int, int]]:
+    """Sensors (0-based) killed and then restarted -> (the kill's tick, the restart's tick), the first such pair of
+    each (I32); model/engine_faults.py refuses a sensor with more than one."""
+    out: dict[int, tuple[int, int]] = {}
+    killed: dict[int, int] = {}
+    for f in sorted(faults, key=lambda f: f.tick):
+        if not f.node.startswith("sensor/") or f.action not in ("kill", "restart"):
+            continue
+        i = sensor_index(f.node)
+        if f.action == "kill":
+            killed.setdefault(i, f.tick)
+        elif i in killed and i not in out:
+            out[i] = (killed.pop(i), f.tick)
+    return out
+
+
+def scripted_cuts(faults: Sequence[Fault], adjacency: np.ndarray, outages: bool = True) -> dict[Edge, Steps]:
+    """The steps each edge is cut in: the scripted cuts and heals, every edge of a sensor killed for good from
+    its kill on (no heal brings those back), and (outages) of a sensor killed and restarted while it is down."""
     out = {edge: list(steps) for edge, steps in cut_intervals(faults).items()}
-    for i, k in kills_of(faults).items():
+    down = [(i, (k, None)) for i, k in kills_of(faults).items()] + \
+        [(i, interval) for i, interval in (outages_of(faults) if outages else {}).items()]
+    for i, interval in down:
         for j in np.flatnonzero(np.asarray(adjacency)[i]):
-            out.setdefault(edge_of(i, int(j)), []).append((k, None))
+            out.setdefault(edge_of(i, int(j)), []).append(interval)
+    return out
+
+
+def format_outages(outages: dict[int, tuple[int, int]]) -> str:
+    """`j:k:r,...` (1-based sensor, the kill's tick, the restart's tick): what each sensor reads them from."""
+    return ",".join(f"{i + 1}:{k}:{r}" for i, (k, r) in sorted(outages.items()))
+
+
+def parse_outages(spec: str) -> dict[int, tuple[int, int]]:
+    """format_outages' text back, 1-based sensor -> (kill, restart); ValueError naming the part that is not
+    `j:k:r`."""
+    out: dict[int, tuple[int, int]] = {}
+    for part in filter(None, spec.split(",")):
+        try:
+            j, k, r = (int(v) for v in part.split(":"))
+        except ValueError:
+            raise ValueError(f"{part!r} is not j:k:r") from None
+        if j < 1 or k < 0 or r <= k or j in out:
+            raise ValueError(f"{part!r} is not j:k:r")
+        out[j] = (k, r)
     return out
 
 
@@ -139,9 +179,12 @@ def parse_cuts(spec: str) -> dict[Edge, Steps]:
     return out
 
 
-def cuts_of(intervals: dict[Edge, Steps], i: int) -> dict[int, Steps]:
-    """Sensor i's (0-based) cut neighbours, 1-based as the bus names them, with the steps of each cut."""
-    return {(b if a == i else a) + 1: steps for (a, b), steps in intervals.items() if i in (a, b)}
+def cuts_of(intervals: dict[Edge, Steps], i: int, without: tuple[int, int] | None = None) -> dict[int, Steps]:
+    """Sensor i's (0-based) cut neighbours, 1-based as the bus names them, with the steps of each cut (without: an
+    interval left out, a restarted sensor's own outage, I32)."""
+    out = {(b if a == i else a) + 1: [s for s in steps if s != without]
+           for (a, b), steps in intervals.items() if i in (a, b)}
+    return {j: steps for j, steps in out.items() if steps}
 
 
 @dataclass(frozen=True)

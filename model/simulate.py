@@ -60,6 +60,7 @@ class SimResult:
     # run 0 under a node's own loss (I30): per tick the center's source (sensor or CHAIN, tick), the u applied and
     # its tick, and per sensor whether y(t) was used and the (eta, t_eta) it stepped on (model/engine_delivery.py)
     own_first: dict[str, np.ndarray] | None = None
+    seeded_first: dict[tuple[int, int], tuple[int, ...] | str] = field(default_factory=dict)   # run 0's rejoins
 
     @property
     def runs(self) -> int:
@@ -111,6 +112,7 @@ def simulate(sc: Scenario, runs: int | None = None, first_run: int = 0, seed: in
     switches: list[list[Switch]] = [[] for _ in range(runs)]
     # what reaches each role, under a node's own loss (I30) or a kill of s(t) (I31)
     own = Delivery(sc, faults, center) if faults is not None and faults.delivery else None
+    seeded: dict[tuple[int, int], tuple[int, ...] | str] = {}   # run 0's rejoins (I32)
     last = 0
     for t in range(horizon):
         s = center.sensor()
@@ -121,7 +123,8 @@ def simulate(sc: Scenario, runs: int | None = None, first_run: int = 0, seed: in
         for j in np.flatnonzero(d.cause != NO_SWITCH):
             switches[j].append(Switch(t=t, to_eta=int(eta[j] + 1), cause=CAUSES[int(d.cause[j])], f=float(d.f[j])))
         y = measure(x, v[t], outputs)
-        if faults is not None and (faults.lossy or own is not None):   # a matrix per run and round (I27)
+        rejoining: list[int] = []
+        if faults is not None and (faults.per_run or own is not None):   # a matrix per run and round (I27)
             if own is None:
                 uhat = estimator.predicted_control(xhat, d.r, d.u_r, sc.K, t >= sc.T_u)
             else:   # each sensor on the decision it has, predicting where its y(t) was lost (I30)
@@ -130,13 +133,17 @@ def simulate(sc: Scenario, runs: int | None = None, first_run: int = 0, seed: in
                     y = np.where(y_used[..., None], y, np.einsum("imn,...in->...im", outputs, xhat))
                 uhat = estimator.predicted_control_each(xhat, r_i, u_r_i, sc.K, t >= sc.T_u)
             xhat = estimator.estimation_update(xhat, uhat, y, sc.A, sc.B, gains, outputs)
+            rejoining = faults.rejoining(t)
+            round_0 = xhat.copy() if rejoining else None   # (what a rejoining sensor seeds from, I32)
             for l in range(sc.L):
                 xhat = estimator.consensus_round_received(xhat, faults.received(t, l), sc.alpha)
         else:
             xhat = estimator.filter_step(xhat, y, d.r, d.u_r, t >= sc.T_u, sc.A, sc.B, sc.K, gains, outputs,
                                          faults.mixing(t) if faults is not None else mixing, sc.L)
-        if faults is not None and faults.kills:
-            xhat[:, faults.dead(t)] = 0.0   # (killed for good: no one's input any more, I29)
+        if faults is not None and (faults.kills or faults.outages):
+            xhat[:, faults.dead(t)] = 0.0   # (killed: no one's input any more, I29)
+        for j in rejoining:
+            xhat[:, j] = _seed(sc, faults.seeds(t, j), round_0, seeded, t, j)
         x = plant_step(x, d.u if own is None else own.applied(t, d.u), w[t], sc.A, sc.B)
         last = t
         active &= ~center.complete
@@ -148,14 +155,27 @@ def simulate(sc: Scenario, runs: int | None = None, first_run: int = 0, seed: in
     res.bound = bound
     if own is not None:
         res.own_first = {name: np.array(rows_[: res.ticks]) for name, rows_ in own.first.items()}
+    res.seeded_first = seeded
     _unrecorded_after_kills(res, faults)
     return res
 
 
+def _seed(sc: Scenario, seeds: np.ndarray, round_0: np.ndarray, seeded: dict, t: int, j: int) -> np.ndarray:
+    """xhat_j(t+1) of a sensor rejoining in step t, per run: the mean of the round-0 iterates xbar_{i,0}(t+1) it
+    received (seeds (R, N)), or the initial estimate where none came (agents/process._rejoin, I32)."""
+    count = seeds.sum(axis=1)
+    mean = (seeds[..., None] * round_0).sum(axis=1) / np.maximum(count, 1)[:, None]
+    seeded[(t, j)] = tuple(int(i) for i in np.flatnonzero(seeds[0])) or "initial"
+    return np.where(count[:, None] > 0, mean, np.asarray(sc.initial_estimate, dtype=float))
+
+
 def _unrecorded_after_kills(res: SimResult, faults: LinkFaults | None) -> None:
-    """A sensor killed for good at tick k has no estimate after xhat_j(k) (its records end there, I29)."""
+    """A sensor killed for good at tick k has no estimate after xhat_j(k) (its records end there, I29); one killed
+    and restarted at r none between: xhat_j(k+1) .. xhat_j(r-1) (I32)."""
     for j, k in (faults.kills.items() if faults is not None else ()):
         res.xhat_first[k + 1:, j] = np.nan
+    for j, (k, r) in (faults.outages.items() if faults is not None else ()):
+        res.xhat_first[k + 1: r, j] = np.nan
 
 
 class _Recorder:
@@ -204,9 +224,9 @@ def simulate_per_sensor(sc: Scenario, run: int = 0, seed: int | None = None,
     started = time.perf_counter()
     seed = sc.seed if seed is None else seed
     nz = draw_run(sc, run, seed)
-    if faults is not None and faults.delivery:
+    if faults is not None and (faults.delivery or faults.outages):
         raise ValueError("the per-sensor loop applies link faults and kills of unscheduled sensors only, not a node's "
-                         "own loss or the center's failover")
+                         "own loss, the center's failover or a rejoin")
     if faults is not None:
         faults = faults.bind(seed, [run])
     bounds = theorem_bounds(sc)

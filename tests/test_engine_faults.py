@@ -416,3 +416,44 @@ def test_a_lockstep_cluster_with_a_scheduled_sensor_killed_equals_the_engine(tmp
     read = np.array(pq.read_table(tmp_path / "run" / "trace.parquet").column("s").to_pylist())
     assert (read != int(small.schedule[stage]) + 1).any()
     np.testing.assert_array_equal(read, ref.s[: len(read), 0] + 1)   # (1-based on the trace)
+
+
+# ------------------------------------------------------------------ a kill and a restart: the rejoin (I32)
+
+def test_a_restarted_sensor_is_down_until_its_restart_and_seeded_from_its_neighbours(small):
+    """Killed at 30 and restarted at 50, sensor 3 computes no step from 30 to 48, is seeded in step 49 with the mean
+    of its neighbours' round-0 iterates, and runs Algorithm 2 again from step 50; its neighbours leave it out in
+    steps 30..49.  Algorithm 2 under the realised network that describes (model/replay.py) is the engine's run."""
+    from tasknet.model.schedule import format_outages, outages_of, parse_outages
+
+    faults = [Fault(30, "kill", "sensor/3"), Fault(50, "restart", "sensor/3")]
+    lf = LinkFaults(small, faults)
+    assert lf.outages == {2: (30, 50)} == outages_of(faults) and lf.kills == {}
+    assert parse_outages(format_outages(lf.outages)) == {3: (30, 50)}
+    assert lf.dead(29) == [] and lf.dead(30) == lf.dead(49) == [2] and lf.dead(50) == [] and lf.rejoining(49) == [2]
+    res = simulate(small, runs=2, faults=lf)
+    assert res.seeded_first == {(49, 2): (1, 3)}
+    assert np.isnan(res.xhat_first[31:50, 2]).all() and np.isfinite(res.xhat_first[50:, 2]).all()
+    assert np.isfinite(res.xhat_first[:31, 2]).all()
+    realised = engine_realised(res, lf)
+    assert realised.step(49, 2).seed == (1, 3) and not realised.step(40, 2).running
+    rep = replay(small, realised, draw_run(small, 0))
+    np.testing.assert_allclose(rep.x, res.x[:, 0], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(rep.xhat[50:], res.xhat_first[50:], rtol=0, atol=1e-12)
+    for bad, said in [([Fault(9, "restart", "sensor/3")], "restart sensor/3 of a sensor not killed before"),
+                      ([Fault(5, "kill", "sensor/2"), Fault(9, "restart", "sensor/2")], "the schedule names it"),
+                      (faults + [Fault(60, "kill", "sensor/3")], "one kill and restart of a sensor")]:
+        with pytest.raises(FaultError, match=said):
+            LinkFaults(small, bad)
+
+
+@pytest.mark.cluster
+def test_a_lockstep_cluster_with_a_scripted_kill_and_restart_equals_the_engine(tmp_path, small):
+    """Sensor 3 stops itself after step 29; restarted when the center is at tick 50, it asks its neighbours for
+    their round-0 iterates of step 49 and the plant for y(50), seeds from them and goes on from step 50, where its
+    neighbours wait for it: the run is the engine's to 1e-9."""
+    faults = [Fault(30, "kill", "sensor/3"), Fault(50, "restart", "sensor/3")]
+    _, s = _cluster_equals_engine(tmp_path, small, SMALL, faults)
+    texts = [e["text"] for e in s["events"]]
+    assert any("rejoined (restarted, as scripted) at tick 50: estimate seeded from sensors [2, 4]" in t
+               for t in texts), texts
