@@ -91,8 +91,10 @@ class Sensor:
         self.alive = rt.tokens.alive({role_name("sensor", j) for j in nbrs})
         self.synced = rt.tokens.ready({role_name("sensor", j) for j in nbrs})   # neighbours not resynchronising
         self.box = Inbox(rt, nbrs, self.alive, syncing=opts.rejoin, synced=self.synced)
-        outages = parse_outages(opts.outages)   # sensors killed and restarted by script: (kill, restart) (I32)
+        paused: set[int] = set()
+        outages = parse_outages(opts.outages, paused)   # killed and restarted, paused and resumed by script (I32)
         own_outage = outages.get(sensor_id)
+        self.pauses = sensor_id in paused   # (it idles and rejoins by itself; killed: a new process does)
         # a restart by script rejoins at exactly its tick, seeded from step r - 1, which its own outage cuts
         self.rejoin_at = own_outage[1] if opts.rejoin and own_outage else None
         self.box.cut_steps = cuts_of(parse_cuts(opts.link_cuts), self.i,   # the run's scripted cuts (I26) ...
@@ -117,6 +119,9 @@ class Sensor:
             rt.release()
             while not box.finished():
                 rt.tick = t
+                if t == self.stop_at and self.pauses:
+                    t, xhat = self._paused_as_scripted(t)
+                    continue
                 if t == self.stop_at:
                     return self._killed_as_scripted(t)
                 present = self._behind_the_clock(t)
@@ -167,6 +172,24 @@ class Sensor:
         rt.event(t, f"killed as scripted: stopped after step {t - 1}; its neighbours leave it out from step {t}",
                  "WARN")
         return EXIT_KILLED_AS_SCRIPTED
+
+    def _paused_as_scripted(self, t: int) -> tuple[int, np.ndarray]:
+        """Its scripted pause at tick t, resumed at r (I32): as a kill, step t - 1 is its last; it idles (process and
+        tokens alive, not `ready`) until the plant is at r, then rejoins as a restarted sensor does."""
+        rt, box = self.rt, self.box
+        if self.sc.L > 0:
+            wait_until(rt, lambda: all(box.heard[j] >= (t + 1, 0) or not box.live(j) for j in self.nbrs),
+                       box.on_message, rt.clock.timeout(t + 1, scale=6))
+        rt.tokens.set_ready(False)
+        rt.health.details["phase"] = "paused"
+        r = self.outages[self.id][1]
+        rt.event(t, f"paused as scripted: stopped after step {t - 1}; rejoins at tick {r}", "WARN")
+        self.stop_at = None
+        if not wait_until(rt, lambda: box.newest >= r or box.finished(), box.on_message, float("inf")) \
+                or box.finished():
+            raise _Stop(f"paused: the run ended before tick {r}")
+        self.box.cut_steps = cuts_of(parse_cuts(rt.opts.link_cuts), self.i, without=self.outages[self.id])
+        return self._rejoin_as_scripted(r)
 
     def _rejoin_as_scripted(self, tau: int) -> tuple[int, np.ndarray]:
         """Its scripted restart at tick tau (I32): xhat(tau) is the mean of the round-0 iterates xbar_{j,0}(tau) of

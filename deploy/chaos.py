@@ -64,7 +64,8 @@ def run_chaos(sc: Scenario, seed: int, faults_per_100: float, out: Path | None, 
     run_id = new_run_id(sc)
     out = out or Path("runs") / f"{run_id}-chaos{seed}"
     out.mkdir(parents=True, exist_ok=True)
-    opts = UpOptions(out=out, faults=faults, hosts=hosts, bound=bound)
+    # (its kills, restarts and pauses stay live: SIGKILL and SIGSTOP at their ticks, the rejoin by wall time)
+    opts = UpOptions(out=out, faults=faults, hosts=hosts, bound=bound, exact_outages=False)
     started = time.perf_counter()
     with contextlib.redirect_stdout(sys.stderr) if as_json else contextlib.nullcontext():
         cluster, outcome, dropped = run_cluster(sc, opts, out, run_id, stop)

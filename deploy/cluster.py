@@ -45,9 +45,9 @@ from tasknet.model.schedule import (
     format_own_losses,
     kills_of,
     loss_schedule,
-    outages_of,
     own_loss_schedule,
     scripted_cuts,
+    scripted_outages,
 )
 from tasknet.model.system import Scenario
 from tasknet.model.validate import run_label
@@ -76,6 +76,7 @@ class UpOptions:
     hosts: Hosts | None = None         # --hosts: emulated hosts, one namespace and router each (deploy/emulation.py)
     relay_telemetry: bool = True       # sensors' Rerun rows over the bus to the recorder (bus/telemetry.py)
     grace_s: float = GRACE_S           # a frozen or cut-off role is waited for this long (deploy/freezes.py)
+    exact_outages: bool = True         # scripted kill/restart, pause/resume pairs at exact steps (I32); False: live
 
     @property
     def uses_tls(self) -> bool:
@@ -233,10 +234,11 @@ class Cluster:
         o = self.opts
         return RunArgs(self.run_dir / "scenario.toml", self.run_id, self.records, o.run, o.deadline_s, o.seed,
                        o.period_s, self.rerun_url, self.credentials, o.bound, relay_telemetry=o.relay_telemetry,
-                       grace_s=o.grace_s, link_cuts=format_cuts(scripted_cuts(o.faults, self.sc.adjacency)),
+                       grace_s=o.grace_s,
+                       link_cuts=format_cuts(scripted_cuts(o.faults, self.sc.adjacency, exact_outages(o, self.sc)[0])),
                        link_losses=format_losses(loss_schedule(o.faults)), kills=format_kills(kills_of(o.faults)),
                        own_losses=format_own_losses(own_loss_schedule(o.faults)),
-                       outages=format_outages(outages_of(o.faults)))
+                       outages=format_outages(*exact_outages(o, self.sc)))
 
     def node_argv(self, role: str, sensor_id: int | None = None, rejoining: bool = False) -> list[str]:
         place = self.placement(f"sensor/{sensor_id}" if role == "sensor" else role, rejoining)
@@ -348,3 +350,7 @@ def reap(children: list[Child], grace_s: float, kill: bool = True) -> list[str]:
     return killed
 
 
+def exact_outages(opts: UpOptions, sc: Scenario) -> tuple[dict[int, tuple[int, int]], set[int]]:
+    """The scripted outages this run's sensors apply at their exact steps, and which are pauses (I32): in lock-step,
+    unless the run keeps them live (`tasknet chaos`: SIGKILL and SIGSTOP at their ticks, the rejoin by wall time)."""
+    return scripted_outages(opts.faults, {int(s) for s in sc.schedule}, opts.exact_outages and opts.period_s is None)

@@ -43,7 +43,7 @@ from tasknet.model.faults import (
     check_node,
 )
 from tasknet.model.membership import membership_report
-from tasknet.model.schedule import is_link_loss, is_own_loss, kills_of, outages_of
+from tasknet.model.schedule import is_link_loss, is_own_loss, kills_of, scripted_outages
 
 log = logging.getLogger("tasknet.control")
 
@@ -61,7 +61,12 @@ class Controller:
         # scripted kills for good: the sensor stops itself once its step before is done (--kills, I29)
         self.scripted_kills = {Fault(k, "kill", f"sensor/{i + 1}") for i, k in kills_of(faults).items()}
         # ... and killed to be restarted: it stops itself the same way, and rejoins at its restart's tick (I32)
-        self.scripted_outages = {Fault(k, "kill", f"sensor/{i + 1}"): r for i, (k, r) in outages_of(faults).items()}
+        outages, paused = scripted_outages(faults, {int(s) for s in cluster.sc.schedule},
+                                           cluster.opts.exact_outages and cluster.opts.period_s is None)
+        self.scripted_outages = {Fault(k, "kill", f"sensor/{i + 1}"): r for i, (k, r) in outages.items()
+                                 if i not in paused}
+        # ... and paused to be resumed: it idles by itself and rejoins at its resume's tick (no SIGSTOP, I32)
+        self.scripted_pauses = {f"sensor/{i + 1}": outages[i] for i in paused}
         self.restart_child = restart
         self.requests: queue.SimpleQueue = queue.SimpleQueue()
         self.queryable = recorder.node.session.declare_queryable(cluster.keys.control(), self.requests.put)
@@ -189,6 +194,9 @@ class Controller:
         return f"killed {fault.node} (pid {pid})"
 
     def _pause(self, fault: Fault) -> str:
+        if self.scripted_pauses.get(fault.node, (None,))[0] == fault.tick and not fault.for_s:
+            return f"paused {fault.node} as scripted: it idles after step {fault.tick - 1}, its neighbours leave it " \
+                   f"out, and it rejoins at tick {self.scripted_pauses[fault.node][1]}"
         pid = self._running(fault)
         _signal(pid, signal.SIGSTOP)
         self.paused.add(fault.node)
@@ -199,6 +207,8 @@ class Controller:
         return f"paused {fault.node} (pid {pid}) for {fault.for_s:g} s"
 
     def _resume(self, fault: Fault) -> str:
+        if self.scripted_pauses.get(fault.node, (None, None))[1] == fault.tick:
+            return f"resumed {fault.node} as scripted: it rejoins at tick {fault.tick}"
         pid = self._running(fault)
         if fault.node not in self.paused:
             raise FaultError(f"resume {fault.node}: it is not paused")

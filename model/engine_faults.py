@@ -77,7 +77,7 @@ class LinkFaults:
         self.alpha = sc.alpha
         self.rounds = sc.L   # (a final is round L's iterate)
         self.kills = kills_of(faults)
-        self.outages = outages_of(faults)   # killed and restarted: (kill, restart) ticks (I32)
+        self.outages = outages_of(faults)   # killed and restarted, paused and resumed: (down, back) ticks (I32)
         self.scheduled = {int(s) for s in sc.schedule}
         for k, f in enumerate(faults):
             refused = _refusal(f, sc, self.kills, self.outages, faults)
@@ -85,8 +85,8 @@ class LinkFaults:
                 raise FaultError(f"faults[{k}].action: {refused}")
         self.events = [f for f in sorted(faults, key=lambda f: f.tick)
                        if f.action in LINK_KINDS or is_link_loss(f) or f.action == "kill"]
-        self.intervals = scripted_cuts(faults, self.adjacency)
-        self._others = scripted_cuts(faults, self.adjacency, outages=False)   # (what a rejoiner's seeds cross)
+        self.intervals = scripted_cuts(faults, self.adjacency, self.outages)
+        self._others = scripted_cuts(faults, self.adjacency)   # (what a rejoiner's seeds cross)
         self.losses = loss_schedule(faults)
         self.own = own_loss_schedule(faults)   # a node's own loss (I30; model/engine_delivery.py what it changes)
         self._own_sensors = [(sensor_index(r.node), r) for r in self.own if r.node.startswith("sensor/")]
@@ -244,18 +244,21 @@ class LinkFaults:
 def _refusal(f: Fault, sc: Scenario, kills: dict[int, int], outages: dict[int, tuple[int, int]],
              faults: Sequence[Fault]) -> str | None:
     """Why the engine does not apply this fault (None: it does, or it only costs time)."""
-    if f.action in ("kill", "restart") and f.node.startswith("sensor/"):
+    if f.action in ("pause", "resume") and f.node.startswith("sensor/") and sensor_index(f.node) not in outages:
+        return f"{f.action} {f.node} is not applied by the engine yet unless a pause (without for_s: that resumes by " \
+               "wall time) is followed by a resume entry: run it with `tasknet up`"
+    if f.action in ("kill", "restart", "pause", "resume") and f.node.startswith("sensor/"):
         i = sensor_index(f.node)
         if i not in kills and i not in outages:
             return f"restart {f.node} of a sensor not killed before by script is not applied by the engine yet"
         if i in outages:
-            k, r = outages[i]
-            if sum(1 for g in faults if g.node == f.node and g.action in ("kill", "restart")) > 2:
-                return f"{f.action} {f.node}: the engine applies one kill and restart of a sensor (then live)"
+            if sum(1 for g in faults if g.node == f.node and g.action in ("kill", "restart", "pause", "resume")) > 2:
+                return f"{f.action} {f.node}: the engine applies one kill and restart, or pause and resume, of a " \
+                       "sensor (then live)"
             if i in {int(s) for s in sc.schedule}:
                 return f"{f.action} {f.node}: the schedule names it, and the center's failover back to it is not in " \
                        "the engine yet"
-            if f.action == "restart":
+            if f.action != "kill":
                 return None
         alive = [j for j in range(sc.n_sensors) if j not in kills and j not in outages]
         if not is_connected(np.asarray(sc.adjacency)[np.ix_(alive, alive)]):

@@ -86,51 +86,73 @@ def kills_of(faults: Sequence[Fault]) -> dict[int, int]:
     return out
 
 
-def outages_of(faults: Sequence[Fault]) -> dict[int, tuple[int, int]]:
-    """Sensors (0-based) killed and then restarted -> (the kill's tick, the restart's tick), the first such pair of
-    each (I32); model/engine_faults.py refuses a sensor with more than one."""
+BACK = {"kill": "restart", "pause": "resume"}   # what takes a sensor down by script, and what brings it back
+
+
+def outages_of(faults: Sequence[Fault], paused: set[int] | None = None) -> dict[int, tuple[int, int]]:
+    """Sensors (0-based) killed and then restarted, or paused (no for_s) and then resumed -> (the tick it went down,
+    the tick it came back), the first such pair of each (I32); `paused` gets the sensors of the pauses.
+    model/engine_faults.py refuses a sensor with more than one."""
     out: dict[int, tuple[int, int]] = {}
-    killed: dict[int, int] = {}
+    down: dict[int, tuple[int, str]] = {}
     for f in sorted(faults, key=lambda f: f.tick):
-        if not f.node.startswith("sensor/") or f.action not in ("kill", "restart"):
+        if not f.node.startswith("sensor/") or f.action not in ("kill", "restart", "pause", "resume"):
             continue
         i = sensor_index(f.node)
-        if f.action == "kill":
-            killed.setdefault(i, f.tick)
-        elif i in killed and i not in out:
-            out[i] = (killed.pop(i), f.tick)
+        if f.action in BACK and not (f.action == "pause" and f.for_s):
+            down.setdefault(i, (f.tick, f.action))
+        elif i in down and BACK[down[i][1]] == f.action and i not in out:
+            start, how = down.pop(i)
+            out[i] = (start, f.tick)
+            if how == "pause" and paused is not None:
+                paused.add(i)
     return out
 
 
-def scripted_cuts(faults: Sequence[Fault], adjacency: np.ndarray, outages: bool = True) -> dict[Edge, Steps]:
+def scripted_outages(faults: Sequence[Fault], scheduled: set[int],
+                     exact: bool = True) -> tuple[dict[int, tuple[int, int]], set[int]]:
+    """The outages a cluster applies at their exact steps, and which are pauses: those of sensors the schedule does
+    not name (`scheduled`, 0-based; the center's failover back to one is not scripted), none unless `exact`."""
+    paused: set[int] = set()
+    outages = {i: o for i, o in outages_of(faults, paused).items() if i not in scheduled} if exact else {}
+    return outages, paused & outages.keys()
+
+
+def scripted_cuts(faults: Sequence[Fault], adjacency: np.ndarray,
+                  outages: dict[int, tuple[int, int]] | None = None) -> dict[Edge, Steps]:
     """The steps each edge is cut in: the scripted cuts and heals, every edge of a sensor killed for good from
-    its kill on (no heal brings those back), and (outages) of a sensor killed and restarted while it is down."""
+    its kill on (no heal brings those back), and of a sensor in `outages` (outages_of: the ones applied at their
+    steps) while it is down."""
     out = {edge: list(steps) for edge, steps in cut_intervals(faults).items()}
-    down = [(i, (k, None)) for i, k in kills_of(faults).items()] + \
-        [(i, interval) for i, interval in (outages_of(faults) if outages else {}).items()]
+    down = [(i, (k, None)) for i, k in kills_of(faults).items()] + list((outages or {}).items())
     for i, interval in down:
         for j in np.flatnonzero(np.asarray(adjacency)[i]):
             out.setdefault(edge_of(i, int(j)), []).append(interval)
     return out
 
 
-def format_outages(outages: dict[int, tuple[int, int]]) -> str:
-    """`j:k:r,...` (1-based sensor, the kill's tick, the restart's tick): what each sensor reads them from."""
-    return ",".join(f"{i + 1}:{k}:{r}" for i, (k, r) in sorted(outages.items()))
+def format_outages(outages: dict[int, tuple[int, int]], paused: set[int] = frozenset()) -> str:
+    """`j:k:r,...` (1-based sensor, the tick it goes down, the tick it comes back; `j:k:r:pause` for a pause): what
+    each sensor reads them from."""
+    return ",".join(f"{i + 1}:{k}:{r}" + (":pause" if i in paused else "") for i, (k, r) in sorted(outages.items()))
 
 
-def parse_outages(spec: str) -> dict[int, tuple[int, int]]:
-    """format_outages' text back, 1-based sensor -> (kill, restart); ValueError naming the part that is not
-    `j:k:r`."""
+def parse_outages(spec: str, paused: set[int] | None = None) -> dict[int, tuple[int, int]]:
+    """format_outages' text back, 1-based sensor -> (down, back), the pauses' sensors (1-based) into `paused`;
+    ValueError naming the part that is not `j:k:r` or `j:k:r:pause`."""
     out: dict[int, tuple[int, int]] = {}
     for part in filter(None, spec.split(",")):
+        fields = part.split(":")
+        pause = len(fields) == 4 and fields[3] == "pause"
         try:
-            j, k, r = (int(v) for v in part.split(":"))
+            j, k, r = (int(v) for v in fields[:3] if len(fields) == 3 or pause)
         except ValueError:
             raise ValueError(f"{part!r} is not j:k:r") from None
         if j < 1 or k < 0 or r <= k or j in out:
             raise ValueError(f"{part!r} is not j:k:r")
         out[j] = (k, r)
+        if pause and paused is not None:
+            paused.add(j)
     return out
 
 

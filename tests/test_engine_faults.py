@@ -101,14 +101,14 @@ def test_the_engine_is_algorithm_2_under_the_realised_network_it_had(small):
 
 
 def test_what_the_engine_does_not_apply_is_refused_naming_the_entry(small):
-    for fault, said in [(Fault(5, "pause", "sensor/3"), "pause sensor/3 is not applied by the engine yet"),
+    for fault, said in [(Fault(5, "pause", "sensor/3"), "pause sensor/3 is not applied by the engine yet unless a pause"),
                         (Fault(5, "kill", "plant"), "kill plant is not applied by the engine yet"),
-                        (Fault(5, "restart", "sensor/3"), "restart sensor/3 is not applied by the engine yet"),
-                        (Fault(5, "resume", "center"), "resume center is not applied by the engine yet")]:
+                        (Fault(5, "restart", "sensor/3"), "restart sensor/3 of a sensor not killed before by script"),
+                        (Fault(5, "pause", "center"), "pause center is not applied by the engine yet")]:
         with pytest.raises(FaultError, match="faults\\[1\\].action: " + said.replace("(", "\\(")):
             LinkFaults(small, [Fault(1, "cut", "sensor/1", peer="sensor/2"), fault])
-    with pytest.raises(FaultError, match="faults\\[0\\].action: kill sensor/3 followed by its restart"):
-        LinkFaults(small, [Fault(5, "kill", "sensor/3"), Fault(9, "restart", "sensor/3")])
+    with pytest.raises(FaultError, match="faults\\[0\\].action: pause sensor/3 is not applied by the engine yet"):
+        LinkFaults(small, [Fault(5, "pause", "sensor/3", for_s=2.0), Fault(9, "resume", "sensor/3")])
     with pytest.raises(FaultError, match="faults\\[0\\].action: kill sensor/1: the sensors killed leave the graph"):
         LinkFaults(small, [Fault(5, "kill", "sensor/1"), Fault(9, "kill", "sensor/4")])   # (2-3 and 5-6 apart)
 
@@ -135,7 +135,7 @@ def test_simulate_with_a_faults_file_applies_it_and_audits_the_network_it_had(tm
     bad.write_text('[[faults]]\ntick = 20\naction = "pause"\nnode = "sensor/1"\n')
     assert main(["simulate", str(SMALL), "--faults", str(bad), "--out", str(tmp_path / "b"), "--no-figures"]) == 2
     err = capsys.readouterr().err
-    assert err.count("\n") == 1 and "faults[0].action: pause sensor/1 is not applied by the engine yet" in err
+    assert err.count("\n") == 1 and "faults[0].action: pause sensor/1 is not applied by the engine yet unless" in err
     assert "run it with `tasknet up`" in err
     assert PAPER.exists()
 
@@ -442,7 +442,7 @@ def test_a_restarted_sensor_is_down_until_its_restart_and_seeded_from_its_neighb
     np.testing.assert_allclose(rep.xhat[50:], res.xhat_first[50:], rtol=0, atol=1e-12)
     for bad, said in [([Fault(9, "restart", "sensor/3")], "restart sensor/3 of a sensor not killed before"),
                       ([Fault(5, "kill", "sensor/2"), Fault(9, "restart", "sensor/2")], "the schedule names it"),
-                      (faults + [Fault(60, "kill", "sensor/3")], "one kill and restart of a sensor")]:
+                      (faults + [Fault(60, "kill", "sensor/3")], "one kill and restart, or pause and resume")]:
         with pytest.raises(FaultError, match=said):
             LinkFaults(small, bad)
 
@@ -457,3 +457,21 @@ def test_a_lockstep_cluster_with_a_scripted_kill_and_restart_equals_the_engine(t
     texts = [e["text"] for e in s["events"]]
     assert any("rejoined (restarted, as scripted) at tick 50: estimate seeded from sensors [2, 4]" in t
                for t in texts), texts
+
+
+@pytest.mark.cluster
+def test_a_lockstep_cluster_with_a_scripted_pause_and_resume_equals_the_engine(tmp_path, small):
+    """Paused at 30 and resumed at 50 by script, sensor 3 idles after step 29 (no SIGSTOP) and rejoins at tick 50
+    exactly as a restarted one does: the engine applies the same outage (I32), and the run is its to 1e-9."""
+    faults = [Fault(30, "pause", "sensor/3"), Fault(50, "resume", "sensor/3")]
+    lf = LinkFaults(small, faults)
+    assert lf.outages == {2: (30, 50)}
+    np.testing.assert_array_equal(simulate(small, runs=1, faults=lf).xhat_first, simulate(
+        small, runs=1, faults=LinkFaults(small, [Fault(30, "kill", "sensor/3"), Fault(50, "restart", "sensor/3")])
+    ).xhat_first)
+    _, s = _cluster_equals_engine(tmp_path, small, SMALL, faults)
+    texts = [e["text"] for e in s["events"]]
+    assert any("paused as scripted: stopped after step 29; rejoins at tick 50" in t for t in texts), texts
+    assert any("rejoined (restarted, as scripted) at tick 50: estimate seeded from sensors [2, 4]" in t
+               for t in texts), texts
+    assert s["lost"] == []
