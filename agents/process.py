@@ -146,7 +146,7 @@ class Sensor:
         as dead in round 0); a restarted sensor rejoins the running cluster instead."""
         rt, clock, on_message = self.rt, self.rt.clock, self.box.on_message
         if self.rejoin_at is not None:
-            return self._rejoin_as_scripted(self.rejoin_at)
+            return self._rejoin_as_scripted(self.rejoin_at, "restarted")
         if self.restarted:
             return self._rejoin("restarted")
         timeout = start_timeout(self.sc.n_sensors)
@@ -189,9 +189,9 @@ class Sensor:
                 or box.finished():
             raise _Stop(f"paused: the run ended before tick {r}")
         self.box.cut_steps = cuts_of(parse_cuts(rt.opts.link_cuts), self.i, without=self.outages[self.id])
-        return self._rejoin_as_scripted(r)
+        return self._rejoin_as_scripted(r, "resumed")
 
-    def _rejoin_as_scripted(self, tau: int) -> tuple[int, np.ndarray]:
+    def _rejoin_as_scripted(self, tau: int, why: str) -> tuple[int, np.ndarray]:
         """Its scripted restart at tick tau (I32): xhat(tau) is the mean of the round-0 iterates xbar_{j,0}(tau) of
         the neighbours computing step tau - 1 over links no other fault cuts (asked of them: they came before this
         process was up), or the initial estimate if none came; then Algorithm 2 from step tau on y(tau), tick(tau).
@@ -219,7 +219,7 @@ class Sensor:
         del box.iterates[(tau, 0)]
         box.resume_at(tau)
         rt.count("rejoins")
-        rt.event(tau, f"rejoined (restarted, as scripted) at tick {tau}: estimate seeded from "
+        rt.event(tau, f"rejoined ({why}, as scripted) at tick {tau}: estimate seeded from "
                       f"{f'sensors {used}' if used else 'the initial estimate'}", "WARN")
         _record(rt, tau, xhat, dev={"seed": reports_seed})
         rt.health.details["phase"] = "running"

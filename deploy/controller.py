@@ -30,6 +30,7 @@ import zenoh
 
 from tasknet.bus import codec
 from tasknet.bus.keys import role_name
+from tasknet.deploy.cluster import exact_outages
 from tasknet.deploy.freezes import Freezes
 from tasknet.model.faults import (
     ACTIONS,
@@ -43,7 +44,7 @@ from tasknet.model.faults import (
     check_node,
 )
 from tasknet.model.membership import membership_report
-from tasknet.model.schedule import is_link_loss, is_own_loss, kills_of, scripted_outages
+from tasknet.model.schedule import is_link_loss, is_own_loss, kills_of
 
 log = logging.getLogger("tasknet.control")
 
@@ -61,8 +62,7 @@ class Controller:
         # scripted kills for good: the sensor stops itself once its step before is done (--kills, I29)
         self.scripted_kills = {Fault(k, "kill", f"sensor/{i + 1}") for i, k in kills_of(faults).items()}
         # ... and killed to be restarted: it stops itself the same way, and rejoins at its restart's tick (I32)
-        outages, paused = scripted_outages(faults, {int(s) for s in cluster.sc.schedule},
-                                           cluster.opts.exact_outages and cluster.opts.period_s is None)
+        outages, paused = exact_outages(cluster.opts, cluster.sc)
         self.scripted_outages = {Fault(k, "kill", f"sensor/{i + 1}"): r for i, (k, r) in outages.items()
                                  if i not in paused}
         # ... and paused to be resumed: it idles by itself and rejoins at its resume's tick (no SIGSTOP, I32)

@@ -250,7 +250,7 @@ def _refusal(f: Fault, sc: Scenario, kills: dict[int, int], outages: dict[int, t
     if f.action in ("kill", "restart", "pause", "resume") and f.node.startswith("sensor/"):
         i = sensor_index(f.node)
         if i not in kills and i not in outages:
-            return f"restart {f.node} of a sensor not killed before by script is not applied by the engine yet"
+            return f"restart {f.node} without a kill before it is not applied by the engine yet (a live restart)"
         if i in outages:
             if sum(1 for g in faults if g.node == f.node and g.action in ("kill", "restart", "pause", "resume")) > 2:
                 return f"{f.action} {f.node}: the engine applies one kill and restart, or pause and resume, of a " \

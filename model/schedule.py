@@ -26,6 +26,7 @@ import numpy as np
 
 from tasknet.model import loss
 from tasknet.model.faults import Fault
+from tasknet.model.graph import is_connected
 
 LINK_KINDS = ("cut", "heal")
 
@@ -109,13 +110,19 @@ def outages_of(faults: Sequence[Fault], paused: set[int] | None = None) -> dict[
     return out
 
 
-def scripted_outages(faults: Sequence[Fault], scheduled: set[int],
+def scripted_outages(faults: Sequence[Fault], scheduled: set[int], adjacency: np.ndarray,
                      exact: bool = True) -> tuple[dict[int, tuple[int, int]], set[int]]:
-    """The outages a cluster applies at their exact steps, and which are pauses: those of sensors the schedule does
-    not name (`scheduled`, 0-based; the center's failover back to one is not scripted), none unless `exact`."""
+    """The outages a cluster applies at their exact steps, and which are pauses: what the engine applies too --
+    those of sensors the schedule does not name (`scheduled`, 0-based: the center's failover back to one is not
+    scripted) whose outage, with the kills for good, leaves the graph in one part -- and none unless `exact`."""
     paused: set[int] = set()
     outages = {i: o for i, o in outages_of(faults, paused).items() if i not in scheduled} if exact else {}
-    return outages, paused & outages.keys()
+    adjacency, kept = np.asarray(adjacency), {}
+    for i, o in sorted(outages.items()):   # (one that would split the graph stays live, a SIGKILL or SIGSTOP)
+        alive = [j for j in range(len(adjacency)) if j not in set(kills_of(faults)) | set(kept) | {i}]
+        if is_connected(adjacency[np.ix_(alive, alive)]):
+            kept[i] = o
+    return kept, paused & kept.keys()
 
 
 def scripted_cuts(faults: Sequence[Fault], adjacency: np.ndarray,
@@ -209,8 +216,18 @@ def cuts_of(intervals: dict[Edge, Steps], i: int, without: tuple[int, int] | Non
     return {j: steps for j, steps in out.items() if steps}
 
 
+class _Steps:
+    """A scripted fault acting over the steps [start, end) (end None: to the end of the run)."""
+
+    start: int
+    end: int | None
+
+    def covers(self, step: int) -> bool:
+        return self.start <= step and (self.end is None or step < self.end)
+
+
 @dataclass(frozen=True)
-class LinkLoss:
+class LinkLoss(_Steps):
     """A scripted loss of the consensus iterates on the link sender -> receiver (I27), 0-based, over steps
     [start, end)."""
 
@@ -219,9 +236,6 @@ class LinkLoss:
     p: float
     start: int
     end: int | None        # None: to the end of the run
-
-    def covers(self, step: int) -> bool:
-        return self.start <= step and (self.end is None or step < self.end)
 
 
 def is_link_loss(f: Fault) -> bool:
@@ -309,7 +323,7 @@ def lost_on_link(rules: Received, t: int, j: int, l: int) -> bool:
 
 
 @dataclass(frozen=True)
-class OwnLoss:
+class OwnLoss(_Steps):
     """A scripted loss of what a node sends (I30): `node` ("sensor/<j>", "plant" or "center") loses each of its
     messages of the emulated network with probability p over steps [start, end) -- a sensor its consensus
     iterates and its final estimates, the plant y_i(t) (with the tick(t) riding on it), the center u(t)."""
@@ -318,9 +332,6 @@ class OwnLoss:
     p: float
     start: int
     end: int | None        # None: to the end of the run
-
-    def covers(self, step: int) -> bool:
-        return self.start <= step and (self.end is None or step < self.end)
 
 
 OWN_LOSS_NODES = ("plant", "center")   # ... and every sensor

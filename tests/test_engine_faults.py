@@ -103,7 +103,7 @@ def test_the_engine_is_algorithm_2_under_the_realised_network_it_had(small):
 def test_what_the_engine_does_not_apply_is_refused_naming_the_entry(small):
     for fault, said in [(Fault(5, "pause", "sensor/3"), "pause sensor/3 is not applied by the engine yet unless a pause"),
                         (Fault(5, "kill", "plant"), "kill plant is not applied by the engine yet"),
-                        (Fault(5, "restart", "sensor/3"), "restart sensor/3 of a sensor not killed before by script"),
+                        (Fault(5, "restart", "sensor/3"), "restart sensor/3 without a kill before it"),
                         (Fault(5, "pause", "center"), "pause center is not applied by the engine yet")]:
         with pytest.raises(FaultError, match="faults\\[1\\].action: " + said.replace("(", "\\(")):
             LinkFaults(small, [Fault(1, "cut", "sensor/1", peer="sensor/2"), fault])
@@ -440,7 +440,7 @@ def test_a_restarted_sensor_is_down_until_its_restart_and_seeded_from_its_neighb
     rep = replay(small, realised, draw_run(small, 0))
     np.testing.assert_allclose(rep.x, res.x[:, 0], rtol=0, atol=1e-12)
     np.testing.assert_allclose(rep.xhat[50:], res.xhat_first[50:], rtol=0, atol=1e-12)
-    for bad, said in [([Fault(9, "restart", "sensor/3")], "restart sensor/3 of a sensor not killed before"),
+    for bad, said in [([Fault(9, "restart", "sensor/3")], "restart sensor/3 without a kill before it"),
                       ([Fault(5, "kill", "sensor/2"), Fault(9, "restart", "sensor/2")], "the schedule names it"),
                       (faults + [Fault(60, "kill", "sensor/3")], "one kill and restart, or pause and resume")]:
         with pytest.raises(FaultError, match=said):
@@ -472,6 +472,6 @@ def test_a_lockstep_cluster_with_a_scripted_pause_and_resume_equals_the_engine(t
     _, s = _cluster_equals_engine(tmp_path, small, SMALL, faults)
     texts = [e["text"] for e in s["events"]]
     assert any("paused as scripted: stopped after step 29; rejoins at tick 50" in t for t in texts), texts
-    assert any("rejoined (restarted, as scripted) at tick 50: estimate seeded from sensors [2, 4]" in t
+    assert any("rejoined (resumed, as scripted) at tick 50: estimate seeded from sensors [2, 4]" in t
                for t in texts), texts
     assert s["lost"] == []

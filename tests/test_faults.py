@@ -123,17 +123,19 @@ def test_membership_changes_are_reported_with_connectivity_and_detectability(pap
     membership = [e for e in events if e["node"] == "launcher" and e["text"].startswith("membership:")]
     texts = [e["text"] for e in membership]
     assert texts[0].startswith("membership: 30/30 sensors live, graph connected, collectively detectable")
-    gone9 = next(e for e in membership if "sensor/9 gone" in e["text"])
-    # (paused at 150: its lease of 1 s, then the 0.3 s settle; up to ~45 ticks at this cluster's speed)
-    assert 150 <= gone9["t"] <= 195 and "29/30 sensors live, graph connected" in gone9["text"]
+    # sensor 9's scripted pause and resume are an exact outage (I32): it idles, tokens kept, and its neighbours
+    # leave it out by the schedule from step 150 -- no liveliness change to report
+    assert not any("sensor/9 gone" in t for t in texts)
     # sensor 12 is a cut vertex of the paper's graph: the survivors are split, and the report says so
     gone12 = next(e for e in membership if "sensor/12 gone" in e["text"])
     # (reported after the 0.3 s settle: up to ~40 ticks at this cluster's speed)
     assert 300 <= gone12["t"] <= 345 and "graph split in 2 parts" in gone12["text"] and gone12["level"] == "WARN"
     assert any("sensor/12 back" in t and "30/30" in t for t in texts)
     # the reactions are events too, on the tick timeline, from the nodes that reacted
-    assert any(e["node"] == "sensor/15" and "neighbour sensor 9 is gone" in e["text"] for e in events)
-    assert any(e["node"] == "sensor/9" and e["text"].startswith("rejoined (fell behind)") for e in events)
+    assert any(e["node"] == "sensor/9" and e["text"].startswith("paused as scripted: stopped after step 149")
+               for e in events)
+    assert any(e["node"] == "sensor/9" and e["text"].startswith("rejoined (resumed, as scripted) at tick 210")
+               for e in events)
     assert any(e["node"] == "sensor/20" and "outgoing messages delayed 20 ms" in e["text"] for e in events)
 
 

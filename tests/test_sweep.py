@@ -121,4 +121,5 @@ def test_a_sweep_refuses_a_fault_the_engine_does_not_apply(tmp_path, capsys):
     bad.write_text('[[faults]]\ntick = 20\naction = "restart"\nnode = "sensor/1"\n')
     assert main(["sweep", str(SMALL), "--vary", "loss=0.1", "--faults", str(bad), "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err
-    assert "restart sensor/1 is not applied by the engine yet" in err and err.count("\n") == 1
+    assert "restart sensor/1 without a kill before it is not applied by the engine yet" in err and \
+        err.count("\n") == 1
