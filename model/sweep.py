@@ -14,6 +14,10 @@ The parameters (`tasknet sweep --vary NAME=V1,V2,...`), each a faults list the e
              with probability p, from tick `at` on (a node's own loss, I30)
     y_loss   p: the plant loses each y_i(t) (and the tick(t) on it) with probability p, from `at` on (I30)
     u_loss   p: the center loses each u(t) with probability p, from `at` on: the plant holds the last (I30)
+    s_kill   1: s(at), the sensor the schedule names for the stage tick `at` falls in, killed for good at `at`;
+             the center fails over (I31); 0: no fault
+    down     d: the first sensor of the kills' permutation paused at `at` and resumed d ticks later, rejoining
+             then (I32; 0: no fault)
 
 Interpretation I28 (docs/interpretations.md) fixes what the names mean.  A point's runs are the Monte Carlo
 runs 0..R-1 of the seed: each its own noise and, under a loss, its own lost
@@ -51,6 +55,8 @@ PARAMETERS = {p.name: p for p in (
     Parameter("s_out", float, "loss of what every scheduled sensor s(t) sends (iterates and finals)", "start"),
     Parameter("y_loss", float, "loss of the plant's y(t) to each sensor", "start"),
     Parameter("u_loss", float, "loss of the center's u(t) to the plant", "start"),
+    Parameter("s_kill", int, "s(t) killed for good (1) or not (0): the center's failover", "last stage"),
+    Parameter("down", int, "ticks a sensor is down, paused and resumed (never s(t))", "last stage"),
 )}
 
 
@@ -80,8 +86,12 @@ def parse_vary(text: str, sc: Scenario) -> tuple[str, list[float | int]]:
         if name == "kills" and value > sc.n_sensors - len({int(s) for s in sc.schedule}):
             raise SweepError(f"--vary kills: {sc.n_sensors - len({int(s) for s in sc.schedule})} sensors are not "
                              f"scheduled, got {raw}")
-        if name == "s_down" and value > sc.horizon:
-            raise SweepError(f"--vary s_down: the run is at most {sc.horizon} ticks, got {raw}")
+        if name == "s_kill" and value > 1:
+            raise SweepError(f"--vary s_kill: 0 or 1, got {raw}")
+        if name == "down" and not killable(sc, sc.seed, 1):
+            raise SweepError("--vary down: every sensor is scheduled or would split the graph")
+        if name in ("s_down", "down") and value > sc.horizon:
+            raise SweepError(f"--vary {name}: the run is at most {sc.horizon} ticks, got {raw}")
         out.append(value)
     if len(set(out)) != len(out):
         raise SweepError(f"--vary {name}: a value is given twice")
@@ -157,6 +167,12 @@ def point_faults(sc: Scenario, point: dict[str, float | int], at: int, seed: int
                                                                                               sc.schedule})]
         elif name in ("y_loss", "u_loss") and value > 0:
             faults.append(Fault(at, "delay", "plant" if name == "y_loss" else "center", loss=float(value)))
+        elif name == "s_kill" and value > 0:
+            faults.append(Fault(at, "kill", f"sensor/{scheduled_at(sc, at) + 1}"))
+        elif name == "down" and value > 0:
+            node = f"sensor/{killable(sc, seed, 1)[0] + 1}"
+            faults += [Fault(at, "pause", node), Fault(at + int(value), "resume", node)] \
+                if at + int(value) < sc.horizon else [Fault(at, "kill", node)]   # (down to the end: for good)
         elif name == "s_down" and value > 0:
             s = scheduled_at(sc, at)
             faults += [Fault(at, "cut", f"sensor/{s + 1}", peer=f"sensor/{int(j) + 1}")

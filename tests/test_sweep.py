@@ -123,3 +123,28 @@ def test_a_sweep_refuses_a_fault_the_engine_does_not_apply(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "restart sensor/1 without a kill before it is not applied by the engine yet" in err and \
         err.count("\n") == 1
+
+
+def test_the_newer_parameters_are_the_faults_they_say(small):
+    """s_out, y_loss, u_loss (a node's own loss, I30), s_kill (the center's failover, I31) and down (a pause and its
+    resume, I32): each point's faults, which the engine applies."""
+    from tasknet.model.engine_faults import LinkFaults
+    from tasknet.model.faults import Fault
+    from tasknet.model.sweep import SweepError, killable, parse_vary, point_faults, scheduled_at
+
+    at = 60
+    s_at, spare = scheduled_at(small, at), killable(small, small.seed, 1)[0]
+    got = point_faults(small, {"s_out": 0.2, "y_loss": 0.1, "u_loss": 0.3, "s_kill": 1, "down": 20}, at, small.seed)
+    assert got == [*(Fault(at, "delay", f"sensor/{int(s) + 1}", loss=0.2) for s in sorted(set(small.schedule))),
+                   Fault(at, "delay", "plant", loss=0.1), Fault(at, "delay", "center", loss=0.3),
+                   Fault(at, "kill", f"sensor/{s_at + 1}"), Fault(at, "pause", f"sensor/{spare + 1}"),
+                   Fault(at + 20, "resume", f"sensor/{spare + 1}")]
+    lf = LinkFaults(small, got[:-2])
+    assert len(lf.own) == 4 and lf.kills == {s_at: at}
+    assert LinkFaults(small, got[-2:]).outages == {spare: (at, at + 20)}   # (with s(t) killed too: the graph splits)
+    assert point_faults(small, {"down": 500}, at, small.seed) == [Fault(at, "kill", f"sensor/{spare + 1}")]
+    assert parse_vary("s_kill=0,1", small) == ("s_kill", [0, 1])
+    with pytest.raises(SweepError, match="--vary s_kill: 0 or 1, got 2"):
+        parse_vary("s_kill=0,2", small)
+    with pytest.raises(SweepError, match="--vary down: the run is at most"):
+        parse_vary("down=10000", small)
