@@ -185,8 +185,8 @@ class Sensor:
         r = self.outages[self.id][1]
         rt.event(t, f"paused as scripted: stopped after step {t - 1}; rejoins at tick {r}", "WARN")
         self.stop_at = None
-        if not wait_until(rt, lambda: box.newest >= r or box.finished(), box.on_message, float("inf")) \
-                or box.finished():
+        if not wait_until(rt, lambda: box.newest >= r or box.finished(), box.on_message, float("inf"),
+                          recover=lambda: [rt.keys.y(self.id, r)]) or box.finished():   # (after a partition: ask)
             raise _Stop(f"paused: the run ended before tick {r}")
         self.box.cut_steps = cuts_of(parse_cuts(rt.opts.link_cuts), self.i, without=self.outages[self.id])
         return self._rejoin_as_scripted(r, "resumed")
@@ -218,6 +218,8 @@ class Sensor:
         self.reports.seeded(tau, reports_seed, box.cones_of(tau, 0, used) if used else [])
         del box.iterates[(tau, 0)]
         box.resume_at(tau)
+        # it waits for its neighbours from step tau by the script too: after a partition their tokens come back late
+        box.back_at.update({j: tau for j in self.nbrs if self._computes(j, tau) and j not in box.back_at})
         rt.count("rejoins")
         rt.event(tau, f"rejoined ({why}, as scripted) at tick {tau}: estimate seeded from "
                       f"{f'sensors {used}' if used else 'the initial estimate'}", "WARN")

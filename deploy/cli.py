@@ -206,7 +206,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     from tasknet.deploy.cli_bounds import check_bound
 
     check_bound(sc, args.bound)
-    faults = _engine_faults(sc, args.faults)
+    faults = _engine_faults(sc, args.faults, args.hosts)
     check_engine_bound(args.bound or sc.bound_kind, faults is not None)
     out = _out_dir(args.out, sc.name)
     bar = _Progress(f"simulate {sc.name} x{runs}")
@@ -264,9 +264,11 @@ def cmd_chaos(args: argparse.Namespace) -> int:
     return run_chaos(sc, args.seed, args.rate, out, StopFlag(), hosts, args.json, args.bound)
 
 
-def _engine_faults(sc, path: str | None):
-    """The scenario's [[faults]] and a --faults FILE's, as the engine applies them (model/engine_faults.py); None
-    when there are none."""
+def _engine_faults(sc, path: str | None, hosts: str | None = None):
+    """The scenario's [[faults]] and a --faults FILE's, as the engine applies them (model/engine_faults.py), with
+    the nodes placed on --hosts N|FILE for partitions (only the placement: no namespace is made); None when there
+    are none."""
+    from tasknet.deploy.hosts import HostsError, hosts_option
     from tasknet.model.engine_faults import LinkFaults
     from tasknet.model.faults import FaultError
 
@@ -275,7 +277,13 @@ def _engine_faults(sc, path: str | None):
         return None
     _check_links(sc, faults)
     try:
-        engine = LinkFaults(sc, faults)
+        placed = hosts_option(hosts, sc) if hosts is not None else None
+        for host in sorted({f.host for f in faults if f.host} if placed else ()):
+            placed.check_host(host)
+    except HostsError as exc:
+        raise CliError(str(exc)) from None
+    try:
+        engine = LinkFaults(sc, faults, placed.where if placed else None)
     except FaultError as exc:
         raise CliError(f"{path or sc.source}: {exc}") from None
     return engine if engine.any else None
@@ -460,6 +468,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-figures", action="store_true", help="skip drawing figures")
     p.add_argument("--faults", help="faults file: its link cuts and heals applied at their ticks in every run "
                                     "(the scenario's own [[faults]] too)")
+    p.add_argument("--hosts", help="the nodes placed as `up --hosts N|FILE` places them, for a faults file's "
+                                   "partitions (no namespace is made)")
     p.set_defaults(func=cmd_simulate)
 
     p = sub.add_parser("up", help="run a local cluster: router, plant, center and N sensors as processes")

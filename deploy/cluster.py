@@ -351,7 +351,8 @@ def reap(children: list[Child], grace_s: float, kill: bool = True) -> list[str]:
 
 
 def exact_outages(opts: UpOptions, sc: Scenario) -> tuple[dict[int, tuple[int, int]], set[int]]:
-    """The scripted outages this run's sensors apply at their exact steps, and which are pauses (I32): in lock-step,
-    unless the run keeps them live (`tasknet chaos`: SIGKILL and SIGSTOP at their ticks, the rejoin by wall time)."""
+    """The scripted outages this run's sensors apply at their exact steps, and which idle meanwhile (I32, I33): in
+    lock-step, unless the run keeps them live (`tasknet chaos`: SIGKILL and SIGSTOP at their ticks, the rejoin by
+    wall time)."""
     return scripted_outages(opts.faults, {int(s) for s in sc.schedule}, sc.adjacency,
-                            opts.exact_outages and opts.period_s is None)
+                            opts.exact_outages and opts.period_s is None, opts.hosts.where if opts.hosts else None)

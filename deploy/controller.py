@@ -49,6 +49,7 @@ from tasknet.model.schedule import is_link_loss, is_own_loss, kills_of
 log = logging.getLogger("tasknet.control")
 
 STATUS = "status"
+PARTITION_WAIT_S = 15.0   # an exact partition waits at most this long for its host's sensors to idle
 
 
 class Controller:
@@ -67,6 +68,14 @@ class Controller:
                                  if i not in paused}
         # ... and paused to be resumed: it idles by itself and rejoins at its resume's tick (no SIGSTOP, I32)
         self.scripted_pauses = {f"sensor/{i + 1}": outages[i] for i in paused}
+        # a host partitioned and reconnected by script: its sensors idle from the partition's step and rejoin at the
+        # reconnect's; its links go down only once they idle (I33)
+        hosts = cluster.opts.hosts
+        self.exact_partitions = {} if hosts is None else {
+            f.host: sensors for f in faults if f.action == "partition"
+            if (sensors := [n for n in hosts.nodes_on(f.host) if n.startswith("sensor/")])
+            and all(int(n[7:]) - 1 in paused and outages[int(n[7:]) - 1][0] == f.tick for n in sensors)}
+        self._deferred_since: float | None = None
         self.restart_child = restart
         self.requests: queue.SimpleQueue = queue.SimpleQueue()
         self.queryable = recorder.node.session.declare_queryable(cluster.keys.control(), self.requests.put)
@@ -100,6 +109,8 @@ class Controller:
                 if child is not None and child.alive():
                     _signal(child.proc.pid, signal.SIGCONT)
         while self.pending and self.rec.last_tick >= self.pending[0].tick:
+            if self._held_back(self.pending[0], now):
+                break
             fault = self.pending.pop(0)
             try:
                 self.apply(fault, f"scripted for tick {fault.tick}")
@@ -111,6 +122,20 @@ class Controller:
             except queue.Empty:
                 return
             self._answer(query)
+
+    def _held_back(self, fault: Fault, now: float) -> bool:
+        """An exact partition waits until its host's sensors idle (their step before it done, I33), so cutting their
+        links changes nothing they compute; at most PARTITION_WAIT_S."""
+        sensors = self.exact_partitions.get(fault.host) if fault.action == "partition" else None
+        if not sensors:
+            return False
+        if self._deferred_since is None:
+            self._deferred_since = now
+        idle = all(self.rec.health.get(n, {}).get("stats", {}).get("phase") == "paused" for n in sensors)
+        if idle or now - self._deferred_since > PARTITION_WAIT_S:
+            self._deferred_since = None
+            return False
+        return True
 
     def _answer(self, query: zenoh.Query) -> None:
         try:

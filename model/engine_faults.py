@@ -33,10 +33,15 @@ center (final_lost), the plant's y(t) with the tick(t) on it (y_lost), the cente
 the sensors and the plant do then is model/engine_delivery.py.  Every role is given the schedule (`--own-losses`)
 and loses the same messages at the same steps (bus/impair.py).
 
+A sensor's outage by script (I32): a kill and its restart, a pause (no for_s) and its resume, or a partition of its
+host and the host's reconnect (I33, given the placement): it computes no step from the outage's tick k to r - 2 and
+is seeded in step r - 1 with the mean of the round-0 iterates it receives (seeds()); dead() and rejoining() say
+when.  The cluster's sensors are given the same outages (`--outages`) and rejoin at exactly r.
+
 What only costs time in lock-step is accepted as nothing to apply: a delay without loss (lock-step waits for
 every message) and a freeze (within the grace it only costs time; the cluster shows it equal to the engine,
-tests/test_whole_system.py).  Every other kind is refused in one line for now: pauses, restarts and kills of the
-plant or the center change who steps in ways the engine does not model yet.
+tests/test_whole_system.py).  Every other kind is refused in one line for now: pauses by wall time, and kills and
+pauses of the plant or the center, change who steps in ways the engine does not model yet.
 """
 
 from __future__ import annotations
@@ -72,15 +77,18 @@ class LinkFaults:
     """The network each step has under a fault schedule: the graph its cuts left (one consensus matrix for every
     run), and in each round the iterates its losses let through (one per run, once bound to the runs)."""
 
-    def __init__(self, sc: Scenario, faults: Sequence[Fault]) -> None:
+    def __init__(self, sc: Scenario, faults: Sequence[Fault], where: dict[str, str] | None = None) -> None:
+        """where: node -> emulated host (`--hosts`), for partitions (I33)."""
         self.adjacency = np.asarray(sc.adjacency, dtype=float)
         self.alpha = sc.alpha
         self.rounds = sc.L   # (a final is round L's iterate)
         self.kills = kills_of(faults)
-        self.outages = outages_of(faults)   # killed and restarted, paused and resumed: (down, back) ticks (I32)
+        # killed and restarted, paused and resumed, partitioned and reconnected: (down, back) ticks (I32, I33)
+        self.outages = outages_of(faults, None, where)
         self.scheduled = {int(s) for s in sc.schedule}
         for k, f in enumerate(faults):
-            refused = _refusal(f, sc, self.kills, self.outages, faults)
+            refused = _host_refusal(f, sc, faults, where) if f.host else \
+                _refusal(f, sc, self.kills, self.outages, faults)
             if refused:
                 raise FaultError(f"faults[{k}].action: {refused}")
         self.events = [f for f in sorted(faults, key=lambda f: f.tick)
@@ -239,6 +247,31 @@ class LinkFaults:
             self._step_received = ((t, rounds), [self.received(t, l) for l in range(rounds)])
         got = self._step_received[1]
         return tuple(tuple(j for j in neighbours if got[l][run, i, j]) for l in range(rounds))
+
+
+def _host_refusal(f: Fault, sc: Scenario, faults: Sequence[Fault], where: dict[str, str] | None) -> str | None:
+    """Why the engine does not apply this partition or reconnect of a host (None: it does, I33)."""
+    if where is None:
+        return f"{f.action} {f.host}: the engine needs the run's hosts (--hosts N|FILE) to know whose links go down"
+    on = [n for n, h in where.items() if h == f.host]
+    if "plant" in on or "center" in on:
+        return f"{f.action} {f.host}: it holds {' and '.join(n for n in on if n in ('plant', 'center'))}, " \
+               "which the engine does not take out"
+    sensors = {sensor_index(n) for n in on if n.startswith("sensor/")}
+    if sensors & {int(s) for s in sc.schedule}:
+        return f"{f.action} {f.host}: it holds a sensor the schedule names, and the center's failover back to it is " \
+               "not in the engine yet"
+    own = outages_of([g for g in faults if g.host == f.host], None, where)
+    if not own:
+        return f"{f.action} {f.host}: a partition is applied until its reconnect (none follows)"
+    outages = outages_of(faults, None, where)
+    if any(outages.get(i) != own.get(i) for i in sensors):
+        return f"{f.action} {f.host}: its sensors have another outage (a kill, a pause) the engine would overlay"
+    alive = [j for j in range(sc.n_sensors) if j not in sensors and j not in kills_of(faults)]
+    if not is_connected(np.asarray(sc.adjacency)[np.ix_(alive, alive)]):
+        return f"{f.action} {f.host}: the rest of the graph would be in parts, and the center would read another " \
+               "part (I22)"
+    return None
 
 
 def _refusal(f: Fault, sc: Scenario, kills: dict[int, int], outages: dict[int, tuple[int, int]],

@@ -90,9 +90,27 @@ def kills_of(faults: Sequence[Fault]) -> dict[int, int]:
 BACK = {"kill": "restart", "pause": "resume"}   # what takes a sensor down by script, and what brings it back
 
 
-def outages_of(faults: Sequence[Fault], paused: set[int] | None = None) -> dict[int, tuple[int, int]]:
-    """Sensors (0-based) killed and then restarted, or paused (no for_s) and then resumed -> (the tick it went down,
-    the tick it came back), the first such pair of each (I32); `paused` gets the sensors of the pauses.
+def partition_outages(faults: Sequence[Fault], where: dict[str, str] | None) -> dict[int, tuple[int, int]]:
+    """The sensors (0-based) of a host partitioned and then reconnected -> (the partition's tick, the reconnect's),
+    the first such pair of each host (I33); where: node -> host (none: no host, no partition)."""
+    out: dict[int, tuple[int, int]] = {}
+    down: dict[str, int] = {}
+    for f in sorted(faults, key=lambda f: f.tick):
+        if f.action == "partition":
+            down.setdefault(f.host, f.tick)
+        elif f.action == "reconnect" and f.host in down:
+            k = down.pop(f.host)
+            for node, host in (where or {}).items():
+                if host == f.host and node.startswith("sensor/"):
+                    out.setdefault(sensor_index(node), (k, f.tick))
+    return out
+
+
+def outages_of(faults: Sequence[Fault], paused: set[int] | None = None,
+               where: dict[str, str] | None = None) -> dict[int, tuple[int, int]]:
+    """Sensors (0-based) killed and then restarted, or paused (no for_s) and then resumed, or on a host partitioned
+    and then reconnected (where: node -> host) -> (the tick it went down, the tick it came back), the first such
+    pair of each (I32, I33); `paused` gets the sensors that idle meanwhile (a pause, a partition).
     model/engine_faults.py refuses a sensor with more than one."""
     out: dict[int, tuple[int, int]] = {}
     down: dict[int, tuple[int, str]] = {}
@@ -107,21 +125,35 @@ def outages_of(faults: Sequence[Fault], paused: set[int] | None = None) -> dict[
             out[i] = (start, f.tick)
             if how == "pause" and paused is not None:
                 paused.add(i)
+    for i, o in partition_outages(faults, where).items():
+        if i not in out:
+            out[i] = o
+            if paused is not None:
+                paused.add(i)
     return out
 
 
-def scripted_outages(faults: Sequence[Fault], scheduled: set[int], adjacency: np.ndarray,
-                     exact: bool = True) -> tuple[dict[int, tuple[int, int]], set[int]]:
-    """The outages a cluster applies at their exact steps, and which are pauses: what the engine applies too --
-    those of sensors the schedule does not name (`scheduled`, 0-based: the center's failover back to one is not
-    scripted) whose outage, with the kills for good, leaves the graph in one part -- and none unless `exact`."""
+def scripted_outages(faults: Sequence[Fault], scheduled: set[int], adjacency: np.ndarray, exact: bool = True,
+                     where: dict[str, str] | None = None) -> tuple[dict[int, tuple[int, int]], set[int]]:
+    """The outages a cluster applies at their exact steps, and which idle meanwhile: what the engine applies too --
+    a sensor's, or a partitioned host's sensors' together, if none is named by the schedule (`scheduled`, 0-based:
+    the center's failover back to one is not scripted), the host holds neither the plant nor the center, and the
+    outage, with the kills for good and the outages kept before, leaves the graph in one part (else it stays live:
+    a SIGKILL, a SIGSTOP, a partition by wall time) -- and none unless `exact`."""
     paused: set[int] = set()
-    outages = {i: o for i, o in outages_of(faults, paused).items() if i not in scheduled} if exact else {}
-    adjacency, kept = np.asarray(adjacency), {}
-    for i, o in sorted(outages.items()):   # (one that would split the graph stays live, a SIGKILL or SIGSTOP)
-        alive = [j for j in range(len(adjacency)) if j not in set(kills_of(faults)) | set(kept) | {i}]
-        if is_connected(adjacency[np.ix_(alive, alive)]):
-            kept[i] = o
+    outages = outages_of(faults, paused, where) if exact else {}
+    partitioned = partition_outages(faults, where)
+    units = [[i] for i in sorted(outages) if i not in partitioned]
+    for host in sorted({f.host for f in faults if f.action == "partition"}):
+        on = [n for n, h in (where or {}).items() if h == host]
+        if "plant" not in on and "center" not in on:
+            units.append(sorted(sensor_index(n) for n in on if n.startswith("sensor/")
+                                and sensor_index(n) in partitioned and sensor_index(n) in outages))
+    adjacency, kept, gone = np.asarray(adjacency), {}, set(kills_of(faults))
+    for unit in units:
+        alive = [j for j in range(len(adjacency)) if j not in gone | set(kept) | set(unit)]
+        if unit and not set(unit) & scheduled and is_connected(adjacency[np.ix_(alive, alive)]):
+            kept.update({i: outages[i] for i in unit})
     return kept, paused & kept.keys()
 
 

@@ -475,3 +475,25 @@ def test_a_lockstep_cluster_with_a_scripted_pause_and_resume_equals_the_engine(t
     assert any("rejoined (resumed, as scripted) at tick 50: estimate seeded from sensors [2, 4]" in t
                for t in texts), texts
     assert s["lost"] == []
+
+
+# ------------------------------------------------------------------ a partition of a host (I33)
+
+ALONE_ON_H2 = {"plant": "h1", "center": "h1", **{f"sensor/{i}": "h1" for i in (1, 2, 4, 5, 6)}, "sensor/3": "h2"}
+
+
+def test_a_partitioned_host_s_sensors_are_out_until_its_reconnect(small):
+    """A partition of h2 at 30 and its reconnect at 50 is an outage of its sensors (I33), as a pause and resume
+    of each; without the placement, of a host with the plant, of one with a scheduled sensor it is refused."""
+    part = [Fault(30, "partition", "", host="h2"), Fault(50, "reconnect", "", host="h2")]
+    lf = LinkFaults(small, part, ALONE_ON_H2)
+    assert lf.outages == {2: (30, 50)}
+    paused = LinkFaults(small, [Fault(30, "pause", "sensor/3"), Fault(50, "resume", "sensor/3")])
+    np.testing.assert_array_equal(simulate(small, runs=2, faults=lf).x, simulate(small, runs=2, faults=paused).x)
+    for where, said in [(None, "the engine needs the run's hosts"),
+                        ({**ALONE_ON_H2, "plant": "h2"}, "it holds plant"),
+                        ({**ALONE_ON_H2, "sensor/2": "h2"}, "it holds a sensor the schedule names")]:
+        with pytest.raises(FaultError, match="faults\\[0\\].action: partition h2: " + said):
+            LinkFaults(small, part, where)
+    with pytest.raises(FaultError, match="a partition is applied until its reconnect"):
+        LinkFaults(small, part[:1], ALONE_ON_H2)

@@ -416,3 +416,30 @@ def test_a_lossy_host_link_costs_messages_never_nodes(tmp_path, loss):
     sound = got["certificate"]["realised"]
     assert sound["chi_violations"] == 0 and sound["uncertified_ticks"] == 0 and got["certificate"]["unsafe_switches"] == 0
     assert got["errors"]["estimation_final"] < 0.05
+
+
+@needs_netns
+@pytest.mark.cluster
+def test_a_scripted_partition_of_a_host_equals_the_engine(tmp_path, small):
+    """h2 holds sensor 3 alone; partitioned at 30 and reconnected at 60 by script (I33), its sensor idles from step
+    30 -- its links go down only then -- and rejoins at tick 60 from its neighbours' iterates, asked for over the
+    links come back: the lock-step run is the engine's with the same placement to 1e-9."""
+    from tasknet.model.engine_faults import LinkFaults
+    from tasknet.model.faults import Fault, faults_toml
+
+    hosts = tmp_path / "h.toml"
+    hosts.write_text('[[hosts]]\nname = "h1"\nnodes = ["plant", "center", "sensor/1", "sensor/2", "sensor/4", '
+                     '"sensor/5", "sensor/6"]\n[[hosts]]\nname = "h2"\nnodes = ["sensor/3"]\n')
+    faults = [Fault(30, "partition", "", host="h2"), Fault(60, "reconnect", "", host="h2")]
+    path = tmp_path / "p.toml"
+    path.write_text(faults_toml(faults))
+    out = tmp_path / "run"
+    proc = run_up(SMALL, out, "--hosts", str(hosts), "--faults", str(path), timeout=400)
+    assert proc.returncode == 0, proc.stderr
+    where = json.loads((out / "run.json").read_text())["hosts"]["where"]
+    assert where["sensor/3"] == "h2"
+    ref = assert_matches_engine(out, small, 0, faults=LinkFaults(small, faults, where))
+    assert np.isnan(ref.xhat_first[31:60, 2]).all()
+    texts = [(e["node"], e["text"]) for e in summary(out)["events"]]
+    assert any(n == "sensor/3" and t.startswith("rejoined (resumed, as scripted) at tick 60") for n, t in texts), texts
+    assert any("partitioned h2" in t for _, t in texts) and any("reconnected h2" in t for _, t in texts)
