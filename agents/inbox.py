@@ -188,8 +188,8 @@ class Inbox:
         """Whether neighbour j's iterates for xhat(tick) are waited for."""
         if self.cut_steps and self._cut(j, tick):
             return False   # (a scripted cut: not a going, nothing to readmit after it)
-        if self.back_at and tick - 1 >= self.back_at.get(j, 1 << 30):
-            return True    # (back by script: its tokens come and go with its restart)
+        if self.back_at and tick - 1 >= self.back_at.get(j, 1 << 30) and self._back_by_script(j):
+            return True    # (its tokens come and go with its restart, or its host's reconnect)
         if not self.live(j):
             if self.admitted[j] is not None:
                 self.admitted[j] = None
@@ -198,6 +198,17 @@ class Inbox:
             return False
         since = self.admitted[j]
         return since is not None and tick >= since
+
+    def _back_by_script(self, j: int) -> bool:
+        """Neighbour j, back from a scripted outage (I32, I33), is waited for from its step on until its tokens and
+        an iterate of it say it is back; from then on the usual rule holds (a later going of it leaves it out)."""
+        back = self.back_at[j]
+        if not (self.live(j) and self.heard[j] >= (back + 1, 0)):
+            return True
+        del self.back_at[j]
+        if self.admitted[j] is None:
+            self.admitted[j] = back + 1
+        return False
 
     def _cut(self, j: int, tick: int) -> bool:
         """Whether the run's scripted cuts drop neighbour j's iterates for xhat(tick) (step tick - 1)."""
