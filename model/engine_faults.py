@@ -40,8 +40,9 @@ when.  The cluster's sensors are given the same outages (`--outages`) and rejoin
 
 What only costs time in lock-step is accepted as nothing to apply: a delay without loss (lock-step waits for
 every message) and a freeze (within the grace it only costs time; the cluster shows it equal to the engine,
-tests/test_whole_system.py).  Every other kind is refused in one line for now: pauses by wall time, and kills and
-pauses of the plant or the center, change who steps in ways the engine does not model yet.
+tests/test_whole_system.py), and so does a pause of the plant or the center (no tick passes meanwhile).  Every other
+kind is refused in one line for now: a sensor's pause by wall time and kills of the plant or the center change who
+steps in ways the engine does not model yet.
 """
 
 from __future__ import annotations
@@ -277,6 +278,8 @@ def _host_refusal(f: Fault, sc: Scenario, faults: Sequence[Fault], where: dict[s
 def _refusal(f: Fault, sc: Scenario, kills: dict[int, int], outages: dict[int, tuple[int, int]],
              faults: Sequence[Fault]) -> str | None:
     """Why the engine does not apply this fault (None: it does, or it only costs time)."""
+    if f.action in ("pause", "resume") and f.node in ("plant", "center"):
+        return None   # (lock-step: no tick passes while either is paused, so it only costs time)
     if f.action in ("pause", "resume") and f.node.startswith("sensor/") and sensor_index(f.node) not in outages:
         return f"{f.action} {f.node} is not applied by the engine yet unless a pause (without for_s: that resumes by " \
                "wall time) is followed by a resume entry: run it with `tasknet up`"

@@ -104,7 +104,7 @@ def test_what_the_engine_does_not_apply_is_refused_naming_the_entry(small):
     for fault, said in [(Fault(5, "pause", "sensor/3"), "pause sensor/3 is not applied by the engine yet unless a pause"),
                         (Fault(5, "kill", "plant"), "kill plant is not applied by the engine yet"),
                         (Fault(5, "restart", "sensor/3"), "restart sensor/3 without a kill before it"),
-                        (Fault(5, "pause", "center"), "pause center is not applied by the engine yet")]:
+                        (Fault(5, "kill", "center"), "kill center is not applied by the engine yet")]:
         with pytest.raises(FaultError, match="faults\\[1\\].action: " + said.replace("(", "\\(")):
             LinkFaults(small, [Fault(1, "cut", "sensor/1", peer="sensor/2"), fault])
     with pytest.raises(FaultError, match="faults\\[0\\].action: pause sensor/3 is not applied by the engine yet"):
@@ -497,3 +497,11 @@ def test_a_partitioned_host_s_sensors_are_out_until_its_reconnect(small):
             LinkFaults(small, part, where)
     with pytest.raises(FaultError, match="a partition is applied until its reconnect"):
         LinkFaults(small, part[:1], ALONE_ON_H2)
+
+
+def test_a_pause_of_the_plant_or_the_center_only_costs_time_in_the_engine(small):
+    """In lock-step no tick passes while the plant or the center is paused (tests/test_whole_system.py shows the
+    cluster equal to the fault-free engine): the engine accepts it as nothing to apply."""
+    for node in ("plant", "center"):
+        lf = LinkFaults(small, [Fault(20, "pause", node, for_s=2.0), Fault(40, "pause", node), Fault(41, "resume", node)])
+        assert not lf.any
