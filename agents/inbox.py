@@ -105,7 +105,7 @@ class Inbox:
                 return
             if msg.t <= hi + 1:   # (one from further ahead than a neighbour can be proves nothing)
                 self.heard[j] = max(self.heard[j], (msg.t, msg.l))
-            if self.cut_steps and self._cut(j, msg.t):
+            if self.cut_steps and self.is_cut(j, msg.t):
                 rt.count("cut_dropped")   # (heard: where it is, e.g. for a sensor stopping at its kill)
                 return
             if msg.l >= rt.sc.L:
@@ -186,7 +186,7 @@ class Inbox:
 
     def expected(self, j: int, tick: int) -> bool:
         """Whether neighbour j's iterates for xhat(tick) are waited for."""
-        if self.cut_steps and self._cut(j, tick):
+        if self.cut_steps and self.is_cut(j, tick):
             return False   # (a scripted cut: not a going, nothing to readmit after it)
         if self.back_at and tick - 1 >= self.back_at.get(j, 1 << 30) and self._back_by_script(j):
             return True    # (its tokens come and go with its restart, or its host's reconnect)
@@ -210,7 +210,7 @@ class Inbox:
             self.admitted[j] = back + 1
         return False
 
-    def _cut(self, j: int, tick: int) -> bool:
+    def is_cut(self, j: int, tick: int) -> bool:
         """Whether the run's scripted cuts drop neighbour j's iterates for xhat(tick) (step tick - 1)."""
         steps = self.cut_steps.get(j)
         return steps is not None and is_cut(steps, tick - 1)

@@ -17,20 +17,20 @@ lambda_max(L) above 2/alpha, so the round stays stable); a neighbour whose token
 keeps the last one.  In lock-step a message lost by a loss fault comes as its null message (bus/impair.py)
 and counts as missing at once.  A restarted sensor, or one that was paused while the run went on,
 rejoins: it takes tick and eta from the tick(t) its y(t) carries and seeds its estimate with the mean of its
-neighbours' latest iterates (_rejoin).
+neighbours' latest iterates (agents/rejoin.py).
 
 The loop (Sensor.run) feeds Algorithm 2's step (Sensor.step, its rounds in Sensor._consensus); beside it the named
-parts: the start (Sensor._start), the rejoin (_rejoin, _seed), the realtime skip (_Skips), the inbox with its
-express lane and asking again (agents/inbox.py) and the reports for the certificate (agents/reports.py).
+parts: the start (Sensor._start), the scripted kill and pause (_killed_as_scripted, _paused_as_scripted), the
+rejoins and the realtime skip (agents/rejoin.py), the inbox with its express lane and asking again
+(agents/inbox.py) and the reports for the certificate (agents/reports.py).
 """
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 
 from tasknet.agents.inbox import Inbox
+from tasknet.agents.rejoin import Predictor, Skips, record, rejoin, rejoin_as_scripted
 from tasknet.agents.reports import StepReports
 from tasknet.bus import codec, entities
 from tasknet.bus.clock import SENSOR_SPAN, WARM_UP_S, beacon_at
@@ -49,13 +49,8 @@ from tasknet.model.reference import ReferenceTable
 from tasknet.model.schedule import cuts_of, losses_into, parse_cuts, parse_kills, parse_losses, parse_outages
 from tasknet.model.system import Scenario
 
-REJOIN_TIMEOUT_S = 60.0   # lock-step only: in realtime a sensor never gives up while the run goes on
 SKIP_LAG = 2              # realtime: this many ticks behind the wall clock, skip to the present
-SKIP_EVENT_S = 1.0        # at most one skip event a second (overload skips many times)
-SEED_GRACE_S = 0.2    # after the first usable tick, how long to wait for more neighbours' iterates
-SEED_ALONE_S = 1.0    # rejoining with no neighbour in sync this long: seed from the sensor's own estimate
-OWN_SEED_MAX_TICKS = 50   # ... if it is at most this many ticks old (open-loop prediction error grows with it)
-SETTLE_S = 0.3        # a rejoining sensor first lets stale queued messages pass
+OWN_SEED_MAX_TICKS = 50   # fell behind: seed from its own estimate if it is at most this many ticks old
 
 
 class _Stop(Exception):
@@ -109,7 +104,7 @@ class Sensor:
         self.reports = StepReports(rt, sensor_id, nbrs, sc.L)   # what the center's certificate needs (I24)
         self.degree_max = len(nbrs)
         self.last_tick: dict | None = None   # the newest decision known (a lost tick(t) steps on it)
-        self.skips = _Skips(rt)
+        self.skips = Skips(rt)
         _rehearse(rt, sc, self.table, self.update, sensor_id, nbrs)
 
     def run(self) -> int:
@@ -158,7 +153,7 @@ class Sensor:
         if not wait_until(rt, self._started, on_message, timeout):
             raise _Stop("no tick 0")
         xhat = np.array(self.sc.initial_estimate, dtype=float)
-        _record(rt, 0, xhat)
+        record(rt, 0, xhat)
         return 0, xhat
 
     def _killed_as_scripted(self, t: int) -> int:
@@ -192,41 +187,11 @@ class Sensor:
         return self._rejoin_as_scripted(r, "resumed")
 
     def _rejoin_as_scripted(self, tau: int, why: str) -> tuple[int, np.ndarray]:
-        """Its scripted restart at tick tau (I32): xhat(tau) is the mean of the round-0 iterates xbar_{j,0}(tau) of
-        the neighbours computing step tau - 1 over links no other fault cuts (asked of them: they came before this
-        process was up), or the initial estimate if none came; then Algorithm 2 from step tau on y(tau), tick(tau).
-        The neighbours left it out in steps kill .. tau - 1 and wait for it from step tau, whatever its tokens."""
-        rt, box, sc, keys = self.rt, self.box, self.sc, self.rt.keys
-        rt.health.details["phase"] = "rejoining"
-        rt.tokens.set_ready(False)
-        box.start_sync()
-        seeds = [j for j in self.nbrs if self._computes(j, tau - 1) and not box._cut(j, tau)] if sc.L else []
-        got = box.iterates.setdefault((tau, 0), {})
-
-        def missing() -> list[str]:
-            return ([keys.y(self.id, tau)] if tau not in box.y else []) + \
-                [keys.est(j, tau, 0) for j in seeds if j not in got]
-
-        for key in missing():
-            rt.node.ask(key)
-        if not wait_until(rt, lambda: not missing() or box.finished(), box.on_message,
-                          rt.clock.timeout(tau + 1, scale=6), recover=missing) or box.finished():
+        """Its scripted restart or resume at tick tau (I32, I33): agents/rejoin.rejoin_as_scripted."""
+        start = rejoin_as_scripted(self.rt, self.sc, self.box, self.nbrs, self.reports, tau, why, self._computes)
+        if start is None:
             raise _Stop(f"could not rejoin at tick {tau}")
-        used = sorted(j for j in seeds if got[j] is not None)
-        xhat = np.mean([got[j] for j in used], axis=0) if used else np.array(sc.initial_estimate, dtype=float)
-        reports_seed = used if used else "initial"
-        self.reports.seeded(tau, reports_seed, box.cones_of(tau, 0, used) if used else [])
-        del box.iterates[(tau, 0)]
-        box.resume_at(tau)
-        # it waits for its neighbours from step tau by the script too: after a partition their tokens come back late
-        box.back_at.update({j: tau for j in self.nbrs if self._computes(j, tau) and j not in box.back_at})
-        rt.count("rejoins")
-        rt.event(tau, f"rejoined ({why}, as scripted) at tick {tau}: estimate seeded from "
-                      f"{f'sensors {used}' if used else 'the initial estimate'}", "WARN")
-        _record(rt, tau, xhat, dev={"seed": reports_seed})
-        rt.health.details["phase"] = "running"
-        rt.tokens.set_ready(True)
-        return tau, xhat
+        return start
 
     def _computes(self, j: int, t: int) -> bool:
         """Whether sensor j (1-based) computes step t by the run's script: not killed for good by then, not down
@@ -239,8 +204,8 @@ class Sensor:
         box, n = self.box, self.degree_max
         return box.finished() or (0 in box.ticks and len(self.alive) == len(self.synced) == n)
 
-    def _rejoin(self, why: str, own: _Predictor | None = None) -> tuple[int, np.ndarray]:
-        start = _rejoin(self.rt, self.sc, self.box, self.nbrs, why, self.reports, own)
+    def _rejoin(self, why: str, own: Predictor | None = None) -> tuple[int, np.ndarray]:
+        start = rejoin(self.rt, self.sc, self.box, self.nbrs, why, self.reports, own)
         if start is None:
             raise _Stop("could not rejoin")
         return start
@@ -249,7 +214,7 @@ class Sensor:
         """Fell behind (paused, or partitioned, while the run went on): rejoin, from its own estimate predicted
         forward if it is recent enough to seed from (a long pause: not)."""
         fresh = self.last_tick is not None and self.box.newest - t <= OWN_SEED_MAX_TICKS
-        return self._rejoin("fell behind", _Predictor(self.sc, self.table, t, xhat, self.last_tick) if fresh else None)
+        return self._rejoin("fell behind", Predictor(self.sc, self.table, t, xhat, self.last_tick) if fresh else None)
 
     def _behind_the_clock(self, t: int) -> int | None:
         """Realtime: the wall clock's tick when step t is past its deadline already (SKIP_LAG behind), else None."""
@@ -321,7 +286,7 @@ class Sensor:
         rt.health.details.update(degree=degree, rounds=rounds_done, phase="running")
         if any(k < self.degree_max for k in received):
             dev["P"] = summed
-        _record(rt, t + 1, xbar, received, missed, degree, rounds_done, dev)
+        record(rt, t + 1, xbar, received, missed, degree, rounds_done, dev)
         if rt.telemetry.enabled:
             rt.telemetry.points(entities.sensor(self.id), t + 1, xbar)
         rt.telemetry.end_tick()
@@ -395,132 +360,6 @@ def _rehearse(rt: RoleRuntime, sc: Scenario, table: ReferenceTable, update: dict
     prediction(xbar, r, u_r, False, sc.A, sc.B, sc.K)
 
 
-def _rejoin(rt: RoleRuntime, sc: Scenario, box: Inbox, nbrs: list[int], why: str, reports: StepReports,
-            own: _Predictor | None = None) -> tuple[int, np.ndarray] | None:
-    """Resynchronise with the running cluster: (tau, xhat(tau)) to resume from, or None.
-
-    tau is the newest tick whose y(tau) and tick(tau) (eta, t_eta, s from the center) are here along
-    with some neighbour's xbar_{j,0}(tau); xhat(tau) is the mean of those neighbours' iterates.  While
-    it resynchronises it withdraws its `ready` token, so the center does not wait for it as s(t) and
-    its neighbours know it sends nothing.  When no live neighbour holds `ready` (they resynchronise
-    too: a part of the graph that fell behind or restarted together) for SEED_ALONE_S, it seeds
-    itself: own(tau), its estimate predicted to tau, or the initial estimate after a restart.  With
-    L = 0 every rejoin starts from the initial estimate.
-    """
-    rt.health.details["phase"] = "rejoining"
-    rt.tokens.set_ready(False)
-    box.start_sync()
-    if why != "restarted":
-        # let what was queued before a pause flow in and go (stale), keeping only how far the center is
-        wait_until(rt, lambda: rt.stop.is_set(), box.on_message, SETTLE_S)
-        box.start_sync()
-    alone = _wait_for_seed(rt, sc, box, nbrs)
-    if rt.stop.is_set() or box.finished():
-        return None
-    tau = box.seed_candidate(0 if alone else sc.L)
-    if tau is None:
-        return None
-    xhat, how, seeded = _seed(rt, sc, box, nbrs, reports, tau, alone, own)
-    box.resume_at(tau)
-    rt.count("rejoins")
-    tick = box.ticks[tau]
-    rt.event(tau, f"rejoined ({why}) at tick {tau}: eta {tick['eta']}, s(t) = sensor {tick['s']}, "
-                  f"estimate seeded from {seeded}", "WARN")
-    _record(rt, tau, xhat, dev=how)
-    rt.health.details["phase"] = "running"
-    rt.tokens.set_ready(True)
-    return tau, xhat
-
-
-def _wait_for_seed(rt: RoleRuntime, sc: Scenario, box: Inbox, nbrs: list[int]) -> bool:
-    """Until a tick to seed from is here (or the run ends); True: it seeds alone, no live neighbour being in sync
-    for SEED_ALONE_S (lock-step gives up after REJOIN_TIMEOUT_S, realtime never while the run goes on)."""
-    limit = float("inf") if rt.clock.realtime else REJOIN_TIMEOUT_S
-
-    def nobody_in_sync() -> bool:
-        return not any(box.live(j) for j in nbrs)
-
-    while not (rt.stop.is_set() or box.finished()):
-        if not wait_until(rt, lambda: box.seed_candidate(sc.L) is not None or box.finished() or nobody_in_sync(),
-                          box.on_message, limit):
-            return False
-        if box.seed_candidate(sc.L) is not None or box.finished():
-            return False
-        # every live neighbour resynchronises too: give the tokens SEED_ALONE_S to settle, then seed alone
-        if not wait_until(rt, lambda: box.seed_candidate(sc.L) is not None or not nobody_in_sync(),
-                          box.on_message, SEED_ALONE_S) and nobody_in_sync():
-            wait_until(rt, lambda: box.seed_candidate(0) is not None or box.finished(), box.on_message, limit)
-            return True
-    return False
-
-
-def _seed(rt: RoleRuntime, sc: Scenario, box: Inbox, nbrs: list[int], reports: StepReports, tau: int, alone: bool,
-          own: _Predictor | None) -> tuple[np.ndarray, dict, str]:
-    """xhat(tau) a rejoin starts from, reported (I24); how, as its record's `dev` has it; and the same in words."""
-    if sc.L == 0 or alone:
-        xhat, seeds = (own(tau) if alone and own is not None else np.array(sc.initial_estimate, dtype=float)), []
-        how = own.how if alone and own is not None else {"seed": "initial"}
-        if alone and own is not None:
-            reports.predicted(own.t, tau, own.how["tk"])
-        else:
-            reports.seeded(tau, "initial", [])
-    else:
-        got = box.iterates[(tau, 0)]
-        wait_until(rt, lambda: all(j in got or not box.live(j) or box.overtaken(j, tau, 0) for j in nbrs),
-                   box.on_message, SEED_GRACE_S)
-        seeds = sorted(j for j in got if got[j] is not None)
-        xhat = np.mean([got[j] for j in seeds], axis=0)
-        how = {"seed": seeds}
-        reports.seeded(tau, seeds, box.cones_of(tau, 0, seeds))
-        del box.iterates[(tau, 0)]
-    seeded = f"sensors {seeds}" if seeds or sc.L == 0 else \
-        f"{'its own prediction' if own is not None else 'the initial estimate'} (no neighbour was in sync)"
-    return xhat, how, seeded
-
-
-class _Predictor:
-    """tau -> xhat(t) predicted open loop to tau on the last tick(t)'s eta, t_eta (model/estimator.py); `how`: the
-    steps t..tau-1 as the realised map reads them (predicted without y or neighbours, on that tick)."""
-
-    def __init__(self, sc: Scenario, table: ReferenceTable, t: int, xhat: np.ndarray, tick: dict) -> None:
-        self.sc, self.table, self.t, self.xhat, self.tick = sc, table, t, xhat, tick
-        self.how = {"seed": "own", "from": t, "tk": [tick["eta"], tick["t_eta"]]}
-
-    def __call__(self, tau: int) -> np.ndarray:
-        sc, tick, x = self.sc, self.tick, self.xhat
-        for k in range(self.t, tau):
-            r, u_r = self.table.lookup_one(tick["eta"], k, tick["t_eta"])
-            x = prediction(x, r, u_r, k >= sc.T_u, sc.A, sc.B, sc.K)
-        return x
-
-
-class _Skips:
-    """Realtime catch-up: ticks predicted open loop (no y, no neighbours) to reach the wall clock's tick."""
-
-    def __init__(self, rt: RoleRuntime) -> None:
-        self.rt = rt
-        self._event_at = -1e9
-        self._unreported = 0
-
-    def skip(self, sc: Scenario, table: ReferenceTable, box: Inbox, t: int, xhat: np.ndarray, tick: dict,
-             to: int, reports: StepReports) -> tuple[int, np.ndarray]:
-        predictor = _Predictor(sc, table, t, xhat, tick)   # (the center's newer eta, t_eta are stale now)
-        xhat = predictor(to)
-        rt = self.rt
-        rt.count("skipped", to - t)
-        self._unreported += to - t
-        box.resume_at(to)
-        reports.predicted(t, to, predictor.how["tk"])
-        _record(rt, to, xhat, dev={**predictor.how, "seed": "skip"})
-        now = time.monotonic()
-        if now - self._event_at >= SKIP_EVENT_S:
-            self._event_at = now
-            rt.event(to, f"behind the wall clock: skipped {self._unreported} tick(s) up to tick {to}, predicted "
-                         f"without inputs ({rt.counters.skipped} skipped so far)", "WARN")
-            self._unreported = 0
-        return to, xhat
-
-
 def _opening_decision(sc: Scenario) -> dict:
     """Algorithm 1's decision before its first switch (stage 1 from T_u, its scheduled sensor): what a sensor
     steps on when every tick(t) so far was lost (its s and s_next unknown: it sends its finals in case)."""
@@ -536,17 +375,3 @@ def _deviation(y_used: bool, tick: dict, stale: bool) -> dict:
     if stale:
         dev["tk"] = [tick["eta"], tick["t_eta"]]
     return dev
-
-
-def _record(rt: RoleRuntime, t: int, xhat: np.ndarray, received: list[int] | None = None, missed: int = 0,
-            degree: int = 0, rounds: int = 0, dev: dict | None = None) -> None:
-    """One row per tick: xhat_i(t), when it was done, how its consensus went (effective degree and L in the last
-    step), and what the step did where it was not Algorithm 2 on the whole graph (model/realised.py, I24): P the
-    neighbours summed per round, m False where y was not used, tk the stale tick it stepped on, seed how a
-    rejoin seeded xhat(t) (neighbours' ids, "initial", "own" or "skip": predicted from tick `from` on tk)."""
-    rt.health.estimate = (t, xhat)
-    row = {"t": t, "wall": time.time(), "xhat": xhat.tolist(), "received": received or [], "missing": missed,
-           "degree": degree, "rounds": rounds}
-    if dev:
-        row["dev"] = dev
-    rt.record(row)

@@ -162,7 +162,7 @@ def simulate(sc: Scenario, runs: int | None = None, first_run: int = 0, seed: in
 
 def _seed(sc: Scenario, seeds: np.ndarray, round_0: np.ndarray, seeded: dict, t: int, j: int) -> np.ndarray:
     """xhat_j(t+1) of a sensor rejoining in step t, per run: the mean of the round-0 iterates xbar_{i,0}(t+1) it
-    received (seeds (R, N)), or the initial estimate where none came (agents/process._rejoin, I32)."""
+    received (seeds (R, N)), or the initial estimate where none came (agents/rejoin.rejoin_as_scripted, I32)."""
     count = seeds.sum(axis=1)
     mean = (seeds[..., None] * round_0).sum(axis=1) / np.maximum(count, 1)[:, None]
     seeded[(t, j)] = tuple(int(i) for i in np.flatnonzero(seeds[0])) or "initial"
