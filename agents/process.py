@@ -46,7 +46,15 @@ from tasknet.bus.runtime import (
 from tasknet.model.estimator import consensus_step, gathered_update, local_update_matrix, prediction
 from tasknet.model.graph import neighbours
 from tasknet.model.reference import ReferenceTable
-from tasknet.model.schedule import cuts_of, losses_into, parse_cuts, parse_kills, parse_losses, parse_outages
+from tasknet.model.schedule import (
+    computes,
+    cuts_of,
+    losses_into,
+    parse_cuts,
+    parse_kills,
+    parse_losses,
+    parse_outages,
+)
 from tasknet.model.system import Scenario
 
 SKIP_LAG = 2              # realtime: this many ticks behind the wall clock, skip to the present
@@ -92,7 +100,8 @@ class Sensor:
         self.pauses = sensor_id in paused   # (it idles and rejoins by itself; killed: a new process does)
         # a restart by script rejoins at exactly its tick, seeded from step r - 1, which its own outage cuts
         self.rejoin_at = own_outage[1] if opts.rejoin and own_outage else None
-        self.box.cut_steps = cuts_of(parse_cuts(opts.link_cuts), self.i,   # the run's scripted cuts (I26) ...
+        self.cuts = parse_cuts(opts.link_cuts)
+        self.box.cut_steps = cuts_of(self.cuts, self.i,   # the run's scripted cuts (I26) ...
                                      without=own_outage if self.rejoin_at is not None else None)
         self.box.losses = losses_into(parse_losses(opts.link_losses), self.i, [j - 1 for j in nbrs], rt.seed,
                                       opts.run)   # ... and losses (I27)
@@ -160,21 +169,24 @@ class Sensor:
         """Its scripted kill for good at tick t (I29): step t - 1 is done; once every live neighbour has moved on
         to step t (they leave it out from there, by the schedule) it stops, so no one waits for or asks it for
         anything again; the launcher counts it as lost."""
+        self._until_neighbours_moved_on(t)
+        self.rt.event(t, f"killed as scripted: stopped after step {t - 1}; its neighbours leave it out from step {t}",
+                      "WARN")
+        return EXIT_KILLED_AS_SCRIPTED
+
+    def _until_neighbours_moved_on(self, t: int) -> None:
+        """Until every live neighbour has sent an iterate of step t: none waits for or asks this one for anything
+        of the steps before (a scripted kill or pause from step t)."""
         rt, box = self.rt, self.box
         if self.sc.L > 0:
             wait_until(rt, lambda: all(box.heard[j] >= (t + 1, 0) or not box.live(j) for j in self.nbrs),
                        box.on_message, rt.clock.timeout(t + 1, scale=6))
-        rt.event(t, f"killed as scripted: stopped after step {t - 1}; its neighbours leave it out from step {t}",
-                 "WARN")
-        return EXIT_KILLED_AS_SCRIPTED
 
     def _paused_as_scripted(self, t: int) -> tuple[int, np.ndarray]:
         """Its scripted pause at tick t, resumed at r (I32): as a kill, step t - 1 is its last; it idles (process and
         tokens alive, not `ready`) until the plant is at r, then rejoins as a restarted sensor does."""
         rt, box = self.rt, self.box
-        if self.sc.L > 0:
-            wait_until(rt, lambda: all(box.heard[j] >= (t + 1, 0) or not box.live(j) for j in self.nbrs),
-                       box.on_message, rt.clock.timeout(t + 1, scale=6))
+        self._until_neighbours_moved_on(t)
         rt.tokens.set_ready(False)
         rt.health.details["phase"] = "paused"
         r = self.outages[self.id][1]
@@ -183,7 +195,7 @@ class Sensor:
         if not wait_until(rt, lambda: box.newest >= r or box.finished(), box.on_message, float("inf"),
                           recover=lambda: [rt.keys.y(self.id, r)]) or box.finished():   # (after a partition: ask)
             raise _Stop(f"paused: the run ended before tick {r}")
-        self.box.cut_steps = cuts_of(parse_cuts(rt.opts.link_cuts), self.i, without=self.outages[self.id])
+        self.box.cut_steps = cuts_of(self.cuts, self.i, without=self.outages[self.id])
         return self._rejoin_as_scripted(r, "resumed")
 
     def _rejoin_as_scripted(self, tau: int, why: str) -> tuple[int, np.ndarray]:
@@ -194,11 +206,8 @@ class Sensor:
         return start
 
     def _computes(self, j: int, t: int) -> bool:
-        """Whether sensor j (1-based) computes step t by the run's script: not killed for good by then, not down
-        between a kill and its restart."""
-        k = self.kills.get(j)
-        down = self.outages.get(j)
-        return (k is None or t < k) and (down is None or not down[0] <= t < down[1])
+        """Whether sensor j (1-based) computes step t by the run's script (model/schedule.computes)."""
+        return computes(self.kills, self.outages, j, t)
 
     def _started(self) -> bool:
         box, n = self.box, self.degree_max

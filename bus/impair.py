@@ -42,8 +42,7 @@ class Impairment:
         self.ms = self.jitter_ms = self.loss = 0.0
         self.active = False
         self.scripted: Sent = []  # the node's scripted own losses by step (model/schedule.py, I30)
-        self.dropped = 0          # lost on purpose (loss), null message or not
-        self.scripted_lost = 0    # ... of which by the scripted schedule
+        self.dropped = 0          # lost on purpose (loss or the schedule), null message or not
         self.delayed = 0
         self._queue: deque[tuple[float, str, bytes]] = deque()   # (due, key, payload), due never decreasing
         self._cv = threading.Condition()
@@ -95,10 +94,8 @@ class Impairment:
             self._cv.notify()
 
     def _loses(self, lossy: tuple) -> bool:
-        if self.scripted and lost_as_sent(self.scripted, self._salt, *lossy):
-            self.scripted_lost += 1
-            return True
-        return bool(self.loss) and is_lost(self._salt, self.loss, *lossy)
+        return bool(self.scripted) and lost_as_sent(self.scripted, self._salt, *lossy) or \
+            bool(self.loss) and is_lost(self._salt, self.loss, *lossy)
 
     def _serve(self) -> None:
         while True:

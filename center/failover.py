@@ -17,7 +17,7 @@ from tasknet.center.inbox import CenterInbox
 from tasknet.center.pace import RESYNC_WAIT_S
 from tasknet.model.control import CenterLaw
 from tasknet.model.failover import backup_sensor, detectable_sensors, hop_matrix
-from tasknet.model.schedule import parse_kills
+from tasknet.model.schedule import computes, parse_kills
 from tasknet.model.system import Scenario
 
 LOCKSTEP_RESTARTS = 5   # a final-estimate watchdog starts over at most this often for a frozen plant
@@ -32,7 +32,8 @@ def live_sensors(sc: Scenario, alive: set[str], killed: dict[int, int] | None = 
     """The sensors (0-based) whose liveliness tokens are alive; a sensor killed for good by script (killed: 0-based
     -> its tick, I29) by the schedule instead: live while it computes step t (its token goes at wall time)."""
     killed = killed or {}
-    return {i for i in range(sc.n_sensors) if (t < killed[i] if i in killed else role_name("sensor", i + 1) in alive)}
+    return {i for i in range(sc.n_sensors)
+            if (computes(killed, {}, i, t) if i in killed else role_name("sensor", i + 1) in alive)}
 
 
 def missed(mode: str) -> bool:
@@ -71,7 +72,8 @@ class Failover:
 
     def _computes(self, sensor: int, t: int) -> bool:
         """Whether `sensor` (0-based) computes step t: by its token, or by the schedule if killed by script."""
-        return t < self.killed[sensor] if sensor in self.killed else role_name("sensor", sensor + 1) in self.alive
+        return computes(self.killed, {}, sensor, t) if sensor in self.killed else \
+            role_name("sensor", sensor + 1) in self.alive
 
     def _live(self, t: int) -> set[int]:
         """The sensors that compute step t (so have a final of tick t + 1): by their tokens, or by the schedule."""

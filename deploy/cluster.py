@@ -232,13 +232,13 @@ class Cluster:
     def run_args(self) -> RunArgs:
         """What every node of this run is told (deploy/plan.py)."""
         o = self.opts
+        outages, paused = exact_outages(o, self.sc)
         return RunArgs(self.run_dir / "scenario.toml", self.run_id, self.records, o.run, o.deadline_s, o.seed,
                        o.period_s, self.rerun_url, self.credentials, o.bound, relay_telemetry=o.relay_telemetry,
-                       grace_s=o.grace_s,
-                       link_cuts=format_cuts(scripted_cuts(o.faults, self.sc.adjacency, exact_outages(o, self.sc)[0])),
+                       grace_s=o.grace_s, link_cuts=format_cuts(scripted_cuts(o.faults, self.sc.adjacency, outages)),
                        link_losses=format_losses(loss_schedule(o.faults)), kills=format_kills(kills_of(o.faults)),
                        own_losses=format_own_losses(own_loss_schedule(o.faults)),
-                       outages=format_outages(*exact_outages(o, self.sc)))
+                       outages=format_outages(outages, paused))
 
     def node_argv(self, role: str, sensor_id: int | None = None, rejoining: bool = False) -> list[str]:
         place = self.placement(f"sensor/{sensor_id}" if role == "sensor" else role, rejoining)

@@ -44,7 +44,7 @@ from tasknet.model.faults import (
     check_node,
 )
 from tasknet.model.membership import membership_report
-from tasknet.model.schedule import is_link_loss, is_own_loss, kills_of
+from tasknet.model.schedule import is_link_loss, is_own_loss, kills_of, sensor_index
 
 log = logging.getLogger("tasknet.control")
 
@@ -70,11 +70,7 @@ class Controller:
         self.scripted_pauses = {f"sensor/{i + 1}": outages[i] for i in paused}
         # a host partitioned and reconnected by script: its sensors idle from the partition's step and rejoin at the
         # reconnect's; its links go down only once they idle (I33)
-        hosts = cluster.opts.hosts
-        self.exact_partitions = {} if hosts is None else {
-            f.host: sensors for f in faults if f.action == "partition"
-            if (sensors := [n for n in hosts.nodes_on(f.host) if n.startswith("sensor/")])
-            and all(int(n[7:]) - 1 in paused and outages[int(n[7:]) - 1][0] == f.tick for n in sensors)}
+        self.exact_partitions = _exact_partitions(faults, cluster.opts.hosts, outages, paused)
         self._deferred_since: float | None = None
         self.restart_child = restart
         self.requests: queue.SimpleQueue = queue.SimpleQueue()
@@ -395,3 +391,17 @@ def _signal(pid: int, sig: int) -> None:
         os.kill(pid, sig)
     except ProcessLookupError:
         pass
+
+
+def _exact_partitions(faults: tuple[Fault, ...], hosts, outages: dict[int, tuple[int, int]],
+                      paused: set[int]) -> dict[str, list[str]]:
+    """Host -> its sensors, for each scripted partition applied exactly (I33): every sensor on it idles from the
+    partition's tick (model/schedule.scripted_outages kept them all)."""
+    out: dict[str, list[str]] = {}
+    for f in faults:
+        if f.action != "partition" or hosts is None:
+            continue
+        sensors = [n for n in hosts.nodes_on(f.host) if n.startswith("sensor/")]
+        if sensors and all(sensor_index(n) in paused and outages[sensor_index(n)][0] == f.tick for n in sensors):
+            out[f.host] = sensors
+    return out

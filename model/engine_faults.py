@@ -58,6 +58,7 @@ from tasknet.model.graph import consensus_matrix, is_connected, laplacian
 from tasknet.model.schedule import (
     LINK_KINDS,
     Edge,
+    computes,
     edge_of,
     is_cut,
     is_link_loss,
@@ -92,8 +93,7 @@ class LinkFaults:
                 _refusal(f, sc, self.kills, self.outages, faults)
             if refused:
                 raise FaultError(f"faults[{k}].action: {refused}")
-        self.events = [f for f in sorted(faults, key=lambda f: f.tick)
-                       if f.action in LINK_KINDS or is_link_loss(f) or f.action == "kill"]
+        self.events = [f for f in sorted(faults, key=lambda f: f.tick) if not _timing_only(f)]   # (what it applies)
         self.intervals = scripted_cuts(faults, self.adjacency, self.outages)
         self._others = scripted_cuts(faults, self.adjacency)   # (what a rejoiner's seeds cross)
         self.losses = loss_schedule(faults)
@@ -111,8 +111,7 @@ class LinkFaults:
     def dead(self, t: int) -> list[int]:
         """The sensors that do not compute step t: killed for good at or before tick t, or down between a kill and
         its restart (I32: the restart's tick r seeds xhat(r) in step r - 1, computed again from step r)."""
-        return sorted([i for i, k in self.kills.items() if k <= t] +
-                      [i for i, (k, r) in self.outages.items() if k <= t < r])
+        return [i for i in sorted({*self.kills, *self.outages}) if not computes(self.kills, self.outages, i, t)]
 
     def rejoining(self, t: int) -> list[int]:
         """The sensors seeded in step t: restarted at tick t + 1 (I32)."""
@@ -278,8 +277,8 @@ def _host_refusal(f: Fault, sc: Scenario, faults: Sequence[Fault], where: dict[s
 def _refusal(f: Fault, sc: Scenario, kills: dict[int, int], outages: dict[int, tuple[int, int]],
              faults: Sequence[Fault]) -> str | None:
     """Why the engine does not apply this fault (None: it does, or it only costs time)."""
-    if f.action in ("pause", "resume") and f.node in ("plant", "center"):
-        return None   # (lock-step: no tick passes while either is paused, so it only costs time)
+    if _timing_only(f):
+        return None
     if f.action in ("pause", "resume") and f.node.startswith("sensor/") and sensor_index(f.node) not in outages:
         return f"{f.action} {f.node} is not applied by the engine yet unless a pause (without for_s: that resumes by " \
                "wall time) is followed by a resume entry: run it with `tasknet up`"
@@ -301,10 +300,15 @@ def _refusal(f: Fault, sc: Scenario, kills: dict[int, int], outages: dict[int, t
             return f"kill {f.node}: the sensors killed leave the graph in parts, and the center would read " \
                    "another part (I22), which the engine does not model"
         return None
-    if f.action in LINK_KINDS:
+    if f.action in LINK_KINDS or is_link_loss(f) or is_own_loss(f):
         return None   # (a heal of the plant or the center ends its own loss)
-    if f.action in TIMING_ONLY or (f.action == "delay" and f.loss == 0) or is_link_loss(f) or is_own_loss(f):
-        return None
     what = f"{f.action} of {f.node} with loss" if f.action == "delay" else f"{f.action} {f.node}"
     return f"{what} is not applied by the engine yet (only link cuts, heals, losses -- a link's, delay A --to B, or " \
            "a node's own, delay NODE -- and kills of sensors for good): run it with `tasknet up`"
+
+
+def _timing_only(f: Fault) -> bool:
+    """A fault that only costs time in lock-step: a freeze, a delay without loss, a pause of the plant or the center
+    (no tick passes meanwhile)."""
+    return f.action in TIMING_ONLY or (f.action == "delay" and f.loss == 0) or \
+        (f.action in ("pause", "resume") and f.node in ("plant", "center"))

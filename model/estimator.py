@@ -23,20 +23,13 @@ import numpy as np
 
 def predicted_control(xhat: np.ndarray, r: np.ndarray, u_r: np.ndarray, K: np.ndarray,
                       control_on: bool | np.ndarray) -> np.ndarray:
-    """uhat_i(t) = K (xhat_i(t) - r(t)) + u_r(t), or 0 before T_u (Algorithm 2, Predicted Controller)."""
+    """uhat_i(t) = K (xhat_i(t) - r(t)) + u_r(t), or 0 before T_u (Algorithm 2, Predicted Controller); r, u_r
+    one for every sensor, or one per sensor (r.ndim == xhat.ndim: each on the tick it has, I30)."""
     if np.ndim(control_on) == 0 and not control_on:
         return np.zeros(xhat.shape[:-1] + (K.shape[0],))
-    uhat = (xhat - r[..., None, :]) @ K.T + u_r[..., None, :]
+    each = np.ndim(r) == np.ndim(xhat)
+    uhat = (xhat - (r if each else r[..., None, :])) @ K.T + (u_r if each else u_r[..., None, :])
     return uhat if np.ndim(control_on) == 0 else np.where(np.asarray(control_on)[..., None, None], uhat, 0.0)
-
-
-def predicted_control_each(xhat: np.ndarray, r: np.ndarray, u_r: np.ndarray, K: np.ndarray,
-                           control_on: bool) -> np.ndarray:
-    """uhat_i(t) = K (xhat_i(t) - r_i(t)) + u_{r,i}(t), each sensor on the tick it has (Algorithm 2, Predicted
-    Controller; r, u_r: (..., N, n), (..., N, p)), or 0 before T_u."""
-    if not control_on:
-        return np.zeros(xhat.shape[:-1] + (K.shape[0],))
-    return (xhat - r) @ K.T + u_r
 
 
 def estimation_update(xhat: np.ndarray, uhat: np.ndarray, y: np.ndarray, A: np.ndarray, B: np.ndarray,

@@ -214,8 +214,21 @@ def parse_kills(spec: str) -> dict[int, int]:
     return out
 
 
+def in_steps(start: int, end: int | None, step: int) -> bool:
+    """Whether step is in [start, end) (end None: to the end of the run): when every scripted fault acts."""
+    return start <= step and (end is None or step < end)
+
+
 def is_cut(steps: Steps, step: int) -> bool:
-    return any(a <= step and (b is None or step < b) for a, b in steps)
+    return any(in_steps(a, b, step) for a, b in steps)
+
+
+def computes(kills: dict[int, int], outages: dict[int, tuple[int, int]], j: int, step: int) -> bool:
+    """Whether sensor j computes this step by the script (kills_of, outages_of; j as they key it): not killed for
+    good at or before it (I29), not down between an outage's tick k and its return r (I32: step r - 1 is seeded,
+    not computed)."""
+    k, down = kills.get(j), outages.get(j)
+    return (k is None or step < k) and (down is None or not in_steps(down[0], down[1], step))
 
 
 def format_cuts(intervals: dict[Edge, Steps]) -> str:
@@ -255,7 +268,7 @@ class _Steps:
     end: int | None
 
     def covers(self, step: int) -> bool:
-        return self.start <= step and (self.end is None or step < self.end)
+        return in_steps(self.start, self.end, step)
 
 
 @dataclass(frozen=True)
@@ -350,8 +363,7 @@ def losses_into(rules: Sequence[LinkLoss], i: int, neighbours: Sequence[int], se
 
 def lost_on_link(rules: Received, t: int, j: int, l: int) -> bool:
     """Whether the iterate xbar_{j,l}(t) (of step t - 1) is lost on a link with these losses."""
-    return any(a <= t - 1 and (b is None or t - 1 < b) and loss.is_lost(salt_, p, "est", t, j, l)
-               for a, b, p, salt_ in rules)
+    return any(in_steps(a, b, t - 1) and loss.is_lost(salt_, p, "est", t, j, l) for a, b, p, salt_ in rules)
 
 
 @dataclass(frozen=True)
@@ -431,4 +443,4 @@ def own_losses_of(rules: Sequence[OwnLoss], node: str) -> Sent:
 def lost_as_sent(rules: Sent, salt_: int, kind: str, t: int, i: int | None = None, l: int | None = None) -> bool:
     """Whether the message (kind, t, i, l) is lost by its sender's own scripted losses (salt: the sender's)."""
     step = message_step(kind, t)
-    return any(a <= step and (b is None or step < b) and loss.is_lost(salt_, p, kind, t, i, l) for a, b, p in rules)
+    return any(in_steps(a, b, step) and loss.is_lost(salt_, p, kind, t, i, l) for a, b, p in rules)

@@ -131,7 +131,7 @@ def simulate(sc: Scenario, runs: int | None = None, first_run: int = 0, seed: in
                 y_used, r_i, u_r_i = own.sensor_inputs(t)
                 if y_used is not None:
                     y = np.where(y_used[..., None], y, np.einsum("imn,...in->...im", outputs, xhat))
-                uhat = estimator.predicted_control_each(xhat, r_i, u_r_i, sc.K, t >= sc.T_u)
+                uhat = estimator.predicted_control(xhat, r_i, u_r_i, sc.K, t >= sc.T_u)
             xhat = estimator.estimation_update(xhat, uhat, y, sc.A, sc.B, gains, outputs)
             rejoining = faults.rejoining(t)
             round_0 = xhat.copy() if rejoining else None   # (what a rejoining sensor seeds from, I32)
