@@ -129,7 +129,9 @@ class CenterLaw:
             for run in range(len(self.history)):
                 if self.history[run][-1][0] < t:
                     self._new_segment(run, t)
-        values = np.array([self.tight.segment(h).bound(t) for h in self.history])
+        # (a failover decided at t for t + 1 -- the backup's final did not come -- opens its segment at t + 1)
+        values = np.array([self.tight.segment(h if h[-1][0] <= t else tuple(e for e in h if e[0] <= t)).bound(t)
+                           for h in self.history])
         return values[:, 0], values[:, 1]
 
     def reference(self, t: int) -> tuple[np.ndarray, np.ndarray]:
