@@ -111,6 +111,8 @@ class Sensor:
         self.stop_at = None if opts.rejoin else own_outage[0] if own_outage else self.kills.get(sensor_id)
         self.outages = outages
         self.reports = StepReports(rt, sensor_id, nbrs, sc.L)   # what the center's certificate needs (I24)
+        reports = self.reports   # (its newest report number, for a center that may have lost some: I34)
+        rt.node.answer(keys.head(sensor_id), lambda: codec.head_msg(sensor_id, reports.newest, max(rt.tick, -1)))
         self.degree_max = len(nbrs)
         self.last_tick: dict | None = None   # the newest decision known (a lost tick(t) steps on it)
         self.skips = Skips(rt)

@@ -56,7 +56,8 @@ def role_keys(keys: Keys, role: str, neighbours: dict[int, list[int]], rounds: i
                 [keys.u_all(), keys.ctl(role)])
     if role == "center":
         return ([keys.outputs(role), keys.health(role), *tokens(keys, role)],
-                [keys.finals(rounds), keys.devs(), keys.x_all(), keys.ctl(role), keys.alive_all(), keys.ready_all()])
+                [keys.finals(rounds), keys.devs(), keys.heads(), keys.x_all(), keys.ctl(role), keys.alive_all(),
+                 keys.ready_all()])
     if role == RECORDER:   # reads; its only puts are the control plane's ctl/<role> and its answers
         return ([keys.ctl_all(), keys.control(), *tokens(keys, role)],
                 [keys.status_all(), keys.x_all(), keys.health_all(), keys.tel_all(), keys.alive_all(),

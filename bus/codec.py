@@ -140,6 +140,11 @@ def dev_msg(i: int, q: int, step: int, summed: list[list[int]] | None, y_used: b
     return pack("dev", **body)
 
 
+def head_msg(i: int, q: int, step: int) -> bytes:
+    """Sensor i's answer to the center's question: q, the number of its newest report (0: none), at its step."""
+    return pack("head", i=i, q=q, s=step)
+
+
 def u_msg(t: int, u: np.ndarray, done: bool, decision: tuple[int, int, int, int] | None = None) -> bytes:
     """u(t), and the center's decision (eta, t_eta, s, s_next) valid at t + 1 for the plant to relay with
     y(t + 1) (none once done)."""
@@ -195,7 +200,7 @@ class Codec:
         self.horizon = horizon
         self.rounds = rounds
         self.n_stages = n_stages
-        kinds = ("y", "x", "est", "dev", "u", "tick", "status", "start", "ctl", "health", "tel")
+        kinds = ("y", "x", "est", "dev", "head", "u", "tick", "status", "start", "ctl", "health", "tel")
         self._checks = {kind: getattr(self, f"_check_{kind}") for kind in kinds}
 
     def decode(self, key: str, payload: bytes) -> Message:
@@ -408,6 +413,15 @@ class Codec:
                 1 <= cone[k] <= self.n_sensors and cone[k + 1] >= 1 and cone[k + 2] <= self.horizon + 1
                 for k in range(0, len(cone), 3)):
             raise BadMessage("c must be [sensor, report, step, ...]")
+
+    def _check_head(self, parsed: ParsedKey, body: dict) -> None:
+        i, q, step = body.get("i"), body.get("q"), body.get("s")
+        if type(i) is not int or i != parsed.i or not 1 <= i <= self.n_sensors:
+            raise BadMessage("sender id in payload does not match key")
+        if type(q) is not int or not 0 <= q < KEY_NUMBER_MAX:
+            raise BadMessage("q must be a report number")
+        if type(step) is not int or not -1 <= step <= self.horizon + 1:
+            raise BadMessage("s must be a step of the run")
 
     def _check_dev(self, parsed: ParsedKey, body: dict) -> None:
         i, q, step = body.get("i"), body.get("q"), body.get("s")

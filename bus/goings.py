@@ -29,6 +29,7 @@ class Goings:
         self.peer_grace_s = 0.0   # lock-step: a peer's going is a freeze until this long (RoleRuntime sets it)
         self.continued_at: Callable[[], float] = lambda: -1e9   # SIGCONT time (RoleRuntime sets it)
         self.frozen_s = 0.0       # time spent frozen, not yet claimed by a waiter (pop_frozen)
+        self.freezes = 0          # how often this process found itself frozen (what it was sent meanwhile may be lost)
         self.returned_at = time.monotonic()   # when the last wait returned (Node._take)
         self.continue_seen = -1e9             # the last SIGCONT noted
         self._grace_until = -1e9
@@ -112,6 +113,7 @@ class Goings:
             overrun = max(overrun, entered - self.returned_at)
         self.frozen_s += max(overrun, 0.0)
         self._grace_until = now + self.grace_s
+        self.freezes += 1
         (log.info if overrun > FROZEN_S else log.debug)(
             "%s: frozen for %.1f s: tokens that went meanwhile get %.1f s to come back",
             self.role, max(overrun, 0.0), self.grace_s)

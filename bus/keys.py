@@ -8,6 +8,8 @@ Sensor ids on the wire are 1-based as in the paper.
     net/<i>/est/<t>/<l>    sensor i -> neighbours     xbar_{i,l}(t), l < L; l = L: final xhat_i(t) (center)
     net/<i>/dev/<q>        sensor i -> center         its q-th report of a step that was not as the one before
                                                       (what it summed, used, seeded: center/certificate.py)
+    net/<i>/head           queryable of sensor i      its newest report's number, asked by the center when it may
+                                                      have lost reports (center/certificate.py)
     center/u/<t>           center -> plant            u(t); center/u/start releases tick 0
     center/tick/<t>        center -> sensors          the end of the run (tick(t) = {eta, t_eta, s, s_next}
                                                       valid at t comes with y_i(t), relayed by the plant)
@@ -38,7 +40,7 @@ def role_name(role: str, node_id: int | None = None) -> str:
 
 @dataclass(slots=True)   # (not frozen: a frozen dataclass costs 1 us to build, 5 times a tick)
 class ParsedKey:
-    kind: str                 # "y", "x", "est", "dev", "u", "tick", "status", "start", "ctl", "health", "tel"
+    kind: str                 # "y", "x", "est", "dev", "head", "u", "tick", "status", "start", "ctl", "health", "tel"
     t: int | None             # None for hello / start
     i: int | None = None      # sensor id of y / est keys
     l: int | None = None      # consensus round of est keys
@@ -96,6 +98,12 @@ class Keys:
 
     def devs(self) -> str:
         return f"{self.ns}/net/*/dev/*"
+
+    def head(self, i: int) -> str:
+        return f"{self.ns}/net/{i}/head"
+
+    def heads(self) -> str:
+        return f"{self.ns}/net/*/head"
 
     def finals(self, rounds: int) -> str:
         return f"{self.ns}/net/*/est/*/{rounds}"
@@ -179,6 +187,8 @@ class Keys:
             return ParsedKey("start", None)
         if len(parts) == 4 and parts[0] == "net" and parts[2] == "dev" and _number(parts[1]) and _number(parts[3]):
             return ParsedKey("dev", int(parts[3]), int(parts[1]))   # (t: the report's number q)
+        if len(parts) == 3 and parts[0] == "net" and parts[2] == "head" and _number(parts[1]):
+            return ParsedKey("head", None, int(parts[1]))
         if parts[0] in ("ctl", "health", "tel") and is_role(parts[1:]):
             return ParsedKey(parts[0], None, role="/".join(parts[1:]))
         raise ValueError("unknown key")

@@ -27,6 +27,7 @@ RECOVER_AFTER_MAX_S = 5.0
 WAIT_EWMA = 0.05
 RECOVER_QUERY_TIMEOUT_S = 2.0
 KEEP_PUTS = 4096        # per node: the plant's 31 keys a tick for ~130 ticks at N = 30
+KEEP_PINNED = 200_000   # per node: puts under a pinned prefix kept whole (the plant's x(t), ~100 B a tick)
 
 
 class AskDelay:
@@ -55,9 +56,22 @@ class Recent:
     def __init__(self, keep: int = KEEP_PUTS) -> None:
         self.keep = keep
         self._payloads: dict[str, bytes] = {}   # in the order the keys were first put
+        self._pinned: dict[str, bytes] = {}     # ... under self.pinned, kept up to KEEP_PINNED
+        self.pinned: str | None = None
         self.answered = 0
 
+    def pin(self, prefix: str) -> None:
+        """Keep every put under `prefix` for the whole run (up to KEEP_PINNED), not only the recent ones: the
+        plant's x(t), which the center's certificate must have for every tick (center/certificate.py)."""
+        self.pinned = prefix
+
     def add(self, key: str, payload: bytes) -> None:
+        if self.pinned is not None and key.startswith(self.pinned):
+            pinned = self._pinned
+            pinned[key] = payload
+            if len(pinned) > KEEP_PINNED:
+                del pinned[next(iter(pinned))]
+            return
         payloads = self._payloads
         payloads[key] = payload
         if len(payloads) >= 2 * self.keep:   # forget the oldest half at once
@@ -68,9 +82,10 @@ class Recent:
         key = str(query.key_expr)
         if "*" in key or "$" in key:
             wanted = zenoh.KeyExpr(key)
-            found = [(k, p) for k, p in list(self._payloads.items()) if wanted.intersects(zenoh.KeyExpr(k))]
+            found = [(k, p) for k, p in list(self._payloads.items()) + list(self._pinned.items())
+                     if wanted.intersects(zenoh.KeyExpr(k))]
         else:
-            payload = self._payloads.get(key)
+            payload = self._payloads.get(key) or self._pinned.get(key)
             found = [] if payload is None else [(key, payload)]
         for k, payload in found:
             try:

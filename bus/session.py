@@ -304,6 +304,16 @@ class Node:
         self._subscribers.append(self.session.declare_queryable(
             pattern, zenoh.handlers.Callback(self.recent.answer, indirect=False)))
 
+    def answer(self, key: str, payload_of: Callable[[], bytes]) -> None:
+        """Answer queries on `key` with payload_of() at the time of the query (on a Zenoh thread: it must only
+        read what the main loop keeps, e.g. a sensor's newest report number)."""
+        def reply(query: zenoh.Query) -> None:
+            try:
+                query.reply(key, payload_of())
+            except zenoh.ZError as exc:   # the asker is gone: nothing to do
+                log.debug("reply to %s: %s", key, exc)
+        self._subscribers.append(self.session.declare_queryable(key, zenoh.handlers.Callback(reply, indirect=False)))
+
     def ask(self, selector: str) -> None:
         """Ask the sender of `selector` for it again; replies enter the mailbox like samples."""
         if len(self._asked) > ASKED_MAX:   # asked of nodes that never answered: forget them

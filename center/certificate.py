@@ -9,27 +9,33 @@ exactly: the law's own segments.  From the first deviation on it is the realised
     the center's own   where each estimate came from (a sensor's final, an open-loop chain, a late estimate)
     the plant          which u it applied (x(t) names it when it held an earlier one)
 
-A tick is *certified* when that knowledge is complete for the estimate used: every report named in the cones
+A tick is *certified* when that knowledge is complete (I25, I34; CenterCertificate says exactly what that takes):
+every x(k) up to t has come (each says whether the plant held an earlier u), every report named in the cones
 of the finals the center has read is here (each incarnation of a sensor numbers its reports in a stream of its
-own, so having report seq of a stream means having all before it), and the plant's x(t) is here.  In
-lock-step the center waits briefly for a report that is missing (asking its sender again); a tick still
-incomplete is left *uncertified*, chi = phi = inf, so only Algorithm 1's timeout can switch there (I25), with
-an event saying which report it lacks.
+own, so having report seq of a stream means having all before it), and after the center may have lost
+messages (its link lapsed) every live sensor has said how many reports it has sent.  What is lacking is asked
+again; lock-step waits briefly for it, realtime goes on.  A tick still incomplete is *uncertified*,
+chi = phi = inf, so only Algorithm 1's timeout can switch there, with an event saying what it lacks -- the
+nominal shortcut included: a fault whose report or x(t) has not come is a fault all the same.
 """
 
 from __future__ import annotations
 
 import bisect
+from collections.abc import Callable
 
 import numpy as np
 
 from tasknet.agents.reports import STREAM
 from tasknet.bus import codec
+from tasknet.bus.keys import Keys
 from tasknet.model.realised import CHAIN, NOMINAL, CenterTick, ErrorModel, Realised, Step, WindowedBound
 from tasknet.model.reference import ReferenceTable
 from tasknet.model.system import Scenario
 
-REPORT_WAIT_S = 1.0    # lock-step: how long a tick waits for a report its estimate rests on (once per report)
+REPORT_WAIT_S = 1.0    # lock-step: how long a tick waits for an input its bound rests on (once per input)
+ASK_AGAIN_S = 0.5      # realtime: an input still lacking is asked again at most this often (the center goes on)
+X_ASKS_MAX = 64        # missing x(t) asked for at once at most (a long outage is asked over several ticks)
 
 
 class Reported(Realised):
@@ -83,36 +89,80 @@ class Reported(Realised):
         return self.deviating or super().faulted
 
 
-class CenterCertificate:
-    """What the center knows of the realised network, and chi, phi sound for it (`--bound tight`)."""
+class Contiguous:
+    """Numbers that may come out of order, and the newest below which every one has come (the reports of one
+    stream, the ticks of x(t))."""
 
-    def __init__(self, sc: Scenario, table: ReferenceTable, keep=None) -> None:
+    def __init__(self, first: int = 1) -> None:
+        self.through = first - 1
+        self._early: set[int] = set()
+        self.newest = first - 1
+
+    def add(self, k: int) -> bool:
+        """Whether k is new."""
+        if k <= self.through or k in self._early:
+            return False
+        self._early.add(k)
+        self.newest = max(self.newest, k)
+        while self.through + 1 in self._early:
+            self.through += 1
+            self._early.discard(self.through)
+        return True
+
+    def missing(self, upto: int, at_most: int) -> list[int]:
+        """The first (at most at_most) numbers up to `upto` that have not come."""
+        out: list[int] = []
+        k = self.through + 1
+        while k <= upto and len(out) < at_most:
+            if k not in self._early:
+                out.append(k)
+            k += 1
+        return out
+
+
+class CenterCertificate:
+    """What the center knows of the realised network, and chi, phi sound for it (`--bound tight`).
+
+    Tick t is certified only when the center has every input of the realised map up to t (I25, I34):
+      x(k) for every k <= t, each saying whether the plant held an earlier u at k - 1 (asked of the plant's
+        store of every x it published when one did not come, bus/recovery.Recent.pin);
+      every report the estimate rests on (named in the cones of the finals it read, and every report before it
+        in its stream);
+      after the center may have lost messages (an x(t) that came with ticks before it missing, or the center
+        found itself frozen), every live sensor's newest report number (`net/<i>/head`) and every report up to it:
+        the cones name only the last CONE_TICKS steps, and a report lost then may describe a fault that persists.
+    Otherwise chi = phi = inf (only Algorithm 1's timeout can switch), the nominal shortcut included."""
+
+    def __init__(self, sc: Scenario, table: ReferenceTable, keys: Keys, keep=None) -> None:
         """keep(row): where each report received is recorded (the audit fills a killed sensor's lost rows from
         them, deploy/certify.py)."""
-        self.sc = sc
+        self.sc, self.keys = sc, keys
         self.keep = keep
         self.realised = Reported(sc.n_sensors, sc.L)
         self.model = ErrorModel(sc, table)
         self.online = WindowedBound(self.model, self.realised)
-        # (sensor 1-based, stream) -> every report of that stream up to this seq is here
-        self.have: dict[tuple[int, int], int] = {}
-        self._early: dict[tuple[int, int], set[int]] = {}   # reports that came before an earlier one of the stream
+        self.have: dict[tuple[int, int], Contiguous] = {}    # (sensor 1-based, stream) -> its reports that came
         self.required: dict[tuple[int, int], int] = {}      # -> the newest report an estimate used rests on
         self.cones: dict[tuple[int, int], list[int]] = {}   # (tick, sensor 0-based) -> the cone its final carried
+        self.x_seen = Contiguous(first=0)          # the ticks whose x(t) came
         self.held: set[int] = set()                # ticks at which the plant applied an earlier u
         self._held: dict[int, int] = {}            # ... not yet entered: tick -> the tick of the u it applied
-        self.gave_up: set[tuple[int, int]] = set()
+        self.heads_wanted: set[int] = set()        # sensors (1-based) whose newest report number is asked for
+        self.live: Callable[[], set[int]] = lambda: set(range(sc.n_sensors))   # (0-based; the center sets it)
+        self.losses = 0                            # how often the center may have lost messages
+        self.blind_since: int | None = None        # a sensor that may hold lost reports is gone: no certificate
+        self.gave_up: set[tuple] = set()
         self.sources_faulted = False               # the center read another sensor than s(t), or none, once
         self.uncertified_since: int | None = None
         self.changes = 0                           # grows with every report (the realised graph may have changed)
+        self._asked_at: dict[str, float] = {}
 
     # ---------------------------------------------------------------- what comes
 
     def on_report(self, msg: codec.Message) -> None:
         b = msg.body
         stream, seq = (msg.i, msg.t // STREAM), msg.t % STREAM
-        have = self.have.get(stream, 0)
-        if seq <= have or seq in self._early.get(stream, ()):
+        if not self.have.setdefault(stream, Contiguous()).add(seq):
             return
         rounds = self.realised.rounds
         summed = tuple(tuple(j - 1 for j in p) for p in b["P"]) if b.get("P") is not None else ()
@@ -125,12 +175,6 @@ class CenterCertificate:
         if self.keep is not None:
             self.keep({k: v for k, v in b.items() if k not in ("v", "k")})
         self.online.invalidate(b["s"])
-        early = self._early.setdefault(stream, set())
-        early.add(seq)
-        while have + 1 in early:
-            have += 1
-            early.discard(have)
-        self.have[stream] = have
         self.changes += 1
 
     def on_final(self, msg: codec.Message) -> None:
@@ -142,11 +186,32 @@ class CenterCertificate:
         if cone:
             self.cones[(msg.t, msg.i - 1)] = cone
 
-    def on_x(self, msg: codec.Message) -> None:
+    def on_x(self, msg: codec.Message, tick: int) -> None:
+        """x(t) came (tick: the one the center is at); one that jumps past ticks never seen says the center's link
+        lost messages meanwhile (x(t) comes every tick, on the link the reports come on)."""
+        jumped = msg.t > self.x_seen.newest + 1
+        if not self.x_seen.add(msg.t):
+            return
         h = msg.body.get("h")
         if h is not None:
             self.held.add(msg.t - 1)
             self._held[msg.t - 1] = h
+        if jumped:
+            self.may_have_lost(tick)
+
+    def on_head(self, msg: codec.Message) -> None:
+        """Sensor i's newest report number: every report of its stream up to it is required."""
+        q = msg.body["q"]
+        if q:
+            self._require(msg.i, q)
+        self.heads_wanted.discard(msg.i)
+
+    def may_have_lost(self, tick: int) -> None:
+        """What was sent to the center may have been lost (its link lapsed: a freeze, an outage): every live
+        sensor is asked for its newest report number."""
+        self.losses += 1
+        self.heads_wanted |= {i + 1 for i in self.live()}
+        self.gave_up = {g for g in self.gave_up if g[0] != "head"}
 
     # ---------------------------------------------------------------- a tick
 
@@ -159,32 +224,79 @@ class CenterCertificate:
             cone = self.cones.get((tp, j))
             if cone:
                 for k in range(0, len(cone), 3):
-                    stream, seq = (cone[k], cone[k + 1] // STREAM), cone[k + 1] % STREAM
-                    if seq > self.required.get(stream, 0):
-                        self.required[stream] = seq
+                    self._require(cone[k], cone[k + 1])
+
+    def _require(self, i: int, q: int) -> None:
+        stream, seq = (i, q // STREAM), q % STREAM
+        if seq > self.required.get(stream, 0):
+            self.required[stream] = seq
 
     def missing(self) -> list[tuple[int, int, int]]:
         """(sensor 1-based, stream, seq) of the reports the estimates used rest on that have not come."""
-        return [(i, stream, seq) for (i, stream), seq in self.required.items() if self.have.get((i, stream), 0) < seq]
+        return [(i, stream, seq) for (i, stream), seq in self.required.items() if self._have(i, stream) < seq]
 
-    def asks(self) -> list[tuple[int, int]]:
-        """(sensor, q) of every report still wanted: each missing one and the ones before it in its stream."""
-        return [(i, stream * STREAM + s) for i, stream, want in self.wanted()
-                for s in range(self.have.get((i, stream), 0) + 1, want + 1)]
+    def _have(self, i: int, stream: int) -> int:
+        got = self.have.get((i, stream))
+        return got.through if got is not None else 0
 
-    def wanted(self) -> list[tuple[int, int, int]]:
-        """The missing reports still worth waiting for (not given up on)."""
-        return [m for m in self.missing() if m not in self.gave_up]
+    def lacking(self, t: int) -> list[tuple]:
+        """Every input of tick t's bound the center does not have: ("dev", sensor, stream, seq), ("x", tick),
+        ("head", sensor); empty: the tick can be certified."""
+        out: list[tuple] = [("dev", *m) for m in self.missing()]
+        out += [("x", k) for k in self.x_seen.missing(t, X_ASKS_MAX)]
+        out += [("head", i) for i in sorted(self.heads_wanted)]
+        return out
 
-    def give_up(self) -> None:
-        self.gave_up |= set(self.missing())
+    def wanted(self, t: int) -> list[tuple]:
+        """What tick t lacks and is still worth waiting for (not given up on)."""
+        return [m for m in self.lacking(t) if m not in self.gave_up]
+
+    def give_up(self, t: int) -> None:
+        self.gave_up |= set(self.lacking(t))
+
+    def asks(self, t: int) -> list[str]:
+        """The keys to ask again for what tick t lacks: each missing report and the ones before it in its stream,
+        each missing x(k), each sensor's head."""
+        keys = self.keys
+        out: list[str] = []
+        for what in self.lacking(t):
+            if what[0] == "dev":
+                _, i, stream, want = what
+                out += [keys.dev(i, stream * STREAM + s) for s in range(self._have(i, stream) + 1, want + 1)]
+            elif what[0] == "x":
+                out.append(keys.x(what[1]))
+            else:
+                out.append(keys.head(what[1]))
+        return out
+
+    def asks_due(self, t: int, now: float) -> list[str]:
+        """asks(t) not asked within ASK_AGAIN_S (realtime: the center asks and goes on; the replies come later)."""
+        due = [k for k in self.asks(t) if now - self._asked_at.get(k, -1e9) >= ASK_AGAIN_S]
+        for k in due:
+            self._asked_at[k] = now
+        if len(self._asked_at) > 4 * X_ASKS_MAX + 1000:
+            self._asked_at = {k: v for k, v in self._asked_at.items() if now - v < ASK_AGAIN_S}
+        return due
+
+    def check_blind(self, t: int) -> bool:
+        """A sensor asked for its head whose process is gone cannot say what it reported: no certificate from t
+        to the end (its lost reports may describe steps whose errors persist).  Whether that began now."""
+        if self.blind_since is not None or not self.heads_wanted:
+            return False
+        live = self.live()
+        if any(i - 1 not in live for i in self.heads_wanted):
+            self.blind_since = t
+            return True
+        return False
 
     def faulted(self) -> bool:
         """Something the nominal map does not have has happened: a sensor's report, a held u, another source."""
         return self.realised.deviating or bool(self.held) or self.sources_faulted
 
-    def bound(self, t: int, eta: int, t_eta: int, source: tuple[int, int], plant_at: int) -> tuple[float, float]:
-        """(chi(t), phi(t)) sound for what the center knows; (inf, inf) where that is incomplete."""
+    def bound(self, t: int, eta: int, t_eta: int, source: tuple[int, int]) -> tuple[float, float]:
+        """(chi(t), phi(t)) sound for what the center knows; (inf, inf) where that is incomplete (checked first:
+        a fault whose report has not come is still a fault); (nan, nan) where nothing is known to differ from
+        the nominal map: the law's own bound is the sound one."""
         center = self.realised.center
         zero = np.zeros(self.sc.p)
         while len(center) <= t:
@@ -196,10 +308,10 @@ class CenterCertificate:
             h = self._held.pop(k)
             center[k].u_applied = np.zeros(self.sc.p) if h < 0 else center[h].u
             self.online.invalidate(k)
-        if not self.faulted():
-            return float("nan"), float("nan")   # (the law's own bound is the sound one: nothing is known to differ)
-        if self.missing() or plant_at < t:
+        if self.blind_since is not None or self.lacking(t):
             return float("inf"), float("inf")
+        if not self.faulted():
+            return float("nan"), float("nan")
         return self.online.bound(t)
 
     def sent_u(self, t: int, u: np.ndarray) -> None:

@@ -79,6 +79,10 @@ class Failover:
         """The sensors that compute step t (so have a final of tick t + 1): by their tokens, or by the schedule."""
         return live_sensors(self.sc, self.alive, self.killed, t)
 
+    def live_now(self) -> set[int]:
+        """The sensors (0-based) computing the step under way: by their tokens, or by the schedule."""
+        return self._live(self.inbox.clock)
+
     def _gone(self, sensor: int, t: int) -> bool:
         """No final of tick t will come from `sensor` (0-based): its token went, or it was killed by script before."""
         return not self._computes(sensor, t - 1)

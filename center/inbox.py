@@ -53,10 +53,13 @@ class CenterInbox:
         if msg.kind == "x":
             self.plant_at = max(self.plant_at, msg.t)
             if cert is not None:
-                cert.on_x(msg)
+                cert.on_x(msg, self.clock)
         elif msg.kind == "dev":
             if cert is not None:
                 cert.on_report(msg)
+        elif msg.kind == "head":
+            if cert is not None:
+                cert.on_head(msg)
         elif msg.kind == "est" and msg.l == self.L:
             if cert is not None and ("c" in msg.body or "q" in msg.body):
                 cert.on_final(msg)

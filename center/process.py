@@ -18,7 +18,7 @@ import time
 import numpy as np
 
 from tasknet.bus import codec, entities
-from tasknet.bus.clock import realtime_lead
+from tasknet.bus.clock import CENTER_MARGIN, realtime_lead
 from tasknet.bus.keys import HELLO, role_name
 from tasknet.bus.records import RecordWriter
 from tasknet.bus.runtime import RoleOptions, RoleRuntime, start_timeout, wait_until
@@ -57,7 +57,7 @@ class Center:
         # --bound tight: chi, phi sound for the network the run had, as the center knows it (I24, I25)
         self.reports = RecordWriter(rt.records.directory / "reports", batch_rows=1) if rt.records is not None \
             else None
-        self.cert = CenterCertificate(sc, self.law.table, self.reports.append if self.reports else None) \
+        self.cert = CenterCertificate(sc, self.law.table, keys, self.reports.append if self.reports else None) \
             if opts.bound == "tight" else None
         rt.node.subscribe(keys.finals(sc.L))
         if self.cert is not None:
@@ -71,6 +71,9 @@ class Center:
         self.alive = rt.tokens.alive(sensors)
         self.pace = Pace(rt, self.inbox, self.alive)
         self.failover = Failover(rt, sc, self.law, self.inbox, self.alive, self.cert)
+        if self.cert is not None:   # (who is asked for its newest report after a loss, and who must answer)
+            self.cert.live = lambda: self.failover.live_now()
+        self._freezes = 0
         self.t0 = 0.0
         self.s = int(self.law.sensor()[0])
         self.xhat_s = np.array(sc.initial_estimate, dtype=float)
@@ -143,7 +146,10 @@ class Center:
         self.inbox.drop_before(t)
         eta, s, xhat_s = int(law.state.eta[0]), self.s, self.xhat_s
         src = self.late.source if t > 0 else (s, 0)   # what xhat_s rests on (model/realised.CenterTick)
-        given = None if cert is None else _certify(rt, cert, law, t, src, self.inbox.plant_at, self.inbox.on_message)
+        if cert is not None and rt.node.goings.freezes != self._freezes:   # (frozen: what came meanwhile may be lost)
+            self._freezes = rt.node.goings.freezes
+            cert.may_have_lost(t)
+        given = None if cert is None else _certify(rt, cert, law, t, src, self.inbox.on_message)
         d = law.tick(t, xhat_s[None, :], given)
         if cert is not None:
             cert.sent_u(t, d.u[0])
@@ -170,33 +176,54 @@ class Center:
         return done
 
 
-def _certify(rt: RoleRuntime, cert: CenterCertificate, law: CenterLaw, t: int, src: tuple[int, int], plant_at: int,
+def _certify(rt: RoleRuntime, cert: CenterCertificate, law: CenterLaw, t: int, src: tuple[int, int],
              on_message) -> tuple[float, float] | None:
-    """chi(t), phi(t) sound for what the center knows (center/certificate.py); None: no fault has reached the
-    estimates yet, the law's own (nominal) bound is that.  Lock-step waits briefly for a report the estimate rests
-    on; a tick still lacking one is uncertified (inf: only a timeout switches there), with an event."""
+    """chi(t), phi(t) sound for what the center knows (center/certificate.py); None: nothing known differs from
+    the nominal map and nothing is lacking, so the law's own (nominal) bound is that.  What the tick lacks is asked
+    again: lock-step waits briefly for it, realtime goes on (the replies come in later ticks); a tick still lacking
+    something is uncertified (inf: only a timeout can switch there), with an event."""
     eta, t_eta, s_law = int(law.state.eta[0]), int(law.state.t_eta[0]), int(law.sensor()[0])
     cert.read(t, src)
-    if cert.wanted() and not rt.clock.realtime:
-        wait_until(rt, lambda: not cert.wanted(), on_message, REPORT_WAIT_S,
-                   recover=lambda: [rt.keys.dev(i, q) for i, q in cert.asks()])
-        if cert.wanted():
-            cert.give_up()
+    if rt.clock.realtime:
+        if cert.x_seen.newest < t:   # x(t) says whether the plant applied u(t-1): it goes out at t0 + t P
+            wait_until(rt, lambda: cert.x_seen.newest >= t, on_message, rt.clock.timeout(t + 1 - CENTER_MARGIN))
+        for key in cert.asks_due(t, time.monotonic()):
+            rt.node.ask(key)
+    elif cert.wanted(t):
+        wait_until(rt, lambda: not cert.wanted(t), on_message, REPORT_WAIT_S, recover=lambda: cert.asks(t))
+        if cert.wanted(t):
+            cert.give_up(t)
     if src != (s_law, t):
         cert.sources_faulted = True
-    chi, phi = cert.bound(t, eta, t_eta, src, plant_at)
-    if not cert.faulted():
-        return None
-    missing = cert.missing()
-    if missing and cert.uncertified_since is None:
+    if cert.check_blind(t):
+        rt.event(t, "certificate: no tick certified from here on: the center may have lost messages while sensor(s) "
+                    f"{', '.join(str(i) for i in sorted(cert.heads_wanted)[:6])} that it asked for their reports went",
+                 "WARN")
+    chi, phi = cert.bound(t, eta, t_eta, src)
+    lacking = cert.lacking(t) if cert.blind_since is None else [("blind",)]
+    if lacking and cert.uncertified_since is None:
         cert.uncertified_since = t
-        rt.event(t, f"certificate: tick {t} uncertified (only a timeout can switch): the estimate rests on report(s) "
-                    f"{', '.join(f'{seq} of sensor {i} (stream {stream})' for i, stream, seq in missing[:4])} that "
-                    "have not come", "WARN")
-    elif not missing and cert.uncertified_since is not None:
+        rt.event(t, f"certificate: tick {t} uncertified (only a timeout can switch): it lacks {_lacking(lacking)}",
+                 "WARN")
+    elif not lacking and cert.uncertified_since is not None:
         rt.event(t, f"certificate: certified again from tick {t} (uncertified since {cert.uncertified_since})")
         cert.uncertified_since = None
+    if not lacking and not cert.faulted():
+        return None
     return chi, phi
+
+
+def _lacking(lacking: list[tuple]) -> str:
+    """What a tick lacks, for its event: reports, x(t) and sensors' newest report numbers."""
+    reports = [f"{seq} of sensor {i} (stream {stream})" for what, *rest in lacking if what == "dev"
+               for i, stream, seq in [rest]]
+    xs = [str(k) for what, *rest in lacking if what == "x" for k in rest]
+    heads = [str(i) for what, *rest in lacking if what == "head" for i in rest]
+    parts = ([f"report(s) {', '.join(reports[:4])}{' ...' if len(reports) > 4 else ''}"] if reports else []) + \
+        ([f"x({', '.join(xs[:4])}{' ...' if len(xs) > 4 else ''})"] if xs else []) + \
+        ([f"the newest report numbers of sensor(s) {', '.join(heads[:6])}{' ...' if len(heads) > 6 else ''}"]
+         if heads else [])
+    return "; ".join(parts) or "what a lost sensor reported"
 
 
 def _telemetry(rt: RoleRuntime, sc: Scenario, t: int, eta: int, xhat_s: np.ndarray, d) -> None:

@@ -214,11 +214,11 @@ def cmd_simulate(args: argparse.Namespace) -> int:
                    faults=faults)
     bar.close()
     from tasknet.deploy.certify import certify, engine_realised
-    from tasknet.deploy.finish import outcome_kind, unsafe_outcome
+    from tasknet.deploy.finish import certificate_outcome, outcome_kind
     from tasknet.model.certificate import describe
 
     certificate, columns = certify(res, realised=engine_realised(res, faults) if faults is not None else None)
-    code, reason = unsafe_outcome(0, "complete", certificate)
+    code, reason = certificate_outcome(0, "complete", certificate)
     applied = [f"{f.describe()} at tick {f.tick}" for f in faults.events] if faults is not None else []
     summary = write_run(res, out, "inprocess", {"bound": res.bound, "certificate": certificate,
                                                  "outcome": outcome_kind(code), "reason": reason,

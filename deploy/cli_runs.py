@@ -144,11 +144,12 @@ def _fits(sc, trace, run_dir: Path) -> None:
 
 def _reaudit(sc, run_dir: Path, summary: dict, trace) -> int:
     """The certificate again from what the trace says now (model/certificate.py); summary.json is brought up to
-    date if it changed.  Returns EXIT_UNSAFE for a run that switched by event outside its target ball, else 0."""
+    date if it changed.  Returns EXIT_UNSAFE for a run that switched by event outside its target ball, EXIT_UNSOUND
+    for one whose tight bound was below the truth, else 0."""
     import json
 
     from tasknet.deploy.certify import recertify
-    from tasknet.deploy.finish import EXIT_UNSAFE, outcome_kind, unsafe_outcome
+    from tasknet.deploy.finish import EXIT_UNSAFE, EXIT_UNSOUND, certificate_outcome, outcome_code, outcome_kind
     from tasknet.deploy.records import json_safe
     from tasknet.model.certificate import describe
 
@@ -161,18 +162,19 @@ def _reaudit(sc, run_dir: Path, summary: dict, trace) -> int:
     which = f" (run {summary.get('first_run', 0)} of {runs}, from its trace)" if runs > 1 else ""
     print(f"  certificate{which}: {describe(cert)}")
     outcome = summary.get("outcome", "complete")
-    code = {"complete": 0, "overloaded": 4, "unsafe": 0}.get(outcome, 1)
-    code, reason = unsafe_outcome(code, summary.get("reason", outcome), cert)
+    code = 0 if outcome in ("unsafe", "unsound") else outcome_code(outcome)   # (the verdict is made again)
+    code, reason = certificate_outcome(code, summary.get("reason", outcome), cert)
+    verdict = code in (EXIT_UNSAFE, EXIT_UNSOUND)
     before = summary.get("certificate") or {}
     if before.get("unsafe_switches") != cert["unsafe_switches"] and (runs == 1 or cert["unsafe_switches"]) or \
-            (runs == 1 and "certificate" not in summary):   # (a batch's own numbers stand unless the verdict changed)
-        summary["certificate"] = cert
-        if code == EXIT_UNSAFE:
+            (runs == 1 and "certificate" not in summary) or (verdict and outcome != outcome_kind(code)):
+        summary["certificate"] = cert   # (a batch's own numbers stand unless the verdict changed)
+        if verdict:
             summary.update(outcome=outcome_kind(code), reason=reason, complete=False)
         (run_dir / "summary.json").write_text(json.dumps(json_safe(summary), indent=2) + "\n")
-    if code == EXIT_UNSAFE:
-        print(f"  outcome: unsafe: {reason}")
-        return EXIT_UNSAFE
+    if verdict:
+        print(f"  outcome: {outcome_kind(code)}: {reason}")
+        return code
     return 0
 
 

@@ -97,21 +97,21 @@ class Controller:
             if now >= at:
                 del self.resume_at[node]
                 if node in self.paused:
-                    self.apply(Fault(max(self.rec.last_tick, 0), "resume", node), "its pause is over")
+                    self.apply(Fault(max(self.rec.reached(), 0), "resume", node), "its pause is over")
         for node, at in list(self.thaw_at.items()):   # a freeze's end: SIGCONT, as whoever froze it would
             if now >= at:
                 del self.thaw_at[node]
                 child = self.cluster.child(node)
                 if child is not None and child.alive():
                     _signal(child.proc.pid, signal.SIGCONT)
-        while self.pending and self.rec.last_tick >= self.pending[0].tick:
+        while self.pending and self.rec.reached() >= self.pending[0].tick:
             if self._held_back(self.pending[0], now):
                 break
             fault = self.pending.pop(0)
             try:
                 self.apply(fault, f"scripted for tick {fault.tick}")
             except FaultError as exc:
-                self.rec.event(self.rec.last_tick, f"scripted {fault.describe()} not applied: {exc}", "WARN")
+                self.rec.event(self.rec.reached(), f"scripted {fault.describe()} not applied: {exc}", "WARN")
         while True:
             try:
                 query = self.requests.get_nowait()
@@ -153,7 +153,7 @@ class Controller:
         action = req.get("action")
         if action not in ACTIONS:
             raise FaultError(f"unknown action {action!r}: use one of {', '.join(ACTIONS)} or status")
-        t = max(self.rec.last_tick, 0)
+        t = max(self.rec.reached(), 0)
         if action in HOST_ACTIONS:
             return Fault(t, action, "", host=check_host_name(req.get("host")))
         n = self.cluster.sc.n_sensors
@@ -175,7 +175,7 @@ class Controller:
             done = self._link(fault)
         else:
             done = getattr(self, f"_{action}")(fault)   # (one method per kind of model/faults.FAULT_KINDS)
-        t = max(self.rec.last_tick, 0)
+        t = max(self.rec.reached(), 0)
         if fault.peer or action == "heal":   # the graph view draws the links in use
             self.rec.show_links({frozenset(int(r.split("/")[1]) for r in pair)
                                  for pair, what in self.link_faults.items() if what == "cut"})

@@ -23,6 +23,7 @@ from tasknet.model.system import Scenario
 EXIT_FAILED = 1
 EXIT_OVERLOADED = 4     # realtime: the run went to its end but did not keep up with its period (deploy/keepup.py)
 EXIT_UNSAFE = 5         # Algorithm 1 switched by event while x(t) was outside the target ball (model/certificate.py)
+EXIT_UNSOUND = 6        # --bound tight: chi or phi in use was below the truth at some tick (tasknet's own promise)
 EXIT_INTERRUPTED = 130
 SECURITY_OFF = "OFF (--insecure: plain TCP, anyone who reaches the endpoint may speak as any role)"
 
@@ -77,21 +78,40 @@ class RunInfo:
 
 
 def outcome_kind(code: int) -> str:
-    """complete (0), failed (1), overloaded (4), unsafe (5), interrupted (130): the one word for a run's end."""
-    return {0: "complete", EXIT_OVERLOADED: "overloaded", EXIT_UNSAFE: "unsafe",
+    """complete (0), failed (1), overloaded (4), unsafe (5), unsound (6), interrupted (130): the one word for a
+    run's end."""
+    return {0: "complete", EXIT_OVERLOADED: "overloaded", EXIT_UNSAFE: "unsafe", EXIT_UNSOUND: "unsound",
             EXIT_INTERRUPTED: "interrupted"}.get(code, "failed")
 
 
-def unsafe_outcome(code: int, reason: str, certificate: dict) -> tuple[int, str]:
+def outcome_code(kind: str) -> int:
+    """The exit code of an outcome word (failed for anything else)."""
+    return {"complete": 0, "overloaded": EXIT_OVERLOADED, "unsafe": EXIT_UNSAFE, "unsound": EXIT_UNSOUND,
+            "interrupted": EXIT_INTERRUPTED}.get(kind, EXIT_FAILED)
+
+
+def certificate_outcome(code: int, reason: str, certificate: dict) -> tuple[int, str]:
     """A run that went to its end (complete or overloaded) but switched by event outside its target ball is unsafe;
-    violations of the bound without such a switch are reported and do not change the outcome."""
-    bad = [s for s in certificate["switches"] if s["cause"] == "event" and not s["inside"]]
-    if code not in (0, EXIT_OVERLOADED) or not certificate.get("unsafe_switches"):
+    one whose bound in use was tight (sound by tasknet's promise) and below the truth at some tick is unsound, a
+    defect of tasknet itself; other bounds' violations without an unsafe switch are reported and do not change the
+    outcome (the theorem's and the nominal bound are not sound under faults, docs/bounds.md)."""
+    if code not in (0, EXIT_OVERLOADED):
         return code, reason
-    where = f" (first at t={bad[0]['t']}: x {bad[0]['distance']:.4g} from ball {bad[0]['to_eta']}'s centre, " \
-            f"radius {bad[0]['radius']:.4g})" if bad else ""
-    return EXIT_UNSAFE, f"{certificate['unsafe_switches']} switch(es) by event with x outside the target ball" \
-                        f"{where}, on a certificate that was false"
+    if certificate.get("unsafe_switches"):
+        bad = [s for s in certificate["switches"] if s["cause"] == "event" and not s["inside"]]
+        where = f" (first at t={bad[0]['t']}: x {bad[0]['distance']:.4g} from ball {bad[0]['to_eta']}'s centre, " \
+                f"radius {bad[0]['radius']:.4g})" if bad else ""
+        return EXIT_UNSAFE, f"{certificate['unsafe_switches']} switch(es) by event with x outside the target ball" \
+                            f"{where}, on a certificate that was false"
+    violations = (certificate.get("chi_violations") or 0) + (certificate.get("phi_violations") or 0)
+    if certificate.get("bound") == "tight" and violations:
+        first = certificate.get("first_violation") or {}
+        at = f" (first at t={first['t']}: {first['bound']} x{first['ratio']:.3g})" if first.get("t") is not None \
+            else ""
+        return EXIT_UNSOUND, f"the tight bound was below the truth on {certificate.get('chi_violations') or 0} " \
+                             f"(chi) and {certificate.get('phi_violations') or 0} (phi) tick(s){at}: a defect of " \
+                             "tasknet's own certificate"
+    return code, reason
 
 
 def finish_run(sc: Scenario, out: Path, info: RunInfo, end: RunEnd) -> int:
@@ -113,7 +133,7 @@ def finish_run(sc: Scenario, out: Path, info: RunInfo, end: RunEnd) -> int:
     if keep is not None and code == 0 and not keep.kept_up and not faulted:
         code, reason = EXIT_OVERLOADED, keep.line()
     certificate, certificate_columns = certify(res, records)
-    code, reason = unsafe_outcome(code, reason, certificate)
+    code, reason = certificate_outcome(code, reason, certificate)
     kind = outcome_kind(code)
     not_applied = [e["text"].removeprefix("scripted ") for e in events
                    if str(e.get("text", "")).startswith("scripted ") and " not applied: " in str(e.get("text"))]

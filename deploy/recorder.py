@@ -71,6 +71,7 @@ class Recorder:
         self.x: dict[int, np.ndarray] = {}
         self.status: dict[int, dict] = {}
         self.last_tick = -1
+        self.realtime = cluster.opts.period_s is not None
         self.first_status_at: float | None = None
         self.est_error = float("nan")
         self.dropped = 0
@@ -103,6 +104,12 @@ class Recorder:
                 self._sensor_gone.setdefault(role, time.monotonic())
             self._membership_changed = True
             self._changed_at = time.monotonic()
+
+    def reached(self) -> int:
+        """The tick the run has reached, scripted faults' clock: the center's (its status and x(t) both seen); in
+        realtime the plant's if it is further on -- the plant ticks on the wall clock whatever the center does (a
+        partition of the center's host stops the center's ticks reaching here, not the run)."""
+        return max(self.last_tick, self.plant_tick) if self.realtime else self.last_tick
 
     def sensor_gone_at(self, role: str) -> float | None:
         """When sensor `role`'s token went (None: it is up, or was never seen)."""
@@ -236,7 +243,7 @@ class Recorder:
                                 self.dropped)
             else:
                 self._on(msg)
-            if time.monotonic() > until or (stop_at is not None and self.last_tick >= stop_at):
+            if time.monotonic() > until or (stop_at is not None and self.reached() >= stop_at):
                 break
             item = self.node.get(0)
         return came

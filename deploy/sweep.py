@@ -120,7 +120,7 @@ def check_cluster(sc: Scenario, opts: SweepOptions, faults: list[Fault], res: Si
                   seed=opts.seed, insecure=opts.insecure)
     done = net.start().wait()
     check = {"out": str(where / "cluster"), "outcome": done.outcome, "exit_code": done.exit_code}
-    if done.outcome not in ("complete", "unsafe"):
+    if done.outcome not in ("complete", "unsafe", "unsound"):
         return {**check, "agrees": False, "why": f"the cluster run ended {done.outcome}"}
     diff = engine_difference(done.trace, done.summary, res)
     return {**check, **diff}
