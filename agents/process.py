@@ -111,8 +111,11 @@ class Sensor:
         self.stop_at = None if opts.rejoin else own_outage[0] if own_outage else self.kills.get(sensor_id)
         self.outages = outages
         self.reports = StepReports(rt, sensor_id, nbrs, sc.L)   # what the center's certificate needs (I24)
-        reports = self.reports   # (its newest report number, for a center that may have lost some: I34)
-        rt.node.answer(keys.head(sensor_id), lambda: codec.head_msg(sensor_id, reports.newest, max(rt.tick, -1)))
+        # (its newest report number, for a center that may have lost some, and the step this process began at: I34)
+        self.born = 0 if not opts.rejoin else sc.horizon + 1   # (a restarted one: once it has rejoined)
+        reports = self.reports
+        rt.node.answer(keys.head(sensor_id),
+                       lambda: codec.head_msg(sensor_id, reports.newest, max(rt.tick, -1), self.born))
         self.degree_max = len(nbrs)
         self.last_tick: dict | None = None   # the newest decision known (a lost tick(t) steps on it)
         self.skips = Skips(rt)
@@ -122,6 +125,7 @@ class Sensor:
         rt, box = self.rt, self.box
         try:
             t, xhat = self._start()
+            self.born = min(self.born, t)
             rt.release()
             while not box.finished():
                 rt.tick = t

@@ -1,7 +1,9 @@
 """`tasknet chaos` over many seeds (issue 33): 10 seeds of the small scenario and 10 of the paper's, 5 of the
-paper's on 3 emulated hosts; how many runs kept every invariant, and the faults survived and applied per kind.
+paper's on 3 emulated hosts, and 10 of the small scenario in realtime at 100 ms with `--bound tight` (I34: freezes
+of the plant and the center just before switches drawn too); how many runs kept every invariant, and the faults
+survived and applied per kind.
 
-    python bench/run.py --only chaos          (about 15 minutes here)
+    python bench/run.py --only chaos          (about 25 minutes here)
 """
 
 from __future__ import annotations
@@ -19,24 +21,32 @@ RATE = 2.0   # faults per 100 ticks
 SMALL_SEEDS = range(1, 11)
 PAPER_SEEDS = range(1, 11)
 PAPER_HOSTS = {1, 3, 5, 7, 9}   # these paper seeds run on 3 emulated hosts (host partitions drawn too)
+REALTIME_SEEDS = range(1, 11)   # small-400 in realtime, --bound tight
+REALTIME_PERIOD_MS = 100
 
 
 def _scenarios(tmp: Path) -> dict[str, Path]:
     small = (ROOT / "scenarios" / "small.toml").read_text()
     paper = (ROOT / "scenarios" / "paper.toml").read_text()
-    out = {"small": Path(tmp) / "small-600.toml", "paper": Path(tmp) / "paper-1200.toml"}
+    out = {"small": Path(tmp) / "small-600.toml", "paper": Path(tmp) / "paper-1200.toml",
+           "realtime": Path(tmp) / "small-400.toml"}
     out["small"].write_text(small.replace("stage_lengths = [60, 80]", "stage_lengths = [400, 200]")
                             .replace("radius = 0.5 }", "radius = 0.001 }"))
+    # (a switch at 204 before the last 150 fault-free ticks: a freeze just before it can be drawn)
+    out["realtime"].write_text(small.replace("stage_lengths = [60, 80]", "stage_lengths = [200, 200]")
+                               .replace("radius = 0.5 }", "radius = 0.001 }"))
     out["paper"].write_text(paper.replace("stage_lengths = [900, 200, 1000]", "stage_lengths = [500, 300, 400]"))
     return out
 
 
-def one(scenario: Path, seed: int, out: Path, hosts: int | None = None, rate: float = RATE) -> dict:
-    """One chaos run: its invariants, faults by kind, wall time."""
+def one(scenario: Path, seed: int, out: Path, hosts: int | None = None, rate: float = RATE,
+        period_ms: float | None = None) -> dict:
+    """One chaos run: its invariants, faults by kind, wall time (realtime with --bound tight if period_ms)."""
     started = time.perf_counter()
     argv = [sys.executable, "-m", "tasknet.deploy", "chaos", str(scenario), "--seed", str(seed),
             "--faults-per-100-ticks", str(rate), "--out", str(out), "--json"]
     argv += ["--hosts", str(hosts)] if hosts else []
+    argv += ["--realtime", "--period", str(period_ms), "--bound", "tight"] if period_ms else []
     done = subprocess.run(argv, capture_output=True, text=True, cwd=ROOT, timeout=1800)
     try:
         report = json.loads(done.stdout)
@@ -54,10 +64,11 @@ def bench_chaos(rate: float = RATE) -> dict:
     runs: dict[str, dict] = {}
     with tempfile.TemporaryDirectory() as tmp:
         paths = _scenarios(Path(tmp))
-        for name, seeds in (("small", SMALL_SEEDS), ("paper", PAPER_SEEDS)):
+        for name, seeds in (("small", SMALL_SEEDS), ("paper", PAPER_SEEDS), ("realtime", REALTIME_SEEDS)):
             for seed in seeds:
                 hosts = 3 if name == "paper" and seed in PAPER_HOSTS else None
-                runs[f"{name}/{seed}"] = one(paths[name], seed, Path(tmp) / f"{name}{seed}", hosts, rate)
+                period = REALTIME_PERIOD_MS if name == "realtime" else None
+                runs[f"{name}/{seed}"] = one(paths[name], seed, Path(tmp) / f"{name}{seed}", hosts, rate, period)
                 print(f"bench chaos: {name} seed {seed}{f' --hosts {hosts}' if hosts else ''}: "
                       f"{runs[f'{name}/{seed}']['held']}/{runs[f'{name}/{seed}']['invariants']} held",
                       file=sys.stderr, flush=True)
@@ -67,9 +78,12 @@ def bench_chaos(rate: float = RATE) -> dict:
             k = kinds.setdefault(kind, {"applied": 0, "survived": 0})
             k["applied"] += count
             k["survived"] += count if r["exit"] == 0 else 0
+    realtime = {k: r for k, r in runs.items() if k.startswith("realtime/")}
     return {"note": f"{rate:g} faults per 100 ticks; small: stages 400/200 (605 ticks), paper: 500/300/400 (1200), "
-                    f"paper seeds {sorted(PAPER_HOSTS)} on 3 emulated hosts; a run's faults count as survived when "
+                    f"paper seeds {sorted(PAPER_HOSTS)} on 3 emulated hosts; realtime: small with stages 200/200 "
+                    f"(405 ticks) at {REALTIME_PERIOD_MS} ms, --bound tight; a run's faults count as survived when "
                     "every invariant held",
             "runs_ok": sum(r["exit"] == 0 for r in runs.values()), "runs": len(runs),
+            "realtime_runs_ok": sum(r["exit"] == 0 for r in realtime.values()), "realtime_runs": len(realtime),
             "faults_survived": sum(k["survived"] for k in kinds.values()),
             "faults_applied": sum(k["applied"] for k in kinds.values()), "by_kind": kinds, "per_run": runs}

@@ -16,7 +16,8 @@ Sections (each can be run alone with --only NAME):
   validate   `tasknet check` and `tasknet bounds` at N = 30, 300 and 1000
   hotpath    each role's Python per tick with the bus replayed (bench/hotpath.py): CPU us per tick
   pieces     the pieces of a sensor's tick alone, warm and on emptied caches (bench/pieces.py)
-  chaos      `tasknet chaos` on 10 seeds of the small scenario: runs whose invariants all held, faults survived
+  chaos      `tasknet chaos` on 10 seeds of the small scenario, 10 of the paper's and 10 of the small one in
+             realtime at 100 ms with --bound tight: runs whose invariants all held, faults survived
   certificate  the sound bound online per tick at N = 30, 100, 300, the offline audit's time, and the paper with
              s(t)'s links cut under --bound tight and nominal (bench/certificate.py)
   engine_faults  the paper's 100 runs with 10 % loss on every link, with s(t)'s links cut and with every node's

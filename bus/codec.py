@@ -140,9 +140,10 @@ def dev_msg(i: int, q: int, step: int, summed: list[list[int]] | None, y_used: b
     return pack("dev", **body)
 
 
-def head_msg(i: int, q: int, step: int) -> bytes:
-    """Sensor i's answer to the center's question: q, the number of its newest report (0: none), at its step."""
-    return pack("head", i=i, q=q, s=step)
+def head_msg(i: int, q: int, step: int, born: int) -> bytes:
+    """Sensor i's answer to the center's question: q, the number of its newest report (0: none), at its step, and
+    the step its process began at (a restarted one's first; past the horizon while it rejoins)."""
+    return pack("head", i=i, q=q, s=step, b=born)
 
 
 def u_msg(t: int, u: np.ndarray, done: bool, decision: tuple[int, int, int, int] | None = None) -> bytes:
@@ -422,6 +423,9 @@ class Codec:
             raise BadMessage("q must be a report number")
         if type(step) is not int or not -1 <= step <= self.horizon + 1:
             raise BadMessage("s must be a step of the run")
+        born = body.get("b")
+        if type(born) is not int or not 0 <= born <= self.horizon + 1:
+            raise BadMessage("b must be the step its process began at")
 
     def _check_dev(self, parsed: ParsedKey, body: dict) -> None:
         i, q, step = body.get("i"), body.get("q"), body.get("s")

@@ -150,7 +150,9 @@ class CenterCertificate:
         self.heads_wanted: set[int] = set()        # sensors (1-based) whose newest report number is asked for
         self.live: Callable[[], set[int]] = lambda: set(range(sc.n_sensors))   # (0-based; the center sets it)
         self.losses = 0                            # how often the center may have lost messages
-        self.blind_since: int | None = None        # a sensor that may hold lost reports is gone: no certificate
+        self.lost_from: int | None = None          # ... from this tick on, until every head asked for has come
+        self.blind: tuple[int, int] | None = None   # (a sensor restarted since, lost_from): its reports are lost
+        self.blind_since: int | None = None        # ... noticed at this tick: no certificate from there on
         self.gave_up: set[tuple] = set()
         self.sources_faulted = False               # the center read another sensor than s(t), or none, once
         self.uncertified_since: int | None = None
@@ -189,7 +191,7 @@ class CenterCertificate:
     def on_x(self, msg: codec.Message, tick: int) -> None:
         """x(t) came (tick: the one the center is at); one that jumps past ticks never seen says the center's link
         lost messages meanwhile (x(t) comes every tick, on the link the reports come on)."""
-        jumped = msg.t > self.x_seen.newest + 1
+        jumped, first_unseen = msg.t > self.x_seen.newest + 1, self.x_seen.newest + 1
         if not self.x_seen.add(msg.t):
             return
         h = msg.body.get("h")
@@ -197,19 +199,27 @@ class CenterCertificate:
             self.held.add(msg.t - 1)
             self._held[msg.t - 1] = h
         if jumped:
-            self.may_have_lost(tick)
+            self.may_have_lost(min(tick, first_unseen))
 
     def on_head(self, msg: codec.Message) -> None:
-        """Sensor i's newest report number: every report of its stream up to it is required."""
+        """Sensor i's newest report number: every report of its stream up to it is required.  A process that began
+        after the loss is a restarted one: what the one before it reported meanwhile is lost for good."""
+        if msg.i not in self.heads_wanted:
+            return
         q = msg.body["q"]
         if q:
             self._require(msg.i, q)
+        if self.lost_from is not None and msg.body["b"] > self.lost_from and self.blind is None:
+            self.blind = (msg.i, self.lost_from)
         self.heads_wanted.discard(msg.i)
+        if not self.heads_wanted:
+            self.lost_from = None
 
     def may_have_lost(self, tick: int) -> None:
-        """What was sent to the center may have been lost (its link lapsed: a freeze, an outage): every live
-        sensor is asked for its newest report number."""
+        """What was sent to the center from `tick` on may have been lost (its link lapsed: a freeze, an outage):
+        every live sensor is asked for its newest report number (one gone meanwhile is asked until it answers)."""
         self.losses += 1
+        self.lost_from = tick if self.lost_from is None else min(self.lost_from, tick)
         self.heads_wanted |= {i + 1 for i in self.live()}
         self.gave_up = {g for g in self.gave_up if g[0] != "head"}
 
@@ -279,15 +289,12 @@ class CenterCertificate:
         return due
 
     def check_blind(self, t: int) -> bool:
-        """A sensor asked for its head whose process is gone cannot say what it reported: no certificate from t
-        to the end (its lost reports may describe steps whose errors persist).  Whether that began now."""
-        if self.blind_since is not None or not self.heads_wanted:
+        """A sensor whose process began after a loss cannot say what the one before it reported: no certificate from
+        t to the end (the lost reports may describe steps whose errors persist).  Whether that began now."""
+        if self.blind is None or self.blind_since is not None:
             return False
-        live = self.live()
-        if any(i - 1 not in live for i in self.heads_wanted):
-            self.blind_since = t
-            return True
-        return False
+        self.blind_since = t
+        return True
 
     def faulted(self) -> bool:
         """Something the nominal map does not have has happened: a sensor's report, a held u, another source."""

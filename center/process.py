@@ -196,8 +196,8 @@ def _certify(rt: RoleRuntime, cert: CenterCertificate, law: CenterLaw, t: int, s
     if src != (s_law, t):
         cert.sources_faulted = True
     if cert.check_blind(t):
-        rt.event(t, "certificate: no tick certified from here on: the center may have lost messages while sensor(s) "
-                    f"{', '.join(str(i) for i in sorted(cert.heads_wanted)[:6])} that it asked for their reports went",
+        rt.event(t, f"certificate: no tick certified from here on: sensor {cert.blind[0]} was restarted after the "
+                    f"center may have lost messages (from tick {cert.blind[1]}); what it reported before is lost",
                  "WARN")
     chi, phi = cert.bound(t, eta, t_eta, src)
     lacking = cert.lacking(t) if cert.blind_since is None else [("blind",)]

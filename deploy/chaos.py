@@ -11,7 +11,11 @@ then the invariants every run must keep, each printed with what was found.
                fault-free run's (the in-process engine, same noise, the same sensor read), on average;
                the fault-free run goes without the sensors killed for good (fault_free, I21)
     certificate no switch by event with x(t) outside its target ball, and ||xhat_s - x|| and ||x - r|| within
-               the bound sound for the network the run had (model/realised.py) on every tick
+               the bound sound for the network the run had (model/realised.py) on every tick -- and, with
+               `--bound tight`, within the bound in use on every tick it certified (I34)
+
+`--realtime --period MS`: the same on the wall clock, with freezes of the plant and the center just before the
+fault-free run's switches among what is drawn (model/chaos.py).
 """
 
 from __future__ import annotations
@@ -45,16 +49,18 @@ class Check:
 
 
 def run_chaos(sc: Scenario, seed: int, faults_per_100: float, out: Path | None, stop, hosts=None,
-              as_json: bool = False, bound: str | None = None) -> int:
+              as_json: bool = False, bound: str | None = None, period_s: float | None = None) -> int:
     """Draw the schedule, run it, check the invariants; 0 when every one held.  hosts: --hosts N's placement;
-    as_json: one JSON document on stdout (the run's own summary goes to stderr)."""
+    as_json: one JSON document on stdout (the run's own summary goes to stderr); period_s: realtime."""
     placed = {h: hosts.nodes_on(h) for h in hosts.names} if hosts else None
     faults = chaos_schedule(sc, seed, faults_per_100, {h: [n for n in nodes if n.startswith("sensor/")]
-                                                       for h, nodes in placed.items()} if placed else None)
+                                                       for h, nodes in placed.items()} if placed else None,
+                            switches=fault_free_switches(sc, bound) if period_s is not None else ())
     say = (lambda *a, **k: print(*a, file=sys.stderr, **k)) if as_json else print
     kinds = drawn(faults)
+    mode = f", realtime at {1000 * period_s:g} ms" if period_s is not None else ""
     say(f"tasknet chaos: {sc.name}, seed {seed}, {len(faults)} faults over {sc.horizon} ticks (the last {SETTLE} "
-        f"fault-free){f', {len(hosts.names)} hosts' if hosts else ''}; drew "
+        f"fault-free){f', {len(hosts.names)} hosts' if hosts else ''}{mode}; drew "
         + (", ".join(f"{n} {k}" for k, n in kinds.items()) or "nothing") + ":")
     for f in faults:
         say(f"  tick {f.tick:5d}  {f.describe()}")
@@ -65,11 +71,12 @@ def run_chaos(sc: Scenario, seed: int, faults_per_100: float, out: Path | None, 
     out = out or Path("runs") / f"{run_id}-chaos{seed}"
     out.mkdir(parents=True, exist_ok=True)
     # (its kills, restarts and pauses stay live: SIGKILL and SIGSTOP at their ticks, the rejoin by wall time)
-    opts = UpOptions(out=out, faults=faults, hosts=hosts, bound=bound, exact_outages=False)
+    opts = UpOptions(out=out, faults=faults, hosts=hosts, bound=bound, exact_outages=False, period_s=period_s)
     started = time.perf_counter()
     with contextlib.redirect_stdout(sys.stderr) if as_json else contextlib.nullcontext():
         cluster, outcome, dropped = run_cluster(sc, opts, out, run_id, stop)
         info = RunInfo(run_id=run_id, topology=opts.topology, run=0, seed=sc.seed, bound=bound or sc.bound_kind,
+                       period_ms=None if period_s is None else 1000 * period_s,
                        faults=tuple(f.describe() + f" at tick {f.tick}" for f in faults),
                        hosts=len(hosts.names) if hosts else 0)
         end = RunEnd(outcome.code, outcome.message, time.perf_counter() - started, outcome.startup_s,
@@ -79,6 +86,7 @@ def run_chaos(sc: Scenario, seed: int, faults_per_100: float, out: Path | None, 
     held = sum(c.ok for c in checks)
     if as_json:
         print(json.dumps({"scenario": sc.name, "seed": seed, "hosts": len(hosts.names) if hosts else 0,
+                          "period_ms": None if period_s is None else 1000 * period_s,
                           "faults": [{"tick": f.tick, "fault": f.describe(), "kind": fault_kind(f)} for f in faults],
                           "drawn": kinds, "invariants": [{"name": c.name, "ok": c.ok, "detail": c.detail}
                                                          for c in checks],
@@ -121,8 +129,18 @@ def _namespaces(info: dict) -> Check:
     return Check("namespaces", not left, "none left" if not left else f"still there: {', '.join(left)}")
 
 
+def fault_free_switches(sc: Scenario, bound: str | None) -> tuple[int, ...]:
+    """The switch ticks of the fault-free run (the engine, run 0, the run's bound): where realtime chaos freezes the
+    plant or the center just before."""
+    from tasknet.model.simulate import simulate
+
+    res = simulate(sc, runs=1, bound=bound)
+    return tuple(sw.t for sw in res.switches[0])
+
+
 def certificate_check(summary: dict) -> Check:
-    """The invariant `certificate`: no unsafe switch, no violation of the bound sound for the run's network."""
+    """The invariant `certificate`: no unsafe switch, no violation of the bound sound for the run's network, and
+    with `--bound tight` none of the bound in use (tasknet's own promise: unsound otherwise, I34)."""
     cert = summary.get("certificate")
     if not cert:
         return Check("certificate", False, "the run has no certificate audit")
@@ -132,11 +150,15 @@ def certificate_check(summary: dict) -> Check:
         return Check("certificate", False, f"{unsafe} unsafe switches; the sound bound was "
                                            f"{real.get('method', 'not computed')}")
     violations = real["chi_violations"] + real["phi_violations"]
+    in_use = cert["chi_violations"] + cert["phi_violations"]
+    promised = cert["bound"] == "tight"
     worst = "n/a" if real.get("worst_ratio") is None else f"{real['worst_ratio']:.3g}"
-    return Check("certificate", unsafe == 0 and violations == 0,
+    return Check("certificate", unsafe == 0 and violations == 0 and not (promised and in_use),
                  f"{unsafe} unsafe switches; the sound bound ({real['method']}) violated on {violations} of "
                  f"{real['ticks_checked']} ticks (worst ||xhat_s - x|| / chi {worst}); the {cert['bound']} bound in "
-                 f"use violated on {cert['chi_violations']}")
+                 f"use violated on {in_use} of {cert['ticks_checked']} ticks it certified"
+                 f"{' (it must hold: it is the sound one)' if promised else ''}, "
+                 f"{cert.get('uncertified_ticks', 0)} uncertified")
 
 
 def _records(sc: Scenario, out: Path, summary: dict, live: set[str]) -> Check:

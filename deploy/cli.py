@@ -260,8 +260,14 @@ def cmd_chaos(args: argparse.Namespace) -> int:
     from tasknet.deploy.cli_bounds import check_bound
 
     check_bound(sc, args.bound)
+    if args.period is not None and not args.realtime:
+        raise CliError("--period: only with --realtime")
+    period = (args.period if args.period is not None else 100.0) if args.realtime else None
+    if period is not None and not 0 < period <= 60_000:
+        raise CliError(f"--period: must be in (0, 60000] ms, got {period:g}")
     out = _out_dir(args.out, "", replaces=RUN_MARKS) if args.out else None
-    return run_chaos(sc, args.seed, args.rate, out, StopFlag(), hosts, args.json, args.bound)
+    return run_chaos(sc, args.seed, args.rate, out, StopFlag(), hosts, args.json, args.bound,
+                     None if period is None else period / 1000)
 
 
 def _engine_faults(sc, path: str | None, hosts: str | None = None):
@@ -533,6 +539,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--hosts", help="emulated hosts, as for up (N or FILE): host partitions are drawn too")
     p.add_argument("--bound", choices=BOUND_KINDS, help=BOUND_HELP)
     p.add_argument("--json", action="store_true", help="the schedule and the invariants as one JSON document")
+    p.add_argument("--realtime", action="store_true", help="on the wall clock (default: lock-step); freezes of the "
+                                                           "plant and the center just before switches are drawn too")
+    p.add_argument("--period", type=float, help="realtime tick period in ms (default 100)")
     p.set_defaults(func=cmd_chaos)
     return parser
 

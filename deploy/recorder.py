@@ -71,7 +71,9 @@ class Recorder:
         self.x: dict[int, np.ndarray] = {}
         self.status: dict[int, dict] = {}
         self.last_tick = -1
-        self.realtime = cluster.opts.period_s is not None
+        self.period_s = cluster.opts.period_s
+        self.realtime = self.period_s is not None
+        self._t0 = float("inf")   # realtime: the wall time of tick 0, as early as an x(t) says (it left at t0 + t P)
         self.first_status_at: float | None = None
         self.est_error = float("nan")
         self.dropped = 0
@@ -107,9 +109,13 @@ class Recorder:
 
     def reached(self) -> int:
         """The tick the run has reached, scripted faults' clock: the center's (its status and x(t) both seen); in
-        realtime the plant's if it is further on -- the plant ticks on the wall clock whatever the center does (a
-        partition of the center's host stops the center's ticks reaching here, not the run)."""
-        return max(self.last_tick, self.plant_tick) if self.realtime else self.last_tick
+        realtime the wall clock's (tick t spans [t0 + t P, t0 + (t + 1) P), t0 as the plant's x(t) show it) if it is
+        further on -- a partition of the center's host, or the plant's, stops their ticks reaching here, not the
+        run's clock."""
+        if not self.realtime:
+            return self.last_tick
+        wall = int((time.time() - self._t0) // self.period_s) if self._t0 < float("inf") else -1
+        return max(self.last_tick, self.plant_tick, min(wall, self.sc.horizon))
 
     def sensor_gone_at(self, role: str) -> float | None:
         """When sensor `role`'s token went (None: it is up, or was never seen)."""
@@ -264,6 +270,8 @@ class Recorder:
             self.truth.pop(msg.t - TRUTH_KEPT, None)
             if msg.t > self.plant_tick:
                 self.plant_tick, self.plant_moved_at = msg.t, time.monotonic()
+            if self.realtime:
+                self._t0 = min(self._t0, time.time() - msg.t * self.period_s)
         elif msg.kind == "status":
             if self.first_status_at is None:
                 self.first_status_at = time.monotonic()

@@ -12,6 +12,9 @@ break the system with:
     freeze   of any role, unannounced (SIGSTOP for 0.5-3 s of wall time, well inside the run's grace: a frozen
              role only costs time, deploy/freezes.py)
     pause    of the plant or the center, timed (1-3 s of wall time: in lock-step no tick passes meanwhile)
+    switch freeze  realtime only (switches given): a freeze of the plant or the center 1-10 ticks before a switch
+             of the fault-free run, where a certificate resting on what the frozen role missed would move on
+             falsely (I34; in lock-step no tick passes while a role is frozen, so it is drawn only in realtime)
 
 At most a third of the sensors are down at once (killed or paused) and at most as many links cut, so the network
 keeps most of its graph; a partition comes alone (nothing else down, and nothing goes down while it lasts),
@@ -34,14 +37,17 @@ SETTLE = 150     # fault-free ticks at the end (the recovery check looks 100 tic
 KINDS = {"kill": 1.0, "pause": 1.0, "restart": 1.0, "delay": 1.0, "cut": 1.0, "link delay": 1.0,
          "partition": 1.0, "freeze": 1.0, "role pause": 0.5}
 FREEZE_S = (0.5, 3.0)   # an unannounced freeze: well inside the default grace (15 s)
+SWITCH_FREEZE = 1.0     # the weight of a freeze just before a switch, when the switches are given (realtime)
+BEFORE_SWITCH = (1, 11)   # ... that many ticks before it
 
 
 def chaos_schedule(sc: Scenario, seed: int, faults_per_100: float,
-                   hosts: dict[str, list[str]] | None = None) -> tuple[Fault, ...]:
+                   hosts: dict[str, list[str]] | None = None, switches: tuple[int, ...] = ()) -> tuple[Fault, ...]:
     """The faults of one chaos run, sorted by tick; the same seed gives the same schedule.
 
     hosts: the run's emulated hosts, each with its sensors ("sensor/<i>"), h1 first (it holds the plant and
-    the center and is never partitioned); None: no host faults."""
+    the center and is never partitioned); None: no host faults.  switches: the fault-free run's switch ticks
+    (realtime chaos): freezes of the plant and the center just before them are drawn too."""
     rng = np.random.default_rng([seed, 0xC4A05])
     last = sc.horizon - SETTLE
     if last <= WARMUP:
@@ -49,8 +55,9 @@ def chaos_schedule(sc: Scenario, seed: int, faults_per_100: float,
     count = int(round(faults_per_100 * (last - WARMUP) / 100))
     ticks = np.sort(rng.integers(WARMUP, last, size=count))
     far = [h for h in (hosts or {}) if h != "h1" and hosts[h]]
-    kinds = [k for k in KINDS if k != "partition" or far]
-    weights = np.array([KINDS[k] for k in kinds]) / sum(KINDS[k] for k in kinds)
+    weight = {**KINDS, **({"switch freeze": SWITCH_FREEZE} if switches else {})}
+    kinds = [k for k in weight if k != "partition" or far]
+    weights = np.array([weight[k] for k in kinds]) / sum(weight[k] for k in kinds)
     edges = [(int(i) + 1, int(j) + 1) for i, j in sc.edges]
     down: dict[str, int] = {}               # sensor -> tick it comes back (a large tick: killed for good)
     cut: dict[tuple[int, int], int] = {}    # edge -> tick it is healed
@@ -97,6 +104,15 @@ def chaos_schedule(sc: Scenario, seed: int, faults_per_100: float,
                                      loss=round(float(rng.uniform(0, 0.3)), 2), peer=peer),
                                Fault(back, "heal", node, peer=peer)]
                 continue
+        if kind == "switch freeze":
+            near = [w - int(rng.integers(*BEFORE_SWITCH)) for w in switches]
+            near = [k for k in near if WARMUP <= k < last]
+            if near:
+                faults.append(Fault(near[int(rng.integers(len(near)))], "freeze",
+                                    "plant" if rng.random() < 0.5 else "center",
+                                    for_s=round(float(rng.uniform(*FREEZE_S)), 2)))
+                continue
+            kind = "freeze"
         if kind == "freeze":
             roles = ["plant", "center", *(f"sensor/{i}" for i in up)]
             node = roles[int(rng.integers(len(roles)))]

@@ -64,6 +64,7 @@ class Delivery:
         self.xhat_s = np.broadcast_to(sc.initial_estimate, (runs, sc.n)).copy()
         self.u_prev = np.zeros((runs, sc.p))
         self.newest = np.zeros(runs, dtype=int)   # the tick the center's estimate rests on
+        self._deferred: dict[int, int] = {}       # run -> s(t) of a tick whose failover reads another from t + 1
         self.first: dict[str, list] = {"src": [], "u_applied": [], "u_from": [], "y_used": [], "tick": []}   # run 0
 
     # -- the decision sent with u(t) ---------------------------------------------------------------------------
@@ -125,10 +126,23 @@ class Delivery:
         dead = self.faults.dead(t - 1)
         live = set(range(self.sc.n_sensors)) - set(dead)
         s, eta = law.sensor(), law.state.eta
+        self._deferred = {}
         for run in np.flatnonzero(gone & ~from_b):
             nxt = backup_sensor(self.sc, int(eta[run]), int(s[run]), live)
             if nxt is not None:
+                self._deferred[int(run)] = int(s[run])
                 law.reassign(nxt, t + 1, runs=[run])
+
+    def recorded_s(self, s: np.ndarray) -> np.ndarray:
+        """s(t) per run as a tick's row has it (the law's, after the tick): the gone sensor where the failover
+        reads another only from t + 1, as the cluster's center records it (center/failover.Failover._fail_over)."""
+        if not self._deferred:
+            return s
+        out = s.copy()
+        for run, gone in self._deferred.items():
+            out[run] = gone
+        self._deferred = {}
+        return out
 
     # -- what the sensors step on ------------------------------------------------------------------------------
     def sensor_inputs(self, t: int) -> tuple[np.ndarray | None, np.ndarray, np.ndarray]:

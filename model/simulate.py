@@ -119,7 +119,8 @@ def simulate(sc: Scenario, runs: int | None = None, first_run: int = 0, seed: in
         xhat_s = xhat[rows, s] if own is None else own.center_reads(t, xhat, s)
         eta = center.state.eta
         d = center.tick(t, xhat_s)
-        rec.record(t, active, eta, d.s, x, xhat_s, d.r, d.u, d.f, d.phi, d.chi, xhat[0])
+        rec.record(t, active, eta, d.s if own is None else own.recorded_s(d.s), x, xhat_s, d.r, d.u, d.f, d.phi,
+                   d.chi, xhat[0])
         for j in np.flatnonzero(d.cause != NO_SWITCH):
             switches[j].append(Switch(t=t, to_eta=int(eta[j] + 1), cause=CAUSES[int(d.cause[j])], f=float(d.f[j])))
         y = measure(x, v[t], outputs)

@@ -55,7 +55,7 @@ def test_every_x_up_to_the_tick_or_uncertified(small):
     cert.on_x(_x(4, held_from=2), 5)                    # asked again: it held u(2) at tick 3
     assert cert.lacking(5) == [("head", i) for i in range(1, 7)]   # (the jump: reports may be lost too)
     for i in range(1, 7):
-        cert.on_head(Message("head", None, i, None, False, {"i": i, "q": 0, "s": 5}))
+        cert.on_head(_head(i))
     chi, phi = _bound(cert, 5, (1, 5))
     assert math.isfinite(chi) and math.isfinite(phi) and 3 in cert.held
 
@@ -86,25 +86,32 @@ def test_a_jump_in_x_asks_every_live_sensor_for_its_newest_report(small):
     assert {KEYS.head(i) for i in range(1, 6)} <= set(cert.asks(3))
     for i in range(1, 6):
         q = 0 if i != 2 else 40 * STREAM + 3  # sensor 2 sent three reports the center never got
-        cert.on_head(Message("head", None, i, None, False, {"i": i, "q": q, "s": 9}))
+        cert.on_head(_head(i, q=q))
     assert cert.heads_wanted == set()
     assert [w for w in cert.lacking(3) if w[0] == "dev"] == [("dev", 2, 40, 3)]
     assert [k for k in cert.asks(3) if "/dev/" in k] == [KEYS.dev(2, 40 * STREAM + s) for s in (1, 2, 3)]
 
 
-def test_a_sensor_that_went_before_answering_leaves_the_run_uncertified(small):
+def _head(i: int, born: int = 0, q: int = 0) -> Message:
+    return Message("head", None, i, None, False, {"i": i, "q": q, "s": 10, "b": born})
+
+
+def test_a_sensor_restarted_since_a_loss_leaves_the_run_uncertified(small):
+    """A sensor that has not answered is asked again, uncertified meanwhile (gone for good: to the end); one whose
+    process began after the loss is a new incarnation: what the one before it reported meanwhile is lost."""
     cert = _cert(small)
-    live = {0, 1, 2, 3, 4, 5}
-    cert.live = lambda: live
-    cert.may_have_lost(10)
-    for i in (1, 2, 3, 5, 6):
-        cert.on_head(Message("head", None, i, None, False, {"i": i, "q": 0, "s": 10}))
-    assert not cert.check_blind(11)           # sensor 4 has not answered yet, but it is alive: asked again
-    live.discard(3)                           # ... and now it is gone, with whatever it reported meanwhile
-    assert cert.check_blind(12) and cert.blind_since == 12
     for t in range(13):
         cert.on_x(_x(t), t)
-    assert _bound(cert, 12, (1, 12)) == (math.inf, math.inf)
+    cert.may_have_lost(10)
+    for i in (1, 2, 3, 5):
+        cert.on_head(_head(i))
+    assert not cert.check_blind(11) and cert.lacking(11) == [("head", 4), ("head", 6)]
+    assert _bound(cert, 11, (1, 11)) == (math.inf, math.inf)
+    cert.on_head(_head(4, born=12))           # sensor 4 restarted at 12: its old incarnation's reports are lost
+    cert.on_head(_head(6))
+    assert cert.check_blind(12) and cert.blind_since == 12 and cert.blind == (4, 10)
+    assert cert.lacking(12) == [] and _bound(cert, 12, (1, 12)) == (math.inf, math.inf)
+    assert not cert.check_blind(13)           # (said once)
 
 
 def test_realtime_asks_are_paced(small):

@@ -66,6 +66,22 @@ def test_the_same_seed_draws_the_same_schedule_and_keeps_its_rules(tmp_path, pap
     assert chaos_schedule(sc, 1, 0.0) == ()
 
 
+def test_realtime_chaos_freezes_the_plant_and_the_center_just_before_switches(tmp_path):
+    """Given the fault-free run's switches (realtime chaos, I34), freezes of the plant or the center 1-10 ticks
+    before one are drawn as well, of the usual length; without them the schedule is as before (lock-step)."""
+    sc = load_scenario(_long_small(tmp_path))
+    switches = (200, 404)
+    near = 0
+    for seed in range(1, 11):
+        plain, timed = chaos_schedule(sc, seed, 2.0), chaos_schedule(sc, seed, 2.0, switches=switches)
+        assert plain == chaos_schedule(sc, seed, 2.0, None, ())
+        extra = [f for f in timed if f.action == "freeze" and f.node in ("plant", "center")
+                 and any(1 <= w - f.tick <= 10 for w in switches)]
+        assert all(0.5 <= f.for_s <= FREEZE_S[1] and WARMUP <= f.tick < sc.horizon - SETTLE for f in extra)
+        near += len(extra)
+    assert near >= 5
+
+
 @pytest.mark.cluster
 @pytest.mark.parametrize("seed, hosts", [(2, None), (2, 2)])   # (more seeds: `python bench/run.py --only chaos`)
 def test_chaos_on_the_small_scenario_keeps_every_invariant(tmp_path, seed, hosts):

@@ -405,8 +405,20 @@ def test_a_killed_s_t_is_failed_over_from_at_its_first_missing_final(small):
         simulate_per_sensor(small, faults=LinkFaults(small, _scheduled_kill(small, 0)))
 
 
+def test_the_nominal_bound_with_a_scheduled_sensor_killed_before_its_stage(small, tmp_path, capsys):
+    """The failover at the stage's first tick, whose backup's final did not come, opens the bound's segment at the
+    next tick; the tick itself is bounded along the history up to it (an IndexError in model/tight.py before)."""
+    res = simulate(small, runs=3, bound="nominal", faults=LinkFaults(small, _scheduled_kill(small, 1)))
+    assert np.isfinite(res.chi[: res.ticks - 1]).all() and (res.s[res.switches[0][0].t + 2:] != small.schedule[1]).all()
+    faults = tmp_path / "kill.toml"
+    faults.write_text(faults_toml([Fault(33, "kill", f"sensor/{int(small.schedule[1]) + 1}")]))
+    assert main(["simulate", str(SMALL), "--bound", "nominal", "--faults", str(faults), "--out", str(tmp_path / "o"),
+                 "--no-figures"]) == 0
+    assert "nominal bound held" in capsys.readouterr().out
+
+
 @pytest.mark.cluster
-@pytest.mark.parametrize(("stage", "bound"), [(0, "nominal"), (1, "theorem")])
+@pytest.mark.parametrize(("stage", "bound"), [(0, "nominal"), (1, "nominal")])
 def test_a_lockstep_cluster_with_a_scheduled_sensor_killed_equals_the_engine(tmp_path, small, stage, bound):
     """The center knows the scripted kill (--kills) and fails over at the tick of the first final the sensor does
     not have, as the engine does: x, every estimate, xhat_s, u and the switches to 1e-9 (with the nominal bound

@@ -443,3 +443,24 @@ def test_a_scripted_partition_of_a_host_equals_the_engine(tmp_path, small):
     texts = [(e["node"], e["text"]) for e in summary(out)["events"]]
     assert any(n == "sensor/3" and t.startswith("rejoined (resumed, as scripted) at tick 60") for n, t in texts), texts
     assert any("partitioned h2" in t for _, t in texts) and any("reconnected h2" in t for _, t in texts)
+
+
+@needs_netns
+@pytest.mark.cluster
+def test_realtime_faults_after_a_partition_of_the_centers_host_apply_at_their_ticks(tmp_path):
+    """The center alone on h2, partitioned at 20 and reconnected at 45, realtime: its ticks stop reaching the
+    launcher, but the run's clock goes on (the plant's x(t), the wall clock), so the reconnect and a delay scripted
+    after it apply at their ticks (they waited for the center's clock before: the reconnect never came)."""
+    hosts = tmp_path / "hosts.toml"
+    hosts.write_text('[[hosts]]\nname = "h1"\nnodes = ["plant"]\n\n[[hosts]]\nname = "h2"\nnodes = ["center"]\n')
+    faults = tmp_path / "p.toml"
+    faults.write_text('[[faults]]\ntick = 20\naction = "partition"\nhost = "h2"\n'
+                      '[[faults]]\ntick = 45\naction = "reconnect"\nhost = "h2"\n'
+                      '[[faults]]\ntick = 60\naction = "delay"\nnode = "sensor/3"\nms = 1.0\n')
+    out = tmp_path / "part"
+    proc = run_up(SMALL, out, "--hosts", str(hosts), "--realtime", "--period", "100", "--faults", str(faults),
+                  "--no-rerun", timeout=300)
+    s = summary(out)
+    applied = {e["action"]: e["t"] for e in s["events"] if e.get("action")}
+    assert s["faults_not_applied"] == [], (s["faults_not_applied"], proc.stderr)
+    assert 20 <= applied["partition"] <= 22 and 45 <= applied["reconnect"] <= 47 and 60 <= applied["delay"] <= 62

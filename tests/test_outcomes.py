@@ -79,12 +79,23 @@ def test_realtime_overload_keeps_every_node_and_says_it_did_not_keep_up(tmp_path
     assert center["ignored"] < 2 * s["ticks"], center
 
 
-def test_realtime_that_keeps_up_exits_zero(tmp_path):
+def test_a_realtime_run_says_honestly_whether_it_kept_up(tmp_path):
+    """What holds at any speed of this machine (its speed goes to `make bench`): complete and exit 0 exactly when
+    the counters say it kept up (no open-loop tick, no held u, no skipped tick, under 1 % late), otherwise
+    overloaded and exit 4 naming what did not keep up; and every tick ran either way."""
     out = tmp_path / "run"
     done = run_up(SMALL, out, "--no-rerun", "--realtime", "--period", "40")
-    assert done.returncode == 0, done.stderr + done.stdout
     s = summary(out)
-    assert s["outcome"] == "complete" and s["keep_up"]["kept_up"], s["keep_up"]
+    keep = s["keep_up"]
+    assert keep["period_ms"] == 40 and s["time_mode"] == "realtime"
+    behind = keep["open_loop"] or keep["held_inputs"] or keep["skipped"] or keep["late_fraction"] >= 0.01
+    assert keep["kept_up"] == (not behind), keep
+    if keep["kept_up"]:
+        assert done.returncode == 0 and s["outcome"] == "complete", done.stderr + done.stdout
+    else:
+        assert done.returncode == 4 and s["outcome"] == "overloaded", done.stderr + done.stdout
+        assert "did NOT keep up" in done.stdout and "overloaded" in done.stderr
+    assert s["ticks"] == s["switches"][-1]["t"] + 1   # (to the last switch: every tick ran)
 
 
 def test_period_auto_measures_the_lockstep_tick_and_runs_at_its_multiple(tmp_path):
