@@ -59,7 +59,7 @@ def test_a_restarted_sensor_numbers_a_stream_of_its_own_and_the_center_takes_bot
     sc = small
     keys = Keys("unit")
     dec = scenario_codec(keys, sc)
-    cert = CenterCertificate(sc, ReferenceTable.build(sc.references, sc.A, sc.B))
+    cert = CenterCertificate(sc, ReferenceTable.build(sc.references, sc.A, sc.B), keys)
     first, node1 = _sensor(2, [1, 3], sc.L)
     second, node2 = _sensor(2, [1, 3], sc.L)      # the same sensor, restarted
     assert first.stream != second.stream
