@@ -8,7 +8,7 @@ import json
 
 import numpy as np
 
-from tasknet.deploy.cli import CliError, _figure_path, _fmt, _load
+from tasknet.deploy.cli_args import CliError, _figure_path, _fmt, _load
 
 
 def tight_limit(sc) -> str | None:

@@ -11,7 +11,7 @@ import shutil
 import time
 from pathlib import Path
 
-from tasknet.deploy.cli import CliError, _load, _out_dir, check_rerun_url
+from tasknet.deploy.cli_args import CliError, _load, _out_dir, check_rerun_url
 from tasknet.model.faults import FAULT_KINDS
 
 NODE_ACTIONS = {n: k.does for n, k in FAULT_KINDS.items() if k.on == "node" and k.command}

@@ -7,7 +7,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from tasknet.deploy.cli import CliError, _figure_path, _load
+from tasknet.deploy.cli_args import CliError, _figure_path, _load
 from tasknet.deploy.cli_cluster import one_run
 
 

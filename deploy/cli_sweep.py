@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import time
 
-from tasknet.deploy.cli import (
+from tasknet.deploy.cli_args import (
     CliError,
     _check_seed,
     _faults_file,
@@ -47,7 +47,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
-    from tasknet.deploy.cli import _out_dir, _Progress
+    from tasknet.deploy.cli_args import _out_dir, _Progress
     from tasknet.deploy.sweep import SweepOptions, label, run_sweep
     from tasknet.model.faults import FaultError
     from tasknet.model.sweep import SweepError, default_at, grid, parse_vary

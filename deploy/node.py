@@ -65,7 +65,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run_node(args: argparse.Namespace, fail: type[Exception]) -> int:
-    from tasknet.deploy.cli import _check_seed, check_deadline, check_endpoints, check_rerun_url, scenario_path
+    from tasknet.deploy.cli_args import _check_seed, check_deadline, check_endpoints, check_rerun_url, scenario_path
 
     sc = load_scenario(scenario_path(args.scenario), check_bounds=not args.validated)
     _check_seed(args.seed)

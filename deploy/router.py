@@ -21,7 +21,7 @@ MIN_LEASE_MS, MAX_LEASE_MS = 100, 600_000
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from tasknet.deploy.cli import _Parser
+    from tasknet.deploy.cli_args import _Parser
 
     parser = _Parser(prog="tasknet router", description="tasknet's Zenoh router (one per host: "
                                      "tasknet plan prints its command line)")
@@ -36,7 +36,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _checked(argv: list[str] | None) -> tuple[argparse.Namespace, Credentials | None]:
     """The arguments, each checked (CliError: one line) before any session opens."""
-    from tasknet.deploy.cli import CliError, check_endpoints
+    from tasknet.deploy.cli_args import CliError, check_endpoints
 
     args = build_parser().parse_args(argv)   # (a bad option: CliError, one line)
     check_endpoints(args.listen, "--listen")
@@ -60,7 +60,7 @@ def _checked(argv: list[str] | None) -> tuple[argparse.Namespace, Credentials | 
 
 
 def main(argv: list[str] | None = None) -> int:
-    from tasknet.deploy.cli import CliError
+    from tasknet.deploy.cli_args import CliError
 
     try:
         args, creds = _checked(argv)
