@@ -11,6 +11,7 @@ tables (`read_records`) and writes the run's Parquet trace.
 from __future__ import annotations
 
 import os
+import stat
 import time
 from pathlib import Path
 from typing import Any
@@ -18,6 +19,7 @@ from typing import Any
 import msgpack
 
 from tasknet.bus.clock import stagger
+from tasknet.bus.record_rows import RowLimits, check_row, role_of
 
 PATTERN = "part-*.msgpack"
 
@@ -69,18 +71,40 @@ class RecordsError(ValueError):
     """A part file that is not what a records writer wrote (truncated, not msgpack, not rows): one line."""
 
 
-def read_rows(directory: Path) -> list[dict[str, Any]]:
-    """Every row of one process's complete part files, in order."""
+MAX_PART_BYTES = 64 * 2**20        # a part holds about 100 rows: kilobytes; a larger one is no records file
+MAX_ROWS = 4_000_000               # rows of one process: a restarted sensor appends, and events add up
+
+
+def read_rows(directory: Path, limits: RowLimits | None = None) -> list[dict[str, Any]]:
+    """Every row of one process's complete part files, in order, each checked: the parts are regular files of at
+    most MAX_PART_BYTES (never a fifo or a device, which would hang the reader or fill its memory), and each row is
+    what the role of `directory` writes (bus/record_rows.py), against the run's `limits` when given.  RecordsError
+    names the part, the row and the field."""
+    role = role_of(Path(directory).name)
     rows: list[dict[str, Any]] = []
     for part in _parts(directory):
         try:
-            got = msgpack.unpackb(part.read_bytes(), raw=False)
+            info = os.stat(part)
+            if not stat.S_ISREG(info.st_mode):
+                raise RecordsError(f"{part}: not a regular file (a records part is one)")
+            if info.st_size > MAX_PART_BYTES:
+                raise RecordsError(f"{part}: {info.st_size} bytes; a records part holds at most {MAX_PART_BYTES}")
+            with open(part, "rb") as f:
+                got = msgpack.unpackb(f.read(MAX_PART_BYTES + 1), raw=False)
         except (ValueError, msgpack.UnpackException, OSError) as exc:   # (ExtraData, FormatError are ValueErrors)
+            if isinstance(exc, RecordsError):
+                raise
             raise RecordsError(f"{part}: not a records file (truncated, or not msgpack: "
                                f"{exc.__class__.__name__})") from None
-        if not isinstance(got, list) or not all(isinstance(r, dict) for r in got):
+        if not isinstance(got, list):
             raise RecordsError(f"{part}: not a records file (a part holds an array of rows)")
+        for k, row in enumerate(got):
+            why = check_row(row, role, limits)
+            if why:
+                raise RecordsError(f"{part}: row {k}: {why}")
         rows.extend(got)
+        if len(rows) > MAX_ROWS:
+            raise RecordsError(f"{directory}: more than {MAX_ROWS} rows: no process of a run writes that many")
     return rows
 
 
@@ -89,9 +113,9 @@ def count_rows(directory: Path) -> int:
     return len(read_rows(directory)) if Path(directory).exists() else 0
 
 
-def read_records(directory: Path):
+def read_records(directory: Path, limits: RowLimits | None = None):
     """All complete part files of one process, in order, as a pyarrow Table (None if it wrote nothing)."""
     import pyarrow as pa
 
-    rows = read_rows(directory)
+    rows = read_rows(directory, limits)
     return pa.Table.from_pylist(rows) if rows else None

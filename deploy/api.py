@@ -20,12 +20,16 @@ stopped, the records kept).
 
 from __future__ import annotations
 
+import itertools
+import math
 import os
 import signal
 import subprocess
 import sys
+import threading
 import time
-from collections.abc import Iterable, Iterator
+import weakref
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -82,13 +86,14 @@ class Node:
         return self._act("heal")
 
     def freeze(self, seconds: float) -> float:
-        """SIGSTOP from outside, unannounced (what a GC pause does); SIGCONT after `seconds` (blocks meanwhile)."""
-        pid = self.cluster.pids()[self.name]
-        os.kill(pid, signal.SIGSTOP)
-        try:
-            time.sleep(seconds)
-        finally:
-            os.kill(pid, signal.SIGCONT)
+        """Stopped from outside, unannounced (what a GC pause does), for `seconds` -- at most the run's grace, past
+        which it is lost -- by the run's launcher, which continues it then; this call returns when it has."""
+        _number("seconds", seconds)
+        if seconds > self.cluster.grace_s:
+            raise ClusterError(f"seconds: a freeze longer than the run's grace ({self.cluster.grace_s:g} s) loses "
+                               f"{self.name}; got {seconds:g}")
+        self._act("freeze", for_s=float(seconds))
+        time.sleep(seconds)
         return seconds
 
 
@@ -123,18 +128,46 @@ class Host:
 
 
 class Cluster:
-    """`tasknet up SCENARIO` as an object.  Keyword arguments are its options: topology, hosts (a number or a hosts
-    file), faults (a faults file), bound, run, seed, realtime with period_ms, grace_s, rerun ("none", "save",
-    "viewer", "web"), out (default runs/<run id>), insecure; `extra` any other `tasknet up` arguments."""
+    """`tasknet up SCENARIO` as an object with one life: started once, then running, then ended.  Keyword arguments
+    are its options: topology, hosts (a number or a hosts file), faults (a faults file), bound, run, seed, realtime
+    with period_ms, grace_s, rerun ("none", "save", "viewer", "web"), out (default runs/<run id>; a folder holding
+    a run already is refused unless replace=True), insecure; `extra` any other `tasknet up` arguments.  Every
+    argument is checked here, as `tasknet up` checks it (ClusterError, one line), before anything is started or
+    written; a Cluster left running when the program ends (an exception, Ctrl-C, garbage collection) is stopped."""
 
     def __init__(self, scenario: str | Path, *, out: str | Path | None = None, topology: str = "router",
                  hosts: int | str | Path | None = None, faults: str | Path | None = None, bound: str | None = None,
                  run: int = 0, seed: int | None = None, realtime: bool = False, period_ms: float | str | None = None,
-                 grace_s: float | None = None, rerun: str = "none", insecure: bool = False,
+                 grace_s: float | None = None, rerun: str = "none", insecure: bool = False, replace: bool = False,
                  extra: tuple[str, ...] = ()) -> None:
+        from tasknet.deploy.freezes import GRACE_S
+
+        _path_arg("scenario", scenario)
+        _choice("topology", topology, TOPOLOGIES)
+        _choice("rerun", rerun, RERUN)
+        if bound is not None:
+            _choice("bound", bound, BOUNDS)
+        for name, flag in (("realtime", realtime), ("insecure", insecure), ("replace", replace)):
+            _boolean(name, flag)
+        _integer("run", run, 0)
+        if seed is not None:
+            _integer("seed", seed, 0)
+        if hosts is not None and not (isinstance(hosts, int) and not isinstance(hosts, bool)):
+            _path_arg("hosts", hosts)
+        if faults is not None:
+            _path_arg("faults", faults)
+        if period_ms is not None and period_ms != "auto":
+            _number("period_ms", period_ms)
+        if grace_s is not None:
+            _number("grace_s", grace_s)
+        if not isinstance(extra, (tuple, list)) or not all(isinstance(a, str) for a in extra):
+            raise ClusterError(f"extra: must be a tuple of strings (tasknet up arguments), got {extra!r}")
+        if out is not None:
+            _path_arg("out", out)
         self.scenario = str(scenario)
         self.out = Path(out) if out is not None else \
-            Path("runs") / f"api-{time.strftime('%Y%m%d-%H%M%S')}-{os.getpid()}"
+            Path("runs") / f"api-{time.strftime('%Y%m%d-%H%M%S')}-{os.getpid()}-{next(_SERIAL)}"
+        self.replace = replace
         argv = [self.scenario, "--out", str(self.out), "--topology", topology, "--run", str(run)]
         argv += ["--hosts", str(hosts)] if hosts is not None else []
         argv += ["--faults", str(faults)] if faults is not None else []
@@ -142,34 +175,70 @@ class Cluster:
         argv += ["--seed", str(seed)] if seed is not None else []
         argv += ["--realtime"] if realtime else []
         argv += ["--period", str(period_ms)] if period_ms is not None else []
-        argv += ["--grace", f"{grace_s:g}"] if grace_s is not None else []
+        argv += ["--grace", repr(float(grace_s))] if grace_s is not None else []
         argv += {"none": ["--no-rerun"], "save": [], "viewer": ["--viewer"], "web": ["--web"]}[rerun]
         argv += ["--insecure"] if insecure else []
-        self.argv = [sys.executable, "-m", "tasknet.deploy", "up", *argv, *extra]
+        argv += list(extra)
+        self.horizon = _checked_as_up(argv)   # (the CLI's own checks, its words: nothing started or written)
+        self.grace_s = GRACE_S if grace_s is None else float(grace_s)
+        self.argv = [sys.executable, "-m", "tasknet.deploy", "up", *argv]
         self.proc: subprocess.Popen | None = None
         self.result: Result | None = None
+        self.state = "new"   # -> "running" -> "ended" (one life)
+        self._finalizer: weakref.finalize | None = None
 
     # -------------------------------------------------------------- the run
     def start(self, timeout: float = START_TIMEOUT_S) -> Cluster:
-        """Start the launcher and wait until it has written run.json (its nodes are starting)."""
-        self.proc = subprocess.Popen(self.argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        """Start the launcher and wait until it has written run.json (its nodes are starting).  Once only; if it
+        fails, everything it started is stopped."""
+        _number("timeout", timeout)
+        if self.state != "new":
+            raise ClusterError(f"this Cluster was started already ({self.state}): a Cluster runs once; make a new "
+                               "one for another run")
+        if not self.replace and any((self.out / name).exists() for name in ("run.json", "summary.json")):
+            raise ClusterError(f"out: {self.out} holds a run already; give another folder, or replace=True to run "
+                               "into it again")
+        self.state = "running"
+        self.proc = subprocess.Popen(self.argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                     preexec_fn=_lifeline())
+        self._finalizer = weakref.finalize(self, _stop_process, self.proc)
         deadline = time.monotonic() + timeout
-        while not (self.out / "run.json").is_file():
-            if self.proc.poll() is not None:
-                _, err = self.proc.communicate()
-                raise ClusterError(f"tasknet up exited with {self.proc.returncode}: "
-                                   f"{(err.strip().splitlines() or [''])[-1]}")
-            if time.monotonic() > deadline:
-                raise ClusterError(f"no run.json in {self.out} after {timeout:g} s")
-            time.sleep(0.05)
+        try:
+            while not self._started():
+                if self.proc.poll() is not None:
+                    _, err = self.proc.communicate()
+                    raise ClusterError(f"tasknet up exited with {self.proc.returncode}: "
+                                       f"{(err.strip().splitlines() or [''])[-1]}")
+                if time.monotonic() > deadline:
+                    raise ClusterError(f"no run.json in {self.out} after {timeout:g} s")
+                time.sleep(0.05)
+        except BaseException:
+            _stop_process(self.proc)
+            self.state = "ended"
+            raise
         return self
+
+    def _started(self) -> bool:
+        """run.json of this launcher (not an earlier run's, with replace=True)."""
+        from tasknet.deploy.files import FileError
+        from tasknet.deploy.run_folder import read_run_file
+
+        try:
+            return (self.out / "run.json").is_file() and \
+                read_run_file(self.out / "run.json").get("launcher_pid") == self.proc.pid
+        except FileError:
+            return False
 
     def __enter__(self) -> Cluster:
         return self.start()
 
     def __exit__(self, *exc: object) -> None:
-        if self.proc is not None and self.proc.poll() is None:
+        if self.state == "running" and self.proc is not None and self.proc.poll() is None:
             self.stop()
+
+    def _running(self) -> None:
+        if self.state != "running":
+            raise ClusterError("the cluster was not started" if self.state == "new" else "the run has ended")
 
     def tick(self) -> int:
         """The newest tick the center has recorded (complete record parts: a few ticks behind)."""
@@ -178,6 +247,11 @@ class Cluster:
     def until(self, tick: int, timeout: float = 600.0) -> int:
         """Wait until the center has recorded `tick` (its records flush every 100 ticks or 1 s, so the run may be
         up to a second further on); returns the tick recorded."""
+        _integer("tick", tick, 0)
+        _number("timeout", timeout)
+        if tick > self.horizon:
+            raise ClusterError(f"tick: the run ends by tick {self.horizon}, got {tick}")
+        self._running()
         deadline = time.monotonic() + timeout
         while (reached := self.tick()) < tick:
             if self.proc is not None and self.proc.poll() is not None:
@@ -192,11 +266,15 @@ class Cluster:
         from tasknet.deploy.files import FileError
         from tasknet.deploy.run_folder import read_run
 
+        _number("timeout", timeout)
         if self.result is not None:
             return self.result
         if self.proc is None:
             raise ClusterError("the cluster was not started")
         stdout, stderr = self.proc.communicate(timeout=timeout)
+        self.state = "ended"
+        if self._finalizer is not None:
+            self._finalizer.detach()
         try:
             summary, trace = read_run(self.out)
         except FileError:
@@ -207,20 +285,29 @@ class Cluster:
 
     def stop(self, timeout: float = 60.0) -> Result:
         """Ctrl-C: every process stopped, the records kept and merged."""
+        _number("timeout", timeout)
         if self.proc is not None and self.proc.poll() is None:
             self.proc.send_signal(signal.SIGINT)
         return self.wait(timeout)
 
     # -------------------------------------------------------------- its parts
     def act(self, action: str, node: str, peer: str | None = None, **params: float) -> str:
-        from tasknet.deploy.control import act
+        """A live fault, asked of the run's launcher (which knows its children; nothing is addressed by pid)."""
+        from tasknet.deploy.control import ControlError, act
 
-        return act(str(self.out), action, node, peer, **params)
+        self._running()
+        try:
+            return act(str(self.out), action, node, peer, **params)
+        except ControlError as exc:
+            raise ClusterError(str(exc)) from None
 
     def status(self) -> dict:
-        from tasknet.deploy.control import status
+        from tasknet.deploy.control import ControlError, status
 
-        return status(str(self.out))
+        try:
+            return status(str(self.out))
+        except ControlError as exc:
+            raise ClusterError(str(exc)) from None
 
     def observe(self, kinds: Iterable[str] | None = None, timeout: float | None = 30.0) -> Iterator[Observation]:
         """The run's x, u, the center's status, switches, health and tokens as they come, with its read-only
@@ -230,15 +317,19 @@ class Cluster:
         return observe(self.out, KINDS if kinds is None else kinds, timeout)
 
     def pids(self) -> dict[str, int]:
+        """The processes run.json names (for looking, not for signalling: the launcher acts on its children)."""
         from tasknet.deploy.run_folder import read_run_file
 
         return read_run_file(self.out / "run.json")["pids"]
 
     def node(self, name: str) -> Node:
         """A node by its name: plant, center or sensor/<i>."""
+        if not isinstance(name, str) or not name:
+            raise ClusterError(f"node: must be plant, center or sensor/<i>, got {name!r}")
         return Node(self, name)
 
     def sensor(self, i: int) -> Node:
+        _integer("sensor", i, 1)
         return Node(self, f"sensor/{i}")
 
     @property
@@ -250,7 +341,90 @@ class Cluster:
         return Node(self, "center")
 
     def link(self, a: int, b: int) -> Link:
+        _integer("a", a, 1)
+        _integer("b", b, 1)
         return Link(self, a, b)
 
     def host(self, name: str) -> Host:
+        if not isinstance(name, str) or not name:
+            raise ClusterError(f"host: must be a host's name, got {name!r}")
         return Host(self, name)
+
+
+TOPOLOGIES = ("router", "peer", "graph")
+RERUN = ("none", "save", "viewer", "web")
+BOUNDS = ("theorem", "nominal", "tight")
+_SERIAL = itertools.count(1)
+STOP_GRACE_S = 60.0   # a Cluster left running when its program ends: SIGINT, then SIGKILL after this long
+PR_SET_PDEATHSIG = 1
+
+
+def _boolean(name: str, value: object) -> None:
+    if not isinstance(value, bool):
+        raise ClusterError(f"{name}: must be True or False, got {value!r}")
+
+
+def _choice(name: str, value: object, choices: tuple[str, ...]) -> None:
+    if value not in choices or not isinstance(value, str):
+        raise ClusterError(f"{name}: must be one of {', '.join(choices)}, got {value!r}")
+
+
+def _integer(name: str, value: object, low: int) -> None:
+    if isinstance(value, bool) or not isinstance(value, int) or value < low:
+        raise ClusterError(f"{name}: must be an integer >= {low}, got {value!r}")
+
+
+def _number(name: str, value: object) -> None:
+    """A finite positive number (the range itself is `tasknet up`'s to check, in its words)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
+        raise ClusterError(f"{name}: must be a finite number > 0, got {value!r}")
+
+
+def _path_arg(name: str, value: object) -> None:
+    if not isinstance(value, (str, Path)) or not str(value).strip():
+        raise ClusterError(f"{name}: must be a path (or a name), not {value!r}")
+
+
+def _checked_as_up(argv: list[str]) -> int:
+    """`tasknet up`'s own checks of these arguments (deploy/cli_up.plan_up), in its words; nothing started or written.
+    Returns the scenario's horizon."""
+    from tasknet.bus.records import RecordsError
+    from tasknet.bus.security import CredentialsError
+    from tasknet.deploy.cli import build_parser
+    from tasknet.deploy.cli_args import CliError
+    from tasknet.deploy.cli_up import plan_up
+    from tasknet.deploy.files import FileError, is_system_folder
+    from tasknet.model.system import ScenarioError
+
+    try:
+        args = build_parser().parse_args(["up", *argv])
+        if is_system_folder(Path(args.out)):
+            raise CliError(f"out: {args.out} is a system folder; write runs to a folder of your own")
+        return int(plan_up(args).sc.horizon)
+    except (CliError, ScenarioError, FileError, RecordsError, CredentialsError) as exc:
+        raise ClusterError(str(exc)) from None
+
+
+def _lifeline() -> Callable[[], None] | None:
+    """For the launcher, between fork and exec: SIGTERM when this program dies (it stops the run, keeping the
+    records), even by SIGKILL -- Linux's PR_SET_PDEATHSIG, which follows the thread that starts the launcher, so
+    only from the main thread (a Cluster started in another thread relies on its finalizer)."""
+    if not sys.platform.startswith("linux") or threading.current_thread() is not threading.main_thread():
+        return None
+    import ctypes
+
+    prctl = ctypes.CDLL(None, use_errno=True).prctl   # (looked up before the fork: the child only calls it)
+    return lambda: prctl(PR_SET_PDEATHSIG, int(signal.SIGTERM), 0, 0, 0)
+
+
+def _stop_process(proc: subprocess.Popen) -> None:
+    """A launcher still running when its Cluster is forgotten or the program ends: SIGINT (every process stopped,
+    the records kept), SIGKILL if it has not ended within STOP_GRACE_S."""
+    if proc.poll() is not None:
+        return
+    proc.send_signal(signal.SIGINT)
+    try:
+        proc.communicate(timeout=STOP_GRACE_S)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.communicate()

@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from tasknet.bus.record_rows import RowLimits
 from tasknet.bus.records import read_rows
 from tasknet.model.certificate import audit, ratio
 from tasknet.model.engine_faults import LinkFaults
@@ -153,8 +154,9 @@ def certify(res: SimResult, records: Path | None = None,
 def realised_from_records(sc, records: Path, res: SimResult) -> tuple[Realised, int]:
     """The run's realised network from its records, and how many steps had to be taken as nominal."""
     T, N, L = res.ticks, sc.n_sensors, sc.L
-    center = {int(r["t"]): r for r in read_rows(records / "center")}
-    plant = {int(r["t"]): r for r in read_rows(records / "plant")}
+    limits = RowLimits.of(sc)
+    center = {int(r["t"]): r for r in read_rows(records / "center", limits)}
+    plant = {int(r["t"]): r for r in read_rows(records / "plant", limits)}
     ticks: list[CenterTick] = []
     t_eta = sc.T_u
     for t in range(T):
@@ -174,7 +176,7 @@ def realised_from_records(sc, records: Path, res: SimResult) -> tuple[Realised, 
     summed_by: dict[tuple[int, int], bool] = {}
     for i in range(N):
         path = records / f"sensor-{i + 1}"
-        rows = read_rows(path) if path.is_dir() else []
+        rows = read_rows(path, limits) if path.is_dir() else []
         for row in rows:
             t = int(row["t"])
             if t <= 0 or t > T:

@@ -53,19 +53,26 @@ def run_chaos(sc: Scenario, seed: int, faults_per_100: float, out: Path | None, 
     """Draw the schedule, run it, check the invariants; 0 when every one held.  hosts: --hosts N's placement;
     as_json: one JSON document on stdout (the run's own summary goes to stderr); period_s: realtime."""
     placed = {h: hosts.nodes_on(h) for h in hosts.names} if hosts else None
-    faults = chaos_schedule(sc, seed, faults_per_100, {h: [n for n in nodes if n.startswith("sensor/")]
-                                                       for h, nodes in placed.items()} if placed else None,
-                            switches=fault_free_switches(sc, bound) if period_s is not None else ())
+    drew = chaos_schedule(sc, seed, faults_per_100, {h: [n for n in nodes if n.startswith("sensor/")]
+                                                     for h, nodes in placed.items()} if placed else None,
+                          switches=fault_free_switches(sc, bound) if period_s is not None else ())
+    # (the scenario's own [[faults]] are applied too, with what was drawn: they are part of the experiment)
+    faults = tuple(sorted(sc.faults + drew, key=lambda f: f.tick))
     say = (lambda *a, **k: print(*a, file=sys.stderr, **k)) if as_json else print
-    kinds = drawn(faults)
+    kinds = drawn(drew)
     mode = f", realtime at {1000 * period_s:g} ms" if period_s is not None else ""
     say(f"tasknet chaos: {sc.name}, seed {seed}, {len(faults)} faults over {sc.horizon} ticks (the last {SETTLE} "
         f"fault-free){f', {len(hosts.names)} hosts' if hosts else ''}{mode}; drew "
-        + (", ".join(f"{n} {k}" for k, n in kinds.items()) or "nothing") + ":")
+        + (", ".join(f"{n} {k}" for k, n in kinds.items()) or "nothing")
+        + (f", and the scenario's own {len(sc.faults)}" if sc.faults else "") + ":")
+    own = set(sc.faults)
     for f in faults:
-        say(f"  tick {f.tick:5d}  {f.describe()}")
-    if not faults:   # (nothing broken: its invariants would say nothing about surviving faults)
-        say("tasknet chaos: error: the schedule drew no fault; raise --faults-per-100-ticks or use a longer scenario")
+        say(f"  tick {f.tick:5d}  {f.describe()}" + ("  (the scenario's)" if f in own else ""))
+    if not drew:   # (nothing broken by chaos: its invariants would say nothing about surviving faults)
+        why = "the schedule drew no fault; raise --faults-per-100-ticks or use a longer scenario"
+        print(f"tasknet chaos: error: {why}", file=sys.stderr)
+        if as_json:
+            print(json.dumps({"scenario": sc.name, "seed": seed, "error": why}))
         return 2
     run_id = new_run_id(sc)
     out = out or Path("runs") / f"{run_id}-chaos{seed}"
@@ -87,7 +94,8 @@ def run_chaos(sc: Scenario, seed: int, faults_per_100: float, out: Path | None, 
     if as_json:
         print(json.dumps({"scenario": sc.name, "seed": seed, "hosts": len(hosts.names) if hosts else 0,
                           "period_ms": None if period_s is None else 1000 * period_s,
-                          "faults": [{"tick": f.tick, "fault": f.describe(), "kind": fault_kind(f)} for f in faults],
+                          "faults": [{"tick": f.tick, "fault": f.describe(), "kind": fault_kind(f),
+                                      "scenario": f in own} for f in faults],
                           "drawn": kinds, "invariants": [{"name": c.name, "ok": c.ok, "detail": c.detail}
                                                          for c in checks],
                           "held": held, "out": str(out)}, indent=2))

@@ -171,15 +171,15 @@ def _engine_faults(sc, path: str | None, hosts: str | None = None):
     from tasknet.model.faults import FaultError
 
     faults = tuple(sorted(sc.faults + (_faults_file(path, sc) if path else ()), key=lambda f: f.tick))
-    if not faults:
-        return None
-    _check_links(sc, faults)
-    try:
+    try:   # (--hosts is checked with or without faults: never ignored)
         placed = hosts_option(hosts, sc) if hosts is not None else None
         for host in sorted({f.host for f in faults if f.host} if placed else ()):
             placed.check_host(host)
     except HostsError as exc:
         raise CliError(str(exc)) from None
+    if not faults:
+        return None
+    _check_links(sc, faults)
     try:
         engine = LinkFaults(sc, faults, placed.where if placed else None)
     except FaultError as exc:

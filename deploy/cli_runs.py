@@ -75,8 +75,14 @@ def cmd_replay(args: argparse.Namespace) -> int:
     if not (run_dir / "records" / "center").is_dir() or not (run_dir / "records" / "plant").is_dir():
         raise CliError(f"{run_dir}: its records lack the center's or the plant's: nothing to replay")
     sc = _load(str(run_dir / "scenario.toml"))
+    from tasknet.model.validate import MAX_SEED
+
+    first_run, seed = summary.get("first_run", 0), summary.get("seed", sc.seed)
+    for name, value, high in (("first_run", first_run, 10 ** 9), ("seed", seed, MAX_SEED)):
+        if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= high:
+            raise CliError(f"{run_dir}/summary.json: {name}: must be an integer in 0..{high}, got {value!r}")
     try:
-        report, _ = replay_run(sc, run_dir, int(summary.get("first_run", 0)), int(summary.get("seed", sc.seed)))
+        report, _ = replay_run(sc, run_dir, first_run, seed)
     except (FileError, KeyError, ValueError, IndexError, TypeError) as exc:
         raise CliError(f"{run_dir}: its records cannot be replayed ({exc.__class__.__name__}: "
                        f"{str(exc).splitlines()[0][:160] if str(exc) else ''})") from None

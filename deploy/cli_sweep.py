@@ -16,6 +16,7 @@ from tasknet.deploy.cli_args import (
 from tasknet.model.sweep import PARAMETERS
 
 SWEEP_MARKS = ("sweep.json",)   # an earlier sweep, which a new one may replace
+MAX_RUNS = 20_000   # points x runs of a sweep without --large (the paper's 100-run points: 200 of them, ~10 min)
 
 
 def add_parsers(sub: argparse._SubParsersAction) -> None:
@@ -43,6 +44,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--insecure", action="store_true", help="the cluster points without TLS or logins")
     p.add_argument("--out", help="output folder (default runs/<timestamp>-<scenario>-sweep)")
     p.add_argument("--no-figure", action="store_true", help="skip the figure")
+    p.add_argument("--large", action="store_true", help=f"allow more than {MAX_RUNS} runs in all (points x runs)")
     p.set_defaults(func=cmd_sweep)
 
 
@@ -61,6 +63,9 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         points = grid(varies)
     except SweepError as exc:
         raise CliError(str(exc)) from None
+    if len(points) * runs > MAX_RUNS and not args.large:
+        raise CliError(f"--vary: {len(points)} points x {runs} runs = {len(points) * runs} runs, more than "
+                       f"{MAX_RUNS}; ask for it with --large")
     names = [n for n, _ in varies]
     at = default_at(sc, names) if args.at is None else args.at
     if not 0 <= at < sc.horizon:

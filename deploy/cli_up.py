@@ -23,6 +23,7 @@ from tasknet.deploy.cli_args import (
     check_deadline,
     check_rerun_url,
 )
+from tasknet.model.faults import paused_for_good
 
 
 def cmd_chaos(args: argparse.Namespace) -> int:
@@ -97,6 +98,10 @@ def plan_up(args: argparse.Namespace) -> UpPlan:
     if period is not None and period != "auto" and not 0 < period <= 60_000:
         raise CliError(f"--period: must be in (0, 60000] ms or auto, got {period:g}")
     faults = tuple(sorted(sc.faults + (_faults_file(args.faults, sc) if args.faults else ()), key=lambda f: f.tick))
+    stuck = paused_for_good(faults)
+    if stuck is not None:
+        raise CliError(f"faults: pause {stuck.node} at tick {stuck.tick} with no resume after it (nor for_s): no tick "
+                       "would pass from there, and the run could not end; add a resume")
     from tasknet.deploy.cli_bounds import check_bound
 
     check_bound(sc, args.bound)

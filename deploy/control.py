@@ -51,7 +51,16 @@ def read_run_file(path: Path) -> dict | None:
 
 
 def find_run(run: str | None, root: Path = RUNS) -> tuple[Path, dict]:
-    """(run directory, run.json) of RUN, or of the newest live run; a corrupt run.json is skipped."""
+    """(run directory, run.json) of RUN, or of the newest live run; a corrupt run.json is skipped.  The run's
+    credentials are its folder's own (`credentials` in run.json, made absolute: it may have been written relative
+    to another working directory)."""
+    path, info = _find_run(run, root)
+    if info.get("credentials"):
+        info = {**info, "credentials": str((path / "credentials").resolve())}
+    return path, info
+
+
+def _find_run(run: str | None, root: Path) -> tuple[Path, dict]:
     if run and (Path(run) / "run.json").is_file():   # a run directory: read only its own run.json
         from tasknet.deploy.files import FileError
         from tasknet.deploy.run_folder import read_run_file as checked

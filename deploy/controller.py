@@ -162,6 +162,11 @@ class Controller:
         if action == "delay":
             ms, jitter, loss = check_delay(req.get("ms", 0.0), req.get("jitter_ms", 0.0), req.get("loss", 0.0))
             return Fault(t, action, node, ms, jitter, loss, peer=peer)
+        if action == "freeze":   # (a freeze past the grace loses the node: that is a kill, ask for one)
+            for_s, grace = req.get("for_s"), self.cluster.opts.grace_s
+            if isinstance(for_s, bool) or not isinstance(for_s, (int, float)) or not 0 < for_s <= grace:
+                raise FaultError(f"for_s: a freeze lasts (0, {grace:g}] seconds (the run's grace), got {for_s!r}")
+            return Fault(t, action, node, for_s=float(for_s))
         return Fault(t, action, node, peer=peer)
 
     # ----------------------------------------------------------------- actions

@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import pyarrow as pa
 
+from tasknet.bus.record_rows import RowLimits
 from tasknet.bus.records import read_records, read_rows
 from tasknet.deploy.files import FileError
 from tasknet.deploy.run_folder import read_counters
@@ -44,8 +45,9 @@ def counters(records: Path) -> dict[str, dict]:
 
 def merge_cluster(sc: Scenario, records: Path, first_run: int, seed: int) -> tuple[SimResult, dict]:
     """Rebuild a one-run SimResult from center, plant and sensor records; extra per-tick columns aside."""
-    center = read_records(records / "center")
-    plant = read_records(records / "plant")
+    limits = RowLimits.of(sc)   # (every row checked before anything is allocated from it: bus/record_rows.py)
+    center = read_records(records / "center", limits)
+    plant = read_records(records / "plant", limits)
     if center is None or plant is None:
         raise FileNotFoundError("the center or the plant wrote no records")
     t_center = np.array(center.column("t").to_pylist())
@@ -68,7 +70,7 @@ def merge_cluster(sc: Scenario, records: Path, first_run: int, seed: int) -> tup
     received = np.zeros(ticks, dtype=int)
     missing = np.zeros(ticks, dtype=int)
     for i in range(N):
-        table = read_records(records / f"sensor-{i + 1}")
+        table = read_records(records / f"sensor-{i + 1}", limits)
         if table is None:
             continue
         t = np.array(table.column("t").to_pylist())

@@ -92,9 +92,14 @@ def run_node(args: argparse.Namespace, fail: type[Exception]) -> int:
     for option, parse in (("--link-cuts", parse_cuts), ("--link-losses", parse_losses), ("--kills", parse_kills),
                           ("--own-losses", parse_own_losses), ("--outages", parse_outages)):
         try:
-            parse(getattr(args, option[2:].replace("-", "_")))
+            _against_scenario(option, parse(getattr(args, option[2:].replace("-", "_"))), sc)
         except ValueError as exc:
             raise fail(f"node: {option}: {exc}") from None
+    if args.records is not None and (not args.records.strip() or Path(args.records).exists()
+                                     and not Path(args.records).is_dir()):
+        raise fail(f"node: --records: {args.records!r} is not a folder (this process writes its parts there)")
+    if args.mode == "peer" and args.links_only and not (args.connect or args.listen):
+        raise fail("node: --links-only with neither --connect nor --listen: it could never link with anyone")
     name = f"sensor-{args.id}" if args.role == "sensor" else args.role
     lifeline.arm()   # started by a launcher: end (SIGTERM, records kept) when it dies
     logging.basicConfig(level=logging.INFO, format=f"%(asctime)s {name} %(levelname)s %(message)s")
@@ -135,6 +140,48 @@ def run_node(args: argparse.Namespace, fail: type[Exception]) -> int:
     sys.stdout.flush()
     sys.stderr.flush()
     os._exit(code)
+
+
+def _against_scenario(option: str, parsed, sc) -> None:
+    """A schedule the launcher would have written for this scenario: its sensors exist, its links are edges, its
+    ticks fall within the run (ValueError naming the entry)."""
+    from tasknet.model.schedule import LinkLoss, OwnLoss
+
+    n, last = sc.n_sensors, sc.horizon + 1
+    adjacent = sc.adjacency.astype(bool)
+
+    def sensor(j: int, zero_based: bool = False) -> None:
+        if not 1 <= j + zero_based <= n:
+            raise ValueError(f"sensor {j + zero_based} is not one of the scenario's 1..{n}")
+
+    def ticks(*values: int | None) -> None:
+        for v in values:
+            if v is not None and v > last:
+                raise ValueError(f"tick {v} is past the run's end ({last})")
+
+    if isinstance(parsed, dict):
+        for key, value in parsed.items():
+            if isinstance(key, tuple):   # a cut's edge (0-based) -> its steps
+                i, j = key
+                sensor(i, True)
+                sensor(j, True)
+                if not adjacent[i, j]:
+                    raise ValueError(f"{i + 1}-{j + 1} is no link of the graph")
+                for start, end in value:
+                    ticks(start, end)
+            else:   # a kill (1-based -> tick) or an outage (1-based -> (down, back))
+                sensor(key)
+                ticks(*(value if isinstance(value, tuple) else (value,)))
+        return
+    for rule in parsed:
+        if isinstance(rule, LinkLoss):
+            sensor(rule.sender, True)
+            sensor(rule.receiver, True)
+            if not adjacent[rule.sender, rule.receiver]:
+                raise ValueError(f"{rule.sender + 1}>{rule.receiver + 1} is no link of the graph")
+        elif isinstance(rule, OwnLoss) and rule.node.startswith("sensor/"):
+            sensor(int(rule.node.split("/")[1]))
+        ticks(rule.start, rule.end)
 
 
 def _credentials(args: argparse.Namespace, name: str, fail: type[Exception]) -> Path | None:

@@ -76,8 +76,8 @@ def observe(run: str | Path | None = None, kinds: Iterable[str] = KINDS, timeout
         raise ObserveError(f"run {info['run_id']}: run.json names no endpoint to connect to")
     creds = None
     if info.get("credentials"):
-        creds = Credentials.for_node(path / info["credentials"], OBSERVER, "client", [endpoint],   # (absolute or
-                                     login=info.get("topology", "router") == "router")            # the run's own)
+        creds = Credentials.for_node(Path(info["credentials"]), OBSERVER, "client", [endpoint],   # (the run's own,
+                                     login=info.get("topology", "router") == "router")            # find_run)
     codec = scenario_codec(keys, sc)
     inbox: queue.SimpleQueue = queue.SimpleQueue()
     try:

@@ -37,7 +37,9 @@ REALISED_OPTIONAL = {"method": str, **dict.fromkeys(CERT_NUMBERS, int), "first_v
                      "worst_ratio": (*NUMBER, type(None)), "worst_phi_ratio": (*NUMBER, type(None))}
 RUN_FILE_FIELDS = {"run_id": str, "pids": dict}
 RUN_FILE_OPTIONAL = {"launcher_pid": (int, type(None)), "planned": bool, "started_at": NUMBER, "topology": str,
-                     "credentials": (str, type(None)), "hosts": (dict, type(None)), "out": str}
+                     "credentials": (str, type(None)), "hosts": (dict, type(None)), "out": str, "endpoint": str,
+                     "run": int, "seed": (int, type(None)), "bound": (str, type(None)),
+                     "period_ms": (*NUMBER, type(None)), "faults": list}
 
 
 class RunFolderError(FileError):
@@ -157,6 +159,11 @@ def read_run_file(path: Path) -> dict:
     started = info.get("started_at")
     if started is not None and not math.isfinite(started):
         raise RunFolderError(f"{path}: started_at: must be a finite time")
+    for name in ("run", "seed"):
+        if info.get(name) is not None and info[name] < 0:
+            raise RunFolderError(f"{path}: {name}: must be >= 0, got {info[name]}")
+    if info.get("period_ms") is not None and not (math.isfinite(info["period_ms"]) and info["period_ms"] > 0):
+        raise RunFolderError(f"{path}: period_ms: must be a finite number of ms > 0")
     return info
 
 

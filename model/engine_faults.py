@@ -53,7 +53,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from tasknet.model import loss
-from tasknet.model.faults import Fault, FaultError
+from tasknet.model.faults import Fault, FaultError, paused_for_good
 from tasknet.model.graph import consensus_matrix, is_connected, laplacian
 from tasknet.model.schedule import (
     LINK_KINDS,
@@ -277,6 +277,9 @@ def _host_refusal(f: Fault, sc: Scenario, faults: Sequence[Fault], where: dict[s
 def _refusal(f: Fault, sc: Scenario, kills: dict[int, int], outages: dict[int, tuple[int, int]],
              faults: Sequence[Fault]) -> str | None:
     """Why the engine does not apply this fault (None: it does, or it only costs time)."""
+    if paused_for_good(faults) == f:
+        return f"pause {f.node} with no resume after it (nor for_s): no tick would pass from there, and the run " \
+               "could not end"
     if _timing_only(f):
         return None
     if f.action in ("pause", "resume") and f.node.startswith("sensor/") and sensor_index(f.node) not in outages:

@@ -10,7 +10,7 @@ checks them."""
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -225,3 +225,13 @@ def faults_toml(faults: Iterable[Fault]) -> str:
             lines.append(f"for_s = {f.for_s!r}")
         lines.append("")
     return "\n".join(lines)
+
+
+def paused_for_good(faults: Sequence[Fault]) -> Fault | None:
+    """A scripted pause of the plant or the center that nothing ends (no later resume, no for_s): no tick passes
+    after it, so the run could not end (the engine refuses it, `tasknet up` too, before anything starts)."""
+    for f in faults:
+        if f.action == "pause" and f.node in ("plant", "center") and not f.for_s and not any(
+                g.action == "resume" and g.node == f.node and g.tick >= f.tick for g in faults):
+            return f
+    return None

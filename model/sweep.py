@@ -98,11 +98,17 @@ def parse_vary(text: str, sc: Scenario) -> tuple[str, list[float | int]]:
     return name, out
 
 
+MAX_POINTS = 100_000   # a grid larger than this is a mistake, not an experiment (points x runs: deploy/cli_sweep.py)
+
+
 def grid(varies: list[tuple[str, list]]) -> list[dict[str, float | int]]:
     """Every combination of the varied values, the first --vary slowest."""
     names = [n for n, _ in varies]
     if len(set(names)) != len(names):
         raise SweepError("--vary: a parameter is varied twice")
+    count = int(np.prod([len(v) for _, v in varies], dtype=float))
+    if count > MAX_POINTS:
+        raise SweepError(f"--vary: {count:.3g} points; a sweep has at most {MAX_POINTS}")
     return [dict(zip(names, combo)) for combo in itertools.product(*(v for _, v in varies))]
 
 
@@ -169,8 +175,13 @@ def point_faults(sc: Scenario, point: dict[str, float | int], at: int, seed: int
             faults.append(Fault(at, "delay", "plant" if name == "y_loss" else "center", loss=float(value)))
         elif name == "s_kill" and value > 0:
             faults.append(Fault(at, "kill", f"sensor/{scheduled_at(sc, at) + 1}"))
-        elif name == "down" and value > 0:
-            node = f"sensor/{killable(sc, seed, 1)[0] + 1}"
+        elif name == "down" and value > 0:   # (the next of the kills' permutation: never a sensor killed too)
+            k = int(point.get("kills", 0))
+            chosen = killable(sc, seed, k + 1)
+            if len(chosen) <= k:
+                raise SweepError(f"--vary kills={k:g}, down={value:g}: no sensor is left to pause once {k} are killed "
+                                 f"without splitting the graph (seed {seed})")
+            node = f"sensor/{chosen[k] + 1}"
             faults += [Fault(at, "pause", node), Fault(at + int(value), "resume", node)] \
                 if at + int(value) < sc.horizon else [Fault(at, "kill", node)]   # (down to the end: for good)
         elif name == "s_down" and value > 0:

@@ -8,8 +8,14 @@ hot path (tasknet/native.py) is not switched on here: the role entry points (`py
 the `tasknet` command) call `native.install()`, and a library user's process runs the sources.
 """
 
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:   # (what a type checker sees; at run time they are imported when first asked for)
+    from tasknet.deploy.api import Cluster, Result
+    from tasknet.deploy.observe import Observation, observe
+
 _API = {"Cluster": "api", "Result": "api", "observe": "observe", "Observation": "observe"}   # name -> deploy/ module
-__all__ = list(_API)
+__all__ = ["Cluster", "Observation", "Result", "observe"]
 
 
 def __getattr__(name: str):

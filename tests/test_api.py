@@ -42,8 +42,10 @@ def test_leaving_the_block_stops_the_run_and_keeps_its_records(tmp_path):
 
 
 def test_a_cluster_that_cannot_start_says_why(tmp_path):
-    with pytest.raises(ClusterError, match="tasknet up exited with 2: tasknet: error: .*nothing.toml: cannot read"):
-        Cluster(tmp_path / "nothing.toml", out=tmp_path / "run").start()
+    """As `tasknet up` would, before anything is started (deploy/api.py checks with its words)."""
+    with pytest.raises(ClusterError, match="nothing.toml: cannot read"):
+        Cluster(tmp_path / "nothing.toml", out=tmp_path / "run")
+    assert not (tmp_path / "run").exists()
 
 
 def test_an_observer_reads_a_secured_run_live_and_can_change_nothing(tmp_path):
