@@ -17,6 +17,7 @@ import pytest
 from cluster_helpers import ROOT, run_up, summary
 from conftest import SMALL
 from tasknet.deploy.cli import main
+from tasknet.model.system import load_scenario
 
 NESTED = "x = " + "[" * 1000 + "]" * 1000 + "\n"
 
@@ -94,6 +95,40 @@ def test_chaos_that_draws_nothing_or_an_unusable_seed_says_so(capsys):
     _one_line(capsys, ["chaos", str(SMALL), "--seed", "1"], "leaves no tick for a fault")
     _one_line(capsys, ["chaos", str(SMALL), "--seed", str(2**64)], "--seed: must be in 0..")
     _one_line(capsys, ["chaos", str(SMALL), "--seed", "1", "--faults-per-100-ticks", "0"], "must be in (0, 50]")
+
+
+def test_chaos_that_draws_nothing_refuses_on_stderr_and_as_json(tmp_path, capsys):
+    """(issue 42) the refusal is an error: on stderr, and under --json the one JSON document says it too."""
+    import json
+
+    long = tmp_path / "long.toml"
+    long.write_text(SMALL.read_text().replace("stage_lengths = [60, 80]", "stage_lengths = [100, 80]"))
+    capsys.readouterr()
+    assert main(["chaos", str(long), "--seed", "1", "--faults-per-100-ticks", "0.01", "--json"]) == 2
+    out, err = capsys.readouterr()
+    assert json.loads(out)["error"].startswith("the schedule drew no fault")
+    assert "tasknet chaos: error: the schedule drew no fault" in err
+
+
+def test_asked_is_done_or_said(tmp_path, capsys):
+    """(issue 42) a pause of the plant or the center that nothing ends, --hosts without faults, a sweep too large
+    unasked, kills with down: each refused in one line or done as asked, never dropped."""
+    paused = tmp_path / "paused.toml"
+    paused.write_text('[[faults]]\ntick = 20\naction = "pause"\nnode = "plant"\n')
+    for command in ("simulate", "up"):
+        _one_line(capsys, [command, str(SMALL), "--faults", str(paused), "--out", str(tmp_path / command)],
+                  "pause plant")
+    _one_line(capsys, ["simulate", str(SMALL), "--hosts", "abc", "--out", str(tmp_path / "h")], "--hosts: 'abc'")
+    many = ",".join(str(i / 1000) for i in range(300))
+    _one_line(capsys, ["sweep", str(SMALL), "--vary", f"loss={many}", "--runs", "100", "--out", str(tmp_path / "s")],
+              "30000 runs, more than 20000; ask for it with --large")
+    from tasknet.model.sweep import point_faults
+
+    sc = load_scenario(SMALL)
+    faults = point_faults(sc, {"kills": 1, "down": 10}, 70, sc.seed)
+    killed = {f.node for f in faults if f.action == "kill"}
+    paused_nodes = {f.node for f in faults if f.action == "pause"}
+    assert len(killed) == 1 and len(paused_nodes) == 1 and not killed & paused_nodes
 
 
 # ------------------------------------------------------------------ plan

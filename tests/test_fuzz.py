@@ -277,3 +277,97 @@ def test_a_mutated_run_summary_is_reported_or_one_line(simulated, tmp_path_facto
         err = capsys.readouterr().err
         assert code in (0, 2, 5), (argv, err)
         assert code != 2 or (err.count("\n") == 1 and err.startswith("tasknet: error: ")), err
+
+
+# ------------------------------------------------------------------ the Python API (issue 42)
+
+API_ARGS = {
+    "out": st.one_of(st.just(""), st.just("/proc/x"), st.just("/"), st.integers(), st.none(), st.just(b"x")),
+    "topology": st.one_of(st.text(max_size=8), st.integers(), st.none()),
+    "hosts": st.one_of(st.integers(min_value=-3, max_value=3), st.just(""), st.just("abc"), st.booleans(),
+                       st.floats(allow_nan=True)),
+    "faults": st.one_of(st.just(""), st.just("/nonexistent.toml"), st.integers(), st.just("/dev/zero")),
+    "bound": st.one_of(st.text(max_size=8), st.integers(), st.just("")),
+    "run": st.one_of(st.integers(min_value=-5, max_value=10 ** 12), st.floats(allow_nan=True), st.text(max_size=3),
+                     st.booleans()),
+    "seed": st.one_of(st.integers(min_value=-5, max_value=2 ** 70), st.floats(allow_nan=True), st.text(max_size=3)),
+    "realtime": st.one_of(st.text(max_size=5), st.integers(), st.none()),
+    "period_ms": st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.integers(), st.text(max_size=5)),
+    "grace_s": st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.integers(), st.text(max_size=5)),
+    "rerun": st.one_of(st.text(max_size=8), st.integers(), st.none()),
+    "insecure": st.one_of(st.sampled_from(["false", "true", "", "0"]), st.integers(), st.none()),
+    "replace": st.one_of(st.text(max_size=5), st.integers()),
+    "extra": st.one_of(st.text(max_size=10), st.lists(st.integers(), max_size=2),
+                       st.lists(st.sampled_from(["--bogus", "--run", "x", "--deadline", "-1"]), max_size=3)),
+}
+
+
+@in_child
+@settings(max_examples=max(30, EXAMPLES // 3), deadline=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
+@given(data=st.data())
+def test_a_cluster_with_bad_arguments_is_one_line_and_starts_nothing(tmp_path_factory, data):
+    """Cluster(...) with one to three arguments drawn wrong: built (nothing started) or one ClusterError line,
+    and nothing written."""
+    from tasknet import Cluster
+    from tasknet.deploy.api import ClusterError
+
+    names = data.draw(st.lists(st.sampled_from(sorted(API_ARGS)), min_size=1, max_size=3, unique=True))
+    kwargs = {name: data.draw(API_ARGS[name]) for name in names}
+    where = tmp_path_factory.mktemp("api") / "run"
+    kwargs.setdefault("out", where)
+    started = time.process_time()
+    try:
+        net = Cluster(SMALL, **kwargs)
+        assert net.state == "new" and net.proc is None
+    except ClusterError as exc:
+        assert str(exc) and "\n" not in str(exc), repr(exc)
+    assert not where.exists()
+    assert time.process_time() - started < 10
+
+
+@pytest.fixture(scope="module")
+def recorded(tmp_path_factory):
+    """A finished lock-step cluster run of the small scenario, for `replay` of edited records."""
+    from tasknet import Cluster
+
+    out = tmp_path_factory.mktemp("fuzzcluster") / "run"
+    done = Cluster(SMALL, out=out, insecure=True).start().wait(300)
+    assert done.outcome == "complete", done.stderr
+    return out
+
+
+@in_child
+@settings(max_examples=max(15, EXAMPLES // 20), deadline=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
+@given(data=st.data(), value=WRONG)
+def test_replay_of_edited_records_compares_or_says_why_in_one_line(recorded, tmp_path_factory, capsys, data, value):
+    """`tasknet replay` of a run one of whose record rows was edited (a field set wrong, or removed): exit 0 or 1
+    with its report, or one line, exit 2 -- never a traceback, never "equal" of what it did not compare."""
+    import shutil
+
+    import msgpack
+
+    run = tmp_path_factory.mktemp("edited") / "run"
+    shutil.copytree(recorded, run)
+    role = data.draw(st.sampled_from(["center", "plant", "sensor-1", "sensor-4"]))
+    part = data.draw(st.sampled_from(sorted((run / "records" / role).glob("part-*.msgpack"))))
+    rows = msgpack.unpackb(part.read_bytes(), raw=False)
+    k = data.draw(st.integers(min_value=0, max_value=len(rows) - 1))
+    field = data.draw(st.sampled_from(sorted(rows[k])))
+    if data.draw(st.booleans()):
+        rows[k][field] = value
+    else:
+        del rows[k][field]
+    try:
+        part.write_bytes(msgpack.packb(rows, use_bin_type=True))
+    except (OverflowError, TypeError, ValueError):   # (a value msgpack cannot hold)
+        return
+    capsys.readouterr()
+    started = time.process_time()
+    code = main(["replay", str(run)])
+    out, err = capsys.readouterr()
+    assert code in (0, 1, 2), (code, err)
+    assert code != 2 or (err.count("\n") == 1 and err.startswith("tasknet: error: ")), err
+    assert code != 0 or "replay: equal" in out
+    assert time.process_time() - started < 30
