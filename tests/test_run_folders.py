@@ -70,7 +70,7 @@ def test_a_part_that_is_no_file_is_refused_at_once(finished, tmp_path, what):
         os.mkfifo(bad)
     else:
         bad.symlink_to("/dev/zero")
-    for command in (["replay", str(run)], ["report", str(run)], ["status", str(run)]):
+    for command in (["replay", str(run)], ["status", str(run)]):   # (report reads a finished run's trace)
         _one_line(_tasknet(*command, timeout=30), "part-99999.msgpack: not a regular file")
     net = Cluster(SMALL, out=tmp_path / "other")
     net.out = run   # (the API's tick() reads the same records)
@@ -89,8 +89,7 @@ def test_a_part_that_is_no_file_is_refused_at_once(finished, tmp_path, what):
 def test_an_edited_row_is_refused_naming_the_part_the_row_and_the_field(finished, tmp_path, role, fields, says):
     run = _copy(finished, tmp_path)
     part = _edit_row(run, role, 3, **fields)
-    for command in (["replay", str(run)], ["report", str(run)]):
-        _one_line(_tasknet(*command), f"{part.name}: {says}")
+    _one_line(_tasknet("replay", str(run)), f"{part.name}: {says}")
     with pytest.raises(RecordsError, match=says.replace("[", r"\[")):
         read_rows(part.parent, RowLimits.of(load_scenario(SMALL)))
 
