@@ -371,3 +371,64 @@ def test_replay_of_edited_records_compares_or_says_why_in_one_line(recorded, tmp
     assert code != 2 or (err.count("\n") == 1 and err.startswith("tasknet: error: ")), err
     assert code != 0 or "replay: equal" in out
     assert time.process_time() - started < 30
+
+
+@pytest.fixture(scope="module")
+def running(tmp_path_factory):
+    """A small cluster with a long first stage, running while the live calls are drawn."""
+    from tasknet import Cluster
+
+    where = tmp_path_factory.mktemp("live")
+    scenario = where / "long.toml"
+    scenario.write_text(SMALL.read_text().replace("stage_lengths = [60, 80]", "stage_lengths = [20000, 80]")
+                        .replace("radius = 0.5 }", "radius = 0.001 }"))
+    net = Cluster(scenario, out=where / "run", insecure=True).start()
+    net.until(tick=5)
+    yield net
+    net.stop()
+    assert net.result.outcome == "interrupted", net.result.stderr
+
+
+LIVE_WRONG = st.one_of(WRONG, st.sampled_from([0, 1, 3, 6, 7, 99, "sensor/3", "sensor/99", "plant", "center", "h1"]))
+
+
+@in_child
+@settings(max_examples=max(20, EXAMPLES // 10), deadline=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
+@given(call=st.sampled_from(["until", "sensor", "node", "link", "host", "freeze", "delay", "tick"]),
+       a=LIVE_WRONG, b=LIVE_WRONG, c=LIVE_WRONG)
+def test_live_calls_on_a_running_cluster_act_or_say_why_in_one_line(running, call, a, b, c):
+    """(issue 42) any call of the API on a running cluster, its arguments drawn: it acts (and is undone) or raises
+    one ClusterError line before acting; the run goes on."""
+    from tasknet.deploy.api import ClusterError
+
+    net = running
+    try:
+        if call == "until":
+            net.until(tick=a, timeout=0.5 if not isinstance(b, (int, float)) or isinstance(b, bool) else b)
+        elif call == "sensor":
+            said = net.sensor(a).pause()
+            net.sensor(a).resume()
+            assert said.startswith("paused")
+        elif call == "node":
+            said = net.node(a).heal()
+            assert said
+        elif call == "link":
+            said = net.link(a, b).cut()
+            net.link(a, b).heal()
+            assert said.startswith("cut")
+        elif call == "host":
+            net.host(a).partition()
+        elif call == "freeze":
+            net.node(a).freeze(b)
+        elif call == "delay":
+            said = net.node(a).delay(b, loss=c)
+            net.node(a).heal()
+            assert said
+        else:
+            assert net.tick() >= 0
+    except ClusterError as exc:
+        assert str(exc) and "\n" not in str(exc), repr(exc)
+    except TimeoutError:
+        pass
+    assert net.proc.poll() is None, "the run ended"
