@@ -43,8 +43,9 @@ from tasknet.bus.runtime import (
     wait_for,
     wait_until,
 )
-from tasknet.model.estimator import consensus_step, gathered_update, local_update_matrix, prediction
+from tasknet.model.estimator import consensus_step, gathered_update, prediction
 from tasknet.model.graph import neighbours
+from tasknet.model.realised import Step
 from tasknet.model.reference import ReferenceTable
 from tasknet.model.schedule import (
     computes,
@@ -55,6 +56,7 @@ from tasknet.model.schedule import (
     parse_losses,
     parse_outages,
 )
+from tasknet.model.sensor_step import SensorModel, SensorStep
 from tasknet.model.system import Scenario
 
 SKIP_LAG = 2              # realtime: this many ticks behind the wall clock, skip to the present
@@ -81,8 +83,8 @@ class Sensor:
         self.restarted = opts.rejoin
         self.nbrs = nbrs = [int(j) + 1 for j in neighbours(sc.adjacency)[self.i]]
         self.table = ReferenceTable.build(sc.references, sc.A, sc.B)
-        self.update = {on: local_update_matrix(sc.A, sc.B, sc.K, sc.G[self.i], sc.C[self.i], on)
-                       for on in (False, True)}
+        self.model = SensorModel.of(sc, self.i, self.table)   # Algorithm 2's constants (model/sensor_step.py)
+        self.update = self.model.update
         rt.node.subscribe(keys.y_of(sensor_id))
         rt.node.subscribe(keys.tick_all())   # the end of the run (tick(t) comes with y(t))
         for j in nbrs:
@@ -275,49 +277,44 @@ class Sensor:
         if stale or y_t is None:
             rt.count("missing_inputs")
         last = self.last_tick or _opening_decision(sc)   # (tick(t) lost before any came: a lossy link)
-        dev = _deviation(y_t is not None, tick or last, stale)   # what the realised map needs (I24)
-        reports.begin(t, y_t is not None, dev.get("tk"))
         # on the last tick's eta and s; lock-step: send the final in case it is s(t) (the center waits for it).
         # Realtime: only as the s or s_next of that decision; the center waits for nobody past its deadline,
         # and every sensor's final in case, once y(t) came late to most, made s(t)'s late too (2026-12-18)
         guessing = tick is None and not rt.clock.realtime
         tick = self.last_tick = tick or last
-        if y_t is None:
-            y_t = sc.C[self.i] @ xhat   # no measurement in time: predict without correction
-        r, u_r = self.table.lookup_one(tick["eta"], t, tick["t_eta"])
-        xbar = gathered_update(self.update[t >= sc.T_u], xhat, y_t, r, u_r)   # local_update, gathered
+        # Algorithm 2's step (model/sensor_step.py): what came in, what it did out (no y: predicted)
+        step = SensorStep(self.model, t, xhat, y_t, (tick["eta"], tick["t_eta"]), stale)
+        reports.begin(t, step.y_used, None if step.tick is None else list(step.tick))
         # (lock-step: every PACE_TICKS a beacon for the center's pace too, bus/clock.py)
         may_be_s = guessing or self.id in (tick["s"], tick["s_next"]) or \
             (not rt.clock.realtime and beacon_at(self.id, t + 1))
-        rounds = self._consensus(t + 1, xbar, may_be_s)
-        if box.interrupted():   # the run ended (or moved on) during this step
+        missed = self._consensus(t + 1, step, may_be_s)
+        if missed is None:   # the run ended (or moved on) during this step
             reports.end()   # (what the step did so far may have left in its iterates)
             return None
-        xbar, summed, missed = rounds
+        xbar, done = step.done()
         rt.count("missed", missed)
         box.advance(t + 1)
-        received = [len(p) for p in summed]
+        received = [len(p) for p in step.summed]
         degree, rounds_done = (received[-1] if received else 0), sum(1 for k in received if k > 0)
         rt.health.details.update(degree=degree, rounds=rounds_done, phase="running")
-        if any(k < self.degree_max for k in received):
-            dev["P"] = summed
-        record(rt, t + 1, xbar, received, missed, degree, rounds_done, dev)
+        record(rt, t + 1, xbar, received, missed, degree, rounds_done, step_row(done))
         if rt.telemetry.enabled:
             rt.telemetry.points(entities.sensor(self.id), t + 1, xbar)
         rt.telemetry.end_tick()
         return xbar
 
-    def _consensus(self, t1: int, xbar: np.ndarray, may_be_s: bool) -> tuple[np.ndarray, list[list[int]], int] | None:
-        """For l = 1..L: send xbar_{i,l-1}(t1), receive the neighbours', consensus_step; then xbar_{i,L}(t1) to the
-        center if i may be s(t1).  (xhat_i(t1), the neighbours summed per round, iterates missed); None if cut short."""
+    def _consensus(self, t1: int, step: SensorStep, may_be_s: bool) -> int | None:
+        """For l = 1..L: send xbar_{i,l-1}(t1), receive the neighbours', the step's round over what came; then
+        xbar_{i,L}(t1) to the center if i may be s(t1).  The iterates missed; None if cut short."""
         rt, sc, box, reports, nbrs, keys = self.rt, self.sc, self.box, self.reports, self.nbrs, self.rt.keys
-        summed, missed = [], 0
+        missed = 0
         for l in range(sc.L + 1):
             if l == sc.L:
                 reports.end()   # (before the final: the center reads the report first)
             if l < sc.L or may_be_s:
                 count = reports.newest if l == sc.L else 0   # (the center's: finals only)
-                payload = codec.est_msg(self.id, t1, l, xbar, reports.wire(), count)
+                payload = codec.est_msg(self.id, t1, l, step.xbar, reports.wire(), count)
                 rt.send(keys.est(self.id, t1, l), payload, ("est", t1, self.id, l))
             if l == sc.L:
                 break
@@ -330,11 +327,10 @@ class Sensor:
                 rt.count("left_out_dead", len(left_out))
                 lost = sum(1 for j in nbrs if j in got and got[j] is None)   # null messages: no deadline passed
                 missed += self.degree_max - len(present) - len(left_out) - lost
-            summed.append(present)
             reports.summed(l, present, box.cones_of(t1, l, present))
-            xbar = consensus_step(xbar, [got[j] for j in present], sc.alpha)
+            step.round([(j - 1, got[j]) for j in present])
             del box.iterates[(t1, l)]
-        return xbar, summed, missed
+        return missed
 
     def _round(self, t1: int, l: int) -> dict | None:
         """The neighbours' xbar_{j,l}(t1) by id (None: a null message), once each is here or not waited for any more
@@ -382,11 +378,14 @@ def _opening_decision(sc: Scenario) -> dict:
     return {"eta": 0, "t_eta": int(sc.T_u), "s": s, "s_next": s, "held": False}
 
 
-def _deviation(y_used: bool, tick: dict, stale: bool) -> dict:
-    """The step's local part where it was not Algorithm 2's: y_i(t) not used (m), stepped on a stale tick (tk)."""
-    dev: dict = {}
-    if not y_used:
-        dev["m"] = False
-    if stale:
-        dev["tk"] = [tick["eta"], tick["t_eta"]]
-    return dev
+def step_row(step: Step) -> dict:
+    """A step's record as the sensor's row carries it (1-based ids), where it was not Algorithm 2's on the whole
+    graph: P the neighbours summed per round, m False where y_i(t) was not used, tk the stale tick it stepped on."""
+    row: dict = {}
+    if step.summed:
+        row["P"] = [[j + 1 for j in p] for p in step.summed]
+    if not step.y:
+        row["m"] = False
+    if step.tick is not None:
+        row["tk"] = list(step.tick)
+    return row

@@ -20,6 +20,7 @@ from tasknet.model.engine_delivery import Delivery
 from tasknet.model.engine_faults import LinkFaults
 from tasknet.model.graph import consensus_matrix, neighbours
 from tasknet.model.noise import RunNoise, draw_run
+from tasknet.model.sensor_step import SensorModel, SensorStep
 from tasknet.model.switching import CAUSES, NO_SWITCH
 from tasknet.model.system import Scenario
 
@@ -216,11 +217,9 @@ def simulate_per_sensor(sc: Scenario, run: int = 0, seed: int | None = None,
                         faults: LinkFaults | None = None) -> SimResult:
     """One run as a plain per-sensor Python loop (what a MATLAB-style script does).
 
-    Each sensor calls estimator.local_update and consensus_step with its
-    neighbours' iterates, as a sensor process does (it makes local_update with
-    its matrices gathered, estimator.gathered_update); the benchmark's
-    baseline and the check that both forms of Algorithm 2 agree (with link
-    faults too: each sensor sums only the neighbours it still has a link to).
+    Each sensor steps through model/sensor_step.SensorStep with its neighbours' iterates, as a sensor process
+    does; the benchmark's baseline and the check that both forms of Algorithm 2 agree (with link faults too: each
+    sensor sums only the neighbours it still has a link to).
     """
     started = time.perf_counter()
     seed = sc.seed if seed is None else seed
@@ -233,6 +232,7 @@ def simulate_per_sensor(sc: Scenario, run: int = 0, seed: int | None = None,
     bounds = theorem_bounds(sc)
     center = CenterLaw(sc, 1, bounds)
     nbrs = neighbours(sc.adjacency)
+    models = [SensorModel.of(sc, i, center.table) for i in range(sc.n_sensors)]
     dims = sc.output_dims
     rec = _Recorder(sc.horizon, 1, sc)
     x = nz.x0.copy()
@@ -243,25 +243,21 @@ def simulate_per_sensor(sc: Scenario, run: int = 0, seed: int | None = None,
     for t in range(sc.horizon):
         s = int(center.sensor()[0])
         eta = center.state.eta.copy()
+        decision = (int(eta[0]), int(center.state.t_eta[0]))   # valid at t: what the sensors step on
         d = center.tick(t, xhat[s][None, :])
         rec.record(t, one, eta, d.s, x[None], xhat[s][None], d.r, d.u, d.f, d.phi, d.chi, np.array(xhat))
         if d.cause[0] != NO_SWITCH:
             switches[0].append(Switch(t=t, to_eta=int(eta[0] + 1), cause=CAUSES[int(d.cause[0])], f=float(d.f[0])))
-        iterates = []
         dead = set(faults.dead(t)) if faults is not None else set()
-        for i in range(sc.n_sensors):
-            if i in dead:   # (killed for good: its last estimate stands in, no one sums it, I29)
-                iterates.append(xhat[i])
-                continue
-            y_i = measure_sensor(sc.C[i], x, nz.v[t, i, : dims[i]])
-            iterates.append(estimator.local_update(xhat[i], y_i, d.r[0], d.u_r[0], t >= sc.T_u,
-                                                   sc.A, sc.B, sc.K, sc.G[i], sc.C[i]))
+        steps = {i: SensorStep(models[i], t, xhat[i], measure_sensor(sc.C[i], x, nz.v[t, i, : dims[i]]), decision)
+                 for i in range(sc.n_sensors) if i not in dead}   # (killed for good: no step, no one sums it, I29)
         summed = [[nbrs[i]] * sc.L for i in range(sc.n_sensors)] if faults is None else \
             [faults.summed(t, i, nbrs[i], sc.L) for i in range(sc.n_sensors)]
-        for l in range(sc.L):
-            iterates = [estimator.consensus_step(iterates[i], [iterates[j] for j in summed[i][l]], sc.alpha)
-                        for i in range(sc.n_sensors)]
-        xhat = iterates
+        for l in range(sc.L):   # (synchronous: round l sums the neighbours' iterates of round l - 1)
+            iterates = {i: s.xbar for i, s in steps.items()}
+            for i, s in steps.items():
+                s.round([(int(j), iterates[int(j)]) for j in summed[i][l]])
+        xhat = [steps[i].done()[0] if i in steps else xhat[i] for i in range(sc.n_sensors)]
         x = sc.A @ x + sc.B @ d.u[0] + nz.w[t]
         last = t
         if center.complete[0]:

@@ -82,9 +82,13 @@ def test_the_vectorised_engine_with_cuts_equals_the_per_sensor_loop(name, reques
     vec = simulate(sc, runs=2, faults=lf)
     loop = simulate_per_sensor(sc, run=0, faults=lf)
     assert [(s.t, s.cause) for s in vec.switches[0]] == [(s.t, s.cause) for s in loop.switches[0]]
-    for attr in ("x", "xhat_s", "u"):   # (the paper's cut lets x run to ~700 before the last switch: relative too)
-        np.testing.assert_allclose(getattr(vec, attr)[:, 0], getattr(loop, attr)[:, 0], rtol=1e-9, atol=1e-9)
-    np.testing.assert_allclose(vec.xhat_first, loop.xhat_first, rtol=1e-9, atol=1e-9)
+    # (the paper's cut lets x run to ~700 before the last switch, and the loop steps as a sensor process does, its
+    # local update in one gathered product (model/sensor_step.py): the engine's rounding, grown 1000 ticks, 2.6e-9)
+    # -- relative to the state's size, the estimates included)
+    scale = 1.0 if name == "small" else 10 * float(np.nanmax(np.abs(vec.x[:, 0])))
+    for attr in ("x", "xhat_s", "u"):
+        np.testing.assert_allclose(getattr(vec, attr)[:, 0], getattr(loop, attr)[:, 0], rtol=0, atol=1e-9 * scale)
+    np.testing.assert_allclose(vec.xhat_first, loop.xhat_first, rtol=0, atol=1e-9 * scale)
     nominal = simulate(sc, runs=1)
     assert np.abs(vec.xhat_first[: nominal.ticks] - nominal.xhat_first[: vec.ticks]).max() > 1e-6   # they did act
 
