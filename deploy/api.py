@@ -56,7 +56,7 @@ class Result:
     trace: Any
     stdout: str
     stderr: str
-
+    reason: str = ""     # the summary's reason, or why the run folder could not be read
 
 class Node:
     """One node of a running cluster (plant, center or sensor/<i>): the live fault commands as methods."""
@@ -277,10 +277,11 @@ class Cluster:
             self._finalizer.detach()
         try:
             summary, trace = read_run(self.out)
-        except FileError:
-            summary, trace = {}, None
+            reason = str(summary.get("reason", ""))
+        except FileError as exc:   # (no summary, or one this reader refuses: failed, and why)
+            summary, trace, reason = {}, None, str(exc)
         self.result = Result(self.out, self.proc.returncode, summary.get("outcome", "failed"), summary, trace,
-                             stdout, stderr)
+                             stdout, stderr, reason)
         return self.result
 
     def stop(self, timeout: float = 60.0) -> Result:

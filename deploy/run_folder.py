@@ -86,7 +86,8 @@ def read_summary(run_dir: Path) -> dict:
     for k, s in enumerate(summary["switches"]):
         if not isinstance(s, dict):
             raise RunFolderError(f"{where}: switches[{k}]: must be an object, got {_json_name(s)}")
-        _fields(s, SWITCH_FIELDS, {"f": NUMBER}, f"{where}: switches[{k}]")
+        # (f null: inf, the timeout of an uncertified tick)
+        _fields(s, SWITCH_FIELDS, {"f": (*NUMBER, type(None))}, f"{where}: switches[{k}]")
     for k, e in enumerate(summary.get("events") or []):
         if not isinstance(e, dict):
             raise RunFolderError(f"{where}: events[{k}]: must be an object, got {_json_name(e)}")

@@ -328,3 +328,18 @@ def test_a_run_is_named_the_same_way_by_every_command(finished, tmp_path, capsys
     shutil.copytree(finished, tmp_path / "runs" / "newest")
     capsys.readouterr()
     assert main(["report"]) == 0 and "runs/newest: drew" in capsys.readouterr().out
+
+
+def test_a_timeout_on_an_uncertified_tick_reads_back(tmp_path, capsys):
+    """f = inf at a switch (a timeout on a tick whose certificate is incomplete) is null in summary.json: the run
+    folder still reads, for report and the API alike (a realtime freeze's run read as failed before)."""
+    out = tmp_path / "run"
+    assert main(["simulate", str(SMALL), "--runs", "1", "--no-figures", "--out", str(out)]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    summary["switches"][-1]["f"] = None
+    (out / "summary.json").write_text(json.dumps(summary))
+    from tasknet.deploy.run_folder import read_run
+
+    assert read_run(out)[0]["switches"][-1]["f"] is None
+    capsys.readouterr()
+    assert main(["report", str(out)]) == 0

@@ -23,7 +23,8 @@ def _run(tmp_path, faults: list[Fault]) -> dict:
     path.write_text(faults_toml(faults))
     done = cluster(_scenario(tmp_path), tmp_path / "run", "--realtime", "--period", "100", "--bound", "tight",
                    faults=path).start().wait(300)
-    assert done.outcome in ("complete", "overloaded"), done.stderr   # (faults applied: lateness is the experiment)
+    # (faults applied: lateness is the experiment; a timeout of an uncertified tick has f = inf, null in the summary)
+    assert done.outcome in ("complete", "overloaded"), (done.reason, done.stderr)
     cert = done.summary["certificate"]
     assert cert["bound"] == "tight"
     assert cert["chi_violations"] == 0 and cert["phi_violations"] == 0, cert["first_violation"]
