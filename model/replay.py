@@ -3,7 +3,7 @@
 What a cluster run did, tick by tick, is a `Realised`: which iterates each sensor summed, whether
 it used y_i(t), the tick it stepped on, how it was seeded when it rejoined, where the center's
 estimate came from and which u the plant applied.  `replay` executes exactly that with a given
-noise, one sensor at a time as a sensor process does (model.estimator's one-sensor functions), so
+noise, one sensor at a time as a sensor process does (model/sensor_step.SensorStep), so
 the realised error map can be checked against the algorithm itself, and a cluster run against it.
 The center's decisions (eta, t_eta per tick) are given, not re-decided.
 """
@@ -15,10 +15,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from tasknet.model.control import control_law, measure_sensor, open_loop, plant_step
-from tasknet.model.estimator import consensus_step, local_update, prediction
 from tasknet.model.noise import RunNoise
 from tasknet.model.realised import CHAIN, Realised
 from tasknet.model.reference import ReferenceTable
+from tasknet.model.sensor_step import SensorModel, SensorStep
 from tasknet.model.system import Scenario
 
 
@@ -45,6 +45,7 @@ def replay(sc: Scenario, realised: Realised, noise: RunNoise, u_from: list[int] 
     from tasknet.model.graph import neighbours
 
     nbrs = [[int(j) for j in row] for row in neighbours(sc.adjacency)]
+    models = [SensorModel.of(sc, i, table) for i in range(N)]
     x = noise.x0.astype(float).copy()
     xhat = [np.array(sc.initial_estimate, dtype=float) for _ in range(N)]
     out = Replayed(np.zeros((T, n)), np.zeros((T, N, n)), np.zeros((T, n)), np.zeros((T, sc.p)), np.zeros((T, sc.p)))
@@ -67,36 +68,29 @@ def replay(sc: Scenario, realised: Realised, noise: RunNoise, u_from: list[int] 
         applied = out.u[u_from[k]] if u_from is not None else u
         out.u_applied[k] = applied
         c.u, c.u_applied = u.copy(), applied.copy()
-        # Algorithm 2, sensor by sensor: local update, then the rounds as summed
-        iterates = []
-        for i in range(N):
-            st = realised.step(k, i)
-            eta, t_eta = st.tick if st.tick is not None else (c.eta, c.t_eta)
-            r_i, u_ri = table.lookup_one(eta, k, t_eta)
-            if st.y and st.running:
-                y_i = measure_sensor(sc.C[i], x, noise.v[k, i, : dims[i]])
-                iterates.append(local_update(xhat[i], y_i, r_i, u_ri, on, sc.A, sc.B, sc.K, sc.G[i], sc.C[i]))
-            else:
-                iterates.append(prediction(xhat[i], r_i, u_ri, on, sc.A, sc.B, sc.K))
-        for l in range(sc.L):
-            nxt = []
-            for i in range(N):
-                st = realised.step(k, i)
+        # Algorithm 2, sensor by sensor (model/sensor_step.py): the local update on the tick it stepped on, with
+        # y_i(k) if it used it, then the rounds over the iterates it summed; beside it the rejoin's seed
+        did = [realised.step(k, i) for i in range(N)]
+        steps = [SensorStep(models[i], k, xhat[i], measure_sensor(sc.C[i], x, noise.v[k, i, : dims[i]])
+                            if st.y and st.running else None, st.tick if st.tick is not None else (c.eta, c.t_eta))
+                 for i, st in enumerate(did)]
+        for l in range(sc.L):   # (synchronous: round l sums the iterates of round l - 1)
+            iterates = [s.xbar for s in steps]
+            for i, (s, st) in enumerate(zip(steps, did)):
                 if isinstance(st.seed, tuple) and l == 0:   # seeded in round 1, kept through the later rounds
-                    nxt.append(np.mean([iterates[j] for j in st.seed], axis=0))
-                    continue
-                if st.seed is not None or not st.running:
-                    nxt.append(iterates[i])
-                    continue
-                got = st.summed[l] if l < len(st.summed) else nbrs[i]
-                nxt.append(consensus_step(iterates[i], [iterates[j] for j in got], sc.alpha))
-            iterates = nxt
-        for i in range(N):
-            st = realised.step(k, i)
+                    s.xbar = _seed(iterates, st.seed)
+                elif st.seed is None and st.running:
+                    s.round([(j, iterates[j]) for j in (st.summed[l] if l < len(st.summed) else nbrs[i])])
+        xhat = [s.xbar for s in steps]
+        for i, st in enumerate(did):
             if isinstance(st.seed, tuple) and sc.L == 0:
-                iterates[i] = np.mean([iterates[j] for j in st.seed], axis=0)
+                xhat[i] = _seed(xhat, st.seed)
             elif st.seed == "initial":
-                iterates[i] = np.array(sc.initial_estimate, dtype=float)
-        xhat = iterates
+                xhat[i] = np.array(sc.initial_estimate, dtype=float)
         x = plant_step(x, applied, noise.w[k], sc.A, sc.B)
     return out
+
+
+def _seed(iterates: list[np.ndarray], seed: tuple[int, ...]) -> np.ndarray:
+    """A rejoining sensor's xhat: the mean of these neighbours' round-0 iterates (I32; agents/rejoin.py)."""
+    return np.mean([iterates[j] for j in seed], axis=0)
