@@ -3,7 +3,8 @@ paper's on 3 emulated hosts, and 10 of the small scenario in realtime at 100 ms 
 of the plant and the center just before switches drawn too); how many runs kept every invariant, and the faults
 survived and applied per kind.
 
-    python bench/run.py --only chaos          (about 25 minutes here)
+    python bench/run.py --only chaos            (about 15 minutes here)
+    python bench/run.py --only chaos_realtime   (about 10 minutes)
 """
 
 from __future__ import annotations
@@ -61,10 +62,27 @@ def one(scenario: Path, seed: int, out: Path, hosts: int | None = None, rate: fl
 
 
 def bench_chaos(rate: float = RATE) -> dict:
+    """The lock-step seeds: 10 of the small scenario, 10 of the paper's (5 on 3 emulated hosts)."""
+    return _bench((("small", SMALL_SEEDS), ("paper", PAPER_SEEDS)), rate,
+                  f"{rate:g} faults per 100 ticks; small: stages 400/200 (605 ticks), paper: 500/300/400 (1200), "
+                  f"paper seeds {sorted(PAPER_HOSTS)} on 3 emulated hosts; a run's faults count as survived when "
+                  "every invariant held")
+
+
+def bench_chaos_realtime(rate: float = RATE) -> dict:
+    """10 seeds of the small scenario in realtime at 100 ms with --bound tight (I34)."""
+    return _bench((("realtime", REALTIME_SEEDS),), rate,
+                  f"{rate:g} faults per 100 ticks; small with stages 200/200 (405 ticks) at {REALTIME_PERIOD_MS} ms, "
+                  "--bound tight, freezes of the plant and the center just before switches drawn too; a run's faults "
+                  "count as survived when every invariant held (the certificate's: no tick certified on a bound "
+                  "below the truth)")
+
+
+def _bench(groups, rate: float, note: str) -> dict:
     runs: dict[str, dict] = {}
     with tempfile.TemporaryDirectory() as tmp:
         paths = _scenarios(Path(tmp))
-        for name, seeds in (("small", SMALL_SEEDS), ("paper", PAPER_SEEDS), ("realtime", REALTIME_SEEDS)):
+        for name, seeds in groups:
             for seed in seeds:
                 hosts = 3 if name == "paper" and seed in PAPER_HOSTS else None
                 period = REALTIME_PERIOD_MS if name == "realtime" else None
@@ -78,12 +96,6 @@ def bench_chaos(rate: float = RATE) -> dict:
             k = kinds.setdefault(kind, {"applied": 0, "survived": 0})
             k["applied"] += count
             k["survived"] += count if r["exit"] == 0 else 0
-    realtime = {k: r for k, r in runs.items() if k.startswith("realtime/")}
-    return {"note": f"{rate:g} faults per 100 ticks; small: stages 400/200 (605 ticks), paper: 500/300/400 (1200), "
-                    f"paper seeds {sorted(PAPER_HOSTS)} on 3 emulated hosts; realtime: small with stages 200/200 "
-                    f"(405 ticks) at {REALTIME_PERIOD_MS} ms, --bound tight; a run's faults count as survived when "
-                    "every invariant held",
-            "runs_ok": sum(r["exit"] == 0 for r in runs.values()), "runs": len(runs),
-            "realtime_runs_ok": sum(r["exit"] == 0 for r in realtime.values()), "realtime_runs": len(realtime),
+    return {"note": note, "runs_ok": sum(r["exit"] == 0 for r in runs.values()), "runs": len(runs),
             "faults_survived": sum(k["survived"] for k in kinds.values()),
             "faults_applied": sum(k["applied"] for k in kinds.values()), "by_kind": kinds, "per_run": runs}

@@ -16,8 +16,10 @@ Sections (each can be run alone with --only NAME):
   validate   `tasknet check` and `tasknet bounds` at N = 30, 300 and 1000
   hotpath    each role's Python per tick with the bus replayed (bench/hotpath.py): CPU us per tick
   pieces     the pieces of a sensor's tick alone, warm and on emptied caches (bench/pieces.py)
-  chaos      `tasknet chaos` on 10 seeds of the small scenario, 10 of the paper's and 10 of the small one in
-             realtime at 100 ms with --bound tight: runs whose invariants all held, faults survived
+  chaos      `tasknet chaos` on 10 seeds of the small scenario and 10 of the paper's: runs whose invariants all
+             held, faults survived
+  chaos_realtime  10 seeds of the small scenario in realtime at 100 ms with --bound tight (freezes of the plant and
+             the center just before switches drawn too)
   certificate  the sound bound online per tick at N = 30, 100, 300, the offline audit's time, and the paper with
              s(t)'s links cut under --bound tight and nominal (bench/certificate.py)
   engine_faults  the paper's 100 runs with 10 % loss on every link, with s(t)'s links cut and with every node's
@@ -137,6 +139,12 @@ def bench_validate() -> dict:
     return run()
 
 
+def bench_chaos_realtime() -> dict:
+    from bench.chaos import bench_chaos_realtime as run
+
+    return run()
+
+
 def bench_chaos() -> dict:
     from bench.chaos import bench_chaos as run
 
@@ -198,7 +206,7 @@ def bench_engine_faults() -> dict:
 SECTIONS = {"certificate": bench_certificate, "engine_faults": bench_engine_faults, "inprocess": bench_inprocess,
             "cluster": bench_cluster,
             "tight": bench_tight, "faults": bench_faults, "floor": bench_floor, "scale": bench_scale,
-            "realtime": bench_realtime, "chaos": bench_chaos, "security": bench_security, "hosts": bench_hosts,
+            "realtime": bench_realtime, "chaos": bench_chaos, "chaos_realtime": bench_chaos_realtime, "security": bench_security, "hosts": bench_hosts,
             "validate": bench_validate, "hotpath": bench_hotpath, "pieces": bench_pieces}
 
 
