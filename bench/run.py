@@ -204,9 +204,9 @@ def bench_engine_faults() -> dict:
 
 
 SECTIONS = {"certificate": bench_certificate, "engine_faults": bench_engine_faults, "inprocess": bench_inprocess,
-            "cluster": bench_cluster,
-            "tight": bench_tight, "faults": bench_faults, "floor": bench_floor, "scale": bench_scale,
-            "realtime": bench_realtime, "chaos": bench_chaos, "chaos_realtime": bench_chaos_realtime, "security": bench_security, "hosts": bench_hosts,
+            "cluster": bench_cluster, "tight": bench_tight, "faults": bench_faults, "floor": bench_floor,
+            "scale": bench_scale, "realtime": bench_realtime, "chaos": bench_chaos,
+            "chaos_realtime": bench_chaos_realtime, "security": bench_security, "hosts": bench_hosts,
             "validate": bench_validate, "hotpath": bench_hotpath, "pieces": bench_pieces}
 
 
