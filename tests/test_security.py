@@ -32,8 +32,10 @@ ROGUE = "sensor/3"   # the credentials the attacker holds
 
 
 def _long_small(tmp_path: Path) -> Path:
+    """Long enough for the impostor's thousands of messages, and the run's rules logged (--audit: slow), to run
+    beside a whole run: 405 ticks (1505 took 50-100 s a topology for the same claims)."""
     path = tmp_path / "long.toml"
-    path.write_text(SMALL.read_text().replace("stage_lengths = [60, 80]", "stage_lengths = [1200, 300]"))
+    path.write_text(SMALL.read_text().replace("stage_lengths = [60, 80]", "stage_lengths = [300, 100]"))
     return path
 
 
