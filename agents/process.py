@@ -51,10 +51,6 @@ from tasknet.model.schedule import (
     computes,
     cuts_of,
     losses_into,
-    parse_cuts,
-    parse_kills,
-    parse_losses,
-    parse_outages,
 )
 from tasknet.model.sensor_step import SensorModel, SensorStep
 from tasknet.model.system import Scenario
@@ -96,19 +92,20 @@ class Sensor:
         self.alive = rt.tokens.alive({role_name("sensor", j) for j in nbrs})
         self.synced = rt.tokens.ready({role_name("sensor", j) for j in nbrs})   # neighbours not resynchronising
         self.box = Inbox(rt, nbrs, self.alive, syncing=opts.rejoin, synced=self.synced)
-        paused: set[int] = set()
-        outages = parse_outages(opts.outages, paused)   # killed and restarted, paused and resumed by script (I32)
+        plan = opts.plan   # the run's scripted faults, by step (model/plan.py)
+        paused = set(plan.paused)
+        outages = dict(plan.outages)   # killed and restarted, paused and resumed by script (I32)
         own_outage = outages.get(sensor_id)
         self.pauses = sensor_id in paused   # (it idles and rejoins by itself; killed: a new process does)
         # a restart by script rejoins at exactly its tick, seeded from step r - 1, which its own outage cuts
         self.rejoin_at = own_outage[1] if opts.rejoin and own_outage else None
-        self.cuts = parse_cuts(opts.link_cuts)
+        self.cuts = plan.cuts
         self.box.cut_steps = cuts_of(self.cuts, self.i,   # the run's scripted cuts (I26) ...
                                      without=own_outage if self.rejoin_at is not None else None)
-        self.box.losses = losses_into(parse_losses(opts.link_losses), self.i, [j - 1 for j in nbrs], rt.seed,
+        self.box.losses = losses_into(list(plan.losses), self.i, [j - 1 for j in nbrs], rt.seed,
                                       opts.run)   # ... and losses (I27)
         self.box.back_at = {j: r for j, (_, r) in outages.items() if j in nbrs}   # ... neighbours back by script
-        self.kills = parse_kills(opts.kills)
+        self.kills = dict(plan.kills)
         # its scripted kill (I29, I32): it stops itself before this step (a restarted one rejoins after it)
         self.stop_at = None if opts.rejoin else own_outage[0] if own_outage else self.kills.get(sensor_id)
         self.outages = outages

@@ -34,7 +34,8 @@ from tasknet.bus.session import WAKE, Handshake, Node, StopFlag, hello_period_ma
 from tasknet.bus.telemetry import RelayedTelemetry, Rows, Telemetry
 from tasknet.bus.tokens import Tokens
 from tasknet.model import loss
-from tasknet.model.schedule import own_losses_of, parse_own_losses
+from tasknet.model.plan import EMPTY, FaultPlan
+from tasknet.model.schedule import own_losses_of
 from tasknet.model.system import Scenario
 
 __all__ = ["Counters", "RoleOptions", "RoleRuntime", "log_event", "scenario_codec", "start_timeout", "wait_for",
@@ -67,11 +68,7 @@ class RoleOptions:
     credentials: Path | None = None   # the run's credentials folder (bus/security.py); None: insecure
     link_roles: frozenset[str] | None = None   # graph: the only roles it links with (deploy/topology.py)
     relay_telemetry: bool = False  # a sensor's Rerun rows go to the launcher over the bus (bus/telemetry.py)
-    link_cuts: str = ""            # sensor: the run's scripted link cuts by step (model/schedule.py, I26)
-    link_losses: str = ""          # sensor: the run's scripted link losses by step (model/schedule.py, I27)
-    kills: str = ""                # sensor: the sensors killed for good and when (model/schedule.py, I29)
-    own_losses: str = ""           # every role: the nodes' scripted own losses by step (model/schedule.py, I30)
-    outages: str = ""              # sensor: the sensors killed and restarted by script, and when (I32)
+    plan: FaultPlan = EMPTY        # the run's scripted faults as each role applies them, by step (model/plan.py)
 
 
 START_TIMEOUT_S = 120.0
@@ -123,8 +120,8 @@ class RoleRuntime:
         self.seed = seed = sc.seed if opts.seed is None else opts.seed   # the run's (--seed, else the scenario's)
         self.impairment = Impairment(self.node.put, seed=zlib.crc32(f"{seed}/{role}".encode()),
                                      null_messages=opts.period_s is None, salt=loss.salt(seed, opts.run, role, "out"))
-        if opts.own_losses:   # what this node sends is lost from the scripted steps on, as in the engine (I30)
-            self.impairment.script(own_losses_of(parse_own_losses(opts.own_losses), role))
+        if opts.plan.own_losses:   # what this node sends is lost from the scripted steps on, as in the engine (I30)
+            self.impairment.script(own_losses_of(list(opts.plan.own_losses), role))
         # the links into this node: emulated hosts' delays and live edge faults (bus/links.py)
         self.links = InboundLinks(zlib.crc32(f"{seed}/{role}/in".encode()), null_messages=opts.period_s is None,
                                   base=read_host_rules(os.environ.get(HOSTS_ENV), role),

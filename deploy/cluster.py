@@ -37,18 +37,7 @@ from tasknet.deploy.netns import enter
 from tasknet.deploy.plan import RunArgs, local_router, node_argv
 from tasknet.deploy.topology import Placement, endpoint, node_names, placements, sensor_neighbours
 from tasknet.model.faults import Fault
-from tasknet.model.schedule import (
-    format_cuts,
-    format_kills,
-    format_losses,
-    format_outages,
-    format_own_losses,
-    kills_of,
-    loss_schedule,
-    own_loss_schedule,
-    scripted_cuts,
-    scripted_outages,
-)
+from tasknet.model.plan import FaultPlan
 from tasknet.model.system import Scenario
 from tasknet.model.validate import run_label
 
@@ -119,6 +108,8 @@ class Cluster:
         self.keys = Keys(run_id)
         self.started_at = time.time()
         self.credentials: Path | None = None   # the run's credentials folder (secure runs)
+        self._plan: FaultPlan | None = None   # the run's fault plan (fault_plan), and whether plan.json is written
+        self._plan_written = False
         self.emulation = Emulation(self, opts.hosts) if opts.hosts is not None else None
 
     # ------------------------------------------------------------- start
@@ -232,13 +223,31 @@ class Cluster:
     def run_args(self) -> RunArgs:
         """What every node of this run is told (deploy/plan.py)."""
         o = self.opts
-        outages, paused = exact_outages(o, self.sc)
         return RunArgs(self.run_dir / "scenario.toml", self.run_id, self.records, o.run, o.deadline_s, o.seed,
                        o.period_s, self.rerun_url, self.credentials, o.bound, relay_telemetry=o.relay_telemetry,
-                       grace_s=o.grace_s, link_cuts=format_cuts(scripted_cuts(o.faults, self.sc.adjacency, outages)),
-                       link_losses=format_losses(loss_schedule(o.faults)), kills=format_kills(kills_of(o.faults)),
-                       own_losses=format_own_losses(own_loss_schedule(o.faults)),
-                       outages=format_outages(outages, paused))
+                       grace_s=o.grace_s, fault_plan=self.write_fault_plan())
+
+    def fault_plan(self) -> FaultPlan:
+        """The run's scripted faults as each role applies them, by step (model/plan.py), made once: outages at their
+        exact steps in lock-step unless the run keeps them live (`tasknet chaos`: SIGKILL and SIGSTOP at their ticks,
+        the rejoin by wall time; I32, I33)."""
+        if self._plan is None:
+            o = self.opts
+            self._plan = FaultPlan.of(o.faults, self.sc, o.exact_outages and o.period_s is None,
+                                      o.hosts.where if o.hosts else None)
+        return self._plan
+
+    def write_fault_plan(self) -> Path | None:
+        """plan.json in the run folder, written once, for every node to read its part; None when there is none."""
+        plan, path = self.fault_plan(), self.run_dir / "plan.json"
+        if plan.empty:
+            return None
+        if not self._plan_written:
+            tmp = path.with_suffix(".json.tmp")
+            tmp.write_text(json.dumps(plan.to_json(), indent=1) + "\n")
+            os.replace(tmp, path)
+            self._plan_written = True
+        return path
 
     def node_argv(self, role: str, sensor_id: int | None = None, rejoining: bool = False) -> list[str]:
         place = self.placement(f"sensor/{sensor_id}" if role == "sensor" else role, rejoining)
@@ -349,10 +358,3 @@ def reap(children: list[Child], grace_s: float, kill: bool = True) -> list[str]:
             killed.append(child.name)
     return killed
 
-
-def exact_outages(opts: UpOptions, sc: Scenario) -> tuple[dict[int, tuple[int, int]], set[int]]:
-    """The scripted outages this run's sensors apply at their exact steps, and which idle meanwhile (I32, I33): in
-    lock-step, unless the run keeps them live (`tasknet chaos`: SIGKILL and SIGSTOP at their ticks, the rejoin by
-    wall time)."""
-    return scripted_outages(opts.faults, {int(s) for s in sc.schedule}, sc.adjacency,
-                            opts.exact_outages and opts.period_s is None, opts.hosts.where if opts.hosts else None)

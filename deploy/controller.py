@@ -30,7 +30,6 @@ import zenoh
 
 from tasknet.bus import codec
 from tasknet.bus.keys import role_name
-from tasknet.deploy.cluster import exact_outages
 from tasknet.deploy.freezes import Freezes
 from tasknet.model.faults import (
     ACTIONS,
@@ -44,7 +43,7 @@ from tasknet.model.faults import (
     check_node,
 )
 from tasknet.model.membership import membership_report
-from tasknet.model.schedule import is_link_loss, is_own_loss, kills_of, sensor_index
+from tasknet.model.schedule import is_link_loss, is_own_loss, sensor_index
 
 log = logging.getLogger("tasknet.control")
 
@@ -56,14 +55,15 @@ class Controller:
     def __init__(self, cluster, recorder, faults: tuple[Fault, ...], restart: Callable[[str], int]) -> None:
         self.cluster, self.rec = cluster, recorder
         self.pending = sorted(faults, key=lambda f: f.tick)
-        # scripted link cuts and link losses: the sensors apply them at their steps (--link-cuts, --link-losses;
+        # scripted link cuts and link losses: the sensors apply them at their steps (the run's plan, model/plan.py;
         # I26, I27); a scripted lossy link's latency is still sent (it only costs time)
         self.scripted_cuts = {f for f in faults if f.peer and f.action == "cut"}
         self.scripted_losses = {f for f in faults if is_link_loss(f) or is_own_loss(f)}   # (own: I30)
-        # scripted kills for good: the sensor stops itself once its step before is done (--kills, I29)
-        self.scripted_kills = {Fault(k, "kill", f"sensor/{i + 1}") for i, k in kills_of(faults).items()}
+        # scripted kills for good: the sensor stops itself once its step before is done (the run's plan, I29)
+        plan = cluster.fault_plan()
+        self.scripted_kills = {Fault(k, "kill", f"sensor/{j}") for j, k in plan.kills.items()}
         # ... and killed to be restarted: it stops itself the same way, and rejoins at its restart's tick (I32)
-        outages, paused = exact_outages(cluster.opts, cluster.sc)
+        outages, paused = {j - 1: kr for j, kr in plan.outages.items()}, {j - 1 for j in plan.paused}
         self.scripted_outages = {Fault(k, "kill", f"sensor/{i + 1}"): r for i, (k, r) in outages.items()
                                  if i not in paused}
         # ... and paused to be resumed: it idles by itself and rejoins at its resume's tick (no SIGSTOP, I32)

@@ -47,18 +47,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--validated", action="store_true", help="skip condition (8): the launcher checked it")
     p.add_argument("--period", type=float, help="realtime mode: the tick period in ms (default: lock-step)")
     p.add_argument("--rejoin", action="store_true", help="sensor: join a run already under way (a restart)")
-    p.add_argument("--link-cuts", default="", help="sensor: the run's scripted link cuts, i-j:from:to,... (steps; "
-                                                   "model/schedule.py)")
-    p.add_argument("--kills", default="", help="sensor, center: the sensors killed for good, j:tick,... (each "
-                                               "stops itself after the step before, the center fails over from it "
-                                               "then; model/schedule.py)")
-    p.add_argument("--link-losses", default="", help="sensor: the run's scripted link losses, j>i:p:from:to,... "
-                                                     "(the link j -> i; model/schedule.py)")
-    p.add_argument("--outages", default="", help="sensor: the sensors killed and restarted by script, "
-                                                 "j:kill:restart,... (each stops itself, and rejoins at the restart's "
-                                                 "tick; model/schedule.py)")
-    p.add_argument("--own-losses", default="", help="the nodes' scripted own losses, node:p:from:to,... (what node "
-                                                    "sends; each role applies its own; model/schedule.py)")
+    p.add_argument("--plan", help="the run's fault plan (plan.json in its run folder: what each role applies of the "
+                                  "scripted faults, by step; model/plan.py)")
     p.add_argument("--bound", choices=BOUND_KINDS, help="center: " + BOUND_HELP)
     p.add_argument("--credentials", help="the run's credentials folder (this role's .password; with tls/ "
                                          "endpoints also ca.pem and its .pem and .key); none: an --insecure run")
@@ -87,14 +77,7 @@ def run_node(args: argparse.Namespace, fail: type[Exception]) -> int:
         raise fail("node: --relay-telemetry is for sensors, instead of --rerun-url")
     if args.rejoin and args.role != "sensor":
         raise fail("node: --rejoin is for sensors only (the plant and the center hold the run's state)")
-    from tasknet.model.schedule import parse_cuts, parse_kills, parse_losses, parse_outages, parse_own_losses
-
-    for option, parse in (("--link-cuts", parse_cuts), ("--link-losses", parse_losses), ("--kills", parse_kills),
-                          ("--own-losses", parse_own_losses), ("--outages", parse_outages)):
-        try:
-            _against_scenario(option, parse(getattr(args, option[2:].replace("-", "_"))), sc)
-        except ValueError as exc:
-            raise fail(f"node: {option}: {exc}") from None
+    plan = _fault_plan(args.plan, sc, fail)
     if args.records is not None and (not args.records.strip() or Path(args.records).exists()
                                      and not Path(args.records).is_dir()):
         raise fail(f"node: --records: {args.records!r} is not a folder (this process writes its parts there)")
@@ -109,9 +92,7 @@ def run_node(args: argparse.Namespace, fail: type[Exception]) -> int:
                        records=Path(args.records) if args.records else None, deadline_s=args.deadline,
                        grace_s=args.grace,
                        run=args.run, seed=args.seed, period_s=args.period / 1000 if args.period else None,
-                       rejoin=args.rejoin, bound=args.bound or sc.bound_kind, link_cuts=args.link_cuts,
-                       link_losses=args.link_losses, kills=args.kills, own_losses=args.own_losses,
-                       outages=args.outages,
+                       rejoin=args.rejoin, bound=args.bound or sc.bound_kind, plan=plan,
                        credentials=_credentials(args, name, fail), relay_telemetry=args.relay_telemetry,
                        link_roles=enforced_roles(sc, role_name(args.role, args.id)) if args.links_only else None)
     logging.getLogger("tasknet").info("%s: joining run %s at %s (giving up after %d s)", name, args.run_id,
@@ -142,46 +123,20 @@ def run_node(args: argparse.Namespace, fail: type[Exception]) -> int:
     os._exit(code)
 
 
-def _against_scenario(option: str, parsed, sc) -> None:
-    """A schedule the launcher would have written for this scenario: its sensors exist, its links are edges, its
-    ticks fall within the run (ValueError naming the entry)."""
-    from tasknet.model.schedule import LinkLoss, OwnLoss
+def _fault_plan(path: str | None, sc, fail: type[Exception]):
+    """--plan FILE: the run's fault plan, read as the untrusted file it is and checked against the scenario (its
+    sensors, links and ticks), before any session opens; none: no scripted fault."""
+    from tasknet.deploy.files import FileError, read_json
+    from tasknet.model.plan import EMPTY, FaultPlan, FaultPlanError
 
-    n, last = sc.n_sensors, sc.horizon + 1
-    adjacent = sc.adjacency.astype(bool)
-
-    def sensor(j: int, zero_based: bool = False) -> None:
-        if not 1 <= j + zero_based <= n:
-            raise ValueError(f"sensor {j + zero_based} is not one of the scenario's 1..{n}")
-
-    def ticks(*values: int | None) -> None:
-        for v in values:
-            if v is not None and v > last:
-                raise ValueError(f"tick {v} is past the run's end ({last})")
-
-    if isinstance(parsed, dict):
-        for key, value in parsed.items():
-            if isinstance(key, tuple):   # a cut's edge (0-based) -> its steps
-                i, j = key
-                sensor(i, True)
-                sensor(j, True)
-                if not adjacent[i, j]:
-                    raise ValueError(f"{i + 1}-{j + 1} is no link of the graph")
-                for start, end in value:
-                    ticks(start, end)
-            else:   # a kill (1-based -> tick) or an outage (1-based -> (down, back))
-                sensor(key)
-                ticks(*(value if isinstance(value, tuple) else (value,)))
-        return
-    for rule in parsed:
-        if isinstance(rule, LinkLoss):
-            sensor(rule.sender, True)
-            sensor(rule.receiver, True)
-            if not adjacent[rule.sender, rule.receiver]:
-                raise ValueError(f"{rule.sender + 1}>{rule.receiver + 1} is no link of the graph")
-        elif isinstance(rule, OwnLoss) and rule.node.startswith("sensor/"):
-            sensor(int(rule.node.split("/")[1]))
-        ticks(rule.start, rule.end)
+    if path is None:
+        return EMPTY
+    try:
+        return FaultPlan.from_json(read_json(path, "fault plan"), sc)
+    except FileError as exc:
+        raise fail(f"node: --plan: {exc}") from None
+    except FaultPlanError as exc:
+        raise fail(f"node: --plan: {path}: {exc}") from None
 
 
 def _credentials(args: argparse.Namespace, name: str, fail: type[Exception]) -> Path | None:

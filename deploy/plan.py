@@ -36,11 +36,7 @@ class RunArgs:
     expect_recorder: bool = True  # the launcher's own session takes part in the handshake
     relay_telemetry: bool = False  # sensors send their Rerun rows to the launcher's recorder over the bus
     grace_s: float = 15.0          # lock-step: a peer's token going is waited out this long (deploy/freezes.py)
-    link_cuts: str = ""            # the scripted link cuts by step, for the sensors (model/schedule.py)
-    link_losses: str = ""          # the scripted link losses by step, for the sensors (model/schedule.py)
-    kills: str = ""                # the sensors killed for good and when, for the sensors (model/schedule.py)
-    own_losses: str = ""           # the nodes' scripted own losses by step, for every role (model/schedule.py)
-    outages: str = ""              # the sensors killed and restarted by script, for the sensors (model/schedule.py)
+    fault_plan: Path | None = None  # plan.json: the scripted faults each role applies, by step (model/plan.py)
 
 
 def credentials_argv(credentials: Path | None) -> list[str]:
@@ -64,16 +60,8 @@ def node_argv(run: RunArgs, role: str, place: Placement, sensor_id: int | None =
         argv += ["--rerun-url", run.rerun_url]
     if sensor_id is not None:
         argv += ["--id", str(sensor_id)]
-    if role == "sensor" and run.link_cuts:
-        argv += ["--link-cuts", run.link_cuts]
-    if role == "sensor" and run.link_losses:
-        argv += ["--link-losses", run.link_losses]
-    if role in ("sensor", "center") and run.kills:   # (the center fails over from s(t) at its kill, I31)
-        argv += ["--kills", run.kills]
-    if run.own_losses:
-        argv += ["--own-losses", run.own_losses]
-    if role == "sensor" and run.outages:
-        argv += ["--outages", run.outages]
+    if run.fault_plan is not None:   # (each role reads its part of it)
+        argv += ["--plan", str(run.fault_plan)]
     if role == "center":
         if run.expect_recorder:
             argv.append("--expect-recorder")

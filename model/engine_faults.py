@@ -8,7 +8,7 @@ same faults, so a step's consensus is one matrix for all of them: I - alpha L(G_
 the step had.
 
 The same steps are what a cluster's sensors apply: the launcher gives each the schedule of the run's scripted
-cuts (`--link-cuts`, format_cuts / parse_cuts), and a sensor drops a neighbour's iterates of a cut step and does
+cuts (the run's fault plan, model/plan.py), and a sensor drops a neighbour's iterates of a cut step and does
 not wait for them (agents/inbox.py), whenever they arrive, so a lock-step cluster run with scripted cuts equals
 the engine's.  Cuts given live (`tasknet cut`) act when their message arrives instead.
 
@@ -18,25 +18,25 @@ run loses its own and a cluster run of the same seed and run loses the same.  A 
 round's sum, as a null message is in lock-step: the round's matrix is I - alpha L of the iterates that arrived,
 one per run.  The loss acts from the delay's step until a later delay of the same link, a cut or heal of the
 link or a heal of either sensor; its added latency only costs time.  The cluster's sensors apply the same
-schedule to what they receive (`--link-losses`, agents/inbox.py).
+schedule to what they receive (the plan's losses, agents/inbox.py).
 
 A kill for good (I29): `kill sensor/j` at tick k with no later restart of j: j runs its steps before k and no
 other; from step k no neighbour sums its iterates, as if its links were cut for good, and its estimate is not
 recorded after xhat_j(k).  The cluster's sensor j stops itself once step k - 1 is done and its neighbours have
-moved on (`--kills`), and they leave it out from step k (its edges are in `--link-cuts`), so a lock-step run
+moved on (the plan's kills), and they leave it out from step k (its edges are in the plan's cuts), so a lock-step run
 equals the engine.  The engine refuses a kill of a sensor the schedule names (the center's failover is not
 modelled) and one that splits the graph (the center would read another part, I22).
 
 A node's own loss (I30): `delay NODE ... loss p` without --to loses what NODE sends, by the messages' identity and
 NODE's salt: a sensor's iterates (every neighbour misses the same one, here in received()) and its finals to the
 center (final_lost), the plant's y(t) with the tick(t) on it (y_lost), the center's u(t) (u_lost); what the center,
-the sensors and the plant do then is model/engine_delivery.py.  Every role is given the schedule (`--own-losses`)
+the sensors and the plant do then is model/engine_delivery.py.  Every role is given the schedule (the plan's own losses)
 and loses the same messages at the same steps (bus/impair.py).
 
 A sensor's outage by script (I32): a kill and its restart, a pause (no for_s) and its resume, or a partition of its
 host and the host's reconnect (I33, given the placement): it computes no step from the outage's tick k to r - 2 and
 is seeded in step r - 1 with the mean of the round-0 iterates it receives (seeds()); dead() and rejoining() say
-when.  The cluster's sensors are given the same outages (`--outages`) and rejoin at exactly r.
+when.  The cluster's sensors are given the same outages (the plan's) and rejoin at exactly r.
 
 What only costs time in lock-step is accepted as nothing to apply: a delay without loss (lock-step waits for
 every message) and a freeze (within the grace it only costs time; the cluster shows it equal to the engine,

@@ -3,18 +3,19 @@
 One place for when a scripted fault acts (I26, I27, I29; model/engine_faults.py says what each does):
 
     cuts       edge -> the [from, to) steps it is cut in (`cut A B` to `heal A B` or `heal A`), and the edges of
-               a sensor killed for good from its kill on          --link-cuts 1-2:20:60,3-4:30:
+               a sensor killed for good from its kill on          cuts = "1-2:20:60,3-4:30:"
     losses     a link's loss p over [from, to) steps (`delay A --to B ... loss p` until a later delay of the
-               link, a cut or heal of it, a heal of either end)    --link-losses 1>2:0.5:20:80
-    kills      a sensor killed for good -> its tick (a kill with no later restart)   --kills 3:40
+               link, a cut or heal of it, a heal of either end)    losses = "1>2:0.5:20:80"
+    kills      a sensor killed for good -> its tick (a kill with no later restart)   kills = "3:40"
     outages    a sensor killed and restarted -> (kill tick, restart tick): down from the kill's step, seeded
-               at the restart's tick from its neighbours (I32)              --outages 3:40:70
+               at the restart's tick from its neighbours (I32)              outages = "3:40:70"
     own losses a node's outgoing loss p over [from, to) steps (`delay NODE ... loss p` until a later delay of the
                node or its heal; a sensor's iterates and finals, the plant's y(t), the center's u(t))
-                                                                   --own-losses plant:0.2:10:,sensor/3:0.5:20:80
+                                                                   own_losses = "plant:0.2:10:,sensor/3:0.5:20:80"
 
-format_* writes what the launcher passes each sensor; parse_* reads it back, a ValueError naming the part that
-is malformed; cuts_of, losses_into and kills are what one sensor applies.  Pure, no I/O.
+Together they are the run's fault plan (model/plan.py: plan.json in the run folder, read by every node);
+format_* writes each part's text, parse_* reads it back, a ValueError naming the part that is malformed;
+cuts_of, losses_into and kills are what one sensor applies.  Pure, no I/O.
 """
 
 from __future__ import annotations

@@ -424,7 +424,7 @@ def test_the_nominal_bound_with_a_scheduled_sensor_killed_before_its_stage(small
 @pytest.mark.cluster
 @pytest.mark.parametrize(("stage", "bound"), [(0, "nominal"), (1, "nominal")])
 def test_a_lockstep_cluster_with_a_scheduled_sensor_killed_equals_the_engine(tmp_path, small, stage, bound):
-    """The center knows the scripted kill (--kills) and fails over at the tick of the first final the sensor does
+    """The center knows the scripted kill (the run's fault plan) and fails over at the tick of the first final the sensor does
     not have, as the engine does: x, every estimate, xhat_s, u and the switches to 1e-9 (with the nominal bound
     too, whose error map starts a new segment at the failover)."""
     ref, s = _cluster_equals_engine(tmp_path, small, SMALL, _scheduled_kill(small, stage), bound)

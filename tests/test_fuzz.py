@@ -182,9 +182,8 @@ NODE_BAD = {   # flag -> values that are wrong for it whatever else the command 
     "--credentials": st.sampled_from(["/nonexistent", "", "\x00"]),
     "--mode": st.text(max_size=8).filter(lambda s: s not in ("client", "peer")),
     "--unknown-flag": st.just("1"),
-    # the schedules the launcher passes (model/schedule.py): bad for every one of them
-    **{flag: st.sampled_from(["x", ":", "1:2:3:4:5:6", "a,b"])
-       for flag in ("--link-cuts", "--link-losses", "--kills", "--own-losses", "--outages")},
+    # the run's fault plan (model/plan.py): no file, not JSON, not a plan
+    "--plan": st.sampled_from(["/nonexistent.json", "/dev/zero", "/", ""]),
 }
 
 

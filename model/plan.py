@@ -1,0 +1,144 @@
+"""A run's fault plan: what the roles are told of its scripted faults, by step, as one object (issue 43).
+
+The launcher makes it once from the run's `[[faults]]` (`FaultPlan.of`), writes it into the run folder as
+`plan.json`, and every node reads its part from there (`tasknet node ... --plan FILE`): the sensors their cuts,
+link losses, kills and outages, the center the kills (its failover, I31), every role the nodes' own losses.  Each
+part is a schedule of model/schedule.py (when each fault acts, by step); its text form is that module's.  A plan
+read from a file is checked against the scenario (its sensors exist, its links are edges, its ticks fall within
+the run): a FaultPlanError naming the part.  Pure: no I/O but the JSON text handed in and out.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+from tasknet.model.schedule import (
+    Edge,
+    LinkLoss,
+    OwnLoss,
+    Steps,
+    format_cuts,
+    format_kills,
+    format_losses,
+    format_outages,
+    format_own_losses,
+    kills_of,
+    loss_schedule,
+    own_loss_schedule,
+    parse_cuts,
+    parse_kills,
+    parse_losses,
+    parse_outages,
+    parse_own_losses,
+    scripted_cuts,
+    scripted_outages,
+)
+
+PARTS = ("cuts", "losses", "kills", "own_losses", "outages")
+VERSION = 1
+
+
+class FaultPlanError(ValueError):
+    """A plan that is not one of this scenario's (one line naming the part)."""
+
+
+@dataclass(frozen=True)
+class FaultPlan:
+    """cuts: edge (0-based) -> its cut steps (I26); losses: the link losses (I27); kills: sensor (1-based) -> the
+    tick it is killed at for good (I29); own_losses: each node's own loss (I30); outages: sensor (1-based) ->
+    (down, back), those in `paused` a pause (I32, I33)."""
+    cuts: dict[Edge, Steps] = field(default_factory=dict)
+    losses: tuple[LinkLoss, ...] = ()
+    kills: dict[int, int] = field(default_factory=dict)
+    own_losses: tuple[OwnLoss, ...] = ()
+    outages: dict[int, tuple[int, int]] = field(default_factory=dict)
+    paused: frozenset[int] = frozenset()
+
+    @classmethod
+    def of(cls, faults: Sequence, sc: Any, exact_outages: bool = True, where: dict[str, str] | None = None
+           ) -> FaultPlan:
+        """The plan of these scripted faults: outages exact (I32) where `exact_outages` (lock-step), the nodes
+        placed on hosts by `where` (a host's partition is its sensors' outage, I33)."""
+        outages, paused = scripted_outages(faults, {int(s) for s in sc.schedule}, sc.adjacency, exact_outages, where)
+        return cls(cuts=scripted_cuts(faults, sc.adjacency, outages), losses=tuple(loss_schedule(faults)),
+                   kills={i + 1: k for i, k in kills_of(faults).items()}, own_losses=tuple(own_loss_schedule(faults)),
+                   outages={i + 1: kr for i, kr in outages.items()}, paused=frozenset(i + 1 for i in paused))
+
+    @property
+    def empty(self) -> bool:
+        return not (self.cuts or self.losses or self.kills or self.own_losses or self.outages)
+
+    def to_json(self) -> dict[str, Any]:
+        """plan.json's content: each part in model/schedule.py's text form."""
+        return {"v": VERSION, "cuts": format_cuts(self.cuts), "losses": format_losses(self.losses),
+                "kills": format_kills({j - 1: k for j, k in self.kills.items()}),
+                "own_losses": format_own_losses(self.own_losses),
+                "outages": format_outages({j - 1: kr for j, kr in self.outages.items()},
+                                          {j - 1 for j in self.paused})}
+
+    @classmethod
+    def from_json(cls, data: Any, sc: Any) -> FaultPlan:
+        """A plan as plan.json holds it, checked against the scenario `sc`."""
+        if not isinstance(data, dict) or data.get("v") != VERSION:
+            raise FaultPlanError(f"not a fault plan (an object with v = {VERSION})")
+        unknown = sorted(set(data) - {"v", *PARTS})
+        if unknown:
+            raise FaultPlanError(f"{unknown[0]}: not a part of a fault plan ({', '.join(PARTS)})")
+        text = {}
+        for part in PARTS:
+            value = data.get(part, "")
+            if not isinstance(value, str) or len(value) > 1_000_000:
+                raise FaultPlanError(f"{part}: must be the schedule's text, got {type(value).__name__}")
+            text[part] = value
+        paused: set[int] = set()
+        try:
+            plan = cls(cuts=parse_cuts(text["cuts"]), losses=tuple(parse_losses(text["losses"])),
+                       kills=parse_kills(text["kills"]), own_losses=tuple(parse_own_losses(text["own_losses"])),
+                       outages=parse_outages(text["outages"], paused), paused=frozenset(paused))
+        except ValueError as exc:
+            raise FaultPlanError(str(exc)) from None
+        plan.check(sc)
+        return plan
+
+    def check(self, sc: Any) -> None:
+        """Every part names the scenario's sensors and edges, at ticks within the run (FaultPlanError)."""
+        n, last = sc.n_sensors, sc.horizon + 1
+        adjacent = sc.adjacency.astype(bool)
+
+        def sensor(part: str, j: int) -> None:   # (1-based)
+            if not 1 <= j <= n:
+                raise FaultPlanError(f"{part}: sensor {j} is not one of the scenario's 1..{n}")
+
+        def ticks(part: str, *values: int | None) -> None:
+            for v in values:
+                if v is not None and v > last:
+                    raise FaultPlanError(f"{part}: tick {v} is past the run's end ({last})")
+
+        def link(part: str, i: int, j: int, sep: str) -> None:   # (0-based)
+            sensor(part, i + 1)
+            sensor(part, j + 1)
+            if not adjacent[i, j]:
+                raise FaultPlanError(f"{part}: {i + 1}{sep}{j + 1} is no link of the graph")
+
+        for (i, j), steps in self.cuts.items():
+            link("cuts", i, j, "-")
+            for start, end in steps:
+                ticks("cuts", start, end)
+        for rule in self.losses:
+            link("losses", rule.sender, rule.receiver, ">")
+            ticks("losses", rule.start, rule.end)
+        for j, k in self.kills.items():
+            sensor("kills", j)
+            ticks("kills", k)
+        for rule in self.own_losses:
+            if rule.node.startswith("sensor/"):
+                sensor("own_losses", int(rule.node.split("/")[1]))
+            ticks("own_losses", rule.start, rule.end)
+        for j, (down, back) in self.outages.items():
+            sensor("outages", j)
+            ticks("outages", down, back)
+
+
+EMPTY = FaultPlan()
