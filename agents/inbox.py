@@ -27,12 +27,12 @@ import time
 import numpy as np
 
 from tasknet.bus import codec
-from tasknet.bus.clock import WINDOW
+from tasknet.bus.clock import MESSAGE_WINDOW
 from tasknet.bus.keys import role_name
 from tasknet.bus.runtime import RoleRuntime
 from tasknet.model.schedule import Received, is_cut, lost_on_link
 
-AHEAD = 2 * WINDOW     # the center this far ahead: this sensor fell behind and resynchronises
+AHEAD = 2 * MESSAGE_WINDOW     # the center this far ahead: this sensor fell behind and resynchronises
 RESUMED_S = 2.0        # after SIGCONT, this long: the center more than a tick ahead means the run moved on
 OVERTAKEN_GRACE_S = 0.3   # lock-step: an overtaken message is asked again at once and waited for this long
 NEVER = -1e9
@@ -174,7 +174,7 @@ class Inbox:
         if self.t is None and self.newest < 0:
             return -1, 1 << 30          # a restarted sensor before its first tick message: keep all
         if self.t is None:
-            return self.newest - WINDOW, self.newest + WINDOW
+            return self.newest - MESSAGE_WINDOW, self.newest + MESSAGE_WINDOW
         return self.t, self.t + AHEAD
 
     # ------------------------------------------------------------------ state
@@ -326,7 +326,7 @@ class Inbox:
 
         Fresh: the center has announced at most tau + 1 (it cannot be further on while the neighbours
         still compute xhat(tau)), and in realtime the wall clock is at most two ticks past tau."""
-        self._trim(self.newest - WINDOW)
+        self._trim(self.newest - MESSAGE_WINDOW)
         clock = self.rt.clock
         floor = max(self.newest - 1, clock.current_tick() - 2 if clock.realtime and clock.started else -1)
         ready = [tau for tau in self.ticks if tau >= floor and self.ticks[tau] is not None

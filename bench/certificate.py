@@ -32,8 +32,8 @@ native.install()   # measured as the roles run it: the compiled hot path, while 
 
 from tasknet.model.graph import neighbours  # noqa: E402
 from tasknet.model.realised import (  # noqa: E402
+    ANCHOR_TICKS,
     MIN_LAG,
-    WINDOW,
     CenterTick,
     ErrorModel,
     Realised,
@@ -67,22 +67,22 @@ def bench_online(sizes: tuple[str, ...] = ("paper", "paper-n100", "paper-n300"))
         realised = cut_run(sc, ticks, 100)
         model = ErrorModel(sc)
         online = WindowedBound(model, realised)
-        anchor = 3 * WINDOW
+        anchor = 3 * ANCHOR_TICKS
         started = time.perf_counter()
         online.beta(anchor)   # (and the anchors before it: each costs the same)
         beta_s = (time.perf_counter() - started) / 3
         online.bound(anchor + MIN_LAG - 1)   # (the ticks before, built once in a run: not a tick's cost)
-        # ticks over a whole window: sweeps of MIN_LAG .. MIN_LAG + WINDOW - 1 ticks
-        sample = range(anchor + MIN_LAG, anchor + MIN_LAG + WINDOW, 10 if sc.n_sensors <= 100 else 40)
+        # ticks over a whole window: sweeps of MIN_LAG .. MIN_LAG + ANCHOR_TICKS - 1 ticks
+        sample = range(anchor + MIN_LAG, anchor + MIN_LAG + ANCHOR_TICKS, 10 if sc.n_sensors <= 100 else 40)
         started = time.perf_counter()
         for t in sample:
             online.bound(t)
         per_tick = (time.perf_counter() - started) / len(sample)
         out[name] = {"sensors": sc.n_sensors, "state_dim": model.D, "per_tick_ms": 1000 * per_tick,
-                     "per_tick_with_anchors_ms": 1000 * (per_tick + beta_s / WINDOW),
-                     "window_ticks": WINDOW, "min_lag": MIN_LAG, "beta_per_anchor_s": beta_s,
+                     "per_tick_with_anchors_ms": 1000 * (per_tick + beta_s / ANCHOR_TICKS),
+                     "window_ticks": ANCHOR_TICKS, "min_lag": MIN_LAG, "beta_per_anchor_s": beta_s,
                      "ticks_sampled": f"{len(sample)} ticks over {sample.start}..{sample.stop - 1} (sweeps of "
-                                      f"{MIN_LAG}..{MIN_LAG + WINDOW - 1} ticks)"}
+                                      f"{MIN_LAG}..{MIN_LAG + ANCHOR_TICKS - 1} ticks)"}
     return out
 
 

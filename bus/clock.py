@@ -19,7 +19,7 @@ import zlib
 
 # ticks ahead of the one a role is at that a message may legitimately be (further on: counted late, or the
 # role has fallen behind and resynchronises; agents/inbox.py, center/inbox.py, plant/process.py)
-WINDOW = 8
+MESSAGE_WINDOW = 8
 CENTER_MARGIN = 0.1
 SENSOR_SPAN = 0.6
 # Lock-step pace: model/pace.py (the engine sends the same beacons when it models lost finals, I30).

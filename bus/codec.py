@@ -22,7 +22,7 @@ import numpy as np
 from msgpack import unpackb
 
 from tasknet.bus import entities, wire
-from tasknet.bus.control import CTL_ACTIONS
+from tasknet.bus.control_actions import CTL_ACTIONS
 from tasknet.bus.keys import Keys, ParsedKey, is_role
 
 VERSION = 1

@@ -3,7 +3,7 @@
 A node that was frozen (a wait that overran, or SIGCONT) saw its session lapse and come back: every remote
 token it knew went and returned meanwhile, so a going is applied only if it still holds after a grace.  In
 lock-step a peer's going may be that peer's freeze: it is parked for the peer's grace unless the launcher said
-the peer is gone (its process ended, or was paused on purpose).  bus/session.Node asks this part what to do
+the peer is gone (its process ended, or was paused on purpose).  bus/session.BusNode asks this part what to do
 with each going and each return from a wait; the session wiring stays there."""
 
 from __future__ import annotations
@@ -30,7 +30,7 @@ class Goings:
         self.continued_at: Callable[[], float] = lambda: -1e9   # SIGCONT time (RoleRuntime sets it)
         self.frozen_s = 0.0       # time spent frozen, not yet claimed by a waiter (pop_frozen)
         self.freezes = 0          # how often this process found itself frozen (what it was sent meanwhile may be lost)
-        self.returned_at = time.monotonic()   # when the last wait returned (Node._take)
+        self.returned_at = time.monotonic()   # when the last wait returned (BusNode._take)
         self.continue_seen = -1e9             # the last SIGCONT noted
         self._grace_until = -1e9
         # tokens gone and not applied yet: key -> (its watcher, when it is applied unless it comes back)
@@ -104,7 +104,7 @@ class Goings:
 
     def was_frozen(self, entered: float, now: float, timeout: float) -> None:
         """A wait of `timeout` entered at `entered` overran at `now`, or SIGCONT came: this process was frozen
-        (paused on purpose maybe outside a wait: the gap since the last return counts too).  Node._take calls it
+        (paused on purpose maybe outside a wait: the gap since the last return counts too).  BusNode._take calls it
         only then (the test is inlined there: it runs at every wake-up)."""
         overrun = now - entered - timeout
         continued = self.continued_at()

@@ -13,7 +13,7 @@ from tasknet.bus.counters import Counters
 from tasknet.bus.impair import Impairment
 from tasknet.bus.keys import Keys
 from tasknet.bus.links import InboundLinks
-from tasknet.bus.session import Node
+from tasknet.bus.session import BusNode
 
 HEALTH_PERIOD_S = 0.5
 HEALTH_S_PER_SENSOR = 0.005   # past 100 sensors each report costs the machine N x: 1.5 s at N = 300
@@ -25,7 +25,7 @@ def health_period(n_sensors: int) -> float:
 
 
 class Health:
-    def __init__(self, node: Node, keys: Keys, role: str, n_sensors: int, counters: Counters,
+    def __init__(self, node: BusNode, keys: Keys, role: str, n_sensors: int, counters: Counters,
                  impairment: Impairment, links: InboundLinks) -> None:
         self.node, self.key, self.role = node, keys.health(role), role
         self.counters, self.impairment, self.links = counters, impairment, links

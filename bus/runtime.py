@@ -5,7 +5,7 @@ A role's main loop stays a transcription of its algorithm box; this module holds
 (decoding with drop counting, the express lane, waits with a deadline), sending, the start-up handshake and an
 orderly shutdown that keeps every record.  Beside it, each in its own module: the counters (bus/counters.py),
 the health reports (bus/health.py), the peers' tokens (bus/tokens.py) and the launcher's control actions
-(bus/control.py).
+(bus/control_actions.py).
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ from pathlib import Path
 from tasknet.bus import codec, entities
 from tasknet.bus.clock import Clock
 from tasknet.bus.codec import BadMessage, Codec, Message
-from tasknet.bus.control import ControlActions
+from tasknet.bus.control_actions import ControlActions
 from tasknet.bus.counters import Counters
 from tasknet.bus.health import Health
 from tasknet.bus.impair import Impairment
@@ -30,7 +30,7 @@ from tasknet.bus.keys import Keys
 from tasknet.bus.links import HOSTS_ENV, InboundLinks, read_host_rules
 from tasknet.bus.records import RecordWriter
 from tasknet.bus.recovery import AskDelay
-from tasknet.bus.session import WAKE, Handshake, Node, StopFlag, hello_period_max, lease_ms
+from tasknet.bus.session import WAKE, BusNode, Handshake, StopFlag, hello_period_max, lease_ms
 from tasknet.bus.telemetry import RelayedTelemetry, Rows, Telemetry
 from tasknet.bus.tokens import Tokens
 from tasknet.model import loss
@@ -92,7 +92,7 @@ class RoleRuntime:
         self.log = logging.getLogger(f"tasknet.{role}")
         self.stop = StopFlag()
         self.keys = Keys(opts.run_id)
-        self.node = Node(self.keys, role, mode=opts.mode, connect=opts.connect, listen=opts.listen or (),
+        self.node = BusNode(self.keys, role, mode=opts.mode, connect=opts.connect, listen=opts.listen or (),
                          links_only=opts.links_only, lease=lease_ms(sc.n_sensors), credentials=opts.credentials,
                          link_roles=opts.link_roles, stopped=self.stop.is_set)
         self.stop.wakers.append(self.node.mailbox.wake)
@@ -218,7 +218,7 @@ class RoleRuntime:
 
     def take_expected(self, want: dict[str, object], need: int, timeout: float) -> list[tuple[str, bytes]]:
         """Up to `need` of the samples a wait expects, keyed by `want`, taken straight from the mailbox while they
-        are the next ones there, for at most EXPRESS_S and the wait's `timeout` (bus/session.Node.take_expected);
+        are the next ones there, for at most EXPRESS_S and the wait's `timeout` (bus/session.BusNode.take_expected);
         the wait's own loop (wait_until) takes the rest and everything else.  In a healthy tick this is every
         sample a sensor waits for, without the general path's decoding by kind and its deadline bookkeeping."""
         started = time.monotonic()

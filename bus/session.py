@@ -220,7 +220,7 @@ class Mailbox:
         return self.samples.popleft() if self.samples else None
 
 
-class Node:
+class BusNode:
     """One process's Zenoh session: subscriptions feed one mailbox of samples, read by the main loop."""
 
     def __init__(self, keys: Keys, role: str, mode: str = "client", connect: Iterable[str] = (),
@@ -432,7 +432,7 @@ class Node:
             _quietly(tok.undeclare)
         _quietly(self.session.close)
 
-    def __enter__(self) -> Node:
+    def __enter__(self) -> BusNode:
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -449,7 +449,7 @@ class _Token:
 
 
 class _Replied:
-    """A sample that came as a reply to `Node.ask` (the mailbox tells it from the original)."""
+    """A sample that came as a reply to `BusNode.ask` (the mailbox tells it from the original)."""
 
     __slots__ = ("key_expr", "payload", "kind")
 
@@ -469,7 +469,7 @@ class Handshake:
     a hello has arrived from every sender this process reads (so no data put is lost at tick 0).
     """
 
-    def __init__(self, node: Node, hello_keys: list[str], expect: set[str], payload: bytes,
+    def __init__(self, node: BusNode, hello_keys: list[str], expect: set[str], payload: bytes,
                  period_max_s: float = HELLO_PERIOD_MAX_S) -> None:
         self.node = node
         self.hello_keys = hello_keys

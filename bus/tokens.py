@@ -8,13 +8,13 @@ from collections.abc import Callable
 
 from tasknet.bus.keys import Keys
 from tasknet.bus.links import InboundLinks
-from tasknet.bus.session import Node
+from tasknet.bus.session import BusNode
 
 WATCH_EACH_MAX = 16   # watch a role's own token while at most this many are watched (a sensor's neighbours)
 
 
 class Tokens:
-    def __init__(self, node: Node, keys: Keys, role: str, links: InboundLinks, log: logging.Logger) -> None:
+    def __init__(self, node: BusNode, keys: Keys, role: str, links: InboundLinks, log: logging.Logger) -> None:
         self.node, self.keys, self.role, self.links, self.log = node, keys, role, links, log
         self._sets: list[tuple[set[str], set[str], set[str]]] = []   # (roles, holding, holding truly)
         self.changes = 0   # grows with every token change seen (and link cut): what depends on them is stale

@@ -15,8 +15,8 @@ from tasknet.bus.runtime import RoleRuntime, wait_until
 from tasknet.center.certificate import CenterCertificate
 from tasknet.center.inbox import CenterInbox
 from tasknet.center.pace import RESYNC_WAIT_S
-from tasknet.model.control import CenterLaw
 from tasknet.model.failover import backup_sensor, detectable_sensors, hop_matrix
+from tasknet.model.law import CenterLaw
 from tasknet.model.schedule import computes
 from tasknet.model.system import Scenario
 

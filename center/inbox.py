@@ -4,7 +4,7 @@ each sensor has reported (the pace's beacons), sorted as they come (Zenoh's call
 from __future__ import annotations
 
 from tasknet.bus import codec
-from tasknet.bus.clock import WINDOW
+from tasknet.bus.clock import MESSAGE_WINDOW
 from tasknet.bus.keys import role_name
 from tasknet.bus.runtime import RoleRuntime
 from tasknet.center.certificate import CenterCertificate
@@ -74,7 +74,7 @@ class CenterInbox:
             count("ignored")   # s_next's spare estimate for a tick already done, or a late one
             if not msg.lost and i in self.read_from:
                 self.late.offer(msg.t, msg.body["x"], i)
-        elif msg.t > self.clock + WINDOW:
+        elif msg.t > self.clock + MESSAGE_WINDOW:
             count("late")
         elif key in self.finals:
             count("duplicate")

@@ -6,8 +6,8 @@ from collections.abc import Callable
 
 import numpy as np
 
-from tasknet.bus.clock import WINDOW
-from tasknet.model.control import open_loop
+from tasknet.bus.clock import MESSAGE_WINDOW
+from tasknet.model.law import open_loop
 from tasknet.model.realised import CHAIN
 from tasknet.model.system import Scenario
 
@@ -19,7 +19,7 @@ class LateEstimate:
     drifts with every u the plant held and every w, and on an overloaded machine, where every estimate
     comes a little late, nothing ever corrects it: the plant diverged (2026-12-18)."""
 
-    KEEP = 2 * WINDOW   # ticks of u kept: an estimate older than that is not worth predicting from
+    KEEP = 2 * MESSAGE_WINDOW   # ticks of u kept: an estimate older than that is not worth predicting from
 
     def __init__(self) -> None:
         self.newest = -1                    # the tick of the newest estimate the center's xhat_s rests on

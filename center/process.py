@@ -27,7 +27,7 @@ from tasknet.center.failover import Failover, missed
 from tasknet.center.inbox import CenterInbox
 from tasknet.center.late import LateEstimate
 from tasknet.center.pace import Pace
-from tasknet.model.control import CenterLaw
+from tasknet.model.law import CenterLaw
 from tasknet.model.switching import CAUSES, NO_SWITCH
 from tasknet.model.system import Scenario
 

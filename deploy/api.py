@@ -13,7 +13,7 @@
 read-only `observer` identity (deploy/observe.py).
 
 A Cluster runs `tasknet up` as its own process (the launcher, which supervises every node) and talks to it
-as the CLI's live commands do (deploy/control.py); what it returns is the run folder read as data
+as the CLI's live commands do (deploy/remote.py); what it returns is the run folder read as data
 (deploy/run_folder.py).  Leaving the `with` block stops a run that is still going (SIGINT: every process
 stopped, the records kept).
 """
@@ -294,7 +294,7 @@ class Cluster:
     # -------------------------------------------------------------- its parts
     def act(self, action: str, node: str, peer: str | None = None, **params: float) -> str:
         """A live fault, asked of the run's launcher (which knows its children; nothing is addressed by pid)."""
-        from tasknet.deploy.control import ControlError, act
+        from tasknet.deploy.remote import ControlError, act
 
         self._running()
         try:
@@ -303,7 +303,7 @@ class Cluster:
             raise ClusterError(str(exc)) from None
 
     def status(self) -> dict:
-        from tasknet.deploy.control import ControlError, status
+        from tasknet.deploy.remote import ControlError, status
 
         try:
             return status(str(self.out))

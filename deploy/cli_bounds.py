@@ -28,7 +28,7 @@ def check_bound(sc, kind: str | None) -> None:
 def side_by_side(sc) -> list[dict]:
     """chi and phi of both bounds at a few ticks of a run in which every stage times out (the tight
     ones NaN where the scenario is too large for the tight bound: tight_limit)."""
-    from tasknet.model.control import CenterLaw
+    from tasknet.model.law import CenterLaw
     from tasknet.model.tight import TightBound, bounds_along, timeout_history
 
     ends = [int(sc.T_u + c - 1) for c in np.cumsum(sc.stage_lengths)]

@@ -1,6 +1,6 @@
 """The commands that act on a running cluster, and `tasknet plan`: `status | kill | pause | resume |
 restart | delay | heal | cut | partition | reconnect`, each a request to the run's launcher
-(deploy/control.py)."""
+(deploy/remote.py)."""
 
 from __future__ import annotations
 
@@ -55,7 +55,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
 
 
 def cmd_act(args: argparse.Namespace) -> int:
-    from tasknet.deploy.control import ControlError, act
+    from tasknet.deploy.remote import ControlError, act
 
     params = {"ms": args.ms, "jitter_ms": args.jitter, "loss": args.loss} if args.command == "delay" else {}
     try:
@@ -73,7 +73,7 @@ def one_run(positional: str | None, option: str | None) -> str | None:
 
 
 def cmd_status(args: argparse.Namespace) -> int:
-    from tasknet.deploy.control import ControlError, format_status, status
+    from tasknet.deploy.remote import ControlError, format_status, status
 
     try:
         st = status(one_run(args.run, args.run_option))

@@ -87,7 +87,7 @@ def new_run_id(sc: Scenario) -> str:
     return f"{time.strftime('%Y%m%d-%H%M%S')}-{run_label(sc.name)}-{secrets.token_hex(2)}"
 
 
-class Cluster:
+class RunProcesses:
     def __init__(self, sc: Scenario, opts: UpOptions, run_dir: Path, run_id: str) -> None:
         self.sc, self.opts, self.run_dir, self.run_id = sc, opts, run_dir, run_id
         self.logs = run_dir / "logs"

@@ -294,7 +294,7 @@ class Controller:
 
     def announce_gone(self, node: str) -> None:
         """Tell whoever watches sensor `node` (its neighbours, the center) that its token's going is no freeze: it
-        died, was killed, paused or partitioned on purpose (bus/session.Node.declare_gone)."""
+        died, was killed, paused or partitioned on purpose (bus/session.BusNode.declare_gone)."""
         if not node.startswith("sensor/"):
             return
         i = int(node.split("/")[1]) - 1

@@ -94,7 +94,7 @@ def out_folder(value: str | Path, flag: str = "--out", replaces: tuple[str, ...]
 
 
 def _live_launcher(out: Path) -> str | None:
-    from tasknet.deploy.control import launcher_alive
+    from tasknet.deploy.remote import launcher_alive
 
     try:
         info = read_json(out / "run.json", "run file") if (out / "run.json").is_file() else None

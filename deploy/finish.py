@@ -205,7 +205,7 @@ def _print_summary(sc: Scenario, out: Path, summary: dict, ticks: int, end: RunE
 
 def orphaned(out: Path) -> str | None:
     """Why the run in `out` cannot be reported yet (its launcher still runs), or None."""
-    from tasknet.deploy.control import launcher_alive
+    from tasknet.deploy.remote import launcher_alive
     from tasknet.deploy.run_folder import read_run_file
 
     info = read_run_file(out / "run.json")

@@ -17,10 +17,10 @@ import numpy as np
 from tasknet.bus import codec, entities
 from tasknet.bus.records import RecordWriter
 from tasknet.bus.runtime import log_event, scenario_codec
-from tasknet.bus.session import WAKE, Handshake, Node, lease_ms
+from tasknet.bus.session import WAKE, BusNode, Handshake, lease_ms
 from tasknet.bus.telemetry import Telemetry
 from tasknet.bus.telemetry_scene import graph_edges, graph_nodes
-from tasknet.deploy.cluster import Cluster
+from tasknet.deploy.cluster import RunProcesses
 from tasknet.model.certificate import TOLERANCE, switch_check
 from tasknet.model.membership import membership_report
 from tasknet.model.switching import CAUSES, EVENT
@@ -37,12 +37,12 @@ TRAIL_TICKS, TRAIL_EVERY = 300, 3   # the state plane's trails of x and xhat_s: 
 class Recorder:
     """The launcher's own session: truth x(t) and the center's status give the live errors and progress."""
 
-    def __init__(self, cluster: Cluster) -> None:
+    def __init__(self, cluster: RunProcesses) -> None:
         sc = cluster.sc
         self.sc = sc
         self.keys = cluster.keys
         place = cluster.placement(RECORDER)
-        self.node = Node(self.keys, RECORDER, mode=place.mode, connect=place.connect, listen=place.listen,
+        self.node = BusNode(self.keys, RECORDER, mode=place.mode, connect=place.connect, listen=place.listen,
                          links_only=place.links_only, lease=lease_ms(sc.n_sensors), credentials=cluster.credentials)
         self.codec = scenario_codec(self.keys, sc)
         self.telemetry = Telemetry(cluster.rerun_url, cluster.run_id, send_properties=True)

@@ -22,7 +22,7 @@ import zenoh
 
 from tasknet.bus.runtime import EXIT_KILLED_AS_SCRIPTED, start_timeout
 from tasknet.bus.session import StopFlag
-from tasknet.deploy.cluster import Cluster, UpOptions, new_run_id, reap
+from tasknet.deploy.cluster import RunProcesses, UpOptions, new_run_id, reap
 from tasknet.deploy.controller import Controller
 from tasknet.deploy.finish import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OVERLOADED, outcome_kind
 from tasknet.deploy.keepup import keep_up
@@ -52,10 +52,10 @@ class Outcome:
 
 
 def run_cluster(sc: Scenario, opts: UpOptions, run_dir: Path, run_id: str,
-                stop: StopFlag) -> tuple[Cluster, Outcome, int]:
+                stop: StopFlag) -> tuple[RunProcesses, Outcome, int]:
     """Run the cluster to its end; returns it, the outcome and how many invalid messages the recorder dropped."""
     started = time.monotonic()
-    cluster = Cluster(sc, opts, run_dir, run_id)
+    cluster = RunProcesses(sc, opts, run_dir, run_id)
     text = kept_text(sc)   # what the launcher parsed, even if the file changed since: the roles read this
     if text is None:
         shutil.copyfile(sc.source, run_dir / "scenario.toml")
@@ -96,7 +96,7 @@ def run_cluster(sc: Scenario, opts: UpOptions, run_dir: Path, run_id: str,
     return cluster, outcome, recorder.dropped if recorder is not None else 0
 
 
-def supervise(cluster: Cluster, rec: Recorder, control: Controller, stop: StopFlag, started: float) -> Outcome:
+def supervise(cluster: RunProcesses, rec: Recorder, control: Controller, stop: StopFlag, started: float) -> Outcome:
     sc = cluster.sc
     progress = _Progress(cluster.opts.progress and sys.stderr.isatty(), sc.horizon, cluster.opts.period_s,
                          cluster.opts.secure)
@@ -169,7 +169,7 @@ def _last_line(path: Path) -> str:
     return (lines[-1][-200:] if lines else "no output") + f" (see {path})"
 
 
-def _watch(cluster: Cluster, rec: Recorder, control: Controller, sensors_gone: SensorsGone) -> Watch:
+def _watch(cluster: RunProcesses, rec: Recorder, control: Controller, sensors_gone: SensorsGone) -> Watch:
     now = time.monotonic()
     # paused on purpose or frozen from outside (deploy/freezes.py): its silence is not a loss -- the frozen one
     # has its grace -- and its clocks restart when it continues

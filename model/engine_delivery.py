@@ -33,9 +33,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from tasknet.model.control import CenterLaw, open_loop
 from tasknet.model.engine_faults import LinkFaults
 from tasknet.model.failover import backup_sensor, hop_matrix
+from tasknet.model.law import CenterLaw, open_loop
 from tasknet.model.pace import beacon_at
 from tasknet.model.realised import CHAIN
 from tasknet.model.system import Scenario

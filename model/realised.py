@@ -45,7 +45,7 @@ from tasknet.model.system import Scenario
 from tasknet.model.tight import SAFETY, block_norms
 
 CHAIN = -1     # a center source: predicted open loop from the estimate of the tick before
-WINDOW = 200   # WindowedBound's anchor spacing H (with MIN_LAG: 1.00-1.03x the exact bound, fault-free and cut)
+ANCHOR_TICKS = 200   # WindowedBound's anchor spacing H (with MIN_LAG: 1.00-1.03x the exact bound, fault-free and cut)
 MIN_LAG = 100  # ... and the fewest ticks between a target and its anchor: just after one the tail costs most
 
 
@@ -613,7 +613,7 @@ class WindowedBound:
     over the window's groups g, so the tail sum_j ||E Phi(t, a) E_j'||_2 beta_a[j] is sound (the triangle
     inequality over blocks, and ||P X|| <= ||P|| ||X||).  Never below exact_bounds."""
 
-    def __init__(self, model: ErrorModel, realised: Realised, window: int = WINDOW) -> None:
+    def __init__(self, model: ErrorModel, realised: Realised, window: int = ANCHOR_TICKS) -> None:
         self.model, self.realised, self.window = model, realised, window
         self.line = Timeline(model, realised)
         self.blocks = model.N + 2

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from tasknet.model.control import control_law, measure_sensor, open_loop, plant_step
+from tasknet.model.law import control_law, measure_sensor, open_loop, plant_step
 from tasknet.model.noise import RunNoise
 from tasknet.model.realised import CHAIN, Realised
 from tasknet.model.reference import ReferenceTable

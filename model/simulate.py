@@ -15,10 +15,10 @@ import numpy as np
 
 from tasknet.model import estimator
 from tasknet.model.bounds import TheoremBounds, theorem_bounds
-from tasknet.model.control import CenterLaw, measure, measure_sensor, plant_step
 from tasknet.model.engine_delivery import Delivery
 from tasknet.model.engine_faults import LinkFaults
 from tasknet.model.graph import consensus_matrix, neighbours
+from tasknet.model.law import CenterLaw, measure, measure_sensor, plant_step
 from tasknet.model.noise import RunNoise, draw_run
 from tasknet.model.sensor_step import SensorModel, SensorStep
 from tasknet.model.switching import CAUSES, NO_SWITCH

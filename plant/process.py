@@ -20,11 +20,11 @@ import time
 import numpy as np
 
 from tasknet.bus import codec, entities
-from tasknet.bus.clock import WARM_UP_S, WINDOW
+from tasknet.bus.clock import MESSAGE_WINDOW, WARM_UP_S
 from tasknet.bus.keys import HELLO
 from tasknet.bus.runtime import RoleOptions, RoleRuntime, start_timeout, wait_until
-from tasknet.model.control import measure, plant_step
 from tasknet.model.estimator import stacked_padded_gains
+from tasknet.model.law import measure, plant_step
 from tasknet.model.noise import draw_run
 from tasknet.model.system import Scenario
 
@@ -32,8 +32,8 @@ ROLE = "plant"
 
 
 class PlantInbox:
-    """What the plant receives: the start (t0 and the center's first decision), u(t) for the ticks at most WINDOW
-    ahead, and -- realtime -- the newest u that came after its tick was done."""
+    """What the plant receives: the start (t0 and the center's first decision), u(t) for the ticks at most
+    MESSAGE_WINDOW ahead, and -- realtime -- the newest u that came after its tick was done."""
 
     def __init__(self, rt: RoleRuntime) -> None:
         self.rt = rt
@@ -51,7 +51,7 @@ class PlantInbox:
             self.t0 = msg.body["t0"]
             self.decision = msg.body.get("d")
         elif msg.kind == "u":
-            if not self.current <= msg.t <= self.current + WINDOW:
+            if not self.current <= msg.t <= self.current + MESSAGE_WINDOW:
                 self.rt.count("late")
                 if not msg.lost:
                     self.hold.came_late(msg.t, msg.body["u"], msg.body.get("d"), self.current)

@@ -26,10 +26,10 @@ from pathlib import Path
 
 # the modules (under tasknet.) a role runs every tick
 HOT = ("bus.keys", "bus.wire", "bus.codec", "bus.session", "bus.runtime", "bus.links", "bus.impair", "bus.records",
-       "bus.clock", "bus.recovery", "bus.telemetry", "bus.counters", "bus.health", "bus.tokens", "bus.control",
+       "bus.clock", "bus.recovery", "bus.telemetry", "bus.counters", "bus.health", "bus.tokens", "bus.control_actions",
        "bus.goings", "agents.inbox", "agents.process", "agents.rejoin", "agents.reports",
        "center.process", "center.inbox", "center.pace", "center.failover", "center.late", "center.certificate",
-       "plant.process", "model.control", "model.estimator", "model.reference", "model.switching",
+       "plant.process", "model.law", "model.estimator", "model.reference", "model.switching",
        "deploy.recorder")
 MANIFEST = "manifest.json"
 CHECKOUT = Path(__file__).resolve().parent.parent

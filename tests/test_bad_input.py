@@ -9,7 +9,7 @@ import pytest
 
 from conftest import SMALL
 from tasknet.deploy.cli import main
-from tasknet.deploy.control import find_run, launcher_alive
+from tasknet.deploy.remote import find_run, launcher_alive
 
 BIG = "9" * 400
 

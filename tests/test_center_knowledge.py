@@ -12,7 +12,7 @@ from tasknet.agents.reports import STREAM
 from tasknet.bus.codec import Message
 from tasknet.bus.keys import Keys
 from tasknet.center.certificate import ASK_AGAIN_S, CenterCertificate, Contiguous
-from tasknet.model.control import CenterLaw
+from tasknet.model.law import CenterLaw
 
 KEYS = Keys("k41")
 

@@ -5,8 +5,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from tasknet.model import estimator
-from tasknet.model.control import control_law
 from tasknet.model.graph import adjacency, consensus_matrix, laplacian, neighbours
+from tasknet.model.law import control_law
 
 
 def _random_setup(rng, n_sensors, n, p, m_max):

@@ -26,7 +26,7 @@ from cluster_helpers import (
 )
 from conftest import PAPER, SMALL
 from tasknet.bus.records import read_records
-from tasknet.deploy.control import format_status
+from tasknet.deploy.remote import format_status
 from tasknet.model.simulate import simulate
 from waiting import until
 

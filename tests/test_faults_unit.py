@@ -401,7 +401,7 @@ def test_a_relaying_sensor_is_told_so_instead_of_the_rerun_url(tmp_path):
 def test_open_loop_predicts_from_the_newest_estimate_even_one_that_came_late(small):   # I23
     from tasknet.bus.counters import Counters
     from tasknet.center.late import LateEstimate
-    from tasknet.model.control import open_loop
+    from tasknet.model.law import open_loop
     from tasknet.model.realised import CHAIN
 
     rng = np.random.default_rng(3)
@@ -468,7 +468,7 @@ def test_a_role_counts_through_one_interface_that_refuses_a_misspelt_counter():
 def test_every_control_action_is_one_registry_entry_with_its_method(small):
     """bus/control.CTL_ACTIONS: the codec refuses any other action and one without the peer it needs; RoleRuntime
     applies each by the method of its name (bus/control.ControlActions)."""
-    from tasknet.bus.control import CTL_ACTIONS, ControlActions
+    from tasknet.bus.control_actions import CTL_ACTIONS, ControlActions
 
     keys = Keys("ctl")
     codec = scenario_codec(keys, small)

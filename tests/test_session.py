@@ -1,4 +1,4 @@
-"""bus/session.Node on real Zenoh sessions: liveliness changes keep their place among the data."""
+"""bus/session.BusNode on real Zenoh sessions: liveliness changes keep their place among the data."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import time
 
 from tasknet.bus.keys import Keys
 from tasknet.bus.runtime import EXPRESS_S, RoleOptions, RoleRuntime
-from tasknet.bus.session import WAKE, Node
+from tasknet.bus.session import WAKE, BusNode
 from tasknet.deploy.rerun_server import free_port
 from waiting import delivered, next_item, until
 
@@ -15,12 +15,12 @@ from waiting import delivered, next_item, until
 def test_a_node_s_last_messages_come_before_its_going():
     keys = Keys("order")
     endpoint = f"tcp/127.0.0.1:{free_port()}"
-    node = Node(keys, "sensor/4", mode="peer", listen=[endpoint])
+    node = BusNode(keys, "sensor/4", mode="peer", listen=[endpoint])
     alive: set[str] = set()
     node.watch(keys.alive_all(), lambda key, up: (alive.add if up else alive.discard)(keys.role_of_token(key)))
     node.subscribe(keys.est_of(1, 1))
     try:
-        other = Node(keys, "sensor/1", mode="peer", connect=[endpoint])
+        other = BusNode(keys, "sensor/1", mode="peer", connect=[endpoint])
         other.token(keys.alive("sensor/1"))
         deadline = time.monotonic() + 10
         while "sensor/1" not in alive and time.monotonic() < deadline:
@@ -28,7 +28,7 @@ def test_a_node_s_last_messages_come_before_its_going():
         assert "sensor/1" in alive
         for t in range(5):   # its last iterates, then it leaves while this node is busy elsewhere
             other.put(keys.est(1, t + 1, 0), b"x")
-        other.close()        # its token goes after the puts (Node.close lets them leave first)
+        other.close()        # its token goes after the puts (BusNode.close lets them leave first)
         assert until(lambda: len(node.mailbox.samples) == 6)   # everything has arrived and waits in the inbox
         seen = []
         while (item := node.get(0.2)) is not None:
@@ -43,9 +43,9 @@ def test_what_was_missed_is_asked_again_and_a_spare_reply_is_dropped():
     """bus/recovery.py: a node answers from its recent puts; a reply whose original came first is spare."""
     keys = Keys("recover")
     endpoint = f"tcp/127.0.0.1:{free_port()}"
-    sender = Node(keys, "plant", mode="peer", listen=[endpoint])
+    sender = BusNode(keys, "plant", mode="peer", listen=[endpoint])
     sender.serve(keys.outputs("plant"))
-    receiver = Node(keys, "sensor/1", mode="peer", connect=[endpoint])
+    receiver = BusNode(keys, "sensor/1", mode="peer", connect=[endpoint])
     try:
         receiver.subscribe(keys.y_of(1))
         assert delivered(lambda n: sender.put(keys.y(1, 0), n), receiver.get)
@@ -87,16 +87,16 @@ def test_a_slow_cluster_asks_again_later():
 
 
 def test_the_express_lane_takes_only_what_the_wait_expects_and_stops_at_anything_else():
-    """Node.take_expected: the expected samples at the head of the mailbox, in arrival order; the first other
+    """BusNode.take_expected: the expected samples at the head of the mailbox, in arrival order; the first other
     sample (data or a token) stops it and stays at the head for get(), which sees it as before."""
     keys = Keys("express")
     endpoint = f"tcp/127.0.0.1:{free_port()}"
-    node = Node(keys, "sensor/4", mode="peer", listen=[endpoint])
+    node = BusNode(keys, "sensor/4", mode="peer", listen=[endpoint])
     alive: set[str] = set()
     node.watch(keys.alive("sensor/1"), lambda key, up: (alive.add if up else alive.discard)(keys.role_of_token(key)))
     node.subscribe(keys.est_of(1, 1))
     node.subscribe(keys.est_of(2, 1))
-    other = Node(keys, "sensor/1", mode="peer", connect=[endpoint])
+    other = BusNode(keys, "sensor/1", mode="peer", connect=[endpoint])
     try:
         other.token(keys.alive("sensor/1"))
         deadline = time.monotonic() + 10
@@ -132,7 +132,7 @@ def test_the_express_lane_is_open_in_realtime_and_keeps_the_wait_s_own_deadline(
     rt = RoleRuntime(small, RoleOptions("rtexpress", connect=[], mode="peer", listen=[endpoint], period_s=0.05),
                      "sensor/4")
     keys = rt.keys
-    other = Node(keys, "sensor/1", mode="peer", connect=[endpoint])
+    other = BusNode(keys, "sensor/1", mode="peer", connect=[endpoint])
     try:
         rt.node.subscribe(keys.est_of(1, small.L))
         alive = rt.tokens.alive({"sensor/1"})
@@ -176,8 +176,8 @@ def test_a_node_whose_waits_end_only_by_asking_declares_its_subscriptions_anew()
 
     keys = Keys("resub")
     endpoint = f"tcp/127.0.0.1:{free_port()}"
-    sender = Node(keys, "plant", mode="peer", listen=[endpoint])
-    receiver = Node(keys, "sensor/1", mode="peer", connect=[endpoint])
+    sender = BusNode(keys, "plant", mode="peer", listen=[endpoint])
+    receiver = BusNode(keys, "sensor/1", mode="peer", connect=[endpoint])
     try:
         receiver.subscribe(keys.y_of(1))
         assert delivered(lambda n: sender.put(keys.y(1, 0), n), receiver.get)

@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from tasknet.model.control import CenterLaw
+from tasknet.model.law import CenterLaw
 from tasknet.model.switching import EVENT, NO_SWITCH, TIMEOUT, SwitchState, event_bound, is_complete, switch_step
 
 R = np.array([10.0])

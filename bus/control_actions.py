@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING
 if TYPE_CHECKING:
     from tasknet.bus.impair import Impairment
     from tasknet.bus.links import InboundLinks
-    from tasknet.bus.session import Node
+    from tasknet.bus.session import BusNode
     from tasknet.bus.tokens import Tokens
 
 
@@ -35,7 +35,7 @@ class ControlActions:
     """The node's side of each action: its outgoing impairment, its inbound links, its peers' tokens.  `note`
     logs what was done as an event at the node's tick."""
 
-    def __init__(self, links: InboundLinks, impairment: Impairment, node: Node, tokens: Tokens,
+    def __init__(self, links: InboundLinks, impairment: Impairment, node: BusNode, tokens: Tokens,
                  note: Callable[..., None]) -> None:
         self.links, self.impairment, self.node, self.tokens, self.note = links, impairment, node, tokens, note
 
