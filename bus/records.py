@@ -11,7 +11,6 @@ tables (`read_records`) and writes the run's Parquet trace.
 from __future__ import annotations
 
 import os
-import stat
 import time
 from pathlib import Path
 from typing import Any
@@ -20,6 +19,7 @@ import msgpack
 
 from tasknet.bus.clock import stagger
 from tasknet.bus.record_rows import RowLimits, check_row, role_of
+from tasknet.model.validate import NotARegularFile, TooLarge, regular_bytes
 
 PATTERN = "part-*.msgpack"
 
@@ -84,16 +84,12 @@ def read_rows(directory: Path, limits: RowLimits | None = None) -> list[dict[str
     rows: list[dict[str, Any]] = []
     for part in _parts(directory):
         try:
-            info = os.stat(part)
-            if not stat.S_ISREG(info.st_mode):
-                raise RecordsError(f"{part}: not a regular file (a records part is one)")
-            if info.st_size > MAX_PART_BYTES:
-                raise RecordsError(f"{part}: {info.st_size} bytes; a records part holds at most {MAX_PART_BYTES}")
-            with open(part, "rb") as f:
-                got = msgpack.unpackb(f.read(MAX_PART_BYTES + 1), raw=False)
+            got = msgpack.unpackb(regular_bytes(str(part), MAX_PART_BYTES), raw=False)
+        except NotARegularFile:
+            raise RecordsError(f"{part}: not a regular file (a records part is one)") from None
+        except TooLarge as exc:
+            raise RecordsError(f"{part}: {exc.size} bytes; a records part holds at most {MAX_PART_BYTES}") from None
         except (ValueError, msgpack.UnpackException, OSError) as exc:   # (ExtraData, FormatError are ValueErrors)
-            if isinstance(exc, RecordsError):
-                raise
             raise RecordsError(f"{part}: not a records file (truncated, or not msgpack: "
                                f"{exc.__class__.__name__})") from None
         if not isinstance(got, list):

@@ -72,20 +72,42 @@ def validation_cost(n_sensors: int, n: int) -> str | None:
             f"~{largest} sensors at n = {n}")
 
 
-def read_text_file(path: str, what: str = "scenario", limit: int = MAX_SCENARIO_BYTES) -> str:
-    """A UTF-8 text file of at most `limit` bytes, or a one-line ScenarioError: not a regular file (a device, a
-    fifo, a folder: /dev/zero would be read forever), too large, unreadable, not UTF-8."""
+class NotARegularFile(ValueError):
+    """A path that is a device, a fifo or a folder (reading it could hang, or never end)."""
+
+
+class TooLarge(ValueError):
+    def __init__(self, size: int) -> None:
+        super().__init__(f"{size} bytes")
+        self.size = size
+
+
+def regular_bytes(path: str, limit: int) -> bytes:
+    """The bytes of a regular file of at most `limit` bytes (at most limit + 1 read, whatever it claims): every
+    file a person or a broken disk can hand a command is read through here.  NotARegularFile, TooLarge, or the
+    OSError of reading it."""
     import os
     import stat
 
+    info = os.stat(path)
+    if not stat.S_ISREG(info.st_mode):
+        raise NotARegularFile(path)
+    if info.st_size > limit:
+        raise TooLarge(info.st_size)
+    with open(path, "rb") as f:
+        return f.read(limit + 1)
+
+
+def read_text_file(path: str, what: str = "scenario", limit: int = MAX_SCENARIO_BYTES) -> str:
+    """A UTF-8 text file of at most `limit` bytes, or a one-line ScenarioError: not a regular file (a device, a
+    fifo, a folder: /dev/zero would be read forever), too large, unreadable, not UTF-8."""
     try:
-        info = os.stat(path)
-        if not stat.S_ISREG(info.st_mode):
-            raise ScenarioError(f"{path}: not a regular file (a {what} is a text file)")
-        if info.st_size > limit:
-            raise ScenarioError(f"{path}: {info.st_size} bytes, larger than any {what} (at most {limit // 2**20} MiB)")
-        with open(path, "rb") as f:
-            raw = f.read(limit + 1)
+        raw = regular_bytes(path, limit)
+    except NotARegularFile:
+        raise ScenarioError(f"{path}: not a regular file (a {what} is a text file)") from None
+    except TooLarge as exc:
+        raise ScenarioError(f"{path}: {exc.size} bytes, larger than any {what} (at most {limit // 2**20} MiB)") \
+            from None
     except OSError as exc:
         raise ScenarioError(f"{path}: cannot read: {exc.strerror or exc}") from None
     if len(raw) > limit:
