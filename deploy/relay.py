@@ -62,7 +62,17 @@ async def _serve(listen: tuple[str, str, int], target: tuple[str, str, int]):
             log.warning("relay to %s: %s", target[1], exc)
             writer.close()
             return
-        await asyncio.gather(_pipe(reader, far_writer), _pipe(far_reader, writer))
+        except asyncio.CancelledError:
+            writer.close()
+            return
+        try:
+            await asyncio.gather(_pipe(reader, far_writer), _pipe(far_reader, writer))
+        except asyncio.CancelledError:
+            # the relay stops with connections open: end them here, for Python 3.11's stream server asks a
+            # cancelled handler for its exception and logs the CancelledError as a traceback
+            for w in (writer, far_writer):
+                with contextlib.suppress(Exception):
+                    w.close()
 
     kind, where, port = listen
     if kind == "unix":

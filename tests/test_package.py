@@ -7,6 +7,7 @@ import json
 import os
 import subprocess
 import sys
+import sysconfig
 import tomllib
 import venv
 from pathlib import Path
@@ -54,8 +55,14 @@ def test_the_wheel_installs_tasknet_alone_and_runs_a_shipped_scenario_outside_th
     env_dir = tmp_path / "venv"
     venv.create(env_dir, with_pip=True)
     py = env_dir / "bin" / "python"
-    installed = subprocess.run([str(py), "-m", "pip", "install", "-q", str(wheel)], capture_output=True, text=True,
-                               timeout=900, env=clean)
+    # its dependencies are this venv's (a path line only: this venv's .pth files -- its editable tasknet among
+    # them -- are not read), so the wheel alone is installed (installing every dependency again took ~50 s; that
+    # they install is what `make test`'s own bootstrap does)
+    site = subprocess.run([str(py), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
+                          capture_output=True, text=True, env=clean).stdout.strip()
+    (Path(site) / "_tasknet_test_deps.pth").write_text(sysconfig.get_paths()["purelib"] + "\n")
+    installed = subprocess.run([str(py), "-m", "pip", "install", "-q", "--no-deps", str(wheel)], capture_output=True,
+                               text=True, timeout=900, env=clean)
     assert installed.returncode == 0, installed.stderr[-2000:]
     away = tmp_path / "elsewhere"
     away.mkdir()
