@@ -28,3 +28,23 @@ def paper() -> Scenario:
 @pytest.fixture(scope="session")
 def small() -> Scenario:
     return load_scenario(SMALL)
+
+
+# every test's time (setup + call + teardown) in .pytest_cache/tasknet-durations.json, slowest first: where the
+# suite's minutes go, without --durations=0's wall of text in CI's log
+_DURATIONS: dict[str, float] = {}
+
+
+def pytest_runtest_logreport(report) -> None:
+    _DURATIONS[report.nodeid] = _DURATIONS.get(report.nodeid, 0.0) + report.duration
+
+
+def pytest_sessionfinish(session) -> None:
+    import json
+    out = Path(session.config.rootpath) / ".pytest_cache" / "tasknet-durations.json"
+    try:
+        out.parent.mkdir(exist_ok=True)
+        ranked = dict(sorted(_DURATIONS.items(), key=lambda kv: -kv[1]))
+        out.write_text(json.dumps({"total_s": round(sum(ranked.values()), 1), "tests": ranked}, indent=1))
+    except OSError:
+        pass
