@@ -101,15 +101,15 @@ class Inbox:
             j = msg.i
             rt.count_iterate(j)
             if j not in self.admitted:
-                rt.count("dropped_invalid")
+                rt.counters.dropped_invalid += 1
                 return
             if msg.t <= hi + 1:   # (one from further ahead than a neighbour can be proves nothing)
                 self.heard[j] = max(self.heard[j], (msg.t, msg.l))
             if self.cut_steps and self.is_cut(j, msg.t):
-                rt.count("cut_dropped")   # (heard: where it is, e.g. for a sensor stopping at its kill)
+                rt.counters.cut_dropped += 1   # (heard: where it is, e.g. for a sensor stopping at its kill)
                 return
             if msg.l >= rt.sc.L:
-                rt.count("ignored")   # a neighbour's final estimate, meant for the center
+                rt.counters.ignored += 1   # a neighbour's final estimate, meant for the center
                 return
             # readmitted by any iterate from a neighbour in sync (it holds `ready`) at most AHEAD ticks
             # behind, and waited for from the step under way on: it catches up (it has every input), and
@@ -121,7 +121,7 @@ class Inbox:
                 if not self.frozen:   # just resumed: its tokens flapped, not the neighbour's
                     rt.event(self.t, f"neighbour sensor {j} is back (from tick {self.admitted[j]})")
             if not lo < msg.t <= hi + 1:     # an iterate of xhat(t') belongs to step t' - 1
-                rt.count("late")
+                rt.counters.late += 1
                 return
             x = _data(msg, "x")
             if self.losses and x is not None and self._lost(j, msg.t, msg.l):
@@ -131,12 +131,12 @@ class Inbox:
                 self.cones.setdefault((msg.t, msg.l), {})[j] = msg.body["c"]
             return
         if not lo <= msg.t <= hi:
-            rt.count("late")
+            rt.counters.late += 1
             return
         if kind == "y":
             self.newest_y = max(self.newest_y, msg.t)
             if msg.t in self.y:
-                rt.count("duplicate")
+                rt.counters.duplicate += 1
                 return
             self.y[msg.t] = _data(msg, "y")
             self.ticks[msg.t] = None if msg.lost else msg.body["tick"]
@@ -220,7 +220,7 @@ class Inbox:
         rules = self.losses.get(j)
         if rules is None or not lost_on_link(rules, tick, j, l):
             return False
-        self.rt.count("scripted_lost")
+        self.rt.counters.scripted_lost += 1
         return True
 
     def overtaken(self, j: int, tick: int, l: int) -> bool:
@@ -342,6 +342,6 @@ def _data(msg: codec.Message, field: str) -> np.ndarray | None:
 
 def _store(rt: RoleRuntime, box: dict, key: int, value: object) -> None:
     if key in box:
-        rt.count("duplicate")
+        rt.counters.duplicate += 1
     else:
         box[key] = value

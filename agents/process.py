@@ -272,7 +272,7 @@ class Sensor:
         # last decision it had (its s and s_next read on, so no final in case: that would be 30 more)
         stale = tick is None or tick["held"]
         if stale or y_t is None:
-            rt.count("missing_inputs")
+            rt.counters.missing_inputs += 1
         last = self.last_tick or _opening_decision(sc)   # (tick(t) lost before any came: a lossy link)
         # on the last tick's eta and s; lock-step: send the final in case it is s(t) (the center waits for it).
         # Realtime: only as the s or s_next of that decision; the center waits for nobody past its deadline,
@@ -290,7 +290,7 @@ class Sensor:
             reports.end()   # (what the step did so far may have left in its iterates)
             return None
         xbar, done = step.done()
-        rt.count("missed", missed)
+        rt.counters.missed += missed
         box.advance(t + 1)
         received = [len(p) for p in step.summed]
         degree, rounds_done = (received[-1] if received else 0), sum(1 for k in received if k > 0)
@@ -321,7 +321,7 @@ class Sensor:
             present = [j for j in nbrs if got.get(j) is not None]   # sorted by id: the sum order is fixed
             if len(present) < self.degree_max:
                 left_out = [j for j in nbrs if j not in got and not box.expected(j, t1)]
-                rt.count("left_out_dead", len(left_out))
+                rt.counters.left_out_dead += len(left_out)
                 lost = sum(1 for j in nbrs if j in got and got[j] is None)   # null messages: no deadline passed
                 missed += self.degree_max - len(present) - len(left_out) - lost
             reports.summed(l, present, box.cones_of(t1, l, present))

@@ -57,7 +57,7 @@ def rejoin(rt: RoleRuntime, sc: Scenario, box: Inbox, nbrs: list[int], why: str,
         return None
     xhat, how, seeded = _seed(rt, sc, box, nbrs, reports, tau, alone, own)
     box.resume_at(tau)
-    rt.count("rejoins")
+    rt.counters.rejoins += 1
     tick = box.ticks[tau]
     rt.event(tau, f"rejoined ({why}) at tick {tau}: eta {tick['eta']}, s(t) = sensor {tick['s']}, "
                   f"estimate seeded from {seeded}", "WARN")
@@ -142,7 +142,7 @@ class Skips:
         predictor = Predictor(sc, table, t, xhat, tick)   # (the center's newer eta, t_eta are stale now)
         xhat = predictor(to)
         rt = self.rt
-        rt.count("skipped", to - t)
+        rt.counters.skipped += to - t
         self._unreported += to - t
         box.resume_at(to)
         reports.predicted(t, to, predictor.how["tk"])
@@ -187,7 +187,7 @@ def rejoin_as_scripted(rt: RoleRuntime, sc: Scenario, box: Inbox, nbrs: list[int
     box.resume_at(tau)
     # it waits for its neighbours from step tau by the script too: after a partition their tokens come back late
     box.back_at.update({j: tau for j in nbrs if computes(j, tau) and j not in box.back_at})
-    rt.count("rejoins")
+    rt.counters.rejoins += 1
     rt.event(tau, f"rejoined ({why}, as scripted) at tick {tau}: estimate seeded from "
                   f"{f'sensors {used}' if used else 'the initial estimate'}", "WARN")
     record(rt, tau, xhat, dev={"seed": how})

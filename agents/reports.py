@@ -97,7 +97,7 @@ class StepReports:
         q = self._next()
         self.sent += 1
         self.rt.node.put(self.rt.keys.dev(self.i, q), payload_of(q))
-        self.rt.count("reports")
+        self.rt.counters.reports += 1
 
     # ---------------------------------------------------------------- rejoins and skips
 

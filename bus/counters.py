@@ -1,4 +1,4 @@
-"""What a role counts: one `Counters` per process, counted through `count` (RoleRuntime.count), reported in
+"""What a role counts: one `Counters` per process, declared fields counted as `rt.counters.late += 1`, reported in
 its health (bus/health.py) and kept in its records' counters.json."""
 
 from __future__ import annotations
@@ -32,10 +32,6 @@ class Counters:
     duplicate: int = 0
     ignored: int = 0
     est_from: dict[int, int] = field(default_factory=dict)   # consensus iterates received, per sender id
-
-    def count(self, name: str, by: int = 1) -> None:
-        """Add `by` to the counter `name` (a field above: any other name raises)."""
-        setattr(self, name, getattr(self, name) + by)
 
     def iterate_from(self, sender: int) -> None:
         """One consensus iterate received from sensor `sender`."""

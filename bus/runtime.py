@@ -103,8 +103,7 @@ class RoleRuntime:
         self.node.serve(self.keys.outputs(role))
         self.codec = scenario_codec(self.keys, sc)
         self.counters = Counters()
-        self.count = self.counters.count   # the one way a role reports what it counts ...
-        self.count_iterate = self.counters.iterate_from   # ... and the iterates it received, per sender
+        self.count_iterate = self.counters.iterate_from   # the iterates it received, per sender
         directory = opts.records / role.replace("/", "-") if opts.records else None
         self.records = RecordWriter(directory) if directory else None
         self.events = RecordWriter(directory / "events", batch_rows=1) if directory else None
@@ -194,7 +193,7 @@ class RoleRuntime:
         try:
             msg = self.codec.decode(key, payload)
         except BadMessage as exc:
-            self.count("dropped_invalid")
+            self.counters.dropped_invalid += 1
             if self.counters.dropped_invalid % DROP_LOG_EVERY == 1:
                 self.log.warning("dropped invalid message on %s: %s (%d dropped so far)", key[-60:], exc,
                                  self.counters.dropped_invalid)

@@ -114,7 +114,7 @@ class Failover:
         other = backup_sensor(sc, int(law.state.eta[0]), s_then, live, self.hops, adj)
         if other is not None and other in good:
             law.reassign(other, t + 1)
-            self.rt.count("failovers")
+            self.rt.counters.failovers += 1
             self.rt.event(t, f"sensor {s_then + 1}'s part of the {'realised' if adj is not None else 'live'} graph "
                              f"is not collectively detectable; reading sensor {other + 1} from tick {t + 1}", "WARN")
 
@@ -135,9 +135,9 @@ class Failover:
             if why != "late":   # the backup's estimate is on its way: wait for it as for s(t)'s
                 self.wait_final(t, backup)
             if finals.get((t, backup)) is not None:
-                self.rt.count("failovers")
+                self.rt.counters.failovers += 1
                 return finals.pop((t, backup)), backup, f"sensor {s + 1} {why}, read sensor {backup + 1}"
-        self.rt.count("open_loop")
+        self.rt.counters.open_loop += 1
         return None, s, f"sensor {s + 1} {why}, open loop"
 
     def _fail_over(self, t: int, s: int) -> tuple[np.ndarray | None, int, str]:
@@ -149,13 +149,13 @@ class Failover:
             self.wait_final(t, backup)
             if finals.get((t, backup)) is not None:
                 law.reassign(backup, t)
-                rt.count("failovers")
+                rt.counters.failovers += 1
                 rt.event(t, f"failover: sensor {s + 1} is gone; reading sensor {backup + 1}", "WARN")
                 return finals.pop((t, backup)), backup, f"failover from sensor {s + 1} to {backup + 1}"
         nxt = backup_sensor(self.sc, int(law.state.eta[0]), s, live)
         if nxt is not None:
             law.reassign(nxt, t + 1)   # its estimate comes from the next tick on
-        rt.count("open_loop")
+        rt.counters.open_loop += 1
         rt.event(t, f"open loop: no estimate from sensor {s + 1} (gone); predicting open loop"
                  + (f", reading sensor {nxt + 1} next" if nxt is not None else ", no live sensor"), "WARN")
         return None, s, "open loop" + (f", then sensor {nxt + 1}" if nxt is not None else ", no live sensor")

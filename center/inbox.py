@@ -66,18 +66,18 @@ class CenterInbox:
             self._on_final(msg)
 
     def _on_final(self, msg: codec.Message) -> None:
-        count, i = self.rt.count, msg.i - 1
+        counters, i = self.rt.counters, msg.i - 1
         if msg.t > self.progress.get(i, -1):   # (a null message is progress too)
             self.progress[i] = msg.t
         key = (msg.t, i)
         if msg.t < self.clock:
-            count("ignored")   # s_next's spare estimate for a tick already done, or a late one
+            counters.ignored += 1   # s_next's spare estimate for a tick already done, or a late one
             if not msg.lost and i in self.read_from:
                 self.late.offer(msg.t, msg.body["x"], i)
         elif msg.t > self.clock + MESSAGE_WINDOW:
-            count("late")
+            counters.late += 1
         elif key in self.finals:
-            count("duplicate")
+            counters.duplicate += 1
         else:
             self.finals[key] = None if msg.lost else msg.body["x"]   # None: lost (a null message)
 

@@ -2,11 +2,10 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
-
 import numpy as np
 
 from tasknet.bus.clock import MESSAGE_WINDOW
+from tasknet.bus.counters import Counters
 from tasknet.model.law import open_loop
 from tasknet.model.realised import CHAIN
 from tasknet.model.system import Scenario
@@ -43,14 +42,14 @@ class LateEstimate:
         self.source = (sensor, t)
         return x
 
-    def predict(self, count: Callable[[str], None], sc: Scenario, t: int, xhat_prev: np.ndarray,
+    def predict(self, counters: Counters, sc: Scenario, t: int, xhat_prev: np.ndarray,
                 u_prev: np.ndarray) -> np.ndarray:
         """xhat(t) open loop: from the estimate that came late if it is newer, else xhat(t) = A xhat(t-1) + B u(t-1)."""
         if self.late is not None and all(k in self.inputs for k in range(self.late[0], t)):
             t_late, x, sensor = self.late
             self.newest, self.late = t_late, None
             self.source = (sensor, t_late)
-            count("reseeded")
+            counters.reseeded += 1
             return open_loop(x, [self.inputs[k] for k in range(t_late, t)], sc.A, sc.B)
         self.source = (CHAIN, self.newest)
         return open_loop(xhat_prev, [u_prev], sc.A, sc.B)

@@ -132,7 +132,7 @@ class Center:
         if got is not None:
             self.xhat_s = self.late.read(t, got, s)
         else:   # no estimate in time: predict open loop, from the newest that came (I23)
-            self.xhat_s = self.late.predict(rt.count, self.sc, t, self.xhat_s, self.u_prev)
+            self.xhat_s = self.late.predict(rt.counters, self.sc, t, self.xhat_s, self.u_prev)
         if missed(mode) and not missed(self.mode):
             rt.event(t, f"{mode} (counted each tick until its estimates come in time again)", "WARN")
         elif missed(self.mode) and not missed(mode):

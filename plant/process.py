@@ -52,11 +52,11 @@ class PlantInbox:
             self.decision = msg.body.get("d")
         elif msg.kind == "u":
             if not self.current <= msg.t <= self.current + MESSAGE_WINDOW:
-                self.rt.count("late")
+                self.rt.counters.late += 1
                 if not msg.lost:
                     self.hold.came_late(msg.t, msg.body["u"], msg.body.get("d"), self.current)
             elif msg.t in self.inputs:
-                self.rt.count("duplicate")
+                self.rt.counters.duplicate += 1
             else:   # None: lost (lock-step: its null message came), held like a late one
                 self.inputs[msg.t] = None if msg.lost else (msg.body["u"], msg.body["done"], msg.body.get("d"))
 
@@ -142,7 +142,7 @@ def _next_input(rt: RoleRuntime, box: PlantInbox, t: int) -> tuple[np.ndarray, b
         return None
     box.inputs.pop(t, None)
     u, box.decision = box.hold.held(box.decision, rt.sc.p)
-    rt.count("held_inputs")
+    rt.counters.held_inputs += 1
     return u, False, True
 
 

@@ -416,21 +416,21 @@ def test_open_loop_predicts_from_the_newest_estimate_even_one_that_came_late(sma
     assert est.source == (1, 2)                         # (what the certificate's map is told: sensor 1, tick 2)
     est.offer(1, x1, 1)                                 # older than what the estimate rests on: no use
     prev = rng.normal(size=small.n)
-    assert np.allclose(est.predict(counters.count, small, 3, prev, us[2]), A @ prev + B @ us[2])
+    assert np.allclose(est.predict(counters, small, 3, prev, us[2]), A @ prev + B @ us[2])
     assert est.source == (CHAIN, 2)                     # open loop from the tick before
     est.offer(4, x4, 3)                                 # s(4)'s estimate, after tick 4 was done
-    got = est.predict(counters.count, small, 6, prev, us[5])
+    got = est.predict(counters, small, 6, prev, us[5])
     assert est.source == (3, 4)
     assert np.allclose(got, A @ (A @ x4 + B @ us[4]) + B @ us[5])
     assert np.allclose(got, open_loop(x4, [us[4], us[5]], A, B)) and counters.reseeded == 1
     # used once: the next tick without an estimate predicts from that prediction
-    assert np.allclose(est.predict(counters.count, small, 7, got, us[6]), A @ got + B @ us[6]) and counters.reseeded == 1
+    assert np.allclose(est.predict(counters, small, 7, got, us[6]), A @ got + B @ us[6]) and counters.reseeded == 1
     est.offer(5, x1, 3)                                 # older than the tick the prediction rests on (4 -> 6, 7)
     assert est.late is not None and est.newest == 4     # (newer than 4: kept, though the chain went on)
     for t in range(6, 40):
         est.sent(t, us[t])
     # too old to predict from (its u are forgotten): from the last prediction
-    assert np.allclose(est.predict(counters.count, small, 39, prev, us[38]), A @ prev + B @ us[38])
+    assert np.allclose(est.predict(counters, small, 39, prev, us[38]), A @ prev + B @ us[38])
 
 
 def test_every_fault_kind_is_one_registry_entry_with_its_implementation():
@@ -451,16 +451,16 @@ def test_every_fault_kind_is_one_registry_entry_with_its_implementation():
     assert len(set(FAULT_COLORS.values())) == len(FAULT_COLORS)   # (each kind its own mark in the figures)
 
 
-def test_a_role_counts_through_one_interface_that_refuses_a_misspelt_counter():
+def test_a_role_counts_in_declared_fields_that_refuse_a_misspelt_counter():
     from tasknet.bus.counters import Counters
 
     counters = Counters()
-    counters.count("late")
-    counters.count("skipped", 7)
+    counters.late += 1
+    counters.skipped += 7
     counters.iterate_from(3)
     counters.iterate_from(3)
     with pytest.raises(AttributeError):
-        counters.count("lates")
+        counters.lates += 1   # noqa: B018 (slots: no field, no counter)
     kept = counters.as_dict()   # (counters.json)
     assert kept["late"] == 1 and kept["skipped"] == 7 and kept["est_from"] == {3: 2} and "lates" not in kept
 

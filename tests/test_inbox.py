@@ -19,7 +19,7 @@ from waiting import until
 
 def make_inbox(small) -> Inbox:
     counters = Counters()
-    rt = SimpleNamespace(sc=small, counters=counters, count=counters.count, count_iterate=counters.iterate_from,
+    rt = SimpleNamespace(sc=small, counters=counters, count_iterate=counters.iterate_from,
                          clock=Clock(None, 10.0), event=lambda *a, **k: None,
                          role="sensor/3", stop=StopFlag(install=False), keys=Keys("t"))
     return Inbox(rt, [2, 4], {"sensor/2", "sensor/4"}, syncing=False)

@@ -26,7 +26,7 @@ class _Node:
 def _sensor(i: int, nbrs: list[int], rounds: int = 1) -> tuple[StepReports, _Node]:
     node = _Node()
     counters = Counters()
-    rt = SimpleNamespace(node=node, keys=Keys("unit"), counters=counters, count=counters.count)
+    rt = SimpleNamespace(node=node, keys=Keys("unit"), counters=counters)
     return StepReports(rt, i, nbrs, rounds), node
 
 
