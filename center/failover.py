@@ -6,6 +6,7 @@ no estimate comes."""
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -36,9 +37,15 @@ def live_sensors(sc: Scenario, alive: set[str], killed: dict[int, int] | None = 
             if (computes(killed, {}, i, t) if i in killed else role_name("sensor", i + 1) in alive)}
 
 
-def missed(mode: str) -> bool:
-    """s(t) alive but its estimate did not come (late, or lost): the modes reported on change only."""
-    return mode.startswith("sensor ") and any(f" {why}" in mode for why in ("late", "lost", "resynchronising"))
+@dataclass(frozen=True, slots=True)
+class Reading:
+    """How the center came by xhat(t): `text` is its records' mode; `missed`: s(t) was alive but its estimate did
+    not come (late, lost or resynchronising) -- reported on change only, not every tick."""
+    text: str
+    missed: bool = False
+
+
+NORMAL = Reading("normal")
 
 
 class Failover:
@@ -119,12 +126,12 @@ class Failover:
                              f"is not collectively detectable; reading sensor {other + 1} from tick {t + 1}", "WARN")
 
     # -- the estimate of tick t ------------------------------------------------------------------------------
-    def estimate_for(self, t: int, s: int) -> tuple[np.ndarray | None, int, str]:
+    def estimate_for(self, t: int, s: int) -> tuple[np.ndarray | None, int, Reading]:
         """xhat_{s(t)}(t), failing over when s(t) is gone: (estimate or None, the sensor used, what happened)."""
         finals, backup = self.inbox.finals, self.backup
         resynchronising = self.wait_final(t, s)
         if finals.get((t, s)) is not None:
-            return finals.pop((t, s)), s, "normal"
+            return finals.pop((t, s)), s, NORMAL
         if self._gone(s, t) and (t, s) not in finals:
             return self._fail_over(t, s)
         # s(t) is alive but late, or its estimate was lost (lock-step: its null message came), or it is
@@ -136,11 +143,11 @@ class Failover:
                 self.wait_final(t, backup)
             if finals.get((t, backup)) is not None:
                 self.rt.counters.failovers += 1
-                return finals.pop((t, backup)), backup, f"sensor {s + 1} {why}, read sensor {backup + 1}"
+                return finals.pop((t, backup)), backup, Reading(f"sensor {s + 1} {why}, read sensor {backup + 1}", True)
         self.rt.counters.open_loop += 1
-        return None, s, f"sensor {s + 1} {why}, open loop"
+        return None, s, Reading(f"sensor {s + 1} {why}, open loop", True)
 
-    def _fail_over(self, t: int, s: int) -> tuple[np.ndarray | None, int, str]:
+    def _fail_over(self, t: int, s: int) -> tuple[np.ndarray | None, int, Reading]:
         """s(t) is gone: the backup takes over for the rest of the stage (model/failover.py)."""
         rt, law, finals, backup = self.rt, self.law, self.inbox.finals, self.backup
         live = self._live(t - 1)
@@ -151,14 +158,14 @@ class Failover:
                 law.reassign(backup, t)
                 rt.counters.failovers += 1
                 rt.event(t, f"failover: sensor {s + 1} is gone; reading sensor {backup + 1}", "WARN")
-                return finals.pop((t, backup)), backup, f"failover from sensor {s + 1} to {backup + 1}"
+                return finals.pop((t, backup)), backup, Reading(f"failover from sensor {s + 1} to {backup + 1}")
         nxt = backup_sensor(self.sc, int(law.state.eta[0]), s, live)
         if nxt is not None:
             law.reassign(nxt, t + 1)   # its estimate comes from the next tick on
         rt.counters.open_loop += 1
         rt.event(t, f"open loop: no estimate from sensor {s + 1} (gone); predicting open loop"
                  + (f", reading sensor {nxt + 1} next" if nxt is not None else ", no live sensor"), "WARN")
-        return None, s, "open loop" + (f", then sensor {nxt + 1}" if nxt is not None else ", no live sensor")
+        return None, s, Reading("open loop" + (f", then sensor {nxt + 1}" if nxt is not None else ", no live sensor"))
 
     def wait_final(self, t: int, sensor: int) -> bool:
         """Until sensor's (0-based) final estimate for tick t is here or the sensor is gone; True if the sensor

@@ -23,7 +23,7 @@ from tasknet.bus.keys import HELLO, role_name
 from tasknet.bus.records import RecordWriter
 from tasknet.bus.runtime import RoleOptions, RoleRuntime, start_timeout, wait_until
 from tasknet.center.certificate import REPORT_WAIT_S, CenterCertificate
-from tasknet.center.failover import Failover, missed
+from tasknet.center.failover import NORMAL, Failover
 from tasknet.center.inbox import CenterInbox
 from tasknet.center.late import LateEstimate
 from tasknet.center.pace import Pace
@@ -78,7 +78,7 @@ class Center:
         self.s = int(self.law.sensor()[0])
         self.xhat_s = np.array(sc.initial_estimate, dtype=float)
         self.u_prev = np.zeros(sc.p)
-        self.mode = "normal"
+        self.reading = NORMAL
 
     def close(self) -> None:
         if self.reports is not None:
@@ -122,7 +122,7 @@ class Center:
             wait_until(rt, lambda: inbox.plant_at >= t, inbox.on_message, rt.clock.timeout(t, scale=6),
                        recover=lambda: [rt.keys.x(t)])
             self.pace.wait(t, rt.clock.timeout(t, scale=6))
-        got, s, mode = self.failover.estimate_for(t, s)
+        got, s, reading = self.failover.estimate_for(t, s)
         if got is None and rt.stop.is_set():
             return rt.stopped(f"no estimate for tick {t}")
         if got is None and not rt.clock.realtime and not wait_until(
@@ -133,11 +133,11 @@ class Center:
             self.xhat_s = self.late.read(t, got, s)
         else:   # no estimate in time: predict open loop, from the newest that came (I23)
             self.xhat_s = self.late.predict(rt.counters, self.sc, t, self.xhat_s, self.u_prev)
-        if missed(mode) and not missed(self.mode):
-            rt.event(t, f"{mode} (counted each tick until its estimates come in time again)", "WARN")
-        elif missed(self.mode) and not missed(mode):
+        if reading.missed and not self.reading.missed:
+            rt.event(t, f"{reading.text} (counted each tick until its estimates come in time again)", "WARN")
+        elif self.reading.missed and not reading.missed:
             rt.event(t, f"estimates from sensor {s + 1} come in time again")
-        self.s, self.mode = s, mode
+        self.s, self.reading = s, reading
         return None
 
     def step(self, t: int) -> bool:
@@ -168,9 +168,9 @@ class Center:
         rt.record({"t": t, "wall": time.time(), "eta": eta, "s": s + 1, "t_eta": int(law.state.t_eta[0]),
                    "src": [src[0] + 1, src[1]], "xhat_s": xhat_s.tolist(),
                    "r": d.r[0].tolist(), "u_r": d.u_r[0].tolist(), "u": d.u[0].tolist(), "f": float(d.f[0]),
-                   "chi": float(d.chi[0]), "phi": float(d.phi[0]), "cause": cause, "mode": self.mode})
+                   "chi": float(d.chi[0]), "phi": float(d.phi[0]), "cause": cause, "mode": self.reading.text})
         _telemetry(rt, self.sc, t, eta, xhat_s, d)
-        rt.health.details.update(eta=eta, s=s + 1, mode=self.mode)
+        rt.health.details.update(eta=eta, s=s + 1, mode=self.reading.text)
         if cause != NO_SWITCH:
             rt.log.info("center: t=%d switch to eta %d by %s (f = %.4g)", t, eta + 1, CAUSES[cause], d.f[0])
         return done
