@@ -38,10 +38,12 @@ class ControlActions:
     def __init__(self, links: InboundLinks, impairment: Impairment, node: BusNode, tokens: Tokens,
                  note: Callable[..., None]) -> None:
         self.links, self.impairment, self.node, self.tokens, self.note = links, impairment, node, tokens, note
+        self.handlers: dict[str, Callable[[str, dict], None]] = {
+            "cut": self.cut, "link": self.link, "gone": self.gone, "heal": self.heal, "delay": self.delay}
 
     def apply(self, body: dict) -> None:
         """An action the codec admitted (its name is a CTL_ACTIONS entry)."""
-        getattr(self, body["action"])(body.get("peer", ""), body)
+        self.handlers[body["action"]](body.get("peer", ""), body)
 
     def cut(self, peer: str, b: dict) -> None:
         self.links.cut(peer)

@@ -179,7 +179,7 @@ class Controller:
         elif fault.peer:
             done = self._link(fault)
         else:
-            done = getattr(self, f"_{action}")(fault)   # (one method per kind of model/faults.FAULT_KINDS)
+            done = self.node_actions()[action](fault)
         t = max(self.rec.reached(), 0)
         if fault.peer or action == "heal":   # the graph view draws the links in use
             self.rec.show_links({frozenset(int(r.split("/")[1]) for r in pair)
@@ -187,6 +187,12 @@ class Controller:
         self.rec.event(t, f"{done} ({why})", "WARN", action, node)
         self.applied.append({"t": t, "action": action, "node": node, "why": why})
         return f"{done} at tick {t}"
+
+    def node_actions(self) -> dict[str, Callable[[Fault], str]]:
+        """What the launcher does for each node kind of model/faults.FAULT_KINDS (a host's or a link's: _host,
+        _link)."""
+        return {"restart": self._restart, "kill": self._kill, "pause": self._pause, "resume": self._resume,
+                "freeze": self._freeze, "delay": self._delay, "heal": self._heal, "cut": self._cut}
 
     def _running(self, fault: Fault) -> int:
         """The pid of the fault's node, or FaultError if it is not running."""

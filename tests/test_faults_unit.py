@@ -443,12 +443,21 @@ def test_every_fault_kind_is_one_registry_entry_with_its_implementation():
     from tasknet.model.faults import ACTIONS, FAULT_KINDS
 
     assert tuple(FAULT_KINDS) == ACTIONS
+    node_actions = Controller.node_actions(Controller.__new__(Controller))
+    assert set(node_actions) == {name for name, kind in FAULT_KINDS.items() if kind.on == "node"}
     for name, kind in FAULT_KINDS.items():
         assert FAULT_COLORS[name] == kind.color and kind.does
         if kind.on == "node":
-            assert callable(getattr(Controller, f"_{name}", None)), name
+            assert name in node_actions, name
         assert (name in NODE_COMMANDS or name in HOST_COMMANDS) == kind.command, name
     assert len(set(FAULT_COLORS.values())) == len(FAULT_COLORS)   # (each kind its own mark in the figures)
+
+
+def test_every_control_action_a_node_admits_has_its_handler():
+    from tasknet.bus.control_actions import CTL_ACTIONS, ControlActions
+
+    actions = ControlActions(None, None, None, None, lambda *a: None)
+    assert actions.handlers.keys() == CTL_ACTIONS.keys()
 
 
 def test_a_role_counts_in_declared_fields_that_refuse_a_misspelt_counter():
