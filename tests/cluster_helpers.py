@@ -120,14 +120,17 @@ def stop(proc: subprocess.Popen, sig: int = signal.SIGTERM, timeout: float = 60)
     return proc.returncode, out, err
 
 
-def run_beside(proc: subprocess.Popen, work, sessions: tuple = ()) -> tuple[int, str, int]:
-    """work(stop, sent) in a thread while the cluster `proc` runs to its end; then close `sessions`.
+def run_beside(proc: subprocess.Popen, work, sessions: tuple = (), meanwhile=None) -> tuple[int, str, int]:
+    """work(stop, sent) in a thread while the cluster `proc` runs to its end (and `meanwhile()`, if given, here
+    as it begins); then close `sessions`.
 
     Returns the cluster's exit code, its stderr and how many messages `work` counted in sent[0]."""
     stop, sent = threading.Event(), [0]
     thread = threading.Thread(target=work, args=(stop, sent))
     try:
         thread.start()
+        if meanwhile is not None:
+            meanwhile()
         # (communicate, not wait: a launcher whose output fills a pipe nobody reads blocks for good -- a
         # slow hour's 3-minute run under garbage printed more than 64 KB)
         _out, err = proc.communicate(timeout=300)

@@ -33,9 +33,10 @@ ROGUE = "sensor/3"   # the credentials the attacker holds
 
 def _long_small(tmp_path: Path) -> Path:
     """Long enough for the impostor's thousands of messages, and the run's rules logged (--audit: slow), to run
-    beside a whole run: 405 ticks (1505 took 50-100 s a topology for the same claims)."""
+    beside a whole run: 705 ticks (1505 took 50-100 s a topology for the same claims; 405 ended in 3 s in a fast
+    hour, before the outsiders' checks were done)."""
     path = tmp_path / "long.toml"
-    path.write_text(SMALL.read_text().replace("stage_lengths = [60, 80]", "stage_lengths = [300, 100]"))
+    path.write_text(SMALL.read_text().replace("stage_lengths = [60, 80]", "stage_lengths = [600, 100]"))
     return path
 
 
@@ -197,9 +198,8 @@ def test_outsiders_cannot_connect_and_a_role_cannot_speak_for_another(tmp_path, 
     assert info["credentials"] and info["endpoint"].startswith("tls/" if tls else "tcp/")
     heard = {"y3": 0, "other": 0}
     try:
-        wait_for_tick(out, 20)
-        assert _refused(info, None), "no credentials"
-        assert _refused(info, wrong), "another run's credentials"
+        # the impostor's sessions first, so that they hear and speak from the run's first ticks whatever its pace
+        # (a fast hour ran the whole run in 3 s: the listener came after its last y3)
         session = zenoh.open(_config(info, Path(info["credentials"])))
         # a second session listens (a session also delivers its own puts to its own subscribers)
         listener = zenoh.open(_config(info, Path(info["credentials"])))
@@ -209,8 +209,16 @@ def test_outsiders_cannot_connect_and_a_role_cannot_speak_for_another(tmp_path, 
     listener.declare_subscriber(keys.y_of(3), lambda s: heard.__setitem__("y3", heard["y3"] + 1))
     for pattern in (keys.x_all(), keys.u_all(), keys.y_of(4), keys.health_all()):   # not its inputs
         listener.declare_subscriber(pattern, lambda s: heard.__setitem__("other", heard["other"] + 1))
+    refused = {}
+
+    def outsiders() -> None:   # (while the run is going: refused by a live network, not by an empty one)
+        wait_for_tick(out, 20)
+        refused["none"], refused["wrong"] = _refused(info, None), _refused(info, wrong)
+        refused["while running"] = proc.poll() is None
+
     code, stderr, sent = run_beside(proc, lambda stop, sent: _impersonate(session, keys, sc, out, stop, sent),
-                                    (session, listener))
+                                    (session, listener), meanwhile=outsiders)
+    assert refused == {"none": True, "wrong": True, "while running": True}, refused   # no or another run's credentials
     assert code == 0, stderr
     assert sent > 1000
     assert heard["y3"] > 0 and heard["other"] == 0, heard   # it received its own inputs, nothing else
