@@ -24,9 +24,12 @@ demo: native
 	$(VENV)/bin/tasknet up scenarios/paper.toml --out runs/demo
 	$(VENV)/bin/tasknet bounds scenarios/paper.toml --figure runs/demo/figures/bounds_theorem_vs_tight.png
 
+# two at a time (pytest-xdist, a test file per worker: its shared runs made once), then alone what times itself
+# on the wall clock; `$(PY) -m pytest -m "not cluster" -n 2` is the fast loop
 test: native
 	$(VENV)/bin/ruff check .
-	$(PY) -m pytest
+	$(PY) -m pytest -n 2 --dist loadfile -m "not wallclock"
+	$(PY) -m pytest -m wallclock
 
 # every README picture from fresh runs; the viewers render on the CPU (mesa's lavapipe, Chromium's SwiftShader)
 figures: native

@@ -30,7 +30,7 @@ def small() -> Scenario:
     return load_scenario(SMALL)
 
 
-# every test's time (setup + call + teardown) in .pytest_cache/tasknet-durations.json, slowest first: where the
+# every test's time (setup + call + teardown) in .pytest_cache/tasknet-durations-<-m>.json, slowest first: where the
 # suite's minutes go, without --durations=0's wall of text in CI's log
 _DURATIONS: dict[str, float] = {}
 
@@ -41,7 +41,11 @@ def pytest_runtest_logreport(report) -> None:
 
 def pytest_sessionfinish(session) -> None:
     import json
-    out = Path(session.config.rootpath) / ".pytest_cache" / "tasknet-durations.json"
+    if hasattr(session.config, "workerinput"):   # (an xdist worker: its controller has every report)
+        return
+    marks = session.config.getoption("markexpr") or "all"
+    name = "".join(c if c.isalnum() else "-" for c in marks)
+    out = Path(session.config.rootpath) / ".pytest_cache" / f"tasknet-durations-{name}.json"
     try:
         out.parent.mkdir(exist_ok=True)
         ranked = dict(sorted(_DURATIONS.items(), key=lambda kv: -kv[1]))

@@ -207,6 +207,7 @@ def test_a_router_that_cannot_listen_says_so_in_one_line():
     assert "router" in _tasknet("--help").stdout
 
 
+@pytest.mark.wallclock
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 @pytest.mark.cluster
 def test_a_node_whose_connect_cannot_succeed_ends_on_a_signal(sig):

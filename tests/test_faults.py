@@ -274,6 +274,7 @@ def test_lockstep_loss_goes_on_at_once_and_loses_the_same_messages_each_run(tmp_
 
 # ---------------------------------------------------------------- realtime
 
+@pytest.mark.wallclock
 def test_realtime_pause_and_delay_are_carried_through(tmp_path):
     faults = tmp_path / "faults.toml"
     faults.write_text("""

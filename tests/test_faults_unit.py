@@ -199,6 +199,7 @@ def test_jitter_varies_the_delay_but_never_reorders_the_link(links):
     assert got[-1][1] == "healthy" and link.close() == 0
 
 
+@pytest.mark.wallclock
 def test_impairment_close_joins_its_worker_with_messages_in_flight():
     link = Impairment(lambda k, p: None)
     link.set(5000.0, 0.0, 0.0)

@@ -445,6 +445,7 @@ def test_a_scripted_partition_of_a_host_equals_the_engine(tmp_path, small):
     assert any("partitioned h2" in t for _, t in texts) and any("reconnected h2" in t for _, t in texts)
 
 
+@pytest.mark.wallclock
 @needs_netns
 @pytest.mark.cluster
 def test_realtime_faults_after_a_partition_of_the_centers_host_apply_at_their_ticks(tmp_path):

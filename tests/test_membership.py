@@ -56,6 +56,7 @@ def test_killing_s_fails_over_within_a_tick(tmp_path, paper):
     assert "sensor 1 is gone; reading sensor 15" in (out / "logs" / "center.log").read_text()
 
 
+@pytest.mark.wallclock
 @pytest.mark.parametrize("victim", ["plant", "center"])
 def test_losing_the_plant_or_the_center_ends_the_run_cleanly(tmp_path, victim):
 

@@ -20,7 +20,7 @@ from cluster_helpers import (
 )
 from conftest import SMALL
 
-pytestmark = pytest.mark.cluster
+pytestmark = [pytest.mark.cluster, pytest.mark.wallclock]
 
 
 def _end_after(proc, act, timeout: float = 30) -> tuple[int, str, float]:

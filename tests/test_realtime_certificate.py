@@ -9,7 +9,7 @@ import pytest
 from cluster_helpers import SMALL, cluster
 from tasknet.model.faults import Fault, faults_toml
 
-pytestmark = pytest.mark.cluster
+pytestmark = [pytest.mark.cluster, pytest.mark.wallclock]
 
 
 def _scenario(tmp_path):

@@ -57,6 +57,7 @@ def test_a_lockstep_run_paused_by_wall_time_lossy_killed_and_restarted_replays_t
     assert not wrong.held() and wrong.largest > 1e-3
 
 
+@pytest.mark.wallclock
 @pytest.mark.cluster
 def test_an_overloaded_realtime_run_replays_to_rounding(tmp_path):
     """2 ms a tick: most messages late, ticks open loop or predicted from a late estimate, u held, sensors

@@ -5,6 +5,8 @@ from __future__ import annotations
 import signal
 import time
 
+import pytest
+
 from tasknet.bus.keys import Keys
 from tasknet.bus.runtime import EXPRESS_S, RoleOptions, RoleRuntime
 from tasknet.bus.session import WAKE, BusNode
@@ -39,6 +41,7 @@ def test_a_node_s_last_messages_come_before_its_going():
         node.close()
 
 
+@pytest.mark.wallclock
 def test_what_was_missed_is_asked_again_and_a_spare_reply_is_dropped():
     """bus/recovery.py: a node answers from its recent puts; a reply whose original came first is spare."""
     keys = Keys("recover")
@@ -65,6 +68,7 @@ def test_what_was_missed_is_asked_again_and_a_spare_reply_is_dropped():
         sender.close()
 
 
+@pytest.mark.wallclock
 def test_a_slow_cluster_asks_again_later():
     """bus/recovery.AskDelay: 0.5 s while waits are short; RECOVER_WAITS times the usual wait when a tick
     takes seconds (N = 300 on 2 cores), never more than RECOVER_AFTER_MAX_S."""
@@ -86,6 +90,7 @@ def test_a_slow_cluster_asks_again_later():
     assert delay.seconds() == RECOVER_AFTER_S
 
 
+@pytest.mark.wallclock
 def test_the_express_lane_takes_only_what_the_wait_expects_and_stops_at_anything_else():
     """BusNode.take_expected: the expected samples at the head of the mailbox, in arrival order; the first other
     sample (data or a token) stops it and stays at the head for get(), which sees it as before."""
@@ -124,6 +129,7 @@ def test_the_express_lane_takes_only_what_the_wait_expects_and_stops_at_anything
         node.close()
 
 
+@pytest.mark.wallclock
 def test_the_express_lane_is_open_in_realtime_and_keeps_the_wait_s_own_deadline(small):
     """RoleRuntime.take_expected in realtime: what came is taken by key, and with nothing coming it gives up at
     the wait's wall-clock deadline (a tick's or a round's), not after EXPRESS_S."""
