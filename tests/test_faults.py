@@ -7,6 +7,7 @@ import json
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -17,6 +18,7 @@ from cluster_helpers import (
     long_small,
     pid_alive,
     run_up,
+    short_paper,
     start_up,
     stop,
     summary,
@@ -24,10 +26,11 @@ from cluster_helpers import (
     wait_for_run_file,
     wait_for_tick,
 )
-from conftest import PAPER, SMALL
+from conftest import SMALL
 from tasknet.bus.records import read_records
 from tasknet.deploy.remote import format_status
 from tasknet.model.simulate import simulate
+from tasknet.model.system import load_scenario
 from waiting import until
 
 pytestmark = pytest.mark.cluster
@@ -51,11 +54,17 @@ def applied(s: dict) -> dict[tuple[str, str], int]:
 # ---------------------------------------------------------------- the paper scenario, scripted faults
 
 @pytest.fixture(scope="module")
-def paper_faults(tmp_path_factory):
+def paper_1300(tmp_path_factory) -> Path:
+    """The paper scenario with its last stage 200 ticks long (900/200/200): its faults all come by tick 1200."""
+    return short_paper(tmp_path_factory.mktemp("paper-1300"), (900, 200, 200))
+
+
+@pytest.fixture(scope="module")
+def paper_faults(tmp_path_factory, paper_1300):
     """One run of the paper scenario with scripted faults (pause/resume sensor 9, kill sensor 12 at tick 300
     and restart it at 600, delay and heal sensor 20), and `tasknet status` while sensor 12 is dead."""
     out = tmp_path_factory.mktemp("paper-faults") / "run"
-    proc = start_up(PAPER, out, "--no-rerun", "--faults", str(PAPER_FAULTS))
+    proc = start_up(paper_1300, out, "--no-rerun", "--faults", str(PAPER_FAULTS))
     try:
         wait_for_run_file(out)
         wait_for_tick(out, 350, timeout=300)   # sensor 12 died at 300 and restarts at 600
@@ -68,17 +77,17 @@ def paper_faults(tmp_path_factory):
     return out, (proc.returncode, stdout, stderr), status, text
 
 
-def test_scripted_faults_on_the_paper_scenario_leave_the_run_complete(paper_faults, paper):
+def test_scripted_faults_on_the_paper_scenario_leave_the_run_complete(paper_faults, paper_1300):
     out, (code, stdout, stderr), _, _ = paper_faults
     assert code == 0, stderr
     assert "lost during the run: sensor/12" in stdout and "restarted: sensor/12" in stdout
     s = summary(out)
     assert s["complete"] and s["lost"] == ["sensor/12"] and s["restarted"] == ["sensor/12"]
     assert s["exit_codes"]["sensor/12"] == 0                  # the restarted incarnation ended normally
-    assert [(w["t"], w["cause"]) for w in s["switches"]] == [(899, "timeout"), (1099, "timeout"), (2099, "timeout")]
+    assert [(w["t"], w["cause"]) for w in s["switches"]] == [(899, "timeout"), (1099, "timeout"), (1299, "timeout")]
     got = trace_arrays(out)
     est = np.linalg.norm(got["xhat_s"] - got["x"], axis=-1)
-    clean = simulate(paper, runs=1).estimation_error[:, 0]
+    clean = simulate(load_scenario(paper_1300), runs=1).estimation_error[:, 0]
     assert np.all(est[100:] <= np.maximum(10 * clean[100:], 0.05))
     # each scripted fault was applied once the center reached its tick (the launcher watches the ticks)
     when = applied(s)
@@ -153,7 +162,7 @@ def test_a_restarted_sensor_rejoins_within_50_ticks(paper_faults, paper):
     neighbours = {j: xhat_by_tick(out, j) for j in (6, 11, 24)}
     worst = [max(np.linalg.norm(mine[t] - nb[t]) for nb in neighbours.values()) for t in range(tau, tau + 50)]
     assert max(worst) < 1e-2
-    assert all(t in mine for t in range(tau, 2100))    # and it stays in the run to the end
+    assert all(t in mine for t in range(tau, 1300))    # and it stays in the run to the end
 
 
 def test_neighbours_record_their_effective_degree(paper_faults, paper):
@@ -161,7 +170,7 @@ def test_neighbours_record_their_effective_degree(paper_faults, paper):
     rows = read_records(out / "records" / "sensor-24").to_pylist()
     degree = {r["t"]: r["degree"] for r in rows}
     full = int(paper.adjacency[23].sum())
-    assert degree[200] == full and degree[500] == full - 1 and degree[1500] == full
+    assert degree[200] == full and degree[500] == full - 1 and degree[1250] == full
     assert {r["rounds"] for r in rows if r["t"] > 0} == {1}
 
 
