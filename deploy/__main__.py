@@ -1,11 +1,26 @@
-"""`python -m tasknet.deploy ...`: how the launcher starts every role, and the `tasknet` command."""
+"""`python -m tasknet.deploy ...` and the `tasknet` command: how the launcher starts every role, and the CLI."""
 
 import sys
 
-from tasknet import native
+from tasknet.deploy import interrupt
 
-native.install()   # the compiled hot path, while fresh, before any hot module is imported
 
-from tasknet.deploy.cli import main  # noqa: E402
+def entry() -> None:
+    """The compiled hot path, while fresh, before any hot module is imported; then the command.  A Ctrl-C while
+    Python still imports is one line and exit 130, as it is later (deploy/cli.main)."""
+    interrupt.arm()
+    try:
+        from tasknet import native
 
-sys.exit(main())
+        native.install()
+        from tasknet.deploy.cli import main
+    except (KeyboardInterrupt, ImportError) as exc:
+        if not interrupt.is_interrupt(exc):
+            raise
+        print("tasknet: interrupted", file=sys.stderr)
+        sys.exit(130)
+    sys.exit(main())
+
+
+if __name__ == "__main__":
+    entry()

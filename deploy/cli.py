@@ -7,6 +7,7 @@ import sys
 
 import numpy as np
 
+from tasknet.deploy import interrupt
 from tasknet.deploy.cli_args import (  # noqa: F401  (names other modules import from here)
     EXIT_USAGE,
     RUN_MARKS,
@@ -212,11 +213,22 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    try:
+        return _command(sys.argv[1:] if argv is None else argv)
+    except (KeyboardInterrupt, ImportError) as exc:
+        if not interrupt.is_interrupt(exc):
+            raise
+        print("tasknet: interrupted", file=sys.stderr)
+        return 130
+    except BrokenPipeError:
+        return 1
+
+
+def _command(argv: list[str]) -> int:
     from tasknet.bus.records import RecordsError
     from tasknet.bus.security import CredentialsError
     from tasknet.model.system import ScenarioError
 
-    argv = sys.argv[1:] if argv is None else argv
     if argv[:1] == ["router"]:   # `tasknet router ...`: a host's Zenoh router (deploy/router.py, deploy/plan.py)
         from tasknet.deploy.router import main as router_main
 
@@ -228,21 +240,8 @@ def main(argv: list[str] | None = None) -> int:
     except (CliError, ScenarioError, RecordsError, CredentialsError) as exc:
         print(f"tasknet: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
-    except KeyboardInterrupt:
-        print("tasknet: interrupted", file=sys.stderr)
-        return 130
-    except BrokenPipeError:
-        return 1
 
 
 if __name__ == "__main__":
     np.seterr(all="ignore")
-    sys.exit(main())
-
-
-def entry() -> None:
-    """Console-script entry point: the compiled hot path, while fresh, then the command."""
-    from tasknet import native
-
-    native.install()
     sys.exit(main())

@@ -1,5 +1,5 @@
 """`python -m tasknet ...` = the `tasknet` command."""
 
-from tasknet.deploy.cli import entry
+from tasknet.deploy.__main__ import entry
 
 entry()

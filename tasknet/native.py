@@ -4,8 +4,8 @@ The cluster on 2 cores is CPU-bound, and a role's main loop runs every tick on c
 neighbours have just emptied, where interpreted Python pays most (docs/performance.md, "The hot path").  The
 modules in `HOT` are compiled from their unchanged sources into `native_dir()` (`make` does it;
 `python -m tasknet.build_native`), one extension per module and a manifest with the SHA-256 of the
-source each was built from.  `install()` (called by the entry points, deploy/__main__.py and
-deploy/cli.entry, and by the benchmarks) puts a finder in front of the import system that loads a
+source each was built from.  `install()` (called by the entry point, deploy/__main__.entry,
+and by the benchmarks) puts a finder in front of the import system that loads a
 module's extension only while its source still has that hash: an edited module is imported from its
 source at once, never from a stale build.  The same source
 runs either way (Cython compiles Python semantics; `annotation_typing` is off, so a type hint

@@ -89,3 +89,25 @@ def test_check_prints_assumptions(capsys):
     assert main(["check", str(SMALL)]) == 0
     out = capsys.readouterr().out
     assert "(ii)  A+BK Schur       holds" in out and "error map at L = 2   stable" in out
+
+
+@pytest.mark.wallclock
+@pytest.mark.parametrize("after_s", [0.4, 0.7, 1.0])
+def test_ctrl_c_while_the_command_still_imports_is_one_line_and_exit_130(tmp_path, after_s):
+    # (a SIGINT before deploy/cli.main's own handler printed Python's KeyboardInterrupt traceback, exit 1 or -2;
+    # inside numpy's import, an ImportError's.  The interpreter's own first ~0.1 s, before tasknet's entry point
+    # runs, stays Python's)
+    import signal
+    import subprocess
+    import sys
+    import time
+    from pathlib import Path
+
+    tasknet = Path(sys.executable).with_name("tasknet")
+    proc = subprocess.Popen([str(tasknet), "up", str(SMALL), "--out", str(tmp_path / "run"), "--no-rerun"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(after_s)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err and err.strip().splitlines()[-1] == "tasknet: interrupted", err
