@@ -30,6 +30,7 @@ from tasknet.bus import codec
 from tasknet.bus.clock import MESSAGE_WINDOW
 from tasknet.bus.keys import role_name
 from tasknet.bus.runtime import RoleRuntime
+from tasknet.model.plan import SensorScript
 from tasknet.model.schedule import Received, is_cut, lost_on_link
 
 AHEAD = 2 * MESSAGE_WINDOW     # the center this far ahead: this sensor fell behind and resynchronises
@@ -40,8 +41,9 @@ NEVER = -1e9
 
 class Inbox:
     def __init__(self, rt: RoleRuntime, nbrs: list[int], alive: set[str], syncing: bool,
-                 synced: set[str] | None = None) -> None:
+                 synced: set[str] | None = None, script: SensorScript | None = None) -> None:
         self.rt = rt
+        self.script = script = script or SensorScript.none()
         self.synced = synced   # neighbours holding `ready`: not resynchronising (None: everyone counts as such)
         self.sensor_id = int(rt.role.split("/")[1])
         self.nbrs = nbrs
@@ -65,14 +67,23 @@ class Inbox:
         self._last_step = rt.sc.horizon - 1   # no step of a run goes past it
         # the run's scripted link cuts (I26): neighbour -> the steps whose iterates from it are dropped and not
         # waited for, whenever they come (so the steps are exactly the engine's, model/schedule.py)
-        self.cut_steps: dict[int, list[tuple[int, int | None]]] = {}
+        self.cut_steps: dict[int, list[tuple[int, int | None]]] = script.cut_steps
         # ... and the scripted losses on the links into it (I27): neighbour -> the losses, whose iterates it takes
         # as their null messages
-        self.losses: dict[int, Received] = {}
+        self.losses: dict[int, Received] = script.losses
         # ... and its neighbours killed and restarted by script (I32): neighbour -> the step from which it is waited
-        # for again, whatever its tokens say (it rejoins at exactly that tick)
-        self.back_at: dict[int, int] = {}
+        # for again, whatever its tokens say (it rejoins at exactly that tick; forgotten once it has)
+        self.back_at: dict[int, int] = dict(script.neighbours_back_at)
         rt.stop.on_continue.append(self._on_continue)
+
+    def wait_by_script_from(self, tau: int, nbrs: list[int]) -> None:
+        """Wait for these neighbours from step tau by the script, whatever their tokens say (a rejoin's)."""
+        for j in nbrs:
+            self.back_at.setdefault(j, tau)
+
+    def own_outage_over(self) -> None:
+        """Its scripted pause is over: the cuts its own outage covered no longer apply (I32)."""
+        self.cut_steps = self.script.cut_steps_rejoined
 
     def _on_continue(self) -> None:
         self._continued_at = time.monotonic()

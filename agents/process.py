@@ -47,11 +47,6 @@ from tasknet.model.estimator import consensus_step, gathered_update, prediction
 from tasknet.model.graph import neighbours
 from tasknet.model.realised import Step
 from tasknet.model.reference import ReferenceTable
-from tasknet.model.schedule import (
-    computes,
-    cuts_of,
-    losses_into,
-)
 from tasknet.model.sensor_step import SensorModel, SensorStep
 from tasknet.model.system import Scenario
 
@@ -91,24 +86,11 @@ class Sensor:
                                {"plant", "center"} | {role_name("sensor", j) for j in nbrs})
         self.alive = rt.tokens.alive({role_name("sensor", j) for j in nbrs})
         self.synced = rt.tokens.ready({role_name("sensor", j) for j in nbrs})   # neighbours not resynchronising
-        self.box = Inbox(rt, nbrs, self.alive, syncing=opts.rejoin, synced=self.synced)
-        plan = opts.plan   # the run's scripted faults, by step (model/plan.py)
-        paused = set(plan.paused)
-        outages = dict(plan.outages)   # killed and restarted, paused and resumed by script (I32)
-        own_outage = outages.get(sensor_id)
-        self.pauses = sensor_id in paused   # (it idles and rejoins by itself; killed: a new process does)
-        # a restart by script rejoins at exactly its tick, seeded from step r - 1, which its own outage cuts
-        self.rejoin_at = own_outage[1] if opts.rejoin and own_outage else None
-        self.cuts = plan.cuts
-        self.box.cut_steps = cuts_of(self.cuts, self.i,   # the run's scripted cuts (I26) ...
-                                     without=own_outage if self.rejoin_at is not None else None)
-        self.box.losses = losses_into(list(plan.losses), self.i, [j - 1 for j in nbrs], rt.seed,
-                                      opts.run)   # ... and losses (I27)
-        self.box.back_at = {j: r for j, (_, r) in outages.items() if j in nbrs}   # ... neighbours back by script
-        self.kills = dict(plan.kills)
-        # its scripted kill (I29, I32): it stops itself before this step (a restarted one rejoins after it)
-        self.stop_at = None if opts.rejoin else own_outage[0] if own_outage else self.kills.get(sensor_id)
-        self.outages = outages
+        # what the run's scripted faults say of its steps and its links (model/plan.SensorScript): its inbox
+        # drops and waits by the script's cuts, losses and neighbours' outages; the loop stops at its kill or pause
+        self.script = opts.plan.sensor_script(sensor_id, nbrs, rt.seed, opts.run, restarted=opts.rejoin)
+        self.box = Inbox(rt, nbrs, self.alive, syncing=opts.rejoin, synced=self.synced, script=self.script)
+        self.stop_at = self.script.stop_at   # (None once a scripted pause is over)
         self.reports = StepReports(rt, sensor_id, nbrs, sc.L)   # what the center's certificate needs (I24)
         # (its newest report number, for a center that may have lost some, and the step this process began at: I34)
         self.born = 0 if not opts.rejoin else sc.horizon + 1   # (a restarted one: once it has rejoined)
@@ -128,7 +110,7 @@ class Sensor:
             rt.release()
             while not box.finished():
                 rt.tick = t
-                if t == self.stop_at and self.pauses:
+                if t == self.stop_at and self.script.pauses:
                     t, xhat = self._paused_as_scripted(t)
                     continue
                 if t == self.stop_at:
@@ -154,8 +136,8 @@ class Sensor:
         """(0, the initial estimate) once tick 0 is here and every neighbour's tokens are seen (else it would count
         as dead in round 0); a restarted sensor rejoins the running cluster instead."""
         rt, clock, on_message = self.rt, self.rt.clock, self.box.on_message
-        if self.rejoin_at is not None:
-            return self._rejoin_as_scripted(self.rejoin_at, "restarted")
+        if self.script.rejoin_at is not None:
+            return self._rejoin_as_scripted(self.script.rejoin_at, "restarted")
         if self.restarted:
             return self._rejoin("restarted")
         timeout = start_timeout(self.sc.n_sensors)
@@ -194,13 +176,13 @@ class Sensor:
         self._until_neighbours_moved_on(t)
         rt.tokens.set_ready(False)
         rt.health.details["phase"] = "paused"
-        r = self.outages[self.id][1]
+        r = self.script.back_at_tick
         rt.event(t, f"paused as scripted: stopped after step {t - 1}; rejoins at tick {r}", "WARN")
         self.stop_at = None
         if not wait_until(rt, lambda: box.newest >= r or box.finished(), box.on_message, float("inf"),
                           recover=lambda: [rt.keys.y(self.id, r)]) or box.finished():   # (after a partition: ask)
             raise _Stop(f"paused: the run ended before tick {r}")
-        self.box.cut_steps = cuts_of(self.cuts, self.i, without=self.outages[self.id])
+        box.own_outage_over()
         return self._rejoin_as_scripted(r, "resumed")
 
     def _rejoin_as_scripted(self, tau: int, why: str) -> tuple[int, np.ndarray]:
@@ -212,7 +194,7 @@ class Sensor:
 
     def _computes(self, j: int, t: int) -> bool:
         """Whether sensor j (1-based) computes step t by the run's script (model/schedule.computes)."""
-        return computes(self.kills, self.outages, j, t)
+        return self.script.computes(j, t)
 
     def _started(self) -> bool:
         box, n = self.box, self.degree_max

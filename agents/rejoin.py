@@ -186,7 +186,7 @@ def rejoin_as_scripted(rt: RoleRuntime, sc: Scenario, box: Inbox, nbrs: list[int
     del box.iterates[(tau, 0)]
     box.resume_at(tau)
     # it waits for its neighbours from step tau by the script too: after a partition their tokens come back late
-    box.back_at.update({j: tau for j in nbrs if computes(j, tau) and j not in box.back_at})
+    box.wait_by_script_from(tau, [j for j in nbrs if computes(j, tau)])
     rt.counters.rejoins += 1
     rt.event(tau, f"rejoined ({why}, as scripted) at tick {tau}: estimate seeded from "
                   f"{f'sensors {used}' if used else 'the initial estimate'}", "WARN")

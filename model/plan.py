@@ -18,7 +18,10 @@ from tasknet.model.schedule import (
     Edge,
     LinkLoss,
     OwnLoss,
+    Received,
     Steps,
+    computes,
+    cuts_of,
     format_cuts,
     format_kills,
     format_losses,
@@ -26,6 +29,7 @@ from tasknet.model.schedule import (
     format_own_losses,
     kills_of,
     loss_schedule,
+    losses_into,
     own_loss_schedule,
     parse_cuts,
     parse_kills,
@@ -69,6 +73,21 @@ class FaultPlan:
     @property
     def empty(self) -> bool:
         return not (self.cuts or self.losses or self.kills or self.own_losses or self.outages)
+
+    def sensor_script(self, sensor: int, nbrs: Sequence[int], seed: int, run: int, restarted: bool) -> SensorScript:
+        """What this plan tells sensor `sensor` (1-based; its neighbours `nbrs` 1-based) of its own steps and of
+        the links into it; `restarted`: the process a restart started."""
+        i = sensor - 1
+        own = self.outages.get(sensor)
+        rejoin_at = own[1] if restarted and own else None
+        return SensorScript(
+            stop_at=None if restarted else own[0] if own else self.kills.get(sensor),
+            pauses=sensor in self.paused, back_at_tick=own[1] if own else None, rejoin_at=rejoin_at,
+            cut_steps=cuts_of(self.cuts, i, without=own if rejoin_at is not None else None),
+            cut_steps_rejoined=cuts_of(self.cuts, i, without=own),
+            losses=losses_into(list(self.losses), i, [j - 1 for j in nbrs], seed, run),
+            neighbours_back_at={j: r for j, (_, r) in self.outages.items() if j in nbrs},
+            kills=dict(self.kills), outages=dict(self.outages))
 
     def to_json(self) -> dict[str, Any]:
         """plan.json's content: each part in model/schedule.py's text form."""
@@ -142,3 +161,34 @@ class FaultPlan:
 
 
 EMPTY = FaultPlan()
+
+
+@dataclass(frozen=True)
+class SensorScript:
+    """A sensor's part of the plan, as data its loop and its inbox read (never write).
+
+    stop_at: the step it stops before, killed or paused by script (I29, I32), None if it never does; pauses: that
+    stop is a pause (it idles and rejoins by itself at back_at_tick; a killed one's restart is a new process);
+    rejoin_at: this process was started by a scripted restart and rejoins at exactly that step; cut_steps:
+    neighbour -> the steps its iterates are cut (I26), and cut_steps_rejoined the same once its own outage is over;
+    losses: neighbour -> the losses on the link from it (I27); neighbours_back_at: neighbour -> the step it is
+    waited for again after its scripted outage (I32)."""
+    stop_at: int | None
+    pauses: bool
+    back_at_tick: int | None
+    rejoin_at: int | None
+    cut_steps: dict[int, Steps]
+    cut_steps_rejoined: dict[int, Steps]
+    losses: dict[int, Received]
+    neighbours_back_at: dict[int, int]
+    kills: dict[int, int]
+    outages: dict[int, tuple[int, int]]
+
+    def computes(self, j: int, t: int) -> bool:
+        """Whether sensor j (1-based) computes step t by the script (model/schedule.computes)."""
+        return computes(self.kills, self.outages, j, t)
+
+    @classmethod
+    def none(cls) -> SensorScript:
+        """No scripted fault at all."""
+        return cls(None, False, None, None, {}, {}, {}, {}, {}, {})

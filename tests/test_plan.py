@@ -31,6 +31,27 @@ def test_a_plan_is_every_schedule_and_reads_back_as_written(small):
     assert FaultPlan.of(_faults(), small, exact_outages=False).outages == {}
 
 
+def test_a_sensor_reads_its_part_of_the_plan_as_data(small):
+    """model/plan.SensorScript: what the sensor loop and its inbox are given, for the killed, the paused and a
+    neighbour of the paused (the schedules themselves are model/schedule.py's, tested there)."""
+    plan = FaultPlan.of(_faults(), small)
+    nbrs = {i: [int(j) + 1 for j in small.adjacency[i - 1].nonzero()[0]] for i in range(1, 7)}
+    killed = plan.sensor_script(6, nbrs[6], seed=1, run=0, restarted=False)
+    assert killed.stop_at == 40 and not killed.pauses and killed.rejoin_at is None
+    paused = plan.sensor_script(3, nbrs[3], seed=1, run=0, restarted=False)
+    assert paused.stop_at == 50 and paused.pauses and paused.back_at_tick == 70 and paused.rejoin_at is None
+    # its own outage cuts its links while it lasts (I32), and no more once it is over
+    assert paused.cut_steps == {2: [(50, 70)], 4: [(50, 70)]} and paused.cut_steps_rejoined == {}
+    assert not paused.computes(3, 50) and not paused.computes(3, 69) and paused.computes(3, 70)
+    beside = plan.sensor_script(4, nbrs[4], seed=1, run=0, restarted=False)
+    assert beside.neighbours_back_at == {3: 70} and beside.cut_steps == {3: [(50, 70)]}
+    assert [rule[:3] for rule in beside.losses[3]] == [(25, None, 0.4)]   # the lossy link 3 -> 4 from tick 25
+    restarted = plan.sensor_script(3, nbrs[3], seed=1, run=0, restarted=True)
+    assert restarted.stop_at is None and restarted.rejoin_at == 70 and restarted.cut_steps == {}
+    none = FaultPlan().sensor_script(1, nbrs[1], seed=1, run=0, restarted=False)
+    assert none.stop_at is None and not (none.cut_steps or none.losses or none.neighbours_back_at)
+
+
 @pytest.mark.parametrize(("edit", "says"), [
     ({"kills": "9:10"}, "kills: sensor 9 is not one of the scenario's 1..6"),
     ({"cuts": "1-3:5:"}, "cuts: 1-3 is no link of the graph"),
