@@ -14,7 +14,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from cluster_helpers import assert_matches_engine, cluster, summary
-from conftest import PAPER, SMALL
+from conftest import PAPER, SMALL, raw
 from tasknet.deploy.certify import engine_realised
 from tasknet.deploy.cli import main
 from tasknet.model import loss
@@ -35,6 +35,7 @@ from tasknet.model.schedule import (
     parse_losses,
 )
 from tasknet.model.simulate import simulate, simulate_per_sensor
+from tasknet.model.system import scenario_from_dict
 
 
 def _cluster_equals_engine(tmp_path, sc, scenario, faults: list[Fault], bound: str = "theorem") -> tuple:
@@ -62,6 +63,23 @@ def _cuts(sc) -> list[Fault]:
     return faults
 
 
+@pytest.fixture(scope="module")
+def paper_1400():
+    """The paper's graph and sensors with stages 900/200/300: its cut of sensor 30 at 1100 still grows x for 300
+    ticks (the whole 2100 of the paper, looped sensor by sensor, took 13-15 s a test)."""
+    tree = raw(PAPER)
+    tree["tasks"]["stage_lengths"] = [900, 200, 300]
+    return scenario_from_dict(tree)
+
+
+@pytest.fixture(scope="module")
+def paper_500():
+    """... and with stages 300/100/100, for losses from tick 100."""
+    tree = raw(PAPER)
+    tree["tasks"]["stage_lengths"] = [300, 100, 100]
+    return scenario_from_dict(tree)
+
+
 def test_a_step_has_the_graph_its_faults_left(small):
     lf = LinkFaults(small, _cuts(small))
     nbrs = [tuple(int(j) for j in row) for row in neighbours(small.adjacency)]
@@ -73,7 +91,7 @@ def test_a_step_has_the_graph_its_faults_left(small):
     assert np.allclose(W.sum(axis=1), 1.0) and np.allclose(W, W.T)    # still a consensus matrix
 
 
-@pytest.mark.parametrize("name", ["small", "paper"])
+@pytest.mark.parametrize("name", ["small", "paper_1400"])
 def test_the_vectorised_engine_with_cuts_equals_the_per_sensor_loop(name, request):
     sc = request.getfixturevalue(name)
     faults = _cuts(sc) if name == "small" else \
@@ -210,7 +228,7 @@ def test_a_loss_lasts_until_what_ends_it_and_the_sensors_are_given_the_same(smal
             assert lf.summed(t, i, nbrs[i], 1) == (kept,), (t, i)
 
 
-@pytest.mark.parametrize("name", ["small", "paper"])
+@pytest.mark.parametrize("name", ["small", "paper_500"])
 def test_the_vectorised_engine_with_losses_equals_the_per_sensor_loop_run_by_run(name, request):
     sc = request.getfixturevalue(name)
     faults = _losses(sc) if name == "small" else \
