@@ -15,10 +15,7 @@ def entry() -> None:
         native.install()
         from tasknet.deploy.cli import main
     except (KeyboardInterrupt, ImportError) as exc:
-        if not interrupt.is_interrupt(exc):
-            raise
-        print("tasknet: interrupted", file=sys.stderr)
-        sys.exit(130)
+        sys.exit(interrupt.refuse_unless_interrupt(exc))
     sys.exit(main())
 
 

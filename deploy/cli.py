@@ -216,10 +216,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return _command(sys.argv[1:] if argv is None else argv)
     except (KeyboardInterrupt, ImportError) as exc:
-        if not interrupt.is_interrupt(exc):
-            raise
-        print("tasknet: interrupted", file=sys.stderr)
-        return 130
+        return interrupt.refuse_unless_interrupt(exc)
     except BrokenPipeError:
         return 1
 

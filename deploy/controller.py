@@ -73,6 +73,7 @@ class Controller:
         self.exact_partitions = _exact_partitions(faults, cluster.opts.hosts, outages, paused)
         self._deferred_since: float | None = None
         self.restart_child = restart
+        self.node_actions = self._node_actions()
         self.requests: queue.SimpleQueue = queue.SimpleQueue()
         self.queryable = recorder.node.session.declare_queryable(cluster.keys.control(), self.requests.put)
         self.paused: set[str] = set()
@@ -179,7 +180,7 @@ class Controller:
         elif fault.peer:
             done = self._link(fault)
         else:
-            done = self.node_actions()[action](fault)
+            done = self.node_actions[action](fault)
         t = max(self.rec.reached(), 0)
         if fault.peer or action == "heal":   # the graph view draws the links in use
             self.rec.show_links({frozenset(int(r.split("/")[1]) for r in pair)
@@ -188,7 +189,7 @@ class Controller:
         self.applied.append({"t": t, "action": action, "node": node, "why": why})
         return f"{done} at tick {t}"
 
-    def node_actions(self) -> dict[str, Callable[[Fault], str]]:
+    def _node_actions(self) -> dict[str, Callable[[Fault], str]]:
         """What the launcher does for each node kind of model/faults.FAULT_KINDS (a host's or a link's: _host,
         _link)."""
         return {"restart": self._restart, "kill": self._kill, "pause": self._pause, "resume": self._resume,

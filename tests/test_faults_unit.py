@@ -444,7 +444,7 @@ def test_every_fault_kind_is_one_registry_entry_with_its_implementation():
     from tasknet.model.faults import ACTIONS, FAULT_KINDS
 
     assert tuple(FAULT_KINDS) == ACTIONS
-    node_actions = Controller.node_actions(Controller.__new__(Controller))
+    node_actions = Controller._node_actions(Controller.__new__(Controller))
     assert set(node_actions) == {name for name, kind in FAULT_KINDS.items() if kind.on == "node"}
     for name, kind in FAULT_KINDS.items():
         assert FAULT_COLORS[name] == kind.color and kind.does
