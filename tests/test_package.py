@@ -18,7 +18,7 @@ from cluster_helpers import ROOT
 from tasknet import native
 
 
-def test_every_package_imports_from_its_top_level_folder_and_nothing_else_does():
+def test_every_module_has_one_file_inside_the_package_and_the_top_level_folders_are_links_to_it():
     import importlib
 
     import tasknet
@@ -26,13 +26,16 @@ def test_every_package_imports_from_its_top_level_folder_and_nothing_else_does()
     assert [Path(p) for p in tasknet.__path__] == [ROOT / "tasknet"]     # no __path__ added to
     packages = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"]
     for name in packages[1:]:
-        folder = ROOT / Path(*name.split(".")[1:])
-        assert (ROOT / "tasknet" / Path(*name.split(".")[1:])).resolve() == folder, name
+        folder = ROOT / "tasknet" / Path(*name.split(".")[1:])
+        assert folder.is_dir() and not folder.is_symlink(), name          # the files themselves
+        if "." not in name.removeprefix("tasknet."):                       # the project's top-level layout
+            top = ROOT / name.removeprefix("tasknet.")
+            assert top.is_symlink() and top.resolve() == folder, name
         if (folder / "__init__.py").is_file():
-            assert Path(importlib.import_module(name).__file__).resolve() == folder / "__init__.py"
+            assert Path(importlib.import_module(name).__file__) == folder / "__init__.py"
     import tasknet.model.system as system
 
-    assert Path(system.__file__).resolve() == ROOT / "model" / "system.py"
+    assert Path(system.__file__) == ROOT / "tasknet" / "model" / "system.py"   # (unresolved: one name)
     with pytest.raises(ModuleNotFoundError):
         importlib.import_module("tasknet.tests")                         # the tests are not part of it
 
