@@ -93,7 +93,7 @@ def bench_audit() -> dict:
     started = time.perf_counter()
     exact_bounds(model, realised)
     cut_s = time.perf_counter() - started
-    from tasknet.deploy.certify import nominal_sound
+    from tasknet.deploy.results.certify import nominal_sound
     from tasknet.model.simulate import simulate
 
     res = simulate(sc, runs=1, bound="tight")

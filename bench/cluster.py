@@ -130,7 +130,7 @@ def zenoh_round_trip(samples: int = 500) -> dict:
     import zenoh
 
     from tasknet.bus.session import zenoh_config
-    from tasknet.deploy.rerun_server import free_port
+    from tasknet.deploy.launch.rerun_server import free_port
 
     port = free_port()
     router = zenoh.open(zenoh_config("router", listen=[f"tcp/127.0.0.1:{port}"]))

@@ -1,7 +1,7 @@
 """Faults in the engine (`python bench/run.py --only engine_faults`): the paper's 100-run Monte Carlo with 10 %
 loss on every link, with sensor 30's links cut, and with every node's own loss (10 % of what the scheduled sensors
 send, of y(t) and of u(t)), against the fault-free one (medians, interleaved in one sitting); a 10 x 20 sweep of
-the paper scenario over the loss on every link (deploy/sweep.py, engine only)."""
+the paper scenario over the loss on every link (deploy/results/sweep.py, engine only)."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from tasknet.deploy.sweep import SweepOptions, run_sweep
+from tasknet.deploy.results.sweep import SweepOptions, run_sweep
 from tasknet.model.engine_faults import LinkFaults
 from tasknet.model.faults import Fault
 from tasknet.model.graph import neighbours

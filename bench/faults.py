@@ -35,7 +35,7 @@ def _wait_ticks(out: Path, tick: int, timeout: float = 120) -> None:
 
 
 def bench_faults() -> dict:
-    from tasknet.deploy.remote import ask_launcher
+    from tasknet.deploy.cli.remote import ask_launcher
 
     with tempfile.TemporaryDirectory() as tmp:
         scenario = Path(tmp) / "long.toml"

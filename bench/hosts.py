@@ -8,7 +8,7 @@ from pathlib import Path
 
 from bench.cluster import PAPER, variant
 from bench.floor import compare
-from tasknet.deploy.netns import unavailable
+from tasknet.deploy.hosts.netns import unavailable
 
 DELAYED_LINKS = """
 [[hosts]]

@@ -243,7 +243,7 @@ def run(role: str, ticks: int, profile: bool = False) -> dict:
     bus_session.zenoh.open = lambda conf: FakeSession()
     with tempfile.TemporaryDirectory() as tmp:
         opts = RoleOptions(run_id=RUN_ID, connect=[], records=Path(tmp), seed=1)
-        gc.freeze()   # as every role does when it starts (deploy/node.py)
+        gc.freeze()   # as every role does when it starts (deploy/launch/node.py)
         prof = cProfile.Profile() if profile else None
         t0, c0 = time.perf_counter(), time.thread_time()
         if prof:

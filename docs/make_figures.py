@@ -23,8 +23,8 @@ import sys
 import time
 from pathlib import Path
 
-from tasknet.deploy import browser
-from tasknet.deploy.rerun_server import free_port, native_screenshot, rerun_binary, web_viewer_url
+from tasknet.deploy.launch.rerun_server import free_port, native_screenshot, rerun_binary, web_viewer_url
+from tasknet.deploy.results import browser
 
 ROOT = Path(__file__).resolve().parents[1]
 FIGURES = ROOT / "docs" / "figures"
@@ -87,7 +87,7 @@ def certificate_figure() -> None:
 
     import pyarrow.parquet as pq
 
-    from tasknet.deploy.figures import certificate_comparison
+    from tasknet.deploy.results.figures import certificate_comparison
 
     cut = ROOT / "scenarios" / "faults" / "cut-s30.toml"
     runs = []

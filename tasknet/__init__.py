@@ -1,9 +1,8 @@
 """tasknet: He, Hashemi, Johansson's event-triggered task switching over distributed estimation, as a
 Zenoh-based sensor-network emulator.
 
-The packages live at the repository's top level (model/, bus/, agents/, center/, plant/, deploy/,
-scenarios/); tasknet/model, tasknet/bus, ... are symbolic links to them, so they import as tasknet.model,
-tasknet.bus, ... from a checkout, an editable install and the wheel alike (pyproject.toml).  The compiled
+Every module's file is where its import name points (tasknet/model/graph.py); the repository's top-level
+model/, bus/, agents/, center/, plant/, deploy/ and scenarios/ are links into this folder.  The compiled
 hot path (tasknet/native.py) is not switched on here: the role entry points (`python -m tasknet.deploy`,
 the `tasknet` command) call `native.install()`, and a library user's process runs the sources.
 """

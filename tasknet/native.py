@@ -30,7 +30,7 @@ HOT = ("bus.keys", "bus.wire", "bus.codec", "bus.session", "bus.runtime", "bus.l
        "bus.goings", "agents.inbox", "agents.process", "agents.rejoin", "agents.reports",
        "center.process", "center.inbox", "center.pace", "center.failover", "center.late", "center.certificate",
        "plant.process", "model.law", "model.estimator", "model.reference", "model.switching",
-       "deploy.recorder")
+       "deploy.launch.recorder")
 MANIFEST = "manifest.json"
 CHECKOUT = Path(__file__).resolve().parent.parent
 

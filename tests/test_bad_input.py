@@ -8,8 +8,8 @@ import time
 import pytest
 
 from conftest import SMALL
-from tasknet.deploy.cli import main
-from tasknet.deploy.remote import find_run, launcher_alive
+from tasknet.deploy.cli.cli import main
+from tasknet.deploy.cli.remote import find_run, launcher_alive
 
 BIG = "9" * 400
 

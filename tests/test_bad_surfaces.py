@@ -16,7 +16,7 @@ import pytest
 
 from cluster_helpers import ROOT, run_up, summary
 from conftest import SMALL
-from tasknet.deploy.cli import main
+from tasknet.deploy.cli.cli import main
 from tasknet.model.system import load_scenario
 
 NESTED = "x = " + "[" * 1000 + "]" * 1000 + "\n"
@@ -339,7 +339,7 @@ def test_a_timeout_on_an_uncertified_tick_reads_back(tmp_path, capsys):
     summary = json.loads((out / "summary.json").read_text())
     summary["switches"][-1]["f"] = None
     (out / "summary.json").write_text(json.dumps(summary))
-    from tasknet.deploy.run_folder import read_run
+    from tasknet.deploy.results.run_folder import read_run
 
     assert read_run(out)[0]["switches"][-1]["f"] is None
     capsys.readouterr()

@@ -18,7 +18,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from cluster_helpers import PAPER, ROOT, SMALL, run_up, short_paper, summary
-from tasknet.deploy.finish import EXIT_UNSAFE
+from tasknet.deploy.results.finish import EXIT_UNSAFE
 
 pytestmark = pytest.mark.cluster
 

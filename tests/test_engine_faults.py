@@ -15,8 +15,8 @@ import pytest
 
 from cluster_helpers import assert_matches_engine, cluster, summary
 from conftest import PAPER, SMALL, raw
-from tasknet.deploy.certify import engine_realised
-from tasknet.deploy.cli import main
+from tasknet.deploy.cli.cli import main
+from tasknet.deploy.results.certify import engine_realised
 from tasknet.model import loss
 from tasknet.model.engine_faults import LinkFaults
 from tasknet.model.faults import Fault, FaultError, faults_toml, parse_faults

@@ -28,7 +28,7 @@ from cluster_helpers import (
 )
 from conftest import SMALL
 from tasknet.bus.records import read_records
-from tasknet.deploy.remote import format_status
+from tasknet.deploy.cli.remote import format_status
 from tasknet.model.simulate import simulate
 from tasknet.model.system import load_scenario
 from waiting import until

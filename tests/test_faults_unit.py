@@ -307,11 +307,11 @@ def test_a_pause_may_last_a_wall_clock_time():
 
 
 def test_forking_the_roles_with_another_thread_alive_warns(caplog):
-    """deploy/forked.py: roles forked while another Python thread is alive ran ~50 % slower a tick."""
+    """deploy/launch/forked.py: roles forked while another Python thread is alive ran ~50 % slower a tick."""
     import logging
     import threading
 
-    from tasknet.deploy.forked import forking
+    from tasknet.deploy.launch.forked import forking
 
     with caplog.at_level(logging.WARNING, logger="tasknet.launcher"):
         done = threading.Event()
@@ -387,8 +387,8 @@ def test_relayed_telemetry_rows_are_checked_and_only_the_senders_own(small):
 
 
 def test_a_relaying_sensor_is_told_so_instead_of_the_rerun_url(tmp_path):
-    from tasknet.deploy.plan import RunArgs, node_argv
-    from tasknet.deploy.topology import Placement
+    from tasknet.deploy.launch.plan import RunArgs, node_argv
+    from tasknet.deploy.launch.topology import Placement
 
     place = Placement("client", connect=("tcp/127.0.0.1:7447",))
     run = RunArgs(tmp_path / "s.toml", "r", tmp_path, rerun_url="rerun+http://127.0.0.1:9/proxy", relay_telemetry=True)
@@ -437,10 +437,10 @@ def test_open_loop_predicts_from_the_newest_estimate_even_one_that_came_late(sma
 def test_every_fault_kind_is_one_registry_entry_with_its_implementation():
     """model/faults.FAULT_KINDS: a kind's fields, help and colour in one place; the launcher applies each node kind
     by a method of its name, each host kind through the emulation; the CLI offers the live ones."""
-    from tasknet.deploy.cli_cluster import HOST_ACTIONS as HOST_COMMANDS
-    from tasknet.deploy.cli_cluster import NODE_ACTIONS as NODE_COMMANDS
-    from tasknet.deploy.controller import Controller
-    from tasknet.deploy.figures import FAULT_COLORS
+    from tasknet.deploy.cli.cli_cluster import HOST_ACTIONS as HOST_COMMANDS
+    from tasknet.deploy.cli.cli_cluster import NODE_ACTIONS as NODE_COMMANDS
+    from tasknet.deploy.launch.controller import Controller
+    from tasknet.deploy.results.figures import FAULT_COLORS
     from tasknet.model.faults import ACTIONS, FAULT_KINDS
 
     assert tuple(FAULT_KINDS) == ACTIONS

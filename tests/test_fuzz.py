@@ -15,7 +15,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from conftest import PAPER, SMALL
-from tasknet.deploy.cli import main
+from tasknet.deploy.cli.cli import main
 from tasknet.model.system import ScenarioError, scenario_from_dict
 
 BASES = {"small": tomllib.loads(SMALL.read_text()), "paper": tomllib.loads(PAPER.read_text())}
@@ -146,7 +146,7 @@ HOSTS_PATHS = _paths(HOSTS_BASE)
 @given(mutations=st.lists(st.tuples(st.sampled_from(HOSTS_PATHS), WRONG), min_size=1, max_size=3))
 def test_a_mutated_hosts_file_is_a_placement_or_one_line(small, mutations):
     """--hosts FILE (issue 12): every mutation gives a placement or one HostsError line."""
-    from tasknet.deploy.hosts import Hosts, HostsError, hosts_from_dict
+    from tasknet.deploy.hosts.hosts import Hosts, HostsError, hosts_from_dict
 
     tree = _mutated(HOSTS_BASE, mutations)
     try:
@@ -248,8 +248,8 @@ def test_a_mutated_run_summary_is_reported_or_one_line(simulated, tmp_path_facto
     or one line, exit 2 (drawing is left out: its errors go through the same guard)."""
     import shutil
 
-    import tasknet.deploy.compare as compare_module
-    import tasknet.deploy.figures as figures
+    import tasknet.deploy.results.compare as compare_module
+    import tasknet.deploy.results.figures as figures
 
     base, tree = simulated
     tree = copy.deepcopy(tree)

@@ -39,7 +39,7 @@ def _no_process_left(info: dict, within_s: float = 5.0) -> None:
 
 
 # the router SIGKILLed; the plant frozen behind the launcher's back (not a `tasknet pause`) past a short grace
-# (deploy/freezes.py: a freeze within the grace only costs time, tests/test_whole_system.py)
+# (deploy/launch/freezes.py: a freeze within the grace only costs time, tests/test_whole_system.py)
 @pytest.mark.parametrize("node, sig, reason, within_s", [("router", signal.SIGKILL, "router died", 5),
                                                          ("plant", signal.SIGSTOP, "plant frozen past the grace", 10)])
 def test_losing_the_router_or_the_plant_fails_the_run_within_seconds(tmp_path, node, sig, reason, within_s):
@@ -101,7 +101,7 @@ def test_a_realtime_run_says_honestly_whether_it_kept_up(tmp_path):
 def test_period_auto_measures_the_lockstep_tick_and_runs_at_its_multiple(tmp_path):
     import re
 
-    from tasknet.deploy.autoperiod import AUTO_FACTOR
+    from tasknet.deploy.launch.autoperiod import AUTO_FACTOR
 
     out = tmp_path / "run"
     done = run_up(long_small(tmp_path, ticks=400), out, "--no-rerun", "--realtime", "--period", "auto")
@@ -132,7 +132,7 @@ def _forked_roles(launcher: int) -> set[int]:
             kids = {p: cmdline(p) for p in map(int, f.read().split())}
     except OSError:
         return set()
-    if not any(b"tasknet.deploy.router" in c for c in kids.values()):
+    if not any(b"tasknet.deploy.launch.router" in c for c in kids.values()):
         return set()
     own = cmdline(launcher)
     return {p for p, c in kids.items() if c == own}

@@ -1,4 +1,4 @@
-"""The byte relay between namespaces (deploy/relay.py), as a real process on loopback sockets."""
+"""The byte relay between namespaces (deploy/hosts/relay.py), as a real process on loopback sockets."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import sys
 
 
 def _start_relay(sock_path, port: int) -> subprocess.Popen:
-    proc = subprocess.Popen([sys.executable, "-m", "tasknet.deploy.relay", "--forward",
+    proc = subprocess.Popen([sys.executable, "-m", "tasknet.deploy.hosts.relay", "--forward",
                              f"unix:{sock_path}=tcp:127.0.0.1:{port}"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     assert proc.stdout.readline().strip() == "relay ready"
@@ -45,7 +45,7 @@ def test_the_relay_copies_both_ways_and_stops_quietly_with_a_connection_open(tmp
 
 
 def test_a_bad_forward_is_one_line_and_exit_2():
-    done = subprocess.run([sys.executable, "-m", "tasknet.deploy.relay", "--forward", "tcp:nohost"],
+    done = subprocess.run([sys.executable, "-m", "tasknet.deploy.hosts.relay", "--forward", "tcp:nohost"],
                           capture_output=True, text=True, timeout=30)
     assert done.returncode == 2
     assert done.stderr.strip().count("\n") == 0 and "use tcp:HOST:PORT or unix:PATH" in done.stderr, done.stderr

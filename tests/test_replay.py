@@ -1,4 +1,4 @@
-"""`tasknet replay RUN` (deploy/replay_run.py): a cluster run again in the engine from what its records say each
+"""`tasknet replay RUN` (deploy/results/replay_run.py): a cluster run again in the engine from what its records say each
 sensor summed and used, equal to rounding whatever the faults and the time mode, and different when it is not
 the run's own noise."""
 
@@ -13,7 +13,7 @@ import pytest
 
 from cluster_helpers import ROOT, cluster, long_small, run_up
 from conftest import SMALL
-from tasknet.deploy.replay_run import replay_run
+from tasknet.deploy.results.replay_run import replay_run
 from tasknet.model.system import load_scenario
 
 

@@ -23,9 +23,9 @@ from tasknet.bus.access import CONTROL, RECORDER, access_control, only_subjects,
 from tasknet.bus.keys import Keys
 from tasknet.bus.security import Credentials, CredentialsError
 from tasknet.bus.session import zenoh_config
-from tasknet.deploy.audit import denials, describe, senders
-from tasknet.deploy.credentials import make_credentials
-from tasknet.deploy.topology import enforced_roles, node_names, sensor_neighbours
+from tasknet.deploy.launch.audit import denials, describe, senders
+from tasknet.deploy.launch.credentials import make_credentials
+from tasknet.deploy.launch.topology import enforced_roles, node_names, sensor_neighbours
 from tasknet.model.system import load_scenario
 
 ROGUE = "sensor/3"   # the credentials the attacker holds

@@ -7,7 +7,7 @@ import numpy as np
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
-from tasknet.deploy.certify import engine_realised
+from tasknet.deploy.results.certify import engine_realised
 from tasknet.model.engine_faults import LinkFaults
 from tasknet.model.estimator import consensus_step, local_update
 from tasknet.model.faults import Fault, FaultError

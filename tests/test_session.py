@@ -10,7 +10,7 @@ import pytest
 from tasknet.bus.keys import Keys
 from tasknet.bus.runtime import EXPRESS_S, RoleOptions, RoleRuntime
 from tasknet.bus.session import WAKE, BusNode
-from tasknet.deploy.rerun_server import free_port
+from tasknet.deploy.launch.rerun_server import free_port
 from waiting import delivered, next_item, until
 
 

@@ -1,4 +1,4 @@
-"""`tasknet sweep` (model/sweep.py, deploy/sweep.py): the grid's faults for each parameter, the numbers of each
+"""`tasknet sweep` (model/sweep.py, deploy/results/sweep.py): the grid's faults for each parameter, the numbers of each
 point, a cluster point checked against the engine, the files and the figure, and bad input in one line."""
 
 from __future__ import annotations
@@ -10,7 +10,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from conftest import SMALL
-from tasknet.deploy.cli import main
+from tasknet.deploy.cli.cli import main
 from tasknet.model.engine_faults import LinkFaults
 from tasknet.model.graph import neighbours
 from tasknet.model.schedule import loss_schedule

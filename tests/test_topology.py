@@ -1,4 +1,4 @@
-"""Topologies (deploy/topology.py): placements as data, and the graph topology on real clusters, where
+"""Topologies (deploy/launch/topology.py): placements as data, and the graph topology on real clusters, where
 every Zenoh link is an edge of the sensor graph (or a link to the plant, the center, the launcher)."""
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ from cluster_helpers import (
     wait_for_run_file,
 )
 from conftest import SMALL
-from tasknet.deploy.topology import expected_links, placements
+from tasknet.deploy.launch.topology import expected_links, placements
 from tasknet.model.graph import neighbours
 from tasknet.model.system import load_scenario
 from waiting import until

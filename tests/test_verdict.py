@@ -1,12 +1,12 @@
-"""The launcher's failure rules and the realtime keep-up verdict, as pure functions (deploy/verdict.py,
-deploy/keepup.py); the same rules on real clusters are in tests/test_outcomes.py."""
+"""The launcher's failure rules and the realtime keep-up verdict, as pure functions (deploy/launch/verdict.py,
+deploy/launch/keepup.py); the same rules on real clusters are in tests/test_outcomes.py."""
 
 from __future__ import annotations
 
 from dataclasses import replace
 
-from tasknet.deploy.keepup import keep_up
-from tasknet.deploy.verdict import Watch, failure, plant_still, stall_limit
+from tasknet.deploy.launch.keepup import keep_up
+from tasknet.deploy.launch.verdict import Watch, failure, plant_still, stall_limit
 
 RUNNING = Watch(router_exit=None, gone_for={}, running={"plant", "center", "sensor/1"}, paused=set(), started=True,
                 complete=False, plant_tick=50, plant_still_s=0.1, live_sensors=6, sensors_gone_s=0.0,

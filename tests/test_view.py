@@ -69,7 +69,7 @@ def test_the_web_viewer_draws_the_recording_in_headless_chromium(tmp_path):
     from PIL import Image
 
     from tasknet.bus.telemetry_scene import BALL_COLOR
-    from tasknet.deploy import browser
+    from tasknet.deploy.results import browser
 
     out = tmp_path / "web"
     proc = start_up(long_small(tmp_path, 3000), out, "--web")

@@ -27,7 +27,7 @@ pytestmark = pytest.mark.cluster
                                        ("sensor/3", "SIGSTOP")])
 def test_plant_or_center_frozen_5_s_in_lockstep_only_costs_time(tmp_path, role, how):
     """Frozen 5 s -- paused by the launcher (the API's pause, as `tasknet pause`), or from outside by SIGSTOP and
-    SIGCONT, what a GC pause or a stalled VM does (deploy/freezes.py: within the grace) -- its 1 s lease lapses and its session comes back: what it missed,
+    SIGCONT, what a GC pause or a stalled VM does (deploy/launch/freezes.py: within the grace) -- its 1 s lease lapses and its session comes back: what it missed,
     if anything, is asked again from its senders, so the run is the engine's to 1e-9 and nobody was left out (a
     frozen sensor too: its neighbours and the center wait its going out, bus/session.Node)."""
     path = long_small(tmp_path, 600)

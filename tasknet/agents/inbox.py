@@ -293,7 +293,7 @@ class Inbox:
             return True
         clock = self.rt.clock
         if not self.frozen or not clock.realtime:
-            # (lock-step: a frozen sensor is waited for by its neighbours, deploy/freezes.py -- the run gets a few
+            # (lock-step: a frozen sensor is waited for by its neighbours, deploy/launch/freezes.py; the run gets a few
             # ticks ahead of it at most and it goes on where it was; one left out on purpose, paused by a fault,
             # finds the run far ahead and rejoins by the rule above)
             return False

@@ -1,4 +1,4 @@
-"""The control actions the launcher sends a node on `ctl/<role>` (deploy/controller.py -> RoleRuntime), one entry
+"""The control actions the launcher sends a node on `ctl/<role>` (deploy/launch/controller.py -> RoleRuntime), one entry
 each, as bus/keys.py is for keys and model/faults.FAULT_KINDS for fault kinds.  The codec checks an action by its
 entry; `ControlActions` applies it by its method of the same name."""
 

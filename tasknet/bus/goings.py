@@ -1,4 +1,4 @@
-"""When a peer's token going counts: a frozen role only costs time (deploy/freezes.py).
+"""When a peer's token going counts: a frozen role only costs time (deploy/launch/freezes.py).
 
 A node that was frozen (a wait that overran, or SIGCONT) saw its session lapse and come back: every remote
 token it knew went and returned meanwhile, so a going is applied only if it still holds after a grace.  In

@@ -55,18 +55,18 @@ class RoleOptions:
     connect: list[str]
     mode: str = "client"
     listen: list[str] | None = None
-    links_only: bool = False       # graph topology: links only to `connect` (deploy/topology.py)
+    links_only: bool = False       # graph topology: links only to `connect` (deploy/launch/topology.py)
     rerun_url: str | None = None
     records: Path | None = None
     deadline_s: float = 10.0     # lock-step watchdog per wait
-    grace_s: float = 15.0        # lock-step: a peer's token going is waited out this long (a freeze, deploy/freezes.py)
+    grace_s: float = 15.0        # lock-step: a peer's token going is waited out this long (a freeze: launch/freezes.py)
     run: int = 0
     seed: int | None = None
     period_s: float | None = None  # realtime mode: the plant's tick period; None: lock-step
     rejoin: bool = False           # a restarted sensor: resynchronise with the running cluster
     bound: str = "theorem"         # center: the bound behind f(t), "theorem" (eq. 6) or "tight"
     credentials: Path | None = None   # the run's credentials folder (bus/security.py); None: insecure
-    link_roles: frozenset[str] | None = None   # graph: the only roles it links with (deploy/topology.py)
+    link_roles: frozenset[str] | None = None   # graph: the only roles it links with (deploy/launch/topology.py)
     relay_telemetry: bool = False  # a sensor's Rerun rows go to the launcher over the bus (bus/telemetry.py)
     plan: FaultPlan = EMPTY        # the run's scripted faults as each role applies them, by step (model/plan.py)
 

@@ -1,6 +1,6 @@
 """A node's credentials for a run, as Zenoh config: user/password, mutual TLS, access control.
 
-Made by deploy/credentials.py in `<run>/credentials/` (or copied to another host: `ca.pem` and
+Made by deploy/launch/credentials.py in `<run>/credentials/` (or copied to another host: `ca.pem` and
 the role's own `<role>.pem`, `.key`, `.password`; a process that accepts links also needs
 `acl.json`, and a router `users.txt`).  Whoever accepts a link applies the access control
 (bus/access.py) to it, for the role that link authenticated:
@@ -32,7 +32,7 @@ ACL_FILE = "acl.json"
 SCHEME = "tls"        # the endpoint scheme of a secure run (an insecure one: tcp)
 # `tasknet up --audit`: Zenoh 1.10 counts no access-control drops (its stats feature is not in the
 # Python wheel) and logs each decision, allowed ones too, only at trace level: an audit run has every
-# process that enforces the rules log them (deploy/audit.py counts the denials per role afterwards)
+# process that enforces the rules log them (deploy/launch/audit.py counts the denials per role afterwards)
 AUDIT_ENV = "TASKNET_AUDIT"
 AUDIT_LOG_FILTER = "warn,zenoh::net::routing::interceptor::access_control=trace"
 _audit_started = False

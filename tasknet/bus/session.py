@@ -71,7 +71,7 @@ def zenoh_config(mode: str, listen: Iterable[str] = (), connect: Iterable[str] =
     """Loopback endpoints only, multicast scouting off, short lease so a frozen node is noticed.
 
     links_only: no gossip either, so a peer links only to `connect` and to whoever connects to it
-    (the graph topology, deploy/topology.py).  patient: a client keeps trying to connect for
+    (the graph topology, deploy/launch/topology.py).  patient: a client keeps trying to connect for
     CONNECT_TIMEOUT_MS (a role joining a run), else it gives up at once (`tasknet status`).
     credentials: login, mutual TLS and access control (bus/security.py); None: an insecure run."""
     listen, connect = list(listen), list(connect)

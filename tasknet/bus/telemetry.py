@@ -81,7 +81,7 @@ class Rows:
 
 class RelayedTelemetry(Rows):
     """A sensor's rows published on the bus (tel/<role>, one message per entity and batch) for the launcher's
-    recorder to log into the recording (deploy/recorder.py): no Rerun stream, gRPC connection and threads of
+    recorder to log into the recording (deploy/launch/recorder.py): no Rerun stream, gRPC connection and threads of
     its own.  Points, scalars and text only (what a sensor logs)."""
 
     def __init__(self, publish: Callable[[bytes], None], role: str, batch: int = 50) -> None:
@@ -140,7 +140,7 @@ class Telemetry(Rows):
         try:
             import rerun as rr
 
-            gc.freeze()   # rerun's ~30 000 objects live as long as the process (deploy/node.py: why)
+            gc.freeze()   # rerun's ~30 000 objects live as long as the process (deploy/launch/node.py: why)
 
             rec = rr.RecordingStream(APP_ID, recording_id=self.run_id, send_properties=send_properties)
             rec.connect_grpc(self.url)

@@ -135,7 +135,7 @@ class CenterCertificate:
 
     def __init__(self, sc: Scenario, table: ReferenceTable, keys: Keys, keep=None) -> None:
         """keep(row): where each report received is recorded (the audit fills a killed sensor's lost rows from
-        them, deploy/certify.py)."""
+        them, deploy/results/certify.py)."""
         self.sc, self.keys = sc, keys
         self.keep = keep
         self.realised = Reported(sc.n_sensors, sc.L)

@@ -13,8 +13,8 @@
 read-only `observer` identity (deploy/observe.py).
 
 A Cluster runs `tasknet up` as its own process (the launcher, which supervises every node) and talks to it
-as the CLI's live commands do (deploy/remote.py); what it returns is the run folder read as data
-(deploy/run_folder.py).  Leaving the `with` block stops a run that is still going (SIGINT: every process
+as the CLI's live commands do (deploy/cli/remote.py); what it returns is the run folder read as data
+(deploy/results/run_folder.py).  Leaving the `with` block stops a run that is still going (SIGINT: every process
 stopped, the records kept).
 """
 
@@ -140,7 +140,7 @@ class Cluster:
                  run: int = 0, seed: int | None = None, realtime: bool = False, period_ms: float | str | None = None,
                  grace_s: float | None = None, rerun: str = "none", insecure: bool = False, replace: bool = False,
                  extra: tuple[str, ...] = ()) -> None:
-        from tasknet.deploy.freezes import GRACE_S
+        from tasknet.deploy.launch.freezes import GRACE_S
 
         _path_arg("scenario", scenario)
         _choice("topology", topology, TOPOLOGIES)
@@ -220,8 +220,8 @@ class Cluster:
 
     def _started(self) -> bool:
         """run.json of this launcher (not an earlier run's, with replace=True)."""
-        from tasknet.deploy.files import FileError
-        from tasknet.deploy.run_folder import read_run_file
+        from tasknet.deploy.results.files import FileError
+        from tasknet.deploy.results.run_folder import read_run_file
 
         try:
             return (self.out / "run.json").is_file() and \
@@ -263,8 +263,8 @@ class Cluster:
 
     def wait(self, timeout: float = 3600.0) -> Result:
         """Wait for the run's end; its Result (also when it failed: see exit_code and outcome)."""
-        from tasknet.deploy.files import FileError
-        from tasknet.deploy.run_folder import read_run
+        from tasknet.deploy.results.files import FileError
+        from tasknet.deploy.results.run_folder import read_run
 
         _number("timeout", timeout)
         if self.result is not None:
@@ -294,7 +294,7 @@ class Cluster:
     # -------------------------------------------------------------- its parts
     def act(self, action: str, node: str, peer: str | None = None, **params: float) -> str:
         """A live fault, asked of the run's launcher (which knows its children; nothing is addressed by pid)."""
-        from tasknet.deploy.remote import ControlError, act
+        from tasknet.deploy.cli.remote import ControlError, act
 
         self._running()
         try:
@@ -303,7 +303,7 @@ class Cluster:
             raise ClusterError(str(exc)) from None
 
     def status(self) -> dict:
-        from tasknet.deploy.remote import ControlError, status
+        from tasknet.deploy.cli.remote import ControlError, status
 
         try:
             return status(str(self.out))
@@ -319,7 +319,7 @@ class Cluster:
 
     def pids(self) -> dict[str, int]:
         """The processes run.json names (for looking, not for signalling: the launcher acts on its children)."""
-        from tasknet.deploy.run_folder import read_run_file
+        from tasknet.deploy.results.run_folder import read_run_file
 
         return read_run_file(self.out / "run.json")["pids"]
 
@@ -387,14 +387,14 @@ def _path_arg(name: str, value: object) -> None:
 
 
 def _checked_as_up(argv: list[str]) -> int:
-    """`tasknet up`'s own checks of these arguments (deploy/cli_up.plan_up), in its words; nothing started or written.
+    """`tasknet up`'s own checks of these arguments (cli/cli_up.plan_up), in its words; nothing started or written.
     Returns the scenario's horizon."""
     from tasknet.bus.records import RecordsError
     from tasknet.bus.security import CredentialsError
-    from tasknet.deploy.cli import build_parser
-    from tasknet.deploy.cli_args import CliError
-    from tasknet.deploy.cli_up import plan_up
-    from tasknet.deploy.files import FileError, is_system_folder
+    from tasknet.deploy.cli.cli import build_parser
+    from tasknet.deploy.cli.cli_args import CliError
+    from tasknet.deploy.cli.cli_up import plan_up
+    from tasknet.deploy.results.files import FileError, is_system_folder
     from tasknet.model.system import ScenarioError
 
     try:

@@ -59,7 +59,7 @@ def observe(run: str | Path | None = None, kinds: Iterable[str] = KINDS, timeout
     from tasknet.bus.runtime import scenario_codec
     from tasknet.bus.security import Credentials
     from tasknet.bus.session import zenoh_config
-    from tasknet.deploy.remote import ControlError, find_run, launcher_alive
+    from tasknet.deploy.cli.remote import ControlError, find_run, launcher_alive
     from tasknet.model.switching import NO_SWITCH
     from tasknet.model.system import ScenarioError, load_scenario
 

@@ -10,7 +10,7 @@ break the system with:
     host     partition of an emulated host other than h1 (which holds the plant and the center), reconnected
              10-60 ticks later -- only when the run has hosts (`tasknet chaos --hosts N`)
     freeze   of any role, unannounced (SIGSTOP for 0.5-3 s of wall time, well inside the run's grace: a frozen
-             role only costs time, deploy/freezes.py)
+             role only costs time, deploy/launch/freezes.py)
     pause    of the plant or the center, timed (1-3 s of wall time: in lock-step no tick passes meanwhile)
     switch freeze  realtime only (switches given): a freeze of the plant or the center 1-10 ticks before a switch
              of the fault-free run, where a certificate resting on what the frozen role missed would move on
@@ -19,7 +19,7 @@ break the system with:
 At most a third of the sensors are down at once (killed or paused) and at most as many links cut, so the network
 keeps most of its graph; a partition comes alone (nothing else down, and nothing goes down while it lasts),
 whatever share of the sensors its host holds.  The last SETTLE ticks are fault-free: the run must recover
-there (deploy/chaos.py checks it).
+there (deploy/launch/chaos.py checks it).
 """
 
 from __future__ import annotations

@@ -2,10 +2,10 @@
 
 Each entry names a tick, an action and a node; delay also takes ms, jitter_ms and loss; freeze takes for_s
 (SIGSTOP, then SIGCONT after for_s seconds of wall time, not announced: what a GC pause or a stalled VM does --
-a frozen role is waited for up to the run's grace, deploy/freezes.py -- where a pause is a scripted outage its
+a frozen role is waited for up to the run's grace, deploy/launch/freezes.py -- where a pause is a scripted outage its
 neighbours leave out).  Link faults name two sensors (`cut`, and `delay` / `heal` with `peer`: the link from
 node to peer); host faults (`partition`, `reconnect`) name a host of `--hosts` instead of a node.  The launcher
-applies an entry once the center has reached its tick (deploy/controller.py); this module only reads and
+applies an entry once the center has reached its tick (deploy/launch/controller.py); this module only reads and
 checks them."""
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ from typing import Any
 @dataclass(frozen=True)
 class FaultKind:
     """One kind of fault, in one place: what it acts on, the fields an entry of it may carry, what it does (the
-    help of its live command, if it has one) and its colour in the figures.  deploy/controller.py applies it."""
+    help of its live command, if it has one) and its colour in the figures.  deploy/launch/controller.py applies it."""
     name: str
     on: str                             # "node" (plant, center, sensor/<i>) or "host" (an emulated host)
     does: str

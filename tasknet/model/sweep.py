@@ -98,7 +98,7 @@ def parse_vary(text: str, sc: Scenario) -> tuple[str, list[float | int]]:
     return name, out
 
 
-MAX_POINTS = 100_000   # a grid larger than this is a mistake, not an experiment (points x runs: deploy/cli_sweep.py)
+MAX_POINTS = 100_000   # a grid larger than this is a mistake, not an experiment (points x runs: cli/cli_sweep.py)
 
 
 def grid(varies: list[tuple[str, list]]) -> list[dict[str, float | int]]:

@@ -132,7 +132,7 @@ def _read_faults(rd: Reader, data: dict, n_sensors: int, horizon: int) -> tuple[
         raise ScenarioError(f"{rd.source}: {exc}") from None
 
 
-# the launcher's scenario, by the text it was parsed from: the roles it forks inherit it (deploy/forked.py)
+# the launcher's scenario, by the text it was parsed from: the roles it forks inherit it (deploy/launch/forked.py)
 _kept: tuple[str, bool, Scenario] | None = None
 
 

@@ -2,7 +2,7 @@
 
 Every error is a ScenarioError of one line naming the field path and what is wrong with it
 (`scenarios/x.toml: tasks.balls[2].radius: must be > 0, got -5`); model/system.py builds the
-Scenario with it.  Pure (numpy), but for read_text_file: the one place an input file is read (deploy/files.py).
+Scenario with it.  Pure (numpy), but for read_text_file: the one place an input file is read (deploy/results/files.py).
 """
 
 from __future__ import annotations

@@ -1,0 +1,1 @@
+"""The command line: the parser, every command, the argument checks, Ctrl-C."""

@@ -1,0 +1,1 @@
+"""Emulated hosts: a placement as data, network namespaces, relays."""

@@ -1,0 +1,1 @@
+"""Run folders as data: records, the audit, replay, compare, sweeps and figures."""
