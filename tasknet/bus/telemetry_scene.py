@@ -144,6 +144,6 @@ def blueprint(rr: Any, sc: Scenario, last_tick: int | None = None) -> Any:
             ),
             column_shares=[1, 1],
         ),
-        rrb.TimePanel(timeline="tick", play_state="following"),
+        rrb.TimePanel(timeline="tick", play_state="following", state="collapsed"),   # (the plots get the room)
         collapse_panels=True,
     )
