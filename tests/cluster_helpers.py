@@ -28,25 +28,30 @@ PAPER = ROOT / "scenarios" / "paper.toml"
 INSECURE = os.environ.get("TASKNET_TEST_INSECURE") == "1"
 
 
-def up_command(scenario: Path | str, out: Path, *extra: str) -> list[str]:
+def up_command(scenario: Path | str, out: Path, *extra: str, figures: bool = False) -> list[str]:
+    """`tasknet up` as the suite runs it: no figures unless the test looks at them (matplotlib took ~3 s of every
+    run's end), no TLS when TASKNET_TEST_INSECURE=1."""
     extra = tuple(extra) + (("--insecure",) if INSECURE and "--insecure" not in extra and "--audit" not in extra
-                            else ())
+                            else ()) + (() if figures else ("--no-figures",))
     return [sys.executable, "-m", "tasknet.deploy", "up", str(scenario), "--out", str(out), *extra]
 
 
 def cluster(scenario: Path | str, out: Path, *extra: str, **options) -> Cluster:
-    """A Cluster (deploy/api.py) as the suite runs it: without TLS when TASKNET_TEST_INSECURE=1."""
+    """A Cluster (deploy/api.py) as the suite runs it: no figures unless asked for, without TLS when
+    TASKNET_TEST_INSECURE=1."""
+    options.setdefault("figures", False)
     return Cluster(scenario, out=out, insecure=INSECURE and "--audit" not in extra, extra=tuple(extra), **options)
 
 
-def run_up(scenario: Path | str, out: Path, *extra: str, timeout: float = 300) -> subprocess.CompletedProcess:
-    return subprocess.run(up_command(scenario, out, *extra), capture_output=True, text=True, cwd=ROOT,
-                          timeout=timeout)
+def run_up(scenario: Path | str, out: Path, *extra: str, timeout: float = 300,
+           figures: bool = False) -> subprocess.CompletedProcess:
+    return subprocess.run(up_command(scenario, out, *extra, figures=figures), capture_output=True, text=True,
+                          cwd=ROOT, timeout=timeout)
 
 
-def start_up(scenario: Path | str, out: Path, *extra: str) -> subprocess.Popen:
-    return subprocess.Popen(up_command(scenario, out, *extra), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, cwd=ROOT)
+def start_up(scenario: Path | str, out: Path, *extra: str, figures: bool = False) -> subprocess.Popen:
+    return subprocess.Popen(up_command(scenario, out, *extra, figures=figures), stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, cwd=ROOT)
 
 
 def wait_for_run_file(out: Path, timeout: float = 60) -> dict:

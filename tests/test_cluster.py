@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import signal
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -28,7 +30,7 @@ pytestmark = pytest.mark.cluster
 @pytest.fixture(scope="module")
 def small_run(tmp_path_factory, small):
     out = tmp_path_factory.mktemp("small") / "run"
-    proc = run_up(SMALL, out, "--run", "2")
+    proc = run_up(SMALL, out, "--run", "2", figures=True)
     assert proc.returncode == 0, proc.stderr + proc.stdout
     return out, proc
 
@@ -193,14 +195,14 @@ def test_peer_topology_reproduces_the_engine_too(tmp_path, small):
     assert proc.returncode == 0, proc.stderr
     assert summary(out)["topology"] == "peer"
     assert_matches_engine(out, small, run=3)
+    # (the suite's runs draw no figures unless a test looks at them: --no-figures, and report draws them later)
+    assert not (out / "figures").exists() and "figures: not asked for (--no-figures)" in proc.stdout
+    redrawn = subprocess.run([sys.executable, "-m", "tasknet.deploy", "report", str(out)], capture_output=True,
+                             text=True, cwd=ROOT, timeout=120)
+    assert redrawn.returncode == 0 and (out / "figures" / "fig5b_switching.png").stat().st_size > 10_000
 
 
 def test_node_rejects_bad_arguments_in_one_line(tmp_path):
-    import subprocess
-    import sys
-
-    from cluster_helpers import ROOT
-
     proc = subprocess.run([sys.executable, "-m", "tasknet.deploy", "node", "sensor", str(SMALL), "--id", "9"],
                           capture_output=True, text=True, cwd=ROOT, timeout=60)
     assert proc.returncode == 2

@@ -64,7 +64,7 @@ def paper_faults(tmp_path_factory, paper_1300):
     """One run of the paper scenario with scripted faults (pause/resume sensor 9, kill sensor 12 at tick 300
     and restart it at 600, delay and heal sensor 20), and `tasknet status` while sensor 12 is dead."""
     out = tmp_path_factory.mktemp("paper-faults") / "run"
-    proc = start_up(paper_1300, out, "--no-rerun", "--faults", str(PAPER_FAULTS))
+    proc = start_up(paper_1300, out, "--no-rerun", "--faults", str(PAPER_FAULTS), figures=True)
     try:
         wait_for_run_file(out)
         wait_for_tick(out, 350, timeout=300)   # sensor 12 died at 300 and restarts at 600

@@ -131,15 +131,16 @@ class Cluster:
     """`tasknet up SCENARIO` as an object with one life: started once, then running, then ended.  Keyword arguments
     are its options: topology, hosts (a number or a hosts file), faults (a faults file), bound, run, seed, realtime
     with period_ms, grace_s, rerun ("none", "save", "viewer", "web"), out (default runs/<run id>; a folder holding
-    a run already is refused unless replace=True), insecure; `extra` any other `tasknet up` arguments.  Every
-    argument is checked here, as `tasknet up` checks it (ClusterError, one line), before anything is started or
-    written; a Cluster left running when the program ends (an exception, Ctrl-C, garbage collection) is stopped."""
+    a run already is refused unless replace=True), insecure, figures (False: records and summary only); `extra`
+    any other `tasknet up` arguments.  Every argument is checked here, as `tasknet up` checks it (ClusterError, one
+    line), before anything is started or written; a Cluster left running when the program ends (an exception,
+    Ctrl-C, garbage collection) is stopped."""
 
     def __init__(self, scenario: str | Path, *, out: str | Path | None = None, topology: str = "router",
                  hosts: int | str | Path | None = None, faults: str | Path | None = None, bound: str | None = None,
                  run: int = 0, seed: int | None = None, realtime: bool = False, period_ms: float | str | None = None,
                  grace_s: float | None = None, rerun: str = "none", insecure: bool = False, replace: bool = False,
-                 extra: tuple[str, ...] = ()) -> None:
+                 figures: bool = True, extra: tuple[str, ...] = ()) -> None:
         from tasknet.deploy.launch.freezes import GRACE_S
 
         _path_arg("scenario", scenario)
@@ -147,7 +148,7 @@ class Cluster:
         _choice("rerun", rerun, RERUN)
         if bound is not None:
             _choice("bound", bound, BOUNDS)
-        for name, flag in (("realtime", realtime), ("insecure", insecure), ("replace", replace)):
+        for name, flag in (("realtime", realtime), ("insecure", insecure), ("replace", replace), ("figures", figures)):
             _boolean(name, flag)
         _integer("run", run, 0)
         if seed is not None:
@@ -178,6 +179,7 @@ class Cluster:
         argv += ["--grace", repr(float(grace_s))] if grace_s is not None else []
         argv += {"none": ["--no-rerun"], "save": [], "viewer": ["--viewer"], "web": ["--web"]}[rerun]
         argv += ["--insecure"] if insecure else []
+        argv += [] if figures else ["--no-figures"]
         argv += list(extra)
         self.horizon = _checked_as_up(argv)   # (the CLI's own checks, its words: nothing started or written)
         self.grace_s = GRACE_S if grace_s is None else float(grace_s)
@@ -420,12 +422,18 @@ def _lifeline() -> Callable[[], None] | None:
 
 def _stop_process(proc: subprocess.Popen) -> None:
     """A launcher still running when its Cluster is forgotten or the program ends: SIGINT (every process stopped,
-    the records kept), SIGKILL if it has not ended within STOP_GRACE_S."""
+    the records kept), SIGKILL if it has not ended within STOP_GRACE_S.  SIGINT is sent again each second: one
+    that lands between the launcher's fork and its exec is taken by the copy of this program's handler and lost
+    with it (a start given up after 50 ms then ran until the SIGKILL, 60 s)."""
     if proc.poll() is not None:
         return
-    proc.send_signal(signal.SIGINT)
-    try:
-        proc.communicate(timeout=STOP_GRACE_S)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        proc.communicate()
+    deadline = time.monotonic() + STOP_GRACE_S
+    while time.monotonic() < deadline:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.communicate(timeout=min(1.0, max(deadline - time.monotonic(), 0.01)))
+            return
+        except subprocess.TimeoutExpired:
+            continue
+    proc.kill()
+    proc.communicate()

@@ -175,6 +175,8 @@ def build_parser() -> argparse.ArgumentParser:
     view.add_argument("--web", action="store_true", help="serve the Rerun web viewer and print its URL")
     view.add_argument("--rerun-url", help="stream to an existing Rerun server at this gRPC URL")
     view.add_argument("--no-rerun", action="store_true", help="no telemetry")
+    p.add_argument("--no-figures", action="store_true",
+                   help="records and summary only (`tasknet report RUN` draws the figures later)")
     p.add_argument("--sensor-telemetry", choices=("relay", "direct"), default="relay",
                    help="relay (default): each sensor's rows reach the recording over the bus, through the "
                         "launcher's stream; direct: every sensor streams to Rerun itself (slower, README)")
@@ -208,6 +210,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--realtime", action="store_true", help="on the wall clock (default: lock-step); freezes of the "
                                                            "plant and the center just before switches are drawn too")
     p.add_argument("--period", type=float, help="realtime tick period in ms (default 100)")
+    p.add_argument("--no-figures", action="store_true",
+                   help="records and summary only (`tasknet report RUN` draws the figures later)")
     p.set_defaults(func=cmd_chaos)
     return parser
 

@@ -50,7 +50,7 @@ def cmd_chaos(args: argparse.Namespace) -> int:
         raise CliError(f"--period: must be in (0, 60000] ms, got {period:g}")
     out = _out_dir(args.out, "", replaces=RUN_MARKS) if args.out else None
     return run_chaos(sc, args.seed, args.rate, out, StopFlag(), hosts, args.json, args.bound,
-                     None if period is None else period / 1000)
+                     None if period is None else period / 1000, figures=not args.no_figures)
 
 
 def cmd_node(args: argparse.Namespace) -> int:
@@ -147,7 +147,7 @@ def cmd_up(args: argparse.Namespace) -> int:
                    seed=sc.seed if args.seed is None else args.seed, bound=args.bound or sc.bound_kind,
                    period_ms=period, faults=tuple(f.describe() + f" at tick {f.tick}" for f in faults),
                    secure=not args.insecure, audit=args.audit, tls=opts.uses_tls,
-                   hosts=len(hosts.names) if hosts else 0)
+                   hosts=len(hosts.names) if hosts else 0, figures=not args.no_figures)
     end = RunEnd(outcome.code, outcome.message, time.perf_counter() - started, outcome.startup_s, outcome.lost,
                  outcome.restarted, cluster.exit_codes(), recorder_dropped)
     return finish_run(sc, out, info, end)

@@ -49,7 +49,8 @@ class Check:
 
 
 def run_chaos(sc: Scenario, seed: int, faults_per_100: float, out: Path | None, stop, hosts=None,
-              as_json: bool = False, bound: str | None = None, period_s: float | None = None) -> int:
+              as_json: bool = False, bound: str | None = None, period_s: float | None = None,
+              figures: bool = True) -> int:
     """Draw the schedule, run it, check the invariants; 0 when every one held.  hosts: --hosts N's placement;
     as_json: one JSON document on stdout (the run's own summary goes to stderr); period_s: realtime."""
     placed = {h: hosts.nodes_on(h) for h in hosts.names} if hosts else None
@@ -85,7 +86,7 @@ def run_chaos(sc: Scenario, seed: int, faults_per_100: float, out: Path | None, 
         info = RunInfo(run_id=run_id, topology=opts.topology, run=0, seed=sc.seed, bound=bound or sc.bound_kind,
                        period_ms=None if period_s is None else 1000 * period_s,
                        faults=tuple(f.describe() + f" at tick {f.tick}" for f in faults),
-                       hosts=len(hosts.names) if hosts else 0)
+                       hosts=len(hosts.names) if hosts else 0, figures=figures)
         end = RunEnd(outcome.code, outcome.message, time.perf_counter() - started, outcome.startup_s,
                      outcome.lost, outcome.restarted, cluster.exit_codes(), dropped)
         finish_run(sc, out, info, end)

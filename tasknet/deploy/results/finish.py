@@ -14,7 +14,6 @@ from pathlib import Path
 from tasknet.deploy.launch.audit import denials, describe
 from tasknet.deploy.launch.keepup import keep_up
 from tasknet.deploy.results.certify import certify
-from tasknet.deploy.results.figures import draw_all
 from tasknet.deploy.results.merge import counters, merge_cluster, read_events, steady_ticks_per_s
 from tasknet.deploy.results.records import read_run, write_run
 from tasknet.model.certificate import describe as describe_certificate
@@ -55,6 +54,7 @@ class RunInfo:
     audit: bool = False      # every access-control decision logged: the summary counts the denials
     tls: bool = False        # the links are mutual TLS (peer and graph always; router with --tls)
     hosts: int = 0           # emulated hosts (--hosts): their routers link by mutual TLS
+    figures: bool = True     # False: --no-figures (records and summary only)
 
     @property
     def security(self) -> str:
@@ -153,12 +153,16 @@ def finish_run(sc: Scenario, out: Path, info: RunInfo, end: RunEnd) -> int:
              "exit_codes": end.exit_codes, "events": events,
              "recording": str(out / "recording.rrd") if (out / "recording.rrd").exists() else None}
     summary = write_run(res, out, "cluster", extra, {**merged["columns"], **certificate_columns})
-    if code != EXIT_FAILED:
+    drawn = code != EXIT_FAILED and info.figures
+    if drawn:   # (matplotlib is imported here only: a launcher's start does not wait for it)
+        from tasknet.deploy.results.figures import draw_all
+
         _, trace = read_run(out)
         draw_all(sc, trace, summary, out / "figures")
     _print_summary(sc, out, summary, res.ticks, end, keep, messages)
-    if code == EXIT_FAILED:   # (matplotlib took 2-3 s of a failed run's exit, which must come within seconds)
-        print(f"  figures: not drawn for a failed run; `tasknet report {out}` draws them from its records")
+    if not drawn:   # (matplotlib took 2-3 s of a failed run's exit, which must come within seconds)
+        why = "not asked for (--no-figures)" if code != EXIT_FAILED else "not drawn for a failed run"
+        print(f"  figures: {why}; `tasknet report {out}` draws them from its records")
     print(f"  security: {info.security}" + (f"; {describe(summary['denied'])}" if info.audit else ""))
     if code != 0:
         print(f"tasknet: error: {reason}", file=sys.stderr)
