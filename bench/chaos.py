@@ -45,7 +45,7 @@ def one(scenario: Path, seed: int, out: Path, hosts: int | None = None, rate: fl
     """One chaos run: its invariants, faults by kind, wall time (realtime with --bound tight if period_ms)."""
     started = time.perf_counter()
     argv = [sys.executable, "-m", "tasknet.deploy", "chaos", str(scenario), "--seed", str(seed),
-            "--faults-per-100-ticks", str(rate), "--out", str(out), "--json"]
+            "--faults-per-100-ticks", str(rate), "--out", str(out), "--json", "--no-figures"]
     argv += ["--hosts", str(hosts)] if hosts else []
     argv += ["--realtime", "--period", str(period_ms), "--bound", "tight"] if period_ms else []
     done = subprocess.run(argv, capture_output=True, text=True, cwd=ROOT, timeout=1800)

@@ -91,7 +91,7 @@ def test_chaos_on_the_small_scenario_keeps_every_invariant(tmp_path, seed, hosts
     certificate held (no unsafe switch, the bound sound for the run's network never violated), and s(t)'s error
     is back within 10x of the fault-free run's."""
     argv = [sys.executable, "-m", "tasknet.deploy", "chaos", str(_long_small(tmp_path)), "--seed", str(seed),
-            "--faults-per-100-ticks", "2", "--out", str(tmp_path / "run"), "--json"]
+            "--faults-per-100-ticks", "2", "--out", str(tmp_path / "run"), "--json", "--no-figures"]
     done = subprocess.run(argv + (["--hosts", str(hosts)] if hosts else []), capture_output=True, text=True,
                           cwd=ROOT, timeout=600)
     assert "Traceback" not in done.stderr, done.stderr[-3000:]

@@ -14,13 +14,14 @@ from cluster_helpers import (
     assert_matches_engine,
     pid_alive,
     run_up,
+    short_paper,
     start_up,
     stop,
     summary,
     wait_for_run_file,
     wait_for_tick,
 )
-from conftest import PAPER, ROOT, SMALL
+from conftest import ROOT, SMALL
 from tasknet.bus.records import read_records
 from tasknet.model.system import load_scenario
 
@@ -100,14 +101,17 @@ def test_recording_holds_the_entities_and_every_row(small_run, small):
     assert rows["/world/x"] == ticks and rows["/world/xhat_s"] == ticks and rows["/plots/bound/f"] == ticks
 
 
-def test_paper_scenario_cluster_equals_engine(tmp_path, paper):
+def test_paper_scenario_cluster_equals_engine(tmp_path):
     # with the sound bound: fault-free it is the nominal tight bound, to rounding, and switches by event as it does
+    # (the paper's graph, sensors and first two stages; the last stage 300 ticks, not 1000: its switch by event
+    # comes at 1325 instead of 2025)
+    path = short_paper(tmp_path, (900, 200, 300))
     out = tmp_path / "paper"
-    proc = run_up(PAPER, out, "--no-rerun", "--bound", "tight", timeout=600)
+    proc = run_up(path, out, "--no-rerun", "--bound", "tight", timeout=600)
     assert proc.returncode == 0, proc.stderr
-    ref = assert_matches_engine(out, paper, run=0, bound="tight")
+    ref = assert_matches_engine(out, load_scenario(path), run=0, bound="tight")
     s = summary(out)
-    assert [(w["t"], w["cause"]) for w in s["switches"]] == [(836, "event"), (1031, "event"), (2025, "event")]
+    assert [(w["t"], w["cause"]) for w in s["switches"]] == [(836, "event"), (1031, "event"), (1325, "event")]
     import pyarrow.parquet as pq
 
     chi = np.array(pq.read_table(out / "trace.parquet").column("chi").to_pylist())
