@@ -12,16 +12,18 @@ from typing import TYPE_CHECKING
 if TYPE_CHECKING:   # (what a type checker sees; at run time they are imported when first asked for)
     from tasknet.deploy.api import Cluster, Result
     from tasknet.deploy.observe import Observation, observe
+    from tasknet.model.faults import Fault
 
-_API = {"Cluster": "api", "Result": "api", "observe": "observe", "Observation": "observe"}   # name -> deploy/ module
-__all__ = ["Cluster", "Observation", "Result", "observe"]
+_API = {"Cluster": "deploy.api", "Result": "deploy.api", "observe": "deploy.observe",
+        "Observation": "deploy.observe", "Fault": "model.faults"}   # name -> its module
+__all__ = ["Cluster", "Fault", "Observation", "Result", "observe"]
 
 
 def __getattr__(name: str):
-    """`from tasknet import Cluster`: the Python API (deploy/api.py, deploy/observe.py), imported when first asked
-    for."""
+    """`from tasknet import Cluster`: the Python API (deploy/api.py, deploy/observe.py, model/faults.Fault),
+    imported when first asked for."""
     if name in _API:
         import importlib
 
-        return getattr(importlib.import_module(f"tasknet.deploy.{_API[name]}"), name)
+        return getattr(importlib.import_module(f"tasknet.{_API[name]}"), name)
     raise AttributeError(f"module 'tasknet' has no attribute {name!r}")

@@ -8,7 +8,7 @@ import time
 import pytest
 
 from cluster_helpers import INSECURE, long_small, pid_alive
-from tasknet import Cluster
+from tasknet import Cluster, Fault
 from tasknet.deploy.api import ClusterError
 
 pytestmark = pytest.mark.cluster
@@ -18,7 +18,7 @@ def test_a_cluster_object_runs_breaks_and_reads_a_run(tmp_path):
     with Cluster(long_small(tmp_path, 400), out=tmp_path / "run", insecure=INSECURE) as net:
         assert net.until(tick=100) >= 100
         assert net.sensor(3).pause().startswith("paused sensor/3")
-        assert net.link(1, 2).cut().startswith("cut the link sensor/1 - sensor/2")
+        assert net.apply(Fault(100, "cut", "sensor/1", peer="sensor/2")).startswith("cut the link sensor/1 - sensor/2")
         assert net.status()["nodes"]["sensor/3"]["state"] == "paused"
         net.until(tick=250)
         assert net.sensor(3).resume().startswith("resumed sensor/3")

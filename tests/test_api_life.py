@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 
 from cluster_helpers import INSECURE, ROOT, SMALL, long_small, pid_alive
-from tasknet import Cluster
+from tasknet import Cluster, Fault
 from tasknet.deploy.api import ClusterError
 from tasknet.deploy.observe import ObserveError
 
@@ -59,6 +59,9 @@ def _gone(text: str, within_s: float = 30.0) -> bool:
     ({"seed": 2.5}, "seed: must be an integer >= 0, got 2.5"),
     ({"hosts": 0}, "--hosts"),
     ({"faults": "/nonexistent/faults.toml"}, "/nonexistent/faults.toml"),
+    ({"faults": [{"tick": 5, "action": "kill"}]}, "faults: must be a faults file or a sequence of tasknet.Fault"),
+    ({"faults": [Fault(5, "cut", "sensor/1", peer="sensor/3")]}, "is no link"),
+    ({"faults": [Fault(10**6, "kill", "sensor/1")]}, "faults: faults[0].tick: must be an integer in 0..144"),
     ({"extra": "--audit"}, "extra: must be a tuple of strings"),
 ])
 def test_every_argument_is_checked_before_anything_starts(tmp_path, kwargs, says):

@@ -39,13 +39,12 @@ from tasknet.model.system import scenario_from_dict
 
 
 def _cluster_equals_engine(tmp_path, sc, scenario, faults: list[Fault], bound: str = "theorem") -> tuple:
-    """A lock-step cluster run of `scenario` with these faults scripted: complete, and the engine's run 0 with the
-    same faults to 1e-9 (x, every sensor's estimate, xhat_s, u, the switches); (the engine's run, the summary)."""
-    path = tmp_path / "faults.toml"
-    path.write_text(faults_toml(faults))
-    assert parse_faults(tomllib.loads(path.read_text())["faults"], sc.n_sensors, sc.horizon) == tuple(faults)
+    """A lock-step cluster run of `scenario` with these faults scripted, given to the API as objects: complete, and
+    the engine's run 0 with the same faults to 1e-9 (x, every sensor's estimate, xhat_s, u, the switches); (the
+    engine's run, the summary)."""
+    assert parse_faults(tomllib.loads(faults_toml(faults))["faults"], sc.n_sensors, sc.horizon) == tuple(faults)
     out = tmp_path / "run"
-    done = cluster(scenario, out, "--bound", bound, faults=path).start().wait(600)
+    done = cluster(scenario, out, "--bound", bound, faults=faults).start().wait(600)
     assert done.exit_code == 0 and done.outcome == "complete", done.stderr
     ref = assert_matches_engine(out, sc, 0, faults=LinkFaults(sc, faults), bound=bound)
     assert np.nanmax(np.abs(ref.xhat_first - simulate(sc, runs=1).xhat_first[: ref.ticks])) > 1e-6   # they acted

@@ -9,6 +9,15 @@
         result = net.wait()
     print(result.outcome, result.summary["certificate"]["unsafe_switches"], result.trace.num_rows)
 
+Faults given as objects when the Cluster is made land at their ticks exactly, as a faults file's do (the run
+plan's scripted faults: a lock-step run equals the engine given the same faults); live ones, `net.apply(fault)`
+or the parts' methods, act when the launcher gets them, at or after their tick:
+
+    from tasknet import Cluster, Fault
+
+    faults = [Fault(300, "pause", "sensor/3"), Fault(500, "resume", "sensor/3")]
+    result = Cluster("paper", faults=faults).start().wait()
+
 `net.observe()` (or `tasknet.observe(run)` from another process) reads a running cluster live with the run's
 read-only `observer` identity (deploy/observe.py).
 
@@ -29,7 +38,7 @@ import sys
 import threading
 import time
 import weakref
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -38,6 +47,7 @@ from tasknet.bus.records import count_rows
 
 if TYPE_CHECKING:
     from tasknet.deploy.observe import Observation
+    from tasknet.model.faults import Fault
 
 START_TIMEOUT_S = 120.0
 
@@ -129,7 +139,8 @@ class Host:
 
 class Cluster:
     """`tasknet up SCENARIO` as an object with one life: started once, then running, then ended.  Keyword arguments
-    are its options: topology, hosts (a number or a hosts file), faults (a faults file), bound, run, seed, realtime
+    are its options: topology, hosts (a number or a hosts file), faults (a faults file, or a sequence of
+    model/faults.Fault: scripted, exact to the tick), bound, run, seed, realtime
     with period_ms, grace_s, rerun ("none", "save", "viewer", "web"), out (default runs/<run id>; a folder holding
     a run already is refused unless replace=True), insecure, figures (False: records and summary only); `extra`
     any other `tasknet up` arguments.  Every argument is checked here, as `tasknet up` checks it (ClusterError, one
@@ -137,7 +148,8 @@ class Cluster:
     Ctrl-C, garbage collection) is stopped."""
 
     def __init__(self, scenario: str | Path, *, out: str | Path | None = None, topology: str = "router",
-                 hosts: int | str | Path | None = None, faults: str | Path | None = None, bound: str | None = None,
+                 hosts: int | str | Path | None = None, faults: str | Path | Sequence[Fault] | None = None,
+                 bound: str | None = None,
                  run: int = 0, seed: int | None = None, realtime: bool = False, period_ms: float | str | None = None,
                  grace_s: float | None = None, rerun: str = "none", insecure: bool = False, replace: bool = False,
                  figures: bool = True, extra: tuple[str, ...] = ()) -> None:
@@ -155,6 +167,9 @@ class Cluster:
             _integer("seed", seed, 0)
         if hosts is not None and not (isinstance(hosts, int) and not isinstance(hosts, bool)):
             _path_arg("hosts", hosts)
+        objects = None
+        if faults is not None and not isinstance(faults, (str, Path)):
+            faults = objects = self._faults_file(faults)
         if faults is not None:
             _path_arg("faults", faults)
         if period_ms is not None and period_ms != "auto":
@@ -181,13 +196,32 @@ class Cluster:
         argv += ["--insecure"] if insecure else []
         argv += [] if figures else ["--no-figures"]
         argv += list(extra)
-        self.horizon = _checked_as_up(argv)   # (the CLI's own checks, its words: nothing started or written)
+        try:
+            self.horizon = _checked_as_up(argv)   # (the CLI's own checks, its words: nothing started or written)
+        except ClusterError as exc:   # (fault objects are named as such, not by the file they were written to)
+            raise ClusterError(str(exc).replace(f"{objects}: ", "faults: ")) from None if objects else exc
         self.grace_s = GRACE_S if grace_s is None else float(grace_s)
         self.argv = [sys.executable, "-m", "tasknet.deploy", "up", *argv]
         self.proc: subprocess.Popen | None = None
         self.result: Result | None = None
         self.state = "new"   # -> "running" -> "ended" (one life)
         self._finalizer: weakref.finalize | None = None
+
+    def _faults_file(self, faults: object) -> Path:
+        """Fault objects as the faults file `tasknet up` reads (checked there, in its words), kept in a folder of
+        this Cluster's own until it is gone."""
+        import shutil
+        import tempfile
+
+        from tasknet.model.faults import Fault, faults_toml
+
+        if not isinstance(faults, (list, tuple)) or not all(isinstance(f, Fault) for f in faults):
+            raise ClusterError(f"faults: must be a faults file or a sequence of tasknet.Fault, got {faults!r}"[:200])
+        folder = Path(tempfile.mkdtemp(prefix="tasknet-faults-"))
+        weakref.finalize(self, shutil.rmtree, folder, True)
+        path = folder / "faults.toml"
+        path.write_text(faults_toml(faults))
+        return path
 
     # -------------------------------------------------------------- the run
     def start(self, timeout: float = START_TIMEOUT_S) -> Cluster:
@@ -294,6 +328,23 @@ class Cluster:
         return self.wait(timeout)
 
     # -------------------------------------------------------------- its parts
+    def apply(self, fault: Fault) -> str:
+        """A fault object applied live: once the run has reached its tick (`until`), asked of the launcher, so it
+        lands at or after that tick (a fault given to the Cluster when it is made lands exactly)."""
+        from tasknet.model.faults import Fault
+
+        if not isinstance(fault, Fault):
+            raise ClusterError(f"fault: must be a tasknet.Fault, got {fault!r}"[:200])
+        if fault.action == "pause" and fault.for_s:
+            raise ClusterError("fault: a pause for_s seconds is scripted only: give it to the Cluster when it is made, "
+                               "or pause() and resume() live")
+        self.until(fault.tick)
+        if fault.host:
+            return self.act(fault.action, fault.host)
+        params = {"delay": {"ms": fault.ms, "jitter_ms": fault.jitter_ms, "loss": fault.loss},
+                  "freeze": {"for_s": fault.for_s}}.get(fault.action, {})
+        return self.act(fault.action, fault.node, fault.peer or None, **params)
+
     def act(self, action: str, node: str, peer: str | None = None, **params: float) -> str:
         """A live fault, asked of the run's launcher (which knows its children; nothing is addressed by pid)."""
         from tasknet.deploy.cli.remote import ControlError, act
