@@ -30,30 +30,34 @@ stopped, the records kept).
 from __future__ import annotations
 
 import itertools
-import math
 import os
 import signal
 import subprocess
 import sys
-import threading
 import time
 import weakref
-from collections.abc import Callable, Iterable, Iterator, Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from tasknet.bus.records import count_rows
+from tasknet.deploy.api_checks import (
+    ClusterError,
+    check_bool,
+    check_choice,
+    check_int,
+    check_number,
+    check_path,
+    checked_as_up,
+)
+from tasknet.deploy.api_launcher import launcher_lifeline, stop_launcher
 
 if TYPE_CHECKING:
     from tasknet.deploy.observe import Observation
     from tasknet.model.faults import Fault
 
 START_TIMEOUT_S = 120.0
-
-
-class ClusterError(RuntimeError):
-    """The cluster could not start, or did not get where it was asked to within its timeout."""
 
 
 @dataclass
@@ -98,7 +102,7 @@ class Node:
     def freeze(self, seconds: float) -> float:
         """Stopped from outside, unannounced (what a GC pause does), for `seconds` -- at most the run's grace, past
         which it is lost -- by the run's launcher, which continues it then; this call returns when it has."""
-        _number("seconds", seconds)
+        check_number("seconds", seconds)
         if seconds > self.cluster.grace_s:
             raise ClusterError(f"seconds: a freeze longer than the run's grace ({self.cluster.grace_s:g} s) loses "
                                f"{self.name}; got {seconds:g}")
@@ -155,31 +159,31 @@ class Cluster:
                  figures: bool = True, extra: tuple[str, ...] = ()) -> None:
         from tasknet.deploy.launch.freezes import GRACE_S
 
-        _path_arg("scenario", scenario)
-        _choice("topology", topology, TOPOLOGIES)
-        _choice("rerun", rerun, RERUN)
+        check_path("scenario", scenario)
+        check_choice("topology", topology, TOPOLOGIES)
+        check_choice("rerun", rerun, RERUN)
         if bound is not None:
-            _choice("bound", bound, BOUNDS)
+            check_choice("bound", bound, BOUNDS)
         for name, flag in (("realtime", realtime), ("insecure", insecure), ("replace", replace), ("figures", figures)):
-            _boolean(name, flag)
-        _integer("run", run, 0)
+            check_bool(name, flag)
+        check_int("run", run, 0)
         if seed is not None:
-            _integer("seed", seed, 0)
+            check_int("seed", seed, 0)
         if hosts is not None and not (isinstance(hosts, int) and not isinstance(hosts, bool)):
-            _path_arg("hosts", hosts)
+            check_path("hosts", hosts)
         objects = None
         if faults is not None and not isinstance(faults, (str, Path)):
             faults = objects = self._faults_file(faults)
         if faults is not None:
-            _path_arg("faults", faults)
+            check_path("faults", faults)
         if period_ms is not None and period_ms != "auto":
-            _number("period_ms", period_ms)
+            check_number("period_ms", period_ms)
         if grace_s is not None:
-            _number("grace_s", grace_s)
+            check_number("grace_s", grace_s)
         if not isinstance(extra, (tuple, list)) or not all(isinstance(a, str) for a in extra):
             raise ClusterError(f"extra: must be a tuple of strings (tasknet up arguments), got {extra!r}")
         if out is not None:
-            _path_arg("out", out)
+            check_path("out", out)
         self.scenario = str(scenario)
         self.out = Path(out) if out is not None else \
             Path("runs") / f"api-{time.strftime('%Y%m%d-%H%M%S')}-{os.getpid()}-{next(_SERIAL)}"
@@ -197,7 +201,7 @@ class Cluster:
         argv += [] if figures else ["--no-figures"]
         argv += list(extra)
         try:
-            self.horizon = _checked_as_up(argv)   # (the CLI's own checks, its words: nothing started or written)
+            self.horizon = checked_as_up(argv)   # (the CLI's own checks, its words: nothing started or written)
         except ClusterError as exc:   # (fault objects are named as such, not by the file they were written to)
             raise ClusterError(str(exc).replace(f"{objects}: ", "faults: ")) from None if objects else exc
         self.grace_s = GRACE_S if grace_s is None else float(grace_s)
@@ -227,7 +231,7 @@ class Cluster:
     def start(self, timeout: float = START_TIMEOUT_S) -> Cluster:
         """Start the launcher and wait until it has written run.json (its nodes are starting).  Once only; if it
         fails, everything it started is stopped."""
-        _number("timeout", timeout)
+        check_number("timeout", timeout)
         if self.state != "new":
             raise ClusterError(f"this Cluster was started already ({self.state}): a Cluster runs once; make a new "
                                "one for another run")
@@ -236,8 +240,8 @@ class Cluster:
                                "into it again")
         self.state = "running"
         self.proc = subprocess.Popen(self.argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                                     preexec_fn=_lifeline())
-        self._finalizer = weakref.finalize(self, _stop_process, self.proc)
+                                     preexec_fn=launcher_lifeline())
+        self._finalizer = weakref.finalize(self, stop_launcher, self.proc)
         deadline = time.monotonic() + timeout
         try:
             while not self._started():
@@ -249,7 +253,7 @@ class Cluster:
                     raise ClusterError(f"no run.json in {self.out} after {timeout:g} s")
                 time.sleep(0.05)
         except BaseException:
-            _stop_process(self.proc)
+            stop_launcher(self.proc)
             self.state = "ended"
             raise
         return self
@@ -283,8 +287,8 @@ class Cluster:
     def until(self, tick: int, timeout: float = 600.0) -> int:
         """Wait until the center has recorded `tick` (its records flush every 100 ticks or 1 s, so the run may be
         up to a second further on); returns the tick recorded."""
-        _integer("tick", tick, 0)
-        _number("timeout", timeout)
+        check_int("tick", tick, 0)
+        check_number("timeout", timeout)
         if tick > self.horizon:
             raise ClusterError(f"tick: the run ends by tick {self.horizon}, got {tick}")
         self._running()
@@ -302,7 +306,7 @@ class Cluster:
         from tasknet.deploy.results.files import FileError
         from tasknet.deploy.results.run_folder import read_run
 
-        _number("timeout", timeout)
+        check_number("timeout", timeout)
         if self.result is not None:
             return self.result
         if self.proc is None:
@@ -322,7 +326,7 @@ class Cluster:
 
     def stop(self, timeout: float = 60.0) -> Result:
         """Ctrl-C: every process stopped, the records kept and merged."""
-        _number("timeout", timeout)
+        check_number("timeout", timeout)
         if self.proc is not None and self.proc.poll() is None:
             self.proc.send_signal(signal.SIGINT)
         return self.wait(timeout)
@@ -383,7 +387,7 @@ class Cluster:
         return Node(self, name)
 
     def sensor(self, i: int) -> Node:
-        _integer("sensor", i, 1)
+        check_int("sensor", i, 1)
         return Node(self, f"sensor/{i}")
 
     @property
@@ -395,8 +399,8 @@ class Cluster:
         return Node(self, "center")
 
     def link(self, a: int, b: int) -> Link:
-        _integer("a", a, 1)
-        _integer("b", b, 1)
+        check_int("a", a, 1)
+        check_int("b", b, 1)
         return Link(self, a, b)
 
     def host(self, name: str) -> Host:
@@ -409,82 +413,3 @@ TOPOLOGIES = ("router", "peer", "graph")
 RERUN = ("none", "save", "viewer", "web")
 BOUNDS = ("theorem", "nominal", "tight")
 _SERIAL = itertools.count(1)
-STOP_GRACE_S = 60.0   # a Cluster left running when its program ends: SIGINT, then SIGKILL after this long
-PR_SET_PDEATHSIG = 1
-
-
-def _boolean(name: str, value: object) -> None:
-    if not isinstance(value, bool):
-        raise ClusterError(f"{name}: must be True or False, got {value!r}")
-
-
-def _choice(name: str, value: object, choices: tuple[str, ...]) -> None:
-    if value not in choices or not isinstance(value, str):
-        raise ClusterError(f"{name}: must be one of {', '.join(choices)}, got {value!r}")
-
-
-def _integer(name: str, value: object, low: int) -> None:
-    if isinstance(value, bool) or not isinstance(value, int) or value < low:
-        raise ClusterError(f"{name}: must be an integer >= {low}, got {value!r}")
-
-
-def _number(name: str, value: object) -> None:
-    """A finite positive number (the range itself is `tasknet up`'s to check, in its words)."""
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
-        raise ClusterError(f"{name}: must be a finite number > 0, got {value!r}")
-
-
-def _path_arg(name: str, value: object) -> None:
-    if not isinstance(value, (str, Path)) or not str(value).strip():
-        raise ClusterError(f"{name}: must be a path (or a name), not {value!r}")
-
-
-def _checked_as_up(argv: list[str]) -> int:
-    """`tasknet up`'s own checks of these arguments (cli/cli_up.plan_up), in its words; nothing started or written.
-    Returns the scenario's horizon."""
-    from tasknet.bus.records import RecordsError
-    from tasknet.bus.security import CredentialsError
-    from tasknet.deploy.cli.cli import build_parser
-    from tasknet.deploy.cli.cli_args import CliError
-    from tasknet.deploy.cli.cli_up import plan_up
-    from tasknet.deploy.results.files import FileError, is_system_folder
-    from tasknet.model.system import ScenarioError
-
-    try:
-        args = build_parser().parse_args(["up", *argv])
-        if is_system_folder(Path(args.out)):
-            raise CliError(f"out: {args.out} is a system folder; write runs to a folder of your own")
-        return int(plan_up(args).sc.horizon)
-    except (CliError, ScenarioError, FileError, RecordsError, CredentialsError) as exc:
-        raise ClusterError(str(exc)) from None
-
-
-def _lifeline() -> Callable[[], None] | None:
-    """For the launcher, between fork and exec: SIGTERM when this program dies (it stops the run, keeping the
-    records), even by SIGKILL -- Linux's PR_SET_PDEATHSIG, which follows the thread that starts the launcher, so
-    only from the main thread (a Cluster started in another thread relies on its finalizer)."""
-    if not sys.platform.startswith("linux") or threading.current_thread() is not threading.main_thread():
-        return None
-    import ctypes
-
-    prctl = ctypes.CDLL(None, use_errno=True).prctl   # (looked up before the fork: the child only calls it)
-    return lambda: prctl(PR_SET_PDEATHSIG, int(signal.SIGTERM), 0, 0, 0)
-
-
-def _stop_process(proc: subprocess.Popen) -> None:
-    """A launcher still running when its Cluster is forgotten or the program ends: SIGINT (every process stopped,
-    the records kept), SIGKILL if it has not ended within STOP_GRACE_S.  SIGINT is sent again each second: one
-    that lands between the launcher's fork and its exec is taken by the copy of this program's handler and lost
-    with it (a start given up after 50 ms then ran until the SIGKILL, 60 s)."""
-    if proc.poll() is not None:
-        return
-    deadline = time.monotonic() + STOP_GRACE_S
-    while time.monotonic() < deadline:
-        proc.send_signal(signal.SIGINT)
-        try:
-            proc.communicate(timeout=min(1.0, max(deadline - time.monotonic(), 0.01)))
-            return
-        except subprocess.TimeoutExpired:
-            continue
-    proc.kill()
-    proc.communicate()
