@@ -158,8 +158,9 @@ def build(where: Path | None = None, jobs: int = 2, modules: tuple[str, ...] = H
             if built.get(name, {}).get("sha256") != digest or not (where / built[name]["file"]).is_file()}
     if todo:
         with tempfile.TemporaryDirectory() as tmp:
-            # (-g0: the interpreter's -g dropped, the same -O3 code: 32 modules in 131 s, not 184, on 2 cores)
-            exts = [Extension("tasknet." + name, [str(source_of(name))], extra_compile_args=["-g0"])
+            # (-g0 -O1 after the interpreter's -g -O3: 32 modules in 68 s, not 184, on 2 cores; a tick as fast,
+            # bench/ab.sh against -O3 over 6 rounds: geometric mean 1.02, 57.4 against 58.5 ms CPU a tick)
+            exts = [Extension("tasknet." + name, [str(source_of(name))], extra_compile_args=["-g0", "-O1"])
                     for name in todo]
             exts = cythonize(exts, build_dir=tmp, quiet=True, nthreads=jobs, compiler_directives={
                 "language_level": 3, "binding": True, "annotation_typing": False})
