@@ -92,11 +92,12 @@ def test_check_prints_assumptions(capsys):
 
 
 @pytest.mark.wallclock
-@pytest.mark.parametrize("after_s", [0.4, 0.7, 1.0])
+@pytest.mark.parametrize("after_s", [0.4, 0.7, 0.85, 1.0])
 def test_ctrl_c_while_the_command_still_imports_is_one_line_and_exit_130(tmp_path, after_s):
     # (a SIGINT before deploy/cli/cli.main's own handler printed Python's KeyboardInterrupt traceback, exit 1 or -2;
-    # inside numpy's import, an ImportError's.  The interpreter's own first ~0.1 s, before tasknet's entry point
-    # runs, stays Python's)
+    # inside numpy's import, an ImportError's; once Zenoh was loaded, the interpreter's finalization aborted, -6.
+    # The interpreter's own first ~0.1 s, before tasknet's entry point runs, stays Python's.  Later the launcher
+    # is running and stops what it started: its own one line, exit 130 too)
     import signal
     import subprocess
     import sys
@@ -110,4 +111,6 @@ def test_ctrl_c_while_the_command_still_imports_is_one_line_and_exit_130(tmp_pat
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err
-    assert "Traceback" not in err and err.strip().splitlines()[-1] == "tasknet: interrupted", err
+    last = err.strip().splitlines()[-1]
+    assert "Traceback" not in err and (last == "tasknet: interrupted" or last.startswith(
+        "tasknet: error: interrupted by SIGINT: stopped every process, records kept")), err
