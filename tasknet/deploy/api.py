@@ -202,8 +202,11 @@ class Cluster:
         argv += list(extra)
         try:
             self.horizon = checked_as_up(argv)   # (the CLI's own checks, its words: nothing started or written)
-        except ClusterError as exc:   # (fault objects are named as such, not by the file they were written to)
-            raise ClusterError(str(exc).replace(f"{objects}: ", "faults: ")) from None if objects else exc
+        except ClusterError as exc:
+            if objects is None:
+                raise
+            # (fault objects are named as such, not by the file they were written to)
+            raise ClusterError(str(exc).replace(f"{objects}: ", "faults: ")) from None
         self.grace_s = GRACE_S if grace_s is None else float(grace_s)
         self.argv = [sys.executable, "-m", "tasknet.deploy", "up", *argv]
         self.proc: subprocess.Popen | None = None
