@@ -103,6 +103,17 @@ def bench_audit() -> dict:
     return {"ticks": 2100, "exact_under_a_cut_s": cut_s, "fault_free_shortcut_s": shortcut_s}
 
 
+def _as_expected(bound: str, code: int, cert: dict, outcome: str) -> bool:
+    """nominal: unsafe (exit 5) with one unsafe switch, >= 100 ticks of a false bound and the realised one held;
+    tight: complete, with no violation and no unsafe switch."""
+    held = cert["realised"]["chi_violations"] == 0 and cert["realised"]["phi_violations"] == 0
+    if bound == "nominal":
+        return code == 5 and outcome == "unsafe" and cert["unsafe_switches"] == 1 and cert["chi_violations"] >= 100 \
+            and held
+    return code == 0 and outcome == "complete" and cert["chi_violations"] == 0 and cert["unsafe_switches"] == 0 \
+        and held
+
+
 def bench_cluster(rounds: int = 2) -> dict:
     cut = ROOT / "scenarios" / "faults" / "cut-s30.toml"
     rows: dict[str, list[dict]] = {"tight": [], "nominal": []}
@@ -120,7 +131,11 @@ def bench_cluster(rounds: int = 2) -> dict:
             rows[bound].append({"ticks_per_s": int(m.group(2)), "cpu_ms_per_tick": round(
                 (float(cpu.group(1)) + float(cpu.group(2))) / int(m.group(1)) * 1000, 1), "outcome": s["outcome"],
                 "reports": reports, "estimation_final": s["errors"]["estimation_final"],
-                "uncertified_ticks": s["certificate"]["uncertified_ticks"]})
+                "uncertified_ticks": s["certificate"]["uncertified_ticks"],
+                "unsafe_switches": s["certificate"]["unsafe_switches"],
+                "realised_chi_violations": s["certificate"]["realised"]["chi_violations"],
+                # what tests/test_certificate.py asserts of this case in the engine, here of the cluster
+                "as_expected": _as_expected(bound, proc.returncode, s["certificate"], s["outcome"])})
     return {"scenario": "paper, scenarios/faults/cut-s30.toml", "rounds": rows}
 
 

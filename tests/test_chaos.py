@@ -11,6 +11,7 @@ import pytest
 
 from conftest import ROOT, SMALL
 from tasknet.deploy.hosts.hosts import hosts_option
+from tasknet.deploy.hosts.netns import unavailable
 from tasknet.deploy.launch.freezes import GRACE_S
 from tasknet.model.chaos import FREEZE_S, SETTLE, WARMUP, chaos_schedule, drawn
 from tasknet.model.system import load_scenario
@@ -83,7 +84,9 @@ def test_realtime_chaos_freezes_the_plant_and_the_center_just_before_switches(tm
 
 
 @pytest.mark.cluster
-@pytest.mark.parametrize("seed, hosts", [(2, None), (2, 2)])   # (more seeds: `python bench/run.py --only chaos`)
+# one seed, on two hosts where the machine has network namespaces: a superset of the kinds drawn without them
+# (more seeds, with and without hosts: `python bench/run.py --only chaos`)
+@pytest.mark.parametrize("seed, hosts", [(2, None if unavailable() else 2)])
 def test_chaos_on_the_small_scenario_keeps_every_invariant(tmp_path, seed, hosts):
     """Two faults per 100 ticks of every kind -- seed 2 draws link cuts, link delays with loss and unannounced
     freezes, on two hosts also a partition and its reconnect: the outcome is the table's, no

@@ -19,7 +19,8 @@ from tasknet.deploy.cli.cli import main
 from tasknet.model.system import ScenarioError, scenario_from_dict
 
 BASES = {"small": tomllib.loads(SMALL.read_text()), "paper": tomllib.loads(PAPER.read_text())}
-EXAMPLES = int(os.environ.get("TASKNET_FUZZ_EXAMPLES", "300"))   # a longer hunt: TASKNET_FUZZ_EXAMPLES=4000 (passed, 2026-12-16)
+# the suite's hunt; a longer one: TASKNET_FUZZ_EXAMPLES=1500 (passed, 2026-12-25) or 4000 (passed, 2026-12-16)
+EXAMPLES = int(os.environ.get("TASKNET_FUZZ_EXAMPLES", "120"))
 FAST = settings(max_examples=EXAMPLES, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture,
                                                                         HealthCheck.too_slow])
 

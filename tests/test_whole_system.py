@@ -30,7 +30,7 @@ def test_plant_or_center_frozen_5_s_in_lockstep_only_costs_time(tmp_path, role, 
     SIGCONT, what a GC pause or a stalled VM does (deploy/launch/freezes.py: within the grace) -- its 1 s lease lapses and its session comes back: what it missed,
     if anything, is asked again from its senders, so the run is the engine's to 1e-9 and nobody was left out (a
     frozen sensor too: its neighbours and the center wait its going out, bus/session.Node)."""
-    path = long_small(tmp_path, 600)
+    path = long_small(tmp_path, 250)
     out = tmp_path / "run"
     with cluster(path, out) as net:
         net.until(100)

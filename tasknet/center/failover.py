@@ -6,7 +6,6 @@ no estimate comes."""
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
 
 import numpy as np
 
@@ -16,6 +15,7 @@ from tasknet.bus.runtime import RoleRuntime, wait_until
 from tasknet.center.certificate import CenterCertificate
 from tasknet.center.inbox import CenterInbox
 from tasknet.center.pace import RESYNC_WAIT_S
+from tasknet.model.center_read import MISSING, FinalRead, Reading
 from tasknet.model.failover import backup_sensor, detectable_sensors, hop_matrix
 from tasknet.model.law import CenterLaw
 from tasknet.model.schedule import computes
@@ -35,17 +35,6 @@ def live_sensors(sc: Scenario, alive: set[str], killed: dict[int, int] | None = 
     killed = killed or {}
     return {i for i in range(sc.n_sensors)
             if (computes(killed, {}, i, t) if i in killed else role_name("sensor", i + 1) in alive)}
-
-
-@dataclass(frozen=True, slots=True)
-class Reading:
-    """How the center came by xhat(t): `text` is its records' mode; `missed`: s(t) was alive but its estimate did
-    not come (late, lost or resynchronising) -- reported on change only, not every tick."""
-    text: str
-    missed: bool = False
-
-
-NORMAL = Reading("normal")
 
 
 class Failover:
@@ -127,45 +116,29 @@ class Failover:
 
     # -- the estimate of tick t ------------------------------------------------------------------------------
     def estimate_for(self, t: int, s: int) -> tuple[np.ndarray | None, int, Reading]:
-        """xhat_{s(t)}(t), failing over when s(t) is gone: (estimate or None, the sensor used, what happened)."""
-        finals, backup = self.inbox.finals, self.backup
+        """xhat_{s(t)}(t) by model/center_read.py's rule, waiting for the finals it names: (estimate or None, the
+        sensor used, what happened); a failover from a gone s(t) reassigns it and is an event."""
+        finals = self.inbox.finals
         resynchronising = self.wait_final(t, s)
-        if finals.get((t, s)) is not None:
-            return finals.pop((t, s)), s, NORMAL
-        if self._gone(s, t) and (t, s) not in finals:
-            return self._fail_over(t, s)
-        # s(t) is alive but late, or its estimate was lost (lock-step: its null message came), or it is
-        # resynchronising (no `ready` token, agents/process.py _rejoin): read the backup for this tick only
-        # (a late or lost estimate is no reason to change s(t))
-        why = "lost" if finals.pop((t, s), 0) is None else "resynchronising" if resynchronising else "late"
-        if backup != s:
-            if why != "late":   # the backup's estimate is on its way: wait for it as for s(t)'s
+        read = FinalRead(t, s, self.backup)
+        wanted = read.of_s(finals.get((t, s), MISSING), lambda: self._gone(s, t), resynchronising,
+                           lambda: self.backup in self._live(t - 1))
+        if wanted is not None:
+            backup, wait = wanted
+            if wait:
                 self.wait_final(t, backup)
-            if finals.get((t, backup)) is not None:
-                self.rt.counters.failovers += 1
-                return finals.pop((t, backup)), backup, Reading(f"sensor {s + 1} {why}, read sensor {backup + 1}", True)
-        self.rt.counters.open_loop += 1
-        return None, s, Reading(f"sensor {s + 1} {why}, open loop", True)
-
-    def _fail_over(self, t: int, s: int) -> tuple[np.ndarray | None, int, Reading]:
-        """s(t) is gone: the backup takes over for the rest of the stage (model/failover.py)."""
-        rt, law, finals, backup = self.rt, self.law, self.inbox.finals, self.backup
-        live = self._live(t - 1)
-        if backup in live and backup != s:
-            # the backup (s_next of the last tick) sent its final estimate for this very tick
-            self.wait_final(t, backup)
-            if finals.get((t, backup)) is not None:
-                law.reassign(backup, t)
-                rt.counters.failovers += 1
-                rt.event(t, f"failover: sensor {s + 1} is gone; reading sensor {backup + 1}", "WARN")
-                return finals.pop((t, backup)), backup, Reading(f"failover from sensor {s + 1} to {backup + 1}")
-        nxt = backup_sensor(self.sc, int(law.state.eta[0]), s, live)
-        if nxt is not None:
-            law.reassign(nxt, t + 1)   # its estimate comes from the next tick on
-        rt.counters.open_loop += 1
-        rt.event(t, f"open loop: no estimate from sensor {s + 1} (gone); predicting open loop"
-                 + (f", reading sensor {nxt + 1} next" if nxt is not None else ", no live sensor"), "WARN")
-        return None, s, Reading("open loop" + (f", then sensor {nxt + 1}" if nxt is not None else ", no live sensor"))
+            read.of_backup(finals.get((t, backup), MISSING))
+        choice = read.choice(lambda: backup_sensor(self.sc, int(self.law.state.eta[0]), s, self._live(t - 1)))
+        finals.pop((t, choice.sensor), None)
+        if choice.reassign is not None:
+            self.law.reassign(*choice.reassign)
+        if choice.open_loop:
+            self.rt.counters.open_loop += 1
+        elif choice.failed_over(s):
+            self.rt.counters.failovers += 1
+        if choice.event is not None:
+            self.rt.event(t, choice.event, "WARN")
+        return choice.xhat, choice.sensor, choice.reading
 
     def wait_final(self, t: int, sensor: int) -> bool:
         """Until sensor's (0-based) final estimate for tick t is here or the sensor is gone; True if the sensor

@@ -23,10 +23,11 @@ from tasknet.bus.keys import HELLO, role_name
 from tasknet.bus.records import RecordWriter
 from tasknet.bus.runtime import RoleOptions, RoleRuntime, start_timeout, wait_until
 from tasknet.center.certificate import REPORT_WAIT_S, CenterCertificate
-from tasknet.center.failover import NORMAL, Failover
+from tasknet.center.failover import Failover
 from tasknet.center.inbox import CenterInbox
 from tasknet.center.late import LateEstimate
 from tasknet.center.pace import Pace
+from tasknet.model.center_read import NORMAL
 from tasknet.model.law import CenterLaw
 from tasknet.model.switching import CAUSES, NO_SWITCH
 from tasknet.model.system import Scenario

@@ -60,7 +60,6 @@ def cmd_check(args: argparse.Namespace) -> int:
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
-    from tasknet.deploy.results.figures import draw_all
     from tasknet.deploy.results.records import read_run, write_run
     from tasknet.model.simulate import simulate
 
@@ -90,6 +89,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
                                                  "outcome": outcome_kind(code), "reason": reason,
                                                  "engine_faults": applied}, columns)
     if not args.no_figures:
+        from tasknet.deploy.results.figures import draw_all  # (matplotlib: only to draw)
+
         _, trace = read_run(out)
         draw_all(sc, trace, summary, out / "figures")
     causes = ", ".join(f"t={s['t']} -> eta {s['to_eta']} by {s['cause']}" for s in summary["switches"])
