@@ -106,7 +106,8 @@ def bench_audit() -> dict:
 def _as_expected(bound: str, code: int, cert: dict, outcome: str) -> bool:
     """nominal: unsafe (exit 5) with one unsafe switch, >= 100 ticks of a false bound and the realised one held;
     tight: complete, with no violation and no unsafe switch."""
-    held = cert["realised"]["chi_violations"] == 0 and cert["realised"]["phi_violations"] == 0
+    real = cert.get("realised") or {}
+    held = real.get("chi_violations") == 0 and real.get("phi_violations") == 0
     if bound == "nominal":
         return code == 5 and outcome == "unsafe" and cert["unsafe_switches"] == 1 and cert["chi_violations"] >= 100 \
             and held
@@ -133,7 +134,7 @@ def bench_cluster(rounds: int = 2) -> dict:
                 "reports": reports, "estimation_final": s["errors"]["estimation_final"],
                 "uncertified_ticks": s["certificate"]["uncertified_ticks"],
                 "unsafe_switches": s["certificate"]["unsafe_switches"],
-                "realised_chi_violations": s["certificate"]["realised"]["chi_violations"],
+                "realised_chi_violations": (s["certificate"].get("realised") or {}).get("chi_violations"),
                 # what tests/test_certificate.py asserts of this case in the engine, here of the cluster
                 "as_expected": _as_expected(bound, proc.returncode, s["certificate"], s["outcome"])})
     return {"scenario": "paper, scenarios/faults/cut-s30.toml", "rounds": rows}
