@@ -262,7 +262,8 @@ class Sensor:
         guessing = tick is None and not rt.clock.realtime
         tick = self.last_tick = tick or last
         # Algorithm 2's step (model/sensor_step.py): what came in, what it did out (no y: predicted)
-        step = SensorStep(self.model, t, xhat, y_t, (tick["eta"], tick["t_eta"]), stale)
+        decision = self.script.steps_on(self.id - 1, t, tick["eta"], tick["t_eta"])   # (model/kinds/: a slow clock)
+        step = SensorStep(self.model, t, xhat, y_t, decision, stale or decision != (tick["eta"], tick["t_eta"]))
         reports.begin(t, step.y_used, None if step.tick is None else list(step.tick))
         # (lock-step: every PACE_TICKS a beacon for the center's pace too, bus/clock.py)
         may_be_s = guessing or self.id in (tick["s"], tick["s_next"]) or \

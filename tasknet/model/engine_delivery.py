@@ -152,9 +152,12 @@ class Delivery:
         got = np.ones(self.known.shape[:2], dtype=bool) if y_lost is None else ~y_lost
         self.known = np.where(got[..., None], self.plant_decision[:, None, :], self.known)
         self.sends_final = self._sends(t + 1, ~got, t)
-        r, u_r = self.law.table.lookup(self.known[..., ETA], t, self.known[..., T_ETA])
+        t_eta = self.known[..., T_ETA]
+        for kind, rules in self.faults.kind_parts:   # (model/kinds/: a slow clock steps on a later t_eta)
+            t_eta = kind.decisions(rules, t, t_eta)
+        r, u_r = self.law.table.lookup(self.known[..., ETA], t, t_eta)
         self.first["y_used"].append(got[0].copy())
-        self.first["tick"].append(self.known[0, :, :2].copy())
+        self.first["tick"].append(np.stack([self.known[0, :, ETA], t_eta[0]], axis=1))
         return (None if y_lost is None else got), r, u_r
 
     def _sends(self, t1: int, guessing: np.ndarray, t: int) -> np.ndarray:

@@ -55,6 +55,7 @@ import numpy as np
 from tasknet.model import loss
 from tasknet.model.faults import Fault, FaultError, paused_for_good
 from tasknet.model.graph import consensus_matrix, is_connected, laplacian
+from tasknet.model.kinds import KINDS
 from tasknet.model.schedule import (
     LINK_KINDS,
     Edge,
@@ -99,6 +100,8 @@ class LinkFaults:
         self.losses = loss_schedule(faults)
         self.own = own_loss_schedule(faults)   # a node's own loss (I30; model/engine_delivery.py what it changes)
         self._own_sensors = [(sensor_index(r.node), r) for r in self.own if r.node.startswith("sensor/")]
+        # the kinds of model/kinds/ with their rules: what each sensor steps on (model/engine_delivery.py)
+        self.kind_parts = tuple((kind, rules) for kind in KINDS.values() if (rules := kind.schedule(faults)))
         self._nominal = consensus_matrix(laplacian(self.adjacency), self.alpha)
         self._cache: dict[frozenset[Edge], np.ndarray] = {}
         self._graphs: dict[frozenset[Edge], np.ndarray] = {}
@@ -106,7 +109,7 @@ class LinkFaults:
 
     @property
     def any(self) -> bool:
-        return bool(self.intervals or self.losses or self.kills or self.own or self.outages)
+        return bool(self.intervals or self.losses or self.kills or self.own or self.outages or self.kind_parts)
 
     def dead(self, t: int) -> list[int]:
         """The sensors that do not compute step t: killed for good at or before tick t, or down between a kill and
@@ -125,8 +128,9 @@ class LinkFaults:
     @property
     def delivery(self) -> bool:
         """Whether what reaches the center, the sensors or the plant differs from run to run or from the nominal: a
-        node's own loss (I30), a kill of a sensor the schedule names (I31; model/engine_delivery.py)."""
-        return bool(self.own) or any(i in self.scheduled for i in self.kills)
+        node's own loss (I30), a kill of a sensor the schedule names (I31; model/engine_delivery.py), a kind of
+        model/kinds/ (what a sensor steps on)."""
+        return bool(self.own or self.kind_parts) or any(i in self.scheduled for i in self.kills)
 
     @property
     def lossy(self) -> bool:
@@ -303,8 +307,8 @@ def _refusal(f: Fault, sc: Scenario, kills: dict[int, int], outages: dict[int, t
             return f"kill {f.node}: the sensors killed leave the graph in parts, and the center would read " \
                    "another part (I22), which the engine does not model"
         return None
-    if f.action in LINK_KINDS or is_link_loss(f) or is_own_loss(f):
-        return None   # (a heal of the plant or the center ends its own loss)
+    if f.action in LINK_KINDS or is_link_loss(f) or is_own_loss(f) or f.action in KINDS:
+        return None   # (a heal of the plant or the center ends its own loss; model/kinds/ are applied by their class)
     what = f"{f.action} of {f.node} with loss" if f.action == "delay" else f"{f.action} {f.node}"
     return f"{what} is not applied by the engine yet (only link cuts, heals, losses -- a link's, delay A --to B, or " \
            "a node's own, delay NODE -- and kills of sensors for good): run it with `tasknet up`"

@@ -14,11 +14,15 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
+from tasknet.model.kinds import KINDS, FaultError, FaultKind
+
 
 @dataclass(frozen=True)
-class FaultKind:
-    """One kind of fault, in one place: what it acts on, the fields an entry of it may carry, what it does (the
-    help of its live command, if it has one) and its colour in the figures.  deploy/launch/controller.py applies it."""
+class ListedKind:
+    """A kind from before model/kinds/: what it acts on, the fields an entry of it may carry, what it does (the
+    help of its live command, if it has one) and its colour in the figures; its checks are below, its schedule in
+    model/schedule.py, deploy/launch/controller.py applies it.  A kind of model/kinds/ has all of that in its
+    class."""
     name: str
     on: str                             # "node" (plant, center, sensor/<i>) or "host" (an emulated host)
     does: str
@@ -27,22 +31,23 @@ class FaultKind:
     command: bool = True                # a live command of its own (`tasknet NAME`)
 
 
-FAULT_KINDS: dict[str, FaultKind] = {k.name: k for k in (
-    FaultKind("kill", "node", "kill one node (SIGKILL)", "tab:red"),
-    FaultKind("pause", "node", "pause one node on purpose (SIGSTOP; its neighbours leave it out)",
+FAULT_KINDS: dict[str, ListedKind | FaultKind] = {k.name: k for k in (
+    ListedKind("kill", "node", "kill one node (SIGKILL)", "tab:red"),
+    ListedKind("pause", "node", "pause one node on purpose (SIGSTOP; its neighbours leave it out)",
               "tab:purple", frozenset({"for_s"})),
-    FaultKind("resume", "node", "resume a paused node (SIGCONT)", "tab:green"),
-    FaultKind("restart", "node", "restart a sensor; it rejoins the run", "tab:blue"),
-    FaultKind("delay", "node", "delay (and lose) one node's outgoing messages, or with --to those to one sensor",
+    ListedKind("resume", "node", "resume a paused node (SIGCONT)", "tab:green"),
+    ListedKind("restart", "node", "restart a sensor; it rejoins the run", "tab:blue"),
+    ListedKind("delay", "node", "delay (and lose) one node's outgoing messages, or with --to those to one sensor",
               "tab:orange", frozenset({"ms", "jitter_ms", "loss", "peer"})),
-    FaultKind("heal", "node", "undo delay and the node's link faults, or with PEER the link between two sensors",
+    ListedKind("heal", "node", "undo delay and the node's link faults, or with PEER the link between two sensors",
               "tab:olive", frozenset({"peer"})),
-    FaultKind("cut", "node", "cut the link between two sensors: each leaves the other out", "tab:brown",
+    ListedKind("cut", "node", "cut the link between two sensors: each leaves the other out", "tab:brown",
               frozenset({"peer"})),
-    FaultKind("partition", "host", "cut an emulated host off (its links go down)", "black"),
-    FaultKind("reconnect", "host", "bring a partitioned host's links back up", "tab:cyan"),
-    FaultKind("freeze", "node", "stop a node unannounced for for_s seconds (SIGSTOP, then SIGCONT): what a GC "
+    ListedKind("partition", "host", "cut an emulated host off (its links go down)", "black"),
+    ListedKind("reconnect", "host", "bring a partitioned host's links back up", "tab:cyan"),
+    ListedKind("freeze", "node", "stop a node unannounced for for_s seconds (SIGSTOP, then SIGCONT): what a GC "
               "pause or a stalled VM does", "tab:pink", frozenset({"for_s"}), command=False),
+    *KINDS.values(),
 )}
 ACTIONS = tuple(FAULT_KINDS)
 HOST_ACTIONS = tuple(n for n, k in FAULT_KINDS.items() if k.on == "host")
@@ -57,10 +62,6 @@ def only_for(field: str) -> str:
 MAX_PAUSE_S = 600.0   # pause ... for_s: a lock-step pause of the plant or the center stops every tick meanwhile
 
 
-class FaultError(ValueError):
-    """A fault entry or a node name is malformed (the message names the field)."""
-
-
 @dataclass(frozen=True)
 class Fault:
     tick: int
@@ -72,8 +73,11 @@ class Fault:
     for_s: float = 0.0  # pause: resumed after this many seconds of wall time (0: by a resume entry); freeze: its length
     peer: str = ""      # cut, delay, heal: the link between node and this sensor (delay: node -> peer)
     host: str = ""      # partition, reconnect: an emulated host (--hosts)
+    by: int = 0         # slow: the ticks the sensor's clock is behind (model/kinds/slow.py)
 
     def describe(self) -> str:
+        if self.action in KINDS:
+            return KINDS[self.action].describe(self)
         if self.host:
             return f"{self.action} {self.host}"
         extra = f" {self.ms:g} ms (jitter {self.jitter_ms:g} ms, loss {self.loss:g})" if self.action == "delay" else ""
@@ -132,6 +136,25 @@ def check_edge(node: str, peer: str, adjacency: Any) -> None:
         raise FaultError(f"{node} and {peer} are not neighbours: there is no link between them to fault")
 
 
+_FIELD_ORDER = ["tick", "action", "node", "ms", "jitter_ms", "loss", "for_s", "peer", "host",
+                *sorted({f for k in KINDS.values() for f in k.fields})]   # (as the error lists them)
+FIELDS = frozenset(_FIELD_ORDER)
+_KIND_FIELDS = frozenset(f for k in KINDS.values() for f in k.fields)
+
+
+def _entry_of(kind: FaultKind, entry: dict, here: str, tick: int, n_sensors: int) -> Fault:
+    """An entry of a kind of model/kinds/: its node, then its own fields by its class."""
+    try:
+        node = check_node(entry.get("node"), n_sensors)
+    except FaultError as exc:
+        raise FaultError(f"{here}.node: {exc}") from None
+    extra = set(entry) - {"tick", "action", "node"} - kind.fields
+    if extra:
+        field = sorted(extra, key=str)[0]
+        raise FaultError(f"{here}.{field}: {only_for(field)}")
+    return Fault(tick, kind.name, node, **kind.check({**entry, "node": node}, here))
+
+
 MAX_FAULTS = 1000   # scripted faults of one run (a chaos schedule of the paper scenario draws ~40)
 
 
@@ -147,10 +170,10 @@ def parse_faults(entries: Any, n_sensors: int, horizon: int, path: str = "faults
         here = f"{path}[{k}]"
         if not isinstance(entry, dict):
             raise FaultError(f"{here}: must be a table")
-        unknown = set(entry) - {"tick", "action", "node", "ms", "jitter_ms", "loss", "for_s", "peer", "host"}
+        unknown = set(entry) - FIELDS
         if unknown:
-            raise FaultError(f"{here}.{sorted(unknown, key=str)[0]}: unknown field (expected tick, action, node, "
-                             "ms, jitter_ms, loss, for_s, peer, host)")
+            raise FaultError(f"{here}.{sorted(unknown, key=str)[0]}: unknown field (expected "
+                             f"{', '.join(sorted(FIELDS, key=_FIELD_ORDER.index))})")
         tick = entry.get("tick")
         if isinstance(tick, bool) or not isinstance(tick, int) or not 0 <= tick < horizon:
             raise FaultError(f"{here}.tick: must be an integer in 0..{horizon - 1}, got {tick!r}")
@@ -168,6 +191,13 @@ def parse_faults(entries: Any, n_sensors: int, horizon: int, path: str = "faults
             continue
         if "host" in entry:
             raise FaultError(f"{here}.host: {only_for('host')}")
+        if action in KINDS:
+            out.append(_entry_of(KINDS[action], entry, here, tick, n_sensors))
+            continue
+        theirs = set(entry) & _KIND_FIELDS   # (a field of a model/kinds/ kind on an entry of another)
+        if theirs:
+            field = sorted(theirs)[0]
+            raise FaultError(f"{here}.{field}: {only_for(field)}")
         try:
             node = check_node(entry.get("node"), n_sensors)
         except FaultError as exc:
@@ -217,6 +247,9 @@ def faults_toml(faults: Iterable[Fault]) -> str:
             lines += [f'host = "{f.host}"', ""]
             continue
         lines.append(f'node = "{f.node}"')
+        if f.action in KINDS:
+            lines += [*KINDS[f.action].toml(f), ""]
+            continue
         if f.peer:
             lines.append(f'peer = "{f.peer}"')
         if f.action == "delay":

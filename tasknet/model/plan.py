@@ -14,6 +14,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+from tasknet.model.kinds import KINDS, FaultKind
 from tasknet.model.schedule import (
     Edge,
     LinkLoss,
@@ -40,7 +41,8 @@ from tasknet.model.schedule import (
     scripted_outages,
 )
 
-PARTS = ("cuts", "losses", "kills", "own_losses", "outages")
+KIND_OF_PART: dict[str, FaultKind] = {k.part: k for k in KINDS.values()}   # (the parts of model/kinds/)
+PARTS = ("cuts", "losses", "kills", "own_losses", "outages", *KIND_OF_PART)
 VERSION = 1
 
 
@@ -52,13 +54,15 @@ class FaultPlanError(ValueError):
 class FaultPlan:
     """cuts: edge (0-based) -> its cut steps (I26); losses: the link losses (I27); kills: sensor (1-based) -> the
     tick it is killed at for good (I29); own_losses: each node's own loss (I30); outages: sensor (1-based) ->
-    (down, back), those in `paused` a pause (I32, I33)."""
+    (down, back), those in `paused` a pause (I32, I33); parts: the parts of the kinds of model/kinds/, by name
+    (each its kind's rules)."""
     cuts: dict[Edge, Steps] = field(default_factory=dict)
     losses: tuple[LinkLoss, ...] = ()
     kills: dict[int, int] = field(default_factory=dict)
     own_losses: tuple[OwnLoss, ...] = ()
     outages: dict[int, tuple[int, int]] = field(default_factory=dict)
     paused: frozenset[int] = frozenset()
+    parts: dict[str, tuple] = field(default_factory=dict)
 
     @classmethod
     def of(cls, faults: Sequence, sc: Any, exact_outages: bool = True, where: dict[str, str] | None = None
@@ -68,11 +72,12 @@ class FaultPlan:
         outages, paused = scripted_outages(faults, {int(s) for s in sc.schedule}, sc.adjacency, exact_outages, where)
         return cls(cuts=scripted_cuts(faults, sc.adjacency, outages), losses=tuple(loss_schedule(faults)),
                    kills={i + 1: k for i, k in kills_of(faults).items()}, own_losses=tuple(own_loss_schedule(faults)),
-                   outages={i + 1: kr for i, kr in outages.items()}, paused=frozenset(i + 1 for i in paused))
+                   outages={i + 1: kr for i, kr in outages.items()}, paused=frozenset(i + 1 for i in paused),
+                   parts={part: rules for part, kind in KIND_OF_PART.items() if (rules := kind.schedule(faults))})
 
     @property
     def empty(self) -> bool:
-        return not (self.cuts or self.losses or self.kills or self.own_losses or self.outages)
+        return not (self.cuts or self.losses or self.kills or self.own_losses or self.outages or self.parts)
 
     def sensor_script(self, sensor: int, nbrs: Sequence[int], seed: int, run: int, restarted: bool) -> SensorScript:
         """What this plan tells sensor `sensor` (1-based; its neighbours `nbrs` 1-based) of its own steps and of
@@ -87,7 +92,8 @@ class FaultPlan:
             cut_steps_rejoined=cuts_of(self.cuts, i, without=own),
             losses=losses_into(list(self.losses), i, [j - 1 for j in nbrs], seed, run),
             neighbours_back_at={j: r for j, (_, r) in self.outages.items() if j in nbrs},
-            kills=dict(self.kills), outages=dict(self.outages))
+            kills=dict(self.kills), outages=dict(self.outages),
+            parts=tuple((KIND_OF_PART[part], rules) for part, rules in self.parts.items()))
 
     def to_json(self) -> dict[str, Any]:
         """plan.json's content: each part in model/schedule.py's text form."""
@@ -95,7 +101,8 @@ class FaultPlan:
                 "kills": format_kills({j - 1: k for j, k in self.kills.items()}),
                 "own_losses": format_own_losses(self.own_losses),
                 "outages": format_outages({j - 1: kr for j, kr in self.outages.items()},
-                                          {j - 1 for j in self.paused})}
+                                          {j - 1 for j in self.paused}),
+                **{part: KIND_OF_PART[part].text(rules) for part, rules in self.parts.items()}}
 
     @classmethod
     def from_json(cls, data: Any, sc: Any) -> FaultPlan:
@@ -115,7 +122,8 @@ class FaultPlan:
         try:
             plan = cls(cuts=parse_cuts(text["cuts"]), losses=tuple(parse_losses(text["losses"])),
                        kills=parse_kills(text["kills"]), own_losses=tuple(parse_own_losses(text["own_losses"])),
-                       outages=parse_outages(text["outages"], paused), paused=frozenset(paused))
+                       outages=parse_outages(text["outages"], paused), paused=frozenset(paused),
+                       parts={part: rules for part, kind in KIND_OF_PART.items() if (rules := kind.parse(text[part]))})
         except ValueError as exc:
             raise FaultPlanError(str(exc)) from None
         plan.check(sc)
@@ -158,6 +166,11 @@ class FaultPlan:
         for j, (down, back) in self.outages.items():
             sensor("outages", j)
             ticks("outages", down, back)
+        for part, rules in self.parts.items():
+            try:
+                KIND_OF_PART[part].check_part(rules, n, last)
+            except ValueError as exc:
+                raise FaultPlanError(str(exc)) from None
 
 
 EMPTY = FaultPlan()
@@ -172,7 +185,8 @@ class SensorScript:
     rejoin_at: this process was started by a scripted restart and rejoins at exactly that step; cut_steps:
     neighbour -> the steps its iterates are cut (I26), and cut_steps_rejoined the same once its own outage is over;
     losses: neighbour -> the losses on the link from it (I27); neighbours_back_at: neighbour -> the step it is
-    waited for again after its scripted outage (I32)."""
+    waited for again after its scripted outage (I32); parts: the parts of the kinds of model/kinds/, whose
+    rules say what it steps on (`steps_on`)."""
     stop_at: int | None
     pauses: bool
     back_at_tick: int | None
@@ -183,6 +197,13 @@ class SensorScript:
     neighbours_back_at: dict[int, int]
     kills: dict[int, int]
     outages: dict[int, tuple[int, int]]
+    parts: tuple[tuple[FaultKind, tuple], ...] = ()
+
+    def steps_on(self, sensor: int, t: int, eta: int, t_eta: int) -> tuple[int, int]:
+        """The decision sensor `sensor` (0-based) steps on in step t, given the one it has (model/kinds/)."""
+        for kind, rules in self.parts:
+            eta, t_eta = kind.decision(rules, sensor, t, eta, t_eta)
+        return eta, t_eta
 
     def computes(self, j: int, t: int) -> bool:
         """Whether sensor j (1-based) computes step t by the script (model/schedule.computes)."""
