@@ -45,7 +45,7 @@ def test_fault_entries_are_read_sorted_and_checked():
 
 @pytest.mark.parametrize("entry, message", [
     ({"tick": 5, "action": "explode", "node": "plant"},
-     "faults[0].action: must be one of kill, pause, resume, restart, delay, heal, cut, partition, reconnect, freeze, "
+     "faults[0].action: must be one of kill, pause, resume, restart, delay, heal, cut, partition, reconnect, freeze, slow, "
      "got 'explode'"),
     ({"tick": 5, "action": "cut", "node": "sensor/1"}, "faults[0].peer: missing: a link fault names its other end"),
     ({"name": {}, 2: False}, "faults[0].2: unknown field"),   # (keys of two types: the fuzz found a TypeError)
@@ -436,20 +436,22 @@ def test_open_loop_predicts_from_the_newest_estimate_even_one_that_came_late(sma
 
 def test_every_fault_kind_is_one_registry_entry_with_its_implementation():
     """model/faults.FAULT_KINDS: a kind's fields, help and colour in one place; the launcher applies each node kind
-    by a method of its name, each host kind through the emulation; the CLI offers the live ones."""
+    by a method of its name, each host kind through the emulation, each kind of model/kinds/ by its class (the
+    nodes, from the plan); the CLI offers the live ones."""
     from tasknet.deploy.cli.cli_cluster import HOST_ACTIONS as HOST_COMMANDS
     from tasknet.deploy.cli.cli_cluster import NODE_ACTIONS as NODE_COMMANDS
     from tasknet.deploy.launch.controller import Controller
     from tasknet.deploy.results.figures import FAULT_COLORS
     from tasknet.model.faults import ACTIONS, FAULT_KINDS
+    from tasknet.model.kinds import KINDS
 
-    assert tuple(FAULT_KINDS) == ACTIONS
+    assert tuple(FAULT_KINDS) == ACTIONS and set(KINDS) <= set(ACTIONS)
     node_actions = Controller._node_actions(Controller.__new__(Controller))
-    assert set(node_actions) == {name for name, kind in FAULT_KINDS.items() if kind.on == "node"}
+    assert set(node_actions) == {name for name, kind in FAULT_KINDS.items() if kind.on == "node"} - set(KINDS)
     for name, kind in FAULT_KINDS.items():
         assert FAULT_COLORS[name] == kind.color and kind.does
         if kind.on == "node":
-            assert name in node_actions, name
+            assert name in node_actions or name in KINDS, name
         assert (name in NODE_COMMANDS or name in HOST_COMMANDS) == kind.command, name
     assert len(set(FAULT_COLORS.values())) == len(FAULT_COLORS)   # (each kind its own mark in the figures)
 
