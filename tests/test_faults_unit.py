@@ -443,15 +443,15 @@ def test_every_fault_kind_is_one_registry_entry_with_its_implementation():
     from tasknet.deploy.launch.controller import Controller
     from tasknet.deploy.results.figures import FAULT_COLORS
     from tasknet.model.faults import ACTIONS, FAULT_KINDS
-    from tasknet.model.kinds import KINDS
+    from tasknet.model.kinds import PLANNED
 
-    assert tuple(FAULT_KINDS) == ACTIONS and set(KINDS) <= set(ACTIONS)
+    assert tuple(FAULT_KINDS) == ACTIONS and set(PLANNED) <= set(ACTIONS)
     node_actions = Controller._node_actions(Controller.__new__(Controller))
-    assert set(node_actions) == {name for name, kind in FAULT_KINDS.items() if kind.on == "node"} - set(KINDS)
+    assert set(node_actions) == {name for name, kind in FAULT_KINDS.items() if kind.on == "node"} - set(PLANNED)
     for name, kind in FAULT_KINDS.items():
         assert FAULT_COLORS[name] == kind.color and kind.does
         if kind.on == "node":
-            assert name in node_actions or name in KINDS, name
+            assert name in node_actions or name in PLANNED, name
         assert (name in NODE_COMMANDS or name in HOST_COMMANDS) == kind.command, name
     assert len(set(FAULT_COLORS.values())) == len(FAULT_COLORS)   # (each kind its own mark in the figures)
 

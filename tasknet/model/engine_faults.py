@@ -55,7 +55,7 @@ import numpy as np
 from tasknet.model import loss
 from tasknet.model.faults import Fault, FaultError, paused_for_good
 from tasknet.model.graph import consensus_matrix, is_connected, laplacian
-from tasknet.model.kinds import KINDS
+from tasknet.model.kinds import KINDS, PLANNED
 from tasknet.model.schedule import (
     LINK_KINDS,
     Edge,
@@ -72,8 +72,6 @@ from tasknet.model.schedule import (
     sensor_index,
 )
 from tasknet.model.system import Scenario
-
-TIMING_ONLY = ("freeze",)   # ... and "delay" without loss
 
 
 class LinkFaults:
@@ -101,7 +99,7 @@ class LinkFaults:
         self.own = own_loss_schedule(faults)   # a node's own loss (I30; model/engine_delivery.py what it changes)
         self._own_sensors = [(sensor_index(r.node), r) for r in self.own if r.node.startswith("sensor/")]
         # the kinds of model/kinds/ with their rules: what each sensor steps on (model/engine_delivery.py)
-        self.kind_parts = tuple((kind, rules) for kind in KINDS.values() if (rules := kind.schedule(faults)))
+        self.kind_parts = tuple((kind, rules) for kind in PLANNED.values() if (rules := kind.schedule(faults)))
         self._nominal = consensus_matrix(laplacian(self.adjacency), self.alpha)
         self._cache: dict[frozenset[Edge], np.ndarray] = {}
         self._graphs: dict[frozenset[Edge], np.ndarray] = {}
@@ -307,7 +305,7 @@ def _refusal(f: Fault, sc: Scenario, kills: dict[int, int], outages: dict[int, t
             return f"kill {f.node}: the sensors killed leave the graph in parts, and the center would read " \
                    "another part (I22), which the engine does not model"
         return None
-    if f.action in LINK_KINDS or is_link_loss(f) or is_own_loss(f) or f.action in KINDS:
+    if f.action in LINK_KINDS or is_link_loss(f) or is_own_loss(f) or f.action in PLANNED:
         return None   # (a heal of the plant or the center ends its own loss; model/kinds/ are applied by their class)
     what = f"{f.action} of {f.node} with loss" if f.action == "delay" else f"{f.action} {f.node}"
     return f"{what} is not applied by the engine yet (only link cuts, heals, losses -- a link's, delay A --to B, or " \
@@ -317,5 +315,5 @@ def _refusal(f: Fault, sc: Scenario, kills: dict[int, int], outages: dict[int, t
 def _timing_only(f: Fault) -> bool:
     """A fault that only costs time in lock-step: a freeze, a delay without loss, a pause of the plant or the center
     (no tick passes meanwhile)."""
-    return f.action in TIMING_ONLY or (f.action == "delay" and f.loss == 0) or \
+    return KINDS[f.action].timing_only or (f.action == "delay" and f.loss == 0) or \
         (f.action in ("pause", "resume") and f.node in ("plant", "center"))

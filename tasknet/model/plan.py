@@ -14,7 +14,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-from tasknet.model.kinds import KINDS, FaultKind
+from tasknet.model.kinds import PLANNED, FaultKind
 from tasknet.model.schedule import (
     Edge,
     LinkLoss,
@@ -41,7 +41,7 @@ from tasknet.model.schedule import (
     scripted_outages,
 )
 
-KIND_OF_PART: dict[str, FaultKind] = {k.part: k for k in KINDS.values()}   # (the parts of model/kinds/)
+KIND_OF_PART: dict[str, FaultKind] = {k.part: k for k in PLANNED.values()}   # (the parts of model/kinds/)
 PARTS = ("cuts", "losses", "kills", "own_losses", "outages", *KIND_OF_PART)
 VERSION = 1
 

@@ -42,7 +42,7 @@ from tasknet.model.faults import (
     check_link,
     check_node,
 )
-from tasknet.model.kinds import KINDS
+from tasknet.model.kinds import PLANNED
 from tasknet.model.membership import membership_report
 from tasknet.model.schedule import is_link_loss, is_own_loss, sensor_index
 
@@ -156,7 +156,7 @@ class Controller:
         if action not in ACTIONS:
             raise FaultError(f"unknown action {action!r}: use one of {', '.join(ACTIONS)} or status")
         t = max(self.rec.reached(), 0)
-        if action in KINDS:
+        if action in PLANNED:
             raise FaultError(f"{action}: scripted only (a faults file, or Cluster(faults=...)): the nodes apply it by "
                              "step from the run's fault plan")
         if action in HOST_ACTIONS:
@@ -183,7 +183,7 @@ class Controller:
             done, node = self._host(fault), fault.host
         elif fault.peer:
             done = self._link(fault)
-        elif action in KINDS:   # (in the plan: the nodes apply it by step)
+        elif action in PLANNED:   # (in the plan: the nodes apply it by step)
             done = f"{fault.describe()}, as scripted: from step {fault.tick}, by the run's fault plan"
         else:
             done = self.node_actions[action](fault)

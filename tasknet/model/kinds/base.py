@@ -10,8 +10,11 @@
                                  on (the sensor process and replay), and the same for every sensor and run at
                                  once (the engine, model/engine_delivery.py) -- one rule in two forms, side by side
 
-A kind is scripted (its part travels in plan.json and the nodes apply it by step, exactly in lock-step): the
-launcher only says that it acted.  Sensors are 0-based in a part's rules, 1-based in its text.  Pure: no I/O.
+A kind with a part of its own (`part`) is scripted: its part travels in plan.json and the nodes apply it by step,
+exactly in lock-step, and the launcher only says that it acted.  The kinds from before this class (model/kinds/
+process.py, links.py, hosts.py) hold their entry's side here; their schedules are still the plan's fixed parts
+(model/schedule.py) and their live actions the launcher's.  Sensors are 0-based in a part's rules, 1-based in
+its text.  Pure: no I/O.
 """
 
 from __future__ import annotations
@@ -34,9 +37,10 @@ class FaultKind:
     does: str = ""
     color: str = "tab:gray"
     fields: frozenset[str] = frozenset()   # beyond tick, action and node
-    command: bool = False        # a live command of its own (`tasknet NAME`): scripted kinds have none
-    sensors_only: bool = True
-    part: str = ""               # its part's name in plan.json
+    command: bool = False        # a live command of its own (`tasknet NAME`)
+    needs_peer: bool = False     # an entry names the link's other end (peer), not only may
+    timing_only: bool = False    # it only costs time in lock-step: the engine applies nothing
+    part: str = ""               # its part's name in plan.json, if it has a part of its own (else "")
 
     # -- a faults file's entry -------------------------------------------------------------------------------
     def check(self, entry: Mapping[str, Any], here: str) -> dict[str, Any]:

@@ -1,0 +1,65 @@
+"""The kinds that act on a node's process: kill, pause, resume, restart, freeze.  Each class holds its fields,
+their checks, its TOML form and its description; what each does at the nodes is the plan's outages and kills
+(model/schedule.py, I29, I32) and, live, the launcher's signal (deploy/launch/controller.py)."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+from tasknet.model.kinds.base import FaultError, FaultKind
+from tasknet.model.kinds.fields import check_seconds
+
+
+class Kill(FaultKind):
+    name, color, command = "kill", "tab:red", True
+    does = "kill one node (SIGKILL)"
+
+
+class Pause(FaultKind):
+    name, color, command = "pause", "tab:purple", True
+    does = "pause one node on purpose (SIGSTOP; its neighbours leave it out)"
+    fields = frozenset({"for_s"})
+
+    def check(self, entry: Mapping[str, Any], here: str) -> dict[str, Any]:
+        return {"for_s": check_seconds(entry.get("for_s", 0.0), here, zero=True)}
+
+    def toml(self, fault: Any) -> list[str]:
+        return [f"for_s = {fault.for_s!r}"] if fault.for_s else []
+
+    def describe(self, fault: Any) -> str:
+        return f"pause {fault.node}" + (f" for {fault.for_s:g} s" if fault.for_s else "")
+
+
+class Resume(FaultKind):
+    name, color, command = "resume", "tab:green", True
+    does = "resume a paused node (SIGCONT)"
+
+
+class Restart(FaultKind):
+    name, color, command = "restart", "tab:blue", True
+    does = "restart a sensor; it rejoins the run"
+
+    def check(self, entry: Mapping[str, Any], here: str) -> dict[str, Any]:
+        if not entry["node"].startswith("sensor/"):
+            raise FaultError(f"{here}.action: restart is for sensors only (the plant and the center hold the "
+                             f"run's state), got node {entry['node']!r}")
+        return {}
+
+
+class Freeze(FaultKind):
+    name, color = "freeze", "tab:pink"
+    does = "stop a node unannounced for for_s seconds (SIGSTOP, then SIGCONT): what a GC pause or a stalled VM does"
+    fields = frozenset({"for_s"})
+    timing_only = True   # (within the grace it only costs time: the engine applies nothing)
+
+    def check(self, entry: Mapping[str, Any], here: str) -> dict[str, Any]:
+        if "for_s" not in entry:
+            raise FaultError(f"{here}.for_s: missing field (freeze needs for_s, its length in seconds)")
+        return {"for_s": check_seconds(entry["for_s"], here, zero=False)}
+
+    def toml(self, fault: Any) -> list[str]:
+        return [f"for_s = {fault.for_s!r}"]
+
+    def describe(self, fault: Any) -> str:
+        return f"freeze {fault.node} for {fault.for_s:g} s"
