@@ -8,7 +8,7 @@ import time
 import pytest
 
 from conftest import SMALL
-from tasknet.deploy.cli.cli import main
+from tasknet.deploy.cli.commands import main
 from tasknet.deploy.cli.remote import find_run, launcher_alive
 
 BIG = "9" * 400

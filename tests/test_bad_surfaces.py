@@ -16,7 +16,7 @@ import pytest
 
 from cluster_helpers import ROOT, run_up, summary
 from conftest import SMALL
-from tasknet.deploy.cli.cli import main
+from tasknet.deploy.cli.commands import main
 from tasknet.model.system import load_scenario
 
 NESTED = "x = " + "[" * 1000 + "]" * 1000 + "\n"

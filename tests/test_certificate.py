@@ -37,7 +37,7 @@ def test_the_nominal_bound_under_a_cut_of_s_is_false_and_the_run_unsafe(tmp_path
     """In the engine, which the lock-step cluster equals under cuts (tests/test_engine_faults.py): the cluster's
     own run of this case is `python bench/run.py --only certificate` (2100 ticks of the paper, ~90 s here), and
     the cluster's unsafe exit is test_an_edited_trace_is_audited_unsafe's."""
-    from tasknet.deploy.cli.cli import main
+    from tasknet.deploy.cli.commands import main
 
     out = tmp_path / "nominal"
     code = main(["simulate", str(PAPER), "--runs", "1", "--bound", "nominal", "--faults", str(cut_file),

@@ -10,8 +10,8 @@ import sys
 import pytest
 
 from conftest import ROOT, SMALL
-from tasknet.deploy.hosts.hosts import hosts_option
 from tasknet.deploy.hosts.netns import unavailable
+from tasknet.deploy.hosts.placement import hosts_option
 from tasknet.deploy.launch.freezes import GRACE_S
 from tasknet.model.chaos import FREEZE_S, SETTLE, WARMUP, chaos_schedule, drawn
 from tasknet.model.system import load_scenario

@@ -7,7 +7,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from conftest import PAPER, SMALL
-from tasknet.deploy.cli.cli import main
+from tasknet.deploy.cli.commands import main
 
 SUMMARY_KEYS = {"scenario", "engine", "runs", "seed", "ticks", "wall_s", "graph", "assumptions", "bounds",
                 "switches", "switch_ticks", "errors"}
@@ -94,7 +94,7 @@ def test_check_prints_assumptions(capsys):
 @pytest.mark.wallclock
 @pytest.mark.parametrize("after_s", [0.4, 0.7, 0.85, 1.0])
 def test_ctrl_c_while_the_command_still_imports_is_one_line_and_exit_130(tmp_path, after_s):
-    # (a SIGINT before deploy/cli/cli.main's own handler printed Python's KeyboardInterrupt traceback, exit 1 or -2;
+    # (a SIGINT before deploy/cli/commands.main's own handler printed Python's KeyboardInterrupt traceback, exit 1 or -2;
     # inside numpy's import, an ImportError's; once Zenoh was loaded, the interpreter's finalization aborted, -6.
     # The interpreter's own first ~0.1 s, before tasknet's entry point runs, stays Python's.  Later the launcher
     # is running and stops what it started: its own one line, exit 130 too)

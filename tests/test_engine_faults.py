@@ -15,7 +15,7 @@ import pytest
 
 from cluster_helpers import assert_matches_engine, cluster, summary
 from conftest import PAPER, SMALL, raw
-from tasknet.deploy.cli.cli import main
+from tasknet.deploy.cli.commands import main
 from tasknet.deploy.results.certify import engine_realised
 from tasknet.model import loss
 from tasknet.model.engine_faults import LinkFaults

@@ -15,7 +15,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from conftest import PAPER, SMALL
-from tasknet.deploy.cli.cli import main
+from tasknet.deploy.cli.commands import main
 from tasknet.model.system import ScenarioError, scenario_from_dict
 
 BASES = {"small": tomllib.loads(SMALL.read_text()), "paper": tomllib.loads(PAPER.read_text())}
@@ -147,7 +147,7 @@ HOSTS_PATHS = _paths(HOSTS_BASE)
 @given(mutations=st.lists(st.tuples(st.sampled_from(HOSTS_PATHS), WRONG), min_size=1, max_size=3))
 def test_a_mutated_hosts_file_is_a_placement_or_one_line(small, mutations):
     """--hosts FILE (issue 12): every mutation gives a placement or one HostsError line."""
-    from tasknet.deploy.hosts.hosts import Hosts, HostsError, hosts_from_dict
+    from tasknet.deploy.hosts.placement import Hosts, HostsError, hosts_from_dict
 
     tree = _mutated(HOSTS_BASE, mutations)
     try:

@@ -28,8 +28,8 @@ from cluster_helpers import (
 from conftest import SMALL
 from tasknet.bus.codec import Message
 from tasknet.bus.links import InboundLinks, host_rules
-from tasknet.deploy.hosts.hosts import HostsError, hosts_from_dict, spread
 from tasknet.deploy.hosts.netns import namespaces, unavailable
+from tasknet.deploy.hosts.placement import HostsError, hosts_from_dict, spread
 from tasknet.model.graph import balanced_parts, cut_edges
 
 NO_NETNS = unavailable()

@@ -8,7 +8,7 @@ import json
 import pytest
 
 from conftest import SMALL
-from tasknet.deploy.cli.cli import main
+from tasknet.deploy.cli.commands import main
 from tasknet.model.faults import Fault
 from tasknet.model.plan import FaultPlan, FaultPlanError
 

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from conftest import PAPER, ROOT, SMALL, raw
-from tasknet.deploy.cli.cli import main
+from tasknet.deploy.cli.commands import main
 from tasknet.model.system import ScenarioError, scenario_from_dict
 
 

@@ -10,7 +10,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from conftest import SMALL
-from tasknet.deploy.cli.cli import main
+from tasknet.deploy.cli.commands import main
 from tasknet.model.engine_faults import LinkFaults
 from tasknet.model.graph import neighbours
 from tasknet.model.schedule import loss_schedule

@@ -57,7 +57,7 @@ def sender_of(msg: Message) -> str | None:
 
 
 def host_rules(hosts: dict, role: str) -> dict[str, LinkRule]:
-    """The impaired host links into `role`, per sender (hosts: deploy/hosts/hosts.Hosts.as_dict())."""
+    """The impaired host links into `role`, per sender (hosts: deploy/hosts/placement.Hosts.as_dict())."""
     where = hosts["where"]
     here = where.get(role)
     links = {frozenset((ln["a"], ln["b"])): ln for ln in hosts["links"]}

@@ -42,9 +42,9 @@ def checked_as_up(argv: list[str]) -> int:
     Returns the scenario's horizon."""
     from tasknet.bus.records import RecordsError
     from tasknet.bus.security import CredentialsError
-    from tasknet.deploy.cli.cli import build_parser
     from tasknet.deploy.cli.cli_args import CliError
     from tasknet.deploy.cli.cli_up import plan_up
+    from tasknet.deploy.cli.commands import build_parser
     from tasknet.deploy.results.files import FileError, is_system_folder
     from tasknet.model.system import ScenarioError
 

@@ -166,7 +166,7 @@ def _engine_faults(sc, path: str | None, hosts: str | None = None):
     """The scenario's [[faults]] and a --faults FILE's, as the engine applies them (model/engine_faults.py), with
     the nodes placed on --hosts N|FILE for partitions (only the placement: no namespace is made); None when there
     are none."""
-    from tasknet.deploy.hosts.hosts import HostsError, hosts_option
+    from tasknet.deploy.hosts.placement import HostsError, hosts_option
     from tasknet.model.engine_faults import LinkFaults
     from tasknet.model.faults import FaultError
 
@@ -235,8 +235,8 @@ def _check_links(sc, faults: tuple) -> None:
 
 def _hosts(args: argparse.Namespace, sc, faults: tuple):
     """--hosts N|FILE: the placement, on a machine that can emulate it; host faults name its hosts."""
-    from tasknet.deploy.hosts.hosts import HostsError, hosts_option
     from tasknet.deploy.hosts.netns import unavailable
+    from tasknet.deploy.hosts.placement import HostsError, hosts_option
 
     named = sorted({f.host for f in faults if f.host})
     if args.hosts is None:

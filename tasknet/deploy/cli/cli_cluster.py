@@ -105,7 +105,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
     from tasknet.bus.access import CONTROL, OBSERVER, RECORDER, ROUTER, access_control
     from tasknet.bus.keys import Keys
     from tasknet.bus.session import lease_ms
-    from tasknet.deploy.hosts.hosts import HostsError, hosts_option
+    from tasknet.deploy.hosts.placement import HostsError, hosts_option
     from tasknet.deploy.launch.cluster import new_run_id
     from tasknet.deploy.launch.credentials import make_credentials
     from tasknet.deploy.launch.plan import RunArgs, format_plan, host_commands

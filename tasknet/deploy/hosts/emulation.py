@@ -25,8 +25,8 @@ from pathlib import Path
 
 from tasknet.bus.links import HOSTS_ENV
 from tasknet.bus.session import lease_ms
-from tasknet.deploy.hosts.hosts import Hosts, HostsError
 from tasknet.deploy.hosts.netns import Lab, sweep
+from tasknet.deploy.hosts.placement import Hosts, HostsError
 from tasknet.deploy.launch import rerun_server as rrs
 from tasknet.deploy.launch.plan import ROUTER_PORT, host_commands, router_argv
 from tasknet.deploy.launch.topology import endpoint

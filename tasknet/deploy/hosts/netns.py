@@ -20,7 +20,7 @@ import shutil
 import subprocess
 from pathlib import Path
 
-from tasknet.deploy.hosts.hosts import Hosts, Link
+from tasknet.deploy.hosts.placement import Hosts, Link
 from tasknet.deploy.launch.lifeline import pid_alive
 
 PREFIX = "tasknet-"

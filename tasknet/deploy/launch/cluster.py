@@ -26,8 +26,8 @@ from tasknet.bus.access import CONTROL, OBSERVER, RECORDER, ROUTER, access_contr
 from tasknet.bus.keys import Keys
 from tasknet.bus.security import AUDIT_ENV
 from tasknet.deploy.hosts.emulation import Emulation
-from tasknet.deploy.hosts.hosts import Hosts
 from tasknet.deploy.hosts.netns import enter
+from tasknet.deploy.hosts.placement import Hosts
 from tasknet.deploy.launch import lifeline
 from tasknet.deploy.launch import rerun_server as rrs
 from tasknet.deploy.launch.credentials import make_credentials

@@ -31,7 +31,7 @@ from pathlib import Path
 from tasknet.deploy.launch import lifeline
 
 PRELOAD = ("tasknet.agents.process", "tasknet.center.process", "tasknet.plant.process",
-           "tasknet.deploy.launch.node", "tasknet.deploy.cli.cli")
+           "tasknet.deploy.launch.node", "tasknet.deploy.cli.commands")
 
 
 def preload() -> None:
@@ -150,7 +150,7 @@ def fork_node(argv: list[str], log_path: Path, env: dict[str, str],
         if enter is not None:
             enter()
         _become_node(log_path, env)
-        from tasknet.deploy.cli.cli import main
+        from tasknet.deploy.cli.commands import main
 
         code = main(argv)
     except SystemExit as exc:

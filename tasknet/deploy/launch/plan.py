@@ -13,7 +13,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from tasknet.bus.security import scheme
-from tasknet.deploy.hosts.hosts import Hosts
+from tasknet.deploy.hosts.placement import Hosts
 from tasknet.deploy.launch.topology import Placement
 
 ROUTER_PORT = 7447   # every host's router, on every one of its addresses (its own namespace: no clash)
