@@ -8,6 +8,7 @@ import pytest
 
 from conftest import PAPER, SMALL
 from tasknet.deploy.cli.commands import main
+from tasknet.model.system import load_scenario
 
 SUMMARY_KEYS = {"scenario", "engine", "runs", "seed", "ticks", "wall_s", "graph", "assumptions", "bounds",
                 "switches", "switch_ticks", "errors"}
@@ -18,13 +19,14 @@ FIGURES = {"fig1_state_plane.png", "fig3_sensor_graph.png", "fig4a_tracking_erro
 
 
 def test_simulate_writes_summary_trace_and_figures(tmp_path, capsys):
+    """(the small scenario: the paper's switches by timeout are tests/test_simulate.py's)"""
     out = tmp_path / "run"
-    assert main(["simulate", str(PAPER), "--runs", "3", "--out", str(out)]) == 0
+    assert main(["simulate", str(SMALL), "--runs", "3", "--out", str(out)]) == 0
     printed = capsys.readouterr().out
-    assert "0 by event, 3 by timeout" in printed
+    assert "3 by event, 0 by timeout" in printed and "0 by event, 3 by timeout" in printed
     summary = json.loads((out / "summary.json").read_text())
     assert SUMMARY_KEYS <= set(summary)
-    assert summary["engine"] == "inprocess" and summary["runs"] == 3 and summary["ticks"] == 2100
+    assert summary["engine"] == "inprocess" and summary["runs"] == 3 and summary["ticks"] == 139
     assert set(summary["graph"]) >= {"nodes", "edges", "lambda2", "lambda_max", "alpha", "connected"}
     assert set(summary["assumptions"]) >= {"A_plus_BK_schur", "A_minus_GC_schur", "graph_connected",
                                            "alpha_in_range", "L_ge_L0"}
@@ -32,15 +34,15 @@ def test_simulate_writes_summary_trace_and_figures(tmp_path, capsys):
     assert set(summary["bounds"]) >= {"kind", "lambda_max_P", "lambda_min_P", "lambda_max_Pstar",
                                       "lambda_min_Pstar", "lambda_c", "kappa", "rho", "tau", "gamma0", "gamma",
                                       "d0", "varpi", "L0", "chi_inf"}
-    assert [s["t"] for s in summary["switches"]] == [899, 1099, 2099]
-    assert {s["cause"] for s in summary["switches"]} == {"timeout"}
-    assert summary["switch_ticks"][0] == {"to_eta": 1, "min": 899, "median": 899.0, "max": 899, "runs": 3,
-                                          "event": 0, "timeout": 3}
+    assert [s["t"] for s in summary["switches"]] == [58, 138]
+    assert [s["cause"] for s in summary["switches"]] == ["event", "timeout"]
+    assert summary["switch_ticks"][0] == {"to_eta": 1, "min": 58, "median": 58.0, "max": 58, "runs": 3,
+                                          "event": 3, "timeout": 0}
     trace = pq.read_table(out / "trace.parquet")
     assert TRACE_COLUMNS <= set(trace.column_names)
-    assert trace.num_rows == 2100
-    assert np.array(trace.column("x").to_pylist()).shape == (2100, 2)
-    assert trace.column("s").to_pylist()[0] == 1 and trace.column("s").to_pylist()[-1] == 30
+    assert trace.num_rows == 139
+    assert np.array(trace.column("x").to_pylist()).shape == (139, 3)
+    assert trace.column("s").to_pylist()[0] == int(load_scenario(SMALL).schedule[0]) + 1
     assert {p.name for p in (out / "figures").iterdir()} == FIGURES
 
 
