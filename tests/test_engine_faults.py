@@ -462,7 +462,7 @@ def test_a_restarted_sensor_is_down_until_its_restart_and_seeded_from_its_neighb
     faults = [Fault(30, "kill", "sensor/3"), Fault(50, "restart", "sensor/3")]
     lf = LinkFaults(small, faults)
     assert lf.outages == {2: (30, 50)} == outages_of(faults) and lf.kills == {}
-    assert parse_outages(format_outages(lf.outages)) == {3: (30, 50)}
+    assert parse_outages(format_outages(lf.outages)) == lf.outages and format_outages(lf.outages) == "3:30:50"
     assert lf.dead(29) == [] and lf.dead(30) == lf.dead(49) == [2] and lf.dead(50) == [] and lf.rejoining(49) == [2]
     res = simulate(small, runs=2, faults=lf)
     assert res.seeded_first == {(49, 2): (1, 3)}

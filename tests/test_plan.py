@@ -21,7 +21,7 @@ def _faults() -> list[Fault]:
 
 def test_a_plan_is_every_schedule_and_reads_back_as_written(small):
     plan = FaultPlan.of(_faults(), small)
-    assert not plan.empty and plan.kills == {6: 40} and plan.outages == {3: (50, 70)} and plan.paused == {3}
+    assert not plan.empty and plan.kills == {5: 40} and plan.outages == {2: (50, 70)} and plan.paused == {2}
     assert [r.node for r in plan.own_losses] == ["plant"] and len(plan.losses) == 1
     assert (0, 1) in plan.cuts and any(edge for edge in plan.cuts if 5 in edge)   # (6's edges: killed for good)
     text = json.dumps(plan.to_json())

@@ -43,7 +43,7 @@ class Failover:
         self.rt, self.sc, self.law, self.inbox, self.alive, self.cert = rt, sc, law, inbox, alive, cert
         # the sensors killed for good by script (0-based -> tick): gone from their tick by the schedule, not when their
         # tokens go, so the failover from one is at the same tick as in the engine (I31)
-        self.killed = {j - 1: k for j, k in rt.opts.plan.kills.items()}
+        self.killed = dict(rt.opts.plan.kills)
         self.backup = next_sensor(sc, 0)   # s_next of the last decision sent: its final estimate is always sent
         self.hops = hop_matrix(sc.adjacency)   # asked every tick of the last stage (s_next = s there)
         self._chosen: dict[tuple, int] = {}   # (eta, s, token changes, graph changes, killed so far) -> s_next

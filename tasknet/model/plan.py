@@ -52,9 +52,10 @@ class FaultPlanError(ValueError):
 
 @dataclass(frozen=True)
 class FaultPlan:
-    """cuts: edge (0-based) -> its cut steps (I26); losses: the link losses (I27); kills: sensor (1-based) -> the
-    tick it is killed at for good (I29); own_losses: each node's own loss (I30); outages: sensor (1-based) ->
-    (down, back), those in `paused` a pause (I32, I33); parts: the parts of the kinds of model/kinds/, by name
+    """Sensors 0-based, as everywhere in model/ (1-based only in the text of plan.json and in a sensor's script,
+    which is keyed as the bus names sensors).  cuts: edge -> its cut steps (I26); losses: the link losses (I27);
+    kills: sensor -> the tick it is killed at for good (I29); own_losses: each node's own loss (I30); outages:
+    sensor -> (down, back), those in `paused` a pause (I32, I33); parts: the parts of the kinds of model/kinds/, by name
     (each its kind's rules)."""
     cuts: dict[Edge, Steps] = field(default_factory=dict)
     losses: tuple[LinkLoss, ...] = ()
@@ -71,8 +72,8 @@ class FaultPlan:
         placed on hosts by `where` (a host's partition is its sensors' outage, I33)."""
         outages, paused = scripted_outages(faults, {int(s) for s in sc.schedule}, sc.adjacency, exact_outages, where)
         return cls(cuts=scripted_cuts(faults, sc.adjacency, outages), losses=tuple(loss_schedule(faults)),
-                   kills={i + 1: k for i, k in kills_of(faults).items()}, own_losses=tuple(own_loss_schedule(faults)),
-                   outages={i + 1: kr for i, kr in outages.items()}, paused=frozenset(i + 1 for i in paused),
+                   kills=kills_of(faults), own_losses=tuple(own_loss_schedule(faults)),
+                   outages=dict(outages), paused=frozenset(paused),
                    parts={part: rules for part, kind in KIND_OF_PART.items() if (rules := kind.schedule(faults))})
 
     @property
@@ -83,25 +84,24 @@ class FaultPlan:
         """What this plan tells sensor `sensor` (1-based; its neighbours `nbrs` 1-based) of its own steps and of
         the links into it; `restarted`: the process a restart started."""
         i = sensor - 1
-        own = self.outages.get(sensor)
+        own = self.outages.get(i)
         rejoin_at = own[1] if restarted and own else None
         return SensorScript(
-            stop_at=None if restarted else own[0] if own else self.kills.get(sensor),
-            pauses=sensor in self.paused, back_at_tick=own[1] if own else None, rejoin_at=rejoin_at,
+            stop_at=None if restarted else own[0] if own else self.kills.get(i),
+            pauses=i in self.paused, back_at_tick=own[1] if own else None, rejoin_at=rejoin_at,
             cut_steps=cuts_of(self.cuts, i, without=own if rejoin_at is not None else None),
             cut_steps_rejoined=cuts_of(self.cuts, i, without=own),
             losses=losses_into(list(self.losses), i, [j - 1 for j in nbrs], seed, run),
-            neighbours_back_at={j: r for j, (_, r) in self.outages.items() if j in nbrs},
-            kills=dict(self.kills), outages=dict(self.outages),
+            neighbours_back_at={j + 1: r for j, (_, r) in self.outages.items() if j + 1 in nbrs},
+            kills={j + 1: k for j, k in self.kills.items()}, outages={j + 1: kr for j, kr in self.outages.items()},
             parts=tuple((KIND_OF_PART[part], rules) for part, rules in self.parts.items()))
 
     def to_json(self) -> dict[str, Any]:
         """plan.json's content: each part in model/schedule.py's text form."""
         return {"v": VERSION, "cuts": format_cuts(self.cuts), "losses": format_losses(self.losses),
-                "kills": format_kills({j - 1: k for j, k in self.kills.items()}),
+                "kills": format_kills(self.kills),
                 "own_losses": format_own_losses(self.own_losses),
-                "outages": format_outages({j - 1: kr for j, kr in self.outages.items()},
-                                          {j - 1 for j in self.paused}),
+                "outages": format_outages(self.outages, set(self.paused)),
                 **{part: KIND_OF_PART[part].text(rules) for part, rules in self.parts.items()}}
 
     @classmethod
@@ -134,18 +134,18 @@ class FaultPlan:
         n, last = sc.n_sensors, sc.horizon + 1
         adjacent = sc.adjacency.astype(bool)
 
-        def sensor(part: str, j: int) -> None:   # (1-based)
-            if not 1 <= j <= n:
-                raise FaultPlanError(f"{part}: sensor {j} is not one of the scenario's 1..{n}")
+        def sensor(part: str, j: int) -> None:
+            if not 0 <= j < n:
+                raise FaultPlanError(f"{part}: sensor {j + 1} is not one of the scenario's 1..{n}")
 
         def ticks(part: str, *values: int | None) -> None:
             for v in values:
                 if v is not None and v > last:
                     raise FaultPlanError(f"{part}: tick {v} is past the run's end ({last})")
 
-        def link(part: str, i: int, j: int, sep: str) -> None:   # (0-based)
-            sensor(part, i + 1)
-            sensor(part, j + 1)
+        def link(part: str, i: int, j: int, sep: str) -> None:
+            sensor(part, i)
+            sensor(part, j)
             if not adjacent[i, j]:
                 raise FaultPlanError(f"{part}: {i + 1}{sep}{j + 1} is no link of the graph")
 
@@ -161,7 +161,7 @@ class FaultPlan:
             ticks("kills", k)
         for rule in self.own_losses:
             if rule.node.startswith("sensor/"):
-                sensor("own_losses", int(rule.node.split("/")[1]))
+                sensor("own_losses", int(rule.node.split("/")[1]) - 1)
             ticks("own_losses", rule.start, rule.end)
         for j, (down, back) in self.outages.items():
             sensor("outages", j)

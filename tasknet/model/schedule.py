@@ -178,8 +178,8 @@ def format_outages(outages: dict[int, tuple[int, int]], paused: set[int] = froze
 
 
 def parse_outages(spec: str, paused: set[int] | None = None) -> dict[int, tuple[int, int]]:
-    """format_outages' text back, 1-based sensor -> (down, back), the pauses' sensors (1-based) into `paused`;
-    ValueError naming the part that is not `j:k:r` or `j:k:r:pause`."""
+    """format_outages' text back: sensor (0-based) -> (down, back), the pauses' sensors into `paused`; ValueError
+    naming the part that is not `j:k:r` or `j:k:r:pause`."""
     out: dict[int, tuple[int, int]] = {}
     for part in filter(None, spec.split(",")):
         fields = part.split(":")
@@ -188,11 +188,11 @@ def parse_outages(spec: str, paused: set[int] | None = None) -> dict[int, tuple[
             j, k, r = (int(v) for v in fields[:3] if len(fields) == 3 or pause)
         except ValueError:
             raise ValueError(f"{part!r} is not j:k:r") from None
-        if j < 1 or k < 0 or r <= k or j in out:
+        if j < 1 or k < 0 or r <= k or j - 1 in out:
             raise ValueError(f"{part!r} is not j:k:r")
-        out[j] = (k, r)
+        out[j - 1] = (k, r)
         if pause and paused is not None:
-            paused.add(j)
+            paused.add(j - 1)
     return out
 
 
@@ -202,16 +202,16 @@ def format_kills(kills: dict[int, int]) -> str:
 
 
 def parse_kills(spec: str) -> dict[int, int]:
-    """format_kills' text back, 1-based sensor -> tick; ValueError naming the part that is not `j:k`."""
+    """format_kills' text back: sensor (0-based) -> tick; ValueError naming the part that is not `j:k`."""
     out: dict[int, int] = {}
     for part in filter(None, spec.split(",")):
         try:
             j, k = (int(v) for v in part.split(":"))
         except ValueError:
             raise ValueError(f"{part!r} is not j:k") from None
-        if j < 1 or k < 0 or j in out:
+        if j < 1 or k < 0 or j - 1 in out:
             raise ValueError(f"{part!r} is not j:k")
-        out[j] = k
+        out[j - 1] = k
     return out
 
 

@@ -62,9 +62,9 @@ class Controller:
         self.scripted_losses = {f for f in faults if is_link_loss(f) or is_own_loss(f)}   # (own: I30)
         # scripted kills for good: the sensor stops itself once its step before is done (the run's plan, I29)
         plan = cluster.fault_plan()
-        self.scripted_kills = {Fault(k, "kill", f"sensor/{j}") for j, k in plan.kills.items()}
+        self.scripted_kills = {Fault(k, "kill", f"sensor/{j + 1}") for j, k in plan.kills.items()}
         # ... and killed to be restarted: it stops itself the same way, and rejoins at its restart's tick (I32)
-        outages, paused = {j - 1: kr for j, kr in plan.outages.items()}, {j - 1 for j in plan.paused}
+        outages, paused = plan.outages, plan.paused
         self.scripted_outages = {Fault(k, "kill", f"sensor/{i + 1}"): r for i, (k, r) in outages.items()
                                  if i not in paused}
         # ... and paused to be resumed: it idles by itself and rejoins at its resume's tick (no SIGSTOP, I32)
