@@ -17,7 +17,7 @@ from tasknet.center.inbox import CenterInbox
 from tasknet.center.pace import RESYNC_WAIT_S
 from tasknet.model.center_read import MISSING, FinalRead, Reading
 from tasknet.model.failover import backup_sensor, detectable_sensors, hop_matrix
-from tasknet.model.law import CenterLaw
+from tasknet.model.law import OneRun
 from tasknet.model.schedule import computes
 from tasknet.model.system import Scenario
 
@@ -38,7 +38,7 @@ def live_sensors(sc: Scenario, alive: set[str], killed: dict[int, int] | None = 
 
 
 class Failover:
-    def __init__(self, rt: RoleRuntime, sc: Scenario, law: CenterLaw, inbox: CenterInbox, alive: set[str],
+    def __init__(self, rt: RoleRuntime, sc: Scenario, law: OneRun, inbox: CenterInbox, alive: set[str],
                  cert: CenterCertificate | None) -> None:
         self.rt, self.sc, self.law, self.inbox, self.alive, self.cert = rt, sc, law, inbox, alive, cert
         # the sensors killed for good by script (0-based -> tick): gone from their tick by the schedule, not when their
@@ -53,7 +53,7 @@ class Failover:
     def decision(self) -> tuple[int, int, int, int]:
         """{eta, t_eta, s, s_next} (1-based sensors) valid at the next tick: the sensors' tick message."""
         law, sc = self.law, self.sc
-        eta, s_then = int(law.state.eta[0]), int(law.sensor()[0])
+        eta, s_then = law.eta, law.sensor
         nxt, clock = next_sensor(sc, eta), self.inbox.clock   # (read from the next tick)
         if nxt == s_then or not self._computes(nxt, clock):
             memo = (eta, s_then, self.rt.tokens.changes, self._graph_changes(),
@@ -64,7 +64,7 @@ class Failover:
                 self._chosen[memo] = s_then if other is None else other
             nxt = self._chosen[memo]
         self.backup = nxt
-        return eta, int(law.state.t_eta[0]), s_then + 1, nxt + 1
+        return eta, law.t_eta, s_then + 1, nxt + 1
 
     def _computes(self, sensor: int, t: int) -> bool:
         """Whether `sensor` (0-based) computes step t: by its token, or by the schedule if killed by script."""
@@ -100,14 +100,14 @@ class Failover:
             return
         self._parts_seen = seen
         sc, law = self.sc, self.law
-        live, s_then = self._live(t), int(law.sensor()[0])
+        live, s_then = self._live(t), law.sensor
         if s_then not in live:
             return   # gone: fail_over's business when its estimate does not come
         adj = self._realised_graph()
         good = detectable_sensors(sc, live, adj)
         if s_then in good or not good:
             return
-        other = backup_sensor(sc, int(law.state.eta[0]), s_then, live, self.hops, adj)
+        other = backup_sensor(sc, law.eta, s_then, live, self.hops, adj)
         if other is not None and other in good:
             law.reassign(other, t + 1)
             self.rt.counters.failovers += 1
@@ -128,7 +128,7 @@ class Failover:
             if wait:
                 self.wait_final(t, backup)
             read.of_backup(finals.get((t, backup), MISSING))
-        choice = read.choice(lambda: backup_sensor(self.sc, int(self.law.state.eta[0]), s, self._live(t - 1)))
+        choice = read.choice(lambda: backup_sensor(self.sc, self.law.eta, s, self._live(t - 1)))
         finals.pop((t, choice.sensor), None)
         if choice.reassign is not None:
             self.law.reassign(*choice.reassign)

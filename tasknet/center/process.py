@@ -28,7 +28,7 @@ from tasknet.center.inbox import CenterInbox
 from tasknet.center.late import LateEstimate
 from tasknet.center.pace import Pace
 from tasknet.model.center_read import NORMAL
-from tasknet.model.law import CenterLaw
+from tasknet.model.law import CenterLaw, OneDecision, OneRun
 from tasknet.model.switching import CAUSES, NO_SWITCH
 from tasknet.model.system import Scenario
 
@@ -54,7 +54,7 @@ class Center:
 
     def __init__(self, rt: RoleRuntime, sc: Scenario, opts: RoleOptions) -> None:
         self.rt, self.sc, keys = rt, sc, rt.keys
-        self.law = CenterLaw(sc, 1, bound=opts.bound)
+        self.law = OneRun(CenterLaw(sc, 1, bound=opts.bound))
         # --bound tight: chi, phi sound for the network the run had, as the center knows it (I24, I25)
         self.reports = RecordWriter(rt.records.directory / "reports", batch_rows=1) if rt.records is not None \
             else None
@@ -76,7 +76,7 @@ class Center:
             self.cert.live = lambda: self.failover.live_now()
         self._freezes = 0
         self.t0 = 0.0
-        self.s = int(self.law.sensor()[0])
+        self.s = self.law.sensor
         self.xhat_s = np.array(sc.initial_estimate, dtype=float)
         self.u_prev = np.zeros(sc.p)
         self.reading = NORMAL
@@ -117,7 +117,7 @@ class Center:
     def receive(self, t: int) -> int | None:
         """xhat_{s(t)}(t) into self.xhat_s: s(t)'s, the backup's or predicted open loop; an exit code to stop."""
         rt, inbox = self.rt, self.inbox
-        s = int(self.law.sensor()[0])
+        s = self.law.sensor
         if not rt.clock.realtime:
             # s(t)'s estimate needs y(t): a plant that is slow (or paused) is not a late sensor
             wait_until(rt, lambda: inbox.plant_at >= t, inbox.on_message, rt.clock.timeout(t, scale=6),
@@ -145,45 +145,44 @@ class Center:
         """u(t) by (5), f(t) with chi(t), phi(t) of (6), the switch; u(t) and the decision for t+1 sent.  True: done."""
         rt, law, cert, keys = self.rt, self.law, self.cert, self.rt.keys
         self.inbox.drop_before(t)
-        eta, s, xhat_s = int(law.state.eta[0]), self.s, self.xhat_s
+        eta, s, xhat_s = law.eta, self.s, self.xhat_s
         src = self.late.source if t > 0 else (s, 0)   # what xhat_s rests on (model/realised.CenterTick)
         if cert is not None and rt.node.goings.freezes != self._freezes:   # (frozen: what came meanwhile may be lost)
             self._freezes = rt.node.goings.freezes
             cert.may_have_lost(t)
         given = None if cert is None else _certify(rt, cert, law, t, src, self.inbox.on_message)
-        d = law.tick(t, xhat_s[None, :], given)
+        d = law.tick(t, xhat_s, given)
         if cert is not None:
-            cert.sent_u(t, d.u[0])
-        done, cause = bool(law.complete[0]), int(d.cause[0])
-        self.u_prev = d.u[0]
+            cert.sent_u(t, d.u)
+        done = law.complete
+        self.u_prev = d.u
         self.late.sent(t, self.u_prev)
         if not done:
             self.failover.leave_undetectable_part(t)
-        rt.send(keys.u(t), codec.u_msg(t, d.u[0], done, None if done else self.failover.decision()),
+        rt.send(keys.u(t), codec.u_msg(t, d.u, done, None if done else self.failover.decision()),
                 None if done else ("u", t))
-        self.inbox.read_from = {s, int(law.sensor()[0]), self.failover.backup}   # (s(t)'s late estimate counts too)
-        rt.send(keys.status(t), codec.status_msg(t, eta, s + 1, xhat_s, d.r[0], d.u[0], float(d.f[0]),
-                                                 float(d.chi[0]), float(d.phi[0]), cause, done))
+        self.inbox.read_from = {s, law.sensor, self.failover.backup}   # (s(t)'s late estimate counts too)
+        rt.send(keys.status(t), codec.status_msg(t, eta, s + 1, xhat_s, d.r, d.u, d.f, d.chi, d.phi, d.cause, done))
         if done:   # (after the status: the recorder learns of the end before the sensors leave)
             rt.send(keys.tick(t + 1), codec.tick_msg(t + 1, *self.failover.decision(), True, self.t0))
-        rt.record({"t": t, "wall": time.time(), "eta": eta, "s": s + 1, "t_eta": int(law.state.t_eta[0]),
+        rt.record({"t": t, "wall": time.time(), "eta": eta, "s": s + 1, "t_eta": law.t_eta,
                    "src": [src[0] + 1, src[1]], "xhat_s": xhat_s.tolist(),
-                   "r": d.r[0].tolist(), "u_r": d.u_r[0].tolist(), "u": d.u[0].tolist(), "f": float(d.f[0]),
-                   "chi": float(d.chi[0]), "phi": float(d.phi[0]), "cause": cause, "mode": self.reading.text})
+                   "r": d.r.tolist(), "u_r": d.u_r.tolist(), "u": d.u.tolist(), "f": d.f,
+                   "chi": d.chi, "phi": d.phi, "cause": d.cause, "mode": self.reading.text})
         _telemetry(rt, self.sc, t, eta, xhat_s, d)
         rt.health.details.update(eta=eta, s=s + 1, mode=self.reading.text)
-        if cause != NO_SWITCH:
-            rt.log.info("center: t=%d switch to eta %d by %s (f = %.4g)", t, eta + 1, CAUSES[cause], d.f[0])
+        if d.cause != NO_SWITCH:
+            rt.log.info("center: t=%d switch to eta %d by %s (f = %.4g)", t, eta + 1, CAUSES[d.cause], d.f)
         return done
 
 
-def _certify(rt: RoleRuntime, cert: CenterCertificate, law: CenterLaw, t: int, src: tuple[int, int],
+def _certify(rt: RoleRuntime, cert: CenterCertificate, law: OneRun, t: int, src: tuple[int, int],
              on_message) -> tuple[float, float] | None:
     """chi(t), phi(t) sound for what the center knows (center/certificate.py); None: nothing known differs from
     the nominal map and nothing is lacking, so the law's own (nominal) bound is that.  What the tick lacks is asked
     again: lock-step waits briefly for it, realtime goes on (the replies come in later ticks); a tick still lacking
     something is uncertified (inf: only a timeout can switch there), with an event."""
-    eta, t_eta, s_law = int(law.state.eta[0]), int(law.state.t_eta[0]), int(law.sensor()[0])
+    eta, t_eta, s_law = law.eta, law.t_eta, law.sensor
     cert.read(t, src)
     if rt.clock.realtime:
         if cert.x_seen.newest < t:   # x(t) says whether the plant applied u(t-1): it goes out at t0 + t P
@@ -227,22 +226,21 @@ def _lacking(lacking: list[tuple]) -> str:
     return "; ".join(parts) or "what a lost sensor reported"
 
 
-def _telemetry(rt: RoleRuntime, sc: Scenario, t: int, eta: int, xhat_s: np.ndarray, d) -> None:
+def _telemetry(rt: RoleRuntime, sc: Scenario, t: int, eta: int, xhat_s: np.ndarray, d: OneDecision) -> None:
     tel = rt.telemetry
     if not tel.enabled:
         tel.end_tick()
         return
     target = min(eta + 1, sc.n_stages)
     tel.points(entities.XHAT_S, t, xhat_s)
-    tel.points(entities.R, t, d.r[0])
-    if np.isfinite(d.chi[0]):   # (an uncertified tick has no controlled ball)
-        tel.ellipse(entities.CONTROLLED_BALL, t, xhat_s, float(d.chi[0]))
-    tel.scalar(entities.bound("f"), t, d.f[0])
-    tel.scalar(entities.bound("g"), t, d.phi[0] + np.linalg.norm(d.r[0] - sc.ball_centers[target]))
-    tel.scalar(entities.bound("chi"), t, float(d.chi[0]))
-    tel.scalar(entities.bound("phi"), t, d.phi[0])
+    tel.points(entities.R, t, d.r)
+    if np.isfinite(d.chi):   # (an uncertified tick has no controlled ball)
+        tel.ellipse(entities.CONTROLLED_BALL, t, xhat_s, d.chi)
+    tel.scalar(entities.bound("f"), t, d.f)
+    tel.scalar(entities.bound("g"), t, d.phi + np.linalg.norm(d.r - sc.ball_centers[target]))
+    tel.scalar(entities.bound("chi"), t, d.chi)
+    tel.scalar(entities.bound("phi"), t, d.phi)
     tel.scalar(entities.bound("target_radius"), t, sc.ball_radii[target])
-    cause = int(d.cause[0])
-    if cause != NO_SWITCH:
-        tel.text(entities.EVENTS, t, f"switch to stage {eta + 1} by {CAUSES[cause]} (f = {d.f[0]:.4g})")
+    if d.cause != NO_SWITCH:
+        tel.text(entities.EVENTS, t, f"switch to stage {eta + 1} by {CAUSES[d.cause]} (f = {d.f:.4g})")
     tel.end_tick()

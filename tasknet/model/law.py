@@ -170,3 +170,53 @@ class CenterLaw:
                     self._new_segment(int(run), t + 1)
         return TickDecision(t=t, eta=eta, s=s_now, r=r, u_r=u_r, u=u, chi=chi_t, phi=phi_t,
                             f=f, cause=cause)
+
+
+@dataclass(frozen=True, slots=True)
+class OneDecision:
+    """TickDecision of a single run, in plain values: what the center process sends and records at tick t."""
+
+    t: int
+    eta: int             # valid at t
+    s: int               # s(t), 0-based
+    r: np.ndarray
+    u_r: np.ndarray
+    u: np.ndarray
+    chi: float
+    phi: float
+    f: float
+    cause: int
+
+
+class OneRun:
+    """Algorithm 1 for the one run of a center process: CenterLaw with a batch of one, read as plain values."""
+
+    def __init__(self, law: CenterLaw) -> None:
+        self.law = law
+        self.table = law.table
+
+    @property
+    def eta(self) -> int:
+        return int(self.law.state.eta[0])
+
+    @property
+    def t_eta(self) -> int:
+        return int(self.law.state.t_eta[0])
+
+    @property
+    def sensor(self) -> int:
+        """s(t), 0-based (model/law.CenterLaw.sensor)."""
+        return int(self.law.sensor()[0])
+
+    @property
+    def complete(self) -> bool:
+        return bool(self.law.complete[0])
+
+    def reassign(self, sensor: int, t: int | None = None) -> None:
+        self.law.reassign(sensor, t)
+
+    def tick(self, t: int, xhat_s: np.ndarray, given: tuple[float, float] | None = None) -> OneDecision:
+        """CenterLaw.tick for this run: u(t) by (5), f(t), the switch; the state advanced to t + 1."""
+        d = self.law.tick(t, xhat_s[None, :], given)
+        return OneDecision(t, int(d.eta[0]), int(d.s[0]), d.r[0], d.u_r[0], d.u[0], float(d.chi[0]),
+                           float(d.phi[0]), float(d.f[0]), int(d.cause[0]))
