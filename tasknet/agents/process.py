@@ -76,10 +76,10 @@ class Sensor:
         self.table = ReferenceTable.build(sc.references, sc.A, sc.B)
         self.model = SensorModel.of(sc, self.i, self.table)   # Algorithm 2's constants (model/sensor_step.py)
         self.update = self.model.update
-        rt.node.subscribe(keys.y_of(sensor_id))
-        rt.node.subscribe(keys.tick_all())   # the end of the run (tick(t) comes with y(t))
+        rt.subscribe(keys.y_of(sensor_id))
+        rt.subscribe(keys.tick_all())   # the end of the run (tick(t) comes with y(t))
         for j in nbrs:
-            rt.node.subscribe(keys.est_of(j, sc.L))
+            rt.subscribe(keys.est_of(j, sc.L))
         if not opts.rejoin:
             # round 0 reaches the neighbours, round L the center (the same key when L = 0)
             rt.start_handshake(sorted({keys.est(sensor_id, HELLO, 0), keys.est(sensor_id, HELLO, sc.L)}),
@@ -95,7 +95,7 @@ class Sensor:
         # (its newest report number, for a center that may have lost some, and the step this process began at: I34)
         self.born = 0 if not opts.rejoin else sc.horizon + 1   # (a restarted one: once it has rejoined)
         reports = self.reports
-        rt.node.answer(keys.head(sensor_id),
+        rt.answer(keys.head(sensor_id),
                        lambda: codec.head_msg(sensor_id, reports.newest, max(rt.tick, -1), self.born))
         self.degree_max = len(nbrs)
         self.last_tick: dict | None = None   # the newest decision known (a lost tick(t) steps on it)

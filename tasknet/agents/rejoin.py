@@ -175,7 +175,7 @@ def rejoin_as_scripted(rt: RoleRuntime, sc: Scenario, box: Inbox, nbrs: list[int
             [keys.est(j, tau, 0) for j in seeds if j not in got]
 
     for key in missing():
-        rt.node.ask(key)
+        rt.ask(key)
     if not wait_until(rt, lambda: not missing() or box.finished(), box.on_message,
                       rt.clock.timeout(tau + 1, scale=6), recover=missing) or box.finished():
         return None

@@ -96,7 +96,7 @@ class StepReports:
     def _send(self, payload_of) -> None:
         q = self._next()
         self.sent += 1
-        self.rt.node.put(self.rt.keys.dev(self.i, q), payload_of(q))
+        self.rt.put_now(self.rt.keys.dev(self.i, q), payload_of(q))
         self.rt.counters.reports += 1
 
     # ---------------------------------------------------------------- rejoins and skips

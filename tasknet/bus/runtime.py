@@ -155,6 +155,39 @@ class RoleRuntime:
             sent += 1
         self.counters.sent += sent
 
+    # -- what a role needs of its session, and nothing more (bus/session.BusNode holds the rest) ---------------
+    def subscribe(self, pattern: str) -> None:
+        self.node.subscribe(pattern)
+
+    def watch(self, pattern: str, on_change: Callable[[str, bool], None]) -> None:
+        """Liveliness tokens under `pattern`: on_change(key, alive) as they come and go."""
+        self.node.watch(pattern, on_change)
+
+    def ask(self, selector: str) -> None:
+        """Ask the senders again for what `selector` names (their recent puts, bus/recovery.py)."""
+        self.node.ask(selector)
+
+    def answer(self, key: str, payload_of: Callable[[], bytes]) -> None:
+        """Answer a query on `key` with payload_of() (a value that changes: asked when asked)."""
+        self.node.answer(key, payload_of)
+
+    def keep(self, key_prefix: str) -> None:
+        """Every put under `key_prefix` kept for whoever asks later (not only the recent ones)."""
+        self.node.recent.pin(key_prefix)
+
+    def put_now(self, key: str, payload: bytes) -> None:
+        """A put that no impairment delays or loses (a role's own bookkeeping, not the emulated network's)."""
+        self.node.put(key, payload)
+
+    @property
+    def freezes(self) -> int:
+        """How often this process found itself frozen (what it was sent meanwhile may be lost)."""
+        return self.node.goings.freezes
+
+    def waiting_out(self, role: str) -> bool:
+        """Whether a going of `role`'s tokens is being waited out (a freeze, maybe)."""
+        return self.node.goings.is_parked(role)
+
     def event(self, t: int, text: str, level: str = "INFO") -> None:
         log_event(self.log, self.events, self.telemetry, self.role, t, text, level)
 

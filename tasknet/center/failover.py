@@ -170,6 +170,6 @@ class Failover:
         for _ in range(1 if realtime else LOCKSTEP_RESTARTS + 1):
             inbox.plant_gone = False
             if wait_until(rt, done, inbox.on_message, timeout, recover=lambda: [keys.est(sensor + 1, t, L)]) \
-                    or not (inbox.plant_gone or rt.node.goings.is_parked(role)):   # (either frozen: again)
+                    or not (inbox.plant_gone or rt.waiting_out(role)):   # (either frozen: again)
                 break
         return unready_at is not None and (t, sensor) not in inbox.finals

@@ -28,11 +28,11 @@ class CenterInbox:
         self.read_from: set[int] = set()  # (0-based) the sensors whose late estimates count (I23)
         self.plant_gone = False
         self.sensor_of = {role_name("sensor", i + 1): i for i in range(sc.n_sensors)}
-        rt.node.watch(rt.keys.ready_all(), self.on_ready)
+        rt.watch(rt.keys.ready_all(), self.on_ready)
 
     def watch_plant(self) -> None:
         """A frozen plant holds the estimates back: its token's going makes a lock-step wait start over."""
-        self.rt.node.watch(self.rt.keys.alive("plant"), self._on_plant_token)
+        self.rt.watch(self.rt.keys.alive("plant"), self._on_plant_token)
 
     def _on_plant_token(self, _key: str, is_alive: bool) -> None:
         if not is_alive:

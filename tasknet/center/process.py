@@ -60,10 +60,10 @@ class Center:
             else None
         self.cert = CenterCertificate(sc, self.law.table, keys, self.reports.append if self.reports else None) \
             if opts.bound == "tight" else None
-        rt.node.subscribe(keys.finals(sc.L))
+        rt.subscribe(keys.finals(sc.L))
         if self.cert is not None:
-            rt.node.subscribe(keys.devs())
-        rt.node.subscribe(keys.x_all())   # (x(t) as the plant's clock)
+            rt.subscribe(keys.devs())
+        rt.subscribe(keys.x_all())   # (x(t) as the plant's clock)
         self.late = LateEstimate()
         self.inbox = CenterInbox(rt, sc, self.cert, self.late)
         sensors = {role_name("sensor", i + 1) for i in range(sc.n_sensors)}
@@ -147,8 +147,8 @@ class Center:
         self.inbox.drop_before(t)
         eta, s, xhat_s = law.eta, self.s, self.xhat_s
         src = self.late.source if t > 0 else (s, 0)   # what xhat_s rests on (model/realised.CenterTick)
-        if cert is not None and rt.node.goings.freezes != self._freezes:   # (frozen: what came meanwhile may be lost)
-            self._freezes = rt.node.goings.freezes
+        if cert is not None and rt.freezes != self._freezes:   # (frozen: what came meanwhile may be lost)
+            self._freezes = rt.freezes
             cert.may_have_lost(t)
         given = None if cert is None else _certify(rt, cert, law, t, src, self.inbox.on_message)
         d = law.tick(t, xhat_s, given)
@@ -188,7 +188,7 @@ def _certify(rt: RoleRuntime, cert: CenterCertificate, law: OneRun, t: int, src:
         if cert.x_seen.newest < t:   # x(t) says whether the plant applied u(t-1): it goes out at t0 + t P
             wait_until(rt, lambda: cert.x_seen.newest >= t, on_message, rt.clock.timeout(t + 1 - CENTER_MARGIN))
         for key in cert.asks_due(t, time.monotonic()):
-            rt.node.ask(key)
+            rt.ask(key)
     elif cert.wanted(t):
         wait_until(rt, lambda: not cert.wanted(t), on_message, REPORT_WAIT_S, recover=lambda: cert.asks(t))
         if cert.wanted(t):

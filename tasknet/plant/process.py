@@ -94,8 +94,8 @@ def run_plant(sc: Scenario, opts: RoleOptions) -> int:
     try:
         noise = draw_run(sc, opts.run, opts.seed)
         x = noise.x0.copy()
-        rt.node.subscribe(keys.u_all())
-        rt.node.recent.pin(keys.x(""))   # every x(t) kept: the center's certificate asks for any it lacks
+        rt.subscribe(keys.u_all())
+        rt.keep(keys.x(""))   # every x(t) kept: the center's certificate asks for any it lacks
         rt.start_handshake([keys.y(i + 1, HELLO) for i in range(sc.n_sensors)] + [keys.x(HELLO)], {"center"})
         box = PlantInbox(rt)
         if not wait_until(rt, lambda: box.started, box.on_message, timeout=start_timeout(sc.n_sensors)):
