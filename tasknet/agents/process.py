@@ -34,6 +34,7 @@ from tasknet.agents.rejoin import Predictor, Skips, record, rejoin, rejoin_as_sc
 from tasknet.agents.reports import StepReports
 from tasknet.bus import codec, entities
 from tasknet.bus.clock import SENSOR_SPAN, WARM_UP_S, beacon_at
+from tasknet.bus.health import Phase
 from tasknet.bus.keys import HELLO, role_name
 from tasknet.bus.runtime import (
     EXIT_KILLED_AS_SCRIPTED,
@@ -175,7 +176,7 @@ class Sensor:
         rt, box = self.rt, self.box
         self._until_neighbours_moved_on(t)
         rt.tokens.set_ready(False)
-        rt.health.details["phase"] = "paused"
+        rt.health.show(Phase.PAUSED)
         r = self.script.back_at_tick
         rt.event(t, f"paused as scripted: stopped after step {t - 1}; rejoins at tick {r}", "WARN")
         self.stop_at = None
@@ -277,7 +278,7 @@ class Sensor:
         box.advance(t + 1)
         received = [len(p) for p in step.summed]
         degree, rounds_done = (received[-1] if received else 0), sum(1 for k in received if k > 0)
-        rt.health.details.update(degree=degree, rounds=rounds_done, phase="running")
+        rt.health.show(Phase.RUNNING, degree=degree, rounds=rounds_done)
         record(rt, t + 1, xbar, received, missed, degree, rounds_done, step_row(done))
         if rt.telemetry.enabled:
             rt.telemetry.points(entities.sensor(self.id), t + 1, xbar)

@@ -18,6 +18,7 @@ import numpy as np
 
 from tasknet.agents.inbox import Inbox
 from tasknet.agents.reports import StepReports
+from tasknet.bus.health import Phase
 from tasknet.bus.runtime import RoleRuntime, wait_until
 from tasknet.model.estimator import prediction
 from tasknet.model.reference import ReferenceTable
@@ -42,7 +43,7 @@ def rejoin(rt: RoleRuntime, sc: Scenario, box: Inbox, nbrs: list[int], why: str,
     itself: own(tau), its estimate predicted to tau, or the initial estimate after a restart.  With
     L = 0 every rejoin starts from the initial estimate.
     """
-    rt.health.details["phase"] = "rejoining"
+    rt.health.show(Phase.REJOINING)
     rt.tokens.set_ready(False)
     box.start_sync()
     if why != "restarted":
@@ -62,7 +63,7 @@ def rejoin(rt: RoleRuntime, sc: Scenario, box: Inbox, nbrs: list[int], why: str,
     rt.event(tau, f"rejoined ({why}) at tick {tau}: eta {tick['eta']}, s(t) = sensor {tick['s']}, "
                   f"estimate seeded from {seeded}", "WARN")
     record(rt, tau, xhat, dev=how)
-    rt.health.details["phase"] = "running"
+    rt.health.show(Phase.RUNNING)
     rt.tokens.set_ready(True)
     return tau, xhat
 
@@ -164,7 +165,7 @@ def rejoin_as_scripted(rt: RoleRuntime, sc: Scenario, box: Inbox, nbrs: list[int
     then Algorithm 2 from step tau on y(tau), tick(tau).  The neighbours left it out in steps k .. tau - 1 and wait
     for it from step tau, whatever its tokens.  None: the run ended, or nothing came within the watchdog."""
     keys = rt.keys
-    rt.health.details["phase"] = "rejoining"
+    rt.health.show(Phase.REJOINING)
     rt.tokens.set_ready(False)
     box.start_sync()
     seeds = [j for j in nbrs if computes(j, tau - 1) and not box.is_cut(j, tau)] if sc.L else []
@@ -191,7 +192,7 @@ def rejoin_as_scripted(rt: RoleRuntime, sc: Scenario, box: Inbox, nbrs: list[int
     rt.event(tau, f"rejoined ({why}, as scripted) at tick {tau}: estimate seeded from "
                   f"{f'sensors {used}' if used else 'the initial estimate'}", "WARN")
     record(rt, tau, xhat, dev={"seed": how})
-    rt.health.details["phase"] = "running"
+    rt.health.show(Phase.RUNNING)
     rt.tokens.set_ready(True)
     return tau, xhat
 

@@ -4,6 +4,7 @@ adds (its phase, degree, stage, ...), for `tasknet status` and the launcher's gr
 from __future__ import annotations
 
 import time
+from enum import StrEnum
 
 import numpy as np
 
@@ -24,6 +25,13 @@ def health_period(n_sensors: int) -> float:
     return max(HEALTH_PERIOD_S, HEALTH_S_PER_SENSOR * n_sensors)
 
 
+class Phase(StrEnum):
+    """A sensor's phase, as its health report says it (`stats.phase`; the launcher reads PAUSED)."""
+    RUNNING = "running"
+    PAUSED = "paused"          # idling through a scripted pause (I32)
+    REJOINING = "rejoining"    # seeding its estimate after a restart, a resume or a fall-back
+
+
 class Health:
     def __init__(self, node: BusNode, keys: Keys, role: str, n_sensors: int, counters: Counters,
                  impairment: Impairment, links: InboundLinks) -> None:
@@ -33,6 +41,12 @@ class Health:
         self.details: dict[str, int | float | str] = {}   # what the role adds (phase, degree, eta, ...)
         self.estimate: tuple[int, np.ndarray] | None = None   # a sensor's newest (t, xhat_i(t))
         self._at = 0.0
+
+    def show(self, phase: Phase | None = None, **details: int | float | str) -> None:
+        """What the next reports say of the role beside its counters: its phase, its degree, its stage, ..."""
+        if phase is not None:
+            self.details["phase"] = phase.value
+        self.details.update(details)
 
     def due_in(self) -> float:
         """Seconds until the next report is due."""

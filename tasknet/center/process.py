@@ -170,7 +170,7 @@ class Center:
                    "r": d.r.tolist(), "u_r": d.u_r.tolist(), "u": d.u.tolist(), "f": d.f,
                    "chi": d.chi, "phi": d.phi, "cause": d.cause, "mode": self.reading.text})
         _telemetry(rt, self.sc, t, eta, xhat_s, d)
-        rt.health.details.update(eta=eta, s=s + 1, mode=self.reading.text)
+        rt.health.show(eta=eta, s=s + 1, mode=self.reading.text)
         if d.cause != NO_SWITCH:
             rt.log.info("center: t=%d switch to eta %d by %s (f = %.4g)", t, eta + 1, CAUSES[d.cause], d.f)
         return done

@@ -29,6 +29,7 @@ import numpy as np
 import zenoh
 
 from tasknet.bus import codec
+from tasknet.bus.health import Phase
 from tasknet.bus.keys import role_name
 from tasknet.deploy.launch.freezes import Freezes
 from tasknet.model.faults import (
@@ -129,7 +130,7 @@ class Controller:
             return False
         if self._deferred_since is None:
             self._deferred_since = now
-        idle = all(self.rec.health.get(n, {}).get("stats", {}).get("phase") == "paused" for n in sensors)
+        idle = all(self.rec.health.get(n, {}).get("stats", {}).get("phase") == Phase.PAUSED for n in sensors)
         if idle or now - self._deferred_since > PARTITION_WAIT_S:
             self._deferred_since = None
             return False
