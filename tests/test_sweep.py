@@ -148,3 +148,23 @@ def test_the_newer_parameters_are_the_faults_they_say(small):
         parse_vary("s_kill=0,2", small)
     with pytest.raises(SweepError, match="--vary down: the run is at most"):
         parse_vary("down=10000", small)
+
+
+def test_s_slow_is_a_slow_clock_of_every_scheduled_sensor_and_late_enough_makes_an_event_switch_unsafe(small):
+    """s_slow k (I35): a `slow` fault of every sensor the schedule names from `at`.  On the small scenario 20 ticks
+    behind make the nominal bound false and its switch by event unsafe in every run (2026-12-25: 5 of 5; 0 ticks:
+    0 of 5), which the sweep's numbers say."""
+    from tasknet.model.engine_faults import LinkFaults
+    from tasknet.model.faults import Fault
+    from tasknet.model.simulate import simulate
+    from tasknet.model.sweep import SweepError, parse_vary, point_faults, run_metrics
+
+    got = point_faults(small, {"s_slow": 20}, 0, small.seed)
+    assert got == [Fault(0, "slow", f"sensor/{s + 1}", by=20) for s in sorted({int(j) for j in small.schedule})]
+    assert point_faults(small, {"s_slow": 0}, 0, small.seed) == []
+    with pytest.raises(SweepError, match="--vary s_slow: at most 10000 ticks"):
+        parse_vary("s_slow=20000", small)
+    for k, unsafe in ((0, 0), (20, 3)):
+        res = simulate(small, runs=3, faults=LinkFaults(small, point_faults(small, {"s_slow": k}, 0, small.seed)),
+                       bound="nominal")
+        assert int((run_metrics(res, 30)["unsafe_switches"] > 0).sum()) == unsafe, k

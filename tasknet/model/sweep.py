@@ -18,6 +18,8 @@ The parameters (`tasknet sweep --vary NAME=V1,V2,...`), each a faults list the e
              the center fails over (I31); 0: no fault
     down     d: the first sensor of the kills' permutation paused at `at` and resumed d ticks later, rejoining
              then (I32; 0: no fault)
+    s_slow   k: the clock of every sensor the schedule names runs k ticks slow from `at` on (a `slow` fault, I35;
+             0: no fault)
 
 Interpretation I28 (docs/interpretations.md) fixes what the names mean.  A point's runs are the Monte Carlo
 runs 0..R-1 of the seed: each its own noise and, under a loss, its own lost
@@ -34,6 +36,7 @@ import numpy as np
 from tasknet.model.certificate import exceeds, switch_check
 from tasknet.model.faults import Fault
 from tasknet.model.graph import is_connected, neighbours
+from tasknet.model.kinds.slow import MAX_BY
 from tasknet.model.simulate import SimResult
 from tasknet.model.system import Scenario
 
@@ -57,6 +60,7 @@ PARAMETERS = {p.name: p for p in (
     Parameter("u_loss", float, "loss of the center's u(t) to the plant", "start"),
     Parameter("s_kill", int, "s(t) killed for good (1) or not (0): the center's failover", "last stage"),
     Parameter("down", int, "ticks a sensor is down, paused and resumed (never s(t))", "last stage"),
+    Parameter("s_slow", int, "ticks the clock of every scheduled sensor s(t) runs slow", "start"),
 )}
 
 
@@ -90,6 +94,8 @@ def parse_vary(text: str, sc: Scenario) -> tuple[str, list[float | int]]:
             raise SweepError(f"--vary s_kill: 0 or 1, got {raw}")
         if name == "down" and not killable(sc, sc.seed, 1):
             raise SweepError("--vary down: every sensor is scheduled or would split the graph")
+        if name == "s_slow" and value > MAX_BY:
+            raise SweepError(f"--vary s_slow: at most {MAX_BY} ticks, got {raw}")
         if name in ("s_down", "down") and value > sc.horizon:
             raise SweepError(f"--vary {name}: the run is at most {sc.horizon} ticks, got {raw}")
         out.append(value)
@@ -184,6 +190,9 @@ def point_faults(sc: Scenario, point: dict[str, float | int], at: int, seed: int
             node = f"sensor/{chosen[k] + 1}"
             faults += [Fault(at, "pause", node), Fault(at + int(value), "resume", node)] \
                 if at + int(value) < sc.horizon else [Fault(at, "kill", node)]   # (down to the end: for good)
+        elif name == "s_slow" and value > 0:
+            faults += [Fault(at, "slow", f"sensor/{s + 1}", by=int(value)) for s in sorted({int(j) for j in
+                                                                                         sc.schedule})]
         elif name == "s_down" and value > 0:
             s = scheduled_at(sc, at)
             faults += [Fault(at, "cut", f"sensor/{s + 1}", peer=f"sensor/{int(j) + 1}")
