@@ -40,6 +40,15 @@ def test_every_module_has_one_file_inside_the_package_and_the_top_level_folders_
         importlib.import_module("tasknet.tests")                         # the tests are not part of it
 
 
+def test_every_package_on_disk_is_in_the_wheel():
+    """pyproject.toml lists every folder of tasknet/ that holds an __init__.py (a new one left out installs a wheel
+    that cannot import it: model/kinds/ did, 2026-12-25), and each package it lists is a folder (data ones too)."""
+    listed = set(tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"])
+    on_disk = {".".join(p.parent.relative_to(ROOT).parts) for p in (ROOT / "tasknet").rglob("__init__.py")}
+    assert on_disk <= listed, sorted(on_disk - listed)
+    assert all((ROOT / name.replace(".", "/")).is_dir() for name in listed)
+
+
 def test_asking_what_is_compiled_switches_nothing_on():
     before = list(sys.meta_path)
     native.fresh_modules(), native.status()

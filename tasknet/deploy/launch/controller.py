@@ -17,11 +17,13 @@ every action runs on the launcher's main thread.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import os
 import queue
 import signal
+import subprocess
 import time
 from collections.abc import Callable
 
@@ -229,9 +231,18 @@ class Controller:
                    f"leave it out from step {fault.tick}, and it rejoins at tick {self.scripted_outages[fault]}"
         pid = self._running(fault)
         _signal(pid, signal.SIGKILL)
+        self._reaped(fault.node)
         self.paused.discard(fault.node)
         self.announce_gone(fault.node)
         return f"killed {fault.node} (pid {pid})"
+
+    def _reaped(self, node: str, within_s: float = 2.0) -> None:
+        """Until a SIGKILLed node has exited (on a loaded machine that takes a while): `killed` then means gone, and
+        the next request finds it not running."""
+        child = self.cluster.child(node)
+        with contextlib.suppress(subprocess.TimeoutExpired, ChildProcessError):
+            if child is not None:
+                child.proc.wait(timeout=within_s)
 
     def _pause(self, fault: Fault) -> str:
         if self.scripted_pauses.get(fault.node, (None,))[0] == fault.tick and not fault.for_s:
