@@ -97,7 +97,7 @@ class Sensor:
         self.born = 0 if not opts.rejoin else sc.horizon + 1   # (a restarted one: once it has rejoined)
         reports = self.reports
         rt.answer(keys.head(sensor_id),
-                       lambda: codec.head_msg(sensor_id, reports.newest, max(rt.tick, -1), self.born))
+                  lambda: codec.head_msg(sensor_id, reports.newest, max(rt.tick, -1), self.born))
         self.degree_max = len(nbrs)
         self.last_tick: dict | None = None   # the newest decision known (a lost tick(t) steps on it)
         self.skips = Skips(rt)
