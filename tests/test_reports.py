@@ -26,7 +26,7 @@ class _Node:
 def _sensor(i: int, nbrs: list[int], rounds: int = 1) -> tuple[StepReports, _Node]:
     node = _Node()
     counters = Counters()
-    rt = SimpleNamespace(node=node, keys=Keys("unit"), counters=counters)
+    rt = SimpleNamespace(put_now=node.put, keys=Keys("unit"), counters=counters)   # (the runtime surface it uses)
     return StepReports(rt, i, nbrs, rounds), node
 
 
