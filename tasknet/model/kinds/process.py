@@ -16,19 +16,23 @@ class Kill(FaultKind):
     does = "kill one node (SIGKILL)"
 
 
-class Pause(FaultKind):
-    name, color, command = "pause", "tab:purple", True
-    does = "pause one node on purpose (SIGSTOP; its neighbours leave it out)"
+class _Timed(FaultKind):
+    """A kind whose entry may say how long it lasts, for_s seconds of wall time."""
     fields = frozenset({"for_s"})
-
-    def check(self, entry: Mapping[str, Any], here: str) -> dict[str, Any]:
-        return {"for_s": check_seconds(entry.get("for_s", 0.0), here, zero=True)}
 
     def toml(self, fault: Any) -> list[str]:
         return [f"for_s = {fault.for_s!r}"] if fault.for_s else []
 
     def describe(self, fault: Any) -> str:
-        return f"pause {fault.node}" + (f" for {fault.for_s:g} s" if fault.for_s else "")
+        return f"{self.name} {fault.node}" + (f" for {fault.for_s:g} s" if fault.for_s else "")
+
+
+class Pause(_Timed):
+    name, color, command = "pause", "tab:purple", True
+    does = "pause one node on purpose (SIGSTOP; its neighbours leave it out)"
+
+    def check(self, entry: Mapping[str, Any], here: str) -> dict[str, Any]:
+        return {"for_s": check_seconds(entry.get("for_s", 0.0), here, zero=True)}
 
 
 class Resume(FaultKind):
@@ -47,19 +51,12 @@ class Restart(FaultKind):
         return {}
 
 
-class Freeze(FaultKind):
+class Freeze(_Timed):
     name, color = "freeze", "tab:pink"
     does = "stop a node unannounced for for_s seconds (SIGSTOP, then SIGCONT): what a GC pause or a stalled VM does"
-    fields = frozenset({"for_s"})
     timing_only = True   # (within the grace it only costs time: the engine applies nothing)
 
     def check(self, entry: Mapping[str, Any], here: str) -> dict[str, Any]:
         if "for_s" not in entry:
             raise FaultError(f"{here}.for_s: missing field (freeze needs for_s, its length in seconds)")
         return {"for_s": check_seconds(entry["for_s"], here, zero=False)}
-
-    def toml(self, fault: Any) -> list[str]:
-        return [f"for_s = {fault.for_s!r}"]
-
-    def describe(self, fault: Any) -> str:
-        return f"freeze {fault.node} for {fault.for_s:g} s"
