@@ -106,6 +106,15 @@ def test_the_engine_applies_it_replay_reproduces_it_and_the_sound_bound_holds(sm
     assert cert["realised"]["phi_violations"] == 0
 
 
+def test_a_live_request_for_it_is_refused_in_one_line():
+    """Its part is the run's plan, which a running cluster cannot amend: the launcher says so (the API's
+    net.apply(Fault(..., "slow", ...)) gets that line as a ClusterError)."""
+    from tasknet.deploy.launch.controller import Controller
+
+    with pytest.raises(FaultError, match=r"^slow: scripted only \(a faults file, or Cluster\(faults=...\)\)"):
+        Controller.fault_from(Controller.__new__(Controller), {"action": "slow", "node": "sensor/1", "by": 3})
+
+
 @pytest.mark.cluster
 def test_a_lockstep_cluster_with_slow_clocks_equals_the_engine(tmp_path, small):
     """The same faults given to the API as objects: each sensor reads its rules from plan.json and steps on them;

@@ -158,10 +158,10 @@ class Controller:
         action = req.get("action")
         if action not in ACTIONS:
             raise FaultError(f"unknown action {action!r}: use one of {', '.join(ACTIONS)} or status")
-        t = max(self.rec.reached(), 0)
         if action in PLANNED:
             raise FaultError(f"{action}: scripted only (a faults file, or Cluster(faults=...)): the nodes apply it by "
                              "step from the run's fault plan")
+        t = max(self.rec.reached(), 0)
         if action in HOST_ACTIONS:
             return Fault(t, action, "", host=check_host_name(req.get("host")))
         n = self.cluster.sc.n_sensors
