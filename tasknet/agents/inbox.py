@@ -81,6 +81,11 @@ class Inbox:
         for j in nbrs:
             self.back_at.setdefault(j, tau)
 
+    def back_from(self, j: int, tau: int) -> None:
+        """Neighbour j rejoins at step tau (restarted or resumed at a hold): waited for from then, whatever its
+        tokens say, as after a scripted outage (I32)."""
+        self.back_at[j] = tau
+
     def own_outage_over(self) -> None:
         """Its scripted pause is over: the cuts its own outage covered no longer apply (I32)."""
         self.cut_steps = self.script.cut_steps_rejoined

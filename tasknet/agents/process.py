@@ -27,6 +27,8 @@ rejoins and the realtime skip (agents/rejoin.py), the inbox with its express lan
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
 from tasknet.agents.inbox import Inbox
@@ -90,6 +92,10 @@ class Sensor:
         # what the run's scripted faults say of its steps and its links (model/plan.SensorScript): its inbox
         # drops and waits by the script's cuts, losses and neighbours' outages; the loop stops at its kill or pause
         self.script = opts.plan.sensor_script(sensor_id, nbrs, rt.seed, opts.run, restarted=opts.rejoin)
+        if opts.rejoin_at is not None:   # restarted or resumed at a hold: it rejoins there as a scripted one does
+            self.script = replace(self.script, rejoin_at=opts.rejoin_at)
+        self.left_out = set(opts.left_out)   # neighbours down by live faults when it rejoined (until they are back)
+        rt.control.on_back = self._neighbour_back
         self.box = Inbox(rt, nbrs, self.alive, syncing=opts.rejoin, synced=self.synced, script=self.script)
         self.stop_at = self.script.stop_at   # (None once a scripted pause is over)
         self.reports = StepReports(rt, sensor_id, nbrs, sc.L)   # what the center's certificate needs (I24)
@@ -194,8 +200,17 @@ class Sensor:
         return start
 
     def _computes(self, j: int, t: int) -> bool:
-        """Whether sensor j (1-based) computes step t by the run's script (model/schedule.computes)."""
-        return self.script.computes(j, t)
+        """Whether sensor j (1-based) computes step t by the run's script (model/schedule.computes), and is not
+        down by a live fault at the hold this one rejoined at."""
+        return self.script.computes(j, t) and j not in self.left_out
+
+    def _neighbour_back(self, peer: str, tick: int) -> None:
+        """The launcher says a sensor rejoins at `tick` (restarted or resumed at a hold): a neighbour is waited for
+        from step `tick` on, as one back from a scripted outage is (I32)."""
+        j = int(peer.split("/")[1])
+        if j in self.nbrs:
+            self.left_out.discard(j)
+            self.box.back_from(j, tick)
 
     def _started(self) -> bool:
         box, n = self.box, self.degree_max

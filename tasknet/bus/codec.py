@@ -162,9 +162,11 @@ def lost_msg(kind: str, t: int, i: int | None = None, l: int | None = None) -> b
     return pack(kind, lost=True, **ids)
 
 
-def ctl_msg(action: str, ms: float = 0.0, jitter_ms: float = 0.0, loss: float = 0.0, peer: str = "") -> bytes:
-    """Launcher -> node: one of bus/control.CTL_ACTIONS (delay, heal, cut, link, gone), applied by RoleRuntime."""
-    return pack("ctl", action=action, ms=float(ms), jitter_ms=float(jitter_ms), loss=float(loss), peer=peer)
+def ctl_msg(action: str, ms: float = 0.0, jitter_ms: float = 0.0, loss: float = 0.0, peer: str = "",
+            tick: int = -1) -> bytes:
+    """Launcher -> node: one of bus/control_actions.CTL_ACTIONS, applied by RoleRuntime (`tick`: a hold's)."""
+    return pack("ctl", action=action, ms=float(ms), jitter_ms=float(jitter_ms), loss=float(loss), peer=peer,
+                tick=int(tick))
 
 
 def health_msg(role: str, t: int, stats: dict[str, int | float | str]) -> bytes:
@@ -497,6 +499,9 @@ class Codec:
             raise BadMessage("ctl peer must be a role name")
         if action.needs_peer and not peer:
             raise BadMessage(f"ctl {body['action']} needs a peer")
+        tick = body.setdefault("tick", -1)
+        if type(tick) is not int or not -1 <= tick <= self.horizon or (action.name == "hold" and tick < 0):
+            raise BadMessage(f"ctl tick must be a tick of the run (0..{self.horizon}), got {tick!r}")
         try:
             check_delay(body.get("ms"), body.get("jitter_ms"), body.get("loss"))
         except FaultError as exc:

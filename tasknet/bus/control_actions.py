@@ -9,6 +9,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
+    from tasknet.bus.hold import Hold
     from tasknet.bus.impair import Impairment
     from tasknet.bus.links import InboundLinks
     from tasknet.bus.session import BusNode
@@ -28,6 +29,9 @@ CTL_ACTIONS: dict[str, CtlAction] = {a.name: a for a in (
     CtlAction("cut", True, "cut the link from the peer: its messages dropped, it counts as gone (bus/links.py)"),
     CtlAction("link", True, "delay, jitter and lose the link from the peer (bus/links.py)"),
     CtlAction("gone", True, "the peer's process ended or was paused on purpose: its token's going is no freeze"),
+    CtlAction("hold", False, "lock-step: hold the run at tick `tick` (bus/hold.py): no wait expires until go"),
+    CtlAction("go", False, "end the hold: the plant publishes the held tick, the waits' watchdog runs again"),
+    CtlAction("back", True, "the peer rejoins at tick `tick` (restarted or resumed at a hold): waited for from then"),
 )}
 
 
@@ -36,10 +40,13 @@ class ControlActions:
     logs what was done as an event at the node's tick."""
 
     def __init__(self, links: InboundLinks, impairment: Impairment, node: BusNode, tokens: Tokens,
-                 note: Callable[..., None]) -> None:
+                 note: Callable[..., None], hold: Hold) -> None:
         self.links, self.impairment, self.node, self.tokens, self.note = links, impairment, node, tokens, note
+        self.held = hold
         self.handlers: dict[str, Callable[[str, dict], None]] = {
-            "cut": self.cut, "link": self.link, "gone": self.gone, "heal": self.heal, "delay": self.delay}
+            "cut": self.cut, "link": self.link, "gone": self.gone, "heal": self.heal, "delay": self.delay,
+            "hold": self.hold, "go": self.go, "back": self.back}
+        self.on_back: Callable[[str, int], None] = lambda peer, tick: None   # (a sensor's reaction: agents/)
 
     def apply(self, body: dict) -> None:
         """An action the codec admitted (its name is a CTL_ACTIONS entry)."""
@@ -73,3 +80,12 @@ class ControlActions:
         self.impairment.set(b["ms"], b["jitter_ms"], b["loss"])
         self.note(f"outgoing messages delayed {b['ms']:g} ms (jitter {b['jitter_ms']:g} ms, loss {b['loss']:g})",
                   "WARN")
+
+    def hold(self, peer: str, b: dict) -> None:
+        self.held.set(b["tick"])
+
+    def go(self, peer: str, b: dict) -> None:
+        self.held.go()
+
+    def back(self, peer: str, b: dict) -> None:
+        self.on_back(peer, b["tick"])

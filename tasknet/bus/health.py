@@ -26,10 +26,11 @@ def health_period(n_sensors: int) -> float:
 
 
 class Phase(StrEnum):
-    """A sensor's phase, as its health report says it (`stats.phase`; the launcher reads PAUSED)."""
+    """A node's phase, as its health report says it (`stats.phase`; the launcher reads PAUSED and HELD)."""
     RUNNING = "running"
-    PAUSED = "paused"          # idling through a scripted pause (I32)
-    REJOINING = "rejoining"    # seeding its estimate after a restart, a resume or a fall-back
+    PAUSED = "paused"          # a sensor idling through a scripted pause (I32)
+    REJOINING = "rejoining"    # a sensor seeding its estimate after a restart, a resume or a fall-back
+    HELD = "held"              # the plant at a hold, publishing nothing of its tick until go (bus/hold.py)
 
 
 class Health:
@@ -58,6 +59,11 @@ class Health:
         if now - self._at < self.period:
             return
         self._at = now
+        self._report(tick)
+
+    def now(self, tick: int) -> None:
+        """Report at once (a change the launcher waits for: a hold reached or ended)."""
+        self._at = time.monotonic()
         self._report(tick)
 
     def soon(self) -> None:

@@ -25,6 +25,7 @@ from tasknet.bus.codec import BadMessage, Codec, Message
 from tasknet.bus.control_actions import ControlActions
 from tasknet.bus.counters import Counters
 from tasknet.bus.health import Health
+from tasknet.bus.hold import Hold
 from tasknet.bus.impair import Impairment
 from tasknet.bus.keys import Keys
 from tasknet.bus.links import HOSTS_ENV, InboundLinks, read_host_rules
@@ -69,6 +70,9 @@ class RoleOptions:
     link_roles: frozenset[str] | None = None   # graph: the only roles it links with (deploy/launch/topology.py)
     relay_telemetry: bool = False  # a sensor's Rerun rows go to the launcher over the bus (bus/telemetry.py)
     plan: FaultPlan = EMPTY        # the run's scripted faults as each role applies them, by step (model/plan.py)
+    hold_at: int | None = None     # lock-step: the run holds at this tick until go (bus/hold.py; --hold-at)
+    rejoin_at: int | None = None   # a sensor restarted (or resumed) at a hold: it rejoins at this tick, as scripted
+    left_out: frozenset[int] = frozenset()   # ... and these neighbours (1-based) were down there by live faults
 
 
 START_TIMEOUT_S = 120.0
@@ -127,7 +131,8 @@ class RoleRuntime:
                                   salt=loss.salt(seed, opts.run, role, "in"))
         self.tokens = Tokens(self.node, self.keys, role, self.links, self.log)
         self.health = Health(self.node, self.keys, role, sc.n_sensors, self.counters, self.impairment, self.links)
-        self.control = ControlActions(self.links, self.impairment, self.node, self.tokens, self._note)
+        self.hold = Hold(opts.hold_at, lockstep=opts.period_s is None)
+        self.control = ControlActions(self.links, self.impairment, self.node, self.tokens, self._note, self.hold)
         self.tick = -1
         self.ask_delay = AskDelay()   # lock-step: when a wait asks again for what it misses (bus/recovery.py)
         self._asked_waits = 0         # lock-step waits in a row that ended only by asking (note_asked)
@@ -381,8 +386,8 @@ def wait_until(rt: RoleRuntime, done: Callable[[], bool], on_message: Callable[[
     2 cores: each wake-up counts), and a signal wakes it at once.
 
     recover(): in lock-step, the keys still missing; asked again from their senders after the node's
-    ask delay, and as often again (bus/recovery.AskDelay).  Time this process spent frozen does not
-    count against a lock-step deadline."""
+    ask delay, and as often again (bus/recovery.AskDelay).  Time this process spent frozen, and time
+    the run spent at a hold (bus/hold.py), does not count against a lock-step deadline."""
     now = started = time.monotonic()
     deadline = now + timeout
     lockstep = not rt.clock.realtime
@@ -393,12 +398,15 @@ def wait_until(rt: RoleRuntime, done: Callable[[], bool], on_message: Callable[[
     stopped, node = rt.stop.is_set, rt.node
     goings = node.goings
     queued = node.mailbox.samples
+    hold, shown = rt.hold, False
     while not done():
         if stopped():
             return False
         now = time.monotonic()
         if lockstep and goings.frozen_s:
             deadline += goings.pop_frozen()
+        if hold.at is not None:   # (lock-step only: a held run is waited for, its wait starts over at go)
+            deadline = max(deadline, now + timeout)
         if now >= ask_at:
             for selector in recover():
                 rt.node.ask(selector)
@@ -409,6 +417,9 @@ def wait_until(rt: RoleRuntime, done: Callable[[], bool], on_message: Callable[[
             return False
         msg = rt.receive(max(0.0, min(left, rt.due_in(), IDLE_POLL_S, ask_at - now)),
                          need() if need is not None else 1)
+        if msg is None and hold.at is not None and not shown:   # (held: what it has is in the recording now)
+            rt.telemetry.send_now()
+            shown = True
         while msg is not None:
             on_message(msg)
             # a wake-up often finds several (it waits for `need`): take them without the round above

@@ -75,6 +75,11 @@ class Rows:
     def _can_send(self) -> bool:
         return True
 
+    def send_now(self) -> None:
+        """Send what is buffered, not waiting for the batch (a held run shows everything up to its hold)."""
+        if self._can_send():
+            self.send()
+
     def send(self) -> None:
         raise NotImplementedError
 

@@ -29,6 +29,7 @@ stopped, the records kept).
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import os
 import signal
@@ -36,7 +37,7 @@ import subprocess
 import sys
 import time
 import weakref
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -208,6 +209,9 @@ class Cluster:
             # (fault objects are named as such, not by the file they were written to)
             raise ClusterError(str(exc).replace(f"{objects}: ", "faults: ")) from None
         self.grace_s = GRACE_S if grace_s is None else float(grace_s)
+        self.realtime = bool(realtime)
+        self.held: int | None = None   # the tick `until` holds the run at
+        self._link = None              # a session to the launcher (deploy/cli/remote.LauncherLink)
         self.argv = [sys.executable, "-m", "tasknet.deploy", "up", *argv]
         self.proc: subprocess.Popen | None = None
         self.result: Result | None = None
@@ -284,25 +288,80 @@ class Cluster:
             raise ClusterError("the cluster was not started" if self.state == "new" else "the run has ended")
 
     def tick(self) -> int:
-        """The newest tick the center has recorded (complete record parts: a few ticks behind)."""
-        return count_rows(self.out / "records" / "center")
+        """The newest tick the center has done, as the run's own messages say (its launcher's status); once the
+        run has ended, as its records say."""
+        if self.state == "running" and self.proc is not None and self.proc.poll() is None:
+            with contextlib.suppress(ClusterError):
+                tick = self.status().get("tick")
+                return int(tick) if isinstance(tick, int) else -1
+        return count_rows(self.out / "records" / "center") - 1
 
     def until(self, tick: int, timeout: float = 600.0) -> int:
-        """Wait until the center has recorded `tick` (its records flush every 100 ticks or 1 s, so the run may be
-        up to a second further on); returns the tick recorded."""
+        """Lock-step: hold the whole run at `tick` (bus/hold.py) and wait until it is held there: every sensor has
+        done its step tick - 1, the center its tick - 1, and the plant publishes nothing of `tick` until the script
+        goes on (`go`, `wait`, `stop`, or a later `until`).  Faults applied meanwhile act from step `tick` on,
+        as the same faults given in a file at that tick would.  Realtime: wait until the center has done
+        `tick` (the wall clock paces the run; nothing holds it).  Returns the tick."""
         check_int("tick", tick, 0)
         check_number("timeout", timeout)
-        if tick > self.horizon:
-            raise ClusterError(f"tick: the run ends by tick {self.horizon}, got {tick}")
+        if tick >= self.horizon:
+            raise ClusterError(f"tick: the run's ticks are 0..{self.horizon - 1}, got {tick}")
         self._running()
+        if self.realtime:
+            self._wait_for(lambda: self.tick() >= tick, f"tick {tick}", timeout)
+            return self.tick()
+        if self.held != tick:
+            self._ask({"action": "hold", "tick": tick})
+            self.held = tick
+            self._wait_for(lambda: (self._hold_state() or {}).get("held_at") is not None and
+                           self._hold_state()["held_at"] >= tick, f"the hold at tick {tick}", timeout)
+        held = self._hold_state().get("held_at")
+        if held != tick:
+            raise ClusterError(f"the run was past tick {tick} when the hold came: it is held at tick {held}")
+        return tick
+
+    def go(self) -> None:
+        """Let a run held by `until` go on."""
+        self._running()
+        if self.held is not None:
+            self.held = None
+            self._ask({"action": "go"})
+
+    def _hold_state(self) -> dict:
+        return self.status().get("hold") or {}
+
+    def _wait_for(self, reached: Callable[[], bool], what: str, timeout: float) -> None:
         deadline = time.monotonic() + timeout
-        while (reached := self.tick()) < tick:
+        while not reached():
             if self.proc is not None and self.proc.poll() is not None:
-                raise ClusterError(f"the run ended at tick {reached}, before tick {tick}")
+                raise ClusterError(f"the run ended before {what}: {self._last_words()}")
             if time.monotonic() > deadline:
-                raise ClusterError(f"tick {tick} not reached within {timeout:g} s (at {reached})")
+                raise ClusterError(f"{what} not reached within {timeout:g} s")
             time.sleep(0.05)
-        return reached
+
+    def _last_words(self) -> str:
+        """The launcher's exit code and the last line it printed, once it has ended."""
+        stdout, stderr = self.proc.communicate()
+        self.stdout_err = (stdout, stderr)
+        last = (stderr.strip().splitlines() or stdout.strip().splitlines() or [""])[-1]
+        return f"tasknet up exited with {self.proc.returncode}: {last}"
+
+    def _ask(self, request: dict) -> dict:
+        """One request to the launcher, over this Cluster's own session to it (opened at the first)."""
+        from tasknet.deploy.cli.remote import ControlError, LauncherLink, find_run
+
+        try:
+            if self._link is None:
+                self._link = LauncherLink(find_run(str(self.out))[1])
+            return self._link.ask(request)
+        except ControlError as exc:
+            raise ClusterError(str(exc)) from None
+
+    def _close_link(self) -> None:
+        if self._link is not None:
+            link, self._link = self._link, None
+            with contextlib.suppress(Exception):
+                link.close()
 
     def wait(self, timeout: float = 3600.0) -> Result:
         """Wait for the run's end; its Result (also when it failed: see exit_code and outcome)."""
@@ -314,6 +373,10 @@ class Cluster:
             return self.result
         if self.proc is None:
             raise ClusterError("the cluster was not started")
+        if self.held is not None and self.proc.poll() is None:   # (held, it would never end)
+            with contextlib.suppress(ClusterError):
+                self.go()
+        self._close_link()
         stdout, stderr = self.proc.communicate(timeout=timeout)
         self.state = "ended"
         if self._finalizer is not None:
@@ -363,8 +426,12 @@ class Cluster:
             raise ClusterError(str(exc)) from None
 
     def status(self) -> dict:
+        """The launcher's status while the run goes on (tick, s(t), nodes, hold); afterwards, from its records."""
         from tasknet.deploy.cli.remote import ControlError, status
 
+        if self.state == "running" and self.proc is not None and self.proc.poll() is None:
+            with contextlib.suppress(ClusterError):
+                return self._ask({"action": "status"})
         try:
             return status(str(self.out))
         except ControlError as exc:

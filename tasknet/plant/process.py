@@ -3,6 +3,7 @@
     on start:      publish x(0) and y_i(0) for every sensor
     on u(t):       x(t+1) = A x(t) + B u(t) + w(t); publish x(t+1), y_i(t+1)
     on u(t).done:  the run is complete
+    at a hold:     publish nothing of the held tick until go (bus/hold.py, _held)
 The noise is drawn by model/noise.py exactly as the in-process engine draws it.  Each y_i(t) also
 carries the center's decision {eta, t_eta, s, s_next} valid at t, which came with u(t-1) (with the start
 message for t = 0): a sensor's tick(t) travels with its y(t) instead of as 30 more messages a tick
@@ -21,6 +22,7 @@ import numpy as np
 
 from tasknet.bus import codec, entities
 from tasknet.bus.clock import MESSAGE_WINDOW, WARM_UP_S
+from tasknet.bus.health import Phase
 from tasknet.bus.keys import HELLO
 from tasknet.bus.runtime import RoleOptions, RoleRuntime, start_timeout, wait_until
 from tasknet.model.estimator import stacked_padded_gains
@@ -104,6 +106,8 @@ def run_plant(sc: Scenario, opts: RoleOptions) -> int:
         out = _Outputs(rt, sc, box, noise)
         t = 0
         out.warm_up()
+        if rt.hold.due(0) and not _held(rt, box, 0):
+            return rt.stopped("held at tick 0")
         out.publish(0, x)
         while True:
             rt.tick = t
@@ -120,11 +124,31 @@ def run_plant(sc: Scenario, opts: RoleOptions) -> int:
             x = plant_step(x, u, noise.w[t], sc.A, sc.B)   # system (1)
             t += 1
             box.current = t
+            if rt.hold.due(t) and not _held(rt, box, t):
+                return rt.stopped(f"held at tick {t}")
             out.publish(t, x)
         rt.log.info("plant: complete at tick %d", t)
         return 0
     finally:
         rt.close()
+
+
+def _held(rt: RoleRuntime, box: PlantInbox, t: int) -> bool:
+    """The run held at tick t: x(t) and y(t) wait for go (every sensor has done step t - 1, the center tick
+    t - 1); the health report says HELD at once, the event log says where.  False: stopped meanwhile."""
+    hold = rt.hold
+    asked, hold.held = hold.at, True
+    late = f" (the hold asked for tick {asked} came after it)" if asked is not None and asked < t else ""
+    rt.health.show(Phase.HELD, held_at=t)
+    rt.health.now(t)
+    rt.event(t, f"held at tick {t}{late}: nothing of tick {t} is published until go", "WARN")
+    rt.telemetry.send_now()
+    went_on = wait_until(rt, lambda: not hold.due(t), box.on_message, timeout=float("inf"))   # (go, or a later hold)
+    rt.health.show(Phase.RUNNING, held_at=-1)
+    rt.health.now(t)
+    if went_on:
+        rt.event(t, f"going on from tick {t}")
+    return went_on
 
 
 def _next_input(rt: RoleRuntime, box: PlantInbox, t: int) -> tuple[np.ndarray, bool, bool] | None:

@@ -1,5 +1,5 @@
 """The commands that act on a running cluster, and `tasknet plan`: `status | kill | pause | resume |
-restart | delay | heal | cut | partition | reconnect`, each a request to the run's launcher
+restart | delay | heal | cut | partition | reconnect | hold | go`, each a request to the run's launcher
 (deploy/cli/remote.py)."""
 
 from __future__ import annotations
@@ -44,6 +44,15 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
         p.add_argument("--run", help=RUN_HELP)
         p.set_defaults(func=cmd_act)
 
+    p = sub.add_parser("hold", help="hold a lock-step run at tick T: nothing of T is published until go (faults "
+                                    "applied meanwhile reach a quiet cluster)")
+    p.add_argument("tick", type=int, help="the tick to hold at (later than the plant's; while held: move on to it)")
+    p.add_argument("--run", help=RUN_HELP)
+    p.set_defaults(func=cmd_hold)
+    p = sub.add_parser("go", help="let a held run go on")
+    p.add_argument("--run", help=RUN_HELP)
+    p.set_defaults(func=cmd_hold, tick=None)
+
     p = sub.add_parser("plan", help="the commands to run on each host for a run spread over hosts")
     p.add_argument("scenario", help="scenario TOML file")
     p.add_argument("--hosts", required=True, help="number of hosts, or a hosts TOML file (docs/hosts.md)")
@@ -60,6 +69,16 @@ def cmd_act(args: argparse.Namespace) -> int:
     params = {"ms": args.ms, "jitter_ms": args.jitter, "loss": args.loss} if args.command == "delay" else {}
     try:
         print(act(args.run, args.command, args.node, getattr(args, "peer", None), **params))
+    except ControlError as exc:
+        raise CliError(str(exc)) from None
+    return 0
+
+
+def cmd_hold(args: argparse.Namespace) -> int:
+    from tasknet.deploy.cli.remote import ControlError, hold
+
+    try:
+        print(hold(args.run, args.tick))
     except ControlError as exc:
         raise CliError(str(exc)) from None
     return 0

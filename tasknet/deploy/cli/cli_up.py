@@ -92,6 +92,9 @@ def plan_up(args: argparse.Namespace) -> UpPlan:
     check_rerun_url(args.rerun_url)
     if args.period is not None and not args.realtime:
         raise CliError("--period: only with --realtime")
+    if args.hold_at is not None and (args.realtime or not 0 <= args.hold_at < sc.horizon):
+        raise CliError("--hold-at: lock-step only (in realtime the wall clock paces the run)" if args.realtime else
+                       f"--hold-at: must be a tick of the run (0..{sc.horizon - 1}), got {args.hold_at}")
     if args.insecure and (args.audit or args.tls):
         raise CliError(f"{'--audit' if args.audit else '--tls'}: not with --insecure (no credentials at all)")
     period = (args.period if args.period is not None else 100.0) if args.realtime else None
@@ -129,7 +132,8 @@ def cmd_up(args: argparse.Namespace) -> int:
                      rerun_url=args.rerun_url, deadline_s=args.deadline,
                      period_s=period / 1000 if period not in (None, "auto") else None, faults=faults, bound=args.bound,
                      fork=not args.fresh_interpreters, secure=not args.insecure, audit=args.audit, tls=args.tls,
-                     hosts=hosts, relay_telemetry=args.sensor_telemetry == "relay", grace_s=plan.grace_s)
+                     hosts=hosts, relay_telemetry=args.sensor_telemetry == "relay", grace_s=plan.grace_s,
+                     hold_at=args.hold_at)
     stop = StopFlag()
     print(f"tasknet up: {sc.name}, {sc.n_sensors} sensors + plant + center, topology {args.topology}, "
           f"{hosts.summary(sc) + ', ' if hosts else ''}"

@@ -166,6 +166,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--audit", action="store_true",
                    help="log every access-control decision and count the denials per role in the summary (slow)")
     p.add_argument("--realtime", action="store_true", help="the plant ticks on the wall clock (default: lock-step)")
+    p.add_argument("--hold-at", type=int, metavar="T",
+                   help="lock-step: hold the run at tick T until `tasknet go` (live faults meanwhile act from step T)")
     p.add_argument("--period", type=_period, help="realtime tick period in ms (default 100), or auto: "
                                                    "measured by a short lock-step run first (launch/autoperiod.py)")
     p.add_argument("--faults", help="TOML file of [[faults]] tables to apply (added to the scenario's)")

@@ -97,31 +97,46 @@ def check_node_name(info: dict, node: str) -> str:
 
 def ask_launcher(info: dict, request: dict) -> dict:
     """Send one request to the run's launcher over Zenoh; its JSON answer (ControlError if it says no)."""
-    import zenoh
-
-    from tasknet.bus.access import CONTROL
-    from tasknet.bus.keys import Keys
-    from tasknet.bus.security import Credentials
-    from tasknet.bus.session import zenoh_config
-
-    keys = Keys(info["run_id"])
-    creds = Credentials.for_node(Path(info["credentials"]), CONTROL, "client", [info["endpoint"]],
-                                 login=info.get("topology", "router") == "router") if info.get("credentials") else None
+    link = LauncherLink(info)
     try:
-        session = zenoh.open(zenoh_config("client", connect=[info["endpoint"]], credentials=creds))
-    except zenoh.ZError:
-        raise ControlError(f"run {info['run_id']}: cannot reach its launcher at {info['endpoint']}"
-                           + (f" with the credentials in {info['credentials']}" if creds else "")) from None
-    try:
-        replies = list(session.get(keys.control(), payload=json.dumps(request), timeout=REQUEST_TIMEOUT_S))
+        return link.ask(request)
     finally:
-        session.close()
-    answers = [json.loads(r.ok.payload.to_bytes()) for r in replies if r.ok is not None]
-    if not answers:
-        raise ControlError(f"run {info['run_id']}: the launcher did not answer within {REQUEST_TIMEOUT_S:g} s")
-    if not answers[0].get("ok"):
-        raise ControlError(answers[0].get("message", "refused"))
-    return answers[0]
+        link.close()
+
+
+class LauncherLink:
+    """A Zenoh session to a run's launcher, kept open for many requests (the Python API's; a command opens one
+    for its one request)."""
+
+    def __init__(self, info: dict) -> None:
+        import zenoh
+
+        from tasknet.bus.access import CONTROL
+        from tasknet.bus.keys import Keys
+        from tasknet.bus.security import Credentials
+        from tasknet.bus.session import zenoh_config
+
+        self.run_id, self.key = info["run_id"], Keys(info["run_id"]).control()
+        creds = Credentials.for_node(Path(info["credentials"]), CONTROL, "client", [info["endpoint"]],
+                                     login=info.get("topology", "router") == "router") \
+            if info.get("credentials") else None
+        try:
+            self.session = zenoh.open(zenoh_config("client", connect=[info["endpoint"]], credentials=creds))
+        except zenoh.ZError:
+            raise ControlError(f"run {info['run_id']}: cannot reach its launcher at {info['endpoint']}"
+                               + (f" with the credentials in {info['credentials']}" if creds else "")) from None
+
+    def ask(self, request: dict) -> dict:
+        replies = list(self.session.get(self.key, payload=json.dumps(request), timeout=REQUEST_TIMEOUT_S))
+        answers = [json.loads(r.ok.payload.to_bytes()) for r in replies if r.ok is not None]
+        if not answers:
+            raise ControlError(f"run {self.run_id}: the launcher did not answer within {REQUEST_TIMEOUT_S:g} s")
+        if not answers[0].get("ok"):
+            raise ControlError(answers[0].get("message", "refused"))
+        return answers[0]
+
+    def close(self) -> None:
+        self.session.close()
 
 
 def act(run: str | None, action: str, node: str, peer: str | None = None, **params: float) -> str:
@@ -162,6 +177,15 @@ def _process_state(pid: int) -> str:
     return {"Z": "dead", "X": "dead", "T": stopped, "t": stopped}.get(state, "alive")
 
 
+def hold(run: str | None, tick: int | None) -> str:
+    """Hold a lock-step run at `tick` (bus/hold.py), or with tick None let it go on, via its launcher."""
+    path, info = find_run(run)
+    if not launcher_alive(info):
+        raise ControlError(f"run {info['run_id']} is not running")
+    request = {"action": "go"} if tick is None else {"action": "hold", "tick": tick}
+    return f"{ask_launcher(info, request)['message']} (run {info['run_id']}, {path})"
+
+
 def status(run: str | None) -> dict:
     """What a cluster is doing: live from its launcher, else from its records and process table."""
     path, info = find_run(run)
@@ -193,6 +217,11 @@ def format_status(st: dict) -> str:
            f"{'' if live else ' (from records: they flush every 100 ticks or 1 s)'}, eta {st['eta']}, " \
            f"s(t) = sensor {st['s']}"
     lines = [head + (f", {st['time_mode']}" if "time_mode" in st else "")]
+    hold = st.get("hold") or {}
+    if hold.get("held_at") is not None:
+        lines.append(f"  HELD at tick {hold['held_at']}: nothing of it is published until `tasknet go`")
+    elif hold.get("at") is not None:
+        lines.append(f"  holding at tick {hold['at']} (the plant is at tick {hold['plant_tick']})")
     if "membership" in st:
         m = st["membership"]
         lines.append(f"  network: {len(m['live'])} sensors live, {'connected' if m['connected'] else 'NOT connected'}"

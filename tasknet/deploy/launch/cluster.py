@@ -19,6 +19,7 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -66,6 +67,7 @@ class UpOptions:
     relay_telemetry: bool = True       # sensors' Rerun rows over the bus to the recorder (bus/telemetry.py)
     grace_s: float = GRACE_S           # a frozen or cut-off role is waited for this long (deploy/launch/freezes.py)
     exact_outages: bool = True         # scripted kill/restart, pause/resume pairs at exact steps (I32); False: live
+    hold_at: int | None = None         # --hold-at: lock-step, the run holds at this tick until go (bus/hold.py)
 
     @property
     def uses_tls(self) -> bool:
@@ -201,8 +203,9 @@ class RunProcesses:
     def child(self, name: str) -> Child | None:
         return next((c for c in self.children if c.name == name), None)
 
-    def restart(self, name: str) -> int:
-        """Kill sensor `name` if it still runs and start a fresh process that rejoins the run; its pid."""
+    def restart(self, name: str, extra: Sequence[str] = ()) -> int:
+        """Kill sensor `name` if it still runs and start a fresh process that rejoins the run (`extra`: more of its
+        arguments); its pid."""
         old = self.child(name)
         if old is not None:
             if old.alive():
@@ -213,8 +216,8 @@ class RunProcesses:
             self.children.remove(old)
             self.retired.append(old)
         sensor_id = int(name.split("/")[1])
-        child = self._spawn(name, self.node_argv("sensor", sensor_id, rejoining=True) + ["--rejoin"], self.children,
-                            netns=self.netns(name))
+        child = self._spawn(name, self.node_argv("sensor", sensor_id, rejoining=True) + ["--rejoin", *extra],
+                            self.children, netns=self.netns(name))
         self.write_run_file()
         return child.proc.pid
 
@@ -226,7 +229,7 @@ class RunProcesses:
         o = self.opts
         return RunArgs(self.run_dir / "scenario.toml", self.run_id, self.records, o.run, o.deadline_s, o.seed,
                        o.period_s, self.rerun_url, self.credentials, o.bound, relay_telemetry=o.relay_telemetry,
-                       grace_s=o.grace_s, fault_plan=self.write_fault_plan())
+                       grace_s=o.grace_s, fault_plan=self.write_fault_plan(), hold_at=o.hold_at)
 
     def fault_plan(self) -> FaultPlan:
         """The run's scripted faults as each role applies them, by step (model/plan.py), made once: outages at their

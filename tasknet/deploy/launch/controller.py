@@ -34,6 +34,7 @@ from tasknet.bus import codec
 from tasknet.bus.health import Phase
 from tasknet.bus.keys import role_name
 from tasknet.deploy.launch.freezes import Freezes
+from tasknet.deploy.launch.hold import GO, HOLD, RunHold
 from tasknet.model.faults import (
     ACTIONS,
     HOST_ACTIONS,
@@ -56,7 +57,7 @@ PARTITION_WAIT_S = 15.0   # an exact partition waits at most this long for its h
 
 
 class Controller:
-    def __init__(self, cluster, recorder, faults: tuple[Fault, ...], restart: Callable[[str], int]) -> None:
+    def __init__(self, cluster, recorder, faults: tuple[Fault, ...], restart: Callable[..., int]) -> None:
         self.cluster, self.rec = cluster, recorder
         self.pending = sorted(faults, key=lambda f: f.tick)
         # scripted link cuts and link losses: the sensors apply them at their steps (the run's plan, model/plan.py;
@@ -88,6 +89,7 @@ class Controller:
         self.delays: dict[str, tuple[float, float, float]] = {}
         self.link_faults: dict[tuple[str, str], str] = {}   # (sender, receiver) -> "cut" or a delay
         self.applied: list[dict] = []
+        self.hold = RunHold(cluster, recorder)
 
     # ----------------------------------------------------------------- loop
 
@@ -145,6 +147,8 @@ class Controller:
                 raise FaultError("a request is a JSON object")
             if req.get("action") == STATUS:
                 reply = {"ok": True, **self.status()}
+            elif req.get("action") in (HOLD, GO):
+                reply = {"ok": True, "message": self.hold.request(req["action"], req.get("tick"))}
             else:
                 reply = {"ok": True, "message": self.apply(self.fault_from(req), "requested")}
         except (FaultError, ValueError) as exc:
@@ -157,11 +161,11 @@ class Controller:
     def fault_from(self, req: dict) -> Fault:
         action = req.get("action")
         if action not in ACTIONS:
-            raise FaultError(f"unknown action {action!r}: use one of {', '.join(ACTIONS)} or status")
+            raise FaultError(f"unknown action {action!r}: use one of {', '.join(ACTIONS)}, hold, go or status")
         if action in PLANNED:
             raise FaultError(f"{action}: scripted only (a faults file, or Cluster(faults=...)): the nodes apply it by "
                              "step from the run's fault plan")
-        t = max(self.rec.reached(), 0)
+        t = self.now()
         if action in HOST_ACTIONS:
             return Fault(t, action, "", host=check_host_name(req.get("host")))
         n = self.cluster.sc.n_sensors
@@ -190,13 +194,18 @@ class Controller:
             done = f"{fault.describe()}, as scripted: from step {fault.tick}, by the run's fault plan"
         else:
             done = self.node_actions[action](fault)
-        t = max(self.rec.reached(), 0)
+        t = self.now()
         if fault.peer or action == "heal":   # the graph view draws the links in use
             self.rec.show_links({frozenset(int(r.split("/")[1]) for r in pair)
                                  for pair, what in self.link_faults.items() if what == "cut"})
         self.rec.event(t, f"{done} ({why})", "WARN", action, node)
         self.applied.append({"t": t, "action": action, "node": node, "why": why})
         return f"{done} at tick {t}"
+
+    def now(self) -> int:
+        """The tick a fault applied now acts at: the hold's if the run is held, else the tick the run has reached."""
+        held = self.hold.held_at()
+        return held if held is not None else max(self.rec.reached(), 0)
 
     def _node_actions(self) -> dict[str, Callable[[Fault], str]]:
         """What the launcher does for each node kind of model/faults.FAULT_KINDS (a host's or a link's: _host,
@@ -217,10 +226,26 @@ class Controller:
             raise FaultError(f"restart {node}: only sensors can be restarted (the plant and the center "
                              "hold the run's state)")
         self.announce_gone(node)   # (its old incarnation: killed now, not frozen)
-        pid = self.restart_child(node)
+        held = self.hold.held_at()
+        pid = self.restart_child(node, self._rejoin_at(node, held) if held is not None else ())
         self.paused.discard(node)
         self.delays.pop(node, None)
+        if held is not None:
+            return f"restarted {node} (new pid {pid}) at the hold: it rejoins at tick {held}, as scripted ones do"
         return f"restarted {node} (new pid {pid}); it rejoins the run"
+
+    def _rejoin_at(self, node: str, tick: int) -> list[str]:
+        """A sensor restarted or resumed while the run is held at `tick`: its fresh process rejoins there as a
+        scripted restart does (I32), leaving out the neighbours live faults have down, and they wait for it from
+        step `tick` on; so the run equals the engine given the same faults as a file."""
+        i = int(node.split("/")[1]) - 1
+        nbrs = [f"sensor/{int(j) + 1}" for j in np.flatnonzero(self.cluster.sc.adjacency[i])]
+        down = [n.split("/")[1] for n in nbrs if n in self.paused or self.cluster.child(n) is None
+                or not self.cluster.child(n).alive()]
+        ctl = self.cluster.keys.ctl
+        for receiver in nbrs:
+            self.rec.node.put(ctl(receiver), codec.ctl_msg("back", peer=node, tick=tick))
+        return ["--rejoin-at", str(tick), "--left-out", ",".join(down)] if down else ["--rejoin-at", str(tick)]
 
     def _kill(self, fault: Fault) -> str:
         if fault in self.scripted_kills:   # (it stops itself: a SIGKILL now could come before its step t - 1 is done)
@@ -263,6 +288,12 @@ class Controller:
         pid = self._running(fault)
         if fault.node not in self.paused:
             raise FaultError(f"resume {fault.node}: it is not paused")
+        held = self.hold.held_at()
+        if held is not None and fault.node.startswith("sensor/"):   # (what it buffered is stale: I32 seeds it anew)
+            new = self.restart_child(fault.node, self._rejoin_at(fault.node, held))
+            self.paused.discard(fault.node)
+            return f"resumed {fault.node} at the hold: a fresh process (pid {new}, was {pid}) rejoins at tick " \
+                   f"{held}, as a scripted resume does"
         _signal(pid, signal.SIGCONT)
         self.paused.discard(fault.node)
         return f"resumed {fault.node} (pid {pid})"
@@ -387,7 +418,7 @@ class Controller:
                 "membership": membership_report(sc, live).as_dict(), "faults_applied": self.applied[-20:],
                 "faults_pending": [f.describe() + f" at tick {f.tick}" for f in self.pending],
                 "link_faults": [f"{s} -> {r}: {what}" for (s, r), what in self.link_faults.items()],
-                **self._hosts_status()}
+                **self.hold.status(), **self._hosts_status()}
 
     def _hosts_status(self) -> dict:
         emulation = self.cluster.emulation

@@ -50,6 +50,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--plan", help="the run's fault plan (plan.json in its run folder: what each role applies of the "
                                   "scripted faults, by step; model/plan.py)")
     p.add_argument("--bound", choices=BOUND_KINDS, help="center: " + BOUND_HELP)
+    p.add_argument("--rejoin-at", type=int, metavar="T",
+                   help="sensor, with --rejoin: rejoin at tick T as a scripted restart does (a restart at a hold)")
+    p.add_argument("--left-out", default="", metavar="I,J",
+                   help="with --rejoin-at: the neighbours down by live faults at that tick (1-based)")
+    p.add_argument("--hold-at", type=int, metavar="T",
+                   help="lock-step: the run holds at tick T until go (the plant publishes nothing of T; bus/hold.py)")
     p.add_argument("--credentials", help="the run's credentials folder (this role's .password; with tls/ "
                                          "endpoints also ca.pem and its .pem and .key); none: an --insecure run")
 
@@ -78,6 +84,9 @@ def run_node(args: argparse.Namespace, fail: type[Exception]) -> int:
     if args.rejoin and args.role != "sensor":
         raise fail("node: --rejoin is for sensors only (the plant and the center hold the run's state)")
     plan = _fault_plan(args.plan, sc, fail)
+    left_out = _left_out(args, sc, fail)
+    if args.hold_at is not None and not 0 <= args.hold_at < sc.horizon:
+        raise fail(f"node: --hold-at must be a tick of the run (0..{sc.horizon - 1}), got {args.hold_at}")
     if args.records is not None and (not args.records.strip() or Path(args.records).exists()
                                      and not Path(args.records).is_dir()):
         raise fail(f"node: --records: {args.records!r} is not a folder (this process writes its parts there)")
@@ -92,7 +101,8 @@ def run_node(args: argparse.Namespace, fail: type[Exception]) -> int:
                        records=Path(args.records) if args.records else None, deadline_s=args.deadline,
                        grace_s=args.grace,
                        run=args.run, seed=args.seed, period_s=args.period / 1000 if args.period else None,
-                       rejoin=args.rejoin, bound=args.bound or sc.bound_kind, plan=plan,
+                       rejoin=args.rejoin, bound=args.bound or sc.bound_kind, plan=plan, hold_at=args.hold_at,
+                       rejoin_at=args.rejoin_at, left_out=left_out,
                        credentials=_credentials(args, name, fail), relay_telemetry=args.relay_telemetry,
                        link_roles=enforced_roles(sc, role_name(args.role, args.id)) if args.links_only else None)
     logging.getLogger("tasknet").info("%s: joining run %s at %s (giving up after %d s)", name, args.run_id,
@@ -121,6 +131,24 @@ def run_node(args: argparse.Namespace, fail: type[Exception]) -> int:
     sys.stdout.flush()
     sys.stderr.flush()
     os._exit(code)
+
+
+def _left_out(args: argparse.Namespace, sc, fail: type[Exception]) -> frozenset[int]:
+    """--rejoin-at T (with --rejoin) and --left-out I,J checked: sensors of the scenario, a tick of the run."""
+    if args.rejoin_at is None:
+        if args.left_out:
+            raise fail("node: --left-out is for --rejoin-at only")
+        return frozenset()
+    if not args.rejoin or not 0 < args.rejoin_at < sc.horizon:
+        raise fail(f"node: --rejoin-at needs --rejoin and a tick of the run (1..{sc.horizon - 1}), "
+                   f"got {args.rejoin_at}")
+    try:
+        ids = frozenset(int(j) for j in args.left_out.split(",") if j.strip())
+    except ValueError:
+        raise fail(f"node: --left-out: sensor ids separated by commas, got {args.left_out!r}") from None
+    if not all(1 <= j <= sc.n_sensors for j in ids):
+        raise fail(f"node: --left-out: sensors are 1..{sc.n_sensors}, got {args.left_out!r}")
+    return ids
 
 
 def _fault_plan(path: str | None, sc, fail: type[Exception]):

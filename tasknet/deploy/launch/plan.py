@@ -37,6 +37,7 @@ class RunArgs:
     relay_telemetry: bool = False  # sensors send their Rerun rows to the launcher's recorder over the bus
     grace_s: float = 15.0          # lock-step: a peer's token going is waited out this long (deploy/launch/freezes.py)
     fault_plan: Path | None = None  # plan.json: the scripted faults each role applies, by step (model/plan.py)
+    hold_at: int | None = None      # lock-step: the run holds at this tick until go (bus/hold.py)
 
 
 def credentials_argv(credentials: Path | None) -> list[str]:
@@ -62,6 +63,8 @@ def node_argv(run: RunArgs, role: str, place: Placement, sensor_id: int | None =
         argv += ["--id", str(sensor_id)]
     if run.fault_plan is not None:   # (each role reads its part of it)
         argv += ["--plan", str(run.fault_plan)]
+    if run.hold_at is not None:
+        argv += ["--hold-at", str(run.hold_at)]
     if role == "center":
         if run.expect_recorder:
             argv.append("--expect-recorder")

@@ -186,7 +186,8 @@ def _watch(cluster: RunProcesses, rec: Recorder, control: Controller, sensors_go
         router_exit = died[1] if died else None
     return Watch(router_exit=router_exit,
                  gone_for={role: now - t for role, t in rec.gone_since.items()},
-                 running={c.name for c in cluster.children if c.alive()}, paused=set(control.paused),
+                 running={c.name for c in cluster.children if c.alive()},
+                 paused=set(control.paused) | ({"plant"} if control.hold.at is not None else set()),
                  started=rec.first_status_at is not None, complete=rec.complete, plant_tick=rec.plant_tick,
                  plant_still_s=plant_still(now, rec.plant_moved_at, rec.first_status_at,
                                            len(rec.node.mailbox.samples), OBSERVER_BACKLOG),

@@ -1,0 +1,64 @@
+"""The launcher's side of a lock-step hold (bus/hold.py): every node told to hold at tick T, or to go on, and
+where the run is (the plant's health report says HELD at its tick).
+
+    hold T   refused in realtime, past the run, or at a tick the plant has published already; else every node
+             is told (a hold while held moves it on: the plant goes on and holds again at T)
+    go       every node told to go on
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from tasknet.bus import codec
+from tasknet.bus.health import Phase
+from tasknet.model.faults import FaultError
+
+HOLD, GO = "hold", "go"
+
+
+class RunHold:
+    def __init__(self, cluster: Any, recorder: Any) -> None:
+        self.cluster, self.rec = cluster, recorder
+        self.at: int | None = cluster.opts.hold_at   # the tick asked for (None: no hold)
+
+    def request(self, action: str, tick: object) -> str:
+        return self.hold(tick) if action == HOLD else self.go()
+
+    def hold(self, tick: object) -> str:
+        if self.cluster.opts.period_s is not None:
+            raise FaultError("hold: lock-step only (in realtime the wall clock paces the run)")
+        last = self.cluster.sc.horizon - 1
+        if isinstance(tick, bool) or not isinstance(tick, int) or not 0 <= tick <= last:
+            raise FaultError(f"hold: tick must be a tick of the run (0..{last}), got {tick!r}")
+        held = self.held_at()
+        if held is not None and tick <= held:
+            raise FaultError(f"hold: the run is held at tick {held}; a hold moves it on to a later tick, got {tick}")
+        if held is None and tick <= self.rec.plant_tick:
+            raise FaultError(f"hold: tick {tick} has passed (the plant has published tick {self.rec.plant_tick})")
+        self._tell(codec.ctl_msg(HOLD, tick=tick))
+        self.at = self.cluster.opts.hold_at = tick   # (a sensor restarted meanwhile is told it as it starts)
+        moved = f" (going on from tick {held})" if held is not None else ""
+        return f"holding the run at tick {tick}{moved}: the plant publishes nothing of it until go"
+
+    def go(self) -> str:
+        if self.at is None:
+            raise FaultError("go: the run is not held (hold TICK first)")
+        held = self.held_at()
+        self._tell(codec.ctl_msg(GO))
+        self.at = self.cluster.opts.hold_at = None
+        return f"going on from tick {held}" if held is not None else "the hold is off (it had not been reached)"
+
+    def held_at(self) -> int | None:
+        """The tick the plant holds at now, as its last health report says (None: not held)."""
+        stats = self.rec.health.get("plant", {}).get("stats", {})
+        return int(stats["held_at"]) if stats.get("phase") == Phase.HELD and "held_at" in stats else None
+
+    def status(self) -> dict:
+        return {"hold": {"at": self.at, "held_at": self.held_at(), "plant_tick": self.rec.plant_tick}}
+
+    def _tell(self, payload: bytes) -> None:
+        ctl = self.cluster.keys.ctl
+        for child in self.cluster.children:
+            if child.alive():
+                self.rec.node.put(ctl(child.name), payload)
