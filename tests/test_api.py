@@ -5,29 +5,52 @@ from __future__ import annotations
 import json
 import time
 
+import numpy as np
 import pytest
 
-from cluster_helpers import INSECURE, long_small, pid_alive
+from cluster_helpers import INSECURE, assert_matches_engine, long_small, pid_alive
 from tasknet import Cluster, Fault
 from tasknet.deploy.api import ClusterError
+from tasknet.model.engine_faults import LinkFaults
+from tasknet.model.simulate import simulate
+from tasknet.model.system import load_scenario
 
 pytestmark = pytest.mark.cluster
 
 
-def test_a_cluster_object_runs_breaks_and_reads_a_run(tmp_path):
-    with Cluster(long_small(tmp_path, 400), out=tmp_path / "run", insecure=INSECURE) as net:
-        assert net.until(tick=100) >= 100
+def test_faults_at_holds_land_exactly_and_the_run_equals_the_engine_given_them_as_a_file(tmp_path):
+    """until() holds the run at each tick; what is applied there acts from that step on: sensor 3 paused and then
+    resumed (a fresh process rejoining as a scripted resume does), sensor 4 killed and restarted, a link cut and
+    healed -- and the run is the engine's with the same faults, tick by tick."""
+    scenario = long_small(tmp_path, 400)
+    sc = load_scenario(scenario)
+    with Cluster(scenario, out=tmp_path / "run", insecure=INSECURE, figures=False, hold_at=100) as net:
+        assert net.until(tick=100) == 100
+        status = net.status()
+        assert status["hold"]["held_at"] == 100 and status["tick"] == 99   # (the center has done tick 99, no more)
         assert net.sensor(3).pause().startswith("paused sensor/3")
         assert net.apply(Fault(100, "cut", "sensor/1", peer="sensor/2")).startswith("cut the link sensor/1 - sensor/2")
         assert net.status()["nodes"]["sensor/3"]["state"] == "paused"
+        with pytest.raises(ClusterError, match="a hold moves it on to a later tick, got 50"):
+            net.until(tick=50)
+        net.until(tick=120)
+        assert net.sensor(4).kill().startswith("killed sensor/4")
         net.until(tick=250)
-        assert net.sensor(3).resume().startswith("resumed sensor/3")
+        assert "rejoins at tick 250, as a scripted resume does" in net.sensor(3).resume()
         assert net.link(1, 2).heal().startswith("healed the link")
+        net.until(tick=300)
+        assert "it rejoins at tick 300" in net.sensor(4).restart()
         result = net.wait()
     assert result.exit_code == 0 and result.outcome == "complete", result.stderr
     assert result.trace.num_rows == result.summary["ticks"] and result.summary["certificate"]["unsafe_switches"] == 0
-    applied = [(e["action"], e["target"]) for e in result.summary["events"] if e.get("action")]
-    assert applied == [("pause", "sensor/3"), ("cut", "sensor/1"), ("resume", "sensor/3"), ("heal", "sensor/1")]
+    applied = [(e["t"], e["action"], e["target"]) for e in result.summary["events"] if e.get("action")]
+    assert applied == [(100, "pause", "sensor/3"), (100, "cut", "sensor/1"), (120, "kill", "sensor/4"),
+                       (250, "resume", "sensor/3"), (250, "heal", "sensor/1"), (300, "restart", "sensor/4")]
+    faults = [Fault(100, "pause", "sensor/3"), Fault(100, "cut", "sensor/1", peer="sensor/2"),
+              Fault(120, "kill", "sensor/4"), Fault(250, "resume", "sensor/3"),
+              Fault(250, "heal", "sensor/1", peer="sensor/2"), Fault(300, "restart", "sensor/4")]
+    ref = assert_matches_engine(tmp_path / "run", sc, 0, faults=LinkFaults(sc, faults))
+    assert np.nanmax(np.abs(ref.xhat_first - simulate(sc, runs=1).xhat_first[: ref.ticks])) > 1e-6   # they acted
 
 
 def test_leaving_the_block_stops_the_run_and_keeps_its_records(tmp_path):

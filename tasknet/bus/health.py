@@ -11,6 +11,7 @@ import numpy as np
 from tasknet.bus import codec
 from tasknet.bus.clock import stagger
 from tasknet.bus.counters import Counters
+from tasknet.bus.hold import Hold
 from tasknet.bus.impair import Impairment
 from tasknet.bus.keys import Keys
 from tasknet.bus.links import InboundLinks
@@ -35,8 +36,9 @@ class Phase(StrEnum):
 
 class Health:
     def __init__(self, node: BusNode, keys: Keys, role: str, n_sensors: int, counters: Counters,
-                 impairment: Impairment, links: InboundLinks) -> None:
+                 impairment: Impairment, links: InboundLinks, hold: Hold | None = None) -> None:
         self.node, self.key, self.role = node, keys.health(role), role
+        self.hold = hold or Hold()   # (its tick in every report: the launcher tells again whoever missed it)
         self.counters, self.impairment, self.links = counters, impairment, links
         self.period = health_period(n_sensors)
         self.details: dict[str, int | float | str] = {}   # what the role adds (phase, degree, eta, ...)
@@ -84,7 +86,8 @@ class Health:
                  "delay_ms": impairment.ms, "jitter_ms": impairment.jitter_ms,
                  "loss": impairment.loss, "cut_from": ",".join(s for s in links.faults if links.is_cut(s)),
                  "link_lost": links.lost, "link_delayed": links.delayed,
-                 "link_cut_dropped": links.cut_dropped, **self.details}
+                 "link_cut_dropped": links.cut_dropped,
+                 "hold_at": -1 if self.hold.at is None else self.hold.at, **self.details}
         if self.estimate is not None:   # the launcher colours the graph by each sensor's own error
             stats["xhat_t"], stats["xhat"] = self.estimate[0], ",".join(f"{v:.9g}" for v in self.estimate[1])
         self.node.put(self.key, codec.health_msg(self.role, tick, stats))

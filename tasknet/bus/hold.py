@@ -30,7 +30,7 @@ class Hold:
         return self.at is not None and self.at <= t
 
     def set(self, at: int) -> None:
-        if self.lockstep:
+        if self.lockstep and at != self.at:   # (told again: the launcher repeats it until every report has it)
             self.at, self.held = at, False
 
     def go(self) -> None:

@@ -130,8 +130,9 @@ class RoleRuntime:
                                   base=read_host_rules(os.environ.get(HOSTS_ENV), role),
                                   salt=loss.salt(seed, opts.run, role, "in"))
         self.tokens = Tokens(self.node, self.keys, role, self.links, self.log)
-        self.health = Health(self.node, self.keys, role, sc.n_sensors, self.counters, self.impairment, self.links)
         self.hold = Hold(opts.hold_at, lockstep=opts.period_s is None)
+        self.health = Health(self.node, self.keys, role, sc.n_sensors, self.counters, self.impairment, self.links,
+                             self.hold)
         self.control = ControlActions(self.links, self.impairment, self.node, self.tokens, self._note, self.hold)
         self.tick = -1
         self.ask_delay = AskDelay()   # lock-step: when a wait asks again for what it misses (bus/recovery.py)
@@ -317,6 +318,20 @@ class RoleRuntime:
 
     # ------------------------------------------------------------ records
 
+    def at_hold(self) -> None:
+        """This node waits at the run's hold (its tick is the hold's, or later: a late hold): everything it has
+        written out, and said at once, so the launcher applies faults to a quiet cluster."""
+        self.keep_now()
+        self.health.show(at_hold=self.tick)
+        self.health.now(self.tick)
+
+    def keep_now(self) -> None:
+        """Write out what is buffered: its records and its Rerun rows (a held run has everything up to its hold, and
+        a process killed at a hold loses nothing)."""
+        if self.records is not None:
+            self.records.flush()
+        self.telemetry.send_now()
+
     def record(self, row: dict) -> None:
         if self.records is not None:
             self.records.append(row)
@@ -417,8 +432,8 @@ def wait_until(rt: RoleRuntime, done: Callable[[], bool], on_message: Callable[[
             return False
         msg = rt.receive(max(0.0, min(left, rt.due_in(), IDLE_POLL_S, ask_at - now)),
                          need() if need is not None else 1)
-        if msg is None and hold.at is not None and not shown:   # (held: what it has is in the recording now)
-            rt.telemetry.send_now()
+        if hold.at is not None and not shown and rt.tick >= hold.at:   # (waiting at the hold: quiet)
+            rt.at_hold()
             shown = True
         while msg is not None:
             on_message(msg)

@@ -9,14 +9,19 @@
         result = net.wait()
     print(result.outcome, result.summary["certificate"]["unsafe_switches"], result.trace.num_rows)
 
-Faults given as objects when the Cluster is made land at their ticks exactly, as a faults file's do (the run
-plan's scripted faults: a lock-step run equals the engine given the same faults); live ones, `net.apply(fault)`
-or the parts' methods, act when the launcher gets them, at or after their tick:
+In lock-step `net.until(tick=T)` holds the whole run at T (bus/hold.py): every sensor has done step T - 1, the
+center tick T - 1, and the plant publishes nothing of T until the script goes on (a later `until`, `go`, `wait`
+or `stop`).  The faults applied there -- the parts' methods or `net.apply(fault)` -- act from step T, as the
+same faults in a faults file at tick T do: the run equals the engine given them as a file (kills, pauses,
+resumes, restarts and link cuts and heals; a restart or a resume at a hold rejoins as a scripted one does, I32).
+Faults given as objects when the Cluster is made are that file:
 
     from tasknet import Cluster, Fault
 
     faults = [Fault(300, "pause", "sensor/3"), Fault(500, "resume", "sensor/3")]
     result = Cluster("paper", faults=faults).start().wait()
+
+In realtime nothing holds the run: `until` waits for the tick, and a live fault acts when the launcher gets it.
 
 `net.observe()` (or `tasknet.observe(run)` from another process) reads a running cluster live with the run's
 read-only `observer` identity (deploy/observe.py).
@@ -145,7 +150,8 @@ class Host:
 class Cluster:
     """`tasknet up SCENARIO` as an object with one life: started once, then running, then ended.  Keyword arguments
     are its options: topology, hosts (a number or a hosts file), faults (a faults file, or a sequence of
-    model/faults.Fault: scripted, exact to the tick), bound, run, seed, realtime
+    model/faults.Fault: scripted, exact to the tick), hold_at (lock-step: held at that tick from the start, as
+    `until` holds it), bound, run, seed, realtime
     with period_ms, grace_s, rerun ("none", "save", "viewer", "web"), out (default runs/<run id>; a folder holding
     a run already is refused unless replace=True), insecure, figures (False: records and summary only); `extra`
     any other `tasknet up` arguments.  Every argument is checked here, as `tasknet up` checks it (ClusterError, one
@@ -157,7 +163,7 @@ class Cluster:
                  bound: str | None = None,
                  run: int = 0, seed: int | None = None, realtime: bool = False, period_ms: float | str | None = None,
                  grace_s: float | None = None, rerun: str = "none", insecure: bool = False, replace: bool = False,
-                 figures: bool = True, extra: tuple[str, ...] = ()) -> None:
+                 figures: bool = True, hold_at: int | None = None, extra: tuple[str, ...] = ()) -> None:
         from tasknet.deploy.launch.freezes import GRACE_S
 
         check_path("scenario", scenario)
@@ -181,6 +187,8 @@ class Cluster:
             check_number("period_ms", period_ms)
         if grace_s is not None:
             check_number("grace_s", grace_s)
+        if hold_at is not None:
+            check_int("hold_at", hold_at, 0)
         if not isinstance(extra, (tuple, list)) or not all(isinstance(a, str) for a in extra):
             raise ClusterError(f"extra: must be a tuple of strings (tasknet up arguments), got {extra!r}")
         if out is not None:
@@ -197,6 +205,7 @@ class Cluster:
         argv += ["--realtime"] if realtime else []
         argv += ["--period", str(period_ms)] if period_ms is not None else []
         argv += ["--grace", repr(float(grace_s))] if grace_s is not None else []
+        argv += ["--hold-at", str(hold_at)] if hold_at is not None else []
         argv += {"none": ["--no-rerun"], "save": [], "viewer": ["--viewer"], "web": ["--web"]}[rerun]
         argv += ["--insecure"] if insecure else []
         argv += [] if figures else ["--no-figures"]
@@ -210,7 +219,7 @@ class Cluster:
             raise ClusterError(str(exc).replace(f"{objects}: ", "faults: ")) from None
         self.grace_s = GRACE_S if grace_s is None else float(grace_s)
         self.realtime = bool(realtime)
-        self.held: int | None = None   # the tick `until` holds the run at
+        self.held: int | None = hold_at   # the tick the run is held at (`until`, or hold_at from the start)
         self._link = None              # a session to the launcher (deploy/cli/remote.LauncherLink)
         self.argv = [sys.executable, "-m", "tasknet.deploy", "up", *argv]
         self.proc: subprocess.Popen | None = None
@@ -236,8 +245,8 @@ class Cluster:
 
     # -------------------------------------------------------------- the run
     def start(self, timeout: float = START_TIMEOUT_S) -> Cluster:
-        """Start the launcher and wait until it has written run.json (its nodes are starting).  Once only; if it
-        fails, everything it started is stopped."""
+        """Start the launcher and wait until it has written run.json and answers requests (its nodes are starting).
+        Once only; if it fails, everything it started is stopped."""
         check_number("timeout", timeout)
         if self.state != "new":
             raise ClusterError(f"this Cluster was started already ({self.state}): a Cluster runs once; make a new "
@@ -251,7 +260,7 @@ class Cluster:
         self._finalizer = weakref.finalize(self, stop_launcher, self.proc)
         deadline = time.monotonic() + timeout
         try:
-            while not self._started():
+            while not (self._started() and self._answers()):
                 if self.proc.poll() is not None:
                     _, err = self.proc.communicate()
                     raise ClusterError(f"tasknet up exited with {self.proc.returncode}: "
@@ -264,6 +273,15 @@ class Cluster:
             self.state = "ended"
             raise
         return self
+
+    def _answers(self) -> bool:
+        """The launcher's control plane is up (a request made now is answered)."""
+        try:
+            self._ask({"action": "status"})
+            return True
+        except ClusterError:
+            self._close_link()   # (a session opened too early may never see the launcher: open another)
+            return False
 
     def _started(self) -> bool:
         """run.json of this launcher (not an earlier run's, with replace=True)."""
@@ -313,11 +331,17 @@ class Cluster:
         if self.held != tick:
             self._ask({"action": "hold", "tick": tick})
             self.held = tick
-            self._wait_for(lambda: (self._hold_state() or {}).get("held_at") is not None and
-                           self._hold_state()["held_at"] >= tick, f"the hold at tick {tick}", timeout)
-        held = self._hold_state().get("held_at")
+        state: dict = {}
+
+        def held_there() -> bool:
+            state.update(self._hold_state())
+            return state.get("held_at") is not None and state["held_at"] >= tick
+
+        self._wait_for(held_there, f"the hold at tick {tick}", timeout)
+        held = state["held_at"]
         if held != tick:
-            raise ClusterError(f"the run was past tick {tick} when the hold came: it is held at tick {held}")
+            raise ClusterError(f"the run was past tick {tick} when the hold came: it is held at tick {held} (a run "
+                               f"that gets there this fast is held there from its start by Cluster(hold_at={tick}))")
         return tick
 
     def go(self) -> None:

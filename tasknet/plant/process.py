@@ -139,10 +139,9 @@ def _held(rt: RoleRuntime, box: PlantInbox, t: int) -> bool:
     hold = rt.hold
     asked, hold.held = hold.at, True
     late = f" (the hold asked for tick {asked} came after it)" if asked is not None and asked < t else ""
+    rt.tick = t   # (at the hold: wait_until says so, records and Rerun rows written out)
     rt.health.show(Phase.HELD, held_at=t)
-    rt.health.now(t)
     rt.event(t, f"held at tick {t}{late}: nothing of tick {t} is published until go", "WARN")
-    rt.telemetry.send_now()
     went_on = wait_until(rt, lambda: not hold.due(t), box.on_message, timeout=float("inf"))   # (go, or a later hold)
     rt.health.show(Phase.RUNNING, held_at=-1)
     rt.health.now(t)

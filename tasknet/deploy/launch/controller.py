@@ -53,6 +53,7 @@ from tasknet.model.schedule import is_link_loss, is_own_loss, sensor_index
 log = logging.getLogger("tasknet.control")
 
 STATUS = "status"
+QUIET_WAIT_S = 5.0   # a fault at a hold waits at most this long for every node to wait there
 PARTITION_WAIT_S = 15.0   # an exact partition waits at most this long for its host's sensors to idle
 
 
@@ -100,6 +101,7 @@ class Controller:
     def pump(self) -> None:
         """Timed resumes that are due, scripted faults whose tick the center has reached, then the requests."""
         now = time.monotonic()
+        self.hold.retell()
         for node, at in list(self.resume_at.items()):
             if now >= at:
                 del self.resume_at[node]
@@ -184,8 +186,10 @@ class Controller:
     # ----------------------------------------------------------------- actions
 
     def apply(self, fault: Fault, why: str) -> str:
-        """Do it; the event goes to the records and the Rerun text log at the tick reached."""
+        """Do it; the event goes to the records and the Rerun text log at the tick reached (held: once every node
+        waits at the hold, so it acts from the hold's step on)."""
         action, node = fault.action, fault.node
+        self._until_quiet()
         if fault.host:
             done, node = self._host(fault), fault.host
         elif fault.peer:
@@ -201,6 +205,19 @@ class Controller:
         self.rec.event(t, f"{done} ({why})", "WARN", action, node)
         self.applied.append({"t": t, "action": action, "node": node, "why": why})
         return f"{done} at tick {t}"
+
+    def _until_quiet(self) -> None:
+        """Held: until every running node waits at the hold (a node still finishing its step before it would be
+        hit in the middle of it), QUIET_WAIT_S at most."""
+        held = self.hold.held_at()
+        if held is None:
+            return
+        deadline = time.monotonic() + QUIET_WAIT_S
+        while (busy := self.hold.quiet(held, self.paused)) and time.monotonic() < deadline:
+            self.rec.pump(0.05)
+        if busy:
+            self.rec.event(held, f"not at the hold after {QUIET_WAIT_S:g} s: {', '.join(busy)}; the fault applied "
+                                 "anyway may hit them in their step before it", "WARN")
 
     def now(self) -> int:
         """The tick a fault applied now acts at: the hold's if the run is held, else the tick the run has reached."""
@@ -228,6 +245,8 @@ class Controller:
         self.announce_gone(node)   # (its old incarnation: killed now, not frozen)
         held = self.hold.held_at()
         pid = self.restart_child(node, self._rejoin_at(node, held) if held is not None else ())
+        if held is not None:
+            self.hold.joining.add(node)
         self.paused.discard(node)
         self.delays.pop(node, None)
         if held is not None:
@@ -290,7 +309,11 @@ class Controller:
             raise FaultError(f"resume {fault.node}: it is not paused")
         held = self.hold.held_at()
         if held is not None and fault.node.startswith("sensor/"):   # (what it buffered is stale: I32 seeds it anew)
+            _signal(pid, signal.SIGTERM)   # (its records kept: it ends on SIGCONT, as a stopped node does)
+            _signal(pid, signal.SIGCONT)
+            self._reaped(fault.node, within_s=10.0)
             new = self.restart_child(fault.node, self._rejoin_at(fault.node, held))
+            self.hold.joining.add(fault.node)
             self.paused.discard(fault.node)
             return f"resumed {fault.node} at the hold: a fresh process (pid {new}, was {pid}) rejoins at tick " \
                    f"{held}, as a scripted resume does"
@@ -329,7 +352,7 @@ class Controller:
         healed = [pair for pair in self.link_faults if node in pair]
         for sender, receiver in healed:   # the far ends of its link faults too
             self.rec.node.put(self.cluster.keys.ctl(receiver), codec.ctl_msg("heal", peer=sender))
-            del self.link_faults[(sender, receiver)]
+            self._healed_at_hold(sender, receiver, self.link_faults.pop((sender, receiver)))
         return f"healed {node}'s outgoing messages" + (f" and its {len(healed)} link faults" if healed else "")
 
     def _cut(self, fault: Fault) -> str:
@@ -381,8 +404,17 @@ class Controller:
             raise FaultError(f"{fault.action} takes no peer")
         for sender, receiver in ((a, b), (b, a)):
             self.rec.node.put(ctl(receiver), codec.ctl_msg("heal", peer=sender))
-            self.link_faults.pop((sender, receiver), None)
+            self._healed_at_hold(sender, receiver, self.link_faults.pop((sender, receiver), None))
         return f"healed the link {a} - {b}"
+
+    def _healed_at_hold(self, sender: str, receiver: str, was: str | None) -> None:
+        """A cut link healed while the run is held at T: the receiver waits for the sender from step T on, as a
+        scripted cut's end is (I26), not from whichever step its first iterate happens to reach."""
+        held = self.hold.held_at()
+        alive = self.cluster.child(sender)
+        if held is not None and was == "cut" and sender.startswith("sensor/") and sender not in self.paused \
+                and alive is not None and alive.alive():
+            self.rec.node.put(self.cluster.keys.ctl(receiver), codec.ctl_msg("back", peer=sender, tick=held))
 
     # ----------------------------------------------------------------- status
 

@@ -4,10 +4,12 @@ where the run is (the plant's health report says HELD at its tick).
     hold T   refused in realtime, past the run, or at a tick the plant has published already; else every node
              is told (a hold while held moves it on: the plant goes on and holds again at T)
     go       every node told to go on
+A node that missed it (not subscribed yet, or its message lost) is told again until its health report has it.
 """
 
 from __future__ import annotations
 
+import time
 from typing import Any
 
 from tasknet.bus import codec
@@ -15,12 +17,15 @@ from tasknet.bus.health import Phase
 from tasknet.model.faults import FaultError
 
 HOLD, GO = "hold", "go"
+RETELL_S = 0.5   # how often a node whose report lacks the hold (or the go) is told again
 
 
 class RunHold:
     def __init__(self, cluster: Any, recorder: Any) -> None:
         self.cluster, self.rec = cluster, recorder
         self.at: int | None = cluster.opts.hold_at   # the tick asked for (None: no hold)
+        self.joining: set[str] = set()   # sensors restarted at this hold: they rejoin once it goes on
+        self._told = 0.0
 
     def request(self, action: str, tick: object) -> str:
         return self.hold(tick) if action == HOLD else self.go()
@@ -37,6 +42,7 @@ class RunHold:
         if held is None and tick <= self.rec.plant_tick:
             raise FaultError(f"hold: tick {tick} has passed (the plant has published tick {self.rec.plant_tick})")
         self._tell(codec.ctl_msg(HOLD, tick=tick))
+        self.joining.clear()
         self.at = self.cluster.opts.hold_at = tick   # (a sensor restarted meanwhile is told it as it starts)
         moved = f" (going on from tick {held})" if held is not None else ""
         return f"holding the run at tick {tick}{moved}: the plant publishes nothing of it until go"
@@ -46,6 +52,7 @@ class RunHold:
             raise FaultError("go: the run is not held (hold TICK first)")
         held = self.held_at()
         self._tell(codec.ctl_msg(GO))
+        self.joining.clear()
         self.at = self.cluster.opts.hold_at = None
         return f"going on from tick {held}" if held is not None else "the hold is off (it had not been reached)"
 
@@ -54,11 +61,29 @@ class RunHold:
         stats = self.rec.health.get("plant", {}).get("stats", {})
         return int(stats["held_at"]) if stats.get("phase") == Phase.HELD and "held_at" in stats else None
 
+    def quiet(self, held: int, out: set[str]) -> list[str]:
+        """The running nodes not yet waiting at the hold at `held` (their health reports say so), but those in `out`
+        (paused) and those restarted at it."""
+        return [c.name for c in self.cluster.children if c.alive() and c.name not in out | self.joining
+                and self.rec.health.get(c.name, {}).get("stats", {}).get("at_hold") != held]
+
     def status(self) -> dict:
         return {"hold": {"at": self.at, "held_at": self.held_at(), "plant_tick": self.rec.plant_tick}}
 
-    def _tell(self, payload: bytes) -> None:
+    def retell(self) -> None:
+        """Tell again each running node whose last health report does not have the hold (or the go) yet."""
+        now = time.monotonic()
+        if now - self._told < RETELL_S:
+            return
+        want = -1 if self.at is None else self.at
+        behind = [c for c in self.cluster.children
+                  if c.alive() and self.rec.health.get(c.name, {}).get("stats", {}).get("hold_at", -1) != want]
+        if behind:
+            self._tell(codec.ctl_msg(GO) if self.at is None else codec.ctl_msg(HOLD, tick=self.at), behind)
+
+    def _tell(self, payload: bytes, children: list | None = None) -> None:
         ctl = self.cluster.keys.ctl
-        for child in self.cluster.children:
+        self._told = time.monotonic()
+        for child in self.cluster.children if children is None else children:
             if child.alive():
                 self.rec.node.put(ctl(child.name), payload)
