@@ -85,6 +85,7 @@ def test_an_observer_reads_a_secured_run_live_and_can_change_nothing(tmp_path):
 
     with Cluster(long_small(tmp_path, 500), out=tmp_path / "run", insecure=False) as net:
         net.until(tick=20)
+        net.go()   # (held there: what is observed below comes as it goes on)
         info = json.loads((net.out / "run.json").read_text())
         keys = Keys(info["run_id"])
         creds = Credentials.for_node(net.out / "credentials", OBSERVER, "client", [info["endpoint"]], login=True)

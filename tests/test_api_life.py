@@ -91,7 +91,7 @@ def test_one_life_start_once_never_over_a_run_and_checked_live_actions(tmp_path)
         for bad in (-1, "5", math.nan, True):
             with pytest.raises(ClusterError, match="tick: must be an integer >= 0"):
                 net.until(tick=bad)
-        with pytest.raises(ClusterError, match="tick: the run ends by tick"):
+        with pytest.raises(ClusterError, match=r"tick: the run's ticks are 0..484, got 1000000"):
             net.until(tick=10 ** 6)
         with pytest.raises(ClusterError, match="timeout: must be a finite number > 0"):
             net.until(tick=5, timeout=-1)
@@ -175,6 +175,7 @@ def test_observe_works_from_any_working_directory(tmp_path, monkeypatch):
     monkeypatch.chdir(here)
     with Cluster(long_small(tmp_path, 1000), out=Path("runs") / "rel", insecure=False) as net:
         net.until(tick=10)
+        net.go()   # (held there: the observers below wait for new x)
         run_id = json.loads((here / "runs" / "rel" / "run.json").read_text())["run_id"]
         for where, name in ((here, "runs/rel"), (tmp_path, str(here / "runs" / "rel")), (here, run_id)):
             monkeypatch.chdir(where)

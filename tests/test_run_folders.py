@@ -50,8 +50,11 @@ def _one_line(done: subprocess.CompletedProcess, says: str, code: int = 2) -> No
 
 
 def _edit_row(run: Path, role: str, index: int, **fields) -> Path:
-    part = sorted((run / "records" / role).glob("part-*.msgpack"))[0]
-    rows = msgpack.unpackb(part.read_bytes(), raw=False)
+    """Row `index` of the first part holding that many (a run held at its start writes a short part there)."""
+    for part in sorted((run / "records" / role).glob("part-*.msgpack")):
+        rows = msgpack.unpackb(part.read_bytes(), raw=False)
+        if len(rows) > index:
+            break
     rows[index].update(fields)
     part.write_bytes(msgpack.packb(rows, use_bin_type=True))
     return part

@@ -57,7 +57,10 @@ def check_row(row: Any, role: str, limits: RowLimits | None) -> str | None:
     if role == "plant":
         return _vector(row, "x", n) or _vector(row, "u", p) or _flag(row, "held")
     if role == "sensor":
-        return _vector(row, "xhat", n) or _dev(row.get("dev"), limits)
+        most = limits.sensors
+        return (_vector(row, "xhat", n) or _counts(row, "received", limits.rounds + 1, most)
+                or _int(row, "missing", 0, most * (limits.rounds + 1)) or _int(row, "degree", 0, most)
+                or _int(row, "rounds", 0, limits.rounds) or _dev(row.get("dev"), limits))
     return None
 
 
@@ -97,6 +100,15 @@ def _vector(row: dict, name: str, size: int) -> str | None:
     for x in v:
         if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x):
             return f"{name}: must be {size} finite numbers, got {_what(x)} among them"
+    return None
+
+
+def _counts(row: dict, name: str, size: int, high: int) -> str | None:
+    """At most `size` counts, each in [0, high] (a sensor's iterates received, round by round)."""
+    v = row.get(name)
+    if not isinstance(v, list) or len(v) > size or \
+            not all(isinstance(c, int) and not isinstance(c, bool) and 0 <= c <= high for c in v):
+        return f"{name}: must be at most {size} counts in [0, {high}], got {_what(v)}"
     return None
 
 

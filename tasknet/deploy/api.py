@@ -9,7 +9,8 @@
         result = net.wait()
     print(result.outcome, result.summary["certificate"]["unsafe_switches"], result.trace.num_rows)
 
-In lock-step `net.until(tick=T)` holds the whole run at T (bus/hold.py): every sensor has done step T - 1, the
+A lock-step Cluster, once started, waits at tick 0 for its script (or at `hold_at`; None: it runs at once), and
+`net.until(tick=T)` holds the whole run at T (bus/hold.py): every sensor has done step T - 1, the
 center tick T - 1, and the plant publishes nothing of T until the script goes on (a later `until`, `go`, `wait`
 or `stop`).  The faults applied there -- the parts' methods or `net.apply(fault)` -- act from step T, as the
 same faults in a faults file at tick T do: the run equals the engine given them as a file (kills, pauses,
@@ -150,8 +151,8 @@ class Host:
 class Cluster:
     """`tasknet up SCENARIO` as an object with one life: started once, then running, then ended.  Keyword arguments
     are its options: topology, hosts (a number or a hosts file), faults (a faults file, or a sequence of
-    model/faults.Fault: scripted, exact to the tick), hold_at (lock-step: held at that tick from the start, as
-    `until` holds it), bound, run, seed, realtime
+    model/faults.Fault: scripted, exact to the tick), hold_at (lock-step: the tick the run waits at for the script
+    once started, 0 unless given; None: it runs at once), bound, run, seed, realtime
     with period_ms, grace_s, rerun ("none", "save", "viewer", "web"), out (default runs/<run id>; a folder holding
     a run already is refused unless replace=True), insecure, figures (False: records and summary only); `extra`
     any other `tasknet up` arguments.  Every argument is checked here, as `tasknet up` checks it (ClusterError, one
@@ -163,7 +164,7 @@ class Cluster:
                  bound: str | None = None,
                  run: int = 0, seed: int | None = None, realtime: bool = False, period_ms: float | str | None = None,
                  grace_s: float | None = None, rerun: str = "none", insecure: bool = False, replace: bool = False,
-                 figures: bool = True, hold_at: int | None = None, extra: tuple[str, ...] = ()) -> None:
+                 figures: bool = True, hold_at: int | None = 0, extra: tuple[str, ...] = ()) -> None:
         from tasknet.deploy.launch.freezes import GRACE_S
 
         check_path("scenario", scenario)
@@ -189,6 +190,8 @@ class Cluster:
             check_number("grace_s", grace_s)
         if hold_at is not None:
             check_int("hold_at", hold_at, 0)
+        if realtime and hold_at == 0:   # (the default: nothing holds a realtime run)
+            hold_at = None
         if not isinstance(extra, (tuple, list)) or not all(isinstance(a, str) for a in extra):
             raise ClusterError(f"extra: must be a tuple of strings (tasknet up arguments), got {extra!r}")
         if out is not None:
@@ -245,8 +248,9 @@ class Cluster:
 
     # -------------------------------------------------------------- the run
     def start(self, timeout: float = START_TIMEOUT_S) -> Cluster:
-        """Start the launcher and wait until it has written run.json and answers requests (its nodes are starting).
-        Once only; if it fails, everything it started is stopped."""
+        """Start the launcher and wait until it answers requests and, in lock-step, until the run waits at its start
+        hold (tick 0 unless hold_at says another; every node is up).  Once only; if it fails, everything it started
+        is stopped."""
         check_number("timeout", timeout)
         if self.state != "new":
             raise ClusterError(f"this Cluster was started already ({self.state}): a Cluster runs once; make a new "
@@ -260,7 +264,7 @@ class Cluster:
         self._finalizer = weakref.finalize(self, stop_launcher, self.proc)
         deadline = time.monotonic() + timeout
         try:
-            while not (self._started() and self._answers()):
+            while not (self._started() and self._answers() and self._at_start_hold()):
                 if self.proc.poll() is not None:
                     _, err = self.proc.communicate()
                     raise ClusterError(f"tasknet up exited with {self.proc.returncode}: "
@@ -273,6 +277,10 @@ class Cluster:
             self.state = "ended"
             raise
         return self
+
+    def _at_start_hold(self) -> bool:
+        """Held from the start (hold_at): every node is up and the plant waits at that tick."""
+        return self.held is None or self._hold_state().get("held_at") is not None
 
     def _answers(self) -> bool:
         """The launcher's control plane is up (a request made now is answered)."""
@@ -340,8 +348,7 @@ class Cluster:
         self._wait_for(held_there, f"the hold at tick {tick}", timeout)
         held = state["held_at"]
         if held != tick:
-            raise ClusterError(f"the run was past tick {tick} when the hold came: it is held at tick {held} (a run "
-                               f"that gets there this fast is held there from its start by Cluster(hold_at={tick}))")
+            raise ClusterError(f"the run was past tick {tick} when the hold came: it is held at tick {held}")
         return tick
 
     def go(self) -> None:
@@ -463,7 +470,7 @@ class Cluster:
 
     def observe(self, kinds: Iterable[str] | None = None, timeout: float | None = 30.0) -> Iterator[Observation]:
         """The run's x, u, the center's status, switches, health and tokens as they come, with its read-only
-        `observer` identity (deploy/observe.py)."""
+        `observer` identity (deploy/observe.py).  A held run sends nothing new: `go()` first to watch it run."""
         from tasknet.deploy.observe import KINDS, observe
 
         return observe(self.out, KINDS if kinds is None else kinds, timeout)
