@@ -458,8 +458,9 @@ def test_every_fault_kind_is_one_registry_entry_with_its_implementation():
 
 def test_every_control_action_a_node_admits_has_its_handler():
     from tasknet.bus.control_actions import CTL_ACTIONS, ControlActions
+    from tasknet.bus.hold import Hold
 
-    actions = ControlActions(None, None, None, None, lambda *a: None)
+    actions = ControlActions(None, None, None, None, lambda *a: None, Hold())
     assert actions.handlers.keys() == CTL_ACTIONS.keys()
 
 
@@ -487,7 +488,7 @@ def test_every_control_action_is_one_registry_entry_with_its_method(small):
 
     def decode(action, peer: str):
         return codec.decode(keys.ctl("sensor/3"), pack("ctl", action=action, ms=0.0, jitter_ms=0.0, loss=0.0,
-                                                       peer=peer))
+                                                       peer=peer, tick=5))   # (a hold's tick)
 
     for name, action in CTL_ACTIONS.items():
         assert callable(getattr(ControlActions, name, None)) and action.does, name

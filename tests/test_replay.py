@@ -36,6 +36,7 @@ def test_a_lockstep_run_paused_by_wall_time_lossy_killed_and_restarted_replays_t
     with cluster(long_small(tmp_path, 1200), out) as net:
         net.until(100)
         net.sensor(3).pause()
+        net.go()   # (a pause by the wall clock, the run going on meanwhile: not one at a hold)
         time.sleep(2)   # (the fault itself)
         net.sensor(3).resume()
         net.sensor(2).delay(0, loss=0.3)

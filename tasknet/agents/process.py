@@ -206,7 +206,7 @@ class Sensor:
 
     def _neighbour_back(self, peer: str, tick: int) -> None:
         """The launcher says a sensor rejoins at `tick` (restarted or resumed at a hold): a neighbour is waited for
-        from step `tick` on, as one back from a scripted outage is (I32)."""
+        from step `tick` on, as one back from a scripted outage is (I32, I36)."""
         j = int(peer.split("/")[1])
         if j in self.nbrs:
             self.left_out.discard(j)

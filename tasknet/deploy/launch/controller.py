@@ -256,7 +256,7 @@ class Controller:
     def _rejoin_at(self, node: str, tick: int) -> list[str]:
         """A sensor restarted or resumed while the run is held at `tick`: its fresh process rejoins there as a
         scripted restart does (I32), leaving out the neighbours live faults have down, and they wait for it from
-        step `tick` on; so the run equals the engine given the same faults as a file."""
+        step `tick` on; so the run equals the engine given the same faults as a file (I36)."""
         i = int(node.split("/")[1]) - 1
         nbrs = [f"sensor/{int(j) + 1}" for j in np.flatnonzero(self.cluster.sc.adjacency[i])]
         down = [n.split("/")[1] for n in nbrs if n in self.paused or self.cluster.child(n) is None
@@ -409,7 +409,7 @@ class Controller:
 
     def _healed_at_hold(self, sender: str, receiver: str, was: str | None) -> None:
         """A cut link healed while the run is held at T: the receiver waits for the sender from step T on, as a
-        scripted cut's end is (I26), not from whichever step its first iterate happens to reach."""
+        scripted cut's end is (I26, I36), not from whichever step its first iterate happens to reach."""
         held = self.hold.held_at()
         alive = self.cluster.child(sender)
         if held is not None and was == "cut" and sender.startswith("sensor/") and sender not in self.paused \
