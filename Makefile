@@ -25,7 +25,7 @@ demo: native
 	$(VENV)/bin/tasknet bounds scenarios/paper.toml --figure runs/demo/figures/bounds_theorem_vs_tight.png
 
 # two at a time (pytest-xdist, a test file per worker: its shared runs made once), then alone what times itself
-# on the wall clock; `$(PY) -m pytest -m "not cluster" -n 2` is the fast loop
+# on the wall clock; `$(PY) -m pytest -m "not cluster and not wallclock" -n 2` is the fast loop
 test: native
 	$(VENV)/bin/ruff check .
 	$(PY) -m pytest -n 2 --dist loadfile -m "not wallclock"
