@@ -45,7 +45,14 @@ def test_the_same_seed_draws_the_same_schedule_and_keeps_its_rules(tmp_path, pap
             kinds[kind] = kinds.get(kind, 0) + count
     # every kind is drawn: sensors, links, hosts, freezes of any role, the roles' timed pauses
     assert {"kill", "pause", "restart", "delay", "cut", "link delay", "partition", "freeze", "freeze plant",
-            "freeze center", "role pause"} <= set(kinds), kinds
+            "freeze center", "role pause", "slow"} <= set(kinds), kinds
+    # a slow clock is on a sensor no other fault names, and ended by its heal, 10-60 ticks on (model/chaos.py)
+    for seed in range(10):
+        schedule = chaos_schedule(sc, seed, 3.0, _sensors_by_host(sc, 2))
+        for f in (f for f in schedule if f.action == "slow"):
+            others = [g for g in schedule if g.node == f.node and g.action not in ("slow", "heal")]
+            assert not others and 1 <= f.by <= 10, (f, others)
+            assert any(g.action == "heal" and g.node == f.node and 0 < g.tick - f.tick <= 60 for g in schedule)
     assert "partition" not in drawn(chaos_schedule(sc, 2, 3.0))   # (no hosts, no partition)
     # never more than a third of the sensors down at once by kills and pauses, nothing else while a host is out
     for seed in range(20):

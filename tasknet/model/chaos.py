@@ -12,6 +12,9 @@ break the system with:
     freeze   of any role, unannounced (SIGSTOP for 0.5-3 s of wall time, well inside the run's grace: a frozen
              role only costs time, deploy/launch/freezes.py)
     pause    of the plant or the center, timed (1-3 s of wall time: in lock-step no tick passes meanwhile)
+    slow     a sensor's clock 1-10 ticks slow (I35), healed 10-60 ticks later: drawn from a stream of its own
+             (the other kinds' schedule of a seed is what it was before slow came), on sensors no other fault
+             of the schedule names
     switch freeze  realtime only (switches given): a freeze of the plant or the center 1-10 ticks before a switch
              of the fault-free run, where a certificate resting on what the frozen role missed would move on
              falsely (I34; in lock-step no tick passes while a role is frozen, so it is drawn only in realtime)
@@ -38,6 +41,8 @@ KINDS = {"kill": 1.0, "pause": 1.0, "restart": 1.0, "delay": 1.0, "cut": 1.0, "l
          "partition": 1.0, "freeze": 1.0, "role pause": 0.5}
 FREEZE_S = (0.5, 3.0)   # an unannounced freeze: well inside the default grace (15 s)
 SWITCH_FREEZE = 1.0     # the weight of a freeze just before a switch, when the switches are given (realtime)
+SLOW_SHARE = 0.1        # slow clocks, as a share of the faults drawn (one kind in ten)
+SLOW_BY = (1, 11)       # ... that many ticks slow
 BEFORE_SWITCH = (1, 11)   # ... that many ticks before it
 
 
@@ -138,7 +143,28 @@ def chaos_schedule(sc: Scenario, seed: int, faults_per_100: float,
         else:
             faults += [Fault(t, "delay", node, ms=round(float(rng.uniform(1, 20)), 1),
                              loss=round(float(rng.uniform(0, 0.3)), 2)), Fault(back, "heal", node)]
+    faults += _slow_clocks(sc, seed, count, last, faults, hosts or {})
     return tuple(sorted(faults, key=lambda f: f.tick))
+
+
+def _slow_clocks(sc: Scenario, seed: int, count: int, last: int, faults: list[Fault],
+                 hosts: dict[str, list[str]]) -> list[Fault]:
+    """Slow clocks on the sensors no other fault names (a kill or a delay's heal would end them early), one at a
+    time on each, healed 10-60 ticks later; a stream of their own, so the rest of the schedule is unchanged."""
+    rng = np.random.default_rng([seed, 0x510C])
+    named = {f.node for f in faults} | {s for f in faults if f.host for s in hosts.get(f.host, [])}
+    free = [f"sensor/{i}" for i in range(1, sc.n_sensors + 1) if f"sensor/{i}" not in named]
+    until: dict[str, int] = {}
+    slow: list[Fault] = []
+    for t in (int(x) for x in np.sort(rng.integers(WARMUP, last, size=int(round(count * SLOW_SHARE))))):
+        idle = [s for s in free if until.get(s, -1) < t]
+        if not idle:
+            continue
+        node = idle[int(rng.integers(len(idle)))]
+        back = min(t + int(rng.integers(10, 61)), last)
+        until[node] = back
+        slow += [Fault(t, "slow", node, by=int(rng.integers(*SLOW_BY))), Fault(back, "heal", node)]
+    return slow
 
 
 def fault_kind(f: Fault) -> str:
