@@ -430,8 +430,8 @@ class Cluster:
 
     # -------------------------------------------------------------- its parts
     def apply(self, fault: Fault) -> str:
-        """A fault object applied live: once the run has reached its tick (`until`), asked of the launcher, so it
-        lands at or after that tick (a fault given to the Cluster when it is made lands exactly)."""
+        """A fault object applied live at its tick: lock-step, the run held there (`until`), so it acts from that
+        step on as the same fault in a file would; realtime, once the run has reached it, so at or after it."""
         from tasknet.model.faults import Fault
 
         if not isinstance(fault, Fault):
@@ -439,6 +439,9 @@ class Cluster:
         if fault.action == "pause" and fault.for_s:
             raise ClusterError("fault: a pause for_s seconds is scripted only: give it to the Cluster when it is made, "
                                "or pause() and resume() live")
+        if self.held is not None and fault.tick < self.held:
+            raise ClusterError(f"fault: tick {fault.tick} has passed (the run is held at tick {self.held}); a fault "
+                               "at a hold acts from the hold's step: give it that tick, or a later one")
         self.until(fault.tick)
         if fault.host:
             return self.act(fault.action, fault.host)
