@@ -33,6 +33,8 @@ def test_faults_at_holds_land_exactly_and_the_run_equals_the_engine_given_them_a
         assert net.status()["nodes"]["sensor/3"]["state"] == "paused"
         with pytest.raises(ClusterError, match="a hold moves it on to a later tick, got 50"):
             net.until(tick=50)
+        with pytest.raises(ClusterError, match=r"fault: tick 50 has passed \(the run is held at tick 100\)"):
+            net.apply(Fault(50, "kill", "sensor/5"))
         net.until(tick=120)
         assert net.sensor(4).kill().startswith("killed sensor/4")
         net.until(tick=250)
