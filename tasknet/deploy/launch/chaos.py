@@ -7,7 +7,9 @@ then the invariants every run must keep, each printed with what was found.
     namespaces no network namespace of the run is left (with --hosts)
     records    the plant's and the center's rows cover every tick, and every sensor alive at the end
                has rows to the end; the recording holds the same rows
-    recovery   after the last fault + 100 ticks, the estimation error of s(t) is within 10x of the
+    recovery   100 ticks after the last fault, or after the last rejoin if that came later (a restarted
+               process rejoins when it is up, a second of wall time: 100-200 ticks of a fast lock-step run
+               that does not wait for it), the estimation error of s(t) is within 10x of the
                fault-free run's (the in-process engine, same noise, the same sensor read), on average;
                the fault-free run goes without the sensors killed for good (fault_free, I21)
     certificate no switch by event with x(t) outside its target ball, and ||xhat_s - x|| and ||x - r|| within
@@ -215,7 +217,11 @@ def _recovery(sc: Scenario, faults: tuple[Fault, ...], out: Path, summary: dict)
     from tasknet.model.simulate import simulate
 
     trace = pq.read_table(out / "trace.parquet")
-    start = (max(f.tick for f in faults) if faults else 0) + RECOVERY_TICKS
+    rejoined = [e["t"] for e in summary.get("events", []) if str(e.get("text", "")).startswith("rejoined")]
+    last_fault = max((f.tick for f in faults), default=0)
+    last = max([last_fault, *rejoined])
+    start = last + RECOVERY_TICKS
+    since = " (the last rejoin + 100)" if last > last_fault else ""
     ticks = summary["ticks"]
     if start >= ticks:
         return Check("recovery", False, f"the run ended at tick {ticks}, before tick {start}")
@@ -231,7 +237,7 @@ def _recovery(sc: Scenario, faults: tuple[Fault, ...], out: Path, summary: dict)
     ratio = err / base if base > 0 else float("inf")
     network = f" of the network without {', '.join(without)}" if without else ""
     return Check("recovery", bool(ratio <= RECOVERY_FACTOR),
-                 f"mean estimation error of s(t) from tick {start}: {err:.3g} against {base:.3g} fault-free"
+                 f"mean estimation error of s(t) from tick {start}{since}: {err:.3g} against {base:.3g} fault-free"
                  f"{network} ({ratio:.2f}x, at most {RECOVERY_FACTOR:g}x)")
 
 
