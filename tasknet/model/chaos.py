@@ -14,7 +14,10 @@ break the system with:
     pause    of the plant or the center, timed (1-3 s of wall time: in lock-step no tick passes meanwhile)
     slow     a sensor's clock 1-10 ticks slow (I35), healed 10-60 ticks later: drawn from a stream of its own
              (the other kinds' schedule of a seed is what it was before slow came), on sensors no other fault
-             of the schedule names
+             of the schedule names, and early enough that its error has decayed by the recovery check: what it
+             adds to the estimates is large (the paper, 8 ticks slow on sensor 16 for 40 ticks: ||xhat_s - x||
+             ~90, the engine and the cluster alike) and decays at the rate rho(A - G'C') of the whole network
+             (0.9775 in the paper: 400 ticks to a 1e-4th)
     switch freeze  realtime only (switches given): a freeze of the plant or the center 1-10 ticks before a switch
              of the fault-free run, where a certificate resting on what the frozen role missed would move on
              falsely (I34; in lock-step no tick passes while a role is frozen, so it is drawn only in realtime)
@@ -31,6 +34,7 @@ from collections import Counter
 
 import numpy as np
 
+from tasknet.model.failover import detectability_radius
 from tasknet.model.faults import Fault
 from tasknet.model.system import Scenario
 
@@ -152,6 +156,11 @@ def _slow_clocks(sc: Scenario, seed: int, count: int, last: int, faults: list[Fa
     """Slow clocks on the sensors no other fault names (a kill or a delay's heal would end them early), one at a
     time on each, healed 10-60 ticks later; a stream of their own, so the rest of the schedule is unchanged."""
     rng = np.random.default_rng([seed, 0x510C])
+    rho = detectability_radius(sc, set(range(sc.n_sensors)))
+    forget = int(np.ceil(np.log(1e4) / -np.log(rho))) if 0 < rho < 1 else sc.horizon   # ticks to a 1e-4th
+    last = last - forget - 60   # (its heal comes at most 60 ticks on)
+    if last <= WARMUP:
+        return []
     named = {f.node for f in faults} | {s for f in faults if f.host for s in hosts.get(f.host, [])}
     free = [f"sensor/{i}" for i in range(1, sc.n_sensors + 1) if f"sensor/{i}" not in named]
     until: dict[str, int] = {}

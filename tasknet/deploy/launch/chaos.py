@@ -9,7 +9,8 @@ then the invariants every run must keep, each printed with what was found.
                has rows to the end; the recording holds the same rows
     recovery   100 ticks after the last fault, or after the last rejoin if that came later (a restarted
                process rejoins when it is up, a second of wall time: 100-200 ticks of a fast lock-step run
-               that does not wait for it), the estimation error of s(t) is within 10x of the
+               that does not wait for it; but at least the run's last 20 ticks), the estimation error of
+               s(t) is within 10x of the
                fault-free run's (the in-process engine, same noise, the same sensor read), on average;
                the fault-free run goes without the sensors killed for good (fault_free, I21)
     certificate no switch by event with x(t) outside its target ball, and ||xhat_s - x|| and ||x - r|| within
@@ -40,6 +41,7 @@ from tasknet.model.faults import Fault
 from tasknet.model.system import Scenario
 
 RECOVERY_TICKS = 100
+RECOVERY_LAST_TICKS = 20   # ... but at least the run's last this many ticks, after a late rejoin
 RECOVERY_FACTOR = 10.0
 
 
@@ -220,8 +222,8 @@ def _recovery(sc: Scenario, faults: tuple[Fault, ...], out: Path, summary: dict)
     rejoined = [e["t"] for e in summary.get("events", []) if str(e.get("text", "")).startswith("rejoined")]
     last_fault = max((f.tick for f in faults), default=0)
     last = max([last_fault, *rejoined])
-    start = last + RECOVERY_TICKS
-    since = " (the last rejoin + 100)" if last > last_fault else ""
+    start = max(last_fault + RECOVERY_TICKS, min(last + RECOVERY_TICKS, summary["ticks"] - RECOVERY_LAST_TICKS))
+    since = f" (the last rejoin, at {last}, + {start - last})" if last > last_fault else ""
     ticks = summary["ticks"]
     if start >= ticks:
         return Check("recovery", False, f"the run ended at tick {ticks}, before tick {start}")
