@@ -190,10 +190,11 @@ class Cluster:
             check_number("grace_s", grace_s)
         if hold_at is not None:
             check_int("hold_at", hold_at, 0)
-        if realtime and hold_at == 0:   # (the default: nothing holds a realtime run)
-            hold_at = None
         if not isinstance(extra, (tuple, list)) or not all(isinstance(a, str) for a in extra):
             raise ClusterError(f"extra: must be a tuple of strings (tasknet up arguments), got {extra!r}")
+        realtime = bool(realtime) or "--realtime" in extra
+        if realtime and hold_at == 0:   # (the default: nothing holds a realtime run)
+            hold_at = None
         if out is not None:
             check_path("out", out)
         self.scenario = str(scenario)
@@ -221,7 +222,7 @@ class Cluster:
             # (fault objects are named as such, not by the file they were written to)
             raise ClusterError(str(exc).replace(f"{objects}: ", "faults: ")) from None
         self.grace_s = GRACE_S if grace_s is None else float(grace_s)
-        self.realtime = bool(realtime)
+        self.realtime = realtime
         self.held: int | None = hold_at   # the tick the run is held at (`until`, or hold_at from the start)
         self._link = None              # a session to the launcher (deploy/cli/remote.LauncherLink)
         self.argv = [sys.executable, "-m", "tasknet.deploy", "up", *argv]
