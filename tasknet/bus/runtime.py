@@ -413,15 +413,13 @@ def wait_until(rt: RoleRuntime, done: Callable[[], bool], on_message: Callable[[
     stopped, node = rt.stop.is_set, rt.node
     goings = node.goings
     queued = node.mailbox.samples
-    hold, shown = rt.hold, False
+    hold, shown = rt.hold, False   # (looked at only when idle: a held run is idle, a running one is not)
     while not done():
         if stopped():
             return False
         now = time.monotonic()
         if lockstep and goings.frozen_s:
             deadline += goings.pop_frozen()
-        if hold.at is not None:   # (lock-step only: a held run is waited for, its wait starts over at go)
-            deadline = max(deadline, now + timeout)
         if now >= ask_at:
             for selector in recover():
                 rt.node.ask(selector)
@@ -429,12 +427,16 @@ def wait_until(rt: RoleRuntime, done: Callable[[], bool], on_message: Callable[[
             ask_at = now + ask_every
         left = deadline - now
         if left <= 0:
-            return False
+            if hold.at is None:
+                return False
+            deadline, left = now + timeout, timeout   # (lock-step, held: waited for; its wait starts over)
         msg = rt.receive(max(0.0, min(left, rt.due_in(), IDLE_POLL_S, ask_at - now)),
                          need() if need is not None else 1)
-        if hold.at is not None and not shown and rt.tick >= hold.at:   # (waiting at the hold: quiet)
-            rt.at_hold()
-            shown = True
+        if msg is None and hold.at is not None:
+            deadline = max(deadline, time.monotonic() + timeout)   # (go finds the whole wait still to come)
+            if not shown and rt.tick >= hold.at:   # waiting at the hold: quiet
+                rt.at_hold()
+                shown = True
         while msg is not None:
             on_message(msg)
             # a wake-up often finds several (it waits for `need`): take them without the round above
