@@ -136,7 +136,7 @@ class Controller:
             return False
         if self._deferred_since is None:
             self._deferred_since = now
-        idle = all(self.rec.health.get(n, {}).get("stats", {}).get("phase") == Phase.PAUSED for n in sensors)
+        idle = all(self.rec.stats_of(n).get("phase") == Phase.PAUSED for n in sensors)
         if idle or now - self._deferred_since > PARTITION_WAIT_S:
             self._deferred_since = None
             return False

@@ -58,14 +58,14 @@ class RunHold:
 
     def held_at(self) -> int | None:
         """The tick the plant holds at now, as its last health report says (None: not held)."""
-        stats = self.rec.health.get("plant", {}).get("stats", {})
+        stats = self.rec.stats_of("plant")
         return int(stats["held_at"]) if stats.get("phase") == Phase.HELD and "held_at" in stats else None
 
     def quiet(self, held: int, out: set[str]) -> list[str]:
         """The running nodes not yet waiting at the hold at `held` (their health reports say so), but those in `out`
         (paused) and those restarted at it."""
         return [c.name for c in self.cluster.children if c.alive() and c.name not in out | self.joining
-                and self.rec.health.get(c.name, {}).get("stats", {}).get("at_hold") != held]
+                and self.rec.stats_of(c.name).get("at_hold") != held]
 
     def status(self) -> dict:
         return {"hold": {"at": self.at, "held_at": self.held_at(), "plant_tick": self.rec.plant_tick}}
@@ -77,7 +77,7 @@ class RunHold:
             return
         want = -1 if self.at is None else self.at
         behind = [c for c in self.cluster.children
-                  if c.alive() and self.rec.health.get(c.name, {}).get("stats", {}).get("hold_at", -1) != want]
+                  if c.alive() and self.rec.stats_of(c.name).get("hold_at", -1) != want]
         if behind:
             self._tell(codec.ctl_msg(GO) if self.at is None else codec.ctl_msg(HOLD, tick=self.at), behind)
 

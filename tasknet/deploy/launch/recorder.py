@@ -107,6 +107,10 @@ class Recorder:
             self._membership_changed = True
             self._changed_at = time.monotonic()
 
+    def stats_of(self, role: str) -> dict:
+        """What role's last health report said of it (empty before its first)."""
+        return self.health.get(role, {}).get("stats", {})
+
     def reached(self) -> int:
         """The tick the run has reached, scripted faults' clock: the center's (its status and x(t) both seen); in
         realtime the wall clock's (tick t spans [t0 + t P, t0 + (t + 1) P), t0 as the plant's x(t) show it) if it is
