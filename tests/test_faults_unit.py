@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import subprocess
 import sys
 import threading
@@ -24,6 +25,7 @@ from tasknet.model.failover import (
     part_detectable,
 )
 from tasknet.model.faults import Fault, parse_faults
+from tasknet.model.kinds.slow import SlowRule
 from tasknet.model.membership import components, membership_report
 from tasknet.model.system import ScenarioError, scenario_from_dict
 from waiting import until
@@ -486,9 +488,10 @@ def test_every_control_action_is_one_registry_entry_with_its_method(small):
     keys = Keys("ctl")
     codec = scenario_codec(keys, small)
 
-    def decode(action, peer: str):
+    def decode(action, peer: str, **more):
+        more = {"part": "slow_clocks", "text": "3:2:5:"} if action == "plan" and not more else more
         return codec.decode(keys.ctl("sensor/3"), pack("ctl", action=action, ms=0.0, jitter_ms=0.0, loss=0.0,
-                                                       peer=peer, tick=5))   # (a hold's tick)
+                                                       peer=peer, tick=5, **more))   # (a hold's tick)
 
     for name, action in CTL_ACTIONS.items():
         assert callable(getattr(ControlActions, name, None)) and action.does, name
@@ -499,6 +502,17 @@ def test_every_control_action_is_one_registry_entry_with_its_method(small):
     for bad in ("explode", "", 3, None, "_mask"):
         with pytest.raises(BadMessage, match="ctl action must be one of"):
             decode(bad, "")
+    # a live amendment of the plan: its part's rules read and checked as plan.json's (model/kinds/slow.py)
+    assert decode("plan", "").body["rules"] == (SlowRule(2, 2, 5, None),)
+    for (part, text), why in {("cuts", "1-2:3:"): "ctl plan part must be one of slow_clocks",
+                              ("slow_clocks", 7): "ctl plan text must be a string",
+                              ("slow_clocks", "x" * 61_000): "ctl plan text must be a string of at most 60000",
+                              ("slow_clocks", "3:2"): "ctl plan slow_clocks: '3:2' is not SENSOR:BY:FROM:TO",
+                              ("slow_clocks", "9:2:5:"): "ctl plan slow_clocks: sensor 9 is not one of the",
+                              ("slow_clocks", "1:2:5:9999"): "ctl plan slow_clocks: tick 9999 is past the run's end",
+                              }.items():
+        with pytest.raises(BadMessage, match=re.escape(why)):
+            decode("plan", "", part=part, text=text)
 
 
 def test_a_going_that_may_be_a_freeze_is_parked_and_one_the_launcher_announced_is_not():

@@ -22,6 +22,7 @@ from tasknet.model.noise import draw_run
 from tasknet.model.plan import FaultPlan, FaultPlanError
 from tasknet.model.replay import replay
 from tasknet.model.simulate import simulate
+from tasknet.model.system import load_scenario
 
 SLOW = KINDS["slow"]
 FAULTS = [Fault(3, "slow", "sensor/6", by=8), Fault(20, "slow", "sensor/1", by=3), Fault(50, "heal", "sensor/6")]
@@ -106,26 +107,45 @@ def test_the_engine_applies_it_replay_reproduces_it_and_the_sound_bound_holds(sm
     assert cert["realised"]["phi_violations"] == 0
 
 
-def test_a_live_request_for_it_is_refused_in_one_line():
-    """Its part is the run's plan, which a running cluster cannot amend: the launcher says so (the API's
-    net.apply(Fault(..., "slow", ...)) gets that line as a ClusterError)."""
-    from tasknet.deploy.launch.controller import Controller
+def test_a_live_request_is_read_as_a_file_entry_and_amends_the_plan():
+    """A live `slow` is checked as a faults file's entry (its error names the field), and the plan made anew with
+    it and a live heal is the plan of the same faults in a file: what each sensor is told (I36)."""
+    from tasknet.model.faults import live_fault
 
-    with pytest.raises(FaultError, match=r"^slow: scripted only \(a faults file, or Cluster\(faults=...\)\)"):
-        Controller.fault_from(Controller.__new__(Controller), {"action": "slow", "node": "sensor/1", "by": 3})
+    assert live_fault({"action": "slow", "node": "sensor/1", "by": 3}, 20, 6, 100) == FAULTS[1]
+    with pytest.raises(FaultError, match=r"^by: must be an integer number of ticks in 1\.\.10000, got 0$"):
+        live_fault({"action": "slow", "node": "sensor/1", "by": 0}, 20, 6, 100)
+    with pytest.raises(FaultError, match=r"^node: slow is for sensors only"):
+        live_fault({"action": "slow", "node": "center", "by": 2}, 20, 6, 100)
+    sc = load_scenario(SMALL)
+    scripted = FaultPlan.of(FAULTS[:1], sc)
+    assert scripted.parts["slow_clocks"] == (SlowRule(5, 8, 3, None),)
+    live = scripted.amended([*FAULTS[:1], live_fault({"action": "slow", "node": "sensor/1", "by": 3}, 20, 6, 100),
+                             live_fault({"action": "heal", "node": "sensor/6"}, 50, 6, 100)])
+    assert live == FaultPlan.of(FAULTS, sc)
+    script = scripted.sensor_script(6, [5], 0, 0, False)
+    assert script.steps_on(5, 60, 1, 10) == (1, 18)
+    assert script.amended("slow_clocks", live.parts["slow_clocks"]).steps_on(5, 60, 1, 10) == (1, 10)
 
 
 @pytest.mark.cluster
 def test_a_lockstep_cluster_with_slow_clocks_equals_the_engine(tmp_path, small):
-    """The same faults given to the API as objects: each sensor reads its rules from plan.json and steps on them;
-    the run is the engine's to 1e-9, and the launcher says each acted as scripted."""
+    """One slow clock scripted (each sensor reads its rules from plan.json), one slow clock and the heal of the
+    scripted one live at holds (the launcher tells the sensor its part's new rules): the run is the engine's given
+    all three as a file, to 1e-9."""
     out = tmp_path / "run"
-    done = cluster(SMALL, out, faults=FAULTS).start().wait(600)
+    with cluster(SMALL, out, faults=FAULTS[:1]) as net:
+        for fault in FAULTS[1:]:
+            net.until(tick=fault.tick)
+            assert "the run's fault plan amended: sensor/" in net.apply(fault)
+        done = net.wait(600)
     assert done.exit_code == 0 and done.outcome == "complete", done.stderr
     ref = assert_matches_engine(out, small, 0, faults=LinkFaults(small, FAULTS))
     assert np.nanmax(np.abs(ref.xhat_first - simulate(small, runs=1).xhat_first[: ref.ticks])) > 0.1
     texts = [e["text"] for e in summary(out)["events"] if e["node"] == "launcher"]
     assert any(t.startswith("slow sensor/6 by 8 ticks, as scripted: from step 3") for t in texts), texts
+    assert any(t.startswith("slow sensor/1 by 3 ticks from step 20 (the run's fault plan amended: sensor/1 told)")
+               for t in texts), texts
 
 
 @pytest.mark.cluster

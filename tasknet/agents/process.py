@@ -96,6 +96,7 @@ class Sensor:
             self.script = replace(self.script, rejoin_at=opts.rejoin_at)
         self.left_out = set(opts.left_out)   # neighbours down by live faults when it rejoined (until they are back)
         rt.control.on_back = self._neighbour_back
+        rt.control.on_plan = self._plan_amended
         self.box = Inbox(rt, nbrs, self.alive, syncing=opts.rejoin, synced=self.synced, script=self.script)
         self.stop_at = self.script.stop_at   # (None once a scripted pause is over)
         self.reports = StepReports(rt, sensor_id, nbrs, sc.L)   # what the center's certificate needs (I24)
@@ -211,6 +212,11 @@ class Sensor:
         if j in self.nbrs:
             self.left_out.discard(j)
             self.box.back_from(j, tick)
+
+    def _plan_amended(self, part: str, rules: tuple) -> None:
+        """A live fault of a kind with a part of the plan (a slow clock, or its heal): the part's rules from now on;
+        they say by step what it steps on, so at a hold the change acts from exactly the hold's step (I36)."""
+        self.script = self.script.amended(part, rules)
 
     def _started(self) -> bool:
         box, n = self.box, self.degree_max

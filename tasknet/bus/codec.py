@@ -163,16 +163,18 @@ def lost_msg(kind: str, t: int, i: int | None = None, l: int | None = None) -> b
 
 
 def ctl_msg(action: str, ms: float = 0.0, jitter_ms: float = 0.0, loss: float = 0.0, peer: str = "",
-            tick: int = -1) -> bytes:
-    """Launcher -> node: one of bus/control_actions.CTL_ACTIONS, applied by RoleRuntime (`tick`: a hold's)."""
+            tick: int = -1, part: str = "", text: str = "") -> bytes:
+    """Launcher -> node: one of bus/control_actions.CTL_ACTIONS, applied by RoleRuntime (`tick`: a hold's; `part`
+    and `text`: a part of the fault plan amended live, in its kind's text form)."""
     return pack("ctl", action=action, ms=float(ms), jitter_ms=float(jitter_ms), loss=float(loss), peer=peer,
-                tick=int(tick))
+                tick=int(tick), **({"part": part, "text": text} if part else {}))
 
 
 def health_msg(role: str, t: int, stats: dict[str, int | float | str]) -> bytes:
     return pack("health", role=role, t=t, stats=stats)
 
 
+MAX_PLAN_TEXT = 60_000   # a live amendment of one part of the fault plan (its rules' text; within MAX_PAYLOAD)
 TEL_KINDS = {"points": 2, "scalar": 1, "text": 0}   # relayable row kinds -> floats per row (0: [text, level])
 TEL_ROWS_MAX = 1000
 TEL_TEXT_MAX = 2000
@@ -506,6 +508,24 @@ class Codec:
             check_delay(body.get("ms"), body.get("jitter_ms"), body.get("loss"))
         except FaultError as exc:
             raise BadMessage(f"ctl {exc}") from None
+        if action.name == "plan":
+            body["rules"] = self._plan_part(body.get("part"), body.get("text"))
+
+    def _plan_part(self, part: object, text: object) -> tuple:
+        """A live amendment's rules: a part of model/plan.PARTS' kinds, its text read and checked as plan.json's."""
+        from tasknet.model.plan import KIND_OF_PART
+
+        kind = KIND_OF_PART.get(part) if isinstance(part, str) else None
+        if kind is None:
+            raise BadMessage(f"ctl plan part must be one of {', '.join(KIND_OF_PART)}")
+        if not isinstance(text, str) or len(text) > MAX_PLAN_TEXT:
+            raise BadMessage(f"ctl plan text must be a string of at most {MAX_PLAN_TEXT} characters")
+        try:
+            rules = kind.parse(text)
+            kind.check_part(rules, self.n_sensors, self.horizon + 1)
+        except ValueError as exc:
+            raise BadMessage(f"ctl plan {exc}") from None
+        return rules
 
     def _check_tel(self, parsed: ParsedKey, body: dict) -> None:
         role = body.get("role")

@@ -32,6 +32,7 @@ CTL_ACTIONS: dict[str, CtlAction] = {a.name: a for a in (
     CtlAction("hold", False, "lock-step: hold the run at tick `tick` (bus/hold.py): no wait expires until go"),
     CtlAction("go", False, "end the hold: the plant publishes the held tick, the waits' watchdog runs again"),
     CtlAction("back", True, "the peer rejoins at tick `tick` (restarted or resumed at a hold): waited for from then"),
+    CtlAction("plan", False, "a part of the run's fault plan amended live (model/kinds/): `part`'s rules are `text`"),
 )}
 
 
@@ -45,8 +46,9 @@ class ControlActions:
         self.held = hold
         self.handlers: dict[str, Callable[[str, dict], None]] = {
             "cut": self.cut, "link": self.link, "gone": self.gone, "heal": self.heal, "delay": self.delay,
-            "hold": self.hold, "go": self.go, "back": self.back}
+            "hold": self.hold, "go": self.go, "back": self.back, "plan": self.plan}
         self.on_back: Callable[[str, int], None] = lambda peer, tick: None   # (a sensor's reaction: agents/)
+        self.on_plan: Callable[[str, tuple], None] = lambda part, rules: None   # (the same)
 
     def apply(self, body: dict) -> None:
         """An action the codec admitted (its name is a CTL_ACTIONS entry)."""
@@ -89,3 +91,6 @@ class ControlActions:
 
     def back(self, peer: str, b: dict) -> None:
         self.on_back(peer, b["tick"])
+
+    def plan(self, peer: str, b: dict) -> None:   # (the codec read the part's rules: b["rules"])
+        self.on_plan(b["part"], b["rules"])

@@ -104,7 +104,12 @@ class Node:
         return self._act("delay", ms=ms, jitter_ms=jitter_ms, loss=loss)
 
     def heal(self) -> str:
+        """Undo its delay and link faults, and end its slow clock (the run's fault plan amended from this tick)."""
         return self._act("heal")
+
+    def slow(self, by: int) -> str:
+        """Its clock `by` ticks slow from the tick the run is at (held: exactly there), until heal() (I35, I36)."""
+        return self._act("slow", by=by)
 
     def freeze(self, seconds: float) -> float:
         """Stopped from outside, unannounced (what a GC pause does), for `seconds` -- at most the run's grace, past
@@ -446,8 +451,9 @@ class Cluster:
         self.until(fault.tick)
         if fault.host:
             return self.act(fault.action, fault.host)
-        params = {"delay": {"ms": fault.ms, "jitter_ms": fault.jitter_ms, "loss": fault.loss},
-                  "freeze": {"for_s": fault.for_s}}.get(fault.action, {})
+        from tasknet.model.kinds import KINDS   # (a request carries its kind's fields, as a faults file's entry)
+
+        params = {f: getattr(fault, f) for f in sorted(KINDS[fault.action].fields - {"peer"})}
         return self.act(fault.action, fault.node, fault.peer or None, **params)
 
     def act(self, action: str, node: str, peer: str | None = None, **params: float) -> str:

@@ -117,6 +117,15 @@ def _entry(entry: Any, here: str, n_sensors: int, horizon: int) -> Fault:
     return Fault(tick, action, node, peer=peer, **kind.check({**entry, "node": node}, here))
 
 
+def live_fault(request: dict, tick: int, n_sensors: int, horizon: int) -> Fault:
+    """A live request ({"action": ..., "node": ..., its kind's fields}) as the fault it asks for at `tick`: read
+    and checked as a faults file's entry is (the same fields, the same checks), the error naming the field."""
+    try:
+        return _entry({**request, "tick": min(tick, horizon - 1)}, "request", n_sensors, horizon)
+    except FaultError as exc:
+        raise FaultError(str(exc).removeprefix("request.")) from None
+
+
 def faults_toml(faults: Iterable[Fault]) -> str:
     """A faults file's text of these faults: [[faults]] tables parse_faults reads back as the same faults."""
     lines = []

@@ -11,7 +11,7 @@ the run): a FaultPlanError naming the part.  Pure: no I/O but the JSON text hand
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 from tasknet.model.kinds import PLANNED, FaultKind
@@ -75,6 +75,12 @@ class FaultPlan:
                    kills=kills_of(faults), own_losses=tuple(own_loss_schedule(faults)),
                    outages=dict(outages), paused=frozenset(paused),
                    parts={part: rules for part, kind in KIND_OF_PART.items() if (rules := kind.schedule(faults))})
+
+    def amended(self, faults: Sequence) -> FaultPlan:
+        """This plan with the parts of model/kinds/ made anew from `faults` (the scripted ones and those applied live
+        since): a live fault of a kind with a part of its own (I36)."""
+        return replace(self, parts={part: rules for part, kind in KIND_OF_PART.items()
+                                    if (rules := kind.schedule(faults))})
 
     @property
     def empty(self) -> bool:
@@ -204,6 +210,12 @@ class SensorScript:
         for kind, rules in self.parts:
             eta, t_eta = kind.decision(rules, sensor, t, eta, t_eta)
         return eta, t_eta
+
+    def amended(self, part: str, rules: tuple) -> SensorScript:
+        """This script with `part`'s rules replaced (a live amendment of the plan, deploy/launch/controller.py)."""
+        kind = KIND_OF_PART[part]
+        return replace(self, parts=(*((k, r) for k, r in self.parts if k is not kind), *(((kind, rules),) if rules
+                                                                                            else ())))
 
     def computes(self, j: int, t: int) -> bool:
         """Whether sensor j (1-based) computes step t by the script (model/schedule.computes)."""

@@ -35,19 +35,10 @@ from tasknet.bus.health import Phase
 from tasknet.bus.keys import role_name
 from tasknet.deploy.launch.freezes import Freezes
 from tasknet.deploy.launch.hold import GO, HOLD, RunHold
-from tasknet.model.faults import (
-    ACTIONS,
-    HOST_ACTIONS,
-    Fault,
-    FaultError,
-    check_delay,
-    check_edge,
-    check_host_name,
-    check_link,
-    check_node,
-)
-from tasknet.model.kinds import PLANNED
+from tasknet.model.faults import ACTIONS, Fault, FaultError, check_edge, live_fault
+from tasknet.model.kinds import KINDS, PLANNED
 from tasknet.model.membership import membership_report
+from tasknet.model.plan import KIND_OF_PART
 from tasknet.model.schedule import is_link_loss, is_own_loss, sensor_index
 
 log = logging.getLogger("tasknet.control")
@@ -61,6 +52,8 @@ class Controller:
     def __init__(self, cluster, recorder, faults: tuple[Fault, ...], restart: Callable[..., int]) -> None:
         self.cluster, self.rec = cluster, recorder
         self.pending = sorted(faults, key=lambda f: f.tick)
+        self.scripted = frozenset(faults)
+        self.plan_faults = list(faults)   # what the plan's parts of model/kinds/ are made of: scripted, then live
         # scripted link cuts and link losses: the sensors apply them at their steps (the run's plan, model/plan.py;
         # I26, I27); a scripted lossy link's latency is still sent (it only costs time)
         self.scripted_cuts = {f for f in faults if f.peer and f.action == "cut"}
@@ -161,27 +154,15 @@ class Controller:
             query.drop()
 
     def fault_from(self, req: dict) -> Fault:
+        """A request as the fault it asks for now: read as a faults file's entry is (model/faults.live_fault),
+        then what its kind asks of a live one (a freeze within the run's grace)."""
         action = req.get("action")
         if action not in ACTIONS:
             raise FaultError(f"unknown action {action!r}: use one of {', '.join(ACTIONS)}, hold, go or status")
-        if action in PLANNED:
-            raise FaultError(f"{action}: scripted only (a faults file, or Cluster(faults=...)): the nodes apply it by "
-                             "step from the run's fault plan")
-        t = self.now()
-        if action in HOST_ACTIONS:
-            return Fault(t, action, "", host=check_host_name(req.get("host")))
-        n = self.cluster.sc.n_sensors
-        node = check_node(req.get("node"), n)
-        peer = check_link(node, req["peer"], n) if req.get("peer") or action == "cut" else ""
-        if action == "delay":
-            ms, jitter, loss = check_delay(req.get("ms", 0.0), req.get("jitter_ms", 0.0), req.get("loss", 0.0))
-            return Fault(t, action, node, ms, jitter, loss, peer=peer)
-        if action == "freeze":   # (a freeze past the grace loses the node: that is a kill, ask for one)
-            for_s, grace = req.get("for_s"), self.cluster.opts.grace_s
-            if isinstance(for_s, bool) or not isinstance(for_s, (int, float)) or not 0 < for_s <= grace:
-                raise FaultError(f"for_s: a freeze lasts (0, {grace:g}] seconds (the run's grace), got {for_s!r}")
-            return Fault(t, action, node, for_s=float(for_s))
-        return Fault(t, action, node, peer=peer)
+        sc = self.cluster.sc
+        fault = live_fault(req, self.now(), sc.n_sensors, sc.horizon)
+        KINDS[action].check_live(fault, self.cluster.opts.grace_s)
+        return fault
 
     # ----------------------------------------------------------------- actions
 
@@ -194,10 +175,14 @@ class Controller:
             done, node = self._host(fault), fault.host
         elif fault.peer:
             done = self._link(fault)
-        elif action in PLANNED:   # (in the plan: the nodes apply it by step)
+        elif action in PLANNED and fault in self.scripted:   # (in the plan: the nodes apply it by step)
             done = f"{fault.describe()}, as scripted: from step {fault.tick}, by the run's fault plan"
+        elif action in PLANNED:
+            done = f"{fault.describe()} from step {fault.tick}"
         else:
             done = self.node_actions[action](fault)
+        if fault not in self.scripted and (told := self._amend_plan(fault)):
+            done += f" (the run's fault plan amended: {', '.join(told)} told)"
         t = self.now()
         if fault.peer or action == "heal":   # the graph view draws the links in use
             self.rec.show_links({frozenset(int(r.split("/")[1]) for r in pair)
@@ -205,6 +190,30 @@ class Controller:
         self.rec.event(t, f"{done} ({why})", "WARN", action, node)
         self.applied.append({"t": t, "action": action, "node": node, "why": why})
         return f"{done} at tick {t}"
+
+    def _amend_plan(self, fault: Fault) -> list[str]:
+        """A live fault that changes a part of the plan (model/kinds/: a slow clock, or the heal that ends one):
+        the plan made anew with it and written again, and each sensor whose rules changed told its part's rules;
+        they act by step, so at a hold from exactly the hold's step, as the same fault in a file would (I36)."""
+        before = self.cluster.fault_plan().parts
+        after = self.cluster.fault_plan().amended([*self.plan_faults, fault]).parts
+        told: list[str] = []
+        for part in sorted(set(before) | set(after)):
+            changed = set(before.get(part, ())) ^ set(after.get(part, ()))
+            text = KIND_OF_PART[part].text(after.get(part, ()))
+            if not changed:
+                continue
+            if len(text) > codec.MAX_PLAN_TEXT:
+                raise FaultError(f"{fault.describe()}: the plan's {part} would be too long to tell the sensors "
+                                 f"({len(text)} characters, at most {codec.MAX_PLAN_TEXT})")
+            for i in sorted({rule.sensor for rule in changed}):
+                name = role_name("sensor", i + 1)
+                self.rec.node.put(self.cluster.keys.ctl(name), codec.ctl_msg("plan", part=part, text=text))
+                told.append(name)
+        self.plan_faults.append(fault)
+        if told:
+            self.cluster.amend_fault_plan(self.plan_faults)
+        return told
 
     def _until_quiet(self) -> None:
         """Held: until every running node waits at the hold (a node still finishing its step before it would be

@@ -48,6 +48,9 @@ class FaultKind:
         keyword arguments; FaultError naming `here.field`."""
         return {}
 
+    def check_live(self, fault: Any, grace_s: float) -> None:
+        """What a live request of it must meet beyond a faults file's entry (the run's grace `grace_s`)."""
+
     def toml(self, fault: Any) -> list[str]:
         """Its own fields' lines in a faults file (model/faults.faults_toml)."""
         return []

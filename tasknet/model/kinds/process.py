@@ -60,3 +60,7 @@ class Freeze(_Timed):
         if "for_s" not in entry:
             raise FaultError(f"{here}.for_s: missing field (freeze needs for_s, its length in seconds)")
         return {"for_s": check_seconds(entry["for_s"], here, zero=False)}
+
+    def check_live(self, fault: Any, grace_s: float) -> None:   # (past the grace the node is lost: ask for a kill)
+        if fault.for_s > grace_s:
+            raise FaultError(f"for_s: a freeze lasts (0, {grace_s:g}] seconds (the run's grace), got {fault.for_s!r}")
