@@ -197,8 +197,8 @@ def test_pause_for_two_seconds_then_resume_in_lockstep(tmp_path):
         assert resumed.returncode == 0 and resumed.stdout.startswith("resumed sensor/3"), resumed.stderr
         refused = tasknet("restart", "center", "--run", str(out))
         assert refused.returncode == 2 and refused.stderr == (
-            "tasknet: error: restart center: only sensors can be restarted (the plant and the center hold the "
-            "run's state)\n")
+            "tasknet: error: node: restart is for sensors only (the plant and the center hold the run's state), got "
+            "'center'\n")
         delayed = tasknet("delay", "sensor/5", "5", "--jitter", "2", "--run", str(out))
         assert delayed.returncode == 0 and "delaying sensor/5's outgoing messages by 5 ms" in delayed.stdout
         assert until(lambda: _node(out, "sensor/5").get("delay_ms") == 5.0, 10, every=0.1)

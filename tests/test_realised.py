@@ -183,3 +183,23 @@ def test_aimed_noise_attains_the_realised_bound_under_a_cut(paper):
         rep = replay(sc, realised, RunNoise(x0=x0, w=w, v=v))
         reached = rep.estimation_error()[t_star]
         assert 0.95 * exact[idx, 0] <= reached <= exact[idx, 0] * (1 + 1e-9), (t_star, reached, exact[idx, 0])
+
+
+@settings(max_examples=200, deadline=None)
+@given(summed=st.lists(st.lists(st.integers(0, 29), max_size=5).map(tuple), min_size=0, max_size=3).map(tuple),
+       y=st.booleans(), tick=st.none() | st.tuples(st.integers(0, 4), st.integers(0, 1200)),
+       seed=st.none() | st.just("initial") | st.lists(st.integers(0, 29), min_size=1, max_size=4).map(tuple))
+def test_a_steps_record_reads_back_as_the_same_step(summed, y, tick, seed):
+    """The one form records and reports carry a step's structure in (1-based): written and read back unchanged;
+    a report's P is kept only with one entry per round."""
+    from tasknet.model.realised import seeded_of, step_of, step_record
+
+    step = Step(summed=summed, y=y, tick=tick)
+    record = step_record(step)
+    assert step_of(record) == step and (record == {}) == step.nominal
+    assert step_of(record, rounds=len(summed)) == step
+    assert step_of(record, rounds=len(summed) + 1).summed == ()
+    assert seeded_of(record) is None and seeded_of({**record, "seed": "own"}) is None
+    if seed is not None:
+        wire = "initial" if seed == "initial" else [j + 1 for j in seed]
+        assert seeded_of({"seed": wire}) == Step(seed=seed)

@@ -48,7 +48,7 @@ from tasknet.bus.runtime import (
 )
 from tasknet.model.estimator import consensus_step, gathered_update, prediction
 from tasknet.model.graph import neighbours
-from tasknet.model.realised import Step
+from tasknet.model.realised import step_record
 from tasknet.model.reference import ReferenceTable
 from tasknet.model.sensor_step import SensorModel, SensorStep
 from tasknet.model.system import Scenario
@@ -300,7 +300,7 @@ class Sensor:
         received = [len(p) for p in step.summed]
         degree, rounds_done = (received[-1] if received else 0), sum(1 for k in received if k > 0)
         rt.health.show(Phase.RUNNING, degree=degree, rounds=rounds_done)
-        record(rt, t + 1, xbar, received, missed, degree, rounds_done, step_row(done))
+        record(rt, t + 1, xbar, received, missed, degree, rounds_done, step_record(done))
         if rt.telemetry.enabled:
             rt.telemetry.points(entities.sensor(self.id), t + 1, xbar)
         rt.telemetry.end_tick()
@@ -378,16 +378,3 @@ def _opening_decision(sc: Scenario) -> dict:
     steps on when every tick(t) so far was lost (its s and s_next unknown: it sends its finals in case)."""
     s = int(sc.schedule[0]) + 1
     return {"eta": 0, "t_eta": int(sc.T_u), "s": s, "s_next": s, "held": False}
-
-
-def step_row(step: Step) -> dict:
-    """A step's record as the sensor's row carries it (1-based ids), where it was not Algorithm 2's on the whole
-    graph: P the neighbours summed per round, m False where y_i(t) was not used, tk the stale tick it stepped on."""
-    row: dict = {}
-    if step.summed:
-        row["P"] = [[j + 1 for j in p] for p in step.summed]
-    if not step.y:
-        row["m"] = False
-    if step.tick is not None:
-        row["tk"] = list(step.tick)
-    return row

@@ -29,7 +29,17 @@ import numpy as np
 from tasknet.agents.reports import STREAM
 from tasknet.bus import codec
 from tasknet.bus.keys import Keys
-from tasknet.model.realised import CHAIN, NOMINAL, CenterTick, ErrorModel, Realised, Step, WindowedBound
+from tasknet.model.realised import (
+    CHAIN,
+    NOMINAL,
+    CenterTick,
+    ErrorModel,
+    Realised,
+    Step,
+    WindowedBound,
+    seeded_of,
+    step_of,
+)
 from tasknet.model.reference import ReferenceTable
 from tasknet.model.system import Scenario
 
@@ -167,13 +177,7 @@ class CenterCertificate:
         if not self.have.setdefault(stream, Contiguous()).add(seq):
             return
         rounds = self.realised.rounds
-        summed = tuple(tuple(j - 1 for j in p) for p in b["P"]) if b.get("P") is not None else ()
-        tick = tuple(b["tk"]) if b.get("tk") is not None else None
-        seed = b.get("seed")
-        st = Step(summed=summed if len(summed) == rounds else (), y=b["m"], tick=tick)
-        seed_step = None if seed is None else Step(seed="initial" if seed == "initial" else
-                                                   tuple(j - 1 for j in seed))
-        self.realised.report(msg.i - 1, b["s"], st, seed_step)
+        self.realised.report(msg.i - 1, b["s"], step_of(b, rounds), seeded_of(b))
         if self.keep is not None:
             self.keep({k: v for k, v in b.items() if k not in ("v", "k")})
         self.online.invalidate(b["s"])

@@ -451,7 +451,7 @@ class Cluster:
         self.until(fault.tick)
         if fault.host:
             return self.act(fault.action, fault.host)
-        from tasknet.model.kinds import KINDS   # (a request carries its kind's fields, as a faults file's entry)
+        from tasknet.model.kinds import KINDS  # (a request carries its kind's fields, as a faults file's entry)
 
         params = {f: getattr(fault, f) for f in sorted(KINDS[fault.action].fields - {"peer"})}
         return self.act(fault.action, fault.node, fault.peer or None, **params)

@@ -76,6 +76,40 @@ class Step:
 
 NOMINAL = Step()
 
+# A step's structure as the records and the reports carry it (agents/, center/certificate.py, deploy/results/
+# certify.py): sensor ids 1-based, P the neighbours summed per round, m false where y_i(k) was not used, tk the
+# stale (eta, t_eta) stepped on, seed the neighbours whose round-0 iterates seeded it (or "initial").  One form,
+# written and read here only.
+
+
+def step_record(step: Step) -> dict:
+    """The record of a step where it was not Algorithm 2's on the whole graph (nominal: {})."""
+    row: dict = {}
+    if step.summed:
+        row["P"] = [[j + 1 for j in p] for p in step.summed]
+    if not step.y:
+        row["m"] = False
+    if step.tick is not None:
+        row["tk"] = list(step.tick)
+    return row
+
+
+def step_of(record: dict, rounds: int | None = None) -> Step:
+    """A step's structure from its record, its seed aside (`seeded_of`); `rounds`: P kept only with one entry
+    per round (a report's)."""
+    summed = tuple(tuple(int(j) - 1 for j in p) for p in record.get("P") or ())
+    tick = record.get("tk")
+    return Step(summed=summed if rounds is None or len(summed) == rounds else (), y=bool(record.get("m", True)),
+                tick=tuple(tick) if tick else None)
+
+
+def seeded_of(record: dict) -> Step | None:
+    """The seed a record names as a Step (a rejoiner's, I32), None if none ("own" and "skip" are predictions)."""
+    seed = record.get("seed")
+    if seed is None or seed in ("own", "skip"):
+        return None
+    return Step(seed="initial" if seed == "initial" else tuple(int(j) - 1 for j in seed))
+
 
 @dataclass
 class CenterTick:

@@ -237,7 +237,7 @@ class Controller:
         """What the launcher does for each node kind of model/faults.FAULT_KINDS (a host's or a link's: _host,
         _link)."""
         return {"restart": self._restart, "kill": self._kill, "pause": self._pause, "resume": self._resume,
-                "freeze": self._freeze, "delay": self._delay, "heal": self._heal, "cut": self._cut}
+                "freeze": self._freeze, "delay": self._delay, "heal": self._heal}
 
     def _running(self, fault: Fault) -> int:
         """The pid of the fault's node, or FaultError if it is not running."""
@@ -247,10 +247,7 @@ class Controller:
         return child.proc.pid
 
     def _restart(self, fault: Fault) -> str:
-        node = fault.node
-        if not node.startswith("sensor/"):
-            raise FaultError(f"restart {node}: only sensors can be restarted (the plant and the center "
-                             "hold the run's state)")
+        node = fault.node   # (a sensor: model/kinds/process.Restart.check)
         self.announce_gone(node)   # (its old incarnation: killed now, not frozen)
         held = self.hold.held_at()
         pid = self.restart_child(node, self._rejoin_at(node, held) if held is not None else ())
@@ -364,9 +361,6 @@ class Controller:
             self._healed_at_hold(sender, receiver, self.link_faults.pop((sender, receiver)))
         return f"healed {node}'s outgoing messages" + (f" and its {len(healed)} link faults" if healed else "")
 
-    def _cut(self, fault: Fault) -> str:
-        raise FaultError(f"cut {fault.node}: a cut names the link's other end (cut SENSOR SENSOR)")
-
     def _host(self, fault: Fault) -> str:
         emulation = self.cluster.emulation
         if emulation is None:
@@ -409,8 +403,6 @@ class Controller:
             self.link_faults[(a, b)] = f"{fault.ms:g} ms"
             return f"delaying {a}'s messages to {b} by {fault.ms:g} ms (jitter {fault.jitter_ms:g} ms, " \
                    f"loss {fault.loss:g}{self._by_schedule(fault)})"
-        if fault.action != "heal":
-            raise FaultError(f"{fault.action} takes no peer")
         for sender, receiver in ((a, b), (b, a)):
             self.rec.node.put(ctl(receiver), codec.ctl_msg("heal", peer=sender))
             self._healed_at_hold(sender, receiver, self.link_faults.pop((sender, receiver), None))

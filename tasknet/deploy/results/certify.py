@@ -31,6 +31,8 @@ from tasknet.model.realised import (
     WindowedBound,
     exact_bounds,
     nominal_realised,
+    seeded_of,
+    step_of,
 )
 from tasknet.model.simulate import SimResult
 from tasknet.model.switching import NO_SWITCH
@@ -186,12 +188,10 @@ def realised_from_records(sc, records: Path, res: SimResult) -> tuple[Realised, 
             if seed is None:   # a normal step t - 1
                 k = t - 1
                 ran[k, i] = True
-                summed = tuple(tuple(int(j) - 1 for j in p) for p in dev["P"]) if "P" in dev else ()
-                tick = tuple(dev["tk"]) if "tk" in dev else None
-                step = Step(summed=summed, y=bool(dev.get("m", True)), tick=tick)
+                step = step_of(dev)
                 if not step.nominal:
                     steps[(k, i)] = step
-                for p in summed or [nbrs[i]] * L:
+                for p in step.summed or [nbrs[i]] * L:
                     for j in p:
                         summed_by[(k, j)] = True
             elif seed in ("own", "skip"):   # predicted from tick `from` on tk: steps from..t-1, no y, no one
@@ -202,7 +202,7 @@ def realised_from_records(sc, records: Path, res: SimResult) -> tuple[Realised, 
                         steps[(k, i)] = Step(summed=((),) * L, y=False, tick=tick)
             else:   # seeded at step t - 1: the mean of these neighbours' round-0 iterates, or xhat(0)
                 ran[t - 1, i] = True
-                steps[(t - 1, i)] = Step(seed="initial" if seed == "initial" else tuple(int(j) - 1 for j in seed))
+                steps[(t - 1, i)] = seeded_of(dev)
     reported = _reports(records)
     assumed = 0
     for i in range(N):
@@ -241,12 +241,7 @@ def _reported_step(rows: list[dict], k: int, rounds: int) -> Step | None:
     before = [r for r in rows if r["s"] <= k and (r.get("seed") is None or r["s"] == k)]
     if not before:
         return None
-    r = before[-1]
-    if r.get("seed") is not None:
-        return Step(seed="initial" if r["seed"] == "initial" else tuple(int(j) - 1 for j in r["seed"]))
-    summed = tuple(tuple(int(j) - 1 for j in p) for p in r["P"]) if r.get("P") else ()
-    return Step(summed=summed if len(summed) == max(rounds, 1) else (), y=bool(r["m"]),
-                tick=tuple(r["tk"]) if r.get("tk") else None)
+    return seeded_of(before[-1]) or step_of(before[-1], max(rounds, 1))
 
 
 def result_from_trace(sc, trace, summary: dict) -> SimResult:

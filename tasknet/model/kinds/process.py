@@ -46,8 +46,8 @@ class Restart(FaultKind):
 
     def check(self, entry: Mapping[str, Any], here: str) -> dict[str, Any]:
         if not entry["node"].startswith("sensor/"):
-            raise FaultError(f"{here}.action: restart is for sensors only (the plant and the center hold the "
-                             f"run's state), got node {entry['node']!r}")
+            raise FaultError(f"{here}.node: restart is for sensors only (the plant and the center hold the run's "
+                             f"state), got {entry['node']!r}")
         return {}
 
 
