@@ -73,6 +73,11 @@ def test_up_holds_at_its_tick_until_go_and_a_hold_moves_it_on(tmp_path):
         st = json.loads(tasknet("status", str(out), "--json").stdout)
         assert st["tick"] == 29 and st["nodes"]["plant"]["phase"] == "held"   # (the center did tick 29, no more)
         assert "HELD at tick 30" in tasknet("status", str(out)).stdout
+        slow = tasknet("slow", "sensor/2", "4", "--run", str(out))   # (a kind's command with its own argument)
+        assert slow.returncode == 0 and slow.stdout.startswith(
+            "slow sensor/2 by 4 ticks from step 30 (the run's fault plan amended: sensor/2 told) at tick 30"), slow
+        bad = tasknet("slow", "center", "4", "--run", str(out))
+        assert bad.returncode == 2 and bad.stderr.startswith("tasknet: error: node: slow is for sensors only"), bad
         back = tasknet("hold", "20", "--run", str(out))
         assert back.returncode == 2 and back.stderr == (
             "tasknet: error: hold: the run is held at tick 30; a hold moves it on to a later tick, got 20\n")
@@ -90,6 +95,8 @@ def test_up_holds_at_its_tick_until_go_and_a_hold_moves_it_on(tmp_path):
     assert s["complete"] and s["ticks"] == 285
     held = [(e["t"], e["text"].split(":")[0]) for e in s["events"] if e["node"] == "plant"]
     assert (30, "held at tick 30") in held and (90, "held at tick 90") in held
+    plan = json.loads((out / "plan.json").read_text())   # (amended: a sensor restarted later reads it so)
+    assert plan["slow_clocks"] == "2:4:30:"
     assert tasknet("go", "--run", str(out)).returncode == 2   # (the run is over)
 
 

@@ -1,6 +1,6 @@
-"""The commands that act on a running cluster, and `tasknet plan`: `status | kill | pause | resume |
-restart | delay | heal | cut | partition | reconnect | hold | go`, each a request to the run's launcher
-(deploy/cli/remote.py)."""
+"""The commands that act on a running cluster, and `tasknet plan`: `status`, a command for each fault kind that has
+one (kill, pause, ..., slow: model/kinds/, with the arguments its class names), `hold`, `go`, each a request to the
+run's launcher (deploy/cli/remote.py)."""
 
 from __future__ import annotations
 
@@ -29,13 +29,8 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     for name, what in NODE_ACTIONS.items():
         p = sub.add_parser(name, help=f"{what} (a running cluster)")
         p.add_argument("node", help="plant, center or sensor/<i>")
-        if name in ("cut", "heal"):
-            p.add_argument("peer", nargs="?" if name == "heal" else None, help="the sensor at the link's other end")
-        if name == "delay":
-            p.add_argument("ms", type=float, help="added latency, ms")
-            p.add_argument("--jitter", type=float, default=0.0, help="uniform jitter +- ms (default 0)")
-            p.add_argument("--loss", type=float, default=0.0, help="probability a message is lost (default 0)")
-            p.add_argument("--to", dest="peer", help="only the messages to this sensor (the link NODE -> PEER)")
+        for arg in FAULT_KINDS[name].arguments:   # (its own: model/kinds/)
+            p.add_argument(*arg.flags, **({} if arg.flags[0] == arg.field else {"dest": arg.field}), **arg.options)
         p.add_argument("--run", help=RUN_HELP)
         p.set_defaults(func=cmd_act)
     for name, what in HOST_ACTIONS.items():
@@ -66,7 +61,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
 def cmd_act(args: argparse.Namespace) -> int:
     from tasknet.deploy.cli.remote import ControlError, act
 
-    params = {"ms": args.ms, "jitter_ms": args.jitter, "loss": args.loss} if args.command == "delay" else {}
+    params = {a.field: getattr(args, a.field) for a in FAULT_KINDS[args.command].arguments if a.field != "peer"}
     try:
         print(act(args.run, args.command, args.node, getattr(args, "peer", None), **params))
     except ControlError as exc:

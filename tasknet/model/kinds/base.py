@@ -20,6 +20,7 @@ its text.  Pure: no I/O.
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -27,6 +28,15 @@ import numpy as np
 
 class FaultError(ValueError):
     """A fault entry or a node name is malformed (the message names the field)."""
+
+
+@dataclass(frozen=True)
+class Arg:
+    """One argument of a kind's live command (`tasknet NAME NODE ...`, deploy/cli/cli_cluster.py): its flags (a
+    positional one's name is its field), the fault field it fills, argparse's keywords."""
+    flags: tuple[str, ...]
+    field: str
+    options: Mapping[str, Any] = field(default_factory=dict)
 
 
 class FaultKind:
@@ -37,7 +47,8 @@ class FaultKind:
     does: str = ""
     color: str = "tab:gray"
     fields: frozenset[str] = frozenset()   # beyond tick, action and node
-    command: bool = False        # a live command of its own (`tasknet NAME`)
+    command: bool = False        # a live command of its own (`tasknet NAME`) ...
+    arguments: tuple[Arg, ...] = ()   # ... taking these beyond its node
     needs_peer: bool = False     # an entry names the link's other end (peer), not only may
     timing_only: bool = False    # it only costs time in lock-step: the engine applies nothing
     part: str = ""               # its part's name in plan.json, if it has a part of its own (else "")

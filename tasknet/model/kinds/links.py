@@ -7,7 +7,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
-from tasknet.model.kinds.base import FaultError, FaultKind
+from tasknet.model.kinds.base import Arg, FaultError, FaultKind
 from tasknet.model.kinds.fields import check_delay
 
 
@@ -19,6 +19,12 @@ class Delay(FaultKind):
     name, color, command = "delay", "tab:orange", True
     does = "delay (and lose) one node's outgoing messages, or with --to those to one sensor"
     fields = frozenset({"ms", "jitter_ms", "loss", "peer"})
+    arguments = (Arg(("ms",), "ms", {"type": float, "help": "added latency, ms"}),
+                 Arg(("--jitter",), "jitter_ms", {"type": float, "default": 0.0, "metavar": "MS",
+                                                  "help": "uniform jitter +- ms (default 0)"}),
+                 Arg(("--loss",), "loss", {"type": float, "default": 0.0, "metavar": "P",
+                                           "help": "probability a message is lost (default 0)"}),
+                 Arg(("--to",), "peer", {"help": "only the messages to this sensor (the link NODE -> PEER)"}))
 
     def check(self, entry: Mapping[str, Any], here: str) -> dict[str, Any]:
         if "ms" not in entry:
@@ -41,6 +47,7 @@ class Heal(FaultKind):
     name, color, command = "heal", "tab:olive", True
     does = "undo delay and the node's link faults, or with PEER the link between two sensors"
     fields = frozenset({"peer"})
+    arguments = (Arg(("peer",), "peer", {"nargs": "?", "help": "the sensor at the link's other end"}),)
 
     def describe(self, fault: Any) -> str:
         return f"heal {fault.node}{_link(fault, ' ')}"
@@ -51,6 +58,7 @@ class Cut(FaultKind):
     does = "cut the link between two sensors: each leaves the other out"
     fields = frozenset({"peer"})
     needs_peer = True
+    arguments = (Arg(("peer",), "peer", {"help": "the sensor at the link's other end"}),)
 
     def describe(self, fault: Any) -> str:
         return f"cut {fault.node}{_link(fault, ' ')}"

@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from tasknet.model.kinds.base import FaultError, FaultKind
+from tasknet.model.kinds.base import Arg, FaultError, FaultKind
 
 MAX_BY = 10_000   # ticks: longer than any stage a scenario allows is no different
 
@@ -42,6 +42,8 @@ class Slow(FaultKind):
     color = "tab:gray"
     fields = frozenset({"by"})
     part = "slow_clocks"
+    command = True
+    arguments = (Arg(("by",), "by", {"type": int, "help": f"the ticks its clock is behind (1..{MAX_BY})"}),)
 
     def check(self, entry: Mapping[str, Any], here: str) -> dict[str, Any]:
         if not str(entry.get("node", "")).startswith("sensor/"):
