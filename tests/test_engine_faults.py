@@ -457,7 +457,8 @@ def test_a_restarted_sensor_is_down_until_its_restart_and_seeded_from_its_neighb
     """Killed at 30 and restarted at 50, sensor 3 computes no step from 30 to 48, is seeded in step 49 with the mean
     of its neighbours' round-0 iterates, and runs Algorithm 2 again from step 50; its neighbours leave it out in
     steps 30..49.  Algorithm 2 under the realised network that describes (model/replay.py) is the engine's run."""
-    from tasknet.model.schedule import format_outages, outages_of, parse_outages
+    from tasknet.model.kinds.process import outages_of
+    from tasknet.model.schedule import format_outages, parse_outages
 
     faults = [Fault(30, "kill", "sensor/3"), Fault(50, "restart", "sensor/3")]
     lf = LinkFaults(small, faults)

@@ -438,8 +438,8 @@ def test_open_loop_predicts_from_the_newest_estimate_even_one_that_came_late(sma
 
 def test_every_fault_kind_is_one_registry_entry_with_its_implementation():
     """model/faults.FAULT_KINDS: a kind's fields, help and colour in one place; the launcher applies each node kind
-    by a method of its name, each host kind through the emulation, each kind of model/kinds/ by its class (the
-    nodes, from the plan); the CLI offers the live ones."""
+    by a method of its name (a link's on the link), each host kind through the emulation, each kind of model/kinds/
+    with a part by its class (the nodes, from the plan); the CLI offers the live ones."""
     from tasknet.deploy.cli.cli_cluster import HOST_ACTIONS as HOST_COMMANDS
     from tasknet.deploy.cli.cli_cluster import NODE_ACTIONS as NODE_COMMANDS
     from tasknet.deploy.launch.controller import Controller
@@ -449,11 +449,13 @@ def test_every_fault_kind_is_one_registry_entry_with_its_implementation():
 
     assert tuple(FAULT_KINDS) == ACTIONS and set(PLANNED) <= set(ACTIONS)
     node_actions = Controller._node_actions(Controller.__new__(Controller))
-    assert set(node_actions) == {name for name, kind in FAULT_KINDS.items() if kind.on == "node"} - set(PLANNED)
+    on_links = {name for name, kind in FAULT_KINDS.items() if kind.needs_peer}   # (always a link's: Controller._link)
+    assert set(node_actions) == {name for name, kind in FAULT_KINDS.items() if kind.on == "node"} - set(PLANNED) \
+        - on_links
     for name, kind in FAULT_KINDS.items():
         assert FAULT_COLORS[name] == kind.color and kind.does
         if kind.on == "node":
-            assert name in node_actions or name in PLANNED, name
+            assert name in node_actions or name in PLANNED or name in on_links, name
         assert (name in NODE_COMMANDS or name in HOST_COMMANDS) == kind.command, name
     assert len(set(FAULT_COLORS.values())) == len(FAULT_COLORS)   # (each kind its own mark in the figures)
 

@@ -56,6 +56,8 @@ from tasknet.model import loss
 from tasknet.model.faults import Fault, FaultError, paused_for_good
 from tasknet.model.graph import consensus_matrix, is_connected, laplacian
 from tasknet.model.kinds import KINDS, PLANNED
+from tasknet.model.kinds.fields import sensor_index
+from tasknet.model.kinds.process import kills_of, outages_of
 from tasknet.model.schedule import (
     LINK_KINDS,
     Edge,
@@ -64,12 +66,9 @@ from tasknet.model.schedule import (
     is_cut,
     is_link_loss,
     is_own_loss,
-    kills_of,
     loss_schedule,
-    outages_of,
     own_loss_schedule,
     scripted_cuts,
-    sensor_index,
 )
 from tasknet.model.system import Scenario
 

@@ -15,6 +15,7 @@ from dataclasses import dataclass, field, replace
 from typing import Any
 
 from tasknet.model.kinds import PLANNED, FaultKind
+from tasknet.model.kinds.process import kills_of
 from tasknet.model.schedule import (
     Edge,
     LinkLoss,
@@ -28,7 +29,6 @@ from tasknet.model.schedule import (
     format_losses,
     format_outages,
     format_own_losses,
-    kills_of,
     loss_schedule,
     losses_into,
     own_loss_schedule,

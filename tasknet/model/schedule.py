@@ -28,17 +28,15 @@ import numpy as np
 from tasknet.model import loss
 from tasknet.model.faults import Fault
 from tasknet.model.graph import is_connected
+from tasknet.model.kinds.fields import sensor_index
+from tasknet.model.kinds.hosts import partition_outages, partitioned_hosts
+from tasknet.model.kinds.process import kills_of, outages_of
 
 LINK_KINDS = ("cut", "heal")
 
 
 Edge = tuple[int, int]            # (i, j), i < j, 0-based
 Steps = list[tuple[int, int | None]]   # [from, to) step intervals; to None: to the end of the run
-
-
-def sensor_index(node: str) -> int:
-    """0-based index of "sensor/<i>"."""
-    return int(node.split("/", 1)[1]) - 1
 
 
 def edge_of(i: int, j: int) -> Edge:
@@ -75,65 +73,6 @@ def cut_intervals(faults: Sequence[Fault]) -> dict[Edge, Steps]:
     return out
 
 
-def kills_of(faults: Sequence[Fault]) -> dict[int, int]:
-    """Sensors (0-based) killed for good -> the tick: a kill with no later restart of the same sensor (I29)."""
-    out: dict[int, int] = {}
-    for f in sorted(faults, key=lambda f: f.tick):
-        if f.node.startswith("sensor/") and f.action in ("kill", "restart"):
-            i = sensor_index(f.node)
-            if f.action == "restart":
-                out.pop(i, None)
-            else:
-                out.setdefault(i, f.tick)
-    return out
-
-
-BACK = {"kill": "restart", "pause": "resume"}   # what takes a sensor down by script, and what brings it back
-
-
-def partition_outages(faults: Sequence[Fault], where: dict[str, str] | None) -> dict[int, tuple[int, int]]:
-    """The sensors (0-based) of a host partitioned and then reconnected -> (the partition's tick, the reconnect's),
-    the first such pair of each host (I33); where: node -> host (none: no host, no partition)."""
-    out: dict[int, tuple[int, int]] = {}
-    down: dict[str, int] = {}
-    for f in sorted(faults, key=lambda f: f.tick):
-        if f.action == "partition":
-            down.setdefault(f.host, f.tick)
-        elif f.action == "reconnect" and f.host in down:
-            k = down.pop(f.host)
-            for node, host in (where or {}).items():
-                if host == f.host and node.startswith("sensor/"):
-                    out.setdefault(sensor_index(node), (k, f.tick))
-    return out
-
-
-def outages_of(faults: Sequence[Fault], paused: set[int] | None = None,
-               where: dict[str, str] | None = None) -> dict[int, tuple[int, int]]:
-    """Sensors (0-based) killed and then restarted, or paused (no for_s) and then resumed, or on a host partitioned
-    and then reconnected (where: node -> host) -> (the tick it went down, the tick it came back), the first such
-    pair of each (I32, I33); `paused` gets the sensors that idle meanwhile (a pause, a partition).
-    model/engine_faults.py refuses a sensor with more than one."""
-    out: dict[int, tuple[int, int]] = {}
-    down: dict[int, tuple[int, str]] = {}
-    for f in sorted(faults, key=lambda f: f.tick):
-        if not f.node.startswith("sensor/") or f.action not in ("kill", "restart", "pause", "resume"):
-            continue
-        i = sensor_index(f.node)
-        if f.action in BACK and not (f.action == "pause" and f.for_s):
-            down.setdefault(i, (f.tick, f.action))
-        elif i in down and BACK[down[i][1]] == f.action and i not in out:
-            start, how = down.pop(i)
-            out[i] = (start, f.tick)
-            if how == "pause" and paused is not None:
-                paused.add(i)
-    for i, o in partition_outages(faults, where).items():
-        if i not in out:
-            out[i] = o
-            if paused is not None:
-                paused.add(i)
-    return out
-
-
 def scripted_outages(faults: Sequence[Fault], scheduled: set[int], adjacency: np.ndarray, exact: bool = True,
                      where: dict[str, str] | None = None) -> tuple[dict[int, tuple[int, int]], set[int]]:
     """The outages a cluster applies at their exact steps, and which idle meanwhile: what the engine applies too --
@@ -145,7 +84,7 @@ def scripted_outages(faults: Sequence[Fault], scheduled: set[int], adjacency: np
     outages = outages_of(faults, paused, where) if exact else {}
     partitioned = partition_outages(faults, where)
     units = [[i] for i in sorted(outages) if i not in partitioned]
-    for host in sorted({f.host for f in faults if f.action == "partition"}):
+    for host in partitioned_hosts(faults):
         on = [n for n, h in (where or {}).items() if h == host]
         if "plant" not in on and "center" not in on:
             units.append(sorted(sensor_index(n) for n in on if n.startswith("sensor/")

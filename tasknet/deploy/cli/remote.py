@@ -140,10 +140,12 @@ class LauncherLink:
 
 
 def act(run: str | None, action: str, node: str, peer: str | None = None, **params: float) -> str:
-    """kill | pause | resume | restart | delay | heal | cut one node (or link: peer) of a running cluster,
-    or partition | reconnect one of its hosts (node: the host), via its launcher."""
+    """A live fault of one node (or link: peer) of a running cluster, or of one of its hosts (node: the host), via
+    its launcher, which reads it as a faults file's entry (model/faults.live_fault) and answers in one line."""
+    from tasknet.model.faults import HOST_ACTIONS
+
     path, info = find_run(run)
-    if action in ("partition", "reconnect"):
+    if action in HOST_ACTIONS:
         hosts = (info.get("hosts") or {}).get("names", [])
         if not hosts:
             raise ControlError(f"run {info['run_id']} has no emulated hosts (tasknet up --hosts)")
@@ -156,13 +158,6 @@ def act(run: str | None, action: str, node: str, peer: str | None = None, **para
             request["peer"] = check_node_name(info, peer)
     if not launcher_alive(info):
         raise ControlError(f"run {info['run_id']} is not running")
-    if action == "delay":
-        from tasknet.model.faults import FaultError, check_delay
-
-        try:
-            check_delay(params.get("ms", 0.0), params.get("jitter_ms", 0.0), params.get("loss", 0.0))
-        except FaultError as exc:
-            raise ControlError(str(exc)) from None
     answer = ask_launcher(info, request)
     return f"{answer['message']} (run {info['run_id']}, {path})"
 

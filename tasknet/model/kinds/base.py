@@ -12,8 +12,11 @@
 
 A kind with a part of its own (`part`) is scripted: its part travels in plan.json and the nodes apply it by step,
 exactly in lock-step, and the launcher only says that it acted.  The kinds from before this class (model/kinds/
-process.py, links.py, hosts.py) hold their entry's side here; their schedules are still the plan's fixed parts
-(model/schedule.py) and their live actions the launcher's.  Sensors are 0-based in a part's rules, 1-based in
+process.py, links.py, hosts.py) hold their entry's side here, the process and host kinds their outages too
+(process.kills_of, outages_of; hosts.partition_outages); the links' schedules are still the plan's fixed parts
+(model/schedule.py), and their live actions the launcher's.  A live request is read as an entry is
+(model/faults.live_fault), `arguments` are its command's, and a live fault of a kind with a part amends the
+plan (model/plan.FaultPlan.amended).  Sensors are 0-based in a part's rules, 1-based in
 its text.  Pure: no I/O.
 """
 

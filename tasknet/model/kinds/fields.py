@@ -13,6 +13,11 @@ ROLES = ("plant", "center")
 MAX_PAUSE_S = 600.0   # pause ... for_s: a lock-step pause of the plant or the center stops every tick meanwhile
 
 
+def sensor_index(node: str) -> int:
+    """0-based index of "sensor/<i>"."""
+    return int(node.split("/", 1)[1]) - 1
+
+
 def check_host_name(host: Any) -> str:
     """A host name as --hosts FILE allows it (whether the run has it is checked when it is applied)."""
     if isinstance(host, str) and re.fullmatch(r"[a-z][a-z0-9]{0,7}", host):
