@@ -55,6 +55,29 @@ def test_faults_at_holds_land_exactly_and_the_run_equals_the_engine_given_them_a
     assert np.nanmax(np.abs(ref.xhat_first - simulate(sc, runs=1).xhat_first[: ref.ticks])) > 1e-6   # they acted
 
 
+def test_two_neighbours_back_at_one_hold_wait_for_each_other_from_there(tmp_path):
+    """Sensors 3 and 4 (neighbours) down at one hold, one paused and one killed, and back at the next: each fresh
+    process takes no seed from the other (neither computed the step before) and waits for it from the hold's step,
+    though the second is started after the first (it is told at its start; the first is told again until it
+    listens).  Before, the second waited for the first's seed that never came and the run stalled."""
+    scenario = long_small(tmp_path, 300)
+    sc = load_scenario(scenario)
+    with Cluster(scenario, out=tmp_path / "run", insecure=INSECURE, figures=False, hold_at=80) as net:
+        net.until(tick=80)
+        net.sensor(3).pause()
+        net.sensor(4).kill()
+        net.until(tick=150)
+        net.sensor(4).restart()
+        assert "rejoins at tick 150" in net.sensor(3).resume()
+        result = net.wait()
+    assert result.exit_code == 0 and result.outcome == "complete", result.stderr
+    faults = [Fault(80, "pause", "sensor/3"), Fault(80, "kill", "sensor/4"), Fault(150, "restart", "sensor/4"),
+              Fault(150, "resume", "sensor/3")]
+    assert_matches_engine(tmp_path / "run", sc, 0, faults=LinkFaults(sc, faults))
+    seeds = {e["node"]: e["text"].split("seeded from ")[1] for e in result.summary["events"] if "seeded" in e["text"]}
+    assert seeds == {"sensor/3": "sensors [2]", "sensor/4": "sensors [1, 5]"}, seeds   # (not each other)
+
+
 def test_leaving_the_block_stops_the_run_and_keeps_its_records(tmp_path):
     with pytest.raises(RuntimeError, match="the user's own error"):
         with Cluster(long_small(tmp_path, 3000), out=tmp_path / "run", insecure=INSECURE) as net:

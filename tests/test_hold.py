@@ -5,6 +5,7 @@ The Python API's holds, with faults applied at them and the run equal to the eng
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 
@@ -113,3 +114,23 @@ def test_a_hold_up_cannot_keep_is_refused_in_one_line(tmp_path, args, words):
 
 def test_the_scenario_of_these_tests_runs_285_ticks(tmp_path):
     assert load_scenario(long_small(tmp_path, 200)).horizon == 285
+
+
+def test_a_rejoiners_left_out_neighbours_say_until_when(small):
+    """`tasknet node ... --rejoin-at T --left-out I,J@T`: I down by a live fault (until it is told I is back), J
+    restarted at the same hold (no seed of its, waited for from T); anything else one line."""
+    import argparse
+
+    from tasknet.deploy.launch.node import _left_out
+
+    class Bad(Exception):
+        pass
+
+    def read(text: str, rejoin_at: int | None = 40):
+        return _left_out(argparse.Namespace(rejoin_at=rejoin_at, rejoin=True, left_out=text), small, Bad)
+
+    assert read("2,4@40") == {2: None, 4: 40} and read("") == {} and read("", None) == {}
+    for text, words in {"x": "sensor ids (each maybe @ the tick", "2@y": "sensor ids", "9": "sensors are 1..6",
+                        "2@0": "ticks 1..", "3": "--left-out is for --rejoin-at only"}.items():
+        with pytest.raises(Bad, match=re.escape(words)):
+            read(text, None if text == "3" else 40)

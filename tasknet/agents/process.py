@@ -94,10 +94,14 @@ class Sensor:
         self.script = opts.plan.sensor_script(sensor_id, nbrs, rt.seed, opts.run, restarted=opts.rejoin)
         if opts.rejoin_at is not None:   # restarted or resumed at a hold: it rejoins there as a scripted one does
             self.script = replace(self.script, rejoin_at=opts.rejoin_at)
-        self.left_out = set(opts.left_out)   # neighbours down by live faults when it rejoined (until they are back)
+        # neighbours down by live faults when it rejoined -> the step each is back at (None: until it is told)
+        self.left_out: dict[int, int | None] = dict(opts.left_out)
         rt.control.on_back = self._neighbour_back
         rt.control.on_plan = self._plan_amended
         self.box = Inbox(rt, nbrs, self.alive, syncing=opts.rejoin, synced=self.synced, script=self.script)
+        for j, back in self.left_out.items():   # (rejoining at the same hold: waited for from there)
+            if back is not None:
+                self.box.back_from(j, back)
         self.stop_at = self.script.stop_at   # (None once a scripted pause is over)
         self.reports = StepReports(rt, sensor_id, nbrs, sc.L)   # what the center's certificate needs (I24)
         # (its newest report number, for a center that may have lost some, and the step this process began at: I34)
@@ -202,15 +206,18 @@ class Sensor:
 
     def _computes(self, j: int, t: int) -> bool:
         """Whether sensor j (1-based) computes step t by the run's script (model/schedule.computes), and is not
-        down by a live fault at the hold this one rejoined at."""
-        return self.script.computes(j, t) and j not in self.left_out
+        down by a live fault at the hold this one rejoined at (until the step it is back at)."""
+        if j in self.left_out and (self.left_out[j] is None or t < self.left_out[j]):
+            return False
+        return self.script.computes(j, t)
 
     def _neighbour_back(self, peer: str, tick: int) -> None:
         """The launcher says a sensor rejoins at `tick` (restarted or resumed at a hold): a neighbour is waited for
         from step `tick` on, as one back from a scripted outage is (I32, I36)."""
         j = int(peer.split("/")[1])
         if j in self.nbrs:
-            self.left_out.discard(j)
+            if j in self.left_out:   # (it did not compute the steps before: no seed of this one's, nor waited for)
+                self.left_out[j] = tick
             self.box.back_from(j, tick)
 
     def _plan_amended(self, part: str, rules: tuple) -> None:

@@ -165,6 +165,7 @@ def rejoin_as_scripted(rt: RoleRuntime, sc: Scenario, box: Inbox, nbrs: list[int
     then Algorithm 2 from step tau on y(tau), tick(tau).  The neighbours left it out in steps k .. tau - 1 and wait
     for it from step tau, whatever its tokens.  None: the run ended, or nothing came within the watchdog."""
     keys = rt.keys
+    rt.tick = tau   # (its tick: at a hold there, it says it waits at it, deploy/launch/hold.py)
     rt.health.show(Phase.REJOINING)
     rt.tokens.set_ready(False)
     box.start_sync()

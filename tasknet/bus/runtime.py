@@ -15,8 +15,8 @@ import logging
 import os
 import time
 import zlib
-from collections.abc import Callable, Iterable
-from dataclasses import dataclass
+from collections.abc import Callable, Iterable, Mapping
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from tasknet.bus import codec, entities
@@ -72,7 +72,8 @@ class RoleOptions:
     plan: FaultPlan = EMPTY        # the run's scripted faults as each role applies them, by step (model/plan.py)
     hold_at: int | None = None     # lock-step: the run holds at this tick until go (bus/hold.py; --hold-at)
     rejoin_at: int | None = None   # a sensor restarted (or resumed) at a hold: it rejoins at this tick, as scripted
-    left_out: frozenset[int] = frozenset()   # ... and these neighbours (1-based) were down there by live faults
+    left_out: Mapping[int, int | None] = field(default_factory=dict)   # ... and these neighbours (1-based) were
+    #   down there by live faults, each until the tick it is back at (None: not known yet; it is told, ctl back)
 
 
 START_TIMEOUT_S = 120.0

@@ -265,11 +265,16 @@ class Controller:
         step `tick` on; so the run equals the engine given the same faults as a file (I36)."""
         i = int(node.split("/")[1]) - 1
         nbrs = [f"sensor/{int(j) + 1}" for j in np.flatnonzero(self.cluster.sc.adjacency[i])]
-        down = [n.split("/")[1] for n in nbrs if n in self.paused or self.cluster.child(n) is None
-                or not self.cluster.child(n).alive()]
+        joining = self.hold.joining   # (restarted at this hold too: no seed, as they did not compute step tick - 1)
+        down = [n.split("/")[1] + (f"@{tick}" if n in joining else "") for n in nbrs if n in joining
+                or n in self.paused or self.cluster.child(n) is None or not self.cluster.child(n).alive()]
         ctl = self.cluster.keys.ctl
         for receiver in nbrs:
-            self.rec.node.put(ctl(receiver), codec.ctl_msg("back", peer=node, tick=tick))
+            back = codec.ctl_msg("back", peer=node, tick=tick)
+            if receiver in joining:
+                self.hold.tell_back(receiver, back)
+            else:
+                self.rec.node.put(ctl(receiver), back)
         return ["--rejoin-at", str(tick), "--left-out", ",".join(down)] if down else ["--rejoin-at", str(tick)]
 
     def _kill(self, fault: Fault) -> str:

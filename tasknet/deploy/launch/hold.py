@@ -18,6 +18,7 @@ from tasknet.model.faults import FaultError
 
 HOLD, GO = "hold", "go"
 RETELL_S = 0.5   # how often a node whose report lacks the hold (or the go) is told again
+JOIN_WAIT_S = 10.0   # going on, a sensor restarted at the hold is waited for this long to wait there (told its backs)
 
 
 class RunHold:
@@ -25,6 +26,7 @@ class RunHold:
         self.cluster, self.rec = cluster, recorder
         self.at: int | None = cluster.opts.hold_at   # the tick asked for (None: no hold)
         self.joining: set[str] = set()   # sensors restarted at this hold: they rejoin once it goes on
+        self.backs: dict[str, list[bytes]] = {}   # a joining one -> the `back`s it is told until the hold goes on
         self._told = 0.0
 
     def request(self, action: str, tick: object) -> str:
@@ -41,8 +43,8 @@ class RunHold:
             raise FaultError(f"hold: the run is held at tick {held}; a hold moves it on to a later tick, got {tick}")
         if held is None and tick <= self.rec.plant_tick:
             raise FaultError(f"hold: tick {tick} has passed (the plant has published tick {self.rec.plant_tick})")
+        self._release(held)
         self._tell(codec.ctl_msg(HOLD, tick=tick))
-        self.joining.clear()
         self.at = self.cluster.opts.hold_at = tick   # (a sensor restarted meanwhile is told it as it starts)
         moved = f" (going on from tick {held})" if held is not None else ""
         return f"holding the run at tick {tick}{moved}: the plant publishes nothing of it until go"
@@ -51,10 +53,31 @@ class RunHold:
         if self.at is None:
             raise FaultError("go: the run is not held (hold TICK first)")
         held = self.held_at()
+        self._release(held)
         self._tell(codec.ctl_msg(GO))
-        self.joining.clear()
         self.at = self.cluster.opts.hold_at = None
         return f"going on from tick {held}" if held is not None else "the hold is off (it had not been reached)"
+
+    def tell_back(self, receiver: str, payload: bytes) -> None:
+        """A `back` for a sensor restarted at this hold: sent now and again until the hold goes on, and once more
+        when it waits at the hold (a process just started may not hear it yet)."""
+        self.backs.setdefault(receiver, []).append(payload)
+        self._tell(payload, [c for c in self.cluster.children if c.name == receiver])
+
+    def _release(self, held: int | None) -> None:
+        """Before the run goes on from `held`: each sensor restarted there waits at the hold (JOIN_WAIT_S at most)
+        and has been told, since, every `back` meant for it; then none is joining."""
+        if held is not None and self.backs:
+            deadline = time.monotonic() + JOIN_WAIT_S
+            while time.monotonic() < deadline and any(
+                    c.alive() and self.rec.stats_of(c.name).get("at_hold") != held
+                    for c in self.cluster.children if c.name in self.backs):
+                self.rec.pump(0.05)
+            for receiver, payloads in self.backs.items():
+                for payload in payloads:
+                    self._tell(payload, [c for c in self.cluster.children if c.name == receiver])
+        self.joining.clear()
+        self.backs.clear()
 
     def held_at(self) -> int | None:
         """The tick the plant holds at now, as its last health report says (None: not held)."""
@@ -80,6 +103,9 @@ class RunHold:
                   if c.alive() and self.rec.stats_of(c.name).get("hold_at", -1) != want]
         if behind:
             self._tell(codec.ctl_msg(GO) if self.at is None else codec.ctl_msg(HOLD, tick=self.at), behind)
+        for receiver, payloads in self.backs.items():
+            for payload in payloads:
+                self._tell(payload, [c for c in self.cluster.children if c.name == receiver])
 
     def _tell(self, payload: bytes, children: list | None = None) -> None:
         ctl = self.cluster.keys.ctl

@@ -53,7 +53,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--rejoin-at", type=int, metavar="T",
                    help="sensor, with --rejoin: rejoin at tick T as a scripted restart does (a restart at a hold)")
     p.add_argument("--left-out", default="", metavar="I,J",
-                   help="with --rejoin-at: the neighbours down by live faults at that tick (1-based)")
+                   help="with --rejoin-at: the neighbours down by live faults at that tick (1-based); J@T: J "
+                        "rejoins at T too (not a seed, waited for from T)")
     p.add_argument("--hold-at", type=int, metavar="T",
                    help="lock-step: the run holds at tick T until go (the plant publishes nothing of T; bus/hold.py)")
     p.add_argument("--credentials", help="the run's credentials folder (this role's .password; with tls/ "
@@ -133,22 +134,28 @@ def run_node(args: argparse.Namespace, fail: type[Exception]) -> int:
     os._exit(code)
 
 
-def _left_out(args: argparse.Namespace, sc, fail: type[Exception]) -> frozenset[int]:
-    """--rejoin-at T (with --rejoin) and --left-out I,J checked: sensors of the scenario, a tick of the run."""
+def _left_out(args: argparse.Namespace, sc, fail: type[Exception]) -> dict[int, int | None]:
+    """--rejoin-at T (with --rejoin) and --left-out I,J@T checked: sensors of the scenario, a tick of the run."""
     if args.rejoin_at is None:
         if args.left_out:
             raise fail("node: --left-out is for --rejoin-at only")
-        return frozenset()
+        return {}
     if not args.rejoin or not 0 < args.rejoin_at < sc.horizon:
         raise fail(f"node: --rejoin-at needs --rejoin and a tick of the run (1..{sc.horizon - 1}), "
                    f"got {args.rejoin_at}")
-    try:
-        ids = frozenset(int(j) for j in args.left_out.split(",") if j.strip())
-    except ValueError:
-        raise fail(f"node: --left-out: sensor ids separated by commas, got {args.left_out!r}") from None
-    if not all(1 <= j <= sc.n_sensors for j in ids):
-        raise fail(f"node: --left-out: sensors are 1..{sc.n_sensors}, got {args.left_out!r}")
-    return ids
+    out: dict[int, int | None] = {}
+    for item in filter(None, (j.strip() for j in args.left_out.split(","))):
+        sensor, _, back = item.partition("@")
+        try:
+            j, tick = int(sensor), int(back) if back else None
+        except ValueError:
+            raise fail(f"node: --left-out: sensor ids (each maybe @ the tick it is back at) separated by commas, "
+                       f"got {args.left_out!r}") from None
+        if not 1 <= j <= sc.n_sensors or (tick is not None and not 0 < tick < sc.horizon):
+            raise fail(f"node: --left-out: sensors are 1..{sc.n_sensors}, ticks 1..{sc.horizon - 1}, got "
+                       f"{args.left_out!r}")
+        out[j] = tick
+    return out
 
 
 def _fault_plan(path: str | None, sc, fail: type[Exception]):
