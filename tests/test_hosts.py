@@ -15,8 +15,10 @@ import numpy as np
 import pytest
 
 from cluster_helpers import (
+    INSECURE,
     ROOT,
     assert_matches_engine,
+    long_small,
     pid_alive,
     run_up,
     start_up,
@@ -31,6 +33,8 @@ from tasknet.bus.links import InboundLinks, host_rules
 from tasknet.deploy.hosts.netns import namespaces, unavailable
 from tasknet.deploy.hosts.placement import HostsError, hosts_from_dict, spread
 from tasknet.model.graph import balanced_parts, cut_edges
+from tasknet.model.simulate import simulate
+from tasknet.model.system import load_scenario
 
 NO_NETNS = unavailable()
 needs_netns = pytest.mark.skipif(NO_NETNS is not None, reason=NO_NETNS or "")
@@ -223,8 +227,6 @@ def test_before_any_error_is_known_the_graph_colours_sensors_by_host(small):
 @needs_netns
 @pytest.mark.cluster
 def test_sigterm_and_a_crash_remove_the_namespaces(tmp_path):
-    from cluster_helpers import long_small
-
     scenario = long_small(tmp_path)
     out = tmp_path / "term"
     proc = start_up(scenario, out, "--hosts", "2", "--no-rerun")
@@ -369,8 +371,6 @@ def test_without_root_hosts_say_so_in_one_line(tmp_path):
 @needs_netns
 @pytest.mark.cluster
 def test_a_hosts_file_places_nodes_and_its_links_limit_delay_and_lose(tmp_path, small):
-    from cluster_helpers import long_small
-
     hosts = tmp_path / "hosts.toml"
     hosts.write_text('[[hosts]]\nname = "a"\nnodes = ["center"]\n[[hosts]]\nname = "b"\nnodes = ["plant"]\n'
                      '[[links]]\nbetween = ["a", "b"]\nrate = "20mbit"\ndelay_ms = 2.0\njitter_ms = 1.0\n'
@@ -465,3 +465,32 @@ def test_realtime_faults_after_a_partition_of_the_centers_host_apply_at_their_ti
     applied = {e["action"]: e["t"] for e in s["events"] if e.get("action")}
     assert s["faults_not_applied"] == [], (s["faults_not_applied"], proc.stderr)
     assert 20 <= applied["partition"] <= 22 and 45 <= applied["reconnect"] <= 47 and 60 <= applied["delay"] <= 62
+
+
+@needs_netns
+@pytest.mark.cluster
+def test_a_host_partitioned_and_reconnected_at_holds_equals_the_engine(tmp_path):
+    """A live partition at a hold of a host of sensors only: they idle from the hold's step, and at the reconnect's
+    hold each rejoins as a fresh process, as after a scripted partition (I33, I36): the run is the engine's given
+    the partition and the reconnect as a file, to 1e-9; `status` says why its sensors are not running."""
+    from tasknet import Cluster, Fault
+    from tasknet.model.engine_faults import LinkFaults
+
+    scenario = long_small(tmp_path, 300)
+    sc = load_scenario(scenario)
+    hosts = tmp_path / "h.toml"   # (h2: two neighbours the schedule does not name; the rest stays connected)
+    hosts.write_text('[[hosts]]\nname = "h1"\nnodes = ["plant", "center", "sensor/1", "sensor/2", "sensor/5", '
+                     '"sensor/6"]\n[[hosts]]\nname = "h2"\nnodes = ["sensor/3", "sensor/4"]\n')
+    out, host, on = tmp_path / "run", "h2", ["sensor/3", "sensor/4"]
+    with Cluster(scenario, out=out, insecure=INSECURE, figures=False, hosts=hosts, hold_at=80) as net:
+        net.until(tick=80)
+        where = json.loads((out / "run.json").read_text())["hosts"]["where"]
+        assert "its sensors idle from step 80 until it is reconnected" in net.host(host).partition()
+        assert {net.status()["nodes"][n]["state"] for n in on} == {"idle (its host is partitioned)"}
+        net.until(tick=150)
+        assert "rejoin at tick 150, as after a scripted partition" in net.host(host).reconnect()
+        result = net.wait()
+    assert result.exit_code == 0 and result.outcome == "complete", result.stderr
+    faults = [Fault(80, "partition", "", host=host), Fault(150, "reconnect", "", host=host)]
+    ref = assert_matches_engine(out, sc, 0, faults=LinkFaults(sc, faults, where))
+    assert np.nanmax(np.abs(ref.xhat_first - simulate(sc, runs=1).xhat_first[: ref.ticks])) > 1e-6   # (it acted)

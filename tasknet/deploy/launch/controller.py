@@ -84,6 +84,7 @@ class Controller:
         self.link_faults: dict[tuple[str, str], str] = {}   # (sender, receiver) -> "cut" or a delay
         self.applied: list[dict] = []
         self.hold = RunHold(cluster, recorder)
+        self.idle_hosts: dict[str, list[str]] = {}   # a host partitioned at a hold -> its sensors, idle until reconnect
 
     # ----------------------------------------------------------------- loop
 
@@ -320,17 +321,23 @@ class Controller:
             raise FaultError(f"resume {fault.node}: it is not paused")
         held = self.hold.held_at()
         if held is not None and fault.node.startswith("sensor/"):   # (what it buffered is stale: I32 seeds it anew)
-            _signal(pid, signal.SIGTERM)   # (its records kept: it ends on SIGCONT, as a stopped node does)
-            _signal(pid, signal.SIGCONT)
-            self._reaped(fault.node, within_s=10.0)
-            new = self.restart_child(fault.node, self._rejoin_at(fault.node, held))
-            self.hold.joining.add(fault.node)
-            self.paused.discard(fault.node)
+            new = self._rejoin_fresh(fault.node, pid, held)
             return f"resumed {fault.node} at the hold: a fresh process (pid {new}, was {pid}) rejoins at tick " \
                    f"{held}, as a scripted resume does"
         _signal(pid, signal.SIGCONT)
         self.paused.discard(fault.node)
         return f"resumed {fault.node} (pid {pid})"
+
+    def _rejoin_fresh(self, node: str, pid: int, held: int) -> int:
+        """A paused sensor back at the hold at `held`: its process ended with its records (SIGTERM, then SIGCONT,
+        as a stopped node ends) and a fresh one started that rejoins there as a scripted resume does (I32, I36)."""
+        _signal(pid, signal.SIGTERM)
+        _signal(pid, signal.SIGCONT)
+        self._reaped(node, within_s=10.0)
+        new = self.restart_child(node, self._rejoin_at(node, held))
+        self.hold.joining.add(node)
+        self.paused.discard(node)
+        return new
 
     def _freeze(self, fault: Fault) -> str:
         """SIGSTOP from outside, not announced: the run sees a frozen role (deploy/launch/freezes.py)."""
@@ -370,14 +377,47 @@ class Controller:
         emulation = self.cluster.emulation
         if emulation is None:
             raise FaultError(f"{fault.action} {fault.host}: this run has no emulated hosts (tasknet up --hosts)")
+        host, held = fault.host, self.hold.held_at()
+        on = emulation.hosts.nodes_on(host)
         try:
-            done = emulation.partition(fault.host) if fault.action == "partition" else emulation.reconnect(fault.host)
+            emulation.hosts.check_host(host)
         except ValueError as exc:
             raise FaultError(str(exc)) from None
-        if fault.action == "partition":   # the rest of the run leaves its sensors out at once (no freeze to wait out)
-            for node in emulation.hosts.nodes_on(fault.host):
+        if fault.action == "partition":
+            idle = self._idle_at_hold(host, on, held) if fault not in self.scripted and host not in \
+                emulation.lab.down else ""
+            done = emulation.partition(host) + idle
+            for node in on:   # the rest of the run leaves its sensors out at once (no freeze to wait out)
                 self.announce_gone(node)
-        return done
+            return done
+        done = emulation.reconnect(host)
+        back = [n for n in self.idle_hosts.pop(host, []) if n in self.paused]
+        for node in back:   # (its links up first: the fresh process reaches its neighbours)
+            child = self.cluster.child(node)
+            if child is None or not child.alive():
+                continue
+            if held is not None:
+                self._rejoin_fresh(node, child.proc.pid, held)
+            else:   # (off a hold it rejoins by itself, as a resumed sensor does)
+                _signal(child.proc.pid, signal.SIGCONT)
+                self.paused.discard(node)
+        return done + (f"; its sensors {', '.join(back)} rejoin" + (f" at tick {held}, as after a scripted "
+                                                                    "partition" if held is not None else "")
+                       if back else "")
+
+    def _idle_at_hold(self, host: str, on: list[str], held: int | None) -> str:
+        """A live partition at a hold of a host of sensors only: they idle from the hold's step (stopped, their step
+        before done) until its reconnect, as after a scripted partition (I33, I36); '' if it is not one."""
+        sensors = [n for n in on if n.startswith("sensor/")]
+        if held is None or not sensors or len(sensors) != len(on):
+            return ""
+        for node in sensors:
+            child = self.cluster.child(node)
+            if child is not None and child.alive():
+                _signal(child.proc.pid, signal.SIGSTOP)
+                self.paused.add(node)
+        self.idle_hosts[host] = sensors
+        return f"; its sensors idle from step {held} until it is reconnected"
 
     def announce_gone(self, node: str) -> None:
         """Tell whoever watches sensor `node` (its neighbours, the center) that its token's going is no freeze: it
@@ -432,7 +472,7 @@ class Controller:
         if frozen is not None:
             return f"frozen {frozen:.1f} s" + (" (past the grace: lost)" if name in self.freezes.lost else "")
         if name in self.paused:
-            return "paused"
+            return "idle (its host is partitioned)" if any(name in on for on in self.idle_hosts.values()) else "paused"
         gone = self.rec.gone_since.get(name) if name in ("plant", "center") else \
             (None if int(name.split("/")[1]) - 1 in self.rec.live_sensors else self.rec.sensor_gone_at(name))
         # its process runs, but its token is gone: it cannot reach the run, or the run it
