@@ -17,7 +17,6 @@ from tasknet.model.realised import CHAIN
 from tasknet.model.reference import ReferenceTable
 from tasknet.plant.process import HeldInput
 
-
 X1 = np.array([0.3, -0.1, 0.05])   # (the small scenario's state is 3-dimensional, its input 1)
 X9 = np.array([9.0, 9.0, 9.0])
 
