@@ -181,6 +181,22 @@ def _node(out, name: str) -> dict:
     return json.loads(tasknet("status", str(out), "--json").stdout)["nodes"][name]
 
 
+def test_a_running_sensor_restarted_keeps_the_rows_its_old_process_had_not_written(tmp_path):
+    """A restart of a sensor that runs ends its old process as a stop does (SIGTERM: it writes out its rows, then
+    the fresh one rejoins): the audit finds every step it computed in its records and assumes none.  Found by
+    chaos, small seed 1: SIGKILL lost up to a batch of rows, the audit assumed them as the last one recorded (a
+    cut healed meanwhile) and the sound bound it rebuilt was violated 50 times (3.1x)."""
+    faults = tmp_path / "f.toml"
+    faults.write_text('[[faults]]\ntick = 250\naction = "restart"\nnode = "sensor/2"\n')
+    out = tmp_path / "run"
+    done = run_up(long_small(tmp_path, 300), out, "--no-rerun", "--faults", str(faults))
+    assert done.returncode == 0, done.stderr
+    s = summary(out)
+    assert s["restarted"] == ["sensor/2"] and s["certificate"]["steps_assumed"] == 0
+    ticks = sorted(int(t) for t in read_records(out / "records" / "sensor-2").column("t").to_pylist())
+    assert set(range(1, 251)) <= set(ticks), sorted(set(range(1, 251)) - set(ticks))[:10]   # (the old process's)
+
+
 def test_pause_for_two_seconds_then_resume_in_lockstep(tmp_path):
     out = tmp_path / "run"
     proc = start_up(long_small(tmp_path), out, "--no-rerun")

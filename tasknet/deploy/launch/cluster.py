@@ -43,6 +43,7 @@ from tasknet.model.system import Scenario
 from tasknet.model.validate import run_label
 
 log = logging.getLogger("tasknet.up")
+RESTART_GRACE_S = 3.0   # a restarted sensor's old process is given this long to end (and write out its records)
 
 
 @dataclass
@@ -204,14 +205,18 @@ class RunProcesses:
         return next((c for c in self.children if c.name == name), None)
 
     def restart(self, name: str, extra: Sequence[str] = ()) -> int:
-        """Kill sensor `name` if it still runs and start a fresh process that rejoins the run (`extra`: more of its
-        arguments); its pid."""
+        """End sensor `name` if it still runs (SIGTERM: it writes out its records, else SIGKILL after
+        RESTART_GRACE_S) and start a fresh process that rejoins the run (`extra`: more of its arguments); its pid."""
         old = self.child(name)
         if old is not None:
-            if old.alive():
-                send_signal(old.proc, signal.SIGKILL)
+            if old.alive():   # (ended as a stop ends it: the rows it has not written out yet are the audit's)
+                send_signal(old.proc, signal.SIGTERM)
                 send_signal(old.proc, signal.SIGCONT)
-                old.proc.wait(timeout=10)
+                try:
+                    old.proc.wait(timeout=RESTART_GRACE_S)
+                except subprocess.TimeoutExpired:
+                    send_signal(old.proc, signal.SIGKILL)
+                    old.proc.wait(timeout=10)
             old.reported = True
             self.children.remove(old)
             self.retired.append(old)
