@@ -160,3 +160,33 @@ def test_the_center_knows_the_network_the_records_show_through_a_kill_and_a_rest
     assert np.max(chi[online] / exact[online]) <= 1.2
     reports = s["messages"]["sensor-3"]["reports"]
     assert reports >= 1   # (the new incarnation's own: its seed, and the heal)
+
+
+def test_rows_a_kill_took_are_mirrored_from_the_neighbours_rows(tmp_path):
+    """A SIGKILL takes the rows a sensor had not written out; the audit then rebuilds those steps from its
+    neighbours' rows (a cut leaves both ends out alike), not from its last recorded step: sensor 1's rows of
+    steps 15..35 removed from a run whose link 1-2 was cut from 20 on rebuild the same realised network, and the
+    same sound bound, as the records whole (before: nominal, summing sensor 2 through the cut)."""
+    import msgpack
+
+    from tasknet.bus.records import read_rows
+    from tasknet.deploy.results.certify import realised_from_records, result_from_trace
+    from tasknet.model.system import load_scenario
+
+    faults = tmp_path / "cut.toml"
+    faults.write_text('[[faults]]\ntick = 20\naction = "cut"\nnode = "sensor/1"\npeer = "sensor/2"\n')
+    out = tmp_path / "run"
+    done = run_up(SMALL, out, "--no-rerun", "--faults", str(faults))
+    assert done.returncode == 0, done.stderr
+    sc = load_scenario(out / "scenario.toml")
+    res = result_from_trace(sc, pq.read_table(out / "trace.parquet"), summary(out))
+    whole, assumed = realised_from_records(sc, out / "records", res)
+    assert assumed == 0 and whole.steps[(30, 0)].summed and 1 not in whole.steps[(30, 0)].summed[0]
+    own = out / "records" / "sensor-1"
+    rows = [r for r in read_rows(own) if not 16 <= int(r["t"]) <= 36]   # (row t describes step t - 1)
+    for part in own.glob("part-*.msgpack"):
+        part.unlink()
+    (own / "part-00000.msgpack").write_bytes(msgpack.packb(rows, use_bin_type=True))
+    mirrored, assumed = realised_from_records(sc, out / "records", res)
+    assert assumed == 21
+    assert {k: s for k, s in mirrored.steps.items() if k[1] == 0} == {k: s for k, s in whole.steps.items() if k[1] == 0}

@@ -216,12 +216,34 @@ def realised_from_records(sc, records: Path, res: SimResult) -> tuple[Realised, 
             if not summed_by.get((k, i)):
                 steps[(k, i)] = Step(running=False)
                 continue
-            assumed += 1   # (its row was lost -- a neighbour summed its iterate, so it ran): as reported, or as before
+            assumed += 1   # (its row was lost -- a neighbour summed its iterate, so it ran): as reported, or mirrored
             st = _reported_step(reported.get(i + 1, []), k, L)
-            st = st if st is not None else last
+            st = st if st is not None else _mirrored(k, i, steps, ran, summed_by, nbrs, L, last)
             if not st.nominal:
                 steps[(k, i)] = st
     return Realised(steps, ticks), assumed
+
+
+def _mirrored(k: int, i: int, steps: dict[tuple[int, int], Step], ran: np.ndarray,
+              summed_by: dict[tuple[int, int], bool], nbrs: list[tuple[int, ...]], rounds: int, last: Step) -> Step:
+    """Step k of sensor i, whose row was lost (a SIGKILL takes the rows not written out yet), as its neighbours'
+    rows mirror it: in round l it summed neighbour j if j's row says j summed it -- a cut, an outage or a rejoin
+    leaves both ends out alike (a one-way loss is what it guesses wrong) -- and a neighbour whose row is lost too
+    as in its own last recorded step.  Before, the last recorded step alone: a neighbour's restart or a cut's heal
+    inside the lost rows made the rebuilt bound unsound (chaos, small seed 1: 2.8x)."""
+    if rounds == 0:
+        return last
+
+    def summed_it(j: int, l: int) -> bool:
+        if ran[k, j]:
+            sj = steps.get((k, j))
+            return sj is None or (sj.seed is None and sj.running and (not sj.summed or i in sj.summed[l]))
+        if summed_by.get((k, j)):   # (its row lost too)
+            return not last.summed or j in last.summed[l]
+        return False   # (it did not run step k)
+
+    summed = tuple(tuple(j for j in nbrs[i] if summed_it(j, l)) for l in range(rounds))
+    return Step() if all(len(p) == len(nbrs[i]) for p in summed) else Step(summed=summed)
 
 
 def _reports(records: Path) -> dict[int, list[dict]]:
