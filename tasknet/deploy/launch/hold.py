@@ -73,9 +73,7 @@ class RunHold:
                     c.alive() and self.rec.stats_of(c.name).get("at_hold") != held
                     for c in self.cluster.children if c.name in self.backs):
                 self.rec.pump(0.05)
-            for receiver, payloads in self.backs.items():
-                for payload in payloads:
-                    self._tell(payload, [c for c in self.cluster.children if c.name == receiver])
+            self._tell_backs()
         self.joining.clear()
         self.backs.clear()
 
@@ -103,6 +101,9 @@ class RunHold:
                   if c.alive() and self.rec.stats_of(c.name).get("hold_at", -1) != want]
         if behind:
             self._tell(codec.ctl_msg(GO) if self.at is None else codec.ctl_msg(HOLD, tick=self.at), behind)
+        self._tell_backs()
+
+    def _tell_backs(self) -> None:
         for receiver, payloads in self.backs.items():
             for payload in payloads:
                 self._tell(payload, [c for c in self.cluster.children if c.name == receiver])
