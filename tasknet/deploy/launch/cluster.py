@@ -246,14 +246,12 @@ class RunProcesses:
                                       o.hosts.where if o.hosts else None)
         return self._plan
 
-    def amend_fault_plan(self, faults) -> FaultPlan:
-        """The plan with its kinds' parts made anew from `faults` (scripted and live, model/plan.FaultPlan.amended),
-        written again: a sensor restarted later reads the plan as it is now."""
-        self._plan = self.fault_plan().amended(faults)
-        self._plan_written = False
+    def amend_fault_plan(self, plan: FaultPlan) -> None:
+        """The run's plan from now on (a live amendment, model/plan.FaultPlan.amended), written again: a sensor
+        restarted later reads the plan as it is now."""
+        self._plan, self._plan_written = plan, False
         if self.write_fault_plan() is None:
             (self.run_dir / "plan.json").unlink(missing_ok=True)
-        return self._plan
 
     def write_fault_plan(self) -> Path | None:
         """plan.json in the run folder, written once, for every node to read its part; None when there is none."""

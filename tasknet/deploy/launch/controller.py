@@ -186,14 +186,14 @@ class Controller(LiveActions):
         """A live fault that changes a part of the plan (model/kinds/: a slow clock, or the heal that ends one):
         the plan made anew with it and written again, and each sensor whose rules changed told its part's rules;
         they act by step, so at a hold from exactly the hold's step, as the same fault in a file would (I36)."""
-        before = self.cluster.fault_plan().parts
-        after = self.cluster.fault_plan().amended([*self.plan_faults, fault]).parts
+        before = self.cluster.fault_plan()
+        amended = before.amended([*self.plan_faults, fault])
         told: list[str] = []
-        for part in sorted(set(before) | set(after)):
-            changed = set(before.get(part, ())) ^ set(after.get(part, ()))
-            text = KIND_OF_PART[part].text(after.get(part, ()))
+        for part in sorted(set(before.parts) | set(amended.parts)):
+            changed = set(before.parts.get(part, ())) ^ set(amended.parts.get(part, ()))
             if not changed:
                 continue
+            text = KIND_OF_PART[part].text(amended.parts.get(part, ()))
             if len(text) > codec.MAX_PLAN_TEXT:
                 raise FaultError(f"{fault.describe()}: the plan's {part} would be too long to tell the sensors "
                                  f"({len(text)} characters, at most {codec.MAX_PLAN_TEXT})")
@@ -203,7 +203,7 @@ class Controller(LiveActions):
                 told.append(name)
         self.plan_faults.append(fault)
         if told:
-            self.cluster.amend_fault_plan(self.plan_faults)
+            self.cluster.amend_fault_plan(amended)
         return told
 
     def _until_quiet(self) -> None:
